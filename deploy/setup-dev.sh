@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Prepare this machine for manami: Debian packages that are missing, a virtual environment, the project.
+# Usage: deploy/setup-dev.sh [PYTHON] [VENV]     (make setup runs it; root, or sudo when not root)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+python="${1:-python3}"
+venv="${2:-.venv}"
+
+packages=()
+while read -r name _; do
+  [[ -z "$name" || "$name" == \#* ]] && continue
+  dpkg-query -W -f='${Status}' "$name" 2>/dev/null | grep -q "install ok installed" || packages+=("$name")
+done < deploy/apt-packages.txt
+if ((${#packages[@]})); then
+  sudo=""
+  [[ $(id -u) -eq 0 ]] || sudo="sudo"
+  echo "setup: installing Debian packages: ${packages[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${packages[@]}" >/dev/null
+fi
+
+if ! "$python" -c 'import sys; sys.exit(sys.version_info < (3, 11))' 2>/dev/null; then
+  if command -v python3.11 >/dev/null; then python=python3.11; else
+    echo "setup: manami needs Python 3.11 or newer; $python is $("$python" --version 2>&1)" >&2; exit 1
+  fi
+fi
+if [[ ! -x "$venv/bin/python" ]]; then
+  echo "setup: creating the virtual environment $venv with $("$python" --version)"
+  "$python" -m venv "$venv"
+fi
+echo "setup: installing manami and its dependencies into $venv"
+"$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -e '.[dev]'

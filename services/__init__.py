@@ -1,0 +1,1 @@
+"""manami's processes: one package per service, plus the command line (``services.cli``)."""

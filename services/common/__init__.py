@@ -1,0 +1,1 @@
+"""Pieces every service shares: back-end selection, errors."""

@@ -1,0 +1,53 @@
+"""The learner: FRAC-Q-learning and traditional Q-learning exactly as the paper defines them.
+
+>>> from services.learner import FracQLearning, estimate_state, reward_for
+>>> learner = FracQLearning(seed=1)
+>>> choice = learner.choose(learner.state)
+>>> next_state = estimate_state(talk_seconds=9, distance_cm=35, emotion="happy")
+>>> outcome = learner.learn(learner.state, choice, reward_for(next_state), next_state)
+"""
+
+from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, Learner, Outcome, QLearning, make_learner
+from services.learner.params import DEFAULT_PARAMS, LearnerParams
+from services.learner.persistence import Checkpoint, CheckpointError, Checkpointer, load_learner, save_learner
+from services.learner.scoring import (
+    EMOTION_SCORES,
+    INITIAL_STATE,
+    N_STATES,
+    REWARDS,
+    distance_score,
+    emotion_score,
+    estimate_state,
+    reward_for,
+    state_from_score,
+    talk_score,
+    total_score,
+)
+
+__all__ = [
+    "ALGORITHMS",
+    "Checkpoint",
+    "CheckpointError",
+    "Checkpointer",
+    "Choice",
+    "DEFAULT_PARAMS",
+    "EMOTION_SCORES",
+    "FracQLearning",
+    "INITIAL_STATE",
+    "Learner",
+    "LearnerParams",
+    "N_STATES",
+    "Outcome",
+    "QLearning",
+    "REWARDS",
+    "distance_score",
+    "emotion_score",
+    "estimate_state",
+    "load_learner",
+    "make_learner",
+    "reward_for",
+    "save_learner",
+    "state_from_score",
+    "talk_score",
+    "total_score",
+]

@@ -1,0 +1,162 @@
+"""The learner's whole state on disk: written atomically after every step, restored exactly.
+
+A file that does not decode, or belongs to another algorithm, catalogue or program, raises
+``CheckpointError`` and is left untouched: a study session's learning is never silently lost.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Literal
+
+import msgspec
+
+from protocol.catalogue import Catalogue
+from protocol.codec import decode_json, encode_json
+from services.learner.algorithms import ALGORITHMS, Learner
+from services.learner.params import LearnerParams
+
+CHECKPOINT_FORMAT = "manami-learner-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be used; the message names the file and what is wrong."""
+
+
+class Checkpoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    format: Literal["manami-learner-checkpoint"]
+    version: int
+    algorithm: str
+    catalogue: str
+    params: LearnerParams
+    seed: int | None
+    q: list[list[float]]
+    tau: list[int]
+    penalty_count: int
+    state: int
+    step: int
+    rng: tuple[int, list[int], float | None]
+    saved_at: float
+
+
+def snapshot(learner: Learner) -> Checkpoint:
+    version, internal, gauss = learner.rng.getstate()
+    return Checkpoint(
+        format=CHECKPOINT_FORMAT,
+        version=CHECKPOINT_VERSION,
+        algorithm=learner.algorithm,
+        catalogue=learner.catalogue.digest(),
+        params=learner.params,
+        seed=learner.seed,
+        q=[list(row) for row in learner._rows],
+        tau=list(learner.tau),
+        penalty_count=learner.penalty_count,
+        state=learner.state,
+        step=learner.step,
+        rng=(version, list(internal), gauss),
+        saved_at=time.time(),
+    )
+
+
+def from_snapshot(checkpoint: Checkpoint, catalogue: Catalogue | None = None, source: str = "<memory>") -> Learner:
+    kind = ALGORITHMS.get(checkpoint.algorithm)
+    if kind is None:
+        raise CheckpointError(f"{source}: algorithm {checkpoint.algorithm!r} is unknown")
+    learner = kind(catalogue=catalogue, params=checkpoint.params, seed=checkpoint.seed)
+    if checkpoint.catalogue != learner.catalogue.digest():
+        raise CheckpointError(
+            f"{source}: was made with another action catalogue (digest {checkpoint.catalogue}, "
+            f"this one {learner.catalogue.digest()} from {learner.catalogue.source})"
+        )
+    n_rows, n_cols = len(learner._rows), len(learner._rows[0])
+    if len(checkpoint.q) != n_rows or any(len(row) != n_cols for row in checkpoint.q):
+        raise CheckpointError(f"{source}: Q-table is not {n_rows} x {n_cols}")
+    if len(checkpoint.tau) != len(learner.tau) or any(t < 0 for t in checkpoint.tau):
+        raise CheckpointError(f"{source}: tau has {len(checkpoint.tau)} timers, expected {len(learner.tau)} >= 0")
+    if not 0 <= checkpoint.state < n_rows or checkpoint.step < 0 or checkpoint.penalty_count < 0:
+        raise CheckpointError(f"{source}: state, step or penalty count out of range")
+    learner._rows = [list(row) for row in checkpoint.q]
+    learner.tau = list(checkpoint.tau)
+    learner.penalty_count = checkpoint.penalty_count
+    learner.state = checkpoint.state
+    learner.step = checkpoint.step
+    version, internal, gauss = checkpoint.rng
+    try:
+        learner.rng.setstate((version, tuple(internal), gauss))
+    except (TypeError, ValueError) as exc:
+        raise CheckpointError(f"{source}: RNG state is damaged: {exc}") from None
+    return learner
+
+
+def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
+    """Replace ``path`` with ``data`` so a reader sees the old file or the new one, never a part."""
+    directory = path.parent
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            if durable:
+                handle.flush()
+                os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    if durable:
+        dir_fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+
+
+def save_learner(learner: Learner, path: str | os.PathLike[str], durable: bool = True) -> None:
+    write_atomic(Path(path), encode_json(snapshot(learner)) + b"\n", durable=durable)
+
+
+def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = None) -> Learner:
+    file = Path(path)
+    try:
+        data = file.read_bytes()
+    except OSError as exc:
+        raise CheckpointError(f"{file}: cannot read the learner state: {exc.strerror}") from None
+    try:
+        checkpoint = decode_json(data, Checkpoint)
+    except msgspec.DecodeError as exc:
+        raise CheckpointError(f"{file}: is not a manami learner state (damaged or foreign): {exc}") from None
+    if checkpoint.version != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{file}: state version {checkpoint.version} is not supported")
+    return from_snapshot(checkpoint, catalogue=catalogue, source=str(file))
+
+
+class Checkpointer:
+    """Saves one learner to one file after every step.
+
+    ``open`` restores the learner from the file when it exists, so a restart resumes exactly; a
+    file that cannot be used stops the start with ``CheckpointError`` instead of being replaced.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], durable: bool = True) -> None:
+        self.path = Path(path)
+        self.durable = durable
+
+    def open(self, fresh: Learner, expect_algorithm: bool = True) -> tuple[Learner, bool]:
+        """The learner to use and whether it was restored; ``fresh`` is used when there is no file."""
+        if not self.path.exists():
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self.save(fresh)
+            return fresh, False
+        restored = load_learner(self.path, catalogue=fresh.catalogue)
+        if expect_algorithm and restored.algorithm != fresh.algorithm:
+            raise CheckpointError(
+                f"{self.path}: holds a {restored.algorithm!r} learner, not {fresh.algorithm!r}; "
+                "use another data folder or move the file away"
+            )
+        return restored, True
+
+    def save(self, learner: Learner) -> None:
+        save_learner(learner, self.path, durable=self.durable)

@@ -1,0 +1,67 @@
+"""Closing one interaction step: score, S_{t+1}, reward, learn, and the step record.
+
+Shared by the offline session and the learner service, so both follow the same rules.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+
+from protocol.messages import Emotion, StepRecord
+from services.learner.algorithms import Choice, Learner
+from services.learner.scoring import reward_for, state_from_score, total_score
+
+
+def settle_step(
+    learner: Learner,
+    choice: Choice,
+    talk_seconds: float | None,
+    distance_cm: float | None,
+    emotion: Emotion | None,
+    robot: str = "manami",
+    degraded_sensors: Iterable[str] = (),
+    clock: Callable[[], float] = time.time,
+) -> StepRecord:
+    """Score the readings (``None``: the sensor missed its deadline), learn, and describe the step."""
+    state = learner.state
+    score = total_score(talk_seconds, distance_cm, emotion)
+    next_state = state_from_score(score)
+    reward = reward_for(next_state, learner.params.rewards)
+    outcome = learner.learn(state, choice, reward, next_state)
+    missing = tuple(degraded_sensors)
+    return StepRecord(
+        robot=robot,
+        algorithm=learner.algorithm,
+        step=outcome.step,
+        state=state,
+        category=choice.category,
+        action=choice.action,
+        talk_seconds=talk_seconds,
+        distance_cm=distance_cm,
+        emotion=emotion,
+        score=float(score),
+        next_state=next_state,
+        reward=reward,
+        forgot=outcome.forgot,
+        degraded=bool(missing),
+        time=clock(),
+        degraded_sensors=missing,
+    )
+
+
+def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
+    """The one line a step that ``manami sim`` and ``manami up`` print."""
+
+    def show(value: object, unit: str) -> str:
+        return "--" if value is None else f"{value:g}{unit}"  # type: ignore[str-format]
+
+    emotion = "--" if record.emotion is None else str(record.emotion)
+    flags = (" forgot" if record.forgot else "") + (
+        f" degraded({','.join(record.degraded_sensors)})" if record.degraded else ""
+    )
+    return (
+        f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"
+        f" talk {show(record.talk_seconds, 's'):>4} dist {show(record.distance_cm, 'cm'):>7}"
+        f" {emotion:<8} s={record.score:+g} S'={record.next_state} r={record.reward:+g}{flags}"
+    )

@@ -1,0 +1,37 @@
+"""``manami sim``: one simulated participant against FRAC-Q or Q-learning, in one process."""
+
+from __future__ import annotations
+
+import argparse
+
+from services.sim.offline import run_offline_session
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--algorithm", choices=["frac", "q"], default="frac", help="learner (default: frac)")
+    parser.add_argument("--steps", type=int, default=30, help="interaction steps (default: 30)")
+    parser.add_argument("--seed", type=int, default=0, help="learner seed; the person uses seed + 1 (default: 0)")
+    parser.add_argument("--data", default="data/sim", help="folder for the step log and learner state")
+    parser.add_argument(
+        "--checkpoint-every", type=int, default=0, metavar="N",
+        help="also save the learner state every N steps, not only at the end (default: 0, the end only;"
+        " an offline session can be re-run from its seed)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="print only the summary")
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = run_offline_session(
+        algorithm=args.algorithm,
+        steps=args.steps,
+        seed=args.seed,
+        data_dir=args.data,
+        checkpoint_every=args.checkpoint_every,
+        on_step=None if args.quiet else print,
+    )
+    print(
+        f"{summary.algorithm}: {summary.steps} steps in {summary.seconds:.3f} s, mean reward "
+        f"{summary.mean_reward:+.2f}, mean talk {summary.mean_talk_seconds:.1f} s, forgot {summary.forgets}x; "
+        f"log {summary.log_path}, state {summary.state_path}"
+    )
+    return 0

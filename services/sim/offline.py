@@ -1,0 +1,86 @@
+"""One simulated participant against one learner for N steps, in one process."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import msgspec
+
+from protocol.catalogue import Catalogue, load_catalogue
+from services.learner.algorithms import make_learner
+from services.learner.params import LearnerParams
+from services.learner.persistence import Checkpointer
+from services.learner.step import describe_step, settle_step
+from services.learner.steplog import StepLog
+from services.participant.person import PersonParams, SimulatedPerson
+
+
+class SessionSummary(msgspec.Struct, frozen=True):
+    algorithm: str
+    steps: int
+    mean_reward: float
+    mean_talk_seconds: float
+    forgets: int
+    seconds: float
+    log_path: str
+    state_path: str
+
+
+def run_offline_session(
+    algorithm: str = "frac",
+    steps: int = 30,
+    seed: int = 0,
+    data_dir: str | Path = "data/sim",
+    catalogue: Catalogue | None = None,
+    params: LearnerParams | None = None,
+    person: PersonParams | None = None,
+    person_seed: int | None = None,
+    durable: bool = False,
+    checkpoint_every: int = 0,
+    on_step: Callable[[str], None] | None = None,
+) -> SessionSummary:
+    """Run a session; the step log and the learner state go to ``data_dir``.
+
+    The learner state is saved atomically at the end, and every ``checkpoint_every`` steps when it is
+    not 0 (a save costs about 0.1 ms on ext4, more than a step; the robot's learner saves every step).
+    ``durable`` adds fsync to it and to the log. A folder that already holds this
+    session's state resumes it; the person is then new (its boredom is not saved).
+    """
+    if steps < 0 or checkpoint_every < 0:
+        raise ValueError(f"steps ({steps}) and checkpoint_every ({checkpoint_every}) must be 0 or more")
+    catalogue = catalogue or load_catalogue()
+    folder = Path(data_dir)
+    checkpointer = Checkpointer(folder / f"learner-{algorithm}.json", durable=durable)
+    learner, _ = checkpointer.open(make_learner(algorithm, catalogue=catalogue, params=params, seed=seed))
+    participant = SimulatedPerson(catalogue, seed=seed + 1 if person_seed is None else person_seed, params=person)
+    total_reward = total_talk = 0.0
+    forgets = done = 0
+    started = time.perf_counter()
+    with StepLog(folder / f"steps-{algorithm}.jsonl", durable=durable) as steplog:
+        try:
+            for done in range(1, steps + 1):
+                choice = learner.choose(learner.state)
+                response = participant.respond(choice.action)
+                record = settle_step(learner, choice, response.talk_seconds, response.distance_cm, response.emotion)
+                if checkpoint_every and done % checkpoint_every == 0:
+                    checkpointer.save(learner)
+                steplog.append(record)
+                total_reward += record.reward
+                total_talk += response.talk_seconds
+                forgets += record.forgot
+                if on_step is not None:
+                    on_step(describe_step(record, catalogue.categories))
+        finally:
+            checkpointer.save(learner)
+    return SessionSummary(
+        algorithm=algorithm,
+        steps=done,
+        mean_reward=total_reward / done if done else 0.0,
+        mean_talk_seconds=total_talk / done if done else 0.0,
+        forgets=forgets,
+        seconds=time.perf_counter() - started,
+        log_path=str(steplog.path),
+        state_path=str(checkpointer.path),
+    )
