@@ -33,6 +33,18 @@ class LearnerParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     rewards: tuple[float, float, float, float] = REWARDS
 
     def __post_init__(self) -> None:
+        # Meta constraints hold for decoded files; direct construction is checked here
+        for name, ok in (
+            ("alpha", 0 <= self.alpha <= 1),
+            ("gamma", 0 <= self.gamma <= 1),
+            ("t_f", self.t_f >= 1),
+            ("c_m", self.c_m > 0),
+            ("t_s", self.t_s > 0),
+            ("uniform_probability", 0 <= self.uniform_probability <= 1),
+            ("top_probabilities", all(0 <= p <= 1 for p in self.top_probabilities)),
+        ):
+            if not ok:
+                raise ValueError(f"learner parameter {name} = {getattr(self, name)!r} is out of range")
         total = sum(self.top_probabilities) + self.uniform_probability
         if not self.top_probabilities or not math.isclose(total, 1.0, abs_tol=1e-9):
             raise ValueError(

@@ -1,0 +1,201 @@
+"""The two algorithms against hand-computed values and the paper's selection rule."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from services.learner import Choice, FracQLearning, LearnerParams, QLearning
+
+
+@pytest.fixture(params=[FracQLearning, QLearning], ids=["frac", "q"])
+def kind(request):
+    return request.param
+
+
+def test_table_shapes_and_initial_state(kind):
+    learner = kind(seed=0)
+    assert learner.q.shape == ((4, 5) if kind is FracQLearning else (4, 45))
+    assert not learner.q.any()
+    assert learner.state == 1 and learner.step == 0 and learner.penalty_count == 0
+
+
+def test_choice_is_consistent_with_the_catalogue(kind):
+    learner = kind(seed=3)
+    for _ in range(200):
+        choice = learner.choose(learner.state)
+        assert 0 <= choice.category <= 4
+        assert learner.catalogue.action(choice.action).category == learner.catalogue.categories[choice.category]
+
+
+def test_q_update_hand_computed():
+    learner = FracQLearning(seed=0)  # alpha 0.9, gamma 0.5
+    learner.q = np.array([[0, 0, 0, 0, 0], [0, 2.0, 0, 0, 0], [4.0, 0, 8.0, 0, 0], [0, 0, 0, 0, 0]])
+    # Q[1,1] += 0.9 * (5 + 0.5 * max(Q[2]) - Q[1,1]) = 2 + 0.9 * (5 + 4 - 2) = 8.3
+    learner.learn(1, Choice(category=1, action="greet_hello", column=1, rank=1), 5.0, 2)
+    assert learner.q[1, 1] == pytest.approx(8.3)
+    # Q[2,0] += 0.9 * (-10 + 0.5 * max(Q[0]) - 4) = 4 + 0.9 * (-14) = -8.6
+    learner.learn(2, Choice(category=0, action="dance_wave_left", column=0, rank=2), -10.0, 0)
+    assert learner.q[2, 0] == pytest.approx(-8.6)
+    # same state: the max is taken before the update. Q[2,2] = 8 + 0.9 * (10 + 0.5 * 8 - 8) = 13.4
+    learner.learn(2, Choice(category=2, action="ask_hobby", column=2, rank=1), 10.0, 2)
+    assert learner.q[2, 2] == pytest.approx(13.4)
+    assert learner.state == 2 and learner.step == 3
+
+
+def test_traditional_update_is_per_action():
+    learner = QLearning(seed=0)
+    column = learner.catalogue.index_of["joke_owl"]
+    learner.learn(1, Choice(category=4, action="joke_owl", column=column, rank=1), 10.0, 3)
+    expected = np.zeros((4, 45))
+    expected[1, column] = 9.0  # 0.9 * (10 + 0.5 * 0 - 0)
+    np.testing.assert_allclose(learner.q, expected)
+
+
+def test_r_values_and_tau_timers():
+    learner = FracQLearning(seed=0)  # C_m 15, t_s 3
+    assert [learner.r_value(c) for c in range(5)] == [0.0] * 5  # never chosen: no penalty
+    history = [2, 4, 2, 0]
+    expected = [
+        [0, 0, 15, 0, 0],
+        [0, 0, 10, 0, 15],
+        [0, 0, 15, 0, 10],
+        [15, 0, 10, 0, 5],
+    ]
+    for category, r_values in zip(history, expected):
+        action = learner.catalogue.actions[learner.catalogue.actions_in[category][0]].id
+        learner.learn(1, Choice(category=category, action=action, column=category, rank=1), 5.0, 1)
+        assert [learner.r_value(c) for c in range(5)] == pytest.approx(r_values)
+    # the ranked values are Q - R
+    np.testing.assert_allclose(learner.values(1), learner.q[1] - np.array(expected[-1]))
+
+
+def _rank_frequencies(learner, state, draws):
+    counts = np.zeros(len(learner.values(state)))
+    for _ in range(draws):
+        counts[learner.choose(state).column] += 1
+    return counts
+
+
+def _expected(order, n, params=LearnerParams()):
+    p = np.full(n, params.uniform_probability / n)
+    for rank, column in enumerate(order):
+        p[column] += params.top_probabilities[rank]
+    return p
+
+
+def test_selection_frequencies_follow_060_025_013_002():
+    learner = FracQLearning(seed=11)
+    learner.q = np.array([[0] * 5, [1.0, 5.0, 3.0, 4.0, 2.0], [0] * 5, [0] * 5])
+    draws = 40_000
+    counts = _rank_frequencies(learner, 1, draws)
+    expected = _expected([1, 3, 2], 5)  # ranks: col 1 (5), col 3 (4), col 2 (3)
+    assert stats.chisquare(counts, expected * draws).pvalue > 0.001
+    np.testing.assert_allclose(counts / draws, expected, atol=0.01)
+
+
+def test_r_values_reorder_the_ranks():
+    learner = FracQLearning(seed=12)
+    learner.q = np.array([[0] * 5, [1.0, 5.0, 3.0, 4.0, 2.0], [0] * 5, [0] * 5])
+    learner.tau = [3, 0, 3, 1, 3]  # col 1 chosen last step (R 15), col 3 the step before (R 10)
+    # values: [1, -10, 3, -6, 2] -> ranks col 2, col 4, col 0
+    np.testing.assert_allclose(learner.values(1), [1, -10, 3, -6, 2])
+    draws = 40_000
+    counts = _rank_frequencies(learner, 1, draws)
+    expected = _expected([2, 4, 0], 5)
+    assert stats.chisquare(counts, expected * draws).pvalue > 0.001
+
+
+def test_ties_are_broken_at_random():
+    learner = QLearning(seed=5)  # all 45 actions tie at 0: every action equally likely
+    draws = 45_000
+    counts = _rank_frequencies(learner, 1, draws)
+    assert stats.chisquare(counts).pvalue > 0.001
+
+
+def test_frac_picks_actions_uniformly_inside_the_category():
+    learner = FracQLearning(seed=8)
+    learner.q = np.array([[0] * 5, [0, 0, 0, 0, 50.0], [0] * 5, [0] * 5])
+    jokes = learner.catalogue.actions_in[4]
+    counts = {learner.catalogue.actions[i].id: 0 for i in jokes}
+    for _ in range(32_000):
+        learner.tau = [3] * 5  # keep R at 0 so category 4 stays rank 1
+        choice = learner.choose(1)
+        if choice.category == 4:
+            counts[choice.action] += 1
+    assert stats.chisquare(list(counts.values())).pvalue > 0.001
+
+
+def _penalty_step(learner, reward=-5.0, next_state=1):
+    choice = learner.choose(learner.state)
+    return learner.learn(learner.state, choice, reward, next_state)
+
+
+def test_forgetting_on_exactly_the_t_f_th_consecutive_penalty():
+    learner = FracQLearning(seed=1, params=LearnerParams(t_f=4))
+    learner.q = np.ones((4, 5))
+    for count in range(1, 4):
+        outcome = _penalty_step(learner)
+        assert not outcome.forgot and outcome.penalty_count == count
+        assert learner.q.any()
+    outcome = _penalty_step(learner)
+    assert outcome.forgot and outcome.penalty_count == 0
+    assert not learner.q.any()
+
+
+def test_a_positive_reward_restarts_the_count():
+    learner = FracQLearning(seed=1)  # t_f 10
+    learner.q = np.ones((4, 5))
+    for _ in range(9):
+        _penalty_step(learner)
+    assert learner.penalty_count == 9
+    assert _penalty_step(learner, reward=5.0, next_state=2).penalty_count == 0
+    for _ in range(9):
+        assert not _penalty_step(learner).forgot
+    assert _penalty_step(learner).forgot
+
+
+def test_traditional_q_learning_never_forgets():
+    learner = QLearning(seed=1)
+    for _ in range(50):
+        outcome = _penalty_step(learner, reward=-10.0, next_state=0)
+        assert not outcome.forgot
+    assert learner.q.any()
+
+
+def test_same_seed_same_choices(kind):
+    a, b = kind(seed=42), kind(seed=42)
+    assert [a.choose(1).action for _ in range(100)] == [b.choose(1).action for _ in range(100)]
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (dict(top_probabilities=(0.6, 0.3, 0.13)), "add up to 1"),
+        (dict(uniform_probability=0.5), "add up to 1"),
+        (dict(alpha=1.5), "alpha"),
+        (dict(gamma=-0.1), "gamma"),
+        (dict(t_f=0), "t_f"),
+        (dict(c_m=0.0), "c_m"),
+        (dict(t_s=-3.0), "t_s"),
+    ],
+)
+def test_parameters_are_checked(params, message):
+    with pytest.raises(ValueError, match=message):
+        LearnerParams(**params)
+
+
+@pytest.mark.parametrize("state", [-1, 4, 1.5, "1"])
+def test_bad_states_are_refused(kind, state):
+    learner = kind(seed=0)
+    with pytest.raises(ValueError, match="state"):
+        learner.choose(state)
+
+
+def test_all_table_1_parameters_are_configurable():
+    params = LearnerParams(alpha=0.5, gamma=0.9, t_f=3, c_m=6.0, t_s=2.0)
+    learner = FracQLearning(seed=0, params=params)
+    learner.learn(1, Choice(category=0, action="dance_wave_left", column=0, rank=1), 10.0, 1)
+    assert learner.q[1, 0] == pytest.approx(5.0)  # 0.5 * (10 + 0.9 * 0)
+    assert learner.r_value(0) == pytest.approx(6.0)
+    learner.learn(1, Choice(category=1, action="greet_hello", column=1, rank=1), 10.0, 1)
+    assert learner.r_value(0) == pytest.approx(3.0)  # 6 * (2 - 1) / 2
