@@ -9,6 +9,10 @@ import sys
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.command", "run one simulated participant against a learner, offline"),
+    "experiment": ("services.experiments.command_experiment", "run the paper's protocol with a participant; record answers"),
+    "analyze": ("services.experiments.command_analyze", "Welch's t-tests of the questionnaire, as the paper reports them"),
+    "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
+    "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
 }
 
 

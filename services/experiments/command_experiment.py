@@ -1,0 +1,109 @@
+"""``manami experiment``: the paper's protocol for one participant, and the questionnaire.
+
+    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60]
+    manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
+    manami experiment import answers.csv [--replace]
+    manami experiment status
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from services.experiments.questionnaire import (
+    FILE_NAME,
+    make_answer,
+    prompt_answers,
+    read_answers,
+    record_answers,
+    study_answers,
+)
+from services.experiments.runners import RobotRunner, SimulatedRunner
+from services.experiments.study import participant_seed, run_participant, study_sessions
+
+DEFAULT_STUDY = "data/study"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    run = sub.add_parser("run", help="run parts A (FRAC-Q) and B (Q) for a participant, counterbalanced")
+    run.add_argument("participant", help="participant id ending in a number, e.g. P03 (odd: A first, even: B first)")
+    run.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    run.add_argument("--duration", type=float, default=600.0, help="seconds per part on the robot (default: 600)")
+    run.add_argument("--pause", type=float, default=120.0, help="seconds of rest between parts (default: 120)")
+    run.add_argument("--order", choices=["AB", "BA"], help="override the counterbalanced order")
+    run.add_argument("--redo", choices=["A", "B"], help="run an unfinished part again (its old data is moved aside)")
+    run.add_argument("--config", help="config file passed to `manami up --config`")
+    run.add_argument("--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)")
+    run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot")
+    run.add_argument("--steps", type=int, default=60, help="with --simulated: steps per part (default: 60)")
+    run.add_argument("--questionnaire", choices=["prompt", "skip"], default="prompt",
+                     help="after both parts, ask the questions at the terminal (default) or not")
+    answer = sub.add_parser("answer", help="record a participant's questionnaire answers")
+    answer.add_argument("participant")
+    answer.add_argument("--study", default=DEFAULT_STUDY)
+    answer.add_argument("--a", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part A's answers, -3..+3")
+    answer.add_argument("--b", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part B's answers, -3..+3")
+    answer.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
+    imports = sub.add_parser("import", help="import answers from a CSV file (participant,part|algorithm,interest,boredom_hardness)")
+    imports.add_argument("csv")
+    imports.add_argument("--study", default=DEFAULT_STUDY)
+    imports.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
+    status = sub.add_parser("status", help="list the participants of a study: order, parts done, answers")
+    status.add_argument("--study", default=DEFAULT_STUDY)
+
+
+def run(args: argparse.Namespace) -> int:
+    return {"run": _run, "answer": _answer, "import": _import, "status": _status}[args.action](args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.simulated:
+        runner = SimulatedRunner(args.steps, person_seed=participant_seed(args.participant) + 1)
+    else:
+        runner = RobotRunner(config=args.config, command=args.robot_command)
+    record = run_participant(args.study, args.participant, runner, args.duration, args.pause, args.order,
+                             args.redo)
+    print(f"{record.participant}: order {record.order}; " +
+          ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts))
+    if args.questionnaire == "prompt" and record.complete:
+        if not sys.stdin.isatty():
+            print(f"not a terminal: record the answers with `manami experiment answer {record.participant}`")
+            return 0
+        answers = prompt_answers(record.participant)
+        record_answers(args.study, answers)
+        print(f"answers recorded in {args.study}/{FILE_NAME}")
+    return 0
+
+
+def _answer(args: argparse.Namespace) -> int:
+    if (args.a is None) != (args.b is None):
+        raise ValueError("give both --a and --b, or neither (to be asked at the prompt)")
+    if args.a is not None:
+        answers = [make_answer(args.participant, "A", None, *args.a), make_answer(args.participant, "B", None, *args.b)]
+    else:
+        answers = prompt_answers(args.participant)
+    record_answers(args.study, answers, replace=args.replace)
+    print(f"recorded {len(answers)} answers for {args.participant} in {args.study}/{FILE_NAME}")
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    answers = read_answers(args.csv)
+    merged = record_answers(args.study, answers, replace=args.replace)
+    print(f"imported {len(answers)} answers from {args.csv}; {args.study}/{FILE_NAME} holds {len(merged)}")
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    answered = {(a.participant, a.part) for a in study_answers(args.study)}
+    sessions = study_sessions(args.study)
+    print(f"{'participant':<12} {'order':<5} {'part A (frac)':<22} {'part B (q)':<22} answers")
+    for record in sessions:
+        cells = {p.part: f"{p.status} {p.steps} steps" for p in record.parts}
+        answers = "".join(part for part in "AB" if (record.participant, part) in answered) or "-"
+        print(f"{record.participant:<12} {record.order:<5} {cells['A']:<22} {cells['B']:<22} {answers}")
+    orders = [r.order for r in sessions]
+    print(f"{len(sessions)} participants; order AB {orders.count('AB')}, BA {orders.count('BA')}")
+    return 0

@@ -1,0 +1,200 @@
+"""The paper's questionnaire (section 2.2.3): interest and boredom hardness of each part, -3..+3.
+
+A study keeps every participant's answers in one CSV file, ``questionnaire.csv`` in the study folder,
+with the columns ``participant, part, algorithm, interest, boredom_hardness``. The same format is
+imported; an imported file may give ``part`` (A, B), ``algorithm`` (frac, q) or both (then they must
+agree). A file with any bad row is refused whole, with every fault named by line.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import msgspec
+
+#: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning
+PARTS: dict[str, str] = {"A": "frac", "B": "q"}
+ALGORITHM_PART: dict[str, str] = {algorithm: part for part, algorithm in PARTS.items()}
+QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
+SCALE = range(-3, 4)
+#: the paper's answer labels, from +3 down to -3
+LABELS: dict[str, tuple[str, ...]] = {
+    "interest": ("very interested", "interested", "slightly interested", "neutral", "not interested slightly",
+                 "not interested", "not interested at all"),
+    "boredom_hardness": ("very hard to get bored", "hard to get bored", "slightly hard to get bored", "neutral",
+                         "slightly easy to get bored", "easy to get bored", "very easy to get bored"),
+}
+QUESTION_TEXT: dict[str, str] = {
+    "interest": "How interested were you in the robot",
+    "boredom_hardness": "How hard was it to get bored with the robot",
+}
+COLUMNS: tuple[str, ...] = ("participant", "part", "algorithm", *QUESTIONS)
+FILE_NAME = "questionnaire.csv"
+_PARTICIPANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
+
+
+class QuestionnaireError(ValueError):
+    """Answers that cannot be used; the message names the file, line, participant or field."""
+
+
+class Answer(msgspec.Struct, frozen=True):
+    participant: str
+    part: str
+    algorithm: str
+    interest: int
+    boredom_hardness: int
+
+
+def check_participant(participant: str) -> str:
+    if not _PARTICIPANT.match(participant):
+        raise QuestionnaireError(
+            f"participant id {participant!r} must be 1-32 letters, digits, '-' or '_' (e.g. P03)"
+        )
+    return participant
+
+
+def parse_score(text: object, question: str) -> int:
+    """A 7-point answer: a whole number -3..+3 ("+2", "-1" and " 0 " are fine)."""
+    raw = "" if text is None else str(text).strip()
+    if not raw:
+        raise QuestionnaireError(f"{question}: no answer given (a whole number -3..+3)")
+    try:
+        value = int(raw)
+    except ValueError:
+        raise QuestionnaireError(f"{question}: {raw!r} is not a whole number -3..+3") from None
+    if value not in SCALE:
+        raise QuestionnaireError(f"{question}: {value} is outside the 7-point scale -3..+3")
+    return value
+
+
+def make_answer(participant: str, part: str | None, algorithm: str | None, interest: object,
+                boredom_hardness: object) -> Answer:
+    check_participant(participant)
+    part = (part or "").strip().upper() or None
+    algorithm = (algorithm or "").strip().lower() or None
+    if part is None and algorithm is None:
+        raise QuestionnaireError("neither part (A, B) nor algorithm (frac, q) is given")
+    if part is not None and part not in PARTS:
+        raise QuestionnaireError(f"part {part!r} is not one of {sorted(PARTS)}")
+    if algorithm is not None and algorithm not in ALGORITHM_PART:
+        raise QuestionnaireError(f"algorithm {algorithm!r} is not one of {sorted(ALGORITHM_PART)}")
+    if part is not None and algorithm is not None and PARTS[part] != algorithm:
+        raise QuestionnaireError(f"part {part} is {PARTS[part]}, not {algorithm}")
+    part = part or ALGORITHM_PART[algorithm]  # type: ignore[index]
+    try:
+        return Answer(participant, part, PARTS[part], parse_score(interest, "interest"),
+                      parse_score(boredom_hardness, "boredom_hardness"))
+    except QuestionnaireError as exc:
+        raise QuestionnaireError(f"{participant} part {part} {exc}") from None
+
+
+def parse_answers(text: str, source: str = "<memory>") -> list[Answer]:
+    reader = csv.DictReader(io.StringIO(text))
+    header = [name.strip() for name in reader.fieldnames or []]
+    reader.fieldnames = header
+    required = {"participant", *QUESTIONS}
+    missing = sorted(required - set(header))
+    if missing or not {"part", "algorithm"} & set(header):
+        need = missing + ([] if {"part", "algorithm"} & set(header) else ["part or algorithm"])
+        raise QuestionnaireError(f"{source}: the header lacks {', '.join(need)} (it has {header})")
+    answers, faults, seen = [], [], {}
+    for line, row in enumerate(reader, start=2):
+        if not any((value or "").strip() for value in row.values() if isinstance(value, str)):
+            continue  # a blank line
+        try:
+            answer = make_answer((row.get("participant") or "").strip(), row.get("part"), row.get("algorithm"),
+                                 row.get("interest", ""), row.get("boredom_hardness", ""))
+        except QuestionnaireError as exc:
+            faults.append(f"{source}:{line}: {exc}")
+            continue
+        key = (answer.participant, answer.part)
+        if key in seen:
+            faults.append(f"{source}:{line}: {answer.participant} part {answer.part} repeats line {seen[key]}")
+            continue
+        seen[key] = line
+        answers.append(answer)
+    if faults:
+        raise QuestionnaireError("\n".join(faults))
+    return answers
+
+
+def read_answers(path: str | os.PathLike[str]) -> list[Answer]:
+    file = Path(path)
+    try:
+        text = file.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise QuestionnaireError(f"{file}: cannot read the answers: {exc.strerror}") from None
+    return parse_answers(text, source=str(file))
+
+
+def study_answers(study: str | os.PathLike[str]) -> list[Answer]:
+    """The answers recorded in a study folder (none yet: an empty list)."""
+    file = Path(study) / FILE_NAME
+    return read_answers(file) if file.exists() else []
+
+
+def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
+    """Write atomically (a temporary file renamed over the old one), sorted by participant and part."""
+    file = Path(path)
+    file.parent.mkdir(parents=True, exist_ok=True)
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for a in sorted(answers, key=lambda a: (a.participant, a.part)):
+        writer.writerow([a.participant, a.part, a.algorithm, a.interest, a.boredom_hardness])
+    handle, temporary = tempfile.mkstemp(dir=file.parent, prefix=f".{file.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as out:
+            out.write(buffer.getvalue())
+            out.flush()
+            os.fsync(out.fileno())
+        os.replace(temporary, file)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+
+
+def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bool = False) -> list[Answer]:
+    """Add answers to the study's file. An answer already there is kept unless ``replace``."""
+    file = Path(study) / FILE_NAME
+    existing = {(a.participant, a.part): a for a in study_answers(study)}
+    clashes = [a for a in new if (a.participant, a.part) in existing and existing[(a.participant, a.part)] != a]
+    if clashes and not replace:
+        names = ", ".join(f"{a.participant} part {a.part}" for a in clashes)
+        raise QuestionnaireError(f"{file}: answers for {names} are already recorded; pass --replace to overwrite")
+    for a in new:
+        existing[(a.participant, a.part)] = a
+    merged = list(existing.values())
+    write_answers(file, merged)
+    return merged
+
+
+def prompt_answers(participant: str, ask=input, say=print) -> list[Answer]:
+    """Ask the four questions at the terminal; a bad answer is explained and asked again."""
+    check_participant(participant)
+    answers = []
+    for part in PARTS:
+        values = {}
+        for question in QUESTIONS:
+            scale = ", ".join(f"{score:+d} {label}" for score, label in zip(range(3, -4, -1), LABELS[question]))
+            say(f"{participant} part {part}: {QUESTION_TEXT[question]}? ({scale})")
+            while True:
+                try:
+                    reply = ask(f"  part {part} {question} (-3..+3): ")
+                except EOFError:
+                    raise QuestionnaireError(
+                        f"no answer for {participant} part {part} {question}; "
+                        f"enter them later with `manami experiment answer {participant}`"
+                    ) from None
+                try:
+                    values[question] = parse_score(reply, question)
+                    break
+                except QuestionnaireError as exc:
+                    say(f"  {exc}; please answer again")
+        answers.append(make_answer(participant, part, None, **values))
+    return answers

@@ -1,0 +1,123 @@
+"""What runs one part of a study: the robot (``manami up``) or a simulated participant (offline session).
+
+A runner takes the algorithm, the part's own folder, a duration and a seed, runs the session and
+says how many steps it logged. Both write the step log (``steps*.jsonl``) into the folder, which the
+analysis and the figures read.
+"""
+
+from __future__ import annotations
+
+import shlex
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Protocol
+
+import msgspec
+
+from services.learner.steplog import read_steps
+from services.sim.offline import run_offline_session
+
+
+class PartResult(msgspec.Struct, frozen=True):
+    steps: int
+    seconds: float
+    log: str | None
+
+
+class PartRunner(Protocol):
+    name: str
+
+    def describe(self, duration_seconds: float) -> str: ...
+
+    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
+            say: Callable[[str], None]) -> PartResult: ...
+
+
+def step_logs(folder: Path) -> list[Path]:
+    return sorted(folder.glob("steps*.jsonl"))
+
+
+def count_steps(folder: Path) -> tuple[int, str | None]:
+    logs = step_logs(folder)
+    return sum(sum(1 for _ in read_steps(log)) for log in logs), (str(logs[0]) if logs else None)
+
+
+class SimulatedRunner:
+    """The offline session against a simulated person; the duration is ``steps`` interaction steps.
+
+    ``person_seed`` makes the same simulated person meet both parts of a participant.
+    """
+
+    name = "simulated"
+
+    def __init__(self, steps: int, person_seed: int | None = None) -> None:
+        if steps < 1:
+            raise ValueError(f"steps = {steps}: a simulated part needs at least 1 step")
+        self.steps = steps
+        self.person_seed = person_seed
+
+    def describe(self, duration_seconds: float) -> str:
+        return f"{self.steps} simulated steps"
+
+    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
+            say: Callable[[str], None]) -> PartResult:
+        summary = run_offline_session(algorithm, steps=self.steps, seed=seed, data_dir=folder,
+                                      person_seed=self.person_seed)
+        return PartResult(steps=summary.steps, seconds=summary.seconds, log=summary.log_path)
+
+
+class RobotRunner:
+    """Runs ``manami up --algorithm A --duration S --data DIR [--config FILE]`` and waits for it.
+
+    ``command`` is what starts manami (default: this Python with ``-m services.cli``). Its output goes
+    to the terminal, so the operator sees every step. It gets ``grace_seconds`` beyond the duration
+    to start and stop; past that it is stopped and the part fails.
+    """
+
+    name = "robot"
+
+    def __init__(self, config: str | None = None, command: Sequence[str] | str | None = None,
+                 grace_seconds: float = 120.0) -> None:
+        if command is None:
+            self.command = [sys.executable, "-m", "services.cli"]
+        elif isinstance(command, str):
+            self.command = shlex.split(command)
+        else:
+            self.command = list(command)
+        self.config = config
+        self.grace_seconds = grace_seconds
+
+    def argv(self, algorithm: str, folder: Path, duration_seconds: float) -> list[str]:
+        argv = [*self.command, "up", "--algorithm", algorithm, "--duration", f"{duration_seconds:g}",
+                "--data", str(folder)]
+        return argv + (["--config", self.config] if self.config else [])
+
+    def describe(self, duration_seconds: float) -> str:
+        return f"{duration_seconds:g} s on the robot"
+
+    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
+            say: Callable[[str], None]) -> PartResult:
+        argv = self.argv(algorithm, folder, duration_seconds)
+        say("running: " + shlex.join(argv))
+        started = time.perf_counter()
+        try:
+            completed = subprocess.run(argv, timeout=duration_seconds + self.grace_seconds, check=False)
+        except FileNotFoundError:
+            raise RuntimeError(f"cannot start {argv[0]!r}: no such program") from None
+        except subprocess.TimeoutExpired:
+            raise RuntimeError(
+                f"`manami up` was still running {duration_seconds + self.grace_seconds:g} s after it started "
+                f"(duration {duration_seconds:g} s + {self.grace_seconds:g} s grace); it was stopped"
+            ) from None
+        if completed.returncode != 0:
+            raise RuntimeError(
+                f"`{shlex.join(argv)}` exited with code {completed.returncode} (its output is above); "
+                "the robot part did not complete"
+            )
+        steps, log = count_steps(folder)
+        if steps == 0:
+            raise RuntimeError(f"`manami up` finished but wrote no step log (steps*.jsonl) in {folder}")
+        return PartResult(steps=steps, seconds=time.perf_counter() - started, log=log)
