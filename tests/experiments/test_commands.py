@@ -1,0 +1,93 @@
+"""The commands end to end, as a researcher runs them: real processes, files checked for their numbers."""
+
+import csv
+import io
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from services.experiments.report import load_config
+from services.experiments.virtual import run_virtual
+
+
+def manami(*args, cwd, check=True, stdin=subprocess.DEVNULL):
+    result = subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=cwd, capture_output=True, text=True,
+                            timeout=120, stdin=stdin)
+    if check and result.returncode != 0:
+        raise AssertionError(f"manami {' '.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
+    return result
+
+
+def test_a_simulated_study_from_protocol_to_figures(tmp_path):
+    study = str(tmp_path / "study")
+    for participant in ("P01", "P02"):
+        out = manami("experiment", "run", participant, "--study", study, "--simulated", "--steps", "30",
+                     "--pause", "0", cwd=tmp_path)
+        assert "not a terminal: record the answers with `manami experiment answer" in out.stdout
+    assert "P02: order BA; part B (q) done, 30 steps, part A (frac) done, 30 steps" in out.stdout
+    manami("experiment", "answer", "P01", "--study", study, "--a", "2", "1", "--b", "0", "-1", cwd=tmp_path)
+    (tmp_path / "more.csv").write_text("participant,part,interest,boredom_hardness\nP02,A,3,2\nP02,B,1,-2\n"
+                                       "P03,A,2,0\nP03,B,-1,-3\n")
+    manami("experiment", "import", str(tmp_path / "more.csv"), "--study", study, cwd=tmp_path)
+    bad = manami("experiment", "answer", "P01", "--study", study, "--a", "9", "1", "--b", "0", "0", cwd=tmp_path,
+                 check=False)
+    assert bad.returncode == 2
+    assert "manami experiment: P01 part A interest: 9 is outside the 7-point scale -3..+3" in bad.stderr
+    status = manami("experiment", "status", "--study", study, cwd=tmp_path).stdout
+    assert "2 participants; order AB 1, BA 1" in status
+
+    analysis = manami("analyze", "--study", study, cwd=tmp_path).stdout
+    # FRAC interest 2, 3, 2 against Q 0, 1, -1: t = (7/3) / sqrt((1/3) / 3 + 1 / 3) = 3.5
+    assert "| interest | 2.33 ± 0.58 (n=3) | 0.00 ± 1.00 (n=3) | 3.50 | 3.20 | p = 0.04 (0.0357) |" in analysis
+    rows = list(csv.DictReader(io.StringIO((tmp_path / "study" / "analysis.csv").read_text())))
+    assert float(rows[0]["t"]) == pytest.approx(3.5)
+    assert float(rows[0]["p"]) == pytest.approx(stats.ttest_ind([2, 3, 2], [0, 1, -1], equal_var=False).pvalue)
+    assert (tmp_path / "study" / "analysis-questionnaire.png").stat().st_size > 3000
+
+    figures = manami("figures", "--study", study, cwd=tmp_path).stdout
+    assert "P01: frac 30 steps" in figures
+    for name in ("fig7-q-tables.png", "fig8-talk.png"):
+        assert (tmp_path / "study" / "figures" / name).stat().st_size > 5000
+
+
+def test_analyze_paper_prints_the_papers_p_values(tmp_path):
+    out = manami("analyze", "--paper", "--out", str(tmp_path), cwd=tmp_path).stdout
+    assert "p = 0.09 (0.0908)" in out and "p < 0.01 (0.0064)" in out
+    assert (tmp_path / "paper.md").read_text().startswith("## The paper's results")
+
+
+def test_analyze_with_no_answers_says_so(tmp_path):
+    (tmp_path / "study").mkdir()
+    out = manami("analyze", "--study", str(tmp_path / "study"), cwd=tmp_path, check=False)
+    assert out.returncode == 2 and "no answers recorded yet" in out.stderr
+
+
+def test_virtual_writes_tables_plots_and_a_record_that_repeats_the_run(tmp_path):
+    out = manami("virtual", "--participants", "300", "--steps", "40", "--algorithms", "frac,q,ducb",
+                 "--seed", "5", "--out", str(tmp_path / "v"), cwd=tmp_path)
+    assert "frac against each other algorithm" in out.stdout
+    assert "300/300" not in out.stdout and "40/40" in out.stderr  # the progress bar goes to stderr
+    record = json.loads((tmp_path / "v" / "results.json").read_text())
+    assert record["config"]["participants"] == 300 and record["config"]["seed"] == 5
+    assert record["seeds"]["population"] == [5, 0]
+    config = load_config(tmp_path / "v" / "results.json")
+    again = run_virtual(config)
+    summary = list(csv.DictReader(io.StringIO((tmp_path / "v" / "summary.csv").read_text())))
+    assert [r["algorithm"] for r in summary] == ["frac", "q", "ducb"]
+    for row in summary:
+        run = again.runs[row["algorithm"]]
+        assert float(row["engagement"]) == run.mean_engagement.mean()  # repr round-trips exactly
+        assert float(row["interest_mean"]) == run.interest.mean()
+    pairs = list(csv.DictReader(io.StringIO((tmp_path / "v" / "pairs.csv").read_text())))
+    assert len(pairs) == 3 * 3
+    per_step = np.loadtxt(tmp_path / "v" / "per-step.csv", delimiter=",", skiprows=1)
+    assert per_step.shape == (40, 1 + 3 * 3)
+    assert np.array_equal(per_step[:, 1], again.runs["frac"].engagement_mean)
+    for name in ("engagement.png", "questionnaire.png"):
+        assert (tmp_path / "v" / name).stat().st_size > 5000
+    bad = manami("virtual", "--algorithms", "frac,sarsa", "--out", str(tmp_path / "w"), cwd=tmp_path, check=False)
+    assert bad.returncode == 2 and "unknown algorithm(s) ['sarsa']" in bad.stderr

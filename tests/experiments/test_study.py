@@ -1,0 +1,170 @@
+"""The protocol: counterbalanced parts, data kept apart, a pause between, resume and redo without loss."""
+
+import json
+import sys
+import textwrap
+
+import pytest
+
+from services.experiments.runners import RobotRunner, SimulatedRunner
+from services.experiments.study import StudyError, load_session, order_for, participant_seed, run_participant
+from services.learner import load_learner
+from services.learner.steplog import read_steps
+
+
+@pytest.mark.parametrize(("participant", "order"), [("P01", "AB"), ("P02", "BA"), ("S03", "AB"), ("p10", "BA"),
+                                                    ("lab-7", "AB")])
+def test_order_is_counterbalanced_by_participant_number(participant, order):
+    assert order_for(participant) == order
+
+
+def test_a_group_of_six_is_balanced():
+    orders = [order_for(f"S0{i}") for i in range(1, 7)]
+    assert orders.count("AB") == orders.count("BA") == 3
+
+
+def test_order_needs_a_number_or_an_override():
+    with pytest.raises(StudyError, match="ends in no number"):
+        order_for("alice")
+    assert order_for("alice", "ba") == "BA"
+
+
+class Pauses:
+    def __init__(self):
+        self.calls = []
+
+    def __call__(self, seconds, say):
+        self.calls.append(seconds)
+
+
+def test_both_parts_run_in_order_with_data_apart(tmp_path):
+    pauses, said = Pauses(), []
+    runner = SimulatedRunner(25, person_seed=participant_seed("P02") + 1)
+    record = run_participant(tmp_path, "P02", runner, duration_seconds=600, pause_seconds=90, say=said.append,
+                             pause=pauses)
+    assert record.order == "BA" and [p.part for p in record.parts] == ["B", "A"]
+    assert pauses.calls == [90]  # one pause, between the parts
+    assert said.index("P02 part B: q, 25 simulated steps") < said.index("P02 part A: frac, 25 simulated steps")
+    for part, algorithm in (("A", "frac"), ("B", "q")):
+        folder = tmp_path / "P02" / f"{part}-{algorithm}"
+        assert sorted(p.name for p in folder.iterdir()) == [f"learner-{algorithm}.json", f"steps-{algorithm}.jsonl"]
+        records = list(read_steps(folder / f"steps-{algorithm}.jsonl"))
+        assert len(records) == 25 and {r.algorithm for r in records} == {algorithm}
+        assert load_learner(folder / f"learner-{algorithm}.json").algorithm == algorithm
+    saved = json.loads((tmp_path / "P02" / "session.json").read_text())
+    assert saved["order"] == "BA" and saved["runner"] == "simulated" and saved["duration_seconds"] == 600
+    assert [(p["part"], p["status"], p["steps"]) for p in saved["parts"]] == [("B", "done", 25), ("A", "done", 25)]
+    assert saved["parts"][0]["started"] <= saved["parts"][0]["finished"] <= saved["parts"][1]["started"]
+    assert {p["seed"] for p in saved["parts"]} == {participant_seed("P02") * 2, participant_seed("P02") * 2 + 1}
+
+
+def test_running_again_resumes_and_never_reruns_a_done_part(tmp_path):
+    run_participant(tmp_path, "P01", SimulatedRunner(10), pause_seconds=0, say=lambda s: None)
+    log = tmp_path / "P01" / "A-frac" / "steps-frac.jsonl"
+    before = log.read_bytes()
+    said = []
+    record = run_participant(tmp_path, "P01", SimulatedRunner(10), pause_seconds=0, say=said.append)
+    assert record.complete and log.read_bytes() == before
+    assert said == ["P01 part A (frac) is done already (10 steps)", "P01 part B (q) is done already (10 steps)"]
+    with pytest.raises(StudyError, match="already runs in order AB"):
+        run_participant(tmp_path, "P01", SimulatedRunner(10), order="BA", say=lambda s: None)
+    with pytest.raises(StudyError, match="part A is done"):
+        run_participant(tmp_path, "P01", SimulatedRunner(10), redo="A", say=lambda s: None)
+
+
+class Failing:
+    """A runner whose second part breaks off after writing some data, like a crashed robot session."""
+
+    name = "simulated"
+
+    def __init__(self):
+        self.inner = SimulatedRunner(8)
+        self.calls = 0
+
+    def describe(self, duration):
+        return "8 steps"
+
+    def run(self, algorithm, folder, duration, seed, say):
+        self.calls += 1
+        if self.calls == 2:
+            folder.mkdir(parents=True)
+            (folder / "steps-q.jsonl").write_text("")
+            raise RuntimeError("the robot fell over")
+        return self.inner.run(algorithm, folder, duration, seed, say)
+
+
+def test_an_interrupted_part_is_kept_and_redone_only_when_asked(tmp_path):
+    with pytest.raises(RuntimeError, match="fell over"):
+        run_participant(tmp_path, "P03", Failing(), pause_seconds=0, say=lambda s: None)
+    record = load_session(tmp_path, "P03")
+    assert [(p.part, p.status) for p in record.parts] == [("A", "done"), ("B", "failed")]
+    assert record.part("B").detail == "RuntimeError: the robot fell over"
+    with pytest.raises(StudyError, match="pass --redo B"):
+        run_participant(tmp_path, "P03", SimulatedRunner(8), pause_seconds=0, say=lambda s: None)
+    record = run_participant(tmp_path, "P03", SimulatedRunner(8), pause_seconds=0, redo="B", say=lambda s: None)
+    assert record.complete
+    kept = list((tmp_path / "P03").glob("B-q.interrupted-*"))
+    assert len(kept) == 1 and (kept[0] / "steps-q.jsonl").exists()
+
+
+def test_bad_arguments_are_named(tmp_path):
+    with pytest.raises(ValueError, match="participant id 'P 1'"):
+        run_participant(tmp_path, "P 1", SimulatedRunner(5))
+    with pytest.raises(StudyError, match=r"duration \(0 s\) must be > 0"):
+        run_participant(tmp_path, "P01", SimulatedRunner(5), duration_seconds=0)
+    with pytest.raises(ValueError, match="steps = 0"):
+        SimulatedRunner(0)
+    (tmp_path / "P09").mkdir()
+    (tmp_path / "P09" / "session.json").write_text("{not json")
+    with pytest.raises(StudyError, match="not a session record"):
+        run_participant(tmp_path, "P09", SimulatedRunner(5))
+
+
+def test_robot_runner_calls_manami_up():
+    runner = RobotRunner(config="deploy/robot.toml")
+    argv = runner.argv("q", tmp := __import__("pathlib").Path("data/study/P01/B-q"), 600)
+    assert argv[:3] == [sys.executable, "-m", "services.cli"]
+    assert argv[3:] == ["up", "--algorithm", "q", "--duration", "600", "--data", str(tmp),
+                        "--config", "deploy/robot.toml"]
+
+
+FAKE_UP = textwrap.dedent("""
+    import argparse, json, sys
+    parser = argparse.ArgumentParser()
+    parser.add_argument("command"); parser.add_argument("--algorithm"); parser.add_argument("--duration", type=float)
+    parser.add_argument("--data"); parser.add_argument("--config")
+    args = parser.parse_args()
+    if args.algorithm == "q":
+        print("no robot here", file=sys.stderr); sys.exit(3)
+    from pathlib import Path
+    from services.sim.offline import run_offline_session
+    run_offline_session(args.algorithm, steps=int(args.duration), data_dir=Path(args.data))
+""")
+
+
+def test_robot_runner_runs_a_real_process_and_reports_its_failure(tmp_path, capfd):
+    script = tmp_path / "fake_manami.py"
+    script.write_text(FAKE_UP)
+    runner = RobotRunner(command=[sys.executable, str(script)], grace_seconds=60)
+    with pytest.raises(RuntimeError, match="exited with code 3"):
+        run_participant(tmp_path / "study", "P01", runner, duration_seconds=12, pause_seconds=0, say=lambda s: None)
+    assert "no robot here" in capfd.readouterr().err
+    record = load_session(tmp_path / "study", "P01")
+    assert [(p.part, p.status, p.steps) for p in record.parts] == [("A", "done", 12), ("B", "failed", 0)]
+    assert record.runner == "robot"
+
+
+def test_robot_runner_that_overruns_is_stopped(tmp_path):
+    script = tmp_path / "slow.py"
+    script.write_text("import time\ntime.sleep(30)\n")
+    runner = RobotRunner(command=[sys.executable, str(script)], grace_seconds=0.5)
+    with pytest.raises(RuntimeError, match="still running 1.5 s after it started"):
+        runner.run("frac", tmp_path / "part", 1, 0, lambda s: None)
+
+
+def test_robot_runner_that_writes_no_log_fails(tmp_path):
+    script = tmp_path / "quiet.py"
+    script.write_text("")
+    runner = RobotRunner(command=[sys.executable, str(script)])
+    with pytest.raises(RuntimeError, match="wrote no step log"):
+        runner.run("frac", tmp_path / "part", 1, 0, lambda s: None)
