@@ -63,26 +63,36 @@ class Policy:
 
 
 def pick_ranked(
-    values: np.ndarray, cumulative: np.ndarray, u_rank: np.ndarray, u_pick: np.ndarray
+    values: np.ndarray,
+    cumulative: np.ndarray,
+    u_rank: np.ndarray,
+    u_pick: np.ndarray,
+    row_max: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The learner's selection for each row of ``values``: (column, rank), rank 0 the uniform pick.
 
     Rank k (1-based) with the probabilities behind ``cumulative``; the column is uniform among those
     holding the k-th largest value (``Learner._pick_column``); past the last threshold a uniform
-    column. ``u_rank`` and ``u_pick`` are uniform in [0, 1).
+    column. ``u_rank`` and ``u_pick`` are uniform in [0, 1). ``row_max``, if known, is each row's max.
     """
     n, width = values.shape
     top = len(cumulative)
     rank = np.searchsorted(cumulative, u_rank, side="right")  # 0..top-1, top: uniform
-    largest = np.sort(np.partition(values, width - top, axis=1)[:, width - top :], axis=1)[:, ::-1]
-    target = largest[np.arange(n), np.minimum(rank, top - 1)]
+    target = values[:, 0].copy()  # uniform rows: any value of the row, so it has a tied cell
+    first = rank == 0
+    target[first] = (row_max if row_max is not None else values.max(axis=1))[first]
+    deeper = np.flatnonzero((rank > 0) & (rank < top))
+    if deeper.size:
+        part = np.partition(values[deeper], width - top, axis=1)[:, width - top :]
+        largest = np.sort(part, axis=1)  # ascending: the k-th largest is at top - 1 - k
+        target[deeper] = largest[np.arange(deeper.size), top - 1 - rank[deeper]]
     tied = values == target[:, None]
-    count = tied.sum(axis=1)
-    column = np.argmax(tied, axis=1)  # the only one, where the value is not tied
-    shared = np.flatnonzero(count > 1)
-    if shared.size:
-        nth = np.minimum((u_pick[shared] * count[shared]).astype(np.int64), count[shared] - 1)
-        column[shared] = np.argmax(np.cumsum(tied[shared], axis=1) > nth[:, None], axis=1)
+    count = np.count_nonzero(tied, axis=1)
+    nth = np.minimum((u_pick * count).astype(np.int64), count - 1)
+    # the nth tied column of each row: positions of every tied cell in row order, row by row
+    positions = np.flatnonzero(tied)
+    starts = np.cumsum(count) - count
+    column = positions[starts + nth] - np.arange(n) * width
     uniform = rank == top
     column[uniform] = np.minimum((u_pick[uniform] * width).astype(np.int64), width - 1)
     return column, np.where(uniform, 0, rank + 1)
@@ -107,6 +117,7 @@ class TableLearners(Policy):
         self.forgets = by_category
         width = catalogue.n_categories if by_category else catalogue.n_actions
         self.q = np.zeros((n, N_STATES, width))
+        self.row_max = np.zeros((n, N_STATES))  # q.max(axis=2), kept up to date by learn
         self.tau_cap = math.ceil(self.params.t_s)
         self.tau = np.full((n, catalogue.n_categories), self.tau_cap, dtype=np.int64)
         self.penalty_count = np.zeros(n, dtype=np.int64)
@@ -120,6 +131,11 @@ class TableLearners(Policy):
         self.cumulative = np.array(sums)
         self.last_rank = np.zeros(n, dtype=np.int64)
 
+    def set_q(self, table: np.ndarray) -> None:
+        """Give every participant's learner this Q-table ([4, width] or [N, 4, width])."""
+        self.q[:] = table
+        self.row_max[:] = self.q.max(axis=2)
+
     def r_values(self) -> np.ndarray:
         """R(c, tau_c) of eq. 3, [N, C]."""
         c_m, t_s = self.params.c_m, self.params.t_s
@@ -132,7 +148,8 @@ class TableLearners(Policy):
 
     def choose(self) -> tuple[np.ndarray, np.ndarray]:
         u = self.rng.random((3, self.n))
-        column, self.last_rank = pick_ranked(self.values(), self.cumulative, u[0], u[1])
+        row_max = None if self.by_category else self.row_max[self.rows, self.state]
+        column, self.last_rank = pick_ranked(self.values(), self.cumulative, u[0], u[1], row_max)
         if self.by_category:
             return column, self.action_in(column, u[2])
         return self.category_of[column], column
@@ -140,9 +157,17 @@ class TableLearners(Policy):
     def learn(self, category: np.ndarray, action: np.ndarray, reward: np.ndarray, next_state: np.ndarray) -> None:
         p, rows = self.params, self.rows
         column = category if self.by_category else action
-        best_next = self.q[rows, next_state].max(axis=1)
-        old = self.q[rows, self.state, column]
-        self.q[rows, self.state, column] = old + p.alpha * (reward + p.gamma * best_next - old)
+        state = self.state
+        best_next = self.row_max[rows, next_state]
+        old = self.q[rows, state, column]
+        new = old + p.alpha * (reward + p.gamma * best_next - old)
+        self.q[rows, state, column] = new
+        # the row's max: the new value if it is at least the old max; recomputed if the max itself fell
+        current = self.row_max[rows, state]
+        self.row_max[rows, state] = np.maximum(current, new)
+        fell = np.flatnonzero((new < current) & (old == current))
+        if fell.size:
+            self.row_max[fell, state[fell]] = self.q[fell, state[fell]].max(axis=1)
         np.minimum(self.tau + 1, self.tau_cap, out=self.tau)
         self.tau[rows, category] = 0
         penalised = reward < 0
@@ -151,6 +176,7 @@ class TableLearners(Policy):
             self.forgot = self.penalty_count >= p.t_f
             if self.forgot.any():
                 self.q[self.forgot] = 0.0
+                self.row_max[self.forgot] = 0.0
                 self.penalty_count[self.forgot] = 0
         self.state = np.asarray(next_state, dtype=np.int64).copy()
         self.steps += 1

@@ -156,19 +156,22 @@ class Population:
         """
         p, rows = self.params, self._rows
         categories = self.category_of[actions]
-        freshness = (1 - self.category_boredom[rows, categories]) * (1 - self.action_boredom[rows, actions])
-        engagement = self.preferences[rows, categories] * (1 - self.category_boredom[rows, categories])
-        engagement = engagement * (1 - self.action_boredom[rows, actions])
+        category_fresh = 1 - self.category_boredom[rows, categories]
+        action_fresh = 1 - self.action_boredom[rows, actions]
+        freshness = category_fresh * action_fresh
+        engagement = self.preferences[rows, categories] * category_fresh * action_fresh
         e = np.minimum(1.0, np.maximum(0.0, engagement + (0.0 + z_engagement * p.noise)))
         windows = np.rint(p.max_talk_windows * e + (0.0 + z_talk * TALK_WINDOW_NOISE))
         windows = np.maximum(0, np.minimum(p.max_talk_windows + 1, windows)).astype(np.int64)
         distance = p.far_cm - (p.far_cm - p.near_cm) * e + (0.0 + z_distance * p.distance_noise_cm)
         tenths = np.rint(np.maximum(2.0, distance) * 10.0).astype(np.int64)
-        weights = _BORED_WEIGHTS + _WEIGHT_SLOPE * e[:, None]
-        cumulative = np.cumsum(weights, axis=1)
+        # emotions x participants; the running sum row by row, the additions itertools.accumulate makes
+        cumulative = _BORED_WEIGHTS[:, None] + _WEIGHT_SLOPE[:, None] * e
+        for k in range(1, len(cumulative)):
+            cumulative[k] += cumulative[k - 1]
         # random.choices: bisect_right(cum_weights, random() * total, 0, n - 1)
-        target = u_emotion * (cumulative[:, -1] + 0.0)
-        emotion = (cumulative[:, :-1] <= target[:, None]).sum(axis=1)
+        target = u_emotion * (cumulative[-1] + 0.0)
+        emotion = np.count_nonzero(cumulative[:-1] <= target, axis=0)
         self._bore(categories, actions)
         return Readings(windows, tenths, emotion, e, freshness)
 

@@ -97,6 +97,7 @@ def test_learners_update_element_wise_as_the_per_step_learner(algorithm, params)
             assert outcome.forgot == engine.forgot[i]
             forgets += outcome.forgot
         assert np.array_equal(engine.q, np.stack([lr.q for lr in learners]))
+        assert np.array_equal(engine.row_max, engine.q.max(axis=2))
         assert engine.tau.tolist() == [lr.tau for lr in learners]
         assert engine.penalty_count.tolist() == [lr.penalty_count for lr in learners]
         assert engine.state.tolist() == [lr.state for lr in learners]
@@ -144,7 +145,7 @@ def test_selection_probabilities_match_the_per_step_learner(algorithm, row, tau,
     learner.tau = list(tau)
     per_step = _frequencies_per_step(learner, 2, n)
     engine = FracLearners(n, CATALOGUE, np.random.default_rng(4))
-    engine.q[:] = q
+    engine.set_q(q)
     engine.tau[:] = tau
     engine.state[:] = 2
     category, action = engine.choose()
@@ -168,7 +169,7 @@ def test_q_learning_selection_over_45_actions_matches():
     learner.q = q
     per_step = _frequencies_per_step(learner, 1, n)
     engine = QLearners(n, CATALOGUE, np.random.default_rng(10))
-    engine.q[:] = q
+    engine.set_q(q)
     _, action = engine.choose()
     vectorized = np.bincount(action, minlength=45)
     # expected by hand from the rule: rank k's value, uniform among the columns holding it
