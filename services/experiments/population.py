@@ -76,6 +76,8 @@ class Scorer:
         self.emotion = np.array([EMOTION_SCORES[e] for e in EMOTION_ORDER], dtype=np.int64)
         self.lowest = int(self.talk.min() + self.distance.min() + self.emotion.min())
         highest = int(self.talk.max() + self.distance.max() + self.emotion.max())
+        if distance_score(1e9) != self.distance[-1]:
+            raise ValueError("the distance table must reach the farthest score band; extend it")
         self.state = np.array([state_from_score(s) for s in range(self.lowest, highest + 1)], dtype=np.int64)
         self.rewards = np.asarray(rewards, dtype=float)
 
@@ -164,6 +166,7 @@ class Population:
         windows = np.rint(p.max_talk_windows * e + (0.0 + z_talk * TALK_WINDOW_NOISE))
         windows = np.maximum(0, np.minimum(p.max_talk_windows + 1, windows)).astype(np.int64)
         distance = p.far_cm - (p.far_cm - p.near_cm) * e + (0.0 + z_distance * p.distance_noise_cm)
+        # round(d, 1) in tenths; the two differ only within an ulp of a half-tenth
         tenths = np.rint(np.maximum(2.0, distance) * 10.0).astype(np.int64)
         # emotions x participants; the running sum row by row, the additions itertools.accumulate makes
         cumulative = _BORED_WEIGHTS[:, None] + _WEIGHT_SLOPE[:, None] * e

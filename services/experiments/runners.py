@@ -37,7 +37,8 @@ class PartRunner(Protocol):
 
 
 def step_logs(folder: Path) -> list[Path]:
-    return sorted(folder.glob("steps*.jsonl"))
+    """The step logs a part wrote: ``steps*.jsonl`` in its folder or below (whatever layout ``manami up`` uses)."""
+    return sorted(folder.rglob("steps*.jsonl"))
 
 
 def count_steps(folder: Path) -> tuple[int, str | None]:

@@ -137,6 +137,11 @@ def algorithm_key(name: str) -> int:
 def draw_population(config: VirtualConfig, catalogue: Catalogue) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     rng = np.random.default_rng(seed_sequence(config.seed, 0))
     preferences = draw_preferences(rng, config.participants, catalogue.n_categories)
+    if config.person.preferences is not None:  # every participant with the preferences given
+        if len(config.person.preferences) != catalogue.n_categories:
+            raise ValueError(f"person.preferences has {len(config.person.preferences)} values, "
+                             f"the catalogue {catalogue.n_categories} categories")
+        preferences = np.tile(np.asarray(config.person.preferences, dtype=float), (config.participants, 1))
     p = config.person
     rates = {name: np.full(config.participants, getattr(p, name)) for name in BOREDOM_RANGES}
     if config.vary_boredom:

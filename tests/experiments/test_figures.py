@@ -139,3 +139,10 @@ def test_virtual_figures_plot_the_runs():
     figure = figure_virtual_questionnaire(result)
     heights = [bar.get_height() for bar in figure.axes[0].patches]
     assert heights == pytest.approx([result.runs[n].interest.mean() for n in result.runs])
+
+
+def test_logs_are_found_in_any_layout_under_the_part_folder(tmp_path):
+    """``manami up`` may keep its step log in a sub-folder of the part's folder."""
+    run_offline_session("q", steps=12, seed=1, data_dir=tmp_path / "P04" / "B-q" / "learner")
+    sessions = load_study_logs(tmp_path)
+    assert list(sessions) == ["P04"] and len(sessions["P04"]["q"]) == 12
