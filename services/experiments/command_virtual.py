@@ -23,7 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--same-boredom", action="store_true",
                         help="every participant with the default boredom rates (only preferences differ)")
     parser.add_argument("--answer-noise", type=float, default=0.5, help="SD of the questionnaire answer noise")
-    parser.add_argument("--repeat", metavar="RESULTS_JSON", help="repeat the run a results.json recorded")
+    parser.add_argument("--repeat", metavar="JSON",
+                        help="run the config a results.json recorded (the same numbers again), or a config file "
+                        "(e.g. results.json's config with other learner or person parameters)")
     parser.add_argument("--out", default="data/virtual", help="folder for tables and plots (default: data/virtual)")
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

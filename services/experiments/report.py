@@ -125,8 +125,14 @@ def write_report(result: VirtualResult, out: Path, argv: list[str] | None = None
 
 
 def load_config(path: str | Path):
-    """The config a results.json recorded, to repeat the run exactly."""
+    """The config a results.json recorded (or a JSON file holding just a config), to repeat or vary a run."""
     from services.experiments.virtual import VirtualConfig
 
-    data = json.loads(Path(path).read_text(encoding="utf-8"))
-    return msgspec.convert(data["config"], VirtualConfig)
+    file = Path(path)
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+        return msgspec.convert(data.get("config", data) if isinstance(data, dict) else data, VirtualConfig)
+    except OSError as exc:
+        raise ValueError(f"{file}: cannot read it: {exc.strerror}") from None
+    except (json.JSONDecodeError, msgspec.ValidationError) as exc:
+        raise ValueError(f"{file}: not a virtual experiment config: {exc}") from None

@@ -91,3 +91,17 @@ def test_virtual_writes_tables_plots_and_a_record_that_repeats_the_run(tmp_path)
         assert (tmp_path / "v" / name).stat().st_size > 5000
     bad = manami("virtual", "--algorithms", "frac,sarsa", "--out", str(tmp_path / "w"), cwd=tmp_path, check=False)
     assert bad.returncode == 2 and "unknown algorithm(s) ['sarsa']" in bad.stderr
+
+
+def test_virtual_runs_a_config_file_with_other_parameters(tmp_path):
+    config = {"participants": 50, "steps": 20, "algorithms": ["frac"], "seed": 2,
+              "learner": {"t_f": 3, "c_m": 5.0}, "person": {"recovery": 0.5}}
+    (tmp_path / "config.json").write_text(json.dumps(config))
+    manami("virtual", "--repeat", str(tmp_path / "config.json"), "--out", str(tmp_path / "v"), "--no-plots",
+           "--quiet", cwd=tmp_path)
+    recorded = json.loads((tmp_path / "v" / "results.json").read_text())["config"]
+    assert recorded["learner"]["t_f"] == 3 and recorded["person"]["recovery"] == 0.5
+    (tmp_path / "bad.json").write_text(json.dumps({"participants": 50, "learner": {"alpha": 2}}))
+    bad = manami("virtual", "--repeat", str(tmp_path / "bad.json"), "--out", str(tmp_path / "w"), cwd=tmp_path,
+                 check=False)
+    assert bad.returncode == 2 and "not a virtual experiment config" in bad.stderr and "alpha" in bad.stderr
