@@ -15,20 +15,6 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 HERE = Path(__file__).resolve().parent
-EXAMPLE_ANSWERS = """participant,part,interest,boredom_hardness
-P01,A,2,1
-P01,B,0,-2
-P02,A,3,2
-P02,B,1,-1
-P03,A,2,-1
-P03,B,2,-2
-P04,A,2,3
-P04,B,-2,-3
-P05,A,2,1
-P05,B,1,-1
-P06,A,2,1
-P06,B,2,-2
-"""
 
 
 def manami(*args: str, cwd: Path) -> str:
@@ -51,21 +37,18 @@ def main() -> None:
         work = Path(folder)
         transcript = []
         for n in range(1, 7):
-            out = manami("experiment", "run", f"P0{n}", "--simulated", "--steps", "60", "--pause", "0",
-                         "--questionnaire", "skip", cwd=work)
+            out = manami("experiment", "run", f"S0{n}", "--simulated", "--steps", "100", "--pause", "0", cwd=work)
             if n <= 2:
                 transcript.append(out)
-        terminal_picture("manami experiment run P01 --simulated --steps 60 --pause 0   (then P02)",
+        terminal_picture("manami experiment run S01 --simulated --steps 100 --pause 0   (then S02)",
                          "".join(transcript), HERE / "experiment-run.png")
-        (work / "answers.csv").write_text(EXAMPLE_ANSWERS)
-        manami("experiment", "import", "answers.csv", cwd=work)
         terminal_picture("manami experiment status", manami("experiment", "status", cwd=work),
                          HERE / "experiment-status.png")
+        terminal_picture("manami analyze", manami("analyze", cwd=work), HERE / "analyze-study.png")
         terminal_picture("manami analyze --paper", manami("analyze", "--paper", "--out", "paper", cwd=work),
                          HERE / "analyze-paper.png")
         shutil.copy(work / "paper" / "paper-questionnaire.png", HERE / "paper-questionnaire.png")
-        manami("analyze", cwd=work)
-        out = manami("figures", cwd=work)
+        manami("figures", cwd=work)
         shutil.copy(work / "data/study/figures/fig7-q-tables.png", HERE / "fig7-q-tables.png")
         shutil.copy(work / "data/study/figures/fig8-talk.png", HERE / "fig8-talk.png")
         out = manami("virtual", "--participants", "2000", "--steps", "300", "--quiet", cwd=work)

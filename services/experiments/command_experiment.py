@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from services.experiments.questionnaire import (
     FILE_NAME,
@@ -38,8 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument("--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)")
     run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot")
     run.add_argument("--steps", type=int, default=60, help="with --simulated: steps per part (default: 60)")
-    run.add_argument("--questionnaire", choices=["prompt", "skip"], default="prompt",
-                     help="after both parts, ask the questions at the terminal (default) or not")
+    run.add_argument("--questionnaire", choices=["prompt", "skip", "simulated"],
+                     help="after both parts: ask at the terminal (the default on the robot), skip, or let the "
+                     "simulated person answer (the default with --simulated)")
     answer = sub.add_parser("answer", help="record a participant's questionnaire answers")
     answer.add_argument("participant")
     answer.add_argument("--study", default=DEFAULT_STUDY)
@@ -63,11 +65,27 @@ def _run(args: argparse.Namespace) -> int:
         runner = SimulatedRunner(args.steps, person_seed=participant_seed(args.participant) + 1)
     else:
         runner = RobotRunner(config=args.config, command=args.robot_command)
+    questionnaire = args.questionnaire or ("simulated" if args.simulated else "prompt")
+    if questionnaire == "simulated" and not args.simulated:
+        raise ValueError("--questionnaire simulated needs --simulated (a person on the robot answers for themselves)")
     record = run_participant(args.study, args.participant, runner, args.duration, args.pause, args.order,
                              args.redo)
     print(f"{record.participant}: order {record.order}; " +
           ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts))
-    if args.questionnaire == "prompt" and record.complete:
+    if questionnaire == "simulated" and record.complete:
+        answers = []
+        for part in sorted(record.parts, key=lambda p: p.part):
+            interest, hardness = runner.answer(Path(args.study) / record.participant / part.folder, part.seed)
+            answers.append(make_answer(record.participant, part.part, None, interest, hardness))
+        recorded = {(a.participant, a.part) for a in study_answers(args.study)}
+        if all((a.participant, a.part) in recorded for a in answers):
+            print(f"{record.participant}: answers already recorded; kept")
+        else:
+            record_answers(args.study, answers)
+            print(f"{record.participant}: the simulated person answered " +
+                  ", ".join(f"part {a.part} interest {a.interest:+d}, boredom hardness {a.boredom_hardness:+d}"
+                            for a in answers))
+    if questionnaire == "prompt" and record.complete:
         if not sys.stdin.isatty():
             print(f"not a terminal: record the answers with `manami experiment answer {record.participant}`")
             return 0

@@ -69,6 +69,39 @@ class SimulatedRunner:
                                       person_seed=self.person_seed)
         return PartResult(steps=summary.steps, seconds=summary.seconds, log=summary.log_path)
 
+    def answer(self, folder: Path, seed: int, answer_noise: float = 0.5) -> tuple[int, int]:
+        """The simulated person's questionnaire answers (interest, boredom hardness) for this part.
+
+        The person is replayed on the part's logged actions (its draws depend only on them), which
+        gives back its engagement and boredom step by step; they are answered as a virtual
+        experiment's participants answer (``services.experiments.virtual.answer_questionnaire``).
+        """
+        import numpy as np
+
+        from protocol.catalogue import load_catalogue
+        from services.experiments.virtual import answer_questionnaire
+        from services.participant.person import SimulatedPerson
+
+        catalogue = load_catalogue()
+        records = [r for log in step_logs(folder) for r in read_steps(log)]
+        if not records:
+            raise RuntimeError(f"{folder}: no steps logged, nothing to answer about")
+        person = SimulatedPerson(catalogue, seed=seed + 1 if self.person_seed is None else self.person_seed)
+        engagement, freshness = [], []
+        for record in records:
+            index = catalogue.index_of[record.action]
+            category = catalogue.category_of[index]
+            freshness.append((1 - person.category_boredom[category]) * (1 - person.action_boredom[index]))
+            response = person.respond(record.action)
+            if (response.talk_seconds, response.distance_cm, response.emotion) != (
+                    record.talk_seconds, record.distance_cm, record.emotion):
+                raise RuntimeError(f"{folder}: step {record.step} was not answered by this simulated person")
+            engagement.append(response.engagement)
+        noise = np.random.default_rng([seed, 3]).standard_normal((2, 1)) * answer_noise
+        interest, hardness = answer_questionnaire(np.array([np.mean(engagement)]), np.array([np.mean(freshness)]),
+                                                  np.array([person.preferences]), noise)
+        return int(interest[0]), int(hardness[0])
+
 
 class RobotRunner:
     """Runs ``manami up --algorithm A --duration S --data DIR [--config FILE]`` and waits for it.

@@ -10,7 +10,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from services.experiments.questionnaire import study_answers
 from services.experiments.report import load_config
+from services.experiments.runners import SimulatedRunner
+from services.experiments.study import load_session, participant_seed
 from services.experiments.virtual import run_virtual
 
 
@@ -26,7 +29,7 @@ def test_a_simulated_study_from_protocol_to_figures(tmp_path):
     study = str(tmp_path / "study")
     for participant in ("P01", "P02"):
         out = manami("experiment", "run", participant, "--study", study, "--simulated", "--steps", "30",
-                     "--pause", "0", cwd=tmp_path)
+                     "--pause", "0", "--questionnaire", "prompt", cwd=tmp_path)
         assert "not a terminal: record the answers with `manami experiment answer" in out.stdout
     assert "P02: order BA; part B (q) done, 30 steps, part A (frac) done, 30 steps" in out.stdout
     manami("experiment", "answer", "P01", "--study", study, "--a", "2", "1", "--b", "0", "-1", cwd=tmp_path)
@@ -105,3 +108,28 @@ def test_virtual_runs_a_config_file_with_other_parameters(tmp_path):
     bad = manami("virtual", "--repeat", str(tmp_path / "bad.json"), "--out", str(tmp_path / "w"), cwd=tmp_path,
                  check=False)
     assert bad.returncode == 2 and "not a virtual experiment config" in bad.stderr and "alpha" in bad.stderr
+
+
+def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
+    study = tmp_path / "study"
+    for participant in ("S01", "S02", "S03", "S04"):
+        out = manami("experiment", "run", participant, "--study", str(study), "--simulated", "--steps", "50",
+                     "--pause", "0", cwd=tmp_path).stdout
+        assert f"{participant}: the simulated person answered part A interest" in out
+    answers = study_answers(study)
+    assert len(answers) == 8
+    runner = SimulatedRunner(50, person_seed=participant_seed("S03") + 1)
+    record = load_session(study, "S03")
+    for part in record.parts:
+        recorded = next(a for a in answers if a.participant == "S03" and a.part == part.part)
+        assert runner.answer(study / "S03" / part.folder, part.seed) == (recorded.interest, recorded.boredom_hardness)
+    again = manami("experiment", "run", "S03", "--study", str(study), "--simulated", "--steps", "50", cwd=tmp_path)
+    assert "S03: answers already recorded; kept" in again.stdout
+    assert "| boredom hardness |" in manami("analyze", "--study", str(study), "--no-figure", cwd=tmp_path).stdout
+    # a log this person did not answer is refused
+    other = SimulatedRunner(50, person_seed=participant_seed("S01") + 1)
+    with pytest.raises(RuntimeError, match="was not answered by this simulated person"):
+        other.answer(study / "S03" / "A-frac", record.part("A").seed)
+    refused = manami("experiment", "run", "S09", "--study", str(study), "--questionnaire", "simulated",
+                     cwd=tmp_path, check=False)
+    assert refused.returncode == 2 and "needs --simulated" in refused.stderr
