@@ -16,6 +16,7 @@ import msgspec
 
 from protocol.catalogue import Catalogue
 from protocol.codec import decode_json, encode_json
+from protocol.messages import StepRecord
 from services.learner.algorithms import ALGORITHMS, Learner
 from services.learner.params import LearnerParams
 
@@ -41,9 +42,11 @@ class Checkpoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     step: int
     rng: tuple[int, list[int], float | None]
     saved_at: float
+    #: the record of the step this state closes, so a log append lost in a crash can be redone
+    last_record: StepRecord | None = None
 
 
-def snapshot(learner: Learner) -> Checkpoint:
+def snapshot(learner: Learner, last_record: StepRecord | None = None) -> Checkpoint:
     version, internal, gauss = learner.rng.getstate()
     return Checkpoint(
         format=CHECKPOINT_FORMAT,
@@ -59,6 +62,7 @@ def snapshot(learner: Learner) -> Checkpoint:
         step=learner.step,
         rng=(version, list(internal), gauss),
         saved_at=time.time(),
+        last_record=last_record,
     )
 
 
@@ -114,11 +118,17 @@ def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
             os.close(dir_fd)
 
 
-def save_learner(learner: Learner, path: str | os.PathLike[str], durable: bool = True) -> None:
-    write_atomic(Path(path), encode_json(snapshot(learner)) + b"\n", durable=durable)
+def save_learner(
+    learner: Learner, path: str | os.PathLike[str], durable: bool = True, last_record: StepRecord | None = None
+) -> None:
+    write_atomic(Path(path), encode_json(snapshot(learner, last_record)) + b"\n", durable=durable)
 
 
 def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = None) -> Learner:
+    return from_snapshot(read_checkpoint(path), catalogue=catalogue, source=str(path))
+
+
+def read_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     file = Path(path)
     try:
         data = file.read_bytes()
@@ -130,7 +140,7 @@ def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = Non
         raise CheckpointError(f"{file}: is not a manami learner state (damaged or foreign): {exc}") from None
     if checkpoint.version != CHECKPOINT_VERSION:
         raise CheckpointError(f"{file}: state version {checkpoint.version} is not supported")
-    return from_snapshot(checkpoint, catalogue=catalogue, source=str(file))
+    return checkpoint
 
 
 class Checkpointer:
@@ -143,6 +153,8 @@ class Checkpointer:
     def __init__(self, path: str | os.PathLike[str], durable: bool = True) -> None:
         self.path = Path(path)
         self.durable = durable
+        #: the step record saved with the state that ``open`` restored
+        self.last_record: StepRecord | None = None
 
     def open(self, fresh: Learner, expect_algorithm: bool = True) -> tuple[Learner, bool]:
         """The learner to use and whether it was restored; ``fresh`` is used when there is no file."""
@@ -150,7 +162,9 @@ class Checkpointer:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.save(fresh)
             return fresh, False
-        restored = load_learner(self.path, catalogue=fresh.catalogue)
+        checkpoint = read_checkpoint(self.path)
+        restored = from_snapshot(checkpoint, catalogue=fresh.catalogue, source=str(self.path))
+        self.last_record = checkpoint.last_record
         if expect_algorithm and restored.algorithm != fresh.algorithm:
             raise CheckpointError(
                 f"{self.path}: holds a {restored.algorithm!r} learner, not {fresh.algorithm!r}; "
@@ -158,5 +172,5 @@ class Checkpointer:
             )
         return restored, True
 
-    def save(self, learner: Learner) -> None:
-        save_learner(learner, self.path, durable=self.durable)
+    def save(self, learner: Learner, last_record: StepRecord | None = None) -> None:
+        save_learner(learner, self.path, durable=self.durable, last_record=last_record)

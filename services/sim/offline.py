@@ -11,9 +11,8 @@ import msgspec
 from protocol.catalogue import Catalogue, load_catalogue
 from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
-from services.learner.persistence import Checkpointer
 from services.learner.step import describe_step, settle_step
-from services.learner.steplog import StepLog
+from services.learner.store import SessionStore
 from services.participant.person import PersonParams, SimulatedPerson
 
 
@@ -52,28 +51,26 @@ def run_offline_session(
         raise ValueError(f"steps ({steps}) and checkpoint_every ({checkpoint_every}) must be 0 or more")
     catalogue = catalogue or load_catalogue()
     folder = Path(data_dir)
-    checkpointer = Checkpointer(folder / f"learner-{algorithm}.json", durable=durable)
-    learner, _ = checkpointer.open(make_learner(algorithm, catalogue=catalogue, params=params, seed=seed))
+    store = SessionStore(folder, algorithm, durable=durable)
+    learner, _ = store.open(make_learner(algorithm, catalogue=catalogue, params=params, seed=seed))
     participant = SimulatedPerson(catalogue, seed=seed + 1 if person_seed is None else person_seed, params=person)
     total_reward = total_talk = 0.0
     forgets = done = 0
     started = time.perf_counter()
-    with StepLog(folder / f"steps-{algorithm}.jsonl", durable=durable) as steplog:
+    with store:
         try:
             for done in range(1, steps + 1):
                 choice = learner.choose(learner.state)
                 response = participant.respond(choice.action)
                 record = settle_step(learner, choice, response.talk_seconds, response.distance_cm, response.emotion)
-                if checkpoint_every and done % checkpoint_every == 0:
-                    checkpointer.save(learner)
-                steplog.append(record)
+                store.commit(learner, record, save=bool(checkpoint_every) and done % checkpoint_every == 0)
                 total_reward += record.reward
                 total_talk += response.talk_seconds
                 forgets += record.forgot
                 if on_step is not None:
                     on_step(describe_step(record, catalogue.categories))
         finally:
-            checkpointer.save(learner)
+            store.save(learner)
     return SessionSummary(
         algorithm=algorithm,
         steps=done,
@@ -81,6 +78,6 @@ def run_offline_session(
         mean_talk_seconds=total_talk / done if done else 0.0,
         forgets=forgets,
         seconds=time.perf_counter() - started,
-        log_path=str(steplog.path),
-        state_path=str(checkpointer.path),
+        log_path=str(store.log_path),
+        state_path=str(store.checkpointer.path),
     )

@@ -1,0 +1,101 @@
+"""One session's learner state and step log, kept consistent through crashes.
+
+Each step the learner state, with the step's record inside it, replaces the checkpoint atomically;
+then the record is appended to the log. A crash between the two leaves the log one record short,
+and the next ``open`` appends that record from the checkpoint; a torn last line is cut first. So
+after any crash the log holds every step exactly once, and the learner resumes exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from protocol.messages import StepRecord
+from services.learner.algorithms import Learner
+from services.learner.persistence import CheckpointError, Checkpointer
+from services.learner.steplog import StepLog, read_steps
+
+log = logging.getLogger(__name__)
+
+
+class SessionStore:
+    """``learner-<algorithm>.json`` and ``steps-<algorithm>.jsonl`` in one folder."""
+
+    def __init__(self, folder: str | os.PathLike[str], algorithm: str, durable: bool = True) -> None:
+        self.folder = Path(folder)
+        self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=durable)
+        self.log_path = self.folder / f"steps-{algorithm}.jsonl"
+        self.durable = durable
+        self.steplog: StepLog | None = None
+        #: what ``open`` had to mend: a torn line cut (bytes), a record re-appended, lines set aside
+        self.repaired_bytes = 0
+        self.recovered_records = 0
+        self.set_aside_path: Path | None = None
+
+    def open(self, fresh: Learner) -> tuple[Learner, bool]:
+        """The learner to use (restored when the folder has one) and whether it was restored."""
+        learner, restored = self.checkpointer.open(fresh)
+        self.steplog = StepLog(self.log_path, durable=self.durable)
+        self.repaired_bytes = self.steplog.repaired_bytes
+        logged = self.steplog.last_step()
+        pending = self.checkpointer.last_record
+        if logged == learner.step:
+            pass
+        elif logged == learner.step - 1 and pending is not None and pending.step == learner.step:
+            self.steplog.append(pending)
+            self.recovered_records = 1
+            log.warning("%s: step %d was saved but not logged (a crash); logged it now", self.log_path, pending.step)
+        elif logged > learner.step:
+            self._set_aside_after(learner.step)
+        else:
+            self.steplog.close()
+            raise CheckpointError(
+                f"{self.log_path}: ends at step {logged} but the learner state {self.checkpointer.path} is at "
+                f"step {learner.step}; the log is missing steps, so this folder does not belong together"
+            )
+        return learner, restored
+
+    def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
+        """Close one step: save the state (unless ``save`` is False), then log the record."""
+        if self.steplog is None:
+            raise RuntimeError("SessionStore.commit before open")
+        if save:
+            self.checkpointer.save(learner, last_record=record)
+        self.steplog.append(record)
+
+    def save(self, learner: Learner) -> None:
+        self.checkpointer.save(learner)
+
+    def close(self) -> None:
+        if self.steplog is not None:
+            self.steplog.close()
+            self.steplog = None
+
+    def _set_aside_after(self, step: int) -> None:
+        """Keep the log up to ``step`` and move later lines (steps the state never saw) to a side file."""
+        assert self.steplog is not None
+        self.steplog.close()
+        lines = self.log_path.read_bytes().splitlines(keepends=True)
+        keep = sum(1 for record in read_steps(self.log_path) if record.step <= step)
+        aside = self.log_path.with_name(f"{self.log_path.stem}.after-step-{step}.jsonl")
+        with aside.open("ab") as handle:
+            handle.writelines(lines[keep:])
+            handle.flush()
+            os.fsync(handle.fileno())
+        tmp = self.log_path.with_suffix(".jsonl.tmp")
+        tmp.write_bytes(b"".join(lines[:keep]))
+        os.replace(tmp, self.log_path)
+        self.set_aside_path = aside
+        log.warning(
+            "%s: %d logged steps after step %d have no saved learner state; moved them to %s",
+            self.log_path, len(lines) - keep, step, aside,
+        )
+        self.steplog = StepLog(self.log_path, durable=self.durable)
+
+    def __enter__(self) -> SessionStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,81 @@
+"""A session folder stays whole through a crash at any point of a step."""
+
+import numpy as np
+import pytest
+
+from services.learner import CheckpointError, FracQLearning
+from services.learner.step import settle_step
+from services.learner.steplog import read_steps
+from services.learner.store import SessionStore
+from services.participant import SimulatedPerson
+
+
+def steps(store, learner, n, person):
+    for _ in range(n):
+        choice = learner.choose(learner.state)
+        r = person.respond(choice.action)
+        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion))
+
+
+def logged(store):
+    return [r.step for r in read_steps(store.log_path)]
+
+
+@pytest.fixture
+def session(tmp_path):
+    store = SessionStore(tmp_path, "frac", durable=False)
+    learner, restored = store.open(FracQLearning(seed=4))
+    assert not restored
+    steps(store, learner, 6, SimulatedPerson(learner.catalogue, seed=5))
+    store.close()
+    return tmp_path, learner
+
+
+def test_clean_restart(session):
+    folder, before = session
+    store = SessionStore(folder, "frac")
+    learner, restored = store.open(FracQLearning(seed=999))
+    assert restored and learner.step == 6 and store.recovered_records == 0
+    np.testing.assert_array_equal(learner.q, before.q)
+    store.close()
+
+
+@pytest.mark.parametrize("torn", [b"", b'{"type":"step","rob'], ids=["lost-append", "torn-append"])
+def test_crash_between_save_and_log_append(session, torn):
+    folder, _ = session
+    log_path = folder / "steps-frac.jsonl"
+    lines = log_path.read_bytes().splitlines(keepends=True)
+    log_path.write_bytes(b"".join(lines[:-1]) + torn)  # the state holds step 6, the log does not
+    store = SessionStore(folder, "frac")
+    learner, _ = store.open(FracQLearning(seed=0))
+    assert store.recovered_records == 1 and store.repaired_bytes == len(torn)
+    assert logged(store) == [1, 2, 3, 4, 5, 6]
+    assert log_path.read_bytes().splitlines(keepends=True) == lines
+    store.close()
+
+
+def test_log_ahead_of_the_state_is_set_aside_not_lost(tmp_path):
+    store = SessionStore(tmp_path, "frac", durable=False)
+    learner, _ = store.open(FracQLearning(seed=4))
+    person = SimulatedPerson(learner.catalogue, seed=5)
+    steps(store, learner, 3, person)
+    for _ in range(4):  # steps logged without a saved state (a sparse-checkpoint run killed)
+        choice = learner.choose(learner.state)
+        r = person.respond(choice.action)
+        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion), save=False)
+    store.close()
+    store = SessionStore(tmp_path, "frac")
+    learner, _ = store.open(FracQLearning(seed=0))
+    assert learner.step == 3 and logged(store) == [1, 2, 3]
+    assert [r.step for r in read_steps(store.set_aside_path)] == [4, 5, 6, 7]
+    store.close()
+
+
+def test_a_log_missing_steps_is_refused(session):
+    folder, _ = session
+    log_path = folder / "steps-frac.jsonl"
+    lines = log_path.read_bytes().splitlines(keepends=True)
+    log_path.write_bytes(b"".join(lines[:3]))
+    with pytest.raises(CheckpointError, match="ends at step 3 but the learner state .* is at step 6"):
+        SessionStore(folder, "frac").open(FracQLearning(seed=0))
+    assert log_path.read_bytes() == b"".join(lines[:3])
