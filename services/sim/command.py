@@ -17,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="also save the learner state every N steps, not only at the end (default: 0, the end only;"
         " an offline session can be re-run from its seed)",
     )
+    parser.add_argument("--durable", action="store_true", help="fsync the log and the state (crash-proof, slower)")
     parser.add_argument("--quiet", action="store_true", help="print only the summary")
 
 
@@ -27,6 +28,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         data_dir=args.data,
         checkpoint_every=args.checkpoint_every,
+        durable=args.durable,
         on_step=None if args.quiet else print,
     )
     print(
