@@ -239,7 +239,8 @@ class EpsilonGreedy(_CategoryBandit):
     name = "egreedy"
     description = "epsilon-greedy over categories, recency-weighted mean reward"
 
-    def __init__(self, n, catalogue, rng, rewards, epsilon: float = 0.1, step_size: float = 0.3) -> None:
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
+                 epsilon: float = 0.1, step_size: float = 0.3) -> None:
         super().__init__(n, catalogue, rng, rewards)
         self.epsilon, self.step_size = epsilon, step_size
         self.estimate = np.full((n, self.k), 0.5)
@@ -252,7 +253,7 @@ class EpsilonGreedy(_CategoryBandit):
         category = np.where(explore, uniform, category)
         return category, self.action_in(category, u[:, self.k + 2])
 
-    def learn(self, category, action, reward, next_state) -> None:
+    def learn(self, category: np.ndarray, action: np.ndarray, reward: np.ndarray, next_state: np.ndarray) -> None:
         rows = self.rows
         old = self.estimate[rows, category]
         self.estimate[rows, category] = old + self.step_size * (self.scaled(reward) - old)
@@ -262,7 +263,8 @@ class DiscountedUCB(_CategoryBandit):
     name = "ducb"
     description = "discounted UCB over categories (Garivier & Moulines 2011)"
 
-    def __init__(self, n, catalogue, rng, rewards, discount: float = 0.9, xi: float = 0.6) -> None:
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
+                 discount: float = 0.9, xi: float = 0.6) -> None:
         super().__init__(n, catalogue, rng, rewards)
         self.discount, self.xi = discount, xi
         self.counts = np.zeros((n, self.k))
@@ -276,7 +278,7 @@ class DiscountedUCB(_CategoryBandit):
             index = mean + bonus
         return np.where(self.counts > 1e-12, index, np.inf)
 
-    def learn(self, category, action, reward, next_state) -> None:
+    def learn(self, category: np.ndarray, action: np.ndarray, reward: np.ndarray, next_state: np.ndarray) -> None:
         self.counts *= self.discount
         self.sums *= self.discount
         self.counts[self.rows, category] += 1.0
@@ -287,7 +289,8 @@ class RecoveringUCB(_CategoryBandit):
     name = "recovering"
     description = "recovering bandit: mean reward per category and delay since last chosen, UCB"
 
-    def __init__(self, n, catalogue, rng, rewards, max_delay: int = 6) -> None:
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
+                 max_delay: int = 6) -> None:
         super().__init__(n, catalogue, rng, rewards)
         self.max_delay = max_delay
         self.delay = np.full((n, self.k), max_delay, dtype=np.int64)  # never chosen: fully recovered
@@ -303,7 +306,7 @@ class RecoveringUCB(_CategoryBandit):
             index = sums / counts + np.sqrt(2.0 * math.log(self.t + 2) / counts)
         return np.where(counts > 0, index, np.inf)
 
-    def learn(self, category, action, reward, next_state) -> None:
+    def learn(self, category: np.ndarray, action: np.ndarray, reward: np.ndarray, next_state: np.ndarray) -> None:
         rows = self.rows
         bucket = self.delay[rows, category] - 1
         self.counts[rows, category, bucket] += 1.0
