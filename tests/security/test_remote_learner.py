@@ -292,6 +292,33 @@ def test_learner_commands_reach_the_robot(pki: Pki, router: RobotRouter, robot_s
     assert (sample["key"], sample["kind"]) == (ACTION, "SampleKind.PUT")
 
 
+def test_declared_publishers_deliver_every_message_both_ways(
+    pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session
+):
+    """Services publish through declared publishers (congestion control BLOCK). Under the ACL, a
+    publisher only keeps sending if the router may tell it that a subscriber exists (egress
+    declare_subscriber): without that rule, zenoh 1.10 delivered the first put and dropped the rest."""
+    learner = open_session(pki.learner, router.endpoint())
+    readings = Collector()
+    learner.declare_subscriber(f"manami/{ROBOT}/range/**", readings)
+    robot = open_session(pki.robot, router.endpoint(), deployed=ROBOT_TLS_CONFIG)
+    put_until_received(learner, ACTION, robot_subscriber.received, "warm-up")
+    put_until_received(robot, f"manami/{ROBOT}/range/distance", readings.received, "warm-up")
+
+    block = zenoh.CongestionControl.BLOCK
+    commands = [unique("command") for _ in range(50)]
+    distances = [unique("distance") for _ in range(50)]
+    with learner.declare_publisher(ACTION, congestion_control=block) as command_publisher, \
+            robot.declare_publisher(f"manami/{ROBOT}/range/distance", congestion_control=block) as range_publisher:
+        for command, distance in zip(commands, distances):
+            command_publisher.put(command)
+            range_publisher.put(distance)
+        robot_subscriber.wait_sample(commands[-1])
+        assert readings.received(distances[-1])
+    assert [p for p in robot_subscriber.payloads() if p.startswith("command-")] == commands
+    assert [p for p in readings.payloads if p.startswith("distance-")] == distances
+
+
 @pytest.mark.parametrize("identity", ["intruder", "robot"])
 def test_other_identities_cannot_command_the_motors(
     identity: str, pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session
