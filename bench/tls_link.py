@@ -5,7 +5,7 @@
 Method: a router in its own process (spawned), and two client sessions in this process: the
 "robot" echoes every action command it receives as a done report, the "learner" puts a command
 and waits for the report (one round trip = 2 one-way messages through the router, 60 B payload,
-congestion control BLOCK). Three set-ups on loopback: plain TCP, TLS (mTLS) with access control
+congestion control BLOCK). Three set-ups on loopback, side by side and measured in turns: plain TCP, TLS (mTLS) with access control
 off, and TLS with the deployed ACL (deploy/zenoh/router-tls.json5). Also the time zenoh.open takes
 for a client to connect. Certificates are made fresh in a temporary folder by ``manami certs``.
 Figures are medians and 99th percentiles of one run; compare the set-ups against each other.
@@ -14,6 +14,7 @@ Figures are medians and 99th percentiles of one run; compare the set-ups against
 from __future__ import annotations
 
 import argparse
+from importlib import metadata
 import json
 import multiprocessing
 import os
@@ -28,7 +29,7 @@ from typing import Any
 
 import zenoh
 
-from services.cli import main as manami
+from services.certs.command import make_certificates
 from services.common.security import (
     ROBOT_TLS_CONFIG,
     ROUTER_TLS_CONFIG,
@@ -41,6 +42,8 @@ from services.common.security import (
 
 ACTION = "manami/bench/learner/action"
 DONE = "manami/bench/motion/done"
+PAYLOAD = b"x" * 60
+ROUNDS = 10  # the set-ups take turns, so a slow moment of the machine hits them alike
 
 
 def free_port() -> int:
@@ -74,60 +77,71 @@ def percentile(values: list[float], fraction: float) -> float:
     return ordered[min(len(ordered) - 1, int(fraction * len(ordered)))]
 
 
-def measure(setup: str, certs: Path, round_trips: int, opens: int) -> dict[str, float]:
-    port = free_port()
-    if setup == "tcp":
-        endpoint = f"tcp/127.0.0.1:{port}"
-        router_path, router_entries = None, {**plain_entries("router"), "listen/endpoints": [endpoint]}
-    else:
-        endpoint = tls_endpoint("localhost", port)
-        router_path = str(ROUTER_TLS_CONFIG)
-        router_entries = {"listen/endpoints": [tls_endpoint("127.0.0.1", port)],
-                          **tls_config(TlsFiles.from_dir(certs / "robot"))}
-        if setup == "tls":
-            router_entries["access_control/enabled"] = False
-    spawn = multiprocessing.get_context("spawn")
-    ready, stop = spawn.Event(), spawn.Event()
-    router = spawn.Process(target=run_router, args=(router_path, router_entries, ready, stop))
-    router.start()
-    try:
+class Link:
+    """One set-up: its router process and a robot/learner pair of sessions through it."""
+
+    def __init__(self, setup: str, certs: Path) -> None:
+        self.setup, self.certs = setup, certs
+        port = free_port()
+        if setup == "tcp":
+            self.endpoint = f"tcp/127.0.0.1:{port}"
+            router_path, entries = None, {**plain_entries("router"), "listen/endpoints": [self.endpoint]}
+        else:
+            self.endpoint = tls_endpoint("localhost", port)
+            router_path = str(ROUTER_TLS_CONFIG)
+            entries = {"listen/endpoints": [tls_endpoint("127.0.0.1", port)],
+                       **tls_config(TlsFiles.from_dir(certs / "robot"))}
+            if setup == "tls":
+                entries["access_control/enabled"] = False
+        spawn = multiprocessing.get_context("spawn")
+        ready, self.stop = spawn.Event(), spawn.Event()
+        self.router = spawn.Process(target=run_router, args=(router_path, entries, ready, self.stop))
+        self.router.start()
         if not ready.wait(30):
             raise RuntimeError(f"{setup}: the router did not start")
-        open_ms = []
-        for _ in range(opens):
+        self.robot = zenoh.open(client(setup, self.endpoint, certs / "robot"))
+        self.learner = zenoh.open(client(setup, self.endpoint, certs / "pc"))
+        block = zenoh.CongestionControl.BLOCK
+        done_publisher = self.robot.declare_publisher(DONE, congestion_control=block)
+        self.robot.declare_subscriber(ACTION, lambda sample: done_publisher.put(sample.payload))
+        self.arrived = threading.Event()
+        self.learner.declare_subscriber(DONE, lambda sample: self.arrived.set())
+        self.publisher = self.learner.declare_publisher(ACTION, congestion_control=block)
+        deadline = time.monotonic() + 10
+        while not self.arrived.is_set():  # routes up
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{setup}: no done report came back")
+            self.publisher.put(PAYLOAD)
+            self.arrived.wait(0.1)
+        self.rtt_us: list[float] = []
+        self.open_ms: list[float] = []
+
+    def round_trips(self, count: int) -> None:
+        for _ in range(count):
+            self.arrived.clear()
             started = time.perf_counter()
-            session = zenoh.open(client(setup, endpoint, certs / "pc"))
-            open_ms.append((time.perf_counter() - started) * 1e3)
-            session.close()
-        with zenoh.open(client(setup, endpoint, certs / "robot")) as robot, \
-                zenoh.open(client(setup, endpoint, certs / "pc")) as learner:
-            done_publisher = robot.declare_publisher(DONE, congestion_control=zenoh.CongestionControl.BLOCK)
-            robot.declare_subscriber(ACTION, lambda sample: done_publisher.put(sample.payload))
-            arrived = threading.Event()
-            learner.declare_subscriber(DONE, lambda sample: arrived.set())
-            action_publisher = learner.declare_publisher(ACTION, congestion_control=zenoh.CongestionControl.BLOCK)
-            payload = b"x" * 60
-            deadline = time.monotonic() + 10
-            while not arrived.is_set():  # routes up
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"{setup}: no done report came back")
-                action_publisher.put(payload)
-                arrived.wait(0.1)
-            rtt_us = []
-            for _ in range(round_trips):
-                arrived.clear()
-                started = time.perf_counter()
-                action_publisher.put(payload)
-                if not arrived.wait(5):
-                    raise RuntimeError(f"{setup}: a round trip took more than 5 s")
-                rtt_us.append((time.perf_counter() - started) * 1e6)
-    finally:
-        stop.set()
-        router.join(30)
-    return {
-        "open_ms_median": statistics.median(open_ms), "open_ms_p99": percentile(open_ms, 0.99),
-        "rtt_us_median": statistics.median(rtt_us), "rtt_us_p99": percentile(rtt_us, 0.99),
-    }
+            self.publisher.put(PAYLOAD)
+            if not self.arrived.wait(5):
+                raise RuntimeError(f"{self.setup}: a round trip took more than 5 s")
+            self.rtt_us.append((time.perf_counter() - started) * 1e6)
+
+    def open_client(self) -> None:
+        started = time.perf_counter()
+        session = zenoh.open(client(self.setup, self.endpoint, self.certs / "pc"))
+        self.open_ms.append((time.perf_counter() - started) * 1e3)
+        session.close()
+
+    def close(self) -> None:
+        self.learner.close()
+        self.robot.close()
+        self.stop.set()
+        self.router.join(30)
+
+    def figures(self) -> dict[str, float]:
+        return {
+            "open_ms_median": statistics.median(self.open_ms), "open_ms_p99": percentile(self.open_ms, 0.99),
+            "rtt_us_median": statistics.median(self.rtt_us), "rtt_us_p99": percentile(self.rtt_us, 0.99),
+        }
 
 
 def main() -> None:
@@ -136,12 +150,23 @@ def main() -> None:
     parser.add_argument("--opens", type=int, default=20)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}")
-    print(f"python {platform.python_version()}, eclipse-zenoh {zenoh.__version__ if hasattr(zenoh, '__version__') else '?'}")
+    print(f"python {platform.python_version()}, eclipse-zenoh {metadata.version('eclipse-zenoh')},"
+          f" cryptography {metadata.version('cryptography')}")
     print(f"method: {args.round_trips} round trips and {args.opens} client opens per set-up (see --help)")
     with tempfile.TemporaryDirectory() as folder:
         certs = Path(folder) / "certs"
-        assert manami(["certs", "--out", str(certs), "--days", "1"]) == 0
-        results = {setup: measure(setup, certs, args.round_trips, args.opens) for setup in ("tcp", "tls", "tls+acl")}
+        make_certificates(certs, robot_hosts=[], pc_hosts=[], days=1)
+        links = [Link(setup, certs) for setup in ("tcp", "tls", "tls+acl")]
+        try:
+            for _ in range(ROUNDS):
+                for link in links:
+                    link.round_trips(args.round_trips // ROUNDS)
+                    for _ in range(max(1, args.opens // ROUNDS)):
+                        link.open_client()
+            results = {link.setup: link.figures() for link in links}
+        finally:
+            for link in links:
+                link.close()
     base = results["tcp"]["rtt_us_median"]
     print(f"{'set-up':10} {'open ms':>9} {'p99':>7} {'RTT us':>8} {'p99':>7} {'RTT vs tcp':>11}")
     for setup, figures in results.items():

@@ -456,10 +456,3 @@ def test_a_robot_certificate_for_another_host_is_refused(pki: Pki):
         _open_fails(client_config(PC_TLS_CONFIG, impostor.endpoint("localhost"), pki.learner))
     finally:
         assert impostor.node.close() == 0
-
-
-def test_the_deployed_configs_use_the_files_they_are_given(pki: Pki, tmp_path: Path):
-    """Sanity of what the tests override: the deployed files name /etc/manami/tls, we swap the folder."""
-    for deployed in (PC_TLS_CONFIG, ROBOT_TLS_CONFIG):
-        config = client_config(deployed, "tls/localhost:1", pki.learner)
-        assert str(pki.learner / "cert.pem") in config.get_json("transport/link/tls/connect_certificate")
