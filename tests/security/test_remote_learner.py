@@ -9,6 +9,7 @@ An absence is only asserted after a later control message on the same path has a
 
 from __future__ import annotations
 
+import datetime as dt
 import itertools
 import json
 import queue
@@ -25,7 +26,12 @@ from typing import Any
 import pytest
 import zenoh
 
-from services.certs.authority import LOOPBACK_NAMES, ROBOT_COMMON_NAME, Authority
+from cryptography import x509
+from cryptography.hazmat.primitives import hashes, serialization
+from cryptography.hazmat.primitives.asymmetric import ec
+from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from services.certs.authority import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROBOT_COMMON_NAME, Authority
 from services.cli import main as manami
 from services.common.security import (
     CA_FILE,
@@ -64,6 +70,7 @@ class Pki:
     intruder: Path  # same CA, CN "intruder"
     foreign: Path  # another CA, claiming the learner's CN; trusts the real CA for the router
     misnamed_robot: Path  # the robot's CN from the real CA, but naming another host
+    expired_learner: Path  # the learner's CN from the real CA, valid until yesterday
 
 
 def _write_identity(folder: Path, ca_pem: bytes, certificate_pem: bytes, key_pem: bytes) -> Path:
@@ -76,6 +83,27 @@ def _write_identity(folder: Path, ca_pem: bytes, certificate_pem: bytes, key_pem
     return folder
 
 
+def _expired(ca: Authority, common_name: str) -> tuple[bytes, bytes]:
+    """A certificate of ``ca`` that expired yesterday (manami certs makes none such, so it is built here)."""
+    key = ec.generate_private_key(ec.SECP256R1())
+    now = dt.datetime.now(dt.timezone.utc)
+    certificate = (
+        x509.CertificateBuilder()
+        .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))
+        .issuer_name(ca.certificate.subject)
+        .public_key(key.public_key())
+        .serial_number(x509.random_serial_number())
+        .not_valid_before(now - dt.timedelta(days=10))
+        .not_valid_after(now - dt.timedelta(days=1))
+        .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
+        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
+        .sign(ca.key, hashes.SHA256())
+    )
+    key_pem = key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    return certificate.public_bytes(serialization.Encoding.PEM), key_pem
+
+
 @pytest.fixture(scope="module")
 def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
     out = tmp_path_factory.mktemp("pki")
@@ -85,12 +113,14 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
     intruder = ca.issue("intruder", ["intruder.test"], days=2)
     misnamed = ca.issue(ROBOT_COMMON_NAME, ["elsewhere.test"], days=2)
     foreign = Authority.create(days=2).issue("manami-learner", list(LOOPBACK_NAMES), days=2)
+    expired = _expired(ca, LEARNER_COMMON_NAME)
     return Pki(
         robot=out / "made" / "robot",
         learner=out / "made" / "pc",
         intruder=_write_identity(out / "intruder", ca_pem, intruder.certificate_pem, intruder.key_pem),
         foreign=_write_identity(out / "foreign", ca_pem, foreign.certificate_pem, foreign.key_pem),
         misnamed_robot=_write_identity(out / "misnamed", ca_pem, misnamed.certificate_pem, misnamed.key_pem),
+        expired_learner=_write_identity(out / "expired", ca_pem, *expired),
     )
 
 
@@ -439,6 +469,10 @@ def test_plain_tcp_cannot_connect(router: RobotRouter):
 def test_a_certificate_of_another_ca_is_refused(pki: Pki, router: RobotRouter):
     """It even claims the learner's CN; the router does not trust its issuer."""
     _open_fails(client_config(PC_TLS_CONFIG, router.endpoint(), pki.foreign))
+
+
+def test_an_expired_learner_certificate_is_refused(pki: Pki, router: RobotRouter):
+    _open_fails(client_config(PC_TLS_CONFIG, router.endpoint(), pki.expired_learner))
 
 
 @pytest.mark.parametrize("host", ["localhost", "127.0.0.1"])
