@@ -13,6 +13,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("services.experiments.command_analyze", "Welch's t-tests of the questionnaire, as the paper reports them"),
     "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
     "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
+    "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
 }
 
 
