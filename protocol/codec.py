@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from typing import Any
 
@@ -35,3 +36,30 @@ def _json_decoder(kind: Any) -> msgspec.json.Decoder:
 def decode_json(data: bytes | str, kind: Any) -> Any:
     """Decode one JSON document into ``kind``; raises ``msgspec.ValidationError``/``DecodeError``."""
     return _json_decoder(kind).decode(data)
+
+
+class BadPayload(ValueError):
+    """A payload that does not decode to a valid message; the text says what is wrong with it."""
+
+
+def _non_finite_field(message: Any) -> str | None:
+    for name in getattr(message, "__struct_fields__", ()):
+        value = getattr(message, name)
+        if isinstance(value, float) and not math.isfinite(value):
+            return name
+    return None
+
+
+def decode_checked(data: bytes, kind: Any) -> Any:
+    """Decode a bus payload into ``kind`` and check what msgspec constraints cannot say (NaN, inf).
+
+    Raises ``BadPayload`` naming the fault; range limits are the messages' ``msgspec.Meta``.
+    """
+    try:
+        message = decoder_for(kind).decode(data)
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise BadPayload(str(exc)) from None
+    field = _non_finite_field(message)
+    if field is not None:
+        raise BadPayload(f"{field} is {getattr(message, field)!r}, not a finite number")
+    return message

@@ -6,8 +6,11 @@ Schema evolution: append fields with defaults; never change an existing field's 
 from __future__ import annotations
 
 import enum
+from typing import Annotated, Literal
 
 import msgspec
+
+from protocol.catalogue import Action
 
 
 class Emotion(enum.StrEnum):
@@ -53,3 +56,110 @@ class StepRecord(Message, frozen=True, tag="step"):
     degraded: bool
     time: float
     degraded_sensors: tuple[str, ...] = ()
+    missing_actuators: tuple[str, ...] = ()  # motion/voice that did not report done by the deadline
+
+
+# --- bus messages -------------------------------------------------------------------------------
+# Every message names the robot and the step it belongs to. Range limits are msgspec constraints,
+# checked when a payload is decoded (protocol.codec.decode_checked); a payload outside them is
+# dropped by the receiver, never raised into a service.
+
+RobotId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+StepNumber = Annotated[int, msgspec.Meta(ge=0)]
+Seconds = Annotated[float, msgspec.Meta(ge=0, le=86400)]
+Centimetres = Annotated[float, msgspec.Meta(ge=0, le=10000)]
+Sensor = Literal["talk", "distance", "emotion"]
+SENSORS: tuple[str, ...] = ("talk", "distance", "emotion")
+
+
+class ActionCommand(Message, frozen=True, tag="action"):
+    """learner -> motion, voice, participant: perform this action now (step N begins)."""
+
+    robot: RobotId
+    step: StepNumber
+    category: Annotated[int, msgspec.Meta(ge=0)]
+    action: Action
+
+
+class ActuatorDone(Message, frozen=True, tag="done"):
+    """motion or voice -> learner: the action of step N has been performed (``ok`` false: it failed)."""
+
+    robot: RobotId
+    step: StepNumber
+    service: Literal["motion", "voice"]
+    ok: bool = True
+    error: str = ""
+
+
+class SenseRequest(Message, frozen=True, tag="sense"):
+    """learner -> audio, range or vision: take the reading of step N; answer within ``timeout`` s."""
+
+    robot: RobotId
+    step: StepNumber
+    sensor: Sensor
+    timeout: Seconds
+
+
+class TalkReading(Message, frozen=True, tag="talk"):
+    """audio -> learner: how long the person talked; ``None``: no reading by the deadline."""
+
+    robot: RobotId
+    step: StepNumber
+    seconds: Seconds | None
+
+
+class DistanceReading(Message, frozen=True, tag="distance"):
+    """range -> learner: distance to the person in cm; ``None``: no echo by the deadline."""
+
+    robot: RobotId
+    step: StepNumber
+    cm: Centimetres | None
+
+
+class EmotionReading(Message, frozen=True, tag="emotion"):
+    """vision -> learner: the facial emotion; ``None``: no frame analysed by the deadline."""
+
+    robot: RobotId
+    step: StepNumber
+    emotion: Emotion | None
+
+
+class ParticipantResponse(Message, frozen=True, tag="response"):
+    """participant -> the simulated sensor back-ends: how the simulated person responded in step N."""
+
+    robot: RobotId
+    step: StepNumber
+    action: str
+    talk_seconds: Seconds
+    distance_cm: Centimetres
+    emotion: Emotion
+    engagement: Annotated[float, msgspec.Meta(ge=0, le=1)]
+
+
+class ServiceStatus(Message, frozen=True, tag="status"):
+    """Any service, as the reply to a query on ``<service>/status``: what it has received and dropped."""
+
+    robot: RobotId
+    step: StepNumber  # the last step the service handled
+    service: str
+    received: dict[str, int] = {}
+    dropped: dict[str, int] = {}
+    stale: int = 0
+
+
+Reading = TalkReading | DistanceReading | EmotionReading
+BusMessage = (
+    ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
+    | ParticipantResponse | ServiceStatus | StepRecord
+)
+#: the message type each sensor answers with
+READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
+
+
+def reading_value(reading: Reading) -> float | Emotion | None:
+    """The value a reading carries, whatever its sensor."""
+    if isinstance(reading, TalkReading):
+        return reading.seconds
+    if isinstance(reading, DistanceReading):
+        return reading.cm
+    return reading.emotion

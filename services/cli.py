@@ -9,6 +9,12 @@ import sys
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.command", "run one simulated participant against a learner, offline"),
+    "run": ("services.run", "run one service (router, audio, range, vision, motion, voice, participant, learner)"),
+    "up": ("services.up.command", "start the whole robot as separate processes on loopback"),
+    "echo": ("services.tools.echo", "print the messages on a key, decoded, one a line"),
+    "inject": ("services.tools.inject", "publish a script of timed, typed messages"),
+    "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
+    "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
 }
 
 

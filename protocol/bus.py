@@ -1,0 +1,217 @@
+"""Thin helpers over Zenoh: open a session from settings, publish and subscribe typed messages.
+
+A payload that does not decode, or decodes to values out of range, is dropped: it is counted per
+key and logged once (then at most once every ``WARN_INTERVAL`` seconds per key), never raised
+into the service. Callbacks run on Zenoh's own thread (``indirect=False``), which saves a thread
+hop per message; they must not block, so services hand work to their main thread.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections.abc import Callable, Iterable
+from typing import Any, Literal
+
+import msgspec
+import zenoh
+
+from protocol import keys
+from protocol.codec import BadPayload, decode_checked, encode
+
+log = logging.getLogger(__name__)
+
+WARN_INTERVAL = 10.0
+
+
+class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How a process joins the Zenoh network (documented in deploy/manami.toml, section [bus])."""
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+    gossip: bool = True
+    connect_retry_ms: int = 500
+
+
+def zenoh_config(settings: BusSettings) -> zenoh.Config:
+    """The Zenoh config for ``settings``: explicit endpoints, multicast scouting off unless asked."""
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(settings.mode))
+    if settings.listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+    elif settings.mode == "peer":
+        # a peer listens on loopback only unless told otherwise: nothing is opened to the network by default
+        config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
+    if settings.connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+        retry = settings.connect_retry_ms
+        config.insert_json5(
+            "connect/retry",
+            json.dumps({"period_init_ms": retry, "period_max_ms": max(retry, 1000), "period_increase_factor": 1.5}),
+        )
+    config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
+    config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))
+    if settings.gossip:
+        # peers that meet through a router dial each other; "greater-zid" makes one side dial, so the mesh forms
+        config.insert_json5(
+            "scouting/gossip/autoconnect_strategy",
+            json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}),
+        )
+    return config
+
+
+def open_session(settings: BusSettings) -> zenoh.Session:
+    return zenoh.open(zenoh_config(settings))
+
+
+class Counters:
+    """What a service received and dropped, per key; thread-safe; logs bad payloads rate-limited."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.received: dict[str, int] = {}
+        self.dropped: dict[str, int] = {}
+        self.stale = 0
+        self._warned_at: dict[str, float] = {}
+        self._unwarned: dict[str, int] = {}
+
+    def receive(self, key: str) -> None:
+        with self._lock:
+            self.received[key] = self.received.get(key, 0) + 1
+
+    def count_stale(self) -> None:
+        with self._lock:
+            self.stale += 1
+
+    def drop(self, key: str, reason: str) -> None:
+        now = time.monotonic()
+        with self._lock:
+            self.dropped[key] = self.dropped.get(key, 0) + 1
+            last = self._warned_at.get(key)
+            if last is not None and now - last < WARN_INTERVAL:
+                self._unwarned[key] = self._unwarned.get(key, 0) + 1
+                return
+            self._warned_at[key] = now
+            also = self._unwarned.pop(key, 0)
+        more = f" (and {also} more since the last warning)" if also else ""
+        log.warning("dropped a bad payload on %s: %s%s", key, reason, more)
+
+    def snapshot(self) -> tuple[dict[str, int], dict[str, int], int]:
+        with self._lock:
+            return dict(self.received), dict(self.dropped), self.stale
+
+
+class TypedPublisher:
+    """Publishes messages on one key; BLOCK congestion control (DROP loses messages at full rate)."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.key = key
+        self._publisher = session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def put(self, message: Any) -> None:
+        self._publisher.put(encode(message))
+
+    @property
+    def matched(self) -> bool:
+        return bool(self._publisher.matching_status)
+
+    def undeclare(self) -> None:
+        self._publisher.undeclare()
+
+
+def subscribe(
+    session: zenoh.Session,
+    key: str,
+    kind: Any,
+    on_message: Callable[[Any], None],
+    counters: Counters,
+    robot: str | None = None,
+) -> zenoh.Subscriber:
+    """Deliver each valid ``kind`` message on ``key`` to ``on_message``; drop and count the rest.
+
+    ``robot``: a message whose robot id differs from the key's is dropped too.
+    """
+
+    def callback(sample: zenoh.Sample) -> None:
+        where = str(sample.key_expr)
+        try:
+            message = decode_checked(sample.payload.to_bytes(), kind)
+            if robot is not None and getattr(message, "robot", robot) != robot:
+                raise BadPayload(f"robot {message.robot!r} does not match the key's robot {robot!r}")
+        except BadPayload as exc:
+            counters.drop(where, str(exc))
+            return
+        counters.receive(where)
+        try:
+            on_message(message)
+        except Exception:  # a bug in a handler must not kill Zenoh's thread
+            log.exception("handling a message on %s failed", where)
+
+    return session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
+
+
+class AliveServices:
+    """The services whose liveliness tokens are up, kept current by a liveliness subscriber."""
+
+    def __init__(
+        self, session: zenoh.Session, robot: str, on_change: Callable[[str, bool], None] | None = None
+    ) -> None:
+        self._lock = threading.Lock()
+        self._alive: set[str] = set()
+        self._on_change = on_change
+
+        def callback(sample: zenoh.Sample) -> None:
+            service = keys.service_of_key(str(sample.key_expr))
+            up = sample.kind == zenoh.SampleKind.PUT
+            with self._lock:
+                (self._alive.add if up else self._alive.discard)(service)
+            if self._on_change is not None:
+                try:
+                    self._on_change(service, up)
+                except Exception:
+                    log.exception("liveliness handler failed for %s", service)
+
+        self._subscriber = session.liveliness().declare_subscriber(
+            keys.alive_any(robot), zenoh.handlers.Callback(callback, indirect=False), history=True
+        )
+
+    def __contains__(self, service: object) -> bool:
+        with self._lock:
+            return service in self._alive
+
+    def current(self) -> frozenset[str]:
+        with self._lock:
+            return frozenset(self._alive)
+
+    def wait_for(self, services: Iterable[str], timeout: float) -> frozenset[str]:
+        """Wait until all ``services`` are alive or ``timeout`` passes; returns the ones still missing."""
+        wanted = set(services)
+        deadline = time.monotonic() + timeout
+        while True:
+            missing = frozenset(wanted - self.current())
+            if not missing or time.monotonic() >= deadline:
+                return missing
+            time.sleep(0.01)
+
+
+def declare_alive(session: zenoh.Session, robot: str, service: str) -> zenoh.LivelinessToken:
+    return session.liveliness().declare_token(keys.alive(robot, service))
+
+
+def serve_status(
+    session: zenoh.Session, robot: str, service: str, status: Callable[[], Any]
+) -> zenoh.Queryable:
+    """Answer gets on ``<service>/status`` with ``status()`` (a ServiceStatus)."""
+    key = keys.status(robot, service)
+
+    def callback(query: zenoh.Query) -> None:
+        try:
+            query.reply(key, encode(status()))
+        except Exception:
+            log.exception("answering a status query failed")
+
+    return session.declare_queryable(key, zenoh.handlers.Callback(callback, indirect=False))

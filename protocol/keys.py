@@ -1,0 +1,96 @@
+"""Every Zenoh key expression manami uses, in one place.
+
+Scheme: ``manami/<robot>/<publisher>/<topic...>``
+
+- ``<robot>``: the robot id (config ``robot``), so one Zenoh network can carry a fleet.
+- ``<publisher>``: the one service that PUTs on the key: learner, audio, range, vision, motion,
+  voice or participant. Access control follows from it: only the learner's identity may put on
+  ``manami/*/learner/**``, only the robot's sensor and actuator services on theirs.
+
+| key (after ``manami/<robot>/``) | message | publisher -> listeners |
+|---|---|---|
+| ``learner/action`` | ActionCommand | learner -> motion, voice, participant |
+| ``learner/sense/talk`` | SenseRequest | learner -> audio |
+| ``learner/sense/distance`` | SenseRequest | learner -> range |
+| ``learner/sense/emotion`` | SenseRequest | learner -> vision |
+| ``learner/step`` | StepRecord | learner -> monitors, ``manami echo``/``record`` |
+| ``audio/talk`` | TalkReading | audio -> learner |
+| ``range/distance`` | DistanceReading | range -> learner |
+| ``vision/emotion`` | EmotionReading | vision -> learner |
+| ``motion/done``, ``voice/done`` | ActuatorDone | motion, voice -> learner |
+| ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision |
+| ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
+| ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
+"""
+
+from __future__ import annotations
+
+ROOT = "manami"
+
+PUBLISHERS: tuple[str, ...] = ("learner", "audio", "range", "vision", "motion", "voice", "participant")
+SENSOR_SERVICES: tuple[str, ...] = ("audio", "range", "vision")
+ACTUATOR_SERVICES: tuple[str, ...] = ("motion", "voice")
+#: the service that owns each sensor, and back
+SERVICE_OF_SENSOR: dict[str, str] = {"talk": "audio", "distance": "range", "emotion": "vision"}
+SENSOR_OF_SERVICE: dict[str, str] = {service: sensor for sensor, service in SERVICE_OF_SENSOR.items()}
+
+
+def prefix(robot: str) -> str:
+    return f"{ROOT}/{robot}"
+
+
+def action(robot: str) -> str:
+    return f"{ROOT}/{robot}/learner/action"
+
+
+def sense(robot: str, sensor: str) -> str:
+    return f"{ROOT}/{robot}/learner/sense/{sensor}"
+
+
+def step(robot: str) -> str:
+    return f"{ROOT}/{robot}/learner/step"
+
+
+def reading(robot: str, sensor: str) -> str:
+    """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``."""
+    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor]}/{sensor}"
+
+
+def done(robot: str, service: str) -> str:
+    return f"{ROOT}/{robot}/{service}/done"
+
+
+def response(robot: str) -> str:
+    return f"{ROOT}/{robot}/participant/response"
+
+
+def alive(robot: str, service: str) -> str:
+    return f"{ROOT}/{robot}/{service}/alive"
+
+
+def alive_any(robot: str) -> str:
+    return f"{ROOT}/{robot}/*/alive"
+
+
+def status(robot: str, service: str) -> str:
+    return f"{ROOT}/{robot}/{service}/status"
+
+
+def everything(robot: str) -> str:
+    return f"{ROOT}/{robot}/**"
+
+
+def service_of_key(key: str) -> str:
+    """The publisher segment of a manami key (``manami/r1/range/alive`` -> ``range``)."""
+    parts = key.split("/")
+    return parts[2] if len(parts) > 2 and parts[0] == ROOT else ""
+
+
+def robot_of_key(key: str) -> str:
+    parts = key.split("/")
+    return parts[1] if len(parts) > 1 and parts[0] == ROOT else ""
+
+
+def absolute(robot: str, key: str) -> str:
+    """A key as typed by a user: ``learner/step`` means ``manami/<robot>/learner/step``."""
+    return key if key.startswith(f"{ROOT}/") or key == ROOT or key.startswith("**") else f"{ROOT}/{robot}/{key}"

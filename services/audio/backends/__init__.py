@@ -1,0 +1,6 @@
+"""audio back-ends, chosen by ``[audio] backend`` or ``$MANAMI_AUDIO_BACKEND`` (default ``simulated``)."""
+
+BACKENDS: dict[str, str] = {
+    "simulated": "services.audio.backends.simulated:SimulatedTalkSensor",
+    "hardware": "services.audio.backends.hardware:PyAudioTalkSensor",
+}

@@ -1,0 +1,191 @@
+"""The one configuration of a robot: a TOML file decoded and validated with msgspec.
+
+Every service reads it the same way (``load_config``): the defaults below (the same as
+deploy/manami.toml, where each field is documented), then the file (``--config FILE`` or
+``$MANAMI_CONFIG``), then environment overrides ``MANAMI__SECTION__FIELD=value`` (double
+underscores between the parts of a path: ``MANAMI__LEARNER__DEADLINES__TALK=5``), then command-line
+overrides (``--set learner.deadlines.talk=5`` and each command's own flags). A value is read as a
+TOML value (``5``, ``true``, ``["tcp/127.0.0.1:7447"]``), or as a plain string when it is not one.
+A bad value stops the start with an error that names the field.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+from protocol.bus import BusSettings
+from services.learner.params import LearnerParams
+from services.participant.person import PersonParams
+
+CONFIG_ENV = "MANAMI_CONFIG"
+ENV_PREFIX = "MANAMI__"
+
+_Seconds = Annotated[float, msgspec.Meta(ge=0)]
+_Positive = Annotated[float, msgspec.Meta(gt=0)]
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; names the source and the field."""
+
+
+class ServiceSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    backend: str | None = None  # None: $MANAMI_<SERVICE>_BACKEND, else "simulated"
+    options: dict[str, Any] = {}
+
+
+class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    actuators: _Positive = 30.0
+    talk: _Positive = 60.0
+    distance: _Positive = 2.0
+    emotion: _Positive = 10.0
+    grace: _Seconds = 0.5
+
+    def sensor(self, sensor: str) -> float:
+        """The timeout a sensor is given (its reading's deadline is that plus ``grace``)."""
+        return float(getattr(self, sensor))
+
+
+class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    algorithm: Literal["frac", "q"] = "frac"
+    seed: int | None = 0
+    steps: Annotated[int, msgspec.Meta(ge=0)] = 0
+    duration: _Seconds = 0.0
+    data: str = "data/robot"
+    durable: bool = True
+    step_interval: _Seconds = 0.0
+    startup_timeout: _Seconds = 10.0
+    wait_for: tuple[Literal["audio", "range", "vision", "motion", "voice", "participant"], ...] = (
+        "audio", "range", "vision", "motion", "voice",
+    )
+    quiet: bool = False
+    deadlines: Deadlines = Deadlines()
+    params: LearnerParams = LearnerParams()
+
+
+class ParticipantSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    seed: int | None = 1
+    paced: bool = False
+    person: PersonParams = PersonParams()
+
+
+class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+
+
+class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    services: tuple[
+        Literal["router", "audio", "range", "vision", "motion", "voice", "participant", "learner"], ...
+    ] = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+    stop_timeout: _Positive = 5.0
+
+
+class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    robot: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")] = "manami"
+    catalogue: str | None = None
+    bus: BusSettings = BusSettings()
+    router: RouterSettings = RouterSettings()
+    up: UpSettings = UpSettings()
+    learner: LearnerSettings = LearnerSettings()
+    participant: ParticipantSettings = ParticipantSettings()
+    audio: ServiceSettings = ServiceSettings()
+    range: ServiceSettings = ServiceSettings()
+    vision: ServiceSettings = ServiceSettings()
+    motion: ServiceSettings = ServiceSettings()
+    voice: ServiceSettings = ServiceSettings()
+
+    def service(self, name: str) -> ServiceSettings:
+        return getattr(self, name)
+
+
+def parse_value(text: str) -> Any:
+    """A TOML value (``5``, ``true``, ``[1, 2]``, ``"x"``), or the text itself."""
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _set_path(tree: dict[str, Any], path: str, value: Any, source: str) -> None:
+    parts = [p for p in path.split(".") if p]
+    if not parts:
+        raise ConfigError(f"{source}: empty field name")
+    node = tree
+    for part in parts[:-1]:
+        child = node.setdefault(part, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{source}: {path}: {part} is not a table")
+        node = child
+    node[parts[-1]] = value
+
+
+def env_overrides(environ: Mapping[str, str]) -> dict[str, str]:
+    """``MANAMI__LEARNER__STEPS=5`` -> ``{"learner.steps": "5"}``."""
+    return {
+        name[len(ENV_PREFIX):].lower().replace("__", "."): value
+        for name, value in environ.items()
+        if name.startswith(ENV_PREFIX) and len(name) > len(ENV_PREFIX)
+    }
+
+
+def load_config(
+    path: str | os.PathLike[str] | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    environ: Mapping[str, str] | None = None,
+) -> Config:
+    """The configuration: defaults, file, environment, then ``overrides`` ({"a.b": value})."""
+    environ = os.environ if environ is None else environ
+    file = path if path is not None else environ.get(CONFIG_ENV)
+    tree: dict[str, Any] = {}
+    source = "defaults"
+    if file:
+        source = str(file)
+        try:
+            tree = tomllib.loads(Path(file).read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise ConfigError(f"{file}: cannot read the configuration: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{file}: not valid TOML: {exc}") from None
+    for name, text in env_overrides(environ).items():
+        _set_path(tree, name, parse_value(text), f"${ENV_PREFIX}{name.upper().replace('.', '__')}")
+        source += f" + ${ENV_PREFIX}{name.upper().replace('.', '__')}"
+    for name, value in (overrides or {}).items():
+        _set_path(tree, name, value, f"override {name}")
+    try:
+        return msgspec.convert(tree, Config)
+    except msgspec.ValidationError as exc:
+        message = str(exc)
+        what, _, where = message.partition(" - at `")
+        field = where.rstrip("`").removeprefix("$").removeprefix(".") or "top level"
+        raise ConfigError(f"{source}: {field}: {what}") from None
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="FILE", help=f"configuration file (TOML; default ${CONFIG_ENV})")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE",
+        help="override one field, e.g. --set learner.deadlines.talk=5 (repeatable)",
+    )
+
+
+def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    pairs: dict[str, Any] = {}
+    for item in getattr(args, "set", []) or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
+        pairs[name.strip()] = parse_value(value)
+    return pairs
+
+
+def config_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None = None) -> Config:
+    """The configuration a command runs with: its ``--config``, ``--set`` pairs, then ``extra``."""
+    overrides = overrides_from_args(args)
+    overrides.update({k: v for k, v in (extra or {}).items() if v is not None})
+    return load_config(getattr(args, "config", None), overrides)

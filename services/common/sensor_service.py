@@ -1,0 +1,78 @@
+"""The shape every sensor service shares: a request in, one reading out, through its back-end.
+
+``SensorCore`` is pure (no bus): ``handle(SenseRequest) -> reading``. ``run_sensor_service`` is the
+thin process around it: it hears requests and the simulated participant, runs the back-end on the
+main thread (a reading may take seconds; Zenoh's callback thread must not wait) and publishes.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import threading
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+from protocol import keys
+from protocol.bus import TypedPublisher, subscribe
+from protocol.messages import ParticipantResponse, SenseRequest
+from services.common.config import Config
+from services.common.participant_feed import ParticipantFeed
+from services.common.service import ServiceNode, drain, make_backend
+
+log = logging.getLogger(__name__)
+
+
+class SensorCore:
+    """Turns a request into a reading with ``backend``; a reading out of range becomes ``None``."""
+
+    service: ClassVar[str]
+    sensor: ClassVar[str]
+
+    def __init__(self, robot: str, backend: Any) -> None:
+        self.robot = robot
+        self.backend = backend
+        self.rejected = 0
+
+    def read(self, step: int, timeout: float) -> Any:
+        raise NotImplementedError
+
+    def reading(self, step: int, value: Any) -> Any:
+        raise NotImplementedError
+
+    def valid(self, value: Any) -> bool:
+        return isinstance(value, int | float) and math.isfinite(value) and value >= 0
+
+    def handle(self, request: SenseRequest) -> Any:
+        try:
+            value = self.read(request.step, request.timeout)
+        except Exception as exc:  # a failing device gives "no reading", the step goes on degraded
+            log.warning("%s: back-end failed in step %d: %s", self.service, request.step, exc)
+            value = None
+        if value is not None and not self.valid(value):
+            self.rejected += 1
+            log.warning("%s: back-end gave %r in step %d; reporting no reading", self.service, value, request.step)
+            value = None
+        return self.reading(request.step, value)
+
+
+def run_sensor_service(
+    config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
+) -> int:
+    name, sensor, robot = core_class.service, core_class.sensor, config.robot
+    feed = ParticipantFeed()
+    with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
+        core = core_class(robot, backend)
+        requests: queue.SimpleQueue[SenseRequest] = queue.SimpleQueue()
+        publisher = TypedPublisher(node.session, keys.reading(robot, sensor))
+        subscriptions = [
+            subscribe(node.session, keys.sense(robot, sensor), SenseRequest, requests.put, node.counters, robot),
+            subscribe(node.session, keys.response(robot), ParticipantResponse, feed.put, node.counters, robot),
+        ]
+        node.announce()
+        for request in drain(requests, stop):
+            publisher.put(core.handle(request))
+            node.last_step = request.step
+        del subscriptions
+    return 0

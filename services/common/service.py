@@ -1,0 +1,156 @@
+"""What every service process shares: its command line, its stop signal, its session and its token.
+
+A service is a thin ``main(config, stop) -> int`` around a pure core. ``service_main`` gives each
+one the same command line (``python -m services.<name>`` and ``manami run <name>``):
+``--config FILE``, ``--set FIELD=VALUE``, ``--connect``/``--listen ENDPOINT``, ``--mode``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import inspect
+import logging
+import queue
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.bus import Counters, declare_alive, open_session, serve_status
+from protocol.messages import ServiceStatus
+from services.common.backends import BackendError, load_backend
+from services.common.config import Config, add_config_arguments, config_from_args
+
+log = logging.getLogger(__name__)
+
+#: how often a main loop waiting for work looks at its stop flag
+POLL_SECONDS = 0.2
+
+ServiceMain = Callable[[Config, threading.Event], int]
+
+
+def add_service_arguments(parser: argparse.ArgumentParser) -> None:
+    add_config_arguments(parser)
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
+    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)")
+    parser.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (bus.mode)")
+
+
+def service_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode}
+
+
+def setup_logging() -> None:
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s: %(message)s")
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT or SIGTERM, so a main loop ends cleanly (closing its session)."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) -> int:
+    """``python -m services.<name>``: parse the shared flags, load the config, run ``main``."""
+    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=f"the manami {name} service")
+    add_service_arguments(parser)
+    args = parser.parse_args(argv)
+    return run_main(name, main, config_from_args(args, service_overrides(args)))
+
+
+def run_main(name: str, main: ServiceMain, config: Config) -> int:
+    setup_logging()
+    with stop_on_signals() as stop:
+        try:
+            return main(config, stop)
+        except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
+            print(f"manami {name}: {exc}", file=sys.stderr)
+            return 2
+
+
+def make_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Any:
+    """Construct the service's back-end as ``cls(**options, **provided)``.
+
+    ``options`` is the config's ``[<service>.options]``; of ``provided`` (what the service can hand
+    a back-end, such as the simulated participant's feed), only the keywords the class declares
+    are passed. Unknown options get an error naming them.
+    """
+    settings = config.service(service)
+    cls = load_backend(service, settings.backend, registry, "simulated")
+    parameters = inspect.signature(cls).parameters
+    wanted = {k: v for k, v in provided.items() if k in parameters}
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
+    unknown = sorted(set(settings.options) - set(parameters)) if not takes_any else []
+    if unknown:
+        raise BackendError(
+            f"{service}.options: {cls.__name__} has no option {', '.join(map(repr, unknown))};"
+            f" it takes {sorted(p for p in parameters if p not in provided)}"
+        )
+    try:
+        return cls(**settings.options, **wanted)
+    except (TypeError, ValueError) as exc:
+        raise BackendError(f"{service}.options: {cls.__name__}: {exc}") from exc
+
+
+class ServiceNode:
+    """A service's session, counters, status queryable and liveliness token.
+
+    Declare subscriptions first, then call ``announce``: the token then means "ready to listen".
+    """
+
+    def __init__(self, name: str, config: Config) -> None:
+        self.name = name
+        self.robot = config.robot
+        self.counters = Counters()
+        self.last_step = 0
+        self.session = open_session(config.bus)
+        self._status = serve_status(self.session, self.robot, name, self.status)
+        self._token: zenoh.LivelinessToken | None = None
+
+    def status(self) -> ServiceStatus:
+        received, dropped, stale = self.counters.snapshot()
+        return ServiceStatus(
+            robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped, stale=stale
+        )
+
+    def announce(self) -> None:
+        self._token = declare_alive(self.session, self.robot, self.name)
+        log.info("%s up for robot %s (%s)", self.name, self.robot, keys.alive(self.robot, self.name))
+
+    def close(self) -> None:
+        received, dropped, stale = self.counters.snapshot()
+        if dropped:
+            log.warning("%s: dropped bad payloads: %s", self.name, dropped)
+        if self._token is not None:
+            self._token.undeclare()
+        self.session.close()
+
+    def __enter__(self) -> ServiceNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def drain(inbox: queue.SimpleQueue[Any], stop: threading.Event) -> Iterator[Any]:
+    """Items of ``inbox`` until ``stop`` is set."""
+    while not stop.is_set():
+        try:
+            yield inbox.get(timeout=POLL_SECONDS)
+        except queue.Empty:
+            continue

@@ -1,0 +1,264 @@
+"""The interaction cycle of DESIGN.md as a pure state machine: typed events in, messages out.
+
+One step: choose and send the action command; wait for motion and voice to report done; ask for
+talk, then distance, then emotion, one after the other (the paper's order); then settle the step
+(``settle_step``: score, S_{t+1}, reward, update, timers, forgetting) into a StepRecord.
+
+Every wait has a deadline. A service that is not alive (no liveliness token) is not waited for; one
+that dies while waited for stops the wait at once. A sensor that gives no reading by its deadline,
+or answers "no reading", gives its neutral term and the step is marked degraded (the service's name
+in ``degraded_sensors``). A reading that arrives before it is asked for (``manami inject`` can send
+a whole step at once) is kept for its step and used without asking.
+
+The core has no bus and no clock of its own: the caller passes ``now`` (monotonic seconds), feeds
+events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes what they return.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Callable, Container
+from typing import Any
+
+import msgspec
+
+from protocol import keys
+from protocol.catalogue import Catalogue
+from protocol.messages import (
+    SENSORS,
+    ActionCommand,
+    ActuatorDone,
+    DistanceReading,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+    reading_value,
+)
+from services.common.config import Deadlines
+from services.learner.algorithms import Choice, Learner
+from services.learner.step import settle_step
+
+#: readings and done reports kept for steps not reached yet (inject may send them early)
+EARLY_LIMIT = 256
+
+
+class Phase(enum.Enum):
+    IDLE = "idle"
+    ACTING = "acting"
+    SENSING = "sensing"
+    DONE = "done"
+
+
+class Liveliness(msgspec.Struct, frozen=True):
+    """Event: a service's token appeared (``up``) or vanished."""
+
+    service: str
+    up: bool
+
+
+Reading = TalkReading | DistanceReading | EmotionReading
+Event = ActuatorDone | TalkReading | DistanceReading | EmotionReading | Liveliness
+
+
+def _sensor_of(reading: Reading) -> str:
+    if isinstance(reading, TalkReading):
+        return "talk"
+    if isinstance(reading, DistanceReading):
+        return "distance"
+    return "emotion"
+
+
+class InteractionCycle:
+    """Drives a learner one step at a time over events. ``alive``: the services up right now."""
+
+    def __init__(
+        self,
+        learner: Learner,
+        robot: str,
+        deadlines: Deadlines,
+        alive: Container[str],
+        clock: Callable[[], float] | None = None,
+    ) -> None:
+        self.learner = learner
+        self.robot = robot
+        self.deadlines = deadlines
+        self.alive = alive
+        self.clock = clock  # wall clock for the record's time; None: settle_step's default
+        self.phase = Phase.IDLE
+        self.deadline: float | None = None
+        self.finished: StepRecord | None = None
+        self.stale = 0
+        self._step = 0
+        self._choice: Choice | None = None
+        self._pending_actuators: set[str] = set()
+        self._missing_actuators: list[str] = []
+        self._sensor_index = 0
+        self._values: dict[str, Any] = {}
+        self._degraded: list[str] = []
+        self._early_readings: dict[tuple[str, int], Reading] = {}
+        self._early_done: dict[tuple[str, int], ActuatorDone] = {}
+
+    @property
+    def step(self) -> int:
+        """The step in progress (or just finished)."""
+        return self._step
+
+    @property
+    def catalogue(self) -> Catalogue:
+        return self.learner.catalogue
+
+    # --- the step ---------------------------------------------------------------------------
+    def begin(self, now: float) -> list[Any]:
+        """Start the next step: choose, and the action command to publish."""
+        if self.phase not in (Phase.IDLE, Phase.DONE):
+            raise RuntimeError(f"step {self._step} is still {self.phase.value}")
+        self._step = self.learner.step + 1
+        self._drop_old_early()
+        self._choice = choice = self.learner.choose(self.learner.state)
+        self.finished = None
+        self._values = {}
+        self._degraded = []
+        self._missing_actuators = []
+        self._sensor_index = 0
+        self._pending_actuators = set()
+        for service in keys.ACTUATOR_SERVICES:
+            early = self._early_done.pop((service, self._step), None)
+            if early is not None:
+                if not early.ok:
+                    self._missing_actuators.append(service)
+            elif service in self.alive:
+                self._pending_actuators.add(service)
+        command = ActionCommand(
+            robot=self.robot, step=self._step, category=choice.category, action=self.catalogue.action(choice.action)
+        )
+        out: list[Any] = [command]
+        self.phase = Phase.ACTING
+        self.deadline = now + self.deadlines.actuators
+        if not self._pending_actuators:
+            out += self._sense_next(now)
+        return out
+
+    def handle(self, event: Event, now: float) -> list[Any]:
+        """Feed one event; returns the messages to publish (a SenseRequest, the StepRecord, or none)."""
+        if isinstance(event, Liveliness):
+            return self._on_liveliness(event, now)
+        if isinstance(event, ActuatorDone):
+            return self._on_done(event, now)
+        return self._on_reading(event, now)
+
+    def expire(self, now: float) -> list[Any]:
+        """The deadline passed: give up on what is waited for, go on."""
+        if self.deadline is None or now < self.deadline:
+            return []
+        if self.phase is Phase.ACTING:
+            self._missing_actuators += sorted(self._pending_actuators)
+            self._pending_actuators.clear()
+            return self._sense_next(now)
+        if self.phase is Phase.SENSING:
+            return self._give_up_sensor(now)
+        return []
+
+    # --- events -----------------------------------------------------------------------------
+    def _on_liveliness(self, event: Liveliness, now: float) -> list[Any]:
+        if event.up:
+            return []
+        if self.phase is Phase.ACTING and event.service in self._pending_actuators:
+            self._pending_actuators.discard(event.service)
+            self._missing_actuators.append(event.service)
+            return [] if self._pending_actuators else self._sense_next(now)
+        if self.phase is Phase.SENSING and keys.SERVICE_OF_SENSOR[self._waiting_sensor()] == event.service:
+            return self._give_up_sensor(now)
+        return []
+
+    def _on_done(self, done: ActuatorDone, now: float) -> list[Any]:
+        if done.step > self._step or (done.step == self._step and self.phase is Phase.IDLE):
+            self._keep_early(self._early_done, (done.service, done.step), done)
+            return []
+        if done.step < self._step or self.phase is not Phase.ACTING or done.service not in self._pending_actuators:
+            self.stale += 1
+            return []
+        self._pending_actuators.discard(done.service)
+        if not done.ok:
+            self._missing_actuators.append(done.service)
+        return [] if self._pending_actuators else self._sense_next(now)
+
+    def _on_reading(self, reading: Reading, now: float) -> list[Any]:
+        sensor = _sensor_of(reading)
+        if reading.step < self._step or (reading.step == self._step and sensor in self._values):
+            self.stale += 1
+            return []
+        waiting = self.phase is Phase.SENSING and reading.step == self._step and self._waiting_sensor() == sensor
+        if not waiting:
+            if reading.step == self._step and self.phase is Phase.DONE:
+                self.stale += 1
+                return []
+            self._keep_early(self._early_readings, (sensor, reading.step), reading)
+            return []
+        self._take(sensor, reading_value(reading))
+        self._sensor_index += 1
+        return self._sense_next(now)
+
+    # --- sensing ----------------------------------------------------------------------------
+    def _waiting_sensor(self) -> str:
+        return SENSORS[self._sensor_index]
+
+    def _take(self, sensor: str, value: Any) -> None:
+        self._values[sensor] = value
+        if value is None:
+            self._degraded.append(keys.SERVICE_OF_SENSOR[sensor])
+
+    def _give_up_sensor(self, now: float) -> list[Any]:
+        self._take(self._waiting_sensor(), None)
+        self._sensor_index += 1
+        return self._sense_next(now)
+
+    def _sense_next(self, now: float) -> list[Any]:
+        """Ask the next sensor that is up and has not answered yet; settle when none is left."""
+        self.phase = Phase.SENSING
+        while self._sensor_index < len(SENSORS):
+            sensor = SENSORS[self._sensor_index]
+            early = self._early_readings.pop((sensor, self._step), None)
+            if early is not None:
+                self._take(sensor, reading_value(early))
+            elif keys.SERVICE_OF_SENSOR[sensor] not in self.alive:
+                self._take(sensor, None)
+            else:
+                timeout = self.deadlines.sensor(sensor)
+                self.deadline = now + timeout + self.deadlines.grace
+                return [SenseRequest(robot=self.robot, step=self._step, sensor=sensor, timeout=timeout)]
+            self._sensor_index += 1
+        return [self._settle()]
+
+    def _settle(self) -> StepRecord:
+        assert self._choice is not None
+        extra = {} if self.clock is None else {"clock": self.clock}
+        record = settle_step(
+            self.learner,
+            self._choice,
+            self._values.get("talk"),
+            self._values.get("distance"),
+            self._values.get("emotion"),
+            robot=self.robot,
+            degraded_sensors=self._degraded,
+            **extra,
+        )
+        if self._missing_actuators:
+            record = msgspec.structs.replace(record, missing_actuators=tuple(self._missing_actuators))
+        self.finished = record
+        self.phase = Phase.DONE
+        self.deadline = None
+        return record
+
+    # --- early arrivals ---------------------------------------------------------------------
+    def _keep_early(self, store: dict[tuple[str, int], Any], key: tuple[str, int], item: Any) -> None:
+        if len(store) >= EARLY_LIMIT:
+            self.stale += 1
+            return
+        store[key] = item
+
+    def _drop_old_early(self) -> None:
+        for store in (self._early_readings, self._early_done):
+            for key in [k for k in store if k[1] < self._step]:
+                del store[key]
+                self.stale += 1

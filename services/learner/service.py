@@ -1,0 +1,112 @@
+"""The learner service: the interaction cycle (``InteractionCycle``) on the bus.
+
+After every step the learner state is saved (``Checkpointer``, durable by default), the record is
+appended to the step log (flushed; fsync when durable) and published on ``learner/step``, then one
+line is printed. A restart on the same data folder resumes the learner exactly.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from protocol import keys
+from protocol.bus import AliveServices, TypedPublisher, subscribe
+from protocol.catalogue import load_catalogue
+from protocol.messages import ActionCommand, ActuatorDone, DistanceReading, EmotionReading, SenseRequest, StepRecord, TalkReading
+from services.common.config import Config
+from services.common.service import ServiceNode
+from services.learner.algorithms import make_learner
+from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.persistence import Checkpointer
+from services.learner.step import describe_step
+from services.learner.steplog import StepLog
+
+log = logging.getLogger(__name__)
+
+
+def data_paths(config: Config) -> tuple[Path, Path]:
+    """The learner state file and the step log of this configuration."""
+    folder, algorithm = Path(config.learner.data), config.learner.algorithm
+    return folder / f"learner-{algorithm}.json", folder / f"steps-{algorithm}.jsonl"
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    settings, robot = config.learner, config.robot
+    catalogue = load_catalogue(config.catalogue)
+    state_path, log_path = data_paths(config)
+    checkpointer = Checkpointer(state_path, durable=settings.durable)
+    learner, restored = checkpointer.open(
+        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed)
+    )
+    if restored:
+        log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
+    events: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    with StepLog(log_path, durable=settings.durable) as steplog, ServiceNode("learner", config) as node:
+        session, counters = node.session, node.counters
+        publishers: dict[Any, TypedPublisher] = {
+            "action": TypedPublisher(session, keys.action(robot)),
+            "step": TypedPublisher(session, keys.step(robot)),
+        }
+        for sensor in ("talk", "distance", "emotion"):
+            publishers[sensor] = TypedPublisher(session, keys.sense(robot, sensor))
+        subscriptions = [
+            subscribe(session, keys.reading(robot, "talk"), TalkReading, events.put, counters, robot),
+            subscribe(session, keys.reading(robot, "distance"), DistanceReading, events.put, counters, robot),
+            subscribe(session, keys.reading(robot, "emotion"), EmotionReading, events.put, counters, robot),
+            subscribe(session, keys.done(robot, "motion"), ActuatorDone, events.put, counters, robot),
+            subscribe(session, keys.done(robot, "voice"), ActuatorDone, events.put, counters, robot),
+        ]
+        alive = AliveServices(session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
+        node.announce()
+        missing = alive.wait_for(settings.wait_for, settings.startup_timeout)
+        if missing:
+            log.warning("starting without %s (no liveliness token after %g s)", sorted(missing), settings.startup_timeout)
+
+        def publish(messages: list[Any]) -> None:
+            for message in messages:
+                if isinstance(message, SenseRequest):
+                    publishers[message.sensor].put(message)
+                elif isinstance(message, ActionCommand):
+                    publishers["action"].put(message)
+                elif isinstance(message, StepRecord):
+                    # the record is durable before anyone hears of it
+                    checkpointer.save(learner)
+                    steplog.append(message)
+                    publishers["step"].put(message)
+
+        cycle = InteractionCycle(learner, robot, settings.deadlines, alive)
+        started, done = time.monotonic(), 0
+        while not stop.is_set():
+            if settings.steps and done >= settings.steps:
+                break
+            if settings.duration and time.monotonic() - started >= settings.duration:
+                break
+            publish(cycle.begin(time.monotonic()))
+            while cycle.phase is not Phase.DONE and not stop.is_set():
+                assert cycle.deadline is not None
+                wait = min(cycle.deadline - time.monotonic(), 0.2)
+                try:
+                    event = events.get(timeout=max(wait, 0.0))
+                except queue.Empty:
+                    publish(cycle.expire(time.monotonic()))
+                    continue
+                publish(cycle.handle(event, time.monotonic()))
+            if cycle.finished is None:
+                break  # stopped mid-step: nothing of it was learned or saved
+            done += 1
+            node.last_step = cycle.finished.step
+            if not settings.quiet:
+                print(describe_step(cycle.finished, catalogue.categories), flush=True)
+            if settings.step_interval and stop.wait(settings.step_interval):
+                break
+        del subscriptions
+    log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
+    return 0
+
+

@@ -1,0 +1,1 @@
+"""motion: the arm servos (SG-90 on the robot) that perform each action's motion."""

@@ -1,0 +1,6 @@
+"""motion back-ends, chosen by ``[motion] backend`` or ``$MANAMI_MOTION_BACKEND`` (default ``simulated``)."""
+
+BACKENDS: dict[str, str] = {
+    "simulated": "services.motion.backends.simulated:SimulatedArms",
+    "hardware": "services.motion.backends.hardware:ServoArms",
+}

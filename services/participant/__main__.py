@@ -1,0 +1,49 @@
+"""``python -m services.participant`` (or ``manami run participant``): the simulated person.
+
+The single source of truth for the person on a machine without one: the simulated back-ends of
+audio, range and vision read its responses from the bus. By default it answers in simulated time
+(a 9 s talk is reported at once); ``participant.paced`` (``manami up --paced``) makes it answer after
+talking that long, like a person.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import sys
+import threading
+
+from protocol import keys
+from protocol.bus import TypedPublisher, subscribe
+from protocol.catalogue import load_catalogue
+from protocol.messages import ActionCommand
+from services.common.config import Config
+from services.common.service import ServiceNode, drain, service_main
+from services.participant.core import ParticipantCore
+
+log = logging.getLogger(__name__)
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    robot, settings = config.robot, config.participant
+    core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
+    with ServiceNode("participant", config) as node:
+        commands: queue.SimpleQueue[ActionCommand] = queue.SimpleQueue()
+        publisher = TypedPublisher(node.session, keys.response(robot))
+        subscription = subscribe(node.session, keys.action(robot), ActionCommand, commands.put, node.counters, robot)
+        node.announce()
+        for command in drain(commands, stop):
+            response = core.respond(command)
+            if response is None:
+                node.counters.count_stale()
+                continue
+            if settings.paced and stop.wait(response.talk_seconds):
+                break
+            publisher.put(response)
+            node.last_step = command.step
+        del subscription
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(service_main("participant", main))

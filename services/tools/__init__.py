@@ -1,0 +1,1 @@
+"""Tools that make the bus usable: echo, inject, record, replay."""

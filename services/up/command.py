@@ -1,0 +1,96 @@
+"""``manami up``: the robot as separate processes on loopback, a Zenoh router included.
+
+By default every service runs with its simulated back-end and the simulated participant, the
+learner prints one line a step, and everything stops after ``--steps N`` (or ``--duration``, or
+Ctrl-C), leaving the step log, the learner state and each service's log in ``--data DIR``.
+``--only`` runs part of the robot: e.g. the sensors and actuators with the router on the robot,
+``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
+learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
+--connect ...``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from services.common.config import add_config_arguments, config_from_args, overrides_from_args
+from services.up.launcher import ORDER, Launcher
+from services.up.processes import connect_endpoint
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_config_arguments(parser)
+    parser.add_argument("--algorithm", choices=["frac", "q"], help="learner (learner.algorithm; default frac)")
+    parser.add_argument("--steps", type=int, help="stop after N steps (learner.steps; 0: until Ctrl-C)")
+    parser.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long (learner.duration)")
+    parser.add_argument("--data", metavar="DIR", help="step log, learner state and service logs (learner.data)")
+    parser.add_argument("--only", metavar="SERVICES", help=f"comma-separated subset of {','.join(ORDER)}")
+    parser.add_argument("--listen", metavar="ENDPOINT", help="the router's endpoint (router.listen)")
+    parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
+    parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
+
+
+def _stop_on_sigterm(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def run(args: argparse.Namespace) -> int:
+    extra: dict[str, Any] = {
+        "learner.algorithm": args.algorithm,
+        "learner.steps": args.steps,
+        "learner.duration": args.duration,
+        "learner.data": args.data,
+        "router.listen": [args.listen] if args.listen else None,
+        "participant.paced": True if args.paced else None,
+    }
+    config = config_from_args(args, extra)
+    services = [s.strip() for s in args.only.split(",") if s.strip()] if args.only else list(config.up.services)
+    if args.connect and "router" in services and not args.only:
+        services.remove("router")
+    router_listen = config.router.listen[0]
+    connect = args.connect or connect_endpoint(router_listen)
+    overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
+    overrides["bus.connect"] = [connect]
+    launched_waited = [s for s in config.learner.wait_for if s in services] + (
+        ["participant"] if "participant" in services and "participant" not in config.learner.wait_for else []
+    )
+    if "learner" in services and (args.only is None or len(services) > 1):
+        overrides["learner.wait_for"] = launched_waited
+    data = Path(config.learner.data)
+    log_dir = data / "logs"
+    launcher = Launcher(
+        services, args.config, overrides, router_listen, log_dir, learner_stdout=sys.stdout,
+        stop_timeout=config.up.stop_timeout,
+    )
+    previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
+    interrupted = False
+    try:
+        launcher.start()
+        print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
+              flush=True)
+        if "learner" in launcher.services:
+            code = launcher.wait("learner")
+        else:
+            code = None
+            while not launcher.exited():
+                launcher.wait(launcher.services[0], timeout=0.5)
+        failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
+    except KeyboardInterrupt:
+        interrupted, code, failed = True, 130, {}
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        codes = launcher.stop()
+    for name, rc in failed.items():
+        print(f"manami up: {name} ended early with exit code {rc}; see {log_dir / (name + '.log')}", file=sys.stderr)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
+    if "learner" in launcher.services and not interrupted:
+        print(f"manami up: learner exited with {codes.get('learner', code)}; data in {data}", flush=True)
+    if bad:
+        print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
+    if interrupted:
+        return 130
+    return int(codes.get("learner", 0) or 0) or (1 if failed else 0)

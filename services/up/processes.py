@@ -1,0 +1,166 @@
+"""Service processes owned by a launcher (``manami up``, the benchmark, the test fixtures).
+
+Each process is started with ``python -m services.cli run NAME`` and the launcher's overrides as
+``--set`` pairs, so its command line shows exactly what it runs with. Stopping: SIGTERM, wait,
+then SIGKILL of the Popen we own, never anything found by name. On Linux a child also gets SIGTERM
+when its launcher dies (PR_SET_PDEATHSIG), so nothing outlives a killed launcher.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    except (OSError, AttributeError):
+        pass
+
+
+def toml_value(value: Any) -> str:
+    """A Python value as a TOML literal, for ``--set FIELD=VALUE``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as a TOML value")
+
+
+def service_argv(name: str, config: str | os.PathLike[str] | None, overrides: Mapping[str, Any]) -> list[str]:
+    argv = [sys.executable, "-m", "services.cli", "run", name]
+    if config is not None:
+        argv += ["--config", str(config)]
+    for field, value in overrides.items():
+        argv += ["--set", f"{field}={toml_value(value)}"]
+    return argv
+
+
+class ServiceProcess:
+    """One service process; ``stop`` ends it (SIGTERM, then SIGKILL after ``timeout``)."""
+
+    def __init__(
+        self,
+        name: str,
+        argv: Sequence[str],
+        log_path: str | os.PathLike[str] | None = None,
+        stdout: int | IO[Any] | None = None,
+        env: Mapping[str, str] | None = None,
+        cwd: str | os.PathLike[str] | None = None,
+    ) -> None:
+        self.name = name
+        self.argv = list(argv)
+        self.log_path = Path(log_path) if log_path is not None else None
+        self._log: IO[bytes] | None = None
+        if self.log_path is not None:
+            self.log_path.parent.mkdir(parents=True, exist_ok=True)
+            self._log = self.log_path.open("ab")
+        self.popen = subprocess.Popen(
+            self.argv,
+            stdout=self._log if stdout is None else stdout,
+            stderr=self._log if self._log is not None else None,
+            stdin=subprocess.DEVNULL,
+            env=dict(env) if env is not None else None,
+            cwd=cwd,
+            preexec_fn=_die_with_parent,
+        )
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+    def signal(self, signum: int) -> None:
+        if self.running():
+            self.popen.send_signal(signum)
+
+    def kill(self) -> None:
+        """SIGKILL now (fault-injection tests); reaps the process."""
+        if self.running():
+            self.popen.kill()
+        self.popen.wait()
+
+    def stop(self, timeout: float = 5.0) -> int:
+        """End the process; returns its exit code (negative: killed by that signal)."""
+        if self.running():
+            self.popen.send_signal(signal.SIGTERM)
+            try:
+                self.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.popen.kill()
+                self.popen.wait()
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return self.popen.returncode
+
+    def log_text(self) -> str:
+        return self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""
+
+    def rss_kib(self) -> int | None:
+        """Resident memory (VmRSS) in KiB, while running."""
+        try:
+            for line in Path(f"/proc/{self.pid}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1])
+        except OSError:
+            return None
+        return None
+
+
+def endpoint_address(endpoint: str) -> tuple[str, int]:
+    """``tcp/127.0.0.1:7447`` -> ``("127.0.0.1", 7447)``; the address to dial a listening endpoint."""
+    protocol, _, address = endpoint.partition("/")
+    if protocol != "tcp" or ":" not in address:
+        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT")
+    host, _, port = address.rpartition(":")
+    host = host.strip("[]")
+    if host in ("0.0.0.0", "::", ""):
+        host = "127.0.0.1"
+    return host, int(port)
+
+
+def connect_endpoint(listen: str) -> str:
+    host, port = endpoint_address(listen)
+    return f"tcp/{host}:{port}"
+
+
+def wait_for_port(endpoint: str, timeout: float, process: ServiceProcess | None = None) -> None:
+    """Wait until something accepts TCP connections on ``endpoint``; raises RuntimeError after ``timeout``."""
+    host, port = endpoint_address(endpoint)
+    deadline = time.monotonic() + timeout
+    while True:
+        if process is not None and not process.running():
+            raise RuntimeError(f"{process.name} exited with {process.popen.returncode} before listening on {endpoint}")
+        try:
+            with socket.create_connection((host, port), timeout=0.2):
+                return
+        except OSError:
+            if time.monotonic() >= deadline:
+                raise RuntimeError(f"nothing listens on {endpoint} after {timeout:g} s") from None
+            time.sleep(0.02)
+
+
+def free_port() -> int:
+    """A TCP port free on loopback right now (the kernel's pick)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]

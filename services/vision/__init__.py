@@ -1,0 +1,1 @@
+"""vision: the person's facial emotion (camera + DeepFace on the robot)."""

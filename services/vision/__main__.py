@@ -1,0 +1,20 @@
+"""``python -m services.vision`` (or ``manami run vision``): the facial-emotion service."""
+
+from __future__ import annotations
+
+import sys
+import threading
+
+from services.common.config import Config
+from services.common.sensor_service import run_sensor_service
+from services.common.service import service_main
+from services.vision.backends import BACKENDS
+from services.vision.core import VisionCore
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    return run_sensor_service(config, stop, VisionCore, BACKENDS)
+
+
+if __name__ == "__main__":
+    sys.exit(service_main("vision", main))

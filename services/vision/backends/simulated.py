@@ -1,0 +1,23 @@
+"""The simulated participant's facial emotion, heard over the bus (``participant/response``)."""
+
+from __future__ import annotations
+
+from protocol.messages import Emotion
+from services.common.participant_feed import ParticipantFeed
+
+
+class SimulatedEmotionSensor:
+    """Reports the emotion the simulated person showed in that step."""
+
+    def __init__(self, participant: ParticipantFeed) -> None:
+        self.participant = participant
+
+    def __enter__(self) -> SimulatedEmotionSensor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def emotion(self, step: int, timeout: float) -> Emotion | None:
+        response = self.participant.wait(step, timeout)
+        return None if response is None else response.emotion

@@ -1,0 +1,1 @@
+"""voice: plays each action's words (the voice file) on the robot's speaker."""

@@ -1,0 +1,26 @@
+"""A null-sink speaker: saying takes ``seconds_per_word`` a word (0: at once) and is remembered."""
+
+from __future__ import annotations
+
+import time
+
+from protocol.catalogue import Action
+
+
+class SimulatedSpeaker:
+    def __init__(self, seconds_per_word: float = 0.0) -> None:
+        if seconds_per_word < 0:
+            raise ValueError(f"seconds_per_word must be 0 or more, not {seconds_per_word}")
+        self.seconds_per_word = seconds_per_word
+        self.said: list[str] = []
+
+    def __enter__(self) -> SimulatedSpeaker:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def say(self, action: Action) -> None:
+        if self.seconds_per_word:
+            time.sleep(self.seconds_per_word * len(action.words.split()))
+        self.said.append(action.id)
