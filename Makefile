@@ -17,7 +17,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)
-	$(BIN)/manami sim --steps 30 --data data/demo
+	$(BIN)/manami up --steps 30 --data data/demo
 
 bench: $(STAMP)
 	$(BIN)/python -m bench

@@ -30,4 +30,4 @@ if [[ ! -x "$venv/bin/python" ]]; then
 fi
 echo "setup: installing manami and its dependencies into $venv"
 "$venv/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip
-"$venv/bin/python" -m pip install -q --disable-pip-version-check -e '.[dev]'
+"$venv/bin/python" -m pip install -q --disable-pip-version-check -e '.[dev,bus-tools]'

@@ -187,15 +187,15 @@ class AliveServices:
         with self._lock:
             return frozenset(self._alive)
 
-    def wait_for(self, services: Iterable[str], timeout: float) -> frozenset[str]:
-        """Wait until all ``services`` are alive or ``timeout`` passes; returns the ones still missing."""
+    def wait_for(self, services: Iterable[str], timeout: float, stop: threading.Event | None = None) -> frozenset[str]:
+        """Wait until all ``services`` are alive, ``timeout`` passes or ``stop`` is set; the ones still missing."""
         wanted = set(services)
         deadline = time.monotonic() + timeout
+        stop = stop or threading.Event()
         while True:
             missing = frozenset(wanted - self.current())
-            if not missing or time.monotonic() >= deadline:
+            if not missing or time.monotonic() >= deadline or stop.wait(0.01):
                 return missing
-            time.sleep(0.01)
 
 
 def declare_alive(session: zenoh.Session, robot: str, service: str) -> zenoh.LivelinessToken:

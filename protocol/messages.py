@@ -105,7 +105,7 @@ class TalkReading(Message, frozen=True, tag="talk"):
 
     robot: RobotId
     step: StepNumber
-    seconds: Seconds | None
+    seconds: Seconds | None = None
 
 
 class DistanceReading(Message, frozen=True, tag="distance"):
@@ -113,7 +113,7 @@ class DistanceReading(Message, frozen=True, tag="distance"):
 
     robot: RobotId
     step: StepNumber
-    cm: Centimetres | None
+    cm: Centimetres | None = None
 
 
 class EmotionReading(Message, frozen=True, tag="emotion"):
@@ -121,7 +121,7 @@ class EmotionReading(Message, frozen=True, tag="emotion"):
 
     robot: RobotId
     step: StepNumber
-    emotion: Emotion | None
+    emotion: Emotion | None = None
 
 
 class ParticipantResponse(Message, frozen=True, tag="response"):

@@ -15,6 +15,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inject": ("services.tools.inject", "publish a script of timed, typed messages"),
     "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
+    "status": ("services.tools.status", "ask services what they received and dropped"),
 }
 
 

@@ -3,6 +3,16 @@
 A sensor back-end answers one request per step and may take its time (a person talks for up to
 a minute); it returns ``None`` when it has no fresh reading by ``timeout`` seconds. Back-ends are
 context managers: ``__enter__`` opens the device (and calibrates), ``__exit__`` releases it.
+
+How a service constructs its back-end (services.common.service.make_backend): the class comes from
+the service's registry ``services/<service>/backends/__init__.py`` (``BACKENDS = {name:
+"module:Class"}``) through ``services.common.backends.load_backend`` (config ``[<service>] backend``,
+then ``$MANAMI_<SERVICE>_BACKEND``, then ``"simulated"``), and is called as ``cls(**options,
+**provided)``: ``options`` is the free-form ``[<service>.options]`` table of the config file;
+``provided`` are what the service can hand a back-end, passed only when ``__init__`` declares that
+keyword. Today that is ``participant``: a ``ParticipantFeed`` (services.common.participant_feed) of the
+simulated participant's responses, which the simulated sensor back-ends read. An option the class
+does not take stops the start with an error naming it.
 """
 
 from __future__ import annotations

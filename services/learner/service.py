@@ -64,7 +64,7 @@ def main(config: Config, stop: threading.Event) -> int:
         ]
         alive = AliveServices(session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
         node.announce()
-        missing = alive.wait_for(settings.wait_for, settings.startup_timeout)
+        missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
             log.warning("starting without %s (no liveliness token after %g s)", sorted(missing), settings.startup_timeout)
 

@@ -16,7 +16,14 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def tool_config(args: argparse.Namespace) -> Config:
-    return config_from_args(args, service_overrides(args))
+    """The config a tool joins the bus with: a client of the router unless ``--mode`` says otherwise.
+
+    A short-lived peer can put before the peer mesh has formed around it; a client's messages go
+    through the router from its first put.
+    """
+    overrides = service_overrides(args)
+    overrides["bus.mode"] = args.mode or "client"
+    return config_from_args(args, overrides)
 
 
 def decode_any(payload: bytes) -> Any:

@@ -97,6 +97,7 @@ class ServiceProcess:
         if self.running():
             self.popen.kill()
         self.popen.wait()
+        self.stop()
 
     def stop(self, timeout: float = 5.0) -> int:
         """End the process; returns its exit code (negative: killed by that signal)."""
@@ -107,6 +108,9 @@ class ServiceProcess:
             except subprocess.TimeoutExpired:
                 self.popen.kill()
                 self.popen.wait()
+        for pipe in (self.popen.stdout, self.popen.stderr):
+            if pipe is not None:
+                pipe.close()
         if self._log is not None:
             self._log.close()
             self._log = None

@@ -1,0 +1,146 @@
+"""Real processes for tests and experiments: a robot of its own on loopback, and ways to drive it.
+
+``TestRobot`` gives its user its own robot id, a free loopback port for the router (multicast
+scouting is off in every manami process) and a config file with short deadlines. ``start`` starts a
+service as a real process (``python -m services.cli run NAME``), ``manami`` runs a ``manami``
+command (``inject``, ``echo``, ``status``, ...) with a timeout. ``stop_all`` ends every process it
+started (SIGTERM, then SIGKILL of the Popen it owns, never by name). tests/conftest.py makes
+fixtures of it.
+"""
+
+
+from __future__ import annotations
+
+import itertools
+import os
+import subprocess
+import sys
+import textwrap
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from protocol.messages import StepRecord
+from services.learner.steplog import read_steps
+from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout, the cwd of every process
+_robots = itertools.count(1)
+
+#: short deadlines: a missing answer costs a test a fraction of a second, not a minute
+TEST_CONFIG = """\
+robot = "{robot}"
+
+[bus]
+connect = ["{endpoint}"]
+
+[router]
+listen = ["{endpoint}"]
+
+[learner]
+data = "{data}"
+durable = false
+startup_timeout = 15.0
+
+[learner.deadlines]
+actuators = 2.0
+talk = 2.0
+distance = 2.0
+emotion = 2.0
+grace = 0.3
+"""
+
+
+def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval: float = 0.02) -> Any:
+    """Poll ``condition`` until it is truthy; fail the test naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(interval)
+
+
+class TestRobot:
+    """One robot's processes for one test."""
+
+    __test__ = False
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.id = f"t{os.getpid()}x{next(_robots)}"
+        self.port = free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.data = folder / "data"
+        self.logs = folder / "logs"
+        self.config = folder / "manami.toml"
+        self.config.write_text(TEST_CONFIG.format(robot=self.id, endpoint=self.endpoint, data=self.data))
+        self.processes: list[ServiceProcess] = []
+        self.env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.env.pop("MANAMI_CONFIG", None)
+
+    def start(self, name: str, wait: bool = True, log_name: str | None = None, **overrides: Any) -> ServiceProcess:
+        """Start service ``name``; ``overrides`` are config fields with ``__`` for dots."""
+        fields = {key.replace("__", "."): value for key, value in overrides.items()}
+        log_path = self.logs / f"{log_name or name}.log"
+        process = ServiceProcess(name, service_argv(name, self.config, fields), log_path=log_path, env=self.env,
+                                 cwd=ROOT)
+        self.processes.append(process)
+        if wait:
+            if name == "router":
+                wait_for_port(self.endpoint, 20, process)
+            else:
+                self.wait_up(process)
+        return process
+
+    def wait_up(self, process: ServiceProcess, timeout: float = 20) -> None:
+        marker = f"{process.name} up for robot {self.id}"
+
+        def up() -> bool:
+            if not process.running():
+                raise AssertionError(f"{process.name} exited with {process.popen.returncode}:\n{process.log_text()}")
+            return marker in process.log_text()
+
+        wait_until(up, timeout, f"{process.name} to announce itself")
+
+    def argv(self, *args: str) -> list[str]:
+        return [sys.executable, "-m", "services.cli", *args]
+
+    def manami(self, *args: str, timeout: float = 60, check: bool = True) -> subprocess.CompletedProcess[str]:
+        """Run ``manami ARGS`` with this robot's config; fails the test if it runs over ``timeout``."""
+        command = list(args)
+        if args and args[0] not in ("up", "sim"):
+            command += ["--config", str(self.config)]
+        result = subprocess.run(self.argv(*command), capture_output=True, text=True, timeout=timeout, env=self.env,
+                                cwd=ROOT)
+        if check and result.returncode != 0:
+            raise AssertionError(f"manami {' '.join(args)} exited with {result.returncode}:\n{result.stdout}\n{result.stderr}")
+        return result
+
+    def spawn(self, *args: str, name: str = "tool") -> ServiceProcess:
+        """Start ``manami ARGS`` (with this robot's config) as a background process the fixture owns."""
+        process = ServiceProcess(name, self.argv(*args, "--config", str(self.config)),
+                                 log_path=self.logs / f"{name}.log", stdout=subprocess.PIPE, env=self.env, cwd=ROOT)
+        self.processes.append(process)
+        return process
+
+    def inject(self, script: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+        path = self.folder / f"script-{time.monotonic_ns()}.toml"
+        path.write_text(textwrap.dedent(script))
+        return self.manami("inject", str(path), timeout=timeout)
+
+    def steps(self, algorithm: str = "frac") -> list[StepRecord]:
+        path = self.data / f"steps-{algorithm}.jsonl"
+        if not path.exists():
+            return []
+        try:
+            return list(read_steps(path))
+        except Exception:  # a line being written right now: read again at the next poll
+            return []
+
+    def stop_all(self) -> None:
+        for process in reversed(self.processes):
+            process.stop(timeout=5)

@@ -1,0 +1,217 @@
+"""The robot as real processes on loopback: manami up, the learner fed by inject, a sensor killed
+mid-session, bad payloads on every key, two launchers, record and replay."""
+
+from __future__ import annotations
+
+import signal
+
+import msgspec
+import pytest
+
+from services.testing import TestRobot, wait_until
+from protocol import keys
+from protocol.codec import decode_json
+from protocol.messages import ServiceStatus, StepRecord
+from services.learner.persistence import load_learner
+from services.learner.scoring import distance_score, emotion_score, talk_score
+
+pytestmark = pytest.mark.slow
+
+SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
+
+
+def assert_whole_log(records: list[StepRecord], steps: int) -> None:
+    assert [r.step for r in records] == list(range(1, steps + 1))
+    for before, after in zip(records, records[1:]):
+        assert after.state == before.next_state  # S_t inherits S_{t+1}
+    for record in records:
+        expected = talk_score(record.talk_seconds) + distance_score(record.distance_cm) + emotion_score(record.emotion)
+        assert record.score == expected
+
+
+def test_manami_up_runs_30_steps_and_leaves_a_whole_log(bare_robot: TestRobot) -> None:
+    result = bare_robot.manami(
+        "up", "--config", str(bare_robot.config), "--steps", "30", "--listen", bare_robot.endpoint, timeout=120
+    )
+    step_lines = [line for line in result.stdout.splitlines() if line.startswith("step ")]
+    assert len(step_lines) == 30, result.stdout
+    records = bare_robot.steps()
+    assert_whole_log(records, 30)
+    assert not any(r.degraded or r.missing_actuators for r in records), [r for r in records if r.degraded]
+    assert all(r.robot == bare_robot.id for r in records)
+    learner = load_learner(bare_robot.data / "learner-frac.json")
+    assert learner.step == 30 and learner.state == records[-1].next_state
+    logs = sorted(p.name for p in (bare_robot.data / "logs").iterdir())
+    assert logs == sorted(f"{n}.log" for n in ("router", "learner", *SERVICES))
+
+
+# Hand-computed from DESIGN.md's rules (talk, distance, emotion -> s -> S' -> r; Q update eq. 1/2):
+#  step S  talk dist emotion   s          S' r    Q[S][col] after the step
+#   1   1  9    35   happy     1+1+2=4    3  +10  0.9*(10 + 0.5*0)  = 9
+#   2   3  0    150  angry     0-2-2=-4   0  -10  0.9*(-10 + 0.5*0) = -9
+#   3   0  6    100  no_face   1+0+0=1    2  +5   0.9*(5 + 0.5*0)   = 4.5
+#   4   2  12   20   neutral   2+2+1=5    3  +10  0.9*(10 + 0.5*max(Q[3])=0) = 9
+#   5   3  3    50   (none)    0+0+0=0    1  -5   Q[3][c5] + 0.9*(-5 + 0.5*9 - Q[3][c5]):
+#                                                 -1.35 if c5 is step 2's column (Q was -9), else -0.45
+SCRIPTED = [(9.0, 35.0, "happy"), (0.0, 150.0, "angry"), (6.0, 100.0, "no_face"), (12.0, 20.0, "neutral"),
+            (3.0, 50.0, None)]
+
+
+def reading_script(readings: list[tuple[float, float, str | None]], alive: str = '["audio", "range", "vision"]') -> str:
+    lines = [f"alive = {alive}", "hold = 3.0"]
+    for step, (talk, distance, emotion) in enumerate(readings, start=1):
+        lines += ["[[message]]", 'key = "audio/talk"', 'type = "talk"', f"step = {step}", f"seconds = {talk}"]
+        lines += ["[[message]]", 'key = "range/distance"', 'type = "distance"', f"step = {step}", f"cm = {distance}"]
+        lines += ["[[message]]", 'key = "vision/emotion"', 'type = "emotion"', f"step = {step}"]
+        if emotion is not None:  # no emotion field: the reading says "none by the deadline"
+            lines.append(f'emotion = "{emotion}"')
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("algorithm", ["frac", "q"])
+def test_learner_fed_by_inject_gives_the_hand_computed_states_rewards_and_q_table(robot: TestRobot, algorithm) -> None:
+    learner = robot.start("learner", learner__algorithm=algorithm, learner__steps=5,
+                          learner__wait_for=["audio", "range", "vision"])
+    robot.inject(reading_script(SCRIPTED))
+    wait_until(lambda: not learner.running(), 30, "the learner to finish its 5 steps")
+    assert learner.popen.returncode == 0, learner.log_text()
+    records = robot.steps(algorithm)
+    assert [r.state for r in records] == [1, 3, 0, 2, 3]
+    assert [r.next_state for r in records] == [3, 0, 2, 3, 1]
+    assert [r.score for r in records] == [4, -4, 1, 5, 0]
+    assert [r.reward for r in records] == [10, -10, 5, 10, -5]
+    assert [r.degraded_sensors for r in records] == [(), (), (), (), ("vision",)]
+    assert [(r.talk_seconds, r.distance_cm, r.emotion) for r in records] == SCRIPTED
+
+    state = load_learner(robot.data / f"learner-{algorithm}.json")
+    column = [r.category if algorithm == "frac" else state.catalogue.index_of[r.action] for r in records]
+    expected = [[0.0] * len(state.q[0]) for _ in range(4)]
+    expected[1][column[0]] = 9.0
+    expected[3][column[1]] = -9.0
+    expected[0][column[2]] = 4.5
+    expected[2][column[3]] = 9.0
+    expected[3][column[4]] = -1.35 if column[4] == column[1] else -0.45
+    assert state.q.ravel().tolist() == pytest.approx([v for row in expected for v in row])
+    assert (state.step, state.state, state.penalty_count) == (5, 1, 1)
+
+
+def test_a_killed_sensor_gives_degraded_steps_and_is_used_again_once_back(robot: TestRobot) -> None:
+    services = {name: robot.start(name) for name in SERVICES}
+    robot.start("learner", learner__step_interval=0.05)
+    wait_until(lambda: len(robot.steps()) >= 5, 30, "5 steps")
+    assert not any(r.degraded for r in robot.steps())
+    services["range"].kill()
+    killed_at = len(robot.steps())
+    wait_until(lambda: sum("range" in r.degraded_sensors for r in robot.steps()) >= 5, 30, "5 steps without range")
+    services["range"] = robot.start("range", log_name="range-again")
+    restarted_at = len(robot.steps())
+    wait_until(lambda: not robot.steps()[-1].degraded and len(robot.steps()) > restarted_at + 3, 30,
+               "steps with range again")
+    records = robot.steps()
+    degraded = [r for r in records if r.degraded]
+    assert all(r.degraded_sensors == ("range",) and r.distance_cm is None for r in degraded)
+    assert all(r.talk_seconds is not None and r.emotion is not None for r in records)
+    # degraded steps come only between the kill and the restart, then range is used again
+    assert min(r.step for r in degraded) > killed_at - 1
+    assert max(r.step for r in degraded) <= restarted_at + 1
+    assert records[-1].distance_cm is not None
+    # a dead sensor is not waited for: its liveliness token is gone, so those steps skip it at once
+    gaps = [b.time - a.time for a, b in zip(records, records[1:]) if a.degraded and b.degraded]
+    assert gaps and max(gaps) < 1.0, gaps
+    assert_whole_log(records, len(records))
+
+
+def _raw(message: dict) -> str:
+    return f'raw_hex = "{msgspec.msgpack.encode(message).hex()}"'
+
+
+def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> None:
+    for name in SERVICES:
+        robot.start(name)
+    robot.start("learner", learner__step_interval=0.05)
+    wait_until(lambda: len(robot.steps()) >= 3, 30, "3 steps")
+    r = robot.id
+    listened = {  # key -> the services that listen to it
+        "audio/talk": ["learner"], "range/distance": ["learner"], "vision/emotion": ["learner"],
+        "motion/done": ["learner"], "voice/done": ["learner"],
+        "learner/sense/talk": ["audio"], "learner/sense/distance": ["range"], "learner/sense/emotion": ["vision"],
+        "participant/response": ["audio", "range", "vision"],
+        "learner/action": ["motion", "voice", "participant"],
+    }
+    out_of_range = {
+        "audio/talk": {"type": "talk", "robot": r, "step": 10**6, "seconds": float("nan")},
+        "range/distance": {"type": "distance", "robot": r, "step": 10**6, "cm": -3.0},
+        "vision/emotion": {"type": "emotion", "robot": r, "step": 10**6, "emotion": "bored"},
+        "motion/done": {"type": "done", "robot": r, "step": -1, "service": "motion"},
+        "voice/done": {"type": "done", "robot": "another_robot", "step": 10**6, "service": "voice"},
+        "learner/sense/talk": {"type": "sense", "robot": r, "step": 10**6, "sensor": "talk", "timeout": -1.0},
+        "learner/sense/distance": {"type": "sense", "robot": r, "step": 10**6, "sensor": "smell", "timeout": 1.0},
+        "learner/sense/emotion": {"type": "sense", "robot": r, "step": 10**6, "sensor": "emotion", "timeout": float("inf")},
+        "participant/response": {"type": "response", "robot": r, "step": 10**6, "action": "x", "talk_seconds": 3.0,
+                                 "distance_cm": float("nan"), "emotion": "happy", "engagement": 2.0},
+        "learner/action": {"type": "action", "robot": r, "step": 10**6, "category": -1, "action": {"id": "x"}},
+    }
+    bad_payloads = ['raw_hex = "c1"', 'raw = "not a message"', _raw({"type": "status", "robot": r, "step": 1, "service": "x"})]
+    script = ["hold = 0.0"]
+    for key in listened:
+        for payload in [*bad_payloads, _raw(out_of_range[key])]:
+            script += ["[[message]]", f'key = "{key}"', payload]
+    robot.inject("\n".join(script) + "\n")
+    before = len(robot.steps())
+    wait_until(lambda: len(robot.steps()) >= before + 3, 30, "3 more steps after the bad payloads")
+    result = robot.manami("status", *("learner", *SERVICES))
+    statuses = {s.service: s for s in (decode_json(line, ServiceStatus) for line in result.stdout.splitlines())}
+    for key, services in listened.items():
+        for service in services:
+            assert statuses[service].dropped.get(f"manami/{r}/{key}") == 4, (service, key, statuses[service])
+    assert all(p.running() for p in robot.processes)
+    assert not any(record.degraded for record in robot.steps())
+
+
+def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestRobot, tmp_path) -> None:
+    robot_side = bare_robot.spawn(
+        "up", "--only", "router,audio,range,vision,motion,voice,participant", "--listen", bare_robot.endpoint,
+        "--data", str(tmp_path / "robot"), name="robot-side",
+    )
+    for name in SERVICES:
+        log = tmp_path / "robot" / "logs" / f"{name}.log"
+        wait_until(lambda: log.exists() and f"{name} up for robot" in log.read_text(), 30, f"{name} on the robot side")
+    result = bare_robot.manami(
+        "up", "--config", str(bare_robot.config), "--only", "learner", "--connect", bare_robot.endpoint,
+        "--steps", "10", "--data", str(bare_robot.data), timeout=60,
+    )
+    assert sum(line.startswith("step ") for line in result.stdout.splitlines()) == 10
+    records = bare_robot.steps()
+    assert_whole_log(records, 10)
+    assert not any(r.degraded or r.missing_actuators for r in records)
+    assert robot_side.running()
+    robot_side.signal(signal.SIGINT)
+    wait_until(lambda: not robot_side.running(), 20, "the robot side to stop on SIGINT")
+    assert robot_side.popen.returncode == 130
+
+
+def test_record_then_replay_gives_the_same_step_records(robot: TestRobot, tmp_path) -> None:
+    recording = tmp_path / "session.mcap"
+    recorder = robot.spawn("record", str(recording), name="record")
+    wait_until(lambda: "recording" in recorder.log_text(), 20, "the recorder")
+    robot.manami("up", "--config", str(robot.config), "--connect", robot.endpoint, "--steps", "8", timeout=60)
+    logged = robot.steps()
+    recorder.stop()
+    from services.tools.replay import read_recording
+
+    recorded = read_recording(str(recording))
+    steps = [m for k, _, m in recorded if k == keys.step(robot.id)]
+    assert steps == logged
+    kinds = {type(m).__name__ for _, _, m in recorded}
+    assert {"ActionCommand", "ActuatorDone", "SenseRequest", "TalkReading", "DistanceReading", "EmotionReading",
+            "ParticipantResponse", "StepRecord"} <= kinds
+
+    echo = robot.spawn("echo", "learner/step", "--count", "8", "--timeout", "30", name="echo")
+    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+    robot.manami("replay", str(recording), "--speed", "0", "--key", "*/learner/step")
+    out, _ = echo.popen.communicate(timeout=30)
+    lines = out.decode().splitlines()
+    assert len(lines) == 8
+    echoed = [decode_json(line.split(" ", 1)[1], StepRecord) for line in lines]
+    assert all(line.startswith(keys.step(robot.id) + " ") for line in lines)
+    assert echoed == logged
