@@ -1,0 +1,82 @@
+"""One configuration: defaults = deploy/manami.toml, overrides by environment and flags, bad values named."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.cli import build_parser
+from services.common.config import Config, ConfigError, config_from_args, load_config
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "manami.toml"
+
+
+def test_the_documented_file_holds_exactly_the_defaults() -> None:
+    assert load_config(DEPLOY, environ={}) == Config()
+
+
+def test_file_then_environment_then_command_line(tmp_path) -> None:
+    file = tmp_path / "robot.toml"
+    file.write_text('robot = "r7"\n[learner]\nsteps = 3\n[learner.deadlines]\ntalk = 20\n')
+    environ = {"MANAMI__LEARNER__STEPS": "5", "MANAMI__BUS__CONNECT": '["tcp/10.0.0.2:7447"]'}
+    config = load_config(file, {"learner.deadlines.talk": 7.5}, environ=environ)
+    assert config.robot == "r7"
+    assert config.learner.steps == 5
+    assert config.bus.connect == ("tcp/10.0.0.2:7447",)
+    assert config.learner.deadlines.talk == 7.5
+    assert config.learner.deadlines.distance == 2.0
+
+
+def test_manami_config_names_the_file(tmp_path) -> None:
+    file = tmp_path / "robot.toml"
+    file.write_text('robot = "from_env"\n')
+    assert load_config(environ={"MANAMI_CONFIG": str(file)}).robot == "from_env"
+
+
+@pytest.mark.parametrize(
+    ("text", "environ", "overrides", "named"),
+    [
+        ("[learner]\nsteps = -1\n", {}, {}, "learner.steps"),
+        ("[learner]\nalgorithm = 'sarsa'\n", {}, {}, "learner.algorithm"),
+        ("[learner.deadlines]\ntalk = 'long'\n", {}, {}, "learner.deadlines.talk"),
+        ("[learner.params]\nalpha = 2\n", {}, {}, "learner.params.alpha"),
+        ("[learner.params]\nuniform_probability = 0.5\n", {}, {}, "learner.params"),
+        ("[bus]\nmode = 'satellite'\n", {}, {}, "bus.mode"),
+        ("[audio]\nbackend = 3\n", {}, {}, "audio.backend"),
+        ("[learner]\nstepz = 3\n", {}, {}, "stepz"),
+        ("robot = 'two words'\n", {}, {}, "robot"),
+        ("", {"MANAMI__LEARNER__DURATION": "soon"}, {}, "learner.duration"),
+        ("", {}, {"participant.person.recovery": 3}, "participant.person.recovery"),
+    ],
+)
+def test_a_bad_value_names_the_field(tmp_path, text, environ, overrides, named) -> None:
+    file = tmp_path / "bad.toml"
+    file.write_text(text)
+    with pytest.raises(ConfigError) as error:
+        load_config(file, overrides, environ=environ)
+    assert named in str(error.value)
+    assert str(file) in str(error.value)
+
+
+def test_not_toml_names_the_file(tmp_path) -> None:
+    file = tmp_path / "bad.toml"
+    file.write_text("robot = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(file, environ={})
+
+
+def test_command_line_flags_land_in_the_config(tmp_path, monkeypatch) -> None:
+    monkeypatch.delenv("MANAMI_CONFIG", raising=False)
+    args = build_parser().parse_args(
+        ["run", "learner", "--connect", "tcp/192.168.1.9:7447", "--set", "learner.quiet=true", "--set", "robot=r9"]
+    )
+    from services.common.service import service_overrides
+
+    config = config_from_args(args, service_overrides(args))
+    assert config.bus.connect == ("tcp/192.168.1.9:7447",)
+    assert config.learner.quiet is True
+    assert config.robot == "r9"
+    bad = build_parser().parse_args(["run", "learner", "--set", "learner.steps"])
+    with pytest.raises(ConfigError, match="FIELD=VALUE"):
+        config_from_args(bad)

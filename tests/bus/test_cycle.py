@@ -1,0 +1,131 @@
+"""The interaction cycle as a pure state machine: typed events in, messages out, no bus."""
+
+from __future__ import annotations
+
+import pytest
+
+from protocol.messages import (
+    ActionCommand,
+    ActuatorDone,
+    DistanceReading,
+    Emotion,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+)
+from services.common.config import Deadlines
+from services.learner.algorithms import FracQLearning
+from services.learner.cycle import InteractionCycle, Liveliness, Phase
+
+ALL = {"audio", "range", "vision", "motion", "voice"}
+DEADLINES = Deadlines(actuators=5.0, talk=60.0, distance=2.0, emotion=10.0, grace=0.5)
+
+
+def make(alive: set[str] | None = None) -> InteractionCycle:
+    return InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, set(ALL if alive is None else alive),
+                            clock=lambda: 100.0)
+
+
+def readings(step: int, talk=9.0, cm=35.0, emotion=Emotion.HAPPY):
+    return (TalkReading(robot="r1", step=step, seconds=talk), DistanceReading(robot="r1", step=step, cm=cm),
+            EmotionReading(robot="r1", step=step, emotion=emotion))
+
+
+def test_one_step_in_the_papers_order() -> None:
+    cycle = make()
+    out = cycle.begin(0.0)
+    assert len(out) == 1 and isinstance(out[0], ActionCommand) and out[0].step == 1
+    assert cycle.phase is Phase.ACTING and cycle.deadline == 5.0
+    assert cycle.handle(ActuatorDone(robot="r1", step=1, service="voice"), 0.1) == []
+    (talk,) = cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 0.2)
+    assert talk == SenseRequest(robot="r1", step=1, sensor="talk", timeout=60.0)
+    assert cycle.deadline == pytest.approx(60.7)
+    talk_reading, distance_reading, emotion_reading = readings(1)
+    (distance,) = cycle.handle(talk_reading, 1.0)
+    assert distance.sensor == "distance" and cycle.deadline == pytest.approx(3.5)
+    (emotion,) = cycle.handle(distance_reading, 1.1)
+    assert emotion.sensor == "emotion"
+    (record,) = cycle.handle(emotion_reading, 1.2)
+    assert isinstance(record, StepRecord) and cycle.phase is Phase.DONE and cycle.finished == record
+    # 9 s talk +1, 35 cm +1, happy +2: s = 4, S' = 3, r = +10
+    assert (record.step, record.state, record.score, record.next_state, record.reward) == (1, 1, 4.0, 3, 10.0)
+    assert not record.degraded and record.missing_actuators == () and record.time == 100.0
+    assert cycle.learner.q[1][record.category] == pytest.approx(9.0)
+    assert isinstance(cycle.begin(2.0)[0], ActionCommand) and cycle.step == 2
+
+
+def test_services_that_are_not_alive_are_not_waited_for() -> None:
+    cycle = make(alive={"audio"})
+    out = cycle.begin(0.0)
+    assert [type(m) for m in out] == [ActionCommand, SenseRequest]  # no motion, no voice: straight to talk
+    (record,) = cycle.handle(readings(1)[0], 0.1)
+    assert record.degraded_sensors == ("range", "vision")
+    assert record.talk_seconds == 9.0 and record.distance_cm is None and record.emotion is None
+    assert record.score == 1.0
+
+
+def test_missed_deadlines_give_neutral_terms_and_a_degraded_step() -> None:
+    cycle = make()
+    cycle.begin(0.0)
+    assert cycle.expire(4.9) == []
+    (talk,) = cycle.expire(5.0)  # motion and voice never reported
+    assert talk.sensor == "talk"
+    (distance,) = cycle.expire(65.5)
+    (emotion,) = cycle.handle(readings(1)[1], 66.0)
+    (record,) = cycle.expire(76.6)
+    assert record.missing_actuators == ("motion", "voice")
+    assert record.degraded_sensors == ("audio", "vision")
+    assert record.distance_cm == 35.0 and record.score == 1.0
+
+
+def test_a_service_that_dies_while_waited_for_ends_the_wait_at_once() -> None:
+    cycle = make()
+    cycle.begin(0.0)
+    assert cycle.handle(Liveliness("voice", up=False), 0.1) == []
+    (talk,) = cycle.handle(Liveliness("motion", up=False), 0.2)
+    (distance,) = cycle.handle(Liveliness("audio", up=False), 0.3)
+    assert distance.sensor == "distance"
+    assert cycle.handle(Liveliness("vision", up=False), 0.4) == []  # not waited for yet: nothing to end
+    cycle.alive.discard("vision")
+    (record,) = cycle.handle(readings(1)[1], 0.5)  # vision is gone: not asked
+    assert record.degraded_sensors == ("audio", "vision") and record.missing_actuators == ("voice", "motion")
+
+
+def test_no_reading_and_failed_actions_are_degraded_too() -> None:
+    cycle = make()
+    cycle.begin(0.0)
+    cycle.handle(ActuatorDone(robot="r1", step=1, service="motion", ok=False, error="servo stuck"), 0.1)
+    cycle.handle(ActuatorDone(robot="r1", step=1, service="voice"), 0.1)
+    cycle.handle(TalkReading(robot="r1", step=1, seconds=None), 0.2)
+    cycle.handle(readings(1)[1], 0.3)
+    (record,) = cycle.handle(EmotionReading(robot="r1", step=1, emotion=None), 0.4)
+    assert record.missing_actuators == ("motion",) and record.degraded_sensors == ("audio", "vision")
+
+
+def test_readings_sent_before_they_are_asked_for_are_used_without_asking() -> None:
+    cycle = make(alive={"audio", "range", "vision"})
+    for step in (1, 2):
+        for reading in readings(step, talk=3.0 * step):
+            assert cycle.handle(reading, 0.0) == []
+    out = cycle.begin(0.0)
+    assert [type(m) for m in out] == [ActionCommand, StepRecord]
+    assert out[1].talk_seconds == 3.0
+    out = cycle.begin(0.1)
+    assert out[1].talk_seconds == 6.0 and out[1].step == 2
+
+
+def test_stale_and_duplicate_messages_are_ignored_and_counted() -> None:
+    cycle = make(alive={"audio", "range", "vision"})
+    out = cycle.begin(0.0)
+    assert out[-1].sensor == "talk"
+    first = readings(1)
+    cycle.handle(first[0], 0.1)
+    assert cycle.handle(first[0], 0.2) == []  # the same talk reading again
+    cycle.handle(first[1], 0.3)
+    cycle.handle(first[2], 0.4)
+    cycle.begin(0.5)
+    assert cycle.handle(first[1], 0.6) == [] and cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 0.6) == []
+    assert cycle.stale == 3
+    with pytest.raises(RuntimeError, match="still sensing"):
+        cycle.begin(0.7)

@@ -1,0 +1,76 @@
+"""The inject script format and the launcher's command lines (the tools run for real in test_processes)."""
+
+from __future__ import annotations
+
+import pytest
+
+from protocol.codec import decode_checked
+from protocol.messages import DistanceReading, TalkReading
+from services.common.config import parse_value
+from services.tools.inject import ScriptError, parse_script
+from services.up.processes import connect_endpoint, service_argv, toml_value
+
+SCRIPT = """
+alive = ["audio"]
+hold = 0.5
+
+[[message]]
+at = 0.2
+key = "range/distance"
+type = "distance"
+step = 2
+cm = 40
+
+[[message]]
+key = "audio/talk"
+type = "talk"
+step = 1
+seconds = 6
+
+[[message]]
+at = 0.1
+key = "manami/other/audio/talk"
+raw_hex = "c1ff"
+"""
+
+
+def test_a_script_is_typed_robot_filled_and_time_ordered() -> None:
+    script = parse_script(SCRIPT, robot="r1")
+    assert script.alive == ("audio",) and script.hold == 0.5
+    assert [(e.at, e.key) for e in script.entries] == [
+        (0.0, "manami/r1/audio/talk"), (0.1, "manami/other/audio/talk"), (0.2, "manami/r1/range/distance")]
+    assert decode_checked(script.entries[0].payload, TalkReading) == TalkReading(robot="r1", step=1, seconds=6.0)
+    assert decode_checked(script.entries[2].payload, DistanceReading).cm == 40.0
+    assert script.entries[1].payload == b"\xc1\xff"
+
+
+@pytest.mark.parametrize(
+    ("text", "named"),
+    [
+        ('[[message]]\nkey = "range/distance"\ntype = "distance"\nstep = 1\ncm = -4\n', "message[0]: Expected `float` >= 0.0"),
+        ('[[message]]\nkey = "vision/emotion"\ntype = "emotion"\nstep = 1\nemotion = "bored"\n', "message[0]: Invalid enum value 'bored'"),
+        ('[[message]]\ntype = "talk"\nstep = 1\n', "message[0]: key: missing"),
+        ('[[message]]\nkey = "a"\ntype = "teleport"\n', "message[0]: Invalid value 'teleport'"),
+        ('alive = ["kitchen"]\n', "alive:"),
+        ('hold = -1\n', "hold:"),
+        ('speed = 3\n', "unknown top-level fields ['speed']"),
+    ],
+)
+def test_a_bad_script_names_the_entry_and_the_fault(text, named) -> None:
+    with pytest.raises(ScriptError) as error:
+        parse_script(text, robot="r1", source="s.toml")
+    assert str(error.value).startswith("s.toml: ") and named in str(error.value)
+
+
+@pytest.mark.parametrize("value", [5, 2.5, True, "tcp/127.0.0.1:7447", ["audio", "range"], []])
+def test_overrides_pass_to_children_as_toml_values(value) -> None:
+    assert parse_value(toml_value(value)) == value
+
+
+def test_service_command_line_and_endpoints() -> None:
+    argv = service_argv("range", "c.toml", {"bus.connect": ["tcp/127.0.0.1:9"]})
+    assert argv[1:] == ["-m", "services.cli", "run", "range", "--config", "c.toml", "--set",
+                        'bus.connect=["tcp/127.0.0.1:9"]']
+    assert connect_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
+    with pytest.raises(ValueError, match="tcp/HOST:PORT"):
+        connect_endpoint("udp/1.2.3.4")
