@@ -1,0 +1,201 @@
+"""Step overhead over the bus: all seven processes on loopback, compared with a raw Zenoh round trip.
+
+Method. A Zenoh router and the seven services (audio, range, vision, motion, voice, participant,
+learner) run as separate processes on loopback, as ``manami up`` starts them, with simulated
+back-ends that answer at once and the participant in simulated time. The learner runs WARMUP + STEPS
+steps back to back; a step's overhead is the time between the settle times (``StepRecord.time``) of
+consecutive steps: one full cycle of about 16 one-way messages (action, 2 done reports, participant
+response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the learner state
+saved atomically and the record appended to the step log and flushed. It is run twice: durable
+(fsync of state, directory and log every step; the robot's default) and not durable. In the same run,
+a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
+payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with.
+Resident memory (VmRSS) of each service is read from /proc while the learner runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from services.learner.steplog import read_steps
+from services.up.launcher import ORDER, Launcher
+from services.up.processes import free_port
+
+TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RSS_MB = 3.0, 10.0, 60.0
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, round(q / 100 * len(ordered) + 0.5) - 1))]
+
+
+def machine() -> str:
+    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                if line.startswith("model name")), platform.processor())
+    versions = ", ".join(f"{name} {importlib.metadata.version(name)}" for name in ("eclipse-zenoh", "msgspec", "numpy"))
+    return (f"machine: {platform.node()} {platform.system()} {platform.release()}, {os.cpu_count()} cpus ({cpu})\n"
+            f"versions: Python {platform.python_version()}, {versions}")
+
+
+def filesystem(path: Path) -> str:
+    result = subprocess.run(["df", "-T", str(path)], capture_output=True, text=True)
+    lines = result.stdout.splitlines()
+    return lines[-1].split()[1] if len(lines) > 1 else "?"
+
+
+def run_session(folder: Path, steps: int, warmup: int, durable: bool) -> tuple[list[float], dict[str, float]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    robot = f"bench{os.getpid()}"
+    overrides = {
+        "robot": robot,
+        "bus.connect": [endpoint],
+        "learner.steps": warmup + steps,
+        "learner.data": str(folder),
+        "learner.durable": durable,
+        "learner.quiet": True,
+        "learner.wait_for": ["audio", "range", "vision", "motion", "voice", "participant"],
+    }
+    rss: dict[str, float] = {}
+    with Launcher(ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL) as launcher:
+        launcher.start()
+        log = folder / "steps-frac.jsonl"
+        # sample memory once the session is under way
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and launcher.processes["learner"].running():
+            if log.exists() and log.stat().st_size > 0 and sum(1 for _ in log.open("rb")) > warmup + steps // 2:
+                break
+            time.sleep(0.05)
+        for name, process in launcher.processes.items():
+            kib = process.rss_kib()
+            if kib is not None:
+                rss[name] = kib / 1024
+        code = launcher.wait("learner", timeout=300)
+        if code != 0:
+            raise RuntimeError(f"learner exited with {code}; see {folder / 'logs'}")
+    records = list(read_steps(folder / "steps-frac.jsonl"))
+    if len(records) != warmup + steps or any(r.degraded for r in records):
+        raise RuntimeError(f"{len(records)} records, {sum(r.degraded for r in records)} degraded; see {folder}")
+    times = [r.time for r in records[warmup:]]
+    # the first kept step's duration is measured from the last warm-up step
+    deltas = [(b - a) * 1000 for a, b in zip([records[warmup - 1].time, *times], times)]
+    return deltas, rss
+
+
+PONG = """
+import sys, threading, zenoh
+from protocol.bus import BusSettings, open_session
+session = open_session(BusSettings(connect=(sys.argv[1],)))
+publisher = session.declare_publisher(sys.argv[2] + "/pong", congestion_control=zenoh.CongestionControl.BLOCK)
+session.declare_subscriber(sys.argv[2] + "/ping", zenoh.handlers.Callback(
+    lambda sample: publisher.put(sample.payload), indirect=False))
+print("ready", flush=True)
+sys.stdin.read()
+"""
+
+
+def ping_pong(count: int, warmup: int = 100) -> list[float]:
+    import zenoh
+
+    from protocol.bus import BusSettings, open_session
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    prefix = f"bench/{os.getpid()}"
+    router = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "router", "--listen", endpoint],
+                              stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    pong = None
+    try:
+        from services.up.processes import wait_for_port
+
+        wait_for_port(endpoint, 20)
+        pong = subprocess.Popen([sys.executable, "-c", PONG, endpoint, prefix], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, text=True)
+        assert pong.stdout is not None and pong.stdout.readline().strip() == "ready"
+        arrived = threading.Event()
+        with open_session(BusSettings(connect=(endpoint,))) as session:
+            session.declare_subscriber(f"{prefix}/pong", zenoh.handlers.Callback(lambda s: arrived.set(), indirect=False))
+            publisher = session.declare_publisher(f"{prefix}/ping", congestion_control=zenoh.CongestionControl.BLOCK)
+            payload = bytes(124)
+            rtts = []
+            deadline = time.monotonic() + 20
+            while not publisher.matching_status and time.monotonic() < deadline:
+                time.sleep(0.01)
+            time.sleep(0.5)  # let the peers dial each other directly, as the services have by then
+            for i in range(warmup + count):
+                arrived.clear()
+                started = time.perf_counter()
+                publisher.put(payload)
+                if not arrived.wait(2.0):
+                    raise RuntimeError(f"ping {i} got no pong")
+                if i >= warmup:
+                    rtts.append((time.perf_counter() - started) * 1000)
+        return rtts
+    finally:
+        for process in (pong, router):
+            if process is not None:
+                if process.stdin:
+                    process.stdin.close()
+                process.terminate()
+                try:
+                    process.wait(5)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+                if process.stdout:
+                    process.stdout.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.bus_step", description=__doc__.split("\n")[0])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--warmup", type=int, default=50)
+    parser.add_argument("--data", default=None, help="folder for the sessions (default: a temporary one in ./data)")
+    args = parser.parse_args(argv)
+    base = Path(args.data) if args.data else Path("data")
+    base.mkdir(parents=True, exist_ok=True)
+    folder = Path(tempfile.mkdtemp(prefix="bench-bus-step-", dir=base))
+    print("bench.bus_step: one interaction step over the bus vs a raw Zenoh round trip")
+    print(machine())
+    print(f"method: {__doc__.split('Method. ', 1)[1].split(chr(10) + chr(10))[0].replace(chr(10), ' ')}")
+    print(f"data folder: {folder} ({filesystem(folder)})")
+    try:
+        rtts = ping_pong(args.steps)
+        rtt_median = statistics.median(rtts)
+        print(f"raw zenoh ping-pong ({len(rtts)} round trips, 124 B): median {rtt_median:.3f} ms, "
+              f"p99 {percentile(rtts, 99):.3f} ms")
+        failed = []
+        for durable in (True, False):
+            deltas, rss = run_session(folder / ("durable" if durable else "not-durable"), args.steps, args.warmup,
+                                      durable)
+            median, p99 = statistics.median(deltas), percentile(deltas, 99)
+            label = "durable (fsync every step)" if durable else "not durable (flush only)"
+            print(f"step, {label}: {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f} ms, "
+                  f"max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}")
+            print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
+            if durable:
+                if median > TARGET_MEDIAN_MS:
+                    failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
+                if p99 > TARGET_P99_MS:
+                    failed.append(f"p99 {p99:.3f} ms > {TARGET_P99_MS} ms")
+                over = {n: mb for n, mb in rss.items() if n != "vision" and mb > TARGET_RSS_MB}
+                if over:
+                    failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
+        print(f"targets (durable): median <= {TARGET_MEDIAN_MS} ms, p99 <= {TARGET_P99_MS} ms, RSS <= "
+              f"{TARGET_RSS_MB} MB for each service but vision: " + ("met" if not failed else "MISSED: " + "; ".join(failed)))
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
