@@ -59,7 +59,7 @@ def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
     emotion = "--" if record.emotion is None else str(record.emotion)
     flags = (" forgot" if record.forgot else "") + (
         f" degraded({','.join(record.degraded_sensors)})" if record.degraded else ""
-    )
+    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
     return (
         f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"
         f" talk {show(record.talk_seconds, 's'):>4} dist {show(record.distance_cm, 'cm'):>7}"

@@ -45,6 +45,22 @@ def test_manami_up_runs_30_steps_and_leaves_a_whole_log(bare_robot: TestRobot) -
     assert logs == sorted(f"{n}.log" for n in ("router", "learner", *SERVICES))
 
 
+def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRobot) -> None:
+    launcher = bare_robot.spawn("up", "--listen", bare_robot.endpoint, "--steps", "0", name="up")
+    wait_until(lambda: len(bare_robot.steps()) >= 20, 60, "20 steps")
+    launcher.signal(signal.SIGINT)
+    wait_until(lambda: not launcher.running(), 30, "manami up to stop on Ctrl-C")
+    assert launcher.popen.returncode == 130
+    logs = bare_robot.data / "logs"
+    for name in ("router", "learner", *SERVICES):
+        assert "Traceback" not in (logs / f"{name}.log").read_text(), name
+    assert "learner stopped after" in (logs / "learner.log").read_text()
+    records = bare_robot.steps()
+    assert_whole_log(records, len(records))
+    learner = load_learner(bare_robot.data / "learner-frac.json")
+    assert learner.step == records[-1].step and learner.state == records[-1].next_state
+
+
 # Hand-computed from DESIGN.md's rules (talk, distance, emotion -> s -> S' -> r; Q update eq. 1/2):
 #  step S  talk dist emotion   s          S' r    Q[S][col] after the step
 #   1   1  9    35   happy     1+1+2=4    3  +10  0.9*(10 + 0.5*0)  = 9
