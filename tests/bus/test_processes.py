@@ -4,6 +4,7 @@ mid-session, bad payloads on every key, two launchers, record and replay."""
 from __future__ import annotations
 
 import signal
+import time
 
 import msgspec
 import pytest
@@ -231,3 +232,31 @@ def test_record_then_replay_gives_the_same_step_records(robot: TestRobot, tmp_pa
     echoed = [decode_json(line.split(" ", 1)[1], StepRecord) for line in lines]
     assert all(line.startswith(keys.step(robot.id) + " ") for line in lines)
     assert echoed == logged
+
+
+def test_a_paced_participant_answers_after_talking_that_long(robot: TestRobot) -> None:
+    from protocol.catalogue import load_catalogue
+    from protocol.messages import ParticipantResponse
+    from services.participant.person import SimulatedPerson
+
+    action = load_catalogue().action("joke_owl")
+    talk = SimulatedPerson(load_catalogue(), seed=4).respond(action.id).talk_seconds
+    assert talk > 0
+    robot.start("participant", participant__seed=4, participant__paced=True)
+    echo = robot.spawn("echo", "participant/response", "--count", "1", "--timeout", "30", name="echo")
+    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+    started = time.monotonic()
+    robot.inject(f"""
+        hold = 0.0
+        [[message]]
+        key = "learner/action"
+        type = "action"
+        step = 1
+        category = 4
+        action = {{ id = "{action.id}", category = "{action.category}", words = "{action.words}", motion = "{action.motion}" }}
+        """)
+    out, _ = echo.popen.communicate(timeout=30)
+    elapsed = time.monotonic() - started
+    response = decode_json(out.decode().split(" ", 1)[1], ParticipantResponse)
+    assert response.talk_seconds == talk and response.step == 1
+    assert talk <= elapsed < talk + 10

@@ -71,6 +71,8 @@ def _payload(**fields) -> bytes:
         (TalkReading, b"", "truncated"),
         (StepRecord, encode(msgspec.structs.replace(GOOD[-1], score=math.nan)), "score is nan"),
     ],
+    ids=["negative-distance", "nan-talk", "inf-talk", "unknown-emotion", "unknown-sensor", "negative-step",
+         "bad-robot-id", "wrong-type", "not-msgpack", "empty", "nan-score"],
 )
 def test_bad_payloads_raise_bad_payload_naming_the_fault(kind, payload, fault) -> None:
     with pytest.raises(BadPayload) as error:
