@@ -78,7 +78,7 @@ def run_main(name: str, main: ServiceMain, config: Config) -> int:
     with stop_on_signals() as stop:
         try:
             return main(config, stop)
-        except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
+        except (ValueError, RuntimeError, OSError, BackendError, zenoh.ZError) as exc:
             print(f"manami {name}: {exc}", file=sys.stderr)
             return 2
 

@@ -129,6 +129,8 @@ class InteractionCycle:
                     self._missing_actuators.append(service)
             elif service in self.alive:
                 self._pending_actuators.add(service)
+            else:  # not running: the action was not performed by it
+                self._missing_actuators.append(service)
         command = ActionCommand(
             robot=self.robot, step=self._step, category=choice.category, action=self.catalogue.action(choice.action)
         )

@@ -38,6 +38,15 @@ def _stop_on_sigterm(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
+    """Say that a service ended by itself, with the end of its log (where its error is)."""
+    log = log_dir / f"{name}.log"
+    tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
+    print(f"manami up: {name} ended with exit code {code}; the end of {log}:", file=sys.stderr)
+    for line in tail:
+        print(f"    {line}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     extra: dict[str, Any] = {
         "learner.algorithm": args.algorithm,
@@ -72,20 +81,24 @@ def run(args: argparse.Namespace) -> int:
         launcher.start()
         print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
               flush=True)
-        if "learner" in launcher.services:
-            code = launcher.wait("learner")
-        else:
-            code = None
-            while not launcher.exited():
-                launcher.wait(launcher.services[0], timeout=0.5)
+        reported: set[str] = set()
+        while True:
+            for name, rc in launcher.exited().items():
+                if name not in reported and (name != "learner" or rc != 0):
+                    reported.add(name)
+                    _report_exit(name, rc, log_dir)
+            if "learner" in launcher.exited() or (
+                "learner" not in launcher.services and len(launcher.exited()) == len(launcher.services)
+            ):
+                break
+            launcher.wait(launcher.services[-1], timeout=0.2)
+        code = launcher.exited().get("learner")
         failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
     except KeyboardInterrupt:
         interrupted, code, failed = True, 130, {}
     finally:
         signal.signal(signal.SIGTERM, previous)
         codes = launcher.stop()
-    for name, rc in failed.items():
-        print(f"manami up: {name} ended early with exit code {rc}; see {log_dir / (name + '.log')}", file=sys.stderr)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
     if "learner" in launcher.services and not interrupted:
         print(f"manami up: learner exited with {codes.get('learner', code)}; data in {data}", flush=True)

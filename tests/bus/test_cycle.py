@@ -61,6 +61,7 @@ def test_services_that_are_not_alive_are_not_waited_for() -> None:
     assert [type(m) for m in out] == [ActionCommand, SenseRequest]  # no motion, no voice: straight to talk
     (record,) = cycle.handle(readings(1)[0], 0.1)
     assert record.degraded_sensors == ("range", "vision")
+    assert record.missing_actuators == ("motion", "voice")
     assert record.talk_seconds == 9.0 and record.distance_cm is None and record.emotion is None
     assert record.score == 1.0
 

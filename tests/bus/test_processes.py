@@ -192,7 +192,8 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     )
     for name in SERVICES:
         log = tmp_path / "robot" / "logs" / f"{name}.log"
-        wait_until(lambda: log.exists() and f"{name} up for robot" in log.read_text(), 30, f"{name} on the robot side")
+        wait_until(lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(), 30,
+                   f"{name} on the robot side")
     result = bare_robot.manami(
         "up", "--config", str(bare_robot.config), "--only", "learner", "--connect", bare_robot.endpoint,
         "--steps", "10", "--data", str(bare_robot.data), timeout=60,
