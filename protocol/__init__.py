@@ -1,6 +1,5 @@
-"""The contract every manami process shares: message types, the codec, the action catalogue.
-
-Key expressions and bus helpers join this package when the services move onto Zenoh.
+"""The contract every manami process shares: message types, the codec, the action catalogue,
+the key expressions (``protocol.keys``) and thin Zenoh helpers (``protocol.bus``, imported on use).
 """
 
 from protocol.catalogue import Action, Catalogue, CatalogueError, load_catalogue, default_catalogue_path

@@ -29,7 +29,7 @@ WARN_INTERVAL = 10.0
 class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """How a process joins the Zenoh network (documented in deploy/manami.toml, section [bus])."""
 
-    mode: Literal["peer", "client", "router"] = "peer"
+    mode: Literal["auto", "peer", "client", "router"] = "auto"
     listen: tuple[str, ...] = ()
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
@@ -37,13 +37,32 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     connect_retry_ms: int = 500
 
 
+_LOOPBACK_HOSTS = ("127.", "localhost", "[::1]", "::1")
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether an endpoint (``tcp/127.0.0.1:7447``) is on this machine's loopback."""
+    address = endpoint.partition("/")[2]
+    return address.startswith(_LOOPBACK_HOSTS)
+
+
+def resolved_mode(settings: BusSettings) -> str:
+    """``auto``: a peer when every endpoint it connects to is on loopback (the router is on this
+    machine: peers then talk directly, the fastest), else a client (everything goes through the
+    remote router: one port to open, and the router's access control sees every message)."""
+    if settings.mode != "auto":
+        return settings.mode
+    return "peer" if all(is_loopback(e) for e in settings.connect) else "client"
+
+
 def zenoh_config(settings: BusSettings) -> zenoh.Config:
     """The Zenoh config for ``settings``: explicit endpoints, multicast scouting off unless asked."""
     config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(settings.mode))
+    mode = resolved_mode(settings)
+    config.insert_json5("mode", json.dumps(mode))
     if settings.listen:
         config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
-    elif settings.mode == "peer":
+    elif mode == "peer":
         # a peer listens on loopback only unless told otherwise: nothing is opened to the network by default
         config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     if settings.connect:

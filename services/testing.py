@@ -17,7 +17,7 @@ import subprocess
 import sys
 import textwrap
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -106,23 +106,26 @@ class TestRobot:
 
         wait_until(up, timeout, f"{process.name} to announce itself")
 
-    def argv(self, *args: str) -> list[str]:
-        return [sys.executable, "-m", "services.cli", *args]
+    def argv(self, *args: str, wrapper: Sequence[str] = ()) -> list[str]:
+        """``manami ARGS`` as a command line; ``wrapper`` goes before it (``ip netns exec NS``)."""
+        return [*wrapper, sys.executable, "-m", "services.cli", *args]
 
-    def manami(self, *args: str, timeout: float = 60, check: bool = True) -> subprocess.CompletedProcess[str]:
+    def manami(
+        self, *args: str, timeout: float = 60, check: bool = True, wrapper: Sequence[str] = ()
+    ) -> subprocess.CompletedProcess[str]:
         """Run ``manami ARGS`` with this robot's config; fails the test if it runs over ``timeout``."""
         command = list(args)
         if args and args[0] not in ("up", "sim"):
             command += ["--config", str(self.config)]
-        result = subprocess.run(self.argv(*command), capture_output=True, text=True, timeout=timeout, env=self.env,
-                                cwd=ROOT)
+        result = subprocess.run(self.argv(*command, wrapper=wrapper), capture_output=True, text=True,
+                                timeout=timeout, env=self.env, cwd=ROOT)
         if check and result.returncode != 0:
             raise AssertionError(f"manami {' '.join(args)} exited with {result.returncode}:\n{result.stdout}\n{result.stderr}")
         return result
 
-    def spawn(self, *args: str, name: str = "tool") -> ServiceProcess:
+    def spawn(self, *args: str, name: str = "tool", wrapper: Sequence[str] = ()) -> ServiceProcess:
         """Start ``manami ARGS`` (with this robot's config) as a background process the fixture owns."""
-        process = ServiceProcess(name, self.argv(*args, "--config", str(self.config)),
+        process = ServiceProcess(name, self.argv(*args, "--config", str(self.config), wrapper=wrapper),
                                  log_path=self.logs / f"{name}.log", stdout=subprocess.PIPE, env=self.env, cwd=ROOT)
         self.processes.append(process)
         return process

@@ -38,7 +38,7 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)")
-    parser.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (bus.mode)")
+    parser.add_argument("--mode", choices=["auto", "peer", "client"], help="Zenoh mode (bus.mode; default auto)")
 
 
 def service_overrides(args: argparse.Namespace) -> dict[str, Any]:

@@ -208,6 +208,24 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     assert robot_side.popen.returncode == 130
 
 
+def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: TestRobot, two_hosts, tmp_path) -> None:
+    router = f"tcp/{two_hosts.robot_ip}:{bare_robot.port}"
+    robot_side = bare_robot.spawn(
+        "up", "--only", "router,audio,range,vision,motion,voice,participant", "--listen", router,
+        "--data", str(tmp_path / "robot"), name="robot-host", wrapper=two_hosts.run_in(two_hosts.robot),
+    )
+    for name in SERVICES:
+        log = tmp_path / "robot" / "logs" / f"{name}.log"
+        wait_until(lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(), 30,
+                   f"{name} on the robot host")
+    bare_robot.manami("run", "learner", "--connect", router, "--set", "learner.steps=5", timeout=60,
+                      wrapper=two_hosts.run_in(two_hosts.pc))
+    records = bare_robot.steps()
+    assert_whole_log(records, 5)
+    assert not any(r.degraded or r.missing_actuators for r in records), records
+    robot_side.stop()
+
+
 def test_record_then_replay_gives_the_same_step_records(robot: TestRobot, tmp_path) -> None:
     recording = tmp_path / "session.mcap"
     recorder = robot.spawn("record", str(recording), name="record")

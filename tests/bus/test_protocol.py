@@ -9,7 +9,7 @@ import msgspec
 import pytest
 
 from protocol import keys
-from protocol.bus import BusSettings, Counters, zenoh_config
+from protocol.bus import BusSettings, Counters, resolved_mode, zenoh_config
 from protocol.catalogue import load_catalogue
 from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import (
@@ -112,4 +112,14 @@ def test_zenoh_config_is_explicit_with_multicast_off() -> None:
     assert config.get_json("scouting/multicast/enabled") == "false"
     assert config.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
     assert config.get_json("listen/endpoints") == '["tcp/127.0.0.1:0"]'
-    assert config.get_json("mode") == '"peer"'
+    assert config.get_json("mode") == '"peer"'  # auto: the router is on this machine
+
+
+@pytest.mark.parametrize(
+    ("connect", "mode"),
+    [((), "peer"), (("tcp/127.0.0.1:7447",), "peer"), (("tcp/localhost:7447",), "peer"),
+     (("tcp/192.168.1.20:7447",), "client"), (("tcp/127.0.0.1:7447", "tcp/10.0.0.1:7447"), "client")],
+)
+def test_auto_mode_is_a_peer_beside_the_router_and_a_client_away_from_it(connect, mode) -> None:
+    assert resolved_mode(BusSettings(connect=connect)) == mode
+    assert resolved_mode(BusSettings(mode="peer", connect=connect)) == "peer"
