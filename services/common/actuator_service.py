@@ -13,7 +13,6 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from protocol import keys
-from protocol.bus import TypedPublisher, subscribe
 from protocol.messages import ActionCommand, ActuatorDone
 from services.common.config import Config
 from services.common.service import ServiceNode, drain, make_backend
@@ -47,11 +46,10 @@ def run_actuator_service(
     with make_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         commands: queue.SimpleQueue[ActionCommand] = queue.SimpleQueue()
-        publisher = TypedPublisher(node.session, keys.done(robot, name))
-        subscription = subscribe(node.session, keys.action(robot), ActionCommand, commands.put, node.counters, robot)
+        publisher = node.publisher(keys.done(robot, name))
+        node.subscribe(keys.action(robot), ActionCommand, commands.put)
         node.announce()
         for command in drain(commands, stop):
             publisher.put(core.handle(command))
             node.last_step = command.step
-        del subscription
     return 0

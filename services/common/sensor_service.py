@@ -15,7 +15,6 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from protocol import keys
-from protocol.bus import TypedPublisher, subscribe
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
@@ -65,14 +64,11 @@ def run_sensor_service(
     with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         requests: queue.SimpleQueue[SenseRequest] = queue.SimpleQueue()
-        publisher = TypedPublisher(node.session, keys.reading(robot, sensor))
-        subscriptions = [
-            subscribe(node.session, keys.sense(robot, sensor), SenseRequest, requests.put, node.counters, robot),
-            subscribe(node.session, keys.response(robot), ParticipantResponse, feed.put, node.counters, robot),
-        ]
+        publisher = node.publisher(keys.reading(robot, sensor))
+        node.subscribe(keys.sense(robot, sensor), SenseRequest, requests.put)
+        node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
         node.announce()
         for request in drain(requests, stop):
             publisher.put(core.handle(request))
             node.last_step = request.step
-        del subscriptions
     return 0

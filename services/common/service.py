@@ -21,7 +21,7 @@ from typing import Any
 import zenoh
 
 from protocol import keys
-from protocol.bus import Counters, declare_alive, open_session, serve_status
+from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, serve_status, subscribe
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
@@ -121,12 +121,20 @@ class ServiceNode:
         self.session = open_session(config.bus)
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None
+        self._subscribers: list[zenoh.Subscriber] = []
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped, stale=stale
         )
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
+        """Hand each valid ``kind`` message on ``key`` to ``handler``; bad ones are counted here."""
+        self._subscribers.append(subscribe(self.session, key, kind, handler, self.counters, self.robot))
+
+    def publisher(self, key: str) -> TypedPublisher:
+        return TypedPublisher(self.session, key)
 
     def announce(self) -> None:
         self._token = declare_alive(self.session, self.robot, self.name)
@@ -138,6 +146,8 @@ class ServiceNode:
             log.warning("%s: dropped bad payloads: %s", self.name, dropped)
         if self._token is not None:
             self._token.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
         self.session.close()
 
     def __enter__(self) -> ServiceNode:

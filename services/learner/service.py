@@ -15,9 +15,19 @@ from pathlib import Path
 from typing import Any
 
 from protocol import keys
-from protocol.bus import AliveServices, TypedPublisher, subscribe
+from protocol.bus import AliveServices, TypedPublisher
 from protocol.catalogue import load_catalogue
-from protocol.messages import ActionCommand, ActuatorDone, DistanceReading, EmotionReading, SenseRequest, StepRecord, TalkReading
+from protocol.keys import ACTUATOR_SERVICES
+from protocol.messages import (
+    SENSORS,
+    ActionCommand,
+    ActuatorDone,
+    DistanceReading,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+)
 from services.common.config import Config
 from services.common.service import ServiceNode
 from services.learner.algorithms import make_learner
@@ -47,21 +57,18 @@ def main(config: Config, stop: threading.Event) -> int:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
     events: queue.SimpleQueue[Any] = queue.SimpleQueue()
     with StepLog(log_path, durable=settings.durable) as steplog, ServiceNode("learner", config) as node:
-        session, counters = node.session, node.counters
-        publishers: dict[Any, TypedPublisher] = {
-            "action": TypedPublisher(session, keys.action(robot)),
-            "step": TypedPublisher(session, keys.step(robot)),
+        publishers: dict[str, TypedPublisher] = {
+            "action": node.publisher(keys.action(robot)),
+            "step": node.publisher(keys.step(robot)),
         }
-        for sensor in ("talk", "distance", "emotion"):
-            publishers[sensor] = TypedPublisher(session, keys.sense(robot, sensor))
-        subscriptions = [
-            subscribe(session, keys.reading(robot, "talk"), TalkReading, events.put, counters, robot),
-            subscribe(session, keys.reading(robot, "distance"), DistanceReading, events.put, counters, robot),
-            subscribe(session, keys.reading(robot, "emotion"), EmotionReading, events.put, counters, robot),
-            subscribe(session, keys.done(robot, "motion"), ActuatorDone, events.put, counters, robot),
-            subscribe(session, keys.done(robot, "voice"), ActuatorDone, events.put, counters, robot),
-        ]
-        alive = AliveServices(session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
+        for sensor in SENSORS:
+            publishers[sensor] = node.publisher(keys.sense(robot, sensor))
+        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put)
+        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put)
+        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put)
+        for actuator in ACTUATOR_SERVICES:
+            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put)
+        alive = AliveServices(node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -104,7 +111,6 @@ def main(config: Config, stop: threading.Event) -> int:
                 print(describe_step(cycle.finished, catalogue.categories), flush=True)
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
-        del subscriptions
     log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
     return 0
 

@@ -14,7 +14,6 @@ import sys
 import threading
 
 from protocol import keys
-from protocol.bus import TypedPublisher, subscribe
 from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand
 from services.common.config import Config
@@ -29,8 +28,8 @@ def main(config: Config, stop: threading.Event) -> int:
     core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
     with ServiceNode("participant", config) as node:
         commands: queue.SimpleQueue[ActionCommand] = queue.SimpleQueue()
-        publisher = TypedPublisher(node.session, keys.response(robot))
-        subscription = subscribe(node.session, keys.action(robot), ActionCommand, commands.put, node.counters, robot)
+        publisher = node.publisher(keys.response(robot))
+        node.subscribe(keys.action(robot), ActionCommand, commands.put)
         node.announce()
         for command in drain(commands, stop):
             response = core.respond(command)
@@ -41,7 +40,6 @@ def main(config: Config, stop: threading.Event) -> int:
                 break
             publisher.put(response)
             node.last_step = command.step
-        del subscription
     return 0
 
 

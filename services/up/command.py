@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -64,11 +65,9 @@ def run(args: argparse.Namespace) -> int:
     connect = args.connect or connect_endpoint(router_listen)
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
-    launched_waited = [s for s in config.learner.wait_for if s in services] + (
-        ["participant"] if "participant" in services and "participant" not in config.learner.wait_for else []
-    )
-    if "learner" in services and (args.only is None or len(services) > 1):
-        overrides["learner.wait_for"] = launched_waited
+    if "participant" in services and "participant" not in config.learner.wait_for:
+        # the simulated sensors hear the person from it: the first step waits until it is up too
+        overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
     data = Path(config.learner.data)
     log_dir = data / "logs"
     launcher = Launcher(
@@ -82,7 +81,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
               flush=True)
         reported: set[str] = set()
-        while True:
+        # without a learner here, --duration is the launcher's own limit
+        deadline = time.monotonic() + config.learner.duration if config.learner.duration else None
+        while deadline is None or time.monotonic() < deadline or "learner" in launcher.services:
             for name, rc in launcher.exited().items():
                 if name not in reported and (name != "learner" or rc != 0):
                     reported.add(name)
@@ -92,16 +93,15 @@ def run(args: argparse.Namespace) -> int:
             ):
                 break
             launcher.wait(launcher.services[-1], timeout=0.2)
-        code = launcher.exited().get("learner")
         failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
     except KeyboardInterrupt:
-        interrupted, code, failed = True, 130, {}
+        interrupted, failed = True, {}
     finally:
         signal.signal(signal.SIGTERM, previous)
         codes = launcher.stop()
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
     if "learner" in launcher.services and not interrupted:
-        print(f"manami up: learner exited with {codes.get('learner', code)}; data in {data}", flush=True)
+        print(f"manami up: learner exited with {codes.get('learner')}; data in {data}", flush=True)
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
     if interrupted:
