@@ -13,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from services.up.processes import ServiceProcess, service_argv, wait_for_port
+from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
 ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
 
@@ -62,6 +62,9 @@ class Launcher:
     def start(self, router_timeout: float = 20.0) -> None:
         try:
             for name in self.services:
+                if name == "router":
+                    assert self.router_listen is not None
+                    ensure_free(self.router_listen)  # else we would wait for, and join, someone else's router
                 process = self.start_one(name)
                 if name == "router":
                     assert self.router_listen is not None

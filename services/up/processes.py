@@ -163,6 +163,18 @@ def wait_for_port(endpoint: str, timeout: float, process: ServiceProcess | None 
             time.sleep(0.02)
 
 
+def ensure_free(endpoint: str) -> None:
+    """Raise RuntimeError when something already listens on ``endpoint`` (another robot's router?)."""
+    host, port = endpoint_address(endpoint)
+    listen_host = endpoint.partition("/")[2].rpartition(":")[0].strip("[]") or "0.0.0.0"
+    with socket.socket(socket.AF_INET6 if ":" in listen_host else socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # connections in TIME_WAIT are no listener
+        try:
+            sock.bind((listen_host, port))
+        except OSError as exc:
+            raise RuntimeError(f"cannot listen on {endpoint}: {exc.strerror}; choose another endpoint (--listen)") from None
+
+
 def free_port() -> int:
     """A TCP port free on loopback right now (the kernel's pick)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:

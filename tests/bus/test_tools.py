@@ -74,3 +74,17 @@ def test_service_command_line_and_endpoints() -> None:
     assert connect_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     with pytest.raises(ValueError, match="tcp/HOST:PORT"):
         connect_endpoint("udp/1.2.3.4")
+
+
+def test_a_router_endpoint_already_in_use_is_refused_before_starting() -> None:
+    import socket
+
+    from services.up.processes import ensure_free
+
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen()
+        endpoint = f"tcp/127.0.0.1:{listener.getsockname()[1]}"
+        with pytest.raises(RuntimeError, match="cannot listen on .*--listen"):
+            ensure_free(endpoint)
+    ensure_free(endpoint)
