@@ -122,11 +122,14 @@ class ServiceNode:
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None
         self._subscribers: list[zenoh.Subscriber] = []
+        #: messages the service's core ignored as late or repeated (besides the node's own count)
+        self.core_stale: Callable[[], int] = lambda: 0
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         return ServiceStatus(
-            robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped, stale=stale
+            robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
+            stale=stale + self.core_stale(),
         )
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:

@@ -87,6 +87,7 @@ def main(config: Config, stop: threading.Event) -> int:
                     publishers["step"].put(message)
 
         cycle = InteractionCycle(learner, robot, settings.deadlines, alive)
+        node.core_stale = lambda: cycle.stale
         started, done = time.monotonic(), 0
         while not stop.is_set():
             if settings.steps and done >= settings.steps:

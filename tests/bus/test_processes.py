@@ -75,7 +75,7 @@ SCRIPTED = [(9.0, 35.0, "happy"), (0.0, 150.0, "angry"), (6.0, 100.0, "no_face")
 
 
 def reading_script(readings: list[tuple[float, float, str | None]], alive: str = '["audio", "range", "vision"]') -> str:
-    lines = [f"alive = {alive}", "hold = 3.0"]
+    lines = [f"alive = {alive}", "hold = 1.0"]
     for step, (talk, distance, emotion) in enumerate(readings, start=1):
         lines += ["[[message]]", 'key = "audio/talk"', 'type = "talk"', f"step = {step}", f"seconds = {talk}"]
         lines += ["[[message]]", 'key = "range/distance"', 'type = "distance"', f"step = {step}", f"cm = {distance}"]
@@ -279,3 +279,20 @@ def test_a_paced_participant_answers_after_talking_that_long(robot: TestRobot) -
     response = decode_json(out.decode().split(" ", 1)[1], ParticipantResponse)
     assert response.talk_seconds == talk and response.step == 1
     assert talk <= elapsed < talk + 10
+
+
+def test_two_robots_on_one_network_hear_only_their_own_messages(robot: TestRobot, tmp_path) -> None:
+    fleet = {}
+    for name in ("alpha", "beta"):
+        fleet[name] = robot.spawn("up", "--connect", robot.endpoint, "--steps", "10", "--data", str(tmp_path / name),
+                                  "--set", f'robot="{name}"', name=f"up-{name}")
+    for name, launcher in fleet.items():
+        wait_until(lambda launcher=launcher: not launcher.running(), 60, f"robot {name} to finish")
+        assert launcher.popen.returncode == 0, launcher.log_text()
+    from services.learner.steplog import read_steps
+
+    for name in fleet:
+        records = list(read_steps(tmp_path / name / "steps-frac.jsonl"))
+        assert_whole_log(records, 10)
+        assert {r.robot for r in records} == {name}
+        assert not any(r.degraded or r.missing_actuators for r in records)
