@@ -44,7 +44,9 @@ def machine() -> str:
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor())
     versions = ", ".join(f"{name} {importlib.metadata.version(name)}" for name in ("eclipse-zenoh", "msgspec", "numpy"))
-    return (f"machine: {platform.node()} {platform.system()} {platform.release()}, {os.cpu_count()} cpus ({cpu})\n"
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
+    return (f"machine: {platform.node()} {platform.system()} {platform.release()}, {os.cpu_count()} cpus ({cpu}),"
+            f" load average {load} at the start\n"
             f"versions: Python {platform.python_version()}, {versions}")
 
 
