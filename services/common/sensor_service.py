@@ -11,6 +11,7 @@ import logging
 import math
 import queue
 import threading
+import time
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -43,9 +44,10 @@ class SensorCore:
     def valid(self, value: Any) -> bool:
         return isinstance(value, int | float) and math.isfinite(value) and value >= 0
 
-    def handle(self, request: SenseRequest) -> Any:
+    def handle(self, request: SenseRequest, waited: float = 0.0) -> Any:
+        """The reading for ``request``; ``waited``: seconds it queued here (taken off its timeout)."""
         try:
-            value = self.read(request.step, request.timeout)
+            value = self.read(request.step, max(0.0, request.timeout - waited))
         except Exception as exc:  # a failing device gives "no reading", the step goes on degraded
             log.warning("%s: back-end failed in step %d: %s", self.service, request.step, exc)
             value = None
@@ -63,12 +65,16 @@ def run_sensor_service(
     feed = ParticipantFeed()
     with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
-        requests: queue.SimpleQueue[SenseRequest] = queue.SimpleQueue()
+        requests: queue.SimpleQueue[tuple[float, SenseRequest]] = queue.SimpleQueue()
         publisher = node.publisher(keys.reading(robot, sensor))
-        node.subscribe(keys.sense(robot, sensor), SenseRequest, requests.put)
+        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put((time.monotonic(), r)))
         node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
         node.announce()
-        for request in drain(requests, stop):
-            publisher.put(core.handle(request))
+        for arrived, request in drain(requests, stop):
+            waited = time.monotonic() - arrived
+            if waited >= request.timeout:  # queued behind a slow reading: the learner has given up on it
+                node.counters.count_stale()
+                continue
+            publisher.put(core.handle(request, waited))
             node.last_step = request.step
     return 0

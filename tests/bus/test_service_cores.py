@@ -157,3 +157,10 @@ def test_the_participant_answers_each_step_once_like_the_offline_person() -> Non
     assert (first.step, first.talk_seconds, first.distance_cm, first.emotion) == (
         1, expected.talk_seconds, expected.distance_cm, expected.emotion)
     assert core.respond(command("joke_owl", step=1)) is None  # the same step again
+
+
+def test_time_a_request_queued_is_taken_off_its_timeout() -> None:
+    core = RangeCore("r1", make_backend("range", load_config(environ={}), RANGE, participant=ParticipantFeed()))
+    started = time.monotonic()
+    reading = core.handle(SenseRequest(robot="r1", step=1, sensor="distance", timeout=5.0), waited=4.9)
+    assert reading.cm is None and time.monotonic() - started < 1.0
