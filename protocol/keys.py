@@ -18,7 +18,8 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | ``range/distance`` | DistanceReading | range -> learner |
 | ``vision/emotion`` | EmotionReading | vision -> learner |
 | ``motion/done``, ``voice/done`` | ActuatorDone | motion, voice -> learner |
-| ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision |
+| ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision; also a |
+| | | queryable (``?step=N``) for a sensor that missed the push |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """

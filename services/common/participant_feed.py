@@ -2,22 +2,32 @@
 
 The sensor service fills it from ``participant/response``; its simulated back-end waits in it for
 the response of the step it was asked about, so the service runs the same code path as on a robot.
+
+A service that has just (re)started can miss a pushed response: the participant's session learns of
+the new subscriber a moment after the new service can already be asked for a reading. So while it
+waits, the feed also asks (``fetch``: a query on ``participant/response?step=N``, set by the service)
+every ``FETCH_INTERVAL`` seconds.
 """
 
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 
 from protocol.messages import ParticipantResponse
 
 KEEP = 32
+FETCH_INTERVAL = 0.2
+
+Fetch = Callable[[int, float], ParticipantResponse | None]
 
 
 class ParticipantFeed:
-    def __init__(self) -> None:
+    def __init__(self, fetch: Fetch | None = None) -> None:
         self._cond = threading.Condition()
         self._by_step: dict[int, ParticipantResponse] = {}
+        self.fetch = fetch
 
     def put(self, response: ParticipantResponse) -> None:
         with self._cond:
@@ -27,13 +37,25 @@ class ParticipantFeed:
                     del self._by_step[step]
             self._cond.notify_all()
 
+    def _get(self, step: int) -> ParticipantResponse | None:
+        with self._cond:
+            return self._by_step.get(step)
+
     def wait(self, step: int, timeout: float) -> ParticipantResponse | None:
         """The response of ``step``, waiting up to ``timeout`` s for it; ``None`` if it does not come."""
         deadline = time.monotonic() + timeout
-        with self._cond:
-            while step not in self._by_step:
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
-            return self._by_step[step]
+        while True:
+            response = self._get(step)
+            if response is not None:
+                return response
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            if self.fetch is not None:
+                fetched = self.fetch(step, min(left, FETCH_INTERVAL))
+                if fetched is not None and fetched.step == step:
+                    self.put(fetched)
+                    return fetched
+            with self._cond:
+                if step not in self._by_step:
+                    self._cond.wait(max(0.0, min(deadline - time.monotonic(), FETCH_INTERVAL)))

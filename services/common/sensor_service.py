@@ -16,6 +16,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 from protocol import keys
+from protocol.bus import fetch
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
@@ -65,6 +66,9 @@ def run_sensor_service(
     feed = ParticipantFeed()
     with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
+        feed.fetch = lambda step, timeout: fetch(
+            node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
+        )
         requests: queue.SimpleQueue[tuple[float, SenseRequest]] = queue.SimpleQueue()
         publisher = node.publisher(keys.reading(robot, sensor))
         node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put((time.monotonic(), r)))

@@ -21,7 +21,7 @@ from typing import Any
 import zenoh
 
 from protocol import keys
-from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, serve_status, subscribe
+from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, serve, serve_status, subscribe
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
@@ -122,6 +122,7 @@ class ServiceNode:
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None
         self._subscribers: list[zenoh.Subscriber] = []
+        self._queryables: list[zenoh.Queryable] = []
         #: messages the service's core ignored as late or repeated (besides the node's own count)
         self.core_stale: Callable[[], int] = lambda: 0
 
@@ -135,6 +136,10 @@ class ServiceNode:
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
         """Hand each valid ``kind`` message on ``key`` to ``handler``; bad ones are counted here."""
         self._subscribers.append(subscribe(self.session, key, kind, handler, self.counters, self.robot))
+
+    def serve(self, key: str, answer: Callable[[zenoh.Parameters], Any | None]) -> None:
+        """Answer gets on ``key`` with ``answer(parameters)``: a message, or ``None`` for no reply."""
+        self._queryables.append(serve(self.session, key, answer))
 
     def publisher(self, key: str) -> TypedPublisher:
         return TypedPublisher(self.session, key)

@@ -13,14 +13,19 @@ import queue
 import sys
 import threading
 
+import zenoh
+
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.messages import ActionCommand
+from protocol.messages import ActionCommand, ParticipantResponse
 from services.common.config import Config
 from services.common.service import ServiceNode, drain, service_main
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
+
+#: how many past steps' responses the participant can tell again (``participant/response?step=N``)
+RECALL_STEPS = 32
 
 
 def main(config: Config, stop: threading.Event) -> int:
@@ -30,6 +35,13 @@ def main(config: Config, stop: threading.Event) -> int:
         commands: queue.SimpleQueue[ActionCommand] = queue.SimpleQueue()
         publisher = node.publisher(keys.response(robot))
         node.subscribe(keys.action(robot), ActionCommand, commands.put)
+        answered: dict[int, ParticipantResponse] = {}  # recent responses, for sensors that missed the push
+
+        def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
+            step = parameters.get("step")
+            return answered.get(int(step)) if step is not None and step.isdigit() else None
+
+        node.serve(keys.response(robot), recall)
         node.announce()
         for command in drain(commands, stop):
             response = core.respond(command)
@@ -38,6 +50,8 @@ def main(config: Config, stop: threading.Event) -> int:
                 continue
             if settings.paced and stop.wait(response.talk_seconds):
                 break
+            answered[response.step] = response
+            answered.pop(response.step - RECALL_STEPS, None)
             publisher.put(response)
             node.last_step = command.step
     return 0

@@ -164,3 +164,18 @@ def test_time_a_request_queued_is_taken_off_its_timeout() -> None:
     started = time.monotonic()
     reading = core.handle(SenseRequest(robot="r1", step=1, sensor="distance", timeout=5.0), waited=4.9)
     assert reading.cm is None and time.monotonic() - started < 1.0
+
+
+def test_a_feed_that_missed_the_push_asks_for_the_response() -> None:
+    asked: list[tuple[int, float]] = []
+
+    def fetch(step: int, timeout: float) -> ParticipantResponse | None:
+        asked.append((step, timeout))
+        return response(step, cm=61.0) if len(asked) >= 3 else None  # the participant's session knows us now
+
+    feed = ParticipantFeed(fetch=fetch)
+    started = time.monotonic()
+    assert feed.wait(7, timeout=5.0).distance_cm == 61.0
+    assert [step for step, _ in asked] == [7, 7, 7] and all(t <= 0.2 for _, t in asked)
+    assert time.monotonic() - started < 2.0
+    assert feed.wait(7, timeout=0.0).distance_cm == 61.0  # kept
