@@ -296,3 +296,20 @@ def test_two_robots_on_one_network_hear_only_their_own_messages(robot: TestRobot
         assert_whole_log(records, 10)
         assert {r.robot for r in records} == {name}
         assert not any(r.degraded or r.missing_actuators for r in records)
+
+
+def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
+    for name in SERVICES:
+        robot.start(name)
+    # between steps the learner idles 0.2 s, so the kill lands there, not inside a step's file writes
+    learner = robot.start("learner", learner__step_interval=0.2)
+    wait_until(lambda: len(robot.steps()) >= 4, 30, "4 steps")
+    learner.kill()
+    killed_at = len(robot.steps())
+    saved = load_learner(robot.data / "learner-frac.json")
+    assert saved.step == killed_at
+    robot.start("learner", log_name="learner-again", learner__step_interval=0.2)
+    wait_until(lambda: len(robot.steps()) >= killed_at + 3, 30, "3 steps after the restart")
+    records = robot.steps()
+    assert_whole_log(records, len(records))  # no step lost, none twice, S_t carried over the restart
+    assert not any(r.degraded for r in records)
