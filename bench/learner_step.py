@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import random
 import statistics
+import sys
 import tempfile
 import time
 
@@ -33,7 +34,7 @@ def step_times(algorithm: str, steps: int = 50_000) -> list[float]:
     return samples
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     print(__doc__.strip().splitlines()[0])
     print(machine_line())
     for algorithm in ALGORITHMS:
@@ -47,6 +48,8 @@ def main() -> None:
             verdict = "ok" if summary.seconds < 1.0 else "over 1 s"
             print(f"  {algorithm:>4} offline session, 10,000 steps, {label}: {summary.seconds:.3f} s  [{verdict}]")
 
+    return 0
+
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

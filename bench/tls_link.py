@@ -21,6 +21,7 @@ import os
 import platform
 import socket
 import statistics
+import sys
 import tempfile
 import threading
 import time
@@ -144,7 +145,7 @@ class Link:
         }
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--round-trips", type=int, default=2000)
     parser.add_argument("--opens", type=int, default=20)
@@ -174,6 +175,8 @@ def main() -> None:
               f"{figures['rtt_us_median']:8.0f} {figures['rtt_us_p99']:7.0f} {figures['rtt_us_median'] / base:10.2f}x")
     print(json.dumps(results))
 
+    return 0
+
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -46,7 +46,7 @@ def loop_per_step(config: VirtualConfig, count: int) -> float:
     return time.perf_counter() - started
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     from threadpoolctl import threadpool_info, threadpool_limits
 
     print(__doc__.strip().splitlines()[0])
@@ -87,6 +87,8 @@ def main() -> None:
     print(f"  throughput ratio engine / loop: {ratio:.1f}x  [{verdict}]")
     sys.stdout.flush()
 
+    return 0
+
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

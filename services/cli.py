@@ -14,6 +14,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
     "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
     "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
+    "run": ("services.run", "run one service (router, audio, range, vision, motion, voice, participant, learner)"),
+    "up": ("services.up.command", "start the whole robot as separate processes on loopback"),
+    "echo": ("services.tools.echo", "print the messages on a key, decoded, one a line"),
+    "inject": ("services.tools.inject", "publish a script of timed, typed messages"),
+    "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
+    "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
+    "status": ("services.tools.status", "ask services what they received and dropped"),
 }
 
 

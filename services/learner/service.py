@@ -1,0 +1,116 @@
+"""The learner service: the interaction cycle (``InteractionCycle``) on the bus.
+
+After every step the learner state, with the step's record, is saved and the record appended to the
+step log (``SessionStore``: durable by default, and whole through a crash at any moment), then the
+record is published on ``learner/step`` and one line is printed. A restart on the same data folder
+resumes the learner exactly and mends the log.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from protocol import keys
+from protocol.bus import AliveServices, TypedPublisher
+from protocol.catalogue import load_catalogue
+from protocol.keys import ACTUATOR_SERVICES
+from protocol.messages import (
+    SENSORS,
+    ActionCommand,
+    ActuatorDone,
+    DistanceReading,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+)
+from services.common.config import Config
+from services.common.service import ServiceNode
+from services.learner.algorithms import make_learner
+from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.step import describe_step
+from services.learner.store import SessionStore
+
+log = logging.getLogger(__name__)
+
+
+def session_store(config: Config) -> SessionStore:
+    """The learner state and the step log of this configuration."""
+    return SessionStore(Path(config.learner.data), config.learner.algorithm, durable=config.learner.durable)
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    settings, robot = config.learner, config.robot
+    catalogue = load_catalogue(config.catalogue)
+    store = session_store(config)
+    state_path, log_path = store.checkpointer.path, store.log_path
+    learner, restored = store.open(
+        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed)
+    )
+    if restored:
+        log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
+    events: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    with store, ServiceNode("learner", config) as node:
+        publishers: dict[str, TypedPublisher] = {
+            "action": node.publisher(keys.action(robot)),
+            "step": node.publisher(keys.step(robot)),
+        }
+        for sensor in SENSORS:
+            publishers[sensor] = node.publisher(keys.sense(robot, sensor))
+        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put)
+        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put)
+        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put)
+        for actuator in ACTUATOR_SERVICES:
+            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put)
+        alive = AliveServices(node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
+        node.announce()
+        missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
+        if missing:
+            log.warning("starting without %s (no liveliness token after %g s)", sorted(missing), settings.startup_timeout)
+
+        def publish(messages: list[Any]) -> None:
+            for message in messages:
+                if isinstance(message, SenseRequest):
+                    publishers[message.sensor].put(message)
+                elif isinstance(message, ActionCommand):
+                    publishers["action"].put(message)
+                elif isinstance(message, StepRecord):
+                    # the record is durable before anyone hears of it
+                    store.commit(learner, message)
+                    publishers["step"].put(message)
+
+        cycle = InteractionCycle(learner, robot, settings.deadlines, alive)
+        node.core_stale = lambda: cycle.stale
+        started, done = time.monotonic(), 0
+        while not stop.is_set():
+            if settings.steps and done >= settings.steps:
+                break
+            if settings.duration and time.monotonic() - started >= settings.duration:
+                break
+            publish(cycle.begin(time.monotonic()))
+            while cycle.phase is not Phase.DONE and not stop.is_set():
+                assert cycle.deadline is not None
+                wait = min(cycle.deadline - time.monotonic(), 0.2)
+                try:
+                    event = events.get(timeout=max(wait, 0.0))
+                except queue.Empty:
+                    publish(cycle.expire(time.monotonic()))
+                    continue
+                publish(cycle.handle(event, time.monotonic()))
+            if cycle.finished is None:
+                break  # stopped mid-step: nothing of it was learned or saved
+            done += 1
+            node.last_step = cycle.finished.step
+            if not settings.quiet:
+                print(describe_step(cycle.finished, catalogue.categories), flush=True)
+            if settings.step_interval and stop.wait(settings.step_interval):
+                break
+    log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
+    return 0
+
+
