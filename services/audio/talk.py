@@ -1,0 +1,157 @@
+"""Talk length as the paper measures it, with no audio I/O: pure functions over 16-bit samples.
+
+The person's talk is counted in windows of 3 s. A window counts as talk when the sound is over the
+threshold for at least ``min_voiced_seconds`` of it (one cough or a door is shorter than that);
+listening stops at the first window without talk, or at ``max_seconds``. The threshold comes from
+the ambient sound recorded at start-up: ``threshold_factor`` times the loud end (95th percentile)
+of the ambient frame levels, never below ``min_threshold``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from services.common.options import OptionError, at_least, positive
+
+
+@dataclass(frozen=True)
+class TalkRule:
+    """How talk is measured. Levels are RMS of 16-bit samples over frames of ``frame_seconds``."""
+
+    sample_rate: int = 16000
+    window_seconds: float = 3.0
+    frame_seconds: float = 0.02
+    min_voiced_seconds: float = 0.3
+    max_seconds: float = 60.0
+    threshold_factor: float = 4.0
+    min_threshold: float = 100.0
+
+    def __post_init__(self) -> None:
+        owner = "audio"
+        positive(owner, "sample_rate", self.sample_rate)
+        positive(owner, "window_seconds", self.window_seconds)
+        positive(owner, "frame_seconds", self.frame_seconds)
+        at_least(owner, "min_voiced_seconds", self.min_voiced_seconds, 0.0)
+        positive(owner, "threshold_factor", self.threshold_factor)
+        at_least(owner, "min_threshold", self.min_threshold, 0.0)
+        if self.frame_length < 1:
+            raise OptionError(f"{owner}: option 'frame_seconds' {self.frame_seconds} is under one sample")
+        if self.frame_seconds > self.window_seconds:
+            raise OptionError(f"{owner}: option 'frame_seconds' must not exceed 'window_seconds'")
+        if self.min_voiced_seconds > self.window_seconds:
+            raise OptionError(f"{owner}: option 'min_voiced_seconds' must not exceed 'window_seconds'")
+        if not self.max_seconds >= self.window_seconds:
+            raise OptionError(
+                f"{owner}: option 'max_seconds' must be at least 'window_seconds' "
+                f"({self.window_seconds}), not {self.max_seconds!r}"
+            )
+
+    @property
+    def frame_length(self) -> int:
+        return int(round(self.sample_rate * self.frame_seconds))
+
+    @property
+    def frames_per_window(self) -> int:
+        return max(1, int(round(self.window_seconds / self.frame_seconds)))
+
+    @property
+    def max_windows(self) -> int:
+        return int(self.max_seconds // self.window_seconds)
+
+    @property
+    def min_voiced_frames(self) -> int:
+        return int(np.ceil(self.min_voiced_seconds / self.frame_seconds - 1e-9))
+
+
+def frame_levels(samples: np.ndarray, frame_length: int) -> np.ndarray:
+    """RMS level of each whole frame of ``frame_length`` samples (a partial tail is left out)."""
+    count = len(samples) // frame_length
+    frames = np.asarray(samples[: count * frame_length], dtype=np.float64).reshape(count, frame_length)
+    return np.sqrt(np.mean(frames * frames, axis=1))
+
+
+def threshold_from_ambient(samples: np.ndarray, rule: TalkRule) -> float:
+    """The talk threshold from ambient sound recorded with nobody talking (start-up calibration)."""
+    levels = frame_levels(samples, rule.frame_length)
+    if levels.size == 0:
+        raise ValueError(
+            f"audio: calibration needs at least {rule.frame_seconds} s of ambient sound, got {len(samples)} samples"
+        )
+    return max(rule.min_threshold, rule.threshold_factor * float(np.percentile(levels, 95)))
+
+
+class TalkEnd(StrEnum):
+    SILENCE = "silence"  # a window without talk: the person stopped (or never started)
+    MAXIMUM = "maximum"  # talked through max_seconds
+
+
+class TalkMeter:
+    """Counts talk windows in audio fed in chunks of any size, until the person stops or the maximum.
+
+    ``feed`` returns True once the measurement is over; ``talk_seconds`` is then the result.
+    """
+
+    def __init__(self, threshold: float, rule: TalkRule) -> None:
+        self.threshold = float(threshold)
+        self.rule = rule
+        self.talk_windows = 0
+        self.end: TalkEnd | None = None
+        self.samples_heard = 0
+        self._pending = np.empty(0, dtype=np.int16)
+        self._frames_in_window = 0
+        self._voiced_in_window = 0
+
+    @property
+    def done(self) -> bool:
+        return self.end is not None
+
+    @property
+    def talk_seconds(self) -> float:
+        return self.talk_windows * self.rule.window_seconds
+
+    @property
+    def seconds_heard(self) -> float:
+        return self.samples_heard / self.rule.sample_rate
+
+    def feed(self, samples: np.ndarray) -> bool:
+        if self.done:
+            return True
+        self.samples_heard += len(samples)
+        if self._pending.size:
+            samples = np.concatenate((self._pending, samples))
+        length = self.rule.frame_length
+        usable = len(samples) - len(samples) % length
+        self._pending = samples[usable:].copy()
+        voiced = frame_levels(samples[:usable], length) > self.threshold
+        per_window = self.rule.frames_per_window
+        start = 0
+        while start < len(voiced) and not self.done:
+            take = min(per_window - self._frames_in_window, len(voiced) - start)
+            self._voiced_in_window += int(np.count_nonzero(voiced[start : start + take]))
+            self._frames_in_window += take
+            start += take
+            if self._frames_in_window == per_window:
+                self._close_window()
+        return self.done
+
+    def _close_window(self) -> None:
+        talked = self._voiced_in_window >= max(1, self.rule.min_voiced_frames)
+        self._frames_in_window = 0
+        self._voiced_in_window = 0
+        if not talked:
+            self.end = TalkEnd.SILENCE
+            return
+        self.talk_windows += 1
+        if self.talk_windows >= self.rule.max_windows:
+            self.end = TalkEnd.MAXIMUM
+
+
+def measure_talk(samples: np.ndarray, threshold: float, rule: TalkRule) -> float:
+    """Talk seconds in a whole recording (audio after its end counts as silence)."""
+    meter = TalkMeter(threshold, rule)
+    if not meter.feed(np.asarray(samples, dtype=np.int16)):
+        meter.feed(np.zeros(2 * rule.frames_per_window * rule.frame_length, dtype=np.int16))
+    return meter.talk_seconds
