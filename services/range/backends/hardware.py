@@ -1,0 +1,144 @@
+"""The HC-SR04 ultrasonic sensor on the robot's chest, through gpiozero's ``DistanceSensor``.
+
+gpiozero's ``distance`` waits forever for its queue to fill when no echo ever comes, and keeps
+returning the old median after echoes stop. So this back-end does not read ``distance``: it takes
+each reading as gpiozero's own sampling thread makes it, with the time it was made, and answers a
+request with the median of readings made after the request arrived.
+"""
+
+from __future__ import annotations
+
+import logging
+import statistics
+import threading
+import time
+import warnings
+from collections import deque
+from types import TracebackType
+from typing import Any
+
+from services.common.options import OptionError, positive, whole
+
+log = logging.getLogger(__name__)
+
+
+def _timestamped_sensor_class() -> type:
+    from gpiozero import DistanceSensor
+    from gpiozero.exc import DistanceSensorNoEcho
+
+    class TimestampedDistanceSensor(DistanceSensor):  # type: ignore[misc, valid-type]
+        """gpiozero's sensor, handing each raw reading (or ``None``: no echo) to ``on_reading``."""
+
+        def __init__(self, *args: Any, on_reading: Any, **kwargs: Any) -> None:
+            self._on_reading = on_reading
+            super().__init__(*args, **kwargs)
+
+        def _read(self) -> float | None:
+            try:
+                value = super()._read()
+            except DistanceSensorNoEcho:
+                # raised instead of warned when warnings are errors; either way: no reading
+                value = None
+            self._on_reading(value)
+            return value
+
+    return TimestampedDistanceSensor
+
+
+class HCSR04Sensor:
+    """Distance to the person in cm: the median of ``readings`` fresh echoes.
+
+    Options (``[range.options]``):
+      echo_pin         GPIO (BCM) pin of ECHO, through a voltage divider to 3.3 V: 24
+      trigger_pin      GPIO (BCM) pin of TRIG: 23
+      readings         echoes whose median is the answer, 5
+      min_readings     fewest fresh echoes that still give an answer at the timeout, 1
+      max_distance_cm  farther is reported as this, 400 (the HC-SR04's range)
+      sample_wait      seconds between pings, 0.06 (gpiozero's; echoes of one ping must die out)
+      pin_factory      a gpiozero pin factory object (tests); default: gpiozero's choice
+
+    ``distance_cm`` returns ``None`` when fewer than ``min_readings`` echoes came by the timeout:
+    an old value is never reported as fresh.
+    """
+
+    def __init__(
+        self,
+        echo_pin: int | str = 24,
+        trigger_pin: int | str = 23,
+        readings: int = 5,
+        min_readings: int = 1,
+        max_distance_cm: float = 400.0,
+        sample_wait: float = 0.06,
+        pin_factory: Any = None,
+    ) -> None:
+        owner = "range (hc-sr04)"
+        if echo_pin == trigger_pin:
+            raise OptionError(f"{owner}: options 'echo_pin' and 'trigger_pin' are both {echo_pin!r}")
+        for name, pin in (("echo_pin", echo_pin), ("trigger_pin", trigger_pin)):
+            if isinstance(pin, bool) or not isinstance(pin, int | str) or (isinstance(pin, int) and pin < 0):
+                raise OptionError(f"{owner}: option {name!r} must be a GPIO pin number or name, not {pin!r}")
+        self.echo_pin, self.trigger_pin = echo_pin, trigger_pin
+        self.readings = whole(owner, "readings", readings)
+        self.min_readings = whole(owner, "min_readings", min_readings)
+        if self.min_readings > self.readings:
+            raise OptionError(f"{owner}: option 'min_readings' {min_readings} is more than 'readings' {readings}")
+        self.max_distance_m = positive(owner, "max_distance_cm", max_distance_cm) / 100.0
+        self.sample_wait = positive(owner, "sample_wait", sample_wait)
+        self.pin_factory = pin_factory
+        self._sensor: Any = None
+        self._changed = threading.Condition()
+        # (time, fraction of max distance); readings older than the current request are ignored
+        self._recent: deque[tuple[float, float]] = deque(maxlen=4 * readings)
+        self.no_echo_count = 0
+
+    def _on_reading(self, value: float | None) -> None:
+        with self._changed:
+            if value is None:
+                self.no_echo_count += 1
+            else:
+                self._recent.append((time.monotonic(), value))
+            self._changed.notify_all()
+
+    def __enter__(self) -> HCSR04Sensor:
+        sensor_class = _timestamped_sensor_class()
+        from gpiozero.exc import PWMSoftwareFallback
+
+        with warnings.catch_warnings():
+            # gpiozero advises pigpio for more precise timing; the median of fresh readings is enough here
+            warnings.simplefilter("ignore", PWMSoftwareFallback)
+            self._sensor = sensor_class(
+                echo=self.echo_pin,
+                trigger=self.trigger_pin,
+                max_distance=self.max_distance_m,
+                queue_len=1,
+                partial=True,
+                pin_factory=self.pin_factory,
+                on_reading=self._on_reading,
+            )
+        self._sensor._queue.sample_wait = self.sample_wait
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        if self._sensor is not None:
+            self._sensor.close()
+            self._sensor = None
+
+    def distance_cm(self, step: int, timeout: float) -> float | None:
+        if self._sensor is None:
+            raise RuntimeError("range: the sensor is not open (use the back-end as a context manager)")
+        asked = time.monotonic()
+        deadline = asked + timeout
+        with self._changed:
+            while True:
+                fresh = [value for made, value in self._recent if made > asked]
+                remaining = deadline - time.monotonic()
+                if len(fresh) >= self.readings or remaining <= 0:
+                    break
+                self._changed.wait(remaining)
+        if len(fresh) < self.min_readings:
+            log.warning("range: step %d: %d echoes in %.2f s (%d pings unanswered)",
+                        step, len(fresh), timeout, self.no_echo_count)
+            return None
+        return round(statistics.median(fresh[: self.readings]) * self.max_distance_m * 100.0, 1)

@@ -1,0 +1,96 @@
+"""The HC-SR04 back-end on gpiozero's own mock pins: ``MockTriggerPin`` answers each ping with an
+echo pulse as long as sound takes to go to the person and back (2 d / 343.26 m/s)."""
+
+import time
+
+import pytest
+from gpiozero.pins.mock import MockFactory, MockPin, MockTriggerPin
+
+from services.common.options import OptionError
+from services.learner import distance_score
+from services.range.backends.hardware import HCSR04Sensor
+
+SPEED_OF_SOUND = 343.26  # m/s, gpiozero's figure
+ECHO, TRIGGER = 24, 23
+
+
+def echo_time(cm: float) -> float:
+    return 2 * cm / 100 / SPEED_OF_SOUND
+
+
+@pytest.fixture
+def factory():
+    factory = MockFactory()
+    yield factory
+    factory.reset()
+
+
+def person_at(factory: MockFactory, cm: float) -> MockTriggerPin:
+    return factory.pin(TRIGGER, pin_class=MockTriggerPin, echo_pin=factory.pin(ECHO), echo_time=echo_time(cm))
+
+
+@pytest.mark.parametrize(("cm", "score"), [(12.0, 2), (30.0, 1), (70.0, 0), (180.0, -2)])
+def test_distance_bands(factory, cm, score):
+    person_at(factory, cm)
+    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+        measured = sensor.distance_cm(step=1, timeout=2.0)
+    assert measured == pytest.approx(cm, abs=4.0)
+    assert distance_score(measured) == score
+
+
+def test_farther_than_the_maximum_reads_as_the_maximum(factory):
+    person_at(factory, 150.0)
+    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, max_distance_cm=100, sample_wait=0.01,
+                      pin_factory=factory) as sensor:
+        assert sensor.distance_cm(step=1, timeout=2.0) == 100.0
+
+
+def test_no_echo_gives_none_by_the_timeout(factory):
+    factory.pin(TRIGGER)  # nothing answers the ping
+    factory.pin(ECHO)
+    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+        start = time.monotonic()
+        assert sensor.distance_cm(step=1, timeout=0.5) is None
+        waited = time.monotonic() - start
+        assert sensor.no_echo_count >= 1
+    assert 0.5 <= waited < 1.5
+
+
+def test_old_readings_are_not_reported_after_echoes_stop(factory):
+    trigger = person_at(factory, 30.0)
+    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+        assert sensor.distance_cm(step=1, timeout=2.0) == pytest.approx(30.0, abs=4.0)
+        trigger.echo_pin = factory.pin(25)  # the echo now goes elsewhere: our echo pin stays low
+        time.sleep(0.2)  # let a ping that was under way finish
+        assert sensor.distance_cm(step=2, timeout=0.5) is None
+        trigger.echo_pin = factory.pin(ECHO)
+        assert sensor.distance_cm(step=3, timeout=2.0) == pytest.approx(30.0, abs=4.0)
+
+
+def test_a_step_sees_only_readings_made_after_it_asked(factory):
+    trigger = person_at(factory, 30.0)
+    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+        assert sensor.distance_cm(step=1, timeout=2.0) == pytest.approx(30.0, abs=4.0)
+        trigger.echo_time = echo_time(70.0)  # the person stepped back
+        assert sensor.distance_cm(step=2, timeout=2.0) == pytest.approx(70.0, abs=4.0)
+
+
+def test_reading_before_entering_is_an_error():
+    with pytest.raises(RuntimeError, match="not open"):
+        HCSR04Sensor().distance_cm(step=1, timeout=0.1)
+
+
+@pytest.mark.parametrize(
+    ("options", "option"),
+    [
+        ({"echo_pin": 5, "trigger_pin": 5}, "echo_pin"),
+        ({"echo_pin": -1}, "echo_pin"),
+        ({"readings": 0}, "readings"),
+        ({"readings": 3, "min_readings": 4}, "min_readings"),
+        ({"max_distance_cm": 0}, "max_distance_cm"),
+        ({"sample_wait": "fast"}, "sample_wait"),
+    ],
+)
+def test_bad_options_are_named(options, option):
+    with pytest.raises(OptionError, match=option):
+        HCSR04Sensor(**options)
