@@ -1,0 +1,150 @@
+"""The two SG-90 shoulder servos through gpiozero's ``AngularServo``."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from types import TracebackType
+from typing import Any
+
+from protocol.catalogue import Motion
+from services.common.options import OptionError, at_least, positive
+from services.motion.choreography import REST_ANGLE, Pose, choreography
+
+log = logging.getLogger(__name__)
+
+SERVO_TRAVEL = 180.0  # degrees an SG-90 turns between its shortest and longest pulse
+
+
+class AngleRefused(ValueError):
+    """A pose outside the arms' configured limits; it was not sent to the servos."""
+
+
+class ServoArms:
+    """Both arms, driven pose by pose; every angle is checked against the limits before any move.
+
+    Options (``[motion.options]``):
+      left_pin, right_pin   GPIO (BCM) pins of the servos' signal wires: 12 and 13 (hardware PWM)
+      lowest_angle          arm limit, degrees raised from hanging down: 0
+      highest_angle         arm limit: 165 (the toy's shoulder seam); a pose outside is refused
+      min_pulse_ms          pulse at 0 degrees of servo travel: 0.5 (SG-90)
+      max_pulse_ms          pulse at 180 degrees: 2.4 (SG-90)
+      frame_ms              PWM period: 20
+      left_reversed         the left servo is mounted mirrored (angle 0 is its longest pulse): true
+      right_reversed        false
+      beat_seconds          tempo of the motions, seconds a beat: 0.4
+      pin_factory           a gpiozero pin factory object (tests); default: gpiozero's choice
+
+    A refused pose raises ``AngleRefused``; the arms stay where they were. On exit the arms go
+    to rest and the pulses stop, so the servos do not buzz.
+    """
+
+    def __init__(
+        self,
+        left_pin: int | str = 12,
+        right_pin: int | str = 13,
+        lowest_angle: float = 0.0,
+        highest_angle: float = 165.0,
+        min_pulse_ms: float = 0.5,
+        max_pulse_ms: float = 2.4,
+        frame_ms: float = 20.0,
+        left_reversed: bool = True,
+        right_reversed: bool = False,
+        beat_seconds: float = 0.4,
+        pin_factory: Any = None,
+    ) -> None:
+        owner = "motion (servo)"
+        if left_pin == right_pin:
+            raise OptionError(f"{owner}: options 'left_pin' and 'right_pin' are both {left_pin!r}")
+        self.left_pin, self.right_pin = left_pin, right_pin
+        self.lowest = at_least(owner, "lowest_angle", lowest_angle, 0.0)
+        self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
+        if self.highest > SERVO_TRAVEL:
+            raise OptionError(f"{owner}: option 'highest_angle' {highest_angle} is beyond the servo's {SERVO_TRAVEL:.0f}")
+        if not self.lowest <= REST_ANGLE <= self.highest:
+            raise OptionError(f"{owner}: the rest angle {REST_ANGLE} must lie within 'lowest_angle'..'highest_angle'")
+        self.min_pulse = positive(owner, "min_pulse_ms", min_pulse_ms) / 1000.0
+        self.max_pulse = positive(owner, "max_pulse_ms", max_pulse_ms) / 1000.0
+        self.frame = positive(owner, "frame_ms", frame_ms) / 1000.0
+        if not self.min_pulse < self.max_pulse < self.frame:
+            raise OptionError(f"{owner}: options need min_pulse_ms < max_pulse_ms < frame_ms")
+        self.left_reversed, self.right_reversed = bool(left_reversed), bool(right_reversed)
+        self.beat_seconds = at_least(owner, "beat_seconds", beat_seconds, 0.0)
+        self.pin_factory = pin_factory
+        self._servos: tuple[Any, Any] | None = None
+        self._stop = threading.Event()
+
+    def _servo(self, pin: int | str, reversed_: bool) -> Any:
+        from gpiozero import AngularServo
+
+        low, high = (SERVO_TRAVEL, 0.0) if reversed_ else (0.0, SERVO_TRAVEL)
+        return AngularServo(
+            pin,
+            initial_angle=REST_ANGLE,
+            min_angle=low,
+            max_angle=high,
+            min_pulse_width=self.min_pulse,
+            max_pulse_width=self.max_pulse,
+            frame_width=self.frame,
+            pin_factory=self.pin_factory,
+        )
+
+    def __enter__(self) -> ServoArms:
+        left = self._servo(self.left_pin, self.left_reversed)
+        try:
+            right = self._servo(self.right_pin, self.right_reversed)
+        except BaseException:
+            left.close()
+            raise
+        self._servos = (left, right)
+        self._stop.clear()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        if self._servos is None:
+            return
+        try:
+            self.rest()
+            time.sleep(self.beat_seconds)  # let the arms get there before the pulses stop
+        finally:
+            for servo in self._servos:
+                servo.close()
+            self._servos = None
+
+    def check(self, pose: Pose) -> None:
+        for arm, angle in (("left", pose.left), ("right", pose.right)):
+            if not self.lowest <= angle <= self.highest:
+                raise AngleRefused(
+                    f"motion: {arm} arm to {angle} degrees refused: limits are {self.lowest}..{self.highest}"
+                )
+
+    def pose(self, left: float, right: float) -> None:
+        """Move both arms at once (no wait); refused, and nothing moves, if outside the limits."""
+        self._move(Pose(left, right, beats=0))
+
+    def _move(self, pose: Pose) -> None:
+        if self._servos is None:
+            raise RuntimeError("motion: the servos are not open (use the back-end as a context manager)")
+        self.check(pose)
+        left, right = self._servos
+        left.angle, right.angle = pose.left, pose.right
+
+    def perform(self, motion: Motion) -> None:
+        poses = choreography(motion)
+        for pose in poses:  # the whole motion is checked before the first move
+            self.check(pose)
+        self._stop.clear()
+        for pose in poses:
+            self._move(pose)
+            if self._stop.wait(pose.beats * self.beat_seconds):
+                break
+
+    def stop(self) -> None:
+        """Cut a motion short (from another thread); the caller then calls ``rest``."""
+        self._stop.set()
+
+    def rest(self) -> None:
+        self._move(Pose(REST_ANGLE, REST_ANGLE))
