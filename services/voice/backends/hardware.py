@@ -1,0 +1,100 @@
+"""The robot's speaker through PyAudio (a USB speaker on the Raspberry Pi)."""
+
+from __future__ import annotations
+
+import logging
+import wave
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+from protocol.catalogue import Action
+from services.common.audio_devices import find_device, open_pyaudio
+from services.common.options import OptionError, device_choice, one_of, positive
+from services.voice.voices import voice_file
+
+log = logging.getLogger(__name__)
+
+
+class VoiceFileMissing(FileNotFoundError):
+    """An action's voice file is not there; the message says how to make it."""
+
+
+class PyAudioSpeaker:
+    """Plays ``<voices_dir>/<action id>.wav`` for each action, blocking until it has been played.
+
+    Options (``[voice.options]``):
+      voices_dir     folder of the voice files, "voices" (``manami voices`` makes them)
+      device         PortAudio device index or (part of) its name; default: system default
+      missing        what a missing file does: "skip" (log and stay silent) or "error"
+      chunk_seconds  audio written per call, 0.1
+    """
+
+    def __init__(
+        self,
+        voices_dir: str = "voices",
+        device: int | str | None = None,
+        missing: str = "skip",
+        chunk_seconds: float = 0.1,
+    ) -> None:
+        owner = "voice (pyaudio)"
+        if not isinstance(voices_dir, str) or not voices_dir:
+            raise OptionError(f"{owner}: option 'voices_dir' must name a folder, not {voices_dir!r}")
+        self.voices_dir = Path(voices_dir)
+        self.device = device_choice(owner, "device", device)
+        self.missing = one_of(owner, "missing", missing, {"skip", "error"})
+        self.chunk_seconds = positive(owner, "chunk_seconds", chunk_seconds)
+        self._pa: Any = None
+        self._index: int | None = None
+
+    def __enter__(self) -> PyAudioSpeaker:
+        self._pa = open_pyaudio()
+        try:
+            self._index = find_device(self._pa, self.device, direction="output")
+        except BaseException:
+            self._pa.terminate()
+            self._pa = None
+            raise
+        if not self.voices_dir.is_dir():
+            log.warning("voice: %s does not exist; run `manami voices --out %s`", self.voices_dir, self.voices_dir)
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        if self._pa is not None:
+            self._pa.terminate()
+            self._pa = None
+
+    def say(self, action: Action) -> None:
+        if self._pa is None:
+            raise RuntimeError("voice: the speaker is not open (use the back-end as a context manager)")
+        path = voice_file(self.voices_dir, action)
+        if not path.is_file():
+            message = f"voice: {path} is missing; run `manami voices --out {self.voices_dir}` to make it"
+            if self.missing == "error":
+                raise VoiceFileMissing(message)
+            log.warning(message)
+            return
+        self.play(path)
+
+    def play(self, path: Path) -> None:
+        try:
+            wav = wave.open(str(path), "rb")
+        except (OSError, EOFError, wave.Error) as exc:
+            raise VoiceFileMissing(f"voice: cannot read {path} as a WAV file: {exc}") from None
+        with wav:
+            stream = self._pa.open(
+                format=self._pa.get_format_from_width(wav.getsampwidth()),
+                channels=wav.getnchannels(),
+                rate=wav.getframerate(),
+                output=True,
+                output_device_index=self._index,
+            )
+            try:
+                chunk = max(1, int(wav.getframerate() * self.chunk_seconds))
+                while data := wav.readframes(chunk):
+                    stream.write(data)
+                stream.stop_stream()  # waits until the last buffer has been played
+            finally:
+                stream.close()
