@@ -9,6 +9,7 @@ import sys
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.command", "run one simulated participant against a learner, offline"),
+    "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
     "voices": ("services.voice.command", "make the robot's missing voice files from the catalogue (espeak-ng)"),
 }
 

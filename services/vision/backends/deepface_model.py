@@ -1,0 +1,104 @@
+"""DeepFace's emotion analysis (deepface 0.0.103 on ONNX Runtime), loaded and warmed once at start.
+
+DeepFace downloads ``facial_expression_model_weights.onnx`` into ``$DEEPFACE_HOME/.deepface/weights/``
+the first time it is used. A robot may be offline, and a download in the middle of a session would
+stall a step, so this model never downloads: it checks the file at start and says exactly what to
+do when it is missing (``manami vision fetch-weights`` on a machine that is online).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.messages import Emotion
+from services.common.options import one_of
+from services.vision.backends.light import ModelMissing
+
+WEIGHTS_FILE = "facial_expression_model_weights.onnx"
+#: deepface detectors that need nothing beyond deepface's own dependencies
+DETECTORS = ("opencv", "retinaface", "yunet", "centerface", "skip")
+
+
+def resolve_deepface_home(home: str | os.PathLike[str] | None = None) -> Path:
+    """Where DeepFace keeps ``.deepface/``: ``home``, else ``$DEEPFACE_HOME``, else the user's home."""
+    return Path(home) if home else Path(os.environ.get("DEEPFACE_HOME") or Path.home())
+
+
+def weights_path(home: str | os.PathLike[str] | None = None) -> Path:
+    return resolve_deepface_home(home) / ".deepface" / "weights" / WEIGHTS_FILE
+
+
+def missing_weights_message(path: Path) -> str:
+    return (
+        f"vision: DeepFace's emotion weights are not at {path}. On a machine that is online run "
+        f"`manami vision fetch-weights --home {path.parents[2]}` (it downloads {WEIGHTS_FILE} to that "
+        f"path), or copy {WEIGHTS_FILE} to {path}; or set model = \"light\" in [vision.options]"
+    )
+
+
+def _use_deepface(home: Path) -> Any:
+    # deepface reads these when it is imported and when a model is built
+    os.environ["DEEPFACE_HOME"] = str(home)
+    os.environ.setdefault("DEEPFACE_BACKEND_ENGINE", "onnx")
+    try:
+        from deepface import DeepFace
+    except ImportError as exc:
+        raise ModelMissing(
+            f"vision: deepface cannot be imported ({exc}); install the robot extra: pip install 'manami[robot]'"
+        ) from None
+    return DeepFace
+
+
+class DeepFaceEmotionModel:
+    """Emotion of the largest face in a frame, from ``DeepFace.analyze``.
+
+    Options: ``detector`` (DeepFace's face detector: "opencv", the default and the fastest on a Pi;
+    also "retinaface", "yunet", "centerface", "skip"), ``deepface_home`` (default ``$DEEPFACE_HOME``
+    or the user's home).
+    """
+
+    name = "deepface"
+
+    def __init__(self, detector: str = "opencv", deepface_home: str | None = None) -> None:
+        self.detector = one_of("vision (deepface)", "detector", detector, DETECTORS)
+        self.home = resolve_deepface_home(deepface_home)
+        self.weights = weights_path(self.home)
+        self._deepface: Any = None
+
+    def describe(self) -> str:
+        return f"DeepFace (emotion model {self.weights}, detector {self.detector}, ONNX Runtime)"
+
+    def check_weights(self) -> None:
+        if not self.weights.is_file():
+            raise ModelMissing(missing_weights_message(self.weights))
+
+    def load(self) -> None:
+        """Check the weights, build the model and run one whole analysis, so no step pays for it."""
+        self.check_weights()
+        deepface = _use_deepface(self.home)
+        try:
+            deepface.build_model(task="facial_attribute", model_name="Emotion")
+            deepface.build_model(task="face_detector", model_name=self.detector)
+        except ValueError as exc:
+            raise ModelMissing(f"vision: DeepFace cannot load {self.weights}: {exc}") from None
+        self._deepface = deepface
+        warm = np.full((240, 320, 3), 128, dtype=np.uint8)
+        deepface.analyze(warm, actions=("emotion",), detector_backend=self.detector,
+                         enforce_detection=False, silent=True)
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+        if self._deepface is None:
+            raise RuntimeError("vision: the DeepFace model is not loaded")
+        from deepface.modules.exceptions import FaceNotDetected
+
+        try:
+            faces = self._deepface.analyze(frame_bgr, actions=("emotion",), detector_backend=self.detector,
+                                           enforce_detection=True, silent=True)
+        except FaceNotDetected:
+            return Emotion.NO_FACE
+        largest = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])
+        return Emotion(largest["dominant_emotion"])

@@ -1,0 +1,62 @@
+"""Image files as the camera (tests, demos, replaying photographs of a session)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from services.common.options import OptionError
+from services.vision.backends.models import FrameEmotionSensor
+
+IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff"}
+
+
+class ImageFileEmotionSensor(FrameEmotionSensor):
+    """Each step analyses the next image: one file, or a folder's images in name order.
+
+    Options (``[vision.options]``): ``path`` (required), ``loop`` (start again after the last
+    image, true; else ``None`` after it), and the camera's model options: ``model``, ``detector``,
+    ``deepface_home``, ``light_model_path``, ``threads``.
+    """
+
+    owner = "vision (images)"
+
+    def __init__(
+        self,
+        path: str = "",
+        loop: bool = True,
+        model: str = "auto",
+        detector: str = "opencv",
+        deepface_home: str | None = None,
+        light_model_path: str | None = None,
+        threads: int = 1,
+    ) -> None:
+        if not path:
+            raise OptionError(f"{self.owner}: option 'path' must name an image or a folder of images")
+        source = Path(path)
+        if source.is_dir():
+            self.images = sorted(p for p in source.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        elif source.is_file():
+            self.images = [source]
+        else:
+            raise OptionError(f"{self.owner}: option 'path': {path} does not exist")
+        if not self.images:
+            raise OptionError(f"{self.owner}: option 'path': {path} has no images ({sorted(IMAGE_SUFFIXES)})")
+        self.loop = bool(loop)
+        self.position = 0
+        super().__init__(model, detector, deepface_home, light_model_path, threads)
+
+    def _frame(self) -> np.ndarray | None:
+        import cv2
+
+        if self.position >= len(self.images):
+            if not self.loop:
+                return None
+            self.position = 0
+        image = self.images[self.position]
+        self.position += 1
+        frame = cv2.imread(str(image), cv2.IMREAD_COLOR)
+        if frame is None:
+            raise OSError(f"{self.owner}: cannot read {image} as an image")
+        return frame

@@ -1,0 +1,116 @@
+"""Choosing the emotion model, and running it off the caller's thread with a deadline.
+
+``model = "auto"`` (the default) picks DeepFace when its weights are present and deepface is
+installed, else the light model, and says which it chose and why.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import importlib.util
+import logging
+from types import TracebackType
+from typing import Protocol
+
+import numpy as np
+
+from protocol.messages import Emotion
+from services.common.options import one_of
+from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
+from services.vision.backends.light import LightEmotionModel
+
+log = logging.getLogger(__name__)
+
+MODEL_CHOICES = ("auto", "deepface", "light")
+
+
+class EmotionModel(Protocol):
+    name: str
+
+    def describe(self) -> str: ...
+
+    def load(self) -> None: ...
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion: ...
+
+
+def choose_model(
+    model: str = "auto",
+    *,
+    detector: str = "opencv",
+    deepface_home: str | None = None,
+    light_model_path: str | None = None,
+    threads: int = 1,
+) -> tuple[EmotionModel, str]:
+    """The model and a sentence saying why it was chosen."""
+    one_of("vision", "model", model, MODEL_CHOICES)
+    if model == "deepface":
+        return DeepFaceEmotionModel(detector, deepface_home), "model = \"deepface\" in the config"
+    if model == "light":
+        return LightEmotionModel(light_model_path, threads), "model = \"light\" in the config"
+    weights = weights_path(deepface_home)
+    if not weights.is_file():
+        reason = f"auto: DeepFace's weights are not at {weights} (`manami vision fetch-weights` gets them)"
+    elif importlib.util.find_spec("deepface") is None:
+        reason = "auto: deepface is not installed (pip install 'manami[robot]')"
+    else:
+        return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
+    return LightEmotionModel(light_model_path, threads), reason
+
+
+class FrameEmotionSensor:
+    """An EmotionSensor made of a frame source and an emotion model (the model loads on enter).
+
+    Subclasses give ``_open``, ``_frame`` (a BGR image taken now, or ``None``) and ``_close``.
+    Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
+    step at most its timeout; the next request waits behind an analysis still running.
+    """
+
+    owner = "vision"
+
+    def __init__(self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None,
+                 threads: int) -> None:
+        self.model, self.model_reason = choose_model(
+            model, detector=detector, deepface_home=deepface_home, light_model_path=light_model_path,
+            threads=threads,
+        )
+        self._worker: concurrent.futures.ThreadPoolExecutor | None = None
+
+    def _open(self) -> None: ...
+
+    def _close(self) -> None: ...
+
+    def _frame(self) -> np.ndarray | None:
+        raise NotImplementedError
+
+    def __enter__(self) -> FrameEmotionSensor:
+        log.info("%s: using the %s; %s", self.owner, self.model.describe(), self.model_reason)
+        self.model.load()
+        self._open()
+        self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-analysis")
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        if self._worker is not None:
+            self._worker.shutdown(wait=True, cancel_futures=True)
+            self._worker = None
+        self._close()
+
+    def _take_and_analyze(self, step: int) -> Emotion | None:
+        frame = self._frame()
+        if frame is None:
+            log.warning("%s: step %d: no frame", self.owner, step)
+            return None
+        return self.model.analyze(frame)
+
+    def emotion(self, step: int, timeout: float) -> Emotion | None:
+        if self._worker is None:
+            raise RuntimeError(f"{self.owner}: not open (use the back-end as a context manager)")
+        future = self._worker.submit(self._take_and_analyze, step)
+        try:
+            return future.result(timeout=max(0.0, timeout))
+        except concurrent.futures.TimeoutError:
+            log.warning("%s: step %d: no emotion within %.2f s", self.owner, step, timeout)
+            return None
