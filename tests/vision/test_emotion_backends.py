@@ -88,8 +88,8 @@ def test_image_files_without_loop_end_with_none(photos):
 
 
 def test_camera_through_opencv_capture(photos, tmp_path):
-    # OpenCV's VideoCapture opens an image sequence the way it opens a camera
-    for i, name in enumerate(["1_face.png", "2_no_face.png", "1_face.png"]):
+    # OpenCV's VideoCapture opens an image sequence the way it opens a camera; frame 0 warms up
+    for i, name in enumerate(["2_no_face.png", "1_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
     with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light") as camera:
         assert [camera.emotion(s, timeout=10.0) for s in range(3)] == [Emotion.HAPPY, Emotion.NO_FACE, Emotion.HAPPY]
@@ -97,7 +97,7 @@ def test_camera_through_opencv_capture(photos, tmp_path):
 
 
 def test_flushed_frames_are_not_analysed(photos, tmp_path):
-    for i, name in enumerate(["2_no_face.png", "2_no_face.png", "1_face.png"]):
+    for i, name in enumerate(["1_face.png", "2_no_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
     with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=2, model="light") as camera:
         assert camera.emotion(1, timeout=10.0) is Emotion.HAPPY

@@ -47,15 +47,21 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
         self.position = 0
         super().__init__(model, detector, deepface_home, light_model_path, threads)
 
-    def _frame(self) -> np.ndarray | None:
-        import cv2
+    def _warm_frame(self) -> np.ndarray | None:
+        return self._read(self.images[0])
 
+    def _frame(self) -> np.ndarray | None:
         if self.position >= len(self.images):
             if not self.loop:
                 return None
             self.position = 0
         image = self.images[self.position]
         self.position += 1
+        return self._read(image)
+
+    def _read(self, image: Path) -> np.ndarray:
+        import cv2
+
         frame = cv2.imread(str(image), cv2.IMREAD_COLOR)
         if frame is None:
             raise OSError(f"{self.owner}: cannot read {image} as an image")

@@ -61,7 +61,8 @@ def choose_model(
 class FrameEmotionSensor:
     """An EmotionSensor made of a frame source and an emotion model (the model loads on enter).
 
-    Subclasses give ``_open``, ``_frame`` (a BGR image taken now, or ``None``) and ``_close``.
+    Subclasses give ``_open``, ``_frame`` (a BGR image taken now, or ``None``) and ``_close``;
+    entering loads the model and analyses one frame from the source, so the first step is warm.
     Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
     step at most its timeout; the next request waits behind an analysis still running.
     """
@@ -83,10 +84,21 @@ class FrameEmotionSensor:
     def _frame(self) -> np.ndarray | None:
         raise NotImplementedError
 
+    def _warm_frame(self) -> np.ndarray | None:
+        return self._frame()
+
     def __enter__(self) -> FrameEmotionSensor:
         log.info("%s: using the %s; %s", self.owner, self.model.describe(), self.model_reason)
         self.model.load()
         self._open()
+        try:
+            # one analysis of a real frame: face finding allocates for the frame size on first use
+            warm = self._warm_frame()
+            if warm is not None:
+                self.model.analyze(warm)
+        except BaseException:
+            self._close()
+            raise
         self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-analysis")
         return self
 
