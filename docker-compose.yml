@@ -1,2 +1,85 @@
-# Starts the robot: a Zenoh router and the six services. Filled in with the hardware back-ends.
-services: {}
+# manami on the robot: a Zenoh router and the six services, each in its own container.
+#   docker-compose build && docker-compose up -d          (everything, the learner too)
+#   docker-compose up -d router audio range vision motion voice   (learner on a PC instead:
+#                                                          deploy/docker/compose.pc.yml there)
+#   docker-compose run --rm voices                        (make the voice files once)
+#   docker-compose run --rm fetch-weights                 (DeepFace's weights, robot online)
+# Host networking: the router is reachable on the robot's address at 7447 and the services meet it
+# on loopback; no Docker bridge, whose multicast many setups drop (scouting is off anyway).
+# The services run as root in their containers, so the devices passed through need no groups.
+# The configuration is deploy/robot.toml; voices, weights and the learner's data are in ./state.
+version: "3.8"
+
+x-manami: &manami
+  image: manami:latest
+  build:
+    context: .
+    dockerfile: deploy/docker/Dockerfile
+  network_mode: host
+  restart: unless-stopped
+  volumes:
+    - ./deploy/robot.toml:/etc/manami/robot.toml:ro
+    - ./state:/var/lib/manami
+  environment:
+    MANAMI_CONFIG: /etc/manami/robot.toml
+    DEEPFACE_HOME: /var/lib/manami
+  stop_grace_period: 10s
+
+x-gpio: &gpio
+  devices:
+    - /dev/gpiomem:/dev/gpiomem
+    - /dev/gpiochip0:/dev/gpiochip0
+
+services:
+  router:
+    <<: *manami
+    command: ["run", "router", "--listen", "tcp/0.0.0.0:7447", "--config", "/etc/manami/robot.toml"]
+
+  audio:
+    <<: *manami
+    command: ["run", "audio", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router]
+    devices:
+      - /dev/snd:/dev/snd
+
+  range:
+    <<: [*manami, *gpio]
+    command: ["run", "range", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router]
+
+  vision:
+    <<: *manami
+    command: ["run", "vision", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router]
+    devices:
+      - /dev/video0:/dev/video0
+
+  motion:
+    <<: [*manami, *gpio]
+    command: ["run", "motion", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router]
+
+  voice:
+    <<: *manami
+    command: ["run", "voice", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router]
+    devices:
+      - /dev/snd:/dev/snd
+
+  learner:
+    <<: *manami
+    command: ["run", "learner", "--config", "/etc/manami/robot.toml"]
+    depends_on: [router, audio, range, vision, motion, voice]
+
+  # one-off tools (profile "setup": not started by `up`)
+  voices:
+    <<: *manami
+    profiles: ["setup"]
+    restart: "no"
+    command: ["voices", "--out", "/var/lib/manami/voices"]
+
+  fetch-weights:
+    <<: *manami
+    profiles: ["setup"]
+    restart: "no"
+    command: ["vision", "fetch-weights", "--home", "/var/lib/manami"]

@@ -1,0 +1,185 @@
+"""The deployment files: the compose files validate, and every command in them and in the systemd
+units is one the project really has (read from services/cli.py, not from a list kept here); the
+Zenoh configs load and agree with the robot's config; the robot's config builds every back-end."""
+
+import argparse
+import importlib
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+import yaml
+import zenoh
+
+from services.cli import COMMANDS, build_parser
+from services.common.backends import load_backend
+
+ROOT = Path(__file__).resolve().parents[2]
+COMPOSE_FILES = [ROOT / "docker-compose.yml", ROOT / "deploy" / "docker" / "compose.pc.yml"]
+SYSTEMD = ROOT / "deploy" / "systemd"
+SERVICES = ("audio", "range", "vision", "learner", "motion", "voice")
+#: the contract with the bus services: the hardware back-end of each service
+HARDWARE = {
+    "audio": "services.audio.backends.hardware:PyAudioTalkSensor",
+    "range": "services.range.backends.hardware:HCSR04Sensor",
+    "vision": "services.vision.backends.hardware:CameraEmotionSensor",
+    "motion": "services.motion.backends.hardware:ServoArms",
+    "voice": "services.voice.backends.hardware:PyAudioSpeaker",
+}
+
+needs_compose = pytest.mark.skipif(shutil.which("docker-compose") is None,
+                                   reason="docker-compose (deploy/apt-packages.txt)")
+
+
+def compose_config(path: Path) -> dict:
+    result = subprocess.run(["docker-compose", "-f", str(path), "config"], capture_output=True, text=True,
+                            timeout=60, cwd=ROOT, env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT)})
+    assert result.returncode == 0, result.stderr
+    return yaml.safe_load(result.stdout)
+
+
+def check_manami_command(argv: list[str], where: str) -> argparse.Namespace:
+    """Parse ``manami ARGV`` with the real parser; a `run` command needs `manami run` (the bus services)."""
+    if argv[0] == "run" and "run" not in COMMANDS:
+        pytest.skip("`manami run` comes with the bus services (services/run.py), not merged on this branch")
+    try:
+        return build_parser().parse_args(argv)
+    except SystemExit:
+        pytest.fail(f"{where}: `manami {shlex.join(argv)}` is not a command manami has")
+
+
+def compose_commands() -> list[tuple[str, str, list[str]]]:
+    commands = []
+    for path in COMPOSE_FILES:
+        for name, service in yaml.safe_load(path.read_text())["services"].items():
+            commands.append((path.name, name, [str(part) for part in service["command"]]))
+    return commands
+
+
+@needs_compose
+@pytest.mark.parametrize("path", COMPOSE_FILES, ids=lambda p: p.name)
+def test_compose_file_validates(path):
+    result = subprocess.run(["docker-compose", "-f", str(path), "config", "-q"], capture_output=True, text=True,
+                            timeout=60, cwd=ROOT)
+    assert result.returncode == 0, result.stderr
+
+
+@needs_compose
+def test_robot_compose_starts_a_router_and_the_six_services():
+    services = compose_config(ROOT / "docker-compose.yml")["services"]
+    started = {name for name, service in services.items() if not service.get("profiles")}
+    assert started == {"router", *SERVICES}
+    for name in started:
+        service = services[name]
+        assert service["restart"] == "unless-stopped"
+        assert service["network_mode"] == "host"
+        assert "/etc/manami/robot.toml" in service["command"]
+    devices = {name: " ".join(services[name].get("devices", [])) for name in started}
+    assert "/dev/snd" in devices["audio"] and "/dev/snd" in devices["voice"]
+    assert "/dev/gpiochip0" in devices["range"] and "/dev/gpiochip0" in devices["motion"]
+    assert "/dev/video0" in devices["vision"]
+
+
+@pytest.mark.parametrize(("file", "service", "argv"), compose_commands(), ids=lambda v: v if isinstance(v, str) else None)
+def test_every_compose_command_is_a_manami_command(file, service, argv):
+    args = check_manami_command(argv, f"{file}: {service}")
+    if argv[0] == "run":
+        assert args.service == service  # each container runs the service it is named after
+
+
+def unit_commands() -> list[tuple[str, list[str]]]:
+    found = []
+    wanted = " ".join(re.findall(r"^Wants=(.*)$", (SYSTEMD / "manami.target").read_text(), re.M))
+    instances = re.findall(r"manami@(\w+)\.service", wanted)
+    assert sorted(instances) == sorted(SERVICES)
+    for unit in sorted(SYSTEMD.glob("*.service")):
+        exec_start = re.search(r"^ExecStart=(.*)$", unit.read_text(), re.M).group(1)
+        program, *argv = shlex.split(exec_start)
+        assert program == "/opt/manami/.venv/bin/manami"
+        for instance in instances if "%i" in exec_start else [None]:
+            found.append((unit.name if instance is None else f"manami@{instance}.service",
+                          [instance if part == "%i" else part for part in argv]))
+    return found
+
+
+@pytest.mark.parametrize(("unit", "argv"), unit_commands(), ids=lambda v: v if isinstance(v, str) else None)
+def test_every_systemd_command_is_a_manami_command(unit, argv):
+    check_manami_command(argv, unit)
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze")
+def test_systemd_units_verify(tmp_path):
+    manami = Path(sys.executable).parent / "manami"
+    for unit in SYSTEMD.iterdir():
+        name = "manami@audio.service" if unit.name == "manami@.service" else unit.name
+        (tmp_path / name).write_text(unit.read_text().replace("/opt/manami/.venv/bin/manami", str(manami)))
+    units = sorted(str(p) for p in tmp_path.iterdir())
+    result = subprocess.run(["systemd-analyze", "verify", "--man=no", *units], capture_output=True, text=True,
+                            timeout=60)
+    problems = [line for line in (result.stdout + result.stderr).splitlines()
+                if "manami" in line and "Unit manami" not in line]  # other units of this machine are not ours
+    assert not problems, problems
+
+
+def zenoh_file(name: str) -> zenoh.Config:
+    return zenoh.Config.from_file(str(ROOT / "deploy" / "zenoh" / name))
+
+
+def get(config: zenoh.Config, key: str):
+    return yaml.safe_load(config.get_json(key))
+
+
+def toml(name: str) -> dict:
+    return tomllib.loads((ROOT / "deploy" / name).read_text())
+
+
+@pytest.mark.parametrize("name", ["robot-router.json5", "robot-peer.json5", "pc-client.json5"])
+def test_zenoh_configs_load_with_explicit_endpoints_and_no_multicast(name):
+    config = zenoh_file(name)
+    assert get(config, "scouting/multicast/enabled") is False
+    assert get(config, "scouting/gossip/enabled") is True
+    endpoints = get(config, "listen/endpoints") if get(config, "mode") == "router" else get(config, "connect/endpoints")
+    assert endpoints and all(endpoint.startswith("tcp/") for endpoint in endpoints)
+
+
+def test_zenoh_configs_agree_with_the_robot_and_pc_configs():
+    robot, pc = toml("robot.toml"), toml("pc.toml")
+    assert get(zenoh_file("robot-router.json5"), "listen/endpoints") == robot["router"]["listen"]
+    peer = zenoh_file("robot-peer.json5")
+    assert (get(peer, "mode"), get(peer, "connect/endpoints")) == (robot["bus"]["mode"], robot["bus"]["connect"])
+    client = zenoh_file("pc-client.json5")
+    assert (get(client, "mode"), get(client, "connect/endpoints")) == (pc["bus"]["mode"], pc["bus"]["connect"])
+    assert robot["bus"]["multicast_scouting"] is pc["bus"]["multicast_scouting"] is False
+    router_argv = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]["router"]["command"]
+    assert router_argv[router_argv.index("--listen") + 1] == robot["router"]["listen"][0]
+
+
+@pytest.mark.parametrize("service", sorted(HARDWARE))
+def test_robot_config_builds_each_hardware_backend(service):
+    section = toml("robot.toml")[service]
+    assert section["backend"] == "hardware"
+    registry_module = importlib.import_module(f"services.{service}.backends")
+    registry = getattr(registry_module, "BACKENDS", None)
+    if registry is not None:
+        assert registry["hardware"] == HARDWARE[service]
+    backend = load_backend(service, section["backend"], registry or {"hardware": HARDWARE[service]}, "simulated")
+    # building checks every option's name and value; the hardware is touched only on enter
+    backend(**section.get("options", {}))
+
+
+def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
+    dockerfile = (ROOT / "deploy" / "docker" / "Dockerfile").read_text()
+    for line in re.findall(r"^COPY (.+)$", dockerfile, re.M):
+        *sources, _ = line.split()
+        for source in sources:
+            assert (ROOT / source).exists(), f"Dockerfile copies {source}, which is not in the repository"
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert "robot" in extras and "'.[robot]'" in dockerfile
+    fer = re.findall(r"fer==[\d.]+", dockerfile)
+    assert fer and fer == re.findall(r"fer==[\d.]+", (ROOT / "deploy" / "setup-dev.sh").read_text())
+    assert re.search(r'^ENTRYPOINT \["manami"\]$', dockerfile, re.M)
