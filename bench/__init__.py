@@ -1,1 +1,1 @@
-"""Benchmarks that print their figures, with the machine, the versions and the method (make bench)."""
+"""Benchmarks that print their figures with the machine, the versions and the method (``make bench``)."""

@@ -1,22 +1,10 @@
-"""Run every benchmark module of this folder (each has a ``main() -> int``), one after another."""
+"""``python -m bench``: run every benchmark in turn."""
 
-from __future__ import annotations
-
-import importlib
-import pkgutil
 import sys
-from pathlib import Path
 
+from bench import audio_cpu, vision_deepface, vision_light
 
-def main() -> int:
-    failed = 0
-    for module in sorted(pkgutil.iter_modules([str(Path(__file__).parent)]), key=lambda m: m.name):
-        if module.name.startswith("_"):
-            continue
-        print(f"\n=== bench.{module.name} ===", flush=True)
-        failed += int(importlib.import_module(f"bench.{module.name}").main() or 0) != 0
-    return 1 if failed else 0
-
+BENCHMARKS = [audio_cpu.main, vision_light.main, vision_deepface.main]
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(max(benchmark([]) for benchmark in BENCHMARKS))

@@ -37,7 +37,7 @@ def _speechlike(seconds: float, seed: int) -> np.ndarray:
     return (rng.normal(0, 2000, t.size) * syllables).astype(np.int16)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     from bench._machine import describe
     from services.audio.backends.hardware import PyAudioTalkSensor
     from services.audio.backends.wavfile import WavFileTalkSensor

@@ -68,7 +68,7 @@ def _run(home: str, mode: str) -> dict:
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     from bench._machine import describe
     from services.vision.backends.deepface_model import weights_path
     from services.vision.standin import write_standin_emotion_onnx

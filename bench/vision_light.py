@@ -13,7 +13,7 @@ import time
 TARGET_MS = 10.0
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     import cv2
     from skimage import data
 

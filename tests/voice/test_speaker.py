@@ -87,6 +87,24 @@ def test_say_plays_the_whole_voice_file(tmp_path, catalogue_file, speaker_file):
     assert not np.any(played[len(expected):])
 
 
+@needs_espeak
+def test_lines_said_one_after_another_are_all_played_in_order(tmp_path, catalogue_file, speaker_file):
+    from protocol.catalogue import load_catalogue
+
+    catalogue = load_catalogue(catalogue_file)
+    build_voices(catalogue, tmp_path / "voices")
+    order = ["joke_owl", "greet_hello", "joke_owl"]
+    with PyAudioSpeaker(voices_dir=str(tmp_path / "voices"), device="speaker") as speaker:
+        for name in order:
+            speaker.say(catalogue.action(name))
+    played = speaker_file.read_bytes()
+    position = 0
+    for name in order:
+        found = played.find(frames_of(tmp_path / "voices" / f"{name}.wav").tobytes(), position)
+        assert found >= position, f"{name} not played after byte {position}"
+        position = found + 1
+
+
 def test_a_missing_voice_file_is_skipped_or_refused(tmp_path, speaker_file):
     action = Action(id="joke_missing", category="jokes", words="...", motion=Motion.NOD)
     with PyAudioSpeaker(voices_dir=str(tmp_path), device="speaker") as speaker:

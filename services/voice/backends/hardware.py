@@ -46,6 +46,8 @@ class PyAudioSpeaker:
         self.chunk_seconds = positive(owner, "chunk_seconds", chunk_seconds)
         self._pa: Any = None
         self._index: int | None = None
+        self._stream: Any = None
+        self._stream_format: tuple[int, int, int] | None = None
 
     def __enter__(self) -> PyAudioSpeaker:
         self._pa = open_pyaudio()
@@ -62,6 +64,7 @@ class PyAudioSpeaker:
     def __exit__(
         self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
     ) -> None:
+        self._close_stream()
         if self._pa is not None:
             self._pa.terminate()
             self._pa = None
@@ -84,17 +87,34 @@ class PyAudioSpeaker:
         except (OSError, EOFError, wave.Error) as exc:
             raise VoiceFileMissing(f"voice: cannot read {path} as a WAV file: {exc}") from None
         with wav:
-            stream = self._pa.open(
-                format=self._pa.get_format_from_width(wav.getsampwidth()),
-                channels=wav.getnchannels(),
-                rate=wav.getframerate(),
-                output=True,
-                output_device_index=self._index,
-            )
+            stream = self._output(wav.getsampwidth(), wav.getnchannels(), wav.getframerate())
+            if stream.is_stopped():
+                stream.start_stream()
             try:
                 chunk = max(1, int(wav.getframerate() * self.chunk_seconds))
                 while data := wav.readframes(chunk):
                     stream.write(data)
-                stream.stop_stream()  # waits until the last buffer has been played
             finally:
-                stream.close()
+                stream.stop_stream()  # waits until the last buffer has been played
+
+    def _output(self, width: int, channels: int, rate: int) -> Any:
+        # one stream while the voice files share a format: no open and close (and no click) per line
+        if self._stream is not None and self._stream_format == (width, channels, rate):
+            return self._stream
+        self._close_stream()
+        self._stream = self._pa.open(
+            format=self._pa.get_format_from_width(width),
+            channels=channels,
+            rate=rate,
+            output=True,
+            output_device_index=self._index,
+            start=False,
+        )
+        self._stream_format = (width, channels, rate)
+        return self._stream
+
+    def _close_stream(self) -> None:
+        if self._stream is not None:
+            self._stream.close()
+            self._stream = None
+            self._stream_format = None

@@ -1,0 +1,121 @@
+"""The real services (manami run ...) with every hardware back-end, each in its own process, on the
+libraries' own stand-ins for the hardware: PyAudio through ALSA file devices (microphone: a raw
+file of ambient noise and espeak-ng speech; speaker: a file of what was played), gpiozero's mock
+pins (GPIOZERO_PIN_FACTORY=mock: the HC-SR04 gets no echo, the servos MockPWMPin), and the camera
+back-end's OpenCV capture over an image sequence of a smiling face.
+"""
+
+import shutil
+import subprocess
+import sys
+import wave
+
+import cv2
+import numpy as np
+import pytest
+
+try:
+    from services.testing import TestRobot, wait_until
+except ImportError:  # the bus services and their test machinery are on another branch until merged
+    TestRobot = None
+
+from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(TestRobot is None, reason="the bus services (services/testing.py) are not merged on this branch"),
+    pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("sox") is None,
+                       reason="espeak-ng and sox (deploy/apt-packages.txt)"),
+]
+
+RATE = 16000
+SENSORS_AND_ACTUATORS = ("audio", "range", "vision", "motion", "voice")
+
+
+def speech(folder, seconds: float) -> np.ndarray:
+    wav, raw = folder / "speech.wav", folder / "speech.raw"
+    subprocess.run(["espeak-ng", "-w", str(wav), "Oh hello! I really like your dance. Can you show me again? "
+                    "My favourite food is ice cream, and my favourite colour is blue."], check=True, timeout=60)
+    subprocess.run(["sox", str(wav), "-r", str(RATE), "-c", "1", "-b", "16", "-e", "signed", "-t", "raw", str(raw)],
+                   check=True, timeout=60)
+    return np.resize(np.fromfile(raw, dtype=np.int16), int(seconds * RATE))
+
+
+def ambient(seconds: float, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).normal(0.0, 30.0, int(seconds * RATE)).astype(np.int16)
+
+
+def wav_frames(path) -> bytes:
+    with wave.open(str(path), "rb") as wav:
+        return wav.readframes(wav.getnframes())
+
+
+@pytest.fixture
+def hardware_robot(tmp_path):
+    from skimage import data
+
+    robot = TestRobot(tmp_path)
+    capture, playback = tmp_path / "mic.raw", tmp_path / "speaker.raw"
+    alsa = write_file_pcm_config(tmp_path / "asound.conf", capture=capture, playback=playback)
+    # step 1 hears 4.5 s of talk (6 s counted), step 2 10.5 s (12 s), step 3 nothing (0 s)
+    np.concatenate((ambient(2.0, 1), speech(tmp_path, 4.5), ambient(4.5, 2), speech(tmp_path, 10.5),
+                    ambient(6.0, 3))).astype("<i2").tofile(capture)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(8):
+        cv2.imwrite(str(frames / f"{i:03d}.png"), data.astronaut()[:, :, ::-1])
+    voices = tmp_path / "voices"
+    subprocess.run([sys.executable, "-m", "services.cli", "voices", "--out", str(voices)], check=True, timeout=300)
+    robot.config.write_text(robot.config.read_text() + f"""
+[audio]
+backend = "hardware"
+[audio.options]
+device = "mic"
+
+[range]
+backend = "hardware"
+[range.options]
+readings = 3
+
+[vision]
+backend = "hardware"
+[vision.options]
+device = "{frames / '%03d.png'}"
+flush_frames = 0
+model = "light"
+
+[motion]
+backend = "hardware"
+[motion.options]
+beat_seconds = 0.01
+
+[voice]
+backend = "hardware"
+[voice.options]
+device = "speaker"
+voices_dir = "{voices}"
+missing = "error"
+""")
+    robot.env.update(ALSA_CONFIG_PATH=alsa_config_path(alsa), GPIOZERO_PIN_FACTORY="mock",
+                     GPIOZERO_MOCK_PIN_CLASS="mockpwmpin", DEEPFACE_HOME=str(tmp_path))
+    try:
+        robot.start("router")
+        yield robot, playback, voices
+    finally:
+        robot.stop_all()
+
+
+def test_three_steps_on_the_hardware_backends(hardware_robot):
+    robot, playback, voices = hardware_robot
+    for name in SENSORS_AND_ACTUATORS:
+        robot.start(name)
+    robot.start("learner", learner__steps=3)
+    wait_until(lambda: len(robot.steps()) >= 3, 60, "3 steps")
+    records = robot.steps()
+    assert [r.talk_seconds for r in records] == [6.0, 12.0, 0.0]
+    assert [r.emotion for r in records] == ["happy"] * 3
+    # the HC-SR04 never echoes on plain mock pins: no reading, never an old one, and the step goes on
+    assert all(r.distance_cm is None and r.degraded_sensors == ("range",) for r in records)
+    played = playback.read_bytes()
+    for record in records:
+        assert wav_frames(voices / f"{record.action}.wav") in played
