@@ -119,3 +119,23 @@ def test_three_steps_on_the_hardware_backends(hardware_robot):
     played = playback.read_bytes()
     for record in records:
         assert wav_frames(voices / f"{record.action}.wav") in played
+
+
+def test_learner_as_a_client_of_the_robots_router(tmp_path):
+    """deploy/pc.toml: the PC's learner is a Zenoh client; the robot's services are peers of the router."""
+    import tomllib
+    from pathlib import Path
+
+    pc_bus = tomllib.loads((Path(__file__).resolve().parents[2] / "deploy" / "pc.toml").read_text())["bus"]
+    robot = TestRobot(tmp_path)
+    try:
+        robot.start("router")
+        for name in ("participant", *SENSORS_AND_ACTUATORS):
+            robot.start(name)
+        robot.start("learner", bus__mode=pc_bus["mode"], learner__steps=5)
+        wait_until(lambda: len(robot.steps()) >= 5, 60, "5 steps")
+        records = robot.steps()
+        assert [r.step for r in records] == [1, 2, 3, 4, 5]
+        assert not any(r.degraded for r in records)
+    finally:
+        robot.stop_all()

@@ -161,3 +161,23 @@ def test_auto_falls_back_to_the_light_model_and_says_why(isolated_deepface_env, 
 def test_bad_options_are_named(tmp_path, make, option):
     with pytest.raises(OptionError, match=option):
         make(tmp_path)
+
+
+def test_manami_vision_check_says_which_model_and_why(isolated_deepface_env, deepface_standin_home, tmp_path, capsys):
+    from services.cli import main
+
+    assert main(["vision", "check", "--home", str(deepface_standin_home)]) == 0
+    out = capsys.readouterr().out
+    assert "uses the DeepFace" in out and str(weights_path(deepface_standin_home)) in out
+    assert main(["vision", "check", "--home", str(tmp_path / "empty")]) == 0
+    out = capsys.readouterr().out
+    assert "uses the light model" in out and "manami vision fetch-weights" in out
+
+
+def test_fetch_weights_leaves_a_file_that_is_there(isolated_deepface_env, deepface_standin_home, capsys):
+    from services.cli import main
+
+    before = weights_path(deepface_standin_home).read_bytes()
+    assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 0
+    assert "is there already" in capsys.readouterr().out
+    assert weights_path(deepface_standin_home).read_bytes() == before
