@@ -181,3 +181,25 @@ def test_fetch_weights_leaves_a_file_that_is_there(isolated_deepface_env, deepfa
     assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 0
     assert "is there already" in capsys.readouterr().out
     assert weights_path(deepface_standin_home).read_bytes() == before
+
+
+def test_a_stuck_source_costs_each_step_its_timeout_and_never_more(photos):
+    import threading
+    import time
+
+    unstuck = threading.Event()
+
+    class StuckOnce(ImageFileEmotionSensor):
+        """A source whose read hangs until released, as a camera that stops delivering frames."""
+
+        def _frame(self):
+            unstuck.wait(30)
+            return super()._frame()
+
+    with StuckOnce(path=str(photos / "1_face.png"), model="light") as sensor:
+        start = time.monotonic()
+        assert sensor.emotion(1, timeout=0.3) is None
+        assert sensor.emotion(2, timeout=0.3) is None  # waits behind the stuck read, gives up in time
+        assert time.monotonic() - start < 1.5
+        unstuck.set()
+        assert sensor.emotion(3, timeout=10.0) is Emotion.HAPPY

@@ -9,6 +9,9 @@ from __future__ import annotations
 import concurrent.futures
 import importlib.util
 import logging
+import queue
+import threading
+from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol
 
@@ -22,6 +25,7 @@ from services.vision.backends.light import LightEmotionModel
 log = logging.getLogger(__name__)
 
 MODEL_CHOICES = ("auto", "deepface", "light")
+STOP_TIMEOUT = 5.0  # seconds an analysis under way gets to finish when the sensor closes
 
 
 class EmotionModel(Protocol):
@@ -58,6 +62,37 @@ def choose_model(
     return LightEmotionModel(light_model_path, threads), reason
 
 
+class _AnalysisWorker:
+    """One daemon thread running tasks in order: a camera read that never returns cannot keep the
+    process from stopping (a ThreadPoolExecutor's thread would be joined at exit)."""
+
+    def __init__(self) -> None:
+        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future, Callable[[], object]] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="vision-analysis", daemon=True)
+        self._thread.start()
+
+    def submit(self, task: Callable[[], object]) -> concurrent.futures.Future:
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        self._tasks.put((future, task))
+        return future
+
+    def _run(self) -> None:
+        while (item := self._tasks.get()) is not None:
+            future, task = item
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(task())
+            except BaseException as exc:  # handed to the caller of future.result()
+                future.set_exception(exc)
+
+    def stop(self, timeout: float) -> bool:
+        """Let the running task finish (at most ``timeout`` s); False if it is still running."""
+        self._tasks.put(None)
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+
 class FrameEmotionSensor:
     """An EmotionSensor made of a frame source and an emotion model (the model loads on enter).
 
@@ -75,7 +110,7 @@ class FrameEmotionSensor:
             model, detector=detector, deepface_home=deepface_home, light_model_path=light_model_path,
             threads=threads,
         )
-        self._worker: concurrent.futures.ThreadPoolExecutor | None = None
+        self._worker: _AnalysisWorker | None = None
 
     def _open(self) -> None: ...
 
@@ -99,14 +134,16 @@ class FrameEmotionSensor:
         except BaseException:
             self._close()
             raise
-        self._worker = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="vision-analysis")
+        self._worker = _AnalysisWorker()
         return self
 
     def __exit__(
         self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
     ) -> None:
         if self._worker is not None:
-            self._worker.shutdown(wait=True, cancel_futures=True)
+            if not self._worker.stop(timeout=STOP_TIMEOUT):
+                log.warning("%s: an analysis still runs after %.0f s; closing the source under it", self.owner,
+                            STOP_TIMEOUT)
             self._worker = None
         self._close()
 
@@ -120,7 +157,7 @@ class FrameEmotionSensor:
     def emotion(self, step: int, timeout: float) -> Emotion | None:
         if self._worker is None:
             raise RuntimeError(f"{self.owner}: not open (use the back-end as a context manager)")
-        future = self._worker.submit(self._take_and_analyze, step)
+        future = self._worker.submit(lambda: self._take_and_analyze(step))
         try:
             return future.result(timeout=max(0.0, timeout))
         except concurrent.futures.TimeoutError:
