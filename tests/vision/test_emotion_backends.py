@@ -192,14 +192,19 @@ def test_a_stuck_source_costs_each_step_its_timeout_and_never_more(photos):
     class StuckOnce(ImageFileEmotionSensor):
         """A source whose read hangs until released, as a camera that stops delivering frames."""
 
+        images_read = 0
+
         def _frame(self):
             unstuck.wait(30)
+            self.images_read += 1
             return super()._frame()
 
     with StuckOnce(path=str(photos / "1_face.png"), model="light") as sensor:
         start = time.monotonic()
         assert sensor.emotion(1, timeout=0.3) is None
-        assert sensor.emotion(2, timeout=0.3) is None  # waits behind the stuck read, gives up in time
+        assert sensor.emotion(2, timeout=0.3) is None  # waits for the stuck read, gives up in time
+        assert sensor.images_read == 0
         assert time.monotonic() - start < 1.5
         unstuck.set()
         assert sensor.emotion(3, timeout=10.0) is Emotion.HAPPY
+        assert sensor.images_read == 2  # step 1's late read and step 3's: nothing was queued for step 2

@@ -11,6 +11,7 @@ import importlib.util
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from types import TracebackType
 from typing import Protocol
@@ -99,7 +100,7 @@ class FrameEmotionSensor:
     Subclasses give ``_open``, ``_frame`` (a BGR image taken now, or ``None``) and ``_close``;
     entering loads the model and analyses one frame from the source, so the first step is warm.
     Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
-    step at most its timeout; the next request waits behind an analysis still running.
+    step at most its timeout; while an analysis is still running no other is queued behind it.
     """
 
     owner = "vision"
@@ -111,6 +112,7 @@ class FrameEmotionSensor:
             threads=threads,
         )
         self._worker: _AnalysisWorker | None = None
+        self._pending: concurrent.futures.Future | None = None
 
     def _open(self) -> None: ...
 
@@ -157,9 +159,21 @@ class FrameEmotionSensor:
     def emotion(self, step: int, timeout: float) -> Emotion | None:
         if self._worker is None:
             raise RuntimeError(f"{self.owner}: not open (use the back-end as a context manager)")
+        deadline = time.monotonic() + timeout
+        if self._pending is not None and not self._pending.done():
+            # an earlier step's analysis still runs (stuck camera, slow model): wait for it, never
+            # pile up more; its answer belongs to an old frame and is not used
+            try:
+                self._pending.result(timeout=max(0.0, deadline - time.monotonic()))
+            except concurrent.futures.TimeoutError:
+                log.warning("%s: step %d: an earlier analysis is still running", self.owner, step)
+                return None
+            except Exception:  # noqa: BLE001 - that step already gave up on it
+                pass
         future = self._worker.submit(lambda: self._take_and_analyze(step))
+        self._pending = future
         try:
-            return future.result(timeout=max(0.0, timeout))
+            return future.result(timeout=max(0.0, deadline - time.monotonic()))
         except concurrent.futures.TimeoutError:
             log.warning("%s: step %d: no emotion within %.2f s", self.owner, step, timeout)
             return None
