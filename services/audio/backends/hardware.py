@@ -32,7 +32,7 @@ class PyAudioTalkSensor:
 
     The stream runs only while listening, so a step never hears sound from before it. When the
     timeout comes first, the talk counted so far is returned (the person was still talking);
-    ``None`` only when the device gave no sound at all.
+    ``None`` when not even one whole window was heard by then.
     """
 
     def __init__(
@@ -65,9 +65,9 @@ class PyAudioTalkSensor:
         self._stream: Any = None
 
     def __enter__(self) -> PyAudioTalkSensor:
+        self._pa = open_pyaudio()  # first: it says how to install PyAudio when it is missing
         import pyaudio
 
-        self._pa = open_pyaudio()
         try:
             index = find_device(self._pa, self.device, direction="input")
             self._stream = self._pa.open(
@@ -128,12 +128,12 @@ class PyAudioTalkSensor:
                     break
         except OSError as exc:
             log.warning("audio: step %d: reading the microphone failed: %s", step, exc)
-            return meter.talk_seconds if meter.samples_heard else None
+            return meter.talk_seconds if meter.talk_windows else None
         finally:
             if self._stream.is_active():
                 self._stream.stop_stream()
         if not meter.done:
-            if meter.samples_heard == 0:
-                return None
+            if meter.talk_windows == 0:
+                return None  # not even one whole window heard: no reading
             log.info("audio: step %d: timeout after %.1f s, person still talking", step, meter.seconds_heard)
         return meter.talk_seconds

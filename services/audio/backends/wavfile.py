@@ -89,6 +89,7 @@ class WavFileTalkSensor:
         return chunk
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:
+        """Like the microphone's; with ``realtime`` the timeout can cut listening short."""
         if self.threshold is None:
             raise RuntimeError("audio: the WAV source is not open (use the back-end as a context manager)")
         meter = TalkMeter(self.threshold, self.rule)
@@ -98,8 +99,11 @@ class WavFileTalkSensor:
             chunk = self._next_chunk()
             if self.realtime:
                 time.sleep(max(0.0, start + (meter.samples_heard + len(chunk)) / self.rule.sample_rate - time.monotonic()))
-            if meter.feed(chunk) or time.monotonic() >= deadline:
+            if meter.feed(chunk):
                 return meter.talk_seconds
+            if time.monotonic() >= deadline:
+                # as the microphone: the talk so far, or no reading before one whole window
+                return meter.talk_seconds if meter.talk_windows else None
 
 
 def read_wav_mono(path: Path) -> tuple[np.ndarray, int]:

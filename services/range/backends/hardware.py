@@ -115,6 +115,8 @@ class HCSR04Sensor:
                 pin_factory=self.pin_factory,
                 on_reading=self._on_reading,
             )
+        # gpiozero fixes 0.06 s between pings in DistanceSensor's constructor; its sampling thread
+        # reads the value each round, so it can be set here
         self._sensor._queue.sample_wait = self.sample_wait
         return self
 
