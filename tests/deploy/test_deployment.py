@@ -38,7 +38,7 @@ needs_compose = pytest.mark.skipif(shutil.which("docker-compose") is None,
 
 def compose_config(path: Path) -> dict:
     result = subprocess.run(["docker-compose", "-f", str(path), "config"], capture_output=True, text=True,
-                            timeout=60, cwd=ROOT, env={"PATH": "/usr/bin:/bin", "HOME": str(ROOT)})
+                            timeout=60, cwd=ROOT)
     assert result.returncode == 0, result.stderr
     return yaml.safe_load(result.stdout)
 
@@ -67,6 +67,7 @@ def test_compose_file_validates(path):
     result = subprocess.run(["docker-compose", "-f", str(path), "config", "-q"], capture_output=True, text=True,
                             timeout=60, cwd=ROOT)
     assert result.returncode == 0, result.stderr
+    assert "name" not in yaml.safe_load(path.read_text())  # Debian's docker-compose 1.29 rejects it
 
 
 @needs_compose
