@@ -1,0 +1,179 @@
+"""Choosing the emotion model, and running it off the caller's thread with a deadline.
+
+``model = "auto"`` (the default) picks DeepFace when its weights are present and deepface is
+installed, else the light model, and says which it chose and why.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import importlib.util
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from types import TracebackType
+from typing import Protocol
+
+import numpy as np
+
+from protocol.messages import Emotion
+from services.common.options import one_of
+from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
+from services.vision.backends.light import LightEmotionModel
+
+log = logging.getLogger(__name__)
+
+MODEL_CHOICES = ("auto", "deepface", "light")
+STOP_TIMEOUT = 5.0  # seconds an analysis under way gets to finish when the sensor closes
+
+
+class EmotionModel(Protocol):
+    name: str
+
+    def describe(self) -> str: ...
+
+    def load(self) -> None: ...
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion: ...
+
+
+def choose_model(
+    model: str = "auto",
+    *,
+    detector: str = "opencv",
+    deepface_home: str | None = None,
+    light_model_path: str | None = None,
+    threads: int = 1,
+) -> tuple[EmotionModel, str]:
+    """The model and a sentence saying why it was chosen."""
+    one_of("vision", "model", model, MODEL_CHOICES)
+    if model == "deepface":
+        return DeepFaceEmotionModel(detector, deepface_home), "model = \"deepface\" in the config"
+    if model == "light":
+        return LightEmotionModel(light_model_path, threads), "model = \"light\" in the config"
+    weights = weights_path(deepface_home)
+    if not weights.is_file():
+        reason = f"auto: DeepFace's weights are not at {weights} (`manami vision fetch-weights` gets them)"
+    elif importlib.util.find_spec("deepface") is None:
+        reason = "auto: deepface is not installed (pip install 'manami[robot]')"
+    else:
+        return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
+    return LightEmotionModel(light_model_path, threads), reason
+
+
+class _AnalysisWorker:
+    """One daemon thread running tasks in order: a camera read that never returns cannot keep the
+    process from stopping (a ThreadPoolExecutor's thread would be joined at exit)."""
+
+    def __init__(self) -> None:
+        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future, Callable[[], object]] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="vision-analysis", daemon=True)
+        self._thread.start()
+
+    def submit(self, task: Callable[[], object]) -> concurrent.futures.Future:
+        future: concurrent.futures.Future = concurrent.futures.Future()
+        self._tasks.put((future, task))
+        return future
+
+    def _run(self) -> None:
+        while (item := self._tasks.get()) is not None:
+            future, task = item
+            if not future.set_running_or_notify_cancel():
+                continue
+            try:
+                future.set_result(task())
+            except BaseException as exc:  # handed to the caller of future.result()
+                future.set_exception(exc)
+
+    def stop(self, timeout: float) -> bool:
+        """Let the running task finish (at most ``timeout`` s); False if it is still running."""
+        self._tasks.put(None)
+        self._thread.join(timeout)
+        return not self._thread.is_alive()
+
+
+class FrameEmotionSensor:
+    """An EmotionSensor made of a frame source and an emotion model (the model loads on enter).
+
+    Subclasses give ``_open``, ``_frame`` (a BGR image taken now, or ``None``) and ``_close``;
+    entering loads the model and analyses one frame from the source, so the first step is warm.
+    Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
+    step at most its timeout; while an analysis is still running no other is queued behind it.
+    """
+
+    owner = "vision"
+
+    def __init__(self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None,
+                 threads: int) -> None:
+        self.model, self.model_reason = choose_model(
+            model, detector=detector, deepface_home=deepface_home, light_model_path=light_model_path,
+            threads=threads,
+        )
+        self._worker: _AnalysisWorker | None = None
+        self._pending: concurrent.futures.Future | None = None
+
+    def _open(self) -> None: ...
+
+    def _close(self) -> None: ...
+
+    def _frame(self) -> np.ndarray | None:
+        raise NotImplementedError
+
+    def _warm_frame(self) -> np.ndarray | None:
+        return self._frame()
+
+    def __enter__(self) -> FrameEmotionSensor:
+        log.info("%s: using the %s; %s", self.owner, self.model.describe(), self.model_reason)
+        self.model.load()
+        self._open()
+        try:
+            # one analysis of a real frame: face finding allocates for the frame size on first use
+            warm = self._warm_frame()
+            if warm is not None:
+                self.model.analyze(warm)
+        except BaseException:
+            self._close()
+            raise
+        self._worker = _AnalysisWorker()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        if self._worker is not None:
+            if not self._worker.stop(timeout=STOP_TIMEOUT):
+                log.warning("%s: an analysis still runs after %.0f s; closing the source under it", self.owner,
+                            STOP_TIMEOUT)
+            self._worker = None
+        self._close()
+
+    def _take_and_analyze(self, step: int) -> Emotion | None:
+        frame = self._frame()
+        if frame is None:
+            log.warning("%s: step %d: no frame", self.owner, step)
+            return None
+        return self.model.analyze(frame)
+
+    def emotion(self, step: int, timeout: float) -> Emotion | None:
+        if self._worker is None:
+            raise RuntimeError(f"{self.owner}: not open (use the back-end as a context manager)")
+        deadline = time.monotonic() + timeout
+        if self._pending is not None and not self._pending.done():
+            # an earlier step's analysis still runs (stuck camera, slow model): wait for it, never
+            # pile up more; its answer belongs to an old frame and is not used
+            try:
+                self._pending.result(timeout=max(0.0, deadline - time.monotonic()))
+            except concurrent.futures.TimeoutError:
+                log.warning("%s: step %d: an earlier analysis is still running", self.owner, step)
+                return None
+            except Exception:  # noqa: BLE001 - that step already gave up on it
+                pass
+        future = self._worker.submit(lambda: self._take_and_analyze(step))
+        self._pending = future
+        try:
+            return future.result(timeout=max(0.0, deadline - time.monotonic()))
+        except concurrent.futures.TimeoutError:
+            log.warning("%s: step %d: no emotion within %.2f s", self.owner, step, timeout)
+            return None
