@@ -2,8 +2,9 @@
 
 Each step the learner state, with the step's record inside it, replaces the checkpoint atomically;
 then the record is appended to the log. A crash between the two leaves the log one record short,
-and the next ``open`` appends that record from the checkpoint; a torn last line is cut first. So
-after any crash the log holds every step exactly once, and the learner resumes exactly.
+and the next ``open`` appends that record from the checkpoint; a torn last line is cut first. A log
+ahead of the state (sparse saves) is replayed onto it. So after any crash the log holds every step
+exactly once, and the learner resumes exactly.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from pathlib import Path
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
 from services.learner.persistence import CheckpointError, Checkpointer
+from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import StepLog, read_steps
 
 log = logging.getLogger(__name__)
@@ -32,30 +34,38 @@ class SessionStore:
         #: what ``open`` had to mend: a torn line cut (bytes), a record re-appended, lines set aside
         self.repaired_bytes = 0
         self.recovered_records = 0
+        self.replayed_records = 0
         self.set_aside_path: Path | None = None
 
     def open(self, fresh: Learner) -> tuple[Learner, bool]:
         """The learner to use (restored when the folder has one) and whether it was restored."""
         learner, restored = self.checkpointer.open(fresh)
         self.steplog = StepLog(self.log_path, durable=self.durable)
+        try:
+            learner = self._reconcile(learner)
+        except BaseException:
+            self.close()
+            raise
+        return learner, restored
+
+    def _reconcile(self, learner: Learner) -> Learner:
+        assert self.steplog is not None
         self.repaired_bytes = self.steplog.repaired_bytes
         logged = self.steplog.last_step()
         pending = self.checkpointer.last_record
         if logged == learner.step:
-            pass
-        elif logged == learner.step - 1 and pending is not None and pending.step == learner.step:
+            return learner
+        if logged == learner.step - 1 and pending is not None and pending.step == learner.step:
             self.steplog.append(pending)
             self.recovered_records = 1
             log.warning("%s: step %d was saved but not logged (a crash); logged it now", self.log_path, pending.step)
-        elif logged > learner.step:
-            self._set_aside_after(learner.step)
-        else:
-            self.steplog.close()
-            raise CheckpointError(
-                f"{self.log_path}: ends at step {logged} but the learner state {self.checkpointer.path} is at "
-                f"step {learner.step}; the log is missing steps, so this folder does not belong together"
-            )
-        return learner, restored
+            return learner
+        if logged > learner.step:
+            return self._catch_up(learner)
+        raise CheckpointError(
+            f"{self.log_path}: ends at step {logged} but the learner state {self.checkpointer.path} is at "
+            f"step {learner.step}; the log is missing steps, so this folder does not belong together"
+        )
 
     def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
         """Close one step: save the state (unless ``save`` is False), then log the record."""
@@ -72,6 +82,24 @@ class SessionStore:
         if self.steplog is not None:
             self.steplog.close()
             self.steplog = None
+
+    def _catch_up(self, learner: Learner) -> Learner:
+        """The log is ahead of the saved state (a run that saved sparsely was killed, or a power cut
+        lost the last rename): replay the later steps onto the state, which gives exactly the state
+        the run had. A log that does not replay is set aside instead, never deleted."""
+        later = [record for record in read_steps(self.log_path) if record.step > learner.step]
+        step = learner.step
+        try:
+            learner = replay(later, learner)
+        except ReplayMismatch as mismatch:
+            log.warning("%s: %s", self.log_path, mismatch)
+            learner, _ = self.checkpointer.open(learner)
+            self._set_aside_after(step)
+            return learner
+        self.checkpointer.save(learner, last_record=later[-1])
+        self.replayed_records = len(later)
+        log.warning("%s: replayed steps %d-%d onto the saved learner state", self.log_path, step + 1, learner.step)
+        return learner
 
     def _set_aside_after(self, step: int) -> None:
         """Keep the log up to ``step`` and move later lines (steps the state never saw) to a side file."""

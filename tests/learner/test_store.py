@@ -54,16 +54,40 @@ def test_crash_between_save_and_log_append(session, torn):
     store.close()
 
 
-def test_log_ahead_of_the_state_is_set_aside_not_lost(tmp_path):
+def _log_ahead(tmp_path):
+    """Three steps saved, four more only logged (a run that saved sparsely, killed)."""
     store = SessionStore(tmp_path, "frac", durable=False)
     learner, _ = store.open(FracQLearning(seed=4))
     person = SimulatedPerson(learner.catalogue, seed=5)
     steps(store, learner, 3, person)
-    for _ in range(4):  # steps logged without a saved state (a sparse-checkpoint run killed)
+    for _ in range(4):
         choice = learner.choose(learner.state)
         r = person.respond(choice.action)
         store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion), save=False)
     store.close()
+    return learner
+
+
+def test_log_ahead_of_the_state_is_replayed_onto_it(tmp_path):
+    ran = _log_ahead(tmp_path)
+    store = SessionStore(tmp_path, "frac")
+    learner, _ = store.open(FracQLearning(seed=0))
+    assert store.replayed_records == 4 and store.set_aside_path is None
+    assert learner.step == 7 and logged(store) == list(range(1, 8))
+    np.testing.assert_array_equal(learner.q, ran.q)
+    assert learner.rng.getstate() == ran.rng.getstate() and learner.tau == ran.tau
+    store.close()
+    with SessionStore(tmp_path, "frac") as again:  # and the caught-up state was saved
+        assert again.open(FracQLearning(seed=0))[0].step == 7 and again.replayed_records == 0
+
+
+def test_log_ahead_that_does_not_replay_is_set_aside_not_lost(tmp_path):
+    _log_ahead(tmp_path)
+    log_path = tmp_path / "steps-frac.jsonl"
+    lines = log_path.read_bytes().splitlines(keepends=True)
+    assert b'"forgot":false' in lines[4]
+    lines[4] = lines[4].replace(b'"forgot":false', b'"forgot":true')  # step 5 no longer follows the rules
+    log_path.write_bytes(b"".join(lines))
     store = SessionStore(tmp_path, "frac")
     learner, _ = store.open(FracQLearning(seed=0))
     assert learner.step == 3 and logged(store) == [1, 2, 3]
