@@ -42,10 +42,13 @@ def test_doctored_log_is_caught(tmp_path, doctor, message):
 
 
 @pytest.mark.slow
-def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path):
-    """Real process, real SIGKILL at spread-out moments, restarted each time on the same folder."""
+@pytest.mark.parametrize("every", ["1", "0"], ids=["saved-every-step", "saved-at-the-end"])
+def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path, every):
+    """Real process, real SIGKILL at spread-out moments, restarted each time on the same folder.
+
+    Saved at the end only, each restart replays the logged steps onto the last saved state."""
     command = [sys.executable, "-m", "services.cli", "sim", "--algorithm", "frac", "--seed", "5", "--quiet",
-               "--durable", "--checkpoint-every", "1", "--steps", "100000", "--data", str(tmp_path)]
+               "--durable", "--checkpoint-every", every, "--steps", "100000", "--data", str(tmp_path)]
     for delay in (0.35, 0.5, 0.42, 0.61, 0.38, 0.55):
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
