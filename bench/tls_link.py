@@ -31,15 +31,8 @@ from typing import Any
 import zenoh
 
 from services.certs.command import make_certificates
-from services.common.security import (
-    ROBOT_TLS_CONFIG,
-    ROUTER_TLS_CONFIG,
-    TlsFiles,
-    insert_entries,
-    load_config,
-    tls_config,
-    tls_endpoint,
-)
+from protocol.tls import TlsFiles, insert_entries, tls_config, tls_endpoint
+from services.common.security import ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
 
 ACTION = "manami/bench/learner/action"
 DONE = "manami/bench/motion/done"

@@ -12,7 +12,7 @@ import json
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Literal
 
 import msgspec
@@ -20,6 +20,7 @@ import zenoh
 
 from protocol import keys
 from protocol.codec import BadPayload, decode_checked, encode
+from protocol.tls import SecurityConfigError, TlsSettings, insert_entries, require_tls_endpoints, tls_config
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +36,7 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     multicast_scouting: bool = False
     gossip: bool = True
     connect_retry_ms: int = 500
+    tls: TlsSettings = TlsSettings()
 
 
 _LOOPBACK_HOSTS = ("127.", "localhost", "[::1]", "::1")
@@ -49,16 +51,30 @@ def is_loopback(endpoint: str) -> bool:
 def resolved_mode(settings: BusSettings) -> str:
     """``auto``: a peer when every endpoint it connects to is on loopback (the router is on this
     machine: peers then talk directly, the fastest), else a client (everything goes through the
-    remote router: one port to open, and the router's access control sees every message)."""
+    remote router: one port to open, and the router's access control sees every message).
+    With TLS always a client: peers' direct links would pass around the router's access control."""
     if settings.mode != "auto":
         return settings.mode
+    if settings.tls.enabled:
+        return "client"
     return "peer" if all(is_loopback(e) for e in settings.connect) else "client"
 
 
 def zenoh_config(settings: BusSettings) -> zenoh.Config:
-    """The Zenoh config for ``settings``: explicit endpoints, multicast scouting off unless asked."""
+    """The Zenoh config for ``settings``: explicit endpoints, multicast scouting off unless asked;
+    with ``settings.tls``, mutual TLS and nothing else (``SecurityConfigError`` names a bad field)."""
     config = zenoh.Config()
     mode = resolved_mode(settings)
+    tls_files = settings.tls.files()
+    if tls_files is not None:
+        if mode == "peer":
+            raise SecurityConfigError(
+                "bus.mode: a peer with bus.tls set would take links the router's access control does not"
+                " see; use 'client' or 'auto'"
+            )
+        require_tls_endpoints("bus.listen", settings.listen)
+        require_tls_endpoints("bus.connect", settings.connect)
+        insert_entries(config, tls_config(tls_files))
     config.insert_json5("mode", json.dumps(mode))
     if settings.listen:
         config.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
@@ -83,8 +99,9 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     return config
 
 
-def open_session(settings: BusSettings) -> zenoh.Session:
-    return zenoh.open(zenoh_config(settings))
+def open_session(settings: BusSettings, extra: Mapping[str, Any] | None = None) -> zenoh.Session:
+    """A session for ``settings``; ``extra`` config entries on top (the router's access control)."""
+    return zenoh.open(insert_entries(zenoh_config(settings), extra or {}))
 
 
 class Counters:

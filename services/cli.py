@@ -46,6 +46,12 @@ def main(argv: list[str] | None = None) -> int:
         # our errors name the file, field or entry that is wrong; a traceback adds nothing for a user
         print(f"manami {args.command}: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        zenoh = sys.modules.get("zenoh")  # a ZError can only come from a command that imported zenoh
+        if zenoh is None or not isinstance(exc, zenoh.ZError):
+            raise
+        print(f"manami {args.command}: cannot join the bus: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

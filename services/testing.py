@@ -69,11 +69,12 @@ class TestRobot:
 
     __test__ = False
 
-    def __init__(self, folder: Path) -> None:
+    def __init__(self, folder: Path, protocol: str = "tcp") -> None:
+        """``protocol="tls"``: the router's endpoint is tls/; each process then needs ``bus.tls`` set."""
         self.folder = folder
         self.id = f"t{os.getpid()}x{next(_robots)}"
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.data = folder / "data"
         self.logs = folder / "logs"
         self.config = folder / "manami.toml"

@@ -23,7 +23,7 @@ from services.certs.authority import (
     ROBOT_COMMON_NAME,
     Authority,
 )
-from services.common.security import CA_FILE, CERT_FILE, KEY_FILE
+from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
 
 CA_KEY_FILE = "ca-key.pem"
 DEFAULT_ROBOT_HOSTS = ("manami.local",)

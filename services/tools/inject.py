@@ -121,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     script = load_script(args.script, config.robot)
     with stop_on_signals() as stop, open_session(config.bus) as session:
         tokens = [declare_alive(session, config.robot, service) for service in script.alive]
+        print(f"manami inject: joined the bus; sending {len(script.entries)} messages", file=sys.stderr, flush=True)
         publishers: dict[str, Any] = {}
         started = time.monotonic()
         sent = unmatched = 0

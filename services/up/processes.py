@@ -131,10 +131,11 @@ class ServiceProcess:
 
 
 def endpoint_address(endpoint: str) -> tuple[str, int]:
-    """``tcp/127.0.0.1:7447`` -> ``("127.0.0.1", 7447)``; the address to dial a listening endpoint."""
+    """``tcp/127.0.0.1:7447`` -> ``("127.0.0.1", 7447)``; the address to dial a listening endpoint
+    (``tls/`` endpoints too: TLS runs over TCP)."""
     protocol, _, address = endpoint.partition("/")
-    if protocol != "tcp" or ":" not in address:
-        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT")
+    if protocol not in ("tcp", "tls") or ":" not in address:
+        raise ValueError(f"endpoint {endpoint!r}: expected tcp/HOST:PORT or tls/HOST:PORT")
     host, _, port = address.rpartition(":")
     host = host.strip("[]")
     if host in ("0.0.0.0", "::", ""):
@@ -143,8 +144,9 @@ def endpoint_address(endpoint: str) -> tuple[str, int]:
 
 
 def connect_endpoint(listen: str) -> str:
+    """The endpoint that dials a listening one on this machine, in the same protocol."""
     host, port = endpoint_address(listen)
-    return f"tcp/{host}:{port}"
+    return f"{listen.partition('/')[0]}/{host}:{port}"
 
 
 def wait_for_port(endpoint: str, timeout: float, process: ServiceProcess | None = None) -> None:

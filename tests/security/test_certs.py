@@ -17,18 +17,13 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from services.certs.authority import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME, Authority, common_name_of
+from protocol.tls import SecurityConfigError, TlsFiles, TlsSettings, insert_entries, tls_config, tls_endpoint
 from services.common.security import (
     PC_TLS_CONFIG,
     ROBOT_TLS_CONFIG,
     ROUTER_TLS_CONFIG,
-    SecurityConfigError,
-    TlsFiles,
     access_control_config,
-    insert_entries,
     load_config,
-    tls_config,
-    tls_endpoint,
-    tls_files_from_env,
 )
 
 FILES = ["ca/ca.pem", "ca/ca-key.pem", *(f"{side}/{name}" for side in ("robot", "pc")
@@ -148,9 +143,15 @@ def test_the_acl_grants_rights_to_the_identities_the_certificates_carry():
     policies = {p["id"]: (p["rules"], p["subjects"]) for p in acl["policies"]}
     assert policies["learner"] == (["learner-publishes"], ["learner"])
     assert rules["learner-publishes"]["key_exprs"] == ["manami/*/learner/**"]
-    assert policies["robot"] == (["robot-publishes"], ["robot"])
+    assert policies["robot"] == (["robot-publishes", "robot-asks-participant"], ["robot"])
     assert rules["robot-publishes"]["key_exprs"] == [
         f"manami/*/{publisher}/**" for publisher in ("audio", "range", "vision", "motion", "voice", "participant")]
+    assert rules["robot-asks-participant"]["key_exprs"] == ["manami/*/participant/response"]
+    # what may enter is what an identity publishes or answers on its own keys; queries are narrow
+    for rule in ("learner-publishes", "robot-publishes"):
+        assert rules[rule]["flows"] == ["ingress"]
+        assert "query" not in rules[rule]["messages"] and "declare_subscriber" not in rules[rule]["messages"]
+    assert rules["members-ask-status"]["key_exprs"] == ["manami/*/*/status"]
     assert all(rule["permission"] == "allow" for rule in acl["rules"])
 
 
@@ -205,9 +206,13 @@ def test_config_errors_name_the_file_or_key(tmp_path: Path):
         access_control_config(open_router)
 
 
-def test_endpoints_and_environment():
+def test_endpoints_and_settings():
     assert tls_endpoint("manami.local", 7447) == "tls/manami.local:7447"
     assert tls_endpoint("::1", 7447) == "tls/[::1]:7447"
-    assert tls_files_from_env({}) is None
-    assert tls_files_from_env({"MANAMI_TLS_DIR": "/etc/manami/tls"}) == TlsFiles(
+    assert TlsSettings().files() is None
+    assert TlsSettings(dir="/etc/manami/tls").files() == TlsFiles(
         Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/etc/manami/tls/key.pem"))
+    assert TlsSettings(dir="/etc/manami/tls", key="/root/key.pem").files() == TlsFiles(
+        Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/root/key.pem"))
+    with pytest.raises(SecurityConfigError, match=r"bus\.tls\.key: not set"):
+        TlsSettings(ca="/a/ca.pem", cert="/a/cert.pem").files()

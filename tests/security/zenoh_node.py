@@ -18,7 +18,8 @@ import threading
 
 import zenoh
 
-from services.common.security import TlsFiles, insert_entries, load_config, tls_config
+from protocol.tls import TlsFiles, insert_entries, tls_config
+from services.common.security import load_config
 
 print_lock = threading.Lock()
 
