@@ -94,14 +94,14 @@ class TlsSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
         return TlsFiles(**paths)
 
 
-def require_tls_endpoints(field: str, endpoints: Iterable[str]) -> None:
+def require_tls_endpoints(field: str, endpoints: Iterable[str], because: str = "bus.tls is set") -> None:
     """With TLS on, every endpoint is ``tls/...``: a plain one would be refused by the other side (or,
     listening, be a side door around the certificates), so it stops the start naming ``field``."""
     for endpoint in endpoints:
         if endpoint.partition("/")[0] != "tls":
             address = endpoint.partition("/")[2] or endpoint
             raise SecurityConfigError(
-                f"{field}: {endpoint!r} is not a TLS endpoint, but bus.tls is set; use 'tls/{address}'"
+                f"{field}: {endpoint!r} is not a TLS endpoint, but {because}; use 'tls/{address}'"
             )
 
 

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import add_config_arguments, config_from_args, overrides_from_args
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import connect_endpoint
@@ -33,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT", help="the router's endpoint (router.listen)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
+    parser.add_argument(
+        "--tls", metavar="DIR",
+        help="mutual TLS and the router's access control: DIR is what `manami certs --out DIR` made (robot/ for"
+             " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
+             " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
+    )
 
 
 def _stop_on_sigterm(signum: int, frame: object) -> None:
@@ -46,6 +53,20 @@ def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
     print(f"manami up: {name} ended with exit code {code}; the end of {log}:", file=sys.stderr)
     for line in tail:
         print(f"    {line}", file=sys.stderr)
+
+
+def tls_identities(folder: str, services: list[str]) -> dict[str, dict[str, str]]:
+    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself."""
+    base = Path(folder).expanduser().resolve()
+    if (base / "robot").is_dir() or (base / "pc").is_dir():
+        robot, learner = base / "robot", base / "pc"
+    elif (base / CERT_FILE).is_file():
+        robot = learner = base
+    else:
+        raise ValueError(
+            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/) nor an identity's folder ({CERT_FILE})"
+        )
+    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot)} for name in services}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,6 +84,10 @@ def run(args: argparse.Namespace) -> int:
         services.remove("router")
     router_listen = config.router.listen[0]
     connect = args.connect or connect_endpoint(router_listen)
+    identities = tls_identities(args.tls, services) if args.tls else {}
+    if args.tls:
+        require_tls_endpoints("router.listen (--listen)", [router_listen], because="--tls is given")
+        require_tls_endpoints("--connect", [connect], because="--tls is given")
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
     if "participant" in services and "participant" not in config.learner.wait_for:
@@ -72,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
     log_dir = data / "logs"
     launcher = Launcher(
         services, args.config, overrides, router_listen, log_dir, learner_stdout=sys.stdout,
-        stop_timeout=config.up.stop_timeout,
+        stop_timeout=config.up.stop_timeout, per_service=identities,
     )
     previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
     interrupted = False

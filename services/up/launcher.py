@@ -29,7 +29,9 @@ class Launcher:
         learner_stdout: int | IO[Any] | None = None,
         env: Mapping[str, str] | None = None,
         stop_timeout: float = 5.0,
+        per_service: Mapping[str, Mapping[str, Any]] | None = None,
     ) -> None:
+        """``per_service``: overrides for one service only, on top of ``overrides`` (its TLS identity)."""
         unknown = sorted(set(services) - set(ORDER))
         if unknown:
             raise ValueError(f"unknown services {unknown}; expected some of {list(ORDER)}")
@@ -41,6 +43,7 @@ class Launcher:
         self.learner_stdout = learner_stdout
         self.env = env
         self.stop_timeout = stop_timeout
+        self.per_service = {name: dict(fields) for name, fields in (per_service or {}).items()}
         self.processes: dict[str, ServiceProcess] = {}
 
     def start_one(self, name: str, extra: Mapping[str, Any] | None = None) -> ServiceProcess:
@@ -48,6 +51,7 @@ class Launcher:
         if name == "router":
             overrides = {k: v for k, v in overrides.items() if not k.startswith("bus.")}
             overrides["router.listen"] = [self.router_listen]
+        overrides.update(self.per_service.get(name, {}))
         overrides.update(extra or {})
         process = ServiceProcess(
             name,

@@ -27,6 +27,9 @@ from protocol.bus import BusSettings, Counters, fetch, open_session
 from protocol.catalogue import load_catalogue
 from protocol.messages import ParticipantResponse, ServiceStatus
 from protocol.tls import TlsSettings
+from services.learner.algorithms import FracQLearning
+from services.learner.persistence import load_learner
+from services.learner.replay import replay
 from services.learner.steplog import read_steps
 from services.testing import TestRobot, wait_until
 
@@ -175,6 +178,7 @@ def session_under_attack(tls_robot: TlsRobot) -> dict[str, Any]:
                "the learner identity's control command to reach motion")
     return {
         "steps": list(read_steps(robot.data / "steps-frac.jsonl")),
+        "data": robot.data,
         "learner_log": learner.log_text(),
         "forging_throughout": forging_throughout,
         "intruder_log": intruder.log_text(),
@@ -187,6 +191,10 @@ def test_the_learner_completes_its_session_over_tls(session_under_attack):
     assert [s.step for s in steps] == list(range(1, STEPS + 1))  # whole: each step once, in order
     assert [s.degraded_sensors for s in steps] == [()] * STEPS  # every sensor answered every step
     assert f"learner stopped after {STEPS} steps" in session_under_attack["learner_log"]
+    # the log and the saved state belong together: a fresh learner fed the log reaches that state
+    saved = load_learner(session_under_attack["data"] / "learner-frac.json")
+    replayed = replay(steps, FracQLearning(seed=0))
+    assert (replayed.step, replayed.state, replayed.q.tolist()) == (saved.step, saved.state, saved.q.tolist())
 
 
 def test_the_intruder_moves_nothing_and_forges_no_reading(session_under_attack):
@@ -221,3 +229,24 @@ def test_a_client_without_a_certificate_cannot_connect(how: str, tls_robot: TlsR
     assert refused.returncode == 2, refused.stdout + refused.stderr
     assert "manami status: cannot join the bus" in refused.stderr
     assert refused.stdout == ""
+
+
+def test_manami_up_with_tls_runs_the_robot_with_both_identities(tmp_path: Path, pki: Pki):
+    """--tls takes the folder `manami certs --out` made: robot/ for the router and the robot's services,
+    pc/ for the learner; a plain-TCP router endpoint with it is refused before anything starts."""
+    robot = TestRobot(tmp_path, protocol="tls")
+    try:
+        certs = pki.robot.parent
+        refused = robot.manami("up", "--config", str(robot.config), "--tls", str(certs), "--steps", "3",
+                               "--listen", robot.endpoint.replace("tls/", "tcp/"), check=False)
+        assert refused.returncode == 2 and "router.listen (--listen): 'tcp/127.0.0.1:" in refused.stderr
+        assert not (robot.data / "logs").exists()
+        result = robot.manami("up", "--config", str(robot.config), "--tls", str(certs), "--steps", "5",
+                              "--listen", robot.endpoint, timeout=90)
+        assert sum(line.startswith("step ") for line in result.stdout.splitlines()) == 5, result.stdout
+        steps = robot.steps()
+        assert [s.step for s in steps] == [1, 2, 3, 4, 5] and not any(s.degraded for s in steps)
+        # the ACL let the learner's action commands through, so it ran as the learner identity (pc/)
+        assert "mutual TLS, access control of" in (robot.data / "logs" / "router.log").read_text()
+    finally:
+        robot.stop_all()
