@@ -11,10 +11,11 @@ from __future__ import annotations
 import logging
 import sys
 import threading
+from typing import Any
 
 import msgspec
 
-from protocol.bus import open_session
+from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
 from services.common.config import Config
 from services.common.security import ROUTER_TLS_CONFIG, access_control_config
@@ -23,17 +24,23 @@ from services.common.service import service_main
 log = logging.getLogger(__name__)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
+    """The router's bus settings and the config entries on top of them (the ACL, with TLS)."""
     listen = config.bus.listen or config.router.listen
-    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen)
-    if settings.tls.enabled:
-        require_tls_endpoints("bus.listen" if config.bus.listen else "router.listen", listen)
-        acl_file = config.router.access_control or ROUTER_TLS_CONFIG
-        session = open_session(settings, {"access_control": access_control_config(acl_file)})
-        log.info("router listening on %s (mutual TLS, access control of %s)", ", ".join(listen), acl_file)
-    else:
-        session = open_session(settings)
-        log.info("router listening on %s", ", ".join(listen))
+    # bus.connect is where the services find this router (deploy/robot.toml sets it for them): the
+    # router dialling it would dial itself
+    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen, connect=())
+    if not settings.tls.enabled:
+        return settings, {}
+    require_tls_endpoints("bus.listen" if config.bus.listen else "router.listen", listen)
+    return settings, {"access_control": access_control_config(config.router.access_control or ROUTER_TLS_CONFIG)}
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    settings, extra = router_settings(config)
+    session = open_session(settings, extra)
+    security = f" (mutual TLS, access control of {config.router.access_control or ROUTER_TLS_CONFIG})" if extra else ""
+    log.info("router listening on %s%s", ", ".join(settings.listen), security)
     try:
         stop.wait()
     finally:

@@ -3,7 +3,10 @@ units is one the project really has (read from services/cli.py, not from a list 
 Zenoh configs load and agree with the robot's config; the robot's config builds every back-end."""
 
 import argparse
+import functools
+import json
 import importlib
+import os
 import re
 import shlex
 import shutil
@@ -22,6 +25,10 @@ from services.common.backends import load_backend
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE_FILES = [ROOT / "docker-compose.yml", ROOT / "deploy" / "docker" / "compose.pc.yml"]
 SYSTEMD = ROOT / "deploy" / "systemd"
+#: TLS: each compose override and the file it goes on top of; each systemd drop-in and its unit
+TLS_COMPOSE = {ROOT / "deploy" / "docker" / "compose.tls.yml": ROOT / "docker-compose.yml",
+               ROOT / "deploy" / "docker" / "compose.pc-tls.yml": ROOT / "deploy" / "docker" / "compose.pc.yml"}
+TLS_DROP_INS = {"router.conf": "manami-router.service", "service.conf": "manami@.service"}
 SERVICES = ("audio", "range", "vision", "learner", "motion", "voice")
 #: the contract with the bus services: the hardware back-end of each service
 HARDWARE = {
@@ -36,8 +43,9 @@ needs_compose = pytest.mark.skipif(shutil.which("docker-compose") is None,
                                    reason="docker-compose (deploy/apt-packages.txt)")
 
 
-def compose_config(path: Path) -> dict:
-    result = subprocess.run(["docker-compose", "-f", str(path), "config"], capture_output=True, text=True,
+def compose_config(*paths: Path) -> dict:
+    files = [part for path in paths for part in ("-f", str(path))]
+    result = subprocess.run(["docker-compose", *files, "config"], capture_output=True, text=True,
                             timeout=60, cwd=ROOT)
     assert result.returncode == 0, result.stderr
     return yaml.safe_load(result.stdout)
@@ -98,8 +106,11 @@ def unit_commands() -> list[tuple[str, list[str]]]:
     wanted = " ".join(re.findall(r"^Wants=(.*)$", (SYSTEMD / "manami.target").read_text(), re.M))
     instances = re.findall(r"manami@(\w+)\.service", wanted)
     assert sorted(instances) == sorted(SERVICES)
-    for unit in sorted(SYSTEMD.glob("*.service")):
-        exec_start = re.search(r"^ExecStart=(.*)$", unit.read_text(), re.M).group(1)
+    for unit in [*sorted(SYSTEMD.glob("*.service")), *(SYSTEMD / "tls" / name for name in TLS_DROP_INS)]:
+        exec_starts = re.findall(r"^ExecStart=(.+)$", unit.read_text(), re.M)  # a drop-in: after its reset
+        if not exec_starts:
+            continue
+        exec_start = exec_starts[-1]
         program, *argv = shlex.split(exec_start)
         assert program == "/opt/manami/.venv/bin/manami"
         for instance in instances if "%i" in exec_start else [None]:
@@ -114,14 +125,23 @@ def test_every_systemd_command_is_a_manami_command(unit, argv):
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze")
-def test_systemd_units_verify(tmp_path):
+@pytest.mark.parametrize("tls", [False, True], ids=["tcp", "tls"])
+def test_systemd_units_verify(tmp_path, tls):
+    """The units, and with ``tls`` the TLS drop-ins installed where the README says (systemd-analyze
+    reads them from $SYSTEMD_UNIT_PATH, as it would from /etc/systemd/system)."""
     manami = Path(sys.executable).parent / "manami"
-    for unit in SYSTEMD.iterdir():
+    for unit in [*SYSTEMD.glob("*.service"), *SYSTEMD.glob("*.target")]:
         name = "manami@audio.service" if unit.name == "manami@.service" else unit.name
         (tmp_path / name).write_text(unit.read_text().replace("/opt/manami/.venv/bin/manami", str(manami)))
-    units = sorted(str(p) for p in tmp_path.iterdir())
+    if tls:
+        for drop_in, unit in TLS_DROP_INS.items():
+            folder = tmp_path / f"{unit}.d"
+            folder.mkdir()
+            (folder / "tls.conf").write_text(
+                (SYSTEMD / "tls" / drop_in).read_text().replace("/opt/manami/.venv/bin/manami", str(manami)))
+    units = sorted(str(p) for p in tmp_path.iterdir() if p.is_file())
     result = subprocess.run(["systemd-analyze", "verify", "--man=no", *units], capture_output=True, text=True,
-                            timeout=60)
+                            timeout=60, env={**os.environ, "SYSTEMD_UNIT_PATH": f"{tmp_path}:"})
     problems = [line for line in (result.stdout + result.stderr).splitlines()
                 if "manami" in line and "Unit manami" not in line]  # other units of this machine are not ours
     assert not problems, problems
@@ -184,3 +204,63 @@ def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
     fer = re.findall(r"fer==[\d.]+", dockerfile)
     assert fer and fer == re.findall(r"fer==[\d.]+", (ROOT / "deploy" / "setup-dev.sh").read_text())
     assert re.search(r'^ENTRYPOINT \["manami"\]$', dockerfile, re.M)
+
+
+def tls_containers() -> list[tuple[str, str]]:
+    return [(override.name, name) for override in TLS_COMPOSE
+            for name in yaml.safe_load(override.read_text())["services"]]
+
+
+@pytest.fixture(scope="module")
+def tls_certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Certificates made here, standing in for the robot's and the PC's /etc/manami/tls."""
+    out = tmp_path_factory.mktemp("tls") / "certs"
+    subprocess.run([sys.executable, "-m", "services.cli", "certs", "--out", str(out)], check=True,
+                   capture_output=True, timeout=60)
+    return out
+
+
+@functools.cache
+def merged_compose(override: str) -> dict:
+    """The override on top of its compose file, validated, then merged as docker-compose does."""
+    path = ROOT / "deploy" / "docker" / override
+    files = [part for file in (TLS_COMPOSE[path], path) for part in ("-f", str(file))]
+    validated = subprocess.run(["docker-compose", *files, "config", "-q"], capture_output=True, text=True, timeout=60,
+                               cwd=ROOT)
+    assert validated.returncode == 0, validated.stderr
+    return compose_config(TLS_COMPOSE[path], path)
+
+
+@needs_compose
+@pytest.mark.parametrize(("override", "service"), tls_containers())
+def test_the_tls_compose_overrides_give_each_container_its_identity_and_tls_endpoints(
+    override, service, tls_certs, monkeypatch
+):
+    """The override validates on top of its compose file; the merged container mounts the identity, and
+    its command with its environment makes a config whose zenoh session is mutual TLS only (every
+    endpoint tls/, the router's ACL found)."""
+    from protocol.bus import zenoh_config
+    from services.common.config import config_from_args
+    from services.common.service import service_overrides
+    from services.router.__main__ import router_settings
+
+    container = merged_compose(override)["services"][service]
+    assert "/etc/manami/tls:/etc/manami/tls:ro" in container["volumes"]
+    assert container["environment"]["MANAMI__BUS__TLS__DIR"] == "/etc/manami/tls"
+
+    identity = tls_certs / ("pc" if service == "learner" else "robot")
+    for name in [n for n in os.environ if n.startswith("MANAMI")]:
+        monkeypatch.delenv(name)
+    for name, value in container["environment"].items():
+        monkeypatch.setenv(name, value.replace("/etc/manami/tls", str(identity)).replace("/opt/manami", str(ROOT)))
+    argv = [part.replace("/etc/manami/", f"{ROOT / 'deploy'}/") for part in container["command"]]
+    args = check_manami_command(argv, f"{override}: {service}")
+    config = config_from_args(args, service_overrides(args))
+    if service == "router":
+        settings, extra = router_settings(config)
+        assert extra["access_control"]["enabled"] is True
+    else:
+        settings = config.bus
+    field = "listen/endpoints" if service == "router" else "connect/endpoints"
+    endpoints = json.loads(zenoh_config(settings).get_json(field))
+    assert endpoints and all(e.startswith("tls/") for e in endpoints)
