@@ -10,7 +10,6 @@ x-tls: &tls
     - /etc/manami/tls:/etc/manami/tls:ro
   environment:
     MANAMI__BUS__TLS__DIR: /etc/manami/tls
-    MANAMI__BUS__MODE: client
     MANAMI__BUS__CONNECT: '["tls/127.0.0.1:7447"]'
 
 services:

@@ -15,10 +15,12 @@ import sys
 import tomllib
 from pathlib import Path
 
+import msgspec
 import pytest
 import yaml
 import zenoh
 
+from protocol.bus import BusSettings, resolved_mode
 from services.cli import COMMANDS, build_parser
 from services.common.backends import load_backend
 
@@ -172,7 +174,8 @@ def test_zenoh_configs_agree_with_the_robot_and_pc_configs():
     robot, pc = toml("robot.toml"), toml("pc.toml")
     assert get(zenoh_file("robot-router.json5"), "listen/endpoints") == robot["router"]["listen"]
     peer = zenoh_file("robot-peer.json5")
-    assert (get(peer, "mode"), get(peer, "connect/endpoints")) == (robot["bus"]["mode"], robot["bus"]["connect"])
+    robot_bus = msgspec.convert(robot["bus"], BusSettings)
+    assert (get(peer, "mode"), get(peer, "connect/endpoints")) == (resolved_mode(robot_bus), robot["bus"]["connect"])
     client = zenoh_file("pc-client.json5")
     assert (get(client, "mode"), get(client, "connect/endpoints")) == (pc["bus"]["mode"], pc["bus"]["connect"])
     assert robot["bus"]["multicast_scouting"] is pc["bus"]["multicast_scouting"] is False
