@@ -10,7 +10,9 @@ saved atomically and the record appended to the step log and flushed. It is run 
 (fsync of state, directory and log every step; the robot's default) and not durable. In the same run,
 a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
 payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with.
-Resident memory (VmRSS) of each service is read from /proc while the learner runs.
+Resident memory (VmRSS) of each service is read from /proc while the learner runs. With --tls, a
+third session (not durable) runs over mutual TLS with the router's ACL, as ``manami up --tls`` starts
+it (every service then a client of the router), beside the plain one of the same run.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import time
 from pathlib import Path
 
 from services.learner.steplog import read_steps
+from services.up.command import tls_identities
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import free_port
 
@@ -56,8 +59,11 @@ def filesystem(path: Path) -> str:
     return lines[-1].split()[1] if len(lines) > 1 else "?"
 
 
-def run_session(folder: Path, steps: int, warmup: int, durable: bool) -> tuple[list[float], dict[str, float]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+def run_session(
+    folder: Path, steps: int, warmup: int, durable: bool, tls: Path | None = None
+) -> tuple[list[float], dict[str, float]]:
+    """``tls``: the folder ``manami certs --out`` made; every service then gets its identity from it."""
+    endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
     robot = f"bench{os.getpid()}"
     overrides = {
         "robot": robot,
@@ -69,7 +75,9 @@ def run_session(folder: Path, steps: int, warmup: int, durable: bool) -> tuple[l
         "learner.wait_for": ["audio", "range", "vision", "motion", "voice", "participant"],
     }
     rss: dict[str, float] = {}
-    with Launcher(ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL) as launcher:
+    identities = tls_identities(str(tls), list(ORDER)) if tls else None
+    with Launcher(ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL,
+                  per_service=identities) as launcher:
         launcher.start()
         log = folder / "steps-frac.jsonl"
         # sample memory once the session is under way
@@ -162,6 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=50)
     parser.add_argument("--data", default=None, help="folder for the sessions (default: a temporary one in ./data)")
+    parser.add_argument("--tls", action="store_true", help="also a session over mutual TLS with the ACL")
     args = parser.parse_args(argv)
     base = Path(args.data) if args.data else Path("data")
     base.mkdir(parents=True, exist_ok=True)
@@ -184,6 +193,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"step, {label}: {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f} ms, "
                   f"max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}")
             print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
+            plain_median = median
             if durable:
                 if median > TARGET_MEDIAN_MS:
                     failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
@@ -192,6 +202,15 @@ def main(argv: list[str] | None = None) -> int:
                 over = {n: mb for n, mb in rss.items() if n != "vision" and mb > TARGET_RSS_MB}
                 if over:
                     failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
+        if args.tls:
+            from services.certs.command import make_certificates
+
+            make_certificates(folder / "certs", robot_hosts=[], pc_hosts=[], days=2)
+            deltas, rss = run_session(folder / "tls", args.steps, args.warmup, False, tls=folder / "certs")
+            median = statistics.median(deltas)
+            print(f"step, not durable, mutual TLS + ACL (clients of the router): {len(deltas)} steps, median "
+                  f"{median:.3f} ms, p99 {percentile(deltas, 99):.3f} ms, max {max(deltas):.3f} ms; "
+                  f"/ plain not durable = {median / plain_median:.2f}")
         print(f"targets (durable): median <= {TARGET_MEDIAN_MS} ms, p99 <= {TARGET_P99_MS} ms, RSS <= "
               f"{TARGET_RSS_MB} MB for each service but vision: " + ("met" if not failed else "MISSED: " + "; ".join(failed)))
     finally:

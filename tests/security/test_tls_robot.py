@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import signal
-import sys
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
