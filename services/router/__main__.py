@@ -1,7 +1,9 @@
 """``python -m services.router`` (or ``manami run router --listen tcp/0.0.0.0:7447``): a Zenoh router.
 
 It listens on ``router.listen``; multicast scouting stays off (as everywhere in manami), gossip on so
-the peers that connect to it find each other.
+the peers that connect to it find each other. With ``[bus.tls]`` set it accepts mutual TLS only
+(``tls/`` endpoints) and enforces the access control of ``router.access_control`` (by default
+deploy/zenoh/router-tls.json5): only the learner's identity may command, only the robot's may report.
 """
 
 from __future__ import annotations
@@ -9,21 +11,36 @@ from __future__ import annotations
 import logging
 import sys
 import threading
+from typing import Any
 
 import msgspec
 
-from protocol.bus import open_session
+from protocol.bus import BusSettings, open_session
+from protocol.tls import require_tls_endpoints
 from services.common.config import Config
+from services.common.security import ROUTER_TLS_CONFIG, access_control_config
 from services.common.service import service_main
 
 log = logging.getLogger(__name__)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
+    """The router's bus settings and the config entries on top of them (the ACL, with TLS)."""
     listen = config.bus.listen or config.router.listen
-    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen)
-    session = open_session(settings)
-    log.info("router listening on %s", ", ".join(listen))
+    # bus.connect is where the services find this router (deploy/robot.toml sets it for them): the
+    # router dialling it would dial itself
+    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen, connect=())
+    if not settings.tls.enabled:
+        return settings, {}
+    require_tls_endpoints("bus.listen" if config.bus.listen else "router.listen", listen)
+    return settings, {"access_control": access_control_config(config.router.access_control or ROUTER_TLS_CONFIG)}
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    settings, extra = router_settings(config)
+    session = open_session(settings, extra)
+    security = f" (mutual TLS, access control of {config.router.access_control or ROUTER_TLS_CONFIG})" if extra else ""
+    log.info("router listening on %s%s", ", ".join(settings.listen), security)
     try:
         stop.wait()
     finally:
