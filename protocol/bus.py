@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -19,7 +20,7 @@ import msgspec
 import zenoh
 
 from protocol import keys
-from protocol.codec import BadPayload, decode_checked, encode
+from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 
 log = logging.getLogger(__name__)
 
@@ -152,23 +153,31 @@ def subscribe(
 ) -> zenoh.Subscriber:
     """Deliver each valid ``kind`` message on ``key`` to ``on_message``; drop and count the rest.
 
-    ``robot``: a message whose robot id differs from the key's is dropped too.
+    ``robot``: a message whose robot id differs from the key's is dropped too. ``on_message`` may
+    raise ``queue.Full`` (a bounded inbox's ``put_nowait``): the message is then dropped and counted,
+    so a flood cannot grow a service's memory without bound.
     """
 
     def callback(sample: zenoh.Sample) -> None:
         where = str(sample.key_expr)
         try:
+            size = len(sample.payload)
+            if size > MAX_PAYLOAD:  # refused before it is even copied out of Zenoh
+                raise BadPayload(f"payload of {size} bytes is over the {MAX_PAYLOAD}-byte limit")
             message = decode_checked(sample.payload.to_bytes(), kind)
             if robot is not None and getattr(message, "robot", robot) != robot:
                 raise BadPayload(f"robot {message.robot!r} does not match the key's robot {robot!r}")
         except BadPayload as exc:
             counters.drop(where, str(exc))
             return
-        counters.receive(where)
         try:
             on_message(message)
+        except queue.Full:
+            counters.drop(where, "the service's inbox is full (a flood): message dropped")
+            return
         except Exception:  # a bug in a handler must not kill Zenoh's thread
             log.exception("handling a message on %s failed", where)
+        counters.receive(where)
 
     return session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
 

@@ -42,6 +42,12 @@ class BadPayload(ValueError):
     """A payload that does not decode to a valid message; the text says what is wrong with it."""
 
 
+#: the largest bus payload any service accepts: the biggest real message (a step record, a status
+#: reply) is under 2 KiB; a larger one is refused before it is decoded, so megabytes of a huge
+#: string or list cost no decoding and no copy in any service
+MAX_PAYLOAD = 64 * 1024
+
+
 def _non_finite_field(message: Any) -> str | None:
     for name in getattr(message, "__struct_fields__", ()):
         value = getattr(message, name)
@@ -55,6 +61,8 @@ def decode_checked(data: bytes, kind: Any) -> Any:
 
     Raises ``BadPayload`` naming the fault; range limits are the messages' ``msgspec.Meta``.
     """
+    if len(data) > MAX_PAYLOAD:
+        raise BadPayload(f"payload of {len(data)} bytes is over the {MAX_PAYLOAD}-byte limit")
     try:
         message = decoder_for(kind).decode(data)
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:

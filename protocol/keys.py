@@ -20,6 +20,7 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | ``motion/done``, ``voice/done`` | ActuatorDone | motion, voice -> learner |
 | ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision; also a |
 | | | queryable (``?step=N``) for a sensor that missed the push |
+| ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """
@@ -59,6 +60,10 @@ def reading(robot: str, sensor: str) -> str:
 
 def done(robot: str, service: str) -> str:
     return f"{ROOT}/{robot}/{service}/done"
+
+
+def pose(robot: str) -> str:
+    return f"{ROOT}/{robot}/motion/pose"
 
 
 def response(robot: str) -> str:

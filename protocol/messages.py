@@ -145,12 +145,28 @@ class ServiceStatus(Message, frozen=True, tag="status"):
     received: dict[str, int] = {}
     dropped: dict[str, int] = {}
     stale: int = 0
+    failed: int = 0  # actions an actuator could not or would not perform (a device error, a pose beyond its limits)
+
+
+class ArmsPose(Message, frozen=True, tag="pose"):
+    """motion -> monitors and tests: where the arms are, read back from the servos (degrees raised).
+
+    Published when the arms settle (after an action, after going to rest for safety, when the service
+    stops) and the answer to a get on ``motion/pose``. ``None``: that servo is not driven.
+    """
+
+    robot: RobotId
+    step: StepNumber  # the last step the service performed
+    left: float | None
+    right: float | None
+    at_rest: bool
+    reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query"
 
 
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
-    | ParticipantResponse | ServiceStatus | StepRecord
+    | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose
 )
 #: the message type each sensor answers with
 READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}

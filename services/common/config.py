@@ -40,6 +40,13 @@ class ServiceSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     options: dict[str, Any] = {}
 
 
+class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """motion's safety (besides its back-end): the arms go to rest when the service stops, when the
+    learner's liveliness token goes, and ``idle_rest`` seconds after the last action command."""
+
+    idle_rest: _Seconds = 30.0  # 0: never for idleness
+
+
 class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     actuators: _Positive = 30.0
     talk: _Positive = 60.0
@@ -97,7 +104,7 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     audio: ServiceSettings = ServiceSettings()
     range: ServiceSettings = ServiceSettings()
     vision: ServiceSettings = ServiceSettings()
-    motion: ServiceSettings = ServiceSettings()
+    motion: MotionSettings = MotionSettings()
     voice: ServiceSettings = ServiceSettings()
 
     def service(self, name: str) -> ServiceSettings:

@@ -20,7 +20,7 @@ from protocol.bus import fetch
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
-from services.common.service import ServiceNode, drain, make_backend
+from services.common.service import ServiceNode, drain, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
@@ -69,9 +69,9 @@ def run_sensor_service(
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
         )
-        requests: queue.SimpleQueue[tuple[float, SenseRequest]] = queue.SimpleQueue()
+        requests: queue.Queue[tuple[float, SenseRequest]] = inbox()
         publisher = node.publisher(keys.reading(robot, sensor))
-        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put((time.monotonic(), r)))
+        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put_nowait((time.monotonic(), r)))
         node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
         node.announce()
         for arrived, request in drain(requests, stop):

@@ -56,11 +56,16 @@ class EmotionSensor(Device, Protocol):
 
 @runtime_checkable
 class Arms(Device, Protocol):
-    """motion: perform a motion (blocks until done) and return the arms to rest."""
+    """motion: perform a motion (blocks until done; ``stop`` from another thread cuts it short),
+    return the arms to rest, and tell where they are (degrees raised; ``None``: not driven)."""
 
     def perform(self, motion: Motion) -> None: ...
 
+    def stop(self) -> None: ...
+
     def rest(self) -> None: ...
+
+    def angles(self) -> tuple[float | None, float | None]: ...
 
 
 @runtime_checkable

@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 
 #: how often a main loop waiting for work looks at its stop flag
 POLL_SECONDS = 0.2
+#: how many messages a service's main thread may fall behind before new ones are dropped (counted
+#: per key): a flood then costs a bounded amount of memory, not all of it
+INBOX_SIZE = 1024
 
 ServiceMain = Callable[[Config, threading.Event], int]
 
@@ -125,12 +128,14 @@ class ServiceNode:
         self._queryables: list[zenoh.Queryable] = []
         #: messages the service's core ignored as late or repeated (besides the node's own count)
         self.core_stale: Callable[[], int] = lambda: 0
+        #: actions the service's core could not or would not perform
+        self.core_failed: Callable[[], int] = lambda: 0
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
-            stale=stale + self.core_stale(),
+            stale=stale + self.core_stale(), failed=self.core_failed(),
         )
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
@@ -165,7 +170,13 @@ class ServiceNode:
         self.close()
 
 
-def drain(inbox: queue.SimpleQueue[Any], stop: threading.Event) -> Iterator[Any]:
+def inbox(size: int = INBOX_SIZE) -> queue.Queue[Any]:
+    """A bounded queue from Zenoh's thread to the main thread; subscribe with its ``put_nowait``
+    (``protocol.bus.subscribe`` counts a message that finds it full as dropped)."""
+    return queue.Queue(maxsize=size)
+
+
+def drain(inbox: queue.Queue[Any], stop: threading.Event) -> Iterator[Any]:
     """Items of ``inbox`` until ``stop`` is set."""
     while not stop.is_set():
         try:

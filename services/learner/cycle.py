@@ -41,6 +41,9 @@ from services.learner.step import settle_step
 
 #: readings and done reports kept for steps not reached yet (inject may send them early)
 EARLY_LIMIT = 256
+#: how far ahead an early one may be: one for step 10**12 would otherwise hold its place forever
+#: (only steps already passed are cleared), and 256 of them would refuse every real early reading
+EARLY_STEPS = 64
 
 
 class Phase(enum.Enum):
@@ -254,7 +257,7 @@ class InteractionCycle:
 
     # --- early arrivals ---------------------------------------------------------------------
     def _keep_early(self, store: dict[tuple[str, int], Any], key: tuple[str, int], item: Any) -> None:
-        if len(store) >= EARLY_LIMIT:
+        if key[1] > self.learner.step + EARLY_STEPS or len(store) >= EARLY_LIMIT:
             self.stale += 1
             return
         store[key] = item

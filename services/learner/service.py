@@ -30,7 +30,7 @@ from protocol.messages import (
     TalkReading,
 )
 from services.common.config import Config
-from services.common.service import ServiceNode
+from services.common.service import ServiceNode, inbox
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase
 from services.learner.step import describe_step
@@ -54,7 +54,7 @@ def main(config: Config, stop: threading.Event) -> int:
     )
     if restored:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
-    events: queue.SimpleQueue[Any] = queue.SimpleQueue()
+    events: queue.Queue[Any] = inbox()
     with store, ServiceNode("learner", config) as node:
         publishers: dict[str, TypedPublisher] = {
             "action": node.publisher(keys.action(robot)),
@@ -62,12 +62,15 @@ def main(config: Config, stop: threading.Event) -> int:
         }
         for sensor in SENSORS:
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
-        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put)
-        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put)
-        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put)
+        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put_nowait)
+        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put_nowait)
+        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put_nowait)
         for actuator in ACTUATOR_SERVICES:
-            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put)
-        alive = AliveServices(node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up)))
+            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put_nowait)
+        # a liveliness change must not be lost to a flood of readings: it waits for room
+        alive = AliveServices(
+            node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up), timeout=5.0)
+        )
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:

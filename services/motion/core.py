@@ -1,18 +1,36 @@
-"""motion's pure core: perform the action's arm motion, then rest; report done."""
+"""motion's pure core: perform the action's arm motion, then rest; report done and the arms' pose."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
+from protocol import keys
 from protocol.catalogue import Motion
-from protocol.messages import ActionCommand
+from protocol.messages import ActionCommand, ArmsPose
 from services.common.actuator_service import ActuatorCore
 from services.common.sensors import Arms
+from services.motion.choreography import REST_ANGLE
+
+#: degrees from the rest angle within which an arm counts as at rest (servo read-back rounding)
+REST_TOLERANCE = 0.5
 
 
 class MotionCore(ActuatorCore):
     service = "motion"
+    report_key: ClassVar = staticmethod(keys.pose)
     backend: Arms
 
     def perform(self, command: ActionCommand) -> None:
-        if command.action.motion is not Motion.REST:
-            self.backend.perform(command.action.motion)
+        try:
+            if command.action.motion is not Motion.REST:
+                self.backend.perform(command.action.motion)
+        finally:  # a motion that failed or was cut short still ends at rest
+            self.backend.rest()
+
+    def make_safe(self, reason: str) -> None:
         self.backend.rest()
+
+    def report(self, reason: str) -> ArmsPose:
+        left, right = self.backend.angles()
+        at_rest = all(a is not None and abs(a - REST_ANGLE) <= REST_TOLERANCE for a in (left, right))
+        return ArmsPose(robot=self.robot, step=self.last_step, left=left, right=right, at_rest=at_rest, reason=reason)

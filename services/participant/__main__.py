@@ -19,7 +19,7 @@ from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand, ParticipantResponse
 from services.common.config import Config
-from services.common.service import ServiceNode, drain, service_main
+from services.common.service import ServiceNode, drain, inbox, service_main
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -32,14 +32,17 @@ def main(config: Config, stop: threading.Event) -> int:
     robot, settings = config.robot, config.participant
     core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
     with ServiceNode("participant", config) as node:
-        commands: queue.SimpleQueue[ActionCommand] = queue.SimpleQueue()
+        commands: queue.Queue[ActionCommand] = inbox()
         publisher = node.publisher(keys.response(robot))
-        node.subscribe(keys.action(robot), ActionCommand, commands.put)
+        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
         answered: dict[int, ParticipantResponse] = {}  # recent responses, for sensors that missed the push
 
         def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
             step = parameters.get("step")
-            return answered.get(int(step)) if step is not None and step.isdigit() else None
+            # at most 18 digits: int() of a hostile 5,000-digit "step" would raise on every query
+            if step is None or not step.isdigit() or len(step) > 18:
+                return None
+            return answered.get(int(step))
 
         node.serve(keys.response(robot), recall)
         node.announce()

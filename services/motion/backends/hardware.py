@@ -148,3 +148,10 @@ class ServoArms:
 
     def rest(self) -> None:
         self._move(Pose(REST_ANGLE, REST_ANGLE))
+
+    def angles(self) -> tuple[float | None, float | None]:
+        """Where the arms are, read back from the pins' pulse widths (``None``: not driven)."""
+        if self._servos is None:
+            return None, None
+        left, right = (servo.angle for servo in self._servos)
+        return (None if left is None else round(left, 1)), (None if right is None else round(right, 1))

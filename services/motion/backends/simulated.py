@@ -1,11 +1,12 @@
-"""Arms that only log: each motion takes ``seconds_per_motion`` (0: at once)."""
+"""Arms that only log, going through each motion's poses: a motion takes ``seconds_per_motion`` (0: at once)."""
 
 from __future__ import annotations
 
 import logging
-import time
+import threading
 
 from protocol.catalogue import Motion
+from services.motion.choreography import REST_ANGLE, choreography
 
 log = logging.getLogger(__name__)
 
@@ -17,6 +18,8 @@ class SimulatedArms:
         self.seconds_per_motion = seconds_per_motion
         self.performed: list[Motion] = []
         self.position = Motion.REST
+        self._angles = (REST_ANGLE, REST_ANGLE)
+        self._stop = threading.Event()
 
     def __enter__(self) -> SimulatedArms:
         return self
@@ -26,10 +29,22 @@ class SimulatedArms:
 
     def perform(self, motion: Motion) -> None:
         log.debug("arms: %s", motion)
-        if self.seconds_per_motion:
-            time.sleep(self.seconds_per_motion)
-        self.performed.append(motion)
+        poses = choreography(motion)
+        self._stop.clear()
         self.position = motion
+        for pose in poses:
+            self._angles = (pose.left, pose.right)
+            if self.seconds_per_motion and self._stop.wait(self.seconds_per_motion / len(poses)):
+                break
+        self.performed.append(motion)
+
+    def stop(self) -> None:
+        """Cut a motion short (from another thread)."""
+        self._stop.set()
 
     def rest(self) -> None:
         self.position = Motion.REST
+        self._angles = (REST_ANGLE, REST_ANGLE)
+
+    def angles(self) -> tuple[float | None, float | None]:
+        return self._angles
