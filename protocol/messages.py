@@ -65,7 +65,10 @@ class StepRecord(Message, frozen=True, tag="step"):
 # dropped by the receiver, never raised into a service.
 
 RobotId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
-StepNumber = Annotated[int, msgspec.Meta(ge=0)]
+#: a step a second for 30 years; a larger step number is refused, so one absurd message cannot
+#: push a receiver's idea of "the latest step" out of reach of the real session
+MAX_STEP = 10**9
+StepNumber = Annotated[int, msgspec.Meta(ge=0, le=MAX_STEP)]
 Seconds = Annotated[float, msgspec.Meta(ge=0, le=86400)]
 Centimetres = Annotated[float, msgspec.Meta(ge=0, le=10000)]
 Sensor = Literal["talk", "distance", "emotion"]

@@ -28,6 +28,17 @@ log = logging.getLogger(__name__)
 RECALL_STEPS = 32
 
 
+def asked_step(text: str | None) -> int | None:
+    """The step of a ``participant/response?step=N`` query; ``None`` for anything but a step number.
+
+    At most 10 digits: ``int`` of a hostile 5,000-digit "step" raises (Python's digit limit), and a
+    traceback logged for every such query would be a flood of its own.
+    """
+    if text is None or not text.isascii() or not text.isdigit() or len(text) > 10:
+        return None
+    return int(text)
+
+
 def main(config: Config, stop: threading.Event) -> int:
     robot, settings = config.robot, config.participant
     core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
@@ -38,11 +49,8 @@ def main(config: Config, stop: threading.Event) -> int:
         answered: dict[int, ParticipantResponse] = {}  # recent responses, for sensors that missed the push
 
         def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
-            step = parameters.get("step")
-            # at most 18 digits: int() of a hostile 5,000-digit "step" would raise on every query
-            if step is None or not step.isdigit() or len(step) > 18:
-                return None
-            return answered.get(int(step))
+            step = asked_step(parameters.get("step"))
+            return None if step is None else answered.get(step)
 
         node.serve(keys.response(robot), recall)
         node.announce()
