@@ -39,24 +39,29 @@ class ActuatorCore:
         self.failed = 0
         self.stale = 0
         self.last_step = 0
+        self._cut_short = ""  # why the action in progress was interrupted, if it was
 
     def perform(self, command: ActionCommand) -> None:
         raise NotImplementedError
 
     def handle(self, command: ActionCommand) -> ActuatorDone:
         self.last_step = command.step
+        self._cut_short = ""
         try:
             self.perform(command)
+            if self._cut_short:
+                raise RuntimeError(f"{self.service}: step {command.step} cut short: {self._cut_short}")
         except Exception as exc:  # a failing device (or a refused pose) fails this action, not the service
             self.failed += 1
             log.warning("%s: step %d failed: %s", self.service, command.step, exc)
             return ActuatorDone(robot=self.robot, step=command.step, service=self.service, ok=False, error=str(exc))
         return ActuatorDone(robot=self.robot, step=command.step, service=self.service)
 
-    def interrupt(self) -> None:
+    def interrupt(self, reason: str) -> None:
         """Cut the action in progress short (from any thread); the back-end's ``stop``, if it has one."""
         stop = getattr(self.backend, "stop", None)
         if stop is not None:
+            self._cut_short = reason
             stop()
 
     def make_safe(self, reason: str) -> None:
@@ -103,7 +108,7 @@ def run_actuator_service(
 
         def safety(reason: str) -> None:  # from Zenoh's or the watchdog's thread
             log.info("%s: %s: making safe", name, reason)
-            core.interrupt()
+            core.interrupt(reason)
             try:
                 commands.put(SafetyEvent(reason), timeout=1.0)
             except queue.Full:
@@ -123,7 +128,7 @@ def run_actuator_service(
                 if idle_rest and not idle.is_set() and time.monotonic() - last_command[0] >= idle_rest:
                     idle.set()
                     safety(f"no action command for {idle_rest:g} s")
-            core.interrupt()  # the service is stopping: cut a motion short
+            core.interrupt("the service is stopping")
 
         watcher = threading.Thread(target=watchdog, name=f"{name}-safety", daemon=True)
         watcher.start()

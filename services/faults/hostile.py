@@ -280,13 +280,6 @@ def participant_heard(session: zenoh.Session, robot: str) -> bool:
     return status is not None
 
 
-def rss_mib(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024
-    return 0.0
-
-
 def _put(session: zenoh.Session, key: str, payload: bytes) -> None:
     session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
 
@@ -394,7 +387,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             processes["learner"] = robot.start("learner", learner__step_interval=0.02, learner__quiet=True)
             wait_until(lambda: len(robot.steps()) >= 3, 30, "3 steps before the fuzz")
             before = statuses(session, robot.id)
-            rss_before = {name: rss_mib(p.popen.pid) for name, p in processes.items()}
+            rss_before = {name: (p.rss_kib() or 0) / 1024 for name, p in processes.items()}
             steps_before = len(robot.steps())
             fuzz_started = time.monotonic()
             _fuzz(session, robot.id, plan, rng, tally)
@@ -425,7 +418,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 after = statuses(session, robot.id)
             at = len(robot.steps())
             wait_until(lambda: len(robot.steps()) >= at + 3, 30, "3 steps after the fuzz")
-            rss_after = {name: rss_mib(p.popen.pid) for name, p in processes.items()}
+            rss_after = {name: (p.rss_kib() or 0) / 1024 for name, p in processes.items()}
             processes["learner"].stop(timeout=10)
             listener.undeclare()
         for name, process in processes.items():

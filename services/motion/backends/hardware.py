@@ -154,4 +154,5 @@ class ServoArms:
         if self._servos is None:
             return None, None
         left, right = (servo.angle for servo in self._servos)
-        return (None if left is None else round(left, 1)), (None if right is None else round(right, 1))
+        # + 0.0: a mirrored servo at 0 reads back -0.0
+        return (None if left is None else round(left, 1) + 0.0), (None if right is None else round(right, 1) + 0.0)
