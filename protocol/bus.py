@@ -25,6 +25,11 @@ from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 log = logging.getLogger(__name__)
 
 WARN_INTERVAL = 10.0
+#: the largest message Zenoh itself takes in (``transport/link/rx/max_message_size``, default 1 GiB):
+#: a larger one is dropped while it is reassembled, before any service sees it, and the link stays
+#: up; so a hostile message of a gigabyte cannot make every receiver hold a gigabyte. 16 times
+#: ``MAX_PAYLOAD``, the limit services apply to what gets through.
+MAX_MESSAGE = 1 << 20
 
 
 class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -73,6 +78,7 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
             "connect/retry",
             json.dumps({"period_init_ms": retry, "period_max_ms": max(retry, 1000), "period_increase_factor": 1.5}),
         )
+    config.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))
     if settings.gossip:

@@ -30,7 +30,7 @@ import msgspec
 import zenoh
 
 from protocol import keys
-from protocol.bus import BusSettings, open_session
+from protocol.bus import MAX_MESSAGE, BusSettings, open_session
 from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked
 from protocol.messages import (
@@ -177,8 +177,8 @@ def _unknown_tag(key: str, robot: str, rng: random.Random) -> bytes:
 
 
 def _huge(key: str, robot: str, rng: random.Random) -> bytes:
-    """Megabytes: random, or the key's own message carrying a string of megabytes."""
-    size = rng.choice((MAX_PAYLOAD + 1, 1 << 20, 2 << 20))
+    """Up to a megabyte (what Zenoh lets through): random, or the key's own message carrying a huge string."""
+    size = rng.choice((MAX_PAYLOAD + 1, MAX_MESSAGE // 2, MAX_MESSAGE - (64 << 10)))
     if rng.random() < 0.5:
         return rng.randbytes(size)
     message = template(key, robot, 0)
@@ -241,20 +241,22 @@ def hostile_selectors(robot: str, rng: random.Random, count: int) -> list[str]:
 class Plan:
     per_key: int  # bad payloads per key, of the kinds in turn
     huge_per_key: int
+    oversized: tuple[int, ...]  # sizes of messages beyond MAX_MESSAGE, each sent on every key
     flood_seconds: float
     flood_rate: float  # payloads a second, over all keys
     stale_per_key: int  # valid readings the learner must ignore, per learner key
     queries: int
 
 
-QUICK = Plan(per_key=120, huge_per_key=1, flood_seconds=2.0, flood_rate=2000, stale_per_key=10, queries=40)
-FULL = Plan(per_key=1000, huge_per_key=4, flood_seconds=10.0, flood_rate=4000, stale_per_key=50, queries=300)
+QUICK = Plan(per_key=120, huge_per_key=2, oversized=(32 << 20,), flood_seconds=2.0, flood_rate=2000, stale_per_key=10, queries=40)
+FULL = Plan(per_key=1000, huge_per_key=6, oversized=(64 << 20, 64 << 20), flood_seconds=10.0, flood_rate=4000, stale_per_key=50, queries=300)
 
 
 @dataclass
 class Tally:
     sent: dict[str, int] = field(default_factory=dict)  # relative key -> bad payloads sent
     stale_sent: int = 0
+    oversized_sent: int = 0
     queries: int = 0
     query_errors: int = 0
     flood_sent: int = 0
@@ -293,6 +295,23 @@ def _fuzz(session: zenoh.Session, robot: str, plan: Plan, rng: random.Random, ta
         for _ in range(plan.huge_per_key):
             _put(session, absolute, _huge(key, robot, rng))
             tally.add(key)
+
+
+def _oversized(session: zenoh.Session, robot: str, plan: Plan, tally: Tally) -> None:
+    """Messages Zenoh refuses to reassemble (over ``MAX_MESSAGE``): no service ever sees them."""
+    for size in plan.oversized:
+        payload = b"\xc1" * size
+        for key in LISTENED:
+            _put(session, f"{keys.prefix(robot)}/{key}", payload)
+            tally.oversized_sent += 1
+
+
+def peak_rss_mib(pid: int) -> float:
+    """The most resident memory the process ever had (VmHWM)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
 
 
 def _flood(session: zenoh.Session, robot: str, plan: Plan, rng: random.Random, tally: Tally) -> None:
@@ -390,6 +409,10 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             rss_before = {name: (p.rss_kib() or 0) / 1024 for name, p in processes.items()}
             steps_before = len(robot.steps())
             fuzz_started = time.monotonic()
+            peak_before = {name: peak_rss_mib(p.pid) for name, p in processes.items()}
+            _oversized(session, robot.id, plan, tally)
+            statuses(session, robot.id)  # each service has answered since: what was sent before is handled
+            peak_growth = {name: peak_rss_mib(p.pid) - peak_before[name] for name, p in processes.items()}
             _fuzz(session, robot.id, plan, rng, tally)
             _flood(session, robot.id, plan, rng, tally)
             _stale(session, robot.id, plan, tally)
@@ -427,14 +450,19 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         if processes["learner"].popen.returncode != 0:
             problems.append(f"the learner exited with {processes['learner'].popen.returncode}")
 
-        rejected = 0
+        # an oversized message (0xc1 bytes: never valid) is dropped by Zenoh, or, now and then, delivered
+        # whole and then refused by the service: it adds 0 or 1 to the count
+        rejected, extra = 0, len(plan.oversized)
         for key, (_, listeners) in LISTENED.items():
             absolute = f"{keys.prefix(robot.id)}/{key}"
+            sent = tally.sent.get(key, 0)
             deltas = [after.get(s, before[s]).dropped.get(absolute, 0) - before[s].dropped.get(absolute, 0)
                       for s in listeners]
-            if max(deltas) > tally.sent.get(key, 0):
-                problems.append(f"{key}: {deltas} drops counted for {tally.sent.get(key, 0)} bad payloads sent")
-            rejected += min(min(deltas), tally.sent.get(key, 0))
+            if not all(sent <= delta <= sent + extra for delta in deltas):
+                problems.append(f"{key}: {deltas} drops counted for {sent} bad payloads and {extra} oversized sent")
+                rejected += min(min(deltas), sent)
+            else:
+                rejected += sent + extra
         stale = after["learner"].stale - before["learner"].stale if "learner" in after else 0
         if stale != tally.stale_sent:
             problems.append(f"the learner counted {stale} stale messages for {tally.stale_sent} sent")
@@ -469,11 +497,16 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             problems.append(f"warnings not rate-limited: {flooded}")
         growth = {name: round(rss_after[name] - rss_before[name], 1) for name in processes}
         biggest = max(growth, key=lambda name: growth[name])
-        tried = sum(tally.sent.values())
+        peak = max(peak_growth, key=lambda name: peak_growth[name])
+        if plan.oversized and peak_growth[peak] * (1 << 20) >= min(plan.oversized) / 2:
+            problems.append(f"{peak}'s peak memory grew {peak_growth[peak]:.1f} MiB with the oversized messages")
+        tried = sum(tally.sent.values()) + tally.oversized_sent
         notes = (
-            f"{tried} bad payloads on {len(LISTENED)} keys ({len(BAD_KINDS)} kinds, {plan.huge_per_key} of up to 2 MiB"
+            f"{tried} bad payloads on {len(LISTENED)} keys ({len(BAD_KINDS)} kinds, {plan.huge_per_key} of up to 1 MiB"
             f" per key), of them a flood of {tally.flood_sent} in {tally.flood_seconds:.1f} s"
-            f" ({tally.flood_sent / max(tally.flood_seconds, 1e-9):.0f}/s); {tally.stale_sent} valid but stale readings"
+            f" ({tally.flood_sent / max(tally.flood_seconds, 1e-9):.0f}/s); {tally.oversized_sent} oversized messages"
+            f" ({', '.join(f'{n >> 20} MiB' for n in plan.oversized)}) refused by Zenoh or the service, peak RSS growth max"
+            f" {peak_growth[peak]:+.1f} MiB ({peak}); {tally.stale_sent} valid but stale readings"
             f" (learner counted {stale}); {tally.queries} hostile queries ({tally.query_errors} refused by Zenoh);"
             f" {steps_during} steps completed during the {fuzz_seconds:.1f} s of fuzzing; RSS growth max"
             f" {growth[biggest]:+.1f} MiB ({biggest}); problems: {'; '.join(problems[:10]) or 'none'}"

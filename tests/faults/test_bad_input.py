@@ -15,10 +15,11 @@ import time
 
 import msgspec
 import pytest
+import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.bus import BusSettings, Counters, open_session, subscribe
+from protocol.bus import MAX_MESSAGE, BusSettings, Counters, open_session, subscribe
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.messages import (
     EMOTIONS,
@@ -39,6 +40,7 @@ from services.learner.algorithms import FracQLearning
 from services.learner.cycle import EARLY_LIMIT, EARLY_STEPS, InteractionCycle
 from services.learner.scoring import distance_score, emotion_score, reward_for, state_from_score, talk_score
 from services.participant.__main__ import asked_step
+from services.up.processes import free_port
 
 ROBOT = "r1"
 KINDS = sorted({kind for kind, _ in LISTENED.values()}, key=lambda k: k.__name__)
@@ -190,6 +192,30 @@ def test_a_huge_payload_on_the_bus_is_dropped_without_copying_it_out(session) ->
         time.sleep(0.01)
     subscriber.undeclare()
     assert [d.step for d in heard] == [2] and counters.snapshot()[1] == {key: 1}
+
+
+def test_zenoh_drops_a_message_over_max_message_while_reassembling_it_and_the_link_stays_up() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    key = f"manami/{ROBOT}/motion/done"
+    counters = Counters()
+    heard: list[ActuatorDone] = []
+    with open_session(BusSettings(mode="peer", listen=(endpoint,), gossip=False)) as receiver, \
+            open_session(BusSettings(mode="peer", connect=(endpoint,), gossip=False)) as sender:
+        subscribe(receiver, key, ActuatorDone, heard.append, counters, ROBOT)
+        probe = encode(ActuatorDone(robot=ROBOT, step=1, service="motion"))
+        deadline = time.monotonic() + 10
+        while not heard:  # until the sender knows of the subscriber
+            assert time.monotonic() < deadline, "the receiver heard nothing"
+            sender.put(key, probe)
+            time.sleep(0.05)
+        block = zenoh.CongestionControl.BLOCK
+        sender.put(key, b"\x00" * (8 * MAX_MESSAGE), congestion_control=block)  # never delivered
+        sender.put(key, b"\x00" * (MAX_MESSAGE // 2), congestion_control=block)  # delivered, then refused
+        sender.put(key, encode(ActuatorDone(robot=ROBOT, step=2, service="motion")), congestion_control=block)
+        while not any(d.step == 2 for d in heard):
+            assert time.monotonic() < deadline, counters.snapshot()
+            time.sleep(0.01)
+    assert counters.snapshot()[1] == {key: 1}  # only the half-megabyte one reached the service
 
 
 # --- the interaction cycle under hostile but well-formed messages -------------------------------
