@@ -144,9 +144,12 @@ def run_actuator_service(
                     batch.append(commands.get_nowait())
                 except queue.Empty:
                     break
-            queued = [item for item in batch if isinstance(item, ActionCommand)]
+            # a command that came before the learner was lost (or the idle time passed) is not performed
+            last_safety = max((i for i, item in enumerate(batch) if isinstance(item, SafetyEvent)), default=-1)
             for event in (item for item in batch if isinstance(item, SafetyEvent)):
                 settle(event.reason)
+            core.stale += sum(isinstance(item, ActionCommand) for item in batch[: last_safety + 1])
+            queued = [item for item in batch[last_safety + 1:] if isinstance(item, ActionCommand)]
             if not queued or stop.is_set():
                 continue
             command = core.latest(queued)
