@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 from protocol import keys
 from protocol.bus import fetch
+from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
@@ -56,7 +57,15 @@ class SensorCore:
             self.rejected += 1
             log.warning("%s: back-end gave %r in step %d; reporting no reading", self.service, value, request.step)
             value = None
-        return self.reading(request.step, value)
+        reading = self.reading(request.step, value)
+        try:  # a reading the learner would refuse (20,000 cm) would leave it waiting until its deadline
+            decode_checked(encode(reading), type(reading))
+        except BadPayload as exc:
+            self.rejected += 1
+            log.warning("%s: back-end gave %r in step %d (%s); reporting no reading", self.service, value,
+                        request.step, exc)
+            reading = self.reading(request.step, None)
+        return reading
 
 
 def run_sensor_service(

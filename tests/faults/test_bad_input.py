@@ -294,6 +294,30 @@ def test_readings_for_absurd_steps_do_not_crowd_out_real_early_ones() -> None:
     assert record.score == 4.0 and record.reward == 10.0
 
 
+class _Gives:
+    """A sensor back-end that answers every request with one value."""
+
+    def __init__(self, value: object) -> None:
+        self.value = value
+
+    def talk_seconds(self, step: int, timeout: float) -> object:
+        return self.value
+
+    distance_cm = emotion = talk_seconds
+
+
+@pytest.mark.parametrize(("core", "value"), [("audio", 86400.5), ("audio", 1e300), ("range", 10000.1), ("range", 2e9)])
+def test_a_back_end_value_beyond_the_contract_is_no_reading_not_one_the_learner_would_refuse(core, value) -> None:
+    from services.audio.core import AudioCore
+    from services.range.core import RangeCore
+
+    core_class = {"audio": AudioCore, "range": RangeCore}[core]
+    sensor_core = core_class(ROBOT, _Gives(value))
+    reading = sensor_core.handle(SenseRequest(robot=ROBOT, step=3, sensor=core_class.sensor, timeout=1.0))
+    assert reading == core_class(ROBOT, None).reading(3, None) and sensor_core.rejected == 1
+    decode_checked(encode(reading), type(reading))  # what it publishes, the learner takes
+
+
 def test_an_actuator_skips_commands_superseded_while_it_was_busy() -> None:
     from services.common.actuator_service import ActuatorCore
 
