@@ -257,6 +257,7 @@ class Tally:
     sent: dict[str, int] = field(default_factory=dict)  # relative key -> bad payloads sent
     stale_sent: int = 0
     oversized_sent: int = 0
+    tokens: int = 0
     queries: int = 0
     query_errors: int = 0
     flood_sent: int = 0
@@ -352,6 +353,18 @@ def _queries(session: zenoh.Session, robot: str, plan: Plan, rng: random.Random,
         tally.queries += 1
 
 
+def _tokens(session: zenoh.Session, robot: str, rng: random.Random, tally: Tally, count: int = 20) -> None:
+    """Liveliness tokens of services that do not exist, coming and going (the learner and motion watch them)."""
+    names = [f"bogus{i}" for i in range(count // 2)] + [
+        "".join(rng.choice("abcdefghijklmnopqrstuvwxyz0123456789_-") for _ in range(rng.randrange(1, 60)))
+        for _ in range(count - count // 2)]
+    held = [session.liveliness().declare_token(f"{keys.prefix(robot)}/{name}/alive") for name in names]
+    time.sleep(0.2)
+    for token in held:
+        token.undeclare()
+    tally.tokens += len(held)
+
+
 def _check_log(records: list[Any], responses: dict[int, ParticipantResponse], problems: list[str]) -> None:
     for before, after in zip(records, records[1:]):
         if after.state != before.next_state:
@@ -417,6 +430,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             _flood(session, robot.id, plan, rng, tally)
             _stale(session, robot.id, plan, tally)
             _queries(session, robot.id, plan, rng, tally)
+            _tokens(session, robot.id, rng, tally)
             fuzz_seconds = time.monotonic() - fuzz_started
             steps_during = len(robot.steps()) - steps_before
 
@@ -508,12 +522,13 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             f" ({', '.join(f'{n >> 20} MiB' for n in plan.oversized)}) refused by Zenoh or the service, peak RSS growth max"
             f" {peak_growth[peak]:+.1f} MiB ({peak}); {tally.stale_sent} valid but stale readings"
             f" (learner counted {stale}); {tally.queries} hostile queries ({tally.query_errors} refused by Zenoh);"
+            f" {tally.tokens} liveliness tokens of services that do not exist;"
             f" {steps_during} steps completed during the {fuzz_seconds:.1f} s of fuzzing; RSS growth max"
             f" {growth[biggest]:+.1f} MiB ({biggest}); problems: {'; '.join(problems[:10]) or 'none'}"
         )
         return FaultReport(
             name=NAME,
-            faults_injected=tried + tally.stale_sent + tally.queries,
+            faults_injected=tried + tally.stale_sent + tally.queries + tally.tokens,
             steps_completed=len(set(numbers)),
             steps_lost=lost,
             steps_duplicated=duplicated,

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 
 from protocol.bus import MAX_MESSAGE, BusSettings, Counters, open_session, subscribe
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
+from protocol.catalogue import Motion
 from protocol.messages import (
     EMOTIONS,
     MAX_STEP,
@@ -325,3 +326,41 @@ def test_an_actuator_skips_commands_superseded_while_it_was_busy() -> None:
     commands = [decode_checked(msgspec.msgpack.encode(template("learner/action", ROBOT, step)), ActionCommand)
                 for step in (4, 5, 6)]
     assert core.latest(commands).step == 6 and core.stale == 2
+
+
+actions = st.builds(
+    dict,
+    id=st.from_regex(r"^[a-z0-9_]{1,64}$", fullmatch=True),
+    category=st.text(min_size=1, max_size=30),
+    words=st.text(min_size=1, max_size=200),
+    motion=st.sampled_from([m.value for m in Motion]),
+)
+commands = st.builds(
+    dict, type=st.just("action"), robot=st.just(ROBOT), step=st.integers(0, MAX_STEP),
+    category=st.integers(0, 2**63 - 1), action=actions,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(raw=st.lists(commands, max_size=20))
+def test_the_participant_and_motion_cores_take_any_valid_command_without_raising(raw) -> None:
+    from protocol.catalogue import load_catalogue
+    from services.motion.backends.simulated import SimulatedArms
+    from services.motion.core import MotionCore
+    from services.participant.core import ParticipantCore
+    from services.participant.person import PersonParams
+
+    catalogue = load_catalogue()
+    participant = ParticipantCore(ROBOT, catalogue, 1, PersonParams())
+    motion = MotionCore(ROBOT, SimulatedArms())
+    answered: list[int] = []
+    for item in raw:
+        command = decode_checked(msgspec.msgpack.encode(item), ActionCommand)
+        response = participant.respond(command)
+        if response is not None:
+            assert command.action.id in catalogue.index_of and (not answered or command.step > answered[-1])
+            answered.append(command.step)
+            assert_within_the_contract(decode_checked(encode(response), ParticipantResponse))
+        done = motion.handle(command)
+        assert done.ok and done.step == command.step
+        assert motion.report("done").at_rest  # every motion ends with the arms down
