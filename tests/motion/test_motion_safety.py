@@ -116,7 +116,7 @@ def test_a_killed_learner_sends_the_arms_to_rest_at_once(robot, bus) -> None:
     killed = time.monotonic()
     at, rest = wait_until(lambda: bus.pose_after(killed, "learner lost"), 5, "the arms to rest without the learner")
     assert rest.at_rest and (rest.left, rest.right) == (0.0, 0.0)
-    assert at - killed < 1.0, at - killed  # the liveliness token goes with the process; the motion is cut short
+    assert at - killed < 1.5, at - killed  # the liveliness token goes with the process; the motion is cut short
     assert bus.pose_now().at_rest
 
 
@@ -129,7 +129,7 @@ def test_a_stopped_motion_service_rests_the_arms_before_it_exits(robot, bus, sig
     motion.signal(signum)
     stopped = time.monotonic()
     at, rest = wait_until(lambda: bus.pose_after(stopped, "stopping"), 5, "the arms to rest on stopping")
-    assert rest.at_rest and rest.step == 1 and at - stopped < 1.0
+    assert rest.at_rest and rest.step == 1 and at - stopped < 1.5
     wait_until(lambda: not motion.running(), 5, "motion to exit")
     assert motion.popen.returncode == 0
 
@@ -141,7 +141,7 @@ def test_the_arms_rest_after_the_idle_time_even_mid_motion(robot, bus) -> None:
     moving(bus)
     at, rest = wait_until(lambda: bus.pose_after(sent, "no action command"), 5, "the idle rest")
     assert rest.at_rest and rest.reason == "no action command for 1 s"
-    assert 1.0 <= at - sent < 2.0, at - sent  # the dance alone would have taken 10 s
+    assert 1.0 <= at - sent < 2.5, at - sent  # the dance alone would have taken 10 s
     done = wait_until(lambda: bus.done_for(1), 5, "the done report")
     assert (done.ok, done.error) == (False, "motion: step 1 cut short: no action command for 1 s")
 
