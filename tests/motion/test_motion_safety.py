@@ -120,7 +120,7 @@ def test_a_killed_learner_sends_the_arms_to_rest_at_once(robot, bus) -> None:
     assert bus.pose_now().at_rest
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
 def test_a_stopped_motion_service_rests_the_arms_before_it_exits(robot, bus, signum) -> None:
     motion = start_motion(robot, 1.0)
     bus.wait_matched()
