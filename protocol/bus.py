@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -19,12 +20,17 @@ import msgspec
 import zenoh
 
 from protocol import keys
-from protocol.codec import BadPayload, decode_checked, encode
+from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.tls import SecurityConfigError, TlsSettings, insert_entries, require_tls_endpoints, tls_config
 
 log = logging.getLogger(__name__)
 
 WARN_INTERVAL = 10.0
+#: the largest message Zenoh itself takes in (``transport/link/rx/max_message_size``, default 1 GiB):
+#: a larger one is dropped while it is reassembled, before any service sees it, and the link stays
+#: up; so a hostile message of a gigabyte cannot make every receiver hold a gigabyte. 16 times
+#: ``MAX_PAYLOAD``, the limit services apply to what gets through.
+MAX_MESSAGE = 1 << 20
 
 
 class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -88,6 +94,7 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
             "connect/retry",
             json.dumps({"period_init_ms": retry, "period_max_ms": max(retry, 1000), "period_increase_factor": 1.5}),
         )
+    config.insert_json5("transport/link/rx/max_message_size", json.dumps(MAX_MESSAGE))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))
     if settings.gossip:
@@ -169,23 +176,31 @@ def subscribe(
 ) -> zenoh.Subscriber:
     """Deliver each valid ``kind`` message on ``key`` to ``on_message``; drop and count the rest.
 
-    ``robot``: a message whose robot id differs from the key's is dropped too.
+    ``robot``: a message whose robot id differs from the key's is dropped too. ``on_message`` may
+    raise ``queue.Full`` (a bounded inbox's ``put_nowait``): the message is then dropped and counted,
+    so a flood cannot grow a service's memory without bound.
     """
 
     def callback(sample: zenoh.Sample) -> None:
         where = str(sample.key_expr)
         try:
+            size = len(sample.payload)
+            if size > MAX_PAYLOAD:  # refused before it is even copied out of Zenoh
+                raise BadPayload(f"payload of {size} bytes is over the {MAX_PAYLOAD}-byte limit")
             message = decode_checked(sample.payload.to_bytes(), kind)
             if robot is not None and getattr(message, "robot", robot) != robot:
                 raise BadPayload(f"robot {message.robot!r} does not match the key's robot {robot!r}")
         except BadPayload as exc:
             counters.drop(where, str(exc))
             return
-        counters.receive(where)
         try:
             on_message(message)
+        except queue.Full:
+            counters.drop(where, "the service's inbox is full (a flood): message dropped")
+            return
         except Exception:  # a bug in a handler must not kill Zenoh's thread
             log.exception("handling a message on %s failed", where)
+        counters.receive(where)
 
     return session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
 

@@ -17,10 +17,11 @@ from typing import Any, ClassVar
 
 from protocol import keys
 from protocol.bus import fetch
+from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
-from services.common.service import ServiceNode, drain, make_backend
+from services.common.service import ServiceNode, drain, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +57,15 @@ class SensorCore:
             self.rejected += 1
             log.warning("%s: back-end gave %r in step %d; reporting no reading", self.service, value, request.step)
             value = None
-        return self.reading(request.step, value)
+        reading = self.reading(request.step, value)
+        try:  # a reading the learner would refuse (20,000 cm) would leave it waiting until its deadline
+            decode_checked(encode(reading), type(reading))
+        except BadPayload as exc:
+            self.rejected += 1
+            log.warning("%s: back-end gave %r in step %d (%s); reporting no reading", self.service, value,
+                        request.step, exc)
+            reading = self.reading(request.step, None)
+        return reading
 
 
 def run_sensor_service(
@@ -69,9 +78,9 @@ def run_sensor_service(
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
         )
-        requests: queue.SimpleQueue[tuple[float, SenseRequest]] = queue.SimpleQueue()
+        requests: queue.Queue[tuple[float, SenseRequest]] = inbox()
         publisher = node.publisher(keys.reading(robot, sensor))
-        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put((time.monotonic(), r)))
+        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put_nowait((time.monotonic(), r)))
         node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
         node.announce()
         for arrived, request in drain(requests, stop):

@@ -148,3 +148,11 @@ class ServoArms:
 
     def rest(self) -> None:
         self._move(Pose(REST_ANGLE, REST_ANGLE))
+
+    def angles(self) -> tuple[float | None, float | None]:
+        """Where the arms are, read back from the pins' pulse widths (``None``: not driven)."""
+        if self._servos is None:
+            return None, None
+        left, right = (servo.angle for servo in self._servos)
+        # + 0.0: a mirrored servo at 0 reads back -0.0
+        return (None if left is None else round(left, 1) + 0.0), (None if right is None else round(right, 1) + 0.0)
