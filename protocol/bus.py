@@ -13,7 +13,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import msgspec
 import zenoh
@@ -34,7 +34,8 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
     gossip: bool = True
-    connect_retry_ms: int = 500
+    connect_retry_ms: Annotated[int, msgspec.Meta(ge=10, le=60_000)] = 250
+    lease_ms: Annotated[int, msgspec.Meta(ge=500, le=600_000)] = 3000
 
 
 _LOOPBACK_HOSTS = ("127.", "localhost", "[::1]", "::1")
@@ -67,11 +68,16 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         config.insert_json5("listen/endpoints", json.dumps(["tcp/127.0.0.1:0"]))
     if settings.connect:
         config.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+        # after a loss the first retry comes connect_retry_ms later, then at most every 2 x that: a client
+        # is back about 0.2 s after its router returns (zenoh's default, 1 s growing to 4 s: about 2 s)
         retry = settings.connect_retry_ms
         config.insert_json5(
             "connect/retry",
-            json.dumps({"period_init_ms": retry, "period_max_ms": max(retry, 1000), "period_increase_factor": 1.5}),
+            json.dumps({"period_init_ms": retry, "period_max_ms": 2 * retry, "period_increase_factor": 1.5}),
         )
+    # a link whose process dies is seen at once (its socket closes); one that goes silent (a cut
+    # network, a hung process) only when this lease, announced to every neighbour, runs out
+    config.insert_json5("transport/link/tx/lease", json.dumps(settings.lease_ms))
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))
     if settings.gossip:

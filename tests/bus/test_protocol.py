@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import logging
 import math
 
@@ -113,6 +115,9 @@ def test_zenoh_config_is_explicit_with_multicast_off() -> None:
     assert config.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
     assert config.get_json("listen/endpoints") == '["tcp/127.0.0.1:0"]'
     assert config.get_json("mode") == '"peer"'  # auto: the router is on this machine
+    retry = json.loads(config.get_json("connect/retry"))
+    assert retry == {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 1.5}
+    assert config.get_json("transport/link/tx/lease") == "3000"
 
 
 @pytest.mark.parametrize(

@@ -148,6 +148,17 @@ def test_zenoh_configs_load_with_explicit_endpoints_and_no_multicast(name):
     assert endpoints and all(endpoint.startswith("tcp/") for endpoint in endpoints)
 
 
+@pytest.mark.parametrize("name", ["robot-router.json5", "robot-peer.json5", "pc-client.json5"])
+def test_zenoh_configs_reconnect_as_the_services_do(name):
+    from protocol.bus import BusSettings, zenoh_config
+
+    made = zenoh_config(BusSettings(connect=("tcp/10.0.0.1:7447",)))
+    config = zenoh_file(name)
+    assert get(config, "transport/link/tx/lease") == get(made, "transport/link/tx/lease")
+    if get(config, "mode") != "router":
+        assert get(config, "connect/retry") == get(made, "connect/retry")
+
+
 def test_zenoh_configs_agree_with_the_robot_and_pc_configs():
     robot, pc = toml("robot.toml"), toml("pc.toml")
     assert get(zenoh_file("robot-router.json5"), "listen/endpoints") == robot["router"]["listen"]
