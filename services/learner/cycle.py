@@ -17,7 +17,7 @@ events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes wh
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Container
+from collections.abc import Callable, Container, Iterable
 from typing import Any
 
 import msgspec
@@ -67,6 +67,22 @@ def _sensor_of(reading: Reading) -> str:
     if isinstance(reading, DistanceReading):
         return "distance"
     return "emotion"
+
+
+def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
+    """Why no step can be taken now, else ``None``.
+
+    A step needs one of the ``expected`` actuators to present the action and one of the
+    ``expected`` sensors to see the answer. While all of either are gone (the robot unreachable: a
+    cut network, its router away), the learner waits rather than learn from steps nobody saw; one
+    sensor or actuator away only degrades the step.
+    """
+    wanted = set(expected)
+    for kind, services in (("actuator", keys.ACTUATOR_SERVICES), ("sensor", keys.SENSOR_SERVICES)):
+        named = [s for s in services if s in wanted]
+        if named and not any(s in alive for s in named):
+            return f"no {kind} is alive ({', '.join(named)})"
+    return None
 
 
 class InteractionCycle:

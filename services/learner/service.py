@@ -32,7 +32,7 @@ from protocol.messages import (
 from services.common.config import Config
 from services.common.service import ServiceNode
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -92,6 +92,22 @@ def main(config: Config, stop: threading.Event) -> int:
                 break
             if settings.duration and time.monotonic() - started >= settings.duration:
                 break
+            away = robot_away(alive, settings.wait_for)
+            if away is not None:
+                log.warning("waiting before step %d: %s", learner.step + 1, away)
+                waited = time.monotonic()
+                while away is not None and not stop.is_set():
+                    if settings.duration and time.monotonic() - started >= settings.duration:
+                        break
+                    try:  # late readings and reports are counted by the cycle as stale
+                        cycle.handle(events.get(timeout=0.2), time.monotonic())
+                    except queue.Empty:
+                        pass
+                    away = robot_away(alive, settings.wait_for)
+                if away is not None:
+                    continue  # stopped, or out of time: the loop's checks end the run
+                log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
+                         learner.step + 1)
             publish(cycle.begin(time.monotonic()))
             while cycle.phase is not Phase.DONE and not stop.is_set():
                 assert cycle.deadline is not None

@@ -16,7 +16,7 @@ from protocol.messages import (
 )
 from services.common.config import Deadlines
 from services.learner.algorithms import FracQLearning
-from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
 
 ALL = {"audio", "range", "vision", "motion", "voice"}
 DEADLINES = Deadlines(actuators=5.0, talk=60.0, distance=2.0, emotion=10.0, grace=0.5)
@@ -130,3 +130,21 @@ def test_stale_and_duplicate_messages_are_ignored_and_counted() -> None:
     assert cycle.stale == 3
     with pytest.raises(RuntimeError, match="still sensing"):
         cycle.begin(0.7)
+
+
+@pytest.mark.parametrize(
+    ("alive", "expected", "away"),
+    [
+        (ALL, ALL, None),
+        (ALL - {"range"}, ALL, None),  # one sensor away: degraded steps, not a pause
+        (ALL - {"motion"}, ALL, None),
+        (set(), ALL, "no actuator is alive (motion, voice)"),  # the robot unreachable
+        ({"audio", "range", "vision"}, ALL, "no actuator is alive (motion, voice)"),
+        ({"motion", "voice"}, ALL, "no sensor is alive (audio, range, vision)"),
+        ({"audio", "range", "vision"}, {"audio", "range", "vision"}, None),  # inject stands in for sensors only
+        ({"motion", "vision"}, {"audio", "range", "motion"}, "no sensor is alive (audio, range)"),
+        (set(), set(), None),
+    ],
+)
+def test_the_learner_waits_only_while_no_actuator_or_no_sensor_is_alive(alive, expected, away) -> None:
+    assert robot_away(alive, expected) == away
