@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -27,6 +28,7 @@ from services.up.processes import ServiceProcess, free_port, service_argv, wait_
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout, the cwd of every process
 _robots = itertools.count(1)
+_hosts = itertools.count(1)
 
 #: short deadlines: a missing answer costs a test a fraction of a second, not a minute
 TEST_CONFIG = """\
@@ -50,6 +52,58 @@ distance = 2.0
 emotion = 2.0
 grace = 0.3
 """
+
+
+class TwoHosts:
+    """Two network namespaces joined by a veth pair: ``robot`` at ``robot_ip``, ``pc`` at ``pc_ip``.
+
+    Names are unique to this process and instance; ``teardown`` deletes both namespaces (and with
+    them the veth pair). ``cut``/``restore`` take the link down and up (a cable pulled, Wi-Fi lost).
+    """
+
+    def __init__(self, tag: str | None = None) -> None:
+        tag = tag or f"{os.getpid() % 100000}{next(_hosts)}"
+        self.robot, self.pc = f"mn{tag}r", f"mn{tag}p"
+        self.robot_ip, self.pc_ip = "10.231.7.1", "10.231.7.2"
+        self._veth = (f"mv{tag}r", f"mv{tag}p")
+
+    @staticmethod
+    def unavailable() -> str | None:
+        """Why namespaces cannot be made here, or ``None``."""
+        if os.geteuid() != 0 or shutil.which("ip") is None:
+            return "two-host runs need root and the ip command (network namespaces)"
+        return None
+
+    def setup(self) -> None:
+        left, right = self._veth
+        for command in (
+            ["netns", "add", self.robot], ["netns", "add", self.pc],
+            ["link", "add", left, "type", "veth", "peer", "name", right],
+            ["link", "set", left, "netns", self.robot], ["link", "set", right, "netns", self.pc],
+            ["-n", self.robot, "addr", "add", f"{self.robot_ip}/24", "dev", left],
+            ["-n", self.pc, "addr", "add", f"{self.pc_ip}/24", "dev", right],
+            ["-n", self.robot, "link", "set", left, "up"], ["-n", self.pc, "link", "set", right, "up"],
+            ["-n", self.robot, "link", "set", "lo", "up"], ["-n", self.pc, "link", "set", "lo", "up"],
+        ):
+            subprocess.run(["ip", *command], check=True, capture_output=True, timeout=10)
+
+    def teardown(self) -> None:
+        for namespace in (self.robot, self.pc):  # deleting a namespace deletes its end of the veth pair
+            subprocess.run(["ip", "netns", "delete", namespace], capture_output=True, timeout=10)
+
+    def run_in(self, namespace: str) -> list[str]:
+        return ["ip", "netns", "exec", namespace]
+
+    def _link(self, state: str) -> None:
+        for namespace, device in ((self.robot, self._veth[0]), (self.pc, self._veth[1])):
+            subprocess.run(["ip", "-n", namespace, "link", "set", device, state], check=True, capture_output=True,
+                           timeout=10)
+
+    def cut(self) -> None:
+        self._link("down")
+
+    def restore(self) -> None:
+        self._link("up")
 
 
 def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval: float = 0.02) -> Any:

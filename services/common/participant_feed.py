@@ -41,12 +41,17 @@ class ParticipantFeed:
         with self._cond:
             return self._by_step.get(step)
 
-    def wait(self, step: int, timeout: float) -> ParticipantResponse | None:
-        """The response of ``step``, waiting up to ``timeout`` s for it; ``None`` if it does not come."""
+    def wait(self, step: int, timeout: float, delay: float = 0.0) -> ParticipantResponse | None:
+        """The response of ``step``, waiting up to ``timeout`` s for it; ``None`` if it does not come.
+
+        ``delay``: seconds a simulated sensor then takes to read it (cut short at ``timeout``).
+        """
         deadline = time.monotonic() + timeout
         while True:
             response = self._get(step)
             if response is not None:
+                if delay:
+                    time.sleep(max(0.0, min(delay, deadline - time.monotonic())))
                 return response
             left = deadline - time.monotonic()
             if left <= 0:

@@ -6,6 +6,8 @@ A file that does not decode, or belongs to another algorithm, catalogue or progr
 
 from __future__ import annotations
 
+import glob
+import logging
 import os
 import tempfile
 import time
@@ -19,6 +21,8 @@ from protocol.codec import decode_json, encode_json
 from protocol.messages import StepRecord
 from services.learner.algorithms import ALGORITHMS, Learner
 from services.learner.params import LearnerParams
+
+log = logging.getLogger(__name__)
 
 CHECKPOINT_FORMAT = "manami-learner-checkpoint"
 CHECKPOINT_VERSION = 1
@@ -96,10 +100,14 @@ def from_snapshot(checkpoint: Checkpoint, catalogue: Catalogue | None = None, so
     return learner
 
 
+def _temporary_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
 def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
     """Replace ``path`` with ``data`` so a reader sees the old file or the new one, never a part."""
     directory = path.parent
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=".tmp", dir=directory)
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
@@ -116,6 +124,21 @@ def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
             os.fsync(dir_fd)
         finally:
             os.close(dir_fd)
+
+
+def remove_leftovers(path: Path) -> list[Path]:
+    """Delete the temporary files a write of ``path`` killed before its rename left behind.
+
+    Such a file never became the state (the rename is the commit), so ``path`` is the truth; left
+    alone, every crash in a save would leave one more. Returns what was deleted.
+    """
+    leftovers = sorted(path.parent.glob(f"{glob.escape(_temporary_prefix(path))}*.tmp"))
+    for leftover in leftovers:
+        leftover.unlink(missing_ok=True)
+    if leftovers:
+        log.warning("%s: deleted %d unfinished save(s) a crash left: %s", path, len(leftovers),
+                    ", ".join(p.name for p in leftovers))
+    return leftovers
 
 
 def save_learner(
@@ -158,6 +181,8 @@ class Checkpointer:
 
     def open(self, fresh: Learner, expect_algorithm: bool = True) -> tuple[Learner, bool]:
         """The learner to use and whether it was restored; ``fresh`` is used when there is no file."""
+        if self.path.parent.is_dir():
+            remove_leftovers(self.path)
         if not self.path.exists():
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self.save(fresh)

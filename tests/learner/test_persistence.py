@@ -105,3 +105,19 @@ def test_save_leaves_no_temporary_files(tmp_path):
     for _ in range(3):
         save_learner(learner, tmp_path / "learner.json")
     assert [p.name for p in tmp_path.iterdir()] == ["learner.json"]
+
+
+def test_opening_deletes_the_unfinished_saves_a_crash_left(tmp_path):
+    """A process killed inside ``write_atomic`` (after mkstemp, before the rename) leaves a
+    temporary file; the next start deletes it and keeps the state that was committed."""
+    checkpointer = Checkpointer(tmp_path / "learner.json")
+    learner, _ = checkpointer.open(FracQLearning(seed=1))
+    _run(learner, SimulatedPerson(learner.catalogue, seed=2), 3)
+    checkpointer.save(learner)
+    leftovers = [tmp_path / ".learner.json.k1ll3d.tmp", tmp_path / ".learner.json.x.tmp"]
+    leftovers[0].write_bytes((tmp_path / "learner.json").read_bytes()[:100])
+    leftovers[1].write_bytes(b"")
+    (tmp_path / ".other.json.a.tmp").write_bytes(b"not ours")
+    again, restored = Checkpointer(tmp_path / "learner.json").open(FracQLearning(seed=9))
+    assert restored and again.step == 3
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".other.json.a.tmp", "learner.json"]

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 from services.common.participant_feed import ParticipantFeed
 
 
@@ -26,10 +24,5 @@ class SimulatedTalkSensor:
         return None
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:
-        started = time.monotonic()
-        response = self.participant.wait(step, timeout)
-        if response is None:
-            return None
-        if self.delay:
-            time.sleep(max(0.0, min(self.delay, timeout - (time.monotonic() - started))))
-        return response.talk_seconds
+        response = self.participant.wait(step, timeout, self.delay)
+        return None if response is None else response.talk_seconds

@@ -6,10 +6,16 @@ from services.common.participant_feed import ParticipantFeed
 
 
 class SimulatedDistanceSensor:
-    """Reports how far the simulated person stood in that step."""
+    """Reports how far the simulated person stood in that step.
 
-    def __init__(self, participant: ParticipantFeed) -> None:
+    ``delay``: seconds the reading takes (0: answers at once).
+    """
+
+    def __init__(self, participant: ParticipantFeed, delay: float = 0.0) -> None:
+        if delay < 0:
+            raise ValueError(f"delay must be 0 or more, not {delay}")
         self.participant = participant
+        self.delay = delay
 
     def __enter__(self) -> SimulatedDistanceSensor:
         return self
@@ -18,5 +24,5 @@ class SimulatedDistanceSensor:
         return None
 
     def distance_cm(self, step: int, timeout: float) -> float | None:
-        response = self.participant.wait(step, timeout)
+        response = self.participant.wait(step, timeout, self.delay)
         return None if response is None else response.distance_cm
