@@ -56,6 +56,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             learner = robot.start("learner", wait=False, log_name=f"learner-{kill + 1}", learner__durable=True)
             # back: the restarted learner's first action command (it redoes the step it was killed in)
             recoveries.append(watch.wait_for("learner/action", killed, 60) - killed)
+            watch.wait_for("learner/step", killed, 60)  # and it finishes a step before the next kill
         last = checkpoints[-1].step
         wait_until(lambda: len(robot.steps()) >= last + 3, 60, "3 steps after the last restart")
         learner.stop()

@@ -259,10 +259,9 @@ class InteractionCycle:
             self._values.get("emotion"),
             robot=self.robot,
             degraded_sensors=self._degraded,
+            missing_actuators=self._missing_actuators,
             **extra,
         )
-        if self._missing_actuators:
-            record = msgspec.structs.replace(record, missing_actuators=tuple(self._missing_actuators))
         self.finished = record
         self.phase = Phase.DONE
         self.deadline = None

@@ -22,8 +22,12 @@ def settle_step(
     robot: str = "manami",
     degraded_sensors: Iterable[str] = (),
     clock: Callable[[], float] = time.time,
+    missing_actuators: Iterable[str] = (),
 ) -> StepRecord:
-    """Score the readings (``None``: the sensor missed its deadline), learn, and describe the step."""
+    """Score the readings (``None``: the sensor missed its deadline), learn, and describe the step.
+
+    ``missing_actuators``: the services that did not perform the action (recorded, not scored).
+    """
     state = learner.state
     score = total_score(talk_seconds, distance_cm, emotion)
     next_state = state_from_score(score)
@@ -47,6 +51,7 @@ def settle_step(
         degraded=bool(missing),
         time=clock(),
         degraded_sensors=missing,
+        missing_actuators=tuple(missing_actuators),
     )
 
 

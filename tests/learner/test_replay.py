@@ -41,6 +41,16 @@ def test_doctored_log_is_caught(tmp_path, doctor, message):
         replay(doctor(records), FracQLearning(seed=2))
 
 
+def test_steps_an_actuator_missed_replay_as_logged(tmp_path):
+    """An action motion or voice did not perform is recorded, not scored: it replays as logged."""
+    run_offline_session("frac", steps=12, seed=2, data_dir=tmp_path)
+    records = list(read_steps(tmp_path / "steps-frac.jsonl"))
+    records[3] = msgspec.structs.replace(records[3], missing_actuators=("motion",))
+    records[7] = msgspec.structs.replace(records[7], missing_actuators=("motion", "voice"))
+    again = replay(records, FracQLearning(seed=2))
+    np.testing.assert_array_equal(again.q, load_learner(tmp_path / "learner-frac.json").q)
+
+
 @pytest.mark.slow
 def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path):
     """Real process, real SIGKILL at spread-out moments, restarted each time on the same folder."""
