@@ -95,11 +95,15 @@ class InteractionCycle:
         deadlines: Deadlines,
         alive: Container[str],
         clock: Callable[[], float] | None = None,
+        expected: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES),
     ) -> None:
         self.learner = learner
         self.robot = robot
         self.deadlines = deadlines
         self.alive = alive
+        self.expected = tuple(expected)  # the services a step needs (robot_away); the learner's wait_for
+        self.abandoned = 0
+        self._rng_before: Any = None
         self.clock = clock  # wall clock for the record's time; None: settle_step's default
         self.phase = Phase.IDLE
         self.deadline: float | None = None
@@ -131,6 +135,7 @@ class InteractionCycle:
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
         self._step = self.learner.step + 1
         self._drop_old_early()
+        self._rng_before = self.learner.rng.getstate()
         self._choice = choice = self.learner.choose(self.learner.state)
         self.finished = None
         self._values = {}
@@ -181,6 +186,9 @@ class InteractionCycle:
     def _on_liveliness(self, event: Liveliness, now: float) -> list[Any]:
         if event.up:
             return []
+        if self.phase in (Phase.ACTING, Phase.SENSING) and robot_away(self.alive, self.expected) is not None:
+            self._abandon()
+            return []
         if self.phase is Phase.ACTING and event.service in self._pending_actuators:
             self._pending_actuators.discard(event.service)
             self._missing_actuators.append(event.service)
@@ -216,6 +224,15 @@ class InteractionCycle:
         self._take(sensor, reading_value(reading))
         self._sensor_index += 1
         return self._sense_next(now)
+
+    def _abandon(self) -> None:
+        """The robot went away mid-step: undo the choice, so the same step is taken once it is back
+        (as a learner restarted from its checkpoint would). Nothing was learned or logged."""
+        self.learner.rng.setstate(self._rng_before)
+        self.phase = Phase.IDLE
+        self.deadline = None
+        self.finished = None
+        self.abandoned += 1
 
     # --- sensing ----------------------------------------------------------------------------
     def _waiting_sensor(self) -> str:

@@ -38,6 +38,9 @@ from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
 
+#: seconds to let every service's token come back once the robot is reachable again
+RETURN_GRACE = 1.0
+
 
 def session_store(config: Config) -> SessionStore:
     """The learner state and the step log of this configuration."""
@@ -84,7 +87,7 @@ def main(config: Config, stop: threading.Event) -> int:
                     store.commit(learner, message)
                     publishers["step"].put(message)
 
-        cycle = InteractionCycle(learner, robot, settings.deadlines, alive)
+        cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
         started, done = time.monotonic(), 0
         while not stop.is_set():
@@ -106,10 +109,11 @@ def main(config: Config, stop: threading.Event) -> int:
                     away = robot_away(alive, settings.wait_for)
                 if away is not None:
                     continue  # stopped, or out of time: the loop's checks end the run
+                alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
                          learner.step + 1)
             publish(cycle.begin(time.monotonic()))
-            while cycle.phase is not Phase.DONE and not stop.is_set():
+            while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
                 assert cycle.deadline is not None
                 wait = min(cycle.deadline - time.monotonic(), 0.2)
                 try:
@@ -118,6 +122,9 @@ def main(config: Config, stop: threading.Event) -> int:
                     publish(cycle.expire(time.monotonic()))
                     continue
                 publish(cycle.handle(event, time.monotonic()))
+            if cycle.phase is Phase.IDLE and not stop.is_set():
+                log.warning("the robot went away during step %d; it will be taken again", cycle.step)
+                continue
             if cycle.finished is None:
                 break  # stopped mid-step: nothing of it was learned or saved
             done += 1

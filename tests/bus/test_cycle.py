@@ -148,3 +148,20 @@ def test_stale_and_duplicate_messages_are_ignored_and_counted() -> None:
 )
 def test_the_learner_waits_only_while_no_actuator_or_no_sensor_is_alive(alive, expected, away) -> None:
     assert robot_away(alive, expected) == away
+
+
+@pytest.mark.parametrize("phase", ["acting", "sensing"])
+def test_a_step_the_robot_went_away_in_is_undone_and_taken_again(phase) -> None:
+    cycle = make()
+    first = cycle.begin(0.0)[0]
+    if phase == "sensing":
+        for actuator in ("motion", "voice"):
+            cycle.handle(ActuatorDone(robot="r1", step=1, service=actuator), 0.1)
+        cycle.handle(readings(1)[0], 0.2)  # the talk reading came; distance is being waited for
+    cycle.alive.clear()  # the link is cut: every token goes
+    assert cycle.handle(Liveliness("range", up=False), 0.3) == []
+    assert cycle.phase is Phase.IDLE and cycle.finished is None and cycle.abandoned == 1
+    assert cycle.learner.step == 0 and not cycle.learner.q.any()  # nothing learned
+    cycle.alive.update(ALL)
+    again = cycle.begin(5.0)[0]
+    assert (again.step, again.action, again.category) == (first.step, first.action, first.category)
