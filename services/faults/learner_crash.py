@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from services.faults.report import FaultReport
-from services.faults.session import BusWatch, check_session, start_robot, tracebacks
+from services.faults.session import BusWatch, check_session, problem_notes, start_robot
 from services.learner.persistence import load_learner
 from services.testing import TestRobot, wait_until
 
@@ -65,9 +65,8 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             watch.close()
         robot.stop_all()
     check = check_session(robot.data, checkpoints)
-    crashed = tracebacks(robot.logs)
     notes = [f"killed {', '.join(f'{n} x {m}' for m, n in killed_in.items())}; restart to its first action"]
-    notes += check.problems + [f"traceback in {name}" for name in crashed]
+    notes += problem_notes(check, robot.logs)
     return FaultReport(
         name="learner-kill", faults_injected=sum(killed_in.values()), steps_completed=check.steps,
         steps_lost=check.lost, steps_duplicated=check.duplicated, recovery_seconds=[round(r, 3) for r in recoveries],

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.faults.report import FaultReport
-from services.faults.session import ROBOT_SERVICES, check_session, tracebacks
+from services.faults.session import PROBLEM, ROBOT_SERVICES, check_session, problem_notes
 from services.testing import TestRobot, TwoHosts, wait_until
 
 
@@ -75,13 +75,13 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         notes.append(f"the learner waited for the robot {waits} time(s)")
         stopped = [p.name for p in (robot_side, learner) if not p.running()]
         if stopped:
-            notes.append(f"stopped by themselves: {', '.join(stopped)}")
+            notes.append(f"{PROBLEM}stopped by themselves: {', '.join(stopped)}")
         learner.stop()
     finally:
         robot.stop_all()
         hosts.teardown()
     check = check_session(robot.data)
-    notes += check.problems + [f"traceback in {name}" for name in tracebacks(folder)]
+    notes += problem_notes(check, folder)
     return FaultReport(
         name="network-cut", faults_injected=len(cuts), steps_completed=check.steps, steps_lost=check.lost,
         steps_duplicated=check.duplicated, recovery_seconds=recoveries, notes="; ".join(notes),

@@ -15,7 +15,7 @@ from pathlib import Path
 from protocol import keys
 from protocol.messages import StepRecord
 from services.faults.report import FaultReport
-from services.faults.session import ROBOT_SERVICES, check_session, start_robot, tracebacks
+from services.faults.session import PROBLEM, ROBOT_SERVICES, check_session, problem_notes, start_robot
 from services.testing import TestRobot, wait_until
 
 TARGETS = (*ROBOT_SERVICES, "router")
@@ -67,7 +67,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 back_in.setdefault(target, []).append(recoveries[-1])
         stopped = [name for name, p in [*processes.items(), ("learner", learner)] if not p.running()]
         if stopped:
-            notes.append(f"stopped by themselves: {', '.join(stopped)}")
+            notes.append(f"{PROBLEM}stopped by themselves: {', '.join(stopped)}")
         learner.stop()
         for target, records in while_away.items():
             if target in keys.SENSOR_SERVICES:
@@ -83,7 +83,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     finally:
         robot.stop_all()
     check = check_session(robot.data)
-    notes += check.problems + [f"traceback in {name}" for name in tracebacks(robot.logs)]
+    notes += problem_notes(check, robot.logs)
     return FaultReport(
         name="service-restart", faults_injected=faults, steps_completed=check.steps, steps_lost=check.lost,
         steps_duplicated=check.duplicated, recovery_seconds=recoveries, notes="; ".join(notes),

@@ -159,3 +159,12 @@ def check_session(
 def tracebacks(folder: Path) -> list[str]:
     """The service logs under ``folder`` that hold a Python traceback (something crashed)."""
     return sorted(p.name for p in folder.rglob("*.log") if "Traceback" in p.read_text(errors="replace"))
+
+
+#: how a report's notes mark what must not happen (``manami faults`` exits 1 on it)
+PROBLEM = "PROBLEM: "
+
+
+def problem_notes(check: SessionCheck, logs: Path) -> list[str]:
+    """What went wrong in a session, as notes: the check's findings and any crashed service."""
+    return [PROBLEM + p for p in check.problems] + [f"{PROBLEM}traceback in {n}" for n in tracebacks(logs)]
