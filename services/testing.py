@@ -4,8 +4,9 @@
 scouting is off in every manami process) and a config file with short deadlines. ``start`` starts a
 service as a real process (``python -m services.cli run NAME``), ``manami`` runs a ``manami``
 command (``inject``, ``echo``, ``status``, ...) with a timeout. ``stop_all`` ends every process it
-started (SIGTERM, then SIGKILL of the Popen it owns, never by name). tests/conftest.py makes
-fixtures of it.
+started (SIGTERM, then SIGKILL of the Popen it owns, never by name). ``TwoHosts`` makes a robot
+and a PC of two network namespaces joined by a veth pair (root only), whose link can be cut.
+tests/conftest.py makes fixtures of them; services/faults runs its scenarios on them.
 """
 
 
