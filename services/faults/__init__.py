@@ -17,6 +17,7 @@ from services.faults.report import FaultReport
 SCENARIOS: dict[str, str] = {
     "learner-kill": "services.faults.learner_crash:run",
     "service-restart": "services.faults.service_restart:run",
+    "service-hang": "services.faults.service_hang:run",
     "network-cut": "services.faults.network_cut:run",
     # "hostile": "services.faults.hostile:run",  (random and malformed payloads; its own branch)
 }

@@ -51,6 +51,17 @@ def test_every_service_and_the_router_killed_and_restarted(tmp_path) -> None:
 
 
 @pytest.mark.slow
+def test_a_frozen_service_is_dropped_after_the_lease_and_used_again_once_it_goes_on(tmp_path) -> None:
+    report = load("service-hang")(tmp_path, True)
+    assert_whole(report, 2)
+    for target in ("vision", "motion"):
+        line = next(part for part in report.notes.split("; ") if part.startswith(f"{target} frozen 5 s: "))
+        steps, without = line.split(": ")[1].split(" steps (")
+        assert int(steps) > 2 and without.startswith(f"{steps} without it"), line  # the rest went on
+    assert max(report.recovery_seconds) < 10  # measured: 0.1-1.0 s
+
+
+@pytest.mark.slow
 def test_manami_faults_runs_the_network_cut_and_prints_the_table(tmp_path) -> None:
     out = tmp_path / "faults.json"
     result = subprocess.run([sys.executable, "-m", "services.cli", "faults", "network-cut", "--quick", "--json",
@@ -71,7 +82,7 @@ def test_manami_faults_runs_the_network_cut_and_prints_the_table(tmp_path) -> No
 
 
 def test_every_registered_scenario_loads() -> None:
-    assert {"learner-kill", "service-restart", "network-cut"} <= set(SCENARIOS)
+    assert {"learner-kill", "service-restart", "service-hang", "network-cut"} <= set(SCENARIOS)
     for name in SCENARIOS:
         assert callable(load(name))
     with pytest.raises(ValueError, match="no fault scenario 'nope'; there are learner-kill"):
