@@ -24,6 +24,9 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent() -> None:
+    # a shell starts a background job (`make test &`, nohup) with SIGINT ignored, and that would
+    # pass on to every child: Ctrl-C (SIGINT) must stop a service whoever started it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
     try:
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except (OSError, AttributeError):
