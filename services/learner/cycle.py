@@ -17,7 +17,7 @@ events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes wh
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Container
+from collections.abc import Callable, Container, Iterable
 from typing import Any
 
 import msgspec
@@ -72,6 +72,22 @@ def _sensor_of(reading: Reading) -> str:
     return "emotion"
 
 
+def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
+    """Why no step can be taken now, else ``None``.
+
+    A step needs one of the ``expected`` actuators to present the action and one of the
+    ``expected`` sensors to see the answer. While all of either are gone (the robot unreachable: a
+    cut network, its router away), the learner waits rather than learn from steps nobody saw; one
+    sensor or actuator away only degrades the step.
+    """
+    wanted = set(expected)
+    for kind, services in (("actuator", keys.ACTUATOR_SERVICES), ("sensor", keys.SENSOR_SERVICES)):
+        named = [s for s in services if s in wanted]
+        if named and not any(s in alive for s in named):
+            return f"no {kind} is alive ({', '.join(named)})"
+    return None
+
+
 class InteractionCycle:
     """Drives a learner one step at a time over events. ``alive``: the services up right now."""
 
@@ -82,11 +98,15 @@ class InteractionCycle:
         deadlines: Deadlines,
         alive: Container[str],
         clock: Callable[[], float] | None = None,
+        expected: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES),
     ) -> None:
         self.learner = learner
         self.robot = robot
         self.deadlines = deadlines
         self.alive = alive
+        self.expected = tuple(expected)  # the services a step needs (robot_away); the learner's wait_for
+        self.abandoned = 0
+        self._rng_before: Any = None
         self.clock = clock  # wall clock for the record's time; None: settle_step's default
         self.phase = Phase.IDLE
         self.deadline: float | None = None
@@ -118,6 +138,7 @@ class InteractionCycle:
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
         self._step = self.learner.step + 1
         self._drop_old_early()
+        self._rng_before = self.learner.rng.getstate()
         self._choice = choice = self.learner.choose(self.learner.state)
         self.finished = None
         self._values = {}
@@ -168,6 +189,9 @@ class InteractionCycle:
     def _on_liveliness(self, event: Liveliness, now: float) -> list[Any]:
         if event.up:
             return []
+        if self.phase in (Phase.ACTING, Phase.SENSING) and robot_away(self.alive, self.expected) is not None:
+            self._abandon()
+            return []
         if self.phase is Phase.ACTING and event.service in self._pending_actuators:
             self._pending_actuators.discard(event.service)
             self._missing_actuators.append(event.service)
@@ -203,6 +227,15 @@ class InteractionCycle:
         self._take(sensor, reading_value(reading))
         self._sensor_index += 1
         return self._sense_next(now)
+
+    def _abandon(self) -> None:
+        """The robot went away mid-step: undo the choice, so the same step is taken once it is back
+        (as a learner restarted from its checkpoint would). Nothing was learned or logged."""
+        self.learner.rng.setstate(self._rng_before)
+        self.phase = Phase.IDLE
+        self.deadline = None
+        self.finished = None
+        self.abandoned += 1
 
     # --- sensing ----------------------------------------------------------------------------
     def _waiting_sensor(self) -> str:
@@ -246,10 +279,9 @@ class InteractionCycle:
             self._values.get("emotion"),
             robot=self.robot,
             degraded_sensors=self._degraded,
+            missing_actuators=self._missing_actuators,
             **extra,
         )
-        if self._missing_actuators:
-            record = msgspec.structs.replace(record, missing_actuators=tuple(self._missing_actuators))
         self.finished = record
         self.phase = Phase.DONE
         self.deadline = None

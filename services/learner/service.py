@@ -32,11 +32,14 @@ from protocol.messages import (
 from services.common.config import Config
 from services.common.service import ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
+
+#: seconds to let every service's token come back once the robot is reachable again
+RETURN_GRACE = 1.0
 
 
 def session_store(config: Config) -> SessionStore:
@@ -87,7 +90,7 @@ def main(config: Config, stop: threading.Event) -> int:
                     store.commit(learner, message)
                     publishers["step"].put(message)
 
-        cycle = InteractionCycle(learner, robot, settings.deadlines, alive)
+        cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
         started, done = time.monotonic(), 0
         while not stop.is_set():
@@ -95,8 +98,25 @@ def main(config: Config, stop: threading.Event) -> int:
                 break
             if settings.duration and time.monotonic() - started >= settings.duration:
                 break
+            away = robot_away(alive, settings.wait_for)
+            if away is not None:
+                log.warning("waiting before step %d: %s", learner.step + 1, away)
+                waited = time.monotonic()
+                while away is not None and not stop.is_set():
+                    if settings.duration and time.monotonic() - started >= settings.duration:
+                        break
+                    try:  # late readings and reports are counted by the cycle as stale
+                        cycle.handle(events.get(timeout=0.2), time.monotonic())
+                    except queue.Empty:
+                        pass
+                    away = robot_away(alive, settings.wait_for)
+                if away is not None:
+                    continue  # stopped, or out of time: the loop's checks end the run
+                alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
+                log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
+                         learner.step + 1)
             publish(cycle.begin(time.monotonic()))
-            while cycle.phase is not Phase.DONE and not stop.is_set():
+            while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
                 assert cycle.deadline is not None
                 wait = min(cycle.deadline - time.monotonic(), 0.2)
                 try:
@@ -105,6 +125,9 @@ def main(config: Config, stop: threading.Event) -> int:
                     publish(cycle.expire(time.monotonic()))
                     continue
                 publish(cycle.handle(event, time.monotonic()))
+            if cycle.phase is Phase.IDLE and not stop.is_set():
+                log.warning("the robot went away during step %d; it will be taken again", cycle.step)
+                continue
             if cycle.finished is None:
                 break  # stopped mid-step: nothing of it was learned or saved
             done += 1
