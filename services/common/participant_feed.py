@@ -14,6 +14,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import Self
 
 from protocol.messages import ParticipantResponse
 
@@ -64,3 +65,25 @@ class ParticipantFeed:
             with self._cond:
                 if step not in self._by_step:
                     self._cond.wait(max(0.0, min(deadline - time.monotonic(), FETCH_INTERVAL)))
+
+
+class SimulatedSensor:
+    """What the simulated sensor back-ends share: they report a field of the participant's response.
+
+    ``delay``: seconds the reading takes (0: answers at once, as the benchmark wants).
+    """
+
+    def __init__(self, participant: ParticipantFeed, delay: float = 0.0) -> None:
+        if delay < 0:
+            raise ValueError(f"delay must be 0 or more, not {delay}")
+        self.participant = participant
+        self.delay = delay
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def response(self, step: int, timeout: float) -> ParticipantResponse | None:
+        return self.participant.wait(step, timeout, self.delay)
