@@ -7,7 +7,7 @@ steps back to back; a step's overhead is the time between the settle times (``St
 consecutive steps: one full cycle of about 16 one-way messages (action, 2 done reports, participant
 response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the learner state
 saved atomically and the record appended to the step log and flushed. It is run twice: durable
-(fsync of state, directory and log every step; the robot's default) and not durable. In the same run,
+(fsync of the state and the log every step; the robot's default) and not durable. In the same run,
 a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
 payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with.
 Resident memory (VmRSS) of each service is read from /proc while the learner runs. With --tls, a

@@ -19,6 +19,7 @@ import msgspec
 from protocol.catalogue import Catalogue
 from protocol.codec import decode_json, encode_json
 from protocol.messages import StepRecord
+from services.learner.steplog import fsync_directory
 from services.learner.algorithms import ALGORITHMS, Learner
 from services.learner.params import LearnerParams
 
@@ -104,8 +105,10 @@ def _temporary_prefix(path: Path) -> str:
     return f".{path.name}."
 
 
-def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
-    """Replace ``path`` with ``data`` so a reader sees the old file or the new one, never a part."""
+def write_atomic(path: Path, data: bytes, durable: bool = True, sync_directory: bool = True) -> None:
+    """Replace ``path`` with ``data`` so a reader sees the old file or the new one, never a part.
+
+    ``durable``: the data is on disk before the rename; with ``sync_directory`` the rename too."""
     directory = path.parent
     fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=".tmp", dir=directory)
     try:
@@ -118,12 +121,8 @@ def write_atomic(path: Path, data: bytes, durable: bool = True) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    if durable:
-        dir_fd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+    if durable and sync_directory:
+        fsync_directory(directory)
 
 
 def remove_leftovers(path: Path) -> list[Path]:
@@ -142,9 +141,15 @@ def remove_leftovers(path: Path) -> list[Path]:
 
 
 def save_learner(
-    learner: Learner, path: str | os.PathLike[str], durable: bool = True, last_record: StepRecord | None = None
+    learner: Learner,
+    path: str | os.PathLike[str],
+    durable: bool = True,
+    last_record: StepRecord | None = None,
+    sync_directory: bool = True,
 ) -> None:
-    write_atomic(Path(path), encode_json(snapshot(learner, last_record)) + b"\n", durable=durable)
+    write_atomic(
+        Path(path), encode_json(snapshot(learner, last_record)) + b"\n", durable=durable, sync_directory=sync_directory
+    )
 
 
 def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = None) -> Learner:
@@ -173,9 +178,10 @@ class Checkpointer:
     file that cannot be used stops the start with ``CheckpointError`` instead of being replaced.
     """
 
-    def __init__(self, path: str | os.PathLike[str], durable: bool = True) -> None:
+    def __init__(self, path: str | os.PathLike[str], durable: bool = True, sync_directory: bool = True) -> None:
         self.path = Path(path)
         self.durable = durable
+        self.sync_directory = sync_directory
         #: the step record saved with the state that ``open`` restored
         self.last_record: StepRecord | None = None
 
@@ -198,4 +204,6 @@ class Checkpointer:
         return restored, True
 
     def save(self, learner: Learner, last_record: StepRecord | None = None) -> None:
-        save_learner(learner, self.path, durable=self.durable, last_record=last_record)
+        save_learner(
+            learner, self.path, durable=self.durable, last_record=last_record, sync_directory=self.sync_directory
+        )

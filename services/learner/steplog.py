@@ -53,6 +53,14 @@ def repair_torn_tail(path: Path) -> int:
     return size - keep
 
 
+def fsync_directory(directory: Path) -> None:
+    descriptor = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(descriptor)
+    finally:
+        os.close(descriptor)
+
+
 def read_steps(path: str | os.PathLike[str]) -> Iterator[StepRecord]:
     """Every record of a step log, in order; a bad line raises ``StepLogError``."""
     file = Path(path)
@@ -74,7 +82,10 @@ class StepLog:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.repaired_bytes = repair_torn_tail(self.path)
         self.durable = durable
+        created = not self.path.exists()
         self._handle = self.path.open("ab")
+        if durable and created:  # the new name itself must survive a power cut, once
+            fsync_directory(self.path.parent)
 
     def last_step(self) -> int:
         """The step number of the last record, 0 for an empty log."""

@@ -27,7 +27,11 @@ class SessionStore:
 
     def __init__(self, folder: str | os.PathLike[str], algorithm: str, durable: bool = True) -> None:
         self.folder = Path(folder)
-        self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=durable)
+        # no directory fsync per save: if a power cut loses the last rename, the log (fsynced) is
+        # one step ahead of the state and open() replays it, which gives the same state exactly
+        self.checkpointer = Checkpointer(
+            self.folder / f"learner-{algorithm}.json", durable=durable, sync_directory=False
+        )
         self.log_path = self.folder / f"steps-{algorithm}.jsonl"
         self.durable = durable
         self.steplog: StepLog | None = None
