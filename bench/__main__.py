@@ -6,12 +6,13 @@ import sys
 
 import bench
 
-HELPERS = {"common", "__main__"}
+HELPERS = {"common"}  # and every module whose name starts with "_"
 
 
 def main() -> int:
     status = 0
-    for module in sorted(m.name for m in pkgutil.iter_modules(bench.__path__) if m.name not in HELPERS):
+    names = (m.name for m in pkgutil.iter_modules(bench.__path__))
+    for module in sorted(n for n in names if n not in HELPERS and not n.startswith("_")):
         print(f"\n=== bench.{module} ===", flush=True)
         status = max(status, importlib.import_module(f"bench.{module}").main([]) or 0)
     return status

@@ -38,12 +38,12 @@ def _speechlike(seconds: float, seed: int) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from bench._machine import describe
+    from bench.common import machine_line
     from services.audio.backends.hardware import PyAudioTalkSensor
     from services.audio.backends.wavfile import WavFileTalkSensor
     from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 
-    print(describe("pyaudio", "numpy"))
+    print(machine_line("pyaudio", "numpy"))
     calibration = np.random.default_rng(0).normal(0, 30, 2 * RATE).astype(np.int16)
     talk = _speechlike(63.0, 1)
     verdict = 0

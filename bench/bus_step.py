@@ -18,9 +18,7 @@ it (every service then a client of the router), beside the plain one of the same
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import os
-import platform
 import shutil
 import statistics
 import subprocess
@@ -30,27 +28,13 @@ import threading
 import time
 from pathlib import Path
 
+from bench.common import machine_line, percentile
 from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import free_port
 
 TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RSS_MB = 3.0, 10.0, 60.0
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, round(q / 100 * len(ordered) + 0.5) - 1))]
-
-
-def machine() -> str:
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor())
-    versions = ", ".join(f"{name} {importlib.metadata.version(name)}" for name in ("eclipse-zenoh", "msgspec", "numpy"))
-    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
-    return (f"machine: {platform.node()} {platform.system()} {platform.release()}, {os.cpu_count()} cpus ({cpu}),"
-            f" load average {load} at the start\n"
-            f"versions: Python {platform.python_version()}, {versions}")
 
 
 def filesystem(path: Path) -> str:
@@ -176,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     base.mkdir(parents=True, exist_ok=True)
     folder = Path(tempfile.mkdtemp(prefix="bench-bus-step-", dir=base))
     print("bench.bus_step: one interaction step over the bus vs a raw Zenoh round trip")
-    print(machine())
+    print(machine_line("eclipse-zenoh", "msgspec", "numpy"))
     print(f"method: {__doc__.split('Method. ', 1)[1].split(chr(10) + chr(10))[0].replace(chr(10), ' ')}")
     print(f"data folder: {folder} ({filesystem(folder)})")
     try:

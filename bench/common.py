@@ -1,31 +1,44 @@
-"""What every benchmark prints beside its figures: the machine, the versions, the method."""
+"""What every benchmark shares: the machine line it prints first, and percentiles."""
 
 from __future__ import annotations
 
 import os
 import platform
 import statistics
-import sys
 from importlib import metadata
 
 
-def machine_line(packages: tuple[str, ...] = ("numpy", "msgspec", "eclipse-zenoh")) -> str:
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as info:
+            for line in info:
+                if line.startswith(("model name", "Model")):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_line(*packages: str) -> str:
+    """The machine, its load when the benchmark starts, and the versions of ``packages``."""
     versions = []
     for name in packages:
         try:
             versions.append(f"{name} {metadata.version(name)}")
         except metadata.PackageNotFoundError:
-            pass
-    cpu = platform.processor() or platform.machine()
+            versions.append(f"{name} (not installed)")
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     return (
-        f"machine: {platform.node()} {cpu}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
-        f"Python {sys.version.split()[0]}; " + ", ".join(versions)
+        f"machine: {platform.node()}, {_cpu_model()}, {os.cpu_count()} cores, {platform.system()} "
+        f"{platform.release()} {platform.machine()}, load average {load} at the start\n"
+        f"versions: Python {platform.python_version()}" + "".join(f", {v}" for v in versions)
     )
 
 
 def percentile(values: list[float], q: float) -> float:
+    """The nearest-rank ``q``-th percentile (``q`` in 0..100)."""
     ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q / 100 * len(ordered)))]
+    return ordered[min(len(ordered) - 1, max(0, round(q / 100 * len(ordered) + 0.5) - 1))]
 
 
 def summary_us(samples: list[float]) -> str:

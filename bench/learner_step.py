@@ -36,7 +36,7 @@ def step_times(algorithm: str, steps: int = 50_000) -> list[float]:
 
 def main(argv: list[str] | None = None) -> int:
     print(__doc__.strip().splitlines()[0])
-    print(machine_line())
+    print(machine_line("numpy", "msgspec"))
     for algorithm in ALGORITHMS:
         samples = step_times(algorithm)
         verdict = "ok" if statistics.median(samples) <= 20e-6 else "MISSED (target 20 us)"

@@ -14,11 +14,8 @@ Figures are medians and 99th percentiles of one run; compare the set-ups against
 from __future__ import annotations
 
 import argparse
-from importlib import metadata
 import json
 import multiprocessing
-import os
-import platform
 import socket
 import statistics
 import sys
@@ -33,6 +30,7 @@ import zenoh
 from services.certs.command import make_certificates
 from protocol.tls import TlsFiles, insert_entries, tls_config, tls_endpoint
 from services.common.security import ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
+from bench.common import machine_line, percentile
 
 ACTION = "manami/bench/learner/action"
 DONE = "manami/bench/motion/done"
@@ -64,11 +62,6 @@ def client(setup: str, endpoint: str, tls_dir: Path | None) -> zenoh.Config:
     config = load_config(ROBOT_TLS_CONFIG)
     assert tls_dir is not None
     return insert_entries(config, {"connect/endpoints": [endpoint], **tls_config(TlsFiles.from_dir(tls_dir))})
-
-
-def percentile(values: list[float], fraction: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(fraction * len(ordered)))]
 
 
 class Link:
@@ -133,8 +126,8 @@ class Link:
 
     def figures(self) -> dict[str, float]:
         return {
-            "open_ms_median": statistics.median(self.open_ms), "open_ms_p99": percentile(self.open_ms, 0.99),
-            "rtt_us_median": statistics.median(self.rtt_us), "rtt_us_p99": percentile(self.rtt_us, 0.99),
+            "open_ms_median": statistics.median(self.open_ms), "open_ms_p99": percentile(self.open_ms, 99),
+            "rtt_us_median": statistics.median(self.rtt_us), "rtt_us_p99": percentile(self.rtt_us, 99),
         }
 
 
@@ -142,10 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--round-trips", type=int, default=2000)
     parser.add_argument("--opens", type=int, default=20)
-    args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}")
-    print(f"python {platform.python_version()}, eclipse-zenoh {metadata.version('eclipse-zenoh')},"
-          f" cryptography {metadata.version('cryptography')}")
+    args = parser.parse_args(argv)
+    print(machine_line("eclipse-zenoh", "cryptography"))
     print(f"method: {args.round_trips} round trips and {args.opens} client opens per set-up (see --help)")
     with tempfile.TemporaryDirectory() as folder:
         certs = Path(folder) / "certs"

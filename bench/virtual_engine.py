@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     from threadpoolctl import threadpool_info, threadpool_limits
 
     print(__doc__.strip().splitlines()[0])
-    print(machine_line(("numpy", "scipy", "threadpoolctl")))
+    print(machine_line("numpy", "scipy", "threadpoolctl"))
     pinned = "not pinned (no sched_setaffinity)"
     previous = None
     if hasattr(os, "sched_setaffinity"):

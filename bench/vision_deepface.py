@@ -69,11 +69,11 @@ def _run(home: str, mode: str) -> dict:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from bench._machine import describe
+    from bench.common import machine_line
     from services.vision.backends.deepface_model import weights_path
     from services.vision.standin import write_standin_emotion_onnx
 
-    print(describe("deepface", "onnxruntime", "opencv-contrib-python-headless", "numpy"))
+    print(machine_line("deepface", "onnxruntime", "opencv-contrib-python-headless", "numpy"))
     print("method: fresh process per case; 1 + 20 analyses of a 512x512 photograph with one face; "
           "weights: same-architecture stand-in (random weights)")
     verdict = 0

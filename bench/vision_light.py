@@ -17,10 +17,10 @@ def main(argv: list[str] | None = None) -> int:
     import cv2
     from skimage import data
 
-    from bench._machine import describe
+    from bench.common import machine_line
     from services.vision.backends.light import LightEmotionModel
 
-    print(describe("ai-edge-litert", "opencv-contrib-python-headless", "numpy"))
+    print(machine_line("ai-edge-litert", "opencv-contrib-python-headless", "numpy"))
     model = LightEmotionModel(threads=1)
     model.load()
     gray = cv2.cvtColor(data.astronaut()[:, :, ::-1].copy(), cv2.COLOR_BGR2GRAY)

@@ -4,7 +4,7 @@ echo pulse as long as sound takes to go to the person and back (2 d / 343.26 m/s
 import time
 
 import pytest
-from gpiozero.pins.mock import MockFactory, MockPin, MockTriggerPin
+from gpiozero.pins.mock import MockFactory, MockTriggerPin
 
 from services.common.options import OptionError
 from services.learner import distance_score
