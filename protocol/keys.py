@@ -34,7 +34,6 @@ SENSOR_SERVICES: tuple[str, ...] = ("audio", "range", "vision")
 ACTUATOR_SERVICES: tuple[str, ...] = ("motion", "voice")
 #: the service that owns each sensor, and back
 SERVICE_OF_SENSOR: dict[str, str] = {"talk": "audio", "distance": "range", "emotion": "vision"}
-SENSOR_OF_SERVICE: dict[str, str] = {service: sensor for sensor, service in SERVICE_OF_SENSOR.items()}
 
 
 def prefix(robot: str) -> str:

@@ -173,6 +173,8 @@ BusMessage = (
 )
 #: the message type each sensor answers with
 READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
+#: the sensor each reading type answers for
+SENSOR_OF_READING: dict[type, str] = {kind: sensor for sensor, kind in READING_OF_SENSOR.items()}
 
 
 def reading_value(reading: Reading) -> float | Emotion | None:

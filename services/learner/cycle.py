@@ -25,14 +25,13 @@ import msgspec
 from protocol import keys
 from protocol.catalogue import Catalogue
 from protocol.messages import (
+    SENSOR_OF_READING,
     SENSORS,
     ActionCommand,
     ActuatorDone,
-    DistanceReading,
-    EmotionReading,
+    Reading,
     SenseRequest,
     StepRecord,
-    TalkReading,
     reading_value,
 )
 from services.common.config import Deadlines
@@ -60,16 +59,7 @@ class Liveliness(msgspec.Struct, frozen=True):
     up: bool
 
 
-Reading = TalkReading | DistanceReading | EmotionReading
-Event = ActuatorDone | TalkReading | DistanceReading | EmotionReading | Liveliness
-
-
-def _sensor_of(reading: Reading) -> str:
-    if isinstance(reading, TalkReading):
-        return "talk"
-    if isinstance(reading, DistanceReading):
-        return "distance"
-    return "emotion"
+Event = ActuatorDone | Reading | Liveliness
 
 
 def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
@@ -213,7 +203,7 @@ class InteractionCycle:
         return [] if self._pending_actuators else self._sense_next(now)
 
     def _on_reading(self, reading: Reading, now: float) -> list[Any]:
-        sensor = _sensor_of(reading)
+        sensor = SENSOR_OF_READING[type(reading)]
         if reading.step < self._step or (reading.step == self._step and sensor in self._values):
             self.stale += 1
             return []
