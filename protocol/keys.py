@@ -21,6 +21,7 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision; also a |
 | | | queryable (``?step=N``) for a sensor that missed the push |
 | ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
+| ``control/command`` | ControlCommand | an operator (console, Foxglove, ``manami inject``) -> learner, motion |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """
@@ -55,6 +56,11 @@ def step(robot: str) -> str:
 def reading(robot: str, sensor: str) -> str:
     """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``."""
     return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor]}/{sensor}"
+
+
+def control(robot: str) -> str:
+    """Operator controls (pause, resume, stop, rest, marker); ``control`` is not a service."""
+    return f"{ROOT}/{robot}/control/command"
 
 
 def done(robot: str, service: str) -> str:

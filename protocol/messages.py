@@ -166,10 +166,32 @@ class ArmsPose(Message, frozen=True, tag="pose"):
     reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query"
 
 
+ControlKind = Literal["pause", "resume", "stop", "rest", "marker"]
+CONTROL_KINDS: tuple[str, ...] = ("pause", "resume", "stop", "rest", "marker")
+#: the longest marker note an operator may attach
+MAX_NOTE = 1000
+
+
+class ControlCommand(Message, frozen=True, tag="control"):
+    """An operator (the browser console, Foxglove, ``manami inject``) -> learner and motion.
+
+    ``pause``: present no new action (the step under way completes); ``resume``; ``stop``: end the
+    session cleanly, everything saved; ``rest``: the arms go to rest now; ``marker``: ``note`` lands in
+    the step log and the record, stamped with ``time``. ``step``: the step the operator last saw.
+    """
+
+    robot: RobotId
+    command: ControlKind
+    step: StepNumber = 0
+    note: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+    time: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+    source: Annotated[str, msgspec.Meta(max_length=64)] = ""  # "console", "foxglove", "inject"
+
+
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
-    | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose
+    | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
 )
 #: the message type each sensor answers with
 READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}

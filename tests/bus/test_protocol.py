@@ -18,6 +18,7 @@ from protocol.messages import (
     ActionCommand,
     ActuatorDone,
     BusMessage,
+    ControlCommand,
     DistanceReading,
     Emotion,
     EmotionReading,
@@ -43,6 +44,7 @@ GOOD = [
     StepRecord(robot="r1", algorithm="frac", step=1, state=1, category=0, action=ACTION.id, talk_seconds=None,
                distance_cm=None, emotion=None, score=0.0, next_state=1, reward=-5.0, forgot=False, degraded=True,
                time=1.0, degraded_sensors=("audio",)),
+    ControlCommand(robot="r1", command="marker", step=4, note="participant laughed", time=12.5, source="console"),
 ]
 
 
@@ -71,7 +73,7 @@ def _payload(**fields) -> bytes:
         (TalkReading, _payload(type="distance", robot="r", step=1, cm=3.0), "Invalid value 'distance'"),
         (TalkReading, b"\xc1", "invalid"),
         (TalkReading, b"", "truncated"),
-        (StepRecord, encode(msgspec.structs.replace(GOOD[-1], score=math.nan)), "score is nan"),
+        (StepRecord, encode(msgspec.structs.replace(GOOD[-2], score=math.nan)), "score is nan"),
     ],
     ids=["negative-distance", "nan-talk", "inf-talk", "unknown-emotion", "unknown-sensor", "negative-step",
          "bad-robot-id", "wrong-type", "not-msgpack", "empty", "nan-score"],
@@ -106,6 +108,7 @@ def test_every_key_is_robot_then_its_publisher() -> None:
     assert keys.reading("r1", "distance") == "manami/r1/range/distance"
     assert keys.sense("r1", "emotion") == "manami/r1/learner/sense/emotion"
     assert keys.absolute("r1", "learner/step") == "manami/r1/learner/step"
+    assert keys.control("r1") == "manami/r1/control/command"
     assert keys.absolute("r1", "manami/r2/**") == "manami/r2/**"
 
 
