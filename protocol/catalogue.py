@@ -12,6 +12,8 @@ from typing import Annotated
 
 import msgspec
 
+from deploy import packaged
+
 CATALOGUE_ENV = "MANAMI_CATALOGUE"
 _ID_PATTERN = r"^[a-z0-9_]{1,64}$"
 
@@ -86,11 +88,11 @@ class Catalogue:
 
 
 def default_catalogue_path() -> Path:
-    """``$MANAMI_CATALOGUE`` if set, else ``deploy/catalogue.toml`` of this checkout."""
+    """``$MANAMI_CATALOGUE`` if set, else the packaged ``deploy/catalogue.toml``."""
     env = os.environ.get(CATALOGUE_ENV)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / "deploy" / "catalogue.toml"
+    return packaged("catalogue.toml")
 
 
 def _entry_name(raw: object, where: str) -> str:

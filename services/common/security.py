@@ -18,9 +18,10 @@ from typing import Any
 
 import zenoh
 
+from deploy import packaged
 from protocol.tls import SecurityConfigError
 
-DEPLOY_ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
+DEPLOY_ZENOH = packaged("zenoh")
 ROUTER_TLS_CONFIG = DEPLOY_ZENOH / "router-tls.json5"
 ROBOT_TLS_CONFIG = DEPLOY_ZENOH / "robot-tls.json5"
 PC_TLS_CONFIG = DEPLOY_ZENOH / "pc-tls.json5"

@@ -1,0 +1,63 @@
+"""The wheel is the package: built, installed into a fresh venv outside the checkout, it runs from an empty folder."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+import pytest
+
+from protocol.messages import StepRecord
+from services.learner.steplog import read_steps
+from services.up.processes import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.slow
+
+
+def _run(argv: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    completed = subprocess.run(argv, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert completed.returncode == 0, f"{argv} exited {completed.returncode}:\n{completed.stdout}\n{completed.stderr}"
+    return completed
+
+
+def _steps(folder: Path) -> list[StepRecord]:
+    logs = sorted(folder.rglob("steps*.jsonl"))
+    assert logs, f"no step log under {folder}"
+    return [record for log in logs for record in read_steps(log)]
+
+
+def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_path: Path) -> None:
+    # no checkout on the path and no override: the catalogue and the zenoh configs must come from the wheel
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MANAMI", "PYTHON", "VIRTUAL_ENV"))}
+    wheels = tmp_path / "wheels"
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q", str(ROOT),
+          "-w", str(wheels)], cwd=tmp_path, env=env)
+    (wheel,) = wheels.glob("manami-*.whl")
+
+    fresh = tmp_path / "fresh-venv"
+    venv.EnvBuilder(with_pip=True).create(fresh)
+    python = fresh / "bin" / "python"
+    # the dependencies come from PyPI through the pip cache (the same one the checkout's venv filled)
+    _run([str(python), "-m", "pip", "install", "--disable-pip-version-check", "-q", str(wheel)], cwd=tmp_path, env=env)
+    manami = str(fresh / "bin" / "manami")
+
+    where = _run([str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"],
+                 cwd=tmp_path, env=env).stdout
+    assert str(ROOT) not in where and str(fresh) in where
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    sim = _run([manami, "sim", "--steps", "5", "--quiet", "--data", "sim-data"], cwd=empty, env=env)
+    assert [r.step for r in _steps(empty / "sim-data")] == [1, 2, 3, 4, 5], sim.stdout
+
+    port = free_port()
+    up = _run([manami, "up", "--steps", "5", "--data", "up-data", "--listen", f"tcp/127.0.0.1:{port}"],
+              cwd=empty, env=env, timeout=180)
+    records = _steps(empty / "up-data")
+    assert [r.step for r in records] == [1, 2, 3, 4, 5], up.stdout + up.stderr
+    assert all(r.action for r in records)
