@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -34,8 +35,12 @@ def _steps(folder: Path) -> list[StepRecord]:
 def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_path: Path) -> None:
     # no checkout on the path and no override: the catalogue and the zenoh configs must come from the wheel
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MANAMI", "PYTHON", "VIRTUAL_ENV"))}
+    # built from a copy: setuptools leaves build/ in the tree it builds, and a stale one could ship old files
+    source = tmp_path / "source"
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
+        ".git", ".venv", "build", "data", "state", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis"))
     wheels = tmp_path / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q", str(ROOT),
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q", str(source),
           "-w", str(wheels)], cwd=tmp_path, env=env)
     (wheel,) = wheels.glob("manami-*.whl")
 
