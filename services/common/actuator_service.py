@@ -23,7 +23,7 @@ from protocol import keys
 from protocol.bus import AliveServices
 from protocol.messages import ActionCommand, ActuatorDone
 from services.common.config import Config
-from services.common.service import POLL_SECONDS, ServiceNode, inbox, make_backend
+from services.common.service import POLL_SECONDS, ServiceNode, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ def run_actuator_service(
 ) -> int:
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with make_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
+    with open_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         node.core_stale = lambda: core.stale
         node.core_failed = lambda: core.failed

@@ -29,6 +29,7 @@ class ParticipantFeed:
         self._cond = threading.Condition()
         self._by_step: dict[int, ParticipantResponse] = {}
         self.fetch = fetch
+        self._cancelled = False
 
     def put(self, response: ParticipantResponse) -> None:
         with self._cond:
@@ -36,6 +37,12 @@ class ParticipantFeed:
             if len(self._by_step) > KEEP:
                 for step in sorted(self._by_step)[: len(self._by_step) - KEEP]:
                     del self._by_step[step]
+            self._cond.notify_all()
+
+    def cancel(self) -> None:
+        """End every wait now and from now on (from any thread): the service is stopping."""
+        with self._cond:
+            self._cancelled = True
             self._cond.notify_all()
 
     def _get(self, step: int) -> ParticipantResponse | None:
@@ -46,16 +53,20 @@ class ParticipantFeed:
         """The response of ``step``, waiting up to ``timeout`` s for it; ``None`` if it does not come.
 
         ``delay``: seconds a simulated sensor then takes to read it (cut short at ``timeout``).
+        After ``cancel``, ``None`` at once.
         """
         deadline = time.monotonic() + timeout
         while True:
             response = self._get(step)
             if response is not None:
                 if delay:
-                    time.sleep(max(0.0, min(delay, deadline - time.monotonic())))
-                return response
+                    finish = min(time.monotonic() + delay, deadline)
+                    with self._cond:
+                        while not self._cancelled and time.monotonic() < finish:
+                            self._cond.wait(finish - time.monotonic())
+                return None if self._cancelled else response
             left = deadline - time.monotonic()
-            if left <= 0:
+            if left <= 0 or self._cancelled:
                 return None
             if self.fetch is not None:
                 fetched = self.fetch(step, min(left, FETCH_INTERVAL))
@@ -63,7 +74,7 @@ class ParticipantFeed:
                     self.put(fetched)
                     return fetched
             with self._cond:
-                if step not in self._by_step:
+                if step not in self._by_step and not self._cancelled:
                     self._cond.wait(max(0.0, min(deadline - time.monotonic(), FETCH_INTERVAL)))
 
 

@@ -3,6 +3,8 @@
 ``SensorCore`` is pure (no bus): ``handle(SenseRequest) -> reading``. ``run_sensor_service`` is the
 thin process around it: it hears requests and the simulated participant, runs the back-end on the
 main thread (a reading may take seconds; Zenoh's callback thread must not wait) and publishes.
+When the service stops, a reading in progress is cut short: the participant feed and the back-end's
+``cancel()`` (if it has one; called from another thread) end their waits at once.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.participant_feed import ParticipantFeed
-from services.common.service import ServiceNode, drain, inbox, make_backend
+from services.common.service import ServiceNode, drain, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -73,8 +75,17 @@ def run_sensor_service(
 ) -> int:
     name, sensor, robot = core_class.service, core_class.sensor, config.robot
     feed = ParticipantFeed()
-    with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
+    with open_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
+
+        def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop
+            stop.wait()
+            feed.cancel()
+            cancel = getattr(backend, "cancel", None)
+            if cancel is not None:
+                cancel()
+
+        threading.Thread(target=cancel_on_stop, name=f"{name}-cancel", daemon=True).start()
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
         )

@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import inspect
 import logging
+import os
 import queue
 import signal
 import sys
@@ -23,7 +24,7 @@ import zenoh
 from protocol import keys
 from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, serve, serve_status, subscribe
 from protocol.messages import ServiceStatus
-from services.common.backends import BackendError, load_backend
+from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
 
 log = logging.getLogger(__name__)
@@ -35,6 +36,9 @@ POLL_SECONDS = 0.2
 INBOX_SIZE = 1024
 
 ServiceMain = Callable[[Config, threading.Event], int]
+
+#: a service's exit code when its back-end (or its choice) cannot start: restarting it would not help
+CANNOT_START = 78  # EX_CONFIG of sysexits.h
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,18 +58,43 @@ def setup_logging() -> None:
 
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[threading.Event]:
-    """An event set by SIGINT or SIGTERM, so a main loop ends cleanly (closing its session)."""
+    """An event set by SIGINT or SIGTERM, so a main loop ends cleanly (closing its session).
+
+    The handler only writes a byte to a pipe, and a thread sets the event: a handler runs between
+    two bytecodes of the main thread, maybe while that thread holds the event's lock, maybe inside
+    itself when a second signal comes, and ``Event.set`` there would wait on that lock forever.
+    """
     stop = threading.Event()
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
 
     def handler(signum: int, frame: object) -> None:
-        stop.set()
+        try:
+            os.write(write_fd, b"s")
+        except OSError:  # the pipe is full of earlier signals: one is enough
+            pass
 
+    def watch() -> None:
+        while True:
+            data = os.read(read_fd, 64)
+            if not data or b"q" in data:
+                return
+            stop.set()
+
+    watcher = threading.Thread(target=watch, name="stop-on-signals", daemon=True)
+    watcher.start()
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         yield stop
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
+        with contextlib.suppress(OSError):
+            os.write(write_fd, b"q")
+        watcher.join(timeout=1.0)
+        os.close(write_fd)
+        if not watcher.is_alive():
+            os.close(read_fd)
 
 
 def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) -> int:
@@ -77,11 +106,15 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
 
 
 def run_main(name: str, main: ServiceMain, config: Config) -> int:
+    """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when its back-end cannot start."""
     setup_logging()
     with stop_on_signals() as stop:
         try:
             return main(config, stop)
-        except (ValueError, RuntimeError, OSError, BackendError, zenoh.ZError) as exc:
+        except BackendError as exc:
+            print(exc, file=sys.stderr)
+            return CANNOT_START
+        except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
             print(f"manami {name}: {exc}", file=sys.stderr)
             return 2
 
@@ -108,6 +141,32 @@ def make_backend(service: str, config: Config, registry: Mapping[str, str], **pr
         return cls(**settings.options, **wanted)
     except (TypeError, ValueError) as exc:
         raise BackendError(f"{service}.options: {cls.__name__}: {exc}") from exc
+
+
+def backend_start_error(service: str, choice: str, registry: Mapping[str, str], exc: BaseException) -> BackendError:
+    """One line: which back-end could not start, why, and how to choose another."""
+    reason = str(exc).strip().splitlines()[0] if str(exc).strip() else "no reason given"
+    others = [name for name in sorted(registry) if name != choice]
+    other = "simulated" if "simulated" in others else (others[0] if others else "NAME")
+    return BackendError(
+        f'{service}: back-end "{choice}" cannot start: {reason} ({type(exc).__name__}); choose another with'
+        f" --set {service}.backend={other} or {backend_env_var(service)}={other}"
+        + (f" (one of {', '.join(others)})" if len(others) > 1 else "")
+    )
+
+
+@contextlib.contextmanager
+def open_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Iterator[Any]:
+    """``make_backend``, entered; a back-end that fails to construct or open raises ``backend_start_error``."""
+    choice = chosen_backend_name(service, config.service(service).backend, "simulated")
+    with contextlib.ExitStack() as stack:
+        try:
+            backend = stack.enter_context(make_backend(service, config, registry, **provided))
+        except BackendError:
+            raise
+        except Exception as exc:  # a missing device or library (gpiozero's BadPinFactory, no camera, no sound card)
+            raise backend_start_error(service, choice, registry, exc) from exc
+        yield backend
 
 
 class ServiceNode:

@@ -53,6 +53,22 @@ def repair_torn_tail(path: Path) -> int:
     return size - keep
 
 
+def last_logged_step(path: str | os.PathLike[str]) -> int:
+    """The step of the last whole record in the log at ``path`` (0: none, or no log), without
+    changing it: a torn last line, being written or left by a crash, is not counted."""
+    file = Path(path)
+    if not file.exists():
+        return 0
+    lines = file.read_bytes().split(b"\n")[:-1]  # what follows the last newline is not a whole line
+    for line in reversed(lines):
+        if line.strip():
+            try:
+                return decode_json(line, StepRecord).step
+            except msgspec.DecodeError as exc:
+                raise StepLogError(f"{file}: last line is not a step record: {exc}") from None
+    return 0
+
+
 def fsync_directory(directory: Path) -> None:
     descriptor = os.open(directory, os.O_RDONLY)
     try:

@@ -3,6 +3,9 @@
 By default every service runs with its simulated back-end and the simulated participant, the
 learner prints one line a step, and everything stops after ``--steps N`` (or ``--duration``, or
 Ctrl-C), leaving the step log, the learner state and each service's log in ``--data DIR``.
+A service that dies is started again (``Launcher.supervise``: backoff, given up on after 5 deaths
+in 60 s); the restarts are printed and written to ``<data>/session-summary.json``. SIGINT or
+SIGTERM stops the whole robot within a second with exit code 0, the learner's data saved.
 ``--only`` runs part of the robot: e.g. the sensors and actuators with the router on the robot,
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
 learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
@@ -12,6 +15,7 @@ learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import time
@@ -19,9 +23,16 @@ from pathlib import Path
 from typing import Any
 
 from protocol.tls import CERT_FILE, require_tls_endpoints
-from services.common.config import add_config_arguments, config_from_args, overrides_from_args
-from services.up.launcher import ORDER, Launcher
+from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
+from services.common.service import CANNOT_START, stop_on_signals
+from services.learner.service import session_store
+from services.learner.steplog import last_logged_step
+from services.up.launcher import ORDER, Launcher, Outcome, log_tail
 from services.up.processes import connect_endpoint
+
+
+#: in ``--data``: how the session ended and what was restarted (``write_summary``)
+SUMMARY_FILE = "session-summary.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,19 +51,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
              " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
              " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
     )
-
-
-def _stop_on_sigterm(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
-
-
-def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
-    """Say that a service ended by itself, with the end of its log (where its error is)."""
-    log = log_dir / f"{name}.log"
-    tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
-    print(f"manami up: {name} ended with exit code {code}; the end of {log}:", file=sys.stderr)
-    for line in tail:
-        print(f"    {line}", file=sys.stderr)
 
 
 def tls_identities(folder: str, services: list[str]) -> dict[str, dict[str, str]]:
@@ -99,36 +97,66 @@ def run(args: argparse.Namespace) -> int:
         services, args.config, overrides, router_listen, log_dir, learner_stdout=sys.stdout,
         stop_timeout=config.up.stop_timeout, per_service=identities,
     )
-    previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
-    interrupted = False
-    try:
-        launcher.start()
-        print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
-              flush=True)
-        reported: set[str] = set()
-        # without a learner here, --duration is the launcher's own limit
-        deadline = time.monotonic() + config.learner.duration if config.learner.duration else None
-        while deadline is None or time.monotonic() < deadline or "learner" in launcher.services:
-            for name, rc in launcher.exited().items():
-                if name not in reported and (name != "learner" or rc != 0):
-                    reported.add(name)
-                    _report_exit(name, rc, log_dir)
-            if "learner" in launcher.exited() or (
-                "learner" not in launcher.services and len(launcher.exited()) == len(launcher.services)
-            ):
-                break
-            launcher.wait(launcher.services[-1], timeout=0.2)
-        failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
-    except KeyboardInterrupt:
-        interrupted, failed = True, {}
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        codes = launcher.stop()
-    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
-    if "learner" in launcher.services and not interrupted:
-        print(f"manami up: learner exited with {codes.get('learner')}; data in {data}", flush=True)
+    log_path = session_store(config).log_path
+    first_step = last_logged_step(log_path)
+    outcome = Outcome("stopped")
+    with stop_on_signals() as stop:  # SIGINT and SIGTERM only set it: stopping is the code below
+        started = time.monotonic()
+        try:
+            launcher.start(stop=stop)
+            print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
+                  flush=True)
+            # without a learner here, --duration is the launcher's own limit
+            until = started + config.learner.duration if config.learner.duration and "learner" not in services else None
+            outcome = launcher.supervise(
+                stop, until, restart_overrides=lambda name: learner_left(name, config, log_path, first_step, started),
+                say=lambda line: print(line, file=sys.stderr, flush=True),
+            )
+        finally:
+            codes = launcher.stop()
+    summary = write_summary(data, launcher, outcome, codes)
+    for name, code in codes.items():  # the others that could not start either, while it was stopping
+        if code == CANNOT_START and name != outcome.service:
+            print(f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
+                  file=sys.stderr)
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, CANNOT_START)}
+    if "learner" in launcher.services and outcome.reason == "finished":
+        print(f"manami up: learner finished; data in {data}", flush=True)
+    if any(launcher.restarts.values()):
+        print(f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary}",
+              file=sys.stderr, flush=True)
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
-    if interrupted:
-        return 130
-    return int(codes.get("learner", 0) or 0) or (1 if failed else 0)
+    return 1 if outcome.reason in ("gave up", "cannot start") else 0
+
+
+def learner_left(name: str, config: Config, log_path: Path, first_step: int, started: float) -> dict[str, Any] | None:
+    """The overrides for a restart of ``name``: for the learner, the steps and the time still left
+    of this session (it resumes from its checkpoint); ``None`` when nothing is left."""
+    if name != "learner":
+        return {}
+    left: dict[str, Any] = {}
+    if config.learner.steps:
+        steps = config.learner.steps - (last_logged_step(log_path) - first_step)
+        if steps <= 0:
+            return None
+        left["learner.steps"] = steps
+    if config.learner.duration:
+        seconds = config.learner.duration - (time.monotonic() - started)
+        if seconds <= 0:
+            return None
+        left["learner.duration"] = seconds
+    return left
+
+
+def write_summary(data: Path, launcher: Launcher, outcome: Outcome, codes: dict[str, int]) -> Path:
+    """``<data>/session-summary.json``: how the session ended, and each service's restarts and exit code."""
+    path = data / SUMMARY_FILE
+    data.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "outcome": outcome.reason, "service": outcome.service, "restarts": launcher.restarts, "exit_codes": codes,
+    }
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(json.dumps(summary, indent=2) + "\n")
+    temporary.replace(path)
+    return path

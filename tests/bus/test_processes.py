@@ -51,7 +51,7 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
     wait_until(lambda: len(bare_robot.steps()) >= 20, 60, "20 steps")
     launcher.signal(signal.SIGINT)
     wait_until(lambda: not launcher.running(), 30, "manami up to stop on Ctrl-C")
-    assert launcher.popen.returncode == 130
+    assert launcher.popen.returncode == 0
     logs = bare_robot.data / "logs"
     for name in ("router", "learner", *SERVICES):
         assert "Traceback" not in (logs / f"{name}.log").read_text(), name
@@ -205,7 +205,7 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     assert robot_side.running()
     robot_side.signal(signal.SIGINT)
     wait_until(lambda: not robot_side.running(), 20, "the robot side to stop on SIGINT")
-    assert robot_side.popen.returncode == 130
+    assert robot_side.popen.returncode == 0
 
 
 def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: TestRobot, two_hosts, tmp_path) -> None:

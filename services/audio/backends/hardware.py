@@ -63,6 +63,11 @@ class PyAudioTalkSensor:
         self.threshold: float | None = None
         self._pa: Any = None
         self._stream: Any = None
+        self._cancelled = False
+
+    def cancel(self) -> None:
+        """End the reading in progress after its current chunk (from any thread): the service is stopping."""
+        self._cancelled = True
 
     def __enter__(self) -> PyAudioTalkSensor:
         self._pa = open_pyaudio()  # first: it says how to install PyAudio when it is missing
@@ -124,7 +129,7 @@ class PyAudioTalkSensor:
         self._stream.start_stream()
         try:
             while not meter.feed(self._read()):
-                if time.monotonic() >= deadline:
+                if time.monotonic() >= deadline or self._cancelled:
                     break
         except OSError as exc:
             log.warning("audio: step %d: reading the microphone failed: %s", step, exc)

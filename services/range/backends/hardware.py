@@ -90,6 +90,13 @@ class HCSR04Sensor:
         # (time, fraction of max distance); readings older than the current request are ignored
         self._recent: deque[tuple[float, float]] = deque(maxlen=4 * readings)
         self.no_echo_count = 0
+        self._cancelled = False
+
+    def cancel(self) -> None:
+        """End the reading in progress now, with what it has (from any thread): the service is stopping."""
+        with self._changed:
+            self._cancelled = True
+            self._changed.notify_all()
 
     def _on_reading(self, value: float | None) -> None:
         with self._changed:
@@ -136,7 +143,7 @@ class HCSR04Sensor:
             while True:
                 fresh = [value for made, value in self._recent if made > asked]
                 remaining = deadline - time.monotonic()
-                if len(fresh) >= self.readings or remaining <= 0:
+                if len(fresh) >= self.readings or remaining <= 0 or self._cancelled:
                     break
                 self._changed.wait(remaining)
         if len(fresh) < self.min_readings:

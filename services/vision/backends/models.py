@@ -7,6 +7,7 @@ installed, else the light model, and says which it chose and why.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import importlib.util
 import logging
 import queue
@@ -113,6 +114,22 @@ class FrameEmotionSensor:
         )
         self._worker: _AnalysisWorker | None = None
         self._pending: concurrent.futures.Future | None = None
+        self._cancelled: concurrent.futures.Future = concurrent.futures.Future()  # done once cancelled
+
+    def cancel(self) -> None:
+        """End the wait for an analysis now (from any thread): the service is stopping."""
+        with contextlib.suppress(concurrent.futures.InvalidStateError):
+            self._cancelled.set_result(None)
+
+    def _result(self, future: concurrent.futures.Future, deadline: float) -> Emotion | None:
+        """``future``'s result by ``deadline`` (else TimeoutError); ``None`` at once when cancelled."""
+        done, _ = concurrent.futures.wait([future, self._cancelled], max(0.0, deadline - time.monotonic()),
+                                          return_when=concurrent.futures.FIRST_COMPLETED)
+        if future in done:
+            return future.result()
+        if self._cancelled in done:
+            return None
+        raise concurrent.futures.TimeoutError
 
     def _open(self) -> None: ...
 
@@ -143,6 +160,11 @@ class FrameEmotionSensor:
         self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
     ) -> None:
         if self._worker is not None:
+            if self._cancelled.done() and not self._worker.stop(timeout=0.1):
+                # the service is stopping: not waited for; the process's end frees the camera
+                log.info("%s: stopping with an analysis still running", self.owner)
+                self._worker = None
+                return
             if not self._worker.stop(timeout=STOP_TIMEOUT):
                 log.warning("%s: an analysis still runs after %.0f s; closing the source under it", self.owner,
                             STOP_TIMEOUT)
@@ -164,7 +186,7 @@ class FrameEmotionSensor:
             # an earlier step's analysis still runs (stuck camera, slow model): wait for it, never
             # pile up more; its answer belongs to an old frame and is not used
             try:
-                self._pending.result(timeout=max(0.0, deadline - time.monotonic()))
+                self._result(self._pending, deadline)
             except concurrent.futures.TimeoutError:
                 log.warning("%s: step %d: an earlier analysis is still running", self.owner, step)
                 return None
@@ -173,7 +195,7 @@ class FrameEmotionSensor:
         future = self._worker.submit(lambda: self._take_and_analyze(step))
         self._pending = future
         try:
-            return future.result(timeout=max(0.0, deadline - time.monotonic()))
+            return self._result(future, deadline)
         except concurrent.futures.TimeoutError:
             log.warning("%s: step %d: no emotion within %.2f s", self.owner, step, timeout)
             return None

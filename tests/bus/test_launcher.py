@@ -1,0 +1,175 @@
+"""The launcher keeps a session alive and stops it quickly: restarts with backoff (the policy
+computed by hand), kill -9 of every service in one paced session, signals to one service, to
+``manami up`` and to its whole process group, in both participant modes."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from protocol.catalogue import load_catalogue
+from services.common.config import load_config
+from services.learner.algorithms import make_learner
+from services.learner.persistence import load_learner
+from services.learner.replay import replay
+from services.testing import TestRobot, wait_until
+from services.up.launcher import ORDER, RestartPolicy
+from services.up.processes import ServiceProcess
+
+SERVICES = ORDER  # router, the sensors and actuators, the participant, the learner
+
+
+def test_restart_policy_doubles_from_a_quarter_second_and_gives_up_on_the_fifth_death_in_a_minute() -> None:
+    policy = RestartPolicy()
+    assert [policy.died("range", t) for t in (0.0, 1.0, 2.0, 3.0)] == [0.25, 0.5, 1.0, 2.0]
+    assert policy.died("range", 59.0) is None  # the fifth within 60 s
+    assert policy.died("audio", 59.0) == 0.25  # counted per service
+
+
+def test_restart_policy_forgets_deaths_older_than_its_window_and_waits_at_most_five_seconds() -> None:
+    policy = RestartPolicy(deaths=10)
+    assert [policy.died("vision", float(t)) for t in range(7)] == [0.25, 0.5, 1.0, 2.0, 4.0, 5.0, 5.0]
+    policy = RestartPolicy()
+    for t in (0.0, 1.0, 2.0, 3.0):
+        policy.died("motion", t)
+    # the deaths at 0 and 1 s are more than 60 s ago: this is the third in the window, 0.25 * 2 * 2
+    assert policy.died("motion", 61.5) == 1.0
+
+
+def children(launcher: ServiceProcess) -> dict[str, int]:
+    """The launcher's service processes by name (``... services.cli run NAME ...``), by their pids."""
+    found = {}
+    for pid in Path(f"/proc/{launcher.pid}/task/{launcher.pid}/children").read_text().split():
+        try:
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except FileNotFoundError:
+            continue
+        if b"run" in argv:
+            found[argv[argv.index(b"run") + 1].decode()] = int(pid)
+    return found
+
+
+def alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie, ended but not yet reaped by its parent, has ended)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def ended_within(pids: list[int], seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while any(alive(pid) for pid in pids):
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.01)
+    return True
+
+
+def assert_replays(robot: TestRobot, steps: int | None = None) -> None:
+    """The step log is whole and replays, through a fresh learner, to exactly the saved state."""
+    records = robot.steps()
+    assert [r.step for r in records] == list(range(1, (steps or len(records)) + 1))
+    config = load_config(robot.config)
+    fresh = make_learner("frac", catalogue=load_catalogue(), params=config.learner.params, seed=config.learner.seed)
+    again = replay(records, fresh)
+    saved = load_learner(robot.data / "learner-frac.json")
+    assert again.step == saved.step == records[-1].step
+    np.testing.assert_array_equal(again.q, saved.q)
+
+
+def summary(robot: TestRobot) -> dict:
+    return json.loads((robot.data / "session-summary.json").read_text())
+
+
+@pytest.mark.slow
+def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
+    steps = 16
+    up = bare_robot.spawn("up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up")
+    killed = []
+    for name in SERVICES:
+        done = len(bare_robot.steps())
+        wait_until(lambda: len(bare_robot.steps()) > done and name in children(up), 60, f"a step before killing {name}")
+        pid = children(up)[name]
+        os.kill(pid, signal.SIGKILL)
+        killed.append(pid)
+        wait_until(lambda: children(up).get(name) not in (None, pid), 30, f"{name} to be started again")
+    wait_until(lambda: not up.running(), 120, "the session to reach its step count")
+    assert up.popen.returncode == 0, up.log_text()
+    assert_replays(bare_robot, steps)
+    assert summary(bare_robot)["restarts"] == {name: 1 for name in SERVICES}
+    log = up.log_text()
+    for name in SERVICES:
+        assert f"{name} ended with exit code -9; starting it again in 0.25 s" in log, log
+
+
+@pytest.mark.slow
+def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
+    up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up")
+    for death in range(5):
+        wait_until(lambda: "range" in children(up), 30, f"range to run before death {death + 1}")
+        pid = children(up)["range"]
+        os.kill(pid, signal.SIGKILL)
+        wait_until(lambda pid=pid: children(up).get("range") != pid, 30, "range to be reaped")
+    wait_until(lambda: not up.running(), 30, "manami up to give up")
+    assert up.popen.returncode == 1
+    log = up.log_text()
+    assert "range ended with exit code -9, 5 times within 60 s: giving up on it and stopping" in log, log
+    assert "range up for robot" in log  # the tail of range's log is shown
+    assert summary(bare_robot)["outcome"] == "gave up" and summary(bare_robot)["restarts"]["range"] == 4
+    assert_replays(bare_robot)
+
+
+MODES = {"paced": ("--paced",), "fast": ()}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("service", [s for s in SERVICES if s != "learner"])
+def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
+    # deadlines far beyond the stop: a wait that ignored the signal would show as a timeout here
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
+                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
+    wait_until(lambda: len(bare_robot.steps()) >= 2, 60, "two steps")
+    pid = children(up)[service]
+    os.kill(pid, signal.SIGTERM)
+    assert ended_within([pid], 5), f"{service} still runs 5 s after SIGTERM"
+    wait_until(lambda: children(up).get(service) not in (None, pid), 30, f"{service} to be started again")
+    assert f"{service} ended with exit code 0" in up.log_text()
+    up.signal(signal.SIGTERM)
+    wait_until(lambda: not up.running(), 10, "manami up to stop")
+    assert up.popen.returncode == 0, up.log_text()
+    assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
+    assert_replays(bare_robot)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("to", ["launcher", "group"])
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
+        bare_robot: TestRobot, mode: str, to: str, signum: int) -> None:
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
+                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
+    up.popen.send_signal(0)
+    wait_until(lambda: len(bare_robot.steps()) >= 2 and len(children(up)) == len(SERVICES), 60, "two steps")
+    pids = [up.pid, *children(up).values()]
+    if to == "group":  # as `timeout` or a terminal's Ctrl-C send it: every process at once
+        for pid in pids:
+            os.kill(pid, signum)
+    else:
+        os.kill(up.pid, signum)
+    assert ended_within(pids, 5), [p for p in pids if alive(p)]
+    up.popen.wait()
+    assert up.popen.returncode == 0, up.log_text()
+    assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
+    assert sum(summary(bare_robot)["restarts"].values()) == 0  # stopping, nothing is started again
+    for name in SERVICES:
+        assert "Traceback" not in (bare_robot.data / "logs" / f"{name}.log").read_text(), name
+    assert_replays(bare_robot)
