@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 #: name -> (module, one-line help). Modules are imported only when their command runs.
@@ -40,9 +41,18 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _exit_while_starting(signum: int, frame: object) -> None:
+    raise SystemExit(0)
+
+
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     chosen = next((word for word in words if not word.startswith("-")), None)
+    if chosen == "run":
+        # a service stopped while it starts (a launcher stopping just after a restart) has nothing to
+        # save yet: it exits 0 as it would later; its own handler replaces this one once it runs
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _exit_while_starting)
     args = build_parser(chosen if chosen in COMMANDS else None).parse_args(words)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)

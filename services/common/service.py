@@ -108,15 +108,21 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
 def run_main(name: str, main: ServiceMain, config: Config) -> int:
     """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when its back-end cannot start."""
     setup_logging()
-    with stop_on_signals() as stop:
-        try:
-            return main(config, stop)
-        except BackendError as exc:
-            print(exc, file=sys.stderr)
-            return CANNOT_START
-        except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
-            print(f"manami {name}: {exc}", file=sys.stderr)
-            return 2
+    try:
+        with stop_on_signals() as stop:
+            try:
+                return main(config, stop)
+            except BackendError as exc:
+                print(exc, file=sys.stderr)
+                return CANNOT_START
+            except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
+                print(f"manami {name}: {exc}", file=sys.stderr)
+                return 2
+    finally:
+        # stopped: a second signal (a launcher's after a terminal's to the group) must not kill the
+        # exit, and Python resets its own handlers to the default while it finalizes
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
 
 def make_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Any:

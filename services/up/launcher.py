@@ -214,7 +214,7 @@ class Launcher:
             for name in present:
                 self.processes[name].signal(signal.SIGTERM)
             for name in present:
-                codes[name] = self.processes[name].stop(self.stop_timeout)
+                codes[name] = self.processes[name].stop(self.stop_timeout, signalled=True)
         return codes
 
     def __enter__(self) -> Launcher:

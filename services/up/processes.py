@@ -102,10 +102,13 @@ class ServiceProcess:
         self.popen.wait()
         self.stop()
 
-    def stop(self, timeout: float = 5.0) -> int:
-        """End the process; returns its exit code (negative: killed by that signal)."""
+    def stop(self, timeout: float = 5.0, signalled: bool = False) -> int:
+        """End the process; returns its exit code (negative: killed by that signal).
+
+        ``signalled``: SIGTERM was already sent (a second one could reach it while it exits)."""
         if self.running():
-            self.popen.send_signal(signal.SIGTERM)
+            if not signalled:
+                self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:

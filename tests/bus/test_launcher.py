@@ -84,6 +84,13 @@ def assert_replays(robot: TestRobot, steps: int | None = None) -> None:
     np.testing.assert_array_equal(again.q, saved.q)
 
 
+def starts(robot: TestRobot, name: str) -> int:
+    """How many times service ``name`` got ready (its log says so each time)."""
+    ready = "router listening on" if name == "router" else f"{name} up for robot"
+    log = robot.data / "logs" / f"{name}.log"
+    return log.read_text(errors="replace").count(ready) if log.exists() else 0
+
+
 def summary(robot: TestRobot) -> dict:
     return json.loads((robot.data / "session-summary.json").read_text())
 
@@ -140,7 +147,7 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
     assert ended_within([pid], 5), f"{service} still runs 5 s after SIGTERM"
-    wait_until(lambda: children(up).get(service) not in (None, pid), 30, f"{service} to be started again")
+    wait_until(lambda: starts(bare_robot, service) == 2, 30, f"{service} to be started again")
     assert f"{service} ended with exit code 0" in up.log_text()
     up.signal(signal.SIGTERM)
     wait_until(lambda: not up.running(), 10, "manami up to stop")
