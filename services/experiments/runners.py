@@ -7,6 +7,7 @@ analysis and the figures read.
 
 from __future__ import annotations
 
+import json
 import shlex
 import subprocess
 import sys
@@ -19,6 +20,10 @@ import msgspec
 
 from services.learner.steplog import read_steps
 from services.sim.offline import run_offline_session
+
+
+#: seconds `manami up` gets to stop after SIGTERM (it needs under one) before it is killed
+STOP_SECONDS = 10.0
 
 
 class PartResult(msgspec.Struct, frozen=True):
@@ -44,6 +49,16 @@ def step_logs(folder: Path) -> list[Path]:
 def count_steps(folder: Path) -> tuple[int, str | None]:
     logs = step_logs(folder)
     return sum(sum(1 for _ in read_steps(log)) for log in logs), (str(logs[0]) if logs else None)
+
+
+def session_restarts(folder: Path) -> dict[str, int]:
+    """The services ``manami up`` restarted during a part (its ``session-summary.json``), with how often."""
+    from services.up.command import SUMMARY_FILE
+
+    path = folder / SUMMARY_FILE
+    if not path.exists():
+        return {}
+    return {name: count for name, count in json.loads(path.read_text()).get("restarts", {}).items() if count}
 
 
 class SimulatedRunner:
@@ -108,7 +123,8 @@ class RobotRunner:
 
     ``command`` is what starts manami (default: this Python with ``-m services.cli``). Its output goes
     to the terminal, so the operator sees every step. It gets ``grace_seconds`` beyond the duration
-    to start and stop; past that it is stopped and the part fails.
+    to start and stop; past that it is stopped (SIGTERM) and the part fails. ``manami up`` restarts a
+    service that dies, so a crash costs the part degraded steps, not the part; the restarts are said.
     """
 
     name = "robot"
@@ -138,19 +154,32 @@ class RobotRunner:
         say("running: " + shlex.join(argv))
         started = time.perf_counter()
         try:
-            completed = subprocess.run(argv, timeout=duration_seconds + self.grace_seconds, check=False)
+            process = subprocess.Popen(argv)
         except FileNotFoundError:
             raise RuntimeError(f"cannot start {argv[0]!r}: no such program") from None
+        try:
+            returncode = process.wait(timeout=duration_seconds + self.grace_seconds)
         except subprocess.TimeoutExpired:
             raise RuntimeError(
                 f"`manami up` was still running {duration_seconds + self.grace_seconds:g} s after it started "
                 f"(duration {duration_seconds:g} s + {self.grace_seconds:g} s grace); it was stopped"
             ) from None
-        if completed.returncode != 0:
+        finally:
+            if process.poll() is None:  # overran, or this runner was interrupted: stop it as Ctrl-C would
+                process.terminate()
+                try:
+                    process.wait(timeout=STOP_SECONDS)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+        if returncode != 0:
             raise RuntimeError(
-                f"`{shlex.join(argv)}` exited with code {completed.returncode} (its output is above); "
+                f"`{shlex.join(argv)}` exited with code {returncode} (its output is above); "
                 "the robot part did not complete"
             )
+        restarts = session_restarts(folder)
+        if restarts:  # manami up kept the part going; the steps around each restart are degraded
+            say(f"services restarted during the part: {', '.join(f'{n} {c}x' for n, c in restarts.items())}")
         steps, log = count_steps(folder)
         if steps == 0:
             raise RuntimeError(f"`manami up` finished but wrote no step log (steps*.jsonl) in {folder}")

@@ -1,10 +1,17 @@
-"""The HC-SR04 back-end on gpiozero's own mock pins: ``MockTriggerPin`` answers each ping with an
-echo pulse as long as sound takes to go to the person and back (2 d / 343.26 m/s)."""
+"""The HC-SR04 back-end on gpiozero's own mock pins: a ``MockTriggerPin`` answers each ping with an
+echo pulse as long as sound takes to go to the person and back (2 d / 343.26 m/s).
 
+gpiozero's mock stamps each edge with the time its thread got to drive it, so on a busy machine a
+late wake-up lengthens the pulse (30 cm read as 35 or 80 cm). A real sensor's edges are stamped
+by the GPIO driver when they happen; ``ExactTriggerPin`` does the same: its echo's falling edge is
+stamped ``echo_time`` after the rising one, however late its thread runs.
+"""
+
+import threading
 import time
 
 import pytest
-from gpiozero.pins.mock import MockFactory, MockTriggerPin
+from gpiozero.pins.mock import MockFactory, MockPin, MockTriggerPin
 
 from services.common.options import OptionError
 from services.learner import distance_score
@@ -25,8 +32,50 @@ def factory():
     factory.reset()
 
 
-def person_at(factory: MockFactory, cm: float) -> MockTriggerPin:
-    return factory.pin(TRIGGER, pin_class=MockTriggerPin, echo_pin=factory.pin(ECHO), echo_time=echo_time(cm))
+class StampedEchoPin(MockPin):
+    """gpiozero's mock input pin, whose next edge can carry the time it happened (``stamp``)."""
+
+    stamp: float | None = None
+
+    def _change_state(self, value: bool) -> bool:
+        changed = super()._change_state(value)
+        if changed and self.stamp is not None:
+            self._last_change, self.stamp = self.stamp, None
+        return changed
+
+
+class ExactTriggerPin(MockTriggerPin):
+    """``MockTriggerPin`` whose echo pulse lasts exactly ``echo_time`` by its edges' stamps; each
+    ping is counted in ``pings`` (a condition, so a test can wait for the next one)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)
+        self.pings = 0
+        self.pinged = threading.Condition()
+
+    def _echo(self) -> None:
+        echo, width = self.echo_pin, self.echo_time
+        time.sleep(0.001)
+        echo.drive_high()
+        risen = echo._last_change
+        time.sleep(width)
+        if isinstance(echo, StampedEchoPin):
+            echo.stamp = risen + width
+        echo.drive_low()
+        with self.pinged:
+            self.pings += 1
+            self.pinged.notify_all()
+
+    def wait_for_pings(self, count: int, timeout: float = 10.0) -> None:
+        """Wait until ``count`` more pings have had their echo (or ended without one)."""
+        with self.pinged:
+            target = self.pings + count
+            assert self.pinged.wait_for(lambda: self.pings >= target, timeout), f"{count} pings in {timeout} s"
+
+
+def person_at(factory: MockFactory, cm: float) -> ExactTriggerPin:
+    return factory.pin(TRIGGER, pin_class=ExactTriggerPin, echo_pin=factory.pin(ECHO, pin_class=StampedEchoPin),
+                       echo_time=echo_time(cm))
 
 
 @pytest.mark.parametrize(("cm", "score"), [(12.0, 2), (30.0, 1), (70.0, 0), (180.0, -2)])
@@ -60,10 +109,11 @@ def test_old_readings_are_not_reported_after_echoes_stop(factory):
     trigger = person_at(factory, 30.0)
     with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
         assert sensor.distance_cm(step=1, timeout=2.0) == pytest.approx(30.0, abs=4.0)
+        echo = trigger.echo_pin
         trigger.echo_pin = factory.pin(25)  # the echo now goes elsewhere: our echo pin stays low
-        time.sleep(0.2)  # let a ping that was under way finish
+        trigger.wait_for_pings(2)  # a ping under way when it changed has ended
         assert sensor.distance_cm(step=2, timeout=0.5) is None
-        trigger.echo_pin = factory.pin(ECHO)
+        trigger.echo_pin = echo
         assert sensor.distance_cm(step=3, timeout=2.0) == pytest.approx(30.0, abs=4.0)
 
 
