@@ -152,9 +152,13 @@ def test_a_flood_of_commands_performs_the_newest_not_a_backlog(robot, bus) -> No
     for step in range(1, 51):
         bus.command(step, Motion.NOD)
     wait_until(lambda: bus.done_for(50), 10, "the newest command to be done")
-    time.sleep(0.5)  # anything still queued would show up now
-    with bus.lock:
-        steps = [d.step for d in bus.done]
+
+    def accounted() -> tuple[ServiceStatus, list[int]] | None:  # each command performed or counted stale
+        status = decode_json(robot.manami("status", "motion").stdout, ServiceStatus)
+        with bus.lock:
+            steps = [d.step for d in bus.done]
+        return (status, steps) if status.stale + len(steps) >= 50 else None
+
+    status, steps = wait_until(accounted, 10, "every command done or counted stale", interval=0.2)
     assert steps[-1] == 50 and len(steps) <= 5, steps  # 50 commands would be 15 s of motions
-    status = decode_json(robot.manami("status", "motion").stdout, ServiceStatus)
     assert status.stale == 50 - len(steps)
