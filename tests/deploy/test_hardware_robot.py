@@ -6,8 +6,10 @@ back-end's OpenCV capture over an image sequence of a smiling face.
 """
 
 import shutil
+import signal
 import subprocess
 import sys
+import time
 import wave
 
 import cv2
@@ -139,3 +141,27 @@ def test_learner_as_a_client_of_the_robots_router(tmp_path):
         assert not any(r.degraded for r in records)
     finally:
         robot.stop_all()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
+def test_a_range_service_blocked_in_a_read_stops_at_once(hardware_robot, signum):
+    """The HC-SR04 on plain mock pins never echoes: asked with a 30 s timeout, range waits in the
+    back-end's read until the stop cuts it short."""
+    robot, _, _ = hardware_robot
+    service = robot.start("range")
+    robot.inject("""
+        hold = 0.5
+        [[message]]
+        key = "learner/sense/distance"
+        type = "sense"
+        step = 1
+        sensor = "distance"
+        timeout = 30.0
+    """)
+    waiting = "range: step 1: 0 echoes in"
+    signalled = time.monotonic()
+    service.signal(signum)
+    wait_until(lambda: not service.running(), 5, "range to stop")
+    assert service.popen.returncode == 0, service.log_text()
+    assert time.monotonic() - signalled < 5  # the read's own timeout was 30 s
+    assert waiting in service.log_text(), service.log_text()  # it was in the read, and was cut short
