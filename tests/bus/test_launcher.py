@@ -138,8 +138,9 @@ MODES = {"paced": ("--paced",), "fast": ()}
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("service", [s for s in SERVICES if s != "learner"])
+@pytest.mark.parametrize("service", SERVICES)
 def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
+    """Another service is started again; the learner, stopped, ends the session (its data saved)."""
     # deadlines far beyond the stop: a wait that ignored the signal would show as a timeout here
     up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
                           "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
@@ -147,6 +148,11 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
     assert ended_within([pid], 5), f"{service} still runs 5 s after SIGTERM"
+    if service == "learner":
+        wait_until(lambda: not up.running(), 10, "manami up to end with its learner")
+        assert up.popen.returncode == 0 and summary(bare_robot)["outcome"] == "finished", up.log_text()
+        assert_replays(bare_robot)
+        return
     wait_until(lambda: starts(bare_robot, service) == 2, 30, f"{service} to be started again")
     assert f"{service} ended with exit code 0" in up.log_text()
     up.signal(signal.SIGTERM)
