@@ -134,6 +134,12 @@ def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_
 
 
 MODES = {"paced": ("--paced",), "fast": ()}
+#: the waits a stop must cut short last a minute, and the launcher would SIGKILL only after 30 s: a
+#: stop that waited for either shows as a failure, while a loaded machine's slow exit does not
+#: (how long a stop takes is bench/stop.py's figure, not a test's)
+LONG_WAITS = ("--set", "learner.deadlines.talk=60", "--set", "learner.deadlines.emotion=60",
+              "--set", "up.stop_timeout=30")
+STOPPED_WITHIN = 20.0
 
 
 @pytest.mark.slow
@@ -141,22 +147,20 @@ MODES = {"paced": ("--paced",), "fast": ()}
 @pytest.mark.parametrize("service", SERVICES)
 def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
     """Another service is started again; the learner, stopped, ends the session (its data saved)."""
-    # deadlines far beyond the stop: a wait that ignored the signal would show as a timeout here
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
-                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
     wait_until(lambda: len(bare_robot.steps()) >= 2, 60, "two steps")
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
-    assert ended_within([pid], 5), f"{service} still runs 5 s after SIGTERM"
+    assert ended_within([pid], STOPPED_WITHIN), f"{service} still runs {STOPPED_WITHIN:g} s after SIGTERM"
     if service == "learner":
-        wait_until(lambda: not up.running(), 10, "manami up to end with its learner")
+        wait_until(lambda: not up.running(), 2 * STOPPED_WITHIN, "manami up to end with its learner")
         assert up.popen.returncode == 0 and summary(bare_robot)["outcome"] == "finished", up.log_text()
         assert_replays(bare_robot)
         return
     wait_until(lambda: starts(bare_robot, service) == 2, 30, f"{service} to be started again")
     assert f"{service} ended with exit code 0" in up.log_text()
     up.signal(signal.SIGTERM)
-    wait_until(lambda: not up.running(), 10, "manami up to stop")
+    wait_until(lambda: not up.running(), 2 * STOPPED_WITHIN, "manami up to stop")
     assert up.popen.returncode == 0, up.log_text()
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
     assert_replays(bare_robot)
@@ -168,9 +172,7 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
         bare_robot: TestRobot, mode: str, to: str, signum: int) -> None:
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
-                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
-    up.popen.send_signal(0)
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
     wait_until(lambda: len(bare_robot.steps()) >= 2 and len(children(up)) == len(SERVICES), 60, "two steps")
     pids = [up.pid, *children(up).values()]
     if to == "group":  # as `timeout` or a terminal's Ctrl-C send it: every process at once
@@ -178,7 +180,7 @@ def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_co
             os.kill(pid, signum)
     else:
         os.kill(up.pid, signum)
-    assert ended_within(pids, 5), [p for p in pids if alive(p)]
+    assert ended_within(pids, STOPPED_WITHIN), [p for p in pids if alive(p)]
     up.popen.wait()
     assert up.popen.returncode == 0, up.log_text()
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
