@@ -48,7 +48,7 @@ def children(launcher: ServiceProcess) -> dict[str, int]:
     for pid in Path(f"/proc/{launcher.pid}/task/{launcher.pid}/children").read_text().split():
         try:
             argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except FileNotFoundError:
+        except OSError:  # ended meanwhile
             continue
         if b"run" in argv:
             found[argv[argv.index(b"run") + 1].decode()] = int(pid)
@@ -59,7 +59,7 @@ def alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie, ended but not yet reaped by its parent, has ended)."""
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
+    except OSError:  # gone (ProcessLookupError when it is reaped while being read)
         return False
 
 
@@ -128,7 +128,8 @@ def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_
     assert up.popen.returncode == 1
     log = up.log_text()
     assert "range ended with exit code -9, 5 times within 60 s: giving up on it and stopping" in log, log
-    assert "range up for robot" in log  # the tail of range's log is shown
+    tail = (bare_robot.data / "logs" / "range.log").read_text().splitlines()[-5:]
+    assert tail and all(f"    {line}" in log for line in tail), log  # the end of range's log is shown
     assert summary(bare_robot)["outcome"] == "gave up" and summary(bare_robot)["restarts"]["range"] == 4
     assert_replays(bare_robot)
 
