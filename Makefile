@@ -1,11 +1,11 @@
-# make demo: set up and run the robot with a simulated participant.  make test: set up and run all tests.
+# make demo: set up and run the robot with a simulated participant.  make test: set up, lint, type-check and run all tests.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.manami-installed
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test lint demo bench clean
 
 setup: $(STAMP)
 
@@ -13,7 +13,12 @@ $(STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)"
 	touch $@
 
-test: $(STAMP)
+# ruff (lint only) and mypy (strict on protocol/ and services/learner/): configs in pyproject.toml
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)

@@ -179,7 +179,7 @@ def subscribe(
     on_message: Callable[[Any], None],
     counters: Counters,
     robot: str | None = None,
-) -> zenoh.Subscriber:
+) -> zenoh.Subscriber[None]:
     """Deliver each valid ``kind`` message on ``key`` to ``on_message``; drop and count the rest.
 
     ``robot``: a message whose robot id differs from the key's is dropped too. ``on_message`` may
@@ -261,7 +261,7 @@ def declare_alive(session: zenoh.Session, robot: str, service: str) -> zenoh.Liv
 
 def serve_status(
     session: zenoh.Session, robot: str, service: str, status: Callable[[], Any]
-) -> zenoh.Queryable:
+) -> zenoh.Queryable[None]:
     """Answer gets on ``<service>/status`` with ``status()`` (a ServiceStatus)."""
     return serve(session, keys.status(robot, service), lambda parameters: status())
 
@@ -279,7 +279,7 @@ def fetch(session: zenoh.Session, key: str, kind: Any, parameters: str, timeout:
     return None
 
 
-def serve(session: zenoh.Session, key: str, answer: Callable[[zenoh.Parameters], Any | None]) -> zenoh.Queryable:
+def serve(session: zenoh.Session, key: str, answer: Callable[[zenoh.Parameters], Any | None]) -> zenoh.Queryable[None]:
     """Answer gets on ``key`` with ``answer(parameters)`` (a message, or ``None``: no reply)."""
 
     def callback(query: zenoh.Query) -> None:

@@ -23,13 +23,13 @@ def encode_json(message: Any) -> bytes:
 
 
 @cache
-def decoder_for(kind: Any) -> msgspec.msgpack.Decoder:
+def decoder_for(kind: Any) -> msgspec.msgpack.Decoder[Any]:
     """The shared MessagePack decoder for ``kind`` (a Struct type or a Union of them)."""
     return msgspec.msgpack.Decoder(kind)
 
 
 @cache
-def _json_decoder(kind: Any) -> msgspec.json.Decoder:
+def _json_decoder(kind: Any) -> msgspec.json.Decoder[Any]:
     return msgspec.json.Decoder(kind)
 
 
@@ -49,6 +49,7 @@ MAX_PAYLOAD = 64 * 1024
 
 
 def _non_finite_field(message: Any) -> str | None:
+    name: str
     for name in getattr(message, "__struct_fields__", ()):
         value = getattr(message, name)
         if isinstance(value, float) and not math.isfinite(value):

@@ -28,13 +28,11 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 
 from __future__ import annotations
 
-ROOT = "manami"
+# the names come from the tables (protocol/services.py, protocol/sensors.py), re-exported here
+from protocol.sensors import SERVICE_OF_SENSOR
+from protocol.services import ACTUATOR_SERVICES, PUBLISHERS, SENSOR_SERVICES
 
-PUBLISHERS: tuple[str, ...] = ("learner", "audio", "range", "vision", "motion", "voice", "participant")
-SENSOR_SERVICES: tuple[str, ...] = ("audio", "range", "vision")
-ACTUATOR_SERVICES: tuple[str, ...] = ("motion", "voice")
-#: the service that owns each sensor, and back
-SERVICE_OF_SENSOR: dict[str, str] = {"talk": "audio", "distance": "range", "emotion": "vision"}
+ROOT = "manami"
 
 
 def prefix(robot: str) -> str:
@@ -53,9 +51,10 @@ def step(robot: str) -> str:
     return f"{ROOT}/{robot}/learner/step"
 
 
-def reading(robot: str, sensor: str) -> str:
-    """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``."""
-    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor]}/{sensor}"
+def reading(robot: str, sensor: str, service: str | None = None) -> str:
+    """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``
+    (``<service>/<sensor>``; ``service`` None: the sensor's service in the sensor table)."""
+    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor] if service is None else service}/{sensor}"
 
 
 def control(robot: str) -> str:
@@ -105,3 +104,10 @@ def robot_of_key(key: str) -> str:
 def absolute(robot: str, key: str) -> str:
     """A key as typed by a user: ``learner/step`` means ``manami/<robot>/learner/step``."""
     return key if key.startswith(f"{ROOT}/") or key == ROOT or key.startswith("**") else f"{ROOT}/{robot}/{key}"
+
+
+__all__ = [
+    "ACTUATOR_SERVICES", "PUBLISHERS", "ROOT", "SENSOR_SERVICES", "SERVICE_OF_SENSOR", "absolute", "action",
+    "alive", "alive_any", "control", "done", "everything", "pose", "prefix", "reading", "response",
+    "robot_of_key", "sense", "service_of_key", "status", "step",
+]

@@ -57,6 +57,8 @@ class StepRecord(Message, frozen=True, tag="step"):
     time: float
     degraded_sensors: tuple[str, ...] = ()
     missing_actuators: tuple[str, ...] = ()  # motion/voice that did not report done by the deadline
+    #: the readings of sensors with no field of their own above (a sensor added to protocol/sensors.py)
+    readings: dict[str, float | str | bool | None] = {}
 
 
 # --- bus messages -------------------------------------------------------------------------------
@@ -71,8 +73,8 @@ MAX_STEP = 10**9
 StepNumber = Annotated[int, msgspec.Meta(ge=0, le=MAX_STEP)]
 Seconds = Annotated[float, msgspec.Meta(ge=0, le=86400)]
 Centimetres = Annotated[float, msgspec.Meta(ge=0, le=10000)]
+#: the sensors of protocol/sensors.py's table (a new sensor is added there and here)
 Sensor = Literal["talk", "distance", "emotion"]
-SENSORS: tuple[str, ...] = ("talk", "distance", "emotion")
 
 
 class ActionCommand(Message, frozen=True, tag="action"):
@@ -84,12 +86,16 @@ class ActionCommand(Message, frozen=True, tag="action"):
     action: Action
 
 
+#: the actuators of protocol/services.py's table (a new actuator is added there and here)
+Actuator = Literal["motion", "voice"]
+
+
 class ActuatorDone(Message, frozen=True, tag="done"):
     """motion or voice -> learner: the action of step N has been performed (``ok`` false: it failed)."""
 
     robot: RobotId
     step: StepNumber
-    service: Literal["motion", "voice"]
+    service: Actuator
     ok: bool = True
     error: str = ""
 
@@ -193,16 +199,3 @@ BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
     | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
 )
-#: the message type each sensor answers with
-READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
-#: the sensor each reading type answers for
-SENSOR_OF_READING: dict[type, str] = {kind: sensor for sensor, kind in READING_OF_SENSOR.items()}
-
-
-def reading_value(reading: Reading) -> float | Emotion | None:
-    """The value a reading carries, whatever its sensor."""
-    if isinstance(reading, TalkReading):
-        return reading.seconds
-    if isinstance(reading, DistanceReading):
-        return reading.cm
-    return reading.emotion

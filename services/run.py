@@ -5,10 +5,13 @@ from __future__ import annotations
 import argparse
 import importlib
 
+from types import ModuleType
+
+from protocol.services import SERVICE_NAMES, service
 from services.common.config import config_from_args
 from services.common.service import add_service_arguments, run_main, service_overrides
 
-SERVICES = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+SERVICES = SERVICE_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -16,8 +19,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_service_arguments(parser)
 
 
-def service_module(name: str):  # noqa: ANN201 (a module)
-    return importlib.import_module(f"services.{name}.__main__")
+def service_module(name: str) -> ModuleType:
+    return importlib.import_module(f"{service(name).module}.__main__")
 
 
 def run(args: argparse.Namespace) -> int:

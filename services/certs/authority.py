@@ -60,7 +60,7 @@ def _validity(days: int) -> tuple[dt.datetime, dt.datetime]:
     if days < 1:
         raise ValueError(f"certificate validity must be at least 1 day, not {days}")
     # a little back-dating so a robot whose clock is a few minutes behind still accepts the certificate
-    start = dt.datetime.now(dt.timezone.utc) - dt.timedelta(hours=1)
+    start = dt.datetime.now(dt.UTC) - dt.timedelta(hours=1)
     return start, start + dt.timedelta(days=days)
 
 

@@ -1,7 +1,10 @@
 """The shape every actuator service shares: an action command in, a done report out.
 
-``ActuatorCore`` is pure (no bus): ``handle(ActionCommand) -> ActuatorDone``; the process around it
-(``run_actuator_service``) performs on its main thread, since a dance takes seconds.
+``ActuatorCore`` is pure (no bus): ``handle(ActionCommand) -> ActuatorDone``. ``ActuatorLoop``, pure as
+well, is the process's policy: of what came in together, which safety events to settle and which
+command to perform (the newest after the last safety event), and when the idle rest is due. The
+process around them (``run_actuator_service``) only moves messages, and performs on its main thread,
+since a dance takes seconds.
 
 Safety, for a core that has a safe state (motion: the arms at rest): the process makes it safe when
 it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, and ``idle_rest`` seconds after
@@ -20,16 +23,15 @@ from typing import Any, ClassVar
 import msgspec
 
 from protocol import keys
-from protocol.bus import AliveServices
-from protocol.messages import ActionCommand, ActuatorDone
+from protocol.messages import ActionCommand, Actuator, ActuatorDone
 from services.common.config import Config
-from services.common.service import POLL_SECONDS, ServiceNode, inbox, make_backend
+from services.common.service import POLL_SECONDS, Node, ServiceNode, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
 
 class ActuatorCore:
-    service: ClassVar[str]
+    service: ClassVar[Actuator]
     #: the key the core reports its device's state on (published, and answered to gets), if any
     report_key: ClassVar[Callable[[str], str] | None] = None
 
@@ -83,13 +85,69 @@ class SafetyEvent(msgspec.Struct, frozen=True):
     reason: str
 
 
+class ActuatorLoop:
+    """What an actuator process does with what it received, without the bus: ``take`` a batch (the
+    items queued together), get the messages to publish (done reports, the core's device reports).
+
+    ``idle_rest``: seconds after the last command the device is made safe (0: never); ``idle_due``
+    tells the watchdog when, once per quiet spell.
+    """
+
+    def __init__(self, core: ActuatorCore, idle_rest: float, now: float) -> None:
+        self.core = core
+        self.idle_rest = idle_rest
+        self.last_command = now
+        self.idle_rested = False  # the idle rest was made; cleared by the next command
+
+    def settle(self, reason: str) -> list[Any]:
+        """Make safe (unless after an action: the core has done it) and the device's report, if any."""
+        if reason != "done":
+            self.core.make_safe(reason)
+        message = self.core.report(reason)
+        return [] if message is None else [message]
+
+    def take(self, batch: list[ActionCommand | SafetyEvent], now: float, stopping: bool = False) -> list[Any]:
+        """Settle each safety event; perform the newest command after the last one (unless ``stopping``).
+
+        A command that came before the learner was lost (or the idle time passed) is not performed:
+        it counts as stale, as the older commands queued with the newest one do.
+        """
+        out: list[Any] = []
+        last_safety = max((i for i, item in enumerate(batch) if isinstance(item, SafetyEvent)), default=-1)
+        for event in batch:
+            if isinstance(event, SafetyEvent):
+                out += self.settle(event.reason)
+        self.core.stale += sum(isinstance(item, ActionCommand) for item in batch[: last_safety + 1])
+        queued = [item for item in batch[last_safety + 1:] if isinstance(item, ActionCommand)]
+        if not queued or stopping:
+            return out
+        command = self.core.latest(queued)
+        self.last_command = now
+        self.idle_rested = False
+        out.append(self.core.handle(command))
+        return out + self.settle("done")
+
+    def idle_due(self, now: float) -> bool:
+        """Whether the idle rest is due now; once due, not again until the next command."""
+        if self.idle_rest and not self.idle_rested and now - self.last_command >= self.idle_rest:
+            self.idle_rested = True
+            return True
+        return False
+
+
 def run_actuator_service(
-    config: Config, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
+    config: Config,
+    stop: threading.Event,
+    core_class: type[ActuatorCore],
+    registry: Mapping[str, str],
+    node_factory: Callable[[str, Config], Node] = ServiceNode,
 ) -> int:
+    """``node_factory``: the node the service runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with make_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
+    with make_backend(name, config, registry) as backend, node_factory(name, config) as node:
         core = core_class(robot, backend)
+        loop = ActuatorLoop(core, idle_rest, time.monotonic())
         node.core_stale = lambda: core.stale
         node.core_failed = lambda: core.failed
         commands: queue.Queue[ActionCommand | SafetyEvent] = inbox()
@@ -99,12 +157,13 @@ def run_actuator_service(
             reports = node.publisher(core_class.report_key(robot))
             node.serve(core_class.report_key(robot), lambda parameters: core.report("query"))
 
-        def settle(reason: str) -> None:
-            if reason != "done":  # after an action the core has already made it safe
-                core.make_safe(reason)
-            message = core.report(reason)
-            if message is not None and reports is not None:
-                reports.put(message)
+        def publish(messages: list[Any]) -> None:
+            for message in messages:
+                if isinstance(message, ActuatorDone):
+                    publisher.put(message)
+                    node.last_step = message.step
+                elif reports is not None:
+                    reports.put(message)
 
         def safety(reason: str) -> None:  # from Zenoh's or the watchdog's thread
             log.info("%s: %s: making safe", name, reason)
@@ -119,14 +178,11 @@ def run_actuator_service(
                 safety("learner lost")
 
         node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
-        AliveServices(node.session, robot, on_change=on_liveliness)
-        last_command = [time.monotonic()]
-        idle = threading.Event()  # set once the idle rest was made, cleared by the next command
+        node.watch_alive(on_liveliness)
 
         def watchdog() -> None:
             while not stop.wait(POLL_SECONDS):
-                if idle_rest and not idle.is_set() and time.monotonic() - last_command[0] >= idle_rest:
-                    idle.set()
+                if loop.idle_due(time.monotonic()):
                     safety(f"no action command for {idle_rest:g} s")
             core.interrupt("the service is stopping")
 
@@ -144,22 +200,7 @@ def run_actuator_service(
                     batch.append(commands.get_nowait())
                 except queue.Empty:
                     break
-            # a command that came before the learner was lost (or the idle time passed) is not performed
-            last_safety = max((i for i, item in enumerate(batch) if isinstance(item, SafetyEvent)), default=-1)
-            for event in (item for item in batch if isinstance(item, SafetyEvent)):
-                settle(event.reason)
-            core.stale += sum(isinstance(item, ActionCommand) for item in batch[: last_safety + 1])
-            queued = [item for item in batch[last_safety + 1:] if isinstance(item, ActionCommand)]
-            if not queued or stop.is_set():
-                continue
-            command = core.latest(queued)
-            last_command[0] = time.monotonic()
-            idle.clear()
-            done = core.handle(command)
-            publisher.put(done)
-            node.last_step = command.step
-            settle("done")
-        settle("stopping")
+            publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
+        publish(loop.settle("stopping"))
         watcher.join(timeout=2 * POLL_SECONDS)
     return 0
-

@@ -38,6 +38,7 @@ def load_backend(service: str, name: str | None, registry: Mapping[str, str], de
     except ImportError as exc:
         raise BackendError(f"{service}: back-end {choice!r} cannot be loaded: {exc}") from exc
     try:
-        return getattr(module, class_name)
+        cls: type = getattr(module, class_name)
+        return cls
     except AttributeError:
         raise BackendError(f"{service}: back-end {choice!r}: {module_name} has no {class_name}") from None

@@ -7,6 +7,10 @@ underscores between the parts of a path: ``MANAMI__LEARNER__DEADLINES__TALK=5``)
 overrides (``--set learner.deadlines.talk=5`` and each command's own flags). A value is read as a
 TOML value (``5``, ``true``, ``["tcp/127.0.0.1:7447"]``), or as a plain string when it is not one.
 A bad value stops the start with an error that names the field.
+
+Each package owns its settings (``services/learner/settings.py``, ``services/participant/settings.py``,
+``protocol/bus.py``'s ``BusSettings``); this module only composes them, so a sensor's or an
+actuator's process loads no learner and no simulated participant.
 """
 
 from __future__ import annotations
@@ -16,13 +20,14 @@ import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 import msgspec
 
 from protocol.bus import BusSettings
-from services.learner.params import LearnerParams
-from services.participant.person import PersonParams
+from protocol.services import SERVICE_NAMES
+from services.learner.settings import Deadlines, LearnerSettings
+from services.participant.settings import ParticipantSettings
 
 CONFIG_ENV = "MANAMI_CONFIG"
 ENV_PREFIX = "MANAMI__"
@@ -47,51 +52,19 @@ class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_
     idle_rest: _Seconds = 30.0  # 0: never for idleness
 
 
-class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    actuators: _Positive = 30.0
-    talk: _Positive = 60.0
-    distance: _Positive = 2.0
-    emotion: _Positive = 10.0
-    grace: _Seconds = 0.5
-
-    def sensor(self, sensor: str) -> float:
-        """The timeout a sensor is given (its reading's deadline is that plus ``grace``)."""
-        return float(getattr(self, sensor))
-
-
-class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    algorithm: Literal["frac", "q"] = "frac"
-    seed: int | None = 0
-    steps: Annotated[int, msgspec.Meta(ge=0)] = 0
-    duration: _Seconds = 0.0
-    data: str = "data/robot"
-    durable: bool = True
-    step_interval: _Seconds = 0.0
-    startup_timeout: _Seconds = 10.0
-    wait_for: tuple[Literal["audio", "range", "vision", "motion", "voice", "participant"], ...] = (
-        "audio", "range", "vision", "motion", "voice",
-    )
-    quiet: bool = False
-    deadlines: Deadlines = Deadlines()
-    params: LearnerParams = LearnerParams()
-
-
-class ParticipantSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    seed: int | None = 1
-    paced: bool = False
-    person: PersonParams = PersonParams()
-
-
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     access_control: str = ""  # "": deploy/zenoh/router-tls.json5 of this checkout
 
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    services: tuple[
-        Literal["router", "audio", "range", "vision", "motion", "voice", "participant", "learner"], ...
-    ] = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+    services: tuple[str, ...] = SERVICE_NAMES
     stop_timeout: _Positive = 5.0
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.services if s not in SERVICE_NAMES]
+        if unknown:
+            raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
 
 
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -109,7 +82,9 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     voice: ServiceSettings = ServiceSettings()
 
     def service(self, name: str) -> ServiceSettings:
-        return getattr(self, name)
+        """A service's section; a service of the table with no section of its own gets the defaults."""
+        section = getattr(self, name, None)
+        return section if isinstance(section, ServiceSettings) else ServiceSettings()
 
 
 def parse_value(text: str) -> Any:
@@ -197,3 +172,10 @@ def config_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None =
     overrides = overrides_from_args(args)
     overrides.update({k: v for k, v in (extra or {}).items() if v is not None})
     return load_config(getattr(args, "config", None), overrides)
+
+
+__all__ = [
+    "CONFIG_ENV", "ENV_PREFIX", "Config", "ConfigError", "Deadlines", "LearnerSettings", "MotionSettings",
+    "ParticipantSettings", "RouterSettings", "ServiceSettings", "UpSettings", "add_config_arguments",
+    "config_from_args", "env_overrides", "load_config", "overrides_from_args", "parse_value",
+]

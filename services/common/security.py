@@ -29,7 +29,7 @@ PC_TLS_CONFIG = DEPLOY_ZENOH / "pc-tls.json5"
 def access_control_config(path: str | os.PathLike[str] = ROUTER_TLS_CONFIG) -> dict[str, Any]:
     """The ``access_control`` section of the router config at ``path`` (by default the deployed one)."""
     config = load_config(path)
-    acl = json.loads(config.get_json("access_control"))
+    acl: dict[str, Any] = json.loads(config.get_json("access_control"))
     if not acl.get("enabled"):
         raise SecurityConfigError(f"{path}: access_control is not enabled")
     return acl

@@ -15,13 +15,22 @@ import queue
 import signal
 import sys
 import threading
-from collections.abc import Callable, Iterator, Mapping
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from typing import Any, Protocol
 
 import zenoh
 
 from protocol import keys
-from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, serve, serve_status, subscribe
+from protocol.bus import (
+    AliveServices,
+    Counters,
+    TypedPublisher,
+    declare_alive,
+    open_session,
+    serve,
+    serve_status,
+    subscribe,
+)
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
@@ -110,6 +119,41 @@ def make_backend(service: str, config: Config, registry: Mapping[str, str], **pr
         raise BackendError(f"{service}.options: {cls.__name__}: {exc}") from exc
 
 
+class Publisher(Protocol):
+    def put(self, message: Any) -> None: ...
+
+
+class Alive(Protocol):
+    def __contains__(self, service: object) -> bool: ...
+
+    def current(self) -> frozenset[str]: ...
+
+    def wait_for(self, services: Iterable[str], timeout: float, stop: threading.Event | None = None) -> frozenset[str]: ...
+
+
+class Node(Protocol):
+    """What a service's main loop needs of its node: ``ServiceNode`` on the bus, ``FakeNode``
+    (services/common/fake_node.py) in memory."""
+
+    last_step: int
+    core_stale: Callable[[], int]
+    core_failed: Callable[[], int]
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
+
+    def serve(self, key: str, answer: Callable[[Any], Any | None]) -> None: ...
+
+    def publisher(self, key: str) -> Publisher: ...
+
+    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> Alive: ...
+
+    def announce(self) -> None: ...
+
+    def __enter__(self) -> Node: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
 class ServiceNode:
     """A service's session, counters, status queryable and liveliness token.
 
@@ -124,8 +168,8 @@ class ServiceNode:
         self.session = open_session(config.bus)
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None
-        self._subscribers: list[zenoh.Subscriber] = []
-        self._queryables: list[zenoh.Queryable] = []
+        self._subscribers: list[zenoh.Subscriber[None]] = []
+        self._queryables: list[zenoh.Queryable[None]] = []
         #: messages the service's core ignored as late or repeated (besides the node's own count)
         self.core_stale: Callable[[], int] = lambda: 0
         #: actions the service's core could not or would not perform
@@ -148,6 +192,10 @@ class ServiceNode:
 
     def publisher(self, key: str) -> TypedPublisher:
         return TypedPublisher(self.session, key)
+
+    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveServices:
+        """The robot's services whose liveliness tokens are up; ``on_change(service, up)`` on each change."""
+        return AliveServices(self.session, self.robot, on_change=on_change)
 
     def announce(self) -> None:
         self._token = declare_alive(self.session, self.robot, self.name)

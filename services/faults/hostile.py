@@ -44,6 +44,8 @@ from protocol.messages import (
     ServiceStatus,
     TalkReading,
 )
+from protocol.sensors import SENSORS
+from protocol.services import ACTUATOR_SERVICES, ROBOT_SERVICES
 from services.faults.report import FaultReport
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
@@ -52,23 +54,19 @@ from services.learner.scoring import distance_score, emotion_score, reward_for, 
 from services.testing import TestRobot, wait_until
 
 NAME = "hostile"
-SERVICES = ("audio", "range", "vision", "motion", "voice", "participant")
+SERVICES = ROBOT_SERVICES
 
-#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners
+#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners,
+#: from the tables (protocol/sensors.py, protocol/services.py)
 LISTENED: dict[str, tuple[type, tuple[str, ...]]] = {
-    "audio/talk": (TalkReading, ("learner",)),
-    "range/distance": (DistanceReading, ("learner",)),
-    "vision/emotion": (EmotionReading, ("learner",)),
-    "motion/done": (ActuatorDone, ("learner",)),
-    "voice/done": (ActuatorDone, ("learner",)),
-    "learner/sense/talk": (SenseRequest, ("audio",)),
-    "learner/sense/distance": (SenseRequest, ("range",)),
-    "learner/sense/emotion": (SenseRequest, ("vision",)),
-    "participant/response": (ParticipantResponse, ("audio", "range", "vision")),
-    "learner/action": (ActionCommand, ("motion", "voice", "participant")),
+    **{f"{s.service}/{s.name}": (s.reading, ("learner",)) for s in SENSORS},
+    **{f"{actuator}/done": (ActuatorDone, ("learner",)) for actuator in ACTUATOR_SERVICES},
+    **{f"learner/sense/{s.name}": (SenseRequest, (s.service,)) for s in SENSORS},
+    "participant/response": (ParticipantResponse, SENSORS.services),
+    "learner/action": (ActionCommand, (*ACTUATOR_SERVICES, "participant")),
 }
 #: the keys whose valid messages only the learner hears, and it must ignore for a past or far step
-LEARNER_KEYS = ("audio/talk", "range/distance", "vision/emotion", "motion/done", "voice/done")
+LEARNER_KEYS = tuple(key for key, (_, listeners) in LISTENED.items() if listeners == ("learner",))
 
 
 # --- payloads ---------------------------------------------------------------------------------

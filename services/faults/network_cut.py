@@ -61,7 +61,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             hosts.restore()
             restored = time.time()
 
-            def whole_step_after() -> StepRecord | None:
+            def whole_step_after(restored: float = restored) -> StepRecord | None:
                 return next((r for r in robot.steps()
                              if r.time > restored and not r.degraded and not r.missing_actuators), None)
 

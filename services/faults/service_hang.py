@@ -44,7 +44,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 processes[target].signal(signal.SIGCONT)
                 resumed, resumed_wall = time.monotonic(), time.time()
 
-                def used_again() -> StepRecord | None:
+                def used_again(resumed_wall: float = resumed_wall, target: str = target) -> StepRecord | None:
                     return next((r for r in robot.steps() if r.time > resumed_wall and took_part(r, target)), None)
 
                 wait_until(used_again, 30, f"a step with {target} again")

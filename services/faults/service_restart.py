@@ -59,7 +59,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 back, back_wall = time.monotonic(), time.time()
                 while_away.setdefault(target, []).extend(r for r in robot.steps() if away_from < r.time < back_wall)
 
-                def used_again() -> StepRecord | None:
+                def used_again(back_wall: float = back_wall, target: str = target) -> StepRecord | None:
                     return next((r for r in robot.steps() if r.time > back_wall and took_part(r, target)), None)
 
                 wait_until(used_again, 30, f"a step with {target} again")

@@ -13,6 +13,7 @@ import msgspec
 import zenoh
 
 from protocol import keys
+from protocol import services as services_table
 from protocol.bus import BusSettings, open_session
 from protocol.codec import decode_json
 from protocol.messages import StepRecord
@@ -21,8 +22,8 @@ from services.learner.persistence import load_learner
 from services.learner.replay import ReplayMismatch, replay
 from services.testing import TestRobot
 
-#: the services around the learner; the participant stands in for the person
-ROBOT_SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
+#: the services around the learner (the participant, which stands in for the person, first)
+ROBOT_SERVICES = tuple(sorted(services_table.ROBOT_SERVICES, key=lambda name: name != "participant"))
 
 #: simulated back-ends that take a little time, so each phase of a step lasts long enough to hit
 PACED = {

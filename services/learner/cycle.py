@@ -1,8 +1,9 @@
-"""The interaction cycle of DESIGN.md as a pure state machine: typed events in, messages out.
+"""The interaction cycle of docs/design.md as a pure state machine: typed events in, messages out.
 
-One step: choose and send the action command; wait for motion and voice to report done; ask for
-talk, then distance, then emotion, one after the other (the paper's order); then settle the step
-(``settle_step``: score, S_{t+1}, reward, update, timers, forgetting) into a StepRecord.
+One step: choose and send the action command; wait for the actuators (motion, voice) to report
+done; ask each sensor of the sensor table (protocol/sensors.py) in its order, one after the other
+(the paper's: talk, then distance, then emotion); then settle the step (``settle_readings``: score,
+S_{t+1}, reward, update, timers, forgetting) into a StepRecord.
 
 Every wait has a deadline. A service that is not alive (no liveliness token) is not waited for; one
 that dies while waited for stops the wait at once. A sensor that gives no reading by its deadline,
@@ -12,31 +13,28 @@ a whole step at once) is kept for its step and used without asking.
 
 The core has no bus and no clock of its own: the caller passes ``now`` (monotonic seconds), feeds
 events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes what they return.
+Between steps, ``wait_if_away`` puts the cycle in its AWAY phase while the robot is unreachable
+(``robot_away``); it leaves it by itself when a liveliness event or an ``expire`` finds it back.
 """
 
 from __future__ import annotations
 
 import enum
+import time
 from collections.abc import Callable, Container, Iterable
-from typing import Any
+from typing import Any, cast
 
 import msgspec
 
-from protocol import keys
 from protocol.catalogue import Catalogue
-from protocol.messages import (
-    SENSOR_OF_READING,
-    SENSORS,
-    ActionCommand,
-    ActuatorDone,
-    Reading,
-    SenseRequest,
-    StepRecord,
-    reading_value,
-)
-from services.common.config import Deadlines
+from protocol.messages import ActionCommand, ActuatorDone, SenseRequest, Sensor, StepRecord
+from protocol.sensors import SENSORS, SensorTable, StepReading
+from protocol.services import ACTUATOR_SERVICES
 from services.learner.algorithms import Choice, Learner
-from services.learner.step import settle_step
+from services.learner.settings import Deadlines
+from services.learner.step import settle_readings
+
+__all__ = ["Deadlines", "Event", "InteractionCycle", "Liveliness", "Phase", "robot_away"]
 
 #: readings and done reports kept for steps not reached yet (inject may send them early)
 EARLY_LIMIT = 256
@@ -47,6 +45,7 @@ EARLY_STEPS = 64
 
 class Phase(enum.Enum):
     IDLE = "idle"
+    AWAY = "away"  # between steps: the robot is unreachable, no step is begun
     ACTING = "acting"
     SENSING = "sensing"
     DONE = "done"
@@ -59,10 +58,16 @@ class Liveliness(msgspec.Struct, frozen=True):
     up: bool
 
 
-Event = ActuatorDone | Reading | Liveliness
+#: a reading is any message type of the sensor table
+Event = ActuatorDone | StepReading | Liveliness
 
 
-def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
+def robot_away(
+    alive: Container[str],
+    expected: Iterable[str],
+    sensors: SensorTable = SENSORS,
+    actuators: tuple[str, ...] = ACTUATOR_SERVICES,
+) -> str | None:
     """Why no step can be taken now, else ``None``.
 
     A step needs one of the ``expected`` actuators to present the action and one of the
@@ -71,7 +76,7 @@ def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
     sensor or actuator away only degrades the step.
     """
     wanted = set(expected)
-    for kind, services in (("actuator", keys.ACTUATOR_SERVICES), ("sensor", keys.SENSOR_SERVICES)):
+    for kind, services in (("actuator", actuators), ("sensor", sensors.services)):
         named = [s for s in services if s in wanted]
         if named and not any(s in alive for s in named):
             return f"no {kind} is alive ({', '.join(named)})"
@@ -79,7 +84,10 @@ def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
 
 
 class InteractionCycle:
-    """Drives a learner one step at a time over events. ``alive``: the services up right now."""
+    """Drives a learner one step at a time over events. ``alive``: the services up right now.
+
+    ``sensors``: the sensors a step asks, in order; ``actuators``: the services that perform an action.
+    """
 
     def __init__(
         self,
@@ -88,8 +96,14 @@ class InteractionCycle:
         deadlines: Deadlines,
         alive: Container[str],
         clock: Callable[[], float] | None = None,
-        expected: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES),
+        expected: Iterable[str] | None = None,
+        sensors: SensorTable = SENSORS,
+        actuators: tuple[str, ...] = ACTUATOR_SERVICES,
     ) -> None:
+        self.sensors = sensors
+        self.actuators = actuators
+        if expected is None:
+            expected = (*sensors.services, *actuators)
         self.learner = learner
         self.robot = robot
         self.deadlines = deadlines
@@ -102,6 +116,8 @@ class InteractionCycle:
         self.deadline: float | None = None
         self.finished: StepRecord | None = None
         self.stale = 0
+        self.away: str | None = None  # why the robot is away (phase AWAY), else None
+        self._before_away = Phase.IDLE
         self._step = 0
         self._choice: Choice | None = None
         self._pending_actuators: set[str] = set()
@@ -109,7 +125,7 @@ class InteractionCycle:
         self._sensor_index = 0
         self._values: dict[str, Any] = {}
         self._degraded: list[str] = []
-        self._early_readings: dict[tuple[str, int], Reading] = {}
+        self._early_readings: dict[tuple[str, int], StepReading] = {}
         self._early_done: dict[tuple[str, int], ActuatorDone] = {}
 
     @property
@@ -136,7 +152,7 @@ class InteractionCycle:
         self._missing_actuators = []
         self._sensor_index = 0
         self._pending_actuators = set()
-        for service in keys.ACTUATOR_SERVICES:
+        for service in self.actuators:
             early = self._early_done.pop((service, self._step), None)
             if early is not None:
                 if not early.ok:
@@ -164,7 +180,11 @@ class InteractionCycle:
         return self._on_reading(event, now)
 
     def expire(self, now: float) -> list[Any]:
-        """The deadline passed: give up on what is waited for, go on."""
+        """The deadline passed: give up on what is waited for, go on. AWAY: look again whether the
+        robot is back (the caller calls this when no event came for a while)."""
+        if self.phase is Phase.AWAY:
+            self._back_if_reachable()
+            return []
         if self.deadline is None or now < self.deadline:
             return []
         if self.phase is Phase.ACTING:
@@ -175,8 +195,33 @@ class InteractionCycle:
             return self._give_up_sensor(now)
         return []
 
+    # --- the robot away ---------------------------------------------------------------------
+    def wait_if_away(self) -> str | None:
+        """Between steps: whether the robot is away (why, else ``None``); if it is, the cycle is in
+        the AWAY phase until it is back. Events fed meanwhile are kept or counted stale as ever."""
+        if self.phase is Phase.AWAY:
+            return self.away
+        if self.phase not in (Phase.IDLE, Phase.DONE):
+            raise RuntimeError(f"step {self._step} is still {self.phase.value}")
+        away = robot_away(self.alive, self.expected, self.sensors, self.actuators)
+        if away is not None:
+            self._before_away, self.phase, self.away = self.phase, Phase.AWAY, away
+        return away
+
+    def _back_if_reachable(self) -> None:
+        self.away = robot_away(self.alive, self.expected, self.sensors, self.actuators)
+        if self.away is None:
+            self.phase = self._before_away
+
+    def _resting(self) -> Phase:
+        """The phase between steps, AWAY or not: events are handled as in the phase before it."""
+        return self._before_away if self.phase is Phase.AWAY else self.phase
+
     # --- events -----------------------------------------------------------------------------
     def _on_liveliness(self, event: Liveliness, now: float) -> list[Any]:
+        if self.phase is Phase.AWAY:
+            self._back_if_reachable()
+            return []
         if event.up:
             return []
         if self.phase in (Phase.ACTING, Phase.SENSING) and robot_away(self.alive, self.expected) is not None:
@@ -186,12 +231,12 @@ class InteractionCycle:
             self._pending_actuators.discard(event.service)
             self._missing_actuators.append(event.service)
             return [] if self._pending_actuators else self._sense_next(now)
-        if self.phase is Phase.SENSING and keys.SERVICE_OF_SENSOR[self._waiting_sensor()] == event.service:
+        if self.phase is Phase.SENSING and self.sensors[self._waiting_sensor()].service == event.service:
             return self._give_up_sensor(now)
         return []
 
     def _on_done(self, done: ActuatorDone, now: float) -> list[Any]:
-        if done.step > self._step or (done.step == self._step and self.phase is Phase.IDLE):
+        if done.step > self._step or (done.step == self._step and self._resting() is Phase.IDLE):
             self._keep_early(self._early_done, (done.service, done.step), done)
             return []
         if done.step < self._step or self.phase is not Phase.ACTING or done.service not in self._pending_actuators:
@@ -202,19 +247,20 @@ class InteractionCycle:
             self._missing_actuators.append(done.service)
         return [] if self._pending_actuators else self._sense_next(now)
 
-    def _on_reading(self, reading: Reading, now: float) -> list[Any]:
-        sensor = SENSOR_OF_READING[type(reading)]
+    def _on_reading(self, reading: StepReading, now: float) -> list[Any]:
+        spec = self.sensors.of_reading(reading)
+        sensor = spec.name
         if reading.step < self._step or (reading.step == self._step and sensor in self._values):
             self.stale += 1
             return []
         waiting = self.phase is Phase.SENSING and reading.step == self._step and self._waiting_sensor() == sensor
         if not waiting:
-            if reading.step == self._step and self.phase is Phase.DONE:
+            if reading.step == self._step and self._resting() is Phase.DONE:
                 self.stale += 1
                 return []
             self._keep_early(self._early_readings, (sensor, reading.step), reading)
             return []
-        self._take(sensor, reading_value(reading))
+        self._take(sensor, spec.value(reading))
         self._sensor_index += 1
         return self._sense_next(now)
 
@@ -229,12 +275,12 @@ class InteractionCycle:
 
     # --- sensing ----------------------------------------------------------------------------
     def _waiting_sensor(self) -> str:
-        return SENSORS[self._sensor_index]
+        return self.sensors.names[self._sensor_index]
 
     def _take(self, sensor: str, value: Any) -> None:
         self._values[sensor] = value
         if value is None:
-            self._degraded.append(keys.SERVICE_OF_SENSOR[sensor])
+            self._degraded.append(self.sensors[sensor].service)
 
     def _give_up_sensor(self, now: float) -> list[Any]:
         self._take(self._waiting_sensor(), None)
@@ -244,33 +290,33 @@ class InteractionCycle:
     def _sense_next(self, now: float) -> list[Any]:
         """Ask the next sensor that is up and has not answered yet; settle when none is left."""
         self.phase = Phase.SENSING
-        while self._sensor_index < len(SENSORS):
-            sensor = SENSORS[self._sensor_index]
+        while self._sensor_index < len(self.sensors):
+            spec = self.sensors.sensors[self._sensor_index]
+            sensor = spec.name
             early = self._early_readings.pop((sensor, self._step), None)
             if early is not None:
-                self._take(sensor, reading_value(early))
-            elif keys.SERVICE_OF_SENSOR[sensor] not in self.alive:
+                self._take(sensor, spec.value(early))
+            elif spec.service not in self.alive:
                 self._take(sensor, None)
             else:
-                timeout = self.deadlines.sensor(sensor)
+                timeout = self.deadlines.sensor(sensor, spec.deadline)
                 self.deadline = now + timeout + self.deadlines.grace
-                return [SenseRequest(robot=self.robot, step=self._step, sensor=sensor, timeout=timeout)]
+                # a sensor of an extended table is not in the Sensor literal of the bus contract
+                return [SenseRequest(robot=self.robot, step=self._step, sensor=cast(Sensor, sensor), timeout=timeout)]
             self._sensor_index += 1
         return [self._settle()]
 
     def _settle(self) -> StepRecord:
         assert self._choice is not None
-        extra = {} if self.clock is None else {"clock": self.clock}
-        record = settle_step(
+        record = settle_readings(
             self.learner,
             self._choice,
-            self._values.get("talk"),
-            self._values.get("distance"),
-            self._values.get("emotion"),
+            self._values,
             robot=self.robot,
             degraded_sensors=self._degraded,
             missing_actuators=self._missing_actuators,
-            **extra,
+            sensors=self.sensors,
+            clock=time.time if self.clock is None else self.clock,
         )
         self.finished = record
         self.phase = Phase.DONE

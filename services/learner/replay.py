@@ -7,6 +7,7 @@ A session that crashed and resumed replays as if it never stopped.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 
 from protocol.messages import StepRecord
@@ -31,7 +32,7 @@ def replay(records: Iterable[StepRecord], learner: Learner) -> Learner:
             )
         again = settle_step(
             learner, choice, record.talk_seconds, record.distance_cm, record.emotion,
-            robot=record.robot, degraded_sensors=record.degraded_sensors, clock=lambda: record.time,
+            robot=record.robot, degraded_sensors=record.degraded_sensors, clock=functools.partial(float, record.time),
             missing_actuators=record.missing_actuators,
         )
         if again != record:

@@ -1,72 +1,41 @@
-"""Scores, state and reward: the paper's section 2.1.4 and 2.1.5 as DESIGN.md reads them.
+"""Scores, state and reward: the paper's section 2.1.4 and 2.1.5 as docs/design.md reads them.
 
-A missing reading (``None``: the sensor missed its deadline) gives its neutral term, 0.
+Each sensor's term is in the sensor table (protocol/sensors.py, re-exported here); a missing
+reading (``None``: the sensor missed its deadline) gives its neutral term, 0.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from protocol.messages import Emotion
+from protocol.sensors import EMOTION_SCORES, SENSORS, SensorTable, distance_score, emotion_score, talk_score
 
 NEGATIVE, NEUTRAL, POSITIVE, VERY_POSITIVE = 0, 1, 2, 3
 N_STATES = 4
 INITIAL_STATE = NEUTRAL
 STATE_NAMES: tuple[str, ...] = ("negative", "neutral", "positive", "very positive")
 
-EMOTION_SCORES: dict[Emotion, int] = {
-    Emotion.ANGRY: -2,
-    Emotion.SAD: -2,
-    Emotion.FEAR: -2,
-    Emotion.DISGUST: -1,
-    Emotion.NO_FACE: 0,
-    Emotion.NEUTRAL: 1,
-    Emotion.SURPRISE: 1,
-    Emotion.HAPPY: 2,
-}
-
 #: reward for S_{t+1} = 0, 1, 2, 3
 REWARDS: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
-
-
-def talk_score(talk_seconds: float | None) -> int:
-    """L < 6 s: 0; 6 <= L <= 9: +1; L > 9: +2."""
-    if talk_seconds is None:
-        return 0
-    if not talk_seconds >= 0.0:  # also catches NaN
-        raise ValueError(f"talk_seconds {talk_seconds!r} is not a length of time >= 0")
-    if talk_seconds < 6.0:
-        return 0
-    if talk_seconds <= 9.0:
-        return 1
-    return 2
-
-
-def distance_score(distance_cm: float | None) -> int:
-    """d > 100: -2; 40 <= d <= 100: 0; 20 < d < 40: +1; d <= 20: +2."""
-    if distance_cm is None:
-        return 0
-    if not distance_cm >= 0.0:  # also catches NaN
-        raise ValueError(f"distance_cm {distance_cm!r} is not a distance >= 0")
-    if distance_cm > 100.0:
-        return -2
-    if distance_cm >= 40.0:
-        return 0
-    if distance_cm > 20.0:
-        return 1
-    return 2
-
-
-def emotion_score(emotion: Emotion | str | None) -> int:
-    if emotion is None:
-        return 0
-    try:
-        return EMOTION_SCORES[Emotion(emotion)]
-    except ValueError:
-        raise ValueError(f"unknown emotion label {emotion!r}; expected one of {[e.value for e in Emotion]}") from None
 
 
 def total_score(talk_seconds: float | None, distance_cm: float | None, emotion: Emotion | str | None) -> int:
     """s, the sum of the three terms."""
     return talk_score(talk_seconds) + distance_score(distance_cm) + emotion_score(emotion)
+
+
+def score_readings(values: Mapping[str, Any], sensors: SensorTable = SENSORS) -> int:
+    """s for any sensor table: the sum of each sensor's term (a missing one: its neutral term)."""
+    return sensors.score(values)
+
+
+__all__ = [
+    "EMOTION_SCORES", "INITIAL_STATE", "NEGATIVE", "NEUTRAL", "N_STATES", "POSITIVE", "REWARDS", "STATE_NAMES",
+    "VERY_POSITIVE", "distance_score", "emotion_score", "estimate_state", "reward_for", "score_readings",
+    "state_from_score", "talk_score", "total_score",
+]
 
 
 def state_from_score(score: float) -> int:

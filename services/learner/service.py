@@ -12,27 +12,19 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from protocol import keys
-from protocol.bus import AliveServices, TypedPublisher
 from protocol.catalogue import load_catalogue
-from protocol.keys import ACTUATOR_SERVICES
-from protocol.messages import (
-    SENSORS,
-    ActionCommand,
-    ActuatorDone,
-    DistanceReading,
-    EmotionReading,
-    SenseRequest,
-    StepRecord,
-    TalkReading,
-)
+from protocol.messages import ActionCommand, ActuatorDone, SenseRequest, StepRecord
+from protocol.sensors import SENSORS, SensorTable
+from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
-from services.common.service import ServiceNode, inbox
+from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
+from services.learner.cycle import InteractionCycle, Liveliness, Phase
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -47,7 +39,17 @@ def session_store(config: Config) -> SessionStore:
     return SessionStore(Path(config.learner.data), config.learner.algorithm, durable=config.learner.durable)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def subscriptions(
+    robot: str, sensors: SensorTable = SENSORS, actuators: tuple[str, ...] = ACTUATOR_SERVICES
+) -> list[tuple[str, type]]:
+    """What the learner listens to: each sensor's reading key and type, each actuator's done key."""
+    return [(keys.reading(robot, s.name, s.service), s.reading) for s in sensors] + [
+        (keys.done(robot, actuator), ActuatorDone) for actuator in actuators
+    ]
+
+
+def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
+    """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)
@@ -58,22 +60,17 @@ def main(config: Config, stop: threading.Event) -> int:
     if restored:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
     events: queue.Queue[Any] = inbox()
-    with store, ServiceNode("learner", config) as node:
-        publishers: dict[str, TypedPublisher] = {
+    with store, node_factory("learner", config) as node:
+        publishers: dict[str, Publisher] = {
             "action": node.publisher(keys.action(robot)),
             "step": node.publisher(keys.step(robot)),
         }
-        for sensor in SENSORS:
+        for sensor in SENSORS.names:
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
-        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put_nowait)
-        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put_nowait)
-        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put_nowait)
-        for actuator in ACTUATOR_SERVICES:
-            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put_nowait)
+        for key, kind in subscriptions(robot):
+            node.subscribe(key, kind, events.put_nowait)
         # a liveliness change must not be lost to a flood of readings: it waits for room
-        alive = AliveServices(
-            node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up), timeout=5.0)
-        )
+        alive = node.watch_alive(lambda service, up: events.put(Liveliness(service, up), timeout=5.0))
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -98,19 +95,18 @@ def main(config: Config, stop: threading.Event) -> int:
                 break
             if settings.duration and time.monotonic() - started >= settings.duration:
                 break
-            away = robot_away(alive, settings.wait_for)
+            away = cycle.wait_if_away()
             if away is not None:
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
-                while away is not None and not stop.is_set():
+                while cycle.phase is Phase.AWAY and not stop.is_set():
                     if settings.duration and time.monotonic() - started >= settings.duration:
                         break
                     try:  # late readings and reports are counted by the cycle as stale
                         cycle.handle(events.get(timeout=0.2), time.monotonic())
                     except queue.Empty:
-                        pass
-                    away = robot_away(alive, settings.wait_for)
-                if away is not None:
+                        cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
+                if cycle.phase is Phase.AWAY:
                     continue  # stopped, or out of time: the loop's checks end the run
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,

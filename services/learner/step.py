@@ -6,11 +6,13 @@ Shared by the offline session and the learner service, so both follow the same r
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any
 
 from protocol.messages import Emotion, StepRecord
+from protocol.sensors import SENSORS, SensorTable
 from services.learner.algorithms import Choice, Learner
-from services.learner.scoring import reward_for, state_from_score, total_score
+from services.learner.scoring import reward_for, state_from_score
 
 
 def settle_step(
@@ -24,16 +26,37 @@ def settle_step(
     clock: Callable[[], float] = time.time,
     missing_actuators: Iterable[str] = (),
 ) -> StepRecord:
-    """Score the readings (``None``: the sensor missed its deadline), learn, and describe the step.
+    """``settle_readings`` for the paper's three sensors."""
+    return settle_readings(
+        learner, choice, {"talk": talk_seconds, "distance": distance_cm, "emotion": emotion}, robot=robot,
+        degraded_sensors=degraded_sensors, clock=clock, missing_actuators=missing_actuators,
+    )
+
+
+def settle_readings(
+    learner: Learner,
+    choice: Choice,
+    values: Mapping[str, Any],
+    robot: str = "manami",
+    degraded_sensors: Iterable[str] = (),
+    clock: Callable[[], float] = time.time,
+    missing_actuators: Iterable[str] = (),
+    sensors: SensorTable = SENSORS,
+) -> StepRecord:
+    """Score the readings (``values``: sensor -> value; ``None`` or absent: the sensor missed its
+    deadline), learn, and describe the step.
 
     ``missing_actuators``: the services that did not perform the action (recorded, not scored).
+    A sensor with no record field of its own goes into the record's ``readings``.
     """
     state = learner.state
-    score = total_score(talk_seconds, distance_cm, emotion)
+    score = sensors.score(values)
     next_state = state_from_score(score)
     reward = reward_for(next_state, learner.params.rewards)
     outcome = learner.learn(state, choice, reward, next_state)
     missing = tuple(degraded_sensors)
+    own = {spec.record_field: values.get(spec.name) for spec in sensors if spec.record_field}
+    extra = {spec.name: values.get(spec.name) for spec in sensors if not spec.record_field}
     return StepRecord(
         robot=robot,
         algorithm=learner.algorithm,
@@ -41,9 +64,9 @@ def settle_step(
         state=state,
         category=choice.category,
         action=choice.action,
-        talk_seconds=talk_seconds,
-        distance_cm=distance_cm,
-        emotion=emotion,
+        talk_seconds=own.get("talk_seconds"),
+        distance_cm=own.get("distance_cm"),
+        emotion=own.get("emotion"),
         score=float(score),
         next_state=next_state,
         reward=reward,
@@ -52,14 +75,15 @@ def settle_step(
         time=clock(),
         degraded_sensors=missing,
         missing_actuators=tuple(missing_actuators),
+        readings=extra,
     )
 
 
 def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
     """The one line a step that ``manami sim`` and ``manami up`` print."""
 
-    def show(value: object, unit: str) -> str:
-        return "--" if value is None else f"{value:g}{unit}"  # type: ignore[str-format]
+    def show(value: float | None, unit: str) -> str:
+        return "--" if value is None else f"{value:g}{unit}"
 
     emotion = "--" if record.emotion is None else str(record.emotion)
     flags = (" forgot" if record.forgot else "") + (

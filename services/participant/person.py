@@ -17,30 +17,14 @@ Model (all parameters in ``PersonParams``):
 from __future__ import annotations
 
 import random
-from typing import Annotated
 
 import msgspec
 
 from protocol.catalogue import Catalogue
 from protocol.messages import Emotion
-
-_Unit = Annotated[float, msgspec.Meta(ge=0, le=1)]
+from services.participant.settings import PersonParams
 
 TALK_WINDOW_SECONDS = 3.0
-
-
-class PersonParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """Documented in the module docstring; defaults give a person who is bored in a few repeats."""
-
-    preferences: tuple[_Unit, ...] | None = None  # None: drawn from the seed, uniform in [0.15, 1]
-    category_boredom: _Unit = 0.25
-    action_boredom: _Unit = 0.45
-    recovery: _Unit = 0.8
-    noise: Annotated[float, msgspec.Meta(ge=0)] = 0.08
-    max_talk_windows: Annotated[int, msgspec.Meta(ge=1)] = 4
-    near_cm: Annotated[float, msgspec.Meta(gt=0)] = 15.0
-    far_cm: Annotated[float, msgspec.Meta(gt=0)] = 120.0
-    distance_noise_cm: Annotated[float, msgspec.Meta(ge=0)] = 8.0
 
 
 class Response(msgspec.Struct, frozen=True):

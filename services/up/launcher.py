@@ -13,9 +13,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from protocol.services import SERVICE_NAMES
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
-ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+#: the launch order is the service table's (protocol/services.py)
+ORDER = SERVICE_NAMES
 
 
 class Launcher:

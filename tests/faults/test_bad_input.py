@@ -35,7 +35,7 @@ from protocol.messages import (
     SenseRequest,
     TalkReading,
 )
-from services.common.config import Deadlines
+from services.learner.settings import Deadlines
 from services.faults.hostile import BAD_KINDS, LISTENED, _huge, bad_payloads, refused, template
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import EARLY_LIMIT, EARLY_STEPS, InteractionCycle

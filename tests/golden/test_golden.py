@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -165,8 +165,8 @@ def test_scripted_cycle_matches_its_golden_log(algorithm: str) -> None:
     assert_same(golden, cycle_log(algorithm), f"cycle-{algorithm}")
 
 
-def write_golden(make: Callable[[], list[Any]], name: str) -> None:
-    text = "".join(json.dumps(entry, sort_keys=True) + "\n" for entry in make())
+def write_golden(entries: list[Any], name: str) -> None:
+    text = "".join(json.dumps(entry, sort_keys=True) + "\n" for entry in entries)
     (HERE / name).write_text(text, encoding="utf-8")
 
 
@@ -175,7 +175,7 @@ if __name__ == "__main__":
 
     for algorithm_, steps_, seed_ in SESSIONS:
         with tempfile.TemporaryDirectory() as tmp:
-            write_golden(lambda: offline_log(algorithm_, steps_, seed_, Path(tmp)), f"offline-{algorithm_}.jsonl")
+            write_golden(offline_log(algorithm_, steps_, seed_, Path(tmp)), f"offline-{algorithm_}.jsonl")
     for algorithm_ in ALGORITHMS:
-        write_golden(lambda: cycle_log(algorithm_), f"cycle-{algorithm_}.jsonl")
+        write_golden(cycle_log(algorithm_), f"cycle-{algorithm_}.jsonl")
     print(f"wrote the golden logs in {HERE}", file=sys.stderr)

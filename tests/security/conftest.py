@@ -43,7 +43,7 @@ def _write_identity(folder: Path, ca_pem: bytes, certificate_pem: bytes, key_pem
 def _expired(ca: Authority, common_name: str) -> tuple[bytes, bytes]:
     """A certificate of ``ca`` that expired yesterday (manami certs makes none such, so it is built here)."""
     key = ec.generate_private_key(ec.SECP256R1())
-    now = dt.datetime.now(dt.timezone.utc)
+    now = dt.datetime.now(dt.UTC)
     certificate = (
         x509.CertificateBuilder()
         .subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, common_name)]))

@@ -8,7 +8,8 @@ import time
 import pytest
 
 from protocol.catalogue import Motion, load_catalogue
-from protocol.messages import ActionCommand, Emotion, ParticipantResponse, SenseRequest, reading_value
+from protocol.messages import ActionCommand, Emotion, ParticipantResponse, SenseRequest
+from protocol.sensors import reading_value
 from services.audio.backends import BACKENDS as AUDIO
 from services.audio.core import AudioCore
 from services.common.backends import BackendError

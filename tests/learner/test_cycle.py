@@ -14,7 +14,7 @@ from protocol.messages import (
     StepRecord,
     TalkReading,
 )
-from services.common.config import Deadlines
+from services.learner.settings import Deadlines
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
 

@@ -1,0 +1,54 @@
+"""The learner's settings (config section ``[learner]``): composed into the robot's Config by
+services/common/config.py, read by the learner alone. Pure: no bus, no other service."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import msgspec
+
+from protocol.sensors import SENSORS
+from protocol.services import PUBLISHERS, STEP_SERVICES
+from services.learner.params import LearnerParams
+
+_Seconds = Annotated[float, msgspec.Meta(ge=0)]
+_Positive = Annotated[float, msgspec.Meta(gt=0)]
+
+#: the services the learner may wait for (every publisher but itself)
+WAITABLE: tuple[str, ...] = tuple(s for s in PUBLISHERS if s != "learner")
+
+
+class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    actuators: _Positive = 30.0
+    talk: _Positive = SENSORS["talk"].deadline
+    distance: _Positive = SENSORS["distance"].deadline
+    emotion: _Positive = SENSORS["emotion"].deadline
+    grace: _Seconds = 0.5
+
+    def sensor(self, sensor: str, default: float | None = None) -> float:
+        """The timeout a sensor is given (its reading's deadline is that plus ``grace``); a sensor
+        with no field here (one added to the sensor table) gets ``default``, its table deadline."""
+        value = getattr(self, sensor, default)
+        if value is None:
+            raise KeyError(f"no deadline for sensor {sensor!r}")
+        return float(value)
+
+
+class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    algorithm: Literal["frac", "q"] = "frac"
+    seed: int | None = 0
+    steps: Annotated[int, msgspec.Meta(ge=0)] = 0
+    duration: _Seconds = 0.0
+    data: str = "data/robot"
+    durable: bool = True
+    step_interval: _Seconds = 0.0
+    startup_timeout: _Seconds = 10.0
+    wait_for: tuple[str, ...] = STEP_SERVICES
+    quiet: bool = False
+    deadlines: Deadlines = Deadlines()
+    params: LearnerParams = LearnerParams()
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.wait_for if s not in WAITABLE]
+        if unknown:
+            raise ValueError(f"wait_for: unknown services {unknown}; expected some of {list(WAITABLE)}")

@@ -1,0 +1,95 @@
+"""The actuator's policy as a pure core (``ActuatorLoop``), and the actuator process's main loop on an
+in-memory node (``FakeNode``): the real motion core on its simulated arms, no router."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from protocol import keys
+from protocol.catalogue import Motion, load_catalogue
+from protocol.messages import ActionCommand, ActuatorDone, ArmsPose
+from services.common.actuator_service import ActuatorLoop, SafetyEvent, run_actuator_service
+from services.common.config import load_config
+from services.common.fake_node import FakeNode
+from services.motion.backends import BACKENDS
+from services.motion.backends.simulated import SimulatedArms
+from services.motion.core import MotionCore
+
+ACTIONS = {action.motion: action for action in load_catalogue().actions}
+WAVE, DANCE = ACTIONS[Motion.WAVE_RIGHT], ACTIONS[Motion.FLAP]
+
+
+def command(step: int, action=WAVE) -> ActionCommand:
+    return ActionCommand(robot="r1", step=step, category=0, action=action)
+
+
+def make_loop(idle_rest: float = 0.0) -> tuple[ActuatorLoop, SimulatedArms]:
+    arms = SimulatedArms()
+    return ActuatorLoop(MotionCore("r1", arms), idle_rest, now=0.0), arms
+
+
+def test_the_newest_command_of_a_batch_is_performed_the_older_ones_are_stale() -> None:
+    loop, arms = make_loop()
+    done, pose = loop.take([command(1), command(2, DANCE), command(3)], now=1.0)
+    assert done == ActuatorDone(robot="r1", step=3, service="motion")
+    assert isinstance(pose, ArmsPose) and pose.reason == "done" and pose.at_rest and pose.step == 3
+    assert arms.performed == [Motion.WAVE_RIGHT] and loop.core.stale == 2
+
+
+def test_a_command_before_a_safety_event_is_not_performed() -> None:
+    loop, arms = make_loop()
+    out = loop.take([command(4), SafetyEvent("learner lost"), command(5, DANCE)], now=2.0)
+    assert [type(m) for m in out] == [ArmsPose, ActuatorDone, ArmsPose]
+    assert out[0].reason == "learner lost" and out[1].step == 5
+    assert arms.performed == [Motion.FLAP] and loop.core.stale == 1
+    (only_safe,) = loop.take([command(6), SafetyEvent("learner lost")], now=3.0)
+    assert only_safe.reason == "learner lost" and arms.performed == [Motion.FLAP] and loop.core.stale == 2
+
+
+def test_nothing_is_performed_while_stopping() -> None:
+    loop, arms = make_loop()
+    assert loop.take([command(1)], now=1.0, stopping=True) == [] and arms.performed == []
+
+
+def test_the_idle_rest_is_due_once_per_quiet_spell() -> None:
+    loop, _ = make_loop(idle_rest=30.0)
+    assert not loop.idle_due(29.9)
+    assert loop.idle_due(30.0) and not loop.idle_due(100.0)
+    loop.take([command(1)], now=100.0)
+    assert not loop.idle_due(129.0) and loop.idle_due(130.0)
+    never, _ = make_loop(idle_rest=0.0)
+    assert not never.idle_due(1e9)
+
+
+@pytest.fixture
+def motion_on_fake_node() -> Iterator[FakeNode]:
+    node = FakeNode("motion", robot="r1", alive=["learner"])
+    config = load_config(overrides={"robot": "r1", "motion.idle_rest": 0}, environ={})
+    stop = threading.Event()
+    result: list[int] = []
+    thread = threading.Thread(
+        target=lambda: result.append(run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node))
+    )
+    thread.start()
+    try:
+        assert node.announced.wait(10)
+        yield node
+    finally:
+        stop.set()
+        thread.join(10)
+    assert result == [0] and node.closed
+    assert node.published(keys.pose("r1"))[-1].reason == "stopping"
+
+
+def test_the_actuator_process_performs_and_reports_on_a_fake_node(motion_on_fake_node: FakeNode) -> None:
+    node = motion_on_fake_node
+    assert node.deliver(keys.action("r1"), command(1)) == 1
+    (done,) = node.wait_published(keys.done("r1", "motion"))
+    assert done == ActuatorDone(robot="r1", step=1, service="motion") and node.last_step == 1
+    assert node.query(keys.pose("r1")).reason == "query"
+    node.set_alive("learner", False)  # the learner's token goes: the arms go to rest and say why
+    node.wait_published(keys.pose("r1"), count=2)
+    assert [p.reason for p in node.published(keys.pose("r1"))] == ["done", "learner lost"]
