@@ -62,7 +62,7 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
     assert learner.step == records[-1].step and learner.state == records[-1].next_state
 
 
-# Hand-computed from DESIGN.md's rules (talk, distance, emotion -> s -> S' -> r; Q update eq. 1/2):
+# Hand-computed from docs/design.md's rules (talk, distance, emotion -> s -> S' -> r; Q update eq. 1/2):
 #  step S  talk dist emotion   s          S' r    Q[S][col] after the step
 #   1   1  9    35   happy     1+1+2=4    3  +10  0.9*(10 + 0.5*0)  = 9
 #   2   3  0    150  angry     0-2-2=-4   0  -10  0.9*(-10 + 0.5*0) = -9

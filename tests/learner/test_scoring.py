@@ -1,4 +1,4 @@
-"""Every scoring rule at its boundaries (DESIGN.md "Learner", the paper's section 2.1.4)."""
+"""Every scoring rule at its boundaries (docs/design.md "Learner", the paper's section 2.1.4)."""
 
 import math
 
