@@ -21,6 +21,11 @@ class LearnerParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     c_m: the largest R-value (recency penalty). t_s: steps over which the R-value fades to 0.
     top_probabilities: chance of picking rank 1, 2, 3. uniform_probability: chance of a uniform pick.
     rewards: reward for S_{t+1} = 0, 1, 2, 3.
+
+    The baselines of the virtual study (``services.learner.algorithms``) read only their own:
+    epsilon, step_size: epsilon-greedy's exploration chance and its recency-weighted step size.
+    discount, xi: discounted UCB's per-step decay of counts and rewards, and its bonus scale.
+    max_delay: the recovering bandit's longest delay told apart (1 .. max_delay steps since chosen).
     """
 
     alpha: _Unit = 0.9
@@ -31,6 +36,11 @@ class LearnerParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
     top_probabilities: tuple[_Unit, ...] = (0.60, 0.25, 0.13)
     uniform_probability: _Unit = 0.02
     rewards: tuple[float, float, float, float] = REWARDS
+    epsilon: _Unit = 0.1
+    step_size: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.3
+    discount: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.9
+    xi: _Positive = 0.6
+    max_delay: Annotated[int, msgspec.Meta(ge=1)] = 6
 
     def __post_init__(self) -> None:
         # Meta constraints hold for decoded files; direct construction is checked here
@@ -42,6 +52,11 @@ class LearnerParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
             ("t_s", self.t_s > 0),
             ("uniform_probability", 0 <= self.uniform_probability <= 1),
             ("top_probabilities", all(0 <= p <= 1 for p in self.top_probabilities)),
+            ("epsilon", 0 <= self.epsilon <= 1),
+            ("step_size", 0 < self.step_size <= 1),
+            ("discount", 0 < self.discount <= 1),
+            ("xi", self.xi > 0),
+            ("max_delay", self.max_delay >= 1),
         ):
             if not ok:
                 raise ValueError(f"learner parameter {name} = {getattr(self, name)!r} is out of range")
@@ -54,3 +69,14 @@ class LearnerParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_
 
 
 DEFAULT_PARAMS = LearnerParams()
+
+
+def r_value(tau: int, params: LearnerParams) -> float:
+    """R(c, tau_c) of eq. 3: C_m (t_s - tau) / t_s while tau < t_s, else 0 (the one place it is written)."""
+    c_m, t_s = params.c_m, params.t_s
+    return c_m * (t_s - tau) / t_s if tau < t_s else 0.0
+
+
+def r_table(params: LearnerParams) -> tuple[float, ...]:
+    """``r_value`` for tau = 0 .. ceil(t_s), the only timers there are (they stop at ceil(t_s))."""
+    return tuple(r_value(tau, params) for tau in range(math.ceil(params.t_s) + 1))

@@ -20,13 +20,17 @@ from protocol.catalogue import Catalogue
 from protocol.codec import decode_json, encode_json
 from protocol.messages import StepRecord
 from services.learner.steplog import fsync_directory
-from services.learner.algorithms import ALGORITHMS, Learner
+from services.learner.algorithms import ALGORITHMS, Learner, LearnerState, LearnerStateError, catalogue_or_default
 from services.learner.params import LearnerParams
 
 log = logging.getLogger(__name__)
 
+#: what a start does with a checkpoint made with other settings: refuse it, or resume with its own
+ResumeRule = Literal["check", "override"]
+
 CHECKPOINT_FORMAT = "manami-learner-checkpoint"
-CHECKPOINT_VERSION = 1
+#: 2: the learner as ``LearnerState`` (any algorithm); 1 (FRAC and Q only) is still read
+CHECKPOINT_VERSION = 2
 
 
 class CheckpointError(RuntimeError):
@@ -34,6 +38,18 @@ class CheckpointError(RuntimeError):
 
 
 class Checkpoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    format: Literal["manami-learner-checkpoint"]
+    version: int
+    catalogue: str
+    learner: LearnerState
+    saved_at: float
+    #: the record of the step this state closes, so a log append lost in a crash can be redone
+    last_record: StepRecord | None = None
+
+
+class _CheckpointV1(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The first format: a FRAC or Q learner's fields at the top level."""
+
     format: Literal["manami-learner-checkpoint"]
     version: int
     algorithm: str
@@ -47,58 +63,62 @@ class Checkpoint(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     step: int
     rng: tuple[int, list[int], float | None]
     saved_at: float
-    #: the record of the step this state closes, so a log append lost in a crash can be redone
     last_record: StepRecord | None = None
+
+    def upgraded(self) -> Checkpoint:
+        learner = LearnerState(
+            algorithm=self.algorithm, params=self.params, seed=self.seed, state=self.state, step=self.step,
+            penalty_count=self.penalty_count, rng=self.rng, tables={"q": self.q, "tau": self.tau},
+        )
+        return Checkpoint(format=self.format, version=CHECKPOINT_VERSION, catalogue=self.catalogue, learner=learner,
+                          saved_at=self.saved_at, last_record=self.last_record)
+
+
+class _Header(msgspec.Struct):
+    version: int
 
 
 def snapshot(learner: Learner, last_record: StepRecord | None = None) -> Checkpoint:
-    version, internal, gauss = learner.rng.getstate()
     return Checkpoint(
         format=CHECKPOINT_FORMAT,
         version=CHECKPOINT_VERSION,
-        algorithm=learner.algorithm,
         catalogue=learner.catalogue.digest(),
-        params=learner.params,
-        seed=learner.seed,
-        q=[list(row) for row in learner._rows],
-        tau=list(learner.tau),
-        penalty_count=learner.penalty_count,
-        state=learner.state,
-        step=learner.step,
-        rng=(version, list(internal), gauss),
+        learner=learner.to_state(),
         saved_at=time.time(),
         last_record=last_record,
     )
 
 
 def from_snapshot(checkpoint: Checkpoint, catalogue: Catalogue | None = None, source: str = "<memory>") -> Learner:
-    kind = ALGORITHMS.get(checkpoint.algorithm)
+    saved = checkpoint.learner
+    kind = ALGORITHMS.get(saved.algorithm)
     if kind is None:
-        raise CheckpointError(f"{source}: algorithm {checkpoint.algorithm!r} is unknown")
-    learner = kind(catalogue=catalogue, params=checkpoint.params, seed=checkpoint.seed)
-    if checkpoint.catalogue != learner.catalogue.digest():
+        raise CheckpointError(f"{source}: algorithm {saved.algorithm!r} is unknown")
+    catalogue = catalogue_or_default(catalogue)
+    if checkpoint.catalogue != catalogue.digest():
         raise CheckpointError(
             f"{source}: was made with another action catalogue (digest {checkpoint.catalogue}, "
-            f"this one {learner.catalogue.digest()} from {learner.catalogue.source})"
+            f"this one {catalogue.digest()} from {catalogue.source})"
         )
-    n_rows, n_cols = len(learner._rows), len(learner._rows[0])
-    if len(checkpoint.q) != n_rows or any(len(row) != n_cols for row in checkpoint.q):
-        raise CheckpointError(f"{source}: Q-table is not {n_rows} x {n_cols}")
-    if len(checkpoint.tau) != len(learner.tau) or any(t < 0 for t in checkpoint.tau):
-        raise CheckpointError(f"{source}: tau has {len(checkpoint.tau)} timers, expected {len(learner.tau)} >= 0")
-    if not 0 <= checkpoint.state < n_rows or checkpoint.step < 0 or checkpoint.penalty_count < 0:
-        raise CheckpointError(f"{source}: state, step or penalty count out of range")
-    learner._rows = [list(row) for row in checkpoint.q]
-    learner.tau = list(checkpoint.tau)
-    learner.penalty_count = checkpoint.penalty_count
-    learner.state = checkpoint.state
-    learner.step = checkpoint.step
-    version, internal, gauss = checkpoint.rng
     try:
-        learner.rng.setstate((version, tuple(internal), gauss))
-    except (TypeError, ValueError) as exc:
-        raise CheckpointError(f"{source}: RNG state is damaged: {exc}") from None
-    return learner
+        return kind.from_state(saved, catalogue)
+    except LearnerStateError as exc:
+        raise CheckpointError(f"{source}: {exc}") from None
+
+
+def resume_differences(fresh: Learner, saved: LearnerState) -> list[tuple[str, object, object]]:
+    """(field, value here, value in the checkpoint) for what the configuration and a checkpoint
+    disagree on: the algorithm, the seed and every learner parameter."""
+    out: list[tuple[str, object, object]] = []
+    if fresh.algorithm != saved.algorithm:
+        out.append(("learner.algorithm", fresh.algorithm, saved.algorithm))
+    if fresh.seed != saved.seed:
+        out.append(("learner.seed", fresh.seed, saved.seed))
+    for name in fresh.params.__struct_fields__:
+        here, there = getattr(fresh.params, name), getattr(saved.params, name)
+        if here != there:
+            out.append((f"learner.params.{name}", here, there))
+    return out
 
 
 def _temporary_prefix(path: Path) -> str:
@@ -163,12 +183,14 @@ def read_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     except OSError as exc:
         raise CheckpointError(f"{file}: cannot read the learner state: {exc.strerror}") from None
     try:
-        checkpoint = decode_json(data, Checkpoint)
+        version = decode_json(data, _Header).version
+        if version == 1:
+            return decode_json(data, _CheckpointV1).upgraded()
+        if version != CHECKPOINT_VERSION:
+            raise CheckpointError(f"{file}: state version {version} is not supported")
+        return decode_json(data, Checkpoint)
     except msgspec.DecodeError as exc:
         raise CheckpointError(f"{file}: is not a manami learner state (damaged or foreign): {exc}") from None
-    if checkpoint.version != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{file}: state version {checkpoint.version} is not supported")
-    return checkpoint
 
 
 class Checkpointer:
@@ -185,8 +207,12 @@ class Checkpointer:
         #: the step record saved with the state that ``open`` restored
         self.last_record: StepRecord | None = None
 
-    def open(self, fresh: Learner, expect_algorithm: bool = True) -> tuple[Learner, bool]:
-        """The learner to use and whether it was restored; ``fresh`` is used when there is no file."""
+    def open(self, fresh: Learner, expect_algorithm: bool = True, resume: ResumeRule = "check") -> tuple[Learner, bool]:
+        """The learner to use and whether it was restored; ``fresh`` is used when there is no file.
+
+        With ``resume="check"`` a file made with another seed or other parameters than ``fresh``
+        is refused (``CheckpointError`` names each difference): resuming would silently keep the
+        old ones. ``"override"`` resumes anyway, with the checkpoint's."""
         if self.path.parent.is_dir():
             remove_leftovers(self.path)
         if not self.path.exists():
@@ -194,13 +220,25 @@ class Checkpointer:
             self.save(fresh)
             return fresh, False
         checkpoint = read_checkpoint(self.path)
-        restored = from_snapshot(checkpoint, catalogue=fresh.catalogue, source=str(self.path))
-        self.last_record = checkpoint.last_record
-        if expect_algorithm and restored.algorithm != fresh.algorithm:
+        saved = checkpoint.learner
+        if expect_algorithm and saved.algorithm != fresh.algorithm:
             raise CheckpointError(
-                f"{self.path}: holds a {restored.algorithm!r} learner, not {fresh.algorithm!r}; "
+                f"{self.path}: holds a {saved.algorithm!r} learner, not {fresh.algorithm!r}; "
                 "use another data folder or move the file away"
             )
+        restored = from_snapshot(checkpoint, catalogue=fresh.catalogue, source=str(self.path))
+        differences = resume_differences(fresh, saved) if expect_algorithm else []
+        if differences and resume != "override":
+            listed = "; ".join(f"{name} is {here!r} here, {there!r} in the checkpoint {self.path}"
+                               for name, here, there in differences)
+            raise CheckpointError(
+                f"cannot resume: {listed}. To resume with the checkpoint's values give "
+                "--set learner.resume=override; or use another data folder"
+            )
+        if differences:
+            log.warning("%s: resuming with the checkpoint's %s (learner.resume=override)", self.path,
+                        ", ".join(name for name, _, _ in differences))
+        self.last_record = checkpoint.last_record
         return restored, True
 
     def save(self, learner: Learner, last_record: StepRecord | None = None) -> None:

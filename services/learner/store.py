@@ -15,7 +15,7 @@ from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
-from services.learner.persistence import CheckpointError, Checkpointer
+from services.learner.persistence import CheckpointError, Checkpointer, ResumeRule
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import StepLog, read_steps
 
@@ -41,9 +41,11 @@ class SessionStore:
         self.replayed_records = 0
         self.set_aside_path: Path | None = None
 
-    def open(self, fresh: Learner) -> tuple[Learner, bool]:
-        """The learner to use (restored when the folder has one) and whether it was restored."""
-        learner, restored = self.checkpointer.open(fresh)
+    def open(self, fresh: Learner, resume: ResumeRule = "check") -> tuple[Learner, bool]:
+        """The learner to use (restored when the folder has one) and whether it was restored.
+
+        ``resume``: ``Checkpointer.open``'s rule for a state made with other settings."""
+        learner, restored = self.checkpointer.open(fresh, resume=resume)
         self.steplog = StepLog(self.log_path, durable=self.durable)
         try:
             learner = self._reconcile(learner)

@@ -7,7 +7,17 @@ import numpy as np
 import pytest
 
 from protocol.catalogue import load_catalogue, parse_catalogue
-from services.learner import CheckpointError, Checkpointer, FracQLearning, QLearning, load_learner, save_learner
+from services.learner import (
+    ALGORITHMS,
+    CheckpointError,
+    Checkpointer,
+    FracQLearning,
+    LearnerParams,
+    QLearning,
+    load_learner,
+    make_learner,
+    save_learner,
+)
 from services.learner.step import settle_step
 from services.participant import SimulatedPerson
 
@@ -19,18 +29,18 @@ def _run(learner, person, steps):
         settle_step(learner, choice, response.talk_seconds, response.distance_cm, response.emotion)
 
 
-@pytest.mark.parametrize("kind", [FracQLearning, QLearning], ids=["frac", "q"])
-def test_restored_learner_makes_the_same_choices(tmp_path, kind):
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_restored_learner_makes_the_same_choices(tmp_path, algorithm):
     catalogue = load_catalogue()
-    original = kind(seed=9)
+    original = make_learner(algorithm, seed=9)
     person = SimulatedPerson(catalogue, seed=10)
     _run(original, person, 57)
     path = tmp_path / "learner.json"
     save_learner(original, path)
     restored = load_learner(path)
+    assert type(restored) is type(original)
     assert restored.step == 57 and restored.state == original.state
-    assert restored.penalty_count == original.penalty_count and restored.tau == original.tau
-    np.testing.assert_array_equal(restored.q, original.q)
+    assert restored.to_state() == original.to_state()
     # both continue against identical people: every choice and every table matches
     twin_a, twin_b = SimulatedPerson(catalogue, seed=99), SimulatedPerson(catalogue, seed=99)
     for _ in range(200):
@@ -39,7 +49,7 @@ def test_restored_learner_makes_the_same_choices(tmp_path, kind):
         ra, rb = twin_a.respond(a.action), twin_b.respond(b.action)
         settle_step(original, a, ra.talk_seconds, ra.distance_cm, ra.emotion)
         settle_step(restored, b, rb.talk_seconds, rb.distance_cm, rb.emotion)
-    np.testing.assert_array_equal(restored.q, original.q)
+    assert restored.to_state() == original.to_state()
 
 
 def test_checkpointer_resumes_from_the_file(tmp_path):
@@ -48,9 +58,52 @@ def test_checkpointer_resumes_from_the_file(tmp_path):
     assert not restored and checkpointer.path.exists()
     _run(learner, SimulatedPerson(learner.catalogue, seed=2), 5)
     checkpointer.save(learner)
-    again, restored = Checkpointer(checkpointer.path).open(FracQLearning(seed=123))
+    again, restored = Checkpointer(checkpointer.path).open(FracQLearning(seed=1))
     assert restored and again.step == 5
     np.testing.assert_array_equal(again.q, learner.q)
+
+
+@pytest.mark.parametrize(
+    ("fresh", "message"),
+    [
+        (dict(seed=123), r"learner.seed is 123 here, 1 in the checkpoint .*learner.json"),
+        (dict(params=LearnerParams(alpha=0.5)), r"learner.params.alpha is 0.5 here, 0.9 in the checkpoint .*learner.json"),
+        (dict(seed=2, params=LearnerParams(t_f=3, c_m=7.0)),
+         r"learner.seed is 2 here, 1 .*; learner.params.t_f is 3 here, 10 .*; learner.params.c_m is 7.0 here, 15.0 "),
+    ],
+    ids=["seed", "alpha", "three"],
+)
+def test_a_resume_with_other_settings_is_refused_naming_each_difference(tmp_path, fresh, message):
+    path = tmp_path / "learner.json"
+    learner, _ = Checkpointer(path).open(FracQLearning(seed=1))
+    _run(learner, SimulatedPerson(learner.catalogue, seed=2), 4)
+    Checkpointer(path).save(learner)
+    before = path.read_bytes()
+    with pytest.raises(CheckpointError, match=message) as error:
+        Checkpointer(path).open(FracQLearning(**fresh))
+    assert "--set learner.resume=override" in str(error.value)
+    assert path.read_bytes() == before
+    # override: resumes with the checkpoint's own seed and parameters, exactly where it was
+    again, restored = Checkpointer(path).open(FracQLearning(**fresh), resume="override")
+    assert restored and again.to_state() == learner.to_state()
+
+
+def test_a_first_format_checkpoint_is_still_read(tmp_path):
+    """Version 1 (FRAC and Q only, the fields at the top level) resumes as it was saved."""
+    learner = FracQLearning(seed=4)
+    _run(learner, SimulatedPerson(learner.catalogue, seed=5), 12)
+    state = learner.to_state()
+    version, internal, gauss = learner.rng.getstate()
+    old = {
+        "format": "manami-learner-checkpoint", "version": 1, "algorithm": "frac",
+        "catalogue": learner.catalogue.digest(), "params": {"alpha": 0.9}, "seed": 4,
+        "q": state.tables["q"], "tau": state.tables["tau"], "penalty_count": learner.penalty_count,
+        "state": learner.state, "step": 12, "rng": [version, list(internal), gauss], "saved_at": 1.0,
+    }
+    path = tmp_path / "learner.json"
+    path.write_text(json.dumps(old))
+    restored, was_restored = Checkpointer(path).open(FracQLearning(seed=4))
+    assert was_restored and restored.to_state() == state
 
 
 @pytest.mark.parametrize(
@@ -94,7 +147,7 @@ def test_tampered_table_shape_is_refused(tmp_path):
     path = tmp_path / "learner.json"
     save_learner(FracQLearning(seed=0), path)
     data = json.loads(path.read_text())
-    data["q"] = data["q"][:3]
+    data["learner"]["tables"]["q"] = data["learner"]["tables"]["q"][:3]
     path.write_text(json.dumps(data))
     with pytest.raises(CheckpointError, match="Q-table is not 4 x 5"):
         load_learner(path)
@@ -118,6 +171,6 @@ def test_opening_deletes_the_unfinished_saves_a_crash_left(tmp_path):
     leftovers[0].write_bytes((tmp_path / "learner.json").read_bytes()[:100])
     leftovers[1].write_bytes(b"")
     (tmp_path / ".other.json.a.tmp").write_bytes(b"not ours")
-    again, restored = Checkpointer(tmp_path / "learner.json").open(FracQLearning(seed=9))
+    again, restored = Checkpointer(tmp_path / "learner.json").open(FracQLearning(seed=1))
     assert restored and again.step == 3
     assert sorted(p.name for p in tmp_path.iterdir()) == [".other.json.a.tmp", "learner.json"]

@@ -34,7 +34,7 @@ def session(tmp_path):
 def test_clean_restart(session):
     folder, before = session
     store = SessionStore(folder, "frac")
-    learner, restored = store.open(FracQLearning(seed=999))
+    learner, restored = store.open(FracQLearning(seed=4))
     assert restored and learner.step == 6 and store.recovered_records == 0
     np.testing.assert_array_equal(learner.q, before.q)
     store.close()
@@ -47,7 +47,7 @@ def test_crash_between_save_and_log_append(session, torn):
     lines = log_path.read_bytes().splitlines(keepends=True)
     log_path.write_bytes(b"".join(lines[:-1]) + torn)  # the state holds step 6, the log does not
     store = SessionStore(folder, "frac")
-    learner, _ = store.open(FracQLearning(seed=0))
+    learner, _ = store.open(FracQLearning(seed=4))
     assert store.recovered_records == 1 and store.repaired_bytes == len(torn)
     assert logged(store) == [1, 2, 3, 4, 5, 6]
     assert log_path.read_bytes().splitlines(keepends=True) == lines
@@ -71,14 +71,14 @@ def _log_ahead(tmp_path):
 def test_log_ahead_of_the_state_is_replayed_onto_it(tmp_path):
     ran = _log_ahead(tmp_path)
     store = SessionStore(tmp_path, "frac")
-    learner, _ = store.open(FracQLearning(seed=0))
+    learner, _ = store.open(FracQLearning(seed=4))
     assert store.replayed_records == 4 and store.set_aside_path is None
     assert learner.step == 7 and logged(store) == list(range(1, 8))
     np.testing.assert_array_equal(learner.q, ran.q)
     assert learner.rng.getstate() == ran.rng.getstate() and learner.tau == ran.tau
     store.close()
     with SessionStore(tmp_path, "frac") as again:  # and the caught-up state was saved
-        assert again.open(FracQLearning(seed=0))[0].step == 7 and again.replayed_records == 0
+        assert again.open(FracQLearning(seed=4))[0].step == 7 and again.replayed_records == 0
 
 
 def test_log_ahead_that_does_not_replay_is_set_aside_not_lost(tmp_path):
@@ -89,7 +89,7 @@ def test_log_ahead_that_does_not_replay_is_set_aside_not_lost(tmp_path):
     lines[4] = lines[4].replace(b'"forgot":false', b'"forgot":true')  # step 5 no longer follows the rules
     log_path.write_bytes(b"".join(lines))
     store = SessionStore(tmp_path, "frac")
-    learner, _ = store.open(FracQLearning(seed=0))
+    learner, _ = store.open(FracQLearning(seed=4))
     assert learner.step == 3 and logged(store) == [1, 2, 3]
     assert [r.step for r in read_steps(store.set_aside_path)] == [4, 5, 6, 7]
     store.close()
@@ -101,5 +101,5 @@ def test_a_log_missing_steps_is_refused(session):
     lines = log_path.read_bytes().splitlines(keepends=True)
     log_path.write_bytes(b"".join(lines[:3]))
     with pytest.raises(CheckpointError, match="ends at step 3 but the learner state .* is at step 6"):
-        SessionStore(folder, "frac").open(FracQLearning(seed=0))
+        SessionStore(folder, "frac").open(FracQLearning(seed=4))
     assert log_path.read_bytes() == b"".join(lines[:3])
