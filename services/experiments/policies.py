@@ -1,5 +1,10 @@
 """What chooses the robot's action, for N participants at once: the paper's two learners and baselines.
 
+Each policy here is the vectorized twin of the per-step learner of the same name in
+``services.learner.algorithms.ALGORITHMS`` (the one registry; ``POLICIES`` has exactly its names, and
+``tests/experiments/test_engine.py`` checks each pair agrees). Their settings are the learner's
+``LearnerParams``.
+
 ``TableLearners`` is FRAC-Q-learning (``by_category=True``) or traditional Q-learning over the
 arrays [N, 4, C] with the rules of ``services.learner.algorithms``, in the same floating-point order:
 the same top-3 selection with random tie-breaking, the same update, R-values, tau timers and
@@ -26,7 +31,8 @@ from typing import ClassVar
 import numpy as np
 
 from protocol.catalogue import Catalogue
-from services.learner.params import DEFAULT_PARAMS, LearnerParams
+from services.learner.algorithms import ALGORITHMS
+from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
 from services.learner.scoring import INITIAL_STATE, N_STATES
 
 
@@ -34,10 +40,11 @@ class Policy:
     """N choosers. ``choose`` gives (category, action) arrays; ``learn`` takes what followed."""
 
     name: ClassVar[str]
-    description: ClassVar[str]
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator) -> None:
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
+                 params: LearnerParams = DEFAULT_PARAMS) -> None:
         self.n = n
+        self.params = params
         self.catalogue = catalogue
         self.rng = rng
         self.rows = np.arange(n)
@@ -111,14 +118,14 @@ class TableLearners(Policy):
         params: LearnerParams | None = None,
         by_category: bool = True,
     ) -> None:
-        super().__init__(n, catalogue, rng)
-        self.params = params if params is not None else DEFAULT_PARAMS
+        super().__init__(n, catalogue, rng, params if params is not None else DEFAULT_PARAMS)
         self.by_category = by_category
         self.forgets = by_category
         width = catalogue.n_categories if by_category else catalogue.n_actions
         self.q = np.zeros((n, N_STATES, width))
         self.row_max = np.zeros((n, N_STATES))  # q.max(axis=2), kept up to date by learn
-        self.tau_cap = math.ceil(self.params.t_s)
+        self.r_of_tau = np.array(r_table(self.params))
+        self.tau_cap = len(self.r_of_tau) - 1
         self.tau = np.full((n, catalogue.n_categories), self.tau_cap, dtype=np.int64)
         self.penalty_count = np.zeros(n, dtype=np.int64)
         self.state = np.full(n, INITIAL_STATE, dtype=np.int64)
@@ -137,9 +144,8 @@ class TableLearners(Policy):
         self.row_max[:] = self.q.max(axis=2)
 
     def r_values(self) -> np.ndarray:
-        """R(c, tau_c) of eq. 3, [N, C]."""
-        c_m, t_s = self.params.c_m, self.params.t_s
-        return np.where(self.tau < t_s, c_m * (t_s - self.tau) / t_s, 0.0)
+        """R(c, tau_c) of eq. 3, [N, C] (``services.learner.params.r_value``)."""
+        return self.r_of_tau[self.tau]
 
     def values(self) -> np.ndarray:
         """What ``choose`` ranks in each participant's current state, [N, width]."""
@@ -184,7 +190,6 @@ class TableLearners(Policy):
 
 class FracLearners(TableLearners):
     name = "frac"
-    description = "FRAC-Q-learning (Q over categories, R-values, random action, forgetting)"
 
     def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams | None = None):
         super().__init__(n, catalogue, rng, params, by_category=True)
@@ -192,7 +197,6 @@ class FracLearners(TableLearners):
 
 class QLearners(TableLearners):
     name = "q"
-    description = "traditional Q-learning over all actions"
 
     def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams | None = None):
         super().__init__(n, catalogue, rng, params, by_category=False)
@@ -206,7 +210,6 @@ def argmax_random_ties(values: np.ndarray, u: np.ndarray) -> np.ndarray:
 
 class RandomChoice(Policy):
     name = "random"
-    description = "an action uniformly among all, no learning"
 
     def choose(self) -> tuple[np.ndarray, np.ndarray]:
         n_actions = len(self.category_of)
@@ -217,9 +220,10 @@ class RandomChoice(Policy):
 class _CategoryBandit(Policy):
     """Bandits over categories on the reward scaled to [0, 1]."""
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...]) -> None:
-        super().__init__(n, catalogue, rng)
-        self.low, self.high = min(rewards), max(rewards)
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
+                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+        super().__init__(n, catalogue, rng, params)
+        self.low, self.high = min(params.rewards), max(params.rewards)
         self.k = catalogue.n_categories
         self.t = 0
 
@@ -237,12 +241,11 @@ class _CategoryBandit(Policy):
 
 class EpsilonGreedy(_CategoryBandit):
     name = "egreedy"
-    description = "epsilon-greedy over categories, recency-weighted mean reward"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
-                 epsilon: float = 0.1, step_size: float = 0.3) -> None:
-        super().__init__(n, catalogue, rng, rewards)
-        self.epsilon, self.step_size = epsilon, step_size
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
+                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+        super().__init__(n, catalogue, rng, params)
+        self.epsilon, self.step_size = params.epsilon, params.step_size
         self.estimate = np.full((n, self.k), 0.5)
 
     def choose(self) -> tuple[np.ndarray, np.ndarray]:
@@ -261,12 +264,11 @@ class EpsilonGreedy(_CategoryBandit):
 
 class DiscountedUCB(_CategoryBandit):
     name = "ducb"
-    description = "discounted UCB over categories (Garivier & Moulines 2011)"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
-                 discount: float = 0.9, xi: float = 0.6) -> None:
-        super().__init__(n, catalogue, rng, rewards)
-        self.discount, self.xi = discount, xi
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
+                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+        super().__init__(n, catalogue, rng, params)
+        self.discount, self.xi = params.discount, params.xi
         self.counts = np.zeros((n, self.k))
         self.sums = np.zeros((n, self.k))
 
@@ -287,12 +289,11 @@ class DiscountedUCB(_CategoryBandit):
 
 class RecoveringUCB(_CategoryBandit):
     name = "recovering"
-    description = "recovering bandit: mean reward per category and delay since last chosen, UCB"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator, rewards: tuple[float, ...],
-                 max_delay: int = 6) -> None:
-        super().__init__(n, catalogue, rng, rewards)
-        self.max_delay = max_delay
+    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
+                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+        super().__init__(n, catalogue, rng, params)
+        max_delay = self.max_delay = params.max_delay
         self.delay = np.full((n, self.k), max_delay, dtype=np.int64)  # never chosen: fully recovered
         self.counts = np.zeros((n, self.k, max_delay))
         self.sums = np.zeros((n, self.k, max_delay))
@@ -316,21 +317,23 @@ class RecoveringUCB(_CategoryBandit):
         self.t += 1
 
 
+#: the vectorized twin of each registered algorithm, by the same name
 POLICIES: dict[str, type[Policy]] = {
     cls.name: cls for cls in (FracLearners, QLearners, RandomChoice, EpsilonGreedy, DiscountedUCB, RecoveringUCB)
 }
+if set(POLICIES) != set(ALGORITHMS):  # a new algorithm needs its twin here (docs/adding-an-algorithm.md)
+    raise ImportError(f"vectorized policies {sorted(POLICIES)} != registered algorithms {sorted(ALGORITHMS)}")
+
+
+def describe(name: str) -> str:
+    return ALGORITHMS[name].description
 
 
 def make_policy(
     name: str, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams | None = None
 ) -> Policy:
-    params = params if params is not None else DEFAULT_PARAMS
-    if name in ("frac", "q"):
-        return POLICIES[name](n, catalogue, rng, params)  # type: ignore[call-arg]
-    if name == "random":
-        return RandomChoice(n, catalogue, rng)
     try:
         kind = POLICIES[name]
     except KeyError:
-        raise ValueError(f"unknown algorithm {name!r}; expected one of {sorted(POLICIES)}") from None
-    return kind(n, catalogue, rng, params.rewards)  # type: ignore[call-arg]
+        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(ALGORITHMS)}") from None
+    return kind(n, catalogue, rng, params if params is not None else DEFAULT_PARAMS)

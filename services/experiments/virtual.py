@@ -30,7 +30,7 @@ import msgspec
 import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
-from services.experiments.policies import POLICIES, Policy, TableLearners, make_policy
+from services.experiments.policies import POLICIES, Policy, TableLearners, describe, make_policy
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
@@ -65,7 +65,7 @@ class VirtualConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
             raise ValueError("no algorithms to run")
         unknown = [a for a in self.algorithms if a not in POLICIES]
         if unknown:
-            raise ValueError(f"unknown algorithm(s) {unknown}; expected some of {sorted(POLICIES)}")
+            raise ValueError(f"unknown algorithm(s) {unknown}; expected some of {', '.join(POLICIES)}")
         if len(set(self.algorithms)) != len(self.algorithms):
             raise ValueError(f"algorithms repeat: {list(self.algorithms)}")
         if self.answer_noise < 0:
@@ -219,7 +219,7 @@ def run_algorithm(
     interest, hardness = answer_questionnaire(mean_engagement, mean_freshness, preferences, noise)
     return AlgorithmRun(
         name=name,
-        description=type(policy).description,
+        description=describe(name),
         seconds=time.perf_counter() - started,
         engagement_mean=engagement_mean,
         engagement_sd=engagement_sd,

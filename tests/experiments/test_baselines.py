@@ -8,6 +8,7 @@ import pytest
 from protocol.catalogue import load_catalogue
 from services.experiments.policies import DiscountedUCB, EpsilonGreedy, RandomChoice, RecoveringUCB, make_policy
 from services.experiments.population import Population, Scorer
+from services.learner import LearnerParams
 from services.experiments.virtual import (
     VirtualConfig,
     answer_questionnaire,
@@ -20,7 +21,7 @@ REWARDS = (-10.0, -5.0, 5.0, 10.0)
 
 
 def test_discounted_ucb_index_by_hand():
-    bandit = DiscountedUCB(1, CATALOGUE, np.random.default_rng(0), REWARDS, discount=0.5, xi=0.5)
+    bandit = DiscountedUCB(1, CATALOGUE, np.random.default_rng(0), LearnerParams(discount=0.5, xi=0.5))
     bandit.learn(np.array([0]), np.array([0]), np.array([10.0]), np.array([3]))  # scaled 1.0
     bandit.learn(np.array([1]), np.array([3]), np.array([-10.0]), np.array([0]))  # scaled 0.0
     # counts: c0 = 0.5, c1 = 1; sums: c0 = 0.5, c1 = 0; total 1.5
@@ -34,7 +35,7 @@ def test_discounted_ucb_index_by_hand():
 
 
 def test_epsilon_greedy_recency_weighted_update_by_hand():
-    bandit = EpsilonGreedy(1, CATALOGUE, np.random.default_rng(0), REWARDS, epsilon=0.0, step_size=0.3)
+    bandit = EpsilonGreedy(1, CATALOGUE, np.random.default_rng(0), LearnerParams(epsilon=0.0, step_size=0.3))
     bandit.learn(np.array([2]), np.array([10]), np.array([5.0]), np.array([2]))  # scaled 0.75
     assert bandit.estimate[0, 2] == pytest.approx(0.5 + 0.3 * 0.25)
     bandit.learn(np.array([2]), np.array([10]), np.array([-10.0]), np.array([0]))
@@ -43,7 +44,7 @@ def test_epsilon_greedy_recency_weighted_update_by_hand():
 
 
 def test_recovering_ucb_keeps_a_mean_per_delay():
-    bandit = RecoveringUCB(1, CATALOGUE, np.random.default_rng(0), REWARDS, max_delay=3)
+    bandit = RecoveringUCB(1, CATALOGUE, np.random.default_rng(0), LearnerParams(max_delay=3))
     one = np.array([1])
     bandit.learn(one, one, np.array([10.0]), one)  # category 1 at delay 3 (never chosen): 1.0
     bandit.learn(one, one, np.array([-10.0]), one)  # again at once, delay 1: 0.0

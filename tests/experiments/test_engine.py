@@ -8,10 +8,19 @@ import pytest
 from scipy import stats
 
 from protocol.catalogue import load_catalogue
-from services.experiments.policies import FracLearners, QLearners, TableLearners, pick_ranked
+from services.experiments.policies import FracLearners, QLearners, TableLearners, make_policy, pick_ranked
 from services.experiments.population import EMOTION_ORDER, Population, Scorer
 from services.experiments.virtual import VirtualConfig, draw_population, run_algorithm
-from services.learner import Choice, FracQLearning, LearnerParams, QLearning, reward_for, state_from_score, total_score
+from services.learner import (
+    Choice,
+    FracQLearning,
+    LearnerParams,
+    QLearning,
+    make_learner,
+    reward_for,
+    state_from_score,
+    total_score,
+)
 from services.participant.person import PersonParams, SimulatedPerson
 
 CATALOGUE = load_catalogue()
@@ -218,3 +227,64 @@ def test_a_whole_virtual_run_replays_through_the_per_step_learner(algorithm):
     assert np.array_equal(policy.q, np.stack([lr.q for lr in learners]))
     assert run.forgets.tolist() == np.sum(trace.forgot, axis=0).tolist()
     assert isinstance(policy, TableLearners)
+
+
+BASELINE_TABLES = {"random": (), "egreedy": ("estimate",), "ducb": ("counts", "sums"),
+                   "recovering": ("delay", "counts", "sums")}
+
+
+@pytest.mark.parametrize("params", [LearnerParams(), LearnerParams(epsilon=0.3, step_size=0.5, discount=0.7, xi=1.2,
+                                                                   max_delay=3, rewards=(-4.0, -1.0, 2.0, 8.0))],
+                         ids=["defaults", "other"])
+@pytest.mark.parametrize("name", list(BASELINE_TABLES))
+def test_baselines_update_element_wise_as_the_per_step_learner(name, params):
+    """The engine's choices, fed to N per-step learners: every table agrees exactly after every step, the
+    values each ranks agree (to the last bits of a log), and a greedy choice is a per-step best."""
+    n, steps = 30, 250
+    engine = make_policy(name, n, CATALOGUE, np.random.default_rng(1), params)
+    learners = [make_learner(name, catalogue=CATALOGUE, params=params, seed=i) for i in range(n)]
+    draw = np.random.default_rng(2)
+    for _ in range(steps):
+        values = np.array([lr.values(lr.state) for lr in learners])
+        if name != "random":
+            index = engine.estimate if name == "egreedy" else engine.index()
+            np.testing.assert_allclose(values, index, rtol=1e-13)  # inf where the engine has inf
+        category, action = engine.choose()
+        if name in ("ducb", "recovering"):  # no exploration: the engine took a per-step best
+            assert (values[np.arange(n), category] >= values.max(axis=1) * (1 - 1e-12)).all()
+        next_state = draw.choice(4, size=n, p=[0.3, 0.3, 0.2, 0.2])
+        reward = np.array(params.rewards)[next_state]
+        engine.learn(category, action, reward, next_state)
+        for i, learner in enumerate(learners):
+            column = int(action[i]) if name == "random" else int(category[i])
+            choice = Choice(category=int(category[i]), action=CATALOGUE.actions[action[i]].id, column=column, rank=1)
+            learner.learn(learner.state, choice, float(reward[i]), int(next_state[i]))
+        for table in BASELINE_TABLES[name]:
+            assert getattr(engine, table).tolist() == [getattr(lr, table) for lr in learners], table
+    assert engine.rng is not None and all(lr.step == steps for lr in learners)
+
+
+@pytest.mark.parametrize("name", ["random", "egreedy", "ducb", "recovering"])
+def test_baseline_selection_matches_the_per_step_learner(name):
+    """Trained alike, the engine's N choosers and one per-step learner asked N times choose alike in
+    distribution: the category and the action inside it."""
+    n, params = 20_000, LearnerParams(epsilon=0.2)
+    engine = make_policy(name, n, CATALOGUE, np.random.default_rng(5), params)
+    learner = make_learner(name, catalogue=CATALOGUE, params=params, seed=6)
+    history = [(3, 5.0), (1, -10.0), (3, 10.0), (0, -5.0), (2, 5.0), (4, -10.0), (3, 5.0), (3, -5.0)]
+    for category, reward in history:  # the same steps for all
+        action = CATALOGUE.actions_in[category][0]
+        state = np.full(n, 2)
+        engine.learn(np.full(n, category), np.full(n, action), np.full(n, reward), state)
+        learner.learn(learner.state, Choice(category=category, action=CATALOGUE.actions[action].id,
+                                            column=action if name == "random" else category, rank=1), reward, 2)
+    ours = [learner.choose() for _ in range(n)]
+    engine_category, engine_action = engine.choose()
+    if name in ("egreedy", "random"):
+        per_step = np.bincount([c.category for c in ours], minlength=5)
+        vectorized = np.bincount(engine_category, minlength=5)
+        assert stats.chi2_contingency(np.stack([per_step, vectorized]) + 1).pvalue > 1e-4
+    else:  # deterministic but for ties: the same best categories, each about equally often
+        assert set(np.unique(engine_category)) == {c.category for c in ours}
+    actions = np.bincount([CATALOGUE.index_of[c.action] for c in ours], minlength=45)
+    assert stats.chi2_contingency(np.stack([actions, np.bincount(engine_action, minlength=45)]) + 1).pvalue > 1e-4

@@ -1,10 +1,12 @@
-"""The two algorithms against hand-computed values and the paper's selection rule."""
+"""The algorithms against hand-computed values and the paper's selection rule."""
+
+import math
 
 import numpy as np
 import pytest
 from scipy import stats
 
-from services.learner import Choice, FracQLearning, LearnerParams, QLearning
+from services.learner import ALGORITHMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
 
 
 @pytest.fixture(params=[FracQLearning, QLearning], ids=["frac", "q"])
@@ -199,3 +201,95 @@ def test_all_table_1_parameters_are_configurable():
     assert learner.r_value(0) == pytest.approx(6.0)
     learner.learn(1, Choice(category=1, action="greet_hello", column=1, rank=1), 10.0, 1)
     assert learner.r_value(0) == pytest.approx(3.0)  # 6 * (2 - 1) / 2
+
+
+# --- the baselines, step by step ---------------------------------------------------------
+def _category_choice(learner, category):
+    action = learner.catalogue.actions[learner.catalogue.actions_in[category][0]].id
+    return Choice(category=category, action=action, column=category, rank=1)
+
+
+def test_discounted_ucb_counts_sums_and_index_by_hand():
+    learner = make_learner("ducb", params=LearnerParams(discount=0.5, xi=0.5), seed=0)
+    assert learner.values(1) == [math.inf] * 5  # nothing counted: every category first
+    learner.learn(1, _category_choice(learner, 0), 10.0, 3)  # scaled (10 + 10) / 20 = 1.0
+    learner.learn(3, _category_choice(learner, 1), -10.0, 0)  # scaled 0.0
+    # counts decay by 0.5 before the chosen one gains 1: c0 = 1 * 0.5, c1 = 1; sums c0 = 0.5, c1 = 0
+    assert learner.counts == [0.5, 1.0, 0.0, 0.0, 0.0]
+    assert learner.sums == [0.5, 0.0, 0.0, 0.0, 0.0]
+    # index = S/N + 2 sqrt(xi ln(sum N) / N), sum N = 1.5, ln 1.5 = 0.405465
+    values = learner.values(0)
+    assert values[0] == pytest.approx(1.0 + 2 * 0.636761, abs=1e-6)  # sqrt(0.5 * 0.405465 / 0.5)
+    assert values[1] == pytest.approx(0.0 + 2 * 0.450258, abs=1e-6)  # sqrt(0.5 * 0.405465 / 1)
+    assert values[2:] == [math.inf] * 3
+    assert {learner.choose().category for _ in range(200)} == {2, 3, 4}  # the never-counted, ties at random
+    learner.learn(0, _category_choice(learner, 0), 5.0, 2)  # scaled 0.75
+    assert learner.counts == [1.25, 0.5, 0.0, 0.0, 0.0] and learner.sums == [1.0, 0.0, 0.0, 0.0, 0.0]
+
+
+def test_epsilon_greedy_estimate_by_hand_and_its_exploration():
+    learner = make_learner("egreedy", params=LearnerParams(epsilon=0.0, step_size=0.3), seed=0)
+    learner.learn(1, _category_choice(learner, 2), 5.0, 2)  # scaled 0.75: 0.5 + 0.3 * 0.25
+    assert learner.estimate[2] == pytest.approx(0.575)
+    learner.learn(2, _category_choice(learner, 2), -10.0, 0)  # 0.575 + 0.3 * (0 - 0.575)
+    assert learner.estimate == pytest.approx([0.5, 0.5, 0.4025, 0.5, 0.5])
+    assert 2 not in {learner.choose().category for _ in range(500)}  # greedy: the others tie at 0.5
+    exploring = make_learner("egreedy", params=LearnerParams(epsilon=0.2), seed=1)
+    exploring.learn(1, _category_choice(exploring, 4), 10.0, 3)  # category 4 leads with 0.65
+    draws = 20_000
+    counts = np.bincount([exploring.choose().category for _ in range(draws)], minlength=5)
+    assert stats.chisquare(counts, np.array([0.04, 0.04, 0.04, 0.04, 0.84]) * draws).pvalue > 0.001
+
+
+def test_recovering_bandit_keeps_a_mean_per_delay_by_hand():
+    learner = make_learner("recovering", params=LearnerParams(max_delay=3), seed=0)
+    learner.learn(1, _category_choice(learner, 1), 10.0, 1)  # category 1 at delay 3 (never chosen): 1.0
+    learner.learn(1, _category_choice(learner, 1), -10.0, 1)  # again at once, delay 1: 0.0
+    learner.learn(1, _category_choice(learner, 0), -5.0, 1)  # category 0 at delay 3: 0.25
+    assert learner.counts[1] == [1.0, 0.0, 1.0] and learner.sums[1] == [0.0, 0.0, 1.0]
+    assert learner.counts[0] == [0.0, 0.0, 1.0] and learner.sums[0] == [0.0, 0.0, 0.25]
+    assert learner.delay == [1, 2, 3, 3, 3]
+    assert learner.values(1) == [math.inf] * 5  # category 0 at delay 1 and 1 at delay 2 never seen
+    learner.delay = [3, 1, 3, 3, 3]
+    bonus = math.sqrt(2 * math.log(3 + 2) / 1.0)  # t = 3 steps so far
+    assert learner.values(1)[:2] == pytest.approx([0.25 + bonus, 0.0 + bonus])
+
+
+def test_random_choice_learns_nothing_and_is_uniform():
+    learner = make_learner("random", seed=2)
+    before = learner.to_state().tables
+    draws = 45_000
+    counts = np.bincount([learner.catalogue.index_of[learner.choose().action] for _ in range(draws)], minlength=45)
+    assert stats.chisquare(counts).pvalue > 0.001
+    learner.learn(1, Choice(category=4, action="joke_owl", column=learner.catalogue.index_of["joke_owl"], rank=0),
+                  -10.0, 0)
+    assert learner.to_state().tables == before == {} and learner.state == 0 and learner.penalty_count == 1
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_every_algorithm_chooses_within_the_catalogue_and_never_forgets_unless_frac(algorithm):
+    learner = make_learner(algorithm, seed=3)
+    for _ in range(60):
+        choice = learner.choose()
+        assert learner.catalogue.action(choice.action).category == learner.catalogue.categories[choice.category]
+        outcome = learner.learn(learner.state, choice, -5.0, 1)
+        assert outcome.forgot == (algorithm == "frac" and outcome.step % 10 == 0)
+
+
+def test_q_is_read_only_and_says_how_to_set_it(kind):
+    learner = kind(seed=0)
+    with pytest.raises(ValueError, match=r"read-only .* `learner\.q = table`"):
+        learner.q[1] = 5.0
+    with pytest.raises(ValueError, match="read-only"):
+        learner.q[1][0] = 5.0
+    assert not learner.q.any()
+    table = np.zeros(learner.q.shape)
+    table[1, 0] = 5.0
+    learner.q = table  # the setter
+    assert learner.q[1, 0] == 5.0
+    assert (learner.q + 1)[1, 0] == 6.0  # arithmetic on it gives ordinary arrays
+
+
+def test_unknown_algorithm_names_the_choices():
+    with pytest.raises(ValueError, match="'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering"):
+        make_learner("sarsa")
