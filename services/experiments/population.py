@@ -26,17 +26,17 @@ import numpy as np
 from protocol.catalogue import Catalogue
 from services.learner.scoring import EMOTION_SCORES, distance_score, state_from_score, talk_score
 from services.participant.person import (
-    _BORED,
-    _DELIGHTED,
-    _EMOTIONS,
+    BORED_WEIGHTS,
+    DELIGHTED_WEIGHTS,
+    EMOTIONS,
     TALK_WINDOW_SECONDS,
     PersonParams,
 )
 
 #: emotion labels in the order of ``Readings.emotion`` indices
-EMOTION_ORDER = _EMOTIONS
-_BORED_WEIGHTS = np.array(_BORED)
-_WEIGHT_SLOPE = np.array(_DELIGHTED) - _BORED_WEIGHTS
+EMOTION_ORDER = EMOTIONS
+_BORED_WEIGHTS = np.array(BORED_WEIGHTS)
+_WEIGHT_SLOPE = np.array(DELIGHTED_WEIGHTS) - _BORED_WEIGHTS
 #: ``SimulatedPerson`` draws preferences uniform in this range when none are given
 PREFERENCE_RANGE = (0.15, 1.0)
 #: the talk window noise of ``SimulatedPerson.respond`` (a standard deviation, in windows)

@@ -48,6 +48,7 @@ from services.faults.report import FaultReport
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import ReplayMismatch, replay
+from services.learner.params import LearnerParams
 from services.learner.scoring import distance_score, emotion_score, reward_for, state_from_score, talk_score
 from services.testing import TestRobot, wait_until
 
@@ -365,7 +366,10 @@ def _tokens(session: zenoh.Session, robot: str, rng: random.Random, tally: Tally
     tally.tokens += len(held)
 
 
-def _check_log(records: list[Any], responses: dict[int, ParticipantResponse], problems: list[str]) -> None:
+def _check_log(
+    records: list[Any], responses: dict[int, ParticipantResponse], problems: list[str], params: LearnerParams
+) -> None:
+    """The log's own rules; the rewards are the learner's as configured (``params``), not the defaults."""
     for before, after in zip(records, records[1:]):
         if after.state != before.next_state:
             problems.append(f"step {after.step}: state {after.state} is not the previous S' {before.next_state}")
@@ -383,7 +387,8 @@ def _check_log(records: list[Any], responses: dict[int, ParticipantResponse], pr
             problems.append(f"step {record.step}: readings {(record.talk_seconds, record.distance_cm, record.emotion)}"
                             f" are not the participant's {(response.talk_seconds, response.distance_cm, response.emotion)}")
         score = talk_score(record.talk_seconds) + distance_score(record.distance_cm) + emotion_score(record.emotion)
-        if (record.score, record.next_state, record.reward) != (score, state_from_score(score), reward_for(state_from_score(score))):
+        next_state = state_from_score(score)
+        if (record.score, record.next_state, record.reward) != (score, next_state, reward_for(next_state, params.rewards)):
             problems.append(f"step {record.step}: score/state/reward {record.score}/{record.next_state}/{record.reward}"
                             f" do not follow from its readings")
 
@@ -485,14 +490,12 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         numbers = [r.step for r in records]
         lost = (max(numbers) - len(set(numbers))) if numbers else 0
         duplicated = len(numbers) - len(set(numbers))
-        with lock:
-            _check_log(records, dict(responses), problems)
         state = load_learner(robot.data / "learner-frac.json")
+        with lock:
+            _check_log(records, dict(responses), problems, state.params)
         try:
-            replayed = replay(records, make_learner("frac", catalogue=state.catalogue, seed=0))
-            if (replayed.q.tolist(), replayed.step, replayed.state, replayed.penalty_count, replayed.rng.getstate()) != (
-                state.q.tolist(), state.step, state.state, state.penalty_count, state.rng.getstate()
-            ):
+            fresh = make_learner(state.algorithm, catalogue=state.catalogue, params=state.params, seed=state.seed)
+            if replay(records, fresh).to_state() != state.to_state():
                 problems.append("the log replayed through a fresh learner does not give the saved state")
         except ReplayMismatch as exc:
             problems.append(f"the log does not replay: {exc}")

@@ -52,11 +52,12 @@ class Response(msgspec.Struct, frozen=True):
     engagement: float
 
 
-# emotion weights at engagement 0 and at engagement 1; interpolated in between
-_EMOTIONS = (Emotion.ANGRY, Emotion.SAD, Emotion.FEAR, Emotion.DISGUST, Emotion.NO_FACE,
+#: the emotions a simulated person shows, and their weights at engagement 0 (``BORED_WEIGHTS``) and
+#: 1 (``DELIGHTED_WEIGHTS``), interpolated in between (``services/experiments/population.py`` uses them too)
+EMOTIONS: tuple[Emotion, ...] = (Emotion.ANGRY, Emotion.SAD, Emotion.FEAR, Emotion.DISGUST, Emotion.NO_FACE,
              Emotion.NEUTRAL, Emotion.SURPRISE, Emotion.HAPPY)
-_BORED = (0.05, 0.20, 0.02, 0.18, 0.25, 0.30, 0.00, 0.00)
-_DELIGHTED = (0.00, 0.00, 0.00, 0.00, 0.02, 0.13, 0.25, 0.60)
+BORED_WEIGHTS: tuple[float, ...] = (0.05, 0.20, 0.02, 0.18, 0.25, 0.30, 0.00, 0.00)
+DELIGHTED_WEIGHTS: tuple[float, ...] = (0.00, 0.00, 0.00, 0.00, 0.02, 0.13, 0.25, 0.60)
 
 
 class SimulatedPerson:
@@ -89,8 +90,8 @@ class SimulatedPerson:
         e = min(1.0, max(0.0, self.engagement(action_id) + rng.gauss(0.0, p.noise)))
         windows = max(0, min(p.max_talk_windows + 1, round(p.max_talk_windows * e + rng.gauss(0.0, 0.5))))
         distance = p.far_cm - (p.far_cm - p.near_cm) * e + rng.gauss(0.0, p.distance_noise_cm)
-        weights = [b + (d - b) * e for b, d in zip(_BORED, _DELIGHTED)]
-        emotion = rng.choices(_EMOTIONS, weights=weights)[0]
+        weights = [b + (d - b) * e for b, d in zip(BORED_WEIGHTS, DELIGHTED_WEIGHTS)]
+        emotion = rng.choices(EMOTIONS, weights=weights)[0]
         self._bore(category, index)
         return Response(
             talk_seconds=windows * TALK_WINDOW_SECONDS,

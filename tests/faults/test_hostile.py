@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from services.faults.hostile import run
+from protocol.messages import Emotion, ParticipantResponse
+from services.faults.hostile import _check_log, run
+from services.learner import LearnerParams, make_learner
+from services.learner.step import settle_step
 
 
 @pytest.mark.slow
@@ -17,3 +20,18 @@ def test_a_robot_fuzzed_on_every_key_rejects_and_counts_everything_and_keeps_lea
     assert report.steps_completed >= 10
     assert (report.steps_lost, report.steps_duplicated) == (0, 0)
     assert report.notes.endswith("problems: none"), report.notes
+
+
+def test_the_log_check_uses_the_configured_rewards() -> None:
+    """A session run with its own reward table is checked against that table, not the default one."""
+    params = LearnerParams(rewards=(-4.0, -1.0, 2.0, 8.0))
+    learner = make_learner("frac", params=params, seed=0)
+    records = [settle_step(learner, learner.choose(), 9.5, 40.0, Emotion.HAPPY) for _ in range(3)]
+    assert [r.reward for r in records] == [8.0, 8.0, 8.0]  # score 2 + 1 + 2 = 5: S' = 3
+    heard = {r.step: ParticipantResponse(robot="manami", step=r.step, action=r.action, talk_seconds=9.5,
+                                         distance_cm=40.0, emotion=Emotion.HAPPY, engagement=0.9) for r in records}
+    problems: list[str] = []
+    _check_log(records, heard, problems, params)
+    assert problems == []
+    _check_log(records, heard, problems, LearnerParams())  # the default table gives +10 for S' = 3
+    assert len(problems) == 3 and "do not follow from its readings" in problems[0]
