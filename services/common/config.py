@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 import msgspec
 
 from protocol.bus import BusSettings
+from services.learner.algorithms import check_algorithm
 from services.learner.params import LearnerParams
 from services.participant.person import PersonParams
 
@@ -60,7 +61,7 @@ class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
 
 
 class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    algorithm: Literal["frac", "q"] = "frac"
+    algorithm: str = "frac"  # a name in services.learner.algorithms.ALGORITHMS
     seed: int | None = 0
     steps: Annotated[int, msgspec.Meta(ge=0)] = 0
     duration: _Seconds = 0.0
@@ -74,6 +75,11 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     quiet: bool = False
     deadlines: Deadlines = Deadlines()
     params: LearnerParams = LearnerParams()
+    #: a checkpoint made with another seed or other params: "check" refuses it, "override" resumes with its own
+    resume: Literal["check", "override"] = "check"
+
+    def __post_init__(self) -> None:
+        check_algorithm(self.algorithm, "learner.algorithm")
 
 
 class ParticipantSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -53,7 +53,8 @@ def main(config: Config, stop: threading.Event) -> int:
     store = session_store(config)
     state_path, log_path = store.checkpointer.path, store.log_path
     learner, restored = store.open(
-        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed)
+        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed),
+        resume=settings.resume,
     )
     if restored:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)

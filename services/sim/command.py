@@ -1,14 +1,35 @@
-"""``manami sim``: one simulated participant against FRAC-Q or Q-learning, in one process."""
+"""``manami sim``: one simulated participant against any registered algorithm, in one process.
+
+``--algorithm ducb,frac`` compares: each algorithm meets the same person (the same seed), fresh,
+one after the other, with its own step log and state in the same folder.
+"""
 
 from __future__ import annotations
 
 import argparse
 
+from services.learner.algorithms import ALGORITHMS, algorithm_help, check_algorithm
 from services.sim.offline import run_offline_session
 
 
+def algorithm_list(text: str) -> list[str]:
+    """``frac,ducb`` -> the registered names, each once; argparse shows the error naming the choices."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    try:
+        for name in names:
+            check_algorithm(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
+    return names
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--algorithm", choices=["frac", "q"], default="frac", help="learner (default: frac)")
+    parser.add_argument(
+        "--algorithm", type=algorithm_list, default=["frac"], metavar="NAME[,NAME...]",
+        help=f"learner, or several to compare against the same person (default: frac): {algorithm_help()}",
+    )
     parser.add_argument("--steps", type=int, default=30, help="interaction steps (default: 30)")
     parser.add_argument("--seed", type=int, default=0, help="learner seed; the person uses seed + 1 (default: 0)")
     parser.add_argument("--data", default="data/sim", help="folder for the step log and learner state")
@@ -22,18 +43,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = run_offline_session(
-        algorithm=args.algorithm,
-        steps=args.steps,
-        seed=args.seed,
-        data_dir=args.data,
-        checkpoint_every=args.checkpoint_every,
-        durable=args.durable,
-        on_step=None if args.quiet else print,
-    )
-    print(
-        f"{summary.algorithm}: {summary.steps} steps in {summary.seconds:.3f} s, mean reward "
-        f"{summary.mean_reward:+.2f}, mean talk {summary.mean_talk_seconds:.1f} s, forgot {summary.forgets}x; "
-        f"log {summary.log_path}, state {summary.state_path}"
-    )
+    for algorithm in args.algorithm:
+        summary = run_offline_session(
+            algorithm=algorithm,
+            steps=args.steps,
+            seed=args.seed,
+            data_dir=args.data,
+            checkpoint_every=args.checkpoint_every,
+            durable=args.durable,
+            on_step=None if args.quiet else print,
+        )
+        print(
+            f"{summary.algorithm}: {summary.steps} steps in {summary.seconds:.3f} s, mean reward "
+            f"{summary.mean_reward:+.2f}, mean talk {summary.mean_talk_seconds:.1f} s, forgot {summary.forgets}x; "
+            f"log {summary.log_path}, state {summary.state_path}"
+        )
     return 0

@@ -20,13 +20,17 @@ from typing import Any
 
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import add_config_arguments, config_from_args, overrides_from_args
+from services.learner.algorithms import ALGORITHMS, algorithm_help
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import connect_endpoint
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
-    parser.add_argument("--algorithm", choices=["frac", "q"], help="learner (learner.algorithm; default frac)")
+    parser.add_argument(
+        "--algorithm", choices=list(ALGORITHMS), metavar="NAME",
+        help=f"learner (learner.algorithm; default frac): {algorithm_help()}",
+    )
     parser.add_argument("--steps", type=int, help="stop after N steps (learner.steps; 0: until Ctrl-C)")
     parser.add_argument("--duration", type=float, metavar="SECONDS", help="stop after this long (learner.duration)")
     parser.add_argument("--data", metavar="DIR", help="step log, learner state and service logs (learner.data)")

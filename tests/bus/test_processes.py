@@ -13,7 +13,9 @@ from services.testing import TestRobot, wait_until
 from protocol import keys
 from protocol.codec import decode_json
 from protocol.messages import ServiceStatus, StepRecord
+from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
+from services.learner.replay import replay
 from services.learner.scoring import distance_score, emotion_score, talk_score
 
 pytestmark = pytest.mark.slow
@@ -313,3 +315,26 @@ def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
     records = robot.steps()
     assert_whole_log(records, len(records))  # no step lost, none twice, S_t carried over the restart
     assert not any(r.degraded for r in records)
+
+
+def test_manami_up_drives_the_robot_with_discounted_ucb_and_refuses_a_changed_resume(bare_robot: TestRobot) -> None:
+    """A baseline of the virtual study drives the robot: a whole log, a state the log replays to; a
+    restart with another seed is refused naming it, and resumes with learner.resume=override."""
+    up = ("up", "--config", str(bare_robot.config), "--listen", bare_robot.endpoint, "--algorithm", "ducb")
+    result = bare_robot.manami(*up, "--steps", "12", timeout=120)
+    assert len([line for line in result.stdout.splitlines() if line.startswith("step ")]) == 12, result.stdout
+    records = bare_robot.steps("ducb")
+    assert_whole_log(records, 12)
+    assert {r.algorithm for r in records} == {"ducb"}
+    saved = load_learner(bare_robot.data / "learner-ducb.json")
+    fresh = make_learner("ducb", catalogue=saved.catalogue, params=saved.params, seed=saved.seed)
+    assert replay(records, fresh).to_state() == saved.to_state()
+    assert sum(saved.counts) > 0  # discounted counts: below 12, above 0
+
+    refused = bare_robot.manami(*up, "--steps", "3", "--set", "learner.seed=5", timeout=120, check=False)
+    assert refused.returncode != 0
+    assert "learner.seed is 5 here, 0 in the checkpoint" in refused.stderr, refused.stderr
+    assert len(bare_robot.steps("ducb")) == 12  # nothing was lost or added
+    bare_robot.manami(*up, "--steps", "3", "--set", "learner.seed=5", "--set", "learner.resume=override", timeout=120)
+    assert_whole_log(bare_robot.steps("ducb"), 15)
+    assert load_learner(bare_robot.data / "learner-ducb.json").seed == 0  # the checkpoint's own

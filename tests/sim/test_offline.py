@@ -67,3 +67,31 @@ def test_manami_sim_names_a_bad_argument(tmp_path):
         capture_output=True, text=True, timeout=60,
     )
     assert result.returncode == 2 and "steps (-1)" in result.stderr
+
+
+@pytest.mark.parametrize("algorithm", ["random", "egreedy", "ducb", "recovering"])
+def test_every_baseline_runs_a_whole_session_and_resumes(tmp_path, algorithm):
+    run_offline_session(algorithm, steps=40, seed=3, data_dir=tmp_path)
+    run_offline_session(algorithm, steps=20, seed=3, data_dir=tmp_path)
+    records = list(read_steps(tmp_path / f"steps-{algorithm}.jsonl"))
+    assert [r.step for r in records] == list(range(1, 61)) and {r.algorithm for r in records} == {algorithm}
+    assert all(after.state == before.next_state for before, after in zip(records, records[1:]))
+    assert load_learner(tmp_path / f"learner-{algorithm}.json").step == 60
+
+
+def test_manami_sim_compares_two_algorithms_and_lists_the_registry(tmp_path):
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", "sim", "--steps", "5", "--data", str(tmp_path), "--quiet",
+         "--algorithm", "ducb,frac"],
+        capture_output=True, text=True, timeout=60, check=True,
+    )
+    out = result.stdout.splitlines()
+    assert [line.split(":")[0] for line in out] == ["ducb", "frac"]
+    assert len(list(read_steps(tmp_path / "steps-ducb.jsonl"))) == 5
+    bad = subprocess.run([sys.executable, "-m", "services.cli", "sim", "--algorithm", "frac,sarsa"],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2
+    assert "'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering" in bad.stderr
+    helped = subprocess.run([sys.executable, "-m", "services.cli", "sim", "--help"], capture_output=True, text=True,
+                            timeout=60, check=True)
+    assert "ducb: discounted UCB" in " ".join(helped.stdout.split())
