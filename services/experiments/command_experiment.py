@@ -1,6 +1,6 @@
 """``manami experiment``: the paper's protocol for one participant, and the questionnaire.
 
-    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60]
+    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60] [--algorithms frac,q]
     manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
     manami experiment import answers.csv [--replace]
     manami experiment status
@@ -14,6 +14,7 @@ from pathlib import Path
 
 from services.experiments.questionnaire import (
     FILE_NAME,
+    PARTS,
     make_answer,
     prompt_answers,
     read_answers,
@@ -21,20 +22,26 @@ from services.experiments.questionnaire import (
     study_answers,
 )
 from services.experiments.runners import RobotRunner, SimulatedRunner
-from services.experiments.study import participant_seed, run_participant, study_sessions
+from services.experiments.study import load_session, participant_seed, run_participant, study_sessions
+from services.learner.algorithms import algorithm_help
+from services.sim.command import algorithm_list
 
 DEFAULT_STUDY = "data/study"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    run = sub.add_parser("run", help="run parts A (FRAC-Q) and B (Q) for a participant, counterbalanced")
+    run = sub.add_parser("run", help="run parts A (FRAC-Q) and B (Q), or any two algorithms, for a participant, "
+                         "counterbalanced")
     run.add_argument("participant", help="participant id ending in a number, e.g. P03 (odd: A first, even: B first)")
     run.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
     run.add_argument("--duration", type=float, default=600.0, help="seconds per part on the robot (default: 600)")
     run.add_argument("--pause", type=float, default=120.0, help="seconds of rest between parts (default: 120)")
     run.add_argument("--order", choices=["AB", "BA"], help="override the counterbalanced order")
     run.add_argument("--redo", choices=["A", "B"], help="run an unfinished part again (its old data is moved aside)")
+    run.add_argument("--algorithms", type=algorithm_list, metavar="A,B",
+                     help=f"part A's and part B's algorithms (default: frac,q, the paper's; a participant already "
+                     f"started keeps theirs): {algorithm_help()}")
     run.add_argument("--config", help="config file passed to `manami up --config`")
     run.add_argument("--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)")
     run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot")
@@ -69,14 +76,15 @@ def _run(args: argparse.Namespace) -> int:
     if questionnaire == "simulated" and not args.simulated:
         raise ValueError("--questionnaire simulated needs --simulated (a person on the robot answers for themselves)")
     record = run_participant(args.study, args.participant, runner, args.duration, args.pause, args.order,
-                             args.redo)
+                             args.redo, algorithms=tuple(args.algorithms) if args.algorithms else None)
     print(f"{record.participant}: order {record.order}; " +
           ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts))
     if questionnaire == "simulated" and record.complete:
         answers = []
         for part in sorted(record.parts, key=lambda p: p.part):
             interest, hardness = runner.answer(Path(args.study) / record.participant / part.folder, part.seed)
-            answers.append(make_answer(record.participant, part.part, None, interest, hardness))
+            answers.append(make_answer(record.participant, part.part, None, interest, hardness,
+                                       parts=record.algorithms))
         recorded = {(a.participant, a.part) for a in study_answers(args.study)}
         if all((a.participant, a.part) in recorded for a in answers):
             print(f"{record.participant}: answers already recorded; kept")
@@ -89,7 +97,7 @@ def _run(args: argparse.Namespace) -> int:
         if not sys.stdin.isatty():
             print(f"not a terminal: record the answers with `manami experiment answer {record.participant}`")
             return 0
-        answers = prompt_answers(record.participant)
+        answers = prompt_answers(record.participant, parts=record.algorithms)
         record_answers(args.study, answers)
         print(f"answers recorded in {args.study}/{FILE_NAME}")
     return 0
@@ -98,17 +106,20 @@ def _run(args: argparse.Namespace) -> int:
 def _answer(args: argparse.Namespace) -> int:
     if (args.a is None) != (args.b is None):
         raise ValueError("give both --a and --b, or neither (to be asked at the prompt)")
+    session = load_session(args.study, args.participant)
+    parts = session.algorithms if session is not None else PARTS
     if args.a is not None:
-        answers = [make_answer(args.participant, "A", None, *args.a), make_answer(args.participant, "B", None, *args.b)]
+        answers = [make_answer(args.participant, "A", None, *args.a, parts=parts),
+                   make_answer(args.participant, "B", None, *args.b, parts=parts)]
     else:
-        answers = prompt_answers(args.participant)
+        answers = prompt_answers(args.participant, parts=parts)
     record_answers(args.study, answers, replace=args.replace)
     print(f"recorded {len(answers)} answers for {args.participant} in {args.study}/{FILE_NAME}")
     return 0
 
 
 def _import(args: argparse.Namespace) -> int:
-    answers = read_answers(args.csv)
+    answers = read_answers(args.csv, args.study)
     merged = record_answers(args.study, answers, replace=args.replace)
     print(f"imported {len(answers)} answers from {args.csv}; {args.study}/{FILE_NAME} holds {len(merged)}")
     return 0

@@ -13,11 +13,15 @@ import io
 import os
 import re
 import tempfile
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import msgspec
 
-#: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning
+from services.learner.algorithms import ALGORITHMS
+
+#: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning (the default design; a
+#: study may give its parts any two registered algorithms, kept in each participant's session.json)
 PARTS: dict[str, str] = {"A": "frac", "B": "q"}
 ALGORITHM_PART: dict[str, str] = {algorithm: part for part, algorithm in PARTS.items()}
 QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
@@ -73,27 +77,32 @@ def parse_score(text: object, question: str) -> int:
 
 
 def make_answer(participant: str, part: str | None, algorithm: str | None, interest: object,
-                boredom_hardness: object) -> Answer:
+                boredom_hardness: object, parts: Mapping[str, str] = PARTS) -> Answer:
+    """One answer; ``parts`` maps this participant's parts to their algorithms (default: the paper's)."""
     check_participant(participant)
+    algorithm_part = {a: p for p, a in parts.items()}
     part = (part or "").strip().upper() or None
     algorithm = (algorithm or "").strip().lower() or None
     if part is None and algorithm is None:
         raise QuestionnaireError("neither part (A, B) nor algorithm (frac, q) is given")
-    if part is not None and part not in PARTS:
-        raise QuestionnaireError(f"part {part!r} is not one of {sorted(PARTS)}")
-    if algorithm is not None and algorithm not in ALGORITHM_PART:
-        raise QuestionnaireError(f"algorithm {algorithm!r} is not one of {sorted(ALGORITHM_PART)}")
-    if part is not None and algorithm is not None and PARTS[part] != algorithm:
-        raise QuestionnaireError(f"part {part} is {PARTS[part]}, not {algorithm}")
-    part = part or ALGORITHM_PART[algorithm]  # type: ignore[index]
+    if part is not None and part not in parts:
+        raise QuestionnaireError(f"part {part!r} is not one of {sorted(parts)}")
+    if algorithm is not None and algorithm not in algorithm_part:
+        known = "" if algorithm in ALGORITHMS else f" (registered: {', '.join(ALGORITHMS)})"
+        raise QuestionnaireError(f"algorithm {algorithm!r} is not one of this study's {sorted(algorithm_part)}{known}")
+    if part is not None and algorithm is not None and parts[part] != algorithm:
+        raise QuestionnaireError(f"part {part} is {parts[part]}, not {algorithm}")
+    part = part or algorithm_part[algorithm]  # type: ignore[index]
     try:
-        return Answer(participant, part, PARTS[part], parse_score(interest, "interest"),
+        return Answer(participant, part, parts[part], parse_score(interest, "interest"),
                       parse_score(boredom_hardness, "boredom_hardness"))
     except QuestionnaireError as exc:
         raise QuestionnaireError(f"{participant} part {part} {exc}") from None
 
 
-def parse_answers(text: str, source: str = "<memory>") -> list[Answer]:
+def parse_answers(text: str, source: str = "<memory>",
+                  parts_of: Callable[[str], Mapping[str, str]] = lambda participant: PARTS) -> list[Answer]:
+    """The answers of a CSV text; ``parts_of(participant)``: that participant's part -> algorithm."""
     reader = csv.DictReader(io.StringIO(text))
     header = [name.strip() for name in reader.fieldnames or []]
     reader.fieldnames = header
@@ -107,8 +116,9 @@ def parse_answers(text: str, source: str = "<memory>") -> list[Answer]:
         if not any((value or "").strip() for value in row.values() if isinstance(value, str)):
             continue  # a blank line
         try:
-            answer = make_answer((row.get("participant") or "").strip(), row.get("part"), row.get("algorithm"),
-                                 row.get("interest", ""), row.get("boredom_hardness", ""))
+            participant = (row.get("participant") or "").strip()
+            answer = make_answer(participant, row.get("part"), row.get("algorithm"),
+                                 row.get("interest", ""), row.get("boredom_hardness", ""), parts=parts_of(participant))
         except QuestionnaireError as exc:
             faults.append(f"{source}:{line}: {exc}")
             continue
@@ -123,19 +133,33 @@ def parse_answers(text: str, source: str = "<memory>") -> list[Answer]:
     return answers
 
 
-def read_answers(path: str | os.PathLike[str]) -> list[Answer]:
+def read_answers(path: str | os.PathLike[str], study: str | os.PathLike[str] | None = None) -> list[Answer]:
+    """The answers in a CSV file, checked against ``study``'s sessions (their parts' algorithms) if given."""
     file = Path(path)
     try:
         text = file.read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise QuestionnaireError(f"{file}: cannot read the answers: {exc.strerror}") from None
-    return parse_answers(text, source=str(file))
+    if study is None:
+        return parse_answers(text, source=str(file))
+    return parse_answers(text, source=str(file), parts_of=lambda participant: study_parts(study, participant))
+
+
+def study_parts(study: str | os.PathLike[str], participant: str) -> Mapping[str, str]:
+    """Part -> algorithm of a participant: their session's, or the paper's for one not run yet."""
+    from services.experiments.study import load_session  # the study module builds on this one
+
+    try:
+        record = load_session(study, participant) if _PARTICIPANT.match(participant) else None
+    except ValueError:
+        record = None
+    return record.algorithms if record is not None else PARTS
 
 
 def study_answers(study: str | os.PathLike[str]) -> list[Answer]:
     """The answers recorded in a study folder (none yet: an empty list)."""
     file = Path(study) / FILE_NAME
-    return read_answers(file) if file.exists() else []
+    return read_answers(file, study) if file.exists() else []
 
 
 def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
@@ -174,11 +198,11 @@ def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bo
     return merged
 
 
-def prompt_answers(participant: str, ask=input, say=print) -> list[Answer]:
+def prompt_answers(participant: str, ask=input, say=print, parts: Mapping[str, str] = PARTS) -> list[Answer]:
     """Ask the four questions at the terminal; a bad answer is explained and asked again."""
     check_participant(participant)
     answers = []
-    for part in PARTS:
+    for part in parts:
         values = {}
         for question in QUESTIONS:
             scale = ", ".join(f"{score:+d} {label}" for score, label in zip(range(3, -4, -1), LABELS[question]))
@@ -196,5 +220,5 @@ def prompt_answers(participant: str, ask=input, say=print) -> list[Answer]:
                     break
                 except QuestionnaireError as exc:
                     say(f"  {exc}; please answer again")
-        answers.append(make_answer(participant, part, None, **values))
+        answers.append(make_answer(participant, part, None, **values, parts=parts))
     return answers

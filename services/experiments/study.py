@@ -9,6 +9,9 @@ Layout of a study folder (default ``data/study``)::
         A-frac/steps-frac.jsonl  part A's data (FRAC-Q-learning); nothing else writes here
         B-q/steps-q.jsonl        part B's data (traditional Q-learning)
 
+Parts A and B take any two registered algorithms (``algorithms``; default frac and q, the paper's
+design); a participant's session.json keeps theirs, and a rerun asking for others is refused.
+
 Counterbalancing: the participant number (the digits at the end of the id, P03 -> 3) decides: odd
 numbers meet A first (order AB), even numbers B first (BA), so consecutive participants alternate
 and any even-sized group is balanced. ``order`` overrides it (an id without a number needs it).
@@ -32,6 +35,7 @@ import msgspec
 
 from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner
+from services.learner.algorithms import check_algorithm
 
 SESSION_FILE = "session.json"
 ORDERS = ("AB", "BA")
@@ -65,6 +69,11 @@ class SessionRecord(msgspec.Struct, kw_only=True):
         return next(p for p in self.parts if p.part == name)
 
     @property
+    def algorithms(self) -> dict[str, str]:
+        """Part -> algorithm, A first."""
+        return {p.part: p.algorithm for p in sorted(self.parts, key=lambda p: p.part)}
+
+    @property
     def complete(self) -> bool:
         return all(p.status == "done" for p in self.parts)
 
@@ -92,8 +101,18 @@ def participant_seed(participant: str) -> int:
     return zlib.crc32(participant.encode()) % 1_000_000
 
 
-def part_folder(study: Path, participant: str, part: str) -> Path:
-    return study / participant / f"{part}-{PARTS[part]}"
+def part_folder(study: Path, participant: str, part: str, algorithm: str | None = None) -> Path:
+    return study / participant / f"{part}-{algorithm or PARTS[part]}"
+
+
+def check_algorithms(algorithms: tuple[str, ...]) -> dict[str, str]:
+    """Part -> algorithm for parts A and B: two different registered algorithms."""
+    if len(algorithms) != len(PARTS) or len(set(algorithms)) != len(algorithms):
+        raise StudyError(f"algorithms {list(algorithms)}: parts A and B need two different algorithms")
+    try:
+        return {part: check_algorithm(name) for part, name in zip(PARTS, algorithms)}
+    except ValueError as exc:
+        raise StudyError(str(exc)) from None
 
 
 def load_session(study: str | os.PathLike[str], participant: str) -> SessionRecord | None:
@@ -121,10 +140,12 @@ def save_session(study: Path, record: SessionRecord) -> None:
         raise
 
 
-def new_session(participant: str, order: str, runner: str, duration: float, pause: float) -> SessionRecord:
+def new_session(participant: str, order: str, runner: str, duration: float, pause: float,
+                algorithms: tuple[str, ...] = tuple(PARTS.values())) -> SessionRecord:
     seed = participant_seed(participant)
+    named = check_algorithms(algorithms)
     parts = [
-        PartRecord(part=part, algorithm=PARTS[part], folder=f"{part}-{PARTS[part]}", seed=seed * 2 + index)
+        PartRecord(part=part, algorithm=named[part], folder=f"{part}-{named[part]}", seed=seed * 2 + index)
         for index, part in enumerate(order)
     ]
     return SessionRecord(participant=participant, order=order, runner=runner, duration_seconds=duration,
@@ -151,8 +172,11 @@ def run_participant(
     redo: str | None = None,
     say: Callable[[str], None] = print,
     pause: Callable[[float, Callable[[str], None]], None] = countdown,
+    algorithms: tuple[str, ...] | None = None,
 ) -> SessionRecord:
-    """Run the parts of ``participant`` still to do, in their order, and record each in session.json."""
+    """Run the parts of ``participant`` still to do, in their order, and record each in session.json.
+
+    ``algorithms``: part A's and part B's (default: the session's, or frac and q for a new one)."""
     check_participant(participant)
     if duration_seconds <= 0 or pause_seconds < 0:
         raise StudyError(f"duration ({duration_seconds:g} s) must be > 0 and pause ({pause_seconds:g} s) >= 0")
@@ -160,7 +184,11 @@ def run_participant(
     record = load_session(folder, participant)
     wanted = order_for(participant, order)
     if record is None:
-        record = new_session(participant, wanted, runner.name, duration_seconds, pause_seconds)
+        record = new_session(participant, wanted, runner.name, duration_seconds, pause_seconds,
+                             algorithms or tuple(PARTS.values()))
+    elif algorithms is not None and tuple(record.algorithms.values()) != tuple(algorithms):
+        raise StudyError(f"{participant} already runs parts A, B with {', '.join(record.algorithms.values())} "
+                         f"(session.json); not {', '.join(algorithms)}")
     elif order is not None and record.order != wanted:
         raise StudyError(f"{participant} already runs in order {record.order} (session.json); not {wanted}")
     if redo is not None:

@@ -15,6 +15,7 @@ from services.experiments.report import load_config
 from services.experiments.runners import SimulatedRunner
 from services.experiments.study import load_session, participant_seed
 from services.experiments.virtual import run_virtual
+from services.learner.steplog import read_steps
 
 
 def manami(*args, cwd, check=True, stdin=subprocess.DEVNULL):
@@ -133,3 +134,22 @@ def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
     refused = manami("experiment", "run", "S09", "--study", str(study), "--questionnaire", "simulated",
                      cwd=tmp_path, check=False)
     assert refused.returncode == 2 and "needs --simulated" in refused.stderr
+
+
+def test_a_study_compares_any_two_registered_algorithms(tmp_path):
+    """Parts A and B with discounted UCB and FRAC: their folders, logs and answers carry those names; the
+    participant keeps them; an unregistered name is refused naming the choices."""
+    study = tmp_path / "study"
+    out = manami("experiment", "run", "S05", "--study", str(study), "--simulated", "--steps", "20", "--pause", "0",
+                 "--algorithms", "ducb,frac", cwd=tmp_path).stdout
+    assert "part A (ducb) done, 20 steps" in out and "part B (frac) done, 20 steps" in out
+    record = load_session(study, "S05")
+    assert record.algorithms == {"A": "ducb", "B": "frac"}
+    assert [r.algorithm for r in read_steps(study / "S05" / "A-ducb" / "steps-ducb.jsonl")] == ["ducb"] * 20
+    assert {(a.part, a.algorithm) for a in study_answers(study)} == {("A", "ducb"), ("B", "frac")}
+    again = manami("experiment", "run", "S05", "--study", str(study), "--simulated", "--steps", "20",
+                   "--algorithms", "frac,q", cwd=tmp_path, check=False)
+    assert again.returncode != 0 and "already runs parts A, B with ducb, frac" in again.stderr
+    bad = manami("experiment", "run", "S07", "--study", str(study), "--simulated", "--algorithms", "frac,sarsa",
+                 cwd=tmp_path, check=False)
+    assert bad.returncode == 2 and "expected one of frac, q, random, egreedy, ducb, recovering" in bad.stderr
