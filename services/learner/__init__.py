@@ -1,4 +1,5 @@
-"""The learner: FRAC-Q-learning and traditional Q-learning exactly as the paper defines them.
+"""The learner: FRAC-Q-learning and traditional Q-learning exactly as the paper defines them, and
+the virtual study's baselines, all behind one interface (``Learner``) and one registry (``ALGORITHMS``).
 
 >>> from services.learner import FracQLearning, estimate_state, reward_for
 >>> learner = FracQLearning(seed=1)
@@ -7,7 +8,20 @@
 >>> outcome = learner.learn(learner.state, choice, reward_for(next_state), next_state)
 """
 
-from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, Learner, Outcome, QLearning, make_learner
+from services.learner.algorithms import (
+    ALGORITHMS,
+    Choice,
+    DiscountedUCB,
+    EpsilonGreedy,
+    FracQLearning,
+    Learner,
+    LearnerState,
+    Outcome,
+    QLearning,
+    RandomChoice,
+    RecoveringUCB,
+    make_learner,
+)
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
 from services.learner.persistence import Checkpoint, CheckpointError, Checkpointer, load_learner, save_learner
 from services.learner.scoring import (
@@ -30,15 +44,20 @@ __all__ = [
     "CheckpointError",
     "Checkpointer",
     "Choice",
+    "DiscountedUCB",
+    "EpsilonGreedy",
     "DEFAULT_PARAMS",
     "EMOTION_SCORES",
     "FracQLearning",
     "INITIAL_STATE",
     "Learner",
     "LearnerParams",
+    "LearnerState",
     "N_STATES",
     "Outcome",
     "QLearning",
+    "RandomChoice",
+    "RecoveringUCB",
     "REWARDS",
     "distance_score",
     "emotion_score",

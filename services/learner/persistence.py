@@ -28,7 +28,7 @@ log = logging.getLogger(__name__)
 #: what a start does with a checkpoint made with other settings: refuse it, or resume with its own
 ResumeRule = Literal["check", "override"]
 
-CHECKPOINT_FORMAT = "manami-learner-checkpoint"
+CHECKPOINT_FORMAT: Literal["manami-learner-checkpoint"] = "manami-learner-checkpoint"
 #: 2: the learner as ``LearnerState`` (any algorithm); 1 (FRAC and Q only) is still read
 CHECKPOINT_VERSION = 2
 
@@ -70,7 +70,7 @@ class _CheckpointV1(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             algorithm=self.algorithm, params=self.params, seed=self.seed, state=self.state, step=self.step,
             penalty_count=self.penalty_count, rng=self.rng, tables={"q": self.q, "tau": self.tau},
         )
-        return Checkpoint(format=self.format, version=CHECKPOINT_VERSION, catalogue=self.catalogue, learner=learner,
+        return Checkpoint(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, catalogue=self.catalogue, learner=learner,
                           saved_at=self.saved_at, last_record=self.last_record)
 
 
@@ -185,10 +185,12 @@ def read_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
     try:
         version = decode_json(data, _Header).version
         if version == 1:
-            return decode_json(data, _CheckpointV1).upgraded()
+            first: _CheckpointV1 = decode_json(data, _CheckpointV1)
+            return first.upgraded()
         if version != CHECKPOINT_VERSION:
             raise CheckpointError(f"{file}: state version {version} is not supported")
-        return decode_json(data, Checkpoint)
+        checkpoint: Checkpoint = decode_json(data, Checkpoint)
+        return checkpoint
     except msgspec.DecodeError as exc:
         raise CheckpointError(f"{file}: is not a manami learner state (damaged or foreign): {exc}") from None
 

@@ -8,10 +8,11 @@ import pytest
 from scipy import stats
 
 from protocol.catalogue import load_catalogue
-from services.experiments.policies import FracLearners, QLearners, TableLearners, make_policy, pick_ranked
+from services.experiments.policies import POLICIES, FracLearners, QLearners, TableLearners, make_policy, pick_ranked
 from services.experiments.population import EMOTION_ORDER, Population, Scorer
 from services.experiments.virtual import VirtualConfig, draw_population, run_algorithm
 from services.learner import (
+    ALGORITHMS,
     Choice,
     FracQLearning,
     LearnerParams,
@@ -264,7 +265,11 @@ def test_baselines_update_element_wise_as_the_per_step_learner(name, params):
     assert engine.rng is not None and all(lr.step == steps for lr in learners)
 
 
-@pytest.mark.parametrize("name", ["random", "egreedy", "ducb", "recovering"])
+def test_every_registered_algorithm_has_a_vectorized_twin_checked_here():
+    assert set(POLICIES) == set(ALGORITHMS) == {"frac", "q", *BASELINE_TABLES}
+
+
+@pytest.mark.parametrize("name", list(BASELINE_TABLES))
 def test_baseline_selection_matches_the_per_step_learner(name):
     """Trained alike, the engine's N choosers and one per-step learner asked N times choose alike in
     distribution: the category and the action inside it."""

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from services.learner import load_learner, reward_for, state_from_score, total_score
+from services.learner import ALGORITHMS, load_learner, reward_for, state_from_score, total_score
 from services.learner.steplog import read_steps
 from services.sim import run_offline_session
 
@@ -69,7 +69,7 @@ def test_manami_sim_names_a_bad_argument(tmp_path):
     assert result.returncode == 2 and "steps (-1)" in result.stderr
 
 
-@pytest.mark.parametrize("algorithm", ["random", "egreedy", "ducb", "recovering"])
+@pytest.mark.parametrize("algorithm", [name for name in ALGORITHMS if name not in ("frac", "q")])
 def test_every_baseline_runs_a_whole_session_and_resumes(tmp_path, algorithm):
     run_offline_session(algorithm, steps=40, seed=3, data_dir=tmp_path)
     run_offline_session(algorithm, steps=20, seed=3, data_dir=tmp_path)
