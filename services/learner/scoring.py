@@ -18,7 +18,7 @@ INITIAL_STATE = NEUTRAL
 STATE_NAMES: tuple[str, ...] = ("negative", "neutral", "positive", "very positive")
 
 #: reward for S_{t+1} = 0, 1, 2, 3
-REWARDS: tuple[float, ...] = (-10.0, -5.0, 5.0, 10.0)
+REWARDS: tuple[float, float, float, float] = (-10.0, -5.0, 5.0, 10.0)
 
 
 def total_score(talk_seconds: float | None, distance_cm: float | None, emotion: Emotion | str | None) -> int:

@@ -10,6 +10,7 @@ import msgspec
 from protocol.sensors import SENSORS
 from protocol.services import PUBLISHERS, STEP_SERVICES
 from services.learner.params import LearnerParams
+from services.learner.registry import check_algorithm
 
 _Seconds = Annotated[float, msgspec.Meta(ge=0)]
 _Positive = Annotated[float, msgspec.Meta(gt=0)]
@@ -35,7 +36,7 @@ class Deadlines(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields
 
 
 class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    algorithm: Literal["frac", "q"] = "frac"
+    algorithm: str = "frac"  # a name in services/learner/registry.py
     seed: int | None = 0
     steps: Annotated[int, msgspec.Meta(ge=0)] = 0
     duration: _Seconds = 0.0
@@ -47,8 +48,11 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     quiet: bool = False
     deadlines: Deadlines = Deadlines()
     params: LearnerParams = LearnerParams()
+    #: a checkpoint made with another seed or other params: "check" refuses it, "override" resumes with its own
+    resume: Literal["check", "override"] = "check"
 
     def __post_init__(self) -> None:
+        check_algorithm(self.algorithm, "learner.algorithm")
         unknown = [s for s in self.wait_for if s not in WAITABLE]
         if unknown:
             raise ValueError(f"wait_for: unknown services {unknown}; expected some of {list(WAITABLE)}")
