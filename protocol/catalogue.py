@@ -100,10 +100,10 @@ def _entry_name(raw: object, where: str) -> str:
         return where.removeprefix("$.") or "top level"
     index = int(match.group(1))
     entry = f"actions[{index}]"
-    try:
-        ident = raw["actions"][index].get("id")  # type: ignore[index]
-    except (KeyError, IndexError, TypeError, AttributeError):
-        ident = None
+    ident: object = None
+    actions = raw.get("actions") if isinstance(raw, dict) else None
+    if isinstance(actions, list) and 0 <= index < len(actions) and isinstance(actions[index], dict):
+        ident = actions[index].get("id")
     return f"{entry} (id {ident!r})" if isinstance(ident, str) else entry
 
 

@@ -18,6 +18,7 @@ import msgspec
 import pytest
 
 from protocol.messages import (
+    Actuator,
     ActuatorDone,
     DistanceReading,
     Emotion,
@@ -58,8 +59,8 @@ def face(step: int, emotion: Emotion | None) -> EmotionReading:
     return EmotionReading(robot=R, step=step, emotion=emotion)
 
 
-def done(step: int, service: str, ok: bool = True) -> ActuatorDone:
-    return ActuatorDone(robot=R, step=step, service=service, ok=ok)  # type: ignore[arg-type]
+def done(step: int, service: Actuator, ok: bool = True) -> ActuatorDone:
+    return ActuatorDone(robot=R, step=step, service=service, ok=ok)
 
 
 def _happy(step: int, t: float) -> list[tuple[str, Any, float]]:

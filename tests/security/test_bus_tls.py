@@ -25,7 +25,10 @@ def settings(pki: Pki, **fields) -> BusSettings:
 
 def test_a_tls_session_is_a_client_that_speaks_mutual_tls_only(pki: Pki):
     config = zenoh_config(settings(pki, connect=("tls/127.0.0.1:7447",)))
-    get = lambda key: json.loads(config.get_json(key))  # noqa: E731
+
+    def get(key: str) -> object:
+        return json.loads(config.get_json(key))
+
     assert get("mode") == "client"  # auto, though the router is on loopback: the ACL sees everything
     assert get("connect/endpoints") == ["tls/127.0.0.1:7447"]
     assert get("transport/link/protocols") == ["tls"]

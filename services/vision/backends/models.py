@@ -168,7 +168,7 @@ class FrameEmotionSensor:
             except concurrent.futures.TimeoutError:
                 log.warning("%s: step %d: an earlier analysis is still running", self.owner, step)
                 return None
-            except Exception:  # noqa: BLE001 - that step already gave up on it
+            except Exception:  # that step already gave up on it
                 pass
         future = self._worker.submit(lambda: self._take_and_analyze(step))
         self._pending = future
