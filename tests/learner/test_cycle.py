@@ -165,3 +165,33 @@ def test_a_step_the_robot_went_away_in_is_undone_and_taken_again(phase) -> None:
     cycle.alive.update(ALL)
     again = cycle.begin(5.0)[0]
     assert (again.step, again.action, again.category) == (first.step, first.action, first.category)
+
+
+def test_the_robot_away_between_steps_is_the_away_phase() -> None:
+    alive = set(ALL)
+    cycle = InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, alive, clock=lambda: 100.0)
+    assert cycle.wait_if_away() is None and cycle.phase is Phase.IDLE
+    alive -= {"audio", "range", "vision"}
+    assert cycle.wait_if_away() == "no sensor is alive (audio, range, vision)"
+    assert cycle.phase is Phase.AWAY and cycle.away is not None
+    with pytest.raises(RuntimeError, match="away"):
+        cycle.begin(0.0)
+    assert cycle.handle(readings(1)[0], 0.1) == []  # an early reading is kept for its step meanwhile
+    assert cycle.expire(1.0) == [] and cycle.phase is Phase.AWAY  # still away: looked again, no change
+    alive.add("range")
+    assert cycle.handle(Liveliness("range", True), 2.0) == [] and cycle.phase is Phase.IDLE and cycle.away is None
+    action = cycle.begin(3.0)[0]
+    assert action.step == 1
+    cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 3.1)
+    (distance,) = cycle.handle(ActuatorDone(robot="r1", step=1, service="voice"), 3.2)
+    assert distance.sensor == "distance"  # talk was taken from the early reading; audio is still away
+    (record,) = cycle.handle(readings(1)[1], 3.3)  # vision is away: its neutral term
+    assert (record.talk_seconds, record.distance_cm, record.degraded_sensors) == (9.0, 35.0, ("vision",))
+
+
+def test_the_away_phase_ends_on_expire_when_the_events_were_missed() -> None:
+    alive = {"motion", "voice"}
+    cycle = InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, alive)
+    assert cycle.wait_if_away() is not None
+    alive.add("vision")
+    assert cycle.expire(0.0) == [] and cycle.phase is Phase.IDLE

@@ -1,0 +1,93 @@
+"""The learner's main loop on an in-memory node (``FakeNode``): no router. The test plays the robot:
+it answers each published action and sense request, and takes the robot away and back between steps."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from pathlib import Path
+
+import pytest
+
+from protocol import keys
+from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
+from protocol.sensors import SENSORS
+from services.common.config import load_config
+from services.common.fake_node import FakeNode
+from services.learner.service import main
+from services.learner.steplog import read_steps
+from services.testing import wait_until
+
+R = "r1"
+ROBOT = ("audio", "range", "vision", "motion", "voice")
+
+
+class Learner:
+    def __init__(self, tmp_path: Path, node: FakeNode, steps: int) -> None:
+        self.node = node
+        self.config = load_config(environ={}, overrides={
+            "robot": R, "learner.steps": steps, "learner.data": str(tmp_path), "learner.durable": False,
+            "learner.quiet": True, "learner.startup_timeout": 0.1,
+        })
+        self.stop = threading.Event()
+        self.result: list[int] = []
+        self.thread = threading.Thread(daemon=True, target=lambda: self.result.append(main(self.config, self.stop, lambda n, c: node)))
+
+    def answer_step(self, step: int, talk: float, cm: float, emotion: Emotion) -> StepRecord:
+        """Wait for step ``step``'s action, report it done, answer each sense request; its record."""
+        node = self.node
+        (action,) = node.wait_published(keys.action(R), count=step)[step - 1:]
+        assert action.step == step
+        for actuator in ("motion", "voice"):
+            node.deliver(keys.done(R, actuator), ActuatorDone(robot=R, step=step, service=actuator))
+        readings = {"talk": TalkReading(robot=R, step=step, seconds=talk),
+                    "distance": DistanceReading(robot=R, step=step, cm=cm),
+                    "emotion": EmotionReading(robot=R, step=step, emotion=emotion)}
+        for sensor in SENSORS.names:
+            (request,) = node.wait_published(keys.sense(R, sensor), count=step)[step - 1:]
+            assert request.step == step
+            assert node.deliver(keys.reading(R, sensor), readings[sensor]) == 1
+        record: StepRecord = node.wait_published(keys.step(R), count=step)[step - 1]
+        return record
+
+
+def run(tmp_path: Path, alive: tuple[str, ...], steps: int) -> Learner:
+    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps)
+    learner.thread.start()
+    return learner
+
+
+def finish(learner: Learner) -> None:
+    learner.thread.join(20)
+    assert not learner.thread.is_alive() and learner.result == [0] and learner.node.closed
+
+
+def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
+    learner = run(tmp_path, ROBOT, steps=2)
+    try:
+        first = learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)  # +2 +2 +2: S' 3, r +10
+        assert (first.score, first.next_state, first.reward, first.degraded) == (6.0, 3, 10.0, False)
+        second = learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)  # 0 -2 -2: S' 0, r -10
+        assert (second.step, second.state, second.score, second.next_state, second.reward) == (2, 3, -4.0, 0, -10.0)
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert learner.node.last_step == 2
+    assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2]
+
+
+def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    caplog.set_level(logging.INFO, logger="services.learner.service")
+    learner = run(tmp_path, ("motion", "voice"), steps=1)
+    try:
+        wait_until(lambda: "waiting before step 1: no sensor is alive (audio, range, vision)" in caplog.text, 20,
+                   "the learner to wait for the robot")
+        assert learner.node.published(keys.action(R)) == []  # nothing is presented while it waits
+        for sensor in ("audio", "range", "vision"):
+            learner.node.set_alive(sensor, True)
+        record = learner.answer_step(1, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)  # +1 0 +1: S' 2, r +5
+        assert (record.score, record.next_state, record.reward) == (2.0, 2, 5.0)
+        assert "the robot is back" in caplog.text
+    finally:
+        learner.stop.set()
+        finish(learner)
