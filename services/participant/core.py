@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from protocol.catalogue import Catalogue
 from protocol.messages import ActionCommand, ParticipantResponse
-from services.participant.person import PersonParams, SimulatedPerson
+from services.participant.person import SimulatedPerson
+from services.participant.settings import PersonParams
 
 
 class ParticipantCore:

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from services.learner.algorithms import ALGORITHMS, algorithm_help, check_algorithm
+from services.learner.algorithms import ALGORITHMS, algorithm_help
+from services.learner.registry import check_algorithm
 from services.sim.offline import run_offline_session
 
 

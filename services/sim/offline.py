@@ -13,7 +13,8 @@ from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
 from services.learner.step import describe_step, settle_step
 from services.learner.store import SessionStore
-from services.participant.person import PersonParams, SimulatedPerson
+from services.participant.person import SimulatedPerson
+from services.participant.settings import PersonParams
 
 
 class SessionSummary(msgspec.Struct, frozen=True):
