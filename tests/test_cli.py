@@ -29,3 +29,16 @@ def test_help_lists_every_command():
                          timeout=60, check=True)
     for name in COMMANDS:
         assert name in out.stdout
+
+
+@pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"),
+                                                ("experiment", "run")])
+def test_every_help_lists_the_registered_algorithms(command, flag):
+    from services.learner import ALGORITHMS
+
+    argv = [command, "run", "--help"] if flag == "run" else [command, "--help"]
+    out = subprocess.run([sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    text = "".join(out.split())  # argparse wraps lines, also at hyphens
+    for name, kind in ALGORITHMS.items():
+        assert "".join(f"{name}: {kind.description}".split()) in text, name

@@ -23,8 +23,7 @@ from services.experiments.questionnaire import (
 )
 from services.experiments.runners import RobotRunner, SimulatedRunner
 from services.experiments.study import load_session, participant_seed, run_participant, study_sessions
-from services.learner.algorithms import algorithm_help
-from services.sim.command import algorithm_list
+from services.learner.algorithms import algorithm_help, algorithm_list
 
 DEFAULT_STUDY = "data/study"
 

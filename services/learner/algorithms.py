@@ -14,6 +14,7 @@ The per-step path works on Python floats: for a 4 x 5 table that is faster than 
 
 from __future__ import annotations
 
+import argparse
 import math
 import operator
 import random
@@ -570,6 +571,19 @@ def check_algorithm(name: str, what: str = "algorithm") -> str:
     if name not in ALGORITHMS:
         raise ValueError(f"{what} {name!r} is unknown; expected one of {', '.join(ALGORITHMS)}")
     return name
+
+
+def algorithm_list(text: str) -> list[str]:
+    """``frac,ducb`` -> the registered names, each once; for argparse: a bad name is shown naming the choices."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    try:
+        for name in names:
+            check_algorithm(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
+    return names
 
 
 def make_learner(

@@ -8,21 +8,8 @@ from __future__ import annotations
 
 import argparse
 
-from services.learner.algorithms import ALGORITHMS, algorithm_help, check_algorithm
+from services.learner.algorithms import algorithm_help, algorithm_list
 from services.sim.offline import run_offline_session
-
-
-def algorithm_list(text: str) -> list[str]:
-    """``frac,ducb`` -> the registered names, each once; argparse shows the error naming the choices."""
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    try:
-        for name in names:
-            check_algorithm(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    if not names or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
-    return names
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

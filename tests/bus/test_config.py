@@ -80,3 +80,17 @@ def test_command_line_flags_land_in_the_config(tmp_path, monkeypatch) -> None:
     bad = build_parser().parse_args(["run", "learner", "--set", "learner.steps"])
     with pytest.raises(ConfigError, match="FIELD=VALUE"):
         config_from_args(bad)
+
+
+@pytest.mark.parametrize("algorithm", ["frac", "q", "random", "egreedy", "ducb", "recovering"])
+def test_every_registered_algorithm_is_a_valid_learner_algorithm(algorithm) -> None:
+    assert load_config(overrides={"learner.algorithm": algorithm}, environ={}).learner.algorithm == algorithm
+
+
+def test_an_unknown_algorithm_names_the_registrys_choices_and_resume_its_two() -> None:
+    with pytest.raises(ConfigError, match="learner.algorithm 'sarsa' is unknown; expected one of "
+                                          "frac, q, random, egreedy, ducb, recovering"):
+        load_config(overrides={"learner.algorithm": "sarsa"}, environ={})
+    with pytest.raises(ConfigError, match="learner.resume"):
+        load_config(overrides={"learner.resume": "always"}, environ={})
+    assert load_config(overrides={"learner.resume": "override"}, environ={}).learner.resume == "override"
