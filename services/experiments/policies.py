@@ -1,7 +1,7 @@
 """What chooses the robot's action, for N participants at once: the paper's two learners and baselines.
 
 Each policy here is the vectorized twin of the per-step learner of the same name in
-``services.learner.algorithms.ALGORITHMS`` (the one registry; ``POLICIES`` has exactly its names, and
+``services.learner.algorithms.ALGORITHMS`` (services/learner/registry.py, the one registry; ``POLICIES`` has exactly its names, and
 ``tests/experiments/test_engine.py`` checks each pair agrees). Their settings are the learner's
 ``LearnerParams``.
 
@@ -31,7 +31,7 @@ from typing import ClassVar
 import numpy as np
 
 from protocol.catalogue import Catalogue
-from services.learner.algorithms import ALGORITHMS
+from services.learner.registry import REGISTRY
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
 from services.learner.scoring import INITIAL_STATE, N_STATES
 
@@ -321,12 +321,8 @@ class RecoveringUCB(_CategoryBandit):
 POLICIES: dict[str, type[Policy]] = {
     cls.name: cls for cls in (FracLearners, QLearners, RandomChoice, EpsilonGreedy, DiscountedUCB, RecoveringUCB)
 }
-if set(POLICIES) != set(ALGORITHMS):  # a new algorithm needs its twin here (docs/adding-an-algorithm.md)
-    raise ImportError(f"vectorized policies {sorted(POLICIES)} != registered algorithms {sorted(ALGORITHMS)}")
-
-
-def describe(name: str) -> str:
-    return ALGORITHMS[name].description
+if set(POLICIES) != set(REGISTRY):  # a new algorithm needs its twin here (docs/adding-an-algorithm.md)
+    raise ImportError(f"vectorized policies {sorted(POLICIES)} != registered algorithms {sorted(REGISTRY)}")
 
 
 def make_policy(
@@ -335,5 +331,5 @@ def make_policy(
     try:
         kind = POLICIES[name]
     except KeyError:
-        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(ALGORITHMS)}") from None
+        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(REGISTRY)}") from None
     return kind(n, catalogue, rng, params if params is not None else DEFAULT_PARAMS)

@@ -30,10 +30,11 @@ import msgspec
 import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
-from services.experiments.policies import POLICIES, Policy, TableLearners, describe, make_policy
+from services.experiments.policies import POLICIES, Policy, TableLearners, make_policy
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
+from services.learner.registry import describe
 from services.participant.person import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``

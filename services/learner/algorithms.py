@@ -3,8 +3,8 @@
 FRAC-Q-learning and traditional Q-learning are the paper's (sections 2.1.6 to 2.1.9); random,
 epsilon-greedy, discounted UCB and the recovering bandit are the virtual study's baselines
 (``services/experiments/policies.py`` holds the same rules vectorized over N participants, and
-``tests/experiments/test_engine.py`` checks both agree). ``ALGORITHMS`` is the one registry: the
-config, every command's ``--algorithm`` and the checkpoints take their names from it.
+``tests/experiments/test_engine.py`` checks both agree). Their names and descriptions are the one
+registry's (``services/learner/registry.py``); ``ALGORITHMS`` maps each name to its class here.
 
 The baselines choose a category and then an action uniformly inside it (FRAC's randomizing
 process), on the reward scaled to [0, 1] by the configured reward table.
@@ -14,7 +14,6 @@ The per-step path works on Python floats: for a 4 x 5 table that is faster than 
 
 from __future__ import annotations
 
-import argparse
 import math
 import operator
 import random
@@ -25,6 +24,7 @@ import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
+from services.learner.registry import REGISTRY, check_algorithm
 from services.learner.scoring import INITIAL_STATE, N_STATES
 
 #: ``random.Random.getstate()`` as JSON keeps it: (version, internal state, gauss_next)
@@ -115,7 +115,6 @@ class Learner:
     """
 
     algorithm: ClassVar[str]
-    description: ClassVar[str]
     forgets: ClassVar[bool] = False
     #: the names in ``LearnerState.tables``
     _TABLES: ClassVar[tuple[str, ...]] = ()
@@ -284,10 +283,8 @@ class TableLearner(Learner):
         values = self.values(state)
         rng = self.rng
         u = rng.random()
-        for rank, threshold in enumerate(self._cumulative):
-            if u < threshold:
-                break
-        else:
+        rank = next((r for r, threshold in enumerate(self._cumulative) if u < threshold), None)
+        if rank is None:
             return rng.randrange(len(values)), 0
         target = sorted(values, reverse=True)[rank]
         # random tie-breaking: the element at a rank is uniform among the values tied there
@@ -328,7 +325,6 @@ class FracQLearning(TableLearner):
     """FRAC-Q-learning: Q over categories, minus R-values for recency; random action in the category."""
 
     algorithm = "frac"
-    description = "FRAC-Q-learning (Q over categories, R-values, random action, forgetting)"
     forgets = True
 
     def values(self, state: int) -> list[float]:
@@ -340,7 +336,6 @@ class QLearning(TableLearner):
     """Traditional Q-learning over all actions (eq. 1); it never forgets and has no R-values."""
 
     algorithm = "q"
-    description = "traditional Q-learning over all actions"
     forgets = False
 
     def _n_columns(self) -> int:
@@ -360,7 +355,6 @@ class RandomChoice(Learner):
     """An action uniformly among all; nothing is learned."""
 
     algorithm = "random"
-    description = "an action uniformly among all, no learning"
 
     def _n_columns(self) -> int:
         return self.catalogue.n_actions
@@ -418,7 +412,6 @@ class EpsilonGreedy(CategoryBandit):
     rewards fade and a category that has started to bore loses its lead)."""
 
     algorithm = "egreedy"
-    description = "epsilon-greedy over categories, recency-weighted mean reward"
     _TABLES = ("estimate",)
 
     def __init__(
@@ -455,7 +448,6 @@ class DiscountedUCB(CategoryBandit):
     S_c / N_c + 2 sqrt(xi log(max(sum N, 1)) / N_c), infinite for a category never counted."""
 
     algorithm = "ducb"
-    description = "discounted UCB over categories (Garivier & Moulines 2011)"
     _TABLES = ("counts", "sums")
 
     def __init__(
@@ -502,7 +494,6 @@ class RecoveringUCB(CategoryBandit):
     or more), with a UCB bonus sqrt(2 log(t + 2) / n), so it learns how long each needs to recover."""
 
     algorithm = "recovering"
-    description = "recovering bandit: mean reward per category and delay since last chosen, UCB"
     _TABLES = ("delay", "counts", "sums")
 
     def __init__(
@@ -550,40 +541,11 @@ class RecoveringUCB(CategoryBandit):
         self.sums = [_floats("sums", row, d) for row in tables["sums"]]
 
 
-#: the one registry: name -> per-step learner
-ALGORITHMS: dict[str, type[Learner]] = {
-    kind.algorithm: kind
-    for kind in (FracQLearning, QLearning, RandomChoice, EpsilonGreedy, DiscountedUCB, RecoveringUCB)
-}
-
-
-def algorithm_names() -> tuple[str, ...]:
-    return tuple(ALGORITHMS)
-
-
-def algorithm_help() -> str:
-    """One line per algorithm, for a command's ``--help``."""
-    return "; ".join(f"{name}: {kind.description}" for name, kind in ALGORITHMS.items())
-
-
-def check_algorithm(name: str, what: str = "algorithm") -> str:
-    """``name`` if it is registered, else ValueError naming the choices."""
-    if name not in ALGORITHMS:
-        raise ValueError(f"{what} {name!r} is unknown; expected one of {', '.join(ALGORITHMS)}")
-    return name
-
-
-def algorithm_list(text: str) -> list[str]:
-    """``frac,ducb`` -> the registered names, each once; for argparse: a bad name is shown naming the choices."""
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    try:
-        for name in names:
-            check_algorithm(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    if not names or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
-    return names
+#: name -> per-step learner, in the order of the one registry (services/learner/registry.py)
+ALGORITHMS: dict[str, type[Learner]] = {name: globals()[entry.learner] for name, entry in REGISTRY.items()}
+for _name, _kind in ALGORITHMS.items():
+    if _kind.algorithm != _name:
+        raise ImportError(f"registry entry {_name!r} names {_kind.__name__}, whose algorithm is {_kind.algorithm!r}")
 
 
 def make_learner(

@@ -20,7 +20,7 @@ from typing import Any
 
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import add_config_arguments, config_from_args, overrides_from_args
-from services.learner.algorithms import ALGORITHMS, algorithm_help
+from services.learner.registry import ALGORITHM_NAMES, algorithm_help
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import connect_endpoint
 
@@ -28,7 +28,7 @@ from services.up.processes import connect_endpoint
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument(
-        "--algorithm", choices=list(ALGORITHMS), metavar="NAME",
+        "--algorithm", choices=ALGORITHM_NAMES, metavar="NAME",
         help=f"learner (learner.algorithm; default frac): {algorithm_help()}",
     )
     parser.add_argument("--steps", type=int, help="stop after N steps (learner.steps; 0: until Ctrl-C)")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from services.learner import ALGORITHMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
+from services.learner import ALGORITHMS, DEFAULT_PARAMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
 
 
 @pytest.fixture(params=[FracQLearning, QLearning], ids=["frac", "q"])
@@ -78,7 +78,7 @@ def _rank_frequencies(learner, state, draws):
     return counts
 
 
-def _expected(order, n, params=LearnerParams()):
+def _expected(order, n, params=DEFAULT_PARAMS):
     p = np.full(n, params.uniform_probability / n)
     for rank, column in enumerate(order):
         p[column] += params.top_probabilities[rank]
