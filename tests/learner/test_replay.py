@@ -8,7 +8,7 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.learner import FracQLearning, QLearning, load_learner
+from services.learner import ALGORITHMS, FracQLearning, QLearning, load_learner, make_learner
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import read_steps
 from services.sim import run_offline_session
@@ -23,6 +23,14 @@ def test_replay_reaches_the_saved_state(tmp_path, kind):
     assert (again.tau, again.penalty_count, again.state, again.step) == (
         saved.tau, saved.penalty_count, saved.state, saved.step)
     assert again.rng.getstate() == saved.rng.getstate()
+
+
+@pytest.mark.parametrize("algorithm", list(ALGORITHMS))
+def test_every_algorithms_log_replays_to_its_saved_state(tmp_path, algorithm):
+    run_offline_session(algorithm, steps=150, seed=21, data_dir=tmp_path)
+    saved = load_learner(tmp_path / f"learner-{algorithm}.json")
+    again = replay(read_steps(tmp_path / f"steps-{algorithm}.jsonl"), make_learner(algorithm, seed=21))
+    assert again.to_state() == saved.to_state() and again.step == 150
 
 
 @pytest.mark.parametrize(
