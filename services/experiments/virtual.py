@@ -34,7 +34,7 @@ from services.experiments.policies import POLICIES, Policy, TableLearners, make_
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
-from services.learner.registry import describe
+from services.learner.registry import ALGORITHM_NAMES, describe
 from services.participant.person import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
@@ -43,7 +43,7 @@ BOREDOM_RANGES: dict[str, tuple[float, float]] = {
     "action_boredom": (0.30, 0.60),
     "recovery": (0.70, 0.90),
 }
-DEFAULT_ALGORITHMS: tuple[str, ...] = ("frac", "q", "random", "egreedy", "ducb", "recovering")
+DEFAULT_ALGORITHMS: tuple[str, ...] = ALGORITHM_NAMES
 QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
 
 
