@@ -31,7 +31,7 @@ from typing import ClassVar
 import numpy as np
 
 from protocol.catalogue import Catalogue
-from services.learner.registry import REGISTRY
+from services.learner.registry import ALGORITHM_NAMES
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
 from services.learner.scoring import INITIAL_STATE, N_STATES
 
@@ -321,8 +321,8 @@ class RecoveringUCB(_CategoryBandit):
 POLICIES: dict[str, type[Policy]] = {
     cls.name: cls for cls in (FracLearners, QLearners, RandomChoice, EpsilonGreedy, DiscountedUCB, RecoveringUCB)
 }
-if set(POLICIES) != set(REGISTRY):  # a new algorithm needs its twin here (docs/adding-an-algorithm.md)
-    raise ImportError(f"vectorized policies {sorted(POLICIES)} != registered algorithms {sorted(REGISTRY)}")
+if set(POLICIES) != set(ALGORITHM_NAMES):  # a new algorithm needs its twin here (docs/adding-an-algorithm.md)
+    raise ImportError(f"vectorized policies {sorted(POLICIES)} != registered algorithms {sorted(ALGORITHM_NAMES)}")
 
 
 def make_policy(
@@ -331,5 +331,5 @@ def make_policy(
     try:
         kind = POLICIES[name]
     except KeyError:
-        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(REGISTRY)}") from None
+        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(ALGORITHM_NAMES)}") from None
     return kind(n, catalogue, rng, params if params is not None else DEFAULT_PARAMS)

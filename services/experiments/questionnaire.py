@@ -18,7 +18,7 @@ from pathlib import Path
 
 import msgspec
 
-from services.learner.registry import REGISTRY
+from services.learner.registry import ALGORITHM_NAMES
 
 #: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning (the default design; a
 #: study may give its parts any two registered algorithms, kept in each participant's session.json)
@@ -88,7 +88,7 @@ def make_answer(participant: str, part: str | None, algorithm: str | None, inter
     if part is not None and part not in parts:
         raise QuestionnaireError(f"part {part!r} is not one of {sorted(parts)}")
     if algorithm is not None and algorithm not in algorithm_part:
-        known = "" if algorithm in REGISTRY else f" (registered: {', '.join(REGISTRY)})"
+        known = "" if algorithm in ALGORITHM_NAMES else f" (registered: {', '.join(ALGORITHM_NAMES)})"
         raise QuestionnaireError(f"algorithm {algorithm!r} is not one of this study's {sorted(algorithm_part)}{known}")
     if part is not None and algorithm is not None and parts[part] != algorithm:
         raise QuestionnaireError(f"part {part} is {parts[part]}, not {algorithm}")

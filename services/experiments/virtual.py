@@ -34,7 +34,8 @@ from services.experiments.policies import POLICIES, Policy, TableLearners, make_
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
-from services.learner.registry import ALGORITHM_NAMES, describe
+from services.learner.algorithms import ALGORITHMS
+from services.learner.registry import ALGORITHM_NAMES
 from services.participant.person import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
@@ -220,7 +221,7 @@ def run_algorithm(
     interest, hardness = answer_questionnaire(mean_engagement, mean_freshness, preferences, noise)
     return AlgorithmRun(
         name=name,
-        description=describe(name),
+        description=ALGORITHMS[name].description,
         seconds=time.perf_counter() - started,
         engagement_mean=engagement_mean,
         engagement_sd=engagement_sd,
