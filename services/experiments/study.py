@@ -35,7 +35,7 @@ import msgspec
 
 from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner
-from services.learner.algorithms import check_algorithm
+from services.learner.registry import check_algorithm
 
 SESSION_FILE = "session.json"
 ORDERS = ("AB", "BA")

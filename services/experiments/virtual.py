@@ -30,10 +30,12 @@ import msgspec
 import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
-from services.experiments.policies import POLICIES, Policy, TableLearners, describe, make_policy
+from services.experiments.policies import POLICIES, Policy, TableLearners, make_policy
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
+from services.learner.algorithms import ALGORITHMS
+from services.learner.registry import ALGORITHM_NAMES
 from services.participant.person import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
@@ -42,7 +44,7 @@ BOREDOM_RANGES: dict[str, tuple[float, float]] = {
     "action_boredom": (0.30, 0.60),
     "recovery": (0.70, 0.90),
 }
-DEFAULT_ALGORITHMS: tuple[str, ...] = ("frac", "q", "random", "egreedy", "ducb", "recovering")
+DEFAULT_ALGORITHMS: tuple[str, ...] = ALGORITHM_NAMES
 QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
 
 
@@ -219,7 +221,7 @@ def run_algorithm(
     interest, hardness = answer_questionnaire(mean_engagement, mean_freshness, preferences, noise)
     return AlgorithmRun(
         name=name,
-        description=describe(name),
+        description=ALGORITHMS[name].description,
         seconds=time.perf_counter() - started,
         engagement_mean=engagement_mean,
         engagement_sd=engagement_sd,

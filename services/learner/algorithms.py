@@ -14,6 +14,7 @@ The per-step path works on Python floats: for a 4 x 5 table that is faster than 
 
 from __future__ import annotations
 
+import argparse
 import math
 import operator
 import random
@@ -571,6 +572,19 @@ def algorithm_names() -> tuple[str, ...]:
 def algorithm_help() -> str:
     """One line per algorithm, for a command's ``--help``."""
     return "; ".join(f"{name}: {kind.description}" for name, kind in ALGORITHMS.items())
+
+
+def algorithm_list(text: str) -> list[str]:
+    """``frac,ducb`` -> the registered names, each once; for argparse: a bad name is shown naming the choices."""
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    try:
+        for name in names:
+            check_algorithm(name)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not names or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
+    return names
 
 
 def make_learner(
