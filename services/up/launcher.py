@@ -24,10 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from protocol.services import SERVICE_NAMES, SERVICES, names
 from services.common.service import CANNOT_START
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
-ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+#: the launch order is the service table's (protocol/services.py)
+ORDER = SERVICE_NAMES
 
 #: how often ``supervise`` looks at its processes
 POLL_SECONDS = 0.05
@@ -208,7 +210,8 @@ class Launcher:
         """Stop every service: the learner first (it saves its state), then the others at once, the
         router last; their exit codes."""
         codes: dict[str, int] = {}
-        batches = [["learner"], [n for n in self.processes if n not in ("learner", "router")], ["router"]]
+        learner, router = names(SERVICES, "learner"), names(SERVICES, "router")
+        batches = [learner, [n for n in self.processes if n not in learner + router], router]
         for batch in batches:
             present = [name for name in batch if name in self.processes]
             for name in present:

@@ -120,7 +120,8 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
     up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up")
     for death in range(5):
-        wait_until(lambda: "range" in children(up), 30, f"range to run before death {death + 1}")
+        wait_until(lambda: starts(bare_robot, "range") > death and "range" in children(up), 30,
+                   f"range to be up before death {death + 1}")
         pid = children(up)["range"]
         os.kill(pid, signal.SIGKILL)
         wait_until(lambda pid=pid: children(up).get("range") != pid, 30, "range to be reaped")
