@@ -63,7 +63,8 @@ def last_logged_step(path: str | os.PathLike[str]) -> int:
     for line in reversed(lines):
         if line.strip():
             try:
-                return decode_json(line, StepRecord).step
+                record: StepRecord = decode_json(line, StepRecord)
+                return record.step
             except msgspec.DecodeError as exc:
                 raise StepLogError(f"{file}: last line is not a step record: {exc}") from None
     return 0

@@ -54,7 +54,7 @@ class RestartPolicy:
             recent.popleft()
         if len(recent) >= self.deaths:
             return None
-        return min(self.longest, self.first * 2 ** (len(recent) - 1))
+        return min(self.longest, self.first * 2.0 ** (len(recent) - 1))
 
 
 @dataclass(frozen=True)

@@ -102,11 +102,13 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
     killed = []
     for name in SERVICES:
         done = len(bare_robot.steps())
-        wait_until(lambda: len(bare_robot.steps()) > done and name in children(up), 60, f"a step before killing {name}")
+        wait_until(lambda done=done, name=name: len(bare_robot.steps()) > done and name in children(up), 60,
+                   f"a step before killing {name}")
         pid = children(up)[name]
         os.kill(pid, signal.SIGKILL)
         killed.append(pid)
-        wait_until(lambda: children(up).get(name) not in (None, pid), 30, f"{name} to be started again")
+        wait_until(lambda name=name, pid=pid: children(up).get(name) not in (None, pid), 30,
+                   f"{name} to be started again")
     wait_until(lambda: not up.running(), 120, "the session to reach its step count")
     assert up.popen.returncode == 0, up.log_text()
     assert_replays(bare_robot, steps)
@@ -120,7 +122,7 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
     up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up")
     for death in range(5):
-        wait_until(lambda: starts(bare_robot, "range") > death and "range" in children(up), 30,
+        wait_until(lambda death=death: starts(bare_robot, "range") > death and "range" in children(up), 30,
                    f"range to be up before death {death + 1}")
         pid = children(up)["range"]
         os.kill(pid, signal.SIGKILL)
