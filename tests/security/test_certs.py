@@ -71,9 +71,11 @@ def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: s
     assert ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca is True
     key = serialization.load_pem_private_key((made / side / "key.pem").read_bytes(), password=None)
     assert key.public_key() == leaf.public_key()
-    lifetime = leaf.not_valid_after_utc - leaf.not_valid_before_utc
-    assert lifetime == dt.timedelta(days=30)
-    assert leaf.not_valid_after_utc <= ca.not_valid_after_utc
+    assert ca.not_valid_after_utc - ca.not_valid_before_utc == dt.timedelta(days=30)
+    # 30 days from its own start, cut at the CA's end: issued a second after the CA (a busy machine),
+    # a 30-day leaf of a 30-day CA ends with the CA
+    thirty_days = leaf.not_valid_before_utc + dt.timedelta(days=30)
+    assert leaf.not_valid_after_utc == min(thirty_days, ca.not_valid_after_utc)
 
 
 def test_the_robot_certificate_names_its_hosts_and_loopback(made: Path):
