@@ -21,7 +21,15 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 #: The identities the router's ACL knows. Changing them means changing the ACL too.
 ROBOT_COMMON_NAME = "manami-robot"
 LEARNER_COMMON_NAME = "manami-learner"
+ROUTER_COMMON_NAME = "manami-router"
 CA_COMMON_NAME = "manami certificate authority"
+
+#: What an identity is, in its certificate's organizational unit (OU): a fleet's ACL names robots by
+#: their CN (the robot id), so the role cannot be told from the CN alone
+ROBOT_ROLE, LEARNER_ROLE, ROUTER_ROLE = "robot", "learner", "router"
+ROLES = (ROBOT_ROLE, LEARNER_ROLE, ROUTER_ROLE)
+#: the roles of the single-robot identities, whose certificates (made before roles) carry no OU
+LEGACY_ROLES = {ROBOT_COMMON_NAME: ROBOT_ROLE, LEARNER_COMMON_NAME: LEARNER_ROLE}
 
 #: Always in the robot's certificate: the robot's own services and the tests reach its router here.
 LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
@@ -49,11 +57,12 @@ def _key_pem(key: ec.EllipticCurvePrivateKey) -> bytes:
     )
 
 
-def _name(common_name: str) -> x509.Name:
-    return x509.Name([
-        x509.NameAttribute(NameOID.ORGANIZATION_NAME, "manami"),
-        x509.NameAttribute(NameOID.COMMON_NAME, common_name),
-    ])
+def _name(common_name: str, role: str | None = None) -> x509.Name:
+    attributes = [x509.NameAttribute(NameOID.ORGANIZATION_NAME, "manami")]
+    if role is not None:
+        attributes.append(x509.NameAttribute(NameOID.ORGANIZATIONAL_UNIT_NAME, role))
+    attributes.append(x509.NameAttribute(NameOID.COMMON_NAME, common_name))
+    return x509.Name(attributes)
 
 
 def _validity(days: int) -> tuple[dt.datetime, dt.datetime]:
@@ -134,14 +143,19 @@ class Authority:
     def key_pem(self) -> bytes:
         return _key_pem(self.key)
 
-    def issue(self, common_name: str, hosts: list[str] | tuple[str, ...], days: int = DEFAULT_DAYS) -> Issued:
+    def issue(
+        self, common_name: str, hosts: list[str] | tuple[str, ...], days: int = DEFAULT_DAYS, role: str | None = None
+    ) -> Issued:
         """A leaf certificate for both TLS ends (server and client auth), named ``hosts`` in its SAN.
 
         Both usages because a zenoh node with the same identity may listen (the robot's router) and
-        connect (the robot's own services, the learner) with one certificate.
+        connect (the robot's own services, the learner) with one certificate. ``role`` (one of
+        ``ROLES``) goes into the OU, so a node can refuse an identity meant for another role.
         """
         if not common_name.strip():
             raise ValueError("a certificate needs a non-empty common name")
+        if role is not None and role not in ROLES:
+            raise ValueError(f"role {role!r} is not one of {', '.join(ROLES)}")
         key = _new_key()
         start, end = _validity(days)
         ca_not_after = self.certificate.not_valid_after_utc
@@ -149,7 +163,7 @@ class Authority:
         sans = subject_alternative_names(hosts or (common_name,))
         certificate = (
             x509.CertificateBuilder()
-            .subject_name(_name(common_name))
+            .subject_name(_name(common_name, role))
             .issuer_name(self.certificate.subject)
             .public_key(key.public_key())
             .serial_number(x509.random_serial_number())
@@ -176,6 +190,15 @@ class Authority:
             .sign(self.key, hashes.SHA256())
         )
         return Issued(certificate.public_bytes(serialization.Encoding.PEM), _key_pem(key))
+
+
+def role_of(certificate_pem: bytes) -> str | None:
+    """The role (``ROLES``) a certificate was issued for: its OU, or the legacy CN's; ``None``: unknown."""
+    certificate = x509.load_pem_x509_certificate(certificate_pem)
+    units = certificate.subject.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)
+    if units:
+        return str(units[0].value)
+    return LEGACY_ROLES.get(common_name_of(certificate_pem))
 
 
 def common_name_of(certificate_pem: bytes) -> str:

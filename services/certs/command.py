@@ -6,6 +6,14 @@ Writes::
     OUT/robot/ca.pem, cert.pem, key.pem copy to the robot's /etc/manami/tls
     OUT/pc/ca.pem, cert.pem, key.pem    copy to the PC's /etc/manami/tls
 
+For a fleet, ``--robots r1,r2`` (and ``--learners HOST,...``, default ``manami-learner``) writes one
+identity per robot and per learner host instead, and the router's access control made from them::
+
+    OUT/robots/<robot>/...              CN = the robot id: may publish only under manami/<robot>/
+    OUT/learners/<host>/...             CN = the host's name: may command any robot
+    OUT/router/...                      CN manami-router: the fleet's router(s)
+    OUT/router/access-control.json5     router.access_control for the router(s)
+
 Private keys are 0600, folders 0700. Existing files are never overwritten without ``--force``.
 """
 
@@ -19,13 +27,20 @@ from pathlib import Path
 from services.certs.authority import (
     DEFAULT_DAYS,
     LEARNER_COMMON_NAME,
+    LEARNER_ROLE,
     LOOPBACK_NAMES,
     ROBOT_COMMON_NAME,
+    ROBOT_ROLE,
+    ROUTER_COMMON_NAME,
+    ROUTER_ROLE,
     Authority,
+    Issued,
 )
+from services.certs.fleet import check_names, router_config_text
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
 
 CA_KEY_FILE = "ca-key.pem"
+ACCESS_CONTROL_FILE = "access-control.json5"
 DEFAULT_ROBOT_HOSTS = ("manami.local",)
 
 
@@ -40,11 +55,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--pc", action="append", metavar="HOST", default=None,
         help="a host name or IP address of the PC, for its certificate (default: none but the identity)",
     )
+    parser.add_argument(
+        "--robots", metavar="NAMES", type=_names,
+        help="a fleet: one identity per robot id (comma-separated), in robots/<name>/, and the router's ACL made"
+             " from them in router/; --robot then names the hosts the robots' router is reached at",
+    )
+    parser.add_argument(
+        "--learners", metavar="NAMES", type=_names,
+        help=f"with --robots: the learner hosts, one identity each, in learners/<name>/ (default {LEARNER_COMMON_NAME})",
+    )
     parser.add_argument("--days", type=int, default=DEFAULT_DAYS, help=f"validity in days (default: {DEFAULT_DAYS})")
     parser.add_argument("--force", action="store_true", help="replace certificates and keys already in --out")
 
 
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.learners and not args.robots:
+        raise ValueError("--learners: only with --robots (a fleet)")
+    if args.robots is not None:
+        learners = args.learners or [LEARNER_COMMON_NAME]
+        written = make_fleet_certificates(
+            args.out, robots=args.robots, learners=learners, router_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS),
+            pc_hosts=args.pc or [], days=args.days, force=args.force,
+        )
+        for path in written:
+            print(f"{oct(path.stat().st_mode & 0o777)[2:]:>4}  {path}")
+        print(
+            f"robots {', '.join(args.robots)}: copy {args.out / 'robots'}/<robot> to each robot's /etc/manami/tls;"
+            f" learner hosts {', '.join(learners)}: {args.out / 'learners'}/<host>; the router: {args.out / 'router'}"
+            f" with router.access_control = {args.out / 'router' / ACCESS_CONTROL_FILE}; keep {args.out / 'ca'} elsewhere"
+        )
+        return 0
     written = make_certificates(
         args.out, robot_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS), pc_hosts=args.pc or [],
         days=args.days, force=args.force,
@@ -64,8 +108,8 @@ def make_certificates(
 ) -> list[Path]:
     """Make the CA and both identities under ``out``; returns the files written."""
     ca = Authority.create(days=days)
-    robot = ca.issue(ROBOT_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days)
-    pc = ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days)
+    robot = ca.issue(ROBOT_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days, role=ROBOT_ROLE)
+    pc = ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE)
     files: dict[Path, tuple[bytes, int]] = {
         out / "ca" / CA_FILE: (ca.certificate_pem, 0o644),
         out / "ca" / CA_KEY_FILE: (ca.key_pem, 0o600),
@@ -75,6 +119,37 @@ def make_certificates(
         files[out / folder / CERT_FILE] = (issued.certificate_pem, 0o644)
         files[out / folder / KEY_FILE] = (issued.key_pem, 0o600)
 
+    return _write_all(files, force)
+
+
+def make_fleet_certificates(
+    out: Path, *, robots: list[str], learners: list[str], router_hosts: list[str], pc_hosts: list[str],
+    days: int = DEFAULT_DAYS, force: bool = False,
+) -> list[Path]:
+    """The CA, one identity per robot and learner host, the router's, and the router's ACL file."""
+    check_names(robots, learners)
+    ca = Authority.create(days=days)
+    identities: dict[Path, Issued] = {}
+    for robot in robots:
+        identities[out / "robots" / robot] = ca.issue(robot, [robot, *LOOPBACK_NAMES], days=days, role=ROBOT_ROLE)
+    for host in learners:
+        identities[out / "learners" / host] = ca.issue(host, [*pc_hosts] or [host], days=days, role=LEARNER_ROLE)
+    identities[out / "router"] = ca.issue(
+        ROUTER_COMMON_NAME, [*router_hosts, *LOOPBACK_NAMES], days=days, role=ROUTER_ROLE
+    )
+    files: dict[Path, tuple[bytes, int]] = {
+        out / "ca" / CA_FILE: (ca.certificate_pem, 0o644),
+        out / "ca" / CA_KEY_FILE: (ca.key_pem, 0o600),
+        out / "router" / ACCESS_CONTROL_FILE: (router_config_text(robots, learners).encode(), 0o644),
+    }
+    for folder, issued in identities.items():
+        files[folder / CA_FILE] = (ca.certificate_pem, 0o644)
+        files[folder / CERT_FILE] = (issued.certificate_pem, 0o644)
+        files[folder / KEY_FILE] = (issued.key_pem, 0o600)
+    return _write_all(files, force)
+
+
+def _write_all(files: dict[Path, tuple[bytes, int]], force: bool) -> list[Path]:
     existing = [path for path in files if path.exists() or path.is_symlink()]
     if existing and not force:
         raise FileExistsError(
@@ -82,6 +157,7 @@ def make_certificates(
             f" new ones; every node then needs the new files): {', '.join(str(p) for p in existing)}"
         )
     for path, (data, mode) in files.items():
+        path.parent.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
         _write_private(path, data, mode)
     return list(files)

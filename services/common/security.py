@@ -18,7 +18,7 @@ from typing import Any
 
 import zenoh
 
-from protocol.tls import SecurityConfigError
+from protocol.tls import SecurityConfigError, TlsSettings
 
 DEPLOY_ZENOH = Path(__file__).resolve().parents[2] / "deploy" / "zenoh"
 ROUTER_TLS_CONFIG = DEPLOY_ZENOH / "router-tls.json5"
@@ -43,3 +43,39 @@ def load_config(path: str | os.PathLike[str]) -> zenoh.Config:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
         raise SecurityConfigError(f"{path}: not a valid zenoh config: {exc}") from exc
+
+
+def check_identity(service: str, robot: str, tls: TlsSettings) -> None:
+    """Refuse, naming the file, a TLS identity made for another role or another robot.
+
+    The router's ACL would otherwise drop what the process sends without a word: a learner host given
+    a robot's identity would send commands nobody hears. Identities of unknown role (no OU, a CN that
+    is none of manami's) are left to the ACL.
+    """
+    files = tls.files()
+    if files is None:
+        return
+    try:
+        from services.certs.authority import ROBOT_COMMON_NAME, common_name_of, role_of
+    except ImportError:  # without the security extra the ACL alone decides
+        return
+    try:
+        pem = files.cert.read_bytes()
+        role, name = role_of(pem), common_name_of(pem)
+    except (OSError, ValueError) as exc:
+        raise SecurityConfigError(f"{files.cert}: cannot read the certificate: {exc}") from exc
+    if role is None:
+        return
+    wanted = {"learner": ("learner",), "router": ("router", "robot")}.get(service, ("robot",))
+    if role not in wanted:
+        how = "manami certs --robots ... --learners HOST" if service == "learner" else "manami certs --robots NAME"
+        raise SecurityConfigError(
+            f"bus.tls: {files.cert} is the identity of {role} {name!r}, but this is the {service} of robot {robot!r},"
+            f" which needs a {wanted[0]}'s identity (made by {how}); the router's access control would drop"
+            " everything it sends"
+        )
+    if role == "robot" and service != "router" and name not in (robot, ROBOT_COMMON_NAME):
+        raise SecurityConfigError(
+            f"bus.tls: {files.cert} is the identity of robot {name!r}, but this service is robot {robot!r}'s; the router"
+            f" lets {name!r} publish only under manami/{name}/ (use robots/{robot}/ of manami certs --robots)"
+        )

@@ -25,6 +25,7 @@ from protocol.bus import Counters, TypedPublisher, declare_alive, open_session, 
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
+from services.common.security import check_identity
 
 log = logging.getLogger(__name__)
 
@@ -121,6 +122,7 @@ class ServiceNode:
         self.robot = config.robot
         self.counters = Counters()
         self.last_step = 0
+        check_identity(name, config.robot, config.bus.tls)
         self.session = open_session(config.bus)
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None

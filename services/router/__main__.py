@@ -18,7 +18,7 @@ import msgspec
 from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
 from services.common.config import Config
-from services.common.security import ROUTER_TLS_CONFIG, access_control_config
+from services.common.security import ROUTER_TLS_CONFIG, access_control_config, check_identity
 from services.common.service import service_main
 
 log = logging.getLogger(__name__)
@@ -38,6 +38,7 @@ def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
 
 def main(config: Config, stop: threading.Event) -> int:
     settings, extra = router_settings(config)
+    check_identity("router", config.robot, settings.tls)
     session = open_session(settings, extra)
     security = f" (mutual TLS, access control of {config.router.access_control or ROUTER_TLS_CONFIG})" if extra else ""
     log.info("router listening on %s%s", ", ".join(settings.listen), security)

@@ -55,18 +55,37 @@ def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
         print(f"    {line}", file=sys.stderr)
 
 
-def tls_identities(folder: str, services: list[str]) -> dict[str, dict[str, str]]:
-    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself."""
+def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
+    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself.
+
+    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/``, the
+    learner the first learner host's identity, the router ``router/`` and the fleet's access control.
+    """
     base = Path(folder).expanduser().resolve()
+    if (base / "robots").is_dir():
+        robot_dir, hosts = base / "robots" / robot, sorted((base / "learners").glob("*/" + CERT_FILE))
+        if not (robot_dir / CERT_FILE).is_file():
+            known = ", ".join(sorted(p.name for p in (base / "robots").iterdir()))
+            raise ValueError(f"--tls {folder}: no identity for robot {robot!r} in robots/ (there are: {known})")
+        if not hosts:
+            raise ValueError(f"--tls {folder}: no learner host identity in learners/")
+        identities: dict[str, dict[str, Any]] = {
+            name: {"bus.tls.dir": str(hosts[0].parent if name == "learner" else robot_dir)} for name in services
+        }
+        if "router" in identities:
+            identities["router"] = {"bus.tls.dir": str(base / "router"),
+                                    "router.access_control": str(base / "router" / "access-control.json5")}
+        return identities
     if (base / "robot").is_dir() or (base / "pc").is_dir():
-        robot, learner = base / "robot", base / "pc"
+        robot_dir, learner = base / "robot", base / "pc"
     elif (base / CERT_FILE).is_file():
-        robot = learner = base
+        robot_dir = learner = base
     else:
         raise ValueError(
-            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/) nor an identity's folder ({CERT_FILE})"
+            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/, or robots/) nor an identity's"
+            f" folder ({CERT_FILE})"
         )
-    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot)} for name in services}
+    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot_dir)} for name in services}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
         services.remove("router")
     router_listen = config.router.listen[0]
     connect = args.connect or connect_endpoint(router_listen)
-    identities = tls_identities(args.tls, services) if args.tls else {}
+    identities = tls_identities(args.tls, services, config.robot) if args.tls else {}
     if args.tls:
         require_tls_endpoints("router.listen (--listen)", [router_listen], because="--tls is given")
         require_tls_endpoints("--connect", [connect], because="--tls is given")
