@@ -149,6 +149,11 @@ class ServiceStatus(Message, frozen=True, tag="status"):
     dropped: dict[str, int] = {}
     stale: int = 0
     failed: int = 0  # actions an actuator could not or would not perform (a device error, a pose beyond its limits)
+    # the learner's: its algorithm, the steps of this run marked degraded, and how often a service it
+    # watches came back after its liveliness token had gone (a restart, or a link back)
+    algorithm: str = ""
+    degraded: int = 0
+    restarts: int = 0
 
 
 class ArmsPose(Message, frozen=True, tag="pose"):

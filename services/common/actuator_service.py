@@ -6,10 +6,15 @@
 Safety, for a core that has a safe state (motion: the arms at rest): the process makes it safe when
 it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, and ``idle_rest`` seconds after
 the last command (the setting of the service, 0: never); an action still going is cut short first.
+
+With ``robots`` set, one process performs for every robot in it with the simulated back-end
+(``serve_fleet``): a simulated device has no safe state to keep, and one robot's command is
+performed after another's, each at once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -18,12 +23,16 @@ from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import msgspec
+import zenoh
 
 from protocol import keys
 from protocol.bus import AliveServices
+from protocol.codec import encode
 from protocol.messages import ActionCommand, ActuatorDone
+from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import Config
-from services.common.service import POLL_SECONDS, ServiceNode, inbox, make_backend
+from services.common.fleet_node import FleetNode, any_robot
+from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +95,8 @@ class SafetyEvent(msgspec.Struct, frozen=True):
 def run_actuator_service(
     config: Config, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
 ) -> int:
+    if config.robots:
+        return serve_fleet(config, stop, core_class, registry)
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
     with make_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
@@ -163,3 +174,26 @@ def run_actuator_service(
         watcher.join(timeout=2 * POLL_SECONDS)
     return 0
 
+
+
+def serve_fleet(
+    config: Config, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
+) -> int:
+    name = core_class.service
+    if chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":
+        raise BackendError(f"robots: {name} serves several robots only with its simulated back-end (a device"
+                           " serves one robot)")
+    with contextlib.ExitStack() as stack:
+        cores = {robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)))
+                 for robot in config.robots}
+        node = stack.enter_context(FleetNode(name, config))
+        commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        for robot in cores:
+            node.add(robot)
+        for command in drain(commands, stop):
+            done = cores[command.robot].handle(command)
+            node.session.put(keys.done(command.robot, name), encode(done),
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+            node.last_step[command.robot] = command.step
+    return 0

@@ -94,8 +94,12 @@ class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
     stop_timeout: _Positive = 5.0
 
 
+RobotName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")] = "manami"
+    robot: RobotName = "manami"
+    robots: tuple[RobotName, ...] = ()  # a fleet served from one process; empty: just ``robot``
     catalogue: str | None = None
     bus: BusSettings = BusSettings()
     router: RouterSettings = RouterSettings()
@@ -110,6 +114,11 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
 
     def service(self, name: str) -> ServiceSettings:
         return getattr(self, name)
+
+    @property
+    def served_robots(self) -> tuple[str, ...]:
+        """The robots this process serves: ``robots``, else ``robot`` alone."""
+        return self.robots or (self.robot,)
 
 
 def parse_value(text: str) -> Any:

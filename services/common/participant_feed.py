@@ -38,6 +38,11 @@ class ParticipantFeed:
                     del self._by_step[step]
             self._cond.notify_all()
 
+    def has(self, step: int) -> bool:
+        """Whether the response of ``step`` is in (a read of it then does not wait)."""
+        with self._cond:
+            return step in self._by_step
+
     def _get(self, step: int) -> ParticipantResponse | None:
         with self._cond:
             return self._by_step.get(step)

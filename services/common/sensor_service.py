@@ -3,6 +3,10 @@
 ``SensorCore`` is pure (no bus): ``handle(SenseRequest) -> reading``. ``run_sensor_service`` is the
 thin process around it: it hears requests and the simulated participant, runs the back-end on the
 main thread (a reading may take seconds; Zenoh's callback thread must not wait) and publishes.
+
+With ``robots`` set, one process serves the simulated sensor of each of them (``serve_fleet``): a
+request is answered as soon as its robot's participant response is in, never waiting on another
+robot's; one whose response does not come by its timeout gets "no reading".
 """
 
 from __future__ import annotations
@@ -13,15 +17,17 @@ import queue
 import threading
 import time
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 from protocol import keys
 from protocol.bus import fetch
 from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import ParticipantResponse, SenseRequest
 from services.common.config import Config
-from services.common.participant_feed import ParticipantFeed
-from services.common.service import ServiceNode, drain, inbox, make_backend
+from services.common.backends import BackendError
+from services.common.fleet_node import FleetNode, any_robot
+from services.common.participant_feed import ParticipantFeed, SimulatedSensor
+from services.common.service import INBOX_SIZE, POLL_SECONDS, ServiceNode, drain, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +77,8 @@ class SensorCore:
 def run_sensor_service(
     config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
 ) -> int:
+    if config.robots:
+        return serve_fleet(config, stop, core_class, registry)
     name, sensor, robot = core_class.service, core_class.sensor, config.robot
     feed = ParticipantFeed()
     with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
@@ -90,4 +98,72 @@ def run_sensor_service(
                 continue
             publisher.put(core.handle(request, waited))
             node.last_step = request.step
+    return 0
+
+
+class _Waiting(NamedTuple):
+    deadline: float
+    request: SenseRequest
+
+
+def serve_fleet(
+    config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
+) -> int:
+    """The simulated sensor of every robot in ``config.robots``, from one process and one thread.
+
+    Each robot has its own participant feed, back-end and core. A request whose response is not in
+    yet waits (for at most its timeout) without holding up anyone else's; a response that arrives
+    answers the request waiting for it at once.
+    """
+    name, sensor = core_class.service, core_class.sensor
+    cores: dict[str, SensorCore] = {}
+    feeds: dict[str, ParticipantFeed] = {}
+    for robot in config.robots:
+        feeds[robot] = ParticipantFeed()
+        backend = make_backend(name, config, registry, participant=feeds[robot])
+        if not isinstance(backend, SimulatedSensor) or backend.delay:
+            raise BackendError(
+                f"robots: {name} serves several robots only with its simulated back-end and no delay (a device"
+                f" serves one robot); got {type(backend).__name__}"
+            )
+        cores[robot] = core_class(robot, backend)
+    events: queue.Queue[SenseRequest | ParticipantResponse] = inbox(max(INBOX_SIZE, 4 * len(cores)))
+    waiting: dict[str, _Waiting] = {}
+    with FleetNode(name, config) as node:
+        publish = {robot: node.publisher(keys.reading(robot, sensor)) for robot in cores}
+        node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, events.put_nowait)
+        node.subscribe(any_robot(keys.response("x")), ParticipantResponse, events.put_nowait)
+        for robot in cores:
+            node.add(robot)
+
+        def answer(robot: str, request: SenseRequest) -> None:
+            publish[robot](cores[robot].handle(request))
+            node.last_step[robot] = request.step
+
+        next_expiry = time.monotonic() + POLL_SECONDS
+        while not stop.is_set():
+            try:
+                event = events.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                event = None
+            now = time.monotonic()
+            if isinstance(event, SenseRequest):
+                robot = event.robot
+                if feeds[robot].has(event.step):
+                    answer(robot, event)
+                else:
+                    waiting[robot] = _Waiting(now + event.timeout, event)
+            elif isinstance(event, ParticipantResponse):
+                robot = event.robot
+                feeds[robot].put(event)
+                parked = waiting.get(robot)
+                if parked is not None and parked.request.step == event.step:
+                    del waiting[robot]
+                    answer(robot, parked.request)
+            if now >= next_expiry:  # what waited past its timeout gets "no reading"
+                next_expiry = now + POLL_SECONDS
+                for robot, parked in [item for item in waiting.items() if item[1].deadline <= now]:
+                    del waiting[robot]
+                    publish[robot](cores[robot].reading(parked.request.step, None))
+                    node.counters.count_stale()
     return 0

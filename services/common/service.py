@@ -132,12 +132,14 @@ class ServiceNode:
         self.core_stale: Callable[[], int] = lambda: 0
         #: actions the service's core could not or would not perform
         self.core_failed: Callable[[], int] = lambda: 0
+        #: more ServiceStatus fields the service's core reports (the learner's algorithm and counts)
+        self.core_details: Callable[[], dict[str, Any]] = dict
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
-            stale=stale + self.core_stale(), failed=self.core_failed(),
+            stale=stale + self.core_stale(), failed=self.core_failed(), **self.core_details(),
         )
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:

@@ -62,6 +62,19 @@ class Liveliness(msgspec.Struct, frozen=True):
 Event = ActuatorDone | Reading | Liveliness
 
 
+class Returns:
+    """How often services came back after their liveliness token had gone (a restart, a link back)."""
+
+    def __init__(self) -> None:
+        self._seen: set[str] = set()
+        self.count = 0
+
+    def observe(self, service: str, up: bool) -> None:
+        if up:
+            self.count += service in self._seen
+            self._seen.add(service)
+
+
 def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
     """Why no step can be taken now, else ``None``.
 

@@ -32,7 +32,7 @@ from protocol.messages import (
 from services.common.config import Config
 from services.common.service import ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, robot_away
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -70,10 +70,15 @@ def main(config: Config, stop: threading.Event) -> int:
         node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put_nowait)
         for actuator in ACTUATOR_SERVICES:
             node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put_nowait)
-        # a liveliness change must not be lost to a flood of readings: it waits for room
-        alive = AliveServices(
-            node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up), timeout=5.0)
-        )
+        returns = Returns()
+
+        def on_change(service: str, up: bool) -> None:
+            returns.observe(service, up)
+            # a liveliness change must not be lost to a flood of readings: it waits for room
+            events.put(Liveliness(service, up), timeout=5.0)
+
+        alive = AliveServices(node.session, robot, on_change=on_change)
+        degraded = 0
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -92,6 +97,7 @@ def main(config: Config, stop: threading.Event) -> int:
 
         cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
+        node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
         started, done = time.monotonic(), 0
         while not stop.is_set():
             if settings.steps and done >= settings.steps:
@@ -131,6 +137,7 @@ def main(config: Config, stop: threading.Event) -> int:
             if cycle.finished is None:
                 break  # stopped mid-step: nothing of it was learned or saved
             done += 1
+            degraded += cycle.finished.degraded
             node.last_step = cycle.finished.step
             if not settings.quiet:
                 print(describe_step(cycle.finished, catalogue.categories), flush=True)

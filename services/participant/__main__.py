@@ -3,23 +3,30 @@
 The single source of truth for the person on a machine without one: the simulated back-ends of
 audio, range and vision read its responses from the bus. By default it answers in simulated time
 (a 9 s talk is reported at once); ``participant.paced`` (``manami up --paced``) makes it answer after
-talking that long, like a person.
+talking that long, like a person. With ``robots`` set one process is the person of every robot
+(``serve_fleet``), each with a seed of its own; paced answers are kept in a queue by the time they
+are due, so one person's long talk never holds up another's answer.
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import logging
 import queue
 import sys
 import threading
+import time
 
 import zenoh
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
+from protocol.codec import encode
 from protocol.messages import ActionCommand, ParticipantResponse
 from services.common.config import Config
-from services.common.service import ServiceNode, drain, inbox, service_main
+from services.common.fleet_node import FleetNode, any_robot
+from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, service_main
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -40,6 +47,8 @@ def asked_step(text: str | None) -> int | None:
 
 
 def main(config: Config, stop: threading.Event) -> int:
+    if config.robots:
+        return serve_fleet(config, stop)
     robot, settings = config.robot, config.participant
     core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
     with ServiceNode("participant", config) as node:
@@ -65,6 +74,64 @@ def main(config: Config, stop: threading.Event) -> int:
             answered.pop(response.step - RECALL_STEPS, None)
             publisher.put(response)
             node.last_step = command.step
+    return 0
+
+
+def person_seed(seed: int | None, index: int) -> int | None:
+    """The seed of the ``index``-th robot's person: one seed in the config gives each its own person."""
+    return None if seed is None else seed + index
+
+
+def serve_fleet(config: Config, stop: threading.Event) -> int:
+    settings = config.participant
+    catalogue = load_catalogue(config.catalogue)
+    cores = {robot: ParticipantCore(robot, catalogue, person_seed(settings.seed, index), settings.person)
+             for index, robot in enumerate(config.robots)}
+    answered: dict[str, dict[int, ParticipantResponse]] = {robot: {} for robot in cores}
+    commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
+    due: list[tuple[float, int, ParticipantResponse]] = []  # paced answers, soonest first
+    order = itertools.count()
+    with FleetNode("participant", config) as node:
+
+        def recall(query: zenoh.Query) -> None:
+            robot, step = keys.robot_of_key(str(query.key_expr)), asked_step(query.parameters.get("step"))
+            response = None if step is None else answered.get(robot, {}).get(step)
+            if response is not None:
+                query.reply(keys.response(robot), encode(response))
+
+        recall_queryable = node.session.declare_queryable(
+            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False))
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        for robot in cores:
+            node.add(robot)
+
+        def send(response: ParticipantResponse) -> None:
+            kept = answered[response.robot]
+            kept[response.step] = response
+            kept.pop(response.step - RECALL_STEPS, None)
+            node.session.put(keys.response(response.robot), encode(response),
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+            node.last_step[response.robot] = response.step
+
+        try:
+            while not stop.is_set():
+                wait = min(POLL_SECONDS, max(0.0, due[0][0] - time.monotonic())) if due else POLL_SECONDS
+                try:
+                    command: ActionCommand | None = commands.get(timeout=wait)
+                except queue.Empty:
+                    command = None
+                if command is not None:
+                    response = cores[command.robot].respond(command)
+                    if response is None:
+                        node.counters.count_stale()
+                    elif settings.paced:
+                        heapq.heappush(due, (time.monotonic() + response.talk_seconds, next(order), response))
+                    else:
+                        send(response)
+                while due and due[0][0] <= time.monotonic():
+                    send(heapq.heappop(due)[2])
+        finally:
+            recall_queryable.undeclare()
     return 0
 
 

@@ -1,0 +1,146 @@
+"""One service process serving many robots: one session, one subscriber per key for all of them.
+
+``FleetNode`` is ``ServiceNode`` for a fleet (the simulated sensors, the simulated participant, the
+learner host): it subscribes once to ``manami/*/<publisher>/<topic>`` and hands each valid message
+with the robot it belongs to; a message for a robot it does not serve is ignored (another process
+serves it); one whose robot id differs from its key's is dropped and counted. It holds a liveliness
+token per robot served and answers ``<service>/status`` for each, from one wildcard queryable.
+Robots can be added and removed while it runs.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.bus import MAX_PAYLOAD, Counters, open_session
+from protocol.codec import BadPayload, decode_checked, encode
+from protocol.messages import ServiceStatus
+from services.common.config import Config
+from services.common.security import check_identity
+
+log = logging.getLogger(__name__)
+
+
+def any_robot(key: str) -> str:
+    """``manami/r1/learner/action`` -> ``manami/*/learner/action``: the key for every robot."""
+    root, _, rest = key.split("/", 2)
+    return f"{root}/*/{rest}"
+
+
+class FleetNode:
+    """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots."""
+
+    def __init__(self, name: str, config: Config) -> None:
+        self.name = name
+        self.counters = Counters()
+        check_identity(name, config.robot, config.bus.tls)
+        self.session = open_session(config.bus)
+        self._lock = threading.Lock()
+        self._tokens: dict[str, zenoh.LivelinessToken] = {}
+        self.last_step: dict[str, int] = {}
+        self._subscribers: list[zenoh.Subscriber] = []
+        self._queryables: list[zenoh.Queryable] = []
+        #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
+        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
+        self._queryables.append(self.session.declare_queryable(
+            any_robot(keys.status("x", name)), zenoh.handlers.Callback(self._answer_status, indirect=False)))
+
+    @property
+    def robots(self) -> frozenset[str]:
+        with self._lock:
+            return frozenset(self._tokens)
+
+    def serves(self, robot: str) -> bool:
+        return robot in self._tokens
+
+    def add(self, robot: str) -> None:
+        """Serve ``robot`` from now on: its token says this service is up for it."""
+        with self._lock:
+            if robot in self._tokens:
+                return
+            self.last_step.setdefault(robot, 0)
+            self._tokens[robot] = self.session.liveliness().declare_token(keys.alive(robot, self.name))
+        log.info("%s up for robot %s (%s)", self.name, robot, keys.alive(robot, self.name))
+
+    def remove(self, robot: str) -> None:
+        with self._lock:
+            token = self._tokens.pop(robot, None)
+        if token is not None:
+            token.undeclare()
+            log.info("%s no longer serves robot %s", self.name, robot)
+
+    def status(self, robot: str) -> ServiceStatus:
+        received, dropped, stale = self.counters.snapshot()
+        mine = f"{keys.prefix(robot)}/"
+        return ServiceStatus(
+            robot=robot, step=self.last_step.get(robot, 0), service=self.name,
+            received={k: v for k, v in received.items() if k.startswith(mine)},
+            dropped={k: v for k, v in dropped.items() if k.startswith(mine)}, stale=stale, **self.details(robot),
+        )
+
+    def _answer_status(self, query: zenoh.Query) -> None:
+        try:
+            for robot in sorted(self.robots):
+                key = keys.status(robot, self.name)
+                if query.key_expr.intersects(zenoh.KeyExpr(key)):
+                    query.reply(key, encode(self.status(robot)))
+        except Exception:
+            log.exception("answering a status query failed")
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
+        """Hand each valid ``kind`` message on ``key`` (``*`` for the robot) to ``handler``, for robots served."""
+
+        def callback(sample: zenoh.Sample) -> None:
+            where = str(sample.key_expr)
+            robot = keys.robot_of_key(where)
+            if robot not in self._tokens:
+                return  # another process's robot
+            try:
+                size = len(sample.payload)
+                if size > MAX_PAYLOAD:
+                    raise BadPayload(f"payload of {size} bytes is over the {MAX_PAYLOAD}-byte limit")
+                message = decode_checked(sample.payload.to_bytes(), kind)
+                if getattr(message, "robot", robot) != robot:
+                    raise BadPayload(f"robot {message.robot!r} does not match the key's robot {robot!r}")
+            except BadPayload as exc:
+                self.counters.drop(where, str(exc))
+                return
+            try:
+                handler(message)
+            except queue.Full:
+                self.counters.drop(where, "the service's inbox is full (a flood): message dropped")
+                return
+            except Exception:
+                log.exception("handling a message on %s failed", where)
+            self.counters.receive(where)
+
+        self._subscribers.append(self.session.declare_subscriber(
+            key, zenoh.handlers.Callback(callback, indirect=False)))
+
+    def publisher(self, key: str) -> Callable[[Any], None]:
+        """A put for ``key`` (any robot's): BLOCK congestion control, as every manami publisher."""
+
+        def put(message: Any) -> None:
+            self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+
+        return put
+
+    def close(self) -> None:
+        for robot in list(self.robots):
+            self.remove(robot)
+        for entity in (*self._subscribers, *self._queryables):
+            entity.undeclare()
+        self.session.close()
+
+    def __enter__(self) -> FleetNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

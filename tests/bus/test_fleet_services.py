@@ -1,0 +1,55 @@
+"""Many robots from one process per service: the simulated sensors, actuators and participant serve
+two robots each, beside one learner per robot, on one router; ``manami status --all`` lists both."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from protocol.messages import StepRecord
+from services.learner.steplog import read_steps
+from services.testing import TestRobot, wait_until
+from tests.bus.test_processes import assert_whole_log
+
+pytestmark = pytest.mark.slow
+
+FLEET_SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
+STEPS = 6
+
+
+def steps(folder: Path) -> list[StepRecord]:
+    path = folder / "steps-frac.jsonl"
+    try:
+        return list(read_steps(path)) if path.exists() else []
+    except Exception:  # a line being written: read again at the next poll
+        return []
+
+
+def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(robot: TestRobot, tmp_path: Path):
+    names = [f"{robot.id}a", f"{robot.id}b"]
+    for service in FLEET_SERVICES:
+        process = robot.start(service, wait=False, robots=names)
+        wait_until(lambda: all(f"{service} up for robot {name}" in process.log_text() for name in names), 20,
+                   f"{service} to serve both robots")
+    data = {name: tmp_path / name for name in names}
+    for name in names:
+        robot.start("learner", wait=False, log_name=f"learner-{name}", robot=name, learner__data=str(data[name]),
+                    learner__step_interval=0.05, learner__quiet=True, learner__wait_for=[*FLEET_SERVICES])
+    wait_until(lambda: all(len(steps(folder)) >= STEPS for folder in data.values()), 60, f"{STEPS} steps each")
+    rows = [json.loads(line) for line in robot.manami("status", "--all").stdout.splitlines()]
+    mine = {row["robot"]: row for row in rows if row["robot"] in names}
+    assert sorted(mine) == names
+    for row in mine.values():
+        assert row["alive"] == sorted([*FLEET_SERVICES, "learner"])
+        assert row["step"] >= STEPS and row["algorithm"] == "frac"
+        assert row["degraded"] == row["restarts"] == row["dropped"] == 0
+    logs = {name: steps(folder)[:STEPS] for name, folder in data.items()}
+    for name, records in logs.items():
+        assert_whole_log(records, STEPS)
+        assert {r.robot for r in records} == {name}
+        assert not any(r.degraded or r.missing_actuators for r in records)
+    # each robot's person is its own (seeds 1 and 2): their answers differ
+    answers = {name: [(r.talk_seconds, r.distance_cm, r.emotion) for r in records] for name, records in logs.items()}
+    assert answers[names[0]] != answers[names[1]]
