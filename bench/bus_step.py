@@ -9,8 +9,11 @@ response x3 listeners, 3 sense requests, 3 readings, step record), the Q update,
 saved atomically and the record appended to the step log and flushed. It is run twice: durable
 (fsync of the state and the log every step; the robot's default) and not durable. In the same run,
 a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
-payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with.
-Resident memory (VmRSS) of each service is read from /proc while the learner runs. With --tls, a
+payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with, and
+the raw 7-process chain of the same 16 messages (``bench/_raw_chain.py``: peers with
+``lowlatency``, callbacks on Zenoh's thread, the record fsynced, nothing decoded) gives the bus's own
+cost of the same work: ``durable step / raw chain = R`` is manami's overhead over it. Resident memory (VmRSS) of each service is read from /proc while the learner runs, and the whole robot's PSS
+(the sum of every process's Pss in /proc/PID/smaps_rollup: shared pages counted once). With --tls, a
 third session (not durable) runs over mutual TLS with the router's ACL, as ``manami up --tls`` starts
 it (every service then a client of the router), beside the plain one of the same run.
 """
@@ -34,13 +37,25 @@ from services.up.command import tls_identities
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import free_port
 
-TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RSS_MB = 3.0, 10.0, 60.0
+TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RSS_MB, TARGET_CHAIN_RATIO = 3.0, 10.0, 40.0, 1.2
 
 
 def filesystem(path: Path) -> str:
     result = subprocess.run(["df", "-T", str(path)], capture_output=True, text=True)
     lines = result.stdout.splitlines()
     return lines[-1].split()[1] if len(lines) > 1 else "?"
+
+
+def pss_kib(pid: int) -> int:
+    """A process's proportional set size (shared pages divided among their sharers), 0 when gone."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup", encoding="ascii") as rollup:
+            for line in rollup:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
 
 
 def run_session(
@@ -74,6 +89,7 @@ def run_session(
             kib = process.rss_kib()
             if kib is not None:
                 rss[name] = kib / 1024
+        rss["PSS of the whole robot"] = sum(pss_kib(process.pid) for process in launcher.processes.values()) / 1024
         code = launcher.wait("learner", timeout=300)
         if code != 0:
             raise RuntimeError(f"learner exited with {code}; see {folder / 'logs'}")
@@ -149,6 +165,46 @@ def ping_pong(count: int, warmup: int = 100) -> list[float]:
                     process.stdout.close()
 
 
+def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
+    """The step's 16 messages over 7 raw Zenoh peer processes and a router (``bench._raw_chain``)."""
+    from services.up.processes import wait_for_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    prefix = f"rawchain/{os.getpid()}"
+    folder.mkdir(parents=True, exist_ok=True)
+
+    def start(role: str, *extra: str) -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-m", "bench._raw_chain", role, endpoint, prefix, *extra],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+
+    processes: list[subprocess.Popen[str]] = []
+    try:
+        processes.append(start("router"))
+        wait_for_port(endpoint, 20)
+        for role in ("motion", "voice", "participant", "audio", "range", "vision"):
+            processes.append(start(role))
+        for process in processes:
+            assert process.stdout is not None and process.stdout.readline().strip() == "ready"
+        learner = start("learner", str(warmup + steps), str(folder / "raw-steps.log"))
+        processes.append(learner)
+        out, _ = learner.communicate(timeout=600)
+        if learner.returncode != 0:
+            raise RuntimeError(f"the raw chain's learner exited with {learner.returncode}")
+        times = [float(line) for line in out.split()]
+        return [(b - a) * 1000 for a, b in zip(times[warmup - 1:], times[warmup:])]
+    finally:
+        for process in processes:
+            if process.stdin and not process.stdin.closed:
+                process.stdin.close()
+            try:
+                process.wait(10)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+            if process.stdout:
+                process.stdout.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.bus_step", description=__doc__.split("\n")[0])
     parser.add_argument("--steps", type=int, default=1000)
@@ -168,6 +224,10 @@ def main(argv: list[str] | None = None) -> int:
         rtt_median = statistics.median(rtts)
         print(f"raw zenoh ping-pong ({len(rtts)} round trips, 124 B): median {rtt_median:.3f} ms, "
               f"p99 {percentile(rtts, 99):.3f} ms")
+        chain = raw_chain(folder / "raw", args.steps, args.warmup)
+        chain_median = statistics.median(chain)
+        print(f"raw zenoh chain (7 peer processes + router, lowlatency, callbacks on Zenoh's thread, the record"
+              f" fsynced; {len(chain)} steps): median {chain_median:.3f} ms, p99 {percentile(chain, 99):.3f} ms")
         failed = []
         for durable in (True, False):
             deltas, rss = run_session(folder / ("durable" if durable else "not-durable"), args.steps, args.warmup,
@@ -179,11 +239,15 @@ def main(argv: list[str] | None = None) -> int:
             print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
             plain_median = median
             if durable:
+                print(f"durable step / raw chain = {median / chain_median:.2f}")
+                if median > TARGET_CHAIN_RATIO * chain_median:
+                    failed.append(f"durable step / raw chain {median / chain_median:.2f} > {TARGET_CHAIN_RATIO}")
                 if median > TARGET_MEDIAN_MS:
                     failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
                 if p99 > TARGET_P99_MS:
                     failed.append(f"p99 {p99:.3f} ms > {TARGET_P99_MS} ms")
-                over = {n: mb for n, mb in rss.items() if n != "vision" and mb > TARGET_RSS_MB}
+                over = {n: round(mb, 1) for n, mb in rss.items() if n not in ("vision", "PSS of the whole robot")
+                        and mb > TARGET_RSS_MB}
                 if over:
                     failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
         if args.tls:
