@@ -43,6 +43,7 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     gossip: bool = True
     connect_retry_ms: Annotated[int, msgspec.Meta(ge=10, le=60_000)] = 250
     lease_ms: Annotated[int, msgspec.Meta(ge=500, le=600_000)] = 3000
+    lowlatency: bool = True
     tls: TlsSettings = TlsSettings()
 
 
@@ -101,6 +102,11 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     # a link whose process dies is seen at once (its socket closes); one that goes silent (a cut
     # network, a hung process) only when this lease, announced to every neighbour, runs out
     config.insert_json5("transport/link/tx/lease", json.dumps(settings.lease_ms))
+    if settings.lowlatency:
+        # no batching and no priority queues: a message goes out at once (10-15% off a step here);
+        # both ends of a link must agree, so every manami process sets it from [bus]
+        config.insert_json5("transport/unicast/lowlatency", "true")
+        config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))
     if settings.gossip:

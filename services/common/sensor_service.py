@@ -88,7 +88,18 @@ def run_sensor_service(
         )
         requests: queue.Queue[tuple[float, SenseRequest]] = inbox()
         publisher = node.publisher(keys.reading(robot, sensor))
-        node.subscribe(keys.sense(robot, sensor), SenseRequest, lambda r: requests.put_nowait((time.monotonic(), r)))
+        # a simulated reading whose response is already in takes microseconds: answered on Zenoh's
+        # thread, it saves the hand-over to the main thread; anything that may wait goes there
+        at_once = isinstance(backend, SimulatedSensor) and not backend.delay
+
+        def on_request(request: SenseRequest) -> None:
+            if at_once and feed.has(request.step):
+                publisher.put(core.handle(request))
+                node.last_step = request.step
+            else:
+                requests.put_nowait((time.monotonic(), request))
+
+        node.subscribe(keys.sense(robot, sensor), SenseRequest, on_request)
         node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
         node.announce()
         for arrived, request in drain(requests, stop):

@@ -7,22 +7,42 @@
 >>> outcome = learner.learn(learner.state, choice, reward_for(next_state), next_state)
 """
 
-from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, Learner, Outcome, QLearning, make_learner
-from services.learner.params import DEFAULT_PARAMS, LearnerParams
-from services.learner.persistence import Checkpoint, CheckpointError, Checkpointer, load_learner, save_learner
-from services.learner.scoring import (
-    EMOTION_SCORES,
-    INITIAL_STATE,
-    N_STATES,
-    REWARDS,
-    distance_score,
-    emotion_score,
-    estimate_state,
-    reward_for,
-    state_from_score,
-    talk_score,
-    total_score,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# Names are loaded on first use (PEP 562): a service that only reads the learner's settings
+# (services.learner.params, through the config) must not pay NumPy's 20 MiB for the algorithms.
+_HOME = {
+    **dict.fromkeys(("ALGORITHMS", "Choice", "FracQLearning", "Learner", "Outcome", "QLearning", "make_learner"),
+                    "algorithms"),
+    **dict.fromkeys(("DEFAULT_PARAMS", "LearnerParams"), "params"),
+    **dict.fromkeys(("Checkpoint", "CheckpointError", "Checkpointer", "load_learner", "save_learner"), "persistence"),
+    **dict.fromkeys(("EMOTION_SCORES", "INITIAL_STATE", "N_STATES", "REWARDS", "distance_score", "emotion_score",
+                     "estimate_state", "reward_for", "state_from_score", "talk_score", "total_score"), "scoring"),
+}
+
+if TYPE_CHECKING:
+    from services.learner.algorithms import (
+        ALGORITHMS, Choice, FracQLearning, Learner, Outcome, QLearning, make_learner,
+    )
+    from services.learner.params import DEFAULT_PARAMS, LearnerParams
+    from services.learner.persistence import Checkpoint, CheckpointError, Checkpointer, load_learner, save_learner
+    from services.learner.scoring import (
+        EMOTION_SCORES, INITIAL_STATE, N_STATES, REWARDS, distance_score, emotion_score, estimate_state,
+        reward_for, state_from_score, talk_score, total_score,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOME.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "ALGORITHMS",

@@ -1,23 +1,28 @@
 """One session's learner state and step log, kept consistent through crashes.
 
-Each step the learner state, with the step's record inside it, replaces the checkpoint atomically;
-then the record is appended to the log. A crash between the two leaves the log one record short,
-and the next ``open`` appends that record from the checkpoint; a torn last line is cut first. A log
-ahead of the state (sparse saves) is replayed onto it. So after any crash the log holds every step
-exactly once, and the learner resumes exactly.
+The log is the truth and the state a checkpoint the log can replay. Each step the record is
+appended to the log (fsynced when durable: the one fsync of a step), then the learner state, with
+the record inside it, replaces the checkpoint atomically without an fsync of its own. A crash
+between the two, or a power cut that loses the state's newest write, leaves the log ahead of the
+state, and the next ``open`` replays the later steps onto it; a state file a power cut left empty
+or torn is set aside and the whole log replayed onto a fresh learner. A torn last line of the log is
+cut first. A state one step ahead of its log (folders written before the log came first) gets that
+record appended from the checkpoint. So after any crash the log holds every step exactly once, and
+the learner resumes exactly.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import time
 from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
 from services.learner.persistence import CheckpointError, Checkpointer
 from services.learner.replay import ReplayMismatch, replay
-from services.learner.steplog import StepLog, read_steps
+from services.learner.steplog import StepLog, read_steps, repair_torn_tail
 
 log = logging.getLogger(__name__)
 
@@ -27,11 +32,9 @@ class SessionStore:
 
     def __init__(self, folder: str | os.PathLike[str], algorithm: str, durable: bool = True) -> None:
         self.folder = Path(folder)
-        # no directory fsync per save: if a power cut loses the last rename, the log (fsynced) is
-        # one step ahead of the state and open() replays it, which gives the same state exactly
-        self.checkpointer = Checkpointer(
-            self.folder / f"learner-{algorithm}.json", durable=durable, sync_directory=False
-        )
+        # no fsync of the state: if a power cut loses its last write, the log (fsynced) is ahead of
+        # the state and open() replays it, which gives the same state exactly
+        self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=False, sync_directory=False)
         self.log_path = self.folder / f"steps-{algorithm}.jsonl"
         self.durable = durable
         self.steplog: StepLog | None = None
@@ -43,7 +46,10 @@ class SessionStore:
 
     def open(self, fresh: Learner) -> tuple[Learner, bool]:
         """The learner to use (restored when the folder has one) and whether it was restored."""
-        learner, restored = self.checkpointer.open(fresh)
+        try:
+            learner, restored = self.checkpointer.open(fresh)
+        except CheckpointError as damaged:
+            learner, restored = self._rebuild(fresh, damaged), True
         self.steplog = StepLog(self.log_path, durable=self.durable)
         try:
             learner = self._reconcile(learner)
@@ -72,12 +78,12 @@ class SessionStore:
         )
 
     def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
-        """Close one step: save the state (unless ``save`` is False), then log the record."""
+        """Close one step: log the record (durable: fsynced), then save the state (unless ``save`` is False)."""
         if self.steplog is None:
             raise RuntimeError("SessionStore.commit before open")
+        self.steplog.append(record)
         if save:
             self.checkpointer.save(learner, last_record=record)
-        self.steplog.append(record)
 
     def save(self, learner: Learner) -> None:
         self.checkpointer.save(learner)
@@ -86,6 +92,27 @@ class SessionStore:
         if self.steplog is not None:
             self.steplog.close()
             self.steplog = None
+
+    def _rebuild(self, fresh: Learner, damaged: CheckpointError) -> Learner:
+        """A state file that does not read while a log exists (a power cut took a write that was never
+        fsynced): set it aside and replay the whole log onto ``fresh``. Without a log, or when the log
+        does not replay onto ``fresh`` (another seed), the error stands and nothing is touched."""
+        path = self.checkpointer.path
+        if not self.log_path.exists() or self.log_path.stat().st_size == 0:
+            raise damaged
+        repair_torn_tail(self.log_path)
+        records = list(read_steps(self.log_path))
+        try:
+            learner = replay(records, fresh)
+        except ReplayMismatch as mismatch:
+            raise CheckpointError(f"{damaged}; and {self.log_path} does not replay onto a fresh learner: {mismatch}") from None
+        aside = path.with_name(f"{path.name}.damaged-{int(time.time())}")
+        os.replace(path, aside)
+        self.checkpointer.save(learner, last_record=records[-1] if records else None)
+        self.replayed_records = len(records)
+        log.warning("%s: unreadable (%s); moved to %s and rebuilt from the %d steps of %s", path, damaged, aside.name,
+                    len(records), self.log_path)
+        return learner
 
     def _catch_up(self, learner: Learner) -> Learner:
         """The log is ahead of the saved state (a run that saved sparsely was killed, or a power cut

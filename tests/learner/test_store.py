@@ -1,5 +1,7 @@
 """A session folder stays whole through a crash at any point of a step."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -103,3 +105,39 @@ def test_a_log_missing_steps_is_refused(session):
     with pytest.raises(CheckpointError, match="ends at step 3 but the learner state .* is at step 6"):
         SessionStore(folder, "frac").open(FracQLearning(seed=0))
     assert log_path.read_bytes() == b"".join(lines[:3])
+
+
+@pytest.mark.parametrize("left", [b"", b'{"format":"manami-learner-checkpoint","vers'], ids=["empty", "torn"])
+def test_a_state_a_power_cut_left_unreadable_is_rebuilt_from_the_log(session, left):
+    folder, before = session
+    state = folder / "learner-frac.json"
+    state.write_bytes(left)  # the state is written without an fsync: after a power cut it may be this
+    store = SessionStore(folder, "frac")
+    learner, restored = store.open(FracQLearning(seed=4))  # the seed the session was made with
+    assert restored and learner.step == 6 and store.replayed_records == 6
+    np.testing.assert_array_equal(learner.q, before.q)
+    assert learner.rng.getstate() == before.rng.getstate() and learner.tau == before.tau
+    assert [p.read_bytes() for p in folder.glob("learner-frac.json.damaged-*")] == [left]
+    assert logged(store) == [1, 2, 3, 4, 5, 6]
+    store.close()
+
+
+def test_an_unreadable_state_whose_log_does_not_replay_is_left_alone(session):
+    folder, _ = session
+    state = folder / "learner-frac.json"
+    state.write_bytes(b"")
+    with pytest.raises(CheckpointError, match="does not replay onto a fresh learner"):
+        SessionStore(folder, "frac").open(FracQLearning(seed=5))  # another seed: the log is not its
+    assert state.read_bytes() == b"" and not list(folder.glob("*.damaged-*"))
+
+
+def test_a_durable_step_costs_one_fsync_the_logs(tmp_path, monkeypatch):
+    store = SessionStore(tmp_path, "frac", durable=True)
+    learner, _ = store.open(FracQLearning(seed=4))
+    person = SimulatedPerson(learner.catalogue, seed=5)
+    synced: list[str] = []
+    real_fsync = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(os.readlink(f"/proc/self/fd/{fd}")), real_fsync(fd)))
+    steps(store, learner, 3, person)
+    store.close()
+    assert synced == [str(store.log_path)] * 3
