@@ -72,6 +72,8 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
         "audio", "range", "vision", "motion", "voice",
     )
     quiet: bool = False
+    discover: bool = False  # the learner host: a session for every robot whose services it sees
+    forget_after: _Positive = 60.0  # with discover: end a session this long after its robot's services went
     deadlines: Deadlines = Deadlines()
     params: LearnerParams = LearnerParams()
 

@@ -43,10 +43,17 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)")
     parser.add_argument("--mode", choices=["auto", "peer", "client"], help="Zenoh mode (bus.mode; default auto)")
+    parser.add_argument(
+        "--robots", metavar="NAMES",
+        help="serve these robots (comma-separated) from this one process (robots): the learner host, or the"
+             " simulated sensors, actuators and participant of a fleet",
+    )
 
 
 def service_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode}
+    robots = getattr(args, "robots", None)
+    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode,
+            "robots": [name.strip() for name in robots.split(",") if name.strip()] if robots else None}
 
 
 def setup_logging() -> None:

@@ -48,6 +48,10 @@ def session_store(config: Config) -> SessionStore:
 
 
 def main(config: Config, stop: threading.Event) -> int:
+    if config.robots or config.learner.discover:
+        from services.learner.host import main as host_main
+
+        return host_main(config, stop)
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)

@@ -1,0 +1,372 @@
+"""The learner host: the learners of many robots (or web sessions) in one process.
+
+``manami run learner --robots r1,r2,...`` (or ``learner.discover``: every robot whose services it
+sees) runs one ``Session`` per robot: its own ``InteractionCycle``, deadlines, view of its robot's
+liveliness tokens, step log and learner state (``<learner.data>/<robot>/``). Sessions are added
+and removed while the host runs (``add``/``remove``; with ``discover``, when a robot's services
+appear, and ``learner.forget_after`` seconds after the last of them went).
+
+Nothing a session does waits on another. Each session's events are handled under its own lock,
+right where they arrive (Zenoh's thread: no hand-over to another thread, which is a step's largest
+cost after the bus itself); deadlines and paced starts are kept in one timer heap; a step's record
+is committed (the log fsynced) by a small pool of writer threads, after which it is published and the
+session's next step begins. A session whose handling raises is stopped and counted, the rest go on;
+a bad payload is dropped and counted at the bus's edge (``FleetNode``); a robot whose sensors are
+dead gets its neutral readings at its own deadlines.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.catalogue import Catalogue, load_catalogue
+from protocol.codec import encode
+from protocol.messages import ActionCommand, ActuatorDone, DistanceReading, EmotionReading, SenseRequest, StepRecord, TalkReading
+from services.common.config import Config, LearnerSettings
+from services.common.fleet_node import FleetNode, any_robot
+from services.learner.algorithms import make_learner
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, robot_away
+from services.learner.step import describe_step
+from services.learner.store import SessionStore
+
+log = logging.getLogger(__name__)
+
+#: seconds to let a returning robot's other tokens come back before its next step
+RETURN_GRACE = 0.2
+WRITERS = 4
+_READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
+
+
+def session_seed(seed: int | None, robot: str) -> int | None:
+    """Each robot's learner draws from its own seed, the same however the host found it."""
+    return None if seed is None else seed + zlib.crc32(robot.encode())
+
+
+@dataclass
+class Session:
+    """One robot's learner: its cycle, store and liveliness view; touched only under ``lock``."""
+
+    robot: str
+    cycle: InteractionCycle
+    store: SessionStore
+    alive: set[str]
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    returns: Returns = field(default_factory=Returns)
+    started: float = field(default_factory=time.monotonic)
+    steps: int = 0
+    degraded: int = 0
+    waiting: str = "start"  # "start", "away", "timer", "commit", "" (mid-step), "done", "failed"
+    step_began: float = 0.0
+    timer: float | None = None  # the deadline a timer is set for
+    #: held while the store is written (a commit runs outside ``lock``, so events are not held up)
+    io_lock: threading.Lock = field(default_factory=threading.Lock)
+    #: per step: (monotonic at begin, monotonic when its record was committed, the record)
+    on_step: Callable[[Session, float, float, StepRecord], None] | None = None
+
+
+class LearnerHost:
+    """Sessions for many robots on one session of the bus; ``add``/``remove`` any time."""
+
+    def __init__(self, config: Config, node: FleetNode, catalogue: Catalogue | None = None,
+                 on_step: Callable[[Session, float, float, StepRecord], None] | None = None) -> None:
+        self.config = config
+        self.settings: LearnerSettings = config.learner
+        self.node = node
+        self.catalogue = catalogue or load_catalogue(config.catalogue)
+        self.on_step = on_step
+        self.sessions: dict[str, Session] = {}
+        self.failed: dict[str, str] = {}  # robot -> why its session stopped
+        self._lock = threading.Lock()
+        self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
+        self._gone_since: dict[str, float] = {}
+        self._timers: list[tuple[float, int, str, str]] = []
+        self._timer_order = itertools.count()
+        self._timer_cond = threading.Condition()
+        self._writers = ThreadPoolExecutor(WRITERS, thread_name_prefix="learner-commit")
+        self._stop = threading.Event()
+        self._timer_thread = threading.Thread(target=self._run_timers, name="learner-timers", daemon=True)
+        self._subscribe()
+        self._timer_thread.start()
+
+    # --- the bus --------------------------------------------------------------------------------
+    def _subscribe(self) -> None:
+        node = self.node
+        for sensor, kind in _READINGS.items():
+            node.subscribe(any_robot(keys.reading("x", sensor)), kind, self._on_event)
+        for actuator in keys.ACTUATOR_SERVICES:
+            node.subscribe(any_robot(keys.done("x", actuator)), ActuatorDone, self._on_event)
+        self._liveliness = node.session.liveliness().declare_subscriber(
+            keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True)
+        node.details = self._details
+
+    def _publish(self, robot: str, message: Any) -> None:
+        if isinstance(message, SenseRequest):
+            key = keys.sense(robot, message.sensor)
+        elif isinstance(message, ActionCommand):
+            key = keys.action(robot)
+        else:
+            key = keys.step(robot)
+        self.node.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def _details(self, robot: str) -> dict[str, Any]:
+        session = self.sessions.get(robot)
+        if session is None:
+            return {}
+        return {"algorithm": session.cycle.learner.algorithm, "degraded": session.degraded,
+                "restarts": session.returns.count, "stale": session.cycle.stale}
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        where = str(sample.key_expr)
+        robot, service = keys.robot_of_key(where), keys.service_of_key(where)
+        up = sample.kind == zenoh.SampleKind.PUT
+        if not robot or service == "learner":
+            return
+        with self._lock:
+            services = self._alive.setdefault(robot, set())
+            (services.add if up else services.discard)(service)
+            present = bool(services & set(self.settings.wait_for))
+            if present:
+                self._gone_since.pop(robot, None)
+            else:
+                self._gone_since.setdefault(robot, time.monotonic())
+            session = self.sessions.get(robot)
+        if session is None:
+            if up and self.settings.discover and present and robot not in self.failed:
+                self.add(robot)
+            return
+        self._guarded(session, lambda: self._liveliness_changed(session, service, up))
+
+    def _on_event(self, event: Any) -> None:
+        session = self.sessions.get(event.robot)
+        if session is not None:
+            self._guarded(session, lambda: self._handle(session, event))
+
+    # --- sessions --------------------------------------------------------------------------------
+    def add(self, robot: str) -> Session | None:
+        """Start serving ``robot`` (a session of its own); ``None`` if its folder cannot be used."""
+        with self._lock:
+            if robot in self.sessions:
+                return self.sessions[robot]
+        settings = self.settings
+        store = SessionStore(Path(settings.data) / robot, settings.algorithm, durable=settings.durable)
+        try:
+            learner, restored = store.open(make_learner(settings.algorithm, catalogue=self.catalogue,
+                                                        params=settings.params, seed=session_seed(settings.seed, robot)))
+        except Exception as exc:  # a damaged or foreign folder stops this session only
+            self.failed[robot] = str(exc)
+            log.error("robot %s: cannot open its session: %s", robot, exc)
+            return None
+        with self._lock:
+            alive = set(self._alive.get(robot, ()))
+            self._alive[robot] = alive  # the session's view is the host's set for it
+            cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
+            session = Session(robot, cycle, store, alive, on_step=self.on_step)
+            self.sessions[robot] = session
+        self.node.add(robot)
+        if restored:
+            log.info("robot %s: resumed its %s learner at step %d", robot, learner.algorithm, learner.step)
+        self._schedule(time.monotonic(), robot, "begin")
+        return session
+
+    def remove(self, robot: str) -> None:
+        """Stop serving ``robot``: a step under way is dropped (as a stopped learner drops it), all saved."""
+        with self._lock:
+            session = self.sessions.pop(robot, None)
+        if session is None:
+            return
+        with session.lock, session.io_lock:
+            session.waiting = "done"
+            session.store.close()
+        self.node.remove(robot)
+        log.info("robot %s: session ended at step %d", robot, session.cycle.learner.step)
+
+    def _guarded(self, session: Session, work: Callable[[], None]) -> None:
+        """Run ``work`` under the session's lock; a session whose handling raises is stopped alone."""
+        try:
+            with session.lock:
+                if session.waiting in ("done", "failed"):
+                    return
+                work()
+        except Exception as exc:
+            log.exception("robot %s: its session failed and is stopped (the others go on)", session.robot)
+            session.waiting = "failed"
+            self.failed[session.robot] = repr(exc)
+            with self._lock:
+                self.sessions.pop(session.robot, None)
+            session.store.close()
+            self.node.remove(session.robot)
+
+    # --- one session's step (always under its lock) ---------------------------------------------
+    def _emit(self, session: Session, messages: Iterable[Any]) -> None:
+        for message in messages:
+            if isinstance(message, StepRecord):
+                session.waiting = "commit"
+                self._writers.submit(self._commit, session, message)
+            else:
+                self._publish(session.robot, message)
+        cycle = session.cycle
+        if cycle.phase in (Phase.ACTING, Phase.SENSING) and cycle.deadline not in (None, session.timer):
+            session.timer = cycle.deadline  # one timer a deadline, not one an event
+            self._schedule(cycle.deadline, session.robot, "expire")
+
+    def _handle(self, session: Session, event: Any) -> None:
+        self._emit(session, session.cycle.handle(event, time.monotonic()))
+
+    def _liveliness_changed(self, session: Session, service: str, up: bool) -> None:
+        session.returns.observe(service, up)
+        cycle = session.cycle
+        was_running = cycle.phase in (Phase.ACTING, Phase.SENSING)
+        self._emit(session, cycle.handle(Liveliness(service, up), time.monotonic()))
+        if was_running and cycle.phase is Phase.IDLE:  # abandoned: the robot went away mid-step
+            log.warning("robot %s: went away during step %d; it will be taken again", session.robot, cycle.step)
+            session.waiting = "away"
+        if up and session.waiting in ("away", "start"):
+            expected = set(self.settings.wait_for)
+            soon = 0.0 if expected <= session.alive else RETURN_GRACE
+            self._schedule(time.monotonic() + soon, session.robot, "begin")
+
+    def _begin(self, session: Session) -> None:
+        if session.waiting not in ("start", "away", "timer"):
+            return
+        settings, now = self.settings, time.monotonic()
+        if settings.steps and session.steps >= settings.steps or (
+                settings.duration and now - session.started >= settings.duration):
+            session.waiting = "done"
+            return
+        if session.waiting == "start" and not set(settings.wait_for) <= session.alive and (
+                now - session.started < settings.startup_timeout):
+            # the first step waits for every service: a token brings it back here, or the timeout
+            self._schedule(session.started + settings.startup_timeout, session.robot, "begin")
+            return
+        if robot_away(session.alive, settings.wait_for) is not None:
+            session.waiting = "away"  # a token coming back brings it back here
+            return
+        session.waiting = ""
+        session.step_began = now
+        self._emit(session, session.cycle.begin(now))
+
+    def _commit(self, session: Session, record: StepRecord) -> None:
+        """On a writer thread: make the record durable, publish it, then go on with the next step.
+
+        The store is written outside the session's lock (nothing else touches it while the session
+        waits for its commit), so an event for it meanwhile holds up no thread."""
+        try:
+            with session.io_lock:
+                if session.waiting != "commit":
+                    return  # removed meanwhile
+                session.store.commit(session.cycle.learner, record)
+        except Exception as exc:
+            self._guarded(session, lambda: self._raise(exc))
+            return
+        committed = time.monotonic()
+
+        def work() -> None:
+            self._publish(session.robot, record)
+            session.steps += 1
+            session.degraded += record.degraded
+            self.node.last_step[session.robot] = record.step
+            if not self.settings.quiet:
+                print(f"{session.robot:>10} {describe_step(record, self.catalogue.categories)}", flush=True)
+            if session.on_step is not None:
+                session.on_step(session, session.step_began, committed, record)
+            session.waiting = "timer"
+            interval = self.settings.step_interval
+            if interval:
+                self._schedule(session.step_began + interval, session.robot, "begin")
+            else:
+                self._begin(session)
+
+        self._guarded(session, work)
+
+    @staticmethod
+    def _raise(exc: BaseException) -> None:
+        raise exc
+
+    # --- time -----------------------------------------------------------------------------------
+    def _schedule(self, when: float, robot: str, kind: str) -> None:
+        with self._timer_cond:
+            heapq.heappush(self._timers, (when, next(self._timer_order), robot, kind))
+            self._timer_cond.notify()
+
+    def _run_timers(self) -> None:
+        while not self._stop.is_set():
+            with self._timer_cond:
+                now = time.monotonic()
+                if not self._timers or self._timers[0][0] > now:
+                    wait = min(0.5, self._timers[0][0] - now) if self._timers else 0.5
+                    self._timer_cond.wait(wait)
+                    continue
+                _, _, robot, kind = heapq.heappop(self._timers)
+            if kind == "forget":
+                self._forget_gone()
+                continue
+            session = self.sessions.get(robot)
+            if session is None:
+                continue
+            if kind == "expire":
+                self._guarded(session, lambda: self._emit(session, session.cycle.expire(time.monotonic())))
+            else:
+                self._guarded(session, lambda: self._begin(session))
+
+    def _forget_gone(self) -> None:
+        """With ``discover``: end the sessions of robots whose services have all been gone a while."""
+        now = time.monotonic()
+        with self._lock:
+            gone = [r for r, since in self._gone_since.items()
+                    if r in self.sessions and now - since >= self.settings.forget_after]
+        for robot in gone:
+            self.remove(robot)
+        self._schedule(now + max(0.5, self.settings.forget_after / 4), "", "forget")
+
+    def forget_gone_robots(self) -> None:
+        """From now on end, now and then, the sessions of robots whose services have all gone."""
+        self._schedule(time.monotonic() + self.settings.forget_after, "", "forget")
+
+    def finished(self) -> bool:
+        """Every session has done its ``learner.steps`` (or ``duration``)."""
+        sessions = list(self.sessions.values())
+        return bool(sessions) and all(s.waiting == "done" for s in sessions)
+
+    def close(self) -> None:
+        self._stop.set()
+        with self._timer_cond:
+            self._timer_cond.notify()
+        self._timer_thread.join(timeout=2)
+        self._liveliness.undeclare()
+        self._writers.shutdown(wait=True)
+        for robot in list(self.sessions):
+            self.remove(robot)
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    """``manami run learner --robots r1,r2`` (or ``learner.discover``)."""
+    with FleetNode("learner", config) as node:
+        host = LearnerHost(config, node)
+        try:
+            for robot in config.robots:
+                host.add(robot)
+            if config.learner.discover:
+                host.forget_gone_robots()
+            log.info("learner host serving %s%s", ", ".join(config.robots) or "no robot yet",
+                     " and every robot it sees" if config.learner.discover else "")
+            while not stop.wait(0.2):
+                if (config.learner.steps or config.learner.duration) and host.finished():
+                    break
+        finally:
+            host.close()
+    for robot, why in host.failed.items():
+        log.error("robot %s: session stopped: %s", robot, why)
+    return 0
