@@ -79,10 +79,11 @@ class FleetNode:
     def status(self, robot: str) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         mine = f"{keys.prefix(robot)}/"
+        fields: dict[str, Any] = {"stale": stale, **self.details(robot)}
         return ServiceStatus(
             robot=robot, step=self.last_step.get(robot, 0), service=self.name,
             received={k: v for k, v in received.items() if k.startswith(mine)},
-            dropped={k: v for k, v in dropped.items() if k.startswith(mine)}, stale=stale, **self.details(robot),
+            dropped={k: v for k, v in dropped.items() if k.startswith(mine)}, **fields,
         )
 
     def _answer_status(self, query: zenoh.Query) -> None:

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 
 from protocol import keys
@@ -174,6 +175,8 @@ class LearnerHost:
             self._alive[robot] = alive  # the session's view is the host's set for it
             cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
             session = Session(robot, cycle, store, alive, on_step=self.on_step)
+            for service in alive:  # up before the session began: a later return is a restart
+                session.returns.observe(service, True)
             self.sessions[robot] = session
         self.node.add(robot)
         if restored:
@@ -353,6 +356,10 @@ class LearnerHost:
 
 def main(config: Config, stop: threading.Event) -> int:
     """``manami run learner --robots r1,r2`` (or ``learner.discover``)."""
+    if config.bus.mode == "auto":
+        # a client of the router even beside it: one link, which stays put while robots' peers join and
+        # leave the mesh (as a peer, the routes to its robots' tokens change with each of them)
+        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, mode="client"))
     with FleetNode("learner", config) as node:
         host = LearnerHost(config, node)
         try:
