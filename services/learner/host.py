@@ -71,6 +71,7 @@ class Session:
     degraded: int = 0
     waiting: str = "start"  # "start", "away", "timer", "commit", "" (mid-step), "done", "failed"
     step_began: float = 0.0
+    scheduled: float = 0.0  # when the next step is due to begin (with learner.step_interval)
     timer: float | None = None  # the deadline a timer is set for
     #: held while the store is written (a commit runs outside ``lock``, so events are not held up)
     io_lock: threading.Lock = field(default_factory=threading.Lock)
@@ -287,8 +288,9 @@ class LearnerHost:
                 session.on_step(session, session.step_began, committed, record)
             session.waiting = "timer"
             interval = self.settings.step_interval
-            if interval:
-                self._schedule(session.step_began + interval, session.robot, "begin")
+            if interval:  # a step every interval from its start (at once when it took longer)
+                session.scheduled = max(session.step_began + interval, committed)
+                self._schedule(session.scheduled, session.robot, "begin")
             else:
                 self._begin(session)
 
