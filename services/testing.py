@@ -107,6 +107,50 @@ class TwoHosts:
         self._link("up")
 
 
+class Lab:
+    """A lab network of namespaces: ``lab`` joined to each of ``hosts`` by a veth pair of its own.
+
+    Host ``i`` is at ``10.232.<i+1>.2`` and reaches the lab at ``10.232.<i+1>.1`` (``lab_ip(i)``).
+    Names are unique to this process and instance; ``teardown`` deletes every namespace.
+    """
+
+    def __init__(self, hosts: int, tag: str | None = None) -> None:
+        tag = tag or f"{os.getpid() % 100000}{next(_hosts)}"
+        self.lab = f"ml{tag}"
+        self.hosts = [f"ml{tag}h{i}" for i in range(hosts)]
+        self._veths = [(f"mv{tag}l{i}", f"mv{tag}h{i}") for i in range(hosts)]
+
+    @staticmethod
+    def lab_ip(index: int) -> str:
+        return f"10.232.{index + 1}.1"
+
+    @staticmethod
+    def host_ip(index: int) -> str:
+        return f"10.232.{index + 1}.2"
+
+    def setup(self) -> None:
+        commands = [["netns", "add", self.lab], ["-n", self.lab, "link", "set", "lo", "up"]]
+        for index, (host, (left, right)) in enumerate(zip(self.hosts, self._veths)):
+            commands += [
+                ["netns", "add", host], ["-n", host, "link", "set", "lo", "up"],
+                ["link", "add", left, "type", "veth", "peer", "name", right],
+                ["link", "set", left, "netns", self.lab], ["link", "set", right, "netns", host],
+                ["-n", self.lab, "addr", "add", f"{self.lab_ip(index)}/24", "dev", left],
+                ["-n", host, "addr", "add", f"{self.host_ip(index)}/24", "dev", right],
+                ["-n", self.lab, "link", "set", left, "up"], ["-n", host, "link", "set", right, "up"],
+            ]
+        for command in commands:
+            subprocess.run(["ip", *command], check=True, capture_output=True, timeout=10)
+
+    def teardown(self) -> None:
+        for namespace in (*self.hosts, self.lab):
+            subprocess.run(["ip", "netns", "delete", namespace], capture_output=True, timeout=10)
+
+    @staticmethod
+    def run_in(namespace: str) -> list[str]:
+        return ["ip", "netns", "exec", namespace]
+
+
 def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval: float = 0.02) -> Any:
     """Poll ``condition`` until it is truthy; fail the test naming ``what`` after ``timeout`` s."""
     deadline = time.monotonic() + timeout
