@@ -51,6 +51,7 @@ def main(argv: list[str]) -> int:
     paced = config.participant.paced
     lock = threading.Lock()
     overheads: list[float] = []
+    times: list[float] = []  # monotonic (system-wide) when each measured step was committed
     late = 0
     measuring = threading.Event()
 
@@ -61,6 +62,7 @@ def main(argv: list[str]) -> int:
         talk = (record.talk_seconds or 0.0) if paced else 0.0
         with lock:
             overheads.append((committed - began - talk) * 1000)
+            times.append(committed)
             interval = config.learner.step_interval
             # late: the step began more than a second after its turn (the host did not keep up)
             if interval and session.steps > 1 and began - session.scheduled > 1.0:
@@ -74,6 +76,8 @@ def main(argv: list[str]) -> int:
             for index, robot in enumerate(robots):
                 time.sleep(max(0.0, started + index * args.stagger / len(robots) - time.monotonic()))
                 host.add(robot)
+            while len(host.sessions) + len(host.failed) < len(robots):  # opened on the writer threads
+                time.sleep(0.05)
             measuring.set()
             cpu_before, wall_before = cpu_seconds(), time.monotonic()
             steps_before = sum(s.steps for s in host.sessions.values())
@@ -87,7 +91,7 @@ def main(argv: list[str]) -> int:
             with lock:
                 figures = {"sessions": len(robots), "steps": steps, "seconds": wall, "cpu_s": cpu,
                            "rss_mib": memory, "baseline_mib": baseline, "late": late,
-                           "failed": len(host.failed), "overheads_ms": overheads}
+                           "failed": len(host.failed), "overheads_ms": overheads, "times": times}
         finally:
             host.close()
     print(json.dumps(figures), flush=True)

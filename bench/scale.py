@@ -12,6 +12,12 @@ a paced step is late when it began more than 1 s after its turn (the host did no
 memory are the host's (getrusage, VmRSS less its RSS before the first session), divided by N.
 ``python -m bench.scale --sessions N`` ends with the line
 ``sessions N: paced p50 A ms, p99 B ms, C MiB a session, D steps/s``.
+
+Past one host (``--two-hosts N``, root): a lab namespace holds router A and the fleet services of
+all N robots; a second namespace holds router B, meshed with A over a veth link. Learner host 1
+(beside A) serves the first N/2 sessions, host 2 (beside B, every message through both routers) the
+others, paced. Their steps a second are printed apart and summed; halfway through, host 2 is killed
+(SIGKILL) and host 1's steps a second before and after show that its sessions go on.
 """
 
 from __future__ import annotations
@@ -60,10 +66,13 @@ paced = {"true" if paced else "false"}
 class Fleet:
     """A router and the six fleet services of ``robots``; ``host`` runs a learner host on them."""
 
-    def __init__(self, folder: Path, robots: list[str], paced: bool) -> None:
+    def __init__(self, folder: Path, robots: list[str], paced: bool, namespace: str | None = None,
+                 listen: str | None = None) -> None:
         self.folder = folder
         self.robots = robots
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.wrapper = ["ip", "netns", "exec", namespace] if namespace else []
+        self.listen = listen or f"tcp/127.0.0.1:{free_port()}"
+        self.endpoint = f"tcp/127.0.0.1:{self.listen.rsplit(':', 1)[1]}"
         self.config = folder / "manami.toml"
         folder.mkdir(parents=True, exist_ok=True)
         self.config.write_text(config_text(robots, self.endpoint, folder / "data", paced))
@@ -71,11 +80,15 @@ class Fleet:
 
     def __enter__(self) -> Fleet:
         logs = self.folder / "logs"
-        self.processes.append(ServiceProcess("router", service_argv("router", self.config, {
-            "router.listen": [self.endpoint]}), log_path=logs / "router.log"))
-        wait_for_port(self.endpoint, 30)
+        self.processes.append(ServiceProcess("router", [*self.wrapper, *service_argv("router", self.config, {
+            "router.listen": [self.listen]})], log_path=logs / "router.log"))
+        if self.wrapper:
+            time.sleep(2.0)  # its port is in another namespace: its services retry until it is up
+        else:
+            wait_for_port(self.endpoint, 30)
         for name in SERVICES:
-            self.processes.append(ServiceProcess(name, service_argv(name, self.config, {}), log_path=logs / f"{name}.log"))
+            self.processes.append(ServiceProcess(name, [*self.wrapper, *service_argv(name, self.config, {})],
+                                                 log_path=logs / f"{name}.log"))
         deadline = time.monotonic() + 60 + len(self.robots) / 20
         for process in self.processes[1:]:
             marker = f"{process.name} up for robot {self.robots[-1]}"
@@ -93,9 +106,62 @@ class Fleet:
             raise RuntimeError(f"the learner host exited with {result.returncode}: {result.stderr[-3000:]}")
         return json.loads(result.stdout.splitlines()[-1])
 
+    def start_host(self, seconds: float, stagger: float, first: int, count: int, namespace: str | None = None,
+                   connect: str | None = None) -> subprocess.Popen[str]:
+        """A learner host of ``robots[first:first+count]`` in ``namespace`` (default: the fleet's)."""
+        wrapper = ["ip", "netns", "exec", namespace] if namespace else self.wrapper
+        config = self.config
+        if connect:
+            config = self.folder / f"host-{first}.toml"
+            config.write_text(self.config.read_text().replace(f'connect = ["{self.endpoint}"]', f'connect = ["{connect}"]'))
+        return subprocess.Popen([*wrapper, sys.executable, "-m", "bench._scale_host", str(config), str(seconds),
+                                 "--stagger", str(stagger), "--first", str(first), "--count", str(count)],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
     def __exit__(self, *exc: object) -> None:
         for process in reversed(self.processes):
             process.stop(timeout=10)
+
+
+def two_hosts(base: Path, n: int, seconds: float) -> None:
+    from services.testing import Lab
+
+    robots = [f"s{os.getpid()}t{i}" for i in range(n)]
+    network = Lab(1)
+    network.setup()
+    try:
+        with Fleet(base / "two-hosts", robots, paced=True, namespace=network.lab,
+                   listen=f"tcp/0.0.0.0:{free_port()}") as fleet:
+            port = fleet.endpoint.rsplit(":", 1)[1]
+            far = f"tcp/{network.host_ip(0)}:{port}"
+            router_b = ServiceProcess("router-b", [*network.run_in(network.hosts[0]), *service_argv(
+                "router", fleet.config, {"router.listen": [f"tcp/0.0.0.0:{port}"],
+                                         "router.connect": [f"tcp/{network.lab_ip(0)}:{port}"]})],
+                log_path=fleet.folder / "logs" / "router-b.log")
+            fleet.processes.append(router_b)
+            time.sleep(2.0)  # router B, in its namespace, meshes with A
+            half = n // 2
+            total = seconds + PACED_INTERVAL
+            first = fleet.start_host(total, stagger=PACED_INTERVAL, first=0, count=half)
+            second = fleet.start_host(total, stagger=PACED_INTERVAL, first=half, count=n - half,
+                                      namespace=network.hosts[0], connect=far)
+            time.sleep(PACED_INTERVAL + seconds / 2)
+            killed = time.monotonic()
+            second.kill()
+            second.wait()
+            out, err = first.communicate(timeout=total + 300)
+            if first.returncode != 0:
+                raise RuntimeError(f"learner host 1 exited with {first.returncode}: {err[-3000:]}")
+            figures = json.loads(out.splitlines()[-1])
+    finally:
+        network.teardown()
+    times = figures["times"]
+    start, end = min(times), max(times)
+    before = sum(t < killed for t in times) / max(killed - start, 1e-9)
+    after = sum(t >= killed for t in times) / max(end - killed, 1e-9)
+    print(f"two hosts, {n} paced sessions split {n // 2} + {n - n // 2}: host 1 {before:.1f} steps/s while both ran"
+          f" (expected {half / PACED_INTERVAL:.1f}), host 2 killed: host 1 {after:.1f} steps/s after,"
+          f" {figures['late']} of {figures['steps']} of its steps late, {figures['failed']} sessions failed")
 
 
 def summary(figures: dict[str, Any]) -> dict[str, float]:
@@ -127,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, action="append", help="N (repeatable; default 1, 10, 100, 1000)")
     parser.add_argument("--seconds", type=float, default=40.0, help="paced: seconds measured after the arrivals")
     parser.add_argument("--fast-seconds", type=float, default=15.0, help="as fast as possible: seconds (0: skip)")
+    parser.add_argument("--two-hosts", type=int, metavar="N", help="N paced sessions split over two hosts and two"
+                        " routers in network namespaces (root), instead of the sizes")
     parser.add_argument("--data", default="data", help="where the sessions' folders go (a temporary folder in it)")
     args = parser.parse_args(argv)
     sizes = args.sessions or [1, 10, 100, 1000]
@@ -138,6 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"method: {__doc__.split('Method. ', 1)[1].split('``python -m')[0].replace(chr(10), ' ').strip()}")
     last = ""
     try:
+        if args.two_hosts:
+            two_hosts(folder, args.two_hosts, args.seconds)
+            return 0
         for n in sizes:
             results = run_size(folder, n, args.seconds, args.fast_seconds)
             if "fast" in results:

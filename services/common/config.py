@@ -87,6 +87,7 @@ class ParticipantSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unkn
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     access_control: str = ""  # "": deploy/zenoh/router-tls.json5 of this checkout
+    connect: tuple[str, ...] = ()  # other routers to mesh with
 
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):

@@ -91,6 +91,7 @@ class LearnerHost:
         self.on_step = on_step
         self.sessions: dict[str, Session] = {}
         self.failed: dict[str, str] = {}  # robot -> why its session stopped
+        self._opening: set[str] = set()
         self._lock = threading.Lock()
         self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
         self._gone_since: dict[str, float] = {}
@@ -157,11 +158,23 @@ class LearnerHost:
             self._guarded(session, lambda: self._handle(session, event))
 
     # --- sessions --------------------------------------------------------------------------------
-    def add(self, robot: str) -> Session | None:
-        """Start serving ``robot`` (a session of its own); ``None`` if its folder cannot be used."""
+    def add(self, robot: str) -> None:
+        """Start serving ``robot``: its folder is opened on a writer thread (a new log's directory is
+        fsynced once), so adding a thousand sessions holds up no one's step."""
         with self._lock:
-            if robot in self.sessions:
-                return self.sessions[robot]
+            if robot in self.sessions or robot in self._opening:
+                return
+            self._opening.add(robot)
+        self._writers.submit(self._open, robot)
+
+    def _open(self, robot: str) -> Session | None:
+        try:
+            return self._open_session(robot)
+        finally:
+            with self._lock:
+                self._opening.discard(robot)
+
+    def _open_session(self, robot: str) -> Session | None:
         settings = self.settings
         store = SessionStore(Path(settings.data) / robot, settings.algorithm, durable=settings.durable)
         try:
@@ -343,7 +356,7 @@ class LearnerHost:
     def finished(self) -> bool:
         """Every session has done its ``learner.steps`` (or ``duration``)."""
         sessions = list(self.sessions.values())
-        return bool(sessions) and all(s.waiting == "done" for s in sessions)
+        return bool(sessions) and not self._opening and all(s.waiting == "done" for s in sessions)
 
     def close(self) -> None:
         self._stop.set()

@@ -29,10 +29,11 @@ def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
     listen = config.bus.listen or config.router.listen
     # bus.connect is where the services find this router (deploy/robot.toml sets it for them): the
     # router dialling it would dial itself
-    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen, connect=())
+    settings = msgspec.structs.replace(config.bus, mode="router", listen=listen, connect=config.router.connect)
     if not settings.tls.enabled:
         return settings, {}
     require_tls_endpoints("bus.listen" if config.bus.listen else "router.listen", listen)
+    require_tls_endpoints("router.connect", config.router.connect)
     return settings, {"access_control": access_control_config(config.router.access_control or ROUTER_TLS_CONFIG)}
 
 
