@@ -47,7 +47,8 @@ log = logging.getLogger(__name__)
 
 #: seconds to let a returning robot's other tokens come back before its next step
 RETURN_GRACE = 0.2
-WRITERS = 4
+#: concurrent fsyncs of different files share one journal commit (ext4: 4 threads about 7x one, 32 about 19x)
+WRITERS = 16
 _READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
 
 
