@@ -98,13 +98,29 @@ class Fleet:
                 time.sleep(0.1)
         return self
 
+    def cpu_seconds(self) -> dict[str, float]:
+        """CPU seconds each fleet process has used so far (utime + stime from /proc)."""
+        ticks = os.sysconf("SC_CLK_TCK")
+        used = {}
+        for process in self.processes:
+            try:
+                fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
+                used[process.name] = (int(fields[11]) + int(fields[12])) / ticks
+            except OSError:
+                pass
+        return used
+
     def host(self, seconds: float, stagger: float) -> dict[str, Any]:
+        before = self.cpu_seconds()
         result = subprocess.run([sys.executable, "-m", "bench._scale_host", str(self.config), str(seconds),
                                  "--stagger", str(stagger)], capture_output=True, text=True,
                                 timeout=seconds + stagger + 300)
         if result.returncode != 0:
             raise RuntimeError(f"the learner host exited with {result.returncode}: {result.stderr[-3000:]}")
-        return json.loads(result.stdout.splitlines()[-1])
+        figures = json.loads(result.stdout.splitlines()[-1])
+        after = self.cpu_seconds()
+        figures["fleet_cpu_s"] = {name: after[name] - before.get(name, 0.0) for name in after}
+        return figures
 
     def start_host(self, seconds: float, stagger: float, first: int, count: int, namespace: str | None = None,
                    connect: str | None = None) -> subprocess.Popen[str]:
@@ -174,6 +190,8 @@ def summary(figures: dict[str, Any]) -> dict[str, float]:
         "cpu_percent": 100 * figures["cpu_s"] / figures["seconds"] / n,
         "host_cpu_percent": 100 * figures["cpu_s"] / figures["seconds"],
         "late": figures["late"], "steps": figures["steps"], "failed": figures["failed"],
+        "fleet": ", ".join(f"{name} {cpu:.1f}" for name, cpu in figures.get("fleet_cpu_s", {}).items()),
+        "host_cpu_s": figures["cpu_s"],
     }
 
 
@@ -215,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
                 fast = results["fast"]
                 print(f"N={n} as fast as possible: {fast['steps_per_s']:.1f} steps/s, step overhead p50 "
                       f"{fast['p50']:.2f} ms, p99 {fast['p99']:.2f} ms; host CPU {fast['host_cpu_percent']:.0f}% of a"
-                      f" core, {fast['mib'] * 1024:.0f} KiB a session", flush=True)
+                      f" core, {fast['mib'] * 1024:.0f} KiB a session; CPU s of the host {fast['host_cpu_s']:.1f} and the"
+                      f" fleet's processes: {fast['fleet']} (the run's whole time, start-up included)", flush=True)
             paced = results["paced"]
             keeping_up = "keeps up" if not paced["late"] and not paced["failed"] else (
                 f"does NOT keep up: {paced['late']:.0f} of {paced['steps']:.0f} steps late, {paced['failed']:.0f} failed")

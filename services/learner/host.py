@@ -318,7 +318,8 @@ class LearnerHost:
     def _schedule(self, when: float, robot: str, kind: str) -> None:
         with self._timer_cond:
             heapq.heappush(self._timers, (when, next(self._timer_order), robot, kind))
-            self._timer_cond.notify()
+            if self._timers[0][0] == when:  # due before the one it sleeps for: wake it (else a wake-up a push)
+                self._timer_cond.notify()
 
     def _run_timers(self) -> None:
         while not self._stop.is_set():
