@@ -144,6 +144,13 @@ class Member:
     def publisher(self, key: str) -> zenoh.Publisher:
         return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
+    def close(self) -> None:
+        try:
+            self.session.close()
+        except BaseException as exc:  # zenoh 1.10 sometimes panics closing a TLS link it has just made
+            if type(exc).__name__ != "PanicException":  # ("handle should be set", zenoh-link-commons tls.rs)
+                raise
+
     def until(self, payload: bytes) -> list[bytes]:
         """Everything that arrived up to and including ``payload``."""
         seen: list[bytes] = []
@@ -193,4 +200,18 @@ def test_only_a_learner_host_commands_a_robot_and_each_robot_reports_only_as_its
         assert host.until(b"reading 2") == [b"reading 0", b"reading 1", b"reading 2"]
     finally:
         for member in (r1, r2, host):
-            member.session.close()
+            member.close()
+
+
+def test_manami_up_tls_takes_each_process_identity_from_a_fleet_folder(fleet: Path):
+    from services.up.command import tls_identities
+
+    identities = tls_identities(str(fleet), ["router", "audio", "learner"], "r2")
+    assert identities == {
+        "router": {"bus.tls.dir": str(fleet / "router"),
+                   "router.access_control": str(fleet / "router" / "access-control.json5")},
+        "audio": {"bus.tls.dir": str(fleet / "robots" / "r2")},
+        "learner": {"bus.tls.dir": str(fleet / "learners" / "hostA")},
+    }
+    with pytest.raises(ValueError, match=r"no identity for robot 'r9' in robots/ \(there are: r1, r2, r3\)"):
+        tls_identities(str(fleet), ["audio"], "r9")
