@@ -8,14 +8,16 @@ from __future__ import annotations
 import math
 import operator
 import random
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import msgspec
-import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
 from services.learner.scoring import INITIAL_STATE, N_STATES
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 class Choice(msgspec.Struct, frozen=True):
@@ -87,13 +89,19 @@ class Learner:
     def _tau_cap(self) -> int:
         return math.ceil(self.params.t_s)
 
+    # NumPy only here, imported when the table is asked for: the learner itself works on lists, and
+    # a learner service that never asks does not pay NumPy's 14 MiB (the service's RSS limit is 40)
     @property
     def q(self) -> np.ndarray:
         """The Q-table (states x columns), a fresh NumPy copy."""
+        import numpy as np
+
         return np.array(self._rows)
 
     @q.setter
     def q(self, table: np.ndarray) -> None:
+        import numpy as np
+
         table = np.asarray(table, dtype=float)
         if table.shape != (N_STATES, self._n_columns()):
             raise ValueError(f"Q-table shape {table.shape} != {(N_STATES, self._n_columns())}")
