@@ -49,6 +49,7 @@ robots = [{names}]
 
 [bus]
 connect = ["{endpoint}"]
+lowlatency = false  # a fleet's router too: see [bus] lowlatency in deploy/manami.toml
 
 [learner]
 data = "{data}"

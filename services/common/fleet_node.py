@@ -16,6 +16,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+import msgspec
 import zenoh
 
 from protocol import keys
@@ -41,7 +42,10 @@ class FleetNode:
         self.name = name
         self.counters = Counters()
         check_identity(name, config.robot, config.bus.tls)
-        self.session = open_session(config.bus)
+        # never the lowlatency transport here: it has no send queue, so an rx thread that answers a
+        # burst (a thousand robots' tokens when a node joins) blocks writing while its neighbour does
+        # the same; zenoh 1.10 deadlocked so in bench.scale at 1,000 robots
+        self.session = open_session(msgspec.structs.replace(config.bus, lowlatency=False))
         self._lock = threading.Lock()
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self.last_step: dict[str, int] = {}
