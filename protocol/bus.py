@@ -102,9 +102,10 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     # a link whose process dies is seen at once (its socket closes); one that goes silent (a cut
     # network, a hung process) only when this lease, announced to every neighbour, runs out
     config.insert_json5("transport/link/tx/lease", json.dumps(settings.lease_ms))
-    if settings.lowlatency:
+    if settings.lowlatency and tls_files is None:
         # no batching and no priority queues: a message goes out at once (10-15% off a step here);
-        # both ends of a link must agree, so every manami process sets it from [bus]
+        # both ends of a link must agree, so every manami process sets it from [bus]. Not over TLS:
+        # zenoh 1.10 then panics closing a link ("handle should be set", zenoh-link-commons tls.rs)
         config.insert_json5("transport/unicast/lowlatency", "true")
         config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))

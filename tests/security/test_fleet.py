@@ -145,11 +145,7 @@ class Member:
         return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def close(self) -> None:
-        try:
-            self.session.close()
-        except BaseException as exc:  # zenoh 1.10 sometimes panics closing a TLS link it has just made
-            if type(exc).__name__ != "PanicException":  # ("handle should be set", zenoh-link-commons tls.rs)
-                raise
+        self.session.close()
 
     def until(self, payload: bytes) -> list[bytes]:
         """Everything that arrived up to and including ``payload``."""
