@@ -35,6 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from bench.common import machine_line, percentile
+from protocol.codec import decode_json
+from protocol.messages import StepRecord
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
 
 SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
@@ -163,15 +165,26 @@ def two_hosts(base: Path, n: int, seconds: float) -> None:
             second = fleet.start_host(total, stagger=PACED_INTERVAL, first=half, count=n - half,
                                       namespace=network.hosts[0], connect=far)
             time.sleep(PACED_INTERVAL + seconds / 2)
-            killed = time.monotonic()
+            killed, killed_wall = time.monotonic(), time.time()
             second.kill()
             second.wait()
             out, err = first.communicate(timeout=total + 300)
             if first.returncode != 0:
                 raise RuntimeError(f"learner host 1 exited with {first.returncode}: {err[-3000:]}")
             figures = json.loads(out.splitlines()[-1])
+            # both hosts' steps a second over the half before the kill, from their sessions' step logs
+            window = seconds / 2
+            per_host = [0, 0]
+            for index, robot in enumerate(robots):
+                log = fleet.folder / "data" / robot / "steps-frac.jsonl"
+                lines = log.read_bytes().splitlines(keepends=True) if log.exists() else []
+                records = [decode_json(line, StepRecord) for line in lines if line.endswith(b"\n")]  # a kill may tear one
+                per_host[index >= half] += sum(killed_wall - window <= r.time < killed_wall for r in records)
     finally:
         network.teardown()
+    rates = [count / window for count in per_host]
+    print(f"two hosts, both running: host 1 {rates[0]:.1f} + host 2 {rates[1]:.1f} = {sum(rates):.1f} steps/s"
+          f" (paced, expected {n / PACED_INTERVAL:.1f}: each host's sessions at their pace, through two routers)")
     times = figures["times"]
     start, end = min(times), max(times)
     before = sum(t < killed for t in times) / max(killed - start, 1e-9)
