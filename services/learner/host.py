@@ -36,7 +36,8 @@ from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol.codec import encode
 from protocol.messages import ActionCommand, ActuatorDone, DistanceReading, EmotionReading, SenseRequest, StepRecord, TalkReading
-from services.common.config import Config, LearnerSettings
+from services.common.config import Config
+from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode, any_robot
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, robot_away

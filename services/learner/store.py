@@ -20,7 +20,7 @@ from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
-from services.learner.persistence import CheckpointError, Checkpointer
+from services.learner.persistence import CheckpointError, Checkpointer, ResumeRule, read_checkpoint
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import StepLog, read_steps, repair_torn_tail
 
@@ -44,12 +44,18 @@ class SessionStore:
         self.replayed_records = 0
         self.set_aside_path: Path | None = None
 
-    def open(self, fresh: Learner) -> tuple[Learner, bool]:
-        """The learner to use (restored when the folder has one) and whether it was restored."""
+    def open(self, fresh: Learner, resume: ResumeRule = "check") -> tuple[Learner, bool]:
+        """The learner to use (restored when the folder has one) and whether it was restored.
+
+        ``resume``: ``Checkpointer.open``'s rule for a state made with other settings."""
+        path = self.checkpointer.path
         try:
-            learner, restored = self.checkpointer.open(fresh)
+            if path.exists():
+                read_checkpoint(path)  # one that does not even decode is rebuilt from the log
         except CheckpointError as damaged:
             learner, restored = self._rebuild(fresh, damaged), True
+        else:
+            learner, restored = self.checkpointer.open(fresh, resume=resume)
         self.steplog = StepLog(self.log_path, durable=self.durable)
         try:
             learner = self._reconcile(learner)

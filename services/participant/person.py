@@ -17,30 +17,14 @@ Model (all parameters in ``PersonParams``):
 from __future__ import annotations
 
 import random
-from typing import Annotated
 
 import msgspec
 
 from protocol.catalogue import Catalogue
 from protocol.messages import Emotion
-
-_Unit = Annotated[float, msgspec.Meta(ge=0, le=1)]
+from services.participant.settings import PersonParams
 
 TALK_WINDOW_SECONDS = 3.0
-
-
-class PersonParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """Documented in the module docstring; defaults give a person who is bored in a few repeats."""
-
-    preferences: tuple[_Unit, ...] | None = None  # None: drawn from the seed, uniform in [0.15, 1]
-    category_boredom: _Unit = 0.25
-    action_boredom: _Unit = 0.45
-    recovery: _Unit = 0.8
-    noise: Annotated[float, msgspec.Meta(ge=0)] = 0.08
-    max_talk_windows: Annotated[int, msgspec.Meta(ge=1)] = 4
-    near_cm: Annotated[float, msgspec.Meta(gt=0)] = 15.0
-    far_cm: Annotated[float, msgspec.Meta(gt=0)] = 120.0
-    distance_noise_cm: Annotated[float, msgspec.Meta(ge=0)] = 8.0
 
 
 class Response(msgspec.Struct, frozen=True):
@@ -52,11 +36,12 @@ class Response(msgspec.Struct, frozen=True):
     engagement: float
 
 
-# emotion weights at engagement 0 and at engagement 1; interpolated in between
-_EMOTIONS = (Emotion.ANGRY, Emotion.SAD, Emotion.FEAR, Emotion.DISGUST, Emotion.NO_FACE,
+#: the emotions a simulated person shows, and their weights at engagement 0 (``BORED_WEIGHTS``) and
+#: 1 (``DELIGHTED_WEIGHTS``), interpolated in between (``services/experiments/population.py`` uses them too)
+EMOTIONS: tuple[Emotion, ...] = (Emotion.ANGRY, Emotion.SAD, Emotion.FEAR, Emotion.DISGUST, Emotion.NO_FACE,
              Emotion.NEUTRAL, Emotion.SURPRISE, Emotion.HAPPY)
-_BORED = (0.05, 0.20, 0.02, 0.18, 0.25, 0.30, 0.00, 0.00)
-_DELIGHTED = (0.00, 0.00, 0.00, 0.00, 0.02, 0.13, 0.25, 0.60)
+BORED_WEIGHTS: tuple[float, ...] = (0.05, 0.20, 0.02, 0.18, 0.25, 0.30, 0.00, 0.00)
+DELIGHTED_WEIGHTS: tuple[float, ...] = (0.00, 0.00, 0.00, 0.00, 0.02, 0.13, 0.25, 0.60)
 
 
 class SimulatedPerson:
@@ -89,8 +74,8 @@ class SimulatedPerson:
         e = min(1.0, max(0.0, self.engagement(action_id) + rng.gauss(0.0, p.noise)))
         windows = max(0, min(p.max_talk_windows + 1, round(p.max_talk_windows * e + rng.gauss(0.0, 0.5))))
         distance = p.far_cm - (p.far_cm - p.near_cm) * e + rng.gauss(0.0, p.distance_noise_cm)
-        weights = [b + (d - b) * e for b, d in zip(_BORED, _DELIGHTED)]
-        emotion = rng.choices(_EMOTIONS, weights=weights)[0]
+        weights = [b + (d - b) * e for b, d in zip(BORED_WEIGHTS, DELIGHTED_WEIGHTS)]
+        emotion = rng.choices(EMOTIONS, weights=weights)[0]
         self._bore(category, index)
         return Response(
             talk_seconds=windows * TALK_WINDOW_SECONDS,
