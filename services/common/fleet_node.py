@@ -20,8 +20,8 @@ import msgspec
 import zenoh
 
 from protocol import keys
-from protocol.bus import MAX_PAYLOAD, Counters, open_session
-from protocol.codec import BadPayload, decode_checked, encode
+from protocol.bus import Counters, open_session
+from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.messages import ServiceStatus
 from services.common.config import Config
 from services.common.security import check_identity
@@ -49,8 +49,8 @@ class FleetNode:
         self._lock = threading.Lock()
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self.last_step: dict[str, int] = {}
-        self._subscribers: list[zenoh.Subscriber] = []
-        self._queryables: list[zenoh.Queryable] = []
+        self._subscribers: list[zenoh.Subscriber[None]] = []
+        self._queryables: list[zenoh.Queryable[None]] = []
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
         self._queryables.append(self.session.declare_queryable(
@@ -140,8 +140,10 @@ class FleetNode:
     def close(self) -> None:
         for robot in list(self.robots):
             self.remove(robot)
-        for entity in (*self._subscribers, *self._queryables):
-            entity.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        for queryable in self._queryables:
+            queryable.undeclare()
         self.session.close()
 
     def __enter__(self) -> FleetNode:

@@ -17,6 +17,7 @@ dead gets its neutral readings at its own deadlines.
 
 from __future__ import annotations
 
+import functools
 import heapq
 import itertools
 import logging
@@ -257,6 +258,9 @@ class LearnerHost:
             soon = 0.0 if expected <= session.alive else RETURN_GRACE
             self._schedule(time.monotonic() + soon, session.robot, "begin")
 
+    def _expire(self, session: Session) -> None:
+        self._emit(session, session.cycle.expire(time.monotonic()))
+
     def _begin(self, session: Session) -> None:
         if session.waiting not in ("start", "away", "timer"):
             return
@@ -288,7 +292,7 @@ class LearnerHost:
                     return  # removed meanwhile
                 session.store.commit(session.cycle.learner, record)
         except Exception as exc:
-            self._guarded(session, lambda: self._raise(exc))
+            self._guarded(session, lambda error=exc: self._raise(error))  # type: ignore[misc]
             return
         committed = time.monotonic()
 
@@ -338,9 +342,9 @@ class LearnerHost:
             if session is None:
                 continue
             if kind == "expire":
-                self._guarded(session, lambda: self._emit(session, session.cycle.expire(time.monotonic())))
+                self._guarded(session, functools.partial(self._expire, session))
             else:
-                self._guarded(session, lambda: self._begin(session))
+                self._guarded(session, functools.partial(self._begin, session))
 
     def _forget_gone(self) -> None:
         """With ``discover``: end the sessions of robots whose services have all been gone a while."""

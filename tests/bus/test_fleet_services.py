@@ -31,7 +31,7 @@ def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(
     names = [f"{robot.id}a", f"{robot.id}b"]
     for service in FLEET_SERVICES:
         process = robot.start(service, wait=False, robots=names)
-        wait_until(lambda: all(f"{service} up for robot {name}" in process.log_text() for name in names), 20,
+        wait_until(lambda p=process, s=service: all(f"{s} up for robot {name}" in p.log_text() for name in names), 20,
                    f"{service} to serve both robots")
     data = {name: tmp_path / name for name in names}
     for name in names:

@@ -48,7 +48,7 @@ def fleet(robot: TestRobot) -> tuple[TestRobot, str, str]:
     a, b = f"{robot.id}a", f"{robot.id}b"
     for service in SERVICES:
         process = robot.start(service, wait=False, log_name=f"{service}-a", robots=[a])
-        wait_until(lambda: f"{service} up for robot {a}" in process.log_text(), 20, f"{service} of A")
+        wait_until(lambda p=process, s=service: f"{s} up for robot {a}" in p.log_text(), 20, f"{service} of A")
     return robot, a, b
 
 
@@ -101,7 +101,7 @@ def test_a_dead_sensor_bad_input_and_a_crash_loop_of_one_robot_never_hold_up_the
     for round_ in range(3):
         before = len(steps(data / a))
         b_services["audio"].kill()
-        wait_until(lambda: len(steps(data / a)) >= before + 10, 30, "A's steps while B's audio is down")
+        wait_until(lambda n=before: len(steps(data / a)) >= n + 10, 30, "A's steps while B's audio is down")
         b_services["audio"] = start_b(robot, b, "audio", log_name=f"audio-b-{round_}")
     wait_until(lambda: status_rows(robot).get(b, {}).get("restarts", 0) >= 3, 20, "B's three restarts counted")
     assert status_rows(robot)[a]["restarts"] == 0
