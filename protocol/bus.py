@@ -43,7 +43,7 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     gossip: bool = True
     connect_retry_ms: Annotated[int, msgspec.Meta(ge=10, le=60_000)] = 250
     lease_ms: Annotated[int, msgspec.Meta(ge=500, le=600_000)] = 3000
-    lowlatency: bool = True
+    lowlatency: bool = False
     tls: TlsSettings = TlsSettings()
 
 
