@@ -37,6 +37,14 @@ class Message(msgspec.Struct, frozen=True, tag_field="type", kw_only=True, forbi
     schema: int = SCHEMA_VERSION
 
 
+class Marker(msgspec.Struct, frozen=True, kw_only=True):
+    """An operator's note (a ``marker`` ControlCommand), kept in the record of the step it fell in."""
+
+    time: float  # the operator's wall-clock time (the command's ``time``, else when the learner heard it)
+    note: str
+    source: str = ""
+
+
 class StepRecord(Message, frozen=True, tag="step"):
     """Everything that happened in one interaction step (log line, monitor, replay)."""
 
@@ -57,6 +65,8 @@ class StepRecord(Message, frozen=True, tag="step"):
     time: float
     degraded_sensors: tuple[str, ...] = ()
     missing_actuators: tuple[str, ...] = ()  # motion/voice that did not report done by the deadline
+    #: operator markers heard during this step (or while paused before it)
+    markers: tuple[Marker, ...] = ()
 
 
 # --- bus messages -------------------------------------------------------------------------------
@@ -163,7 +173,7 @@ class ArmsPose(Message, frozen=True, tag="pose"):
     left: float | None
     right: float | None
     at_rest: bool
-    reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query"
+    reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query", "operator rest"
 
 
 ControlKind = Literal["pause", "resume", "stop", "rest", "marker"]

@@ -4,8 +4,10 @@
 (``run_actuator_service``) performs on its main thread, since a dance takes seconds.
 
 Safety, for a core that has a safe state (motion: the arms at rest): the process makes it safe when
-it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, and ``idle_rest`` seconds after
-the last command (the setting of the service, 0: never); an action still going is cut short first.
+it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, ``idle_rest`` seconds after
+the last command (the setting of the service, 0: never), and when an operator's control asks for it
+(``ActuatorCore.on_control``: motion rests on ``rest`` and ``stop``); an action still going is cut
+short first.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import msgspec
 
 from protocol import keys
 from protocol.bus import AliveServices
-from protocol.messages import ActionCommand, ActuatorDone
+from protocol.messages import ActionCommand, ActuatorDone, ControlCommand
 from services.common.config import Config
 from services.common.service import POLL_SECONDS, ServiceNode, inbox, make_backend
 
@@ -63,6 +65,11 @@ class ActuatorCore:
         if stop is not None:
             self._cut_short = reason
             stop()
+
+    def on_control(self, command: ControlCommand) -> str | None:
+        """Why an operator's control makes the device safe now (the action in progress cut short),
+        or ``None`` when this device has nothing to do for it."""
+        return None
 
     def make_safe(self, reason: str) -> None:
         """Put the device in its safe state (main thread; nothing for a device that has none)."""
@@ -118,7 +125,13 @@ def run_actuator_service(
             if service == "learner" and not up:
                 safety("learner lost")
 
+        def on_control(command: ControlCommand) -> None:
+            reason = core.on_control(command)
+            if reason is not None:
+                safety(reason)
+
         node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
+        node.subscribe(keys.control(robot), ControlCommand, on_control)
         AliveServices(node.session, robot, on_change=on_liveliness)
         last_command = [time.monotonic()]
         idle = threading.Event()  # set once the idle rest was made, cleared by the next command

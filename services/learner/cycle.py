@@ -10,6 +10,11 @@ or answers "no reading", gives its neutral term and the step is marked degraded 
 in ``degraded_sensors``). A reading that arrives before it is asked for (``manami inject`` can send
 a whole step at once) is kept for its step and used without asking.
 
+Operator controls (``ControlCommand``) are events too: ``pause`` lets the step under way complete
+and then ``may_begin`` is false until ``resume``; ``stop`` does the same and then ``stopping`` tells
+the shell to end the session (everything is already saved step by step); a ``marker`` goes into the
+record of the step under way, or of the next step when none is; ``rest`` is motion's, not ours.
+
 The core has no bus and no clock of its own: the caller passes ``now`` (monotonic seconds), feeds
 events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes what they return.
 """
@@ -17,6 +22,7 @@ events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes wh
 from __future__ import annotations
 
 import enum
+import time
 from collections.abc import Callable, Container, Iterable
 from typing import Any
 
@@ -29,6 +35,8 @@ from protocol.messages import (
     SENSORS,
     ActionCommand,
     ActuatorDone,
+    ControlCommand,
+    Marker,
     Reading,
     SenseRequest,
     StepRecord,
@@ -59,7 +67,7 @@ class Liveliness(msgspec.Struct, frozen=True):
     up: bool
 
 
-Event = ActuatorDone | Reading | Liveliness
+Event = ActuatorDone | Reading | Liveliness | ControlCommand
 
 
 def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
@@ -111,11 +119,24 @@ class InteractionCycle:
         self._degraded: list[str] = []
         self._early_readings: dict[tuple[str, int], Reading] = {}
         self._early_done: dict[tuple[str, int], ActuatorDone] = {}
+        self.paused = False
+        self.stopping = False
+        self._markers: list[Marker] = []
 
     @property
     def step(self) -> int:
         """The step in progress (or just finished)."""
         return self._step
+
+    @property
+    def may_begin(self) -> bool:
+        """Whether a new step may be presented: not while paused, nor once a stop was asked for."""
+        return not (self.paused or self.stopping)
+
+    @property
+    def pending_markers(self) -> tuple[Marker, ...]:
+        """Markers heard since the last record, waiting for the next one."""
+        return tuple(self._markers)
 
     @property
     def catalogue(self) -> Catalogue:
@@ -126,6 +147,9 @@ class InteractionCycle:
         """Start the next step: choose, and the action command to publish."""
         if self.phase not in (Phase.IDLE, Phase.DONE):
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
+        if not self.may_begin:
+            raise RuntimeError(f"step {self.learner.step + 1} may not begin: the operator asked to "
+                               f"{'stop' if self.stopping else 'pause'}")
         self._step = self.learner.step + 1
         self._drop_old_early()
         self._rng_before = self.learner.rng.getstate()
@@ -161,6 +185,8 @@ class InteractionCycle:
             return self._on_liveliness(event, now)
         if isinstance(event, ActuatorDone):
             return self._on_done(event, now)
+        if isinstance(event, ControlCommand):
+            return self._on_control(event)
         return self._on_reading(event, now)
 
     def expire(self, now: float) -> list[Any]:
@@ -188,6 +214,18 @@ class InteractionCycle:
             return [] if self._pending_actuators else self._sense_next(now)
         if self.phase is Phase.SENSING and keys.SERVICE_OF_SENSOR[self._waiting_sensor()] == event.service:
             return self._give_up_sensor(now)
+        return []
+
+    def _on_control(self, command: ControlCommand) -> list[Any]:
+        if command.command == "pause":
+            self.paused = True
+        elif command.command == "resume":
+            self.paused = False
+        elif command.command == "stop":
+            self.stopping = True
+        elif command.command == "marker":
+            stamp = command.time or (self.clock or time.time)()
+            self._markers.append(Marker(time=stamp, note=command.note, source=command.source))
         return []
 
     def _on_done(self, done: ActuatorDone, now: float) -> list[Any]:
@@ -270,8 +308,10 @@ class InteractionCycle:
             robot=self.robot,
             degraded_sensors=self._degraded,
             missing_actuators=self._missing_actuators,
+            markers=self._markers,
             **extra,
         )
+        self._markers = []
         self.finished = record
         self.phase = Phase.DONE
         self.deadline = None

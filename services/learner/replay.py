@@ -32,7 +32,7 @@ def replay(records: Iterable[StepRecord], learner: Learner) -> Learner:
         again = settle_step(
             learner, choice, record.talk_seconds, record.distance_cm, record.emotion,
             robot=record.robot, degraded_sensors=record.degraded_sensors, clock=lambda: record.time,
-            missing_actuators=record.missing_actuators,
+            missing_actuators=record.missing_actuators, markers=record.markers,
         )
         if again != record:
             raise ReplayMismatch(f"step {record.step}: replayed {again} but logged {record}")

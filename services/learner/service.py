@@ -23,6 +23,7 @@ from protocol.messages import (
     SENSORS,
     ActionCommand,
     ActuatorDone,
+    ControlCommand,
     DistanceReading,
     EmotionReading,
     SenseRequest,
@@ -70,7 +71,9 @@ def main(config: Config, stop: threading.Event) -> int:
         node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put_nowait)
         for actuator in ACTUATOR_SERVICES:
             node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put_nowait)
-        # a liveliness change must not be lost to a flood of readings: it waits for room
+        # a liveliness change or an operator's control must not be lost to a flood of readings: it
+        # waits for room
+        node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
         alive = AliveServices(
             node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up), timeout=5.0)
         )
@@ -93,38 +96,56 @@ def main(config: Config, stop: threading.Event) -> int:
         cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
         started, done = time.monotonic(), 0
-        while not stop.is_set():
+
+        def out_of_time() -> bool:
+            return bool(settings.duration) and time.monotonic() - started >= settings.duration
+
+        def feed(timeout: float) -> bool:
+            """Hand the cycle the next event (if one comes within ``timeout``); False: none came."""
+            try:
+                event = events.get(timeout=max(timeout, 0.0))
+            except queue.Empty:
+                return False
+            publish(cycle.handle(event, time.monotonic()))
+            if isinstance(event, ControlCommand):
+                say(f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
+                    f" from {event.source or 'an operator'} during step {learner.step + 1}")
+            return True
+
+        def say(line: str) -> None:
+            log.info("%s", line)
+            if not settings.quiet:
+                print(line, flush=True)
+
+        while not stop.is_set() and not cycle.stopping:
             if settings.steps and done >= settings.steps:
                 break
-            if settings.duration and time.monotonic() - started >= settings.duration:
+            if out_of_time():
                 break
+            if not cycle.may_begin:
+                say(f"paused before step {learner.step + 1}; waiting for resume (or stop)")
+                while cycle.paused and not cycle.stopping and not stop.is_set() and not out_of_time():
+                    feed(0.2)
+                if cycle.may_begin:
+                    say(f"resumed; going on with step {learner.step + 1}")
+                continue
             away = robot_away(alive, settings.wait_for)
             if away is not None:
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
-                while away is not None and not stop.is_set():
-                    if settings.duration and time.monotonic() - started >= settings.duration:
-                        break
-                    try:  # late readings and reports are counted by the cycle as stale
-                        cycle.handle(events.get(timeout=0.2), time.monotonic())
-                    except queue.Empty:
-                        pass
+                while away is not None and cycle.may_begin and not stop.is_set() and not out_of_time():
+                    feed(0.2)  # late readings and reports are counted by the cycle as stale
                     away = robot_away(alive, settings.wait_for)
-                if away is not None:
-                    continue  # stopped, or out of time: the loop's checks end the run
+                if away is not None or not cycle.may_begin:
+                    continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
                          learner.step + 1)
             publish(cycle.begin(time.monotonic()))
             while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
                 assert cycle.deadline is not None
-                wait = min(cycle.deadline - time.monotonic(), 0.2)
-                try:
-                    event = events.get(timeout=max(wait, 0.0))
-                except queue.Empty:
+                if not feed(min(cycle.deadline - time.monotonic(), 0.2)):
                     publish(cycle.expire(time.monotonic()))
-                    continue
-                publish(cycle.handle(event, time.monotonic()))
             if cycle.phase is Phase.IDLE and not stop.is_set():
                 log.warning("the robot went away during step %d; it will be taken again", cycle.step)
                 continue
@@ -136,6 +157,11 @@ def main(config: Config, stop: threading.Event) -> int:
                 print(describe_step(cycle.finished, catalogue.categories), flush=True)
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
+        if cycle.stopping:
+            say(f"stopped by the operator after step {learner.step}; everything is saved")
+        if cycle.pending_markers:
+            log.warning("markers heard after the last step, in no record: %s",
+                        [(m.time, m.note) for m in cycle.pending_markers])
     log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
     return 0
 

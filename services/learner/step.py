@@ -8,7 +8,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable
 
-from protocol.messages import Emotion, StepRecord
+from protocol.messages import Emotion, Marker, StepRecord
 from services.learner.algorithms import Choice, Learner
 from services.learner.scoring import reward_for, state_from_score, total_score
 
@@ -23,6 +23,7 @@ def settle_step(
     degraded_sensors: Iterable[str] = (),
     clock: Callable[[], float] = time.time,
     missing_actuators: Iterable[str] = (),
+    markers: Iterable[Marker] = (),
 ) -> StepRecord:
     """Score the readings (``None``: the sensor missed its deadline), learn, and describe the step.
 
@@ -52,6 +53,7 @@ def settle_step(
         time=clock(),
         degraded_sensors=missing,
         missing_actuators=tuple(missing_actuators),
+        markers=tuple(markers),
     )
 
 
@@ -64,7 +66,9 @@ def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
     emotion = "--" if record.emotion is None else str(record.emotion)
     flags = (" forgot" if record.forgot else "") + (
         f" degraded({','.join(record.degraded_sensors)})" if record.degraded else ""
-    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
+    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "") + "".join(
+        f" marker({marker.note!r})" for marker in record.markers
+    )
     return (
         f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"
         f" talk {show(record.talk_seconds, 's'):>4} dist {show(record.distance_cm, 'cm'):>7}"

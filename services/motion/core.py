@@ -6,7 +6,7 @@ from typing import ClassVar
 
 from protocol import keys
 from protocol.catalogue import Motion
-from protocol.messages import ActionCommand, ArmsPose
+from protocol.messages import ActionCommand, ArmsPose, ControlCommand
 from services.common.actuator_service import ActuatorCore
 from services.common.sensors import Arms
 from services.motion.choreography import REST_ANGLE
@@ -26,6 +26,12 @@ class MotionCore(ActuatorCore):
                 self.backend.perform(command.action.motion)
         finally:  # a motion that failed or was cut short still ends at rest
             self.backend.rest()
+
+    def on_control(self, command: ControlCommand) -> str | None:
+        # stop rests at once too: the learner lets the step under way complete, the arms need not
+        if command.command in ("rest", "stop"):
+            return f"operator {command.command}"
+        return None
 
     def make_safe(self, reason: str) -> None:
         self.backend.rest()

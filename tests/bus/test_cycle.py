@@ -7,9 +7,11 @@ import pytest
 from protocol.messages import (
     ActionCommand,
     ActuatorDone,
+    ControlCommand,
     DistanceReading,
     Emotion,
     EmotionReading,
+    Marker,
     SenseRequest,
     StepRecord,
     TalkReading,
@@ -17,6 +19,8 @@ from protocol.messages import (
 from services.common.config import Deadlines
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
+from services.learner.replay import replay
+from services.learner.step import describe_step
 
 ALL = {"audio", "range", "vision", "motion", "voice"}
 DEADLINES = Deadlines(actuators=5.0, talk=60.0, distance=2.0, emotion=10.0, grace=0.5)
@@ -165,3 +169,75 @@ def test_a_step_the_robot_went_away_in_is_undone_and_taken_again(phase) -> None:
     cycle.alive.update(ALL)
     again = cycle.begin(5.0)[0]
     assert (again.step, again.action, again.category) == (first.step, first.action, first.category)
+
+
+def control(command: str, note: str = "", time: float = 0.0) -> ControlCommand:
+    return ControlCommand(robot="r1", command=command, note=note, time=time, source="test")
+
+
+def run_step(cycle: InteractionCycle, now: float, *between) -> StepRecord:
+    """One whole step with every reading; ``between`` events are handed in while it is acting."""
+    step = cycle.begin(now)[0].step
+    for event in between:
+        assert cycle.handle(event, now) == []
+    for actuator in ("motion", "voice"):
+        cycle.handle(ActuatorDone(robot="r1", step=step, service=actuator), now)
+    out = []
+    for reading in readings(step):
+        out = cycle.handle(reading, now)
+    (record,) = out
+    return record
+
+
+def test_pause_lets_the_step_under_way_complete_then_no_step_begins_until_resume() -> None:
+    cycle = make()
+    record = run_step(cycle, 0.0, control("pause"))  # paused mid-step: the step still completes
+    assert record.step == 1 and not record.degraded and cycle.phase is Phase.DONE
+    assert not cycle.may_begin
+    with pytest.raises(RuntimeError, match="step 2 may not begin: the operator asked to pause"):
+        cycle.begin(1.0)
+    cycle.handle(control("resume"), 2.0)
+    assert cycle.may_begin and run_step(cycle, 3.0).step == 2
+
+
+def test_stop_completes_the_step_and_then_nothing_begins_even_after_resume() -> None:
+    cycle = make()
+    record = run_step(cycle, 0.0, control("stop"))
+    assert record.step == 1 and cycle.stopping and not cycle.may_begin
+    cycle.handle(control("resume"), 1.0)
+    assert not cycle.may_begin and cycle.learner.step == 1
+
+
+def test_a_marker_lands_in_the_step_under_way_or_in_the_next_and_replays() -> None:
+    cycle = make()
+    first = run_step(cycle, 0.0, control("marker", "she laughed", time=1234.5))
+    assert first.markers == (Marker(time=1234.5, note="she laughed", source="test"),)
+    cycle.handle(control("pause"), 1.0)
+    cycle.handle(control("marker", "tea break"), 1.1)  # no time given: the learner's clock stamps it
+    assert cycle.pending_markers == (Marker(time=100.0, note="tea break", source="test"),)
+    cycle.handle(control("resume"), 2.0)
+    second = run_step(cycle, 3.0)
+    third = run_step(cycle, 4.0)
+    assert [r.markers for r in (second, third)] == [(Marker(time=100.0, note="tea break", source="test"),), ()]
+    assert cycle.pending_markers == ()
+    # the log's markers are part of the record the learner's rules give again
+    replayed = replay([first, second, third], FracQLearning(seed=3))
+    assert (replayed.q.tolist(), replayed.rng.getstate()) == (cycle.learner.q.tolist(), cycle.learner.rng.getstate())
+    assert "marker('she laughed')" in describe_step(first, cycle.catalogue.categories)
+
+
+def test_rest_is_motions_control_and_leaves_the_learner_going() -> None:
+    cycle = make()
+    record = run_step(cycle, 0.0, control("rest"))
+    assert cycle.may_begin and record.markers == () and not record.degraded
+
+
+def test_a_marker_survives_a_step_the_robot_went_away_in() -> None:
+    cycle = make()
+    cycle.begin(0.0)
+    cycle.handle(control("marker", "lost wifi"), 0.1)
+    cycle.alive.clear()
+    cycle.handle(Liveliness("motion", up=False), 0.2)
+    assert cycle.phase is Phase.IDLE
+    cycle.alive.update(ALL)
+    assert [m.note for m in run_step(cycle, 1.0).markers] == ["lost wifi"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from protocol.codec import decode_checked
-from protocol.messages import DistanceReading, TalkReading
+from protocol.messages import MAX_NOTE, ControlCommand, DistanceReading, TalkReading
 from services.common.config import parse_value
 from services.tools.inject import ScriptError, parse_script
 from services.up.processes import connect_endpoint, service_argv, toml_value
@@ -44,6 +44,14 @@ def test_a_script_is_typed_robot_filled_and_time_ordered() -> None:
     assert script.entries[1].payload == b"\xc1\xff"
 
 
+def test_a_script_sends_operator_controls_on_the_control_key() -> None:
+    text = '[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "marker"\nnote = "tea"\ntime = 5.5\n'
+    (entry,) = parse_script(text, robot="r1").entries
+    assert entry.key == "manami/r1/control/command"
+    assert decode_checked(entry.payload, ControlCommand) == ControlCommand(
+        robot="r1", command="marker", note="tea", time=5.5)
+
+
 @pytest.mark.parametrize(
     ("text", "named"),
     [
@@ -54,6 +62,9 @@ def test_a_script_is_typed_robot_filled_and_time_ordered() -> None:
         ('alive = ["kitchen"]\n', "alive:"),
         ('hold = -1\n', "hold:"),
         ('speed = 3\n', "unknown top-level fields ['speed']"),
+        ('[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "dance"\n', "message[0]: Invalid enum value 'dance'"),
+        (f'[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "marker"\nnote = "{"x" * (MAX_NOTE + 1)}"\n',
+         f"message[0]: Expected `str` of length <= {MAX_NOTE}"),
     ],
 )
 def test_a_bad_script_names_the_entry_and_the_fault(text, named) -> None:

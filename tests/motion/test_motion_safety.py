@@ -158,3 +158,17 @@ def test_a_flood_of_commands_performs_the_newest_not_a_backlog(robot, bus) -> No
     assert steps[-1] == 50 and len(steps) <= 5, steps  # 50 commands would be 15 s of motions
     status = decode_json(robot.manami("status", "motion").stdout, ServiceStatus)
     assert status.stale == 50 - len(steps)
+
+
+@pytest.mark.parametrize("command", ["rest", "stop"])
+def test_an_operators_rest_or_stop_sends_the_arms_to_rest_mid_motion(robot, bus, command) -> None:
+    start_motion(robot, 1.0)
+    bus.wait_matched()
+    bus.command(1, Motion.WAVE_BOTH)  # about 10 s of dancing
+    moving(bus)
+    sent = time.monotonic()
+    robot.inject(f'hold = 0\n[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "{command}"\n')
+    _, rest = wait_until(lambda: bus.pose_after(sent, f"operator {command}"), 5, "the arms to rest")
+    assert rest.at_rest and (rest.left, rest.right) == (0.0, 0.0)
+    done = wait_until(lambda: bus.done_for(1), 5, "the done report")
+    assert (done.ok, done.error) == (False, f"motion: step 1 cut short: operator {command}")
