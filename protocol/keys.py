@@ -22,6 +22,11 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | | | queryable (``?step=N``) for a sensor that missed the push |
 | ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
 | ``control/command`` | ControlCommand | an operator (console, Foxglove, ``manami inject``) -> learner, motion |
+| ``web/frame`` | CameraFrame | web (the avatar page's camera) -> vision, range browser back-ends |
+| ``web/level`` | MicLevel | web (the avatar page's microphone) -> audio browser back-end |
+| ``web/done`` | AvatarDone | web (the avatar page) -> motion, voice browser back-ends |
+| ``motion/cue``, ``voice/cue`` | AvatarCue | motion, voice browser back-ends -> web -> the avatar page |
+| ``avatar/alive`` | liveliness token | web, while an avatar page is connected (a learner may wait for it) |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """
@@ -30,7 +35,9 @@ from __future__ import annotations
 
 ROOT = "manami"
 
-PUBLISHERS: tuple[str, ...] = ("learner", "audio", "range", "vision", "motion", "voice", "participant")
+PUBLISHERS: tuple[str, ...] = ("learner", "audio", "range", "vision", "motion", "voice", "participant", "web")
+#: the liveliness token the web service holds while an avatar page is connected
+AVATAR = "avatar"
 SENSOR_SERVICES: tuple[str, ...] = ("audio", "range", "vision")
 ACTUATOR_SERVICES: tuple[str, ...] = ("motion", "voice")
 #: the service that owns each sensor, and back
@@ -61,6 +68,16 @@ def reading(robot: str, sensor: str) -> str:
 def control(robot: str) -> str:
     """Operator controls (pause, resume, stop, rest, marker); ``control`` is not a service."""
     return f"{ROOT}/{robot}/control/command"
+
+
+def web(robot: str, topic: str) -> str:
+    """What the web service puts from the avatar page: ``frame``, ``level``, ``done``."""
+    return f"{ROOT}/{robot}/web/{topic}"
+
+
+def cue(robot: str, service: str) -> str:
+    """Where motion's or voice's browser back-end puts the avatar page's cues."""
+    return f"{ROOT}/{robot}/{service}/cue"
 
 
 def done(robot: str, service: str) -> str:

@@ -198,10 +198,68 @@ class ControlCommand(Message, frozen=True, tag="control"):
     source: Annotated[str, msgspec.Meta(max_length=64)] = ""  # "console", "foxglove", "inject"
 
 
+# --- the browser body (services/web) -------------------------------------------------------------
+# The avatar page's camera, microphone and done reports come onto the bus through the web service;
+# the browser back-ends of audio, range, vision, motion and voice read them and send the page cues.
+
+#: the largest JPEG a camera frame may carry: the whole message must stay under codec.MAX_PAYLOAD
+MAX_JPEG = 60 * 1024
+PagePart = Literal["motion", "voice"]
+#: the most poses one motion cue may carry (the longest choreography has 15)
+MAX_POSES = 64
+
+
+class CameraFrame(Message, frozen=True, tag="frame"):
+    """web -> vision, range (browser back-ends): one downscaled JPEG from the avatar page's camera."""
+
+    robot: RobotId
+    jpeg: Annotated[bytes, msgspec.Meta(max_length=MAX_JPEG)]
+    seq: Annotated[int, msgspec.Meta(ge=0)] = 0
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0  # the page's wall clock when it left the page (s)
+
+
+class MicLevel(Message, frozen=True, tag="level"):
+    """web -> audio (browser back-end): the microphone's RMS level over the last ``seconds``, 0..1."""
+
+    robot: RobotId
+    rms: Annotated[float, msgspec.Meta(ge=0, le=1)]
+    seconds: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.1
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+
+
+class AvatarCue(Message, frozen=True, tag="cue"):
+    """motion or voice (browser back-ends) -> web -> the avatar page: perform this now.
+
+    motion: ``poses`` as (left, right, beats) degrees raised, ``beat_seconds`` the tempo; voice:
+    ``words`` and the ``voice`` file's name under the web service's ``/voices/`` (``""``: none, the
+    page speaks the words itself). ``cue`` numbers the cues of one back-end; the page's done report
+    names it.
+    """
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    poses: Annotated[tuple[tuple[float, float, float], ...], msgspec.Meta(max_length=MAX_POSES)] = ()
+    beat_seconds: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+    words: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+    voice: Annotated[str, msgspec.Meta(max_length=128)] = ""
+
+
+class AvatarDone(Message, frozen=True, tag="avatar_done"):
+    """The avatar page -> web -> motion or voice (browser back-ends): cue ``cue`` has been performed."""
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    ok: bool = True
+    error: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+
+
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
     | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
+    | CameraFrame | MicLevel | AvatarCue | AvatarDone
 )
 #: the message type each sensor answers with
 READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}

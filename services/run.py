@@ -8,7 +8,7 @@ import importlib
 from services.common.config import config_from_args
 from services.common.service import add_service_arguments, run_main, service_overrides
 
-SERVICES = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+SERVICES = ("router", "audio", "range", "vision", "motion", "voice", "participant", "web", "learner")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

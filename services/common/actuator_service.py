@@ -95,7 +95,7 @@ def run_actuator_service(
 ) -> int:
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with make_backend(name, config, registry) as backend, ServiceNode(name, config) as node:
+    with make_backend(name, config, registry, bus=config.bus, robot=robot) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         node.core_stale = lambda: core.stale
         node.core_failed = lambda: core.failed

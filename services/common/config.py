@@ -71,6 +71,8 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     wait_for: tuple[Literal["audio", "range", "vision", "motion", "voice", "participant"], ...] = (
         "audio", "range", "vision", "motion", "voice",
     )
+    #: liveliness tokens the first step waits for with no time limit ("avatar": an avatar page is open)
+    begin_with: tuple[Literal["avatar"], ...] = ()
     quiet: bool = False
     deadlines: Deadlines = Deadlines()
     params: LearnerParams = LearnerParams()
@@ -89,9 +91,22 @@ class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     services: tuple[
-        Literal["router", "audio", "range", "vision", "motion", "voice", "participant", "learner"], ...
+        Literal["router", "audio", "range", "vision", "motion", "voice", "participant", "web", "learner"], ...
     ] = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
     stop_timeout: _Positive = 5.0
+
+
+class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The web service (the avatar page and the console). ``listen`` is loopback unless told
+    otherwise; ``token`` "" makes a new random one at each start (printed, like Jupyter's)."""
+
+    listen: str = "127.0.0.1:8080"
+    token: str = ""
+    voices_dir: str = "voices"  # the voice files the avatar page plays (voice.options.voices_dir)
+    fps: Annotated[float, msgspec.Meta(gt=0, le=30)] = 5.0  # camera frames a second from the page
+    frame_width: Annotated[int, msgspec.Meta(ge=80, le=640)] = 320
+    frame_height: Annotated[int, msgspec.Meta(ge=60, le=480)] = 240
+    jpeg_quality: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.7
 
 
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -107,6 +122,7 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     vision: ServiceSettings = ServiceSettings()
     motion: MotionSettings = MotionSettings()
     voice: ServiceSettings = ServiceSettings()
+    web: WebSettings = WebSettings()
 
     def service(self, name: str) -> ServiceSettings:
         return getattr(self, name)

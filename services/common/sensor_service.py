@@ -73,7 +73,7 @@ def run_sensor_service(
 ) -> int:
     name, sensor, robot = core_class.service, core_class.sensor, config.robot
     feed = ParticipantFeed()
-    with make_backend(name, config, registry, participant=feed) as backend, ServiceNode(name, config) as node:
+    with make_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters

@@ -11,7 +11,9 @@ then ``$MANAMI_<SERVICE>_BACKEND``, then ``"simulated"``), and is called as ``cl
 **provided)``: ``options`` is the free-form ``[<service>.options]`` table of the config file;
 ``provided`` are what the service can hand a back-end, passed only when ``__init__`` declares that
 keyword. Today that is ``participant``: a ``ParticipantFeed`` (services.common.participant_feed) of the
-simulated participant's responses, which the simulated sensor back-ends read. An option the class
+simulated participant's responses, which the simulated sensor back-ends read; and ``bus`` (the
+service's ``BusSettings``) with ``robot``, from which the browser back-ends open their own session
+to hear the avatar page (services.web.feed). An option the class
 does not take stops the start with an error naming it.
 """
 

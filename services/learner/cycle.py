@@ -86,6 +86,20 @@ def robot_away(alive: Container[str], expected: Iterable[str]) -> str | None:
     return None
 
 
+def waiting_to_begin(alive: Container[str], begin_with: Iterable[str]) -> str | None:
+    """Why the session cannot begin yet (a ``begin_with`` token is not up), else ``None``.
+
+    Unlike ``robot_away`` this has no time limit and holds only before the first step: the avatar
+    page that goes away later gives degraded steps, not a wait.
+    """
+    missing = [name for name in begin_with if name not in alive]
+    if not missing:
+        return None
+    if missing == [keys.AVATAR]:
+        return "waiting for a browser: open the avatar page"
+    return f"waiting for {', '.join(missing)}"
+
+
 class InteractionCycle:
     """Drives a learner one step at a time over events. ``alive``: the services up right now."""
 

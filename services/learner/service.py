@@ -33,7 +33,7 @@ from protocol.messages import (
 from services.common.config import Config
 from services.common.service import ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away, waiting_to_begin
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -117,6 +117,17 @@ def main(config: Config, stop: threading.Event) -> int:
             if not settings.quiet:
                 print(line, flush=True)
 
+        waiting = waiting_to_begin(alive, settings.begin_with)
+        if waiting is not None:
+            say(f"{waiting} (the session begins when it connects)")
+            while waiting is not None and not stop.is_set() and not cycle.stopping:
+                feed(0.2)
+                waiting = waiting_to_begin(alive, settings.begin_with)
+            if waiting is None:
+                alive.wait_for(settings.wait_for, RETURN_GRACE, stop)
+                say("the avatar page is open; the session begins" if keys.AVATAR in settings.begin_with
+                    else "the session begins")
+            started = time.monotonic()  # --duration counts from the session's beginning
         while not stop.is_set() and not cycle.stopping:
             if settings.steps and done >= settings.steps:
                 break

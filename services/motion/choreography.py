@@ -50,6 +50,17 @@ CHOREOGRAPHY: dict[Motion, tuple[Pose, ...]] = {
 }
 
 
+class AngleRefused(ValueError):
+    """A pose outside the arms' configured limits; it was not sent to the arms."""
+
+
+def check_pose(pose: Pose, lowest: float, highest: float) -> None:
+    """Refuse a pose with an arm outside ``lowest..highest`` degrees (servos and avatar alike)."""
+    for arm, angle in (("left", pose.left), ("right", pose.right)):
+        if not lowest <= angle <= highest:
+            raise AngleRefused(f"motion: {arm} arm to {angle} degrees refused: limits are {lowest}..{highest}")
+
+
 def choreography(motion: Motion | str) -> tuple[Pose, ...]:
     try:
         return CHOREOGRAPHY[Motion(motion)]

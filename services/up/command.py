@@ -7,6 +7,11 @@ Ctrl-C), leaving the step log, the learner state and each service's log in ``--d
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
 learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
 --connect ...``).
+
+``--body browser``: the robot's body is a web page. The sensors and actuators run with their
+browser back-ends, the web service serves the avatar page and the console, and there is no
+simulated participant; the session begins when an avatar page connects. The two addresses are
+printed on lines that begin ``avatar: `` and ``console: `` (the console's carries its token).
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from typing import Any
 
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import add_config_arguments, config_from_args, overrides_from_args
+from services.web.core import new_token
+from services.web.service import parse_listen
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import connect_endpoint
 
@@ -35,11 +42,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
     parser.add_argument(
+        "--body", choices=BODIES, default="simulated",
+        help="simulated (default): the simulated participant; browser: a web page is the robot's body (camera,"
+             " microphone, arms, voice) and the console watches and steers the session (web.listen)",
+    )
+    parser.add_argument(
         "--tls", metavar="DIR",
         help="mutual TLS and the router's access control: DIR is what `manami certs --out DIR` made (robot/ for"
              " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
              " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
     )
+
+
+BODIES = ("simulated", "browser")
+#: the services whose back-end is the avatar page with --body browser
+BROWSER_SERVICES = ("audio", "range", "vision", "motion", "voice")
+
+
+def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, Any]]:
+    """The services and overrides of ``--body browser``: no participant, the web service, browser
+    back-ends, and a learner that begins when an avatar page connects."""
+    chosen = [s for s in services if s != "participant"]
+    if "web" not in chosen:
+        chosen.append("web")
+    overrides: dict[str, Any] = {f"{name}.backend": "browser" for name in BROWSER_SERVICES}
+    overrides |= {"learner.begin_with": ["avatar"], "web.token": token}
+    return chosen, overrides
 
 
 def _stop_on_sigterm(signum: int, frame: object) -> None:
@@ -90,6 +118,11 @@ def run(args: argparse.Namespace) -> int:
         require_tls_endpoints("--connect", [connect], because="--tls is given")
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
+    browser = args.body == "browser"
+    if browser:
+        services, body = browser_body(services, config.web.token or new_token())
+        overrides = body | overrides  # --set wins over the body's choices
+        token = overrides["web.token"]
     if "participant" in services and "participant" not in config.learner.wait_for:
         # the simulated sensors hear the person from it: the first step waits until it is up too
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
@@ -105,6 +138,12 @@ def run(args: argparse.Namespace) -> int:
         launcher.start()
         print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
               flush=True)
+        if browser and "web" in launcher.services:
+            host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
+            print(f"avatar: http://{host}:{port}/", flush=True)
+            print(f"console: http://{host}:{port}/console?token={token}", flush=True)
+            print("manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
+                  " microphone); the session begins when it connects", flush=True)
         reported: set[str] = set()
         # without a learner here, --duration is the launcher's own limit
         deadline = time.monotonic() + config.learner.duration if config.learner.duration else None

@@ -15,7 +15,7 @@ from typing import IO, Any
 
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
-ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "web", "learner")
 
 
 class Launcher:

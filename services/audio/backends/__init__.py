@@ -4,4 +4,5 @@ BACKENDS: dict[str, str] = {
     "simulated": "services.audio.backends.simulated:SimulatedTalkSensor",
     "hardware": "services.audio.backends.hardware:PyAudioTalkSensor",
     "wav": "services.audio.backends.wavfile:WavFileTalkSensor",
+    "browser": "services.audio.backends.browser:BrowserTalkSensor",
 }

@@ -3,4 +3,5 @@
 BACKENDS: dict[str, str] = {
     "simulated": "services.motion.backends.simulated:SimulatedArms",
     "hardware": "services.motion.backends.hardware:ServoArms",
+    "browser": "services.motion.backends.browser:BrowserArms",
 }

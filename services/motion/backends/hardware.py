@@ -10,15 +10,14 @@ from typing import Any
 
 from protocol.catalogue import Motion
 from services.common.options import OptionError, at_least, positive
-from services.motion.choreography import REST_ANGLE, Pose, choreography
+from services.motion.choreography import REST_ANGLE, AngleRefused, Pose, check_pose, choreography
 
 log = logging.getLogger(__name__)
 
 SERVO_TRAVEL = 180.0  # degrees an SG-90 turns between its shortest and longest pulse
 
 
-class AngleRefused(ValueError):
-    """A pose outside the arms' configured limits; it was not sent to the servos."""
+__all__ = ["AngleRefused", "ServoArms"]
 
 
 class ServoArms:
@@ -115,11 +114,7 @@ class ServoArms:
             self._servos = None
 
     def check(self, pose: Pose) -> None:
-        for arm, angle in (("left", pose.left), ("right", pose.right)):
-            if not self.lowest <= angle <= self.highest:
-                raise AngleRefused(
-                    f"motion: {arm} arm to {angle} degrees refused: limits are {self.lowest}..{self.highest}"
-                )
+        check_pose(pose, self.lowest, self.highest)
 
     def pose(self, left: float, right: float) -> None:
         """Move both arms at once (no wait); refused, and nothing moves, if outside the limits."""

@@ -3,4 +3,5 @@
 BACKENDS: dict[str, str] = {
     "simulated": "services.range.backends.simulated:SimulatedDistanceSensor",
     "hardware": "services.range.backends.hardware:HCSR04Sensor",
+    "browser": "services.range.backends.browser:BrowserDistanceSensor",
 }

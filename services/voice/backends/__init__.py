@@ -3,4 +3,5 @@
 BACKENDS: dict[str, str] = {
     "simulated": "services.voice.backends.simulated:SimulatedSpeaker",
     "hardware": "services.voice.backends.hardware:PyAudioSpeaker",
+    "browser": "services.voice.backends.browser:BrowserSpeaker",
 }

@@ -1,0 +1,64 @@
+"""The avatar page's camera as vision's camera: each step analyses the first frame the page sends
+after the request (a frame taken after the talk ended), with the same models as the robot's."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from protocol.bus import BusSettings
+from services.vision.backends.models import FrameEmotionSensor
+from services.web.feed import PageFeed
+
+#: how long a step waits for a frame fresher than its request before it is given none
+FRAME_WAIT = 2.0
+
+
+def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
+    import cv2
+
+    frame = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
+    return frame if frame is not None and frame.size else None
+
+
+class BrowserEmotionSensor(FrameEmotionSensor):
+    """Options (``[vision.options]``): the camera's ``model`` ("auto": DeepFace when its weights are
+    there, else the light model), ``detector``, ``deepface_home``, ``light_model_path``, ``threads``,
+    and ``frame_wait`` (s, 2.0)."""
+
+    owner = "vision (browser)"
+
+    def __init__(
+        self,
+        bus: BusSettings | None = None,
+        robot: str = "manami",
+        model: str = "auto",
+        detector: str = "opencv",
+        deepface_home: str | None = None,
+        light_model_path: str | None = None,
+        threads: int = 1,
+        frame_wait: float = FRAME_WAIT,
+    ) -> None:
+        self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
+        self.frame_wait = float(frame_wait)
+        self._asked = 0.0
+        super().__init__(model, detector, deepface_home, light_model_path, threads)
+
+    def _open(self) -> None:
+        self.feed.__enter__()
+
+    def _close(self) -> None:
+        self.feed.__exit__(None, None, None)
+
+    def _warm_frame(self) -> np.ndarray | None:
+        # no page yet at start: warm the model on a blank frame of the page's size instead
+        return np.zeros((240, 320, 3), dtype=np.uint8)
+
+    def _frame(self) -> np.ndarray | None:
+        frame = self.feed.frame_after(self._asked, time.monotonic() + self.frame_wait)
+        return None if frame is None else decode_jpeg(frame.jpeg)
+
+    def emotion(self, step: int, timeout: float):  # noqa: ANN201 - Emotion | None, as the base's
+        self._asked = time.monotonic()
+        return super().emotion(step, timeout)

@@ -1,0 +1,48 @@
+"""The avatar page's voice: it plays the action's voice file (``manami voices`` makes them; the web
+service serves them) or, when the file is missing, speaks the words with the browser's own speech
+synthesis; done when the page says so."""
+
+from __future__ import annotations
+
+import itertools
+import time
+from types import TracebackType
+
+from protocol.bus import BusSettings
+from protocol.catalogue import Action
+from protocol.messages import AvatarCue
+from services.common.options import positive
+from services.voice.voices import voice_file
+from services.web.feed import PageFeed
+
+
+class BrowserSpeaker:
+    """Options (``[voice.options]``): voices_dir "voices" (the web service's ``web.voices_dir`` must
+    be the same folder), done_timeout (s) 30."""
+
+    def __init__(self, bus: BusSettings | None = None, robot: str = "manami", voices_dir: str = "voices",
+                 done_timeout: float = 30.0) -> None:
+        self.voices_dir = voices_dir
+        self.done_timeout = positive("voice (browser)", "done_timeout", done_timeout)
+        self.robot = robot
+        self.feed = PageFeed(bus or BusSettings(), robot, ("done",), cue_service="voice")
+        self._cues = itertools.count(int(time.time() * 1000) % 10**9)
+
+    def __enter__(self) -> BrowserSpeaker:
+        self.feed.__enter__()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        self.feed.__exit__(kind, error, trace)
+
+    def say(self, action: Action) -> None:
+        cue = next(self._cues)
+        voice = voice_file(self.voices_dir, action).name if voice_file(self.voices_dir, action).is_file() else ""
+        self.feed.send_cue(AvatarCue(robot=self.robot, cue=cue, part="voice", words=action.words, voice=voice))
+        done = self.feed.done_for(cue, time.monotonic() + self.done_timeout)
+        if done is None:
+            raise RuntimeError(f"voice: the avatar page did not report {action.id!r} said within {self.done_timeout:g} s")
+        if not done.ok:
+            raise RuntimeError(f"voice: the avatar page could not say {action.id!r}: {done.error}")

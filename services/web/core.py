@@ -1,0 +1,215 @@
+"""The web service's decisions, with no bus and no server: what a page may send, and what the
+console shows.
+
+``PageGate`` turns one WebSocket message from the avatar page into a bus message, or refuses it
+with a reason (too big, not JSON, not a known kind, out of range): the page may send only its own
+media and done reports. A binary message is a camera frame: 8 bytes of the page's clock (float64
+little-endian, ms since the epoch) and a JPEG. A text message is JSON: ``{"type": "level", "rms",
+"seconds", "taken"}`` or ``{"type": "done", "cue", "part", "ok", "error"}``.
+
+``ConsoleView`` follows the session from the bus (step records, action commands, liveliness,
+controls) and gives the console its state as one JSON-able dict; it mirrors the Q-table and the
+R-values by learning each record with the learner's own rules (from the first step it hears).
+"""
+
+from __future__ import annotations
+
+import hmac
+import math
+import secrets
+import struct
+import time
+from collections.abc import Iterable
+from typing import Any, Literal
+
+import msgspec
+
+from protocol import keys
+from protocol.catalogue import Catalogue
+from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json, encode
+from protocol.messages import (
+    MAX_JPEG,
+    ActionCommand,
+    AvatarDone,
+    CameraFrame,
+    ControlCommand,
+    MicLevel,
+    StepRecord,
+)
+from services.learner.algorithms import Choice, make_learner
+from services.learner.params import LearnerParams
+
+FRAME_HEADER = struct.Struct("<d")
+JPEG_START = b"\xff\xd8"
+#: steps of talk and reward the console's plot keeps
+HISTORY = 600
+
+
+def new_token() -> str:
+    return secrets.token_hex(16)
+
+
+def token_ok(given: str | None, expected: str) -> bool:
+    return bool(given) and hmac.compare_digest(str(given).encode(), expected.encode())
+
+
+class LevelFromPage(msgspec.Struct, frozen=True, tag="level", forbid_unknown_fields=True):
+    rms: float
+    seconds: float = 0.1
+    taken: float = 0.0
+
+
+class DoneFromPage(msgspec.Struct, frozen=True, tag="done", forbid_unknown_fields=True):
+    cue: int
+    part: Literal["motion", "voice"]
+    ok: bool = True
+    error: str = ""
+
+
+FromPage = LevelFromPage | DoneFromPage
+
+
+class ControlFromConsole(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    command: str
+    note: str = ""
+    step: int = 0
+
+
+class PageGate:
+    """Checks what one avatar page sends; ``refused`` counts what it dropped, by reason."""
+
+    def __init__(self, robot: str, limit: int = MAX_PAYLOAD) -> None:
+        self.robot = robot
+        self.limit = limit
+        self.seq = 0
+
+    def admit(self, data: bytes | str) -> CameraFrame | MicLevel | AvatarDone:
+        """The bus message for one WebSocket message; ``BadPayload`` names why it is refused."""
+        size = len(data)
+        if size > self.limit:
+            raise BadPayload(f"a message of {size} bytes is over the {self.limit}-byte limit")
+        if isinstance(data, bytes):
+            return self._frame(data)
+        try:
+            item = decode_json(data, FromPage)
+        except msgspec.DecodeError as exc:
+            raise BadPayload(f"not a level or a done report: {exc}") from None
+        if isinstance(item, LevelFromPage):
+            message: Any = MicLevel(robot=self.robot, rms=item.rms, seconds=item.seconds, taken=item.taken / 1000)
+        else:
+            message = AvatarDone(robot=self.robot, cue=item.cue, part=item.part, ok=item.ok, error=item.error[:500])
+        return self._checked(message)
+
+    def _frame(self, data: bytes) -> CameraFrame:
+        if len(data) <= FRAME_HEADER.size or data[FRAME_HEADER.size:FRAME_HEADER.size + 2] != JPEG_START:
+            raise BadPayload("a binary message must be a clock stamp and a JPEG")
+        (taken_ms,) = FRAME_HEADER.unpack_from(data)
+        jpeg = data[FRAME_HEADER.size:]
+        if len(jpeg) > MAX_JPEG:
+            raise BadPayload(f"a JPEG of {len(jpeg)} bytes is over the {MAX_JPEG}-byte limit")
+        if not math.isfinite(taken_ms) or taken_ms < 0:
+            raise BadPayload(f"the frame's clock stamp {taken_ms!r} is not a time")
+        self.seq += 1
+        return self._checked(CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000))
+
+    @staticmethod
+    def _checked(message: Any) -> Any:
+        # the bus's own check (ranges, NaN), so what passes here passes every receiver
+        return decode_checked(encode(message), type(message))
+
+
+def control_from_console(data: str, robot: str, step: int) -> ControlCommand:
+    """A console's button press as the ControlCommand the learner and motion obey."""
+    try:
+        item = decode_json(data, ControlFromConsole)
+    except msgspec.DecodeError as exc:
+        raise BadPayload(f"not a control: {exc}") from None
+    try:
+        return msgspec.convert(
+            {"robot": robot, "command": item.command, "note": item.note, "step": max(0, item.step) or step,
+             "time": time.time(), "source": "console", "type": "control"},
+            ControlCommand,
+        )
+    except msgspec.ValidationError as exc:
+        raise BadPayload(f"not a control: {exc}") from None
+
+
+class ConsoleView:
+    """What the console shows, kept current from the bus."""
+
+    def __init__(self, catalogue: Catalogue, algorithm: str, params: LearnerParams,
+                 services: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES, "learner", keys.AVATAR)):
+        self.catalogue = catalogue
+        self.mirror = make_learner(algorithm, catalogue=catalogue, params=params, seed=0)
+        self.started = time.time()
+        self.services = tuple(services)
+        self.alive: set[str] = set()
+        self.last: StepRecord | None = None
+        self.presenting: ActionCommand | None = None
+        self.history: list[tuple[int, float | None, float]] = []
+        self.paused = False
+        self.stopped = False
+        self.markers: list[dict[str, Any]] = []
+        self.version = 0  # grows with every change: a console's sender sends only new versions
+
+    def on_record(self, record: StepRecord) -> None:
+        if record.step == self.mirror.step + 1:  # heard from its first step on: the mirror is exact
+            per_category = self.mirror.q.shape[1] == len(self.catalogue.categories)
+            column = record.category if per_category else self.catalogue.index_of[record.action]
+            self.mirror.learn(record.state, Choice(record.category, record.action, column, 0), record.reward,
+                              record.next_state)
+        self.last = record
+        self.history = (self.history + [(record.step, record.talk_seconds, record.reward)])[-HISTORY:]
+        self.markers += [{"time": m.time, "note": m.note, "step": record.step} for m in record.markers]
+        self.version += 1
+
+    def on_action(self, command: ActionCommand) -> None:
+        self.presenting = command
+        self.version += 1
+
+    def on_alive(self, service: str, up: bool) -> None:
+        (self.alive.add if up else self.alive.discard)(service)
+        self.version += 1
+
+    def on_control(self, command: ControlCommand) -> None:
+        if command.command == "pause":
+            self.paused = True
+        elif command.command == "resume":
+            self.paused = False
+        elif command.command == "stop":
+            self.stopped = True
+        self.version += 1
+
+    def snapshot(self) -> dict[str, Any]:
+        record = self.last
+        mirror = self.mirror
+        step: dict[str, Any] | None = None
+        if record is not None:
+            step = {
+                "step": record.step, "state": record.state, "next_state": record.next_state,
+                "category": self.catalogue.categories[record.category], "action": record.action,
+                "talk": record.talk_seconds, "distance": record.distance_cm,
+                "emotion": None if record.emotion is None else str(record.emotion),
+                "degraded": list(record.degraded_sensors), "not_done": list(record.missing_actuators),
+                "score": record.score, "reward": record.reward, "forgot": record.forgot, "time": record.time,
+            }
+        presenting = self.presenting
+        return {
+            "version": self.version,
+            "started": self.started,
+            "now": time.time(),
+            "step": step,
+            "presenting": None if presenting is None else {
+                "step": presenting.step, "action": presenting.action.id,
+                "category": self.catalogue.categories[presenting.category], "words": presenting.action.words},
+            "q": [[round(float(v), 3) for v in row] for row in mirror.q.tolist()],
+            "columns": list(self.catalogue.categories) if mirror.q.shape[1] == len(self.catalogue.categories)
+            else [a.id for a in self.catalogue.actions],
+            "r": [round(mirror.r_value(c), 3) for c in range(len(self.catalogue.categories))],
+            "categories": list(self.catalogue.categories),
+            "history": [{"step": s, "talk": t, "reward": r} for s, t, r in self.history],
+            "alive": {service: service in self.alive for service in self.services},
+            "paused": self.paused,
+            "stopped": self.stopped,
+            "markers": self.markers[-20:],
+        }

@@ -1,0 +1,186 @@
+"""The web service process: the ASGI app on uvicorn (in a thread of its own) and the bus.
+
+What the avatar page sends is checked (``PageGate``) and put on ``web/frame``, ``web/level`` and
+``web/done``; the browser back-ends' cues (``motion/cue``, ``voice/cue``) go to every open avatar
+page. While at least one avatar page is connected the service holds the ``avatar`` liveliness
+token (a learner with ``begin_with = ["avatar"]`` waits for it). The console is sent the session's
+state (``ConsoleView``) after every change, and its buttons become ControlCommands.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from protocol import keys
+from protocol.bus import AliveServices, TypedPublisher, declare_alive, is_loopback
+from protocol.catalogue import load_catalogue
+from protocol.codec import BadPayload, encode_json
+from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicLevel, StepRecord
+from services.common.config import Config
+from services.common.service import ServiceNode
+from services.web.app import Client, dumps, make_app
+from services.web.core import ConsoleView, PageGate, control_from_console, new_token
+
+log = logging.getLogger(__name__)
+
+#: the largest WebSocket message the server reads at all (bigger: the connection is closed); the
+#: gate drops and counts anything over the bus's own limit well below it
+WS_MAX_SIZE = 1 << 20
+START_TIMEOUT = 20.0
+
+
+def parse_listen(listen: str) -> tuple[str, int]:
+    host, sep, port = listen.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ValueError(f"web.listen: expected HOST:PORT, not {listen!r}")
+    return host.strip("[]"), int(port)
+
+
+class BusBridge:
+    """What the app calls (server thread) and what the bus calls (Zenoh's threads), in one place."""
+
+    def __init__(self, node: ServiceNode, config: Config, view: ConsoleView) -> None:
+        web = config.web
+        self.node, self.robot, self.view = node, config.robot, view
+        self.token = web.token or new_token()
+        self.voices_dir = Path(web.voices_dir)
+        self.page_settings = {"fps": web.fps, "width": web.frame_width, "height": web.frame_height,
+                              "quality": web.jpeg_quality, "robot": config.robot}
+        self.gate = PageGate(config.robot)
+        self.publishers: dict[type, TypedPublisher] = {
+            CameraFrame: node.publisher(keys.web(config.robot, "frame")),
+            MicLevel: node.publisher(keys.web(config.robot, "level")),
+            AvatarDone: node.publisher(keys.web(config.robot, "done")),
+        }
+        self.controls = node.publisher(keys.control(config.robot))
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.lock = threading.Lock()
+        self.avatars: set[Client] = set()
+        self.consoles: set[Client] = set()
+        self._avatar_token: zenoh.LivelinessToken | None = None
+
+    # --- from the server's loop -------------------------------------------------------------
+    def avatar_joined(self, client: Client) -> None:
+        self.loop = asyncio.get_running_loop()
+        self.avatars.add(client)
+        if self._avatar_token is None:
+            self._avatar_token = declare_alive(self.node.session, self.robot, keys.AVATAR)
+            log.info("web: an avatar page connected")
+
+    def avatar_left(self, client: Client) -> None:
+        self.avatars.discard(client)
+        if not self.avatars and self._avatar_token is not None:
+            self._avatar_token.undeclare()
+            self._avatar_token = None
+            log.info("web: no avatar page is connected now")
+
+    def from_avatar(self, data: bytes | str) -> None:
+        try:
+            message = self.gate.admit(data)
+        except BadPayload as exc:
+            self.drop("ws/avatar", str(exc))
+            return
+        self.node.counters.receive("ws/avatar")
+        self.publishers[type(message)].put(message)
+
+    def console_joined(self, client: Client) -> None:
+        self.loop = asyncio.get_running_loop()
+        self.consoles.add(client)
+        with self.lock:
+            client.send(dumps(self.view.snapshot()))
+
+    def console_left(self, client: Client) -> None:
+        self.consoles.discard(client)
+
+    def from_console(self, data: str) -> None:
+        try:
+            command = control_from_console(data, self.robot, self.node.last_step)
+        except BadPayload as exc:
+            self.drop("ws/console", str(exc))
+            return
+        self.node.counters.receive("ws/console")
+        self.controls.put(command)
+        log.info("web: the console sent %s%s", command.command, f" {command.note!r}" if command.note else "")
+
+    def drop(self, where: str, reason: str) -> None:
+        self.node.counters.drop(where, reason)
+
+    # --- from the bus ---------------------------------------------------------------------------
+    def _soon(self, callback: Any, *args: Any) -> None:
+        loop = self.loop
+        if loop is not None and not loop.is_closed():
+            try:
+                loop.call_soon_threadsafe(callback, *args)
+            except RuntimeError:  # the loop closed under us: the service is stopping
+                pass
+
+    def _push_console(self) -> None:
+        if not self.consoles:
+            return
+        with self.lock:
+            text = dumps(self.view.snapshot())
+        for client in list(self.consoles):
+            client.send(text)
+
+    def _push_avatars(self, text: str) -> None:
+        for client in list(self.avatars):
+            client.send(text)
+
+    def changed(self, update: Any, *args: Any) -> None:
+        with self.lock:
+            update(*args)
+        self._soon(self._push_console)
+
+    def on_record(self, record: StepRecord) -> None:
+        self.node.last_step = record.step
+        self.changed(self.view.on_record, record)
+
+    def on_cue(self, cue: AvatarCue) -> None:
+        self._soon(self._push_avatars, encode_json(cue).decode())
+
+
+def main(config: Config, stop: threading.Event) -> int:
+    import uvicorn
+
+    host, port = parse_listen(config.web.listen)
+    if not is_loopback(f"tcp/{host}:{port}") and host not in ("localhost",):
+        log.warning("web: listening on %s: the pages can be reached from other machines (the console still needs "
+                    "its token)", config.web.listen)
+    catalogue = load_catalogue(config.catalogue)
+    view = ConsoleView(catalogue, config.learner.algorithm, config.learner.params)
+    with ServiceNode("web", config) as node:
+        bridge = BusBridge(node, config, view)
+        robot = config.robot
+        node.subscribe(keys.step(robot), StepRecord, bridge.on_record)
+        node.subscribe(keys.action(robot), ActionCommand, lambda c: bridge.changed(view.on_action, c))
+        node.subscribe(keys.control(robot), ControlCommand, lambda c: bridge.changed(view.on_control, c))
+        for service in keys.ACTUATOR_SERVICES:
+            node.subscribe(keys.cue(robot, service), AvatarCue, bridge.on_cue)
+        alive = AliveServices(node.session, robot, on_change=lambda s, up: bridge.changed(view.on_alive, s, up))
+        server = uvicorn.Server(uvicorn.Config(
+            make_app(bridge), host=host, port=port, log_level="warning", ws="websockets-sansio", ws_max_size=WS_MAX_SIZE,
+            lifespan="off", access_log=False,
+        ))
+        thread = threading.Thread(target=server.run, name="web-server", daemon=True)
+        thread.start()
+        deadline = time.monotonic() + START_TIMEOUT
+        while not server.started and thread.is_alive() and time.monotonic() < deadline and not stop.is_set():
+            time.sleep(0.02)
+        if not server.started:
+            server.should_exit = True
+            raise RuntimeError(f"web: cannot serve on {config.web.listen} (in use? see the log above)")
+        print(f"avatar: http://{host}:{port}/", flush=True)
+        print(f"console: http://{host}:{port}/console?token={bridge.token}", flush=True)
+        node.announce()
+        stop.wait()
+        server.should_exit = True
+        thread.join(timeout=5)
+        del alive
+    return 0

@@ -1,0 +1,185 @@
+// The avatar page: draws manami, performs the cues the web service sends (arm poses, a voice line),
+// and streams the camera (JPEG frames) and the microphone (RMS levels every 100 ms) back to it.
+"use strict";
+const statusLine = document.getElementById("status");
+const bubble = document.getElementById("bubble");
+const canvas = document.getElementById("avatar");
+const video = document.getElementById("video");
+const draw2d = canvas.getContext("2d");
+const manami = { left: 0, right: 0, mouth: 0, blink: 0, cue: null };
+const page = { socket: null, settings: null, stream: null, sent: 0, audio: null, squares: 0, samples: 0 };
+window.manamiPage = page; // for tests and the curious
+
+function say(text) { statusLine.textContent = text; }
+
+// --- drawing -------------------------------------------------------------------------------
+function arm(x, y, degrees, side) {
+  // degrees raised from hanging down: 0 at the side, 90 out, 180 straight up
+  const a = (degrees * Math.PI) / 180;
+  const dx = side * Math.sin(a) * 95, dy = Math.cos(a) * 95;
+  draw2d.strokeStyle = "#e8a87c"; draw2d.lineWidth = 22; draw2d.lineCap = "round";
+  draw2d.beginPath(); draw2d.moveTo(x, y); draw2d.lineTo(x + dx, y + dy); draw2d.stroke();
+  draw2d.fillStyle = "#f6c6a0"; draw2d.beginPath(); draw2d.arc(x + dx, y + dy, 15, 0, 2 * Math.PI); draw2d.fill();
+}
+
+function render(now) {
+  const w = canvas.width, h = canvas.height;
+  draw2d.clearRect(0, 0, w, h);
+  const cx = w / 2, body = 250;
+  draw2d.fillStyle = "#f7b267"; draw2d.beginPath(); draw2d.ellipse(cx, body + 40, 95, 110, 0, 0, 2 * Math.PI); draw2d.fill();
+  arm(cx - 88, body - 5, manami.left, -1);
+  arm(cx + 88, body - 5, manami.right, 1);
+  draw2d.fillStyle = "#fde2c4"; draw2d.beginPath(); draw2d.arc(cx, 130, 90, 0, 2 * Math.PI); draw2d.fill();
+  draw2d.fillStyle = "#f4845f"; // ears
+  for (const side of [-1, 1]) { draw2d.beginPath(); draw2d.arc(cx + side * 70, 55, 26, 0, 2 * Math.PI); draw2d.fill(); }
+  draw2d.fillStyle = "#fde2c4"; draw2d.beginPath(); draw2d.arc(cx, 130, 86, 0, 2 * Math.PI); draw2d.fill();
+  const blink = Math.sin(now / 900) > 0.985 ? 2 : 11;
+  draw2d.fillStyle = "#333";
+  for (const side of [-1, 1]) { draw2d.beginPath(); draw2d.ellipse(cx + side * 32, 115, 9, blink, 0, 0, 2 * Math.PI); draw2d.fill(); }
+  draw2d.fillStyle = "#f28ca0";
+  for (const side of [-1, 1]) { draw2d.beginPath(); draw2d.arc(cx + side * 55, 150, 12, 0, 2 * Math.PI); draw2d.fill(); }
+  draw2d.strokeStyle = "#a33"; draw2d.lineWidth = 5; draw2d.beginPath();
+  const open = manami.mouth ? 8 + 6 * Math.abs(Math.sin(now / 90)) : 0;
+  draw2d.ellipse(cx, 165, 24, 6 + open, 0, 0, Math.PI); draw2d.stroke();
+  requestAnimationFrame(render);
+}
+requestAnimationFrame(render);
+
+// --- cues ----------------------------------------------------------------------------------
+function report(cue, ok, error) {
+  send(JSON.stringify({ type: "done", cue: cue.cue, part: cue.part, ok: ok, error: error || "" }));
+}
+
+function tween(from, to, seconds) {
+  return new Promise((resolve) => {
+    const start = performance.now();
+    function stepTo(now) {
+      const t = seconds > 0 ? Math.min(1, (now - start) / (seconds * 1000)) : 1;
+      manami.left = from[0] + (to[0] - from[0]) * t;
+      manami.right = from[1] + (to[1] - from[1]) * t;
+      if (t < 1) setTimeout(() => stepTo(performance.now()), 16); else resolve();
+    }
+    stepTo(start);
+  });
+}
+
+async function performMotion(cue) {
+  for (const [left, right, beats] of cue.poses) {
+    await tween([manami.left, manami.right], [left, right], beats * cue.beat_seconds);
+  }
+  if (cue.poses.length > 1 || cue.beat_seconds > 0) report(cue, true);
+}
+
+function speakWords(cue, finish) {
+  const synth = window.speechSynthesis;
+  const estimate = Math.max(1.5, cue.words.split(/\s+/).length * 0.4);
+  const fallback = setTimeout(finish, estimate * 1000 + 500);  // a synthesis that never ends
+  if (!synth || !window.SpeechSynthesisUtterance || synth.getVoices().length === 0) return;
+  const utterance = new SpeechSynthesisUtterance(cue.words);
+  utterance.onend = () => { clearTimeout(fallback); finish(); };
+  utterance.onerror = () => {};
+  synth.speak(utterance);
+}
+
+function performVoice(cue) {
+  bubble.textContent = cue.words;
+  manami.mouth = 1;
+  let finished = false;
+  const finish = () => {
+    if (finished) return;
+    finished = true; manami.mouth = 0; bubble.textContent = ""; report(cue, true);
+  };
+  if (!cue.voice) { speakWords(cue, finish); return; }
+  const sound = new Audio("/voices/" + encodeURIComponent(cue.voice));
+  let guard = null;
+  sound.onloadedmetadata = () => { guard = setTimeout(finish, (sound.duration + 1.5) * 1000); };
+  sound.onended = () => { clearTimeout(guard); finish(); };
+  sound.onerror = () => speakWords(cue, finish);
+  sound.play().catch(() => speakWords(cue, finish));
+}
+
+function onCue(cue) {
+  if (cue.part === "motion") performMotion(cue);
+  else if (cue.part === "voice") performVoice(cue);
+}
+
+// --- the link to the web service -----------------------------------------------------------
+function send(data) {
+  if (page.socket && page.socket.readyState === WebSocket.OPEN) page.socket.send(data);
+}
+
+function connect() {
+  const scheme = location.protocol === "https:" ? "wss://" : "ws://";
+  const socket = new WebSocket(scheme + location.host + "/ws/avatar");
+  socket.binaryType = "arraybuffer";
+  socket.onopen = () => { page.socket = socket; say("connected: manami can see and hear you"); };
+  socket.onmessage = (event) => { try { onCue(JSON.parse(event.data)); } catch (e) { console.warn(e); } };
+  socket.onclose = () => { page.socket = null; say("disconnected; trying again…"); setTimeout(connect, 1000); };
+}
+
+// --- camera and microphone -----------------------------------------------------------------
+function sendFrames() {
+  const s = page.settings;
+  const frame = document.createElement("canvas");
+  frame.width = s.width; frame.height = s.height;
+  const context = frame.getContext("2d");
+  setInterval(() => {
+    if (!page.socket || video.readyState < 2 || page.socket.bufferedAmount > 256 * 1024) return;
+    context.drawImage(video, 0, 0, s.width, s.height);
+    const taken = Date.now();
+    frame.toBlob(async (blob) => {
+      if (!blob) return;
+      const jpeg = new Uint8Array(await blob.arrayBuffer());
+      const message = new Uint8Array(8 + jpeg.length);
+      new DataView(message.buffer).setFloat64(0, taken, true);
+      message.set(jpeg, 8);
+      send(message.buffer);
+      page.sent += 1;
+    }, "image/jpeg", s.quality);
+  }, 1000 / s.fps);
+}
+
+function sendLevels() {
+  const context = new AudioContext();
+  page.audio = context;
+  const source = context.createMediaStreamSource(page.stream);
+  const meter = context.createScriptProcessor(2048, 1, 1);
+  meter.onaudioprocess = (event) => {
+    const samples = event.inputBuffer.getChannelData(0);
+    for (let i = 0; i < samples.length; i++) page.squares += samples[i] * samples[i];
+    page.samples += samples.length;
+  };
+  const silent = context.createGain(); silent.gain.value = 0;
+  source.connect(meter); meter.connect(silent); silent.connect(context.destination);
+  setInterval(() => {
+    if (page.samples === 0) return;
+    const rms = Math.min(1, Math.sqrt(page.squares / page.samples));
+    page.squares = 0; page.samples = 0;
+    send(JSON.stringify({ type: "level", rms: rms, seconds: 0.1, taken: Date.now() }));
+  }, 100);
+  return context;
+}
+
+async function begin() {
+  page.settings = await (await fetch("/page.json")).json();
+  try {
+    page.stream = await navigator.mediaDevices.getUserMedia({
+      video: { width: 640, height: 480 }, audio: { echoCancellation: true, noiseSuppression: false },
+    });
+  } catch (error) {
+    say("manami needs the camera and the microphone: " + error.message + " (allow them and reload)");
+    return;
+  }
+  video.srcObject = page.stream;
+  const context = sendLevels();
+  const go = () => { connect(); sendFrames(); };
+  if (context.state === "suspended") {  // browsers start sound only after a click
+    const start = document.getElementById("start");
+    start.hidden = false;
+    say("press Start");
+    start.onclick = async () => { await context.resume(); start.hidden = true; go(); };
+  } else {
+    go();
+  }
+}
+begin();

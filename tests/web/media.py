@@ -1,0 +1,75 @@
+"""The fake camera and microphone Chromium is given in the browser tests: a y4m video of a real
+photograph (scikit-image's astronaut) and a WAV of espeak-ng speech padded with known silence."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import wave
+from pathlib import Path
+
+import numpy as np
+
+#: the camera's frame (a webcam's VGA) and where the photograph sits in it
+WIDTH, HEIGHT = 640, 480
+SAMPLE_RATE = 16000
+#: the WAV: silence (the page's ambient calibration), speech, then silence to the end
+LEAD_SILENCE = 3.0
+TAIL_SILENCE = 90.0
+SENTENCE = ("Hello manami, I like your dance very much. Tell me another joke please, "
+            "the one about the cat was so funny, and then wave your arms again for me.")
+
+
+def astronaut_frame() -> np.ndarray:
+    """The astronaut (512 x 512) scaled to 480 x 480 in the middle of a grey 640 x 480 frame (RGB)."""
+    import cv2
+    from skimage import data
+
+    photo = cv2.resize(data.astronaut(), (HEIGHT, HEIGHT), interpolation=cv2.INTER_AREA)
+    frame = np.full((HEIGHT, WIDTH, 3), 128, dtype=np.uint8)
+    left = (WIDTH - HEIGHT) // 2
+    frame[:, left:left + HEIGHT] = photo
+    return frame
+
+
+def write_y4m(path: Path, rgb: np.ndarray, frames: int = 1, fps: int = 5) -> Path:
+    """YUV4MPEG2 with 4:2:0 chroma (BT.601 full range, as JPEG); Chromium loops its frames."""
+    height, width, _ = rgb.shape
+    r, g, b = (rgb[..., i].astype(np.float64) for i in range(3))
+    y = 0.299 * r + 0.587 * g + 0.114 * b
+    u = -0.168736 * r - 0.331264 * g + 0.5 * b + 128
+    v = 0.5 * r - 0.418688 * g - 0.081312 * b + 128
+
+    def half(plane: np.ndarray) -> np.ndarray:
+        return plane.reshape(height // 2, 2, width // 2, 2).mean(axis=(1, 3))
+
+    planes = b"".join(np.clip(np.rint(p), 0, 255).astype(np.uint8).tobytes() for p in (y, half(u), half(v)))
+    with path.open("wb") as handle:
+        handle.write(f"YUV4MPEG2 W{width} H{height} F{fps}:1 Ip A1:1 C420jpeg\n".encode())
+        for _ in range(frames):
+            handle.write(b"FRAME\n" + planes)
+    return path
+
+
+def speech_wav(path: Path) -> float:
+    """Write the test's microphone WAV; returns the seconds of speech in it."""
+    espeak = shutil.which("espeak-ng")
+    assert espeak is not None, "espeak-ng is a Debian package of the project (deploy/apt-packages.txt)"
+    raw = path.with_suffix(".speech.wav")
+    subprocess.run([espeak, "-v", "en-us", "-s", "150", "-w", str(raw), "--", SENTENCE], check=True,
+                   capture_output=True, timeout=60)
+    with wave.open(str(raw), "rb") as source:
+        rate = source.getframerate()
+        speech = np.frombuffer(source.readframes(source.getnframes()), dtype="<i2")
+    raw.unlink()
+    speech = np.interp(np.arange(0, len(speech), rate / SAMPLE_RATE), np.arange(len(speech)), speech).astype(np.int16)
+    voiced = np.flatnonzero(np.abs(speech) > 300)
+    speech = speech[voiced[0]:voiced[-1] + 1]  # espeak's own lead and tail silence off: the length is the talk
+    samples = np.concatenate([np.zeros(int(LEAD_SILENCE * SAMPLE_RATE), np.int16), speech,
+                              np.zeros(int(TAIL_SILENCE * SAMPLE_RATE), np.int16)])
+    with wave.open(str(path), "wb") as target:
+        target.setnchannels(1)
+        target.setsampwidth(2)
+        target.setframerate(SAMPLE_RATE)
+        target.writeframes(samples.tobytes())
+    return len(speech) / SAMPLE_RATE
