@@ -1,0 +1,124 @@
+"""The browser body in a real headless Chromium: ``manami up --body browser`` learns from the
+astronaut's face and an espeak-ng voice through the avatar page, the console shows it and steers
+it, and a page that goes away mid-step costs degraded steps, never a stall."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import pytest
+from conftest import wait_steps
+
+from protocol.messages import Emotion
+from services.learner.persistence import load_learner
+from services.range.backends.browser import RANGE_ERROR
+from services.testing import ROOT, wait_until
+
+pytestmark = pytest.mark.slow
+
+#: the known case of the range estimate (README, "Meet manami in your browser"): the astronaut's
+#: cheek-to-cheek width measured by hand on the 640 x 480 frame, 83 px, with an adult's 13 cm at
+#: a 60-degree camera's 554 px focal length
+KNOWN_DISTANCE_CM = 554.3 * 13.0 / 83
+WINDOW = 3.0
+SCREENSHOTS = ROOT / "docs" / "web"
+
+
+def save_screenshot(page, name: str, tmp_path: Path) -> None:
+    """Every run makes the screenshot; MANAMI_SCREENSHOTS=1 also puts it in docs/web for the README."""
+    shot = tmp_path / name
+    page.screenshot(path=str(shot), full_page=True)
+    assert shot.stat().st_size > 10_000  # a rendered page, not a blank one
+    if os.environ.get("MANAMI_SCREENSHOTS") == "1":
+        SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+        shutil.copy(shot, SCREENSHOTS / name)
+
+
+def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factory, browser, media, tmp_path) -> None:
+    body = body_factory("--steps", "3")
+    body.wait_line("waiting for a browser")
+    assert body.steps() == []  # no page, no session
+    assert re.fullmatch(r"http://127\.0\.0\.1:\d+/console\?token=[0-9a-f]{32}", body.console)
+    console = browser.open(body.console)
+    avatar = browser.open(body.avatar)
+    records = wait_steps(body, 3)
+    wait_until(lambda: body.process.poll() is not None, 60, "manami up to end after 3 steps")
+    assert body.process.returncode == 0, "\n".join(body.lines)
+
+    assert all(r.emotion is Emotion.HAPPY for r in records), records
+    assert all(abs(r.distance_cm - KNOWN_DISTANCE_CM) <= RANGE_ERROR * KNOWN_DISTANCE_CM for r in records), records
+    # the WAV speaks once, from when the page opened the microphone: step 1 hears it, the rest silence
+    assert abs(records[0].talk_seconds - media.speech_seconds) <= WINDOW, (records[0].talk_seconds, media.speech_seconds)
+    assert [r.talk_seconds for r in records[1:]] == [0.0, 0.0]
+    assert not any(r.degraded or r.missing_actuators for r in records), records
+
+    # the console shows the same steps, from its DOM
+    wait_until(lambda: console.evaluate("document.body.dataset.step") == "3", 10, "the console to show step 3")
+    shown = console.evaluate("window.manamiConsole.shown")
+    assert [s["step"] for s in shown][-3:] == [1, 2, 3]
+    assert [(s["talk"], s["distance"], s["emotion"]) for s in shown[-3:]] == [
+        (r.talk_seconds, r.distance_cm, str(r.emotion)) for r in records]
+    assert console.inner_text("#emotion") == "happy"
+    assert console.inner_text("#action") == records[-1].action
+    state = load_learner(body.data / "learner-frac.json")
+    q_cells = console.eval_on_selector_all("#q td", "cells => cells.map(c => Number(c.textContent))")
+    assert q_cells == pytest.approx([round(v, 2) for v in state.q.ravel().tolist()], abs=0.006)
+    save_screenshot(console, "console.png", tmp_path)
+    save_screenshot(avatar, "avatar.png", tmp_path)
+
+
+def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, browser) -> None:
+    body = body_factory()
+    base = body.console.split("?")[0]
+    for url in (base, base + "?token=wrong"):
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(url, timeout=10)
+        assert refused.value.code == 403
+    wrong = browser.open(base + "?token=wrong")
+    assert "needs its token" in wrong.inner_text("body")
+    console = browser.open(body.console)
+    browser.open(body.avatar)
+    wait_steps(body, 1)
+
+    console.click("#pause")
+    heard = int(re.search(r"during step (\d+)", body.wait_line("control: pause from console")).group(1))
+    paused = int(re.search(r"paused before step (\d+)", body.wait_line("paused before step")).group(1))
+    assert paused == heard + 1  # the step under way completed; no new one began
+    console.fill("#note", "the participant sneezed")
+    console.click("#marker")
+    body.wait_line("control: marker 'the participant sneezed'")
+    assert len(body.steps()) == heard
+    wait_until(lambda: console.inner_text("#mode") == "paused", 10, "the console to show the pause")
+
+    console.click("#resume")
+    records = wait_steps(body, heard + 1)
+    assert [m.note for m in records[heard].markers] == ["the participant sneezed"]
+    console.click("#stop")
+    wait_until(lambda: body.process.poll() is not None, 90, "manami up to end after stop")
+    assert body.process.returncode == 0, "\n".join(body.lines)
+    final = body.steps()
+    assert load_learner(body.data / "learner-frac.json").step == final[-1].step
+    assert f"stopped by the operator after step {final[-1].step}" in "\n".join(body.lines)
+
+
+def test_a_page_closed_mid_step_gives_degraded_steps_and_a_reopened_one_is_used_again(body_factory, browser) -> None:
+    body = body_factory()
+    avatar = browser.open(body.avatar)
+    wait_steps(body, 1)
+    avatar.close()  # mid-step: step 2 has begun or is about to
+    closed_at = len(body.steps())
+    degraded = wait_until(lambda: [r for r in body.steps()[closed_at:] if r.degraded], 90, "a degraded step")
+    later = degraded[-1]
+    assert {"audio", "range", "vision"} <= set(later.degraded_sensors) or later.missing_actuators, later
+    assert body.process.poll() is None  # no stall, no crash: the session goes on
+    count = len(body.steps())
+    browser.open(body.avatar)
+    again = wait_until(lambda: [r for r in body.steps()[count:] if not r.degraded and not r.missing_actuators], 120,
+                       "a whole step with the reopened page")
+    assert again[0].emotion is Emotion.HAPPY
+    assert body.stop() in (0, 130)
