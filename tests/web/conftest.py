@@ -1,6 +1,6 @@
 """A browser body for tests: ``manami up --body browser`` as a real process tree, and a real
 headless Chromium (Debian's, driven by Playwright; it never downloads one) whose camera is a y4m
-of scikit-image's astronaut and whose microphone is an espeak-ng WAV (tests/web/media.py)."""
+of scikit-image's astronaut and whose microphone is an espeak-ng WAV (services/web/fake_media.py)."""
 
 from __future__ import annotations
 
@@ -17,13 +17,7 @@ import pytest
 
 from services.testing import ROOT, wait_until
 from services.up.processes import free_port
-
-sys.path.insert(0, str(Path(__file__).parent))
-from media import astronaut_frame, speech_wav, write_y4m  # noqa: E402
-
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run"]
+from services.web.fake_media import astronaut_frame, chromium_with_fake_media, speech_wav, write_y4m
 
 
 class Media:
@@ -43,14 +37,7 @@ class Browser:
     """One Chromium with the fake camera and microphone; ``open(url)`` gives a page."""
 
     def __init__(self, playwright, media: Media, profile: Path) -> None:
-        self.context = playwright.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, headless=True,
-            args=[*CHROMIUM_FLAGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
-                  "--autoplay-policy=no-user-gesture-required",
-                  f"--use-file-for-fake-video-capture={media.video}",
-                  # %noloop: the speech is heard once, from when the page opens the microphone
-                  f"--use-file-for-fake-audio-capture={media.audio}%noloop"],
-        )
+        self.context = chromium_with_fake_media(playwright, profile, media.video, media.audio)
 
     def open(self, url: str):  # noqa: ANN201 - a playwright Page
         page = self.context.new_page()
@@ -63,8 +50,6 @@ class Browser:
 
 @pytest.fixture
 def browser(media: Media, tmp_path: Path) -> Iterator[Browser]:
-    if not os.path.exists(CHROMIUM):
-        pytest.fail(f"{CHROMIUM} is missing: it is a Debian package of the project (deploy/apt-packages.txt)")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:

@@ -1,5 +1,7 @@
-"""The fake camera and microphone Chromium is given in the browser tests: a y4m video of a real
-photograph (scikit-image's astronaut) and a WAV of espeak-ng speech padded with known silence."""
+"""The fake camera and microphone Chromium is given in the browser tests and the benchmark: a y4m
+video of a real photograph (scikit-image's astronaut) and a WAV of espeak-ng speech padded with
+known silence. A test double shipped in the package, like gpiozero's mock pins; it needs the dev
+extra (scikit-image) and espeak-ng."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import shutil
 import subprocess
 import wave
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -73,3 +76,21 @@ def speech_wav(path: Path) -> float:
         target.setframerate(SAMPLE_RATE)
         target.writeframes(samples.tobytes())
     return len(speech) / SAMPLE_RATE
+
+
+CHROMIUM = "/usr/bin/chromium"  # Debian's package; Playwright never downloads a browser here
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run")
+
+
+def chromium_with_fake_media(playwright: Any, profile: Path, video: Path, audio: Path) -> Any:
+    """A persistent Chromium context on a fresh profile folder whose camera plays ``video`` (y4m,
+    looped) and whose microphone plays ``audio`` (WAV) once, from when a page opens it."""
+    if not Path(CHROMIUM).exists():
+        raise RuntimeError(f"{CHROMIUM} is missing: it is a Debian package of the project (deploy/apt-packages.txt)")
+    return playwright.chromium.launch_persistent_context(
+        str(profile), executable_path=CHROMIUM, headless=True,
+        args=[*CHROMIUM_FLAGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
+              "--autoplay-policy=no-user-gesture-required",
+              f"--use-file-for-fake-video-capture={video}", f"--use-file-for-fake-audio-capture={audio}%noloop"],
+    )
