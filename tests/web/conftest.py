@@ -9,7 +9,6 @@ import queue
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -126,6 +125,9 @@ class BrowserBody:
         except Exception:  # a line being written: read again at the next poll
             return []
 
+    def wait_steps(self, count: int, timeout: float = 120) -> list:
+        return wait_until(lambda: len(self.steps()) >= count and self.steps(), timeout, f"{count} steps")
+
     def log(self, service: str) -> str:
         path = self.data / "logs" / f"{service}.log"
         return path.read_text(errors="replace") if path.exists() else ""
@@ -161,8 +163,3 @@ def body_factory(tmp_path: Path) -> Iterator:
             body.stop()
 
 
-def wait_steps(body: BrowserBody, count: int, timeout: float = 120) -> list:
-    return wait_until(lambda: len(body.steps()) >= count and body.steps(), timeout, f"{count} steps")
-
-
-__all__ = ["Browser", "BrowserBody", "Media", "time", "wait_steps"]

@@ -12,7 +12,6 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from conftest import wait_steps
 
 from protocol.messages import Emotion
 from services.learner.persistence import load_learner
@@ -46,7 +45,12 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
     assert re.fullmatch(r"http://127\.0\.0\.1:\d+/console\?token=[0-9a-f]{32}", body.console)
     console = browser.open(body.console)
     avatar = browser.open(body.avatar)
-    records = wait_steps(body, 3)
+    body.wait_steps(2)
+    # mid-session, step 3 being presented: the pages as a participant and an experimenter see them
+    wait_until(lambda: avatar.inner_text("#bubble").strip(), 30, "the avatar to say step 3's line")
+    save_screenshot(avatar, "avatar.png", tmp_path)
+    save_screenshot(console, "console.png", tmp_path)
+    records = body.wait_steps(3)
     wait_until(lambda: body.process.poll() is not None, 60, "manami up to end after 3 steps")
     assert body.process.returncode == 0, "\n".join(body.lines)
 
@@ -68,8 +72,6 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
     state = load_learner(body.data / "learner-frac.json")
     q_cells = console.eval_on_selector_all("#q td", "cells => cells.map(c => Number(c.textContent))")
     assert q_cells == pytest.approx([round(v, 2) for v in state.q.ravel().tolist()], abs=0.006)
-    save_screenshot(console, "console.png", tmp_path)
-    save_screenshot(avatar, "avatar.png", tmp_path)
 
 
 def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, browser) -> None:
@@ -83,7 +85,7 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
     assert "needs its token" in wrong.inner_text("body")
     console = browser.open(body.console)
     browser.open(body.avatar)
-    wait_steps(body, 1)
+    body.wait_steps(1)
 
     console.click("#pause")
     heard = int(re.search(r"during step (\d+)", body.wait_line("control: pause from console")).group(1))
@@ -96,7 +98,7 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
     wait_until(lambda: console.inner_text("#mode") == "paused", 10, "the console to show the pause")
 
     console.click("#resume")
-    records = wait_steps(body, heard + 1)
+    records = body.wait_steps(heard + 1)
     assert [m.note for m in records[heard].markers] == ["the participant sneezed"]
     console.click("#stop")
     wait_until(lambda: body.process.poll() is not None, 90, "manami up to end after stop")
@@ -109,7 +111,7 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
 def test_a_page_closed_mid_step_gives_degraded_steps_and_a_reopened_one_is_used_again(body_factory, browser) -> None:
     body = body_factory()
     avatar = browser.open(body.avatar)
-    wait_steps(body, 1)
+    body.wait_steps(1)
     avatar.close()  # mid-step: step 2 has begun or is about to
     closed_at = len(body.steps())
     degraded = wait_until(lambda: [r for r in body.steps()[closed_at:] if r.degraded], 90, "a degraded step")
