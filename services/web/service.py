@@ -163,7 +163,7 @@ def main(config: Config, stop: threading.Event) -> int:
         node.subscribe(keys.control(robot), ControlCommand, lambda c: bridge.changed(view.on_control, c))
         for service in keys.ACTUATOR_SERVICES:
             node.subscribe(keys.cue(robot, service), AvatarCue, bridge.on_cue)
-        alive = AliveServices(node.session, robot, on_change=lambda s, up: bridge.changed(view.on_alive, s, up))
+        watched = AliveServices(node.session, robot, on_change=lambda s, up: bridge.changed(view.on_alive, s, up))
         server = uvicorn.Server(uvicorn.Config(
             make_app(bridge), host=host, port=port, log_level="warning", ws="websockets-sansio", ws_max_size=WS_MAX_SIZE,
             lifespan="off", access_log=False,
@@ -182,5 +182,5 @@ def main(config: Config, stop: threading.Event) -> int:
         stop.wait()
         server.should_exit = True
         thread.join(timeout=5)
-        del alive
+        log.info("web: stopped; watched %s", sorted(watched.current()))
     return 0

@@ -108,18 +108,27 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
     assert f"stopped by the operator after step {final[-1].step}" in "\n".join(body.lines)
 
 
-def test_a_page_closed_mid_step_gives_degraded_steps_and_a_reopened_one_is_used_again(body_factory, browser) -> None:
+#: a page frozen this long (its main thread busy) misses a whole step's deadlines, then comes back
+FREEZE_SECONDS = 25
+
+
+@pytest.mark.parametrize("how", ["closed", "frozen"])
+def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(body_factory, browser, how) -> None:
     body = body_factory()
     avatar = browser.open(body.avatar)
     body.wait_steps(1)
-    avatar.close()  # mid-step: step 2 has begun or is about to
+    if how == "closed":
+        avatar.close()  # mid-step: step 2 has begun or is about to
+    else:  # the socket stays open; nothing is sent, nothing read
+        avatar.evaluate(f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)")
     closed_at = len(body.steps())
     degraded = wait_until(lambda: [r for r in body.steps()[closed_at:] if r.degraded], 90, "a degraded step")
     later = degraded[-1]
     assert {"audio", "range", "vision"} <= set(later.degraded_sensors) or later.missing_actuators, later
     assert body.process.poll() is None  # no stall, no crash: the session goes on
     count = len(body.steps())
-    browser.open(body.avatar)
+    if how == "closed":
+        browser.open(body.avatar)
     again = wait_until(lambda: [r for r in body.steps()[count:] if not r.degraded and not r.missing_actuators], 120,
                        "a whole step with the reopened page")
     assert again[0].emotion is Emotion.HAPPY

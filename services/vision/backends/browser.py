@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from protocol.bus import BusSettings
+from protocol.messages import Emotion
 from services.vision.backends.models import FrameEmotionSensor
 from services.web.feed import PageFeed
 
@@ -59,6 +60,6 @@ class BrowserEmotionSensor(FrameEmotionSensor):
         frame = self.feed.frame_after(self._asked, time.monotonic() + self.frame_wait)
         return None if frame is None else decode_jpeg(frame.jpeg)
 
-    def emotion(self, step: int, timeout: float):  # noqa: ANN201 - Emotion | None, as the base's
+    def emotion(self, step: int, timeout: float) -> Emotion | None:
         self._asked = time.monotonic()
         return super().emotion(step, timeout)
