@@ -97,6 +97,7 @@ def run_actuator_service(
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
     with make_backend(name, config, registry, bus=config.bus, robot=robot) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
+        node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         node.core_stale = lambda: core.stale
         node.core_failed = lambda: core.failed
         commands: queue.Queue[ActionCommand | SafetyEvent] = inbox()

@@ -75,6 +75,7 @@ def run_sensor_service(
     feed = ParticipantFeed()
     with make_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend, ServiceNode(name, config) as node:
         core = core_class(robot, backend)
+        node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
         )

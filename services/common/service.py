@@ -130,9 +130,14 @@ class ServiceNode:
         self.core_stale: Callable[[], int] = lambda: 0
         #: actions the service's core could not or would not perform
         self.core_failed: Callable[[], int] = lambda: 0
+        #: counters of sessions the service's back-end opened itself (the browser back-ends')
+        self.more_counters: list[Counters] = []
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
+        for counters in self.more_counters:
+            more_received, more_dropped, more_stale = counters.snapshot()
+            received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
             stale=stale + self.core_stale(), failed=self.core_failed(),

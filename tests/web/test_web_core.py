@@ -136,3 +136,35 @@ def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_message
     counted = wait_until(lambda: (s := status()).dropped.get("ws/console") == 2 and s, 20, "the drops to be counted")
     assert counted.dropped["ws/avatar"] == 3 and counted.received["ws/avatar"] == 2
     assert msgspec.to_builtins(counted)["service"] == "web"
+
+
+@pytest.mark.slow
+def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: TestRobot) -> None:
+    robot.start("audio", audio__backend="browser")
+    robot.start("range", range__backend="browser")
+    robot.inject("""
+        hold = 0
+        [[message]]
+        key = "web/level"
+        raw_hex = "c1"
+        [[message]]
+        key = "web/level"
+        type = "level"
+        robot = "someone-else"
+        rms = 0.5
+        [[message]]
+        key = "web/frame"
+        raw = "not msgpack at all"
+        [[message]]
+        key = "web/level"
+        type = "level"
+        rms = 0.25
+    """)
+
+    def status(service: str) -> ServiceStatus:
+        return decode_json(robot.manami("status", service).stdout, ServiceStatus)
+
+    level_key, frame_key = f"manami/{robot.id}/web/level", f"manami/{robot.id}/web/frame"
+    audio = wait_until(lambda: (s := status("audio")).received.get(level_key) and s, 20, "audio to hear the level")
+    assert (audio.dropped[level_key], audio.received[level_key]) == (2, 1)
+    assert status("range").dropped[frame_key] == 1

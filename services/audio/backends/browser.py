@@ -63,6 +63,7 @@ class BrowserTalkSensor:
         self.calibration_levels = max(1, round(positive(owner, "calibration_seconds", calibration_seconds)
                                                / self.level_seconds))
         self.feed = PageFeed(bus or BusSettings(), robot, ("level",))
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self.threshold: float | None = None
         self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
 

@@ -40,6 +40,7 @@ class BrowserArms:
         self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
         self.robot = robot
         self.feed = PageFeed(bus or BusSettings(), robot, ("done",), cue_service="motion")
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)  # a restart does not reuse numbers
         self._stop = threading.Event()
         self._angles: tuple[float, float] = (REST_ANGLE, REST_ANGLE)

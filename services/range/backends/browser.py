@@ -49,6 +49,7 @@ class BrowserDistanceSensor:
         self.frame_wait = positive(owner, "frame_wait", frame_wait)
         self.detector = FaceDetector(min_face_size=min_face_size)
         self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
 
     def __enter__(self) -> BrowserDistanceSensor:
         self.feed.__enter__()

@@ -42,6 +42,7 @@ class BrowserEmotionSensor(FrameEmotionSensor):
         frame_wait: float = FRAME_WAIT,
     ) -> None:
         self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self.frame_wait = float(frame_wait)
         self._asked = 0.0
         super().__init__(model, detector, deepface_home, light_model_path, threads)

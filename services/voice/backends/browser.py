@@ -26,6 +26,7 @@ class BrowserSpeaker:
         self.done_timeout = positive("voice (browser)", "done_timeout", done_timeout)
         self.robot = robot
         self.feed = PageFeed(bus or BusSettings(), robot, ("done",), cue_service="voice")
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)
 
     def __enter__(self) -> BrowserSpeaker:
