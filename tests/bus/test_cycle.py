@@ -18,7 +18,7 @@ from protocol.messages import (
 )
 from services.common.config import Deadlines
 from services.learner.algorithms import FracQLearning
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away, waiting_to_begin
 from services.learner.replay import replay
 from services.learner.step import describe_step
 
@@ -241,3 +241,13 @@ def test_a_marker_survives_a_step_the_robot_went_away_in() -> None:
     assert cycle.phase is Phase.IDLE
     cycle.alive.update(ALL)
     assert [m.note for m in run_step(cycle, 1.0).markers] == ["lost wifi"]
+
+
+@pytest.mark.parametrize(("alive", "begin_with", "waiting"), [
+    (ALL, (), None),
+    (ALL, ("avatar",), "waiting for a browser: open the avatar page"),
+    (ALL | {"avatar"}, ("avatar",), None),
+    (set(), ("avatar",), "waiting for a browser: open the avatar page"),
+])
+def test_the_session_begins_only_once_its_begin_with_tokens_are_up(alive, begin_with, waiting) -> None:
+    assert waiting_to_begin(alive, begin_with) == waiting
