@@ -12,28 +12,19 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from protocol import keys
-from protocol.bus import AliveServices, TypedPublisher
 from protocol.catalogue import load_catalogue
-from protocol.keys import ACTUATOR_SERVICES
-from protocol.messages import (
-    SENSORS,
-    ActionCommand,
-    ActuatorDone,
-    ControlCommand,
-    DistanceReading,
-    EmotionReading,
-    SenseRequest,
-    StepRecord,
-    TalkReading,
-)
+from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, SenseRequest, StepRecord
+from protocol.sensors import SENSORS, SensorTable
+from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
-from services.common.service import ServiceNode, inbox
+from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away, waiting_to_begin
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, waiting_to_begin
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -48,35 +39,41 @@ def session_store(config: Config) -> SessionStore:
     return SessionStore(Path(config.learner.data), config.learner.algorithm, durable=config.learner.durable)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def subscriptions(
+    robot: str, sensors: SensorTable = SENSORS, actuators: tuple[str, ...] = ACTUATOR_SERVICES
+) -> list[tuple[str, type]]:
+    """What the learner listens to: each sensor's reading key and type, each actuator's done key."""
+    return [(keys.reading(robot, s.name, s.service), s.reading) for s in sensors] + [
+        (keys.done(robot, actuator), ActuatorDone) for actuator in actuators
+    ]
+
+
+def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
+    """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)
     state_path, log_path = store.checkpointer.path, store.log_path
     learner, restored = store.open(
-        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed)
+        make_learner(settings.algorithm, catalogue=catalogue, params=settings.params, seed=settings.seed),
+        resume=settings.resume,
     )
     if restored:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
     events: queue.Queue[Any] = inbox()
-    with store, ServiceNode("learner", config) as node:
-        publishers: dict[str, TypedPublisher] = {
+    with store, node_factory("learner", config) as node:
+        publishers: dict[str, Publisher] = {
             "action": node.publisher(keys.action(robot)),
             "step": node.publisher(keys.step(robot)),
         }
-        for sensor in SENSORS:
+        for sensor in SENSORS.names:
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
-        node.subscribe(keys.reading(robot, "talk"), TalkReading, events.put_nowait)
-        node.subscribe(keys.reading(robot, "distance"), DistanceReading, events.put_nowait)
-        node.subscribe(keys.reading(robot, "emotion"), EmotionReading, events.put_nowait)
-        for actuator in ACTUATOR_SERVICES:
-            node.subscribe(keys.done(robot, actuator), ActuatorDone, events.put_nowait)
+        for key, kind in subscriptions(robot):
+            node.subscribe(key, kind, events.put_nowait)
         # a liveliness change or an operator's control must not be lost to a flood of readings: it
         # waits for room
         node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
-        alive = AliveServices(
-            node.session, robot, on_change=lambda service, up: events.put(Liveliness(service, up), timeout=5.0)
-        )
+        alive = node.watch_alive(lambda service, up: events.put(Liveliness(service, up), timeout=5.0))
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -100,6 +97,11 @@ def main(config: Config, stop: threading.Event) -> int:
         def out_of_time() -> bool:
             return bool(settings.duration) and time.monotonic() - started >= settings.duration
 
+        def say(line: str) -> None:
+            log.info("%s", line)
+            if not settings.quiet:
+                print(line, flush=True)
+
         def feed(timeout: float) -> bool:
             """Hand the cycle the next event (if one comes within ``timeout``); False: none came."""
             try:
@@ -111,11 +113,6 @@ def main(config: Config, stop: threading.Event) -> int:
                 say(f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
                     f" from {event.source or 'an operator'} during step {learner.step + 1}")
             return True
-
-        def say(line: str) -> None:
-            log.info("%s", line)
-            if not settings.quiet:
-                print(line, flush=True)
 
         waiting = waiting_to_begin(alive, settings.begin_with)
         if waiting is not None:
@@ -140,14 +137,14 @@ def main(config: Config, stop: threading.Event) -> int:
                 if cycle.may_begin:
                     say(f"resumed; going on with step {learner.step + 1}")
                 continue
-            away = robot_away(alive, settings.wait_for)
+            away = cycle.wait_if_away()
             if away is not None:
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
-                while away is not None and cycle.may_begin and not stop.is_set() and not out_of_time():
-                    feed(0.2)  # late readings and reports are counted by the cycle as stale
-                    away = robot_away(alive, settings.wait_for)
-                if away is not None or not cycle.may_begin:
+                while cycle.phase is Phase.AWAY and cycle.may_begin and not stop.is_set() and not out_of_time():
+                    if not feed(0.2):  # late readings and reports are counted by the cycle as stale
+                        cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
+                if cycle.phase is Phase.AWAY:
                     continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,

@@ -36,13 +36,21 @@ from protocol.messages import (
     MicLevel,
     StepRecord,
 )
-from services.learner.algorithms import Choice, make_learner
+from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
 
 FRAME_HEADER = struct.Struct("<d")
 JPEG_START = b"\xff\xd8"
 #: steps of talk and reward the console's plot keeps
 HISTORY = 600
+
+
+def parse_listen(listen: str) -> tuple[str, int]:
+    """``web.listen`` (``HOST:PORT``) as a host and a port."""
+    host, sep, port = listen.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        raise ValueError(f"web.listen: expected HOST:PORT, not {listen!r}")
+    return host.strip("[]"), int(port)
 
 
 def new_token() -> str:
@@ -98,7 +106,8 @@ class PageGate:
             message: Any = MicLevel(robot=self.robot, rms=item.rms, seconds=item.seconds, taken=item.taken / 1000)
         else:
             message = AvatarDone(robot=self.robot, cue=item.cue, part=item.part, ok=item.ok, error=item.error[:500])
-        return self._checked(message)
+        checked: CameraFrame | MicLevel | AvatarDone = self._checked(message)
+        return checked
 
     def _frame(self, data: bytes) -> CameraFrame:
         if len(data) <= FRAME_HEADER.size or data[FRAME_HEADER.size:FRAME_HEADER.size + 2] != JPEG_START:
@@ -110,7 +119,8 @@ class PageGate:
         if not math.isfinite(taken_ms) or taken_ms < 0:
             raise BadPayload(f"the frame's clock stamp {taken_ms!r} is not a time")
         self.seq += 1
-        return self._checked(CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000))
+        checked: CameraFrame = self._checked(CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000))
+        return checked
 
     @staticmethod
     def _checked(message: Any) -> Any:
@@ -153,11 +163,13 @@ class ConsoleView:
         self.version = 0  # grows with every change: a console's sender sends only new versions
 
     def on_record(self, record: StepRecord) -> None:
-        if record.step == self.mirror.step + 1:  # heard from its first step on: the mirror is exact
-            per_category = self.mirror.q.shape[1] == len(self.catalogue.categories)
+        mirror = self.mirror
+        # heard from its first step on, a Q-learner's mirror is exact; the baselines have no table to show
+        if isinstance(mirror, TableLearner) and record.step == mirror.step + 1:
+            per_category = mirror.q.shape[1] == len(self.catalogue.categories)
             column = record.category if per_category else self.catalogue.index_of[record.action]
-            self.mirror.learn(record.state, Choice(record.category, record.action, column, 0), record.reward,
-                              record.next_state)
+            mirror.learn(record.state, Choice(record.category, record.action, column, 0), record.reward,
+                         record.next_state)
         self.last = record
         self.history = (self.history + [(record.step, record.talk_seconds, record.reward)])[-HISTORY:]
         self.markers += [{"time": m.time, "note": m.note, "step": record.step} for m in record.markers]
@@ -180,9 +192,19 @@ class ConsoleView:
             self.stopped = True
         self.version += 1
 
+    def _tables(self) -> dict[str, Any]:
+        mirror = self.mirror
+        if not isinstance(mirror, TableLearner):
+            return {"q": [], "columns": [], "r": []}
+        per_category = mirror.q.shape[1] == len(self.catalogue.categories)
+        return {
+            "q": [[round(float(v), 3) for v in row] for row in mirror.q.tolist()],
+            "columns": list(self.catalogue.categories) if per_category else [a.id for a in self.catalogue.actions],
+            "r": [round(mirror.r_value(c), 3) for c in range(len(self.catalogue.categories))],
+        }
+
     def snapshot(self) -> dict[str, Any]:
         record = self.last
-        mirror = self.mirror
         step: dict[str, Any] | None = None
         if record is not None:
             step = {
@@ -202,10 +224,7 @@ class ConsoleView:
             "presenting": None if presenting is None else {
                 "step": presenting.step, "action": presenting.action.id,
                 "category": self.catalogue.categories[presenting.category], "words": presenting.action.words},
-            "q": [[round(float(v), 3) for v in row] for row in mirror.q.tolist()],
-            "columns": list(self.catalogue.categories) if mirror.q.shape[1] == len(self.catalogue.categories)
-            else [a.id for a in self.catalogue.actions],
-            "r": [round(mirror.r_value(c), 3) for c in range(len(self.catalogue.categories))],
+            **self._tables(),
             "categories": list(self.catalogue.categories),
             "history": [{"step": s, "talk": t, "reward": r} for s, t, r in self.history],
             "alive": {service: service in self.alive for service in self.services},

@@ -11,6 +11,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 from typing import Any
 
@@ -37,13 +38,14 @@ class PageFeed:
         self.levels: collections.deque[tuple[float, MicLevel]] = collections.deque(maxlen=LEVELS_KEPT)
         self._done: collections.OrderedDict[int, AvatarDone] = collections.OrderedDict()
         self._session: zenoh.Session | None = None
-        self._subscribers: list[zenoh.Subscriber] = []
+        self._subscribers: list[zenoh.Subscriber[None]] = []
         self._cues: TypedPublisher | None = None
 
     def __enter__(self) -> PageFeed:
         self._session = open_session(self.bus)
-        handlers = {"frame": (CameraFrame, self._on_frame), "level": (MicLevel, self._on_level),
-                    "done": (AvatarDone, self._on_done)}
+        handlers: dict[str, tuple[type, Callable[[Any], None]]] = {
+            "frame": (CameraFrame, self._on_frame), "level": (MicLevel, self._on_level), "done": (AvatarDone, self._on_done),
+        }
         for topic in self.topics:
             kind, handler = handlers[topic]
             self._subscribers.append(
@@ -94,7 +96,9 @@ class PageFeed:
 
     def frame_after(self, since: float, deadline: float) -> CameraFrame | None:
         """The first frame heard after ``since`` (monotonic), waiting until ``deadline``."""
-        return self.wait(lambda: self.frame if self.frame is not None and self.frame_heard > since else None, deadline)
+        frame: CameraFrame | None = self.wait(
+            lambda: self.frame if self.frame is not None and self.frame_heard > since else None, deadline)
+        return frame
 
     def heard_levels(self, since: float = 0.0) -> list[tuple[float, MicLevel]]:
         """``(heard at, level)`` of the levels heard after ``since`` (monotonic)."""

@@ -26,7 +26,7 @@ from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame,
 from services.common.config import Config
 from services.common.service import ServiceNode
 from services.web.app import Client, dumps, make_app
-from services.web.core import ConsoleView, PageGate, control_from_console, new_token
+from services.web.core import ConsoleView, PageGate, control_from_console, new_token, parse_listen
 
 log = logging.getLogger(__name__)
 
@@ -34,13 +34,6 @@ log = logging.getLogger(__name__)
 #: gate drops and counts anything over the bus's own limit well below it
 WS_MAX_SIZE = 1 << 20
 START_TIMEOUT = 20.0
-
-
-def parse_listen(listen: str) -> tuple[str, int]:
-    host, sep, port = listen.rpartition(":")
-    if not sep or not port.isdigit() or not host:
-        raise ValueError(f"web.listen: expected HOST:PORT, not {listen!r}")
-    return host.strip("[]"), int(port)
 
 
 class BusBridge:

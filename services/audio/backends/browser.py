@@ -116,7 +116,7 @@ class BrowserTalkSensor:
         meter = TalkMeter(threshold, self.rule)
         cursor = asked
         while True:
-            fresh = self.feed.wait(lambda: self.feed.heard_levels(cursor), deadline)
+            fresh = self.feed.wait(lambda since=cursor: self.feed.heard_levels(since), deadline)
             for heard_at, level in fresh or ():
                 cursor = heard_at
                 if meter.feed(level_samples(level.rms)):
