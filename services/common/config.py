@@ -25,9 +25,10 @@ from typing import Annotated, Any
 import msgspec
 
 from protocol.bus import BusSettings
-from protocol.services import SERVICE_NAMES
+from protocol.services import SERVICE_NAMES, UP_SERVICES
 from services.learner.settings import Deadlines, LearnerSettings
 from services.participant.settings import ParticipantSettings
+from services.web.settings import WebSettings
 
 CONFIG_ENV = "MANAMI_CONFIG"
 ENV_PREFIX = "MANAMI__"
@@ -59,7 +60,7 @@ class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
 
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    services: tuple[str, ...] = SERVICE_NAMES
+    services: tuple[str, ...] = UP_SERVICES
     stop_timeout: _Positive = 5.0
 
     def __post_init__(self) -> None:
@@ -85,6 +86,7 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     vision: ServiceSettings = ServiceSettings()
     motion: MotionSettings = MotionSettings()
     voice: ServiceSettings = ServiceSettings()
+    web: WebSettings = WebSettings()
 
     def service(self, name: str) -> ServiceSettings:
         """A service's section; a service of the table with no section of its own gets the defaults."""

@@ -147,6 +147,7 @@ class Node(Protocol):
     core_stale: Callable[[], int]
     core_failed: Callable[[], int]
     core_details: Callable[[], dict[str, Any]]
+    more_counters: list[Counters]
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
 
@@ -186,9 +187,14 @@ class ServiceNode:
         self.core_failed: Callable[[], int] = lambda: 0
         #: more ServiceStatus fields the service's core reports (the learner's algorithm and counts)
         self.core_details: Callable[[], dict[str, Any]] = dict
+        #: counters of sessions the service's back-end opened itself (the browser back-ends')
+        self.more_counters: list[Counters] = []
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
+        for counters in self.more_counters:
+            more_received, more_dropped, more_stale = counters.snapshot()
+            received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
             stale=stale + self.core_stale(), failed=self.core_failed(), **self.core_details(),

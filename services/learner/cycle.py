@@ -11,6 +11,11 @@ or answers "no reading", gives its neutral term and the step is marked degraded 
 in ``degraded_sensors``). A reading that arrives before it is asked for (``manami inject`` can send
 a whole step at once) is kept for its step and used without asking.
 
+Operator controls (``ControlCommand``) are events too: ``pause`` lets the step under way complete
+and then ``may_begin`` is false until ``resume``; ``stop`` does the same and then ``stopping`` tells
+the shell to end the session (everything is already saved step by step); a ``marker`` goes into the
+record of the step under way, or of the next step when none is; ``rest`` is motion's, not ours.
+
 The core has no bus and no clock of its own: the caller passes ``now`` (monotonic seconds), feeds
 events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes what they return.
 Between steps, ``wait_if_away`` puts the cycle in its AWAY phase while the robot is unreachable
@@ -27,14 +32,15 @@ from typing import Any, cast
 import msgspec
 
 from protocol.catalogue import Catalogue
-from protocol.messages import ActionCommand, ActuatorDone, SenseRequest, Sensor, StepRecord
+from protocol.keys import AVATAR
+from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, Marker, SenseRequest, Sensor, StepRecord
 from protocol.sensors import SENSORS, SensorTable, StepReading
 from protocol.services import ACTUATOR_SERVICES
 from services.learner.algorithms import Choice, Learner
 from services.learner.settings import Deadlines
 from services.learner.step import settle_readings
 
-__all__ = ["Deadlines", "Event", "InteractionCycle", "Liveliness", "Phase", "robot_away"]
+__all__ = ["Deadlines", "Event", "InteractionCycle", "Liveliness", "Phase", "robot_away", "waiting_to_begin"]
 
 #: readings and done reports kept for steps not reached yet (inject may send them early)
 EARLY_LIMIT = 256
@@ -58,8 +64,8 @@ class Liveliness(msgspec.Struct, frozen=True):
     up: bool
 
 
-#: a reading is any message type of the sensor table
-Event = ActuatorDone | StepReading | Liveliness
+#: a reading is any message type of the sensor table; an operator's control is an event too
+Event = ActuatorDone | StepReading | Liveliness | ControlCommand
 
 
 class Returns:
@@ -94,6 +100,20 @@ def robot_away(
         if named and not any(s in alive for s in named):
             return f"no {kind} is alive ({', '.join(named)})"
     return None
+
+
+def waiting_to_begin(alive: Container[str], begin_with: Iterable[str]) -> str | None:
+    """Why the session cannot begin yet (a ``begin_with`` token is not up), else ``None``.
+
+    Unlike ``robot_away`` this has no time limit and holds only before the first step: the avatar
+    page that goes away later gives degraded steps, not a wait.
+    """
+    missing = [name for name in begin_with if name not in alive]
+    if not missing:
+        return None
+    if missing == [AVATAR]:
+        return "waiting for a browser: open the avatar page"
+    return f"waiting for {', '.join(missing)}"
 
 
 class InteractionCycle:
@@ -140,11 +160,24 @@ class InteractionCycle:
         self._degraded: list[str] = []
         self._early_readings: dict[tuple[str, int], StepReading] = {}
         self._early_done: dict[tuple[str, int], ActuatorDone] = {}
+        self.paused = False
+        self.stopping = False
+        self._markers: list[Marker] = []
 
     @property
     def step(self) -> int:
         """The step in progress (or just finished)."""
         return self._step
+
+    @property
+    def may_begin(self) -> bool:
+        """Whether a new step may be presented: not while paused, nor once a stop was asked for."""
+        return not (self.paused or self.stopping)
+
+    @property
+    def pending_markers(self) -> tuple[Marker, ...]:
+        """Markers heard since the last record, waiting for the next one."""
+        return tuple(self._markers)
 
     @property
     def catalogue(self) -> Catalogue:
@@ -155,6 +188,9 @@ class InteractionCycle:
         """Start the next step: choose, and the action command to publish."""
         if self.phase not in (Phase.IDLE, Phase.DONE):
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
+        if not self.may_begin:
+            raise RuntimeError(f"step {self.learner.step + 1} may not begin: the operator asked to "
+                               f"{'stop' if self.stopping else 'pause'}")
         self._step = self.learner.step + 1
         self._drop_old_early()
         self._rng_before = self.learner.rng.getstate()
@@ -190,6 +226,8 @@ class InteractionCycle:
             return self._on_liveliness(event, now)
         if isinstance(event, ActuatorDone):
             return self._on_done(event, now)
+        if isinstance(event, ControlCommand):
+            return self._on_control(event)
         return self._on_reading(event, now)
 
     def expire(self, now: float) -> list[Any]:
@@ -246,6 +284,18 @@ class InteractionCycle:
             return [] if self._pending_actuators else self._sense_next(now)
         if self.phase is Phase.SENSING and self.sensors[self._waiting_sensor()].service == event.service:
             return self._give_up_sensor(now)
+        return []
+
+    def _on_control(self, command: ControlCommand) -> list[Any]:
+        if command.command == "pause":
+            self.paused = True
+        elif command.command == "resume":
+            self.paused = False
+        elif command.command == "stop":
+            self.stopping = True
+        elif command.command == "marker":
+            stamp = command.time or (self.clock or time.time)()
+            self._markers.append(Marker(time=stamp, note=command.note, source=command.source))
         return []
 
     def _on_done(self, done: ActuatorDone, now: float) -> list[Any]:
@@ -330,7 +380,9 @@ class InteractionCycle:
             missing_actuators=self._missing_actuators,
             sensors=self.sensors,
             clock=time.time if self.clock is None else self.clock,
+            markers=self._markers,
         )
+        self._markers = []
         self.finished = record
         self.phase = Phase.DONE
         self.deadline = None

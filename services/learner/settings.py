@@ -52,6 +52,8 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     resume: Literal["check", "override"] = "check"
     discover: bool = False  # the learner host: a session for every robot whose services it sees
     forget_after: _Positive = 60.0  # with discover: end a session this long after its robot's services went
+    #: liveliness tokens the first step waits for with no time limit ("avatar": an avatar page is open)
+    begin_with: tuple[Literal["avatar"], ...] = ()
 
     def __post_init__(self) -> None:
         check_algorithm(self.algorithm, "learner.algorithm")

@@ -1,0 +1,21 @@
+"""The web service's settings (config section ``[web]``): composed into the robot's Config by
+services/common/config.py. Pure: no bus, no server."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
+
+
+class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """The avatar page and the console. ``listen`` is loopback unless told otherwise; ``token`` ""
+    makes a new random one at each start (printed, like Jupyter's)."""
+
+    listen: str = "127.0.0.1:8080"
+    token: str = ""
+    voices_dir: str = "voices"  # the voice files the avatar page plays (voice.options.voices_dir)
+    fps: Annotated[float, msgspec.Meta(gt=0, le=30)] = 5.0  # camera frames a second from the page
+    frame_width: Annotated[int, msgspec.Meta(ge=80, le=640)] = 320
+    frame_height: Annotated[int, msgspec.Meta(ge=60, le=480)] = 240
+    jpeg_quality: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.7
