@@ -36,7 +36,16 @@ import zenoh
 from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol.codec import encode
-from protocol.messages import ActionCommand, ActuatorDone, DistanceReading, EmotionReading, SenseRequest, StepRecord, TalkReading
+from protocol.messages import (
+    ActionCommand,
+    ActuatorDone,
+    ControlCommand,
+    DistanceReading,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+)
 from services.common.config import Config
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode, any_robot
@@ -72,7 +81,7 @@ class Session:
     started: float = field(default_factory=time.monotonic)
     steps: int = 0
     degraded: int = 0
-    waiting: str = "start"  # "start", "away", "timer", "commit", "" (mid-step), "done", "failed"
+    waiting: str = "start"  # "start", "away", "paused", "timer", "commit", "" (mid-step), "done", "failed"
     step_began: float = 0.0
     scheduled: float = 0.0  # when the next step is due to begin (with learner.step_interval)
     timer: float | None = None  # the deadline a timer is set for
@@ -114,6 +123,7 @@ class LearnerHost:
             node.subscribe(any_robot(keys.reading("x", sensor)), kind, self._on_event)
         for actuator in keys.ACTUATOR_SERVICES:
             node.subscribe(any_robot(keys.done("x", actuator)), ActuatorDone, self._on_event)
+        node.subscribe(any_robot(keys.control("x")), ControlCommand, self._on_control)
         self._liveliness = node.session.liveliness().declare_subscriber(
             keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True)
         node.details = self._details
@@ -154,6 +164,21 @@ class LearnerHost:
                 self.add(robot)
             return
         self._guarded(session, lambda: self._liveliness_changed(session, service, up))
+
+    def _on_control(self, command: ControlCommand) -> None:
+        """An operator's pause, resume, stop or marker for one session (the cycle keeps them)."""
+        session = self.sessions.get(command.robot)
+        if session is not None:
+            self._guarded(session, lambda: self._control(session, command))
+
+    def _control(self, session: Session, command: ControlCommand) -> None:
+        self._handle(session, command)
+        log.info("robot %s: control %s", session.robot, command.command)
+        if command.command == "resume" and session.waiting == "paused":
+            session.waiting = "timer"
+            self._schedule(time.monotonic(), session.robot, "begin")
+        elif command.command == "stop" and session.waiting in ("paused", "timer", "away", "start"):
+            session.waiting = "done"  # a step under way completes first (its commit then finds the stop)
 
     def _on_event(self, event: Any) -> None:
         session = self.sessions.get(event.robot)
@@ -266,8 +291,11 @@ class LearnerHost:
             return
         settings, now = self.settings, time.monotonic()
         if settings.steps and session.steps >= settings.steps or (
-                settings.duration and now - session.started >= settings.duration):
+                settings.duration and now - session.started >= settings.duration) or session.cycle.stopping:
             session.waiting = "done"
+            return
+        if session.cycle.paused:
+            session.waiting = "paused"  # a resume brings it back here
             return
         if session.waiting == "start" and not set(settings.wait_for) <= session.alive and (
                 now - session.started < settings.startup_timeout):

@@ -130,3 +130,32 @@ def test_sessions_come_and_go_with_their_robots_while_the_host_runs(fleet, tmp_p
     before = len(steps(data / a))
     wait_until(lambda: len(steps(data / a)) >= before + 5, 30, "A going on after B left")
     host.stop(timeout=10)
+
+
+def control(robot: TestRobot, target: str, command: str) -> None:
+    script = robot.folder / f"control-{command}.toml"
+    script.write_text(f'hold = 0.0\n[[message]]\nkey = "manami/{target}/control/command"\ntype = "control"\nrobot = "{target}"\n'
+                      f'command = "{command}"\nsource = "test"\n')
+    robot.manami("inject", str(script))
+
+
+def test_an_operator_pauses_resumes_and_stops_one_session_of_the_host(fleet, tmp_path: Path):
+    robot, a, _ = fleet
+    data = tmp_path / "host"
+    host = robot.start("learner", wait=False, robots=[a], learner__data=str(data), learner__step_interval=0.05,
+                       **HOST_SETTINGS)
+    wait_until(lambda: len(steps(data / a)) >= 3, 60, "A learning")
+    control(robot, a, "pause")
+    wait_until(lambda: f"robot {a}: control pause" in host.log_text(), 20, "the pause heard")
+    paused_at = len(steps(data / a))  # the step under way, if any, completes: at most one more
+    control(robot, a, "resume")  # a later control message: what the pause held back is known by now
+    wait_until(lambda: f"robot {a}: control resume" in host.log_text(), 20, "the resume heard")
+    assert len(steps(data / a)) <= paused_at + 1
+    wait_until(lambda: len(steps(data / a)) >= paused_at + 5, 30, "steps again after the resume")
+    control(robot, a, "stop")
+    wait_until(lambda: f"robot {a}: control stop" in host.log_text(), 20, "the stop heard")
+    stopped_at = len(steps(data / a))
+    row = status_rows(robot)[a]  # the host answers after the stop: at most the step under way completed
+    assert row["step"] <= stopped_at + 1 and len(steps(data / a)) <= stopped_at + 1
+    assert_whole_log(steps(data / a), len(steps(data / a)))
+    host.stop(timeout=10)
