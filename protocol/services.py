@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-Kind = Literal["router", "sensor", "actuator", "participant", "learner"]
+Kind = Literal["router", "sensor", "actuator", "participant", "web", "learner"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +39,7 @@ SERVICES: tuple[ServiceSpec, ...] = (
     _spec("motion", "actuator"),
     _spec("voice", "actuator"),
     _spec("participant", "participant"),
+    _spec("web", "web"),  # the browser body's pages (manami up --body browser), not started otherwise
     _spec("learner", "learner", "learner"),
 )
 
@@ -61,6 +62,8 @@ ACTUATOR_SERVICES: tuple[str, ...] = names(SERVICES, "actuator")
 #: the services on the robot around the learner (the participant stands in for the person)
 ROBOT_SERVICES: tuple[str, ...] = names(SERVICES, "sensor", "actuator", "participant")
 #: the services that put on keys (the router does not): the learner first, then the robot's
-PUBLISHERS: tuple[str, ...] = (*names(SERVICES, "learner"), *ROBOT_SERVICES)
+PUBLISHERS: tuple[str, ...] = (*names(SERVICES, "learner"), *ROBOT_SERVICES, *names(SERVICES, "web"))
+#: what ``manami up`` starts by default: every service but the browser body's web service
+UP_SERVICES: tuple[str, ...] = tuple(s for s in SERVICE_NAMES if s != "web")
 #: the services a step needs by default (the learner's ``wait_for``)
 STEP_SERVICES: tuple[str, ...] = names(SERVICES, "sensor", "actuator")

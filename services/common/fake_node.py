@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from protocol.bus import Counters
 from protocol.codec import BadPayload, decode_checked, encode
 
 
@@ -65,6 +66,8 @@ class FakeNode:
         self.last_step = 0
         self.core_stale: Callable[[], int] = lambda: 0
         self.core_failed: Callable[[], int] = lambda: 0
+        self.core_details: Callable[[], dict[str, Any]] = dict
+        self.more_counters: list[Counters] = []
         self.announced = threading.Event()
         self.closed = False
         self.dropped: list[tuple[str, str]] = []

@@ -18,15 +18,19 @@ import argparse
 import math
 import operator
 import random
-from typing import Any, ClassVar, NoReturn, Self
+from typing import TYPE_CHECKING, Any, ClassVar, Self
 
 import msgspec
-import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
 from services.learner.registry import ALGORITHM_CLASSES, check_algorithm
 from services.learner.scoring import INITIAL_STATE, N_STATES
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from services.learner.table import ReadOnlyTable
 
 #: ``random.Random.getstate()`` as JSON keeps it: (version, internal state, gauss_next)
 RngState = tuple[int, list[int], float | None]
@@ -81,28 +85,6 @@ def catalogue_or_default(catalogue: Catalogue | None) -> Catalogue:
     if _default_catalogue is None:
         _default_catalogue = load_catalogue()
     return _default_catalogue
-
-
-class ReadOnlyTable(np.ndarray[Any, np.dtype[np.float64]]):
-    """A learner's table as NumPy sees it: writes raise and say how to set the table instead."""
-
-    setter: str = "the learner's setter"
-
-    def __setitem__(self, key: Any, value: Any) -> None:
-        if not self.flags.writeable:
-            _read_only(self.setter)
-        super().__setitem__(key, value)
-
-
-def _read_only(setter: str) -> NoReturn:
-    raise ValueError(f"this table is read-only (a snapshot of the learner's); set it with {setter}")
-
-
-def read_only(rows: list[list[float]], setter: str) -> ReadOnlyTable:
-    table = np.array(rows, dtype=float).view(ReadOnlyTable)
-    table.setter = setter
-    table.flags.writeable = False
-    return table
 
 
 class Learner:
@@ -265,10 +247,14 @@ class TableLearner(Learner):
     @property
     def q(self) -> ReadOnlyTable:
         """The Q-table (states x columns), a read-only NumPy snapshot; set it with ``learner.q = table``."""
+        from services.learner.table import read_only  # NumPy only when a table is asked for
+
         return read_only(self._rows, "`learner.q = table` (the whole table)")
 
     @q.setter
     def q(self, table: np.ndarray) -> None:
+        import numpy as np
+
         table = np.asarray(table, dtype=float)
         if table.shape != (N_STATES, self._n_columns()):
             raise ValueError(f"Q-table shape {table.shape} != {(N_STATES, self._n_columns())}")

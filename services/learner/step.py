@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
-from protocol.messages import Emotion, StepRecord
+from protocol.messages import Emotion, Marker, StepRecord
 from protocol.sensors import SENSORS, SensorTable
 from services.learner.algorithms import Choice, Learner
 from services.learner.scoring import reward_for, state_from_score
@@ -25,11 +25,12 @@ def settle_step(
     degraded_sensors: Iterable[str] = (),
     clock: Callable[[], float] = time.time,
     missing_actuators: Iterable[str] = (),
+    markers: Iterable[Marker] = (),
 ) -> StepRecord:
     """``settle_readings`` for the paper's three sensors."""
     return settle_readings(
         learner, choice, {"talk": talk_seconds, "distance": distance_cm, "emotion": emotion}, robot=robot,
-        degraded_sensors=degraded_sensors, clock=clock, missing_actuators=missing_actuators,
+        degraded_sensors=degraded_sensors, clock=clock, missing_actuators=missing_actuators, markers=markers,
     )
 
 
@@ -42,6 +43,7 @@ def settle_readings(
     clock: Callable[[], float] = time.time,
     missing_actuators: Iterable[str] = (),
     sensors: SensorTable = SENSORS,
+    markers: Iterable[Marker] = (),
 ) -> StepRecord:
     """Score the readings (``values``: sensor -> value; ``None`` or absent: the sensor missed its
     deadline), learn, and describe the step.
@@ -76,6 +78,7 @@ def settle_readings(
         degraded_sensors=missing,
         missing_actuators=tuple(missing_actuators),
         readings=extra,
+        markers=tuple(markers),
     )
 
 
@@ -88,7 +91,9 @@ def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
     emotion = "--" if record.emotion is None else str(record.emotion)
     flags = (" forgot" if record.forgot else "") + (
         f" degraded({','.join(record.degraded_sensors)})" if record.degraded else ""
-    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
+    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "") + "".join(
+        f" marker({marker.note!r})" for marker in record.markers
+    )
     return (
         f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"
         f" talk {show(record.talk_seconds, 's'):>4} dist {show(record.distance_cm, 'cm'):>7}"

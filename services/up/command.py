@@ -10,6 +10,11 @@ SIGTERM stops the whole robot within a second with exit code 0, the learner's da
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
 learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
 --connect ...``).
+
+``--body browser``: the robot's body is a web page. The sensors and actuators run with their
+browser back-ends, the web service serves the avatar page and the console, and there is no
+simulated participant; the session begins when an avatar page connects. The two addresses are
+printed on lines that begin ``avatar: `` and ``console: `` (the console's carries its token).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from services.learner.service import session_store
 from services.learner.steplog import last_logged_step
 from services.up.launcher import ORDER, Launcher, Outcome, log_tail
 from services.up.processes import connect_endpoint
+from services.web.core import new_token, parse_listen
 
 
 #: in ``--data``: how the session ended and what was restarted (``write_summary``)
@@ -50,6 +56,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
     parser.add_argument(
+        "--body", choices=BODIES, default="simulated",
+        help="simulated (default): the simulated participant; browser: a web page is the robot's body (camera,"
+             " microphone, arms, voice) and the console watches and steers the session (web.listen)",
+    )
+    parser.add_argument(
         "--tls", metavar="DIR",
         help="mutual TLS and the router's access control: DIR is what `manami certs --out DIR` made (robot/ for"
              " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
@@ -57,18 +68,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def tls_identities(folder: str, services: list[str]) -> dict[str, dict[str, str]]:
-    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself."""
+BODIES = ("simulated", "browser")
+#: the services whose back-end is the avatar page with --body browser
+BROWSER_SERVICES = ("audio", "range", "vision", "motion", "voice")
+
+
+def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, Any]]:
+    """The services and overrides of ``--body browser``: no participant, the web service, browser
+    back-ends, and a learner that begins when an avatar page connects."""
+    chosen = [s for s in services if s != "participant"]
+    if "web" not in chosen:
+        chosen.append("web")
+    overrides: dict[str, Any] = {f"{name}.backend": "browser" for name in BROWSER_SERVICES}
+    overrides |= {"learner.begin_with": ["avatar"], "web.token": token}
+    return chosen, overrides
+
+
+def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
+    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself.
+
+    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/``, the
+    learner the first learner host's identity, the router ``router/`` and the fleet's access control.
+    """
     base = Path(folder).expanduser().resolve()
+    if (base / "robots").is_dir():
+        robot_dir, hosts = base / "robots" / robot, sorted((base / "learners").glob("*/" + CERT_FILE))
+        if not (robot_dir / CERT_FILE).is_file():
+            known = ", ".join(sorted(p.name for p in (base / "robots").iterdir()))
+            raise ValueError(f"--tls {folder}: no identity for robot {robot!r} in robots/ (there are: {known})")
+        if not hosts:
+            raise ValueError(f"--tls {folder}: no learner host identity in learners/")
+        identities: dict[str, dict[str, Any]] = {
+            name: {"bus.tls.dir": str(hosts[0].parent if name == "learner" else robot_dir)} for name in services
+        }
+        if "router" in identities:
+            identities["router"] = {"bus.tls.dir": str(base / "router"),
+                                    "router.access_control": str(base / "router" / "access-control.json5")}
+        return identities
     if (base / "robot").is_dir() or (base / "pc").is_dir():
-        robot, learner = base / "robot", base / "pc"
+        robot_dir, learner = base / "robot", base / "pc"
     elif (base / CERT_FILE).is_file():
-        robot = learner = base
+        robot_dir = learner = base
     else:
         raise ValueError(
-            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/) nor an identity's folder ({CERT_FILE})"
+            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/, or robots/) nor an identity's"
+            f" folder ({CERT_FILE})"
         )
-    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot)} for name in services}
+    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot_dir)} for name in services}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -86,12 +132,17 @@ def run(args: argparse.Namespace) -> int:
         services.remove("router")
     router_listen = config.router.listen[0]
     connect = args.connect or connect_endpoint(router_listen)
-    identities = tls_identities(args.tls, services) if args.tls else {}
+    identities = tls_identities(args.tls, services, config.robot) if args.tls else {}
     if args.tls:
         require_tls_endpoints("router.listen (--listen)", [router_listen], because="--tls is given")
         require_tls_endpoints("--connect", [connect], because="--tls is given")
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
+    browser = args.body == "browser"
+    if browser:
+        services, body = browser_body(services, config.web.token or new_token())
+        overrides = body | overrides  # --set wins over the body's choices
+        token = overrides["web.token"]
     if "participant" in services and "participant" not in config.learner.wait_for:
         # the simulated sensors hear the person from it: the first step waits until it is up too
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
@@ -110,6 +161,12 @@ def run(args: argparse.Namespace) -> int:
             launcher.start(stop=stop)
             print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
                   flush=True)
+            if browser and "web" in launcher.services:
+                host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
+                print(f"avatar: http://{host}:{port}/", flush=True)
+                print(f"console: http://{host}:{port}/console?token={token}", flush=True)
+                print("manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
+                      " microphone); the session begins when it connects", flush=True)
             # without a learner here, --duration is the launcher's own limit
             until = started + config.learner.duration if config.learner.duration and "learner" not in services else None
             outcome = launcher.supervise(

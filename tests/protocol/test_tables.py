@@ -50,7 +50,8 @@ def test_the_config_has_a_section_and_a_deadline_for_each() -> None:
     for spec in sensors.SENSORS:
         assert Deadlines().sensor(spec.name) == spec.deadline
     assert Deadlines().sensor("touch", 3.0) == 3.0  # a sensor of an extended table: its table deadline
-    assert config.up.services == ORDER == services.SERVICE_NAMES
+    assert ORDER == services.SERVICE_NAMES
+    assert config.up.services == services.UP_SERVICES == tuple(s for s in ORDER if s != "web")  # web: --body browser
     assert config.learner.wait_for == ("audio", "range", "vision", "motion", "voice")
 
 
@@ -73,7 +74,8 @@ def test_the_acl_grants_publishing_as_the_table_says() -> None:
         if spec.identity:
             by_identity.setdefault(spec.identity, []).append(f"manami/*/{spec.name}/**")
     assert sorted(rules["learner-publishes"]["key_exprs"]) == sorted(by_identity["learner"])
-    assert sorted(rules["robot-publishes"]["key_exprs"]) == sorted(by_identity["robot"])
+    # and the web service's avatar token, which is not a service of its own
+    assert sorted(rules["robot-publishes"]["key_exprs"]) == sorted([*by_identity["robot"], "manami/*/avatar/alive"])
     assert set(keys.PUBLISHERS) == {s.name for s in services.SERVICES if s.identity}
 
 
