@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from bench.common import machine_line
+from protocol.services import UP_SERVICES
 from services.learner.steplog import last_logged_step
 from services.up.processes import free_port
 
@@ -50,7 +51,7 @@ def stop_once(paced: bool, group: bool, folder: Path) -> tuple[float, int]:
     up = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while last_logged_step(folder / "steps-frac.jsonl") < 2 or len(_children(up.pid)) < 8:
+        while last_logged_step(folder / "steps-frac.jsonl") < 2 or len(_children(up.pid)) < len(UP_SERVICES):
             if time.monotonic() > deadline or up.poll() is not None:
                 raise RuntimeError("manami up did not reach two steps")
             time.sleep(0.05)

@@ -19,10 +19,11 @@ from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import replay
 from services.testing import TestRobot, wait_until
-from services.up.launcher import ORDER, RestartPolicy
+from protocol.services import UP_SERVICES
+from services.up.launcher import RestartPolicy
 from services.up.processes import ServiceProcess
 
-SERVICES = ORDER  # router, the sensors and actuators, the participant, the learner
+SERVICES = UP_SERVICES  # what manami up starts: router, sensors, actuators, the participant, the learner
 
 
 def test_restart_policy_doubles_from_a_quarter_second_and_gives_up_on_the_fifth_death_in_a_minute() -> None:
