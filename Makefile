@@ -1,11 +1,13 @@
 # make demo: set up and run the robot with a simulated participant.  make test: set up and run all tests.
+# make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.manami-installed
 PYTEST_ARGS ?=
+IMAGE_ARGS ?=
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench image clean
 
 setup: $(STAMP)
 
@@ -21,6 +23,9 @@ demo: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
+
+image: $(STAMP)
+	PYTHON=$(BIN)/python bash deploy/check-image.sh $(IMAGE_ARGS)
 
 clean:
 	rm -rf $(VENV) data .pytest_cache

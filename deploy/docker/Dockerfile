@@ -1,7 +1,10 @@
 # The manami image: every service of the robot, chosen by the command (manami run <service>).
 # Build on the robot (64-bit Raspberry Pi OS; arm64) or anywhere with buildx:
 #   docker-compose build            (from the repository's root; see docker-compose.yml)
-FROM python:3.11-slim-bookworm
+# BASE: any Debian bookworm with Python 3.11 and its headers. deploy/check-image.sh builds one with
+# debootstrap (python3, python3-venv, python3-dev) where no container registry can be reached.
+ARG BASE=python:3.11-slim-bookworm
+FROM ${BASE}
 
 # PortAudio for PyAudio (built from source, hence gcc), espeak-ng for `manami voices`,
 # alsa-utils for arecord/aplay when checking the sound devices, v4l-utils for the camera.
@@ -10,8 +13,19 @@ RUN apt-get update \
       portaudio19-dev gcc libc6-dev espeak-ng alsa-utils v4l-utils \
  && rm -rf /var/lib/apt/lists/*
 
+# A venv: the same on the python image and on a Debian base (whose system Python refuses pip).
+RUN python3 -m venv /opt/venv
+ENV PATH=/opt/venv/bin:$PATH
+
 WORKDIR /opt/manami
-COPY pyproject.toml README.md ./
+# The dependencies first, from pyproject.toml alone, so a change to the code reuses this layer
+# (on an emulated arm64 build the wheels take minutes).
+COPY pyproject.toml ./
+RUN python3 -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]; \
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["robot"]))' > /tmp/robot-requirements.txt \
+ && pip install --no-cache-dir -r /tmp/robot-requirements.txt \
+ && rm /tmp/robot-requirements.txt
+COPY README.md ./
 COPY protocol protocol
 COPY services services
 COPY deploy deploy
