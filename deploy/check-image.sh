@@ -151,8 +151,19 @@ base() {
         mv "$tarball.part" "$tarball"
         rm -rf "$rootfs"
     fi
-    podman import --arch "$arch" --os linux --change 'CMD ["/bin/bash"]' "$tarball" "$image" > /dev/null
-    note "$(size_of "$image")"
+    podman import --arch "$arch" --os linux --change 'CMD ["/bin/bash"]' "$tarball" "$image-debootstrap" > /dev/null
+    # the certificate authorities this machine trusts beyond Debian's (an egress proxy's): pip in
+    # the build reaches PyPI through them. Only this local base has them, not the Dockerfile.
+    local context=$OUT/$arch/base
+    mkdir -p "$context"
+    cp /usr/local/share/ca-certificates/*.crt "$context/" 2>/dev/null || true
+    printf 'FROM %s\nCOPY . /usr/local/share/ca-certificates/\nRUN %s\n' "$image-debootstrap" \
+        'update-ca-certificates && printf "[global]\\ncert = /etc/ssl/certs/ca-certificates.crt\\n" > /etc/pip.conf' \
+        > "$OUT/$arch/base.Containerfile"
+    "${NICE[@]}" podman build --isolation chroot --arch "$arch" --pull=never -t "$image" \
+        -f "$OUT/$arch/base.Containerfile" "$context" > "$OUT/$arch/base.log" 2>&1 \
+        || { tail -n 20 "$OUT/$arch/base.log"; return 1; }
+    note "$(size_of "$image"), with $(find "$context" -name '*.crt' | wc -l) local certificate authorities"
 }
 
 size_of() { podman image inspect --format '{{.Size}}' "$1" | awk '{ printf "%.0f MB", $1 / 1e6 }'; }
@@ -171,7 +182,7 @@ build() {
 in_image() {
     local arch=$1 seconds=$2
     shift 2
-    "${NICE[@]}" podman run --rm --network none -v "$ROOT/deploy/check_image_probe.py:/probe.py:ro" \
+    "${NICE[@]}" podman run --rm --network none -v "$ROOT/deploy/docker/check_image_probe.py:/probe.py:ro" \
         -v "$OUT/photos:/photos:ro" "${EXTRA_RUN[@]}" \
         --entrypoint timeout "localhost/manami:$arch" -k 10 "$seconds" python3 /probe.py "$@"
 }

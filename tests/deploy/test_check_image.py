@@ -18,7 +18,7 @@ from services.cli import build_parser
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "deploy" / "check-image.sh"
 SIM = ROOT / "deploy" / "docker" / "compose.sim.yml"
-PROBE = ROOT / "deploy" / "check_image_probe.py"
+PROBE = ROOT / "deploy" / "docker" / "check_image_probe.py"
 BACKEND_SERVICES = ("audio", "range", "vision", "motion", "voice")
 
 
