@@ -17,6 +17,9 @@ x-manami: &manami
     dockerfile: deploy/docker/Dockerfile
   network_mode: host
   restart: unless-stopped
+  # an init as PID 1: a service that crashes then ends (and is restarted) even under qemu-user,
+  # whose re-raised SIGSEGV PID 1 itself would ignore, hanging instead
+  init: true
   volumes:
     - ./deploy/robot.toml:/etc/manami/robot.toml:ro
     - ./state:/var/lib/manami

@@ -60,7 +60,9 @@ FAILED=0
 
 log() { printf '%s check-image: %s\n' "$(date +%H:%M:%S)" "$*"; }
 
-# stage NAME FUNCTION ARGS...: run it (set -e inside), time it, note its result in the table
+# stage NAME FUNCTION ARGS...: run it (set -e inside), time it, note its result in the table and
+# in STAGE_OK. Never call it as a condition (`stage ... || x`): bash then ignores set -e inside.
+STAGE_OK=true
 stage() {
     local name=$1 started rc
     shift
@@ -76,11 +78,12 @@ stage() {
     [[ -f $OUT/note ]] && { note=$(cat "$OUT/note"); rm -f "$OUT/note"; }
     if [[ $rc == 0 ]]; then
         TABLE+=("$(printf '%-16s %8s s  ok      %s' "$name" "$took" "$note")")
+        STAGE_OK=true
     else
         TABLE+=("$(printf '%-16s %8s s  FAILED  %s' "$name" "$took" "$note")")
+        STAGE_OK=false
         FAILED=1
     fi
-    return "$rc"
 }
 note() { printf '%s' "$*" > "$OUT/note"; }
 
@@ -101,7 +104,7 @@ cleanup() {
 trap cleanup EXIT
 
 setup() {
-    local missing=() package hard nproc
+    local missing=() package hard nproc nofile
     for package in "${APT_PACKAGES[@]}"; do
         dpkg-query -W -f='${Status}' "$package" 2>/dev/null | grep -q 'install ok installed' || missing+=("$package")
     done
@@ -112,17 +115,21 @@ setup() {
     fi
     if [[ " ${ARCHES[*]} " == *" arm64 "* ]]; then
         mountpoint -q /proc/sys/fs/binfmt_misc || mount -t binfmt_misc binfmt_misc /proc/sys/fs/binfmt_misc
-        [[ -e /proc/sys/fs/binfmt_misc/qemu-aarch64 ]] || update-binfmts --enable qemu-aarch64
+        grep -qsx enabled /proc/sys/fs/binfmt_misc/qemu-aarch64 || update-binfmts --enable qemu-aarch64
         grep -qx enabled /proc/sys/fs/binfmt_misc/qemu-aarch64
     fi
-    # podman's default nproc limit is above this machine's hard limit, which makes runc fail
+    # podman's default nproc and nofile limits can be above this machine's hard limits, and then
+    # runc fails ("error setting rlimit type 7")
     hard=$(ulimit -Hu)
     nproc=32768
     [[ $hard != unlimited && $hard -lt $nproc ]] && nproc=$hard
+    hard=$(ulimit -Hn)
+    nofile=1048576
+    [[ $hard != unlimited && $hard -lt $nofile ]] && nofile=$hard
     cat > "$CONTAINERS_CONF" <<EOF
 # written by deploy/check-image.sh for its own podman runs (CONTAINERS_CONF)
 [containers]
-default_ulimits = ["nproc=$nproc:$nproc"]
+default_ulimits = ["nproc=$nproc:$nproc", "nofile=$nofile:$nofile"]
 
 [engine]
 runtime = "runc"
@@ -178,21 +185,42 @@ build() {
     note "image $(size_of "localhost/manami:$arch") (base $(size_of "localhost/manami-base:$SUITE-$arch"))"
 }
 
-# in_image ARCH SECONDS ARGS...: the probe in a throw-away container, ended by timeout inside it
+# in_image ARCH SECONDS [--host-cpuinfo] ARGS...: the probe in a throw-away container. --init: a
+# crashing probe must not be PID 1, which ignores the SIGSEGV qemu-user re-raises at itself (it
+# then hangs instead of ending). Ended by timeout inside, and removed from outside if that fails.
+# Emulated, the probe reads an arm64 /proc/cpuinfo (arm64_cpuinfo) unless --host-cpuinfo is given.
 in_image() {
-    local arch=$1 seconds=$2
+    local arch=$1 seconds=$2 name cpuinfo=() rc=0
     shift 2
-    "${NICE[@]}" podman run --rm --network none -v "$ROOT/deploy/docker/check_image_probe.py:/probe.py:ro" \
-        -v "$OUT/photos:/photos:ro" "${EXTRA_RUN[@]}" \
-        --entrypoint timeout "localhost/manami:$arch" -k 10 "$seconds" python3 /probe.py "$@"
+    name=manami-check-probe-$arch-$$-$RANDOM
+    if [[ $arch != "$(dpkg --print-architecture)" ]]; then
+        if [[ ${1:-} == --host-cpuinfo ]]; then shift; else cpuinfo=(-v "$OUT/cpuinfo-$arch:/proc/cpuinfo:ro"); fi
+    fi
+    timeout -k 10 $((seconds + 60)) "${NICE[@]}" podman run --rm --init --name "$name" --network none \
+        -v "$ROOT/deploy/docker/check_image_probe.py:/probe.py:ro" -v "$OUT/photos:/photos:ro" "${cpuinfo[@]}" \
+        --entrypoint timeout "localhost/manami:$arch" -k 10 "$seconds" python3 -X faulthandler /probe.py "$@" \
+        || rc=$?
+    podman rm -f "$name" > /dev/null 2>&1 || true
+    return "$rc"
 }
-EXTRA_RUN=()
+
+# qemu-user (7.2) shows an emulated program the host's /proc/cpuinfo, an x86 one. The cpuinfo
+# library in ONNX Runtime and in LiteRT (XNNPACK, ruy) finds no ARM core in it and crashes
+# (SIGSEGV, whatever QEMU_CPU says). A Raspberry Pi 4's four Cortex-A72 cores stand in for it.
+arm64_cpuinfo() {
+    local core
+    for core in 0 1 2 3; do
+        printf 'processor\t: %d\nBogoMIPS\t: 108.00\nFeatures\t: fp asimd evtstrm crc32 cpuid\n' "$core"
+        printf 'CPU implementer\t: 0x41\nCPU architecture: 8\nCPU variant\t: 0x0\nCPU part\t: 0xd08\nCPU revision\t: 3\n\n'
+    done
+    printf 'Hardware\t: BCM2835\nRevision\t: c03111\nModel\t\t: Raspberry Pi 4 Model B Rev 1.1\n'
+}
 
 wheels() {
     local arch=$1
     in_image "$arch" "$VISION_TIMEOUT" wheels 2>&1 | grep -v 'has been created' | tee "$OUT/$arch/wheels.log"
     local rc=${PIPESTATUS[0]}
-    note "$(grep -c ': ok' "$OUT/$arch/wheels.log") ok, $(grep -c 'FAILED' "$OUT/$arch/wheels.log") failed"
+    note "wheels: $(grep -c '^wheel .*: ok' "$OUT/$arch/wheels.log") ok, $(grep -c '^wheel .*FAILED' "$OUT/$arch/wheels.log") failed; pip check $(grep -q '^pip check: ok' "$OUT/$arch/wheels.log" && echo ok || echo FAILED)"
     return "$rc"
 }
 
@@ -219,14 +247,24 @@ EOF
 }
 
 vision() {
-    local arch=$1 rc=0
+    local arch=$1 rc=0 code
+    : > "$OUT/$arch/vision.log"
+    if [[ $arch != "$(dpkg --print-architecture)" ]]; then
+        # the emulator's fault, shown: the light model with the host's /proc/cpuinfo (a crash is expected)
+        code=0
+        in_image "$arch" "$VISION_TIMEOUT" --host-cpuinfo light /photos/astronaut.png > "$OUT/$arch/vision-host-cpuinfo.log" 2>&1 \
+            || code=$?
+        tail -n 3 "$OUT/$arch/vision-host-cpuinfo.log"
+        echo "with the host's /proc/cpuinfo: exit code $code$( [[ $code == 139 ]] && echo ' (SIGSEGV)')" \
+            | tee -a "$OUT/$arch/vision.log"
+    fi
     # the robot's light model as the robot runs it (LiteRT with XNNPACK), then DeepFace via ONNX Runtime
     in_image "$arch" "$VISION_TIMEOUT" --expect happy light /photos/astronaut.png 2>&1 | tee -a "$OUT/$arch/vision.log"
     [[ ${PIPESTATUS[0]} == 0 ]] || rc=1
     in_image "$arch" "$VISION_TIMEOUT" --expect surprise deepface /photos /photos/astronaut.png 2>&1 \
         | grep -v 'has been created' | tee -a "$OUT/$arch/vision.log"
     [[ ${PIPESTATUS[0]} == 0 ]] || rc=1
-    note "$(grep -E '^(light|deepface)' "$OUT/$arch/vision.log" | sed 's/ (load.*//' | paste -sd ';' | sed 's/;/; /g')"
+    note "$(grep -E '^(light|deepface|with the host)' "$OUT/$arch/vision.log" | sed 's/ (load.*//' | paste -sd ';' | sed 's/;/; /g')"
     return "$rc"
 }
 
@@ -262,6 +300,7 @@ session() {
     compose "$arch" up -d --no-build 2>&1 | tee "$OUT/$arch/compose-up.log"
     [[ ${PIPESTATUS[0]} == 0 ]]
     learner=$(compose "$arch" ps -q learner)
+    [[ -n $learner ]]
     # the learner stops by itself after STEPS steps; emulated, every Python start takes a while
     local deadline=$((SECONDS + 300))
     [[ $arch == amd64 ]] || deadline=$((SECONDS + 1200))
@@ -296,16 +335,24 @@ down() {
     [[ $unclean == 0 ]] && awk -v t="$took" 'BEGIN { exit !(t < 10) }'
 }
 
-stage setup setup || { printf '%s\n' "${TABLE[@]}"; exit 1; }
-stage photos photos || true
+stage setup setup
+$STAGE_OK || { printf '%s\n' "${TABLE[@]}"; exit 1; }
+stage photos photos
+PHOTOS=$STAGE_OK
 for arch in "${ARCHES[@]}"; do
     mkdir -p "$OUT/$arch"
-    stage "base-$arch" base "$arch" || continue
-    stage "build-$arch" build "$arch" || continue
-    stage "wheels-$arch" wheels "$arch" || true
-    [[ -d $OUT/photos/.deepface ]] && { stage "vision-$arch" vision "$arch" || true; }
-    stage "session-$arch" session "$arch" || true
-    stage "down-$arch" down "$arch" || true
+    [[ $arch == amd64 ]] || arm64_cpuinfo > "$OUT/cpuinfo-$arch"
+    stage "base-$arch" base "$arch"
+    $STAGE_OK || continue
+    stage "build-$arch" build "$arch"
+    $STAGE_OK || continue
+    stage "wheels-$arch" wheels "$arch"
+    if $PHOTOS; then
+        stage "vision-$arch" vision "$arch"
+    fi
+    stage "session-$arch" session "$arch"
+    # down also after a failed session: nothing may be left running
+    stage "down-$arch" down "$arch"
 done
 
 echo

@@ -61,6 +61,7 @@ services:
     <<: *sim
     network_mode: host
     restart: unless-stopped
+    init: true
     volumes:
       - ./deploy/robot.toml:/etc/manami/robot.toml:ro
       - ${MANAMI_STATE:-./state}:/var/lib/manami

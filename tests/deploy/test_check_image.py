@@ -76,6 +76,7 @@ def test_the_simulated_robot_is_the_robot_with_a_participant(simulated_robot):
     assert set(simulated_robot) == {"router", *BACKEND_SERVICES, "learner", "participant"}
     for name, service in simulated_robot.items():
         assert service["image"] == "localhost/manami:arm64"
+        assert service["init"] is True  # a crash ends the container (under qemu-user too), never hangs it
         assert "/tmp/state:/var/lib/manami:rw" in service["volumes"]
         assert all(device.startswith("/dev/null:") for device in service.get("devices", [])), name
         environment = service["environment"]
