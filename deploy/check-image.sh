@@ -319,20 +319,26 @@ session() {
 }
 
 down() {
-    local arch=$1 since started took unclean
+    local arch=$1 since started took unclean stopped killed
     since=$(date +%s)
-    started=$(date +%s.%N)
+    started=$(date +%s%N)
     compose "$arch" down 2>&1 | tee "$OUT/$arch/compose-down.log"
-    took=$(awk -v a="$started" -v b="$(date +%s.%N)" 'BEGIN { printf "%.1f", b - a }')
+    took=$(awk -v a="$started" -v b="$(date +%s%N)" 'BEGIN { printf "%.1f", (b - a) / 1e9 }')
     rm -f "$OUT/$arch/compose-up"
-    # each container's exit: 137 is SIGKILL, given to a container that outlived its grace period
+    # each container's end: its exit code, and when it came after down began (the stop, without
+    # the removal); a container that outlived its 10 s grace period gets a SIGKILL (a kill event, 137)
     podman events --stream=false --since "$since" --filter event=died \
         --filter "label=com.docker.compose.project=manami-check-$arch" \
-        --format '{{.Name}} {{.ContainerExitCode}}' | sort -u > "$OUT/$arch/exits.log"
-    cat "$OUT/$arch/exits.log"
+        --format '{{.Name}} {{.ContainerExitCode}} {{.Time.UnixNano}}' | sort -u > "$OUT/$arch/exits.log"
+    awk -v a="$started" '{ printf "%s exit code %s, ended %.1f s after down began\n", $1, $2, ($3 - a) / 1e9 }' \
+        "$OUT/$arch/exits.log"
     unclean=$(awk '$2 != 0' "$OUT/$arch/exits.log" | wc -l)
-    note "down ${took} s: $(wc -l < "$OUT/$arch/exits.log") containers ended, $unclean of them not with exit code 0"
-    [[ $unclean == 0 ]] && awk -v t="$took" 'BEGIN { exit !(t < 10) }'
+    stopped=$(awk -v a="$started" 'BEGIN { m = 0 } { t = ($3 - a) / 1e9; if (t > m) m = t } END { printf "%.1f", m }' \
+        "$OUT/$arch/exits.log")
+    killed=$(podman events --stream=false --since "$since" --filter event=kill \
+        --filter "label=com.docker.compose.project=manami-check-$arch" --format '{{.Name}}' | wc -l)
+    note "all $(wc -l < "$OUT/$arch/exits.log") stopped in ${stopped} s (down ${took} s with removal); $unclean exit code not 0, $killed SIGKILLs"
+    [[ $unclean == 0 && $killed == 0 ]] && awk -v t="$stopped" 'BEGIN { exit !(t < 10) }'
 }
 
 stage setup setup

@@ -14,10 +14,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
+import importlib.util
 import platform
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 
 def version(distribution: str) -> str:
@@ -69,11 +71,11 @@ def check_wheels() -> int:
         return f"{version('pyaudio')}, compiled against {pa.get_portaudio_version_text()}"
 
     def rpi_gpio() -> str:
-        # importing RPi.GPIO off a Raspberry Pi raises; the compiled module's file is the check
-        files = [str(f) for f in importlib.metadata.files("rpi-gpio") or [] if str(f).endswith(".so")]
-        if not files:
-            raise ImportError("rpi-gpio has no compiled module")
-        return f"{version('rpi-gpio')}, {files[0]}"
+        # importing RPi.GPIO off a Raspberry Pi raises; finding its compiled module is the check
+        spec = importlib.util.find_spec("RPi._GPIO")
+        if spec is None or not str(spec.origin).endswith(".so"):
+            raise ImportError("rpi-gpio has no compiled module RPi._GPIO")
+        return f"{version('rpi-gpio')}, compiled ({Path(str(spec.origin)).name})"
 
     print(f"machine {platform.machine()}, Python {platform.python_version()}", flush=True)
     report("opencv-contrib-python-headless", opencv)
