@@ -4,7 +4,8 @@
 # back-ends: a learning session of --steps steps whose step log lands in the state volume, then
 # `docker-compose down`, which must stop every container within its grace period.
 #
-#   deploy/check-image.sh [--arch amd64,arm64] [--steps 5] [--vision-timeout 600]   (as root; make image)
+#   deploy/check-image.sh [--arch amd64,arm64] [--steps 5] [--vision-timeout 600] [--no-cache]
+#   (as root; make image. --no-cache: build every layer again, for the cold figures)
 #
 # For machines without a Docker engine or a reachable container registry (Debian, root, with or
 # without systemd). It sets up what it needs, each time only what is missing:
@@ -25,6 +26,7 @@ ROOT=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 ARCHES=(amd64 arm64)
 STEPS=5
 VISION_TIMEOUT=600
+BUILD_CACHE=()
 CACHE=${MANAMI_IMAGE_CACHE:-/var/cache/manami-check-image}
 OUT=${MANAMI_CHECK_OUT:-$ROOT/build/check-image}
 HOST_PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
@@ -33,13 +35,14 @@ MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
 APT_PACKAGES=(podman runc qemu-user-static binfmt-support debootstrap docker-compose)
 NICE=(nice -n 10)
 
-usage() { sed -n '2,8p' "$0" | sed 's/^# \{0,1\}//'; }
+usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; }
 
 while [[ $# -gt 0 ]]; do
     case $1 in
         --arch) IFS=, read -r -a ARCHES <<< "$2"; shift 2 ;;
         --steps) STEPS=$2; shift 2 ;;
         --vision-timeout) VISION_TIMEOUT=$2; shift 2 ;;
+        --no-cache) BUILD_CACHE=(--no-cache); shift ;;
         -h|--help) usage; exit 0 ;;
         *) echo "check-image: unknown argument $1" >&2; usage >&2; exit 2 ;;
     esac
@@ -178,7 +181,7 @@ size_of() { podman image inspect --format '{{.Size}}' "$1" | awk '{ printf "%.0f
 build() {
     local arch=$1
     log "podman build $arch (log: $OUT/$arch/build.log)"
-    "${NICE[@]}" podman build --isolation chroot --arch "$arch" --pull=never \
+    "${NICE[@]}" podman build --isolation chroot --arch "$arch" --pull=never "${BUILD_CACHE[@]}" \
         --build-arg "BASE=localhost/manami-base:$SUITE-$arch" \
         -t "localhost/manami:$arch" -f "$ROOT/deploy/docker/Dockerfile" "$ROOT" > "$OUT/$arch/build.log" 2>&1 \
         || { tail -n 30 "$OUT/$arch/build.log"; return 1; }
