@@ -12,10 +12,13 @@
 #   - apt: podman runc qemu-user-static binfmt-support debootstrap docker-compose;
 #   - the binfmt_misc mount and qemu-aarch64's entry (arm64 binaries run under qemu-user);
 #   - a containers.conf of its own (CONTAINERS_CONF, under the output folder; the machine's
-#     config is not changed): runc (crun refuses hybrid cgroups), cgroupfs, nproc within the hard limit;
+#     config is not changed): runc (crun refuses hybrid cgroups), cgroupfs, nproc and nofile
+#     within the machine's hard limits;
 #   - a Debian bookworm base per architecture made with debootstrap (python3, python3-venv,
 #     python3-dev), cached in $MANAMI_IMAGE_CACHE (/var/cache/manami-check-image) and as the podman
-#     image localhost/manami-base:bookworm-ARCH. The Dockerfile's default base is python:3.11-slim-bookworm.
+#     image localhost/manami-base:bookworm-ARCH, with this machine's extra certificate authorities
+#     (for pip behind an egress proxy). The Dockerfile's default base is python:3.11-slim-bookworm.
+# Emulated, the probes read a Raspberry Pi's /proc/cpuinfo (arm64_cpuinfo says why).
 # The robot runs with docker-compose 1.29 (Debian's, the one the tests validate the compose files
 # with and a robot's owner runs) against `podman system service`'s Docker API socket.
 # Logs, states and the figures: build/check-image/ (MANAMI_CHECK_OUT). Slow: not part of make test.
@@ -50,6 +53,7 @@ done
 for arch in "${ARCHES[@]}"; do
     case $arch in amd64|arm64) ;; *) echo "check-image: --arch: $arch is not amd64 or arm64" >&2; exit 2 ;; esac
 done
+[[ $VISION_TIMEOUT =~ ^[1-9][0-9]*$ ]] || { echo "check-image: --vision-timeout: $VISION_TIMEOUT is not a positive whole number of seconds" >&2; exit 2; }
 [[ $STEPS =~ ^[1-9][0-9]*$ ]] || { echo "check-image: --steps: $STEPS is not a positive whole number" >&2; exit 2; }
 [[ $(id -u) == 0 ]] || { echo "check-image: run as root (podman builds, binfmt_misc, debootstrap)" >&2; exit 2; }
 

@@ -38,6 +38,7 @@ def test_the_script_passes_shellcheck():
     (["--arch", "amd64,i386"], "i386"),
     (["--steps", "0"], "--steps: 0"),
     (["--steps", "five"], "--steps: five"),
+    (["--vision-timeout", "-1"], "--vision-timeout: -1"),
     (["--colour"], "--colour"),
 ])
 def test_bad_arguments_are_refused_before_anything_is_done(argv, named, tmp_path):
