@@ -1,4 +1,4 @@
-# make demo: set up and run the robot with a simulated participant.  make test: set up and run all tests.
+# make demo: set up and run the robot with a simulated participant.  make test: set up, lint, type-check and run all tests.
 # make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
@@ -7,7 +7,7 @@ STAMP := $(VENV)/.manami-installed
 PYTEST_ARGS ?=
 IMAGE_ARGS ?=
 
-.PHONY: setup test demo bench image clean
+.PHONY: setup test lint demo bench image clean
 
 setup: $(STAMP)
 
@@ -15,7 +15,12 @@ $(STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)"
 	touch $@
 
-test: $(STAMP)
+# ruff (lint only) and mypy (strict on protocol/ and services/learner/): configs in pyproject.toml
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(STAMP)

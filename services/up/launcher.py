@@ -24,10 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from protocol.services import SERVICE_NAMES, SERVICES, names
 from services.common.service import CANNOT_START
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
-ORDER = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+#: the launch order is the service table's (protocol/services.py)
+ORDER = SERVICE_NAMES
 
 #: how often ``supervise`` looks at its processes
 POLL_SECONDS = 0.05
@@ -52,7 +54,7 @@ class RestartPolicy:
             recent.popleft()
         if len(recent) >= self.deaths:
             return None
-        return min(self.longest, self.first * 2 ** (len(recent) - 1))
+        return min(self.longest, self.first * 2.0 ** (len(recent) - 1))
 
 
 @dataclass(frozen=True)
@@ -208,13 +210,14 @@ class Launcher:
         """Stop every service: the learner first (it saves its state), then the others at once, the
         router last; their exit codes."""
         codes: dict[str, int] = {}
-        batches = [["learner"], [n for n in self.processes if n not in ("learner", "router")], ["router"]]
+        learner, router = names(SERVICES, "learner"), names(SERVICES, "router")
+        batches = [learner, [n for n in self.processes if n not in learner + router], router]
         for batch in batches:
             present = [name for name in batch if name in self.processes]
             for name in present:
                 self.processes[name].signal(signal.SIGTERM)
             for name in present:
-                codes[name] = self.processes[name].stop(self.stop_timeout)
+                codes[name] = self.processes[name].stop(self.stop_timeout, signalled=True)
         return codes
 
     def __enter__(self) -> Launcher:

@@ -102,10 +102,13 @@ class ServiceProcess:
         self.popen.wait()
         self.stop()
 
-    def stop(self, timeout: float = 5.0) -> int:
-        """End the process; returns its exit code (negative: killed by that signal)."""
+    def stop(self, timeout: float = 5.0, signalled: bool = False) -> int:
+        """End the process; returns its exit code (negative: killed by that signal).
+
+        ``signalled``: SIGTERM was already sent (a second one could reach it while it exits)."""
         if self.running():
-            self.popen.send_signal(signal.SIGTERM)
+            if not signalled:
+                self.popen.send_signal(signal.SIGTERM)
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
@@ -184,4 +187,5 @@ def free_port() -> int:
     """A TCP port free on loopback right now (the kernel's pick)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
         sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
+        port: int = sock.getsockname()[1]
+        return port

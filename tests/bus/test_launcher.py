@@ -48,7 +48,7 @@ def children(launcher: ServiceProcess) -> dict[str, int]:
     for pid in Path(f"/proc/{launcher.pid}/task/{launcher.pid}/children").read_text().split():
         try:
             argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-        except FileNotFoundError:
+        except OSError:  # ended meanwhile
             continue
         if b"run" in argv:
             found[argv[argv.index(b"run") + 1].decode()] = int(pid)
@@ -59,7 +59,7 @@ def alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie, ended but not yet reaped by its parent, has ended)."""
     try:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except FileNotFoundError:
+    except OSError:  # gone (ProcessLookupError when it is reaped while being read)
         return False
 
 
@@ -84,6 +84,13 @@ def assert_replays(robot: TestRobot, steps: int | None = None) -> None:
     np.testing.assert_array_equal(again.q, saved.q)
 
 
+def starts(robot: TestRobot, name: str) -> int:
+    """How many times service ``name`` got ready (its log says so each time)."""
+    ready = "router listening on" if name == "router" else f"{name} up for robot"
+    log = robot.data / "logs" / f"{name}.log"
+    return log.read_text(errors="replace").count(ready) if log.exists() else 0
+
+
 def summary(robot: TestRobot) -> dict:
     return json.loads((robot.data / "session-summary.json").read_text())
 
@@ -95,11 +102,13 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
     killed = []
     for name in SERVICES:
         done = len(bare_robot.steps())
-        wait_until(lambda: len(bare_robot.steps()) > done and name in children(up), 60, f"a step before killing {name}")
+        wait_until(lambda done=done, name=name: len(bare_robot.steps()) > done and name in children(up), 60,
+                   f"a step before killing {name}")
         pid = children(up)[name]
         os.kill(pid, signal.SIGKILL)
         killed.append(pid)
-        wait_until(lambda: children(up).get(name) not in (None, pid), 30, f"{name} to be started again")
+        wait_until(lambda name=name, pid=pid: children(up).get(name) not in (None, pid), 30,
+                   f"{name} to be started again")
     wait_until(lambda: not up.running(), 120, "the session to reach its step count")
     assert up.popen.returncode == 0, up.log_text()
     assert_replays(bare_robot, steps)
@@ -113,7 +122,8 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
     up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up")
     for death in range(5):
-        wait_until(lambda: "range" in children(up), 30, f"range to run before death {death + 1}")
+        wait_until(lambda death=death: starts(bare_robot, "range") > death and "range" in children(up), 30,
+                   f"range to be up before death {death + 1}")
         pid = children(up)["range"]
         os.kill(pid, signal.SIGKILL)
         wait_until(lambda pid=pid: children(up).get("range") != pid, 30, "range to be reaped")
@@ -121,29 +131,40 @@ def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_
     assert up.popen.returncode == 1
     log = up.log_text()
     assert "range ended with exit code -9, 5 times within 60 s: giving up on it and stopping" in log, log
-    assert "range up for robot" in log  # the tail of range's log is shown
+    tail = (bare_robot.data / "logs" / "range.log").read_text().splitlines()[-5:]
+    assert tail and all(f"    {line}" in log for line in tail), log  # the end of range's log is shown
     assert summary(bare_robot)["outcome"] == "gave up" and summary(bare_robot)["restarts"]["range"] == 4
     assert_replays(bare_robot)
 
 
 MODES = {"paced": ("--paced",), "fast": ()}
+#: the waits a stop must cut short last a minute, and the launcher would SIGKILL only after 30 s: a
+#: stop that waited for either shows as a failure, while a loaded machine's slow exit does not
+#: (how long a stop takes is bench/stop.py's figure, not a test's)
+LONG_WAITS = ("--set", "learner.deadlines.talk=60", "--set", "learner.deadlines.emotion=60",
+              "--set", "up.stop_timeout=30")
+STOPPED_WITHIN = 20.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("service", [s for s in SERVICES if s != "learner"])
+@pytest.mark.parametrize("service", SERVICES)
 def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
-    # deadlines far beyond the stop: a wait that ignored the signal would show as a timeout here
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
-                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
+    """Another service is started again; the learner, stopped, ends the session (its data saved)."""
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
     wait_until(lambda: len(bare_robot.steps()) >= 2, 60, "two steps")
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
-    assert ended_within([pid], 5), f"{service} still runs 5 s after SIGTERM"
-    wait_until(lambda: children(up).get(service) not in (None, pid), 30, f"{service} to be started again")
+    assert ended_within([pid], STOPPED_WITHIN), f"{service} still runs {STOPPED_WITHIN:g} s after SIGTERM"
+    if service == "learner":
+        wait_until(lambda: not up.running(), 2 * STOPPED_WITHIN, "manami up to end with its learner")
+        assert up.popen.returncode == 0 and summary(bare_robot)["outcome"] == "finished", up.log_text()
+        assert_replays(bare_robot)
+        return
+    wait_until(lambda: starts(bare_robot, service) == 2, 30, f"{service} to be started again")
     assert f"{service} ended with exit code 0" in up.log_text()
     up.signal(signal.SIGTERM)
-    wait_until(lambda: not up.running(), 10, "manami up to stop")
+    wait_until(lambda: not up.running(), 2 * STOPPED_WITHIN, "manami up to stop")
     assert up.popen.returncode == 0, up.log_text()
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
     assert_replays(bare_robot)
@@ -155,9 +176,7 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
         bare_robot: TestRobot, mode: str, to: str, signum: int) -> None:
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint,
-                          "--set", "learner.deadlines.talk=30", "--set", "learner.deadlines.emotion=30", name="up")
-    up.popen.send_signal(0)
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
     wait_until(lambda: len(bare_robot.steps()) >= 2 and len(children(up)) == len(SERVICES), 60, "two steps")
     pids = [up.pid, *children(up).values()]
     if to == "group":  # as `timeout` or a terminal's Ctrl-C send it: every process at once
@@ -165,7 +184,7 @@ def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_co
             os.kill(pid, signum)
     else:
         os.kill(up.pid, signum)
-    assert ended_within(pids, 5), [p for p in pids if alive(p)]
+    assert ended_within(pids, STOPPED_WITHIN), [p for p in pids if alive(p)]
     up.popen.wait()
     assert up.popen.returncode == 0, up.log_text()
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
