@@ -4,6 +4,15 @@
 # BASE: any Debian bookworm with Python 3.11 and its headers. deploy/check-image.sh builds one with
 # debootstrap (python3, python3-venv, python3-dev) where no container registry can be reached.
 ARG BASE=python:3.11-slim-bookworm
+
+# The dependencies of manami and its robot extra, read from pyproject.toml. Copied from this stage,
+# they are compared by content: a pyproject.toml change elsewhere (tools, package data) keeps the
+# wheels' layer below (on an emulated arm64 build the wheels take a quarter of an hour).
+FROM ${BASE} AS requirements
+COPY pyproject.toml /tmp/
+RUN python3 -c 'import tomllib; p = tomllib.load(open("/tmp/pyproject.toml", "rb"))["project"]; \
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["robot"]))' > /tmp/robot-requirements.txt
+
 FROM ${BASE}
 
 # PortAudio for PyAudio (built from source, hence gcc), espeak-ng for `manami voices`,
@@ -17,15 +26,12 @@ RUN apt-get update \
 RUN python3 -m venv /opt/venv
 ENV PATH=/opt/venv/bin:$PATH
 
+# the dependencies first, so a change to the code or to pyproject.toml's other tables reuses this layer
+COPY --from=requirements /tmp/robot-requirements.txt /tmp/
+RUN pip install --no-cache-dir -r /tmp/robot-requirements.txt && rm /tmp/robot-requirements.txt
+
 WORKDIR /opt/manami
-# The dependencies first, from pyproject.toml alone, so a change to the code reuses this layer
-# (on an emulated arm64 build the wheels take minutes).
-COPY pyproject.toml ./
-RUN python3 -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]; \
-print("\n".join(p["dependencies"] + p["optional-dependencies"]["robot"]))' > /tmp/robot-requirements.txt \
- && pip install --no-cache-dir -r /tmp/robot-requirements.txt \
- && rm /tmp/robot-requirements.txt
-COPY README.md ./
+COPY pyproject.toml README.md ./
 COPY protocol protocol
 COPY services services
 COPY deploy deploy

@@ -211,6 +211,8 @@ def test_robot_config_builds_each_hardware_backend(service):
 def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
     dockerfile = (ROOT / "deploy" / "docker" / "Dockerfile").read_text()
     for line in re.findall(r"^COPY (.+)$", dockerfile, re.M):
+        if line.startswith("--from="):
+            continue  # from an earlier stage of the build, not from the repository
         *sources, _ = line.split()
         for source in sources:
             assert (ROOT / source).exists(), f"Dockerfile copies {source}, which is not in the repository"
