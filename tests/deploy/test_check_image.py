@@ -3,6 +3,7 @@ the script parses and passes shellcheck, refuses bad arguments before touching a
 simulated compose override it runs validates on top of docker-compose.yml, and the probe it runs in
 the image reads the astronaut's smile with the real light model."""
 
+import os
 import shutil
 import subprocess
 import sys
@@ -125,3 +126,14 @@ def test_the_probe_reads_the_smile_and_fails_on_the_wrong_emotion(astronaut, xnn
                             timeout=120, cwd=ROOT)
     assert result.returncode == code, result.stdout + result.stderr
     assert f"light model ({'XNNPACK' if xnnpack else 'no XNNPACK'}, 1 thread(s)): happy" in result.stdout
+
+
+def test_the_probe_checks_the_wheels_of_this_environment(tmp_path):
+    """The same probe the image runs, on the development environment (which has the robot extra)."""
+    env = {**os.environ, "DEEPFACE_HOME": str(tmp_path)}  # importing deepface makes its folders there
+    result = subprocess.run([sys.executable, str(PROBE), "wheels"], capture_output=True, text=True, timeout=180,
+                            cwd=ROOT, env=env)
+    assert result.returncode == 0, result.stdout + result.stderr
+    for wheel in ("opencv-contrib-python-headless", "onnxruntime", "ai-edge-litert", "deepface", "pyaudio"):
+        assert f"wheel {wheel}: ok" in result.stdout
+    assert "pip check: ok" in result.stdout
