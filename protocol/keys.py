@@ -22,6 +22,11 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | | | queryable (``?step=N``) for a sensor that missed the push |
 | ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
 | ``control/command`` | ControlCommand | an operator (console, Foxglove, ``manami inject``) -> learner, motion |
+| ``web/frame`` | CameraFrame | web (the avatar page's camera) -> vision, range browser back-ends |
+| ``web/level`` | MicLevel | web (the avatar page's microphone) -> audio browser back-end |
+| ``web/done`` | AvatarDone | web (the avatar page) -> motion, voice browser back-ends |
+| ``motion/cue``, ``voice/cue`` | AvatarCue | motion, voice browser back-ends -> web -> the avatar page |
+| ``avatar/alive`` | liveliness token | web, while an avatar page is connected (a learner may wait for it) |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """
@@ -33,6 +38,8 @@ from protocol.sensors import SERVICE_OF_SENSOR
 from protocol.services import ACTUATOR_SERVICES, PUBLISHERS, SENSOR_SERVICES
 
 ROOT = "manami"
+#: the liveliness token the web service holds while an avatar page is connected
+AVATAR = "avatar"
 
 
 def prefix(robot: str) -> str:
@@ -60,6 +67,16 @@ def reading(robot: str, sensor: str, service: str | None = None) -> str:
 def control(robot: str) -> str:
     """Operator controls (pause, resume, stop, rest, marker); ``control`` is not a service."""
     return f"{ROOT}/{robot}/control/command"
+
+
+def web(robot: str, topic: str) -> str:
+    """What the web service puts from the avatar page: ``frame``, ``level``, ``done``."""
+    return f"{ROOT}/{robot}/web/{topic}"
+
+
+def cue(robot: str, service: str) -> str:
+    """Where motion's or voice's browser back-end puts the avatar page's cues."""
+    return f"{ROOT}/{robot}/{service}/cue"
 
 
 def done(robot: str, service: str) -> str:
@@ -107,7 +124,7 @@ def absolute(robot: str, key: str) -> str:
 
 
 __all__ = [
-    "ACTUATOR_SERVICES", "PUBLISHERS", "ROOT", "SENSOR_SERVICES", "SERVICE_OF_SENSOR", "absolute", "action",
-    "alive", "alive_any", "control", "done", "everything", "pose", "prefix", "reading", "response",
-    "robot_of_key", "sense", "service_of_key", "status", "step",
+    "ACTUATOR_SERVICES", "AVATAR", "PUBLISHERS", "ROOT", "SENSOR_SERVICES", "SERVICE_OF_SENSOR", "absolute", "action",
+    "alive", "alive_any", "control", "cue", "done", "everything", "pose", "prefix", "reading", "response",
+    "robot_of_key", "sense", "service_of_key", "status", "step", "web",
 ]

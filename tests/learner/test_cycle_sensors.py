@@ -82,5 +82,5 @@ def test_the_learner_subscribes_to_the_fourth_sensor_from_the_table() -> None:
 def test_the_launch_order_and_names_follow_the_service_table() -> None:
     table = (*services.SERVICES[:4], services.ServiceSpec("touch", "sensor", "services.touch"), *services.SERVICES[4:])
     assert services.names(table) == ("router", "audio", "range", "vision", "touch", "motion", "voice", "participant",
-                                     "learner")
+                                     "web", "learner")
     assert services.names(table, "sensor") == (*services.SENSOR_SERVICES, "touch") == WITH_TOUCH.services
