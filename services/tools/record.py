@@ -1,8 +1,10 @@
 """``manami record FILE``: every message of a robot's session into an MCAP file.
 
-MCAP is the robotics log format (it opens in Foxglove). Each Zenoh key is a channel; messages are
-stored as JSON (``message_encoding = "json"``) with one JSON Schema of every manami message, so a
-viewer can show the fields. Stops on Ctrl-C, after ``--duration`` or ``--count``.
+MCAP is the robotics log format (it opens in Foxglove and Lichtblick). Each Zenoh key is a channel;
+messages are stored as JSON (``message_encoding = "json"``) with the object schema of the channel's
+own message type (``protocol.schemas``), the same schemas ``manami foxglove`` gives its live
+channels, so a recording and a live session look the same in a viewer. Stops on Ctrl-C, after
+``--duration`` or ``--count``.
 """
 
 from __future__ import annotations
@@ -12,15 +14,11 @@ import queue
 import sys
 import time
 
-import msgspec
-
 from protocol import keys
 from protocol.codec import BadPayload, encode_json
-from protocol.messages import BusMessage
+from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, schema_name
 from services.common.service import setup_logging, stop_on_signals
 from services.tools.common import add_bus_arguments, decode_any, tool_config
-
-SCHEMA_NAME = "manami.BusMessage"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
     setup_logging()
     config = tool_config(args)
     key = keys.everything(config.robot) if args.key == "**" else keys.absolute(config.robot, args.key)
-    inbox: queue.SimpleQueue[tuple[str, int, bytes]] = queue.SimpleQueue()
+    inbox: queue.SimpleQueue[tuple[str, int, type, bytes]] = queue.SimpleQueue()
     bad = 0
 
     def callback(sample: zenoh.Sample) -> None:
@@ -51,17 +49,15 @@ def run(args: argparse.Namespace) -> int:
         except BadPayload:
             bad += 1
             return
-        inbox.put((str(sample.key_expr), received, encode_json(message)))
+        inbox.put((str(sample.key_expr), received, type(message), encode_json(message)))
 
     written = 0
     deadline = time.monotonic() + args.duration if args.duration else None
     with open(args.file, "wb") as handle:
         writer = Writer(handle)
         writer.start(profile="", library="manami")
-        schema = writer.register_schema(
-            name=SCHEMA_NAME, encoding="jsonschema", data=msgspec.json.encode(msgspec.json.schema(BusMessage))
-        )
-        channels: dict[str, int] = {}
+        schemas: dict[type, int] = {}
+        channels: dict[tuple[str, type], int] = {}
         with stop_on_signals() as stop, open_session(config.bus) as session:
             session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
             print(f"manami record: recording {key} to {args.file}", file=sys.stderr, flush=True)
@@ -69,17 +65,20 @@ def run(args: argparse.Namespace) -> int:
                 if deadline is not None and time.monotonic() >= deadline:
                     break
                 try:
-                    topic, stamp, data = inbox.get(timeout=0.1)
+                    topic, stamp, kind, data = inbox.get(timeout=0.1)
                 except queue.Empty:
                     continue
-                channel = channels.get(topic)
+                channel = channels.get((topic, kind))
                 if channel is None:
-                    channel = channels[topic] = writer.register_channel(
-                        topic=topic, message_encoding="json", schema_id=schema
+                    if kind not in schemas:
+                        schemas[kind] = writer.register_schema(
+                            name=schema_name(kind), encoding=SCHEMA_ENCODING, data=schema_bytes(kind))
+                    channel = channels[(topic, kind)] = writer.register_channel(
+                        topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schemas[kind]
                     )
                 writer.add_message(channel, log_time=stamp, data=data, publish_time=stamp, sequence=written)
                 written += 1
         writer.finish()
-    print(f"manami record: {written} messages on {len(channels)} keys to {args.file}"
+    print(f"manami record: {written} messages on {len({t for t, _ in channels})} keys to {args.file}"
           + (f"; {bad} payloads were not manami messages" if bad else ""), file=sys.stderr)
     return 0

@@ -1,0 +1,1 @@
+"""Foxglove (and Lichtblick): a live session over Foxglove's WebSocket protocol (``manami foxglove``)."""

@@ -1,0 +1,275 @@
+"""Foxglove, recorded and live: per-type schemas, the MCAP a real session records, the WebSocket bridge.
+
+The live tests speak Foxglove's own WebSocket protocol (subprotocol ``foxglove.sdk.v1``) with the
+``websockets`` library, as Foxglove and Lichtblick do: advertise, subscribe, binary message data,
+service calls.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+import struct
+import typing
+
+import jsonschema
+import msgspec
+import pytest
+
+from protocol import keys
+from protocol.codec import decode_json, encode_json
+from protocol.messages import BusMessage, ControlCommand, Emotion, StepRecord
+from protocol.schemas import MESSAGE_TYPES, key_types, object_schema, schema_name
+from services.foxglove.bridge import (
+    ALL_ROBOTS,
+    Level,
+    Presence,
+    BadServiceCall,
+    control_of_call,
+    step_log_lines,
+)
+from services.testing import TestRobot, wait_until
+
+SUBPROTOCOL = "foxglove.sdk.v1"
+
+
+def step(**changes: object) -> StepRecord:
+    fields = dict(robot="r1", algorithm="frac", step=3, state=1, category=2, action="joke_owl", talk_seconds=6.0,
+                  distance_cm=40.0, emotion=Emotion.HAPPY, score=3.0, next_state=2, reward=1.0, forgot=False,
+                  degraded=False, time=1700000000.5)
+    fields.update(changes)
+    return StepRecord(**fields)
+
+
+def test_every_message_type_has_an_object_schema_with_its_defs_resolved() -> None:
+    assert set(MESSAGE_TYPES) == set(typing.get_args(BusMessage))
+    for kind in MESSAGE_TYPES:
+        schema = object_schema(kind)
+        assert schema["type"] == "object" and "$ref" not in schema, kind
+        assert schema["title"] == schema_name(kind)
+        jsonschema.Draft202012Validator.check_schema(schema)
+    step_schema = object_schema(StepRecord)
+    assert {"reward", "talk_seconds", "forgot", "degraded"} <= set(step_schema["properties"])
+    assert "Emotion" in step_schema["$defs"]  # the nested $ref resolves against the carried $defs
+    validator = jsonschema.Draft202012Validator(step_schema)
+    validator.validate(json.loads(encode_json(step())))
+    with pytest.raises(jsonschema.ValidationError):
+        validator.validate(dict(json.loads(encode_json(step())), emotion="bored"))
+
+
+def test_each_data_key_of_a_robot_names_its_type() -> None:
+    table = key_types("r1")
+    assert table[keys.step("r1")] is StepRecord and table[keys.control("r1")] is ControlCommand
+    assert len(table) == 13  # action, step, pose, response, control, 3 readings, 3 sense requests, 2 done
+
+
+@pytest.mark.parametrize(
+    ("record", "expected"),
+    [
+        (step(), []),
+        (step(forgot=True), [(Level.INFO, "step 3: forgot, the frac Q-table was reset")]),
+        (step(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
+         [(Level.WARNING, "step 3: degraded (no reading from talk, emotion; not done: voice)")]),
+    ],
+)
+def test_forgetting_and_degraded_steps_become_log_lines(record: StepRecord, expected) -> None:
+    lines = step_log_lines(keys.step("r1"), record)
+    assert [(line.level, line.message) for line in lines] == expected
+    assert all(line.name == "r1/learner" and line.time == record.time for line in lines)
+
+
+def test_a_service_that_leaves_and_returns_is_a_restart() -> None:
+    presence = Presence()
+    key = keys.alive("r1", "audio")
+    messages = [presence.change(key, up, now=1.0).message for up in (True, False, True, False, True)]
+    assert messages == ["audio is on the bus", "audio left the bus", "audio is back (restart 1)",
+                        "audio left the bus", "audio is back (restart 2)"]
+    assert presence.restarts == {"r1/audio": 2}
+
+
+def test_a_service_call_becomes_the_consoles_control_message() -> None:
+    key, command = control_of_call("marker", b'{"note": "participant laughed", "step": 12}', "r1", now=5.0)
+    assert key == keys.control("r1")
+    assert command == ControlCommand(robot="r1", command="marker", step=12, note="participant laughed", time=5.0,
+                                     source="foxglove")
+    assert control_of_call("pause", b"", "r1", now=1.0)[1].command == "pause"
+    assert control_of_call("stop", b'{"robot": "r2"}', ALL_ROBOTS, now=1.0)[0] == keys.control("r2")
+
+
+@pytest.mark.parametrize(
+    ("service", "payload", "bridged", "named"),
+    [
+        ("launch", b"{}", "r1", "no service 'launch'"),
+        ("pause", b"{}", ALL_ROBOTS, "must name its robot"),
+        ("pause", b'{"robot": "r2"}', "r1", "serves robot 'r1', not 'r2'"),
+        ("pause", b'{"speed": 3}', "r1", "unknown field `speed`"),
+        ("marker", b'{"note": "' + b"x" * 1001 + b'"}', "r1", "length <= 1000"),
+        ("pause", b'{"robot": "bad robot"}', ALL_ROBOTS, "robot"),
+    ],
+)
+def test_a_bad_service_call_is_refused_naming_the_fault(service, payload, bridged, named) -> None:
+    with pytest.raises(BadServiceCall, match=re.escape(named)):
+        control_of_call(service, payload, bridged, now=1.0)
+
+
+def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_fits_it(
+        robot: TestRobot, tmp_path) -> None:
+    from mcap.reader import make_reader
+
+    recording = tmp_path / "session.mcap"
+    recorder = robot.spawn("record", str(recording), name="record")
+    wait_until(lambda: "recording" in recorder.log_text(), 20, "the recorder")
+    robot.manami("up", "--config", str(robot.config), "--connect", robot.endpoint, "--steps", "5", timeout=90)
+    wait_until(lambda: len(robot.steps()) == 5, 20, "the five steps in the log")
+    assert recorder.stop() == 0
+    validators: dict[int, jsonschema.Draft202012Validator] = {}
+    seen: dict[str, str] = {}
+    with open(recording, "rb") as handle:
+        for schema, channel, message in make_reader(handle).iter_messages():
+            assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+            if schema.id not in validators:
+                document = json.loads(schema.data)
+                assert document["type"] == "object" and document["title"] == schema.name
+                validators[schema.id] = jsonschema.Draft202012Validator(document)
+            validators[schema.id].validate(json.loads(message.data))
+            seen.setdefault(channel.topic, schema.name)
+    assert seen[keys.step(robot.id)] == "manami.StepRecord"
+    assert seen[keys.action(robot.id)] == "manami.ActionCommand"
+    assert seen[keys.reading(robot.id, "talk")] == "manami.TalkReading"
+    table = key_types(robot.id)
+    for topic, name in seen.items():
+        if topic in table:
+            assert name == schema_name(table[topic]), topic
+
+
+# --- the live bridge, spoken to as Foxglove speaks ------------------------------------------------
+
+class FoxgloveClient:
+    """The client side of the foxglove.sdk.v1 protocol, just what the tests use."""
+
+    def __init__(self, socket) -> None:
+        self.socket = socket
+        self.channels: dict[str, dict] = {}
+        self.services: dict[str, dict] = {}
+        self.subscriptions: dict[int, str] = {}
+
+    async def next(self, timeout: float = 30.0):
+        frame = await asyncio.wait_for(self.socket.recv(), timeout)
+        if isinstance(frame, str):
+            message = json.loads(frame)
+            if message["op"] == "advertise":
+                self.channels.update({c["topic"]: c for c in message["channels"]})
+            elif message["op"] == "advertiseServices":
+                self.services.update({s["name"]: s for s in message["services"]})
+            return message
+        return frame
+
+    async def until(self, condition, what: str, timeout: float = 30.0):
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while not condition():
+            if loop.time() > deadline:
+                raise AssertionError(f"timed out waiting for {what}")
+            await self.next(deadline - loop.time())
+        return condition()
+
+    async def subscribe(self, topic: str, subscription: int) -> None:
+        self.subscriptions[subscription] = topic
+        channel = self.channels[topic]["id"]
+        await self.socket.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": subscription, "channelId": channel}]}))
+
+    async def call(self, service: str, request: dict, call_id: int) -> bytes:
+        encoding = b"json"
+        payload = json.dumps(request).encode()
+        frame = struct.pack("<BIII", 2, self.services[service]["id"], call_id, len(encoding)) + encoding + payload
+        await self.socket.send(frame)
+        while True:
+            reply = await self.next()
+            if isinstance(reply, dict) and reply.get("op") == "serviceCallFailure" and reply["callId"] == call_id:
+                raise AssertionError(f"{service} failed: {reply['message']}")
+            if isinstance(reply, bytes) and reply[0] == 3:
+                _, _service, call, length = struct.unpack_from("<BIII", reply)
+                if call == call_id:
+                    return reply[13 + length:]
+
+
+def message_data(frame: bytes) -> tuple[int, int, bytes] | None:
+    """(subscription, log time ns, payload) of a binary MessageData frame, else None."""
+    if not isinstance(frame, bytes) or frame[0] != 1:
+        return None
+    subscription, stamp = struct.unpack_from("<IQ", frame, 1)
+    return subscription, stamp, frame[13:]
+
+
+def start_bridge(robot: TestRobot):
+    bridge = robot.spawn("foxglove", "--port", "0", name="foxglove")
+    text = wait_until(lambda: re.search(r"on ws://127\.0\.0\.1:(\d+)", bridge.log_text()), 30, "the bridge to serve")
+    return bridge, int(text.group(1))
+
+
+def test_a_live_session_streams_its_steps_to_a_foxglove_client(robot: TestRobot) -> None:
+    import websockets
+
+    bridge, port = start_bridge(robot)
+    topic = keys.step(robot.id)
+
+    async def session() -> tuple[list[StepRecord], list[bytes]]:
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as socket:
+            assert socket.subprotocol == SUBPROTOCOL
+            client = FoxgloveClient(socket)
+            info = await client.next()
+            assert info["op"] == "serverInfo" and "services" in info["capabilities"]
+            await client.until(lambda: topic in client.channels and "pause" in client.services, "the step channel")
+            channel = client.channels[topic]
+            assert channel["encoding"] == "json" and channel["schemaName"] == "manami.StepRecord"
+            assert json.loads(channel["schema"])["type"] == "object"
+            await client.subscribe(topic, 7)
+            await client.subscribe("manami/log", 8)
+            runner = await asyncio.create_subprocess_exec(
+                *robot.argv("up", "--config", str(robot.config), "--connect", robot.endpoint, "--steps", "4"),
+                stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL, env=robot.env)
+            assert client.channels["manami/log"]["schemaName"] == "foxglove.Log"
+            steps: list[StepRecord] = []
+            logs: list[bytes] = []
+            try:
+                while len(steps) < 4 or not logs:
+                    data = message_data(await client.next(60))
+                    if data is not None and data[0] == 7:
+                        steps.append(decode_json(data[2], StepRecord))
+                    elif data is not None and data[0] == 8:
+                        logs.append(data[2])
+            finally:
+                assert await asyncio.wait_for(runner.wait(), 90) == 0
+            return steps, logs
+
+    steps, logs = asyncio.run(session())
+    assert [s.step for s in steps] == [1, 2, 3, 4]
+    assert steps == robot.steps()[:4]
+    # the services joining the bus are Log lines (protobuf foxglove.Log: the text is in the bytes)
+    assert any(b"is on the bus" in line for line in logs)
+    assert bridge.stop() == 0
+
+
+def test_the_pause_service_sends_the_consoles_pause(robot: TestRobot) -> None:
+    import websockets
+
+    bridge, port = start_bridge(robot)
+    echo = robot.spawn("echo", "control/command", "--count", "1", "--timeout", "60", name="echo")
+    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+
+    async def call() -> bytes:
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as socket:
+            client = FoxgloveClient(socket)
+            await client.until(lambda: "pause" in client.services, "the pause service")
+            request = client.services["pause"]["request"]
+            assert request["encoding"] == "json" and "robot" in json.loads(request["schema"])["properties"]
+            return await client.call("pause", {"step": 2}, call_id=41)
+
+    reply = msgspec.json.decode(asyncio.run(call()), type=ControlCommand)
+    assert reply.command == "pause" and reply.robot == robot.id and reply.source == "foxglove" and reply.step == 2
+    out, _ = echo.popen.communicate(timeout=60)
+    key, text = out.decode().strip().split(" ", 1)
+    assert key == keys.control(robot.id)
+    assert decode_json(text, ControlCommand) == reply
+    assert bridge.stop() == 0
