@@ -92,9 +92,10 @@ class Scorer:
         return self.rewards[next_state]
 
 
-def draw_preferences(rng: np.random.Generator, n: int, n_categories: int) -> np.ndarray:
-    """Preferences as ``SimulatedPerson`` draws them: uniform in [0.15, 1] per category."""
-    low, high = PREFERENCE_RANGE
+def draw_preferences(rng: np.random.Generator, n: int, n_categories: int,
+                     bounds: tuple[float, float] = PREFERENCE_RANGE) -> np.ndarray:
+    """Preferences uniform in ``bounds`` per category (``SimulatedPerson`` draws from [0.15, 1])."""
+    low, high = bounds
     return rng.uniform(low, high, size=(n, n_categories))
 
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from protocol.catalogue import Catalogue, load_catalogue
 from services.experiments.policies import POLICIES, Policy, TableLearners, make_policy
-from services.experiments.population import Population, Readings, Scorer, draw_preferences
+from services.experiments.population import PREFERENCE_RANGE, Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
 from services.participant.person import PersonParams
@@ -55,6 +55,8 @@ class VirtualConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     answer_noise: float = 0.5
     learner: LearnerParams = DEFAULT_PARAMS
     person: PersonParams = PersonParams()
+    #: preferences are drawn uniform in this range (``SimulatedPerson``'s own is the default)
+    preference_range: tuple[float, float] = PREFERENCE_RANGE
 
     def __post_init__(self) -> None:
         if self.participants < 2:
@@ -70,6 +72,9 @@ class VirtualConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
             raise ValueError(f"algorithms repeat: {list(self.algorithms)}")
         if self.answer_noise < 0:
             raise ValueError(f"answer_noise = {self.answer_noise} must be 0 or more")
+        low, high = self.preference_range
+        if not 0 <= low <= high <= 1:
+            raise ValueError(f"preference_range = {list(self.preference_range)} must be 0 <= low <= high <= 1")
 
 
 @dataclass
@@ -136,7 +141,7 @@ def algorithm_key(name: str) -> int:
 
 def draw_population(config: VirtualConfig, catalogue: Catalogue) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     rng = np.random.default_rng(seed_sequence(config.seed, 0))
-    preferences = draw_preferences(rng, config.participants, catalogue.n_categories)
+    preferences = draw_preferences(rng, config.participants, catalogue.n_categories, config.preference_range)
     if config.person.preferences is not None:  # every participant with the preferences given
         if len(config.person.preferences) != catalogue.n_categories:
             raise ValueError(f"person.preferences has {len(config.person.preferences)} values, "
