@@ -1,10 +1,12 @@
-"""A virtual experiment's results as tables (Markdown, CSV) and a JSON record that repeats the run."""
+"""Reports: a virtual experiment's results as tables (Markdown, CSV) and a JSON record that repeats the run;
+a study as one self-contained HTML file (``study_report_html``, ``manami report``)."""
 
 from __future__ import annotations
 
 import csv
 import io
 import json
+import math
 import platform
 import sys
 from importlib import metadata
@@ -136,3 +138,121 @@ def load_config(path: str | Path):
         raise ValueError(f"{file}: cannot read it: {exc.strerror}") from None
     except (json.JSONDecodeError, msgspec.ValidationError) as exc:
         raise ValueError(f"{file}: not a virtual experiment config: {exc}") from None
+
+
+# --- one study as one self-contained HTML file (manami report STUDY) -------------------------------
+# The data: session.json of each participant (design), questionnaire.csv (answers), each part's step
+# log (Figs. 7 and 8, degraded steps) and restarts.json (service -> restarts) where the part's runner
+# wrote one. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
+
+RESTARTS_FILE = "restarts.json"
+
+
+def figure_data_uri(figure) -> str:
+    """A Matplotlib figure as a ``data:image/png;base64,...`` URI (the report embeds its figures)."""
+    import base64
+
+    buffer = io.BytesIO()
+    figure.savefig(buffer, format="png", dpi=90)
+    return "data:image/png;base64," + base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def part_restarts(folder: Path) -> dict[str, int] | None:
+    """service -> restarts during a part, from its ``restarts.json``; None when the part has none."""
+    file = folder / RESTARTS_FILE
+    if not file.exists():
+        return None
+    try:
+        return msgspec.json.decode(file.read_bytes(), type=dict[str, int])
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise ValueError(f"{file}: not a map of service to restarts: {exc}") from None
+
+
+def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
+    """Everything the study report shows, as plain values for the template."""
+    from services.common.config import load_config
+    from services.experiments.analysis import PAPER, QUESTION_NAMES, analyze, paper_results
+    from services.experiments.figures import (
+        figure_q_tables,
+        figure_questionnaire,
+        figure_talk,
+        load_study_logs,
+        replay_q_table,
+        talk_scores,
+    )
+    from services.experiments.power import effects_from_results, power_ttest, power_welch
+    from services.experiments.questionnaire import study_answers
+    from services.experiments.study import study_sessions
+
+    folder = Path(study)
+    sessions = study_sessions(folder)
+    if not sessions:
+        raise ValueError(f"{folder}: no participant has a session.json yet (run `manami experiment run` first)")
+    answers = study_answers(folder)
+    by_participant: dict[str, dict[str, tuple[int, int]]] = {}
+    for a in answers:
+        by_participant.setdefault(a.participant, {})[a.algorithm] = (a.interest, a.boredom_hardness)
+    logs = load_study_logs(folder)
+    participants, parts = [], []
+    for record in sessions:
+        participants.append({"id": record.participant, "order": record.order, "runner": record.runner,
+                             "complete": record.complete, "answers": by_participant.get(record.participant, {})})
+        for part in record.parts:
+            steps = logs.get(record.participant, {}).get(part.algorithm, [])
+            parts.append({
+                "participant": record.participant, "part": part.part, "algorithm": part.algorithm, "seed": part.seed,
+                "status": part.status, "steps": part.steps, "degraded": sum(s.degraded for s in steps),
+                "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
+                "forgets": sum(s.forgot for s in steps),
+                "restarts": part_restarts(folder / record.participant / part.folder),
+                "duration": record.duration_seconds, "detail": part.detail,
+            })
+    figures = {}
+    if logs:
+        tables = {p: {a: replay_q_table(r, a, source=f"{folder}/{p}/{a}") for a, r in by.items()} for p, by in logs.items()}
+        figures["fig7"] = figure_data_uri(figure_q_tables(tables))
+        figures["fig8"] = figure_data_uri(figure_talk({p: {a: talk_scores(r) for a, r in by.items()}
+                                                       for p, by in logs.items()}))
+    welch_rows, analysis_error = [], ""
+    try:
+        results = analyze(answers) if answers else []
+    except ValueError as exc:
+        results, analysis_error = [], str(exc)
+    if not answers:
+        analysis_error = "no questionnaire answers recorded yet"
+    if results:
+        figures["questionnaire"] = figure_data_uri(figure_questionnaire(results))
+        paper = {e.question: e for e in effects_from_results(paper_results())}
+        for result, effect in zip(results, effects_from_results(results)):
+            t, n = result.test, min(result.test.n_a, result.test.n_b)
+            welch_rows.append({
+                "question": QUESTION_NAMES[result.question], "frac": (t.mean_a, t.sd_a, t.n_a), "q": (t.mean_b, t.sd_b, t.n_b),
+                "t": t.t, "df": t.df, "p": t.p, "p_text": format_p(t.p), "d": t.cohens_d, "g": t.hedges_g,
+                "power_observed": power_ttest(t.cohens_d, n, 0.05) if math.isfinite(t.cohens_d) else math.nan,
+                "power_observed_welch": power_welch(effect, n, 0.05) if n >= 2 else math.nan,
+                "power_paper_effect": power_ttest(paper[result.question].cohens_d, n, 0.05),
+                "paper_d": paper[result.question].cohens_d, "n": n,
+            })
+    config = load_config(config_path)
+    from importlib import metadata as _metadata
+
+    try:
+        version = _metadata.version("manami")
+    except _metadata.PackageNotFoundError:
+        version = "not installed (a source tree)"
+    return {
+        "study": str(folder), "participants": participants, "parts": parts, "figures": figures,
+        "welch": welch_rows, "analysis_error": analysis_error, "version": version, "provenance": provenance(),
+        "config": msgspec.json.format(msgspec.json.encode(config), indent=2).decode(),
+        "config_source": config_path or "the defaults (and $MANAMI_CONFIG if set)",
+        "paper": PAPER, "restarts_file": RESTARTS_FILE,
+    }
+
+
+def study_report_html(study: str | Path, config_path: str | None = None) -> str:
+    from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
+
+    environment = Environment(loader=PackageLoader("services.experiments", "templates"),
+                              autoescape=select_autoescape(["html"]), undefined=StrictUndefined)
+    environment.filters["num"] = lambda x, digits=2: "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+    return environment.get_template("study.html").render(**study_context(study, config_path))

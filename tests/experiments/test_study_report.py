@@ -1,0 +1,98 @@
+"""manami report: a simulated study's HTML, opened in headless Chromium (Debian's), and printed to PDF.
+
+Chromium runs through Playwright with ``executable_path`` (no browser is downloaded), with the flags a
+closed network needs and a fresh profile; the PDF's pages are rendered by poppler's ``pdftoppm``.
+"""
+
+from __future__ import annotations
+
+import re
+from html import unescape
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.experiments.analysis import analyze
+from services.experiments.questionnaire import study_answers
+from services.testing import ROOT
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+         "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+def manami(*args: str) -> str:
+    result = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT,
+                            timeout=300)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("study")
+    for participant in ("P01", "P02", "P03", "P04"):
+        manami("experiment", "run", participant, "--simulated", "--steps", "25", "--pause", "0", "--study", str(folder))
+    (folder / "P02" / "B-q" / "restarts.json").write_text('{"audio": 2, "learner": 1}')
+    return folder
+
+
+@pytest.fixture(scope="module")
+def report(study: Path) -> Path:
+    out = study / "report.html"
+    assert f"wrote {out}" in manami("report", str(study))
+    return out
+
+
+def test_the_report_holds_the_design_participants_welch_table_and_health(study: Path, report: Path) -> None:
+    html = report.read_text()
+    assert "<script" not in html and "http://" not in html and "https://" not in html  # nothing fetched
+    images = re.findall(r'<img id="([^"]+)"[^>]* src="data:image/png;base64,', html)
+    assert images == ["fig-questionnaire", "fig7", "fig8"]
+    for participant in ("P01", "P02", "P03", "P04"):
+        assert f"<td>{participant}</td>" in html
+    # the design: P01 meets A first (AB), P02 B first (BA)
+    assert re.search(r"<td>P01</td><td>AB</td>\s*<td>A</td><td>frac</td>", html)
+    assert re.search(r"<td>P02</td><td>BA</td>\s*<td>B</td><td>q</td>", html)
+    interest = analyze(study_answers(study))[0].test
+    row = f"<td>interest</td><td>{interest.mean_a:.2f} ± {interest.sd_a:.2f} (4)</td>"
+    assert row in html and f"<td>{interest.cohens_d:.2f}</td>" in html
+    assert "<td>P02</td><td>B</td><td>q</td><td>25</td>" in html
+    assert "audio 2, learner 1" in html and "not recorded" in html
+    assert '"alpha": 0.9' in unescape(html)  # the config's learner parameters (Table 1)
+
+
+def test_every_figure_loads_in_chromium_and_the_printed_pdf_has_drawn_pages(report: Path, tmp_path) -> None:
+    from matplotlib.image import imread
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as playwright:
+        context = playwright.chromium.launch_persistent_context(
+            str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True, args=FLAGS)
+        try:
+            page = context.new_page()
+            page.goto(report.as_uri())
+            page.wait_for_load_state("load")
+            figures = page.eval_on_selector_all(
+                "img", "images => images.map(i => [i.id, i.complete, i.naturalWidth, i.naturalHeight])")
+            pdf = tmp_path / "report.pdf"
+            page.pdf(path=str(pdf), format="A4", print_background=True)
+        finally:
+            context.close()
+    assert [f[0] for f in figures] == ["fig-questionnaire", "fig7", "fig8"]
+    assert all(complete and width > 0 and height > 0 for _, complete, width, height in figures), figures
+    assert pdf.read_bytes().startswith(b"%PDF")
+    subprocess.run(["pdftoppm", "-png", "-r", "40", str(pdf), str(tmp_path / "page")], check=True, timeout=120)
+    pages = sorted(tmp_path.glob("page-*.png"))
+    assert len(pages) >= 2
+    for page_file in pages:
+        pixels = imread(page_file)
+        assert pixels.shape[0] > 100 and pixels.std() > 0.01, page_file  # not a blank page
+
+
+def test_a_folder_without_sessions_is_refused_naming_it(tmp_path) -> None:
+    result = subprocess.run([sys.executable, "-m", "services.cli", "report", str(tmp_path)], capture_output=True,
+                            text=True, cwd=ROOT, timeout=120)
+    assert result.returncode == 2 and str(tmp_path) in result.stderr and "session.json" in result.stderr
