@@ -4,8 +4,8 @@ and what a Foxglove service call sends to the robot. No bus, no WebSocket server
 - Channels: each key is a channel whose topic is the key itself (as in ``manami record``), with the
   object schema of its message type (``protocol.schemas``); messages are the bus messages as JSON.
 - Log lines (``foxglove.Log`` on ``LOG_TOPIC``): a step that forgot (the Q-table was reset), a
-  degraded step (a sensor that gave no reading, an actuator that did not report), a service that left
-  the bus and one that came back (a restart).
+  degraded step (a sensor that gave no reading, an actuator that did not report), an operator's
+  marker, a service that left the bus and one that came back (a restart).
 - Services ``pause``, ``resume``, ``stop``, ``rest``, ``marker``: each sends a ``ControlCommand``
   (source ``"foxglove"``) on ``keys.control(robot)``, the message the browser console sends.
   Request: JSON ``{"robot": "r1", "note": "...", "step": 12}``, every field optional when one
@@ -61,6 +61,9 @@ def step_log_lines(key: str, message: object) -> list[LogLine]:
             parts.append("not done: " + ", ".join(message.missing_actuators))
         lines.append(LogLine(Level.WARNING, f"step {message.step}: degraded ({'; '.join(parts) or 'degraded'})",
                              name, message.time))
+    for marker in message.markers:
+        lines.append(LogLine(Level.INFO, f"step {message.step}: marker {marker.note!r}"
+                             + (f" from {marker.source}" if marker.source else ""), name, marker.time))
     return lines
 
 

@@ -19,7 +19,7 @@ import pytest
 
 from protocol import keys
 from protocol.codec import decode_json, encode_json
-from protocol.messages import BusMessage, ControlCommand, Emotion, StepRecord
+from protocol.messages import BusMessage, ControlCommand, Emotion, Marker, StepRecord
 from protocol.schemas import MESSAGE_TYPES, key_types, object_schema, schema_name
 from services.foxglove.bridge import (
     ALL_ROBOTS,
@@ -71,6 +71,8 @@ def test_each_data_key_of_a_robot_names_its_type() -> None:
         (step(forgot=True), [(Level.INFO, "step 3: forgot, the frac Q-table was reset")]),
         (step(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
          [(Level.WARNING, "step 3: degraded (no reading from talk, emotion; not done: voice)")]),
+        (step(markers=(Marker(time=1700000000.5, note="she laughed", source="foxglove"),)),
+         [(Level.INFO, "step 3: marker 'she laughed' from foxglove")]),
     ],
 )
 def test_forgetting_and_degraded_steps_become_log_lines(record: StepRecord, expected) -> None:
@@ -251,12 +253,13 @@ def test_a_live_session_streams_its_steps_to_a_foxglove_client(robot: TestRobot)
     assert bridge.stop() == 0
 
 
-def test_the_pause_service_sends_the_consoles_pause(robot: TestRobot) -> None:
-    import websockets
-
+@pytest.mark.slow
+def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
+    for name in ("participant", "audio", "range", "vision", "motion", "voice"):
+        robot.start(name)
+    learner = robot.start("learner", learner__step_interval=0.05)
     bridge, port = start_bridge(robot)
-    echo = robot.spawn("echo", "control/command", "--count", "1", "--timeout", "60", name="echo")
-    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+    wait_until(lambda: len(robot.steps()) >= 3, 30, "3 steps")
 
     async def call() -> bytes:
         async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL]) as socket:
@@ -266,10 +269,14 @@ def test_the_pause_service_sends_the_consoles_pause(robot: TestRobot) -> None:
             assert request["encoding"] == "json" and "robot" in json.loads(request["schema"])["properties"]
             return await client.call("pause", {"step": 2}, call_id=41)
 
+    import websockets
+
     reply = msgspec.json.decode(asyncio.run(call()), type=ControlCommand)
     assert reply.command == "pause" and reply.robot == robot.id and reply.source == "foxglove" and reply.step == 2
-    out, _ = echo.popen.communicate(timeout=60)
-    key, text = out.decode().strip().split(" ", 1)
-    assert key == keys.control(robot.id)
-    assert decode_json(text, ControlCommand) == reply
-    assert bridge.stop() == 0
+    heard = wait_until(lambda: re.search(r"control: pause from foxglove during step (\d+)", learner.log_text()), 10,
+                       "the learner to hear the pause")
+    during = int(heard.group(1))
+    paused = wait_until(lambda: re.search(r"paused before step (\d+)", learner.log_text()), 10, "the pause")
+    assert int(paused.group(1)) == during + 1  # the step under way completed; none began after it
+    assert [r.step for r in robot.steps()] == list(range(1, during + 1))
+    assert learner.running() and bridge.stop() == 0
