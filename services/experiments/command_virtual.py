@@ -2,6 +2,7 @@
 
     manami virtual --participants 10000 --steps 300 --algorithms frac,q,random,egreedy,ducb,recovering
     manami virtual --repeat data/virtual/results.json      (the same run again, exactly)
+    manami virtual --person paper --participants 6 --steps 60   (the person fitted to the paper)
 """
 
 from __future__ import annotations
@@ -22,7 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
     parser.add_argument("--same-boredom", action="store_true",
                         help="every participant with the default boredom rates (only preferences differ)")
-    parser.add_argument("--answer-noise", type=float, default=0.5, help="SD of the questionnaire answer noise")
+    parser.add_argument("--answer-noise", type=float, default=None, help="SD of the questionnaire answer noise "
+                        "(default: 0.5, or the fitted person's)")
+    parser.add_argument("--person", default="default",
+                        help="'default' (the built-in person, boredom rates varied per participant), 'paper' (fitted "
+                        "to the paper's questionnaire and Fig. 8: services/experiments/person-paper.json), or a JSON "
+                        "file of PersonParams")
     parser.add_argument("--repeat", metavar="JSON",
                         help="run the config a results.json recorded (the same numbers again), or a config file "
                         "(e.g. results.json's config with other learner or person parameters)")
@@ -42,10 +48,14 @@ def run(args: argparse.Namespace) -> int:
     if args.repeat:
         config = load_config(args.repeat)
     else:
+        from services.experiments.calibration import person_from_argument
+
+        settings = {"vary_boredom": not args.same_boredom, "answer_noise": 0.5, **person_from_argument(args.person)}
+        if args.answer_noise is not None:
+            settings["answer_noise"] = args.answer_noise
         config = VirtualConfig(
             participants=args.participants, steps=args.steps, seed=args.seed,
-            algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
-            vary_boredom=not args.same_boredom, answer_noise=args.answer_noise,
+            algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()), **settings,
         )
     console = Console(stderr=True)
     with Progress(TextColumn("{task.description:>10}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

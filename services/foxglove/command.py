@@ -116,10 +116,14 @@ def run(args: argparse.Namespace) -> int:
         if bridged != ALL_ROBOTS:
             for topic, kind in key_types(bridged).items():
                 channel_for(topic, kind)
-        server = foxglove.start_server(
-            name=f"manami {bridged if bridged != ALL_ROBOTS else 'all robots'}", host=args.listen, port=args.port,
-            capabilities=[Capability.Services], supported_encodings=["json"], services=services, context=context,
-        )
+        try:
+            server = foxglove.start_server(
+                name=f"manami {bridged if bridged != ALL_ROBOTS else 'all robots'}", host=args.listen, port=args.port,
+                capabilities=[Capability.Services], supported_encodings=["json"], services=services, context=context,
+            )
+        except RuntimeError as exc:
+            raise RuntimeError(f"cannot serve WebSocket on {args.listen}:{args.port} ({exc}); "
+                               "choose another --port or --listen") from None
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:

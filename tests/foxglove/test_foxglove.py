@@ -280,3 +280,15 @@ def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
     assert int(paused.group(1)) == during + 1  # the step under way completed; none began after it
     assert [r.step for r in robot.steps()] == list(range(1, during + 1))
     assert learner.running() and bridge.stop() == 0
+
+
+def test_a_port_in_use_is_refused_naming_the_flag(robot: TestRobot) -> None:
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        result = robot.manami("foxglove", "--port", str(port), check=False, timeout=60)
+    assert result.returncode == 2
+    assert f"cannot serve WebSocket on 127.0.0.1:{port}" in result.stderr and "--port" in result.stderr
