@@ -76,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "plan.md"]
     if args.simulate:
+        from services.experiments.analysis import QUESTION_NAMES
         from services.experiments.calibration import person_from_argument
         from services.experiments.power import figure_power, simulated_power, virtual_answers
         from services.experiments.virtual import VirtualConfig
@@ -84,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
         config = VirtualConfig(participants=2, steps=args.steps, seed=args.seed, **person_from_argument(args.person))
         result = simulated_power(virtual_answers(config), sizes, args.studies, args.alpha)
         text += (f"\n## Power by simulation ({args.studies} virtual studies of N + N, person {args.person}, "
-                 f"{args.steps} steps)\n\n| N | " + " | ".join(result.power) + " |\n|---|"
+                 f"{args.steps} steps)\n\n| N | " + " | ".join(QUESTION_NAMES.get(q, q) for q in result.power) + " |\n|---|"
                  + "---|" * len(result.power) + "\n")
         for i, n in enumerate(result.sizes):
             text += f"| {n} | " + " | ".join(f"{v[i]:.2f}" for v in result.power.values()) + " |\n"

@@ -216,8 +216,9 @@ def figure_power(result: SimulatedPower, rows: Sequence[PlanRow] = (), path=None
     ax = figure.subplots()
     for question, shares in result.power.items():
         ax.plot(result.sizes, shares, marker="o", label=f"{QUESTION_NAMES.get(question, question)} (simulated)")
-    for row in rows:
-        ax.axvline(row.n_per_group_welch, linestyle=":", linewidth=1, color="grey")
+    for index, row in enumerate(rows):
+        ax.axvline(row.n_per_group_welch, linestyle=":", linewidth=1, color="grey",
+                   label="n for power 0.8 by formula (Welch)" if index == 0 else None)
     ax.axvline(PAPER_N, color="black", linewidth=0.8, linestyle="--", label=f"the paper's {PAPER_N} + {PAPER_N}")
     ax.axhline(0.8, color="grey", linewidth=0.8)
     ax.set_ylim(0, 1.02)
