@@ -3,7 +3,7 @@ and what a Foxglove service call sends to the robot. No bus, no WebSocket server
 
 - Channels: each key is a channel whose topic is the key itself (as in ``manami record``), with the
   object schema of its message type (``protocol.schemas``); messages are the bus messages as JSON.
-- Log lines (``foxglove.Log`` on ``LOG_TOPIC``): a step that forgot (the Q-table was reset), a
+- Log lines (``foxglove.Log`` on ``LOG_TOPIC``; ``manami record`` writes those of the steps too): a step that forgot (the Q-table was reset), a
   degraded step (a sensor that gave no reading, an actuator that did not report), an operator's
   marker, a service that left the bus and one that came back (a restart).
 - Services ``pause``, ``resume``, ``stop``, ``rest``, ``marker``: each sends a ``ControlCommand``
@@ -14,6 +14,7 @@ and what a Foxglove service call sends to the robot. No bus, no WebSocket server
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -36,12 +37,40 @@ class Level:
     WARNING = "Warning"
 
 
+#: foxglove.Log's level numbers (its schema's LogLevel enum)
+LEVEL_NUMBERS: dict[str, int] = {Level.INFO: 2, Level.WARNING: 3}
+#: foxglove.Log as JSON Schema (the fields manami writes), for recordings: a viewer's Log panel reads it
+LOG_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.Log",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                                       "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+        "level": {"type": "integer", "minimum": 0, "maximum": 5},
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer", "minimum": 0},
+    },
+}
+
+
 @dataclass(frozen=True, slots=True)
 class LogLine:
     level: str  # a Level
     message: str
     name: str  # the robot and service it is about: "r1/learner"
     time: float  # seconds since the epoch
+
+
+def log_json(line: LogLine) -> bytes:
+    """A log line as foxglove.Log in JSON (what ``manami record`` writes on ``LOG_TOPIC``)."""
+    seconds = math.floor(line.time)
+    nanoseconds = min(999_999_999, round((line.time - seconds) * 1e9))  # t * 1e9 would lose the ns in a float
+    return msgspec.json.encode({
+        "timestamp": {"sec": seconds, "nsec": nanoseconds},
+        "level": LEVEL_NUMBERS[line.level], "message": line.message, "name": line.name, "file": "", "line": 0,
+    })
 
 
 def step_log_lines(key: str, message: object) -> list[LogLine]:

@@ -3,8 +3,9 @@
 MCAP is the robotics log format (it opens in Foxglove and Lichtblick). Each Zenoh key is a channel;
 messages are stored as JSON (``message_encoding = "json"``) with the object schema of the channel's
 own message type (``protocol.schemas``), the same schemas ``manami foxglove`` gives its live
-channels, so a recording and a live session look the same in a viewer. Stops on Ctrl-C, after
-``--duration`` or ``--count``.
+channels, so a recording and a live session look the same in a viewer; the steps' Log lines
+(forgetting, degraded steps, markers) go on ``manami/log`` as foxglove.Log in JSON, as the bridge
+shows them live. Stops on Ctrl-C, after ``--duration`` or ``--count``.
 """
 
 from __future__ import annotations
@@ -14,10 +15,13 @@ import queue
 import sys
 import time
 
+import msgspec
+
 from protocol import keys
 from protocol.codec import BadPayload, encode_json
 from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, schema_name
 from services.common.service import setup_logging, stop_on_signals
+from services.foxglove.bridge import LOG_SCHEMA, LOG_TOPIC, log_json, step_log_lines
 from services.tools.common import add_bus_arguments, decode_any, tool_config
 
 
@@ -38,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     setup_logging()
     config = tool_config(args)
     key = keys.everything(config.robot) if args.key == "**" else keys.absolute(config.robot, args.key)
-    inbox: queue.SimpleQueue[tuple[str, int, type, bytes]] = queue.SimpleQueue()
+    inbox: queue.SimpleQueue[tuple[str, int, object, bytes]] = queue.SimpleQueue()
     bad = 0
 
     def callback(sample: zenoh.Sample) -> None:
@@ -49,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
         except BadPayload:
             bad += 1
             return
-        inbox.put((str(sample.key_expr), received, type(message), encode_json(message)))
+        inbox.put((str(sample.key_expr), received, message, encode_json(message)))
 
     written = 0
     deadline = time.monotonic() + args.duration if args.duration else None
@@ -58,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         writer.start(profile="", library="manami")
         schemas: dict[type, int] = {}
         channels: dict[tuple[str, type], int] = {}
+        log_channel: int | None = None
         with stop_on_signals() as stop, open_session(config.bus) as session:
             session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
             print(f"manami record: recording {key} to {args.file}", file=sys.stderr, flush=True)
@@ -65,9 +70,10 @@ def run(args: argparse.Namespace) -> int:
                 if deadline is not None and time.monotonic() >= deadline:
                     break
                 try:
-                    topic, stamp, kind, data = inbox.get(timeout=0.1)
+                    topic, stamp, message, data = inbox.get(timeout=0.1)
                 except queue.Empty:
                     continue
+                kind = type(message)
                 channel = channels.get((topic, kind))
                 if channel is None:
                     if kind not in schemas:
@@ -78,6 +84,14 @@ def run(args: argparse.Namespace) -> int:
                     )
                 writer.add_message(channel, log_time=stamp, data=data, publish_time=stamp, sequence=written)
                 written += 1
+                for line in step_log_lines(topic, message):
+                    if log_channel is None:
+                        log_schema = writer.register_schema(name="foxglove.Log", encoding=SCHEMA_ENCODING,
+                                                            data=msgspec.json.encode(LOG_SCHEMA))
+                        log_channel = writer.register_channel(topic=LOG_TOPIC, message_encoding=MESSAGE_ENCODING,
+                                                              schema_id=log_schema)
+                    writer.add_message(log_channel, log_time=stamp, data=log_json(line), publish_time=stamp)
+                    print(f"manami record: {line.name} {line.message}", file=sys.stderr, flush=True)
         writer.finish()
     print(f"manami record: {written} messages on {len({t for t, _ in channels})} keys to {args.file}"
           + (f"; {bad} payloads were not manami messages" if bad else ""), file=sys.stderr)

@@ -124,9 +124,33 @@ def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_
     wait_until(lambda: "recording" in recorder.log_text(), 20, "the recorder")
     robot.manami("up", "--config", str(robot.config), "--connect", robot.endpoint, "--steps", "5", timeout=90)
     wait_until(lambda: len(robot.steps()) == 5, 20, "the five steps in the log")
+    # a step that forgot and was degraded, as a learner would publish it: its Log lines are recorded too
+    robot.inject("""
+        hold = 0.0
+        [[message]]
+        key = "learner/step"
+        type = "step"
+        algorithm = "frac"
+        step = 6
+        state = 0
+        category = 1
+        action = "joke_owl"
+        talk_seconds = 0.0
+        distance_cm = 150.0
+        emotion = "sad"
+        score = -3.0
+        next_state = 0
+        reward = -5.0
+        forgot = true
+        degraded = true
+        degraded_sensors = ["distance", "emotion"]
+        time = 1700000000.25
+    """)
+    wait_until(lambda: "step 6: degraded" in recorder.log_text(), 20, "the recorder to log the degraded step")
     assert recorder.stop() == 0
     validators: dict[int, jsonschema.Draft202012Validator] = {}
     seen: dict[str, str] = {}
+    logs: list[bytes] = []
     with open(recording, "rb") as handle:
         for schema, channel, message in make_reader(handle).iter_messages():
             assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
@@ -136,7 +160,13 @@ def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_
                 validators[schema.id] = jsonschema.Draft202012Validator(document)
             validators[schema.id].validate(json.loads(message.data))
             seen.setdefault(channel.topic, schema.name)
+            if channel.topic == "manami/log":
+                logs.append(message.data)
     assert seen[keys.step(robot.id)] == "manami.StepRecord"
+    assert seen["manami/log"] == "foxglove.Log"
+    assert [json.loads(m)["message"] for m in logs] == [
+        "step 6: forgot, the frac Q-table was reset", "step 6: degraded (no reading from distance, emotion)"]
+    assert json.loads(logs[0])["timestamp"] == {"sec": 1700000000, "nsec": 250000000}
     assert seen[keys.action(robot.id)] == "manami.ActionCommand"
     assert seen[keys.reading(robot.id, "talk")] == "manami.TalkReading"
     table = key_types(robot.id)
