@@ -142,3 +142,19 @@ def test_a_study_without_answers_is_refused_naming_the_folder(tmp_path) -> None:
     result = subprocess.run([sys.executable, "-m", "services.cli", "plan", "--study", str(tmp_path)],
                             capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert result.returncode == 2 and str(tmp_path) in result.stderr
+
+
+def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
+    from services.experiments.analysis import analyze
+    from services.experiments.questionnaire import study_answers
+
+    for participant in ("P01", "P02", "P03"):
+        manami("experiment", "run", participant, "--simulated", "--steps", "10", "--pause", "0", "--study", str(tmp_path))
+    results = analyze(study_answers(tmp_path))
+    manami("plan", "--study", str(tmp_path), "--power", "0.9", "--alpha", "0.01", "--out", str(tmp_path / "plan"))
+    text = (tmp_path / "plan" / "plan.md").read_text()
+    assert "power 0.9 at alpha 0.01" in text
+    for result in results:
+        d = result.test.cohens_d
+        row = next(line for line in text.splitlines() if line.startswith(f"| {result.question.replace('_', ' ')} |"))
+        assert f"| {d:.2f} |" in row and f"{power_ttest(d, 3, 0.01):.2f} (n = 3)" in row
