@@ -22,19 +22,24 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 | | | queryable (``?step=N``) for a sensor that missed the push |
 | ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
 | ``control/command`` | ControlCommand | an operator (console, Foxglove, ``manami inject``) -> learner, motion |
+| ``web/frame`` | CameraFrame | web (the avatar page's camera) -> vision, range browser back-ends |
+| ``web/level`` | MicLevel | web (the avatar page's microphone) -> audio browser back-end |
+| ``web/done`` | AvatarDone | web (the avatar page) -> motion, voice browser back-ends |
+| ``motion/cue``, ``voice/cue`` | AvatarCue | motion, voice browser back-ends -> web -> the avatar page |
+| ``avatar/alive`` | liveliness token | web, while an avatar page is connected (a learner may wait for it) |
 | ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
 | ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
 """
 
 from __future__ import annotations
 
-ROOT = "manami"
+# the names come from the tables (protocol/services.py, protocol/sensors.py), re-exported here
+from protocol.sensors import SERVICE_OF_SENSOR
+from protocol.services import ACTUATOR_SERVICES, PUBLISHERS, SENSOR_SERVICES
 
-PUBLISHERS: tuple[str, ...] = ("learner", "audio", "range", "vision", "motion", "voice", "participant")
-SENSOR_SERVICES: tuple[str, ...] = ("audio", "range", "vision")
-ACTUATOR_SERVICES: tuple[str, ...] = ("motion", "voice")
-#: the service that owns each sensor, and back
-SERVICE_OF_SENSOR: dict[str, str] = {"talk": "audio", "distance": "range", "emotion": "vision"}
+ROOT = "manami"
+#: the liveliness token the web service holds while an avatar page is connected
+AVATAR = "avatar"
 
 
 def prefix(robot: str) -> str:
@@ -53,14 +58,25 @@ def step(robot: str) -> str:
     return f"{ROOT}/{robot}/learner/step"
 
 
-def reading(robot: str, sensor: str) -> str:
-    """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``."""
-    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor]}/{sensor}"
+def reading(robot: str, sensor: str, service: str | None = None) -> str:
+    """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``
+    (``<service>/<sensor>``; ``service`` None: the sensor's service in the sensor table)."""
+    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor] if service is None else service}/{sensor}"
 
 
 def control(robot: str) -> str:
     """Operator controls (pause, resume, stop, rest, marker); ``control`` is not a service."""
     return f"{ROOT}/{robot}/control/command"
+
+
+def web(robot: str, topic: str) -> str:
+    """What the web service puts from the avatar page: ``frame``, ``level``, ``done``."""
+    return f"{ROOT}/{robot}/web/{topic}"
+
+
+def cue(robot: str, service: str) -> str:
+    """Where motion's or voice's browser back-end puts the avatar page's cues."""
+    return f"{ROOT}/{robot}/{service}/cue"
 
 
 def done(robot: str, service: str) -> str:
@@ -105,3 +121,10 @@ def robot_of_key(key: str) -> str:
 def absolute(robot: str, key: str) -> str:
     """A key as typed by a user: ``learner/step`` means ``manami/<robot>/learner/step``."""
     return key if key.startswith(f"{ROOT}/") or key == ROOT or key.startswith("**") else f"{ROOT}/{robot}/{key}"
+
+
+__all__ = [
+    "ACTUATOR_SERVICES", "AVATAR", "PUBLISHERS", "ROOT", "SENSOR_SERVICES", "SERVICE_OF_SENSOR", "absolute", "action",
+    "alive", "alive_any", "control", "cue", "done", "everything", "pose", "prefix", "reading", "response",
+    "robot_of_key", "sense", "service_of_key", "status", "step", "web",
+]

@@ -65,6 +65,8 @@ class StepRecord(Message, frozen=True, tag="step"):
     time: float
     degraded_sensors: tuple[str, ...] = ()
     missing_actuators: tuple[str, ...] = ()  # motion/voice that did not report done by the deadline
+    #: the readings of sensors with no field of their own above (a sensor added to protocol/sensors.py)
+    readings: dict[str, float | str | bool | None] = {}
     #: operator markers heard during this step (or while paused before it)
     markers: tuple[Marker, ...] = ()
 
@@ -81,8 +83,8 @@ MAX_STEP = 10**9
 StepNumber = Annotated[int, msgspec.Meta(ge=0, le=MAX_STEP)]
 Seconds = Annotated[float, msgspec.Meta(ge=0, le=86400)]
 Centimetres = Annotated[float, msgspec.Meta(ge=0, le=10000)]
+#: the sensors of protocol/sensors.py's table (a new sensor is added there and here)
 Sensor = Literal["talk", "distance", "emotion"]
-SENSORS: tuple[str, ...] = ("talk", "distance", "emotion")
 
 
 class ActionCommand(Message, frozen=True, tag="action"):
@@ -94,12 +96,16 @@ class ActionCommand(Message, frozen=True, tag="action"):
     action: Action
 
 
+#: the actuators of protocol/services.py's table (a new actuator is added there and here)
+Actuator = Literal["motion", "voice"]
+
+
 class ActuatorDone(Message, frozen=True, tag="done"):
     """motion or voice -> learner: the action of step N has been performed (``ok`` false: it failed)."""
 
     robot: RobotId
     step: StepNumber
-    service: Literal["motion", "voice"]
+    service: Actuator
     ok: bool = True
     error: str = ""
 
@@ -198,21 +204,66 @@ class ControlCommand(Message, frozen=True, tag="control"):
     source: Annotated[str, msgspec.Meta(max_length=64)] = ""  # "console", "foxglove", "inject"
 
 
+# --- the browser body (services/web) -------------------------------------------------------------
+# The avatar page's camera, microphone and done reports come onto the bus through the web service;
+# the browser back-ends of audio, range, vision, motion and voice read them and send the page cues.
+
+#: the largest JPEG a camera frame may carry: the whole message must stay under codec.MAX_PAYLOAD
+MAX_JPEG = 60 * 1024
+PagePart = Literal["motion", "voice"]
+#: the most poses one motion cue may carry (the longest choreography has 15)
+MAX_POSES = 64
+
+
+class CameraFrame(Message, frozen=True, tag="frame"):
+    """web -> vision, range (browser back-ends): one downscaled JPEG from the avatar page's camera."""
+
+    robot: RobotId
+    jpeg: Annotated[bytes, msgspec.Meta(max_length=MAX_JPEG)]
+    seq: Annotated[int, msgspec.Meta(ge=0)] = 0
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0  # the page's wall clock when it left the page (s)
+
+
+class MicLevel(Message, frozen=True, tag="level"):
+    """web -> audio (browser back-end): the microphone's RMS level over the last ``seconds``, 0..1."""
+
+    robot: RobotId
+    rms: Annotated[float, msgspec.Meta(ge=0, le=1)]
+    seconds: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.1
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+
+
+class AvatarCue(Message, frozen=True, tag="cue"):
+    """motion or voice (browser back-ends) -> web -> the avatar page: perform this now.
+
+    motion: ``poses`` as (left, right, beats) degrees raised, ``beat_seconds`` the tempo; voice:
+    ``words`` and the ``voice`` file's name under the web service's ``/voices/`` (``""``: none, the
+    page speaks the words itself). ``cue`` numbers the cues of one back-end; the page's done report
+    names it.
+    """
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    poses: Annotated[tuple[tuple[float, float, float], ...], msgspec.Meta(max_length=MAX_POSES)] = ()
+    beat_seconds: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+    words: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+    voice: Annotated[str, msgspec.Meta(max_length=128)] = ""
+
+
+class AvatarDone(Message, frozen=True, tag="avatar_done"):
+    """The avatar page -> web -> motion or voice (browser back-ends): cue ``cue`` has been performed."""
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    ok: bool = True
+    error: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+
+
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
     | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
+    | CameraFrame | MicLevel | AvatarCue | AvatarDone
 )
-#: the message type each sensor answers with
-READING_OF_SENSOR: dict[str, type] = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
-#: the sensor each reading type answers for
-SENSOR_OF_READING: dict[type, str] = {kind: sensor for sensor, kind in READING_OF_SENSOR.items()}
-
-
-def reading_value(reading: Reading) -> float | Emotion | None:
-    """The value a reading carries, whatever its sensor."""
-    if isinstance(reading, TalkReading):
-        return reading.seconds
-    if isinstance(reading, DistanceReading):
-        return reading.cm
-    return reading.emotion

@@ -145,7 +145,10 @@ def test_the_acl_grants_rights_to_the_identities_the_certificates_carry():
     assert rules["learner-publishes"]["key_exprs"] == ["manami/*/learner/**"]
     assert policies["robot"] == (["robot-publishes", "robot-asks-participant"], ["robot"])
     assert rules["robot-publishes"]["key_exprs"] == [
-        f"manami/*/{publisher}/**" for publisher in ("audio", "range", "vision", "motion", "voice", "participant")]
+        *(f"manami/*/{publisher}/**" for publisher in ("audio", "range", "vision", "motion", "voice", "participant",
+                                                        "web")),
+        "manami/*/avatar/alive",  # the web service's token while an avatar page is connected
+    ]
     assert rules["robot-asks-participant"]["key_exprs"] == ["manami/*/participant/response"]
     # what may enter is what an identity publishes or answers on its own keys; queries are narrow
     for rule in ("learner-publishes", "robot-publishes"):
