@@ -12,8 +12,8 @@ talk (a higher mean talk score) than Q-learning, so the share of such people is 
 
 How: SciPy's ``differential_evolution`` on the weighted squared error (``loss``), every evaluation a
 virtual study of ``PEOPLE`` people per algorithm with fixed seeds (common random numbers, so the
-objective is a deterministic function). The uncertainty: the fit repeated with other seeds (new
-people, new noise): the SD of the fitted values over those fits. A session is ``STEPS`` steps
+objective is a deterministic function). The uncertainty: the whole fit repeated with other seeds (new
+people, new noise, another start): the SD of the fitted values over those fits. A session is ``STEPS`` steps
 (10 minutes at about 10 s a step, the simulated part's default).
 
 Reproduce the shipped values: ``python -m services.experiments.calibration`` (a few minutes, niced).
@@ -104,20 +104,12 @@ def fit(seed: int = 0, maxiter: int = 25, popsize: int = 8, people: int = PEOPLE
     return dict(zip(PARAMETERS, map(float, result.x))), float(result.fun)
 
 
-def refit(start: dict[str, float], seed: int, people: int = PEOPLE) -> dict[str, float]:
-    """The fit again with another seed's people, from ``start`` (SciPy's Nelder-Mead, within the bounds)."""
-    from scipy.optimize import minimize
-
-    result = minimize(loss, [start[p] for p in PARAMETERS], args=(seed, people), method="Nelder-Mead",
-                      bounds=[BOUNDS[p] for p in PARAMETERS], options={"maxfev": 150, "xatol": 1e-3, "fatol": 1e-2})
-    return dict(zip(PARAMETERS, map(float, result.x)))
-
-
 class FittedPerson(msgspec.Struct, frozen=True, kw_only=True):
     """The shipped fit: its values, their spread over seeds, what it reproduces and how it was made."""
 
     parameters: dict[str, float]
-    uncertainty: dict[str, float]  # SD over the refits with other seeds
+    uncertainty: dict[str, float]  # SD over the whole fit repeated with other seeds (new people, new noise)
+    refits: tuple[dict[str, float], ...]  # those fits' values, seeds[1:]
     loss: float
     targets: dict[str, float]
     fitted: dict[str, float]  # the targets' statistics at the fitted values, seed 0
@@ -136,21 +128,22 @@ def _rms(statistics: dict[str, float]) -> float:
     return math.sqrt(sum((statistics[k] - TARGETS[k][0]) ** 2 for k in keys) / len(keys))
 
 
-def calibrate(seeds: tuple[int, ...] = (0, 1, 2, 3, 4), maxiter: int = 25, popsize: int = 8) -> FittedPerson:
+def calibrate(seeds: tuple[int, ...] = (0, 1, 2, 3), maxiter: int = 25, popsize: int = 8) -> FittedPerson:
     started = time.perf_counter()
     best, best_loss = fit(seeds[0], maxiter, popsize)
-    refits = [best] + [refit(best, seed) for seed in seeds[1:]]
-    spread = {p: float(np.std([r[p] for r in refits], ddof=1)) if len(refits) > 1 else math.nan for p in PARAMETERS}
+    refits = [fit(seed, maxiter, popsize)[0] for seed in seeds[1:]]
+    spread = {p: float(np.std([r[p] for r in [best, *refits]], ddof=1)) if refits else math.nan for p in PARAMETERS}
     fitted, held_out = simulate(best, seeds[0]), simulate(best, 99)
     return FittedPerson(
-        parameters=best, uncertainty=spread, loss=best_loss, targets={k: v for k, (v, _) in TARGETS.items()},
+        parameters=best, uncertainty=spread, refits=tuple(refits), loss=best_loss, targets={k: v for k, (v, _) in TARGETS.items()},
         fitted=fitted, held_out=held_out, rms_error=_rms(fitted), rms_error_held_out=_rms(held_out),
         steps=STEPS, people=PEOPLE, seeds=seeds, seconds=time.perf_counter() - started,
         note=("Fitted by services/experiments/calibration.py (python -m services.experiments.calibration): "
               "SciPy differential_evolution on the weighted squared error between virtual studies "
               f"({PEOPLE} people per algorithm, {STEPS} steps, seed {seeds[0]}) and the paper's questionnaire "
-              "means and SDs (SD of groups of 6) and Fig. 8's 4 of 6; uncertainty: SD over Nelder-Mead refits "
-              f"with seeds {list(seeds[1:])}; held_out: the fitted values with new people (seed 99)."),
+              "means and SDs (SD of groups of 6) and Fig. 8's 4 of 6; uncertainty: SD of the fitted values over "
+              f"the same fit with seeds {list(seeds)} (other people, other noise, another start); held_out: the "
+              "fitted values with new people (seed 99)."),
     )
 
 

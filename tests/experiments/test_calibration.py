@@ -49,6 +49,11 @@ def test_the_shipped_fit_reproduces_its_own_statistics_and_beats_the_default_per
     rms = np.sqrt(np.mean([(fitted.fitted[k] - TARGETS[k][0]) ** 2 for k in keys]))
     assert fitted.rms_error == pytest.approx(rms)
     assert "python -m services.experiments.calibration" in fitted.note
+    # the uncertainty is the SD over the fit at seed 0 and the refits with the other seeds
+    for name in PARAMETERS:
+        values = [fitted.parameters[name], *(r[name] for r in fitted.refits)]
+        assert fitted.uncertainty[name] == pytest.approx(np.std(values, ddof=1))
+    assert len(fitted.refits) == len(fitted.seeds) - 1
 
 
 def test_person_arguments_and_a_bad_one(tmp_path) -> None:
