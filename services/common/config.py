@@ -56,6 +56,7 @@ class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     access_control: str = ""  # "": deploy/zenoh/router-tls.json5 of this checkout
+    connect: tuple[str, ...] = ()  # other routers to mesh with
 
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -68,8 +69,12 @@ class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
 
 
+RobotName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")] = "manami"
+    robot: RobotName = "manami"
+    robots: tuple[RobotName, ...] = ()  # a fleet served from one process; empty: just ``robot``
     catalogue: str | None = None
     bus: BusSettings = BusSettings()
     router: RouterSettings = RouterSettings()
@@ -87,6 +92,11 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
         """A service's section; a service of the table with no section of its own gets the defaults."""
         section = getattr(self, name, None)
         return section if isinstance(section, ServiceSettings) else ServiceSettings()
+
+    @property
+    def served_robots(self) -> tuple[str, ...]:
+        """The robots this process serves: ``robots``, else ``robot`` alone."""
+        return self.robots or (self.robot,)
 
 
 def parse_value(text: str) -> Any:

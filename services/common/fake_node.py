@@ -66,6 +66,7 @@ class FakeNode:
         self.last_step = 0
         self.core_stale: Callable[[], int] = lambda: 0
         self.core_failed: Callable[[], int] = lambda: 0
+        self.core_details: Callable[[], dict[str, Any]] = dict
         self.more_counters: list[Counters] = []
         self.announced = threading.Event()
         self.closed = False

@@ -24,7 +24,7 @@ from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, waiting_to_begin
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -50,6 +50,10 @@ def subscriptions(
 
 def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
     """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
+    if config.robots or config.learner.discover:
+        from services.learner.host import main as host_main
+
+        return host_main(config, stop)
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)
@@ -73,7 +77,14 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         # a liveliness change or an operator's control must not be lost to a flood of readings: it
         # waits for room
         node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
-        alive = node.watch_alive(lambda service, up: events.put(Liveliness(service, up), timeout=5.0))
+        returns = Returns()
+
+        def on_change(service: str, up: bool) -> None:
+            returns.observe(service, up)
+            events.put(Liveliness(service, up), timeout=5.0)
+
+        alive = node.watch_alive(on_change)
+        degraded = 0
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -92,6 +103,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
 
         cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
+        node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
         started, done = time.monotonic(), 0
 
         def out_of_time() -> bool:
@@ -160,6 +172,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             if cycle.finished is None:
                 break  # stopped mid-step: nothing of it was learned or saved
             done += 1
+            degraded += cycle.finished.degraded
             node.last_step = cycle.finished.step
             if not settings.quiet:
                 print(describe_step(cycle.finished, catalogue.categories), flush=True)
