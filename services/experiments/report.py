@@ -142,11 +142,8 @@ def load_config(path: str | Path):
 
 # --- one study as one self-contained HTML file (manami report STUDY) -------------------------------
 # The data: session.json of each participant (design), questionnaire.csv (answers), each part's step
-# log (Figs. 7 and 8, degraded steps) and restarts.json (service -> restarts) where the part's runner
-# wrote one. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
-
-RESTARTS_FILE = "restarts.json"
-
+# log (Figs. 7 and 8, degraded steps) and the session-summary.json that ``manami up`` writes (restarts)
+# where the part ran on the robot. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
 
 def figure_data_uri(figure) -> str:
     """A Matplotlib figure as a ``data:image/png;base64,...`` URI (the report embeds its figures)."""
@@ -158,14 +155,11 @@ def figure_data_uri(figure) -> str:
 
 
 def part_restarts(folder: Path) -> dict[str, int] | None:
-    """service -> restarts during a part, from its ``restarts.json``; None when the part has none."""
-    file = folder / RESTARTS_FILE
-    if not file.exists():
-        return None
-    try:
-        return msgspec.json.decode(file.read_bytes(), type=dict[str, int])
-    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
-        raise ValueError(f"{file}: not a map of service to restarts: {exc}") from None
+    """service -> restarts during a part, from its session summary; None when the part has none."""
+    from services.experiments.runners import session_restarts
+    from services.up.command import SUMMARY_FILE
+
+    return session_restarts(folder) if (folder / SUMMARY_FILE).exists() else None
 
 
 def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
@@ -245,7 +239,7 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
         "welch": welch_rows, "analysis_error": analysis_error, "version": version, "provenance": provenance(),
         "config": msgspec.json.format(msgspec.json.encode(config), indent=2).decode(),
         "config_source": config_path or "the defaults (and $MANAMI_CONFIG if set)",
-        "paper": PAPER, "restarts_file": RESTARTS_FILE,
+        "paper": PAPER, "restarts_file": "session-summary.json",
     }
 
 

@@ -35,7 +35,7 @@ def study(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("study")
     for participant in ("P01", "P02", "P03", "P04"):
         manami("experiment", "run", participant, "--simulated", "--steps", "25", "--pause", "0", "--study", str(folder))
-    (folder / "P02" / "B-q" / "restarts.json").write_text('{"audio": 2, "learner": 1}')
+    (folder / "P02" / "B-q" / "session-summary.json").write_text('{"restarts": {"audio": 2, "learner": 1, "range": 0}}')
     return folder
 
 
