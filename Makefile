@@ -1,22 +1,30 @@
-# make demo: set up and run the robot with a simulated participant.  make test: set up and run all tests.
+# make demo: set up manami alone (no robot hardware stacks) and run the robot with a simulated participant.
+# make test: set up the whole test set (dev, bus-tools, experiments, security, robot) and run all tests.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.manami-installed
+DEMO_STAMP := $(VENV)/.manami-demo-installed
+TEST_EXTRAS := dev,bus-tools,experiments,security,robot
 PYTEST_ARGS ?=
 
 .PHONY: setup test demo bench clean
 
 setup: $(STAMP)
 
+# the whole test set; it holds the demo's too
 $(STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
-	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)"
+	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" "$(TEST_EXTRAS)"
+	touch $@ $(DEMO_STAMP)
+
+$(DEMO_STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
+	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/manami up --steps 30 --data data/demo
 
 bench: $(STAMP)

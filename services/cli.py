@@ -34,16 +34,28 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         command = sub.add_parser(name, help=help_text, description=help_text)
-        command.set_defaults(_module=module)
+        command.set_defaults(_module=module, _parser=command)
         if only is None or name == only:
             importlib.import_module(module).add_arguments(command)
     return parser
 
 
+def parse(words: list[str]) -> argparse.Namespace:
+    """The arguments; a word the command does not take is refused by that command (its usage, and a
+    hint when the flag belongs elsewhere), not by the top-level parser."""
+    chosen = next((word for word in words if not word.startswith("-")), None)
+    args, unknown = build_parser(chosen if chosen in COMMANDS else None).parse_known_args(words)
+    if unknown:
+        command: argparse.ArgumentParser = args._parser
+        hint = getattr(importlib.import_module(args._module), "unknown_argument_hint", None)
+        extra = hint(args, unknown) if hint is not None else None
+        command.error(f"unrecognized arguments: {' '.join(unknown)}" + (f"\n{extra}" if extra else ""))
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
-    chosen = next((word for word in words if not word.startswith("-")), None)
-    args = build_parser(chosen if chosen in COMMANDS else None).parse_args(words)
+    args = parse(words)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except KeyboardInterrupt:

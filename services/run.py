@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 
-from services.common.config import config_from_args
+from services.common.config import Config, config_from_args
 from services.common.service import add_service_arguments, run_main, service_overrides
 
 SERVICES = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
@@ -20,6 +21,41 @@ def service_module(name: str):  # noqa: ANN201 (a module)
     return importlib.import_module(f"services.{name}.__main__")
 
 
+#: flags of ``manami up`` that people give to one service, and what they are for a single service
+UP_FLAGS = {
+    "--paced": "`manami run participant --set participant.paced=true` (the simulated person's pace)",
+    "--steps": "`--set learner.steps=N` (or `manami up --steps N`)",
+    "--duration": "`--set learner.duration=SECONDS` (or `manami up --duration SECONDS`)",
+    "--data": "`--set learner.data=DIR` (or `manami up --data DIR`)",
+    "--algorithm": "`--set learner.algorithm=frac|q` (or `manami up --algorithm`)",
+}
+
+
+def unknown_argument_hint(args: argparse.Namespace, unknown: list[str]) -> str | None:
+    """What to give instead of a ``manami up`` flag (``services.cli.parse`` asks)."""
+    hints = [f"{flag} is a `manami up` flag; for one service: {UP_FLAGS[flag]}"
+             for flag in (word.partition("=")[0] for word in unknown) if flag in UP_FLAGS]
+    return "\n".join(hints) or None
+
+
+def alone_hint(service: str, config: Config) -> str | None:
+    """A service given no endpoint to dial joins no router: it hears only who dials it. Say so, and
+    where the router of this machine is when one is running."""
+    from services.up.processes import connect_endpoint, local_router
+
+    if service == "router" or config.bus.connect:
+        return None
+    here = local_router(config.router.listen[0])
+    where = (f"a router is running on this machine: add --connect {here}" if here else
+             f"this machine's router would be at {connect_endpoint(config.router.listen[0])} (router.listen), "
+             "and none answers there now; `manami up` starts one, or give --connect ENDPOINT")
+    return (f"manami run {service}: no --connect (bus.connect is empty), so this {service} joins no router "
+            f"and hears only processes that dial it; {where}")
+
+
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args, service_overrides(args))
+    hint = alone_hint(args.service, config)
+    if hint:
+        print(hint, file=sys.stderr, flush=True)
     return run_main(args.service, service_module(args.service).main, config)

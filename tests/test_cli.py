@@ -29,3 +29,42 @@ def test_help_lists_every_command():
                          timeout=60, check=True)
     for name in COMMANDS:
         assert name in out.stdout
+
+
+def manami(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
+                          timeout=60, **kwargs)
+
+
+def test_a_flag_a_command_does_not_take_is_refused_by_that_command_with_a_hint():
+    result = manami("run", "learner", "--paced")
+    assert result.returncode == 2
+    assert result.stderr.startswith("usage: manami run ")  # the command's usage, not the top level's
+    assert "manami run: error: unrecognized arguments: --paced\n" in result.stderr
+    assert "--paced is a `manami up` flag; for one service: `manami run participant --set participant.paced=true`" \
+        in result.stderr
+    other = manami("echo", "learner/step", "--bogus")
+    assert other.returncode == 2 and "manami echo: error: unrecognized arguments: --bogus" in other.stderr
+
+
+@pytest.mark.parametrize("running", [True, False])
+def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(running):
+    import socket
+
+    from services.common.config import load_config
+    from services.run import alone_hint
+
+    with socket.socket() as listener:
+        listener.bind(("127.0.0.1", 0))
+        if running:
+            listener.listen()
+        endpoint = f"tcp/127.0.0.1:{listener.getsockname()[1]}"
+        config = load_config(overrides={"router.listen": [endpoint]}, environ={})
+        hint = alone_hint("audio", config)
+    assert hint is not None and hint.startswith("manami run audio: no --connect (bus.connect is empty)")
+    if running:
+        assert hint.endswith(f"a router is running on this machine: add --connect {endpoint}")
+    else:
+        assert f"would be at {endpoint} (router.listen), and none answers there now" in hint
+    assert alone_hint("router", config) is None
+    assert alone_hint("audio", load_config(overrides={"bus.connect": [endpoint]}, environ={})) is None

@@ -151,26 +151,31 @@ def load_config(
     environ = os.environ if environ is None else environ
     file = path if path is not None else environ.get(CONFIG_ENV)
     tree: dict[str, Any] = {}
-    source = "defaults"
     if file:
-        source = str(file)
         try:
             tree = tomllib.loads(Path(file).read_text(encoding="utf-8"))
         except OSError as exc:
             raise ConfigError(f"{file}: cannot read the configuration: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{file}: not valid TOML: {exc}") from None
+    #: field -> where its value came from, so an error names the source that set the bad value
+    origin: dict[str, str] = {}
     for name, text in env_overrides(environ).items():
-        _set_path(tree, name, parse_value(text), f"${ENV_PREFIX}{name.upper().replace('.', '__')}")
-        source += f" + ${ENV_PREFIX}{name.upper().replace('.', '__')}"
+        variable = f"${ENV_PREFIX}{name.upper().replace('.', '__')}"
+        _set_path(tree, name, parse_value(text), variable)
+        origin[name] = variable
     for name, value in (overrides or {}).items():
         _set_path(tree, name, value, f"override {name}")
+        origin[name] = f"the command line ({name}={value!r})"
     try:
         return msgspec.convert(tree, Config)
     except msgspec.ValidationError as exc:
         message = str(exc)
         what, _, where = message.partition(" - at `")
         field = where.rstrip("`").removeprefix("$").removeprefix(".") or "top level"
+        setters = [label for name, label in origin.items()
+                   if name == field or name.startswith(f"{field}.") or field.startswith(f"{name}.")]
+        source = setters[-1] if setters else str(file) if file else "the built-in defaults"
         raise ConfigError(f"{source}: {field}: {what}") from None
 
 

@@ -108,3 +108,32 @@ class StepLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class StepTail:
+    """The records appended to a step log since the last ``read``, whole lines only (another process
+    writes it). A log that shrank (rewritten when a session was mended) is read again from its start."""
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        self._offset = 0
+        self._partial = b""
+
+    def read(self) -> list[StepRecord]:
+        try:
+            with self.path.open("rb") as handle:
+                if handle.seek(0, os.SEEK_END) < self._offset:
+                    self._offset, self._partial = 0, b""
+                handle.seek(self._offset)
+                data = handle.read()
+        except FileNotFoundError:
+            return []
+        self._offset += len(data)
+        *lines, self._partial = (self._partial + data).split(b"\n")
+        records = []
+        for line in lines:
+            try:
+                records.append(decode_json(line, StepRecord))
+            except msgspec.DecodeError as exc:
+                raise StepLogError(f"{self.path}: not a step record: {exc}") from None
+        return records

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from protocol.codec import decode_checked
@@ -19,11 +20,28 @@ def tool_config(args: argparse.Namespace) -> Config:
     """The config a tool joins the bus with: a client of the router unless ``--mode`` says otherwise.
 
     A short-lived peer can put before the peer mesh has formed around it; a client's messages go
-    through the router from its first put.
+    through the router from its first put. With no endpoint given (``--connect``, ``bus.connect``)
+    the tool joins the router of this machine (``router.listen``, where ``manami up`` starts it), or
+    says that none is there. It says on stderr which endpoint it joined.
     """
+    from services.up.processes import connect_endpoint, local_router
+
     overrides = service_overrides(args)
     overrides["bus.mode"] = args.mode or "client"
-    return config_from_args(args, overrides)
+    config = config_from_args(args, overrides)
+    tool = f"manami {getattr(args, 'command', 'tool')}"
+    if config.bus.connect:
+        print(f"{tool}: joining {', '.join(config.bus.connect)}", file=sys.stderr, flush=True)
+        return config
+    default = connect_endpoint(config.router.listen[0])
+    found = local_router(config.router.listen[0])
+    if found is None:
+        raise RuntimeError(
+            f"no --connect given and no router answers at {default} (this machine's, router.listen): "
+            "start the robot (`manami up`) or give the router's endpoint with --connect ENDPOINT"
+        )
+    print(f"{tool}: joining the local router at {found} (no --connect given)", file=sys.stderr, flush=True)
+    return config_from_args(args, overrides | {"bus.connect": [found]})
 
 
 def decode_any(payload: bytes) -> Any:

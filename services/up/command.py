@@ -18,10 +18,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import add_config_arguments, config_from_args, overrides_from_args
+from services.learner.steplog import StepTail
+from services.learner.store import SessionStore
 from services.up.launcher import ORDER, Launcher
 from services.up.processes import connect_endpoint
+from services.up.view import SessionSummary, StepView
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,10 +99,19 @@ def run(args: argparse.Namespace) -> int:
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
     data = Path(config.learner.data)
     log_dir = data / "logs"
+    # the steps are shown from the step log (StepView), not from the learner's own lines
+    overrides["learner.quiet"] = True
     launcher = Launcher(
-        services, args.config, overrides, router_listen, log_dir, learner_stdout=sys.stdout,
+        services, args.config, overrides, router_listen, log_dir,
         stop_timeout=config.up.stop_timeout, per_service=identities,
     )
+    from rich.console import Console
+
+    console = Console()
+    step_log = SessionStore(data, config.learner.algorithm).log_path
+    tail = StepTail(step_log)
+    summary = SessionSummary(resumed_at=max((r.step for r in tail.read()), default=0))
+    view = StepView(console, load_catalogue(config.catalogue).categories, summary)
     previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
     interrupted = False
     try:
@@ -118,15 +131,26 @@ def run(args: argparse.Namespace) -> int:
             ):
                 break
             launcher.wait(launcher.services[-1], timeout=0.2)
+            view.show(tail.read())
         failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
     except KeyboardInterrupt:
         interrupted, failed = True, {}
     finally:
         signal.signal(signal.SIGTERM, previous)
-        codes = launcher.stop()
+        try:
+            codes = launcher.stop()
+        finally:
+            view.show(tail.read())
+            view.close()
+    if "learner" in launcher.services:
+        # Launcher.restarts comes with the launcher's restarts (issue 10); none before that
+        restarts = getattr(launcher, "restarts", {})
+        for line in summary.lines(data, step_log, restarts, interrupted):
+            console.print(line, markup=False, highlight=False, soft_wrap=True)
+        if codes.get("learner") not in (0, -signal.SIGTERM, 130, None):
+            print(f"manami up: the learner exited with {codes.get('learner')}; see {log_dir / 'learner.log'}",
+                  file=sys.stderr)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
-    if "learner" in launcher.services and not interrupted:
-        print(f"manami up: learner exited with {codes.get('learner')}; data in {data}", flush=True)
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
     if interrupted:

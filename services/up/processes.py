@@ -152,6 +152,22 @@ def connect_endpoint(listen: str) -> str:
     return f"{listen.partition('/')[0]}/{host}:{port}"
 
 
+def accepts_connections(endpoint: str, timeout: float = 0.5) -> bool:
+    """Whether something accepts TCP connections on ``endpoint`` now."""
+    try:
+        with socket.create_connection(endpoint_address(endpoint), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def local_router(listen: str) -> str | None:
+    """The endpoint of the router of this machine (``router.listen``, as ``manami up`` starts it) when
+    one accepts connections there, else ``None``."""
+    endpoint = connect_endpoint(listen)
+    return endpoint if accepts_connections(endpoint) else None
+
+
 def wait_for_port(endpoint: str, timeout: float, process: ServiceProcess | None = None) -> None:
     """Wait until something accepts TCP connections on ``endpoint``; raises RuntimeError after ``timeout``."""
     host, port = endpoint_address(endpoint)

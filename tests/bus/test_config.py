@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -46,8 +49,6 @@ def test_manami_config_names_the_file(tmp_path) -> None:
         ("[audio]\nbackend = 3\n", {}, {}, "audio.backend"),
         ("[learner]\nstepz = 3\n", {}, {}, "stepz"),
         ("robot = 'two words'\n", {}, {}, "robot"),
-        ("", {"MANAMI__LEARNER__DURATION": "soon"}, {}, "learner.duration"),
-        ("", {}, {"participant.person.recovery": 3}, "participant.person.recovery"),
     ],
 )
 def test_a_bad_value_names_the_field(tmp_path, text, environ, overrides, named) -> None:
@@ -56,7 +57,41 @@ def test_a_bad_value_names_the_field(tmp_path, text, environ, overrides, named) 
     with pytest.raises(ConfigError) as error:
         load_config(file, overrides, environ=environ)
     assert named in str(error.value)
-    assert str(file) in str(error.value)
+    assert str(error.value).startswith(f"{file}: ")
+
+
+@pytest.mark.parametrize(
+    ("environ", "overrides", "expected"),
+    [
+        ({"MANAMI__LEARNER__DURATION": "soon"}, {},
+         "$MANAMI__LEARNER__DURATION: learner.duration: Expected `float`, got `str`"),
+        ({}, {"participant.person.recovery": 3},
+         "the command line (participant.person.recovery=3): participant.person.recovery: Expected `float` <= 1.0"),
+        ({}, {"learner.deadlines.talk": "abc"},
+         "the command line (learner.deadlines.talk='abc'): learner.deadlines.talk: Expected `float`, got `str`"),
+    ],
+)
+@pytest.mark.parametrize("with_file", [False, True])
+def test_a_bad_override_names_where_it_came_from_not_the_defaults_or_the_file(
+    tmp_path, environ, overrides, expected, with_file
+) -> None:
+    file = tmp_path / "good.toml"
+    file.write_text("[learner]\nsteps = 3\n")
+    with pytest.raises(ConfigError) as error:
+        load_config(file if with_file else None, overrides, environ=environ)
+    assert str(error.value) == expected
+
+
+def test_manami_up_names_the_set_flag_for_a_bad_value(tmp_path) -> None:
+    """The README's example error, as `manami up --set` gives it (no "defaults:")."""
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", "up", "--set", "learner.deadlines.talk=abc", "--data", str(tmp_path)],
+        capture_output=True, text=True, timeout=60, env={k: v for k, v in os.environ.items() if not k.startswith("MANAMI")},
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "manami up: the command line (learner.deadlines.talk='abc'): learner.deadlines.talk: Expected `float`, got `str`"
+    )
 
 
 def test_not_toml_names_the_file(tmp_path) -> None:

@@ -3,6 +3,7 @@ mid-session, bad payloads on every key, two launchers, record and replay."""
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -52,6 +53,16 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
     launcher.signal(signal.SIGINT)
     wait_until(lambda: not launcher.running(), 30, "manami up to stop on Ctrl-C")
     assert launcher.popen.returncode == 130
+    out, _ = launcher.popen.communicate(timeout=10)
+    records = bare_robot.steps()
+    rewards = [r.reward for r in records]
+    summary = out.decode().splitlines()[-5:]  # the closing summary, from the step log
+    assert summary[0] == (
+        f"manami up: stopped by Ctrl-C: {len(records)} steps this run (steps 1-{len(records)}), mean reward "
+        f"{sum(rewards) / len(rewards):+.2f}, {sum(r.forgot for r in records)} forgetting events"
+    ), out
+    assert summary[1:4] == ["  degraded steps: 0", "  actions not done: none", "  restarts: none"]
+    assert summary[4].startswith(f"  data: {bare_robot.data} ")
     logs = bare_robot.data / "logs"
     for name in ("router", "learner", *SERVICES):
         assert "Traceback" not in (logs / f"{name}.log").read_text(), name
@@ -176,7 +187,7 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
     robot.inject("\n".join(script) + "\n")
     before = len(robot.steps())
     wait_until(lambda: len(robot.steps()) >= before + 3, 30, "3 more steps after the bad payloads")
-    result = robot.manami("status", *("learner", *SERVICES))
+    result = robot.manami("status", "--json", *("learner", *SERVICES))
     statuses = {s.service: s for s in (decode_json(line, ServiceStatus) for line in result.stdout.splitlines())}
     for key, services in listened.items():
         for service in services:
@@ -313,3 +324,29 @@ def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
     records = robot.steps()
     assert_whole_log(records, len(records))  # no step lost, none twice, S_t carried over the restart
     assert not any(r.degraded for r in records)
+
+
+def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_path) -> None:
+    """`manami status` as the README shows it, with no --connect: it joins the router of this machine
+    (router.listen, here the test robot's port), says so, and draws a table; with no router there it
+    says where it looked."""
+    robot.start("audio")
+    result = robot.manami("status", "audio", "--set", "bus.connect=[]")
+    assert f"manami status: joining the local router at {robot.endpoint} (no --connect given)" in result.stderr
+    rows = [[cell.strip() for cell in re.split("[│┃]", line)[1:-1]] for line in result.stdout.splitlines()
+            if re.match("[│┃]", line)]
+    assert rows[0] == ["service", "step", "received", "dropped", "stale", "failed", "dropped per key"]
+    assert rows[1][0] == "audio" and rows[1][3:6] == ["0", "0", "0"] and rows[1][6] == "-"
+    table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
+    assert table.returncode == 1 and "no answer" in table.stdout
+    assert "manami status: no answer from range" in table.stderr
+    from services.up.processes import free_port
+
+    nobody = f"tcp/127.0.0.1:{free_port()}"
+    refused = robot.manami("echo", "learner/step", "--set", "bus.connect=[]", "--set", f'router.listen=["{nobody}"]',
+                           check=False)
+    assert refused.returncode == 2
+    assert refused.stderr.strip() == (
+        f"manami echo: no --connect given and no router answers at {nobody} (this machine's, router.listen): "
+        "start the robot (`manami up`) or give the router's endpoint with --connect ENDPOINT"
+    )

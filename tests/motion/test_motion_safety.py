@@ -101,7 +101,7 @@ def test_a_pose_beyond_the_limits_is_refused_on_the_bus_counted_and_the_service_
     assert refused.error == "motion: left arm to 150 degrees refused: limits are 0.0..120.0"
     bus.command(2, Motion.NOD)  # 35 degrees: within the limits
     assert wait_until(lambda: bus.done_for(2), 10, "the done report of step 2").ok
-    status = decode_json(robot.manami("status", "motion").stdout, ServiceStatus)
+    status = decode_json(robot.manami("status", "motion", "--json").stdout, ServiceStatus)
     assert (status.failed, status.step) == (1, 2)
     assert bus.pose_now() == ArmsPose(robot=robot.id, step=2, left=0.0, right=0.0, at_rest=True, reason="query")
     assert motion.running()
@@ -156,5 +156,5 @@ def test_a_flood_of_commands_performs_the_newest_not_a_backlog(robot, bus) -> No
     with bus.lock:
         steps = [d.step for d in bus.done]
     assert steps[-1] == 50 and len(steps) <= 5, steps  # 50 commands would be 15 s of motions
-    status = decode_json(robot.manami("status", "motion").stdout, ServiceStatus)
+    status = decode_json(robot.manami("status", "motion", "--json").stdout, ServiceStatus)
     assert status.stale == 50 - len(steps)
