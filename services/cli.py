@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
+    "verify": ("services.learner.verify", "check that a session's step log replays to its saved learner state"),
     "faults": ("services.faults.command", "kill, restart and cut the robot's processes for real; a table of what survived"),
     "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
     "voices": ("services.voice.command", "make the robot's missing voice files from the catalogue (espeak-ng)"),
