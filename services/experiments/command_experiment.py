@@ -1,6 +1,6 @@
 """``manami experiment``: the paper's protocol for one participant, and the questionnaire.
 
-    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60]
+    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60] [--paced]
     manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
     manami experiment import answers.csv [--replace]
     manami experiment status
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from services.experiments.questionnaire import (
@@ -21,7 +22,7 @@ from services.experiments.questionnaire import (
     study_answers,
 )
 from services.experiments.runners import RobotRunner, SimulatedRunner
-from services.experiments.study import participant_seed, run_participant, study_sessions
+from services.experiments.study import countdown, load_session, participant_seed, run_participant, study_sessions
 
 DEFAULT_STUDY = "data/study"
 
@@ -31,14 +32,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run = sub.add_parser("run", help="run parts A (FRAC-Q) and B (Q) for a participant, counterbalanced")
     run.add_argument("participant", help="participant id ending in a number, e.g. P03 (odd: A first, even: B first)")
     run.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
-    run.add_argument("--duration", type=float, default=600.0, help="seconds per part on the robot (default: 600)")
-    run.add_argument("--pause", type=float, default=120.0, help="seconds of rest between parts (default: 120)")
+    run.add_argument("--duration", type=float,
+                     help="seconds per part on the robot or in a rehearsal (default: session.json's, else 600)")
+    run.add_argument("--pause", type=float,
+                     help="seconds of rest between parts (default: session.json's, else 120; 0 with --simulated)")
     run.add_argument("--order", choices=["AB", "BA"], help="override the counterbalanced order")
     run.add_argument("--redo", choices=["A", "B"], help="run an unfinished part again (its old data is moved aside)")
     run.add_argument("--config", help="config file passed to `manami up --config`")
     run.add_argument("--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)")
-    run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot")
-    run.add_argument("--steps", type=int, default=60, help="with --simulated: steps per part (default: 60)")
+    run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot, "
+                     "offline and as fast as it goes")
+    run.add_argument("--paced", action="store_true", help="rehearse in real time without hardware: the whole robot "
+                     "with its simulated back-ends and the simulated person answering at a person's pace")
+    run.add_argument("--steps", type=int, help="with --simulated: steps per part (default: session.json's, else 60)")
     run.add_argument("--questionnaire", choices=["prompt", "skip", "simulated"],
                      help="after both parts: ask at the terminal (the default on the robot), skip, or let the "
                      "simulated person answer (the default with --simulated)")
@@ -60,16 +66,49 @@ def run(args: argparse.Namespace) -> int:
     return {"run": _run, "answer": _answer, "import": _import, "status": _status}[args.action](args)
 
 
-def _run(args: argparse.Namespace) -> int:
-    if args.simulated:
-        runner = SimulatedRunner(args.steps, person_seed=participant_seed(args.participant) + 1)
+def _say(message: str) -> None:
+    """Lines as they come; at a terminal the pause's countdown redraws one line."""
+    if message.startswith("pause: ") and sys.stdout.isatty():
+        print(f"\r\x1b[2K{message}", end="\n" if message == "pause: over" else "", flush=True)
     else:
-        runner = RobotRunner(config=args.config, command=args.robot_command)
+        print(message, flush=True)
+
+
+def _pause(seconds: float, say: Callable[[str], None]) -> None:
+    # every second at a terminal (one line redrawn); into a pipe or a file every 10 s
+    countdown(seconds, say, every=1.0 if sys.stdout.isatty() else 10.0)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.simulated and args.paced:
+        raise ValueError("--simulated (offline, as fast as it goes) and --paced (a rehearsal in real time) exclude "
+                         "each other")
+    if args.simulated and args.duration is not None:
+        raise ValueError("--duration is the length of a part on the robot or in a rehearsal; a --simulated part "
+                         "lasts --steps steps")
+    if not args.simulated and args.steps is not None:
+        raise ValueError("--steps is the length of a --simulated part; on the robot or in a rehearsal a part "
+                         "lasts --duration seconds")
+    person_seed = participant_seed(args.participant) + 1
+    if args.simulated:
+        saved = load_session(args.study, args.participant)
+        steps = args.steps or (saved.steps_per_part if saved is not None and saved.steps_per_part else 60)
+        runner = SimulatedRunner(steps, person_seed=person_seed)
+    else:
+        runner = RobotRunner(config=args.config, command=args.robot_command, paced=args.paced,
+                             person_seed=person_seed if args.paced else None)
     questionnaire = args.questionnaire or ("simulated" if args.simulated else "prompt")
     if questionnaire == "simulated" and not args.simulated:
         raise ValueError("--questionnaire simulated needs --simulated (a person on the robot answers for themselves)")
-    record = run_participant(args.study, args.participant, runner, args.duration, args.pause, args.order,
-                             args.redo)
+    pause = args.pause
+    if pause is None and args.simulated and load_session(args.study, args.participant) is None:
+        pause = 0.0  # nobody to rest
+    try:
+        record = run_participant(args.study, args.participant, runner, args.duration, pause, args.order,
+                                 args.redo, say=_say, pause=_pause)
+    except KeyboardInterrupt:
+        print(f"\n{args.participant}: stopped; `manami experiment status` shows where", file=sys.stderr)
+        return 130
     print(f"{record.participant}: order {record.order}; " +
           ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts))
     if questionnaire == "simulated" and record.complete:
@@ -114,14 +153,31 @@ def _import(args: argparse.Namespace) -> int:
     return 0
 
 
+def answered(parts: set[str]) -> str:
+    """Which parts' answers are in: ``both``, ``A only``, ``B only``, ``none``."""
+    if parts >= {"A", "B"}:
+        return "both"
+    return f"{''.join(sorted(parts))} only" if parts else "none"
+
+
 def _status(args: argparse.Namespace) -> int:
-    answered = {(a.participant, a.part) for a in study_answers(args.study)}
-    sessions = study_sessions(args.study)
-    print(f"{'participant':<12} {'order':<5} {'part A (frac)':<22} {'part B (q)':<22} answers")
-    for record in sessions:
-        cells = {p.part: f"{p.status} {p.steps} steps" for p in record.parts}
-        answers = "".join(part for part in "AB" if (record.participant, part) in answered) or "-"
-        print(f"{record.participant:<12} {record.order:<5} {cells['A']:<22} {cells['B']:<22} {answers}")
-    orders = [r.order for r in sessions]
-    print(f"{len(sessions)} participants; order AB {orders.count('AB')}, BA {orders.count('BA')}")
+    answers: dict[str, set[str]] = {}
+    for answer in study_answers(args.study):
+        answers.setdefault(answer.participant, set()).add(answer.part)
+    sessions = {record.participant: record for record in study_sessions(args.study)}
+    everyone = sorted(set(sessions) | set(answers))
+    print(f"{'participant':<12} {'order':<5} {'part A (frac)':<26} {'part B (q)':<26} {'runner':<10} answers in")
+    for participant in everyone:
+        record = sessions.get(participant)
+        if record is None:  # answers recorded (answer, import) for a session run elsewhere
+            cells, order, runner = {"A": "no session here", "B": "no session here"}, "-", "-"
+        else:
+            cells, order, runner = {p.part: p.describe() for p in record.parts}, record.order, record.runner
+        print(f"{participant:<12} {order:<5} {cells['A']:<26} {cells['B']:<26} {runner:<10} "
+              f"{answered(answers.get(participant, set()))}")
+    orders = [r.order for r in sessions.values()]
+    complete = sum(r.complete for r in sessions.values())
+    with_answers = sum(answers.get(p, set()) >= {"A", "B"} for p in everyone)
+    print(f"{len(everyone)} participants ({len(sessions)} with sessions here, {complete} complete; "
+          f"{with_answers} with both parts' answers); order AB {orders.count('AB')}, BA {orders.count('BA')}")
     return 0

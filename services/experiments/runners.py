@@ -7,18 +7,23 @@ analysis and the figures read.
 
 from __future__ import annotations
 
+import os
 import shlex
+import signal
 import subprocess
 import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import msgspec
 
 from services.learner.steplog import read_steps
 from services.sim.offline import run_offline_session
+
+if TYPE_CHECKING:
+    from services.participant.person import SimulatedPerson
 
 
 class PartResult(msgspec.Struct, frozen=True):
@@ -65,9 +70,31 @@ class SimulatedRunner:
 
     def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
             say: Callable[[str], None]) -> PartResult:
-        summary = run_offline_session(algorithm, steps=self.steps, seed=seed, data_dir=folder,
-                                      person_seed=self.person_seed)
-        return PartResult(steps=summary.steps, seconds=summary.seconds, log=summary.log_path)
+        """Run the part, or what is left of it: a folder with logged steps (an interrupted part)
+        continues with the same person, taken again through the logged actions."""
+        started = time.perf_counter()
+        person, logged = self.person_after(folder, seed)
+        summary = run_offline_session(algorithm, steps=max(self.steps - logged, 0), seed=seed, data_dir=folder,
+                                      participant=person)
+        steps, log = count_steps(folder)
+        return PartResult(steps=steps, seconds=time.perf_counter() - started, log=log or summary.log_path)
+
+    def person_after(self, folder: Path, seed: int) -> tuple[SimulatedPerson, int]:
+        """This part's simulated person as it is after the steps logged in ``folder``, and their number.
+
+        Its draws depend only on the actions presented, so replaying them gives back the same person,
+        with the boredom it had; a logged response it would not have given raises RuntimeError."""
+        from protocol.catalogue import load_catalogue
+        from services.participant.person import SimulatedPerson
+
+        person = SimulatedPerson(load_catalogue(), seed=seed + 1 if self.person_seed is None else self.person_seed)
+        records = [r for log in step_logs(folder) for r in read_steps(log)]
+        for record in records:
+            response = person.respond(record.action)
+            if (response.talk_seconds, response.distance_cm, response.emotion) != (
+                    record.talk_seconds, record.distance_cm, record.emotion):
+                raise RuntimeError(f"{folder}: step {record.step} was not answered by this simulated person")
+        return person, len(records)
 
     def answer(self, folder: Path, seed: int, answer_noise: float = 0.5) -> tuple[int, int]:
         """The simulated person's questionnaire answers (interest, boredom hardness) for this part.
@@ -104,17 +131,18 @@ class SimulatedRunner:
 
 
 class RobotRunner:
-    """Runs ``manami up --algorithm A --duration S --data DIR [--config FILE]`` and waits for it.
+    """Runs ``manami up --algorithm A --duration S --data DIR --set learner.seed=SEED [--config FILE]``
+    and waits for it; the part's seed from session.json seeds its learner.
 
     ``command`` is what starts manami (default: this Python with ``-m services.cli``). Its output goes
     to the terminal, so the operator sees every step. It gets ``grace_seconds`` beyond the duration
-    to start and stop; past that it is stopped and the part fails.
+    to start and stop; past that it is stopped and the part fails. ``paced`` is the rehearsal: the
+    whole robot with its simulated back-ends and the simulated person answering in real time
+    (``manami up --paced``), the same person (``person_seed``) in both parts.
     """
 
-    name = "robot"
-
     def __init__(self, config: str | None = None, command: Sequence[str] | str | None = None,
-                 grace_seconds: float = 120.0) -> None:
+                 grace_seconds: float = 120.0, paced: bool = False, person_seed: int | None = None) -> None:
         if command is None:
             self.command = [sys.executable, "-m", "services.cli"]
         elif isinstance(command, str):
@@ -123,35 +151,70 @@ class RobotRunner:
             self.command = list(command)
         self.config = config
         self.grace_seconds = grace_seconds
+        self.paced = paced
+        self.person_seed = person_seed
+        self.name = "rehearsal" if paced else "robot"
 
-    def argv(self, algorithm: str, folder: Path, duration_seconds: float) -> list[str]:
+    def argv(self, algorithm: str, folder: Path, duration_seconds: float, seed: int | None = None) -> list[str]:
         argv = [*self.command, "up", "--algorithm", algorithm, "--duration", f"{duration_seconds:g}",
                 "--data", str(folder)]
+        if seed is not None:
+            argv += ["--set", f"learner.seed={seed}"]
+        if self.paced:
+            argv += ["--paced"] + (["--set", f"participant.seed={self.person_seed}"] if self.person_seed is not None else [])
         return argv + (["--config", self.config] if self.config else [])
 
     def describe(self, duration_seconds: float) -> str:
-        return f"{duration_seconds:g} s on the robot"
+        where = "rehearsed in real time with the simulated person" if self.paced else "on the robot"
+        return f"{duration_seconds:g} s {where}"
 
     def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
             say: Callable[[str], None]) -> PartResult:
-        argv = self.argv(algorithm, folder, duration_seconds)
+        argv = self.argv(algorithm, folder, duration_seconds, seed)
         say("running: " + shlex.join(argv))
         started = time.perf_counter()
         try:
-            completed = subprocess.run(argv, timeout=duration_seconds + self.grace_seconds, check=False)
+            process = subprocess.Popen(argv)
         except FileNotFoundError:
             raise RuntimeError(f"cannot start {argv[0]!r}: no such program") from None
+        try:
+            code = process.wait(timeout=duration_seconds + self.grace_seconds)
         except subprocess.TimeoutExpired:
+            _stop(process)
             raise RuntimeError(
                 f"`manami up` was still running {duration_seconds + self.grace_seconds:g} s after it started "
                 f"(duration {duration_seconds:g} s + {self.grace_seconds:g} s grace); it was stopped"
             ) from None
-        if completed.returncode != 0:
+        except KeyboardInterrupt:
+            # Ctrl-C at the terminal reached `manami up` too: let it stop its services and say its summary
+            _stop(process, interrupted=True)
+            raise
+        if code != 0:
             raise RuntimeError(
-                f"`{shlex.join(argv)}` exited with code {completed.returncode} (its output is above); "
+                f"`{shlex.join(argv)}` exited with code {code} (its output is above); "
                 "the robot part did not complete"
             )
         steps, log = count_steps(folder)
         if steps == 0:
             raise RuntimeError(f"`manami up` finished but wrote no step log (steps*.jsonl) in {folder}")
         return PartResult(steps=steps, seconds=time.perf_counter() - started, log=log)
+
+
+def _ctrl_c_reached_children() -> bool:
+    """Whether a Ctrl-C came from the terminal to our whole process group (its foreground one)."""
+    try:
+        return os.tcgetpgrp(sys.stdin.fileno()) == os.getpgrp()
+    except (OSError, ValueError):
+        return False
+
+
+def _stop(process: subprocess.Popen[bytes], interrupted: bool = False, timeout: float = 30.0) -> None:
+    """End ``manami up`` as Ctrl-C does (it stops its services in order), killing it only if it hangs.
+    A Ctrl-C at the terminal reached it already; a second SIGINT would cut its own stop short."""
+    try:
+        if not (interrupted and _ctrl_c_reached_children()):
+            process.send_signal(signal.SIGINT)
+        process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()

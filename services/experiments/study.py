@@ -14,8 +14,16 @@ numbers meet A first (order AB), even numbers B first (BA), so consecutive parti
 and any even-sized group is balanced. ``order`` overrides it (an id without a number needs it).
 
 A part that is done is never run again: re-running the command resumes with the part still to do.
-A part folder that already holds data but is not recorded as done (an interrupted part) is refused
-unless ``redo`` names it; its folder is then moved aside (``A-frac.interrupted-<time>``), not deleted.
+A part stopped by Ctrl-C is recorded as interrupted at the step it reached, and running the command
+again continues it from there (the learner resumes from its saved state; a simulated person is
+replayed on the logged actions, so it is the same person, as bored as it was). Any other part
+folder that already holds data but is not recorded as done (a failed part, or one whose command was
+killed) is refused unless ``redo`` names it; ``redo`` moves the folder aside
+(``A-frac.interrupted-<time>``), never deletes it, and runs the part from the start.
+
+Flags given again for a participant that has a ``session.json`` win over the saved values, unless a
+part already ran with the saved ones (its length, its runner): then the parts would not compare, and
+the run is refused saying so. The pause always follows the flag.
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ from pathlib import Path
 import msgspec
 
 from services.experiments.questionnaire import PARTS, check_participant
-from services.experiments.runners import PartRunner
+from services.experiments.runners import PartRunner, count_steps
 
 SESSION_FILE = "session.json"
 ORDERS = ("AB", "BA")
@@ -46,11 +54,21 @@ class PartRecord(msgspec.Struct, kw_only=True):
     algorithm: str
     folder: str
     seed: int
-    status: str = "pending"  # pending, running, done, failed
+    status: str = "pending"  # pending, running, done, interrupted, failed
     started: float | None = None
     finished: float | None = None
     steps: int = 0
     detail: str = ""
+    #: how long the part has run, over all its runs (a continued part's runs add up)
+    seconds: float = 0.0
+
+    def describe(self) -> str:
+        """The part's status for a person: ``done, 30 steps``, ``interrupted at step 2169``."""
+        if self.status == "done":
+            return f"done, {self.steps} steps"
+        if self.status in ("interrupted", "failed"):
+            return f"{self.status} at step {self.steps}"
+        return self.status
 
 
 class SessionRecord(msgspec.Struct, kw_only=True):
@@ -60,6 +78,8 @@ class SessionRecord(msgspec.Struct, kw_only=True):
     duration_seconds: float
     pause_seconds: float
     parts: list[PartRecord]
+    #: a simulated part's length in steps (the robot's is ``duration_seconds``)
+    steps_per_part: int | None = None
 
     def part(self, name: str) -> PartRecord:
         return next(p for p in self.parts if p.part == name)
@@ -121,54 +141,106 @@ def save_session(study: Path, record: SessionRecord) -> None:
         raise
 
 
-def new_session(participant: str, order: str, runner: str, duration: float, pause: float) -> SessionRecord:
+def new_session(participant: str, order: str, runner: str, duration: float, pause: float,
+                steps_per_part: int | None = None) -> SessionRecord:
     seed = participant_seed(participant)
     parts = [
         PartRecord(part=part, algorithm=PARTS[part], folder=f"{part}-{PARTS[part]}", seed=seed * 2 + index)
         for index, part in enumerate(order)
     ]
     return SessionRecord(participant=participant, order=order, runner=runner, duration_seconds=duration,
-                         pause_seconds=pause, parts=parts)
+                         pause_seconds=pause, parts=parts, steps_per_part=steps_per_part)
 
 
-def countdown(seconds: float, say: Callable[[str], None], sleep: Callable[[float], None] = time.sleep) -> None:
-    """The pause between parts, announced once a minute (Ctrl-C ends the whole command)."""
-    remaining = seconds
+def apply_flags(record: SessionRecord, runner: str, duration: float | None, pause: float | None,
+                steps: int | None, redo: str | None = None) -> list[str]:
+    """Flags given again for a saved participant: they win over session.json unless a part (other than
+    the one being redone) already ran with the saved values; then StudyError says why. Returns what changed."""
+    ran = [p for p in record.parts if p.part != redo and (p.status != "pending" or p.steps)]
+    changed = []
+
+    def refuse(what: str) -> StudyError:
+        part = ran[0]
+        return StudyError(
+            f"{what}: {record.participant} part {part.part} ({part.describe()}) ran with the values saved in "
+            f"session.json, and parts that ran differently would not compare; leave the flag out, or run this "
+            f"participant again in a new study folder (--study)"
+        )
+
+    if runner != record.runner:
+        if ran:
+            raise refuse(f"this run uses the {runner} runner, session.json the {record.runner} runner")
+        changed.append(f"runner {runner} (session.json: {record.runner})")
+        record.runner = runner
+    for flag, field, value in (("--duration", "duration_seconds", duration), ("--steps", "steps_per_part", steps)):
+        saved = getattr(record, field)
+        if value is None or value == saved:
+            continue
+        if saved is None:  # not recorded (a session.json from before steps_per_part): nothing to disagree with
+            setattr(record, field, value)
+            continue
+        if ran:
+            raise refuse(f"{flag} {value:g} where session.json has {saved:g}")
+        setattr(record, field, value)
+        changed.append(f"{flag} {value:g} (session.json: {saved:g})")
+    if pause is not None and pause != record.pause_seconds:
+        changed.append(f"--pause {pause:g} (session.json: {record.pause_seconds:g})")
+        record.pause_seconds = pause
+    return changed
+
+
+def countdown(seconds: float, say: Callable[[str], None], sleep: Callable[[float], None] = time.sleep,
+              every: float = 1.0) -> None:
+    """The pause between parts, its time left said at the start and every ``every`` seconds (a
+    terminal's line is redrawn every second); Ctrl-C ends the whole command."""
+    remaining, said = seconds, None
     while remaining > 0:
-        say(f"pause: {remaining:g} s left before the next part")
-        step = min(60.0, remaining)
+        if said is None or said - remaining >= every - 1e-9:
+            say(f"pause: {remaining:.0f} s left before the next part")
+            said = remaining
+        step = min(1.0, remaining)
         sleep(step)
         remaining -= step
+    say("pause: over")
 
 
 def run_participant(
     study: str | os.PathLike[str],
     participant: str,
     runner: PartRunner,
-    duration_seconds: float = 600.0,
-    pause_seconds: float = 120.0,
+    duration_seconds: float | None = None,
+    pause_seconds: float | None = None,
     order: str | None = None,
     redo: str | None = None,
     say: Callable[[str], None] = print,
     pause: Callable[[float, Callable[[str], None]], None] = countdown,
 ) -> SessionRecord:
-    """Run the parts of ``participant`` still to do, in their order, and record each in session.json."""
+    """Run the parts of ``participant`` still to do, in their order, and record each in session.json.
+
+    ``duration_seconds`` and ``pause_seconds``: None keeps the saved values (600 s and 120 s for a
+    new participant); given, they win or are refused (``apply_flags``)."""
     check_participant(participant)
-    if duration_seconds <= 0 or pause_seconds < 0:
-        raise StudyError(f"duration ({duration_seconds:g} s) must be > 0 and pause ({pause_seconds:g} s) >= 0")
+    if (duration_seconds is not None and duration_seconds <= 0) or (pause_seconds is not None and pause_seconds < 0):
+        raise StudyError(f"duration ({duration_seconds:g} s) must be > 0 and pause ({pause_seconds or 0:g} s) >= 0")
     folder = Path(study)
     record = load_session(folder, participant)
     wanted = order_for(participant, order)
-    if record is None:
-        record = new_session(participant, wanted, runner.name, duration_seconds, pause_seconds)
-    elif order is not None and record.order != wanted:
-        raise StudyError(f"{participant} already runs in order {record.order} (session.json); not {wanted}")
+    steps = getattr(runner, "steps", None)
     if redo is not None:
         redo = redo.upper()
         if redo not in PARTS:
             raise StudyError(f"redo {redo!r} is not one of {sorted(PARTS)}")
-        if record.part(redo).status == "done":
-            raise StudyError(f"{participant} part {redo} is done; its data stays (move the folder aside by hand to redo it)")
+    if record is None:
+        record = new_session(participant, wanted, runner.name,
+                             600.0 if duration_seconds is None else duration_seconds,
+                             120.0 if pause_seconds is None else pause_seconds, steps)
+    else:
+        if order is not None and record.order != wanted:
+            raise StudyError(f"{participant} already runs in order {record.order} (session.json); not {wanted}")
+        for change in apply_flags(record, runner.name, duration_seconds, pause_seconds, steps, redo):
+            say(f"{participant}: {change}")
+    if redo is not None and record.part(redo).status == "done":
+        raise StudyError(f"{participant} part {redo} is done; its data stays (move the folder aside by hand to redo it)")
     save_session(folder, record)
     ran_one = False
     for part in record.parts:
@@ -176,28 +248,50 @@ def run_participant(
             say(f"{participant} part {part.part} ({part.algorithm}) is done already ({part.steps} steps)")
             continue
         data = folder / participant / part.folder
+        continuing = False
         if data.exists() and any(data.iterdir()):
-            if redo != part.part:
+            if part.status == "interrupted" and redo != part.part:
+                continuing = True
+            elif redo != part.part:
                 raise StudyError(
-                    f"{data} already holds data from an unfinished part {part.part} ({part.status}); "
+                    f"{data} already holds data from an unfinished part {part.part} ({part.describe()}); "
                     f"pass --redo {part.part} to move it aside and run the part again"
                 )
-            aside = data.with_name(f"{data.name}.interrupted-{time.strftime('%Y%m%dT%H%M%S')}")
-            data.rename(aside)
-            say(f"moved the unfinished part's data to {aside}")
+            else:
+                aside = data.with_name(f"{data.name}.interrupted-{time.strftime('%Y%m%dT%H%M%S')}")
+                data.rename(aside)
+                say(f"moved the unfinished part's data to {aside}")
+                part.steps, part.seconds, part.started = 0, 0.0, None
         if ran_one and record.pause_seconds > 0:
             pause(record.pause_seconds, say)
-        say(f"{participant} part {part.part}: {part.algorithm}, {runner.describe(record.duration_seconds)}")
-        part.status, part.started, part.detail = "running", time.time(), ""
+        length = record.duration_seconds
+        if continuing:
+            length = max(record.duration_seconds - part.seconds, 1.0)
+            say(f"{participant} part {part.part}: continuing {part.algorithm} after step {part.steps}, "
+                f"{runner.describe(length)} to go")
+        else:
+            say(f"{participant} part {part.part}: {part.algorithm}, {runner.describe(length)}")
+        part.status, part.detail = "running", ""
+        part.started = part.started or time.time()
         save_session(folder, record)
+        began = time.monotonic()
         try:
-            result = runner.run(part.algorithm, data, record.duration_seconds, part.seed, say)
+            result = runner.run(part.algorithm, data, length, part.seed, say)
         except BaseException as exc:
-            part.status, part.finished = "failed", time.time()
-            part.detail = f"{type(exc).__name__}: {exc}"
+            part.finished, part.seconds = time.time(), part.seconds + time.monotonic() - began
+            part.steps = count_steps(data)[0] if data.exists() else 0
+            if isinstance(exc, KeyboardInterrupt):
+                part.status = "interrupted"
+                part.detail = f"stopped by Ctrl-C at step {part.steps}; run the command again to continue it"
+            else:
+                part.status, part.detail = "failed", f"{type(exc).__name__}: {exc}"
             save_session(folder, record)
+            if isinstance(exc, KeyboardInterrupt):
+                say(f"{participant} part {part.part} interrupted at step {part.steps}; "
+                    f"`manami experiment run {participant}` continues it")
             raise
         part.status, part.finished, part.steps = "done", time.time(), result.steps
+        part.seconds += time.monotonic() - began
         save_session(folder, record)
         say(f"{participant} part {part.part} done: {result.steps} steps in {result.seconds:.1f} s")
         ran_one = True

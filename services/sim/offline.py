@@ -39,13 +39,15 @@ def run_offline_session(
     durable: bool = False,
     checkpoint_every: int = 0,
     on_step: Callable[[str], None] | None = None,
+    participant: SimulatedPerson | None = None,
 ) -> SessionSummary:
     """Run a session; the step log and the learner state go to ``data_dir``.
 
     The learner state is saved atomically at the end, and every ``checkpoint_every`` steps when it is
     not 0 (a save costs about 0.1 ms on ext4, more than a step; the robot's learner saves every step).
     ``durable`` adds fsync to it and to the log. A folder that already holds this
-    session's state resumes it; the person is then new (its boredom is not saved).
+    session's state resumes it; the person is then new (its boredom is not saved) unless
+    ``participant`` is given (one already taken through the logged steps).
     """
     if steps < 0 or checkpoint_every < 0:
         raise ValueError(f"steps ({steps}) and checkpoint_every ({checkpoint_every}) must be 0 or more")
@@ -53,7 +55,8 @@ def run_offline_session(
     folder = Path(data_dir)
     store = SessionStore(folder, algorithm, durable=durable)
     learner, _ = store.open(make_learner(algorithm, catalogue=catalogue, params=params, seed=seed))
-    participant = SimulatedPerson(catalogue, seed=seed + 1 if person_seed is None else person_seed, params=person)
+    if participant is None:
+        participant = SimulatedPerson(catalogue, seed=seed + 1 if person_seed is None else person_seed, params=person)
     total_reward = total_talk = 0.0
     forgets = done = 0
     started = time.perf_counter()

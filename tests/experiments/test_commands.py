@@ -41,7 +41,14 @@ def test_a_simulated_study_from_protocol_to_figures(tmp_path):
     assert bad.returncode == 2
     assert "manami experiment: P01 part A interest: 9 is outside the 7-point scale -3..+3" in bad.stderr
     status = manami("experiment", "status", "--study", study, cwd=tmp_path).stdout
-    assert "2 participants; order AB 1, BA 1" in status
+    # P03's answers came by import, with no session in this folder: counted all the same
+    assert status.splitlines() == [
+        "participant  order part A (frac)              part B (q)                 runner     answers in",
+        "P01          AB    done, 30 steps             done, 30 steps             simulated  both",
+        "P02          BA    done, 30 steps             done, 30 steps             simulated  both",
+        "P03          -     no session here            no session here            -          both",
+        "3 participants (2 with sessions here, 2 complete; 3 with both parts' answers); order AB 1, BA 1",
+    ]
 
     analysis = manami("analyze", "--study", study, cwd=tmp_path).stdout
     # FRAC interest 2, 3, 2 against Q 0, 1, -1: t = (7/3) / sqrt((1/3) / 3 + 1 / 3) = 3.5

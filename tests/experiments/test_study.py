@@ -126,14 +126,24 @@ def test_robot_runner_calls_manami_up():
     assert argv[:3] == [sys.executable, "-m", "services.cli"]
     assert argv[3:] == ["up", "--algorithm", "q", "--duration", "600", "--data", str(tmp),
                         "--config", "deploy/robot.toml"]
+    # the part's seed from session.json seeds the robot's learner; a rehearsal paces the simulated person
+    assert runner.argv("q", tmp, 600, seed=7)[3:] == ["up", "--algorithm", "q", "--duration", "600", "--data",
+                                                      str(tmp), "--set", "learner.seed=7", "--config",
+                                                      "deploy/robot.toml"]
+    rehearsal = RobotRunner(paced=True, person_seed=11)
+    assert rehearsal.name == "rehearsal"
+    assert rehearsal.argv("frac", tmp, 60, seed=3)[3:] == [
+        "up", "--algorithm", "frac", "--duration", "60", "--data", str(tmp), "--set", "learner.seed=3", "--paced",
+        "--set", "participant.seed=11"]
 
 
 FAKE_UP = textwrap.dedent("""
     import argparse, json, sys
     parser = argparse.ArgumentParser()
     parser.add_argument("command"); parser.add_argument("--algorithm"); parser.add_argument("--duration", type=float)
-    parser.add_argument("--data"); parser.add_argument("--config")
+    parser.add_argument("--data"); parser.add_argument("--config"); parser.add_argument("--set", action="append")
     args = parser.parse_args()
+    assert args.set == ["learner.seed=%d" % (2 * 207915 + (args.algorithm == "q"))], args.set  # P01
     if args.algorithm == "q":
         print("no robot here", file=sys.stderr); sys.exit(3)
     from pathlib import Path
@@ -168,3 +178,87 @@ def test_robot_runner_that_writes_no_log_fails(tmp_path):
     runner = RobotRunner(command=[sys.executable, str(script)])
     with pytest.raises(RuntimeError, match="wrote no step log"):
         runner.run("frac", tmp_path / "part", 1, 0, lambda s: None)
+
+
+class CtrlC(SimulatedRunner):
+    """A simulated part stopped by Ctrl-C after ``at`` steps, inside the session, as the terminal does it."""
+
+    def __init__(self, steps, at, person_seed):
+        super().__init__(steps, person_seed=person_seed)
+        self.at = at
+
+    def run(self, algorithm, folder, duration, seed, say):
+        from services.sim.offline import run_offline_session
+
+        def on_step(line):
+            if int(line.split()[1]) == self.at:
+                raise KeyboardInterrupt
+
+        run_offline_session(algorithm, steps=self.steps, seed=seed, data_dir=folder, person_seed=self.person_seed,
+                            on_step=on_step)
+
+
+def logged(folder, algorithm):
+    return [(r.step, r.state, r.action, r.talk_seconds, r.distance_cm, r.emotion, r.reward, r.forgot)
+            for r in read_steps(folder / f"steps-{algorithm}.jsonl")]
+
+
+def test_an_interrupted_part_is_recorded_at_its_step_and_continues_as_if_never_stopped(tmp_path):
+    person = participant_seed("S01") + 1
+    said = []
+    with pytest.raises(KeyboardInterrupt):
+        run_participant(tmp_path / "cut", "S01", CtrlC(100, 40, person), pause_seconds=0, say=said.append)
+    part = load_session(tmp_path / "cut", "S01").part("A")
+    assert (part.status, part.steps, part.describe()) == ("interrupted", 40, "interrupted at step 40")
+    assert "S01 part A interrupted at step 40; `manami experiment run S01` continues it" in said
+    said.clear()
+    record = run_participant(tmp_path / "cut", "S01", SimulatedRunner(100, person_seed=person), say=said.append)
+    assert said[0] == "S01 part A: continuing frac after step 40, 100 simulated steps to go"
+    assert record.complete and [p.steps for p in record.parts] == [100, 100]
+    # the same learner and the same (replayed) person: the continued part is the uninterrupted one
+    run_participant(tmp_path / "whole", "S01", SimulatedRunner(100, person_seed=person), pause_seconds=0,
+                    say=lambda s: None)
+    for part in ("A-frac", "B-q"):
+        algorithm = part[2:]
+        assert logged(tmp_path / "cut" / "S01" / part, algorithm) == logged(tmp_path / "whole" / "S01" / part,
+                                                                            algorithm)
+    # and the simulated questionnaire, which replays the person on the log, still answers
+    SimulatedRunner(100, person_seed=person).answer(tmp_path / "cut" / "S01" / "A-frac", record.part("A").seed)
+
+
+def test_flags_win_over_saved_ones_until_a_part_ran_with_them(tmp_path):
+    said = []
+    with pytest.raises(KeyboardInterrupt):
+        run_participant(tmp_path, "S03", CtrlC(30, 5, None), pause_seconds=0, say=said.append)
+    # A was interrupted; --redo A with other lengths: nothing else ran, so the flags win and are saved
+    record = run_participant(tmp_path, "S03", SimulatedRunner(12), duration_seconds=3, pause_seconds=0, redo="A",
+                             say=said.append)
+    assert "S03: --steps 12 (session.json: 30)" in said and "S03: --duration 3 (session.json: 600)" in said
+    assert (record.steps_per_part, record.duration_seconds) == (12, 3)
+    assert [p.steps for p in record.parts] == [12, 12]
+    saved = load_session(tmp_path, "S03")
+    assert (saved.steps_per_part, saved.duration_seconds) == (12, 3)
+    # now that both parts ran with them, another length is refused, saying why; the pause always follows
+    with pytest.raises(StudyError, match=r"^--steps 50 where session.json has 12: S03 part A \(done, 12 steps\) "
+                                         "ran with the values saved in session.json, and parts that ran differently "
+                                         "would not compare"):
+        run_participant(tmp_path, "S03", SimulatedRunner(50), say=lambda s: None)
+    with pytest.raises(StudyError, match="this run uses the robot runner, session.json the simulated runner"):
+        run_participant(tmp_path, "S03", RobotRunner(), say=lambda s: None)
+    said.clear()
+    run_participant(tmp_path, "S03", SimulatedRunner(12), pause_seconds=5, say=said.append)
+    assert "S03: --pause 5 (session.json: 0)" in said and load_session(tmp_path, "S03").pause_seconds == 5
+
+
+@pytest.mark.parametrize(("seconds", "every", "said"), [
+    (3, 1.0, ["pause: 3 s left before the next part", "pause: 2 s left before the next part",
+              "pause: 1 s left before the next part", "pause: over"]),
+    (25, 10.0, ["pause: 25 s left before the next part", "pause: 15 s left before the next part",
+                "pause: 5 s left before the next part", "pause: over"]),
+])
+def test_the_pause_counts_down_every_second(seconds, every, said):
+    from services.experiments.study import countdown
+
+    slept, lines = [], []
+    countdown(seconds, lines.append, sleep=slept.append, every=every)
+    assert slept == [1.0] * seconds and lines == said
