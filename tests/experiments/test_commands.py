@@ -140,3 +140,23 @@ def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
     refused = manami("experiment", "run", "S09", "--study", str(study), "--questionnaire", "simulated",
                      cwd=tmp_path, check=False)
     assert refused.returncode == 2 and "needs --simulated" in refused.stderr
+
+
+def test_a_simulated_run_has_no_pause_unless_asked_and_ctrl_c_in_a_pause_is_clean(tmp_path):
+    import signal
+    import time
+
+    study = str(tmp_path / "study")
+    out = manami("experiment", "run", "S01", "--study", study, "--simulated", "--steps", "5", cwd=tmp_path).stdout
+    assert "pause" not in out and load_session(study, "S01").pause_seconds == 0
+    process = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", "run", "S02", "--study", study,
+                                "--simulated", "--steps", "5", "--pause", "60"], cwd=tmp_path, text=True,
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    first = [process.stdout.readline() for _ in range(3)]
+    assert first[2] == "pause: 60 s left before the next part\n", first
+    process.send_signal(signal.SIGINT)
+    started = time.monotonic()
+    out, err = process.communicate(timeout=30)
+    assert process.returncode == 130 and time.monotonic() - started < 10
+    assert err == "\nS02: stopped; `manami experiment status` shows where\n"  # no traceback of any kind
+    assert [(p.part, p.status) for p in load_session(study, "S02").parts] == [("B", "done"), ("A", "pending")]
