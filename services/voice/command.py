@@ -11,7 +11,7 @@ from services.voice.voices import build_voices
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--catalogue", help="action catalogue (default: $MANAMI_CATALOGUE or deploy/catalogue.toml)")
     parser.add_argument("--out", default="voices", help="folder of the voice files (default: voices)")
-    parser.add_argument("--voice", default="en-us", help="espeak-ng voice, e.g. en-us, en-gb, ja (default: en-us)")
+    parser.add_argument("--voice", default="en-us", help="espeak-ng voice, e.g. en-us, en-gb, ja (with --catalogue deploy/catalogue-ja.toml; default: en-us)")
     parser.add_argument("--speed", type=int, default=150, help="words per minute (default: 150)")
     parser.add_argument("--force", action="store_true", help="make every file again, also existing ones")
 

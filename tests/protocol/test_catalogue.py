@@ -62,3 +62,20 @@ def test_bad_catalogue_gets_one_clear_error(tmp_path, edit, message):
 def test_missing_file_is_named(tmp_path):
     with pytest.raises(CatalogueError, match="nowhere.toml: cannot read"):
         load_catalogue(tmp_path / "nowhere.toml")
+
+
+JAPANESE = GOOD.with_name("catalogue-ja.toml")
+
+
+def test_the_japanese_catalogue_has_the_same_45_actions_in_japanese():
+    import re
+
+    english, japanese = load_catalogue(GOOD), load_catalogue(JAPANESE)
+    assert japanese.categories == english.categories
+    assert [(a.id, a.category, a.motion) for a in japanese.actions] == [
+        (a.id, a.category, a.motion) for a in english.actions]
+    assert japanese.digest() == english.digest()  # a learner state goes on with either
+    for action in japanese.actions:
+        assert re.search(r"[\u3040-\u30ff\u4e00-\u9fff]", action.words), action  # kana or kanji
+        assert not re.search(r"[A-Za-z]", action.words), action
+    assert len({a.words for a in japanese.actions}) == 45

@@ -4,6 +4,7 @@ files ``manami voices`` makes with espeak-ng."""
 import os
 import shutil
 import wave
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -69,6 +70,20 @@ def test_manami_voices_makes_missing_files_and_keeps_existing_ones(tmp_path, cat
     assert "made 0, kept 2" in capsys.readouterr().out
     assert recorded.stat().st_mtime_ns == stamp
     assert sorted(p.name for p in out.iterdir()) == ["greet_hello.wav", "joke_owl.wav"]  # no temporary left
+
+
+@needs_espeak
+def test_the_readmes_japanese_voices_command_makes_every_voice(tmp_path, capsys):
+    """`manami voices --catalogue deploy/catalogue-ja.toml --voice ja --out DIR`, as the README gives it."""
+    root = Path(__file__).resolve().parents[2]
+    out = tmp_path / "voices"
+    assert main(["voices", "--catalogue", str(root / "deploy" / "catalogue-ja.toml"), "--voice", "ja",
+                 "--out", str(out)]) == 0
+    assert "made 45, kept 0" in capsys.readouterr().out
+    for path in out.iterdir():
+        with wave.open(str(path), "rb") as wav:
+            assert 0.5 < wav.getnframes() / wav.getframerate() < 30.0, path  # a spoken line
+    assert len(list(out.glob("*.wav"))) == 45
 
 
 @needs_espeak
