@@ -15,9 +15,11 @@ from services.experiments.questionnaire import FILE_NAME, study_answers
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
-    parser.add_argument("--out", help="where to write analysis.md, analysis.csv, questionnaire.png (default: the study folder)")
+    parser.add_argument("--out", help="where to write analysis.md, analysis.csv and analysis-questionnaire.png "
+                                      "(default: the study folder; with --paper: data/analysis)")
     parser.add_argument("--paper", action="store_true",
-                        help="analyse the paper's reported means and SDs instead of a study (writes paper.*)")
+                        help="analyse the paper's reported means and SDs instead of a study (writes paper.md, "
+                             "paper.csv and paper-questionnaire.png into --out, default data/analysis)")
     parser.add_argument("--no-figure", action="store_true", help="only the tables")
 
 

@@ -86,8 +86,8 @@ def test_fig7_plots_each_sessions_q_table(study):
     figure = figure_q_tables(tables, CATALOGUE, path=path)
     assert path.stat().st_size > 5000
     heatmaps = [ax for ax in figure.axes if ax.images]
-    assert [ax.get_title() for ax in heatmaps] == ["P01 FRAC-Q-learning", "P01 Q-learning", "P02 FRAC-Q-learning",
-                                                   "P02 Q-learning"]
+    assert [ax.get_title(loc="left") for ax in heatmaps] == ["P01 FRAC-Q-learning", "P01 Q-learning",
+                                                             "P02 FRAC-Q-learning", "P02 Q-learning"]
     for ax, (participant, algorithm) in zip(heatmaps, [("P01", "frac"), ("P01", "q"), ("P02", "frac"), ("P02", "q")]):
         plotted = np.asarray(ax.images[0].get_array())
         expected = load_learner(study / participant / f"{'A-frac' if algorithm == 'frac' else 'B-q'}"
@@ -95,23 +95,44 @@ def test_fig7_plots_each_sessions_q_table(study):
         assert plotted.shape == ((4, 5) if algorithm == "frac" else (4, 45))
         assert np.array_equal(plotted, expected)
     assert [t.get_text() for t in heatmaps[0].get_xticklabels()] == list(CATALOGUE.categories)
+    # one colour scale: every panel's, symmetric about 0 at the largest |Q| of all; one labelled colour bar
+    limit = max(float(np.abs(t).max()) for parts in tables.values() for t in parts.values())
+    assert {ax.images[0].get_clim() for ax in heatmaps} == {(-limit, limit)}
+    bars = [ax for ax in figure.axes if ax.get_label() == "<colorbar>"]
+    assert len(bars) == 1 and bars[0].get_ylabel().startswith("Q-value (one scale for every panel")
+    # Q-learning's columns are the actions by name, the categories named above them and divided by lines
+    q_panel = heatmaps[3]  # the last row's names them for the column
+    assert [t.get_text() for t in q_panel.get_xticklabels()] == [a.id for a in CATALOGUE.actions]
+    top, = q_panel.child_axes
+    assert [t.get_text() for t in top.get_xticklabels()] == list(CATALOGUE.categories)
+    boundaries = sorted(line.get_xdata()[0] for line in q_panel.lines)
+    assert boundaries == [members[0] - 0.5 for members in CATALOGUE.actions_in[1:]]  # 2.5, 7.5, 18.5, 28.5
 
 
-def test_fig8_plots_the_talk_score_of_every_step(study):
+def test_fig8_plots_the_talk_score_of_every_step_a_panel_per_learner(study):
     sessions = load_study_logs(study)
     scores = {p: {a: talk_scores(r) for a, r in parts.items()} for p, parts in sessions.items()}
-    figure = figure_talk(scores, path=study / "fig8.png")
+    figure = figure_talk(scores, path=study / "fig8.png", window=4)
     panels = [ax for ax in figure.axes if ax.lines]
-    assert len(panels) == 2
-    for ax, participant in zip(panels, ("P01", "P02")):
-        assert ax.get_ylabel() == participant
-        by_label = {line.get_label(): line for line in ax.lines}
-        for algorithm, label in (("frac", "FRAC-Q-learning"), ("q", "Q-learning")):
-            line = by_label[label]
-            expected = [0 if r.talk_seconds < 6 else 1 if r.talk_seconds <= 9 else 2
-                        for r in sessions[participant][algorithm]]
-            assert np.asarray(line.get_ydata()).tolist() == expected
-            assert np.asarray(line.get_xdata()).tolist() == list(range(1, 81))
+    assert len(panels) == 4  # P01 FRAC, P01 Q, P02 FRAC, P02 Q: the learners never overlap
+    for ax, (participant, algorithm, label) in zip(panels, [(p, a, l) for p in ("P01", "P02") for a, l in (
+            ("frac", "FRAC-Q-learning"), ("q", "Q-learning"))]):
+        each, mean = ax.lines
+        assert (each.get_label(), mean.get_label()) == (f"{label}: each step", f"{label}: running mean of 4 steps")
+        expected = [0 if r.talk_seconds < 6 else 1 if r.talk_seconds <= 9 else 2
+                    for r in sessions[participant][algorithm]]
+        assert np.asarray(each.get_ydata()).tolist() == expected
+        assert np.asarray(each.get_xdata()).tolist() == list(range(1, 81))
+        # the running mean by hand: the mean of the last 4 scores (of fewer at the start)
+        by_hand = [np.mean(expected[max(0, i - 3):i + 1]) for i in range(80)]
+        assert np.asarray(mean.get_ydata()) == pytest.approx(by_hand)
+    assert panels[0].get_ylabel() == "P01" and panels[2].get_ylabel() == "P02"
+    assert [ax.get_title() for ax in panels[:2]] == ["FRAC-Q-learning", "Q-learning"]
+    # one legend, for the whole figure, naming both learners
+    assert not any(ax.get_legend() for ax in figure.axes) and len(figure.legends) == 1
+    assert [t.get_text() for t in figure.legends[0].get_texts()] == [
+        "FRAC-Q-learning: each step", "FRAC-Q-learning: running mean of 4 steps",
+        "Q-learning: each step", "Q-learning: running mean of 4 steps"]
 
 
 def test_questionnaire_figure_plots_means_and_sds():
@@ -120,9 +141,12 @@ def test_questionnaire_figure_plots_means_and_sds():
     assert [bar.get_height() for bar in interest.patches] == [2.17, 0.67]
     assert [bar.get_height() for bar in boredom.patches] == [1.17, -1.8]
     assert interest.get_title() == "interest (p = 0.09)" and boredom.get_title() == "boredom hardness (p < 0.01)"
-    # the error bars span mean - SD .. mean + SD
+    # the error bars span mean - SD .. mean + SD, and the figure says so; n under each bar
     segments = interest.collections[0].get_segments()
     assert [tuple(np.round(s[:, 1], 2)) for s in segments] == [(1.76, 2.58), (-1.08, 2.42)]
+    assert [t.get_text() for t in interest.get_xticklabels()] == ["FRAC-Q\nn = 6", "Q\nn = 6"]
+    assert interest.get_ylabel() == "answer (7-point scale, -3..+3)"
+    assert figure.get_supxlabel() == "bars: mean; error bars: ±1 SD (sample SD); Welch's t-test"
 
 
 def test_virtual_figures_plot_the_runs():
@@ -139,6 +163,8 @@ def test_virtual_figures_plot_the_runs():
     figure = figure_virtual_questionnaire(result)
     heights = [bar.get_height() for bar in figure.axes[0].patches]
     assert heights == pytest.approx([result.runs[n].interest.mean() for n in result.runs])
+    assert [t.get_text() for t in figure.axes[0].get_xticklabels()] == [f"{n}\nn = 200" for n in result.runs]
+    assert "error bars: ±1 SD (sample SD)" in figure.get_supxlabel()
 
 
 def test_logs_are_found_in_any_layout_under_the_part_folder(tmp_path):
