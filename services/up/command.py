@@ -46,8 +46,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM: stop as Ctrl-C does, and say which it was."""
+
+
 def _stop_on_sigterm(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+    raise Terminated
 
 
 def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
@@ -113,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     summary = SessionSummary(resumed_at=max((r.step for r in tail.read()), default=0))
     view = StepView(console, load_catalogue(config.catalogue).categories, summary)
     previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
-    interrupted = False
+    interrupted: str | None = None  # what stopped the run early: "Ctrl-C" or "SIGTERM"
     try:
         launcher.start()
         print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
@@ -133,8 +137,8 @@ def run(args: argparse.Namespace) -> int:
             launcher.wait(launcher.services[-1], timeout=0.2)
             view.show(tail.read())
         failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
-    except KeyboardInterrupt:
-        interrupted, failed = True, {}
+    except KeyboardInterrupt as stopped:
+        interrupted, failed = "SIGTERM" if isinstance(stopped, Terminated) else "Ctrl-C", {}
     finally:
         signal.signal(signal.SIGTERM, previous)
         try:

@@ -54,13 +54,13 @@ class SessionSummary:
     def mean_reward(self) -> float | None:
         return self.reward_sum / self.steps if self.steps else None
 
-    def lines(self, data: Path, log: Path, restarts: Mapping[str, int], interrupted: bool) -> list[str]:
-        """The closing summary, a few plain lines."""
+    def lines(self, data: Path, log: Path, restarts: Mapping[str, int], interrupted: str | None) -> list[str]:
+        """The closing summary, a few plain lines; ``interrupted`` names what stopped the run early."""
 
         def counts(counter: Mapping[str, int]) -> str:
             return ", ".join(f"{name} {n}" for name, n in sorted(counter.items()) if n) or "none"
 
-        how = "stopped by Ctrl-C" if interrupted else "finished"
+        how = f"stopped by {interrupted}" if interrupted else "finished"
         if self.steps:
             span = f"steps {self.first}-{self.last}" if self.first != self.last else f"step {self.last}"
             head = (f"{self.steps} steps this run ({span}), mean reward {self.mean_reward:+.2f}, "

@@ -340,6 +340,14 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
     assert table.returncode == 1 and "no answer" in table.stdout
     assert "manami status: no answer from range" in table.stderr
+    # --watch redraws the table until Ctrl-C (here at a terminal, as rich sees FORCE_COLOR; SIGINT after 3 s)
+    import subprocess
+
+    watched = subprocess.run(["timeout", "--preserve-status", "-s", "INT", "3",
+                              *robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config))],
+                             capture_output=True, text=True, timeout=60, env={**robot.env, "FORCE_COLOR": "1"})
+    assert watched.returncode == 0, watched.stderr
+    assert watched.stdout.count(f"robot {robot.id}") >= 3 and "Traceback" not in watched.stderr
     from services.up.processes import free_port
 
     nobody = f"tcp/127.0.0.1:{free_port()}"

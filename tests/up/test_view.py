@@ -36,7 +36,7 @@ def test_the_summary_counts_this_runs_steps_once() -> None:
     assert counted == [False, False, True, True, True, True, False]
     assert (summary.steps, summary.first, summary.last, summary.forgot) == (4, 3, 6, 1)
     assert summary.mean_reward == pytest.approx((10 - 5 + 5 + 0) / 4)  # 2.5
-    lines = summary.lines(Path("data/demo"), Path("data/demo/steps-frac.jsonl"), {"audio": 2, "learner": 1}, True)
+    lines = summary.lines(Path("data/demo"), Path("data/demo/steps-frac.jsonl"), {"audio": 2, "learner": 1}, "Ctrl-C")
     assert lines == [
         "manami up: stopped by Ctrl-C: 4 steps this run (steps 3-6), mean reward +2.50, 1 forgetting events"
         " (resumed after step 2)",
@@ -48,7 +48,7 @@ def test_the_summary_counts_this_runs_steps_once() -> None:
 
 
 def test_no_step_is_said_so() -> None:
-    assert SessionSummary().lines(Path("d"), Path("d/steps-q.jsonl"), {}, False)[0] == (
+    assert SessionSummary().lines(Path("d"), Path("d/steps-q.jsonl"), {}, None)[0] == (
         "manami up: finished: no step this run")
 
 
