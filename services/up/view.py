@@ -18,8 +18,10 @@ from services.learner.step import describe_step
 
 #: more steps a second than this (over the last few) is faster than a person reads: one live line
 READABLE_RATE = 2.0
-#: how many steps the rate is measured over
+#: how many steps tell whether they come faster than readable
 RATE_WINDOW = 5
+#: how many steps the shown rate is measured over
+SHOWN_RATE_WINDOW = 50
 
 
 @dataclass
@@ -102,9 +104,9 @@ class StepView:
         for record in records:
             if not self.summary.add(record):
                 continue
-            self._times = [*self._times[-(RATE_WINDOW - 1):], record.time]
+            self._times = [*self._times[-(SHOWN_RATE_WINDOW - 1):], record.time]
             if self.live is None:
-                rate = step_rate(self._times)
+                rate = step_rate(self._times[-RATE_WINDOW:])
                 fast = len(self._times) >= RATE_WINDOW and rate is not None and rate > READABLE_RATE
                 if not (fast and self.console.is_terminal):
                     self.console.print(describe_step(record, self.categories), markup=False, highlight=False,
