@@ -267,8 +267,10 @@ def run_participant(
         length = record.duration_seconds
         if continuing:
             length = max(record.duration_seconds - part.seconds, 1.0)
-            say(f"{participant} part {part.part}: continuing {part.algorithm} after step {part.steps}, "
-                f"{runner.describe(length)} to go")
+            steps_left = getattr(runner, "steps", None)
+            to_go = (f"{steps_left - part.steps} simulated steps" if steps_left is not None
+                     else runner.describe(length))
+            say(f"{participant} part {part.part}: continuing {part.algorithm} after step {part.steps}, {to_go} to go")
         else:
             say(f"{participant} part {part.part}: {part.algorithm}, {runner.describe(length)}")
         part.status, part.detail = "running", ""

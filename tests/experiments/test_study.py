@@ -213,7 +213,7 @@ def test_an_interrupted_part_is_recorded_at_its_step_and_continues_as_if_never_s
     assert "S01 part A interrupted at step 40; `manami experiment run S01` continues it" in said
     said.clear()
     record = run_participant(tmp_path / "cut", "S01", SimulatedRunner(100, person_seed=person), say=said.append)
-    assert said[0] == "S01 part A: continuing frac after step 40, 100 simulated steps to go"
+    assert said[0] == "S01 part A: continuing frac after step 40, 60 simulated steps to go"
     assert record.complete and [p.steps for p in record.parts] == [100, 100]
     # the same learner and the same (replayed) person: the continued part is the uninterrupted one
     run_participant(tmp_path / "whole", "S01", SimulatedRunner(100, person_seed=person), pause_seconds=0,
