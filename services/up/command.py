@@ -1,8 +1,10 @@
 """``manami up``: the robot as separate processes on loopback, a Zenoh router included.
 
-By default every service runs with its simulated back-end and the simulated participant, the
-learner prints one line a step, and everything stops after ``--steps N`` (or ``--duration``, or
-Ctrl-C), leaving the step log, the learner state and each service's log in ``--data DIR``.
+By default every service runs with its simulated back-end and the simulated participant, the steps
+are shown from the step log as they come (``services/up/view.py``: a line a step at a human pace, one
+live status line when faster), and everything stops after ``--steps N`` (or ``--duration``, or
+Ctrl-C) with a closing summary, leaving the step log, the learner state and each service's log in
+``--data DIR``.
 ``--only`` runs part of the robot: e.g. the sensors and actuators with the router on the robot,
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
 learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
