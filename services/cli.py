@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 #: name -> (module, one-line help). Modules are imported only when their command runs.
@@ -60,6 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except KeyboardInterrupt:
+        # stopping already: a second Ctrl-C while the interpreter winds down (waiting for threads)
+        # would only print "Exception ignored in: <module 'threading'>" and a traceback
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         return 130
     except (ValueError, RuntimeError, OSError) as exc:
         # our errors name the file, field or entry that is wrong; a traceback adds nothing for a user
