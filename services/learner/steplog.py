@@ -130,7 +130,7 @@ class StepTail:
             return []
         self._offset += len(data)
         *lines, self._partial = (self._partial + data).split(b"\n")
-        records = []
+        records: list[StepRecord] = []
         for line in lines:
             try:
                 records.append(decode_json(line, StepRecord))

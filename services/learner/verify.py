@@ -84,7 +84,7 @@ def sessions_in(folder: Path) -> list[tuple[Path, Path]]:
     """(log, state) pairs in ``folder``: ``steps-<algorithm>.jsonl`` beside ``learner-<algorithm>.json``."""
     if not folder.is_dir():
         raise ValueError(f"{folder}: no such folder")
-    pairs = []
+    pairs: list[tuple[Path, Path]] = []
     for state in sorted(folder.glob("learner-*.json")):
         log = folder / f"steps-{state.stem.removeprefix('learner-')}.jsonl"
         if not log.exists():
