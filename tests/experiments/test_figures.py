@@ -115,8 +115,9 @@ def test_fig8_plots_the_talk_score_of_every_step_a_panel_per_learner(study):
     figure = figure_talk(scores, path=study / "fig8.png", window=4)
     panels = [ax for ax in figure.axes if ax.lines]
     assert len(panels) == 4  # P01 FRAC, P01 Q, P02 FRAC, P02 Q: the learners never overlap
-    for ax, (participant, algorithm, label) in zip(panels, [(p, a, l) for p in ("P01", "P02") for a, l in (
-            ("frac", "FRAC-Q-learning"), ("q", "Q-learning"))]):
+    learners = (("frac", "FRAC-Q-learning"), ("q", "Q-learning"))
+    for ax, (participant, algorithm, label) in zip(panels, [(p, *learner) for p in ("P01", "P02")
+                                                           for learner in learners]):
         each, mean = ax.lines
         assert (each.get_label(), mean.get_label()) == (f"{label}: each step", f"{label}: running mean of 4 steps")
         expected = [0 if r.talk_seconds < 6 else 1 if r.talk_seconds <= 9 else 2
