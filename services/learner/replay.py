@@ -35,5 +35,7 @@ def replay(records: Iterable[StepRecord], learner: Learner) -> Learner:
             missing_actuators=record.missing_actuators,
         )
         if again != record:
-            raise ReplayMismatch(f"step {record.step}: replayed {again} but logged {record}")
+            differ = ", ".join(f"{name} {getattr(again, name)!r} (logged {getattr(record, name)!r})"
+                               for name in record.__struct_fields__ if getattr(again, name) != getattr(record, name))
+            raise ReplayMismatch(f"step {record.step}: replayed, the learner's rules give {differ}")
     return learner

@@ -44,7 +44,8 @@ def other_action(log: Path, step: int) -> str:
     ("doctor", "expected"),
     [
         (lambda log: rewrite_line(log, 12, action=other_action(log, 12)), "the first step that differs: step 12: "),
-        (lambda log: rewrite_line(log, 7, reward=99.0), "the first step that differs: step 7: replayed"),
+        (lambda log: rewrite_line(log, 7, reward=99.0), "the first step that differs: step 7: replayed, the "
+                                                        "learner's rules give reward "),
         (lambda log: log.write_text("".join(log.read_text().splitlines(keepends=True)[:30])),
          "the saved state is at step 40 but the log ends at step 30: the log is missing steps"),
     ],
