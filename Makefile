@@ -1,5 +1,6 @@
 # make demo: set up manami alone (no robot hardware stacks) and run the robot with a simulated participant.
-# make test: set up the whole test set (dev, bus-tools, experiments, security, robot) and run all tests.
+# make test: set up the whole test set (dev, bus-tools, experiments, security, robot), lint, type-check and
+# run all tests.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -8,7 +9,7 @@ DEMO_STAMP := $(VENV)/.manami-demo-installed
 TEST_EXTRAS := dev,bus-tools,experiments,security,robot
 PYTEST_ARGS ?=
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test lint demo bench clean
 
 setup: $(STAMP)
 
@@ -21,7 +22,12 @@ $(DEMO_STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
-test: $(STAMP)
+# ruff (lint only) and mypy (strict on protocol/ and services/learner/): configs in pyproject.toml
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
 demo: $(DEMO_STAMP)

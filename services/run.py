@@ -6,10 +6,13 @@ import argparse
 import importlib
 import sys
 
+from types import ModuleType
+
+from protocol.services import SERVICE_NAMES, service
 from services.common.config import Config, config_from_args
 from services.common.service import add_service_arguments, run_main, service_overrides
 
-SERVICES = ("router", "audio", "range", "vision", "motion", "voice", "participant", "learner")
+SERVICES = SERVICE_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,8 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_service_arguments(parser)
 
 
-def service_module(name: str):  # noqa: ANN201 (a module)
-    return importlib.import_module(f"services.{name}.__main__")
+def service_module(name: str) -> ModuleType:
+    return importlib.import_module(f"{service(name).module}.__main__")
 
 
 #: flags of ``manami up`` that people give to one service, and what they are for a single service

@@ -68,3 +68,16 @@ def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(ru
         assert f"would be at {endpoint} (router.listen), and none answers there now" in hint
     assert alone_hint("router", config) is None
     assert alone_hint("audio", load_config(overrides={"bus.connect": [endpoint]}, environ={})) is None
+
+
+@pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"),
+                                                ("experiment", "run")])
+def test_every_help_lists_the_registered_algorithms(command, flag):
+    from services.learner import ALGORITHMS
+
+    argv = [command, "run", "--help"] if flag == "run" else [command, "--help"]
+    out = subprocess.run([sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    text = "".join(out.split())  # argparse wraps lines, also at hyphens
+    for name, kind in ALGORITHMS.items():
+        assert "".join(f"{name}: {kind.description}".split()) in text, name

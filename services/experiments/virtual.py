@@ -34,6 +34,8 @@ from services.experiments.policies import POLICIES, Policy, TableLearners, make_
 from services.experiments.population import Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
+from services.learner.algorithms import ALGORITHMS
+from services.learner.registry import ALGORITHM_NAMES
 from services.participant.person import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
@@ -42,7 +44,7 @@ BOREDOM_RANGES: dict[str, tuple[float, float]] = {
     "action_boredom": (0.30, 0.60),
     "recovery": (0.70, 0.90),
 }
-DEFAULT_ALGORITHMS: tuple[str, ...] = ("frac", "q", "random", "egreedy", "ducb", "recovering")
+DEFAULT_ALGORITHMS: tuple[str, ...] = ALGORITHM_NAMES
 QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
 
 
@@ -65,7 +67,7 @@ class VirtualConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
             raise ValueError("no algorithms to run")
         unknown = [a for a in self.algorithms if a not in POLICIES]
         if unknown:
-            raise ValueError(f"unknown algorithm(s) {unknown}; expected some of {sorted(POLICIES)}")
+            raise ValueError(f"unknown algorithm(s) {unknown}; expected some of {', '.join(POLICIES)}")
         if len(set(self.algorithms)) != len(self.algorithms):
             raise ValueError(f"algorithms repeat: {list(self.algorithms)}")
         if self.answer_noise < 0:
@@ -219,7 +221,7 @@ def run_algorithm(
     interest, hardness = answer_questionnaire(mean_engagement, mean_freshness, preferences, noise)
     return AlgorithmRun(
         name=name,
-        description=type(policy).description,
+        description=ALGORITHMS[name].description,
         seconds=time.perf_counter() - started,
         engagement_mean=engagement_mean,
         engagement_sd=engagement_sd,

@@ -44,31 +44,30 @@ from protocol.messages import (
     ServiceStatus,
     TalkReading,
 )
+from protocol.sensors import SENSORS
+from protocol.services import ACTUATOR_SERVICES, ROBOT_SERVICES
 from services.faults.report import FaultReport
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import ReplayMismatch, replay
+from services.learner.params import LearnerParams
 from services.learner.scoring import distance_score, emotion_score, reward_for, state_from_score, talk_score
 from services.testing import TestRobot, wait_until
 
 NAME = "hostile"
-SERVICES = ("audio", "range", "vision", "motion", "voice", "participant")
+SERVICES = ROBOT_SERVICES
 
-#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners
+#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners,
+#: from the tables (protocol/sensors.py, protocol/services.py)
 LISTENED: dict[str, tuple[type, tuple[str, ...]]] = {
-    "audio/talk": (TalkReading, ("learner",)),
-    "range/distance": (DistanceReading, ("learner",)),
-    "vision/emotion": (EmotionReading, ("learner",)),
-    "motion/done": (ActuatorDone, ("learner",)),
-    "voice/done": (ActuatorDone, ("learner",)),
-    "learner/sense/talk": (SenseRequest, ("audio",)),
-    "learner/sense/distance": (SenseRequest, ("range",)),
-    "learner/sense/emotion": (SenseRequest, ("vision",)),
-    "participant/response": (ParticipantResponse, ("audio", "range", "vision")),
-    "learner/action": (ActionCommand, ("motion", "voice", "participant")),
+    **{f"{s.service}/{s.name}": (s.reading, ("learner",)) for s in SENSORS},
+    **{f"{actuator}/done": (ActuatorDone, ("learner",)) for actuator in ACTUATOR_SERVICES},
+    **{f"learner/sense/{s.name}": (SenseRequest, (s.service,)) for s in SENSORS},
+    "participant/response": (ParticipantResponse, SENSORS.services),
+    "learner/action": (ActionCommand, (*ACTUATOR_SERVICES, "participant")),
 }
 #: the keys whose valid messages only the learner hears, and it must ignore for a past or far step
-LEARNER_KEYS = ("audio/talk", "range/distance", "vision/emotion", "motion/done", "voice/done")
+LEARNER_KEYS = tuple(key for key, (_, listeners) in LISTENED.items() if listeners == ("learner",))
 
 
 # --- payloads ---------------------------------------------------------------------------------
@@ -365,7 +364,10 @@ def _tokens(session: zenoh.Session, robot: str, rng: random.Random, tally: Tally
     tally.tokens += len(held)
 
 
-def _check_log(records: list[Any], responses: dict[int, ParticipantResponse], problems: list[str]) -> None:
+def _check_log(
+    records: list[Any], responses: dict[int, ParticipantResponse], problems: list[str], params: LearnerParams
+) -> None:
+    """The log's own rules; the rewards are the learner's as configured (``params``), not the defaults."""
     for before, after in zip(records, records[1:]):
         if after.state != before.next_state:
             problems.append(f"step {after.step}: state {after.state} is not the previous S' {before.next_state}")
@@ -383,7 +385,8 @@ def _check_log(records: list[Any], responses: dict[int, ParticipantResponse], pr
             problems.append(f"step {record.step}: readings {(record.talk_seconds, record.distance_cm, record.emotion)}"
                             f" are not the participant's {(response.talk_seconds, response.distance_cm, response.emotion)}")
         score = talk_score(record.talk_seconds) + distance_score(record.distance_cm) + emotion_score(record.emotion)
-        if (record.score, record.next_state, record.reward) != (score, state_from_score(score), reward_for(state_from_score(score))):
+        next_state = state_from_score(score)
+        if (record.score, record.next_state, record.reward) != (score, next_state, reward_for(next_state, params.rewards)):
             problems.append(f"step {record.step}: score/state/reward {record.score}/{record.next_state}/{record.reward}"
                             f" do not follow from its readings")
 
@@ -485,14 +488,12 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         numbers = [r.step for r in records]
         lost = (max(numbers) - len(set(numbers))) if numbers else 0
         duplicated = len(numbers) - len(set(numbers))
-        with lock:
-            _check_log(records, dict(responses), problems)
         state = load_learner(robot.data / "learner-frac.json")
+        with lock:
+            _check_log(records, dict(responses), problems, state.params)
         try:
-            replayed = replay(records, make_learner("frac", catalogue=state.catalogue, seed=0))
-            if (replayed.q.tolist(), replayed.step, replayed.state, replayed.penalty_count, replayed.rng.getstate()) != (
-                state.q.tolist(), state.step, state.state, state.penalty_count, state.rng.getstate()
-            ):
+            fresh = make_learner(state.algorithm, catalogue=state.catalogue, params=state.params, seed=state.seed)
+            if replay(records, fresh).to_state() != state.to_state():
                 problems.append("the log replayed through a fresh learner does not give the saved state")
         except ReplayMismatch as exc:
             problems.append(f"the log does not replay: {exc}")
