@@ -17,7 +17,7 @@ import msgspec
 
 from protocol.catalogue import load_catalogue
 from services.learner.algorithms import Learner, make_learner
-from services.learner.persistence import CheckpointError, from_snapshot, read_checkpoint, snapshot
+from services.learner.persistence import CheckpointError, from_snapshot, read_checkpoint
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import StepLogError, read_steps
 
@@ -37,11 +37,12 @@ class Verdict(msgspec.Struct, frozen=True):
 
 
 def _differences(replayed: Learner, saved: Learner) -> list[str]:
-    """What of the learner state differs (the parts ``snapshot`` saves, bar the time)."""
-    ours, theirs = snapshot(replayed), snapshot(saved)
-    fields = {"q": "Q-table", "tau": "tau timers", "penalty_count": "penalty count", "state": "state",
-              "step": "step", "rng": "RNG state"}
-    return [label for name, label in fields.items() if getattr(ours, name) != getattr(theirs, name)]
+    """What of the learner state differs (``Learner.to_state``: position, RNG and every table)."""
+    ours, theirs = replayed.to_state(), saved.to_state()
+    labels = {"state": "state", "step": "step", "penalty_count": "penalty count", "rng": "RNG state"}
+    differ = [label for name, label in labels.items() if getattr(ours, name) != getattr(theirs, name)]
+    return differ + [f"{name} table" for name in sorted(set(ours.tables) | set(theirs.tables))
+                     if ours.tables.get(name) != theirs.tables.get(name)]
 
 
 def verify_session(log: Path, state: Path, catalogue_path: str | os.PathLike[str] | None = None) -> Verdict:
@@ -49,19 +50,20 @@ def verify_session(log: Path, state: Path, catalogue_path: str | os.PathLike[str
     checkpoint = read_checkpoint(state)
     catalogue = load_catalogue(catalogue_path)
     saved = from_snapshot(checkpoint, catalogue=catalogue, source=str(state))
-    learner = make_learner(checkpoint.algorithm, catalogue=catalogue, params=checkpoint.params, seed=checkpoint.seed)
+    made = checkpoint.learner
+    learner = make_learner(made.algorithm, catalogue=catalogue, params=made.params, seed=made.seed)
     records = list(read_steps(log))
 
     def verdict(ok: bool, detail: str) -> Verdict:
         return Verdict(log=str(log), state=str(state), steps=len(records), ok=ok, detail=detail)
 
-    at_saved_step = _differences(learner, saved) if checkpoint.step == 0 else None
+    at_saved_step = _differences(learner, saved) if made.step == 0 else None
     if at_saved_step:
         return verdict(False, f"the saved state is at step 0 but its {', '.join(at_saved_step)} differ from a fresh learner's")
     try:
         for record in records:
             replay([record], learner)
-            if learner.step == checkpoint.step:
+            if learner.step == made.step:
                 at_saved_step = _differences(learner, saved)
                 if at_saved_step:
                     return verdict(False, f"replayed to step {learner.step}, the saved state's step, its "
@@ -69,15 +71,15 @@ def verify_session(log: Path, state: Path, catalogue_path: str | os.PathLike[str
     except ReplayMismatch as mismatch:
         return verdict(False, f"the first step that differs: {mismatch}")
     last = records[-1].step if records else 0
-    if checkpoint.step > last:
-        return verdict(False, f"the saved state is at step {checkpoint.step} but the log ends at step {last}: "
+    if made.step > last:
+        return verdict(False, f"the saved state is at step {made.step} but the log ends at step {last}: "
                               "the log is missing steps")
     if at_saved_step is None:
-        return verdict(False, f"replaying the log never reached the saved state (step {checkpoint.step})")
-    if last > checkpoint.step:
-        return verdict(True, f"the log replays to the saved state (step {checkpoint.step}) and goes on to step "
+        return verdict(False, f"replaying the log never reached the saved state (step {made.step})")
+    if last > made.step:
+        return verdict(True, f"the log replays to the saved state (step {made.step}) and goes on to step "
                              f"{last}, which opening the folder replays onto it")
-    return verdict(True, f"the log replays exactly to the saved state (step {checkpoint.step})")
+    return verdict(True, f"the log replays exactly to the saved state (step {made.step})")
 
 
 def sessions_in(folder: Path) -> list[tuple[Path, Path]]:
