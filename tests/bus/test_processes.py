@@ -342,14 +342,26 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
     assert table.returncode == 1 and "no answer" in table.stdout
     assert "manami status: no answer from range" in table.stderr
-    # --watch redraws the table until Ctrl-C (here at a terminal, as rich sees FORCE_COLOR; SIGINT after 3 s)
+    # --watch redraws the table until Ctrl-C (at a terminal, as rich sees FORCE_COLOR): three drawings, then SIGINT
     import subprocess
+    import threading
 
-    watched = subprocess.run(["timeout", "--preserve-status", "-s", "INT", "3",
-                              *robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config))],
-                             capture_output=True, text=True, timeout=60, env={**robot.env, "FORCE_COLOR": "1"})
-    assert watched.returncode == 0, watched.stderr
-    assert watched.stdout.count(f"robot {robot.id}") >= 3 and "Traceback" not in watched.stderr
+    watch = subprocess.Popen(robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**robot.env, "FORCE_COLOR": "1"})
+    guard = threading.Timer(60, watch.kill)  # a hung --watch fails the test instead of hanging it
+    guard.start()
+    try:
+        drawn = 0
+        while drawn < 3:
+            line = watch.stdout.readline()
+            assert line, "manami status --watch ended before drawing its table three times"
+            drawn += f"robot {robot.id}" in line
+        watch.send_signal(signal.SIGINT)
+        _, errors = watch.communicate(timeout=30)
+    finally:
+        guard.cancel()
+    assert watch.returncode == 0 and "Traceback" not in errors, errors
     from services.up.processes import free_port
 
     nobody = f"tcp/127.0.0.1:{free_port()}"
