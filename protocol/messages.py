@@ -37,6 +37,14 @@ class Message(msgspec.Struct, frozen=True, tag_field="type", kw_only=True, forbi
     schema: int = SCHEMA_VERSION
 
 
+class Marker(msgspec.Struct, frozen=True, kw_only=True):
+    """An operator's note (a ``marker`` ControlCommand), kept in the record of the step it fell in."""
+
+    time: float  # the operator's wall-clock time (the command's ``time``, else when the learner heard it)
+    note: str
+    source: str = ""
+
+
 class StepRecord(Message, frozen=True, tag="step"):
     """Everything that happened in one interaction step (log line, monitor, replay)."""
 
@@ -59,6 +67,8 @@ class StepRecord(Message, frozen=True, tag="step"):
     missing_actuators: tuple[str, ...] = ()  # motion/voice that did not report done by the deadline
     #: the readings of sensors with no field of their own above (a sensor added to protocol/sensors.py)
     readings: dict[str, float | str | bool | None] = {}
+    #: operator markers heard during this step (or while paused before it)
+    markers: tuple[Marker, ...] = ()
 
 
 # --- bus messages -------------------------------------------------------------------------------
@@ -155,6 +165,11 @@ class ServiceStatus(Message, frozen=True, tag="status"):
     dropped: dict[str, int] = {}
     stale: int = 0
     failed: int = 0  # actions an actuator could not or would not perform (a device error, a pose beyond its limits)
+    # the learner's: its algorithm, the steps of this run marked degraded, and how often a service it
+    # watches came back after its liveliness token had gone (a restart, or a link back)
+    algorithm: str = ""
+    degraded: int = 0
+    restarts: int = 0
 
 
 class ArmsPose(Message, frozen=True, tag="pose"):
@@ -169,7 +184,7 @@ class ArmsPose(Message, frozen=True, tag="pose"):
     left: float | None
     right: float | None
     at_rest: bool
-    reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query"
+    reason: str = ""  # why it reports: "done", "learner lost", "idle", "stopping", "query", "operator rest"
 
 
 ControlKind = Literal["pause", "resume", "stop", "rest", "marker"]
@@ -194,8 +209,66 @@ class ControlCommand(Message, frozen=True, tag="control"):
     source: Annotated[str, msgspec.Meta(max_length=64)] = ""  # "console", "foxglove", "inject"
 
 
+# --- the browser body (services/web) -------------------------------------------------------------
+# The avatar page's camera, microphone and done reports come onto the bus through the web service;
+# the browser back-ends of audio, range, vision, motion and voice read them and send the page cues.
+
+#: the largest JPEG a camera frame may carry: the whole message must stay under codec.MAX_PAYLOAD
+MAX_JPEG = 60 * 1024
+PagePart = Literal["motion", "voice"]
+#: the most poses one motion cue may carry (the longest choreography has 15)
+MAX_POSES = 64
+
+
+class CameraFrame(Message, frozen=True, tag="frame"):
+    """web -> vision, range (browser back-ends): one downscaled JPEG from the avatar page's camera."""
+
+    robot: RobotId
+    jpeg: Annotated[bytes, msgspec.Meta(max_length=MAX_JPEG)]
+    seq: Annotated[int, msgspec.Meta(ge=0)] = 0
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0  # the page's wall clock when it left the page (s)
+
+
+class MicLevel(Message, frozen=True, tag="level"):
+    """web -> audio (browser back-end): the microphone's RMS level over the last ``seconds``, 0..1."""
+
+    robot: RobotId
+    rms: Annotated[float, msgspec.Meta(ge=0, le=1)]
+    seconds: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.1
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+
+
+class AvatarCue(Message, frozen=True, tag="cue"):
+    """motion or voice (browser back-ends) -> web -> the avatar page: perform this now.
+
+    motion: ``poses`` as (left, right, beats) degrees raised, ``beat_seconds`` the tempo; voice:
+    ``words`` and the ``voice`` file's name under the web service's ``/voices/`` (``""``: none, the
+    page speaks the words itself). ``cue`` numbers the cues of one back-end; the page's done report
+    names it.
+    """
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    poses: Annotated[tuple[tuple[float, float, float], ...], msgspec.Meta(max_length=MAX_POSES)] = ()
+    beat_seconds: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
+    words: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+    voice: Annotated[str, msgspec.Meta(max_length=128)] = ""
+
+
+class AvatarDone(Message, frozen=True, tag="avatar_done"):
+    """The avatar page -> web -> motion or voice (browser back-ends): cue ``cue`` has been performed."""
+
+    robot: RobotId
+    cue: Annotated[int, msgspec.Meta(ge=0)]
+    part: PagePart
+    ok: bool = True
+    error: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
+
+
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
     ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
     | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
+    | CameraFrame | MicLevel | AvatarCue | AvatarDone
 )

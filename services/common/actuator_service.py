@@ -7,12 +7,19 @@ process around them (``run_actuator_service``) only moves messages, and performs
 since a dance takes seconds.
 
 Safety, for a core that has a safe state (motion: the arms at rest): the process makes it safe when
-it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, and ``idle_rest`` seconds after
-the last command (the setting of the service, 0: never); an action still going is cut short first.
+it stops (SIGTERM, SIGINT), when the learner's liveliness token goes, ``idle_rest`` seconds after
+the last command (the setting of the service, 0: never), and when an operator's control asks for it
+(``ActuatorCore.on_control``: motion rests on ``rest`` and ``stop``); an action still going is cut
+short first.
+
+With ``robots`` set, one process performs for every robot in it with the simulated back-end
+(``serve_fleet``): a simulated device has no safe state to keep, and one robot's command is
+performed after another's, each at once.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -21,11 +28,15 @@ from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import msgspec
+import zenoh
 
 from protocol import keys
-from protocol.messages import ActionCommand, Actuator, ActuatorDone
+from protocol.codec import encode
+from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlCommand
+from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import Config
-from services.common.service import POLL_SECONDS, Node, ServiceNode, inbox, make_backend
+from services.common.fleet_node import FleetNode, any_robot
+from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbox, make_backend
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +76,11 @@ class ActuatorCore:
         if stop is not None:
             self._cut_short = reason
             stop()
+
+    def on_control(self, command: ControlCommand) -> str | None:
+        """Why an operator's control makes the device safe now (the action in progress cut short),
+        or ``None`` when this device has nothing to do for it."""
+        return None
 
     def make_safe(self, reason: str) -> None:
         """Put the device in its safe state (main thread; nothing for a device that has none)."""
@@ -143,10 +159,13 @@ def run_actuator_service(
     node_factory: Callable[[str, Config], Node] = ServiceNode,
 ) -> int:
     """``node_factory``: the node the service runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
+    if config.robots:
+        return serve_fleet(config, stop, core_class, registry)
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with make_backend(name, config, registry) as backend, node_factory(name, config) as node:
+    with make_backend(name, config, registry, bus=config.bus, robot=robot) as backend, node_factory(name, config) as node:
         core = core_class(robot, backend)
+        node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         loop = ActuatorLoop(core, idle_rest, time.monotonic())
         node.core_stale = lambda: core.stale
         node.core_failed = lambda: core.failed
@@ -177,7 +196,13 @@ def run_actuator_service(
             if service == "learner" and not up:
                 safety("learner lost")
 
+        def on_control(command: ControlCommand) -> None:
+            reason = core.on_control(command)
+            if reason is not None:
+                safety(reason)
+
         node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
+        node.subscribe(keys.control(robot), ControlCommand, on_control)
         node.watch_alive(on_liveliness)
 
         def watchdog() -> None:
@@ -203,4 +228,27 @@ def run_actuator_service(
             publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
         publish(loop.settle("stopping"))
         watcher.join(timeout=2 * POLL_SECONDS)
+    return 0
+
+
+def serve_fleet(
+    config: Config, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
+) -> int:
+    name = core_class.service
+    if chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":
+        raise BackendError(f"robots: {name} serves several robots only with its simulated back-end (a device"
+                           " serves one robot)")
+    with contextlib.ExitStack() as stack:
+        cores = {robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)))
+                 for robot in config.robots}
+        node = stack.enter_context(FleetNode(name, config))
+        commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        for robot in cores:
+            node.add(robot)
+        for command in drain(commands, stop):
+            done = cores[command.robot].handle(command)
+            node.session.put(keys.done(command.robot, name), encode(done),
+                             congestion_control=zenoh.CongestionControl.BLOCK)
+            node.last_step[command.robot] = command.step
     return 0

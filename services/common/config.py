@@ -25,9 +25,10 @@ from typing import Annotated, Any
 import msgspec
 
 from protocol.bus import BusSettings
-from protocol.services import SERVICE_NAMES
+from protocol.services import SERVICE_NAMES, UP_SERVICES
 from services.learner.settings import Deadlines, LearnerSettings
 from services.participant.settings import ParticipantSettings
+from services.web.settings import WebSettings
 
 CONFIG_ENV = "MANAMI_CONFIG"
 ENV_PREFIX = "MANAMI__"
@@ -55,10 +56,11 @@ class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     access_control: str = ""  # "": deploy/zenoh/router-tls.json5 of this checkout
+    connect: tuple[str, ...] = ()  # other routers to mesh with
 
 
 class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    services: tuple[str, ...] = SERVICE_NAMES
+    services: tuple[str, ...] = UP_SERVICES
     stop_timeout: _Positive = 5.0
 
     def __post_init__(self) -> None:
@@ -67,8 +69,12 @@ class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
 
 
+RobotName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+
+
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")] = "manami"
+    robot: RobotName = "manami"
+    robots: tuple[RobotName, ...] = ()  # a fleet served from one process; empty: just ``robot``
     catalogue: str | None = None
     bus: BusSettings = BusSettings()
     router: RouterSettings = RouterSettings()
@@ -80,11 +86,17 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     vision: ServiceSettings = ServiceSettings()
     motion: MotionSettings = MotionSettings()
     voice: ServiceSettings = ServiceSettings()
+    web: WebSettings = WebSettings()
 
     def service(self, name: str) -> ServiceSettings:
         """A service's section; a service of the table with no section of its own gets the defaults."""
         section = getattr(self, name, None)
         return section if isinstance(section, ServiceSettings) else ServiceSettings()
+
+    @property
+    def served_robots(self) -> tuple[str, ...]:
+        """The robots this process serves: ``robots``, else ``robot`` alone."""
+        return self.robots or (self.robot,)
 
 
 def parse_value(text: str) -> Any:

@@ -34,6 +34,7 @@ from protocol.bus import (
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
+from services.common.security import check_identity
 
 log = logging.getLogger(__name__)
 
@@ -51,10 +52,17 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)")
     parser.add_argument("--mode", choices=["auto", "peer", "client"], help="Zenoh mode (bus.mode; default auto)")
+    parser.add_argument(
+        "--robots", metavar="NAMES",
+        help="serve these robots (comma-separated) from this one process (robots): the learner host, or the"
+             " simulated sensors, actuators and participant of a fleet",
+    )
 
 
 def service_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode}
+    robots = getattr(args, "robots", None)
+    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode,
+            "robots": [name.strip() for name in robots.split(",") if name.strip()] if robots else None}
 
 
 def setup_logging() -> None:
@@ -138,6 +146,8 @@ class Node(Protocol):
     last_step: int
     core_stale: Callable[[], int]
     core_failed: Callable[[], int]
+    core_details: Callable[[], dict[str, Any]]
+    more_counters: list[Counters]
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
 
@@ -165,6 +175,7 @@ class ServiceNode:
         self.robot = config.robot
         self.counters = Counters()
         self.last_step = 0
+        check_identity(name, config.robot, config.bus.tls)
         self.session = open_session(config.bus)
         self._status = serve_status(self.session, self.robot, name, self.status)
         self._token: zenoh.LivelinessToken | None = None
@@ -174,12 +185,19 @@ class ServiceNode:
         self.core_stale: Callable[[], int] = lambda: 0
         #: actions the service's core could not or would not perform
         self.core_failed: Callable[[], int] = lambda: 0
+        #: more ServiceStatus fields the service's core reports (the learner's algorithm and counts)
+        self.core_details: Callable[[], dict[str, Any]] = dict
+        #: counters of sessions the service's back-end opened itself (the browser back-ends')
+        self.more_counters: list[Counters] = []
 
     def status(self) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
+        for counters in self.more_counters:
+            more_received, more_dropped, more_stale = counters.snapshot()
+            received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
         return ServiceStatus(
             robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
-            stale=stale + self.core_stale(), failed=self.core_failed(),
+            stale=stale + self.core_stale(), failed=self.core_failed(), **self.core_details(),
         )
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:

@@ -18,13 +18,13 @@ from typing import Any
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.messages import ActionCommand, ActuatorDone, SenseRequest, StepRecord
+from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, SenseRequest, StepRecord
 from protocol.sensors import SENSORS, SensorTable
 from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -50,6 +50,10 @@ def subscriptions(
 
 def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
     """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
+    if config.robots or config.learner.discover:
+        from services.learner.host import main as host_main
+
+        return host_main(config, stop)
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)
@@ -70,8 +74,17 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
         for key, kind in subscriptions(robot):
             node.subscribe(key, kind, events.put_nowait)
-        # a liveliness change must not be lost to a flood of readings: it waits for room
-        alive = node.watch_alive(lambda service, up: events.put(Liveliness(service, up), timeout=5.0))
+        # a liveliness change or an operator's control must not be lost to a flood of readings: it
+        # waits for room
+        node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
+        returns = Returns()
+
+        def on_change(service: str, up: bool) -> None:
+            returns.observe(service, up)
+            events.put(Liveliness(service, up), timeout=5.0)
+
+        alive = node.watch_alive(on_change)
+        degraded = 0
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
@@ -90,49 +103,86 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
 
         cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
+        node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
         started, done = time.monotonic(), 0
-        while not stop.is_set():
+
+        def out_of_time() -> bool:
+            return bool(settings.duration) and time.monotonic() - started >= settings.duration
+
+        def say(line: str) -> None:
+            log.info("%s", line)
+            if not settings.quiet:
+                print(line, flush=True)
+
+        def feed(timeout: float) -> bool:
+            """Hand the cycle the next event (if one comes within ``timeout``); False: none came."""
+            try:
+                event = events.get(timeout=max(timeout, 0.0))
+            except queue.Empty:
+                return False
+            publish(cycle.handle(event, time.monotonic()))
+            if isinstance(event, ControlCommand):
+                say(f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
+                    f" from {event.source or 'an operator'} during step {learner.step + 1}")
+            return True
+
+        waiting = waiting_to_begin(alive, settings.begin_with)
+        if waiting is not None:
+            say(f"{waiting} (the session begins when it connects)")
+            while waiting is not None and not stop.is_set() and not cycle.stopping:
+                feed(0.2)
+                waiting = waiting_to_begin(alive, settings.begin_with)
+            if waiting is None:
+                alive.wait_for(settings.wait_for, RETURN_GRACE, stop)
+                say("the avatar page is open; the session begins" if keys.AVATAR in settings.begin_with
+                    else "the session begins")
+            started = time.monotonic()  # --duration counts from the session's beginning
+        while not stop.is_set() and not cycle.stopping:
             if settings.steps and done >= settings.steps:
                 break
-            if settings.duration and time.monotonic() - started >= settings.duration:
+            if out_of_time():
                 break
+            if not cycle.may_begin:
+                say(f"paused before step {learner.step + 1}; waiting for resume (or stop)")
+                while cycle.paused and not cycle.stopping and not stop.is_set() and not out_of_time():
+                    feed(0.2)
+                if cycle.may_begin:
+                    say(f"resumed; going on with step {learner.step + 1}")
+                continue
             away = cycle.wait_if_away()
             if away is not None:
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
-                while cycle.phase is Phase.AWAY and not stop.is_set():
-                    if settings.duration and time.monotonic() - started >= settings.duration:
-                        break
-                    try:  # late readings and reports are counted by the cycle as stale
-                        cycle.handle(events.get(timeout=0.2), time.monotonic())
-                    except queue.Empty:
+                while cycle.phase is Phase.AWAY and cycle.may_begin and not stop.is_set() and not out_of_time():
+                    if not feed(0.2):  # late readings and reports are counted by the cycle as stale
                         cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
                 if cycle.phase is Phase.AWAY:
-                    continue  # stopped, or out of time: the loop's checks end the run
+                    continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
                          learner.step + 1)
             publish(cycle.begin(time.monotonic()))
             while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
                 assert cycle.deadline is not None
-                wait = min(cycle.deadline - time.monotonic(), 0.2)
-                try:
-                    event = events.get(timeout=max(wait, 0.0))
-                except queue.Empty:
+                if not feed(min(cycle.deadline - time.monotonic(), 0.2)):
                     publish(cycle.expire(time.monotonic()))
-                    continue
-                publish(cycle.handle(event, time.monotonic()))
             if cycle.phase is Phase.IDLE and not stop.is_set():
                 log.warning("the robot went away during step %d; it will be taken again", cycle.step)
                 continue
             if cycle.finished is None:
                 break  # stopped mid-step: nothing of it was learned or saved
             done += 1
+            degraded += cycle.finished.degraded
             node.last_step = cycle.finished.step
             if not settings.quiet:
                 print(describe_step(cycle.finished, catalogue.categories), flush=True)
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
+        if cycle.stopping:
+            say(f"stopped by the operator after step {learner.step}; everything is saved")
+        if cycle.pending_markers:
+            log.warning("markers heard after the last step, in no record: %s",
+                        [(m.time, m.note) for m in cycle.pending_markers])
     log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
     return 0
 
