@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import argparse
 import signal
+import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
@@ -85,6 +87,25 @@ class Terminated(KeyboardInterrupt):
 
 def _stop_on_sigterm(signum: int, frame: object) -> None:
     raise Terminated
+
+
+def forward_learner_lines(stdout: IO[bytes] | None, console: Any) -> threading.Thread | None:
+    """Pass the learner's lines to ``console`` except its step lines (shown from the step log)."""
+    if stdout is None:
+        return None
+
+    def forward() -> None:
+        try:
+            for raw in stdout:
+                line = raw.decode(errors="replace").rstrip("\n")
+                if not line.startswith("step "):
+                    console.print(line, markup=False, highlight=False, soft_wrap=True)
+        except (ValueError, OSError):  # the pipe closed as the learner was stopped
+            pass
+
+    thread = threading.Thread(target=forward, name="learner-lines", daemon=True)
+    thread.start()
+    return thread
 
 
 def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
@@ -160,10 +181,10 @@ def run(args: argparse.Namespace) -> int:
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
     data = Path(config.learner.data)
     log_dir = data / "logs"
-    # the steps are shown from the step log (StepView), not from the learner's own lines
-    overrides["learner.quiet"] = True
+    # the steps are shown from the step log (StepView); the learner's other lines (an operator's
+    # controls) pass through, its own step lines are dropped (forward_learner_lines)
     launcher = Launcher(
-        services, args.config, overrides, router_listen, log_dir,
+        services, args.config, overrides, router_listen, log_dir, learner_stdout=subprocess.PIPE,
         stop_timeout=config.up.stop_timeout, per_service=identities,
     )
     from rich.console import Console
@@ -175,8 +196,11 @@ def run(args: argparse.Namespace) -> int:
     view = StepView(console, load_catalogue(config.catalogue).categories, summary)
     previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
     interrupted: str | None = None  # what stopped the run early: "Ctrl-C" or "SIGTERM"
+    forwarder: threading.Thread | None = None
     try:
         launcher.start()
+        if "learner" in launcher.processes:
+            forwarder = forward_learner_lines(launcher.processes["learner"].popen.stdout, console)
         print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
               flush=True)
         if browser and "web" in launcher.services:
@@ -205,6 +229,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
         try:
+            if forwarder is not None and "learner" in launcher.exited():
+                forwarder.join(timeout=2.0)  # its last lines (why it stopped) before the pipe closes
             codes = launcher.stop()
         finally:
             view.show(tail.read())
