@@ -1,6 +1,7 @@
 # make demo: set up manami alone (no robot hardware stacks) and run the robot with a simulated participant.
 # make test: set up the whole test set (dev, bus-tools, experiments, security, robot), lint, type-check and
 # run all tests.
+# make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -8,8 +9,9 @@ STAMP := $(VENV)/.manami-installed
 DEMO_STAMP := $(VENV)/.manami-demo-installed
 TEST_EXTRAS := dev,bus-tools,experiments,security,robot
 PYTEST_ARGS ?=
+IMAGE_ARGS ?=
 
-.PHONY: setup test lint demo bench clean
+.PHONY: setup test lint demo bench image clean
 
 setup: $(STAMP)
 
@@ -35,6 +37,9 @@ demo: $(DEMO_STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m bench
+
+image: $(STAMP)
+	PYTHON=$(BIN)/python bash deploy/check-image.sh $(IMAGE_ARGS)
 
 clean:
 	rm -rf $(VENV) data .pytest_cache

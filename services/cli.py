@@ -14,6 +14,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("services.experiments.command_analyze", "Welch's t-tests of the questionnaire, as the paper reports them"),
     "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
     "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
+    "plan": ("services.experiments.command_plan", "how many participants a study needs: power of Welch's test"),
+    "report": ("services.experiments.command_report", "one self-contained HTML report of a study"),
     "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
     "run": ("services.run", "run one service (router, audio, range, vision, motion, voice, participant, learner)"),
     "up": ("services.up.command", "start the whole robot as separate processes on loopback"),
@@ -21,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inject": ("services.tools.inject", "publish a script of timed, typed messages"),
     "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
+    "foxglove": ("services.foxglove.command", "watch a robot live in Foxglove or Lichtblick (WebSocket server)"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
     "verify": ("services.learner.verify", "check that a session's step log replays to its saved learner state"),
     "faults": ("services.faults.command", "kill, restart and cut the robot's processes for real; a table of what survived"),
@@ -42,6 +45,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _exit_while_starting(signum: int, frame: object) -> None:
+    raise SystemExit(0)
+
+
 def parse(words: list[str]) -> argparse.Namespace:
     """The arguments; a word the command does not take is refused by that command (its usage, and a
     hint when the flag belongs elsewhere), not by the top-level parser."""
@@ -57,6 +64,12 @@ def parse(words: list[str]) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
+    chosen = next((word for word in words if not word.startswith("-")), None)
+    if chosen == "run":
+        # a service stopped while it starts (a launcher stopping just after a restart) has nothing to
+        # save yet: it exits 0 as it would later; its own handler replaces this one once it runs
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _exit_while_starting)
     args = parse(words)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)

@@ -7,6 +7,7 @@ analysis and the figures read.
 
 from __future__ import annotations
 
+import json
 import os
 import shlex
 import signal
@@ -24,6 +25,10 @@ from services.sim.offline import run_offline_session
 
 if TYPE_CHECKING:
     from services.participant.person import SimulatedPerson
+
+
+#: seconds `manami up` gets to stop after SIGTERM (it needs under one) before it is killed
+STOP_SECONDS = 10.0
 
 
 class PartResult(msgspec.Struct, frozen=True):
@@ -49,6 +54,16 @@ def step_logs(folder: Path) -> list[Path]:
 def count_steps(folder: Path) -> tuple[int, str | None]:
     logs = step_logs(folder)
     return sum(sum(1 for _ in read_steps(log)) for log in logs), (str(logs[0]) if logs else None)
+
+
+def session_restarts(folder: Path) -> dict[str, int]:
+    """The services ``manami up`` restarted during a part (its ``session-summary.json``), with how often."""
+    from services.up.command import SUMMARY_FILE
+
+    path = folder / SUMMARY_FILE
+    if not path.exists():
+        return {}
+    return {name: count for name, count in json.loads(path.read_text()).get("restarts", {}).items() if count}
 
 
 class SimulatedRunner:
@@ -136,9 +151,10 @@ class RobotRunner:
 
     ``command`` is what starts manami (default: this Python with ``-m services.cli``). Its output goes
     to the terminal, so the operator sees every step. It gets ``grace_seconds`` beyond the duration
-    to start and stop; past that it is stopped and the part fails. ``paced`` is the rehearsal: the
-    whole robot with its simulated back-ends and the simulated person answering in real time
-    (``manami up --paced``), the same person (``person_seed``) in both parts.
+    to start and stop; past that it is stopped and the part fails. ``manami up`` restarts a service
+    that dies, so a crash costs the part degraded steps, not the part; the restarts are said.
+    ``paced`` is the rehearsal: the whole robot with its simulated back-ends and the simulated person
+    answering in real time (``manami up --paced``), the same person (``person_seed``) in both parts.
     """
 
     def __init__(self, config: str | None = None, command: Sequence[str] | str | None = None,
@@ -194,6 +210,9 @@ class RobotRunner:
                 f"`{shlex.join(argv)}` exited with code {code} (its output is above); "
                 "the robot part did not complete"
             )
+        restarts = session_restarts(folder)
+        if restarts:  # manami up kept the part going; the steps around each restart are degraded
+            say(f"services restarted during the part: {', '.join(f'{n} {c}x' for n, c in restarts.items())}")
         steps, log = count_steps(folder)
         if steps == 0:
             raise RuntimeError(f"`manami up` finished but wrote no step log (steps*.jsonl) in {folder}")
@@ -208,7 +227,7 @@ def _ctrl_c_reached_children() -> bool:
         return False
 
 
-def _stop(process: subprocess.Popen[bytes], interrupted: bool = False, timeout: float = 30.0) -> None:
+def _stop(process: subprocess.Popen[bytes], interrupted: bool = False, timeout: float = STOP_SECONDS) -> None:
     """End ``manami up`` as Ctrl-C does (it stops its services in order), killing it only if it hangs.
     A Ctrl-C at the terminal reached it already; a second SIGINT would cut its own stop short."""
     try:

@@ -5,6 +5,9 @@ are shown from the step log as they come (``services/up/view.py``: a line a step
 live status line when faster), and everything stops after ``--steps N`` (or ``--duration``, or
 Ctrl-C) with a closing summary, leaving the step log, the learner state and each service's log in
 ``--data DIR``.
+A service that dies is started again (``Launcher.supervise``: backoff, given up on after 5 deaths
+in 60 s); the restarts are printed and written to ``<data>/session-summary.json``. SIGINT or
+SIGTERM stops the whole robot within a second with exit code 0, the learner's data saved.
 ``--only`` runs part of the robot: e.g. the sensors and actuators with the router on the robot,
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
 learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami up --only learner
@@ -19,6 +22,7 @@ printed on lines that begin ``avatar: `` and ``console: `` (the console's carrie
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import subprocess
 import sys
@@ -29,14 +33,19 @@ from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
-from services.common.config import add_config_arguments, config_from_args, overrides_from_args
+from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
+from services.common.service import CANNOT_START, stop_on_signals
 from services.learner.algorithms import ALGORITHMS, algorithm_help
-from services.learner.steplog import StepTail
-from services.learner.store import SessionStore
-from services.web.core import new_token, parse_listen
-from services.up.launcher import ORDER, Launcher
+from services.learner.service import session_store
+from services.learner.steplog import StepTail, last_logged_step
+from services.up.launcher import ORDER, Launcher, Outcome, log_tail
 from services.up.processes import connect_endpoint
 from services.up.view import SessionSummary, StepView
+from services.web.core import new_token, parse_listen
+
+
+#: in ``--data``: how the session ended and what was restarted (``write_summary``)
+SUMMARY_FILE = "session-summary.json"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,14 +90,6 @@ def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, 
     return chosen, overrides
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM: stop as Ctrl-C does, and say which it was."""
-
-
-def _stop_on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated
-
-
 def forward_learner_lines(stdout: IO[bytes] | None, console: Any) -> threading.Thread | None:
     """Pass the learner's lines to ``console`` except its step lines (shown from the step log)."""
     if stdout is None:
@@ -108,13 +109,20 @@ def forward_learner_lines(stdout: IO[bytes] | None, console: Any) -> threading.T
     return thread
 
 
-def _report_exit(name: str, code: int, log_dir: Path, lines: int = 5) -> None:
-    """Say that a service ended by itself, with the end of its log (where its error is)."""
-    log = log_dir / f"{name}.log"
-    tail = log.read_text(errors="replace").splitlines()[-lines:] if log.exists() else []
-    print(f"manami up: {name} ended with exit code {code}; the end of {log}:", file=sys.stderr)
-    for line in tail:
-        print(f"    {line}", file=sys.stderr)
+def follow(launcher: Launcher, tail: StepTail, view: StepView, console: Any, done: threading.Event) -> None:
+    """Until ``done``: show the new steps of the log, and each (re)started learner's other lines."""
+    forwarded: Any = None
+    while not done.wait(0.2):
+        learner = launcher.processes.get("learner")
+        if learner is not None and learner.popen is not forwarded:
+            forwarded = learner.popen
+            forward_learner_lines(learner.popen.stdout, console)
+        view.show(tail.read())
+
+
+#: how the summary says the session ended (``Outcome.reason``)
+ENDED = {"finished": "finished", "stopped": "stopped (Ctrl-C or SIGTERM)", "gave up": "stopped, a service given up on",
+         "cannot start": "stopped, a service could not start"}
 
 
 def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
@@ -187,65 +195,89 @@ def run(args: argparse.Namespace) -> int:
         services, args.config, overrides, router_listen, log_dir, learner_stdout=subprocess.PIPE,
         stop_timeout=config.up.stop_timeout, per_service=identities,
     )
+    log_path = session_store(config).log_path
+    first_step = last_logged_step(log_path)
+    outcome = Outcome("stopped")
     from rich.console import Console
 
     console = Console()
-    step_log = SessionStore(data, config.learner.algorithm).log_path
-    tail = StepTail(step_log)
+    tail = StepTail(log_path)
     summary = SessionSummary(resumed_at=max((r.step for r in tail.read()), default=0))
     view = StepView(console, load_catalogue(config.catalogue).categories, summary)
-    previous = signal.signal(signal.SIGTERM, _stop_on_sigterm)
-    interrupted: str | None = None  # what stopped the run early: "Ctrl-C" or "SIGTERM"
-    forwarder: threading.Thread | None = None
-    try:
-        launcher.start()
-        if "learner" in launcher.processes:
-            forwarder = forward_learner_lines(launcher.processes["learner"].popen.stdout, console)
-        print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
-              flush=True)
-        if browser and "web" in launcher.services:
-            host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
-            print(f"avatar: http://{host}:{port}/", flush=True)
-            print(f"console: http://{host}:{port}/console?token={token}", flush=True)
-            print("manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
-                  " microphone); the session begins when it connects", flush=True)
-        reported: set[str] = set()
-        # without a learner here, --duration is the launcher's own limit
-        deadline = time.monotonic() + config.learner.duration if config.learner.duration else None
-        while deadline is None or time.monotonic() < deadline or "learner" in launcher.services:
-            for name, rc in launcher.exited().items():
-                if name not in reported and (name != "learner" or rc != 0):
-                    reported.add(name)
-                    _report_exit(name, rc, log_dir)
-            if "learner" in launcher.exited() or (
-                "learner" not in launcher.services and len(launcher.exited()) == len(launcher.services)
-            ):
-                break
-            launcher.wait(launcher.services[-1], timeout=0.2)
-            view.show(tail.read())
-        failed = {n: c for n, c in launcher.exited().items() if n != "learner" and c != 0}
-    except KeyboardInterrupt as stopped:
-        interrupted, failed = "SIGTERM" if isinstance(stopped, Terminated) else "Ctrl-C", {}
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    done = threading.Event()
+    watcher = threading.Thread(target=follow, args=(launcher, tail, view, console, done), name="steps", daemon=True)
+    with stop_on_signals() as stop:  # SIGINT and SIGTERM only set it: stopping is the code below
+        started = time.monotonic()
         try:
-            if forwarder is not None and "learner" in launcher.exited():
-                forwarder.join(timeout=2.0)  # its last lines (why it stopped) before the pipe closes
-            codes = launcher.stop()
+            launcher.start(stop=stop)
+            watcher.start()
+            print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
+                  flush=True)
+            if browser and "web" in launcher.services:
+                host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
+                print(f"avatar: http://{host}:{port}/", flush=True)
+                print(f"console: http://{host}:{port}/console?token={token}", flush=True)
+                print("manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
+                      " microphone); the session begins when it connects", flush=True)
+            # without a learner here, --duration is the launcher's own limit
+            until = started + config.learner.duration if config.learner.duration and "learner" not in services else None
+            outcome = launcher.supervise(
+                stop, until, restart_overrides=lambda name: learner_left(name, config, log_path, first_step, started),
+                say=lambda line: print(line, file=sys.stderr, flush=True),
+            )
         finally:
+            if outcome.reason == "finished":
+                time.sleep(0.3)  # the learner's last lines (why it stopped) through the pipe
+            codes = launcher.stop()
+            done.set()
+            if watcher.is_alive():
+                watcher.join(timeout=5.0)
             view.show(tail.read())
             view.close()
     if "learner" in launcher.services:
-        # Launcher.restarts comes with the launcher's restarts (issue 10); none before that
-        restarts = getattr(launcher, "restarts", {})
-        for line in summary.lines(data, step_log, restarts, interrupted):
+        for line in summary.lines(data, log_path, launcher.restarts, ENDED.get(outcome.reason, outcome.reason)):
             console.print(line, markup=False, highlight=False, soft_wrap=True)
-        if codes.get("learner") not in (0, -signal.SIGTERM, 130, None):
-            print(f"manami up: the learner exited with {codes.get('learner')}; see {log_dir / 'learner.log'}",
+    summary_path = write_summary(data, launcher, outcome, codes)
+    for name, code in codes.items():  # the others that could not start either, while it was stopping
+        if code == CANNOT_START and name != outcome.service:
+            print(f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
                   file=sys.stderr)
-    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, 130)}
+    bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, CANNOT_START)}
+    if any(launcher.restarts.values()):
+        print(f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary_path}",
+              file=sys.stderr, flush=True)
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
-    if interrupted:
-        return 130
-    return int(codes.get("learner", 0) or 0) or (1 if failed else 0)
+    return 1 if outcome.reason in ("gave up", "cannot start") else 0
+
+
+def learner_left(name: str, config: Config, log_path: Path, first_step: int, started: float) -> dict[str, Any] | None:
+    """The overrides for a restart of ``name``: for the learner, the steps and the time still left
+    of this session (it resumes from its checkpoint); ``None`` when nothing is left."""
+    if name != "learner":
+        return {}
+    left: dict[str, Any] = {}
+    if config.learner.steps:
+        steps = config.learner.steps - (last_logged_step(log_path) - first_step)
+        if steps <= 0:
+            return None
+        left["learner.steps"] = steps
+    if config.learner.duration:
+        seconds = config.learner.duration - (time.monotonic() - started)
+        if seconds <= 0:
+            return None
+        left["learner.duration"] = seconds
+    return left
+
+
+def write_summary(data: Path, launcher: Launcher, outcome: Outcome, codes: dict[str, int]) -> Path:
+    """``<data>/session-summary.json``: how the session ended, and each service's restarts and exit code."""
+    path = data / SUMMARY_FILE
+    data.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "outcome": outcome.reason, "service": outcome.service, "restarts": launcher.restarts, "exit_codes": codes,
+    }
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(json.dumps(summary, indent=2) + "\n")
+    temporary.replace(path)
+    return path

@@ -56,13 +56,12 @@ class SessionSummary:
     def mean_reward(self) -> float | None:
         return self.reward_sum / self.steps if self.steps else None
 
-    def lines(self, data: Path, log: Path, restarts: Mapping[str, int], interrupted: str | None) -> list[str]:
-        """The closing summary, a few plain lines; ``interrupted`` names what stopped the run early."""
+    def lines(self, data: Path, log: Path, restarts: Mapping[str, int], ended: str) -> list[str]:
+        """The closing summary, a few plain lines; ``ended``: how (``finished``, ``stopped (Ctrl-C or SIGTERM)``)."""
 
         def counts(counter: Mapping[str, int]) -> str:
             return ", ".join(f"{name} {n}" for name, n in sorted(counter.items()) if n) or "none"
 
-        how = f"stopped by {interrupted}" if interrupted else "finished"
         if self.steps:
             span = f"steps {self.first}-{self.last}" if self.first != self.last else f"step {self.last}"
             head = (f"{self.steps} steps this run ({span}), mean reward {self.mean_reward:+.2f}, "
@@ -71,7 +70,7 @@ class SessionSummary:
             head = "no step this run"
         resumed = f" (resumed after step {self.resumed_at})" if self.resumed_at else ""
         return [
-            f"manami up: {how}: {head}{resumed}",
+            f"manami up: {ended}: {head}{resumed}",
             f"  degraded steps: {self.degraded_steps}" + (f" ({counts(self.degraded)})" if self.degraded_steps else ""),
             f"  actions not done: {counts(self.not_done)}",
             f"  restarts: {counts(restarts)}",

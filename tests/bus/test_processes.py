@@ -54,13 +54,13 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
     wait_until(lambda: len(bare_robot.steps()) >= 20, 60, "20 steps")
     launcher.signal(signal.SIGINT)
     wait_until(lambda: not launcher.running(), 30, "manami up to stop on Ctrl-C")
-    assert launcher.popen.returncode == 130
+    assert launcher.popen.returncode == 0
     out, _ = launcher.popen.communicate(timeout=10)
     records = bare_robot.steps()
     rewards = [r.reward for r in records]
     summary = out.decode().splitlines()[-5:]  # the closing summary, from the step log
     assert summary[0] == (
-        f"manami up: stopped by Ctrl-C: {len(records)} steps this run (steps 1-{len(records)}), mean reward "
+        f"manami up: stopped (Ctrl-C or SIGTERM): {len(records)} steps this run (steps 1-{len(records)}), mean reward "
         f"{sum(rewards) / len(rewards):+.2f}, {sum(r.forgot for r in records)} forgetting events"
     ), out
     assert summary[1:4] == ["  degraded steps: 0", "  actions not done: none", "  restarts: none"]
@@ -218,7 +218,7 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     assert robot_side.running()
     robot_side.signal(signal.SIGINT)
     wait_until(lambda: not robot_side.running(), 20, "the robot side to stop on SIGINT")
-    assert robot_side.popen.returncode == 130
+    assert robot_side.popen.returncode == 0
 
 
 def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: TestRobot, two_hosts, tmp_path) -> None:

@@ -57,7 +57,7 @@ def test_ctrl_c_in_a_robot_part_records_it_interrupted_at_its_step_and_it_contin
     session = json.loads((study / "P05" / "session.json").read_text())
     assert [(p["part"], p["status"], p["steps"]) for p in session["parts"]] == [("A", "interrupted", steps),
                                                                                 ("B", "pending", 0)]
-    assert "manami up: stopped by Ctrl-C:" in out.decode()  # manami up stopped cleanly, with its summary
+    assert "manami up: stopped (Ctrl-C or SIGTERM):" in out.decode()  # manami up stopped cleanly, with its summary
     status = subprocess.run(bare_robot.argv("experiment", "status", "--study", str(study)), capture_output=True,
                             text=True, timeout=60, check=True).stdout
     assert f"interrupted at step {steps}" in status
