@@ -1,9 +1,13 @@
-# make demo: set up and run the robot with a simulated participant.  make test: set up, lint, type-check and run all tests.
+# make demo: set up manami alone (no robot hardware stacks) and run the robot with a simulated participant.
+# make test: set up the whole test set (dev, bus-tools, experiments, security, robot), lint, type-check and
+# run all tests.
 # make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.manami-installed
+DEMO_STAMP := $(VENV)/.manami-demo-installed
+TEST_EXTRAS := dev,bus-tools,experiments,security,robot
 PYTEST_ARGS ?=
 IMAGE_ARGS ?=
 
@@ -11,8 +15,13 @@ IMAGE_ARGS ?=
 
 setup: $(STAMP)
 
+# the whole test set; it holds the demo's too
 $(STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
-	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)"
+	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" "$(TEST_EXTRAS)"
+	touch $@ $(DEMO_STAMP)
+
+$(DEMO_STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
+	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
 # ruff (lint only) and mypy (strict on protocol/ and services/learner/): configs in pyproject.toml
@@ -23,7 +32,7 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/manami up --steps 30 --data data/demo
 
 bench: $(STAMP)

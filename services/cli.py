@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
     "foxglove": ("services.foxglove.command", "watch a robot live in Foxglove or Lichtblick (WebSocket server)"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
+    "verify": ("services.learner.verify", "check that a session's step log replays to its saved learner state"),
     "faults": ("services.faults.command", "kill, restart and cut the robot's processes for real; a table of what survived"),
     "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
     "voices": ("services.voice.command", "make the robot's missing voice files from the catalogue (espeak-ng)"),
@@ -38,7 +39,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
         command = sub.add_parser(name, help=help_text, description=help_text)
-        command.set_defaults(_module=module)
+        command.set_defaults(_module=module, _parser=command)
         if only is None or name == only:
             importlib.import_module(module).add_arguments(command)
     return parser
@@ -46,6 +47,19 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def _exit_while_starting(signum: int, frame: object) -> None:
     raise SystemExit(0)
+
+
+def parse(words: list[str]) -> argparse.Namespace:
+    """The arguments; a word the command does not take is refused by that command (its usage, and a
+    hint when the flag belongs elsewhere), not by the top-level parser."""
+    chosen = next((word for word in words if not word.startswith("-")), None)
+    args, unknown = build_parser(chosen if chosen in COMMANDS else None).parse_known_args(words)
+    if unknown:
+        command: argparse.ArgumentParser = args._parser
+        hint = getattr(importlib.import_module(args._module), "unknown_argument_hint", None)
+        extra = hint(args, unknown) if hint is not None else None
+        command.error(f"unrecognized arguments: {' '.join(unknown)}" + (f"\n{extra}" if extra else ""))
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,10 +70,13 @@ def main(argv: list[str] | None = None) -> int:
         # save yet: it exits 0 as it would later; its own handler replaces this one once it runs
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, _exit_while_starting)
-    args = build_parser(chosen if chosen in COMMANDS else None).parse_args(words)
+    args = parse(words)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except KeyboardInterrupt:
+        # stopping already: a second Ctrl-C while the interpreter winds down (waiting for threads)
+        # would only print "Exception ignored in: <module 'threading'>" and a traceback
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         return 130
     except (ValueError, RuntimeError, OSError) as exc:
         # our errors name the file, field or entry that is wrong; a traceback adds nothing for a user
