@@ -223,10 +223,17 @@ class TestRobot:
             raise AssertionError(f"manami {' '.join(args)} exited with {result.returncode}:\n{result.stdout}\n{result.stderr}")
         return result
 
-    def spawn(self, *args: str, name: str = "tool", wrapper: Sequence[str] = ()) -> ServiceProcess:
-        """Start ``manami ARGS`` (with this robot's config) as a background process the fixture owns."""
+    def spawn(
+        self, *args: str, name: str = "tool", wrapper: Sequence[str] = (), read_stdout: bool = True
+    ) -> ServiceProcess:
+        """Start ``manami ARGS`` (with this robot's config) as a background process the fixture owns.
+
+        ``read_stdout``: its standard output is a pipe the test reads (``popen.communicate``); else it
+        goes to the process's log, for a process that prints more than a pipe holds (a fast session).
+        """
         process = ServiceProcess(name, self.argv(*args, "--config", str(self.config), wrapper=wrapper),
-                                 log_path=self.logs / f"{name}.log", stdout=subprocess.PIPE, env=self.env, cwd=ROOT)
+                                 log_path=self.logs / f"{name}.log", stdout=subprocess.PIPE if read_stdout else None,
+                                 env=self.env, cwd=ROOT)
         self.processes.append(process)
         return process
 

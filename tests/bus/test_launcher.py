@@ -99,7 +99,7 @@ def summary(robot: TestRobot) -> dict:
 @pytest.mark.slow
 def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
     steps = 16
-    up = bare_robot.spawn("up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up")
+    up = bare_robot.spawn("up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up", read_stdout=False)
     killed = []
     for name in SERVICES:
         done = len(bare_robot.steps())
@@ -121,7 +121,7 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 
 @pytest.mark.slow
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
-    up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up")
+    up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up", read_stdout=False)
     for death in range(5):
         wait_until(lambda death=death: starts(bare_robot, "range") > death and "range" in children(up), 30,
                    f"range to be up before death {death + 1}")
@@ -152,7 +152,7 @@ STOPPED_WITHIN = 20.0
 @pytest.mark.parametrize("service", SERVICES)
 def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
     """Another service is started again; the learner, stopped, ends the session (its data saved)."""
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False)
     wait_until(lambda: len(bare_robot.steps()) >= 2, 60, "two steps")
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
@@ -177,7 +177,7 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
         bare_robot: TestRobot, mode: str, to: str, signum: int) -> None:
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up")
+    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False)
     wait_until(lambda: len(bare_robot.steps()) >= 2 and len(children(up)) == len(SERVICES), 60, "two steps")
     pids = [up.pid, *children(up).values()]
     if to == "group":  # as `timeout` or a terminal's Ctrl-C send it: every process at once
