@@ -28,10 +28,8 @@ from collections.abc import Callable, Mapping
 from typing import Any, ClassVar
 
 import msgspec
-import zenoh
 
 from protocol import keys
-from protocol.codec import encode
 from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlCommand
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import Config
@@ -248,7 +246,6 @@ def serve_fleet(
             node.add(robot)
         for command in drain(commands, stop):
             done = cores[command.robot].handle(command)
-            node.session.put(keys.done(command.robot, name), encode(done),
-                             congestion_control=zenoh.CongestionControl.BLOCK)
+            node.put(keys.done(command.robot, name), done)
             node.last_step[command.robot] = command.step
     return 0

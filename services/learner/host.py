@@ -35,7 +35,6 @@ import zenoh
 
 from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
-from protocol.codec import encode
 from protocol.messages import (
     ActionCommand,
     ActuatorDone,
@@ -135,7 +134,7 @@ class LearnerHost:
             key = keys.action(robot)
         else:
             key = keys.step(robot)
-        self.node.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+        self.node.put(key, message)
 
     def _details(self, robot: str) -> dict[str, Any]:
         session = self.sessions.get(robot)

@@ -109,8 +109,7 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
             kept = answered[response.robot]
             kept[response.step] = response
             kept.pop(response.step - RECALL_STEPS, None)
-            node.session.put(keys.response(response.robot), encode(response),
-                             congestion_control=zenoh.CongestionControl.BLOCK)
+            node.put(keys.response(response.robot), response)
             node.last_step[response.robot] = response.step
 
         try:
