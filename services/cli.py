@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 
 #: name -> (module, one-line help). Modules are imported only when their command runs.
@@ -13,6 +14,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("services.experiments.command_analyze", "Welch's t-tests of the questionnaire, as the paper reports them"),
     "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
     "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
+    "plan": ("services.experiments.command_plan", "how many participants a study needs: power of Welch's test"),
+    "report": ("services.experiments.command_report", "one self-contained HTML report of a study"),
     "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
     "run": ("services.run", "run one service (router, audio, range, vision, motion, voice, participant, learner)"),
     "up": ("services.up.command", "start the whole robot as separate processes on loopback"),
@@ -20,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "inject": ("services.tools.inject", "publish a script of timed, typed messages"),
     "record": ("services.tools.record", "record every message of a robot to an MCAP file"),
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
+    "foxglove": ("services.foxglove.command", "watch a robot live in Foxglove or Lichtblick (WebSocket server)"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
     "faults": ("services.faults.command", "kill, restart and cut the robot's processes for real; a table of what survived"),
     "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
@@ -40,9 +44,18 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _exit_while_starting(signum: int, frame: object) -> None:
+    raise SystemExit(0)
+
+
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     chosen = next((word for word in words if not word.startswith("-")), None)
+    if chosen == "run":
+        # a service stopped while it starts (a launcher stopping just after a restart) has nothing to
+        # save yet: it exits 0 as it would later; its own handler replaces this one once it runs
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _exit_while_starting)
     args = build_parser(chosen if chosen in COMMANDS else None).parse_args(words)
     try:
         return int(importlib.import_module(args._module).run(args) or 0)

@@ -34,7 +34,7 @@ from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlComm
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import Config
 from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbox, make_backend
+from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbox, make_backend, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -161,7 +161,7 @@ def run_actuator_service(
         return serve_fleet(config, stop, core_class, registry)
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with make_backend(name, config, registry, bus=config.bus, robot=robot) as backend, node_factory(name, config) as node:
+    with open_backend(name, config, registry, bus=config.bus, robot=robot) as backend, node_factory(name, config) as node:
         core = core_class(robot, backend)
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         loop = ActuatorLoop(core, idle_rest, time.monotonic())

@@ -55,7 +55,7 @@ class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_
 
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    access_control: str = ""  # "": deploy/zenoh/router-tls.json5 of this checkout
+    access_control: str = ""  # "": the packaged deploy/zenoh/router-tls.json5
     connect: tuple[str, ...] = ()  # other routers to mesh with
 
 

@@ -3,6 +3,8 @@
 ``SensorCore`` is pure (no bus): ``handle(SenseRequest) -> reading``. ``run_sensor_service`` is the
 thin process around it: it hears requests and the simulated participant, runs the back-end on the
 main thread (a reading may take seconds; Zenoh's callback thread must not wait) and publishes.
+When the service stops, a reading in progress is cut short: the participant feed and the back-end's
+``cancel()`` (if it has one; called from another thread) end their waits at once.
 
 With ``robots`` set, one process serves the simulated sensor of each of them (``serve_fleet``): a
 request is answered as soon as its robot's participant response is in, never waiting on another
@@ -27,7 +29,7 @@ from services.common.config import Config
 from services.common.backends import BackendError
 from services.common.fleet_node import FleetNode, any_robot
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
-from services.common.service import INBOX_SIZE, POLL_SECONDS, ServiceNode, drain, inbox, make_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, ServiceNode, drain, inbox, make_backend, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -81,9 +83,19 @@ def run_sensor_service(
         return serve_fleet(config, stop, core_class, registry)
     name, sensor, robot = core_class.service, core_class.sensor, config.robot
     feed = ParticipantFeed()
-    with make_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend, ServiceNode(name, config) as node:
+    with open_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend, \
+            ServiceNode(name, config) as node:
         core = core_class(robot, backend)
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
+
+        def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop
+            stop.wait()
+            feed.cancel()
+            cancel = getattr(backend, "cancel", None)
+            if cancel is not None:
+                cancel()
+
+        threading.Thread(target=cancel_on_stop, name=f"{name}-cancel", daemon=True).start()
         feed.fetch = lambda step, timeout: fetch(
             node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
         )
