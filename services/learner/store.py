@@ -1,11 +1,10 @@
 """One session's learner state and step log, kept consistent through crashes.
 
 The log is the truth and the state a checkpoint the log can replay. Each step the record is
-appended to the log (fsynced when durable: the one fsync of a step); then, at most every
-``CHECKPOINT_SECONDS`` and when the store closes, the learner state, with the record inside it,
-replaces the checkpoint atomically without an fsync of its own (writing it every step cost as much
-as the fsync). A crash before the next checkpoint, or a power cut that loses the state's newest
-write, leaves the log ahead of the state, and the next ``open`` replays the later steps onto it; a state file a power cut left empty
+appended to the log (fsynced when durable: the one fsync of a step), then the learner state, with
+the record inside it, replaces the checkpoint atomically without an fsync of its own. A crash
+between the two, or a power cut that loses the state's newest write, leaves the log ahead of the
+state, and the next ``open`` replays the later steps onto it; a state file a power cut left empty
 or torn is set aside and the whole log replayed onto a fresh learner. A torn last line of the log is
 cut first. A state one step ahead of its log (folders written before the log came first) gets that
 record appended from the checkpoint. So after any crash the log holds every step exactly once, and
@@ -27,10 +26,6 @@ from services.learner.steplog import StepLog, read_steps, repair_torn_tail
 
 log = logging.getLogger(__name__)
 
-#: the longest the checkpoint lags the log in a running session: at most this many seconds of steps
-#: are replayed after a crash (a few hundred steps flat out, milliseconds)
-CHECKPOINT_SECONDS = 1.0
-
 
 class SessionStore:
     """``learner-<algorithm>.json`` and ``steps-<algorithm>.jsonl`` in one folder."""
@@ -48,8 +43,6 @@ class SessionStore:
         self.recovered_records = 0
         self.replayed_records = 0
         self.set_aside_path: Path | None = None
-        self._saved_at = -CHECKPOINT_SECONDS
-        self._unsaved: tuple[Learner, StepRecord] | None = None  # committed, not yet checkpointed
 
     def open(self, fresh: Learner, resume: ResumeRule = "check") -> tuple[Learner, bool]:
         """The learner to use (restored when the folder has one) and whether it was restored.
@@ -90,33 +83,18 @@ class SessionStore:
             f"step {learner.step}; the log is missing steps, so this folder does not belong together"
         )
 
-    def commit(self, learner: Learner, record: StepRecord, save: bool | None = None) -> None:
-        """Close one step: log the record (durable: fsynced), then save the state: ``save`` True
-        always, False never, ``None`` when ``CHECKPOINT_SECONDS`` have passed since the last save
-        (else at ``close``, or a later commit)."""
+    def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
+        """Close one step: log the record (durable: fsynced), then save the state (unless ``save`` is False)."""
         if self.steplog is None:
             raise RuntimeError("SessionStore.commit before open")
         self.steplog.append(record)
-        now = time.monotonic()
-        if save is None and now - self._saved_at < CHECKPOINT_SECONDS:
-            self._unsaved = (learner, record)
-            return
-        self._unsaved = None
-        if save is not False:
+        if save:
             self.checkpointer.save(learner, last_record=record)
-            self._saved_at = now
 
     def save(self, learner: Learner) -> None:
         self.checkpointer.save(learner)
 
     def close(self) -> None:
-        if self._unsaved is not None:
-            learner, record = self._unsaved
-            self._unsaved = None
-            try:
-                self.checkpointer.save(learner, last_record=record)
-            except OSError as exc:  # the log has every step: the next open replays them
-                log.warning("%s: the last checkpoint was not saved (%s); the log will be replayed", self.checkpointer.path, exc)
         if self.steplog is not None:
             self.steplog.close()
             self.steplog = None

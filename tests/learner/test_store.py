@@ -6,18 +6,17 @@ import numpy as np
 import pytest
 
 from services.learner import CheckpointError, FracQLearning
-from services.learner.persistence import load_learner
 from services.learner.step import settle_step
 from services.learner.steplog import read_steps
 from services.learner.store import SessionStore
 from services.participant import SimulatedPerson
 
 
-def steps(store, learner, n, person, save=True):
+def steps(store, learner, n, person):
     for _ in range(n):
         choice = learner.choose(learner.state)
         r = person.respond(choice.action)
-        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion), save=save)
+        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion))
 
 
 def logged(store):
@@ -142,18 +141,3 @@ def test_a_durable_step_costs_one_fsync_the_logs(tmp_path, monkeypatch):
     steps(store, learner, 3, person)
     store.close()
     assert synced == [str(store.log_path)] * 3
-
-
-def test_a_running_session_checkpoints_at_most_every_second_and_on_close(tmp_path):
-    store = SessionStore(tmp_path, "frac", durable=False)
-    learner, _ = store.open(FracQLearning(seed=4))
-    person = SimulatedPerson(learner.catalogue, seed=5)
-    steps(store, learner, 5, person, save=None)  # well within CHECKPOINT_SECONDS: only the first saved
-    assert load_learner(store.checkpointer.path).step == 1
-    with SessionStore(tmp_path, "frac") as killed:  # as after a crash now: the log replayed onto step 1
-        resumed, _ = killed.open(FracQLearning(seed=4))
-        assert killed.replayed_records == 4 and resumed.step == 5
-        np.testing.assert_array_equal(resumed.q, learner.q)
-    steps(store, learner, 1, person, save=None)
-    store.close()  # a clean stop saves the last step's state
-    assert load_learner(store.checkpointer.path).step == 6
