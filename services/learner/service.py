@@ -4,17 +4,10 @@ After every step the learner state, with the step's record, is saved and the rec
 step log (``SessionStore``: durable by default, and whole through a crash at any moment), then the
 record is published on ``learner/step`` and one line is printed. A restart on the same data folder
 resumes the learner exactly and mends the log.
-
-While a step is under way its readings and done reports are handled where they arrive, on Zenoh's
-thread, under the cycle's lock (the record committed there too, before it is published): a hand-over
-to the main thread a message was most of what a step cost above the bus's own. The main thread
-begins each step, keeps its deadline, and handles the rest (liveliness, controls, what comes between
-steps) from the inbox under the same lock.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import queue
 import threading
@@ -39,8 +32,6 @@ log = logging.getLogger(__name__)
 
 #: seconds to let every service's token come back once the robot is reachable again
 RETURN_GRACE = 1.0
-#: queued by Zenoh's thread when it finished a step: wakes the main thread to begin the next
-STEP_OVER = object()
 
 
 def session_store(config: Config) -> SessionStore:
@@ -74,20 +65,6 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
     if restored:
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
     events: queue.Queue[Any] = inbox()
-    lock = threading.Lock()  # the cycle is handled by one thread at a time
-    during_step = False  # set by the main thread while a step is under way (under ``lock``)
-
-    def on_event(event: Any) -> None:
-        """A reading or a done report: handled here during a step; else queued for the main thread."""
-        with lock:
-            if during_step:
-                publish(cycle.handle(event, time.monotonic()))
-                if cycle.phase not in (Phase.ACTING, Phase.SENSING):
-                    with contextlib.suppress(queue.Full):  # under a flood the main thread's poll sees it
-                        events.put_nowait(STEP_OVER)
-                return
-        events.put_nowait(event)
-
     with store, node_factory("learner", config) as node:
         publishers: dict[str, Publisher] = {
             "action": node.publisher(keys.action(robot)),
@@ -96,7 +73,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         for sensor in SENSORS.names:
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
         for key, kind in subscriptions(robot):
-            node.subscribe(key, kind, on_event)
+            node.subscribe(key, kind, events.put_nowait)
         # a liveliness change or an operator's control must not be lost to a flood of readings: it
         # waits for room
         node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
@@ -143,10 +120,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 event = events.get(timeout=max(timeout, 0.0))
             except queue.Empty:
                 return False
-            if event is STEP_OVER:
-                return True
-            with lock:
-                publish(cycle.handle(event, time.monotonic()))
+            publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
                 say(f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
                     f" from {event.source or 'an operator'} during step {learner.step + 1}")
@@ -187,16 +161,11 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
                          learner.step + 1)
-            with lock:
-                publish(cycle.begin(time.monotonic()))
-                during_step = True
+            publish(cycle.begin(time.monotonic()))
             while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
-                deadline = cycle.deadline  # None once the step is over (on Zenoh's thread)
-                if not feed(0.0 if deadline is None else min(deadline - time.monotonic(), 0.2)):
-                    with lock:
-                        publish(cycle.expire(time.monotonic()))
-            with lock:
-                during_step = False
+                assert cycle.deadline is not None
+                if not feed(min(cycle.deadline - time.monotonic(), 0.2)):
+                    publish(cycle.expire(time.monotonic()))
             if cycle.phase is Phase.IDLE and not stop.is_set():
                 log.warning("the robot went away during step %d; it will be taken again", cycle.step)
                 continue
