@@ -5,9 +5,9 @@ learner) run as separate processes on loopback, as ``manami up`` starts them, wi
 back-ends that answer at once and the participant in simulated time. The learner runs WARMUP + STEPS
 steps back to back; a step's overhead is the time between the settle times (``StepRecord.time``) of
 consecutive steps: one full cycle of about 16 one-way messages (action, 2 done reports, participant
-response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the
-record appended to the step log and flushed (the learner state checkpointed at most once a second).
-It is run twice: durable (the log fsynced every step; the robot's default) and not durable. In the same run,
+response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the learner state
+saved atomically and the record appended to the step log and flushed. It is run twice: durable
+(fsync of the state and the log every step; the robot's default) and not durable. In the same run,
 a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
 payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with, and
 the raw 7-process chain of the same 16 messages (``bench/_raw_chain.py``: peers with
