@@ -1,8 +1,10 @@
 """``manami up``: the robot as separate processes on loopback, a Zenoh router included.
 
-By default every service runs with its simulated back-end and the simulated participant, the
-learner prints one line a step, and everything stops after ``--steps N`` (or ``--duration``, or
-Ctrl-C), leaving the step log, the learner state and each service's log in ``--data DIR``.
+By default every service runs with its simulated back-end and the simulated participant, the steps
+are shown from the step log as they come (``services/up/view.py``: a line a step at a human pace, one
+live status line when faster), and everything stops after ``--steps N`` (or ``--duration``, or
+Ctrl-C) with a closing summary, leaving the step log, the learner state and each service's log in
+``--data DIR``.
 A service that dies is started again (``Launcher.supervise``: backoff, given up on after 5 deaths
 in 60 s); the restarts are printed and written to ``<data>/session-summary.json``. SIGINT or
 SIGTERM stops the whole robot within a second with exit code 0, the learner's data saved.
@@ -22,19 +24,23 @@ from __future__ import annotations
 import argparse
 import json
 import signal
+import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
+from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.service import CANNOT_START, stop_on_signals
 from services.learner.algorithms import ALGORITHMS, algorithm_help
 from services.learner.service import session_store
-from services.learner.steplog import last_logged_step
+from services.learner.steplog import StepTail, last_logged_step
 from services.up.launcher import ORDER, Launcher, Outcome, log_tail
 from services.up.processes import connect_endpoint
+from services.up.view import SessionSummary, StepView
 from services.web.core import new_token, parse_listen
 
 
@@ -82,6 +88,41 @@ def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, 
     overrides: dict[str, Any] = {f"{name}.backend": "browser" for name in BROWSER_SERVICES}
     overrides |= {"learner.begin_with": ["avatar"], "web.token": token}
     return chosen, overrides
+
+
+def forward_learner_lines(stdout: IO[bytes] | None, console: Any) -> threading.Thread | None:
+    """Pass the learner's lines to ``console`` except its step lines (shown from the step log)."""
+    if stdout is None:
+        return None
+
+    def forward() -> None:
+        try:
+            for raw in stdout:
+                line = raw.decode(errors="replace").rstrip("\n")
+                if not line.startswith("step "):
+                    console.print(line, markup=False, highlight=False, soft_wrap=True)
+        except (ValueError, OSError):  # the pipe closed as the learner was stopped
+            pass
+
+    thread = threading.Thread(target=forward, name="learner-lines", daemon=True)
+    thread.start()
+    return thread
+
+
+def follow(launcher: Launcher, tail: StepTail, view: StepView, console: Any, done: threading.Event) -> None:
+    """Until ``done``: show the new steps of the log, and each (re)started learner's other lines."""
+    forwarded: Any = None
+    while not done.wait(0.2):
+        learner = launcher.processes.get("learner")
+        if learner is not None and learner.popen is not forwarded:
+            forwarded = learner.popen
+            forward_learner_lines(learner.popen.stdout, console)
+        view.show(tail.read())
+
+
+#: how the summary says the session ended (``Outcome.reason``)
+ENDED = {"finished": "finished", "stopped": "stopped (Ctrl-C or SIGTERM)", "gave up": "stopped, a service given up on",
+         "cannot start": "stopped, a service could not start"}
 
 
 def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
@@ -148,17 +189,28 @@ def run(args: argparse.Namespace) -> int:
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
     data = Path(config.learner.data)
     log_dir = data / "logs"
+    # the steps are shown from the step log (StepView); the learner's other lines (an operator's
+    # controls) pass through, its own step lines are dropped (forward_learner_lines)
     launcher = Launcher(
-        services, args.config, overrides, router_listen, log_dir, learner_stdout=sys.stdout,
+        services, args.config, overrides, router_listen, log_dir, learner_stdout=subprocess.PIPE,
         stop_timeout=config.up.stop_timeout, per_service=identities,
     )
     log_path = session_store(config).log_path
     first_step = last_logged_step(log_path)
     outcome = Outcome("stopped")
+    from rich.console import Console
+
+    console = Console()
+    tail = StepTail(log_path)
+    summary = SessionSummary(resumed_at=max((r.step for r in tail.read()), default=0))
+    view = StepView(console, load_catalogue(config.catalogue).categories, summary)
+    done = threading.Event()
+    watcher = threading.Thread(target=follow, args=(launcher, tail, view, console, done), name="steps", daemon=True)
     with stop_on_signals() as stop:  # SIGINT and SIGTERM only set it: stopping is the code below
         started = time.monotonic()
         try:
             launcher.start(stop=stop)
+            watcher.start()
             print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
                   flush=True)
             if browser and "web" in launcher.services:
@@ -174,17 +226,25 @@ def run(args: argparse.Namespace) -> int:
                 say=lambda line: print(line, file=sys.stderr, flush=True),
             )
         finally:
+            if outcome.reason == "finished":
+                time.sleep(0.3)  # the learner's last lines (why it stopped) through the pipe
             codes = launcher.stop()
-    summary = write_summary(data, launcher, outcome, codes)
+            done.set()
+            if watcher.is_alive():
+                watcher.join(timeout=5.0)
+            view.show(tail.read())
+            view.close()
+    if "learner" in launcher.services:
+        for line in summary.lines(data, log_path, launcher.restarts, ENDED.get(outcome.reason, outcome.reason)):
+            console.print(line, markup=False, highlight=False, soft_wrap=True)
+    summary_path = write_summary(data, launcher, outcome, codes)
     for name, code in codes.items():  # the others that could not start either, while it was stopping
         if code == CANNOT_START and name != outcome.service:
             print(f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
                   file=sys.stderr)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, CANNOT_START)}
-    if "learner" in launcher.services and outcome.reason == "finished":
-        print(f"manami up: learner finished; data in {data}", flush=True)
     if any(launcher.restarts.values()):
-        print(f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary}",
+        print(f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary_path}",
               file=sys.stderr, flush=True)
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)

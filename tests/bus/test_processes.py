@@ -3,6 +3,7 @@ mid-session, bad payloads on every key, two launchers, record and replay."""
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 
@@ -54,6 +55,16 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
     launcher.signal(signal.SIGINT)
     wait_until(lambda: not launcher.running(), 30, "manami up to stop on Ctrl-C")
     assert launcher.popen.returncode == 0
+    out, _ = launcher.popen.communicate(timeout=10)
+    records = bare_robot.steps()
+    rewards = [r.reward for r in records]
+    summary = out.decode().splitlines()[-5:]  # the closing summary, from the step log
+    assert summary[0] == (
+        f"manami up: stopped (Ctrl-C or SIGTERM): {len(records)} steps this run (steps 1-{len(records)}), mean reward "
+        f"{sum(rewards) / len(rewards):+.2f}, {sum(r.forgot for r in records)} forgetting events"
+    ), out
+    assert summary[1:4] == ["  degraded steps: 0", "  actions not done: none", "  restarts: none"]
+    assert summary[4].startswith(f"  data: {bare_robot.data} ")
     logs = bare_robot.data / "logs"
     for name in ("router", "learner", *SERVICES):
         assert "Traceback" not in (logs / f"{name}.log").read_text(), name
@@ -178,7 +189,7 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
     robot.inject("\n".join(script) + "\n")
     before = len(robot.steps())
     wait_until(lambda: len(robot.steps()) >= before + 3, 30, "3 more steps after the bad payloads")
-    result = robot.manami("status", *("learner", *SERVICES))
+    result = robot.manami("status", "--json", *("learner", *SERVICES))
     statuses = {s.service: s for s in (decode_json(line, ServiceStatus) for line in result.stdout.splitlines())}
     for key, services in listened.items():
         for service in services:
@@ -315,6 +326,52 @@ def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
     records = robot.steps()
     assert_whole_log(records, len(records))  # no step lost, none twice, S_t carried over the restart
     assert not any(r.degraded for r in records)
+
+
+def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_path) -> None:
+    """`manami status` as the README shows it, with no --connect: it joins the router of this machine
+    (router.listen, here the test robot's port), says so, and draws a table; with no router there it
+    says where it looked."""
+    robot.start("audio")
+    result = robot.manami("status", "audio", "--set", "bus.connect=[]")
+    assert f"manami status: joining the local router at {robot.endpoint} (no --connect given)" in result.stderr
+    rows = [[cell.strip() for cell in re.split("[│┃]", line)[1:-1]] for line in result.stdout.splitlines()
+            if re.match("[│┃]", line)]
+    assert rows[0] == ["service", "step", "received", "dropped", "stale", "failed", "dropped per key"]
+    assert rows[1][0] == "audio" and rows[1][3:6] == ["0", "0", "0"] and rows[1][6] == "-"
+    table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
+    assert table.returncode == 1 and "no answer" in table.stdout
+    assert "manami status: no answer from range" in table.stderr
+    # --watch redraws the table until Ctrl-C (at a terminal, as rich sees FORCE_COLOR): three drawings, then SIGINT
+    import subprocess
+    import threading
+
+    watch = subprocess.Popen(robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config)),
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env={**robot.env, "FORCE_COLOR": "1"})
+    guard = threading.Timer(60, watch.kill)  # a hung --watch fails the test instead of hanging it
+    guard.start()
+    try:
+        drawn = 0
+        while drawn < 3:
+            line = watch.stdout.readline()
+            assert line, "manami status --watch ended before drawing its table three times"
+            drawn += f"robot {robot.id}" in line
+        watch.send_signal(signal.SIGINT)
+        _, errors = watch.communicate(timeout=30)
+    finally:
+        guard.cancel()
+    assert watch.returncode == 0 and "Traceback" not in errors, errors
+    from services.up.processes import free_port
+
+    nobody = f"tcp/127.0.0.1:{free_port()}"
+    refused = robot.manami("echo", "learner/step", "--set", "bus.connect=[]", "--set", f'router.listen=["{nobody}"]',
+                           check=False)
+    assert refused.returncode == 2
+    assert refused.stderr.strip() == (
+        f"manami echo: no --connect given and no router answers at {nobody} (this machine's, router.listen): "
+        "start the robot (`manami up`) or give the router's endpoint with --connect ENDPOINT"
+    )
 
 
 def test_manami_up_drives_the_robot_with_discounted_ucb_and_refuses_a_changed_resume(bare_robot: TestRobot) -> None:

@@ -131,7 +131,7 @@ def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_message
         console.send('{"command": "dance"}')
 
     def status() -> ServiceStatus:
-        return decode_json(robot.manami("status", "web").stdout, ServiceStatus)
+        return decode_json(robot.manami("status", "web", "--json").stdout, ServiceStatus)
 
     counted = wait_until(lambda: (s := status()).dropped.get("ws/console") == 2 and s, 20, "the drops to be counted")
     assert counted.dropped["ws/avatar"] == 3 and counted.received["ws/avatar"] == 2
@@ -162,7 +162,7 @@ def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: 
     """)
 
     def status(service: str) -> ServiceStatus:
-        return decode_json(robot.manami("status", service).stdout, ServiceStatus)
+        return decode_json(robot.manami("status", service, "--json").stdout, ServiceStatus)
 
     level_key, frame_key = f"manami/{robot.id}/web/level", f"manami/{robot.id}/web/frame"
     audio = wait_until(lambda: (s := status("audio")).received.get(level_key) and s, 20, "audio to hear the level")
