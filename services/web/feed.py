@@ -13,7 +13,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import Any
+from typing import Any, Self
 
 import zenoh
 
@@ -118,3 +118,21 @@ class PageFeed:
         """Wake every wait (a stop from another thread re-checks its predicate)."""
         with self._changed:
             self._changed.notify_all()
+
+
+class PageBackend:
+    """A browser back-end's one ``PageFeed``, opened and closed with the back-end by ``with``."""
+
+    def __init__(self, bus: BusSettings | None, robot: str, topics: tuple[str, ...],
+                 cue_service: str | None = None) -> None:
+        self.feed = PageFeed(bus or BusSettings(), robot, topics, cue_service)
+        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
+
+    def __enter__(self) -> Self:
+        self.feed.__enter__()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        self.feed.__exit__(kind, error, trace)

@@ -11,14 +11,13 @@ from __future__ import annotations
 
 import logging
 import time
-from types import TracebackType
 
 import numpy as np
 
 from protocol.bus import BusSettings
 from services.audio.talk import TalkMeter, TalkRule, threshold_from_ambient
 from services.common.options import positive
-from services.web.feed import PageFeed
+from services.web.feed import PageBackend
 
 log = logging.getLogger(__name__)
 
@@ -33,7 +32,7 @@ def level_samples(rms: float) -> np.ndarray:
     return np.full(SAMPLES_PER_LEVEL, min(FULL_SCALE, round(rms * FULL_SCALE)), dtype=np.int16)
 
 
-class BrowserTalkSensor:
+class BrowserTalkSensor(PageBackend):
     """Options (``[audio.options]``): calibration_seconds 2.0, threshold_factor, min_threshold,
     window_seconds, min_voiced_seconds, max_seconds (as for the microphone), level_seconds 0.1."""
 
@@ -51,30 +50,16 @@ class BrowserTalkSensor:
     ) -> None:
         owner = "audio (browser)"
         self.level_seconds = positive(owner, "level_seconds", level_seconds)
-        self.rule = TalkRule(
-            sample_rate=max(1, round(SAMPLES_PER_LEVEL / self.level_seconds)),
-            frame_seconds=self.level_seconds,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
+        self.rule = TalkRule.from_options(
+            max(1, round(SAMPLES_PER_LEVEL / self.level_seconds)), frame_seconds=self.level_seconds,
+            window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds, max_seconds=max_seconds,
+            threshold_factor=threshold_factor, min_threshold=min_threshold,
         )
         self.calibration_levels = max(1, round(positive(owner, "calibration_seconds", calibration_seconds)
                                                / self.level_seconds))
-        self.feed = PageFeed(bus or BusSettings(), robot, ("level",))
-        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
+        super().__init__(bus, robot, ("level",))
         self.threshold: float | None = None
         self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
-
-    def __enter__(self) -> BrowserTalkSensor:
-        self.feed.__enter__()
-        return self
-
-    def __exit__(
-        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
-    ) -> None:
-        self.feed.__exit__(kind, error, trace)
 
     def _stream_start(self) -> float | None:
         """When the page's current level stream began (the first level after a gap)."""

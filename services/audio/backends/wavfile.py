@@ -49,13 +49,10 @@ class WavFileTalkSensor:
             raise OptionError(f"{owner}: option 'path' must name a WAV file")
         self.path = Path(path)
         self.samples, rate = read_wav_mono(self.path)
-        self.rule = TalkRule(
-            sample_rate=rate,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
+        self.rule = TalkRule.from_options(
+            rate,
+            window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds, max_seconds=max_seconds,
+            threshold_factor=threshold_factor, min_threshold=min_threshold,
         )
         self.calibration_length = int(round(positive(owner, "calibration_seconds", calibration_seconds) * rate))
         if self.calibration_length >= len(self.samples):

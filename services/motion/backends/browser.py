@@ -13,7 +13,7 @@ from protocol.catalogue import Motion
 from protocol.messages import AvatarCue
 from services.common.options import at_least
 from services.motion.choreography import REST_ANGLE, Pose, check_pose, choreography
-from services.web.feed import PageFeed
+from services.web.feed import PageBackend
 
 #: seconds past a motion's own length that the page gets to report it done
 DONE_SLACK = 3.0
@@ -23,7 +23,7 @@ class PageNotDone(RuntimeError):
     """The avatar page did not report a cue done in time (closed, frozen, or never opened)."""
 
 
-class BrowserArms:
+class BrowserArms(PageBackend):
     """Options (``[motion.options]``): beat_seconds 0.4, lowest_angle 0, highest_angle 165 (as the servos')."""
 
     def __init__(
@@ -39,21 +39,16 @@ class BrowserArms:
         self.lowest = at_least(owner, "lowest_angle", lowest_angle, 0.0)
         self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
         self.robot = robot
-        self.feed = PageFeed(bus or BusSettings(), robot, ("done",), cue_service="motion")
-        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
+        super().__init__(bus, robot, ("done",), cue_service="motion")
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)  # a restart does not reuse numbers
         self._stop = threading.Event()
         self._angles: tuple[float, float] = (REST_ANGLE, REST_ANGLE)
-
-    def __enter__(self) -> BrowserArms:
-        self.feed.__enter__()
-        return self
 
     def __exit__(
         self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
     ) -> None:
         self.rest()
-        self.feed.__exit__(kind, error, trace)
+        super().__exit__(kind, error, trace)
 
     def _send(self, poses: tuple[Pose, ...]) -> int:
         cue = next(self._cues)

@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import math
 import time
-from types import TracebackType
 
 from protocol.bus import BusSettings
 from services.common.options import positive
 from services.vision.backends.browser import decode_jpeg
 from services.vision.faces import FaceDetector
-from services.web.feed import PageFeed
+from services.web.feed import PageBackend
 
 #: the relative error the estimate is documented to, against the known case (README)
 RANGE_ERROR = 0.15
@@ -30,7 +29,7 @@ def pinhole_distance_cm(face_pixels: float, frame_pixels: float, face_width_cm: 
     return focal_pixels * face_width_cm / face_pixels
 
 
-class BrowserDistanceSensor:
+class BrowserDistanceSensor(PageBackend):
     """Options (``[range.options]``): face_width_cm 14.5, fov_degrees 60, frame_wait (s) 2.0,
     min_face_size (pixels) 30."""
 
@@ -48,17 +47,7 @@ class BrowserDistanceSensor:
         self.fov_degrees = positive(owner, "fov_degrees", fov_degrees)
         self.frame_wait = positive(owner, "frame_wait", frame_wait)
         self.detector = FaceDetector(min_face_size=min_face_size)
-        self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
-        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
-
-    def __enter__(self) -> BrowserDistanceSensor:
-        self.feed.__enter__()
-        return self
-
-    def __exit__(
-        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
-    ) -> None:
-        self.feed.__exit__(kind, error, trace)
+        super().__init__(bus, robot, ("frame",))
 
     def distance_cm(self, step: int, timeout: float) -> float | None:
         import cv2

@@ -6,17 +6,16 @@ from __future__ import annotations
 
 import itertools
 import time
-from types import TracebackType
 
 from protocol.bus import BusSettings
 from protocol.catalogue import Action
 from protocol.messages import AvatarCue
 from services.common.options import positive
 from services.voice.voices import voice_file
-from services.web.feed import PageFeed
+from services.web.feed import PageBackend
 
 
-class BrowserSpeaker:
+class BrowserSpeaker(PageBackend):
     """Options (``[voice.options]``): voices_dir "voices" (the web service's ``web.voices_dir`` must
     be the same folder), done_timeout (s) 30."""
 
@@ -25,18 +24,8 @@ class BrowserSpeaker:
         self.voices_dir = voices_dir
         self.done_timeout = positive("voice (browser)", "done_timeout", done_timeout)
         self.robot = robot
-        self.feed = PageFeed(bus or BusSettings(), robot, ("done",), cue_service="voice")
-        self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
+        super().__init__(bus, robot, ("done",), cue_service="voice")
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)
-
-    def __enter__(self) -> BrowserSpeaker:
-        self.feed.__enter__()
-        return self
-
-    def __exit__(
-        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
-    ) -> None:
-        self.feed.__exit__(kind, error, trace)
 
     def say(self, action: Action) -> None:
         cue = next(self._cues)
