@@ -49,15 +49,16 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         back_in: dict[str, list[float]] = {}
         for round_, downtime in enumerate(downtimes):
             for target in TARGETS:
+                # the step under way at the kill may have heard the target already: count from the next
+                under_way = max((r.step for r in robot.steps()), default=0) + 1
                 processes[target].kill()
                 faults += 1
-                away_from = time.time()
                 time.sleep(downtime)
                 if not learner.running():
                     raise RuntimeError(f"the learner stopped while {target} was away:\n{learner.log_text()}")
                 processes[target] = robot.start(target, log_name=f"{target}-{round_ + 1}")
                 back, back_wall = time.monotonic(), time.time()
-                while_away.setdefault(target, []).extend(r for r in robot.steps() if away_from < r.time < back_wall)
+                while_away.setdefault(target, []).extend(r for r in robot.steps() if under_way < r.step and r.time < back_wall)
 
                 def used_again(back_wall: float = back_wall, target: str = target) -> StepRecord | None:
                     return next((r for r in robot.steps() if r.time > back_wall and took_part(r, target)), None)

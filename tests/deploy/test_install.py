@@ -41,7 +41,7 @@ def test_a_plain_install_brings_none_of_the_robots_stacks() -> None:
 
 
 def make_dry_run(target: str) -> list[list[str]]:
-    out = subprocess.run(["make", "-n", "-B", target], cwd=ROOT, capture_output=True, text=True, check=True,
+    out = subprocess.run(["make", "--no-print-directory", "-n", "-B", target], cwd=ROOT, capture_output=True, text=True, check=True,
                          timeout=30).stdout
     return [shlex.split(line) for line in out.splitlines() if line.strip()]
 

@@ -115,7 +115,7 @@ def test_three_robots_learn_through_one_router_and_none_can_command_another(lab:
         assert sent.returncode == 0, sent.stderr
         host.stop(timeout=10)  # no more real commands: r1's motion has heard all it will
         logged = len(steps(tmp_path / "data" / "r1"))
-        status = subprocess.run([*lab.run_in(lab.lab), sys.executable, "-m", "services.cli", "status", "motion",
+        status = subprocess.run([*lab.run_in(lab.lab), sys.executable, "-m", "services.cli", "status", "motion", "--json",
                                  "--set", "robot=r1", "--connect", f"tls/127.0.0.1:{port}",
                                  "--set", f"bus.tls.dir={certs / 'learners' / 'lab-host'}"],
                                 capture_output=True, text=True, timeout=60, cwd=ROOT)
