@@ -28,9 +28,11 @@ def benchmarks() -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     available = benchmarks()
     parser = argparse.ArgumentParser(
-        prog="python -m bench", formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="python -m bench",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Run manami's benchmarks, each printing its figures; with no NAME, all of them.",
-        epilog="benchmarks:\n" + "\n".join(f"  {name:<16} {line}" for name, line in available.items())
+        epilog="benchmarks:\n"
+        + "\n".join(f"  {name:<16} {line}" for name, line in available.items())
         + "\n\neach takes its own options: python -m bench.NAME --help",
     )
     parser.add_argument("names", nargs="*", metavar="NAME", help="benchmarks to run (default: all)")

@@ -39,8 +39,9 @@ def config(role: str, endpoint: str) -> zenoh.Config:
         conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "true")
-    conf.insert_json5("scouting/gossip/autoconnect_strategy",
-                      json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
+    conf.insert_json5(
+        "scouting/gossip/autoconnect_strategy", json.dumps({"peer": {"to_router": "always", "to_peer": "greater-zid"}})
+    )
     conf.insert_json5("transport/unicast/lowlatency", "true")
     conf.insert_json5("transport/unicast/qos/enabled", "false")
     return conf
@@ -128,7 +129,11 @@ def learner(session: zenoh.Session, pub: object, sub: object, steps: int, record
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         alive = {str(r.ok.key_expr).split("/")[-2] for r in session.liveliness().get(f"{prefix}/*/alive") if r.ok}
-        if wanted <= alive and action.matching_status.matching and all(p.matching_status.matching for p in sense.values()):
+        if (
+            wanted <= alive
+            and action.matching_status.matching
+            and all(p.matching_status.matching for p in sense.values())
+        ):
             break
         time.sleep(0.05)
     time.sleep(0.5)  # the peer mesh forms a moment after the tokens are seen

@@ -47,7 +47,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--until-stdin", action="store_true", help="run until stdin closes (a host that may be killed)")
     args = parser.parse_args(argv)
     config = load_config(args.config)
-    robots = config.robots[args.first:args.first + args.count] if args.count else config.robots[args.first:]
+    robots = config.robots[args.first : args.first + args.count] if args.count else config.robots[args.first :]
     paced = config.participant.paced
     lock = threading.Lock()
     overheads: list[float] = []
@@ -89,9 +89,18 @@ def main(argv: list[str]) -> int:
             steps = sum(s.steps for s in host.sessions.values()) - steps_before
             memory = rss_mib()
             with lock:
-                figures = {"sessions": len(robots), "steps": steps, "seconds": wall, "cpu_s": cpu,
-                           "rss_mib": memory, "baseline_mib": baseline, "late": late,
-                           "failed": len(host.failed), "overheads_ms": overheads, "times": times}
+                figures = {
+                    "sessions": len(robots),
+                    "steps": steps,
+                    "seconds": wall,
+                    "cpu_s": cpu,
+                    "rss_mib": memory,
+                    "baseline_mib": baseline,
+                    "late": late,
+                    "failed": len(host.failed),
+                    "overheads_ms": overheads,
+                    "times": times,
+                }
         finally:
             host.close()
     print(json.dumps(figures), flush=True)

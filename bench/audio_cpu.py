@@ -49,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     verdict = 0
     with tempfile.TemporaryDirectory() as folder:
         capture = Path(folder) / "mic.raw"
-        config = write_file_pcm_config(Path(folder) / "asound.conf", capture=capture,
-                                       playback=Path(folder) / "speaker.raw")
+        config = write_file_pcm_config(
+            Path(folder) / "asound.conf", capture=capture, playback=Path(folder) / "speaker.raw"
+        )
         os.environ["ALSA_CONFIG_PATH"] = alsa_config_path(config)
         for chunk_seconds in (0.1, 0.032):
             np.concatenate((calibration, talk)).astype("<i2").tofile(capture)
@@ -61,8 +62,10 @@ def main(argv: list[str] | None = None) -> int:
             share = used / seconds
             met = share < TARGET
             verdict |= not met
-            print(f"pyaudio, reads of {chunk_seconds * 1000:.0f} ms: listened {seconds:.0f} s, CPU {used * 1000:.1f} ms "
-                  f"-> {share * 100:.2f}% of one core; target < {TARGET * 100:.0f}%: {'met' if met else 'MISSED'}")
+            print(
+                f"pyaudio, reads of {chunk_seconds * 1000:.0f} ms: listened {seconds:.0f} s, CPU {used * 1000:.1f} ms "
+                f"-> {share * 100:.2f}% of one core; target < {TARGET * 100:.0f}%: {'met' if met else 'MISSED'}"
+            )
 
         wav_path = Path(folder) / "talk.wav"
         with wave.open(str(wav_path), "wb") as wav:
@@ -74,8 +77,10 @@ def main(argv: list[str] | None = None) -> int:
             before, start = _cpu(), time.monotonic()
             seconds = sensor.talk_seconds(step=1, timeout=30.0)
             used, wall = _cpu() - before, time.monotonic() - start
-        print(f"wav source paced in real time: {seconds:.0f} s of talk in {wall:.1f} s wall, CPU {used * 1000:.1f} ms "
-              f"-> {used / wall * 100:.2f}% of one core")
+        print(
+            f"wav source paced in real time: {seconds:.0f} s of talk in {wall:.1f} s wall, CPU {used * 1000:.1f} ms "
+            f"-> {used / wall * 100:.2f}% of one core"
+        )
     return verdict
 
 

@@ -75,8 +75,9 @@ def run_session(
     }
     rss: dict[str, float] = {}
     identities = tls_identities(str(tls), list(ORDER)) if tls else None
-    with Launcher(ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL,
-                  per_service=identities) as launcher:
+    with Launcher(
+        ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL, per_service=identities
+    ) as launcher:
         launcher.start()
         log = folder / "steps-frac.jsonl"
         # sample memory once the session is under way
@@ -121,19 +122,25 @@ def ping_pong(count: int, warmup: int = 100) -> list[float]:
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     prefix = f"bench/{os.getpid()}"
-    router = subprocess.Popen([sys.executable, "-m", "services.cli", "run", "router", "--listen", endpoint],
-                              stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    router = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "run", "router", "--listen", endpoint],
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     pong = None
     try:
         from services.up.processes import wait_for_port
 
         wait_for_port(endpoint, 20)
-        pong = subprocess.Popen([sys.executable, "-c", PONG, endpoint, prefix], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, text=True)
+        pong = subprocess.Popen(
+            [sys.executable, "-c", PONG, endpoint, prefix], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
         assert pong.stdout is not None and pong.stdout.readline().strip() == "ready"
         arrived = threading.Event()
         with open_session(BusSettings(connect=(endpoint,))) as session:
-            session.declare_subscriber(f"{prefix}/pong", zenoh.handlers.Callback(lambda s: arrived.set(), indirect=False))
+            session.declare_subscriber(
+                f"{prefix}/pong", zenoh.handlers.Callback(lambda s: arrived.set(), indirect=False)
+            )
             publisher = session.declare_publisher(f"{prefix}/ping", congestion_control=zenoh.CongestionControl.BLOCK)
             payload = bytes(124)
             rtts = []
@@ -174,8 +181,12 @@ def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
     folder.mkdir(parents=True, exist_ok=True)
 
     def start(role: str, *extra: str) -> subprocess.Popen[str]:
-        return subprocess.Popen([sys.executable, "-m", "bench._raw_chain", role, endpoint, prefix, *extra],
-                                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        return subprocess.Popen(
+            [sys.executable, "-m", "bench._raw_chain", role, endpoint, prefix, *extra],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
 
     processes: list[subprocess.Popen[str]] = []
     try:
@@ -191,7 +202,7 @@ def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
         if learner.returncode != 0:
             raise RuntimeError(f"the raw chain's learner exited with {learner.returncode}")
         times = [float(line) for line in out.split()]
-        return [(b - a) * 1000 for a, b in zip(times[warmup - 1:], times[warmup:])]
+        return [(b - a) * 1000 for a, b in zip(times[warmup - 1 :], times[warmup:])]
     finally:
         for process in processes:
             if process.stdin and not process.stdin.closed:
@@ -222,20 +233,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rtts = ping_pong(args.steps)
         rtt_median = statistics.median(rtts)
-        print(f"raw zenoh ping-pong ({len(rtts)} round trips, 124 B): median {rtt_median:.3f} ms, "
-              f"p99 {percentile(rtts, 99):.3f} ms")
+        print(
+            f"raw zenoh ping-pong ({len(rtts)} round trips, 124 B): median {rtt_median:.3f} ms, "
+            f"p99 {percentile(rtts, 99):.3f} ms"
+        )
         chain = raw_chain(folder / "raw", args.steps, args.warmup)
         chain_median = statistics.median(chain)
-        print(f"raw zenoh chain (7 peer processes + router, lowlatency, callbacks on Zenoh's thread, the record"
-              f" fsynced; {len(chain)} steps): median {chain_median:.3f} ms, p99 {percentile(chain, 99):.3f} ms")
+        print(
+            f"raw zenoh chain (7 peer processes + router, lowlatency, callbacks on Zenoh's thread, the record"
+            f" fsynced; {len(chain)} steps): median {chain_median:.3f} ms, p99 {percentile(chain, 99):.3f} ms"
+        )
         failed = []
         for durable in (True, False):
-            deltas, rss = run_session(folder / ("durable" if durable else "not-durable"), args.steps, args.warmup,
-                                      durable)
+            deltas, rss = run_session(
+                folder / ("durable" if durable else "not-durable"), args.steps, args.warmup, durable
+            )
             median, p99 = statistics.median(deltas), percentile(deltas, 99)
             label = "durable (fsync every step)" if durable else "not durable (flush only)"
-            print(f"step, {label}: {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f} ms, "
-                  f"max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}")
+            print(
+                f"step, {label}: {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f} ms, "
+                f"max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}"
+            )
             print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
             plain_median = median
             if durable:
@@ -246,8 +264,11 @@ def main(argv: list[str] | None = None) -> int:
                     failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
                 if p99 > TARGET_P99_MS:
                     failed.append(f"p99 {p99:.3f} ms > {TARGET_P99_MS} ms")
-                over = {n: round(mb, 1) for n, mb in rss.items() if n not in ("vision", "PSS of the whole robot")
-                        and mb > TARGET_RSS_MB}
+                over = {
+                    n: round(mb, 1)
+                    for n, mb in rss.items()
+                    if n not in ("vision", "PSS of the whole robot") and mb > TARGET_RSS_MB
+                }
                 if over:
                     failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
         if args.tls:
@@ -256,11 +277,16 @@ def main(argv: list[str] | None = None) -> int:
             make_certificates(folder / "certs", robot_hosts=[], pc_hosts=[], days=2)
             deltas, rss = run_session(folder / "tls", args.steps, args.warmup, False, tls=folder / "certs")
             median = statistics.median(deltas)
-            print(f"step, not durable, mutual TLS + ACL (clients of the router): {len(deltas)} steps, median "
-                  f"{median:.3f} ms, p99 {percentile(deltas, 99):.3f} ms, max {max(deltas):.3f} ms; "
-                  f"/ plain not durable = {median / plain_median:.2f}")
-        print(f"targets (durable): median <= {TARGET_MEDIAN_MS} ms, p99 <= {TARGET_P99_MS} ms, RSS <= "
-              f"{TARGET_RSS_MB} MB for each service but vision: " + ("met" if not failed else "MISSED: " + "; ".join(failed)))
+            print(
+                f"step, not durable, mutual TLS + ACL (clients of the router): {len(deltas)} steps, median "
+                f"{median:.3f} ms, p99 {percentile(deltas, 99):.3f} ms, max {max(deltas):.3f} ms; "
+                f"/ plain not durable = {median / plain_median:.2f}"
+            )
+        print(
+            f"targets (durable): median <= {TARGET_MEDIAN_MS} ms, p99 <= {TARGET_P99_MS} ms, RSS <= "
+            f"{TARGET_RSS_MB} MB for each service but vision: "
+            + ("met" if not failed else "MISSED: " + "; ".join(failed))
+        )
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     return 0

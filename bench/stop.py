@@ -45,9 +45,23 @@ def _alive(pid: int) -> bool:
 
 def stop_once(paced: bool, group: bool, folder: Path) -> tuple[float, int]:
     """Seconds from the signal to the last process gone, and manami up's exit code."""
-    argv = [sys.executable, "-m", "services.cli", "up", "--steps", "0", "--data", str(folder),
-            "--listen", f"tcp/127.0.0.1:{free_port()}", "--set", "learner.deadlines.talk=30",
-            "--set", "learner.deadlines.emotion=30", *(["--paced"] if paced else [])]
+    argv = [
+        sys.executable,
+        "-m",
+        "services.cli",
+        "up",
+        "--steps",
+        "0",
+        "--data",
+        str(folder),
+        "--listen",
+        f"tcp/127.0.0.1:{free_port()}",
+        "--set",
+        "learner.deadlines.talk=30",
+        "--set",
+        "learner.deadlines.emotion=30",
+        *(["--paced"] if paced else []),
+    ]
     up = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
@@ -84,9 +98,12 @@ def main(argv: list[str] | None = None) -> int:
                     codes.add(code)
                 worst_of_all = max(worst_of_all, max(seconds))
                 status |= int(codes != {0})
-                print(f"{'paced' if paced else 'fast ':5} SIGTERM to {'the group  ' if group else 'manami up  '}"
-                      f" median {statistics.median(seconds):.3f} s, worst {max(seconds):.3f} s,"
-                      f" exit codes {sorted(codes)}", flush=True)
+                print(
+                    f"{'paced' if paced else 'fast ':5} SIGTERM to {'the group  ' if group else 'manami up  '}"
+                    f" median {statistics.median(seconds):.3f} s, worst {max(seconds):.3f} s,"
+                    f" exit codes {sorted(codes)}",
+                    flush=True,
+                )
     met = worst_of_all < TARGET_SECONDS
     print(f"worst {worst_of_all:.3f} s: {'meets' if met else 'misses'} the {TARGET_SECONDS:g} s target")
     return status or (0 if met else 1)

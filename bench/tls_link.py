@@ -76,8 +76,10 @@ class Link:
         else:
             self.endpoint = tls_endpoint("localhost", port)
             router_path = str(ROUTER_TLS_CONFIG)
-            entries = {"listen/endpoints": [tls_endpoint("127.0.0.1", port)],
-                       **tls_config(TlsFiles.from_dir(certs / "robot"))}
+            entries = {
+                "listen/endpoints": [tls_endpoint("127.0.0.1", port)],
+                **tls_config(TlsFiles.from_dir(certs / "robot")),
+            }
             if setup == "tls":
                 entries["access_control/enabled"] = False
         spawn = multiprocessing.get_context("spawn")
@@ -126,8 +128,10 @@ class Link:
 
     def figures(self) -> dict[str, float]:
         return {
-            "open_ms_median": statistics.median(self.open_ms), "open_ms_p99": percentile(self.open_ms, 99),
-            "rtt_us_median": statistics.median(self.rtt_us), "rtt_us_p99": percentile(self.rtt_us, 99),
+            "open_ms_median": statistics.median(self.open_ms),
+            "open_ms_p99": percentile(self.open_ms, 99),
+            "rtt_us_median": statistics.median(self.rtt_us),
+            "rtt_us_p99": percentile(self.rtt_us, 99),
         }
 
 
@@ -155,8 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     base = results["tcp"]["rtt_us_median"]
     print(f"{'set-up':10} {'open ms':>9} {'p99':>7} {'RTT us':>8} {'p99':>7} {'RTT vs tcp':>11}")
     for setup, figures in results.items():
-        print(f"{setup:10} {figures['open_ms_median']:9.2f} {figures['open_ms_p99']:7.2f} "
-              f"{figures['rtt_us_median']:8.0f} {figures['rtt_us_p99']:7.0f} {figures['rtt_us_median'] / base:10.2f}x")
+        print(
+            f"{setup:10} {figures['open_ms_median']:9.2f} {figures['open_ms_p99']:7.2f} "
+            f"{figures['rtt_us_median']:8.0f} {figures['rtt_us_p99']:7.0f} {figures['rtt_us_median'] / base:10.2f}x"
+        )
     print(json.dumps(results))
 
     return 0

@@ -36,8 +36,11 @@ def loop_per_step(config: VirtualConfig, count: int) -> float:
     started = time.perf_counter()
     for algorithm in config.algorithms:
         for i in range(count):
-            person = SimulatedPerson(catalogue, seed=i, params=PersonParams(
-                preferences=tuple(preferences[i]), **{k: float(v[i]) for k, v in rates.items()}))
+            person = SimulatedPerson(
+                catalogue,
+                seed=i,
+                params=PersonParams(preferences=tuple(preferences[i]), **{k: float(v[i]) for k, v in rates.items()}),
+            )
             learner = make_learner(algorithm, catalogue=catalogue, seed=i)
             for _ in range(config.steps):
                 choice = learner.choose(learner.state)
@@ -60,10 +63,16 @@ def main(argv: list[str] | None = None) -> int:
         pinned = f"pinned to CPU {cpu}"
     try:
         with threadpool_limits(limits=1):
-            pools = ", ".join(f"{p['internal_api']} {p.get('version')} threads={p['num_threads']}"
-                              for p in threadpool_info()) or "none loaded"
-            print(f"  one core: {pinned}; thread pools: {pools}; "
-                  f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}")
+            pools = (
+                ", ".join(
+                    f"{p['internal_api']} {p.get('version')} threads={p['num_threads']}" for p in threadpool_info()
+                )
+                or "none loaded"
+            )
+            print(
+                f"  one core: {pinned}; thread pools: {pools}; "
+                f"OPENBLAS_CORETYPE={os.environ.get('OPENBLAS_CORETYPE', '(unset)')}"
+            )
             config = VirtualConfig(participants=PARTICIPANTS, steps=STEPS, algorithms=ALGORITHMS)
             run_virtual(VirtualConfig(participants=100, steps=5, algorithms=ALGORITHMS))  # warm-up
             started = time.perf_counter()
@@ -78,11 +87,15 @@ def main(argv: list[str] | None = None) -> int:
     ratio = engine_rate / loop_rate
     split = ", ".join(f"{name} {run.seconds:.2f} s" for name, run in result.runs.items())
     verdict = "ok" if engine_seconds <= 10 else "MISSED (target 10 s)"
-    print(f"  engine: {PARTICIPANTS:,} participants x {STEPS} steps x {len(ALGORITHMS)} algorithms in "
-          f"{engine_seconds:.2f} s ({split}); {engine_rate / 1e6:.2f} M participant-steps/s  [{verdict}]")
-    print(f"  per-step learner loop: {LOOPED} participants x {STEPS} steps x {len(ALGORITHMS)} algorithms in "
-          f"{loop_seconds:.2f} s; {loop_rate / 1e3:.1f} k participant-steps/s "
-          f"(10,000 participants would take about {PARTICIPANTS / LOOPED * loop_seconds:.0f} s)")
+    print(
+        f"  engine: {PARTICIPANTS:,} participants x {STEPS} steps x {len(ALGORITHMS)} algorithms in "
+        f"{engine_seconds:.2f} s ({split}); {engine_rate / 1e6:.2f} M participant-steps/s  [{verdict}]"
+    )
+    print(
+        f"  per-step learner loop: {LOOPED} participants x {STEPS} steps x {len(ALGORITHMS)} algorithms in "
+        f"{loop_seconds:.2f} s; {loop_rate / 1e3:.1f} k participant-steps/s "
+        f"(10,000 participants would take about {PARTICIPANTS / LOOPED * loop_seconds:.0f} s)"
+    )
     verdict = "ok" if ratio >= 20 else "MISSED (target 20x)"
     print(f"  throughput ratio engine / loop: {ratio:.1f}x  [{verdict}]")
     sys.stdout.flush()

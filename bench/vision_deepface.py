@@ -40,8 +40,9 @@ def _child(home: str, mode: str) -> None:
         frames.mkdir(exist_ok=True)
         for i in range(2 + WARM_RUNS):
             cv2.imwrite(str(frames / f"{i:03d}.png"), frame if i % 2 else cv2.flip(frame, 1))
-        camera = CameraEmotionSensor(device=str(frames / "%03d.png"), flush_frames=0, model="deepface",
-                                     deepface_home=home).__enter__()
+        camera = CameraEmotionSensor(
+            device=str(frames / "%03d.png"), flush_frames=0, model="deepface", deepface_home=home
+        ).__enter__()
         step = iter(range(10**6))
 
         def analyze(_image):  # type: ignore[no-untyped-def]
@@ -62,9 +63,14 @@ def _child(home: str, mode: str) -> None:
 
 
 def _run(home: str, mode: str) -> dict:
-    result = subprocess.run([sys.executable, "-m", "bench.vision_deepface", "--child", home, mode],
-                            capture_output=True, text=True, timeout=300, check=True,
-                            cwd=Path(__file__).resolve().parents[1])
+    result = subprocess.run(
+        [sys.executable, "-m", "bench.vision_deepface", "--child", home, mode],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
     return json.loads(result.stdout.strip().splitlines()[-1])
 
 
@@ -74,8 +80,10 @@ def main(argv: list[str] | None = None) -> int:
     from services.vision.standin import write_standin_emotion_onnx
 
     print(machine_line("deepface", "onnxruntime", "opencv-contrib-python-headless", "numpy"))
-    print("method: fresh process per case; 1 + 20 analyses of a 512x512 photograph with one face; "
-          "weights: same-architecture stand-in (random weights)")
+    print(
+        "method: fresh process per case; 1 + 20 analyses of a 512x512 photograph with one face; "
+        "weights: same-architecture stand-in (random weights)"
+    )
     verdict = 0
     with tempfile.TemporaryDirectory() as home:
         write_standin_emotion_onnx(weights_path(home))
@@ -84,8 +92,10 @@ def main(argv: list[str] | None = None) -> int:
             warm = statistics.median(figures["warm"])
             ratio = figures["first"] / warm
             label = "manami (warmed at start)" if mode == "manami" else "plain DeepFace (no warm-up)"
-            line = (f"{label}: start {figures['start'] * 1000:.0f} ms, first analysis {figures['first'] * 1000:.1f} ms, "
-                    f"warm median {warm * 1000:.1f} ms, first/warm {ratio:.2f}")
+            line = (
+                f"{label}: start {figures['start'] * 1000:.0f} ms, first analysis {figures['first'] * 1000:.1f} ms, "
+                f"warm median {warm * 1000:.1f} ms, first/warm {ratio:.2f}"
+            )
             if mode == "manami":
                 met = ratio <= RATIO_TARGET
                 verdict = 0 if met else 1

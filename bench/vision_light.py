@@ -41,9 +41,13 @@ def main(argv: list[str] | None = None) -> int:
     times_ms = sorted(t * 1000 for t in times)
     median, p95 = statistics.median(times_ms), times_ms[int(0.95 * len(times_ms))]
     print(f"method: classify_face on a {face.shape[1]}x{face.shape[0]} face crop, 500 runs after 20 warm-up, 1 thread")
-    print(f"light model per face: median {median:.3f} ms, p95 {p95:.3f} ms, max {times_ms[-1]:.3f} ms "
-          f"(answer: {emotion}); target <= {TARGET_MS} ms: {'met' if p95 <= TARGET_MS else 'MISSED'}")
-    print(f"face detection (Haar, 512x512 grey, not in the figure above): median {statistics.median(detect) * 1000:.1f} ms")
+    print(
+        f"light model per face: median {median:.3f} ms, p95 {p95:.3f} ms, max {times_ms[-1]:.3f} ms "
+        f"(answer: {emotion}); target <= {TARGET_MS} ms: {'met' if p95 <= TARGET_MS else 'MISSED'}"
+    )
+    print(
+        f"face detection (Haar, 512x512 grey, not in the figure above): median {statistics.median(detect) * 1000:.1f} ms"
+    )
     return 0 if p95 <= TARGET_MS else 1
 
 

@@ -60,13 +60,18 @@ def main(argv: list[str] | None = None) -> int:
         speech_wav(audio)
         web_port, bus_port = free_port(), free_port()
         robot = f"benchweb{os.getpid()}"
-        services, body = browser_body(["router", "audio", "range", "vision", "motion", "voice", "learner"],
-                                      new_token())
+        services, body = browser_body(["router", "audio", "range", "vision", "motion", "voice", "learner"], new_token())
         overrides = body | {
-            "robot": robot, "bus.connect": [f"tcp/127.0.0.1:{bus_port}"], "learner.data": str(work / "data"),
-            "learner.steps": args.steps, "learner.durable": False, "learner.quiet": True,
-            "web.listen": f"127.0.0.1:{web_port}", "motion.options.beat_seconds": 0.05,
-            "learner.deadlines.talk": 8.0, "vision.options.model": "light",
+            "robot": robot,
+            "bus.connect": [f"tcp/127.0.0.1:{bus_port}"],
+            "learner.data": str(work / "data"),
+            "learner.steps": args.steps,
+            "learner.durable": False,
+            "learner.quiet": True,
+            "web.listen": f"127.0.0.1:{web_port}",
+            "motion.options.beat_seconds": 0.05,
+            "learner.deadlines.talk": 8.0,
+            "vision.options.model": "light",
         }
         launcher = Launcher(services, None, overrides, f"tcp/127.0.0.1:{bus_port}", work / "logs")
         lock = threading.Lock()
@@ -126,16 +131,24 @@ def main(argv: list[str] | None = None) -> int:
     fps = (len(frames) - 1) / sent if sent else 0.0
     frame_ms = statistics.median(latencies) * 1000 if latencies else float("nan")
     console_ms = statistics.median(to_console) if to_console else float("nan")
-    print(f"method: manami up --body browser, {args.steps} steps, headless Chromium with the astronaut at 320x240,"
-          f" light model; {len(latencies)} emotion readings, {len(to_console)} steps shown")
-    print(f"frame leaving the page -> emotion reading on the bus: median {frame_ms:.1f} ms, max "
-          f"{max(latencies) * 1000 if latencies else float('nan'):.1f} ms; target <= {TARGET_MS:.0f} ms: "
-          f"{'met' if frame_ms <= TARGET_MS else 'MISSED'}")
-    print(f"step settled -> console showing it: median {console_ms:.1f} ms, max "
-          f"{max(to_console) if to_console else float('nan'):.1f} ms; target <= {TARGET_MS:.0f} ms: "
-          f"{'met' if console_ms <= TARGET_MS else 'MISSED'}")
-    print(f"web service at {fps:.1f} frames a second from the page: CPU {cpu * 100:.1f} % of one core,"
-          f" resident memory {rss / 1024:.1f} MiB")
+    print(
+        f"method: manami up --body browser, {args.steps} steps, headless Chromium with the astronaut at 320x240,"
+        f" light model; {len(latencies)} emotion readings, {len(to_console)} steps shown"
+    )
+    print(
+        f"frame leaving the page -> emotion reading on the bus: median {frame_ms:.1f} ms, max "
+        f"{max(latencies) * 1000 if latencies else float('nan'):.1f} ms; target <= {TARGET_MS:.0f} ms: "
+        f"{'met' if frame_ms <= TARGET_MS else 'MISSED'}"
+    )
+    print(
+        f"step settled -> console showing it: median {console_ms:.1f} ms, max "
+        f"{max(to_console) if to_console else float('nan'):.1f} ms; target <= {TARGET_MS:.0f} ms: "
+        f"{'met' if console_ms <= TARGET_MS else 'MISSED'}"
+    )
+    print(
+        f"web service at {fps:.1f} frames a second from the page: CPU {cpu * 100:.1f} % of one core,"
+        f" resident memory {rss / 1024:.1f} MiB"
+    )
     return 0 if frame_ms <= TARGET_MS and console_ms <= TARGET_MS else 1
 
 

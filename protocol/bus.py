@@ -266,9 +266,7 @@ def declare_alive(session: zenoh.Session, robot: str, service: str) -> zenoh.Liv
     return session.liveliness().declare_token(keys.alive(robot, service))
 
 
-def serve_status(
-    session: zenoh.Session, robot: str, service: str, status: Callable[[], Any]
-) -> zenoh.Queryable[None]:
+def serve_status(session: zenoh.Session, robot: str, service: str, status: Callable[[], Any]) -> zenoh.Queryable[None]:
     """Answer gets on ``<service>/status`` with ``status()`` (a ServiceStatus)."""
     return serve(session, keys.status(robot, service), lambda parameters: status())
 

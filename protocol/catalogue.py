@@ -132,9 +132,7 @@ def parse_catalogue(text: str, source: str = "<memory>") -> Catalogue:
             raise CatalogueError(f"{source}: {entry}: id repeats actions[{seen[action.id]}]")
         seen[action.id] = i
         if action.category not in data.categories:
-            raise CatalogueError(
-                f"{source}: {entry}: category {action.category!r} is not one of {data.categories}"
-            )
+            raise CatalogueError(f"{source}: {entry}: category {action.category!r} is not one of {data.categories}")
     for name in data.categories:
         if not any(a.category == name for a in data.actions):
             raise CatalogueError(f"{source}: categories: {name!r} has no actions")

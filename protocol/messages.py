@@ -268,7 +268,19 @@ class AvatarDone(Message, frozen=True, tag="avatar_done"):
 
 Reading = TalkReading | DistanceReading | EmotionReading
 BusMessage = (
-    ActionCommand | ActuatorDone | SenseRequest | TalkReading | DistanceReading | EmotionReading
-    | ParticipantResponse | ServiceStatus | StepRecord | ArmsPose | ControlCommand
-    | CameraFrame | MicLevel | AvatarCue | AvatarDone
+    ActionCommand
+    | ActuatorDone
+    | SenseRequest
+    | TalkReading
+    | DistanceReading
+    | EmotionReading
+    | ParticipantResponse
+    | ServiceStatus
+    | StepRecord
+    | ArmsPose
+    | ControlCommand
+    | CameraFrame
+    | MicLevel
+    | AvatarCue
+    | AvatarDone
 )

@@ -139,11 +139,17 @@ class SensorTable:
         return sum(spec.term(values.get(spec.name)) for spec in self.sensors)
 
 
-SENSORS = SensorTable((
-    SensorSpec("talk", "audio", TalkReading, "seconds", talk_score, deadline=60.0, record_field="talk_seconds"),
-    SensorSpec("distance", "range", DistanceReading, "cm", distance_score, deadline=2.0, record_field="distance_cm"),
-    SensorSpec("emotion", "vision", EmotionReading, "emotion", emotion_score, deadline=10.0, record_field="emotion"),
-))
+SENSORS = SensorTable(
+    (
+        SensorSpec("talk", "audio", TalkReading, "seconds", talk_score, deadline=60.0, record_field="talk_seconds"),
+        SensorSpec(
+            "distance", "range", DistanceReading, "cm", distance_score, deadline=2.0, record_field="distance_cm"
+        ),
+        SensorSpec(
+            "emotion", "vision", EmotionReading, "emotion", emotion_score, deadline=10.0, record_field="emotion"
+        ),
+    )
+)
 SENSOR_NAMES: tuple[str, ...] = SENSORS.names
 #: the service that owns each sensor
 SERVICE_OF_SENSOR: dict[str, str] = {s.name: s.service for s in SENSORS}

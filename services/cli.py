@@ -10,10 +10,19 @@ import sys
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.command", "run one simulated participant against a learner, offline"),
-    "experiment": ("services.experiments.command_experiment", "run the paper's protocol with a participant; record answers"),
-    "analyze": ("services.experiments.command_analyze", "Welch's t-tests of the questionnaire, as the paper reports them"),
+    "experiment": (
+        "services.experiments.command_experiment",
+        "run the paper's protocol with a participant; record answers",
+    ),
+    "analyze": (
+        "services.experiments.command_analyze",
+        "Welch's t-tests of the questionnaire, as the paper reports them",
+    ),
     "figures": ("services.experiments.command_figures", "the paper's Fig. 7 and Fig. 8 from a study's step logs"),
-    "virtual": ("services.experiments.command_virtual", "a virtual experiment: N simulated participants, many algorithms"),
+    "virtual": (
+        "services.experiments.command_virtual",
+        "a virtual experiment: N simulated participants, many algorithms",
+    ),
     "plan": ("services.experiments.command_plan", "how many participants a study needs: power of Welch's test"),
     "report": ("services.experiments.command_report", "one self-contained HTML report of a study"),
     "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
@@ -26,7 +35,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "foxglove": ("services.foxglove.command", "watch a robot live in Foxglove or Lichtblick (WebSocket server)"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
     "verify": ("services.learner.verify", "check that a session's step log replays to its saved learner state"),
-    "faults": ("services.faults.command", "kill, restart and cut the robot's processes for real; a table of what survived"),
+    "faults": (
+        "services.faults.command",
+        "kill, restart and cut the robot's processes for real; a table of what survived",
+    ),
     "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
     "voices": ("services.voice.command", "make the robot's missing voice files from the catalogue (espeak-ng)"),
 }

@@ -36,8 +36,11 @@ UP_FLAGS = {
 
 def unknown_argument_hint(args: argparse.Namespace, unknown: list[str]) -> str | None:
     """What to give instead of a ``manami up`` flag (``services.cli.parse`` asks)."""
-    hints = [f"{flag} is a `manami up` flag; for one service: {UP_FLAGS[flag]}"
-             for flag in (word.partition("=")[0] for word in unknown) if flag in UP_FLAGS]
+    hints = [
+        f"{flag} is a `manami up` flag; for one service: {UP_FLAGS[flag]}"
+        for flag in (word.partition("=")[0] for word in unknown)
+        if flag in UP_FLAGS
+    ]
     return "\n".join(hints) or None
 
 
@@ -49,11 +52,16 @@ def alone_hint(service: str, config: Config) -> str | None:
     if service == "router" or config.bus.connect:
         return None
     here = local_router(config.router.listen[0])
-    where = (f"a router is running on this machine: add --connect {here}" if here else
-             f"this machine's router would be at {connect_endpoint(config.router.listen[0])} (router.listen), "
-             "and none answers there now; `manami up` starts one, or give --connect ENDPOINT")
-    return (f"manami run {service}: no --connect (bus.connect is empty), so this {service} joins no router "
-            f"and hears only processes that dial it; {where}")
+    where = (
+        f"a router is running on this machine: add --connect {here}"
+        if here
+        else f"this machine's router would be at {connect_endpoint(config.router.listen[0])} (router.listen), "
+        "and none answers there now; `manami up` starts one, or give --connect ENDPOINT"
+    )
+    return (
+        f"manami run {service}: no --connect (bus.connect is empty), so this {service} joins no router "
+        f"and hears only processes that dial it; {where}"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

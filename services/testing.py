@@ -9,7 +9,6 @@ and a PC of two network namespaces joined by a veth pair (root only), whose link
 tests/conftest.py makes fixtures of them; services/faults runs its scenarios on them.
 """
 
-
 from __future__ import annotations
 
 import itertools
@@ -78,13 +77,17 @@ class TwoHosts:
     def setup(self) -> None:
         left, right = self._veth
         for command in (
-            ["netns", "add", self.robot], ["netns", "add", self.pc],
+            ["netns", "add", self.robot],
+            ["netns", "add", self.pc],
             ["link", "add", left, "type", "veth", "peer", "name", right],
-            ["link", "set", left, "netns", self.robot], ["link", "set", right, "netns", self.pc],
+            ["link", "set", left, "netns", self.robot],
+            ["link", "set", right, "netns", self.pc],
             ["-n", self.robot, "addr", "add", f"{self.robot_ip}/24", "dev", left],
             ["-n", self.pc, "addr", "add", f"{self.pc_ip}/24", "dev", right],
-            ["-n", self.robot, "link", "set", left, "up"], ["-n", self.pc, "link", "set", right, "up"],
-            ["-n", self.robot, "link", "set", "lo", "up"], ["-n", self.pc, "link", "set", "lo", "up"],
+            ["-n", self.robot, "link", "set", left, "up"],
+            ["-n", self.pc, "link", "set", right, "up"],
+            ["-n", self.robot, "link", "set", "lo", "up"],
+            ["-n", self.pc, "link", "set", "lo", "up"],
         ):
             subprocess.run(["ip", *command], check=True, capture_output=True, timeout=10)
 
@@ -97,8 +100,9 @@ class TwoHosts:
 
     def _link(self, state: str) -> None:
         for namespace, device in ((self.robot, self._veth[0]), (self.pc, self._veth[1])):
-            subprocess.run(["ip", "-n", namespace, "link", "set", device, state], check=True, capture_output=True,
-                           timeout=10)
+            subprocess.run(
+                ["ip", "-n", namespace, "link", "set", device, state], check=True, capture_output=True, timeout=10
+            )
 
     def cut(self) -> None:
         self._link("down")
@@ -132,12 +136,15 @@ class Lab:
         commands = [["netns", "add", self.lab], ["-n", self.lab, "link", "set", "lo", "up"]]
         for index, (host, (left, right)) in enumerate(zip(self.hosts, self._veths)):
             commands += [
-                ["netns", "add", host], ["-n", host, "link", "set", "lo", "up"],
+                ["netns", "add", host],
+                ["-n", host, "link", "set", "lo", "up"],
                 ["link", "add", left, "type", "veth", "peer", "name", right],
-                ["link", "set", left, "netns", self.lab], ["link", "set", right, "netns", host],
+                ["link", "set", left, "netns", self.lab],
+                ["link", "set", right, "netns", host],
                 ["-n", self.lab, "addr", "add", f"{self.lab_ip(index)}/24", "dev", left],
                 ["-n", host, "addr", "add", f"{self.host_ip(index)}/24", "dev", right],
-                ["-n", self.lab, "link", "set", left, "up"], ["-n", host, "link", "set", right, "up"],
+                ["-n", self.lab, "link", "set", left, "up"],
+                ["-n", host, "link", "set", right, "up"],
             ]
         for command in commands:
             subprocess.run(["ip", *command], check=True, capture_output=True, timeout=10)
@@ -186,8 +193,9 @@ class TestRobot:
         """Start service ``name``; ``overrides`` are config fields with ``__`` for dots."""
         fields = {key.replace("__", "."): value for key, value in overrides.items()}
         log_path = self.logs / f"{log_name or name}.log"
-        process = ServiceProcess(name, service_argv(name, self.config, fields), log_path=log_path, env=self.env,
-                                 cwd=ROOT)
+        process = ServiceProcess(
+            name, service_argv(name, self.config, fields), log_path=log_path, env=self.env, cwd=ROOT
+        )
         self.processes.append(process)
         if wait:
             if name == "router":
@@ -217,10 +225,18 @@ class TestRobot:
         command = list(args)
         if args and args[0] not in ("up", "sim"):
             command += ["--config", str(self.config)]
-        result = subprocess.run(self.argv(*command, wrapper=wrapper), capture_output=True, text=True,
-                                timeout=timeout, env=self.env, cwd=ROOT)
+        result = subprocess.run(
+            self.argv(*command, wrapper=wrapper),
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env=self.env,
+            cwd=ROOT,
+        )
         if check and result.returncode != 0:
-            raise AssertionError(f"manami {' '.join(args)} exited with {result.returncode}:\n{result.stdout}\n{result.stderr}")
+            raise AssertionError(
+                f"manami {' '.join(args)} exited with {result.returncode}:\n{result.stdout}\n{result.stderr}"
+            )
         return result
 
     def spawn(
@@ -231,9 +247,14 @@ class TestRobot:
         ``read_stdout``: its standard output is a pipe the test reads (``popen.communicate``); else it
         goes to the process's log, for a process that prints more than a pipe holds (a fast session).
         """
-        process = ServiceProcess(name, self.argv(*args, "--config", str(self.config), wrapper=wrapper),
-                                 log_path=self.logs / f"{name}.log", stdout=subprocess.PIPE if read_stdout else None,
-                                 env=self.env, cwd=ROOT)
+        process = ServiceProcess(
+            name,
+            self.argv(*args, "--config", str(self.config), wrapper=wrapper),
+            log_path=self.logs / f"{name}.log",
+            stdout=subprocess.PIPE if read_stdout else None,
+            env=self.env,
+            cwd=ROOT,
+        )
         self.processes.append(process)
         return process
 

@@ -25,15 +25,17 @@ def test_a_command_imports_only_its_own_module(command):
 
 
 def test_help_lists_every_command():
-    out = subprocess.run([sys.executable, "-m", "services.cli", "--help"], capture_output=True, text=True,
-                         timeout=60, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "services.cli", "--help"], capture_output=True, text=True, timeout=60, check=True
+    )
     for name in COMMANDS:
         assert name in out.stdout
 
 
 def manami(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True,
-                          timeout=60, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, timeout=60, **kwargs
+    )
 
 
 def test_a_flag_a_command_does_not_take_is_refused_by_that_command_with_a_hint():
@@ -41,8 +43,10 @@ def test_a_flag_a_command_does_not_take_is_refused_by_that_command_with_a_hint()
     assert result.returncode == 2
     assert result.stderr.startswith("usage: manami run ")  # the command's usage, not the top level's
     assert "manami run: error: unrecognized arguments: --paced\n" in result.stderr
-    assert "--paced is a `manami up` flag; for one service: `manami run participant --set participant.paced=true`" \
+    assert (
+        "--paced is a `manami up` flag; for one service: `manami run participant --set participant.paced=true`"
         in result.stderr
+    )
     other = manami("echo", "learner/step", "--bogus")
     assert other.returncode == 2 and "manami echo: error: unrecognized arguments: --bogus" in other.stderr
 
@@ -70,14 +74,14 @@ def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(ru
     assert alone_hint("audio", load_config(overrides={"bus.connect": [endpoint]}, environ={})) is None
 
 
-@pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"),
-                                                ("experiment", "run")])
+@pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"), ("experiment", "run")])
 def test_every_help_lists_the_registered_algorithms(command, flag):
     from services.learner import ALGORITHMS
 
     argv = [command, "run", "--help"] if flag == "run" else [command, "--help"]
-    out = subprocess.run([sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True,
-                         timeout=60, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True, timeout=60, check=True
+    ).stdout
     text = "".join(out.split())  # argparse wraps lines, also at hyphens
     for name, kind in ALGORITHMS.items():
         assert "".join(f"{name}: {kind.description}".split()) in text, name

@@ -48,7 +48,7 @@ def test_every_manami_command_of_the_readme_parses(line: str) -> None:
 def test_the_readme_lists_every_fault_scenario() -> None:
     from services.faults import SCENARIOS
 
-    section = README[README.index("### `manami faults`"):README.index("## Deployment")]
+    section = README[README.index("### `manami faults`") : README.index("## Deployment")]
     listed = re.findall(r"^- `([\w-]+)`:", section, re.M)
     assert listed == list(SCENARIOS)
     assert "all five scenarios" in section and len(SCENARIOS) == 5
@@ -58,7 +58,8 @@ def test_the_readme_names_the_files_analyze_writes() -> None:
     from services.cli import build_parser
 
     help_text = build_parser("analyze").format_help() + " ".join(
-        a.help or "" for a in build_parser("analyze")._subparsers._group_actions[0].choices["analyze"]._actions)
+        a.help or "" for a in build_parser("analyze")._subparsers._group_actions[0].choices["analyze"]._actions
+    )
     for name in ("analysis-questionnaire.png", "paper-questionnaire.png", "data/analysis"):
         assert name in help_text and name in README
     assert "takes no seed" not in README and "learner.seed" in README

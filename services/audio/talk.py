@@ -51,13 +51,26 @@ class TalkRule:
 
     @classmethod
     def from_options(
-        cls, sample_rate: int, *, window_seconds: float, min_voiced_seconds: float, max_seconds: float,
-        threshold_factor: float, min_threshold: float, frame_seconds: float | None = None,
+        cls,
+        sample_rate: int,
+        *,
+        window_seconds: float,
+        min_voiced_seconds: float,
+        max_seconds: float,
+        threshold_factor: float,
+        min_threshold: float,
+        frame_seconds: float | None = None,
     ) -> TalkRule:
         """The rule from a back-end's talk options (each back-end keeps its own defaults)."""
-        return cls(sample_rate=sample_rate, window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds,
-                   max_seconds=max_seconds, threshold_factor=threshold_factor, min_threshold=min_threshold,
-                   frame_seconds=cls.frame_seconds if frame_seconds is None else frame_seconds)
+        return cls(
+            sample_rate=sample_rate,
+            window_seconds=window_seconds,
+            min_voiced_seconds=min_voiced_seconds,
+            max_seconds=max_seconds,
+            threshold_factor=threshold_factor,
+            min_threshold=min_threshold,
+            frame_seconds=cls.frame_seconds if frame_seconds is None else frame_seconds,
+        )
 
     @property
     def frame_length(self) -> int:

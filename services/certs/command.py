@@ -47,21 +47,31 @@ DEFAULT_ROBOT_HOSTS = ("manami.local",)
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, type=Path, help="folder to write ca/, robot/ and pc/ into")
     parser.add_argument(
-        "--robot", action="append", metavar="HOST", default=None,
+        "--robot",
+        action="append",
+        metavar="HOST",
+        default=None,
         help="a host name or IP address the PC uses to reach the robot; repeat for several"
         f" (default: {', '.join(DEFAULT_ROBOT_HOSTS)}; {', '.join(LOOPBACK_NAMES)} are always added)",
     )
     parser.add_argument(
-        "--pc", action="append", metavar="HOST", default=None,
+        "--pc",
+        action="append",
+        metavar="HOST",
+        default=None,
         help="a host name or IP address of the PC, for its certificate (default: none but the identity)",
     )
     parser.add_argument(
-        "--robots", metavar="NAMES", type=_names,
+        "--robots",
+        metavar="NAMES",
+        type=_names,
         help="a fleet: one identity per robot id (comma-separated), in robots/<name>/, and the router's ACL made"
-             " from them in router/; --robot then names the hosts the robots' router is reached at",
+        " from them in router/; --robot then names the hosts the robots' router is reached at",
     )
     parser.add_argument(
-        "--learners", metavar="NAMES", type=_names,
+        "--learners",
+        metavar="NAMES",
+        type=_names,
         help=f"with --robots: the learner hosts, one identity each, in learners/<name>/ (default {LEARNER_COMMON_NAME})",
     )
     parser.add_argument("--days", type=int, default=DEFAULT_DAYS, help=f"validity in days (default: {DEFAULT_DAYS})")
@@ -78,8 +88,13 @@ def run(args: argparse.Namespace) -> int:
     if args.robots is not None:
         learners = args.learners or [LEARNER_COMMON_NAME]
         written = make_fleet_certificates(
-            args.out, robots=args.robots, learners=learners, router_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS),
-            pc_hosts=args.pc or [], days=args.days, force=args.force,
+            args.out,
+            robots=args.robots,
+            learners=learners,
+            router_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS),
+            pc_hosts=args.pc or [],
+            days=args.days,
+            force=args.force,
         )
         for path in written:
             print(f"{oct(path.stat().st_mode & 0o777)[2:]:>4}  {path}")
@@ -90,8 +105,11 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
     written = make_certificates(
-        args.out, robot_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS), pc_hosts=args.pc or [],
-        days=args.days, force=args.force,
+        args.out,
+        robot_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS),
+        pc_hosts=args.pc or [],
+        days=args.days,
+        force=args.force,
     )
     for path in written:
         print(f"{oct(path.stat().st_mode & 0o777)[2:]:>4}  {path}")
@@ -123,8 +141,14 @@ def make_certificates(
 
 
 def make_fleet_certificates(
-    out: Path, *, robots: list[str], learners: list[str], router_hosts: list[str], pc_hosts: list[str],
-    days: int = DEFAULT_DAYS, force: bool = False,
+    out: Path,
+    *,
+    robots: list[str],
+    learners: list[str],
+    router_hosts: list[str],
+    pc_hosts: list[str],
+    days: int = DEFAULT_DAYS,
+    force: bool = False,
 ) -> list[Path]:
     """The CA, one identity per robot and learner host, the router's, and the router's ACL file."""
     check_names(robots, learners)

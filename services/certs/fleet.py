@@ -36,8 +36,10 @@ def check_names(robots: Sequence[str], learners: Sequence[str]) -> None:
     for kind, names in (("robot", robots), ("learner host", learners)):
         for name in names:
             if not NAME.match(name):
-                raise ValueError(f"{kind} name {name!r}: use 1-64 letters, digits, '-' or '_' (it is the robot id"
-                                 " on the bus and the certificate's common name)")
+                raise ValueError(
+                    f"{kind} name {name!r}: use 1-64 letters, digits, '-' or '_' (it is the robot id"
+                    " on the bus and the certificate's common name)"
+                )
             if name == ROUTER_COMMON_NAME:
                 raise ValueError(f"{kind} name {name!r} is the routers' identity")
             if name in seen:
@@ -53,36 +55,72 @@ def fleet_access_control(robots: Sequence[str], learners: Sequence[str]) -> dict
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
     for robot in robots:
-        rules.append({
-            "id": f"robot-{robot}-publishes", "permission": "allow", "flows": ["ingress"], "messages": _PUBLISH,
-            "key_exprs": [f"{keys.ROOT}/{robot}/{publisher}/**" for publisher in ROBOT_PUBLISHERS],
-        })
-        rules.append({
-            # a simulated sensor that missed a pushed response asks its own participant for it
-            "id": f"robot-{robot}-asks-participant", "permission": "allow", "flows": ["ingress"],
-            "messages": ["query"], "key_exprs": [keys.response(robot)],
-        })
+        rules.append(
+            {
+                "id": f"robot-{robot}-publishes",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": _PUBLISH,
+                "key_exprs": [f"{keys.ROOT}/{robot}/{publisher}/**" for publisher in ROBOT_PUBLISHERS],
+            }
+        )
+        rules.append(
+            {
+                # a simulated sensor that missed a pushed response asks its own participant for it
+                "id": f"robot-{robot}-asks-participant",
+                "permission": "allow",
+                "flows": ["ingress"],
+                "messages": ["query"],
+                "key_exprs": [keys.response(robot)],
+            }
+        )
         subjects.append({"id": f"robot-{robot}", "cert_common_names": [robot]})
-        policies.append({"id": f"robot-{robot}", "rules": [f"robot-{robot}-publishes", f"robot-{robot}-asks-participant"],
-                         "subjects": [f"robot-{robot}"]})
+        policies.append(
+            {
+                "id": f"robot-{robot}",
+                "rules": [f"robot-{robot}-publishes", f"robot-{robot}-asks-participant"],
+                "subjects": [f"robot-{robot}"],
+            }
+        )
     learner_subjects = [f"learner-{name}" for name in learners]
     for name in learners:
         subjects.append({"id": f"learner-{name}", "cert_common_names": [name]})
     subjects.append({"id": "routers", "cert_common_names": [ROUTER_COMMON_NAME]})
     rules += [
-        {"id": "learners-publish", "permission": "allow", "flows": ["ingress"], "messages": _PUBLISH,
-         "key_exprs": [f"{keys.ROOT}/*/{prefix}/**" for prefix in LEARNER_PREFIXES]},
-        {"id": "routers-relay", "permission": "allow", "flows": ["ingress"],
-         "messages": [*_PUBLISH, "query"], "key_exprs": [f"{keys.ROOT}/**"]},
-        {"id": "members-subscribe", "permission": "allow", "flows": ["ingress"],
-         "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
-         "key_exprs": [f"{keys.ROOT}/**"]},
-        {"id": "members-ask-status", "permission": "allow", "flows": ["ingress"], "messages": ["query"],
-         "key_exprs": [f"{keys.ROOT}/*/*/status"]},
+        {
+            "id": "learners-publish",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": _PUBLISH,
+            "key_exprs": [f"{keys.ROOT}/*/{prefix}/**" for prefix in LEARNER_PREFIXES],
+        },
+        {
+            "id": "routers-relay",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": [*_PUBLISH, "query"],
+            "key_exprs": [f"{keys.ROOT}/**"],
+        },
+        {
+            "id": "members-subscribe",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            "key_exprs": [f"{keys.ROOT}/**"],
+        },
+        {
+            "id": "members-ask-status",
+            "permission": "allow",
+            "flows": ["ingress"],
+            "messages": ["query"],
+            "key_exprs": [f"{keys.ROOT}/*/*/status"],
+        },
         {
             # declare_subscriber egress tells a member's declared publisher that someone listens: without
             # it a zenoh 1.10 publisher sends its first put and then drops the rest at the source
-            "id": "members-receive", "permission": "allow", "flows": ["egress"],
+            "id": "members-receive",
+            "permission": "allow",
+            "flows": ["egress"],
             "messages": ["put", "delete", "liveliness_token", "declare_subscriber", "query", "reply"],
             "key_exprs": [f"{keys.ROOT}/**"],
         },

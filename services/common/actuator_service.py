@@ -132,7 +132,7 @@ class ActuatorLoop:
             if isinstance(event, SafetyEvent):
                 out += self.settle(event.reason)
         self.core.stale += sum(isinstance(item, ActionCommand) for item in batch[: last_safety + 1])
-        queued = [item for item in batch[last_safety + 1:] if isinstance(item, ActionCommand)]
+        queued = [item for item in batch[last_safety + 1 :] if isinstance(item, ActionCommand)]
         if not queued or stopping:
             return out
         command = self.core.latest(queued)
@@ -161,7 +161,10 @@ def run_actuator_service(
         return serve_fleet(config, stop, core_class, registry)
     name, robot = core_class.service, config.robot
     idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with open_backend(name, config, registry, bus=config.bus, robot=robot) as backend, node_factory(name, config) as node:
+    with (
+        open_backend(name, config, registry, bus=config.bus, robot=robot) as backend,
+        node_factory(name, config) as node,
+    ):
         core = core_class(robot, backend)
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         loop = ActuatorLoop(core, idle_rest, time.monotonic())
@@ -234,11 +237,14 @@ def serve_fleet(
 ) -> int:
     name = core_class.service
     if chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":
-        raise BackendError(f"robots: {name} serves several robots only with its simulated back-end (a device"
-                           " serves one robot)")
+        raise BackendError(
+            f"robots: {name} serves several robots only with its simulated back-end (a device serves one robot)"
+        )
     with contextlib.ExitStack() as stack:
-        cores = {robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)))
-                 for robot in config.robots}
+        cores = {
+            robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)))
+            for robot in config.robots
+        }
         node = stack.enter_context(FleetNode(name, config))
         commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
         node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)

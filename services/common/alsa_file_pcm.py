@@ -31,11 +31,11 @@ def write_file_pcm_config(
     stream's own format) and ``playback_name`` (writes what is played to ``playback``)."""
     config.write_text(
         f"pcm.{capture_name} {{\n"
-        f"  type file\n  slave.pcm {{ type null }}\n  file \"/dev/null\"\n"
-        f"  infile {_quoted(capture)}\n  format \"raw\"\n}}\n"
+        f'  type file\n  slave.pcm {{ type null }}\n  file "/dev/null"\n'
+        f'  infile {_quoted(capture)}\n  format "raw"\n}}\n'
         f"pcm.{playback_name} {{\n"
         f"  type file\n  slave.pcm {{ type null }}\n"
-        f"  file {_quoted(playback)}\n  format \"raw\"\n}}\n",
+        f'  file {_quoted(playback)}\n  format "raw"\n}}\n',
         encoding="utf-8",
     )
     return config

@@ -123,7 +123,7 @@ def _set_path(tree: dict[str, Any], path: str, value: Any, source: str) -> None:
 def env_overrides(environ: Mapping[str, str]) -> dict[str, str]:
     """``MANAMI__LEARNER__STEPS=5`` -> ``{"learner.steps": "5"}``."""
     return {
-        name[len(ENV_PREFIX):].lower().replace("__", "."): value
+        name[len(ENV_PREFIX) :].lower().replace("__", "."): value
         for name, value in environ.items()
         if name.startswith(ENV_PREFIX) and len(name) > len(ENV_PREFIX)
     }
@@ -160,8 +160,11 @@ def load_config(
         message = str(exc)
         what, _, where = message.partition(" - at `")
         field = where.rstrip("`").removeprefix("$").removeprefix(".") or "top level"
-        setters = [label for name, label in origin.items()
-                   if name == field or name.startswith(f"{field}.") or field.startswith(f"{name}.")]
+        setters = [
+            label
+            for name, label in origin.items()
+            if name == field or name.startswith(f"{field}.") or field.startswith(f"{name}.")
+        ]
         source = setters[-1] if setters else str(file) if file else "the built-in defaults"
         raise ConfigError(f"{source}: {field}: {what}") from None
 
@@ -169,7 +172,10 @@ def load_config(
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="FILE", help=f"configuration file (TOML; default ${CONFIG_ENV})")
     parser.add_argument(
-        "--set", action="append", default=[], metavar="FIELD=VALUE",
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
         help="override one field, e.g. --set learner.deadlines.talk=5 (repeatable)",
     )
 
@@ -192,7 +198,21 @@ def config_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None =
 
 
 __all__ = [
-    "CONFIG_ENV", "ENV_PREFIX", "Config", "ConfigError", "Deadlines", "LearnerSettings", "MotionSettings",
-    "ParticipantSettings", "RouterSettings", "ServiceSettings", "UpSettings", "add_config_arguments",
-    "config_from_args", "env_overrides", "load_config", "overrides_from_args", "parse_value",
+    "CONFIG_ENV",
+    "ENV_PREFIX",
+    "Config",
+    "ConfigError",
+    "Deadlines",
+    "LearnerSettings",
+    "MotionSettings",
+    "ParticipantSettings",
+    "RouterSettings",
+    "ServiceSettings",
+    "UpSettings",
+    "add_config_arguments",
+    "config_from_args",
+    "env_overrides",
+    "load_config",
+    "overrides_from_args",
+    "parse_value",
 ]

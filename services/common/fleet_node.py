@@ -69,8 +69,11 @@ class FleetNode:
         self._queryables: list[zenoh.Queryable[None]] = []
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
-        self._queryables.append(self.session.declare_queryable(
-            any_robot(keys.status("x", name)), zenoh.handlers.Callback(self._answer_status, indirect=False)))
+        self._queryables.append(
+            self.session.declare_queryable(
+                any_robot(keys.status("x", name)), zenoh.handlers.Callback(self._answer_status, indirect=False)
+            )
+        )
 
     @property
     def robots(self) -> frozenset[str]:
@@ -108,9 +111,12 @@ class FleetNode:
         mine = f"{keys.prefix(robot)}/"
         fields: dict[str, Any] = {"stale": stale, **self.details(robot)}
         return ServiceStatus(
-            robot=robot, step=self.last_step.get(robot, 0), service=self.name,
+            robot=robot,
+            step=self.last_step.get(robot, 0),
+            service=self.name,
             received={k: v for k, v in received.items() if k.startswith(mine)},
-            dropped={k: v for k, v in dropped.items() if k.startswith(mine)}, **fields,
+            dropped={k: v for k, v in dropped.items() if k.startswith(mine)},
+            **fields,
         )
 
     def _answer_status(self, query: zenoh.Query) -> None:
@@ -149,8 +155,9 @@ class FleetNode:
                 log.exception("handling a message on %s failed", where)
             self.counters.receive(where)
 
-        self._subscribers.append(self.session.declare_subscriber(
-            key, zenoh.handlers.Callback(callback, indirect=False)))
+        self._subscribers.append(
+            self.session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
+        )
         self._subscribed.append(key)
         with self._lock:
             for robot, declared in self._keyexprs.items():

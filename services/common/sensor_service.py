@@ -70,8 +70,9 @@ class SensorCore:
             decode_checked(encode(reading), type(reading))
         except BadPayload as exc:
             self.rejected += 1
-            log.warning("%s: back-end gave %r in step %d (%s); reporting no reading", self.service, value,
-                        request.step, exc)
+            log.warning(
+                "%s: back-end gave %r in step %d (%s); reporting no reading", self.service, value, request.step, exc
+            )
             reading = self.reading(request.step, None)
         return reading
 
@@ -83,8 +84,10 @@ def run_sensor_service(
         return serve_fleet(config, stop, core_class, registry)
     name, sensor, robot = core_class.service, core_class.sensor, config.robot
     feed = ParticipantFeed()
-    with open_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend, \
-            ServiceNode(name, config) as node:
+    with (
+        open_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend,
+        ServiceNode(name, config) as node,
+    ):
         core = core_class(robot, backend)
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
 

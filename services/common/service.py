@@ -53,20 +53,29 @@ CANNOT_START = 78  # EX_CONFIG of sysexits.h
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
-    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)")
+    parser.add_argument(
+        "--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)"
+    )
+    parser.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="Zenoh endpoint to listen on (bus.listen)"
+    )
     parser.add_argument("--mode", choices=["auto", "peer", "client"], help="Zenoh mode (bus.mode; default auto)")
     parser.add_argument(
-        "--robots", metavar="NAMES",
+        "--robots",
+        metavar="NAMES",
         help="serve these robots (comma-separated) from this one process (robots): the learner host, or the"
-             " simulated sensors, actuators and participant of a fleet",
+        " simulated sensors, actuators and participant of a fleet",
     )
 
 
 def service_overrides(args: argparse.Namespace) -> dict[str, Any]:
     robots = getattr(args, "robots", None)
-    return {"bus.connect": args.connect, "bus.listen": args.listen, "bus.mode": args.mode,
-            "robots": [name.strip() for name in robots.split(",") if name.strip()] if robots else None}
+    return {
+        "bus.connect": args.connect,
+        "bus.listen": args.listen,
+        "bus.mode": args.mode,
+        "robots": [name.strip() for name in robots.split(",") if name.strip()] if robots else None,
+    }
 
 
 def setup_logging() -> None:
@@ -201,7 +210,9 @@ class Alive(Protocol):
 
     def current(self) -> frozenset[str]: ...
 
-    def wait_for(self, services: Iterable[str], timeout: float, stop: threading.Event | None = None) -> frozenset[str]: ...
+    def wait_for(
+        self, services: Iterable[str], timeout: float, stop: threading.Event | None = None
+    ) -> frozenset[str]: ...
 
 
 class Node(Protocol):
@@ -261,8 +272,14 @@ class ServiceNode:
             more_received, more_dropped, more_stale = counters.snapshot()
             received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
         return ServiceStatus(
-            robot=self.robot, step=self.last_step, service=self.name, received=received, dropped=dropped,
-            stale=stale + self.core_stale(), failed=self.core_failed(), **self.core_details(),
+            robot=self.robot,
+            step=self.last_step,
+            service=self.name,
+            received=received,
+            dropped=dropped,
+            stale=stale + self.core_stale(),
+            failed=self.core_failed(),
+            **self.core_details(),
         )
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:

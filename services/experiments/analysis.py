@@ -76,8 +76,20 @@ def markdown_table(results: list[QuestionResult], title: str = "") -> str:
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
-CSV_COLUMNS = ("question", "frac_mean", "frac_sd", "frac_n", "q_mean", "q_sd", "q_n", "t", "df", "p",
-               "cohens_d", "hedges_g")
+CSV_COLUMNS = (
+    "question",
+    "frac_mean",
+    "frac_sd",
+    "frac_n",
+    "q_mean",
+    "q_sd",
+    "q_n",
+    "t",
+    "df",
+    "p",
+    "cohens_d",
+    "hedges_g",
+)
 
 
 def csv_table(results: list[QuestionResult]) -> str:
@@ -86,12 +98,28 @@ def csv_table(results: list[QuestionResult]) -> str:
     writer.writerow(CSV_COLUMNS)
     for r in results:
         t = r.test
-        writer.writerow([r.question, repr(t.mean_a), repr(t.sd_a), t.n_a, repr(t.mean_b), repr(t.sd_b), t.n_b,
-                         repr(t.t), repr(t.df), repr(t.p), repr(t.cohens_d), repr(t.hedges_g)])
+        writer.writerow(
+            [
+                r.question,
+                repr(t.mean_a),
+                repr(t.sd_a),
+                t.n_a,
+                repr(t.mean_b),
+                repr(t.sd_b),
+                t.n_b,
+                repr(t.t),
+                repr(t.df),
+                repr(t.p),
+                repr(t.cohens_d),
+                repr(t.hedges_g),
+            ]
+        )
     return buffer.getvalue()
 
 
-def write_tables(results: list[QuestionResult], out: Path, title: str = "", stem: str = "analysis") -> tuple[Path, Path]:
+def write_tables(
+    results: list[QuestionResult], out: Path, title: str = "", stem: str = "analysis"
+) -> tuple[Path, Path]:
     out.mkdir(parents=True, exist_ok=True)
     md, table = out / f"{stem}.md", out / f"{stem}.csv"
     md.write_text(markdown_table(results, title), encoding="utf-8")

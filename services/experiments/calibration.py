@@ -35,8 +35,14 @@ import numpy as np
 from services.experiments.analysis import PAPER, PAPER_N
 from services.participant.person import PersonParams
 
-PARAMETERS: tuple[str, ...] = ("category_boredom", "action_boredom", "recovery", "noise", "answer_noise",
-                               "preference_low")
+PARAMETERS: tuple[str, ...] = (
+    "category_boredom",
+    "action_boredom",
+    "recovery",
+    "noise",
+    "answer_noise",
+    "preference_low",
+)
 BOUNDS: dict[str, tuple[float, float]] = {
     "category_boredom": (0.0, 0.6),
     "action_boredom": (0.0, 0.95),
@@ -49,8 +55,12 @@ BOUNDS: dict[str, tuple[float, float]] = {
 TALK_SHARE = 4 / 6
 #: target -> (value, scale): the loss is the sum of ((simulated - value) / scale)^2
 TARGETS: dict[str, tuple[float, float]] = {
-    **{f"{q}_{alg}_{stat}": (PAPER[q][i][j], 0.25)
-       for q in PAPER for i, alg in enumerate(("frac", "q")) for j, stat in enumerate(("mean", "sd"))},
+    **{
+        f"{q}_{alg}_{stat}": (PAPER[q][i][j], 0.25)
+        for q in PAPER
+        for i, alg in enumerate(("frac", "q"))
+        for j, stat in enumerate(("mean", "sd"))
+    },
     "talk_more_with_frac": (TALK_SHARE, 0.1),
 }
 STEPS = 60
@@ -61,11 +71,22 @@ DATA_FILE = "person-paper.json"
 def config_for(theta: dict[str, float], people: int = PEOPLE, seed: int = 0, steps: int = STEPS):
     from services.experiments.virtual import VirtualConfig
 
-    person = PersonParams(category_boredom=theta["category_boredom"], action_boredom=theta["action_boredom"],
-                          recovery=theta["recovery"], noise=theta["noise"])
-    return VirtualConfig(participants=people, steps=steps, algorithms=("frac", "q"), seed=seed, vary_boredom=False,
-                         answer_noise=theta["answer_noise"], person=person,
-                         preference_range=(theta["preference_low"], 1.0))
+    person = PersonParams(
+        category_boredom=theta["category_boredom"],
+        action_boredom=theta["action_boredom"],
+        recovery=theta["recovery"],
+        noise=theta["noise"],
+    )
+    return VirtualConfig(
+        participants=people,
+        steps=steps,
+        algorithms=("frac", "q"),
+        seed=seed,
+        vary_boredom=False,
+        answer_noise=theta["answer_noise"],
+        person=person,
+        preference_range=(theta["preference_low"], 1.0),
+    )
 
 
 def simulate(theta: dict[str, float], seed: int = 0, people: int = PEOPLE, steps: int = STEPS) -> dict[str, float]:
@@ -84,8 +105,10 @@ def simulate(theta: dict[str, float], seed: int = 0, people: int = PEOPLE, steps
             out[f"{question}_{alg}_mean"] = float(answers.mean())
             out[f"{question}_{alg}_sd"] = float(answers.reshape(groups, PAPER_N).std(axis=1, ddof=1).mean())
     scorer = Scorer(config.person, config.learner.rewards)
-    talk = {alg: np.mean([scorer.talk[r.talk_windows] for r in result.runs[alg].trace.readings], axis=0)
-            for alg in ("frac", "q")}
+    talk = {
+        alg: np.mean([scorer.talk[r.talk_windows] for r in result.runs[alg].trace.readings], axis=0)
+        for alg in ("frac", "q")
+    }
     out["talk_more_with_frac"] = float(np.mean(talk["frac"] > talk["q"]))
     return out
 
@@ -99,8 +122,17 @@ def fit(seed: int = 0, maxiter: int = 25, popsize: int = 8, people: int = PEOPLE
     """The parameters of least loss (SciPy's differential evolution) and that loss."""
     from scipy.optimize import differential_evolution
 
-    result = differential_evolution(loss, [BOUNDS[p] for p in PARAMETERS], args=(seed, people), seed=seed,
-                                    maxiter=maxiter, popsize=popsize, tol=1e-3, polish=False, init="sobol")
+    result = differential_evolution(
+        loss,
+        [BOUNDS[p] for p in PARAMETERS],
+        args=(seed, people),
+        seed=seed,
+        maxiter=maxiter,
+        popsize=popsize,
+        tol=1e-3,
+        polish=False,
+        init="sobol",
+    )
     return dict(zip(PARAMETERS, map(float, result.x))), float(result.fun)
 
 
@@ -135,15 +167,27 @@ def calibrate(seeds: tuple[int, ...] = (0, 1, 2, 3), maxiter: int = 25, popsize:
     spread = {p: float(np.std([r[p] for r in [best, *refits]], ddof=1)) if refits else math.nan for p in PARAMETERS}
     fitted, held_out = simulate(best, seeds[0]), simulate(best, 99)
     return FittedPerson(
-        parameters=best, uncertainty=spread, refits=tuple(refits), loss=best_loss, targets={k: v for k, (v, _) in TARGETS.items()},
-        fitted=fitted, held_out=held_out, rms_error=_rms(fitted), rms_error_held_out=_rms(held_out),
-        steps=STEPS, people=PEOPLE, seeds=seeds, seconds=time.perf_counter() - started,
-        note=("Fitted by services/experiments/calibration.py (python -m services.experiments.calibration): "
-              "SciPy differential_evolution on the weighted squared error between virtual studies "
-              f"({PEOPLE} people per algorithm, {STEPS} steps, seed {seeds[0]}) and the paper's questionnaire "
-              "means and SDs (SD of groups of 6) and Fig. 8's 4 of 6; uncertainty: SD of the fitted values over "
-              f"the same fit with seeds {list(seeds)} (other people, other noise, another start); held_out: the "
-              "fitted values with new people (seed 99)."),
+        parameters=best,
+        uncertainty=spread,
+        refits=tuple(refits),
+        loss=best_loss,
+        targets={k: v for k, (v, _) in TARGETS.items()},
+        fitted=fitted,
+        held_out=held_out,
+        rms_error=_rms(fitted),
+        rms_error_held_out=_rms(held_out),
+        steps=STEPS,
+        people=PEOPLE,
+        seeds=seeds,
+        seconds=time.perf_counter() - started,
+        note=(
+            "Fitted by services/experiments/calibration.py (python -m services.experiments.calibration): "
+            "SciPy differential_evolution on the weighted squared error between virtual studies "
+            f"({PEOPLE} people per algorithm, {STEPS} steps, seed {seeds[0]}) and the paper's questionnaire "
+            "means and SDs (SD of groups of 6) and Fig. 8's 4 of 6; uncertainty: SD of the fitted values over "
+            f"the same fit with seeds {list(seeds)} (other people, other noise, another start); held_out: the "
+            "fitted values with new people (seed 99)."
+        ),
     )
 
 
@@ -155,8 +199,12 @@ def load_fitted() -> FittedPerson:
 def virtual_settings(theta: dict[str, float]) -> dict[str, Any]:
     """VirtualConfig fields for the person ``theta`` describes."""
     config = config_for(theta)
-    return {"person": config.person, "vary_boredom": False, "answer_noise": config.answer_noise,
-            "preference_range": config.preference_range}
+    return {
+        "person": config.person,
+        "vary_boredom": False,
+        "answer_noise": config.answer_noise,
+        "preference_range": config.preference_range,
+    }
 
 
 def person_from_argument(value: str) -> dict[str, Any]:
@@ -186,7 +234,9 @@ def person_from_argument(value: str) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m services.experiments.calibration", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m services.experiments.calibration", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--out", default=str(Path(__file__).with_name(DATA_FILE)), help="where to write the fit")
     parser.add_argument("--maxiter", type=int, default=25)
     parser.add_argument("--popsize", type=int, default=8)

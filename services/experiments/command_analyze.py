@@ -1,7 +1,7 @@
 """``manami analyze``: the paper's Welch tests on a study's questionnaire, as Markdown, CSV and a figure.
 
-    manami analyze [--study data/study] [--out DIR]
-    manami analyze --paper        (the paper's own summary statistics, n = 6 per group)
+manami analyze [--study data/study] [--out DIR]
+manami analyze --paper        (the paper's own summary statistics, n = 6 per group)
 """
 
 from __future__ import annotations
@@ -15,17 +15,27 @@ from services.experiments.questionnaire import FILE_NAME, study_answers
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
-    parser.add_argument("--out", help="where to write analysis.md, analysis.csv and analysis-questionnaire.png "
-                                      "(default: the study folder; with --paper: data/analysis)")
-    parser.add_argument("--paper", action="store_true",
-                        help="analyse the paper's reported means and SDs instead of a study (writes paper.md, "
-                             "paper.csv and paper-questionnaire.png into --out, default data/analysis)")
+    parser.add_argument(
+        "--out",
+        help="where to write analysis.md, analysis.csv and analysis-questionnaire.png "
+        "(default: the study folder; with --paper: data/analysis)",
+    )
+    parser.add_argument(
+        "--paper",
+        action="store_true",
+        help="analyse the paper's reported means and SDs instead of a study (writes paper.md, "
+        "paper.csv and paper-questionnaire.png into --out, default data/analysis)",
+    )
     parser.add_argument("--no-figure", action="store_true", help="only the tables")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.paper:
-        results, title, stem = paper_results(), "The paper's results, from its summary statistics (n = 6 per group)", "paper"
+        results, title, stem = (
+            paper_results(),
+            "The paper's results, from its summary statistics (n = 6 per group)",
+            "paper",
+        )
     else:
         answers = study_answers(args.study)
         if not answers:

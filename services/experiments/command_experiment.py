@@ -1,9 +1,9 @@
 """``manami experiment``: the paper's protocol for one participant, and the questionnaire.
 
-    manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60] [--paced] [--algorithms frac,q]
-    manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
-    manami experiment import answers.csv [--replace]
-    manami experiment status
+manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60] [--paced] [--algorithms frac,q]
+manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
+manami experiment import answers.csv [--replace]
+manami experiment status
 """
 
 from __future__ import annotations
@@ -31,36 +31,61 @@ DEFAULT_STUDY = "data/study"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    run = sub.add_parser("run", help="run parts A (FRAC-Q) and B (Q), or any two algorithms, for a participant, "
-                         "counterbalanced")
+    run = sub.add_parser(
+        "run", help="run parts A (FRAC-Q) and B (Q), or any two algorithms, for a participant, counterbalanced"
+    )
     run.add_argument("participant", help="participant id ending in a number, e.g. P03 (odd: A first, even: B first)")
     run.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
-    run.add_argument("--duration", type=float,
-                     help="seconds per part on the robot or in a rehearsal (default: session.json's, else 600)")
-    run.add_argument("--pause", type=float,
-                     help="seconds of rest between parts (default: session.json's, else 120; 0 with --simulated)")
+    run.add_argument(
+        "--duration",
+        type=float,
+        help="seconds per part on the robot or in a rehearsal (default: session.json's, else 600)",
+    )
+    run.add_argument(
+        "--pause",
+        type=float,
+        help="seconds of rest between parts (default: session.json's, else 120; 0 with --simulated)",
+    )
     run.add_argument("--order", choices=["AB", "BA"], help="override the counterbalanced order")
     run.add_argument("--redo", choices=["A", "B"], help="run an unfinished part again (its old data is moved aside)")
-    run.add_argument("--algorithms", type=algorithm_list, metavar="A,B",
-                     help=f"part A's and part B's algorithms (default: frac,q, the paper's; a participant already "
-                     f"started keeps theirs): {algorithm_help()}")
+    run.add_argument(
+        "--algorithms",
+        type=algorithm_list,
+        metavar="A,B",
+        help=f"part A's and part B's algorithms (default: frac,q, the paper's; a participant already "
+        f"started keeps theirs): {algorithm_help()}",
+    )
     run.add_argument("--config", help="config file passed to `manami up --config`")
-    run.add_argument("--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)")
-    run.add_argument("--simulated", action="store_true", help="a simulated participant instead of the robot, "
-                     "offline and as fast as it goes")
-    run.add_argument("--paced", action="store_true", help="rehearse in real time without hardware: the whole robot "
-                     "with its simulated back-ends and the simulated person answering at a person's pace")
+    run.add_argument(
+        "--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)"
+    )
+    run.add_argument(
+        "--simulated",
+        action="store_true",
+        help="a simulated participant instead of the robot, offline and as fast as it goes",
+    )
+    run.add_argument(
+        "--paced",
+        action="store_true",
+        help="rehearse in real time without hardware: the whole robot "
+        "with its simulated back-ends and the simulated person answering at a person's pace",
+    )
     run.add_argument("--steps", type=int, help="with --simulated: steps per part (default: session.json's, else 60)")
-    run.add_argument("--questionnaire", choices=["prompt", "skip", "simulated"],
-                     help="after both parts: ask at the terminal (the default on the robot), skip, or let the "
-                     "simulated person answer (the default with --simulated)")
+    run.add_argument(
+        "--questionnaire",
+        choices=["prompt", "skip", "simulated"],
+        help="after both parts: ask at the terminal (the default on the robot), skip, or let the "
+        "simulated person answer (the default with --simulated)",
+    )
     answer = sub.add_parser("answer", help="record a participant's questionnaire answers")
     answer.add_argument("participant")
     answer.add_argument("--study", default=DEFAULT_STUDY)
     answer.add_argument("--a", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part A's answers, -3..+3")
     answer.add_argument("--b", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part B's answers, -3..+3")
     answer.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
-    imports = sub.add_parser("import", help="import answers from a CSV file (participant,part|algorithm,interest,boredom_hardness)")
+    imports = sub.add_parser(
+        "import", help="import answers from a CSV file (participant,part|algorithm,interest,boredom_hardness)"
+    )
     imports.add_argument("csv")
     imports.add_argument("--study", default=DEFAULT_STUDY)
     imports.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
@@ -87,22 +112,30 @@ def _pause(seconds: float, say: Callable[[str], None]) -> None:
 
 def _run(args: argparse.Namespace) -> int:
     if args.simulated and args.paced:
-        raise ValueError("--simulated (offline, as fast as it goes) and --paced (a rehearsal in real time) exclude "
-                         "each other")
+        raise ValueError(
+            "--simulated (offline, as fast as it goes) and --paced (a rehearsal in real time) exclude each other"
+        )
     if args.simulated and args.duration is not None:
-        raise ValueError("--duration is the length of a part on the robot or in a rehearsal; a --simulated part "
-                         "lasts --steps steps")
+        raise ValueError(
+            "--duration is the length of a part on the robot or in a rehearsal; a --simulated part lasts --steps steps"
+        )
     if not args.simulated and args.steps is not None:
-        raise ValueError("--steps is the length of a --simulated part; on the robot or in a rehearsal a part "
-                         "lasts --duration seconds")
+        raise ValueError(
+            "--steps is the length of a --simulated part; on the robot or in a rehearsal a part "
+            "lasts --duration seconds"
+        )
     person_seed = participant_seed(args.participant) + 1
     if args.simulated:
         saved = load_session(args.study, args.participant)
         steps = args.steps or (saved.steps_per_part if saved is not None and saved.steps_per_part else 60)
         runner = SimulatedRunner(steps, person_seed=person_seed)
     else:
-        runner = RobotRunner(config=args.config, command=args.robot_command, paced=args.paced,
-                             person_seed=person_seed if args.paced else None)
+        runner = RobotRunner(
+            config=args.config,
+            command=args.robot_command,
+            paced=args.paced,
+            person_seed=person_seed if args.paced else None,
+        )
     questionnaire = args.questionnaire or ("simulated" if args.simulated else "prompt")
     if questionnaire == "simulated" and not args.simulated:
         raise ValueError("--questionnaire simulated needs --simulated (a person on the robot answers for themselves)")
@@ -110,28 +143,43 @@ def _run(args: argparse.Namespace) -> int:
     if pause is None and args.simulated and load_session(args.study, args.participant) is None:
         pause = 0.0  # nobody to rest
     try:
-        record = run_participant(args.study, args.participant, runner, args.duration, pause, args.order,
-                                 args.redo, say=_say, pause=_pause,
-                                 algorithms=tuple(args.algorithms) if args.algorithms else None)
+        record = run_participant(
+            args.study,
+            args.participant,
+            runner,
+            args.duration,
+            pause,
+            args.order,
+            args.redo,
+            say=_say,
+            pause=_pause,
+            algorithms=tuple(args.algorithms) if args.algorithms else None,
+        )
     except KeyboardInterrupt:
         print(f"\n{args.participant}: stopped; `manami experiment status` shows where", file=sys.stderr)
         return 130
-    print(f"{record.participant}: order {record.order}; " +
-          ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts))
+    print(
+        f"{record.participant}: order {record.order}; "
+        + ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts)
+    )
     if questionnaire == "simulated" and record.complete:
         answers = []
         for part in sorted(record.parts, key=lambda p: p.part):
             interest, hardness = runner.answer(Path(args.study) / record.participant / part.folder, part.seed)
-            answers.append(make_answer(record.participant, part.part, None, interest, hardness,
-                                       parts=record.algorithms))
+            answers.append(
+                make_answer(record.participant, part.part, None, interest, hardness, parts=record.algorithms)
+            )
         recorded = {(a.participant, a.part) for a in study_answers(args.study)}
         if all((a.participant, a.part) in recorded for a in answers):
             print(f"{record.participant}: answers already recorded; kept")
         else:
             record_answers(args.study, answers)
-            print(f"{record.participant}: the simulated person answered " +
-                  ", ".join(f"part {a.part} interest {a.interest:+d}, boredom hardness {a.boredom_hardness:+d}"
-                            for a in answers))
+            print(
+                f"{record.participant}: the simulated person answered "
+                + ", ".join(
+                    f"part {a.part} interest {a.interest:+d}, boredom hardness {a.boredom_hardness:+d}" for a in answers
+                )
+            )
     if questionnaire == "prompt" and record.complete:
         if not sys.stdin.isatty():
             print(f"not a terminal: record the answers with `manami experiment answer {record.participant}`")
@@ -148,8 +196,10 @@ def _answer(args: argparse.Namespace) -> int:
     session = load_session(args.study, args.participant)
     parts = session.algorithms if session is not None else PARTS
     if args.a is not None:
-        answers = [make_answer(args.participant, "A", None, *args.a, parts=parts),
-                   make_answer(args.participant, "B", None, *args.b, parts=parts)]
+        answers = [
+            make_answer(args.participant, "A", None, *args.a, parts=parts),
+            make_answer(args.participant, "B", None, *args.b, parts=parts),
+        ]
     else:
         answers = prompt_answers(args.participant, parts=parts)
     record_answers(args.study, answers, replace=args.replace)
@@ -185,11 +235,15 @@ def _status(args: argparse.Namespace) -> int:
         else:
             cells = {p.part: f"{p.algorithm}: {p.describe()}" for p in record.parts}
             order, runner = record.order, record.runner
-        print(f"{participant:<12} {order:<5} {cells['A']:<28} {cells['B']:<28} {runner:<10} "
-              f"{answered(answers.get(participant, set()))}")
+        print(
+            f"{participant:<12} {order:<5} {cells['A']:<28} {cells['B']:<28} {runner:<10} "
+            f"{answered(answers.get(participant, set()))}"
+        )
     orders = [r.order for r in sessions.values()]
     complete = sum(r.complete for r in sessions.values())
     with_answers = sum(answers.get(p, set()) >= {"A", "B"} for p in everyone)
-    print(f"{len(everyone)} participants ({len(sessions)} with sessions here, {complete} complete; "
-          f"{with_answers} with both parts' answers); order AB {orders.count('AB')}, BA {orders.count('BA')}")
+    print(
+        f"{len(everyone)} participants ({len(sessions)} with sessions here, {complete} complete; "
+        f"{with_answers} with both parts' answers); order AB {orders.count('AB')}, BA {orders.count('BA')}"
+    )
     return 0

@@ -1,6 +1,6 @@
 """``manami figures``: the paper's Fig. 7 (Q-table heatmaps) and Fig. 8 (talk score per step) from a study.
 
-    manami figures [--study data/study] [--out data/study/figures]
+manami figures [--study data/study] [--out data/study/figures]
 """
 
 from __future__ import annotations
@@ -21,8 +21,10 @@ def run(args: argparse.Namespace) -> int:
     if not sessions:
         raise ValueError(f"{args.study}: no part folder holds a step log yet (run `manami experiment run` first)")
     tables = {
-        participant: {algorithm: replay_q_table(records, algorithm, source=f"{args.study}/{participant}/{algorithm}")
-                      for algorithm, records in parts.items()}
+        participant: {
+            algorithm: replay_q_table(records, algorithm, source=f"{args.study}/{participant}/{algorithm}")
+            for algorithm, records in parts.items()
+        }
         for participant, parts in sessions.items()
     }
     scores = {participant: {a: talk_scores(r) for a, r in parts.items()} for participant, parts in sessions.items()}
@@ -31,6 +33,9 @@ def run(args: argparse.Namespace) -> int:
     figure_q_tables(tables, path=fig7)
     figure_talk(scores, path=fig8)
     for participant, parts in scores.items():
-        print(f"{participant}: " + ", ".join(f"{a} {len(s)} steps, mean talk score {s.mean():.2f}" for a, s in parts.items()))
+        print(
+            f"{participant}: "
+            + ", ".join(f"{a} {len(s)} steps, mean talk score {s.mean():.2f}" for a, s in parts.items())
+        )
     print(f"wrote {fig7}, {fig8}")
     return 0

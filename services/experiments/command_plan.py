@@ -1,9 +1,9 @@
 """``manami plan``: participants per group for a replication, from the power of Welch's test.
 
-    manami plan --paper                        (the paper's effects: interest d 1.18, boredom hardness d 2.12)
-    manami plan --study data/study             (a completed study's questionnaire)
-    manami plan --virtual data/virtual/results.json
-    manami plan --paper --simulate [--sizes 3,6,10,20] [--studies 200] [--person paper]
+manami plan --paper                        (the paper's effects: interest d 1.18, boredom hardness d 2.12)
+manami plan --study data/study             (a completed study's questionnaire)
+manami plan --virtual data/virtual/results.json
+manami plan --paper --simulate [--sizes 3,6,10,20] [--studies 200] [--person paper]
 """
 
 from __future__ import annotations
@@ -24,13 +24,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--virtual", metavar="JSON", help="a virtual study's results.json (manami virtual)")
     parser.add_argument("--power", type=float, default=0.8, help="the power wanted (default: 0.8)")
     parser.add_argument("--alpha", type=float, default=0.05, help="two-sided significance level (default: 0.05)")
-    parser.add_argument("--simulate", action="store_true",
-                        help="also the power by simulation: virtual studies of N + N simulated people, as a plot")
-    parser.add_argument("--sizes", default=DEFAULT_SIZES, help=f"with --simulate: the N to try (default: {DEFAULT_SIZES})")
-    parser.add_argument("--studies", type=int, default=200, help="with --simulate: virtual studies per N (default: 200)")
+    parser.add_argument(
+        "--simulate",
+        action="store_true",
+        help="also the power by simulation: virtual studies of N + N simulated people, as a plot",
+    )
+    parser.add_argument(
+        "--sizes", default=DEFAULT_SIZES, help=f"with --simulate: the N to try (default: {DEFAULT_SIZES})"
+    )
+    parser.add_argument(
+        "--studies", type=int, default=200, help="with --simulate: virtual studies per N (default: 200)"
+    )
     parser.add_argument("--steps", type=int, default=60, help="with --simulate: steps per session (default: 60)")
-    parser.add_argument("--person", default="paper", help="with --simulate: 'paper' (calibrated), 'default', "
-                        "or a JSON file of PersonParams (default: paper)")
+    parser.add_argument(
+        "--person",
+        default="paper",
+        help="with --simulate: 'paper' (calibrated), 'default', or a JSON file of PersonParams (default: paper)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="with --simulate: master seed (default: 0)")
     parser.add_argument("--out", default="data/plan", help="folder for plan.md and the plot (default: data/plan)")
 
@@ -52,8 +62,11 @@ def virtual_effects(path: str) -> list[Effect]:
     effects = []
     for question in ("interest", "boredom_hardness"):
         ma, sa, mb, sb = (float(r[f"{question}_{k}"]) for r in (frac, q) for k in ("mean", "sd"))
-        effects.append(Effect(question=question, mean_a=ma, sd_a=sa, mean_b=mb, sd_b=sb, n=n,
-                              cohens_d=cohens_d(ma, sa, n, mb, sb, n)))
+        effects.append(
+            Effect(
+                question=question, mean_a=ma, sd_a=sa, mean_b=mb, sd_b=sb, n=n, cohens_d=cohens_d(ma, sa, n, mb, sb, n)
+            )
+        )
     return effects
 
 
@@ -84,9 +97,14 @@ def run(args: argparse.Namespace) -> int:
         sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
         config = VirtualConfig(participants=2, steps=args.steps, seed=args.seed, **person_from_argument(args.person))
         result = simulated_power(virtual_answers(config), sizes, args.studies, args.alpha)
-        text += (f"\n## Power by simulation ({args.studies} virtual studies of N + N, person {args.person}, "
-                 f"{args.steps} steps)\n\n| N | " + " | ".join(QUESTION_NAMES.get(q, q) for q in result.power) + " |\n|---|"
-                 + "---|" * len(result.power) + "\n")
+        text += (
+            f"\n## Power by simulation ({args.studies} virtual studies of N + N, person {args.person}, "
+            f"{args.steps} steps)\n\n| N | "
+            + " | ".join(QUESTION_NAMES.get(q, q) for q in result.power)
+            + " |\n|---|"
+            + "---|" * len(result.power)
+            + "\n"
+        )
         for i, n in enumerate(result.sizes):
             text += f"| {n} | " + " | ".join(f"{v[i]:.2f}" for v in result.power.values()) + " |\n"
         figure_power(result, rows, out / "plan-power.png")

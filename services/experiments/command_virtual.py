@@ -1,8 +1,8 @@
 """``manami virtual``: N simulated participants against several algorithms, all in NumPy arrays.
 
-    manami virtual --participants 10000 --steps 300 --algorithms frac,q,random,egreedy,ducb,recovering
-    manami virtual --repeat data/virtual/results.json      (the same run again, exactly)
-    manami virtual --person paper --participants 6 --steps 60   (the person fitted to the paper)
+manami virtual --participants 10000 --steps 300 --algorithms frac,q,random,egreedy,ducb,recovering
+manami virtual --repeat data/virtual/results.json      (the same run again, exactly)
+manami virtual --person paper --participants 6 --steps 60   (the person fitted to the paper)
 """
 
 from __future__ import annotations
@@ -18,20 +18,36 @@ from services.experiments.virtual import DEFAULT_ALGORITHMS, VirtualConfig, run_
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--participants", type=int, default=1000, help="simulated participants (default: 1000)")
     parser.add_argument("--steps", type=int, default=300, help="steps per session (default: 300)")
-    parser.add_argument("--algorithms", default=",".join(DEFAULT_ALGORITHMS),
-                        help=f"comma-separated, from {', '.join(POLICIES)} (default: all)")
+    parser.add_argument(
+        "--algorithms",
+        default=",".join(DEFAULT_ALGORITHMS),
+        help=f"comma-separated, from {', '.join(POLICIES)} (default: all)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
-    parser.add_argument("--same-boredom", action="store_true",
-                        help="every participant with the default boredom rates (only preferences differ)")
-    parser.add_argument("--answer-noise", type=float, default=None, help="SD of the questionnaire answer noise "
-                        "(default: 0.5, or the fitted person's)")
-    parser.add_argument("--person", default="default",
-                        help="'default' (the built-in person, boredom rates varied per participant), 'paper' (fitted "
-                        "to the paper's questionnaire and Fig. 8: services/experiments/person-paper.json), or a JSON "
-                        "file of PersonParams")
-    parser.add_argument("--repeat", metavar="JSON",
-                        help="run the config a results.json recorded (the same numbers again), or a config file "
-                        "(e.g. results.json's config with other learner or person parameters)")
+    parser.add_argument(
+        "--same-boredom",
+        action="store_true",
+        help="every participant with the default boredom rates (only preferences differ)",
+    )
+    parser.add_argument(
+        "--answer-noise",
+        type=float,
+        default=None,
+        help="SD of the questionnaire answer noise (default: 0.5, or the fitted person's)",
+    )
+    parser.add_argument(
+        "--person",
+        default="default",
+        help="'default' (the built-in person, boredom rates varied per participant), 'paper' (fitted "
+        "to the paper's questionnaire and Fig. 8: services/experiments/person-paper.json), or a JSON "
+        "file of PersonParams",
+    )
+    parser.add_argument(
+        "--repeat",
+        metavar="JSON",
+        help="run the config a results.json recorded (the same numbers again), or a config file "
+        "(e.g. results.json's config with other learner or person parameters)",
+    )
     parser.add_argument("--out", default="data/virtual", help="folder for tables and plots (default: data/virtual)")
     parser.add_argument("--no-plots", action="store_true")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -54,12 +70,22 @@ def run(args: argparse.Namespace) -> int:
         if args.answer_noise is not None:
             settings["answer_noise"] = args.answer_noise
         config = VirtualConfig(
-            participants=args.participants, steps=args.steps, seed=args.seed,
-            algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()), **settings,
+            participants=args.participants,
+            steps=args.steps,
+            seed=args.seed,
+            algorithms=tuple(a.strip() for a in args.algorithms.split(",") if a.strip()),
+            **settings,
         )
     console = Console(stderr=True)
-    with Progress(TextColumn("{task.description:>10}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, disable=args.quiet, transient=False) as progress:
+    with Progress(
+        TextColumn("{task.description:>10}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        disable=args.quiet,
+        transient=False,
+    ) as progress:
         tasks = {name: progress.add_task(name, total=config.steps) for name in config.algorithms}
         every = max(1, config.steps // 100)
 
@@ -80,10 +106,15 @@ def run(args: argparse.Namespace) -> int:
     for column in ("algorithm", "engagement [95% CI]", "reward", "interest", "boredom hardness", "forgets", "time"):
         table.add_column(column, justify="left" if column == "algorithm" else "right")
     for r in summary_rows(result):
-        table.add_row(r["algorithm"], f"{r['engagement']:.3f} [{r['engagement_low']:.3f}, {r['engagement_high']:.3f}]",
-                      f"{r['reward']:+.2f}", f"{r['interest_mean']:+.2f} ± {r['interest_sd']:.2f}",
-                      f"{r['boredom_hardness_mean']:+.2f} ± {r['boredom_hardness_sd']:.2f}", f"{r['forgets']:.2f}",
-                      f"{r['seconds']:.2f} s")
+        table.add_row(
+            r["algorithm"],
+            f"{r['engagement']:.3f} [{r['engagement_low']:.3f}, {r['engagement_high']:.3f}]",
+            f"{r['reward']:+.2f}",
+            f"{r['interest_mean']:+.2f} ± {r['interest_sd']:.2f}",
+            f"{r['boredom_hardness_mean']:+.2f} ± {r['boredom_hardness_sd']:.2f}",
+            f"{r['forgets']:.2f}",
+            f"{r['seconds']:.2f} s",
+        )
     out_console = Console(width=120)
     out_console.print(table)
     first = config.algorithms[0]

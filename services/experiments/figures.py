@@ -34,8 +34,13 @@ ALGORITHM_NAMES = {"frac": "FRAC-Q-learning", "q": "Q-learning"}
 COLOURS = {"frac": "tab:orange", "q": "tab:blue"}
 
 
-def replay_q_table(records: Iterable[StepRecord], algorithm: str, catalogue: Catalogue | None = None,
-                   params: LearnerParams | None = None, source: str = "the log") -> np.ndarray:
+def replay_q_table(
+    records: Iterable[StepRecord],
+    algorithm: str,
+    catalogue: Catalogue | None = None,
+    params: LearnerParams | None = None,
+    source: str = "the log",
+) -> np.ndarray:
     """The Q-table after the logged steps, recomputed with the learner's ``learn`` (4 x columns)."""
     catalogue = catalogue or load_catalogue()
     learner = make_learner(algorithm, catalogue=catalogue, params=params, seed=0)
@@ -45,7 +50,9 @@ def replay_q_table(records: Iterable[StepRecord], algorithm: str, catalogue: Cat
         try:
             column = record.category if algorithm == "frac" else catalogue.index_of[record.action]
         except KeyError:
-            raise ValueError(f"{source}: step {record.step}: action {record.action!r} is not in {catalogue.source}") from None
+            raise ValueError(
+                f"{source}: step {record.step}: action {record.action!r} is not in {catalogue.source}"
+            ) from None
         choice = Choice(category=record.category, action=record.action, column=column, rank=0)
         outcome = learner.learn(record.state, choice, record.reward, record.next_state)
         if outcome.forgot != record.forgot:
@@ -87,8 +94,12 @@ def shared_limit(tables: Iterable[np.ndarray]) -> float:
     return max([float(np.abs(t).max()) for t in tables] + [1e-9])
 
 
-def figure_q_tables(tables: dict[str, dict[str, np.ndarray]], catalogue: Catalogue | None = None,
-                    path: str | os.PathLike[str] | None = None, dpi: int = 90) -> Figure:
+def figure_q_tables(
+    tables: dict[str, dict[str, np.ndarray]],
+    catalogue: Catalogue | None = None,
+    path: str | os.PathLike[str] | None = None,
+    dpi: int = 90,
+) -> Figure:
     """Fig. 7: one row per participant; FRAC's states x categories and Q-learning's states x actions,
     on one colour scale with one labelled colour bar. Q-learning's actions are named, grouped by
     category (boundaries drawn, the category named above its actions)."""
@@ -109,8 +120,9 @@ def figure_q_tables(tables: dict[str, dict[str, np.ndarray]], catalogue: Catalog
                 ax.set_title(f"{participant} {ALGORITHM_NAMES[algorithm]}: no data", fontsize=8)
                 continue
             image = ax.imshow(table, aspect="auto", cmap="RdBu_r", vmin=-limit, vmax=limit, origin="upper")
-            ax.set_yticks(range(len(STATE_NAMES)), states if col == 0 else [str(s) for s in range(len(STATE_NAMES))],
-                          fontsize=7)
+            ax.set_yticks(
+                range(len(STATE_NAMES)), states if col == 0 else [str(s) for s in range(len(STATE_NAMES))], fontsize=7
+            )
             ax.set_ylabel("state $S_t$", fontsize=8)
             if algorithm == "frac":
                 ax.set_xticks(range(catalogue.n_categories), catalogue.categories, fontsize=7, rotation=30, ha="right")
@@ -142,8 +154,12 @@ def running_mean(values: np.ndarray, window: int) -> np.ndarray:
     return (sums - shifted) / counts
 
 
-def figure_talk(scores: dict[str, dict[str, np.ndarray]], path: str | os.PathLike[str] | None = None,
-                dpi: int = 90, window: int = 10) -> Figure:
+def figure_talk(
+    scores: dict[str, dict[str, np.ndarray]],
+    path: str | os.PathLike[str] | None = None,
+    dpi: int = 90,
+    window: int = 10,
+) -> Figure:
     """Fig. 8: talk score (nSpeak) per step: a row per participant, a panel per learner (FRAC-Q left,
     Q right), each step's score as a light step line and its running mean of ``window`` steps in
     bold; one legend for the figure."""
@@ -156,10 +172,22 @@ def figure_talk(scores: dict[str, dict[str, np.ndarray]], path: str | os.PathLik
             if algorithm in by_algorithm:
                 y = by_algorithm[algorithm]
                 x = np.arange(1, len(y) + 1)
-                ax.plot(x, y, drawstyle="steps-mid", color=COLOURS[algorithm], alpha=0.35, linewidth=0.8,
-                        label=f"{ALGORITHM_NAMES[algorithm]}: each step")
-                ax.plot(x, running_mean(y, window), color=COLOURS[algorithm], linewidth=2,
-                        label=f"{ALGORITHM_NAMES[algorithm]}: running mean of {window} steps")
+                ax.plot(
+                    x,
+                    y,
+                    drawstyle="steps-mid",
+                    color=COLOURS[algorithm],
+                    alpha=0.35,
+                    linewidth=0.8,
+                    label=f"{ALGORITHM_NAMES[algorithm]}: each step",
+                )
+                ax.plot(
+                    x,
+                    running_mean(y, window),
+                    color=COLOURS[algorithm],
+                    linewidth=2,
+                    label=f"{ALGORITHM_NAMES[algorithm]}: running mean of {window} steps",
+                )
             ax.set_ylim(-0.2, 2.2)
             ax.set_yticks([0, 1, 2])
             ax.grid(axis="y", linewidth=0.3)
@@ -170,8 +198,14 @@ def figure_talk(scores: dict[str, dict[str, np.ndarray]], path: str | os.PathLik
     for ax in axes[-1]:
         ax.set_xlabel("step")
     handles = [h for ax in axes[0] for h in ax.get_lines()]
-    figure.legend(handles=handles, labels=[h.get_label() for h in handles], loc="outside upper center", ncols=4,
-                  fontsize=7, frameon=False)
+    figure.legend(
+        handles=handles,
+        labels=[h.get_label() for h in handles],
+        loc="outside upper center",
+        ncols=4,
+        fontsize=7,
+        frameon=False,
+    )
     figure.supylabel("talk score (nSpeak: 0, 1, 2)", fontsize=8)
     return _save(figure, path, dpi)
 
@@ -179,15 +213,15 @@ def figure_talk(scores: dict[str, dict[str, np.ndarray]], path: str | os.PathLik
 ERROR_BARS = "bars: mean; error bars: ±1 SD (sample SD)"
 
 
-def figure_questionnaire(results: list[QuestionResult], path: str | os.PathLike[str] | None = None,
-                         dpi: int = 90) -> Figure:
+def figure_questionnaire(
+    results: list[QuestionResult], path: str | os.PathLike[str] | None = None, dpi: int = 90
+) -> Figure:
     """Fig. 5 and 6: interest and boredom hardness, mean and SD per algorithm with n, and Welch's p."""
     figure = Figure(figsize=(6.4, 3.2), layout="constrained")
     axes = figure.subplots(1, len(results), squeeze=False)[0]
     for ax, result in zip(axes, results):
         t = result.test
-        ax.bar([0, 1], [t.mean_a, t.mean_b], yerr=[t.sd_a, t.sd_b], capsize=4,
-               color=[COLOURS["frac"], COLOURS["q"]])
+        ax.bar([0, 1], [t.mean_a, t.mean_b], yerr=[t.sd_a, t.sd_b], capsize=4, color=[COLOURS["frac"], COLOURS["q"]])
         ax.set_xticks([0, 1], [f"FRAC-Q\nn = {t.n_a}", f"Q\nn = {t.n_b}"], fontsize=8)
         ax.set_ylim(-3.5, 3.5)
         ax.set_ylabel("answer (7-point scale, -3..+3)", fontsize=8)

@@ -41,8 +41,9 @@ class Policy:
 
     name: ClassVar[str]
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
-                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams = DEFAULT_PARAMS
+    ) -> None:
         self.n = n
         self.params = params
         self.catalogue = catalogue
@@ -220,8 +221,9 @@ class RandomChoice(Policy):
 class _CategoryBandit(Policy):
     """Bandits over categories on the reward scaled to [0, 1]."""
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
-                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams = DEFAULT_PARAMS
+    ) -> None:
         super().__init__(n, catalogue, rng, params)
         self.low, self.high = min(params.rewards), max(params.rewards)
         self.k = catalogue.n_categories
@@ -242,8 +244,9 @@ class _CategoryBandit(Policy):
 class EpsilonGreedy(_CategoryBandit):
     name = "egreedy"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
-                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams = DEFAULT_PARAMS
+    ) -> None:
         super().__init__(n, catalogue, rng, params)
         self.epsilon, self.step_size = params.epsilon, params.step_size
         self.estimate = np.full((n, self.k), 0.5)
@@ -265,8 +268,9 @@ class EpsilonGreedy(_CategoryBandit):
 class DiscountedUCB(_CategoryBandit):
     name = "ducb"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
-                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams = DEFAULT_PARAMS
+    ) -> None:
         super().__init__(n, catalogue, rng, params)
         self.discount, self.xi = params.discount, params.xi
         self.counts = np.zeros((n, self.k))
@@ -290,8 +294,9 @@ class DiscountedUCB(_CategoryBandit):
 class RecoveringUCB(_CategoryBandit):
     name = "recovering"
 
-    def __init__(self, n: int, catalogue: Catalogue, rng: np.random.Generator,
-                 params: LearnerParams = DEFAULT_PARAMS) -> None:
+    def __init__(
+        self, n: int, catalogue: Catalogue, rng: np.random.Generator, params: LearnerParams = DEFAULT_PARAMS
+    ) -> None:
         super().__init__(n, catalogue, rng, params)
         max_delay = self.max_delay = params.max_delay
         self.delay = np.full((n, self.k), max_delay, dtype=np.int64)  # never chosen: fully recovered

@@ -70,9 +70,7 @@ class Scorer:
         self.talk = np.array([talk_score(float(w) * TALK_WINDOW_SECONDS) for w in windows], dtype=np.int64)
         # far enough that every larger distance scores as the last entry (> 100 cm: -2)
         top_cm = max(params.far_cm, params.near_cm) + 10.0 * params.distance_noise_cm + 200.0
-        self.distance = np.array(
-            [distance_score(t / 10.0) for t in range(int(top_cm * 10) + 1)], dtype=np.int64
-        )
+        self.distance = np.array([distance_score(t / 10.0) for t in range(int(top_cm * 10) + 1)], dtype=np.int64)
         self.emotion = np.array([EMOTION_SCORES[e] for e in EMOTION_ORDER], dtype=np.int64)
         self.lowest = int(self.talk.min() + self.distance.min() + self.emotion.min())
         highest = int(self.talk.max() + self.distance.max() + self.emotion.max())
@@ -92,8 +90,9 @@ class Scorer:
         return self.rewards[next_state]
 
 
-def draw_preferences(rng: np.random.Generator, n: int, n_categories: int,
-                     bounds: tuple[float, float] = PREFERENCE_RANGE) -> np.ndarray:
+def draw_preferences(
+    rng: np.random.Generator, n: int, n_categories: int, bounds: tuple[float, float] = PREFERENCE_RANGE
+) -> np.ndarray:
     """Preferences uniform in ``bounds`` per category (``SimulatedPerson`` draws from [0.15, 1])."""
     low, high = bounds
     return rng.uniform(low, high, size=(n, n_categories))
@@ -115,9 +114,7 @@ class Population:
         self.params = params if params is not None else PersonParams()
         preferences = np.asarray(preferences, dtype=float)
         if preferences.ndim != 2 or preferences.shape[1] != catalogue.n_categories:
-            raise ValueError(
-                f"preferences have shape {preferences.shape}; expected (N, {catalogue.n_categories})"
-            )
+            raise ValueError(f"preferences have shape {preferences.shape}; expected (N, {catalogue.n_categories})")
         if not ((preferences >= 0) & (preferences <= 1)).all():
             raise ValueError("preferences must lie in [0, 1]")
         self.n = len(preferences)
@@ -133,8 +130,10 @@ class Population:
 
     def _per_person(self, name: str, value: np.ndarray | float | None, default: float) -> np.ndarray:
         """A rate as an [N, 1] column (broadcasts over categories and actions)."""
-        array = np.full(self.n, default, dtype=float) if value is None else np.broadcast_to(
-            np.asarray(value, dtype=float), (self.n,)
+        array = (
+            np.full(self.n, default, dtype=float)
+            if value is None
+            else np.broadcast_to(np.asarray(value, dtype=float), (self.n,))
         )
         if not ((array >= 0) & (array <= 1)).all():
             raise ValueError(f"{name} must lie in [0, 1] for every participant")
@@ -186,4 +185,6 @@ class Population:
         self.category_boredom[rows, categories] = np.minimum(
             1.0, self.category_boredom[rows, categories] + self.category_rate[:, 0]
         )
-        self.action_boredom[rows, actions] = np.minimum(1.0, self.action_boredom[rows, actions] + self.action_rate[:, 0])
+        self.action_boredom[rows, actions] = np.minimum(
+            1.0, self.action_boredom[rows, actions] + self.action_rate[:, 0]
+        )

@@ -56,8 +56,18 @@ class PlanRow(msgspec.Struct, frozen=True):
 
 
 def effects_from_results(results: Sequence[QuestionResult]) -> list[Effect]:
-    return [Effect(question=r.question, mean_a=r.test.mean_a, sd_a=r.test.sd_a, mean_b=r.test.mean_b,
-                   sd_b=r.test.sd_b, n=min(r.test.n_a, r.test.n_b), cohens_d=r.test.cohens_d) for r in results]
+    return [
+        Effect(
+            question=r.question,
+            mean_a=r.test.mean_a,
+            sd_a=r.test.sd_a,
+            mean_b=r.test.mean_b,
+            sd_b=r.test.sd_b,
+            n=min(r.test.n_a, r.test.n_b),
+            cohens_d=r.test.cohens_d,
+        )
+        for r in results
+    ]
 
 
 def paper_effects() -> list[Effect]:
@@ -73,8 +83,7 @@ def power_ttest(d: float, n: int, alpha: float) -> float:
     """Two-sided power of the two-sample t-test for Cohen's d with n per group (statsmodels)."""
     from statsmodels.stats.power import TTestIndPower
 
-    return float(TTestIndPower().power(effect_size=abs(d), nobs1=n, alpha=alpha, ratio=1.0,
-                                       alternative="two-sided"))
+    return float(TTestIndPower().power(effect_size=abs(d), nobs1=n, alpha=alpha, ratio=1.0, alternative="two-sided"))
 
 
 def n_for_power_ttest(d: float, power: float, alpha: float) -> int:
@@ -86,8 +95,9 @@ def n_for_power_ttest(d: float, power: float, alpha: float) -> int:
         raise ValueError("an effect of d = 0 cannot be found with any number of participants")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # solve_power's root finder warns on its way to the answer
-        n = TTestIndPower().solve_power(effect_size=abs(d), alpha=alpha, power=power, ratio=1.0,
-                                        alternative="two-sided")
+        n = TTestIndPower().solve_power(
+            effect_size=abs(d), alpha=alpha, power=power, ratio=1.0, alternative="two-sided"
+        )
     return max(2, math.ceil(float(np.asarray(n).item()) - 1e-9))
 
 
@@ -127,10 +137,15 @@ def plan(effects: Sequence[Effect], power: float = 0.8, alpha: float = 0.05) -> 
     """One row per effect: participants per group for ``power``, and the power the source's n had."""
     _check(power, alpha)
     return [
-        PlanRow(effect=e.name, cohens_d=e.cohens_d, n_per_group=n_for_power_ttest(e.cohens_d, power, alpha),
-                n_per_group_welch=n_for_power_welch(e, power, alpha),
-                power_at_source_n=power_ttest(e.cohens_d, e.n, alpha),
-                power_at_source_n_welch=power_welch(e, e.n, alpha), source_n=e.n)
+        PlanRow(
+            effect=e.name,
+            cohens_d=e.cohens_d,
+            n_per_group=n_for_power_ttest(e.cohens_d, power, alpha),
+            n_per_group_welch=n_for_power_welch(e, power, alpha),
+            power_at_source_n=power_ttest(e.cohens_d, e.n, alpha),
+            power_at_source_n_welch=power_welch(e, e.n, alpha),
+            source_n=e.n,
+        )
         for e in effects
     ]
 
@@ -151,14 +166,20 @@ def markdown_plan(rows: Sequence[PlanRow], power: float, alpha: float, source: s
         "|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lines.append(f"| {r.effect} | {r.cohens_d:.2f} | {r.n_per_group} | {r.n_per_group_welch} "
-                     f"| {r.power_at_source_n:.2f} (n = {r.source_n}) | {r.power_at_source_n_welch:.2f} |")
-    lines += ["", "t-test on d: statsmodels TTestIndPower. Welch: SciPy's noncentral t with the Welch-Satterthwaite"
-              " df and the two groups' own SDs."]
+        lines.append(
+            f"| {r.effect} | {r.cohens_d:.2f} | {r.n_per_group} | {r.n_per_group_welch} "
+            f"| {r.power_at_source_n:.2f} (n = {r.source_n}) | {r.power_at_source_n_welch:.2f} |"
+        )
+    lines += [
+        "",
+        "t-test on d: statsmodels TTestIndPower. Welch: SciPy's noncentral t with the Welch-Satterthwaite"
+        " df and the two groups' own SDs.",
+    ]
     return "\n".join(lines) + "\n"
 
 
 # --- by simulation ---------------------------------------------------------------------------------
+
 
 class SimulatedPower(msgspec.Struct, frozen=True):
     """For each N, the share of ``studies`` virtual studies of N + N in which Welch's p < alpha."""
@@ -189,8 +210,9 @@ def simulated_power(
                 test = welch(a[part], b[part])
                 hits += bool(test.p < alpha) and test.mean_a > test.mean_b
             found.setdefault(question, []).append(hits / studies)
-    return SimulatedPower(sizes=tuple(sizes), studies=studies, alpha=alpha,
-                          power={q: tuple(v) for q, v in found.items()})
+    return SimulatedPower(
+        sizes=tuple(sizes), studies=studies, alpha=alpha, power={q: tuple(v) for q, v in found.items()}
+    )
 
 
 def virtual_answers(config) -> Callable[[int], dict[str, tuple[np.ndarray, np.ndarray]]]:
@@ -201,8 +223,11 @@ def virtual_answers(config) -> Callable[[int], dict[str, tuple[np.ndarray, np.nd
     calls = iter(range(1, 1 << 30))
 
     def answers(k: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        run = run_virtual(msgspec.structs.replace(config, participants=k, algorithms=("frac", "q"),
-                                                  seed=config.seed * 1000 + next(calls)))
+        run = run_virtual(
+            msgspec.structs.replace(
+                config, participants=k, algorithms=("frac", "q"), seed=config.seed * 1000 + next(calls)
+            )
+        )
         return {q: (run.runs["frac"].answers(q), run.runs["q"].answers(q)) for q in QUESTIONS}
 
     return answers
@@ -217,8 +242,13 @@ def figure_power(result: SimulatedPower, rows: Sequence[PlanRow] = (), path=None
     for question, shares in result.power.items():
         ax.plot(result.sizes, shares, marker="o", label=f"{QUESTION_NAMES.get(question, question)} (simulated)")
     for index, row in enumerate(rows):
-        ax.axvline(row.n_per_group_welch, linestyle=":", linewidth=1, color="grey",
-                   label="n for power 0.8 by formula (Welch)" if index == 0 else None)
+        ax.axvline(
+            row.n_per_group_welch,
+            linestyle=":",
+            linewidth=1,
+            color="grey",
+            label="n for power 0.8 by formula (Welch)" if index == 0 else None,
+        )
     ax.axvline(PAPER_N, color="black", linewidth=0.8, linestyle="--", label=f"the paper's {PAPER_N} + {PAPER_N}")
     ax.axhline(0.8, color="grey", linewidth=0.8)
     ax.set_ylim(0, 1.02)

@@ -28,10 +28,24 @@ QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
 SCALE = range(-3, 4)
 #: the paper's answer labels, from +3 down to -3
 LABELS: dict[str, tuple[str, ...]] = {
-    "interest": ("very interested", "interested", "slightly interested", "neutral", "not interested slightly",
-                 "not interested", "not interested at all"),
-    "boredom_hardness": ("very hard to get bored", "hard to get bored", "slightly hard to get bored", "neutral",
-                         "slightly easy to get bored", "easy to get bored", "very easy to get bored"),
+    "interest": (
+        "very interested",
+        "interested",
+        "slightly interested",
+        "neutral",
+        "not interested slightly",
+        "not interested",
+        "not interested at all",
+    ),
+    "boredom_hardness": (
+        "very hard to get bored",
+        "hard to get bored",
+        "slightly hard to get bored",
+        "neutral",
+        "slightly easy to get bored",
+        "easy to get bored",
+        "very easy to get bored",
+    ),
 }
 QUESTION_TEXT: dict[str, str] = {
     "interest": "How interested were you in the robot",
@@ -56,9 +70,7 @@ class Answer(msgspec.Struct, frozen=True):
 
 def check_participant(participant: str) -> str:
     if not _PARTICIPANT.match(participant):
-        raise QuestionnaireError(
-            f"participant id {participant!r} must be 1-32 letters, digits, '-' or '_' (e.g. P03)"
-        )
+        raise QuestionnaireError(f"participant id {participant!r} must be 1-32 letters, digits, '-' or '_' (e.g. P03)")
     return participant
 
 
@@ -76,8 +88,14 @@ def parse_score(text: object, question: str) -> int:
     return value
 
 
-def make_answer(participant: str, part: str | None, algorithm: str | None, interest: object,
-                boredom_hardness: object, parts: Mapping[str, str] = PARTS) -> Answer:
+def make_answer(
+    participant: str,
+    part: str | None,
+    algorithm: str | None,
+    interest: object,
+    boredom_hardness: object,
+    parts: Mapping[str, str] = PARTS,
+) -> Answer:
     """One answer; ``parts`` maps this participant's parts to their algorithms (default: the paper's)."""
     check_participant(participant)
     algorithm_part = {a: p for p, a in parts.items()}
@@ -94,14 +112,20 @@ def make_answer(participant: str, part: str | None, algorithm: str | None, inter
         raise QuestionnaireError(f"part {part} is {parts[part]}, not {algorithm}")
     part = part or algorithm_part[algorithm]  # type: ignore[index]
     try:
-        return Answer(participant, part, parts[part], parse_score(interest, "interest"),
-                      parse_score(boredom_hardness, "boredom_hardness"))
+        return Answer(
+            participant,
+            part,
+            parts[part],
+            parse_score(interest, "interest"),
+            parse_score(boredom_hardness, "boredom_hardness"),
+        )
     except QuestionnaireError as exc:
         raise QuestionnaireError(f"{participant} part {part} {exc}") from None
 
 
-def parse_answers(text: str, source: str = "<memory>",
-                  parts_of: Callable[[str], Mapping[str, str]] = lambda participant: PARTS) -> list[Answer]:
+def parse_answers(
+    text: str, source: str = "<memory>", parts_of: Callable[[str], Mapping[str, str]] = lambda participant: PARTS
+) -> list[Answer]:
     """The answers of a CSV text; ``parts_of(participant)``: that participant's part -> algorithm."""
     reader = csv.DictReader(io.StringIO(text))
     header = [name.strip() for name in reader.fieldnames or []]
@@ -117,8 +141,14 @@ def parse_answers(text: str, source: str = "<memory>",
             continue  # a blank line
         try:
             participant = (row.get("participant") or "").strip()
-            answer = make_answer(participant, row.get("part"), row.get("algorithm"),
-                                 row.get("interest", ""), row.get("boredom_hardness", ""), parts=parts_of(participant))
+            answer = make_answer(
+                participant,
+                row.get("part"),
+                row.get("algorithm"),
+                row.get("interest", ""),
+                row.get("boredom_hardness", ""),
+                parts=parts_of(participant),
+            )
         except QuestionnaireError as exc:
             faults.append(f"{source}:{line}: {exc}")
             continue

@@ -18,8 +18,19 @@ import numpy as np
 from services.experiments.stats import format_p, mean_interval
 from services.experiments.virtual import VirtualResult
 
-SUMMARY_COLUMNS = ("algorithm", "engagement", "engagement_low", "engagement_high", "reward", "interest_mean",
-                   "interest_sd", "boredom_hardness_mean", "boredom_hardness_sd", "forgets", "seconds")
+SUMMARY_COLUMNS = (
+    "algorithm",
+    "engagement",
+    "engagement_low",
+    "engagement_high",
+    "reward",
+    "interest_mean",
+    "interest_sd",
+    "boredom_hardness_mean",
+    "boredom_hardness_sd",
+    "forgets",
+    "seconds",
+)
 PAIR_COLUMNS = ("a", "b", "metric", "mean_a", "mean_b", "t", "df", "p", "cohens_d", "hedges_g")
 
 
@@ -30,21 +41,38 @@ def summary_rows(result: VirtualResult) -> list[dict[str, object]]:
     for name, run in result.runs.items():
         e = run.mean_engagement
         low, high = mean_interval(e.mean(), e.std(ddof=1), n)
-        rows.append({
-            "algorithm": name, "engagement": float(e.mean()), "engagement_low": float(low),
-            "engagement_high": float(high), "reward": float(run.mean_reward.mean()),
-            "interest_mean": float(run.interest.mean()), "interest_sd": float(run.interest.std(ddof=1)),
-            "boredom_hardness_mean": float(run.boredom_hardness.mean()),
-            "boredom_hardness_sd": float(run.boredom_hardness.std(ddof=1)),
-            "forgets": float(run.forgets.mean()), "seconds": run.seconds,
-        })
+        rows.append(
+            {
+                "algorithm": name,
+                "engagement": float(e.mean()),
+                "engagement_low": float(low),
+                "engagement_high": float(high),
+                "reward": float(run.mean_reward.mean()),
+                "interest_mean": float(run.interest.mean()),
+                "interest_sd": float(run.interest.std(ddof=1)),
+                "boredom_hardness_mean": float(run.boredom_hardness.mean()),
+                "boredom_hardness_sd": float(run.boredom_hardness.std(ddof=1)),
+                "forgets": float(run.forgets.mean()),
+                "seconds": run.seconds,
+            }
+        )
     return rows
 
 
 def pair_rows(result: VirtualResult) -> list[dict[str, object]]:
     return [
-        {"a": a, "b": b, "metric": metric, "mean_a": t.mean_a, "mean_b": t.mean_b, "t": t.t, "df": t.df, "p": t.p,
-         "cohens_d": t.cohens_d, "hedges_g": t.hedges_g}
+        {
+            "a": a,
+            "b": b,
+            "metric": metric,
+            "mean_a": t.mean_a,
+            "mean_b": t.mean_b,
+            "t": t.t,
+            "df": t.df,
+            "p": t.p,
+            "cohens_d": t.cohens_d,
+            "hedges_g": t.hedges_g,
+        }
         for a, b, metric, t in result.comparisons()
     ]
 
@@ -71,11 +99,18 @@ def markdown(result: VirtualResult) -> str:
             f"| {r['reward']:+.2f} | {r['interest_mean']:+.2f} ± {r['interest_sd']:.2f} "
             f"| {r['boredom_hardness_mean']:+.2f} ± {r['boredom_hardness_sd']:.2f} | {r['forgets']:.2f} |"
         )
-    lines += ["", "Welch's t-test between algorithms (Hedges' g: a over b):", "",
-              "| a | b | metric | mean a | mean b | t | p | Hedges' g |", "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "Welch's t-test between algorithms (Hedges' g: a over b):",
+        "",
+        "| a | b | metric | mean a | mean b | t | p | Hedges' g |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in pair_rows(result):
-        lines.append(f"| {r['a']} | {r['b']} | {r['metric']} | {r['mean_a']:+.3f} | {r['mean_b']:+.3f} "
-                     f"| {r['t']:.2f} | {format_p(r['p'])} | {r['hedges_g']:+.2f} |")
+        lines.append(
+            f"| {r['a']} | {r['b']} | {r['metric']} | {r['mean_a']:+.3f} | {r['mean_b']:+.3f} "
+            f"| {r['t']:.2f} | {format_p(r['p'])} | {r['hedges_g']:+.2f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -109,14 +144,20 @@ def write_report(result: VirtualResult, out: Path, argv: list[str] | None = None
     files["per-step.csv"] = per_step.getvalue()
     record = {
         "config": msgspec.to_builtins(result.config),
-        "seeds": {"master": result.config.seed, "population": [result.config.seed, 0],
-                  "person_noise": [result.config.seed, 2], "answers": [result.config.seed, 3],
-                  "algorithms": {n: [result.config.seed, 1, "crc32(name)"] for n in result.runs}},
+        "seeds": {
+            "master": result.config.seed,
+            "population": [result.config.seed, 0],
+            "person_noise": [result.config.seed, 2],
+            "answers": [result.config.seed, 3],
+            "algorithms": {n: [result.config.seed, 1, "crc32(name)"] for n in result.runs},
+        },
         "command": argv,
         "provenance": provenance(),
         "summary": summary_rows(result),
-        "population": {"preference_mean": float(np.mean(result.preferences)),
-                       **{k: [float(v.min()), float(v.max())] for k, v in result.rates.items()}},
+        "population": {
+            "preference_mean": float(np.mean(result.preferences)),
+            **{k: [float(v.min()), float(v.max())] for k, v in result.rates.items()},
+        },
     }
     files["results.json"] = json.dumps(record, indent=2) + "\n"
     paths = []
@@ -144,6 +185,7 @@ def load_config(path: str | Path):
 # The data: session.json of each participant (design), questionnaire.csv (answers), each part's step
 # log (Figs. 7 and 8, degraded steps) and the session-summary.json that ``manami up`` writes (restarts)
 # where the part ran on the robot. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
+
 
 def figure_data_uri(figure) -> str:
     """A Matplotlib figure as a ``data:image/png;base64,...`` URI (the report embeds its figures)."""
@@ -189,24 +231,42 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
     logs = load_study_logs(folder)
     participants, parts = [], []
     for record in sessions:
-        participants.append({"id": record.participant, "order": record.order, "runner": record.runner,
-                             "complete": record.complete, "answers": by_participant.get(record.participant, {})})
+        participants.append(
+            {
+                "id": record.participant,
+                "order": record.order,
+                "runner": record.runner,
+                "complete": record.complete,
+                "answers": by_participant.get(record.participant, {}),
+            }
+        )
         for part in record.parts:
             steps = logs.get(record.participant, {}).get(part.algorithm, [])
-            parts.append({
-                "participant": record.participant, "part": part.part, "algorithm": part.algorithm, "seed": part.seed,
-                "status": part.status, "steps": part.steps, "degraded": sum(s.degraded for s in steps),
-                "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
-                "forgets": sum(s.forgot for s in steps),
-                "restarts": part_restarts(folder / record.participant / part.folder),
-                "duration": record.duration_seconds, "detail": part.detail,
-            })
+            parts.append(
+                {
+                    "participant": record.participant,
+                    "part": part.part,
+                    "algorithm": part.algorithm,
+                    "seed": part.seed,
+                    "status": part.status,
+                    "steps": part.steps,
+                    "degraded": sum(s.degraded for s in steps),
+                    "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
+                    "forgets": sum(s.forgot for s in steps),
+                    "restarts": part_restarts(folder / record.participant / part.folder),
+                    "duration": record.duration_seconds,
+                    "detail": part.detail,
+                }
+            )
     figures = {}
     if logs:
-        tables = {p: {a: replay_q_table(r, a, source=f"{folder}/{p}/{a}") for a, r in by.items()} for p, by in logs.items()}
+        tables = {
+            p: {a: replay_q_table(r, a, source=f"{folder}/{p}/{a}") for a, r in by.items()} for p, by in logs.items()
+        }
         figures["fig7"] = figure_data_uri(figure_q_tables(tables))
-        figures["fig8"] = figure_data_uri(figure_talk({p: {a: talk_scores(r) for a, r in by.items()}
-                                                       for p, by in logs.items()}))
+        figures["fig8"] = figure_data_uri(
+            figure_talk({p: {a: talk_scores(r) for a, r in by.items()} for p, by in logs.items()})
+        )
     welch_rows, analysis_error = [], ""
     try:
         results = analyze(answers) if answers else []
@@ -219,14 +279,24 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
         paper = {e.question: e for e in effects_from_results(paper_results())}
         for result, effect in zip(results, effects_from_results(results)):
             t, n = result.test, min(result.test.n_a, result.test.n_b)
-            welch_rows.append({
-                "question": QUESTION_NAMES[result.question], "frac": (t.mean_a, t.sd_a, t.n_a), "q": (t.mean_b, t.sd_b, t.n_b),
-                "t": t.t, "df": t.df, "p": t.p, "p_text": format_p(t.p), "d": t.cohens_d, "g": t.hedges_g,
-                "power_observed": power_ttest(t.cohens_d, n, 0.05) if math.isfinite(t.cohens_d) else math.nan,
-                "power_observed_welch": power_welch(effect, n, 0.05) if n >= 2 else math.nan,
-                "power_paper_effect": power_ttest(paper[result.question].cohens_d, n, 0.05),
-                "paper_d": paper[result.question].cohens_d, "n": n,
-            })
+            welch_rows.append(
+                {
+                    "question": QUESTION_NAMES[result.question],
+                    "frac": (t.mean_a, t.sd_a, t.n_a),
+                    "q": (t.mean_b, t.sd_b, t.n_b),
+                    "t": t.t,
+                    "df": t.df,
+                    "p": t.p,
+                    "p_text": format_p(t.p),
+                    "d": t.cohens_d,
+                    "g": t.hedges_g,
+                    "power_observed": power_ttest(t.cohens_d, n, 0.05) if math.isfinite(t.cohens_d) else math.nan,
+                    "power_observed_welch": power_welch(effect, n, 0.05) if n >= 2 else math.nan,
+                    "power_paper_effect": power_ttest(paper[result.question].cohens_d, n, 0.05),
+                    "paper_d": paper[result.question].cohens_d,
+                    "n": n,
+                }
+            )
     config = load_config(config_path)
     from importlib import metadata as _metadata
 
@@ -235,18 +305,30 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
     except _metadata.PackageNotFoundError:
         version = "not installed (a source tree)"
     return {
-        "study": str(folder), "participants": participants, "parts": parts, "figures": figures,
-        "welch": welch_rows, "analysis_error": analysis_error, "version": version, "provenance": provenance(),
+        "study": str(folder),
+        "participants": participants,
+        "parts": parts,
+        "figures": figures,
+        "welch": welch_rows,
+        "analysis_error": analysis_error,
+        "version": version,
+        "provenance": provenance(),
         "config": msgspec.json.format(msgspec.json.encode(config), indent=2).decode(),
         "config_source": config_path or "the defaults (and $MANAMI_CONFIG if set)",
-        "paper": PAPER, "restarts_file": "session-summary.json",
+        "paper": PAPER,
+        "restarts_file": "session-summary.json",
     }
 
 
 def study_report_html(study: str | Path, config_path: str | None = None) -> str:
     from jinja2 import Environment, PackageLoader, StrictUndefined, select_autoescape
 
-    environment = Environment(loader=PackageLoader("services.experiments", "templates"),
-                              autoescape=select_autoescape(["html"]), undefined=StrictUndefined)
-    environment.filters["num"] = lambda x, digits=2: "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+    environment = Environment(
+        loader=PackageLoader("services.experiments", "templates"),
+        autoescape=select_autoescape(["html"]),
+        undefined=StrictUndefined,
+    )
+    environment.filters["num"] = lambda x, digits=2: (
+        "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+    )
     return environment.get_template("study.html").render(**study_context(study, config_path))

@@ -42,8 +42,9 @@ class PartRunner(Protocol):
 
     def describe(self, duration_seconds: float) -> str: ...
 
-    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
-            say: Callable[[str], None]) -> PartResult: ...
+    def run(
+        self, algorithm: str, folder: Path, duration_seconds: float, seed: int, say: Callable[[str], None]
+    ) -> PartResult: ...
 
 
 def step_logs(folder: Path) -> list[Path]:
@@ -83,14 +84,16 @@ class SimulatedRunner:
     def describe(self, duration_seconds: float) -> str:
         return f"{self.steps} simulated steps"
 
-    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
-            say: Callable[[str], None]) -> PartResult:
+    def run(
+        self, algorithm: str, folder: Path, duration_seconds: float, seed: int, say: Callable[[str], None]
+    ) -> PartResult:
         """Run the part, or what is left of it: a folder with logged steps (an interrupted part)
         continues with the same person, taken again through the logged actions."""
         started = time.perf_counter()
         person, logged = self.person_after(folder, seed)
-        summary = run_offline_session(algorithm, steps=max(self.steps - logged, 0), seed=seed, data_dir=folder,
-                                      participant=person)
+        summary = run_offline_session(
+            algorithm, steps=max(self.steps - logged, 0), seed=seed, data_dir=folder, participant=person
+        )
         steps, log = count_steps(folder)
         return PartResult(steps=steps, seconds=time.perf_counter() - started, log=log or summary.log_path)
 
@@ -107,7 +110,10 @@ class SimulatedRunner:
         for record in records:
             response = person.respond(record.action)
             if (response.talk_seconds, response.distance_cm, response.emotion) != (
-                    record.talk_seconds, record.distance_cm, record.emotion):
+                record.talk_seconds,
+                record.distance_cm,
+                record.emotion,
+            ):
                 raise RuntimeError(f"{folder}: step {record.step} was not answered by this simulated person")
         return person, len(records)
 
@@ -136,12 +142,16 @@ class SimulatedRunner:
             freshness.append((1 - person.category_boredom[category]) * (1 - person.action_boredom[index]))
             response = person.respond(record.action)
             if (response.talk_seconds, response.distance_cm, response.emotion) != (
-                    record.talk_seconds, record.distance_cm, record.emotion):
+                record.talk_seconds,
+                record.distance_cm,
+                record.emotion,
+            ):
                 raise RuntimeError(f"{folder}: step {record.step} was not answered by this simulated person")
             engagement.append(response.engagement)
         noise = np.random.default_rng([seed, 3]).standard_normal((2, 1)) * answer_noise
-        interest, hardness = answer_questionnaire(np.array([np.mean(engagement)]), np.array([np.mean(freshness)]),
-                                                  np.array([person.preferences]), noise)
+        interest, hardness = answer_questionnaire(
+            np.array([np.mean(engagement)]), np.array([np.mean(freshness)]), np.array([person.preferences]), noise
+        )
         return int(interest[0]), int(hardness[0])
 
 
@@ -157,8 +167,14 @@ class RobotRunner:
     answering in real time (``manami up --paced``), the same person (``person_seed``) in both parts.
     """
 
-    def __init__(self, config: str | None = None, command: Sequence[str] | str | None = None,
-                 grace_seconds: float = 120.0, paced: bool = False, person_seed: int | None = None) -> None:
+    def __init__(
+        self,
+        config: str | None = None,
+        command: Sequence[str] | str | None = None,
+        grace_seconds: float = 120.0,
+        paced: bool = False,
+        person_seed: int | None = None,
+    ) -> None:
         if command is None:
             self.command = [sys.executable, "-m", "services.cli"]
         elif isinstance(command, str):
@@ -172,20 +188,31 @@ class RobotRunner:
         self.name = "rehearsal" if paced else "robot"
 
     def argv(self, algorithm: str, folder: Path, duration_seconds: float, seed: int | None = None) -> list[str]:
-        argv = [*self.command, "up", "--algorithm", algorithm, "--duration", f"{duration_seconds:g}",
-                "--data", str(folder)]
+        argv = [
+            *self.command,
+            "up",
+            "--algorithm",
+            algorithm,
+            "--duration",
+            f"{duration_seconds:g}",
+            "--data",
+            str(folder),
+        ]
         if seed is not None:
             argv += ["--set", f"learner.seed={seed}"]
         if self.paced:
-            argv += ["--paced"] + (["--set", f"participant.seed={self.person_seed}"] if self.person_seed is not None else [])
+            argv += ["--paced"] + (
+                ["--set", f"participant.seed={self.person_seed}"] if self.person_seed is not None else []
+            )
         return argv + (["--config", self.config] if self.config else [])
 
     def describe(self, duration_seconds: float) -> str:
         where = "rehearsed in real time with the simulated person" if self.paced else "on the robot"
         return f"{duration_seconds:g} s {where}"
 
-    def run(self, algorithm: str, folder: Path, duration_seconds: float, seed: int,
-            say: Callable[[str], None]) -> PartResult:
+    def run(
+        self, algorithm: str, folder: Path, duration_seconds: float, seed: int, say: Callable[[str], None]
+    ) -> PartResult:
         argv = self.argv(algorithm, folder, duration_seconds, seed)
         say("running: " + shlex.join(argv))
         started = time.perf_counter()
@@ -207,8 +234,7 @@ class RobotRunner:
             raise
         if code != 0:
             raise RuntimeError(
-                f"`{shlex.join(argv)}` exited with code {code} (its output is above); "
-                "the robot part did not complete"
+                f"`{shlex.join(argv)}` exited with code {code} (its output is above); the robot part did not complete"
             )
         restarts = session_restarts(folder)
         if restarts:  # manami up kept the part going; the steps around each restart are degraded

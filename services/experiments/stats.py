@@ -59,9 +59,17 @@ def welch_from_stats(mean_a: float, sd_a: float, n_a: int, mean_b: float, sd_b: 
         result = stats.ttest_ind_from_stats(mean_a, sd_a, n_a, mean_b, sd_b, n_b, equal_var=False)
     d = cohens_d(mean_a, sd_a, n_a, mean_b, sd_b, n_b)
     return Welch(
-        mean_a=float(mean_a), sd_a=float(sd_a), n_a=int(n_a), mean_b=float(mean_b), sd_b=float(sd_b), n_b=int(n_b),
-        t=float(result.statistic), df=welch_df(sd_a, n_a, sd_b, n_b), p=float(result.pvalue),
-        cohens_d=d, hedges_g=hedges_g(d, n_a, n_b),
+        mean_a=float(mean_a),
+        sd_a=float(sd_a),
+        n_a=int(n_a),
+        mean_b=float(mean_b),
+        sd_b=float(sd_b),
+        n_b=int(n_b),
+        t=float(result.statistic),
+        df=welch_df(sd_a, n_a, sd_b, n_b),
+        p=float(result.pvalue),
+        cohens_d=d,
+        hedges_g=hedges_g(d, n_a, n_b),
     )
 
 
@@ -77,9 +85,17 @@ def welch(a: np.ndarray | list[float], b: np.ndarray | list[float]) -> Welch:
     sd_a, sd_b = float(a.std(ddof=1)), float(b.std(ddof=1))
     d = cohens_d(float(a.mean()), sd_a, a.size, float(b.mean()), sd_b, b.size)
     return Welch(
-        mean_a=float(a.mean()), sd_a=sd_a, n_a=int(a.size), mean_b=float(b.mean()), sd_b=sd_b, n_b=int(b.size),
-        t=float(result.statistic), df=float(result.df), p=float(result.pvalue),
-        cohens_d=d, hedges_g=hedges_g(d, a.size, b.size),
+        mean_a=float(a.mean()),
+        sd_a=sd_a,
+        n_a=int(a.size),
+        mean_b=float(b.mean()),
+        sd_b=sd_b,
+        n_b=int(b.size),
+        t=float(result.statistic),
+        df=float(result.df),
+        p=float(result.pvalue),
+        cohens_d=d,
+        hedges_g=hedges_g(d, a.size, b.size),
     )
 
 

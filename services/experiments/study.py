@@ -112,7 +112,9 @@ def order_for(participant: str, order: str | None = None) -> str:
         return order
     number = participant_number(participant)
     if number is None:
-        raise StudyError(f"participant id {participant!r} ends in no number to counterbalance by; pass --order AB or BA")
+        raise StudyError(
+            f"participant id {participant!r} ends in no number to counterbalance by; pass --order AB or BA"
+        )
     return "AB" if number % 2 == 1 else "BA"
 
 
@@ -142,7 +144,9 @@ def load_session(study: str | os.PathLike[str], participant: str) -> SessionReco
     try:
         return msgspec.json.decode(file.read_bytes(), type=SessionRecord)
     except msgspec.DecodeError as exc:
-        raise StudyError(f"{file}: not a session record ({exc}); move it aside to start this participant again") from None
+        raise StudyError(
+            f"{file}: not a session record ({exc}); move it aside to start this participant again"
+        ) from None
 
 
 def save_session(study: Path, record: SessionRecord) -> None:
@@ -160,21 +164,40 @@ def save_session(study: Path, record: SessionRecord) -> None:
         raise
 
 
-def new_session(participant: str, order: str, runner: str, duration: float, pause: float,
-                algorithms: tuple[str, ...] = tuple(PARTS.values()),
-                steps_per_part: int | None = None) -> SessionRecord:
+def new_session(
+    participant: str,
+    order: str,
+    runner: str,
+    duration: float,
+    pause: float,
+    algorithms: tuple[str, ...] = tuple(PARTS.values()),
+    steps_per_part: int | None = None,
+) -> SessionRecord:
     seed = participant_seed(participant)
     named = check_algorithms(algorithms)
     parts = [
         PartRecord(part=part, algorithm=named[part], folder=f"{part}-{named[part]}", seed=seed * 2 + index)
         for index, part in enumerate(order)
     ]
-    return SessionRecord(participant=participant, order=order, runner=runner, duration_seconds=duration,
-                         pause_seconds=pause, parts=parts, steps_per_part=steps_per_part)
+    return SessionRecord(
+        participant=participant,
+        order=order,
+        runner=runner,
+        duration_seconds=duration,
+        pause_seconds=pause,
+        parts=parts,
+        steps_per_part=steps_per_part,
+    )
 
 
-def apply_flags(record: SessionRecord, runner: str, duration: float | None, pause: float | None,
-                steps: int | None, redo: str | None = None) -> list[str]:
+def apply_flags(
+    record: SessionRecord,
+    runner: str,
+    duration: float | None,
+    pause: float | None,
+    steps: int | None,
+    redo: str | None = None,
+) -> list[str]:
     """Flags given again for a saved participant: they win over session.json unless a part (other than
     the one being redone) already ran with the saved values; then StudyError says why. Returns what changed."""
     ran = [p for p in record.parts if p.part != redo and (p.status != "pending" or p.steps)]
@@ -210,8 +233,9 @@ def apply_flags(record: SessionRecord, runner: str, duration: float | None, paus
     return changed
 
 
-def countdown(seconds: float, say: Callable[[str], None], sleep: Callable[[float], None] = time.sleep,
-              every: float = 1.0) -> None:
+def countdown(
+    seconds: float, say: Callable[[str], None], sleep: Callable[[float], None] = time.sleep, every: float = 1.0
+) -> None:
     """The pause between parts, its time left said at the start and every ``every`` seconds (a
     terminal's line is redrawn every second); Ctrl-C ends the whole command."""
     remaining, said = seconds, None
@@ -256,20 +280,29 @@ def run_participant(
         if redo not in PARTS:
             raise StudyError(f"redo {redo!r} is not one of {sorted(PARTS)}")
     if record is None:
-        record = new_session(participant, wanted, runner.name,
-                             600.0 if duration_seconds is None else duration_seconds,
-                             120.0 if pause_seconds is None else pause_seconds,
-                             algorithms or tuple(PARTS.values()), steps)
+        record = new_session(
+            participant,
+            wanted,
+            runner.name,
+            600.0 if duration_seconds is None else duration_seconds,
+            120.0 if pause_seconds is None else pause_seconds,
+            algorithms or tuple(PARTS.values()),
+            steps,
+        )
     else:
         if algorithms is not None and tuple(record.algorithms.values()) != tuple(algorithms):
-            raise StudyError(f"{participant} already runs parts A, B with {', '.join(record.algorithms.values())} "
-                             f"(session.json); not {', '.join(algorithms)}")
+            raise StudyError(
+                f"{participant} already runs parts A, B with {', '.join(record.algorithms.values())} "
+                f"(session.json); not {', '.join(algorithms)}"
+            )
         if order is not None and record.order != wanted:
             raise StudyError(f"{participant} already runs in order {record.order} (session.json); not {wanted}")
         for change in apply_flags(record, runner.name, duration_seconds, pause_seconds, steps, redo):
             say(f"{participant}: {change}")
     if redo is not None and record.part(redo).status == "done":
-        raise StudyError(f"{participant} part {redo} is done; its data stays (move the folder aside by hand to redo it)")
+        raise StudyError(
+            f"{participant} part {redo} is done; its data stays (move the folder aside by hand to redo it)"
+        )
     save_session(folder, record)
     ran_one = False
     for part in record.parts:
@@ -297,8 +330,7 @@ def run_participant(
         if continuing:
             length = max(record.duration_seconds - part.seconds, 1.0)
             steps_left = getattr(runner, "steps", None)
-            to_go = (f"{steps_left - part.steps} simulated steps" if steps_left is not None
-                     else runner.describe(length))
+            to_go = f"{steps_left - part.steps} simulated steps" if steps_left is not None else runner.describe(length)
             say(f"{participant} part {part.part}: continuing {part.algorithm} after step {part.steps}, {to_go} to go")
         else:
             say(f"{participant} part {part.part}: {part.algorithm}, {runner.describe(length)}")
@@ -318,8 +350,10 @@ def run_participant(
                 part.status, part.detail = "failed", f"{type(exc).__name__}: {exc}"
             save_session(folder, record)
             if isinstance(exc, KeyboardInterrupt):
-                say(f"{participant} part {part.part} interrupted at step {part.steps}; "
-                    f"`manami experiment run {participant}` continues it")
+                say(
+                    f"{participant} part {part.part} interrupted at step {part.steps}; "
+                    f"`manami experiment run {participant}` continues it"
+                )
             raise
         part.status, part.finished, part.steps = "done", time.time(), result.steps
         part.seconds += time.monotonic() - began

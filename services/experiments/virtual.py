@@ -124,7 +124,9 @@ class VirtualResult:
         run = self.runs[name]
         return mean_interval(run.engagement_mean, run.engagement_sd, self.config.participants, level)
 
-    def comparisons(self, metrics: tuple[str, ...] = QUESTIONS + ("mean_engagement",)) -> list[tuple[str, str, str, Welch]]:
+    def comparisons(
+        self, metrics: tuple[str, ...] = QUESTIONS + ("mean_engagement",)
+    ) -> list[tuple[str, str, str, Welch]]:
         """Welch's test for every pair of algorithms and every metric: (a, b, metric, result)."""
         out = []
         for a, b in itertools.combinations(self.config.algorithms, 2):
@@ -146,8 +148,10 @@ def draw_population(config: VirtualConfig, catalogue: Catalogue) -> tuple[np.nda
     preferences = draw_preferences(rng, config.participants, catalogue.n_categories, config.preference_range)
     if config.person.preferences is not None:  # every participant with the preferences given
         if len(config.person.preferences) != catalogue.n_categories:
-            raise ValueError(f"person.preferences has {len(config.person.preferences)} values, "
-                             f"the catalogue {catalogue.n_categories} categories")
+            raise ValueError(
+                f"person.preferences has {len(config.person.preferences)} values, "
+                f"the catalogue {catalogue.n_categories} categories"
+            )
         preferences = np.tile(np.asarray(config.person.preferences, dtype=float), (config.participants, 1))
     p = config.person
     rates = {name: np.full(config.participants, getattr(p, name)) for name in BOREDOM_RANGES}
@@ -183,8 +187,13 @@ def run_algorithm(
     """One algorithm's sessions with every participant, all in step."""
     n, steps = config.participants, config.steps
     if policy is None:
-        policy = make_policy(name, n, catalogue, np.random.default_rng(seed_sequence(config.seed, 1, algorithm_key(name))),
-                             config.learner)
+        policy = make_policy(
+            name,
+            n,
+            catalogue,
+            np.random.default_rng(seed_sequence(config.seed, 1, algorithm_key(name))),
+            config.learner,
+        )
     population = Population(catalogue, preferences, config.person, **rates)
     scorer = Scorer(config.person, config.learner.rewards)
     person_rng = np.random.default_rng(seed_sequence(config.seed, 2))

@@ -17,11 +17,15 @@ from services.faults.session import PROBLEM
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scenarios", nargs="*", metavar="SCENARIO",
-                        help=f"which to run (default: all): {', '.join(SCENARIOS)}")
+    parser.add_argument(
+        "scenarios", nargs="*", metavar="SCENARIO", help=f"which to run (default: all): {', '.join(SCENARIOS)}"
+    )
     parser.add_argument("--quick", action="store_true", help="fewer faults each (what the tests run; about 2 min)")
-    parser.add_argument("--work", metavar="DIR",
-                        help="keep every robot's folder (logs, step log, state) here; default: a temporary folder")
+    parser.add_argument(
+        "--work",
+        metavar="DIR",
+        help="keep every robot's folder (logs, step log, state) here; default: a temporary folder",
+    )
     parser.add_argument("--json", metavar="FILE", help="also write the reports as JSON")
 
 

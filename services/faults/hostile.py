@@ -85,18 +85,45 @@ def template(key: str, robot: str, step: int) -> dict[str, Any]:
     if kind is SenseRequest:
         return {"type": "sense", "robot": robot, "step": step, "sensor": key.rsplit("/", 1)[1], "timeout": 1.0}
     if kind is ParticipantResponse:
-        return {"type": "response", "robot": robot, "step": step, "action": "joke_owl", "talk_seconds": 3.0,
-                "distance_cm": 50.0, "emotion": "neutral", "engagement": 0.5}
+        return {
+            "type": "response",
+            "robot": robot,
+            "step": step,
+            "action": "joke_owl",
+            "talk_seconds": 3.0,
+            "distance_cm": 50.0,
+            "emotion": "neutral",
+            "engagement": 0.5,
+        }
     action = load_catalogue().actions[0]
     return {"type": "action", "robot": robot, "step": step, "category": 0, "action": msgspec.to_builtins(action)}
 
 
 _HOSTILE_NUMBERS: tuple[Any, ...] = (
-    -1, -1.0, -1e300, math.nan, math.inf, -math.inf, 2**63 - 1, -(2**63), 2**64 - 1, MAX_STEP + 1, 10**18, 86401.0,
+    -1,
+    -1.0,
+    -1e300,
+    math.nan,
+    math.inf,
+    -math.inf,
+    2**63 - 1,
+    -(2**63),
+    2**64 - 1,
+    MAX_STEP + 1,
+    10**18,
+    86401.0,
     1e308,
 )
 _HOSTILE_STRINGS: tuple[str, ...] = (
-    "", "bored", "HAPPY", "x" * 65, "../../etc/passwd", "robot\x00id", "ロボット", "another_robot", "r" * 40_000,
+    "",
+    "bored",
+    "HAPPY",
+    "x" * 65,
+    "../../etc/passwd",
+    "robot\x00id",
+    "ロボット",
+    "another_robot",
+    "r" * 40_000,
 )
 _WRONG_TYPES: tuple[Any, ...] = (None, True, "7", b"\x00\x01", [], [1, 2], {}, {"a": 1}, 3.5, -4)
 
@@ -117,8 +144,10 @@ def _random_object(rng: random.Random, depth: int = 0) -> Any:
         return rng.randbytes(rng.randrange(16))
     if choice in (6, 7):
         return [_random_object(rng, depth + 1) for _ in range(rng.randrange(5))]
-    return {rng.choice(("type", "robot", "step", "seconds", "x", "")): _random_object(rng, depth + 1)
-            for _ in range(rng.randrange(5))}
+    return {
+        rng.choice(("type", "robot", "step", "seconds", "x", "")): _random_object(rng, depth + 1)
+        for _ in range(rng.randrange(5))
+    }
 
 
 def _mutated(base: dict[str, Any], rng: random.Random, values: tuple[Any, ...]) -> dict[str, Any]:
@@ -225,12 +254,25 @@ def bad_payloads(key: str, robot: str, rng: random.Random, count: int) -> list[b
 def hostile_selectors(robot: str, rng: random.Random, count: int) -> list[str]:
     """Gets on every queryable with parameters that are not what it expects."""
     queryables = [keys.response(robot), keys.pose(robot)] + [keys.status(robot, s) for s in ("learner", *SERVICES)]
-    junk = ["step=" + "9" * 5000, "step=-1", "step=²", "step=1e9", "step=", "step", "a=b;step=0x10", "step=%00",
-            "step=" + "1" * 11, "=" * 100]
+    junk = [
+        "step=" + "9" * 5000,
+        "step=-1",
+        "step=²",
+        "step=1e9",
+        "step=",
+        "step",
+        "a=b;step=0x10",
+        "step=%00",
+        "step=" + "1" * 11,
+        "=" * 100,
+    ]
     out = []
     for i in range(count):
-        parameters = junk[i % len(junk)] if i < len(junk) * 2 else "".join(
-            rng.choice("abcdefghijstep=0123456789;&") for _ in range(rng.randrange(1, 60)))
+        parameters = (
+            junk[i % len(junk)]
+            if i < len(junk) * 2
+            else "".join(rng.choice("abcdefghijstep=0123456789;&") for _ in range(rng.randrange(1, 60)))
+        )
         out.append(f"{rng.choice(queryables)}?{parameters}")
     return out
 
@@ -247,8 +289,18 @@ class Plan:
     queries: int
 
 
-QUICK = Plan(per_key=120, huge_per_key=2, oversized=(32 << 20,), flood_seconds=2.0, flood_rate=2000, stale_per_key=10, queries=40)
-FULL = Plan(per_key=1000, huge_per_key=6, oversized=(64 << 20, 64 << 20), flood_seconds=10.0, flood_rate=4000, stale_per_key=50, queries=300)
+QUICK = Plan(
+    per_key=120, huge_per_key=2, oversized=(32 << 20,), flood_seconds=2.0, flood_rate=2000, stale_per_key=10, queries=40
+)
+FULL = Plan(
+    per_key=1000,
+    huge_per_key=6,
+    oversized=(64 << 20, 64 << 20),
+    flood_seconds=10.0,
+    flood_rate=4000,
+    stale_per_key=50,
+    queries=300,
+)
 
 
 @dataclass
@@ -356,7 +408,8 @@ def _tokens(session: zenoh.Session, robot: str, rng: random.Random, tally: Tally
     """Liveliness tokens of services that do not exist, coming and going (the learner and motion watch them)."""
     names = [f"bogus{i}" for i in range(count // 2)] + [
         "".join(rng.choice("abcdefghijklmnopqrstuvwxyz0123456789_-") for _ in range(rng.randrange(1, 60)))
-        for _ in range(count - count // 2)]
+        for _ in range(count - count // 2)
+    ]
     held = [session.liveliness().declare_token(f"{keys.prefix(robot)}/{name}/alive") for name in names]
     time.sleep(0.2)
     for token in held:
@@ -380,15 +433,25 @@ def _check_log(
             if record.step > first_heard:  # (a step before this session's subscriber was matched is not checked)
                 problems.append(f"step {record.step}: no participant response was heard")
         elif (record.talk_seconds, record.distance_cm, record.emotion) != (
-            response.talk_seconds, response.distance_cm, response.emotion,
+            response.talk_seconds,
+            response.distance_cm,
+            response.emotion,
         ):
-            problems.append(f"step {record.step}: readings {(record.talk_seconds, record.distance_cm, record.emotion)}"
-                            f" are not the participant's {(response.talk_seconds, response.distance_cm, response.emotion)}")
+            problems.append(
+                f"step {record.step}: readings {(record.talk_seconds, record.distance_cm, record.emotion)}"
+                f" are not the participant's {(response.talk_seconds, response.distance_cm, response.emotion)}"
+            )
         score = talk_score(record.talk_seconds) + distance_score(record.distance_cm) + emotion_score(record.emotion)
         next_state = state_from_score(score)
-        if (record.score, record.next_state, record.reward) != (score, next_state, reward_for(next_state, params.rewards)):
-            problems.append(f"step {record.step}: score/state/reward {record.score}/{record.next_state}/{record.reward}"
-                            f" do not follow from its readings")
+        if (record.score, record.next_state, record.reward) != (
+            score,
+            next_state,
+            reward_for(next_state, params.rewards),
+        ):
+            problems.append(
+                f"step {record.step}: score/state/reward {record.score}/{record.next_state}/{record.reward}"
+                f" do not follow from its readings"
+            )
 
 
 _WARNING = re.compile(r"dropped a bad payload on (\S+):")
@@ -473,8 +536,9 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         for key, (_, listeners) in LISTENED.items():
             absolute = f"{keys.prefix(robot.id)}/{key}"
             sent = tally.sent.get(key, 0)
-            deltas = [after.get(s, before[s]).dropped.get(absolute, 0) - before[s].dropped.get(absolute, 0)
-                      for s in listeners]
+            deltas = [
+                after.get(s, before[s]).dropped.get(absolute, 0) - before[s].dropped.get(absolute, 0) for s in listeners
+            ]
             if not all(sent <= delta <= sent + extra for delta in deltas):
                 problems.append(f"{key}: {deltas} drops counted for {sent} bad payloads and {extra} oversized sent")
                 rejected += min(min(deltas), sent)

@@ -20,11 +20,11 @@ from services.testing import TestRobot, wait_until
 
 #: moment -> (the message that marks it, the longest wait after it before the kill)
 MOMENTS: dict[str, tuple[str, float]] = {
-    "acting": ("learner/action", 0.2),           # motion takes 0.25 s
-    "talk wait": ("learner/sense/talk", 0.2),    # audio takes 0.25 s
+    "acting": ("learner/action", 0.2),  # motion takes 0.25 s
+    "talk wait": ("learner/sense/talk", 0.2),  # audio takes 0.25 s
     "distance wait": ("learner/sense/distance", 0.15),
     "emotion wait": ("learner/sense/emotion", 0.15),
-    "settling": ("vision/emotion", 0.003),       # the learner scores, saves and logs right now
+    "settling": ("vision/emotion", 0.003),  # the learner scores, saves and logs right now
     "after a step": ("learner/step", 0.0),
 }
 
@@ -68,7 +68,11 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     notes = [f"killed {', '.join(f'{n} x {m}' for m, n in killed_in.items())}; restart to its first action"]
     notes += problem_notes(check, robot.logs)
     return FaultReport(
-        name="learner-kill", faults_injected=sum(killed_in.values()), steps_completed=check.steps,
-        steps_lost=check.lost, steps_duplicated=check.duplicated, recovery_seconds=[round(r, 3) for r in recoveries],
+        name="learner-kill",
+        faults_injected=sum(killed_in.values()),
+        steps_completed=check.steps,
+        steps_lost=check.lost,
+        steps_duplicated=check.duplicated,
+        recovery_seconds=[round(r, 3) for r in recoveries],
         notes="; ".join(notes),
     )

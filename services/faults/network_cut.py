@@ -44,15 +44,33 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     try:
         router = f"tcp/{hosts.robot_ip}:{robot.port}"
         robot_side = robot.spawn(
-            "up", "--only", ",".join(("router", *ROBOT_SERVICES)), "--listen", router, "--data", str(folder / "robot"),
-            name="robot-host", wrapper=hosts.run_in(hosts.robot),
+            "up",
+            "--only",
+            ",".join(("router", *ROBOT_SERVICES)),
+            "--listen",
+            router,
+            "--data",
+            str(folder / "robot"),
+            name="robot-host",
+            wrapper=hosts.run_in(hosts.robot),
         )
         for name in ROBOT_SERVICES:
             log = folder / "robot" / "logs" / f"{name}.log"
-            wait_until(lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(), 30,
-                       f"{name} on the robot host")
-        learner = robot.spawn("run", "learner", "--connect", router, "--set", "learner.step_interval=0.1",
-                              name="learner", wrapper=hosts.run_in(hosts.pc))
+            wait_until(
+                lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(),
+                30,
+                f"{name} on the robot host",
+            )
+        learner = robot.spawn(
+            "run",
+            "learner",
+            "--connect",
+            router,
+            "--set",
+            "learner.step_interval=0.1",
+            name="learner",
+            wrapper=hosts.run_in(hosts.pc),
+        )
         wait_until(lambda: len(robot.steps()) >= 5, 60, "5 steps over the link")
         for cut in cuts:
             cut_at = time.time()
@@ -62,15 +80,18 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             restored = time.time()
 
             def whole_step_after(restored: float = restored) -> StepRecord | None:
-                return next((r for r in robot.steps()
-                             if r.time > restored and not r.degraded and not r.missing_actuators), None)
+                return next(
+                    (r for r in robot.steps() if r.time > restored and not r.degraded and not r.missing_actuators), None
+                )
 
             first = wait_until(whole_step_after, 60, f"a whole step after a {cut:g} s cut")
             recoveries.append(round(first.time - restored, 3))
             during = [r for r in robot.steps() if cut_at < r.time <= first.time and r is not first]
             hit = sum(1 for r in during if r.degraded or r.missing_actuators)
-            notes.append(f"cut {cut:g} s: {len(during)} steps in between ({hit} degraded), whole again "
-                         f"{recoveries[-1]:.2f} s after the link")
+            notes.append(
+                f"cut {cut:g} s: {len(during)} steps in between ({hit} degraded), whole again "
+                f"{recoveries[-1]:.2f} s after the link"
+            )
         waits = learner.log_text().count("waiting before step")
         notes.append(f"the learner waited for the robot {waits} time(s)")
         stopped = [p.name for p in (robot_side, learner) if not p.running()]
@@ -83,6 +104,11 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     check = check_session(robot.data)
     notes += problem_notes(check, folder)
     return FaultReport(
-        name="network-cut", faults_injected=len(cuts), steps_completed=check.steps, steps_lost=check.lost,
-        steps_duplicated=check.duplicated, recovery_seconds=recoveries, notes="; ".join(notes),
+        name="network-cut",
+        faults_injected=len(cuts),
+        steps_completed=check.steps,
+        steps_lost=check.lost,
+        steps_duplicated=check.duplicated,
+        recovery_seconds=recoveries,
+        notes="; ".join(notes),
     )

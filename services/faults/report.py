@@ -36,21 +36,49 @@ def table(reports: Iterable[FaultReport]) -> str:
     """The reports as one plain-text table, a total row, and each scenario's notes below it."""
     reports = list(reports)
     rows = [
-        (r.name, str(r.faults_injected), str(r.steps_completed), str(r.steps_lost), str(r.steps_duplicated),
-         str(r.bad_inputs_tried), str(r.bad_inputs_rejected), _seconds(r.recovery_seconds, "median"),
-         _seconds(r.recovery_seconds, "max"))
+        (
+            r.name,
+            str(r.faults_injected),
+            str(r.steps_completed),
+            str(r.steps_lost),
+            str(r.steps_duplicated),
+            str(r.bad_inputs_tried),
+            str(r.bad_inputs_rejected),
+            _seconds(r.recovery_seconds, "median"),
+            _seconds(r.recovery_seconds, "max"),
+        )
         for r in reports
     ]
     every = [s for r in reports for s in r.recovery_seconds]
-    rows.append(("total", *(str(sum(getattr(r, f) for r in reports)) for f in (
-        "faults_injected", "steps_completed", "steps_lost", "steps_duplicated", "bad_inputs_tried",
-        "bad_inputs_rejected")), _seconds(every, "median"), _seconds(every, "max")))
+    rows.append(
+        (
+            "total",
+            *(
+                str(sum(getattr(r, f) for r in reports))
+                for f in (
+                    "faults_injected",
+                    "steps_completed",
+                    "steps_lost",
+                    "steps_duplicated",
+                    "bad_inputs_tried",
+                    "bad_inputs_rejected",
+                )
+            ),
+            _seconds(every, "median"),
+            _seconds(every, "max"),
+        )
+    )
     widths = [max(len(row[i]) for row in (COLUMNS, *rows)) for i in range(len(COLUMNS))]
 
     def line(row: tuple[str, ...]) -> str:
         return "  ".join(cell.ljust(w) if i == 0 else cell.rjust(w) for i, (cell, w) in enumerate(zip(row, widths)))
 
-    out = [line(COLUMNS), "  ".join("-" * w for w in widths), *(line(row) for row in rows[:-1]),
-           "  ".join("-" * w for w in widths), line(rows[-1])]
+    out = [
+        line(COLUMNS),
+        "  ".join("-" * w for w in widths),
+        *(line(row) for row in rows[:-1]),
+        "  ".join("-" * w for w in widths),
+        line(rows[-1]),
+    ]
     notes = [f"{r.name}: {r.notes}" for r in reports if r.notes]
     return "\n".join(out + ([""] + notes if notes else []))

@@ -51,8 +51,10 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 recoveries.append(round(time.monotonic() - resumed, 3))
                 during = [r for r in robot.steps() if frozen_at < r.time < resumed_wall]
                 without = sum(not took_part(r, target) for r in during)
-                notes.append(f"{target} frozen {seconds:g} s: {len(during)} steps ({without} without it), "
-                             f"used again {recoveries[-1]:.2f} s after SIGCONT")
+                notes.append(
+                    f"{target} frozen {seconds:g} s: {len(during)} steps ({without} without it), "
+                    f"used again {recoveries[-1]:.2f} s after SIGCONT"
+                )
         stopped = [name for name, p in [*processes.items(), ("learner", learner)] if not p.running()]
         if stopped:
             notes.append(f"{PROBLEM}stopped by themselves: {', '.join(stopped)}")
@@ -64,6 +66,11 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     check = check_session(robot.data)
     notes += problem_notes(check, robot.logs)
     return FaultReport(
-        name="service-hang", faults_injected=faults, steps_completed=check.steps, steps_lost=check.lost,
-        steps_duplicated=check.duplicated, recovery_seconds=recoveries, notes="; ".join(notes),
+        name="service-hang",
+        faults_injected=faults,
+        steps_completed=check.steps,
+        steps_lost=check.lost,
+        steps_duplicated=check.duplicated,
+        recovery_seconds=recoveries,
+        notes="; ".join(notes),
     )

@@ -19,9 +19,14 @@ from services.faults.session import PROBLEM, ROBOT_SERVICES, check_session, prob
 from services.testing import TestRobot, wait_until
 
 TARGETS = (*ROBOT_SERVICES, "router")
-LEARNER = {"bus__mode": "client", "learner__step_interval": 0.05, "learner__deadlines__talk": 1.0,
-           "learner__deadlines__distance": 1.0, "learner__deadlines__emotion": 1.0,
-           "learner__deadlines__actuators": 1.0}
+LEARNER = {
+    "bus__mode": "client",
+    "learner__step_interval": 0.05,
+    "learner__deadlines__talk": 1.0,
+    "learner__deadlines__distance": 1.0,
+    "learner__deadlines__emotion": 1.0,
+    "learner__deadlines__actuators": 1.0,
+}
 
 
 def took_part(record: StepRecord, target: str) -> bool:
@@ -58,7 +63,9 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                     raise RuntimeError(f"the learner stopped while {target} was away:\n{learner.log_text()}")
                 processes[target] = robot.start(target, log_name=f"{target}-{round_ + 1}")
                 back, back_wall = time.monotonic(), time.time()
-                while_away.setdefault(target, []).extend(r for r in robot.steps() if under_way < r.step and r.time < back_wall)
+                while_away.setdefault(target, []).extend(
+                    r for r in robot.steps() if under_way < r.step and r.time < back_wall
+                )
 
                 def used_again(back_wall: float = back_wall, target: str = target) -> StepRecord | None:
                     return next((r for r in robot.steps() if r.time > back_wall and took_part(r, target)), None)
@@ -79,13 +86,20 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 what = f"without {target}"
             else:
                 shown, what = len(records), "settled"
-            notes.append(f"{target}: {len(records)} steps while away ({shown} {what}), back in "
-                         f"{'/'.join(f'{t:.2f}' for t in back_in[target])} s")
+            notes.append(
+                f"{target}: {len(records)} steps while away ({shown} {what}), back in "
+                f"{'/'.join(f'{t:.2f}' for t in back_in[target])} s"
+            )
     finally:
         robot.stop_all()
     check = check_session(robot.data)
     notes += problem_notes(check, robot.logs)
     return FaultReport(
-        name="service-restart", faults_injected=faults, steps_completed=check.steps, steps_lost=check.lost,
-        steps_duplicated=check.duplicated, recovery_seconds=recoveries, notes="; ".join(notes),
+        name="service-restart",
+        faults_injected=faults,
+        steps_completed=check.steps,
+        steps_lost=check.lost,
+        steps_duplicated=check.duplicated,
+        recovery_seconds=recoveries,
+        notes="; ".join(notes),
     )

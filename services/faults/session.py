@@ -101,9 +101,14 @@ class SessionCheck(msgspec.Struct, kw_only=True):
 
 def same_learner(a: Learner, b: Learner) -> str | None:
     """What differs between two learners' whole state (``None``: nothing)."""
-    for what, get in (("Q-table", lambda x: x.q.tolist()), ("timers", lambda x: list(x.tau)),
-                      ("penalty count", lambda x: x.penalty_count), ("state", lambda x: x.state),
-                      ("step", lambda x: x.step), ("RNG", lambda x: x.rng.getstate())):
+    for what, get in (
+        ("Q-table", lambda x: x.q.tolist()),
+        ("timers", lambda x: list(x.tau)),
+        ("penalty count", lambda x: x.penalty_count),
+        ("state", lambda x: x.state),
+        ("step", lambda x: x.step),
+        ("RNG", lambda x: x.rng.getstate()),
+    ):
         if get(a) != get(b):
             return f"{what} differs ({get(a)!r:.80} vs {get(b)!r:.80})"
     return None

@@ -44,8 +44,13 @@ LOG_SCHEMA: dict[str, Any] = {
     "title": "foxglove.Log",
     "type": "object",
     "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
-                                                       "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999}}},
+        "timestamp": {
+            "type": "object",
+            "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+            },
+        },
         "level": {"type": "integer", "minimum": 0, "maximum": 5},
         "message": {"type": "string"},
         "name": {"type": "string"},
@@ -67,10 +72,16 @@ def log_json(line: LogLine) -> bytes:
     """A log line as foxglove.Log in JSON (what ``manami record`` writes on ``LOG_TOPIC``)."""
     seconds = math.floor(line.time)
     nanoseconds = min(999_999_999, round((line.time - seconds) * 1e9))  # t * 1e9 would lose the ns in a float
-    return msgspec.json.encode({
-        "timestamp": {"sec": seconds, "nsec": nanoseconds},
-        "level": LEVEL_NUMBERS[line.level], "message": line.message, "name": line.name, "file": "", "line": 0,
-    })
+    return msgspec.json.encode(
+        {
+            "timestamp": {"sec": seconds, "nsec": nanoseconds},
+            "level": LEVEL_NUMBERS[line.level],
+            "message": line.message,
+            "name": line.name,
+            "file": "",
+            "line": 0,
+        }
+    )
 
 
 def step_log_lines(key: str, message: object) -> list[LogLine]:
@@ -80,19 +91,34 @@ def step_log_lines(key: str, message: object) -> list[LogLine]:
     name = f"{message.robot}/learner"
     lines = []
     if message.forgot:
-        lines.append(LogLine(Level.INFO, f"step {message.step}: forgot, the {message.algorithm} Q-table was reset",
-                             name, message.time))
+        lines.append(
+            LogLine(
+                Level.INFO,
+                f"step {message.step}: forgot, the {message.algorithm} Q-table was reset",
+                name,
+                message.time,
+            )
+        )
     if message.degraded:
         parts = []
         if message.degraded_sensors:
             parts.append("no reading from " + ", ".join(message.degraded_sensors))
         if message.missing_actuators:
             parts.append("not done: " + ", ".join(message.missing_actuators))
-        lines.append(LogLine(Level.WARNING, f"step {message.step}: degraded ({'; '.join(parts) or 'degraded'})",
-                             name, message.time))
+        lines.append(
+            LogLine(
+                Level.WARNING, f"step {message.step}: degraded ({'; '.join(parts) or 'degraded'})", name, message.time
+            )
+        )
     for marker in message.markers:
-        lines.append(LogLine(Level.INFO, f"step {message.step}: marker {marker.note!r}"
-                             + (f" from {marker.source}" if marker.source else ""), name, marker.time))
+        lines.append(
+            LogLine(
+                Level.INFO,
+                f"step {message.step}: marker {marker.note!r}" + (f" from {marker.source}" if marker.source else ""),
+                name,
+                marker.time,
+            )
+        )
     return lines
 
 
@@ -161,8 +187,14 @@ def control_of_call(service: str, payload: bytes, bridged: str, now: float | Non
         raise BadServiceCall(f"{service}: this bridge serves robot {bridged!r}, not {robot!r}")
     try:
         command = msgspec.convert(
-            {"robot": robot, "command": service, "step": call.step, "note": call.note,
-             "time": time.time() if now is None else now, "source": "foxglove"},
+            {
+                "robot": robot,
+                "command": service,
+                "step": call.step,
+                "note": call.note,
+                "time": time.time() if now is None else now,
+                "source": "foxglove",
+            },
             ControlCommand,
         )
     except msgspec.ValidationError as exc:

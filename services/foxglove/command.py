@@ -38,19 +38,29 @@ from services.foxglove.bridge import (
 from services.tools.common import decode_any
 
 log = logging.getLogger("manami.foxglove")
-MISSING = ("manami foxglove needs the foxglove extra (foxglove-sdk): "
-           "pip install 'manami[foxglove]', or make setup in a checkout")
+MISSING = (
+    "manami foxglove needs the foxglove extra (foxglove-sdk): "
+    "pip install 'manami[foxglove]', or make setup in a checkout"
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
-    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)")
+    parser.add_argument(
+        "--connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to (bus.connect)"
+    )
     parser.add_argument("--mode", choices=["auto", "peer", "client"], help="Zenoh mode (default: client)")
-    parser.add_argument("--listen", default="127.0.0.1", metavar="ADDRESS",
-                        help="address the WebSocket server listens on (default: 127.0.0.1, this machine only; "
-                        "0.0.0.0 opens it to the network)")
+    parser.add_argument(
+        "--listen",
+        default="127.0.0.1",
+        metavar="ADDRESS",
+        help="address the WebSocket server listens on (default: 127.0.0.1, this machine only; "
+        "0.0.0.0 opens it to the network)",
+    )
     parser.add_argument("--port", type=int, default=8765, help="WebSocket port (default: 8765; 0: any free port)")
-    parser.add_argument("--all-robots", action="store_true", help="bridge every robot on the bus, not just the config's")
+    parser.add_argument(
+        "--all-robots", action="store_true", help="bridge every robot on the bus, not just the config's"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -80,12 +90,19 @@ def run(args: argparse.Namespace) -> int:
         if channel is None:
             schema = foxglove.Schema(name=schema_name(kind), encoding=SCHEMA_ENCODING, data=schema_bytes(kind))
             channel = channels[(topic, kind)] = foxglove.Channel(
-                topic, schema=schema, message_encoding=MESSAGE_ENCODING, context=context)
+                topic, schema=schema, message_encoding=MESSAGE_ENCODING, context=context
+            )
         return channel
 
     def write_log(line: LogLine) -> None:
-        log_channel.log(Log(timestamp=Timestamp.from_epoch_secs(line.time), level=getattr(LogLevel, line.level),
-                            message=line.message, name=line.name))
+        log_channel.log(
+            Log(
+                timestamp=Timestamp.from_epoch_secs(line.time),
+                level=getattr(LogLevel, line.level),
+                message=line.message,
+                name=line.name,
+            )
+        )
 
     with stop_on_signals() as stop, open_session(config.bus) as session:
         publishers: dict[str, TypedPublisher] = {}
@@ -103,13 +120,24 @@ def run(args: argparse.Namespace) -> int:
             log.info("sent %s to %s", command.command, key)
             return response_of(command)
 
-        request_schema = MessageSchema(encoding="json", schema=foxglove.Schema(
-            name="manami.ServiceCall", encoding=SCHEMA_ENCODING, data=msgspec.json.encode(REQUEST_SCHEMA)))
-        response_schema = MessageSchema(encoding="json", schema=foxglove.Schema(
-            name=schema_name(ControlCommand), encoding=SCHEMA_ENCODING, data=schema_bytes(ControlCommand)))
+        request_schema = MessageSchema(
+            encoding="json",
+            schema=foxglove.Schema(
+                name="manami.ServiceCall", encoding=SCHEMA_ENCODING, data=msgspec.json.encode(REQUEST_SCHEMA)
+            ),
+        )
+        response_schema = MessageSchema(
+            encoding="json",
+            schema=foxglove.Schema(
+                name=schema_name(ControlCommand), encoding=SCHEMA_ENCODING, data=schema_bytes(ControlCommand)
+            ),
+        )
         services = [
-            Service(name, schema=ServiceSchema(f"manami.{name}", request=request_schema, response=response_schema),
-                    handler=handle_call)
+            Service(
+                name,
+                schema=ServiceSchema(f"manami.{name}", request=request_schema, response=response_schema),
+                handler=handle_call,
+            )
             for name in SERVICES
         ]
         # the data keys of the robot are advertised at once, so a viewer can subscribe before the first step
@@ -118,12 +146,18 @@ def run(args: argparse.Namespace) -> int:
                 channel_for(topic, kind)
         try:
             server = foxglove.start_server(
-                name=f"manami {bridged if bridged != ALL_ROBOTS else 'all robots'}", host=args.listen, port=args.port,
-                capabilities=[Capability.Services], supported_encodings=["json"], services=services, context=context,
+                name=f"manami {bridged if bridged != ALL_ROBOTS else 'all robots'}",
+                host=args.listen,
+                port=args.port,
+                capabilities=[Capability.Services],
+                supported_encodings=["json"],
+                services=services,
+                context=context,
             )
         except RuntimeError as exc:
-            raise RuntimeError(f"cannot serve WebSocket on {args.listen}:{args.port} ({exc}); "
-                               "choose another --port or --listen") from None
+            raise RuntimeError(
+                f"cannot serve WebSocket on {args.listen}:{args.port} ({exc}); choose another --port or --listen"
+            ) from None
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -136,8 +170,9 @@ def run(args: argparse.Namespace) -> int:
 
         prefix = f"{keys.ROOT}/*" if bridged == ALL_ROBOTS else keys.prefix(bridged)
         session.declare_subscriber(f"{prefix}/**", zenoh.handlers.Callback(on_sample, indirect=False))
-        session.liveliness().declare_subscriber(f"{prefix}/*/alive", zenoh.handlers.Callback(on_alive, indirect=False),
-                                                history=True)
+        session.liveliness().declare_subscriber(
+            f"{prefix}/*/alive", zenoh.handlers.Callback(on_alive, indirect=False), history=True
+        )
         print(f"manami foxglove: serving {prefix}/** on ws://{args.listen}:{server.port}", file=sys.stderr, flush=True)
         try:
             while not stop.is_set():

@@ -56,10 +56,41 @@ if TYPE_CHECKING:
 #: where each public name lives; loaded on first use, so a process that needs only this package's
 #: settings (services/learner/settings.py, through services/common/config.py) loads no learner
 _HOME = {
-    **dict.fromkeys(("ALGORITHMS", "Choice", "DiscountedUCB", "EpsilonGreedy", "FracQLearning", "Learner", "LearnerState", "Outcome", "QLearning", "RandomChoice", "RecoveringUCB", "make_learner"), "algorithms"),
+    **dict.fromkeys(
+        (
+            "ALGORITHMS",
+            "Choice",
+            "DiscountedUCB",
+            "EpsilonGreedy",
+            "FracQLearning",
+            "Learner",
+            "LearnerState",
+            "Outcome",
+            "QLearning",
+            "RandomChoice",
+            "RecoveringUCB",
+            "make_learner",
+        ),
+        "algorithms",
+    ),
     **dict.fromkeys(("DEFAULT_PARAMS", "LearnerParams"), "params"),
     **dict.fromkeys(("Checkpoint", "CheckpointError", "Checkpointer", "load_learner", "save_learner"), "persistence"),
-    **dict.fromkeys(("EMOTION_SCORES", "INITIAL_STATE", "N_STATES", "REWARDS", "distance_score", "emotion_score", "estimate_state", "reward_for", "state_from_score", "talk_score", "total_score"), "scoring"),
+    **dict.fromkeys(
+        (
+            "EMOTION_SCORES",
+            "INITIAL_STATE",
+            "N_STATES",
+            "REWARDS",
+            "distance_score",
+            "emotion_score",
+            "estimate_state",
+            "reward_for",
+            "state_from_score",
+            "talk_score",
+            "total_score",
+        ),
+        "scoring",
+    ),
 }
 
 __all__ = [

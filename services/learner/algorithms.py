@@ -520,8 +520,11 @@ class RecoveringUCB(CategoryBandit):
         self.delay[c] = 1
 
     def _tables(self) -> dict[str, Any]:
-        return {"delay": list(self.delay), "counts": [list(r) for r in self.counts],
-                "sums": [list(r) for r in self.sums]}
+        return {
+            "delay": list(self.delay),
+            "counts": [list(r) for r in self.counts],
+            "sums": [list(r) for r in self.sums],
+        }
 
     def _load_tables(self, tables: dict[str, Any]) -> None:
         d = self.params.max_delay

@@ -189,8 +189,10 @@ class InteractionCycle:
         if self.phase not in (Phase.IDLE, Phase.DONE):
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
         if not self.may_begin:
-            raise RuntimeError(f"step {self.learner.step + 1} may not begin: the operator asked to "
-                               f"{'stop' if self.stopping else 'pause'}")
+            raise RuntimeError(
+                f"step {self.learner.step + 1} may not begin: the operator asked to "
+                f"{'stop' if self.stopping else 'pause'}"
+            )
         self._step = self.learner.step + 1
         self._drop_old_early()
         self._rng_before = self.learner.rng.getstate()

@@ -93,8 +93,13 @@ class Session:
 class LearnerHost:
     """Sessions for many robots on one session of the bus; ``add``/``remove`` any time."""
 
-    def __init__(self, config: Config, node: FleetNode, catalogue: Catalogue | None = None,
-                 on_step: Callable[[Session, float, float, StepRecord], None] | None = None) -> None:
+    def __init__(
+        self,
+        config: Config,
+        node: FleetNode,
+        catalogue: Catalogue | None = None,
+        on_step: Callable[[Session, float, float, StepRecord], None] | None = None,
+    ) -> None:
         self.config = config
         self.settings: LearnerSettings = config.learner
         self.node = node
@@ -124,7 +129,8 @@ class LearnerHost:
             node.subscribe(any_robot(keys.done("x", actuator)), ActuatorDone, self._on_event)
         node.subscribe(any_robot(keys.control("x")), ControlCommand, self._on_control)
         self._liveliness = node.session.liveliness().declare_subscriber(
-            keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True)
+            keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
+        )
         node.details = self._details
 
     def _publish(self, robot: str, message: Any) -> None:
@@ -140,8 +146,12 @@ class LearnerHost:
         session = self.sessions.get(robot)
         if session is None:
             return {}
-        return {"algorithm": session.cycle.learner.algorithm, "degraded": session.degraded,
-                "restarts": session.returns.count, "stale": session.cycle.stale}
+        return {
+            "algorithm": session.cycle.learner.algorithm,
+            "degraded": session.degraded,
+            "restarts": session.returns.count,
+            "stale": session.cycle.stale,
+        }
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         where = str(sample.key_expr)
@@ -205,8 +215,14 @@ class LearnerHost:
         settings = self.settings
         store = SessionStore(Path(settings.data) / robot, settings.algorithm, durable=settings.durable)
         try:
-            learner, restored = store.open(make_learner(settings.algorithm, catalogue=self.catalogue,
-                                                        params=settings.params, seed=session_seed(settings.seed, robot)))
+            learner, restored = store.open(
+                make_learner(
+                    settings.algorithm,
+                    catalogue=self.catalogue,
+                    params=settings.params,
+                    seed=session_seed(settings.seed, robot),
+                )
+            )
         except Exception as exc:  # a damaged or foreign folder stops this session only
             self.failed[robot] = str(exc)
             log.error("robot %s: cannot open its session: %s", robot, exc)
@@ -289,15 +305,22 @@ class LearnerHost:
         if session.waiting not in ("start", "away", "timer"):
             return
         settings, now = self.settings, time.monotonic()
-        if settings.steps and session.steps >= settings.steps or (
-                settings.duration and now - session.started >= settings.duration) or session.cycle.stopping:
+        if (
+            settings.steps
+            and session.steps >= settings.steps
+            or (settings.duration and now - session.started >= settings.duration)
+            or session.cycle.stopping
+        ):
             session.waiting = "done"
             return
         if session.cycle.paused:
             session.waiting = "paused"  # a resume brings it back here
             return
-        if session.waiting == "start" and not set(settings.wait_for) <= session.alive and (
-                now - session.started < settings.startup_timeout):
+        if (
+            session.waiting == "start"
+            and not set(settings.wait_for) <= session.alive
+            and (now - session.started < settings.startup_timeout)
+        ):
             # the first step waits for every service: a token brings it back here, or the timeout
             self._schedule(session.started + settings.startup_timeout, session.robot, "begin")
             return
@@ -377,8 +400,11 @@ class LearnerHost:
         """With ``discover``: end the sessions of robots whose services have all been gone a while."""
         now = time.monotonic()
         with self._lock:
-            gone = [r for r, since in self._gone_since.items()
-                    if r in self.sessions and now - since >= self.settings.forget_after]
+            gone = [
+                r
+                for r, since in self._gone_since.items()
+                if r in self.sessions and now - since >= self.settings.forget_after
+            ]
         for robot in gone:
             self.remove(robot)
         self._schedule(now + max(0.5, self.settings.forget_after / 4), "", "forget")
@@ -416,8 +442,11 @@ def main(config: Config, stop: threading.Event) -> int:
                 host.add(robot)
             if config.learner.discover:
                 host.forget_gone_robots()
-            log.info("learner host serving %s%s", ", ".join(config.robots) or "no robot yet",
-                     " and every robot it sees" if config.learner.discover else "")
+            log.info(
+                "learner host serving %s%s",
+                ", ".join(config.robots) or "no robot yet",
+                " and every robot it sees" if config.learner.discover else "",
+            )
             while not stop.wait(0.2):
                 if (config.learner.steps or config.learner.duration) and host.finished():
                     break

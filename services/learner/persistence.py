@@ -67,11 +67,23 @@ class _CheckpointV1(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 
     def upgraded(self) -> Checkpoint:
         learner = LearnerState(
-            algorithm=self.algorithm, params=self.params, seed=self.seed, state=self.state, step=self.step,
-            penalty_count=self.penalty_count, rng=self.rng, tables={"q": self.q, "tau": self.tau},
+            algorithm=self.algorithm,
+            params=self.params,
+            seed=self.seed,
+            state=self.state,
+            step=self.step,
+            penalty_count=self.penalty_count,
+            rng=self.rng,
+            tables={"q": self.q, "tau": self.tau},
         )
-        return Checkpoint(format=CHECKPOINT_FORMAT, version=CHECKPOINT_VERSION, catalogue=self.catalogue, learner=learner,
-                          saved_at=self.saved_at, last_record=self.last_record)
+        return Checkpoint(
+            format=CHECKPOINT_FORMAT,
+            version=CHECKPOINT_VERSION,
+            catalogue=self.catalogue,
+            learner=learner,
+            saved_at=self.saved_at,
+            last_record=self.last_record,
+        )
 
 
 class _Header(msgspec.Struct):
@@ -155,8 +167,12 @@ def remove_leftovers(path: Path) -> list[Path]:
     for leftover in leftovers:
         leftover.unlink(missing_ok=True)
     if leftovers:
-        log.warning("%s: deleted %d unfinished save(s) a crash left: %s", path, len(leftovers),
-                    ", ".join(p.name for p in leftovers))
+        log.warning(
+            "%s: deleted %d unfinished save(s) a crash left: %s",
+            path,
+            len(leftovers),
+            ", ".join(p.name for p in leftovers),
+        )
     return leftovers
 
 
@@ -231,15 +247,19 @@ class Checkpointer:
         restored = from_snapshot(checkpoint, catalogue=fresh.catalogue, source=str(self.path))
         differences = resume_differences(fresh, saved) if expect_algorithm else []
         if differences and resume != "override":
-            listed = "; ".join(f"{name} is {here!r} here, {there!r} in the checkpoint {self.path}"
-                               for name, here, there in differences)
+            listed = "; ".join(
+                f"{name} is {here!r} here, {there!r} in the checkpoint {self.path}" for name, here, there in differences
+            )
             raise CheckpointError(
                 f"cannot resume: {listed}. To resume with the checkpoint's values give "
                 "--set learner.resume=override; or use another data folder"
             )
         if differences:
-            log.warning("%s: resuming with the checkpoint's %s (learner.resume=override)", self.path,
-                        ", ".join(name for name, _, _ in differences))
+            log.warning(
+                "%s: resuming with the checkpoint's %s (learner.resume=override)",
+                self.path,
+                ", ".join(name for name, _, _ in differences),
+            )
         self.last_record = checkpoint.last_record
         return restored, True
 

@@ -31,12 +31,22 @@ def replay(records: Iterable[StepRecord], learner: Learner) -> Learner:
                 f"the log has {record.action!r} in state {record.state}"
             )
         again = settle_step(
-            learner, choice, record.talk_seconds, record.distance_cm, record.emotion,
-            robot=record.robot, degraded_sensors=record.degraded_sensors, clock=functools.partial(float, record.time),
-            missing_actuators=record.missing_actuators, markers=record.markers,
+            learner,
+            choice,
+            record.talk_seconds,
+            record.distance_cm,
+            record.emotion,
+            robot=record.robot,
+            degraded_sensors=record.degraded_sensors,
+            clock=functools.partial(float, record.time),
+            missing_actuators=record.missing_actuators,
+            markers=record.markers,
         )
         if again != record:
-            differ = ", ".join(f"{name} {getattr(again, name)!r} (logged {getattr(record, name)!r})"
-                               for name in record.__struct_fields__ if getattr(again, name) != getattr(record, name))
+            differ = ", ".join(
+                f"{name} {getattr(again, name)!r} (logged {getattr(record, name)!r})"
+                for name in record.__struct_fields__
+                if getattr(again, name) != getattr(record, name)
+            )
             raise ReplayMismatch(f"step {record.step}: replayed, the learner's rules give {differ}")
     return learner

@@ -32,9 +32,23 @@ def score_readings(values: Mapping[str, Any], sensors: SensorTable = SENSORS) ->
 
 
 __all__ = [
-    "EMOTION_SCORES", "INITIAL_STATE", "NEGATIVE", "NEUTRAL", "N_STATES", "POSITIVE", "REWARDS", "STATE_NAMES",
-    "VERY_POSITIVE", "distance_score", "emotion_score", "estimate_state", "reward_for", "score_readings",
-    "state_from_score", "talk_score", "total_score",
+    "EMOTION_SCORES",
+    "INITIAL_STATE",
+    "NEGATIVE",
+    "NEUTRAL",
+    "N_STATES",
+    "POSITIVE",
+    "REWARDS",
+    "STATE_NAMES",
+    "VERY_POSITIVE",
+    "distance_score",
+    "emotion_score",
+    "estimate_state",
+    "reward_for",
+    "score_readings",
+    "state_from_score",
+    "talk_score",
+    "total_score",
 ]
 
 

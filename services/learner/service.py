@@ -88,7 +88,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
         if missing:
-            log.warning("starting without %s (no liveliness token after %g s)", sorted(missing), settings.startup_timeout)
+            log.warning(
+                "starting without %s (no liveliness token after %g s)", sorted(missing), settings.startup_timeout
+            )
 
         def publish(messages: list[Any]) -> None:
             for message in messages:
@@ -122,8 +124,10 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 return False
             publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
-                say(f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
-                    f" from {event.source or 'an operator'} during step {learner.step + 1}")
+                say(
+                    f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
+                    f" from {event.source or 'an operator'} during step {learner.step + 1}"
+                )
             return True
 
         waiting = waiting_to_begin(alive, settings.begin_with)
@@ -134,8 +138,11 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 waiting = waiting_to_begin(alive, settings.begin_with)
             if waiting is None:
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)
-                say("the avatar page is open; the session begins" if keys.AVATAR in settings.begin_with
-                    else "the session begins")
+                say(
+                    "the avatar page is open; the session begins"
+                    if keys.AVATAR in settings.begin_with
+                    else "the session begins"
+                )
             started = time.monotonic()  # --duration counts from the session's beginning
         while not stop.is_set() and not cycle.stopping:
             if settings.steps and done >= settings.steps:
@@ -159,8 +166,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 if cycle.phase is Phase.AWAY:
                     continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
-                log.info("the robot is back after %.2f s; going on with step %d", time.monotonic() - waited,
-                         learner.step + 1)
+                log.info(
+                    "the robot is back after %.2f s; going on with step %d", time.monotonic() - waited, learner.step + 1
+                )
             publish(cycle.begin(time.monotonic()))
             while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
                 assert cycle.deadline is not None
@@ -181,9 +189,10 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         if cycle.stopping:
             say(f"stopped by the operator after step {learner.step}; everything is saved")
         if cycle.pending_markers:
-            log.warning("markers heard after the last step, in no record: %s",
-                        [(m.time, m.note) for m in cycle.pending_markers])
-    log.info("learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path)
+            log.warning(
+                "markers heard after the last step, in no record: %s", [(m.time, m.note) for m in cycle.pending_markers]
+            )
+    log.info(
+        "learner stopped after %d steps this run (step %d); log %s, state %s", done, learner.step, log_path, state_path
+    )
     return 0
-
-

@@ -29,8 +29,14 @@ def settle_step(
 ) -> StepRecord:
     """``settle_readings`` for the paper's three sensors."""
     return settle_readings(
-        learner, choice, {"talk": talk_seconds, "distance": distance_cm, "emotion": emotion}, robot=robot,
-        degraded_sensors=degraded_sensors, clock=clock, missing_actuators=missing_actuators, markers=markers,
+        learner,
+        choice,
+        {"talk": talk_seconds, "distance": distance_cm, "emotion": emotion},
+        robot=robot,
+        degraded_sensors=degraded_sensors,
+        clock=clock,
+        missing_actuators=missing_actuators,
+        markers=markers,
     )
 
 
@@ -89,10 +95,11 @@ def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
         return "--" if value is None else f"{value:g}{unit}"
 
     emotion = "--" if record.emotion is None else str(record.emotion)
-    flags = (" forgot" if record.forgot else "") + (
-        f" degraded({','.join(record.degraded_sensors)})" if record.degraded else ""
-    ) + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "") + "".join(
-        f" marker({marker.note!r})" for marker in record.markers
+    flags = (
+        (" forgot" if record.forgot else "")
+        + (f" degraded({','.join(record.degraded_sensors)})" if record.degraded else "")
+        + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
+        + "".join(f" marker({marker.note!r})" for marker in record.markers)
     )
     return (
         f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"

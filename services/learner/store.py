@@ -111,13 +111,21 @@ class SessionStore:
         try:
             learner = replay(records, fresh)
         except ReplayMismatch as mismatch:
-            raise CheckpointError(f"{damaged}; and {self.log_path} does not replay onto a fresh learner: {mismatch}") from None
+            raise CheckpointError(
+                f"{damaged}; and {self.log_path} does not replay onto a fresh learner: {mismatch}"
+            ) from None
         aside = path.with_name(f"{path.name}.damaged-{int(time.time())}")
         os.replace(path, aside)
         self.checkpointer.save(learner, last_record=records[-1] if records else None)
         self.replayed_records = len(records)
-        log.warning("%s: unreadable (%s); moved to %s and rebuilt from the %d steps of %s", path, damaged, aside.name,
-                    len(records), self.log_path)
+        log.warning(
+            "%s: unreadable (%s); moved to %s and rebuilt from the %d steps of %s",
+            path,
+            damaged,
+            aside.name,
+            len(records),
+            self.log_path,
+        )
         return learner
 
     def _catch_up(self, learner: Learner) -> Learner:
@@ -155,7 +163,10 @@ class SessionStore:
         self.set_aside_path = aside
         log.warning(
             "%s: %d logged steps after step %d have no saved learner state; moved them to %s",
-            self.log_path, len(lines) - keep, step, aside,
+            self.log_path,
+            len(lines) - keep,
+            step,
+            aside,
         )
         self.steplog = StepLog(self.log_path, durable=self.durable)
 

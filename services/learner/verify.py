@@ -41,8 +41,11 @@ def _differences(replayed: Learner, saved: Learner) -> list[str]:
     ours, theirs = replayed.to_state(), saved.to_state()
     labels = {"state": "state", "step": "step", "penalty_count": "penalty count", "rng": "RNG state"}
     differ = [label for name, label in labels.items() if getattr(ours, name) != getattr(theirs, name)]
-    return differ + [f"{name} table" for name in sorted(set(ours.tables) | set(theirs.tables))
-                     if ours.tables.get(name) != theirs.tables.get(name)]
+    return differ + [
+        f"{name} table"
+        for name in sorted(set(ours.tables) | set(theirs.tables))
+        if ours.tables.get(name) != theirs.tables.get(name)
+    ]
 
 
 def verify_session(log: Path, state: Path, catalogue_path: str | os.PathLike[str] | None = None) -> Verdict:
@@ -59,26 +62,35 @@ def verify_session(log: Path, state: Path, catalogue_path: str | os.PathLike[str
 
     at_saved_step = _differences(learner, saved) if made.step == 0 else None
     if at_saved_step:
-        return verdict(False, f"the saved state is at step 0 but its {', '.join(at_saved_step)} differ from a fresh learner's")
+        return verdict(
+            False, f"the saved state is at step 0 but its {', '.join(at_saved_step)} differ from a fresh learner's"
+        )
     try:
         for record in records:
             replay([record], learner)
             if learner.step == made.step:
                 at_saved_step = _differences(learner, saved)
                 if at_saved_step:
-                    return verdict(False, f"replayed to step {learner.step}, the saved state's step, its "
-                                          f"{', '.join(at_saved_step)} differ: the state was not made by this log")
+                    return verdict(
+                        False,
+                        f"replayed to step {learner.step}, the saved state's step, its "
+                        f"{', '.join(at_saved_step)} differ: the state was not made by this log",
+                    )
     except ReplayMismatch as mismatch:
         return verdict(False, f"the first step that differs: {mismatch}")
     last = records[-1].step if records else 0
     if made.step > last:
-        return verdict(False, f"the saved state is at step {made.step} but the log ends at step {last}: "
-                              "the log is missing steps")
+        return verdict(
+            False, f"the saved state is at step {made.step} but the log ends at step {last}: the log is missing steps"
+        )
     if at_saved_step is None:
         return verdict(False, f"replaying the log never reached the saved state (step {made.step})")
     if last > made.step:
-        return verdict(True, f"the log replays to the saved state (step {made.step}) and goes on to step "
-                             f"{last}, which opening the folder replays onto it")
+        return verdict(
+            True,
+            f"the log replays to the saved state (step {made.step}) and goes on to step "
+            f"{last}, which opening the folder replays onto it",
+        )
     return verdict(True, f"the log replays exactly to the saved state (step {made.step})")
 
 
@@ -99,8 +111,11 @@ def sessions_in(folder: Path) -> list[tuple[Path, Path]]:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("data", metavar="DATA", help="a session's folder (manami up/sim --data, a study part's folder)")
-    parser.add_argument("--catalogue", metavar="FILE",
-                        help="the action catalogue the session ran with (default $MANAMI_CATALOGUE, else the built-in)")
+    parser.add_argument(
+        "--catalogue",
+        metavar="FILE",
+        help="the action catalogue the session ran with (default $MANAMI_CATALOGUE, else the built-in)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

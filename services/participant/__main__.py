@@ -85,8 +85,10 @@ def person_seed(seed: int | None, index: int) -> int | None:
 def serve_fleet(config: Config, stop: threading.Event) -> int:
     settings = config.participant
     catalogue = load_catalogue(config.catalogue)
-    cores = {robot: ParticipantCore(robot, catalogue, person_seed(settings.seed, index), settings.person)
-             for index, robot in enumerate(config.robots)}
+    cores = {
+        robot: ParticipantCore(robot, catalogue, person_seed(settings.seed, index), settings.person)
+        for index, robot in enumerate(config.robots)
+    }
     answered: dict[str, dict[int, ParticipantResponse]] = {robot: {} for robot in cores}
     commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
     due: list[tuple[float, int, ParticipantResponse]] = []  # paced answers, soonest first
@@ -100,7 +102,8 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
                 query.reply(keys.response(robot), encode(response))
 
         recall_queryable = node.session.declare_queryable(
-            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False))
+            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False)
+        )
         node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
         for robot in cores:
             node.add(robot)

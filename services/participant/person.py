@@ -38,8 +38,16 @@ class Response(msgspec.Struct, frozen=True):
 
 #: the emotions a simulated person shows, and their weights at engagement 0 (``BORED_WEIGHTS``) and
 #: 1 (``DELIGHTED_WEIGHTS``), interpolated in between (``services/experiments/population.py`` uses them too)
-EMOTIONS: tuple[Emotion, ...] = (Emotion.ANGRY, Emotion.SAD, Emotion.FEAR, Emotion.DISGUST, Emotion.NO_FACE,
-             Emotion.NEUTRAL, Emotion.SURPRISE, Emotion.HAPPY)
+EMOTIONS: tuple[Emotion, ...] = (
+    Emotion.ANGRY,
+    Emotion.SAD,
+    Emotion.FEAR,
+    Emotion.DISGUST,
+    Emotion.NO_FACE,
+    Emotion.NEUTRAL,
+    Emotion.SURPRISE,
+    Emotion.HAPPY,
+)
 BORED_WEIGHTS: tuple[float, ...] = (0.05, 0.20, 0.02, 0.18, 0.25, 0.30, 0.00, 0.00)
 DELIGHTED_WEIGHTS: tuple[float, ...] = (0.00, 0.00, 0.00, 0.00, 0.02, 0.13, 0.25, 0.60)
 
@@ -86,7 +94,7 @@ class SimulatedPerson:
 
     def rest(self, steps: int = 1) -> None:
         """Time passes with no action: boredom fades."""
-        factor = self.params.recovery ** steps
+        factor = self.params.recovery**steps
         self.category_boredom = [b * factor for b in self.category_boredom]
         self.action_boredom = [b * factor for b in self.action_boredom]
 
@@ -95,5 +103,3 @@ class SimulatedPerson:
         p = self.params
         self.category_boredom[category] = min(1.0, self.category_boredom[category] + p.category_boredom)
         self.action_boredom[index] = min(1.0, self.action_boredom[index] + p.action_boredom)
-
-

@@ -14,14 +14,20 @@ from services.sim.offline import run_offline_session
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--algorithm", type=algorithm_list, default=["frac"], metavar="NAME[,NAME...]",
+        "--algorithm",
+        type=algorithm_list,
+        default=["frac"],
+        metavar="NAME[,NAME...]",
         help=f"learner, or several to compare against the same person (default: frac): {algorithm_help()}",
     )
     parser.add_argument("--steps", type=int, default=30, help="interaction steps (default: 30)")
     parser.add_argument("--seed", type=int, default=0, help="learner seed; the person uses seed + 1 (default: 0)")
     parser.add_argument("--data", default="data/sim", help="folder for the step log and learner state")
     parser.add_argument(
-        "--checkpoint-every", type=int, default=0, metavar="N",
+        "--checkpoint-every",
+        type=int,
+        default=0,
+        metavar="N",
         help="also save the learner state every N steps, not only at the end (default: 0, the end only;"
         " an offline session can be re-run from its seed)",
     )

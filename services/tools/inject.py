@@ -107,8 +107,13 @@ def load_script(path: str | Path, robot: str) -> Script:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("script", metavar="SCRIPT", help="TOML script of timed messages")
     add_bus_arguments(parser)
-    parser.add_argument("--match-timeout", type=float, default=5.0, metavar="S",
-                        help="wait up to S seconds for a subscriber on each key before its first put (default 5)")
+    parser.add_argument(
+        "--match-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber on each key before its first put (default 5)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

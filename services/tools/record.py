@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
                 if channel is None:
                     if kind not in schemas:
                         schemas[kind] = writer.register_schema(
-                            name=schema_name(kind), encoding=SCHEMA_ENCODING, data=schema_bytes(kind))
+                            name=schema_name(kind), encoding=SCHEMA_ENCODING, data=schema_bytes(kind)
+                        )
                     channel = channels[(topic, kind)] = writer.register_channel(
                         topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=schemas[kind]
                     )
@@ -86,13 +87,18 @@ def run(args: argparse.Namespace) -> int:
                 written += 1
                 for line in step_log_lines(topic, message):
                     if log_channel is None:
-                        log_schema = writer.register_schema(name="foxglove.Log", encoding=SCHEMA_ENCODING,
-                                                            data=msgspec.json.encode(LOG_SCHEMA))
-                        log_channel = writer.register_channel(topic=LOG_TOPIC, message_encoding=MESSAGE_ENCODING,
-                                                              schema_id=log_schema)
+                        log_schema = writer.register_schema(
+                            name="foxglove.Log", encoding=SCHEMA_ENCODING, data=msgspec.json.encode(LOG_SCHEMA)
+                        )
+                        log_channel = writer.register_channel(
+                            topic=LOG_TOPIC, message_encoding=MESSAGE_ENCODING, schema_id=log_schema
+                        )
                     writer.add_message(log_channel, log_time=stamp, data=log_json(line), publish_time=stamp)
                     print(f"manami record: {line.name} {line.message}", file=sys.stderr, flush=True)
         writer.finish()
-    print(f"manami record: {written} messages on {len({t for t, _ in channels})} keys to {args.file}"
-          + (f"; {bad} payloads were not manami messages" if bad else ""), file=sys.stderr)
+    print(
+        f"manami record: {written} messages on {len({t for t, _ in channels})} keys to {args.file}"
+        + (f"; {bad} payloads were not manami messages" if bad else ""),
+        file=sys.stderr,
+    )
     return 0

@@ -40,8 +40,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("--speed", type=float, default=1.0, help="time factor (default 1; 0: no waiting)")
     parser.add_argument("--key", default="*", help="glob on the keys to replay (default: all)")
-    parser.add_argument("--match-timeout", type=float, default=5.0, metavar="S",
-                        help="wait up to S seconds for a subscriber on each key before its first put")
+    parser.add_argument(
+        "--match-timeout",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="wait up to S seconds for a subscriber on each key before its first put",
+    )
 
 
 def run(args: argparse.Namespace) -> int:

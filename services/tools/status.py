@@ -56,11 +56,23 @@ def robot_rows(session: Any, timeout: float) -> list[RobotRow]:
     for robot in sorted(alive):
         answered = statuses.get(robot, [])
         learner = next((s for s in answered if s.service == "learner"), None)
-        rows.append(RobotRow(
-            robot=robot, alive=tuple(sorted(alive[robot])), dropped=sum(sum(s.dropped.values()) for s in answered),
-            **({} if learner is None else {"step": learner.step, "algorithm": learner.algorithm,
-                                          "degraded": learner.degraded, "restarts": learner.restarts}),
-        ))
+        rows.append(
+            RobotRow(
+                robot=robot,
+                alive=tuple(sorted(alive[robot])),
+                dropped=sum(sum(s.dropped.values()) for s in answered),
+                **(
+                    {}
+                    if learner is None
+                    else {
+                        "step": learner.step,
+                        "algorithm": learner.algorithm,
+                        "degraded": learner.degraded,
+                        "restarts": learner.restarts,
+                    }
+                ),
+            )
+        )
     return rows
 
 
@@ -69,8 +81,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_bus_arguments(parser)
     parser.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers (default 2)")
     parser.add_argument("--json", action="store_true", help="one JSON line a service instead of the table")
-    parser.add_argument("--watch", type=float, nargs="?", const=2.0, metavar="SECONDS",
-                        help="ask again every SECONDS (default 2) and redraw the table, until Ctrl-C")
+    parser.add_argument(
+        "--watch",
+        type=float,
+        nargs="?",
+        const=2.0,
+        metavar="SECONDS",
+        help="ask again every SECONDS (default 2) and redraw the table, until Ctrl-C",
+    )
     parser.add_argument("--all", action="store_true", help="every robot alive on the network, one JSON line each")
 
 
@@ -110,9 +128,13 @@ def status_table(statuses: dict[str, ServiceStatus], robot: str, asked: Iterable
             continue
         dropped = sum(status.dropped.values())
         table.add_row(
-            service, str(status.step), str(sum(status.received.values())),
-            f"[red]{dropped}[/red]" if dropped else "0", str(status.stale),
-            f"[red]{status.failed}[/red]" if status.failed else "0", _per_key(status.dropped, robot),
+            service,
+            str(status.step),
+            str(sum(status.received.values())),
+            f"[red]{dropped}[/red]" if dropped else "0",
+            str(status.stale),
+            f"[red]{status.failed}[/red]" if status.failed else "0",
+            _per_key(status.dropped, robot),
         )
     return table
 

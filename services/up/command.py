@@ -51,7 +51,9 @@ SUMMARY_FILE = "session-summary.json"
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument(
-        "--algorithm", choices=list(ALGORITHMS), metavar="NAME",
+        "--algorithm",
+        choices=list(ALGORITHMS),
+        metavar="NAME",
         help=f"learner (learner.algorithm; default frac): {algorithm_help()}",
     )
     parser.add_argument("--steps", type=int, help="stop after N steps (learner.steps; 0: until Ctrl-C)")
@@ -62,15 +64,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
     parser.add_argument(
-        "--body", choices=BODIES, default="simulated",
+        "--body",
+        choices=BODIES,
+        default="simulated",
         help="simulated (default): the simulated participant; browser: a web page is the robot's body (camera,"
-             " microphone, arms, voice) and the console watches and steers the session (web.listen)",
+        " microphone, arms, voice) and the console watches and steers the session (web.listen)",
     )
     parser.add_argument(
-        "--tls", metavar="DIR",
+        "--tls",
+        metavar="DIR",
         help="mutual TLS and the router's access control: DIR is what `manami certs --out DIR` made (robot/ for"
-             " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
-             " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
+        " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
+        " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
     )
 
 
@@ -121,8 +126,12 @@ def follow(launcher: Launcher, tail: StepTail, view: StepView, console: Any, don
 
 
 #: how the summary says the session ended (``Outcome.reason``)
-ENDED = {"finished": "finished", "stopped": "stopped (Ctrl-C or SIGTERM)", "gave up": "stopped, a service given up on",
-         "cannot start": "stopped, a service could not start"}
+ENDED = {
+    "finished": "finished",
+    "stopped": "stopped (Ctrl-C or SIGTERM)",
+    "gave up": "stopped, a service given up on",
+    "cannot start": "stopped, a service could not start",
+}
 
 
 def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
@@ -143,8 +152,10 @@ def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[st
             name: {"bus.tls.dir": str(hosts[0].parent if name == "learner" else robot_dir)} for name in services
         }
         if "router" in identities:
-            identities["router"] = {"bus.tls.dir": str(base / "router"),
-                                    "router.access_control": str(base / "router" / "access-control.json5")}
+            identities["router"] = {
+                "bus.tls.dir": str(base / "router"),
+                "router.access_control": str(base / "router" / "access-control.json5"),
+            }
         return identities
     if (base / "robot").is_dir() or (base / "pc").is_dir():
         robot_dir, learner = base / "robot", base / "pc"
@@ -192,8 +203,14 @@ def run(args: argparse.Namespace) -> int:
     # the steps are shown from the step log (StepView); the learner's other lines (an operator's
     # controls) pass through, its own step lines are dropped (forward_learner_lines)
     launcher = Launcher(
-        services, args.config, overrides, router_listen, log_dir, learner_stdout=subprocess.PIPE,
-        stop_timeout=config.up.stop_timeout, per_service=identities,
+        services,
+        args.config,
+        overrides,
+        router_listen,
+        log_dir,
+        learner_stdout=subprocess.PIPE,
+        stop_timeout=config.up.stop_timeout,
+        per_service=identities,
     )
     log_path = session_store(config).log_path
     first_step = last_logged_step(log_path)
@@ -211,18 +228,25 @@ def run(args: argparse.Namespace) -> int:
         try:
             launcher.start(stop=stop)
             watcher.start()
-            print(f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
-                  flush=True)
+            print(
+                f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
+                flush=True,
+            )
             if browser and "web" in launcher.services:
                 host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
                 print(f"avatar: http://{host}:{port}/", flush=True)
                 print(f"console: http://{host}:{port}/console?token={token}", flush=True)
-                print("manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
-                      " microphone); the session begins when it connects", flush=True)
+                print(
+                    "manami up: waiting for a browser: open the avatar address (it asks for the camera and the"
+                    " microphone); the session begins when it connects",
+                    flush=True,
+                )
             # without a learner here, --duration is the launcher's own limit
             until = started + config.learner.duration if config.learner.duration and "learner" not in services else None
             outcome = launcher.supervise(
-                stop, until, restart_overrides=lambda name: learner_left(name, config, log_path, first_step, started),
+                stop,
+                until,
+                restart_overrides=lambda name: learner_left(name, config, log_path, first_step, started),
                 say=lambda line: print(line, file=sys.stderr, flush=True),
             )
         finally:
@@ -240,12 +264,17 @@ def run(args: argparse.Namespace) -> int:
     summary_path = write_summary(data, launcher, outcome, codes)
     for name, code in codes.items():  # the others that could not start either, while it was stopping
         if code == CANNOT_START and name != outcome.service:
-            print(f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
-                  file=sys.stderr)
+            print(
+                f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
+                file=sys.stderr,
+            )
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, CANNOT_START)}
     if any(launcher.restarts.values()):
-        print(f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary_path}",
-              file=sys.stderr, flush=True)
+        print(
+            f"manami up: restarts {dict((n, c) for n, c in launcher.restarts.items() if c)}; see {summary_path}",
+            file=sys.stderr,
+            flush=True,
+        )
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
     return 1 if outcome.reason in ("gave up", "cannot start") else 0
@@ -275,7 +304,10 @@ def write_summary(data: Path, launcher: Launcher, outcome: Outcome, codes: dict[
     path = data / SUMMARY_FILE
     data.mkdir(parents=True, exist_ok=True)
     summary = {
-        "outcome": outcome.reason, "service": outcome.service, "restarts": launcher.restarts, "exit_codes": codes,
+        "outcome": outcome.reason,
+        "service": outcome.service,
+        "restarts": launcher.restarts,
+        "exit_codes": codes,
     }
     temporary = path.with_name(f".{path.name}.tmp")
     temporary.write_text(json.dumps(summary, indent=2) + "\n")

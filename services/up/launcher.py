@@ -182,8 +182,10 @@ class Launcher:
                     continue
                 delay = self.policy.died(name, now)
                 if delay is None:
-                    say(f"manami up: {name} ended with exit code {code}, {self.policy.deaths} times within"
-                        f" {self.policy.window:g} s: giving up on it and stopping; the end of {log}:")
+                    say(
+                        f"manami up: {name} ended with exit code {code}, {self.policy.deaths} times within"
+                        f" {self.policy.window:g} s: giving up on it and stopping; the end of {log}:"
+                    )
                     for line in log_tail(log, tail_lines):
                         say(f"    {line}")
                     return Outcome("gave up", name, code)

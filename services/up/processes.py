@@ -196,7 +196,9 @@ def ensure_free(endpoint: str) -> None:
         try:
             sock.bind((listen_host, port))
         except OSError as exc:
-            raise RuntimeError(f"cannot listen on {endpoint}: {exc.strerror}; choose another endpoint (--listen)") from None
+            raise RuntimeError(
+                f"cannot listen on {endpoint}: {exc.strerror}; choose another endpoint (--listen)"
+            ) from None
 
 
 def free_port() -> int:

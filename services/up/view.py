@@ -64,8 +64,10 @@ class SessionSummary:
 
         if self.steps:
             span = f"steps {self.first}-{self.last}" if self.first != self.last else f"step {self.last}"
-            head = (f"{self.steps} steps this run ({span}), mean reward {self.mean_reward:+.2f}, "
-                    f"{self.forgot} forgetting events")
+            head = (
+                f"{self.steps} steps this run ({span}), mean reward {self.mean_reward:+.2f}, "
+                f"{self.forgot} forgetting events"
+            )
         else:
             head = "no step this run"
         resumed = f" (resumed after step {self.resumed_at})" if self.resumed_at else ""
@@ -103,13 +105,14 @@ class StepView:
         for record in records:
             if not self.summary.add(record):
                 continue
-            self._times = [*self._times[-(SHOWN_RATE_WINDOW - 1):], record.time]
+            self._times = [*self._times[-(SHOWN_RATE_WINDOW - 1) :], record.time]
             if self.live is None:
                 rate = step_rate(self._times[-RATE_WINDOW:])
                 fast = len(self._times) >= RATE_WINDOW and rate is not None and rate > READABLE_RATE
                 if not (fast and self.console.is_terminal):
-                    self.console.print(describe_step(record, self.categories), markup=False, highlight=False,
-                                       soft_wrap=True)
+                    self.console.print(
+                        describe_step(record, self.categories), markup=False, highlight=False, soft_wrap=True
+                    )
                     continue
                 self._start_live()
         if self.live is not None:
@@ -131,8 +134,11 @@ class StepView:
     def _start_live(self) -> None:
         from rich.live import Live
 
-        self.console.print("manami up: steps come faster than one can read; one status line from here "
-                           "(every step is in the step log)", markup=False, highlight=False)
+        self.console.print(
+            "manami up: steps come faster than one can read; one status line from here (every step is in the step log)",
+            markup=False,
+            highlight=False,
+        )
         self.live = Live(self.status_line(), console=self.console, auto_refresh=False, transient=False)
         self.live.start()
 

@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "loads. Copy that file to the same place on the robot if the robot is offline.",
     )
     fetch.add_argument("--home", help="DeepFace home (default: $DEEPFACE_HOME or your home folder)")
-    check = actions.add_parser("check", help="say which emotion model `model = \"auto\"` picks, and why")
+    check = actions.add_parser("check", help='say which emotion model `model = "auto"` picks, and why')
     check.add_argument("--home", help="DeepFace home (default: $DEEPFACE_HOME or your home folder)")
 
 
@@ -35,8 +35,10 @@ def fetch_weights(home: str | None) -> int:
     try:
         path = weight_utils.download_weights_if_necessary(file_name=WEIGHTS_FILE, source_url=WEIGHTS_URL)
     except ValueError as exc:
-        print(f"vision: the download failed: {exc}\nvision: copy {WEIGHTS_FILE} from a machine that has it "
-              f"to {target}", file=sys.stderr)
+        print(
+            f"vision: the download failed: {exc}\nvision: copy {WEIGHTS_FILE} from a machine that has it to {target}",
+            file=sys.stderr,
+        )
         return 1
     import onnxruntime
 
@@ -50,7 +52,7 @@ def check(home: str | None) -> int:
     from services.vision.backends.models import choose_model
 
     model, reason = choose_model("auto", deepface_home=home)
-    print(f"vision: model \"auto\" uses the {model.describe()}\nvision: {reason}")
+    print(f'vision: model "auto" uses the {model.describe()}\nvision: {reason}')
     return 0
 
 

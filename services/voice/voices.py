@@ -52,7 +52,9 @@ def build_voices(
         try:
             result = subprocess.run(
                 [program, "-v", voice, "-s", str(words_per_minute), "-w", temporary, "--", action.words],
-                capture_output=True, text=True, timeout=60,
+                capture_output=True,
+                text=True,
+                timeout=60,
             )
             if result.returncode != 0 or os.path.getsize(temporary) == 0:
                 raise RuntimeError(f"{espeak} failed for action {action.id!r}: {result.stderr.strip()}")

@@ -19,13 +19,19 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from services.web.core import token_ok
 
-ASSETS = {"avatar.html": "text/html", "console.html": "text/html", "avatar.js": "text/javascript",
-          "console.js": "text/javascript", "style.css": "text/css"}
+ASSETS = {
+    "avatar.html": "text/html",
+    "console.html": "text/html",
+    "avatar.js": "text/javascript",
+    "console.js": "text/javascript",
+    "style.css": "text/css",
+}
 VOICE_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}\.wav$")
 #: what a client may fall behind by before the oldest unsent message is dropped
 CLIENT_QUEUE = 16
-TOKEN_REFUSED = ("this console needs its token: open the console address printed when manami started"
-                 " (/console?token=...)")
+TOKEN_REFUSED = (
+    "this console needs its token: open the console address printed when manami started (/console?token=...)"
+)
 
 
 class Bridge(Protocol):
@@ -111,8 +117,9 @@ def make_app(bridge: Bridge) -> Starlette:
 
     async def avatar_socket(socket: WebSocket) -> None:
         await socket.accept()
-        await serve(socket, Client(socket, "avatar", bridge), bridge.avatar_joined, bridge.avatar_left,
-                    bridge.from_avatar)
+        await serve(
+            socket, Client(socket, "avatar", bridge), bridge.avatar_joined, bridge.avatar_left, bridge.from_avatar
+        )
 
     async def console_socket(socket: WebSocket) -> None:
         if not token_ok(socket.query_params.get("token"), bridge.token):
@@ -131,16 +138,18 @@ def make_app(bridge: Bridge) -> Starlette:
     async def no_icon(request: Request) -> Response:
         return Response(status_code=204)
 
-    return Starlette(routes=[
-        Route("/", avatar_page),
-        Route("/favicon.ico", no_icon),
-        Route("/console", console_page),
-        Route("/page.json", page_settings),
-        Route("/static/{name}", static),
-        Route("/voices/{name}", voice),
-        WebSocketRoute("/ws/avatar", avatar_socket),
-        WebSocketRoute("/ws/console", console_socket),
-    ])
+    return Starlette(
+        routes=[
+            Route("/", avatar_page),
+            Route("/favicon.ico", no_icon),
+            Route("/console", console_page),
+            Route("/page.json", page_settings),
+            Route("/static/{name}", static),
+            Route("/voices/{name}", voice),
+            WebSocketRoute("/ws/avatar", avatar_socket),
+            WebSocketRoute("/ws/console", console_socket),
+        ]
+    )
 
 
 def dumps(item: Any) -> str:

@@ -110,16 +110,18 @@ class PageGate:
         return checked
 
     def _frame(self, data: bytes) -> CameraFrame:
-        if len(data) <= FRAME_HEADER.size or data[FRAME_HEADER.size:FRAME_HEADER.size + 2] != JPEG_START:
+        if len(data) <= FRAME_HEADER.size or data[FRAME_HEADER.size : FRAME_HEADER.size + 2] != JPEG_START:
             raise BadPayload("a binary message must be a clock stamp and a JPEG")
         (taken_ms,) = FRAME_HEADER.unpack_from(data)
-        jpeg = data[FRAME_HEADER.size:]
+        jpeg = data[FRAME_HEADER.size :]
         if len(jpeg) > MAX_JPEG:
             raise BadPayload(f"a JPEG of {len(jpeg)} bytes is over the {MAX_JPEG}-byte limit")
         if not math.isfinite(taken_ms) or taken_ms < 0:
             raise BadPayload(f"the frame's clock stamp {taken_ms!r} is not a time")
         self.seq += 1
-        checked: CameraFrame = self._checked(CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000))
+        checked: CameraFrame = self._checked(
+            CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000)
+        )
         return checked
 
     @staticmethod
@@ -136,8 +138,15 @@ def control_from_console(data: str, robot: str, step: int) -> ControlCommand:
         raise BadPayload(f"not a control: {exc}") from None
     try:
         return msgspec.convert(
-            {"robot": robot, "command": item.command, "note": item.note, "step": max(0, item.step) or step,
-             "time": time.time(), "source": "console", "type": "control"},
+            {
+                "robot": robot,
+                "command": item.command,
+                "note": item.note,
+                "step": max(0, item.step) or step,
+                "time": time.time(),
+                "source": "console",
+                "type": "control",
+            },
             ControlCommand,
         )
     except msgspec.ValidationError as exc:
@@ -147,8 +156,13 @@ def control_from_console(data: str, robot: str, step: int) -> ControlCommand:
 class ConsoleView:
     """What the console shows, kept current from the bus."""
 
-    def __init__(self, catalogue: Catalogue, algorithm: str, params: LearnerParams,
-                 services: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES, "learner", keys.AVATAR)):
+    def __init__(
+        self,
+        catalogue: Catalogue,
+        algorithm: str,
+        params: LearnerParams,
+        services: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES, "learner", keys.AVATAR),
+    ):
         self.catalogue = catalogue
         self.mirror = make_learner(algorithm, catalogue=catalogue, params=params, seed=0)
         self.started = time.time()
@@ -168,8 +182,9 @@ class ConsoleView:
         if isinstance(mirror, TableLearner) and record.step == mirror.step + 1:
             per_category = mirror.q.shape[1] == len(self.catalogue.categories)
             column = record.category if per_category else self.catalogue.index_of[record.action]
-            mirror.learn(record.state, Choice(record.category, record.action, column, 0), record.reward,
-                         record.next_state)
+            mirror.learn(
+                record.state, Choice(record.category, record.action, column, 0), record.reward, record.next_state
+            )
         self.last = record
         self.history = (self.history + [(record.step, record.talk_seconds, record.reward)])[-HISTORY:]
         self.markers += [{"time": m.time, "note": m.note, "step": record.step} for m in record.markers]
@@ -208,12 +223,20 @@ class ConsoleView:
         step: dict[str, Any] | None = None
         if record is not None:
             step = {
-                "step": record.step, "state": record.state, "next_state": record.next_state,
-                "category": self.catalogue.categories[record.category], "action": record.action,
-                "talk": record.talk_seconds, "distance": record.distance_cm,
+                "step": record.step,
+                "state": record.state,
+                "next_state": record.next_state,
+                "category": self.catalogue.categories[record.category],
+                "action": record.action,
+                "talk": record.talk_seconds,
+                "distance": record.distance_cm,
                 "emotion": None if record.emotion is None else str(record.emotion),
-                "degraded": list(record.degraded_sensors), "not_done": list(record.missing_actuators),
-                "score": record.score, "reward": record.reward, "forgot": record.forgot, "time": record.time,
+                "degraded": list(record.degraded_sensors),
+                "not_done": list(record.missing_actuators),
+                "score": record.score,
+                "reward": record.reward,
+                "forgot": record.forgot,
+                "time": record.time,
             }
         presenting = self.presenting
         return {
@@ -221,9 +244,14 @@ class ConsoleView:
             "started": self.started,
             "now": time.time(),
             "step": step,
-            "presenting": None if presenting is None else {
-                "step": presenting.step, "action": presenting.action.id,
-                "category": self.catalogue.categories[presenting.category], "words": presenting.action.words},
+            "presenting": None
+            if presenting is None
+            else {
+                "step": presenting.step,
+                "action": presenting.action.id,
+                "category": self.catalogue.categories[presenting.category],
+                "words": presenting.action.words,
+            },
             **self._tables(),
             "categories": list(self.catalogue.categories),
             "history": [{"step": s, "talk": t, "reward": r} for s, t, r in self.history],

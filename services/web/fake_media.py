@@ -19,8 +19,10 @@ SAMPLE_RATE = 16000
 #: the WAV: silence (the page's ambient calibration), speech, then silence to the end
 LEAD_SILENCE = 3.0
 TAIL_SILENCE = 90.0
-SENTENCE = ("Hello manami, I like your dance very much. Tell me another joke please, "
-            "the one about the cat was so funny, and then wave your arms again for me.")
+SENTENCE = (
+    "Hello manami, I like your dance very much. Tell me another joke please, "
+    "the one about the cat was so funny, and then wave your arms again for me."
+)
 
 
 def astronaut_frame() -> np.ndarray:
@@ -31,7 +33,7 @@ def astronaut_frame() -> np.ndarray:
     photo = cv2.resize(data.astronaut(), (HEIGHT, HEIGHT), interpolation=cv2.INTER_AREA)
     frame = np.full((HEIGHT, WIDTH, 3), 128, dtype=np.uint8)
     left = (WIDTH - HEIGHT) // 2
-    frame[:, left:left + HEIGHT] = photo
+    frame[:, left : left + HEIGHT] = photo
     return frame
 
 
@@ -59,17 +61,26 @@ def speech_wav(path: Path) -> float:
     espeak = shutil.which("espeak-ng")
     assert espeak is not None, "espeak-ng is a Debian package of the project (deploy/apt-packages.txt)"
     raw = path.with_suffix(".speech.wav")
-    subprocess.run([espeak, "-v", "en-us", "-s", "150", "-w", str(raw), "--", SENTENCE], check=True,
-                   capture_output=True, timeout=60)
+    subprocess.run(
+        [espeak, "-v", "en-us", "-s", "150", "-w", str(raw), "--", SENTENCE],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     with wave.open(str(raw), "rb") as source:
         rate = source.getframerate()
         speech = np.frombuffer(source.readframes(source.getnframes()), dtype="<i2")
     raw.unlink()
     speech = np.interp(np.arange(0, len(speech), rate / SAMPLE_RATE), np.arange(len(speech)), speech).astype(np.int16)
     voiced = np.flatnonzero(np.abs(speech) > 300)
-    speech = speech[voiced[0]:voiced[-1] + 1]  # espeak's own lead and tail silence off: the length is the talk
-    samples = np.concatenate([np.zeros(int(LEAD_SILENCE * SAMPLE_RATE), np.int16), speech,
-                              np.zeros(int(TAIL_SILENCE * SAMPLE_RATE), np.int16)])
+    speech = speech[voiced[0] : voiced[-1] + 1]  # espeak's own lead and tail silence off: the length is the talk
+    samples = np.concatenate(
+        [
+            np.zeros(int(LEAD_SILENCE * SAMPLE_RATE), np.int16),
+            speech,
+            np.zeros(int(TAIL_SILENCE * SAMPLE_RATE), np.int16),
+        ]
+    )
     with wave.open(str(path), "wb") as target:
         target.setnchannels(1)
         target.setsampwidth(2)
@@ -79,8 +90,15 @@ def speech_wav(path: Path) -> float:
 
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package; Playwright never downloads a browser here
-CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                  "--disable-component-update", "--disable-sync", "--no-first-run")
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+)
 
 
 def chromium_with_fake_media(playwright: Any, profile: Path, video: Path, audio: Path) -> Any:
@@ -89,8 +107,15 @@ def chromium_with_fake_media(playwright: Any, profile: Path, video: Path, audio:
     if not Path(CHROMIUM).exists():
         raise RuntimeError(f"{CHROMIUM} is missing: it is a Debian package of the project (deploy/apt-packages.txt)")
     return playwright.chromium.launch_persistent_context(
-        str(profile), executable_path=CHROMIUM, headless=True,
-        args=[*CHROMIUM_FLAGS, "--use-fake-ui-for-media-stream", "--use-fake-device-for-media-stream",
-              "--autoplay-policy=no-user-gesture-required",
-              f"--use-file-for-fake-video-capture={video}", f"--use-file-for-fake-audio-capture={audio}%noloop"],
+        str(profile),
+        executable_path=CHROMIUM,
+        headless=True,
+        args=[
+            *CHROMIUM_FLAGS,
+            "--use-fake-ui-for-media-stream",
+            "--use-fake-device-for-media-stream",
+            "--autoplay-policy=no-user-gesture-required",
+            f"--use-file-for-fake-video-capture={video}",
+            f"--use-file-for-fake-audio-capture={audio}%noloop",
+        ],
     )

@@ -44,12 +44,15 @@ class PageFeed:
     def __enter__(self) -> PageFeed:
         self._session = open_session(self.bus)
         handlers: dict[str, tuple[type, Callable[[Any], None]]] = {
-            "frame": (CameraFrame, self._on_frame), "level": (MicLevel, self._on_level), "done": (AvatarDone, self._on_done),
+            "frame": (CameraFrame, self._on_frame),
+            "level": (MicLevel, self._on_level),
+            "done": (AvatarDone, self._on_done),
         }
         for topic in self.topics:
             kind, handler = handlers[topic]
             self._subscribers.append(
-                subscribe(self._session, keys.web(self.robot, topic), kind, handler, self.counters, self.robot))
+                subscribe(self._session, keys.web(self.robot, topic), kind, handler, self.counters, self.robot)
+            )
         if self.cue_service is not None:
             self._cues = TypedPublisher(self._session, keys.cue(self.robot, self.cue_service))
         return self
@@ -97,7 +100,8 @@ class PageFeed:
     def frame_after(self, since: float, deadline: float) -> CameraFrame | None:
         """The first frame heard after ``since`` (monotonic), waiting until ``deadline``."""
         frame: CameraFrame | None = self.wait(
-            lambda: self.frame if self.frame is not None and self.frame_heard > since else None, deadline)
+            lambda: self.frame if self.frame is not None and self.frame_heard > since else None, deadline
+        )
         return frame
 
     def heard_levels(self, since: float = 0.0) -> list[tuple[float, MicLevel]]:
@@ -123,8 +127,9 @@ class PageFeed:
 class PageBackend:
     """A browser back-end's one ``PageFeed``, opened and closed with the back-end by ``with``."""
 
-    def __init__(self, bus: BusSettings | None, robot: str, topics: tuple[str, ...],
-                 cue_service: str | None = None) -> None:
+    def __init__(
+        self, bus: BusSettings | None, robot: str, topics: tuple[str, ...], cue_service: str | None = None
+    ) -> None:
         self.feed = PageFeed(bus or BusSettings(), robot, topics, cue_service)
         self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
 

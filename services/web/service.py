@@ -44,8 +44,13 @@ class BusBridge:
         self.node, self.robot, self.view = node, config.robot, view
         self.token = web.token or new_token()
         self.voices_dir = Path(web.voices_dir)
-        self.page_settings = {"fps": web.fps, "width": web.frame_width, "height": web.frame_height,
-                              "quality": web.jpeg_quality, "robot": config.robot}
+        self.page_settings = {
+            "fps": web.fps,
+            "width": web.frame_width,
+            "height": web.frame_height,
+            "quality": web.jpeg_quality,
+            "robot": config.robot,
+        }
         self.gate = PageGate(config.robot)
         self.publishers: dict[type, TypedPublisher] = {
             CameraFrame: node.publisher(keys.web(config.robot, "frame")),
@@ -144,8 +149,10 @@ def main(config: Config, stop: threading.Event) -> int:
 
     host, port = parse_listen(config.web.listen)
     if not is_loopback(f"tcp/{host}:{port}") and host not in ("localhost",):
-        log.warning("web: listening on %s: the pages can be reached from other machines (the console still needs "
-                    "its token)", config.web.listen)
+        log.warning(
+            "web: listening on %s: the pages can be reached from other machines (the console still needs its token)",
+            config.web.listen,
+        )
     catalogue = load_catalogue(config.catalogue)
     view = ConsoleView(catalogue, config.learner.algorithm, config.learner.params)
     with ServiceNode("web", config) as node:
@@ -157,10 +164,18 @@ def main(config: Config, stop: threading.Event) -> int:
         for service in keys.ACTUATOR_SERVICES:
             node.subscribe(keys.cue(robot, service), AvatarCue, bridge.on_cue)
         watched = AliveServices(node.session, robot, on_change=lambda s, up: bridge.changed(view.on_alive, s, up))
-        server = uvicorn.Server(uvicorn.Config(
-            make_app(bridge), host=host, port=port, log_level="warning", ws="websockets-sansio", ws_max_size=WS_MAX_SIZE,
-            lifespan="off", access_log=False,
-        ))
+        server = uvicorn.Server(
+            uvicorn.Config(
+                make_app(bridge),
+                host=host,
+                port=port,
+                log_level="warning",
+                ws="websockets-sansio",
+                ws_max_size=WS_MAX_SIZE,
+                lifespan="off",
+                access_log=False,
+            )
+        )
         thread = threading.Thread(target=server.run, name="web-server", daemon=True)
         thread.start()
         deadline = time.monotonic() + START_TIMEOUT

@@ -23,8 +23,10 @@ WORDS = (
     "and my favourite colour is blue. Tell me about your day at school."
 )
 
-pytestmark = pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("sox") is None,
-                                reason="espeak-ng and sox (deploy/apt-packages.txt) make the speech")
+pytestmark = pytest.mark.skipif(
+    shutil.which("espeak-ng") is None or shutil.which("sox") is None,
+    reason="espeak-ng and sox (deploy/apt-packages.txt) make the speech",
+)
 
 
 @pytest.fixture(scope="module")
@@ -32,8 +34,11 @@ def speech(tmp_path_factory) -> np.ndarray:
     folder = tmp_path_factory.mktemp("speech")
     wav, raw = folder / "speech.wav", folder / "speech.raw"
     subprocess.run(["espeak-ng", "-w", str(wav), WORDS], check=True, timeout=60)
-    subprocess.run(["sox", str(wav), "-r", str(RATE), "-c", "1", "-b", "16", "-e", "signed", "-t", "raw", str(raw)],
-                   check=True, timeout=60)
+    subprocess.run(
+        ["sox", str(wav), "-r", str(RATE), "-c", "1", "-b", "16", "-e", "signed", "-t", "raw", str(raw)],
+        check=True,
+        timeout=60,
+    )
     return np.fromfile(raw, dtype=np.int16)
 
 

@@ -45,14 +45,14 @@ def test_calibration_needs_at_least_one_frame():
 @pytest.mark.parametrize(
     ("talk", "expected"),
     [
-        (0.0, 0.0),     # silent first window: the person never talked
-        (0.2, 0.0),     # a cough: 0.2 s < min_voiced 0.3 s
-        (2.9, 3.0),     # one window
-        (4.0, 6.0),     # [3, 6) has 1 s of talk
-        (6.2, 6.0),     # [6, 9) has 0.2 s: not talk
-        (6.4, 9.0),     # [6, 9) has 0.4 s: talk
+        (0.0, 0.0),  # silent first window: the person never talked
+        (0.2, 0.0),  # a cough: 0.2 s < min_voiced 0.3 s
+        (2.9, 3.0),  # one window
+        (4.0, 6.0),  # [3, 6) has 1 s of talk
+        (6.2, 6.0),  # [6, 9) has 0.2 s: not talk
+        (6.4, 9.0),  # [6, 9) has 0.4 s: talk
         (9.5, 12.0),
-        (75.0, 60.0),   # the maximum
+        (75.0, 60.0),  # the maximum
     ],
 )
 def test_talk_windows(talk, expected):

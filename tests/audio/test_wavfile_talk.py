@@ -58,8 +58,15 @@ def test_realtime_takes_as_long_as_the_recording(tmp_path):
     import time
 
     path = write_wav(tmp_path / "short.wav", np.concatenate((square(50, 0.5), square(1000, 0.2))))
-    with WavFileTalkSensor(path=path, calibration_seconds=0.5, window_seconds=0.3, min_voiced_seconds=0.1,
-                           max_seconds=0.3, realtime=True, chunk_seconds=0.05) as sensor:
+    with WavFileTalkSensor(
+        path=path,
+        calibration_seconds=0.5,
+        window_seconds=0.3,
+        min_voiced_seconds=0.1,
+        max_seconds=0.3,
+        realtime=True,
+        chunk_seconds=0.05,
+    ) as sensor:
         start = time.monotonic()
         assert sensor.talk_seconds(step=1, timeout=5.0) == 0.3
         assert time.monotonic() - start >= 0.25
@@ -87,8 +94,14 @@ def test_timeout_before_a_whole_window_gives_no_reading(tmp_path):
 
 def test_timeout_while_talking_gives_the_talk_so_far(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 0.5), square(1000, 5.0))))
-    with WavFileTalkSensor(path=path, calibration_seconds=0.5, window_seconds=0.3, min_voiced_seconds=0.1,
-                           realtime=True, chunk_seconds=0.05) as sensor:
+    with WavFileTalkSensor(
+        path=path,
+        calibration_seconds=0.5,
+        window_seconds=0.3,
+        min_voiced_seconds=0.1,
+        realtime=True,
+        chunk_seconds=0.05,
+    ) as sensor:
         talk = sensor.talk_seconds(step=1, timeout=1.0)  # still talking at the timeout
         # whole windows of 0.3 s heard by then: at most 3 in 1 s of real time, never the full 5 s
         assert talk is not None and round(talk / 0.3, 6) in (1.0, 2.0, 3.0)

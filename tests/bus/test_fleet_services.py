@@ -31,12 +31,23 @@ def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(
     names = [f"{robot.id}a", f"{robot.id}b"]
     for service in FLEET_SERVICES:
         process = robot.start(service, wait=False, robots=names)
-        wait_until(lambda p=process, s=service: all(f"{s} up for robot {name}" in p.log_text() for name in names), 20,
-                   f"{service} to serve both robots")
+        wait_until(
+            lambda p=process, s=service: all(f"{s} up for robot {name}" in p.log_text() for name in names),
+            20,
+            f"{service} to serve both robots",
+        )
     data = {name: tmp_path / name for name in names}
     for name in names:
-        robot.start("learner", wait=False, log_name=f"learner-{name}", robot=name, learner__data=str(data[name]),
-                    learner__step_interval=0.05, learner__quiet=True, learner__wait_for=[*FLEET_SERVICES])
+        robot.start(
+            "learner",
+            wait=False,
+            log_name=f"learner-{name}",
+            robot=name,
+            learner__data=str(data[name]),
+            learner__step_interval=0.05,
+            learner__quiet=True,
+            learner__wait_for=[*FLEET_SERVICES],
+        )
     wait_until(lambda: all(len(steps(folder)) >= STEPS for folder in data.values()), 60, f"{STEPS} steps each")
     rows = [json.loads(line) for line in robot.manami("status", "--all").stdout.splitlines()]
     mine = {row["robot"]: row for row in rows if row["robot"] in names}

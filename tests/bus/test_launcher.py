@@ -99,17 +99,23 @@ def summary(robot: TestRobot) -> dict:
 @pytest.mark.slow
 def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
     steps = 16
-    up = bare_robot.spawn("up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up", read_stdout=False)
+    up = bare_robot.spawn(
+        "up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up", read_stdout=False
+    )
     killed = []
     for name in SERVICES:
         done = len(bare_robot.steps())
-        wait_until(lambda done=done, name=name: len(bare_robot.steps()) > done and name in children(up), 60,
-                   f"a step before killing {name}")
+        wait_until(
+            lambda done=done, name=name: len(bare_robot.steps()) > done and name in children(up),
+            60,
+            f"a step before killing {name}",
+        )
         pid = children(up)[name]
         os.kill(pid, signal.SIGKILL)
         killed.append(pid)
-        wait_until(lambda name=name, pid=pid: children(up).get(name) not in (None, pid), 30,
-                   f"{name} to be started again")
+        wait_until(
+            lambda name=name, pid=pid: children(up).get(name) not in (None, pid), 30, f"{name} to be started again"
+        )
     wait_until(lambda: not up.running(), 120, "the session to reach its step count")
     assert up.popen.returncode == 0, up.log_text()
     assert_replays(bare_robot, steps)
@@ -123,8 +129,11 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
     up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up", read_stdout=False)
     for death in range(5):
-        wait_until(lambda death=death: starts(bare_robot, "range") > death and "range" in children(up), 30,
-                   f"range to be up before death {death + 1}")
+        wait_until(
+            lambda death=death: starts(bare_robot, "range") > death and "range" in children(up),
+            30,
+            f"range to be up before death {death + 1}",
+        )
         pid = children(up)["range"]
         os.kill(pid, signal.SIGKILL)
         wait_until(lambda pid=pid: children(up).get("range") != pid, 30, "range to be reaped")
@@ -142,17 +151,27 @@ MODES = {"paced": ("--paced",), "fast": ()}
 #: the waits a stop must cut short last a minute, and the launcher would SIGKILL only after 30 s: a
 #: stop that waited for either shows as a failure, while a loaded machine's slow exit does not
 #: (how long a stop takes is bench/stop.py's figure, not a test's)
-LONG_WAITS = ("--set", "learner.deadlines.talk=60", "--set", "learner.deadlines.emotion=60",
-              "--set", "up.stop_timeout=30")
+LONG_WAITS = (
+    "--set",
+    "learner.deadlines.talk=60",
+    "--set",
+    "learner.deadlines.emotion=60",
+    "--set",
+    "up.stop_timeout=30",
+)
 STOPPED_WITHIN = 20.0
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("service", SERVICES)
-def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: TestRobot, mode: str, service: str) -> None:
+def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(
+    bare_robot: TestRobot, mode: str, service: str
+) -> None:
     """Another service is started again; the learner, stopped, ends the session (its data saved)."""
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False)
+    up = bare_robot.spawn(
+        "up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False
+    )
     wait_until(lambda: len(bare_robot.steps()) >= 2, 60, "two steps")
     pid = children(up)[service]
     os.kill(pid, signal.SIGTERM)
@@ -176,8 +195,11 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(bare_robot: Tes
 @pytest.mark.parametrize("to", ["launcher", "group"])
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
-        bare_robot: TestRobot, mode: str, to: str, signum: int) -> None:
-    up = bare_robot.spawn("up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False)
+    bare_robot: TestRobot, mode: str, to: str, signum: int
+) -> None:
+    up = bare_robot.spawn(
+        "up", *MODES[mode], "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS, name="up", read_stdout=False
+    )
     wait_until(lambda: len(bare_robot.steps()) >= 2 and len(children(up)) == len(SERVICES), 60, "two steps")
     pids = [up.pid, *children(up).values()]
     if to == "group":  # as `timeout` or a terminal's Ctrl-C send it: every process at once

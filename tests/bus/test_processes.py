@@ -83,8 +83,13 @@ def test_ctrl_c_stops_every_process_and_keeps_what_was_saved(bare_robot: TestRob
 #   4   2  12   20   neutral   2+2+1=5    3  +10  0.9*(10 + 0.5*max(Q[3])=0) = 9
 #   5   3  3    50   (none)    0+0+0=0    1  -5   Q[3][c5] + 0.9*(-5 + 0.5*9 - Q[3][c5]):
 #                                                 -1.35 if c5 is step 2's column (Q was -9), else -0.45
-SCRIPTED = [(9.0, 35.0, "happy"), (0.0, 150.0, "angry"), (6.0, 100.0, "no_face"), (12.0, 20.0, "neutral"),
-            (3.0, 50.0, None)]
+SCRIPTED = [
+    (9.0, 35.0, "happy"),
+    (0.0, 150.0, "angry"),
+    (6.0, 100.0, "no_face"),
+    (12.0, 20.0, "neutral"),
+    (3.0, 50.0, None),
+]
 
 
 def reading_script(readings: list[tuple[float, float, str | None]], alive: str = '["audio", "range", "vision"]') -> str:
@@ -100,8 +105,9 @@ def reading_script(readings: list[tuple[float, float, str | None]], alive: str =
 
 @pytest.mark.parametrize("algorithm", ["frac", "q"])
 def test_learner_fed_by_inject_gives_the_hand_computed_states_rewards_and_q_table(robot: TestRobot, algorithm) -> None:
-    learner = robot.start("learner", learner__algorithm=algorithm, learner__steps=5,
-                          learner__wait_for=["audio", "range", "vision"])
+    learner = robot.start(
+        "learner", learner__algorithm=algorithm, learner__steps=5, learner__wait_for=["audio", "range", "vision"]
+    )
     robot.inject(reading_script(SCRIPTED))
     wait_until(lambda: not learner.running(), 30, "the learner to finish its 5 steps")
     assert learner.popen.returncode == 0, learner.log_text()
@@ -135,8 +141,9 @@ def test_a_killed_sensor_gives_degraded_steps_and_is_used_again_once_back(robot:
     wait_until(lambda: sum("range" in r.degraded_sensors for r in robot.steps()) >= 5, 30, "5 steps without range")
     services["range"] = robot.start("range", log_name="range-again")
     restarted_at = len(robot.steps())
-    wait_until(lambda: not robot.steps()[-1].degraded and len(robot.steps()) > restarted_at + 3, 30,
-               "steps with range again")
+    wait_until(
+        lambda: not robot.steps()[-1].degraded and len(robot.steps()) > restarted_at + 3, 30, "steps with range again"
+    )
     records = robot.steps()
     degraded = [r for r in records if r.degraded]
     assert all(r.degraded_sensors == ("range",) and r.distance_cm is None for r in degraded)
@@ -162,9 +169,14 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
     wait_until(lambda: len(robot.steps()) >= 3, 30, "3 steps")
     r = robot.id
     listened = {  # key -> the services that listen to it
-        "audio/talk": ["learner"], "range/distance": ["learner"], "vision/emotion": ["learner"],
-        "motion/done": ["learner"], "voice/done": ["learner"],
-        "learner/sense/talk": ["audio"], "learner/sense/distance": ["range"], "learner/sense/emotion": ["vision"],
+        "audio/talk": ["learner"],
+        "range/distance": ["learner"],
+        "vision/emotion": ["learner"],
+        "motion/done": ["learner"],
+        "voice/done": ["learner"],
+        "learner/sense/talk": ["audio"],
+        "learner/sense/distance": ["range"],
+        "learner/sense/emotion": ["vision"],
         "participant/response": ["audio", "range", "vision"],
         "learner/action": ["motion", "voice", "participant"],
     }
@@ -176,12 +188,30 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
         "voice/done": {"type": "done", "robot": "another_robot", "step": 10**6, "service": "voice"},
         "learner/sense/talk": {"type": "sense", "robot": r, "step": 10**6, "sensor": "talk", "timeout": -1.0},
         "learner/sense/distance": {"type": "sense", "robot": r, "step": 10**6, "sensor": "smell", "timeout": 1.0},
-        "learner/sense/emotion": {"type": "sense", "robot": r, "step": 10**6, "sensor": "emotion", "timeout": float("inf")},
-        "participant/response": {"type": "response", "robot": r, "step": 10**6, "action": "x", "talk_seconds": 3.0,
-                                 "distance_cm": float("nan"), "emotion": "happy", "engagement": 2.0},
+        "learner/sense/emotion": {
+            "type": "sense",
+            "robot": r,
+            "step": 10**6,
+            "sensor": "emotion",
+            "timeout": float("inf"),
+        },
+        "participant/response": {
+            "type": "response",
+            "robot": r,
+            "step": 10**6,
+            "action": "x",
+            "talk_seconds": 3.0,
+            "distance_cm": float("nan"),
+            "emotion": "happy",
+            "engagement": 2.0,
+        },
         "learner/action": {"type": "action", "robot": r, "step": 10**6, "category": -1, "action": {"id": "x"}},
     }
-    bad_payloads = ['raw_hex = "c1"', 'raw = "not a message"', _raw({"type": "status", "robot": r, "step": 1, "service": "x"})]
+    bad_payloads = [
+        'raw_hex = "c1"',
+        'raw = "not a message"',
+        _raw({"type": "status", "robot": r, "step": 1, "service": "x"}),
+    ]
     script = ["hold = 0.0"]
     for key in listened:
         for payload in [*bad_payloads, _raw(out_of_range[key])]:
@@ -200,16 +230,35 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
 
 def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestRobot, tmp_path) -> None:
     robot_side = bare_robot.spawn(
-        "up", "--only", "router,audio,range,vision,motion,voice,participant", "--listen", bare_robot.endpoint,
-        "--data", str(tmp_path / "robot"), name="robot-side",
+        "up",
+        "--only",
+        "router,audio,range,vision,motion,voice,participant",
+        "--listen",
+        bare_robot.endpoint,
+        "--data",
+        str(tmp_path / "robot"),
+        name="robot-side",
     )
     for name in SERVICES:
         log = tmp_path / "robot" / "logs" / f"{name}.log"
-        wait_until(lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(), 30,
-                   f"{name} on the robot side")
+        wait_until(
+            lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(),
+            30,
+            f"{name} on the robot side",
+        )
     result = bare_robot.manami(
-        "up", "--config", str(bare_robot.config), "--only", "learner", "--connect", bare_robot.endpoint,
-        "--steps", "10", "--data", str(bare_robot.data), timeout=60,
+        "up",
+        "--config",
+        str(bare_robot.config),
+        "--only",
+        "learner",
+        "--connect",
+        bare_robot.endpoint,
+        "--steps",
+        "10",
+        "--data",
+        str(bare_robot.data),
+        timeout=60,
     )
     assert sum(line.startswith("step ") for line in result.stdout.splitlines()) == 10
     records = bare_robot.steps()
@@ -224,15 +273,33 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
 def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: TestRobot, two_hosts, tmp_path) -> None:
     router = f"tcp/{two_hosts.robot_ip}:{bare_robot.port}"
     robot_side = bare_robot.spawn(
-        "up", "--only", "router,audio,range,vision,motion,voice,participant", "--listen", router,
-        "--data", str(tmp_path / "robot"), name="robot-host", wrapper=two_hosts.run_in(two_hosts.robot),
+        "up",
+        "--only",
+        "router,audio,range,vision,motion,voice,participant",
+        "--listen",
+        router,
+        "--data",
+        str(tmp_path / "robot"),
+        name="robot-host",
+        wrapper=two_hosts.run_in(two_hosts.robot),
     )
     for name in SERVICES:
         log = tmp_path / "robot" / "logs" / f"{name}.log"
-        wait_until(lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(), 30,
-                   f"{name} on the robot host")
-    bare_robot.manami("run", "learner", "--connect", router, "--set", "learner.steps=5", timeout=60,
-                      wrapper=two_hosts.run_in(two_hosts.pc))
+        wait_until(
+            lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(),
+            30,
+            f"{name} on the robot host",
+        )
+    bare_robot.manami(
+        "run",
+        "learner",
+        "--connect",
+        router,
+        "--set",
+        "learner.steps=5",
+        timeout=60,
+        wrapper=two_hosts.run_in(two_hosts.pc),
+    )
     records = bare_robot.steps()
     assert_whole_log(records, 5)
     assert not any(r.degraded or r.missing_actuators for r in records), records
@@ -252,8 +319,16 @@ def test_record_then_replay_gives_the_same_step_records(robot: TestRobot, tmp_pa
     steps = [m for k, _, m in recorded if k == keys.step(robot.id)]
     assert steps == logged
     kinds = {type(m).__name__ for _, _, m in recorded}
-    assert {"ActionCommand", "ActuatorDone", "SenseRequest", "TalkReading", "DistanceReading", "EmotionReading",
-            "ParticipantResponse", "StepRecord"} <= kinds
+    assert {
+        "ActionCommand",
+        "ActuatorDone",
+        "SenseRequest",
+        "TalkReading",
+        "DistanceReading",
+        "EmotionReading",
+        "ParticipantResponse",
+        "StepRecord",
+    } <= kinds
 
     echo = robot.spawn("echo", "learner/step", "--count", "8", "--timeout", "30", name="echo")
     wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
@@ -297,8 +372,18 @@ def test_a_paced_participant_answers_after_talking_that_long(robot: TestRobot) -
 def test_two_robots_on_one_network_hear_only_their_own_messages(robot: TestRobot, tmp_path) -> None:
     fleet = {}
     for name in ("alpha", "beta"):
-        fleet[name] = robot.spawn("up", "--connect", robot.endpoint, "--steps", "10", "--data", str(tmp_path / name),
-                                  "--set", f'robot="{name}"', name=f"up-{name}")
+        fleet[name] = robot.spawn(
+            "up",
+            "--connect",
+            robot.endpoint,
+            "--steps",
+            "10",
+            "--data",
+            str(tmp_path / name),
+            "--set",
+            f'robot="{name}"',
+            name=f"up-{name}",
+        )
     for name, launcher in fleet.items():
         wait_until(lambda launcher=launcher: not launcher.running(), 60, f"robot {name} to finish")
         assert launcher.popen.returncode == 0, launcher.log_text()
@@ -335,8 +420,11 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     robot.start("audio")
     result = robot.manami("status", "audio", "--set", "bus.connect=[]")
     assert f"manami status: joining the local router at {robot.endpoint} (no --connect given)" in result.stderr
-    rows = [[cell.strip() for cell in re.split("[│┃]", line)[1:-1]] for line in result.stdout.splitlines()
-            if re.match("[│┃]", line)]
+    rows = [
+        [cell.strip() for cell in re.split("[│┃]", line)[1:-1]]
+        for line in result.stdout.splitlines()
+        if re.match("[│┃]", line)
+    ]
     assert rows[0] == ["service", "step", "received", "dropped", "stale", "failed", "dropped per key"]
     assert rows[1][0] == "audio" and rows[1][3:6] == ["0", "0", "0"] and rows[1][6] == "-"
     table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
@@ -346,9 +434,13 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     import subprocess
     import threading
 
-    watch = subprocess.Popen(robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config)),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             env={**robot.env, "FORCE_COLOR": "1"})
+    watch = subprocess.Popen(
+        robot.argv("status", "audio", "--watch", "0.3", "--config", str(robot.config)),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**robot.env, "FORCE_COLOR": "1"},
+    )
     guard = threading.Timer(60, watch.kill)  # a hung --watch fails the test instead of hanging it
     guard.start()
     try:
@@ -365,8 +457,9 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     from services.up.processes import free_port
 
     nobody = f"tcp/127.0.0.1:{free_port()}"
-    refused = robot.manami("echo", "learner/step", "--set", "bus.connect=[]", "--set", f'router.listen=["{nobody}"]',
-                           check=False)
+    refused = robot.manami(
+        "echo", "learner/step", "--set", "bus.connect=[]", "--set", f'router.listen=["{nobody}"]', check=False
+    )
     assert refused.returncode == 2
     assert refused.stderr.strip() == (
         f"manami echo: no --connect given and no router answers at {nobody} (this machine's, router.listen): "

@@ -63,12 +63,21 @@ def test_a_bad_value_names_the_field(tmp_path, text, environ, overrides, named) 
 @pytest.mark.parametrize(
     ("environ", "overrides", "expected"),
     [
-        ({"MANAMI__LEARNER__DURATION": "soon"}, {},
-         "$MANAMI__LEARNER__DURATION: learner.duration: Expected `float`, got `str`"),
-        ({}, {"participant.person.recovery": 3},
-         "the command line (participant.person.recovery=3): participant.person.recovery: Expected `float` <= 1.0"),
-        ({}, {"learner.deadlines.talk": "abc"},
-         "the command line (learner.deadlines.talk='abc'): learner.deadlines.talk: Expected `float`, got `str`"),
+        (
+            {"MANAMI__LEARNER__DURATION": "soon"},
+            {},
+            "$MANAMI__LEARNER__DURATION: learner.duration: Expected `float`, got `str`",
+        ),
+        (
+            {},
+            {"participant.person.recovery": 3},
+            "the command line (participant.person.recovery=3): participant.person.recovery: Expected `float` <= 1.0",
+        ),
+        (
+            {},
+            {"learner.deadlines.talk": "abc"},
+            "the command line (learner.deadlines.talk='abc'): learner.deadlines.talk: Expected `float`, got `str`",
+        ),
     ],
 )
 @pytest.mark.parametrize("with_file", [False, True])
@@ -86,7 +95,10 @@ def test_manami_up_names_the_set_flag_for_a_bad_value(tmp_path) -> None:
     """The README's example error, as `manami up --set` gives it (no "defaults:")."""
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "up", "--set", "learner.deadlines.talk=abc", "--data", str(tmp_path)],
-        capture_output=True, text=True, timeout=60, env={k: v for k, v in os.environ.items() if not k.startswith("MANAMI")},
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={k: v for k, v in os.environ.items() if not k.startswith("MANAMI")},
     )
     assert result.returncode == 2
     assert result.stderr.strip() == (
@@ -123,8 +135,10 @@ def test_every_registered_algorithm_is_a_valid_learner_algorithm(algorithm) -> N
 
 
 def test_an_unknown_algorithm_names_the_registrys_choices_and_resume_its_two() -> None:
-    with pytest.raises(ConfigError, match="learner.algorithm 'sarsa' is unknown; expected one of "
-                                          "frac, q, random, egreedy, ducb, recovering"):
+    with pytest.raises(
+        ConfigError,
+        match="learner.algorithm 'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering",
+    ):
         load_config(overrides={"learner.algorithm": "sarsa"}, environ={})
     with pytest.raises(ConfigError, match="learner.resume"):
         load_config(overrides={"learner.resume": "always"}, environ={})

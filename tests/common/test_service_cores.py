@@ -41,8 +41,9 @@ HARDWARE = {
 
 
 def response(step: int, talk=9.0, cm=35.0, emotion=Emotion.SURPRISE) -> ParticipantResponse:
-    return ParticipantResponse(robot="r1", step=step, action="joke_owl", talk_seconds=talk, distance_cm=cm,
-                               emotion=emotion, engagement=0.7)
+    return ParticipantResponse(
+        robot="r1", step=step, action="joke_owl", talk_seconds=talk, distance_cm=cm, emotion=emotion, engagement=0.7
+    )
 
 
 @pytest.mark.parametrize("service", sorted(REGISTRIES))
@@ -54,13 +55,12 @@ def test_registries_offer_simulated_and_the_hardware_slot(service, monkeypatch) 
     assert type(backend).__module__ == f"services.{service}.backends.simulated"
 
 
-@pytest.mark.parametrize(
-    ("core_class", "value"), [(AudioCore, 9.0), (RangeCore, 35.0), (VisionCore, Emotion.SURPRISE)]
-)
+@pytest.mark.parametrize(("core_class", "value"), [(AudioCore, 9.0), (RangeCore, 35.0), (VisionCore, Emotion.SURPRISE)])
 def test_sensor_cores_report_the_participants_response_of_that_step(core_class, value) -> None:
     feed = ParticipantFeed()
-    backend = make_backend(core_class.service, load_config(environ={}), REGISTRIES[core_class.service],
-                           participant=feed)
+    backend = make_backend(
+        core_class.service, load_config(environ={}), REGISTRIES[core_class.service], participant=feed
+    )
     core = core_class("r1", backend)
     feed.put(response(1, talk=3.0, cm=80.0, emotion=Emotion.SAD))
     feed.put(response(2))
@@ -71,8 +71,12 @@ def test_sensor_cores_report_the_participants_response_of_that_step(core_class, 
 
 @pytest.mark.parametrize("core_class", [AudioCore, RangeCore, VisionCore])
 def test_a_response_that_never_comes_is_no_reading_after_the_timeout(core_class) -> None:
-    core = core_class("r1", make_backend(core_class.service, load_config(environ={}), REGISTRIES[core_class.service],
-                                         participant=ParticipantFeed()))
+    core = core_class(
+        "r1",
+        make_backend(
+            core_class.service, load_config(environ={}), REGISTRIES[core_class.service], participant=ParticipantFeed()
+        ),
+    )
     started = time.monotonic()
     reading = core.handle(SenseRequest(robot="r1", step=5, sensor=core.sensor, timeout=0.05))
     assert 0.05 <= time.monotonic() - started < 1.0
@@ -104,12 +108,19 @@ class _Broken:
 
 @pytest.mark.parametrize(
     ("core_class", "value"),
-    [(AudioCore, -2.0), (AudioCore, float("nan")), (RangeCore, float("inf")), (RangeCore, OSError("no echo")),
-     (VisionCore, "bored"), (VisionCore, 3)],
+    [
+        (AudioCore, -2.0),
+        (AudioCore, float("nan")),
+        (RangeCore, float("inf")),
+        (RangeCore, OSError("no echo")),
+        (VisionCore, "bored"),
+        (VisionCore, 3),
+    ],
 )
 def test_a_back_end_value_out_of_range_or_a_failure_is_no_reading(core_class, value) -> None:
-    reading = core_class("r1", _Broken(value)).handle(SenseRequest(robot="r1", step=1, sensor=core_class.sensor,
-                                                                    timeout=1.0))
+    reading = core_class("r1", _Broken(value)).handle(
+        SenseRequest(robot="r1", step=1, sensor=core_class.sensor, timeout=1.0)
+    )
     assert reading_value(reading) is None
 
 
@@ -156,7 +167,11 @@ def test_the_participant_answers_each_step_once_like_the_offline_person() -> Non
     first = core.respond(command("joke_owl", step=1))
     expected = twin.respond("joke_owl")
     assert (first.step, first.talk_seconds, first.distance_cm, first.emotion) == (
-        1, expected.talk_seconds, expected.distance_cm, expected.emotion)
+        1,
+        expected.talk_seconds,
+        expected.distance_cm,
+        expected.emotion,
+    )
     assert core.respond(command("joke_owl", step=1)) is None  # the same step again
 
 

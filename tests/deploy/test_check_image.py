@@ -34,18 +34,26 @@ def test_the_script_passes_shellcheck():
     assert result.returncode == 0, result.stdout
 
 
-@pytest.mark.parametrize(("argv", "named"), [
-    (["--arch", "riscv64"], "riscv64"),
-    (["--arch", "amd64,i386"], "i386"),
-    (["--steps", "0"], "--steps: 0"),
-    (["--steps", "five"], "--steps: five"),
-    (["--vision-timeout", "-1"], "--vision-timeout: -1"),
-    (["--colour"], "--colour"),
-])
+@pytest.mark.parametrize(
+    ("argv", "named"),
+    [
+        (["--arch", "riscv64"], "riscv64"),
+        (["--arch", "amd64,i386"], "i386"),
+        (["--steps", "0"], "--steps: 0"),
+        (["--steps", "five"], "--steps: five"),
+        (["--vision-timeout", "-1"], "--vision-timeout: -1"),
+        (["--colour"], "--colour"),
+    ],
+)
 def test_bad_arguments_are_refused_before_anything_is_done(argv, named, tmp_path):
     out = tmp_path / "out"
-    result = subprocess.run(["bash", str(SCRIPT), *argv], capture_output=True, text=True, timeout=30,
-                            env={"PATH": "/usr/bin:/bin", "MANAMI_CHECK_OUT": str(out)})
+    result = subprocess.run(
+        ["bash", str(SCRIPT), *argv],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env={"PATH": "/usr/bin:/bin", "MANAMI_CHECK_OUT": str(out)},
+    )
     assert result.returncode == 2
     assert named in result.stderr
     assert not out.exists()
@@ -61,17 +69,28 @@ def test_help_says_how_to_run_it():
 def simulated_robot() -> dict:
     if shutil.which("docker-compose") is None:
         pytest.skip("docker-compose (deploy/apt-packages.txt)")
-    env = {"PATH": "/usr/bin:/bin", "MANAMI_IMAGE": "localhost/manami:arm64", "MANAMI_STATE": "/tmp/state",
-           "MANAMI_PORT": "17447", "MANAMI_ROBOT": "check-arm64", "MANAMI_STEPS": "7"}
+    env = {
+        "PATH": "/usr/bin:/bin",
+        "MANAMI_IMAGE": "localhost/manami:arm64",
+        "MANAMI_STATE": "/tmp/state",
+        "MANAMI_PORT": "17447",
+        "MANAMI_ROBOT": "check-arm64",
+        "MANAMI_STEPS": "7",
+    }
     files = ["-f", str(ROOT / "docker-compose.yml"), "-f", str(SIM)]
-    validated = subprocess.run(["docker-compose", *files, "config", "-q"], capture_output=True, text=True,
-                               timeout=60, cwd=ROOT, env=env)
+    validated = subprocess.run(
+        ["docker-compose", *files, "config", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT, env=env
+    )
     assert validated.returncode == 0, validated.stderr
-    merged = subprocess.run(["docker-compose", *files, "config"], capture_output=True, text=True, timeout=60,
-                            cwd=ROOT, env=env)
+    merged = subprocess.run(
+        ["docker-compose", *files, "config"], capture_output=True, text=True, timeout=60, cwd=ROOT, env=env
+    )
     assert merged.returncode == 0, merged.stderr
-    return {name: service for name, service in yaml.safe_load(merged.stdout)["services"].items()
-            if not service.get("profiles")}
+    return {
+        name: service
+        for name, service in yaml.safe_load(merged.stdout)["services"].items()
+        if not service.get("profiles")
+    }
 
 
 def test_the_simulated_robot_is_the_robot_with_a_participant(simulated_robot):
@@ -122,8 +141,9 @@ def astronaut(tmp_path_factory) -> Path:
 @pytest.mark.parametrize(("expected", "code"), [("happy", 0), ("sad", 1)])
 def test_the_probe_reads_the_smile_and_fails_on_the_wrong_emotion(astronaut, xnnpack, expected, code):
     argv = [sys.executable, str(PROBE), "--expect", expected, "light", str(astronaut)]
-    result = subprocess.run(argv + ([] if xnnpack else ["--no-xnnpack"]), capture_output=True, text=True,
-                            timeout=120, cwd=ROOT)
+    result = subprocess.run(
+        argv + ([] if xnnpack else ["--no-xnnpack"]), capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
     assert result.returncode == code, result.stdout + result.stderr
     assert f"light model ({'XNNPACK' if xnnpack else 'no XNNPACK'}, 1 thread(s)): happy" in result.stdout
 
@@ -131,8 +151,9 @@ def test_the_probe_reads_the_smile_and_fails_on_the_wrong_emotion(astronaut, xnn
 def test_the_probe_checks_the_wheels_of_this_environment(tmp_path):
     """The same probe the image runs, on the development environment (which has the robot extra)."""
     env = {**os.environ, "DEEPFACE_HOME": str(tmp_path)}  # importing deepface makes its folders there
-    result = subprocess.run([sys.executable, str(PROBE), "wheels"], capture_output=True, text=True, timeout=180,
-                            cwd=ROOT, env=env)
+    result = subprocess.run(
+        [sys.executable, str(PROBE), "wheels"], capture_output=True, text=True, timeout=180, cwd=ROOT, env=env
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     for wheel in ("opencv-contrib-python-headless", "onnxruntime", "ai-edge-litert", "deepface", "pyaudio"):
         assert f"wheel {wheel}: ok" in result.stdout

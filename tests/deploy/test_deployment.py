@@ -28,8 +28,10 @@ ROOT = Path(__file__).resolve().parents[2]
 COMPOSE_FILES = [ROOT / "docker-compose.yml", ROOT / "deploy" / "docker" / "compose.pc.yml"]
 SYSTEMD = ROOT / "deploy" / "systemd"
 #: TLS: each compose override and the file it goes on top of; each systemd drop-in and its unit
-TLS_COMPOSE = {ROOT / "deploy" / "docker" / "compose.tls.yml": ROOT / "docker-compose.yml",
-               ROOT / "deploy" / "docker" / "compose.pc-tls.yml": ROOT / "deploy" / "docker" / "compose.pc.yml"}
+TLS_COMPOSE = {
+    ROOT / "deploy" / "docker" / "compose.tls.yml": ROOT / "docker-compose.yml",
+    ROOT / "deploy" / "docker" / "compose.pc-tls.yml": ROOT / "deploy" / "docker" / "compose.pc.yml",
+}
 TLS_DROP_INS = {"router.conf": "manami-router.service", "service.conf": "manami@.service"}
 SERVICES = ("audio", "range", "vision", "learner", "motion", "voice")
 #: the contract with the bus services: the hardware back-end of each service
@@ -41,14 +43,14 @@ HARDWARE = {
     "voice": "services.voice.backends.hardware:PyAudioSpeaker",
 }
 
-needs_compose = pytest.mark.skipif(shutil.which("docker-compose") is None,
-                                   reason="docker-compose (deploy/apt-packages.txt)")
+needs_compose = pytest.mark.skipif(
+    shutil.which("docker-compose") is None, reason="docker-compose (deploy/apt-packages.txt)"
+)
 
 
 def compose_config(*paths: Path) -> dict:
     files = [part for path in paths for part in ("-f", str(path))]
-    result = subprocess.run(["docker-compose", *files, "config"], capture_output=True, text=True,
-                            timeout=60, cwd=ROOT)
+    result = subprocess.run(["docker-compose", *files, "config"], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert result.returncode == 0, result.stderr
     return yaml.safe_load(result.stdout)
 
@@ -74,8 +76,9 @@ def compose_commands() -> list[tuple[str, str, list[str]]]:
 @needs_compose
 @pytest.mark.parametrize("path", COMPOSE_FILES, ids=lambda p: p.name)
 def test_compose_file_validates(path):
-    result = subprocess.run(["docker-compose", "-f", str(path), "config", "-q"], capture_output=True, text=True,
-                            timeout=60, cwd=ROOT)
+    result = subprocess.run(
+        ["docker-compose", "-f", str(path), "config", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
     assert result.returncode == 0, result.stderr
     assert "name" not in yaml.safe_load(path.read_text())  # Debian's docker-compose 1.29 rejects it
 
@@ -96,7 +99,9 @@ def test_robot_compose_starts_a_router_and_the_six_services():
     assert "/dev/video0" in devices["vision"]
 
 
-@pytest.mark.parametrize(("file", "service", "argv"), compose_commands(), ids=lambda v: v if isinstance(v, str) else None)
+@pytest.mark.parametrize(
+    ("file", "service", "argv"), compose_commands(), ids=lambda v: v if isinstance(v, str) else None
+)
 def test_every_compose_command_is_a_manami_command(file, service, argv):
     args = check_manami_command(argv, f"{file}: {service}")
     if argv[0] == "run":
@@ -116,8 +121,12 @@ def unit_commands() -> list[tuple[str, list[str]]]:
         program, *argv = shlex.split(exec_start)
         assert program == "/opt/manami/.venv/bin/manami"
         for instance in instances if "%i" in exec_start else [None]:
-            found.append((unit.name if instance is None else f"manami@{instance}.service",
-                          [instance if part == "%i" else part for part in argv]))
+            found.append(
+                (
+                    unit.name if instance is None else f"manami@{instance}.service",
+                    [instance if part == "%i" else part for part in argv],
+                )
+            )
     return found
 
 
@@ -140,12 +149,19 @@ def test_systemd_units_verify(tmp_path, tls):
             folder = tmp_path / f"{unit}.d"
             folder.mkdir()
             (folder / "tls.conf").write_text(
-                (SYSTEMD / "tls" / drop_in).read_text().replace("/opt/manami/.venv/bin/manami", str(manami)))
+                (SYSTEMD / "tls" / drop_in).read_text().replace("/opt/manami/.venv/bin/manami", str(manami))
+            )
     units = sorted(str(p) for p in tmp_path.iterdir() if p.is_file())
-    result = subprocess.run(["systemd-analyze", "verify", "--man=no", *units], capture_output=True, text=True,
-                            timeout=60, env={**os.environ, "SYSTEMD_UNIT_PATH": f"{tmp_path}:"})
-    problems = [line for line in (result.stdout + result.stderr).splitlines()
-                if "manami" in line and "Unit manami" not in line]  # other units of this machine are not ours
+    result = subprocess.run(
+        ["systemd-analyze", "verify", "--man=no", *units],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, "SYSTEMD_UNIT_PATH": f"{tmp_path}:"},
+    )
+    problems = [
+        line for line in (result.stdout + result.stderr).splitlines() if "manami" in line and "Unit manami" not in line
+    ]  # other units of this machine are not ours
     assert not problems, problems
 
 
@@ -170,8 +186,17 @@ def test_zenoh_configs_load_with_explicit_endpoints_and_no_multicast(name):
     assert endpoints and all(endpoint.startswith("tcp/") for endpoint in endpoints)
 
 
-@pytest.mark.parametrize("name", ["robot-router.json5", "robot-peer.json5", "pc-client.json5",
-                                  "router-tls.json5", "robot-tls.json5", "pc-tls.json5"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "robot-router.json5",
+        "robot-peer.json5",
+        "pc-client.json5",
+        "router-tls.json5",
+        "robot-tls.json5",
+        "pc-tls.json5",
+    ],
+)
 def test_zenoh_configs_reconnect_as_the_services_do(name):
     from protocol.bus import BusSettings, zenoh_config
 
@@ -224,16 +249,18 @@ def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
 
 
 def tls_containers() -> list[tuple[str, str]]:
-    return [(override.name, name) for override in TLS_COMPOSE
-            for name in yaml.safe_load(override.read_text())["services"]]
+    return [
+        (override.name, name) for override in TLS_COMPOSE for name in yaml.safe_load(override.read_text())["services"]
+    ]
 
 
 @pytest.fixture(scope="module")
 def tls_certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Certificates made here, standing in for the robot's and the PC's /etc/manami/tls."""
     out = tmp_path_factory.mktemp("tls") / "certs"
-    subprocess.run([sys.executable, "-m", "services.cli", "certs", "--out", str(out)], check=True,
-                   capture_output=True, timeout=60)
+    subprocess.run(
+        [sys.executable, "-m", "services.cli", "certs", "--out", str(out)], check=True, capture_output=True, timeout=60
+    )
     return out
 
 
@@ -242,8 +269,9 @@ def merged_compose(override: str) -> dict:
     """The override on top of its compose file, validated, then merged as docker-compose does."""
     path = ROOT / "deploy" / "docker" / override
     files = [part for file in (TLS_COMPOSE[path], path) for part in ("-f", str(file))]
-    validated = subprocess.run(["docker-compose", *files, "config", "-q"], capture_output=True, text=True, timeout=60,
-                               cwd=ROOT)
+    validated = subprocess.run(
+        ["docker-compose", *files, "config", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
     assert validated.returncode == 0, validated.stderr
     return compose_config(TLS_COMPOSE[path], path)
 

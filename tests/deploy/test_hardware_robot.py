@@ -25,9 +25,13 @@ from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_confi
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(TestRobot is None, reason="the bus services (services/testing.py) are not merged on this branch"),
-    pytest.mark.skipif(shutil.which("espeak-ng") is None or shutil.which("sox") is None,
-                       reason="espeak-ng and sox (deploy/apt-packages.txt)"),
+    pytest.mark.skipif(
+        TestRobot is None, reason="the bus services (services/testing.py) are not merged on this branch"
+    ),
+    pytest.mark.skipif(
+        shutil.which("espeak-ng") is None or shutil.which("sox") is None,
+        reason="espeak-ng and sox (deploy/apt-packages.txt)",
+    ),
 ]
 
 RATE = 16000
@@ -36,10 +40,22 @@ SENSORS_AND_ACTUATORS = ("audio", "range", "vision", "motion", "voice")
 
 def speech(folder, seconds: float) -> np.ndarray:
     wav, raw = folder / "speech.wav", folder / "speech.raw"
-    subprocess.run(["espeak-ng", "-w", str(wav), "Oh hello! I really like your dance. Can you show me again? "
-                    "My favourite food is ice cream, and my favourite colour is blue."], check=True, timeout=60)
-    subprocess.run(["sox", str(wav), "-r", str(RATE), "-c", "1", "-b", "16", "-e", "signed", "-t", "raw", str(raw)],
-                   check=True, timeout=60)
+    subprocess.run(
+        [
+            "espeak-ng",
+            "-w",
+            str(wav),
+            "Oh hello! I really like your dance. Can you show me again? "
+            "My favourite food is ice cream, and my favourite colour is blue.",
+        ],
+        check=True,
+        timeout=60,
+    )
+    subprocess.run(
+        ["sox", str(wav), "-r", str(RATE), "-c", "1", "-b", "16", "-e", "signed", "-t", "raw", str(raw)],
+        check=True,
+        timeout=60,
+    )
     return np.resize(np.fromfile(raw, dtype=np.int16), int(seconds * RATE))
 
 
@@ -60,15 +76,18 @@ def hardware_robot(tmp_path):
     capture, playback = tmp_path / "mic.raw", tmp_path / "speaker.raw"
     alsa = write_file_pcm_config(tmp_path / "asound.conf", capture=capture, playback=playback)
     # step 1 hears 4.5 s of talk (6 s counted), step 2 10.5 s (12 s), step 3 nothing (0 s)
-    np.concatenate((ambient(2.0, 1), speech(tmp_path, 4.5), ambient(4.5, 2), speech(tmp_path, 10.5),
-                    ambient(6.0, 3))).astype("<i2").tofile(capture)
+    np.concatenate(
+        (ambient(2.0, 1), speech(tmp_path, 4.5), ambient(4.5, 2), speech(tmp_path, 10.5), ambient(6.0, 3))
+    ).astype("<i2").tofile(capture)
     frames = tmp_path / "frames"
     frames.mkdir()
     for i in range(8):
         cv2.imwrite(str(frames / f"{i:03d}.png"), data.astronaut()[:, :, ::-1])
     voices = tmp_path / "voices"
     subprocess.run([sys.executable, "-m", "services.cli", "voices", "--out", str(voices)], check=True, timeout=300)
-    robot.config.write_text(robot.config.read_text() + f"""
+    robot.config.write_text(
+        robot.config.read_text()
+        + f"""
 [audio]
 backend = "hardware"
 [audio.options]
@@ -82,7 +101,7 @@ readings = 3
 [vision]
 backend = "hardware"
 [vision.options]
-device = "{frames / '%03d.png'}"
+device = "{frames / "%03d.png"}"
 flush_frames = 0
 model = "light"
 
@@ -97,9 +116,14 @@ backend = "hardware"
 device = "speaker"
 voices_dir = "{voices}"
 missing = "error"
-""")
-    robot.env.update(ALSA_CONFIG_PATH=alsa_config_path(alsa), GPIOZERO_PIN_FACTORY="mock",
-                     GPIOZERO_MOCK_PIN_CLASS="mockpwmpin", DEEPFACE_HOME=str(tmp_path))
+"""
+    )
+    robot.env.update(
+        ALSA_CONFIG_PATH=alsa_config_path(alsa),
+        GPIOZERO_PIN_FACTORY="mock",
+        GPIOZERO_MOCK_PIN_CLASS="mockpwmpin",
+        DEEPFACE_HOME=str(tmp_path),
+    )
     try:
         robot.start("router")
         yield robot, playback, voices

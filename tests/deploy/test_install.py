@@ -19,8 +19,18 @@ from services.up.processes import free_port
 ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 #: what only the robot's hardware back-ends import; a simulated robot must start without any of them
-ROBOT_MODULES = ("cv2", "onnxruntime", "deepface", "pyaudio", "gpiozero", "ai_edge_litert", "RPi", "fer",
-                 "scipy", "matplotlib")
+ROBOT_MODULES = (
+    "cv2",
+    "onnxruntime",
+    "deepface",
+    "pyaudio",
+    "gpiozero",
+    "ai_edge_litert",
+    "RPi",
+    "fer",
+    "scipy",
+    "matplotlib",
+)
 
 
 def names(requirements: list[str]) -> set[str]:
@@ -29,7 +39,7 @@ def names(requirements: list[str]) -> set[str]:
 
 def test_the_license_is_an_spdx_string_with_a_setuptools_that_takes_it() -> None:
     assert PYPROJECT["project"]["license"] == "MIT"  # a table here is what setuptools warned about
-    setuptools, = (Requirement(r) for r in PYPROJECT["build-system"]["requires"] if r.startswith("setuptools"))
+    (setuptools,) = (Requirement(r) for r in PYPROJECT["build-system"]["requires"] if r.startswith("setuptools"))
     assert not setuptools.specifier.contains(Version("76.9")) and setuptools.specifier.contains(Version("77.0"))
 
 
@@ -41,8 +51,14 @@ def test_a_plain_install_brings_none_of_the_robots_stacks() -> None:
 
 
 def make_dry_run(target: str) -> list[list[str]]:
-    out = subprocess.run(["make", "--no-print-directory", "-n", "-B", target], cwd=ROOT, capture_output=True, text=True, check=True,
-                         timeout=30).stdout
+    out = subprocess.run(
+        ["make", "--no-print-directory", "-n", "-B", target],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=30,
+    ).stdout
     return [shlex.split(line) for line in out.splitlines() if line.strip()]
 
 
@@ -52,7 +68,7 @@ def test_make_demo_installs_manami_alone_and_make_test_the_test_set() -> None:
     assert demo[-1][:2] == [".venv/bin/manami", "up"]
     test = make_dry_run("test")
     extras = {"dev", "bus-tools", "experiments", "security", "robot"}
-    setup, = (line for line in test if line[:2] == ["bash", "deploy/setup-dev.sh"])
+    (setup,) = (line for line in test if line[:2] == ["bash", "deploy/setup-dev.sh"])
     assert set(setup[4].split(",")) == extras == set(PYPROJECT["project"]["optional-dependencies"]) & extras
     # and the script installs exactly those, quietly, with the fer file only for the robot extra
     script = (ROOT / "deploy" / "setup-dev.sh").read_text()
@@ -76,9 +92,23 @@ def test_the_simulated_robot_runs_without_the_robots_stacks(tmp_path: Path) -> N
     environment = {k: v for k, v in os.environ.items() if not k.startswith("MANAMI")}
     environment["PYTHONPATH"] = os.pathsep.join([str(blocker), str(ROOT)])
     result = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--steps", "5", "--data", str(tmp_path / "demo"),
-         "--listen", f"tcp/127.0.0.1:{free_port()}"],
-        capture_output=True, text=True, timeout=120, env=environment, cwd=tmp_path,
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--steps",
+            "5",
+            "--data",
+            str(tmp_path / "demo"),
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=environment,
+        cwd=tmp_path,
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "manami up: finished: 5 steps this run (steps 1-5)" in result.stdout

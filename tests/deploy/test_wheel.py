@@ -37,11 +37,30 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
     env = {k: v for k, v in os.environ.items() if not k.startswith(("MANAMI", "PYTHON", "VIRTUAL_ENV"))}
     # built from a copy: setuptools leaves build/ in the tree it builds, and a stale one could ship old files
     source = tmp_path / "source"
-    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(
-        ".git", ".venv", "build", "data", "state", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis"))
+    shutil.copytree(
+        ROOT,
+        source,
+        ignore=shutil.ignore_patterns(
+            ".git", ".venv", "build", "data", "state", "*.egg-info", "__pycache__", ".pytest_cache", ".hypothesis"
+        ),
+    )
     wheels = tmp_path / "wheels"
-    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--disable-pip-version-check", "-q", str(source),
-          "-w", str(wheels)], cwd=tmp_path, env=env)
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--disable-pip-version-check",
+            "-q",
+            str(source),
+            "-w",
+            str(wheels),
+        ],
+        cwd=tmp_path,
+        env=env,
+    )
     (wheel,) = wheels.glob("manami-*.whl")
 
     fresh = tmp_path / "fresh-venv"
@@ -51,8 +70,9 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
     _run([str(python), "-m", "pip", "install", "--disable-pip-version-check", "-q", str(wheel)], cwd=tmp_path, env=env)
     manami = str(fresh / "bin" / "manami")
 
-    where = _run([str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"],
-                 cwd=tmp_path, env=env).stdout
+    where = _run(
+        [str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"], cwd=tmp_path, env=env
+    ).stdout
     assert str(ROOT) not in where and str(fresh) in where
 
     empty = tmp_path / "empty"
@@ -61,8 +81,12 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
     assert [r.step for r in _steps(empty / "sim-data")] == [1, 2, 3, 4, 5], sim.stdout
 
     port = free_port()
-    up = _run([manami, "up", "--steps", "5", "--data", "up-data", "--listen", f"tcp/127.0.0.1:{port}"],
-              cwd=empty, env=env, timeout=180)
+    up = _run(
+        [manami, "up", "--steps", "5", "--data", "up-data", "--listen", f"tcp/127.0.0.1:{port}"],
+        cwd=empty,
+        env=env,
+        timeout=180,
+    )
     records = _steps(empty / "up-data")
     assert [r.step for r in records] == [1, 2, 3, 4, 5], up.stdout + up.stderr
     assert all(r.action for r in records)

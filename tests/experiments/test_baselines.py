@@ -140,8 +140,9 @@ def test_bad_virtual_configs_are_named():
 
 
 def test_given_preferences_are_every_participants():
-    config = VirtualConfig(participants=4, steps=2, algorithms=("random",),
-                           person=PersonParams(preferences=(0.1, 0.2, 0.3, 0.4, 0.5)))
+    config = VirtualConfig(
+        participants=4, steps=2, algorithms=("random",), person=PersonParams(preferences=(0.1, 0.2, 0.3, 0.4, 0.5))
+    )
     result = run_virtual(config)
     assert result.preferences.tolist() == [[0.1, 0.2, 0.3, 0.4, 0.5]] * 4
     with pytest.raises(ValueError, match="3 values, the catalogue 5 categories"):

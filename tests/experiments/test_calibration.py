@@ -21,8 +21,14 @@ from services.experiments.calibration import (
 )
 from services.testing import ROOT
 
-DEFAULT_PERSON = {"category_boredom": 0.25, "action_boredom": 0.45, "recovery": 0.8, "noise": 0.08,
-                  "answer_noise": 0.5, "preference_low": 0.15}
+DEFAULT_PERSON = {
+    "category_boredom": 0.25,
+    "action_boredom": 0.45,
+    "recovery": 0.8,
+    "noise": 0.08,
+    "answer_noise": 0.5,
+    "preference_low": 0.15,
+}
 
 
 def test_the_targets_are_the_papers_means_and_sds_and_fig8s_four_of_six() -> None:
@@ -75,9 +81,30 @@ def test_person_arguments_and_a_bad_one(tmp_path) -> None:
 
 def test_manami_virtual_person_paper_runs_the_fitted_person(tmp_path) -> None:
     out = tmp_path / "v"
-    result = subprocess.run([sys.executable, "-m", "services.cli", "virtual", "--person", "paper", "--participants",
-                             "12", "--steps", "20", "--algorithms", "frac,q", "--quiet", "--no-plots", "--out", str(out)],
-                            capture_output=True, text=True, cwd=ROOT, timeout=300)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "virtual",
+            "--person",
+            "paper",
+            "--participants",
+            "12",
+            "--steps",
+            "20",
+            "--algorithms",
+            "frac,q",
+            "--quiet",
+            "--no-plots",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     config = json.loads((out / "results.json").read_text())["config"]
     fitted = load_fitted().parameters

@@ -19,8 +19,9 @@ from services.learner.steplog import read_steps
 
 
 def manami(*args, cwd, check=True, stdin=subprocess.DEVNULL):
-    result = subprocess.run([sys.executable, "-m", "services.cli", *args], cwd=cwd, capture_output=True, text=True,
-                            timeout=120, stdin=stdin)
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=120, stdin=stdin
+    )
     if check and result.returncode != 0:
         raise AssertionError(f"manami {' '.join(args)} exited {result.returncode}:\n{result.stdout}\n{result.stderr}")
     return result
@@ -29,16 +30,31 @@ def manami(*args, cwd, check=True, stdin=subprocess.DEVNULL):
 def test_a_simulated_study_from_protocol_to_figures(tmp_path):
     study = str(tmp_path / "study")
     for participant in ("P01", "P02"):
-        out = manami("experiment", "run", participant, "--study", study, "--simulated", "--steps", "30",
-                     "--pause", "0", "--questionnaire", "prompt", cwd=tmp_path)
+        out = manami(
+            "experiment",
+            "run",
+            participant,
+            "--study",
+            study,
+            "--simulated",
+            "--steps",
+            "30",
+            "--pause",
+            "0",
+            "--questionnaire",
+            "prompt",
+            cwd=tmp_path,
+        )
         assert "not a terminal: record the answers with `manami experiment answer" in out.stdout
     assert "P02: order BA; part B (q) done, 30 steps, part A (frac) done, 30 steps" in out.stdout
     manami("experiment", "answer", "P01", "--study", study, "--a", "2", "1", "--b", "0", "-1", cwd=tmp_path)
-    (tmp_path / "more.csv").write_text("participant,part,interest,boredom_hardness\nP02,A,3,2\nP02,B,1,-2\n"
-                                       "P03,A,2,0\nP03,B,-1,-3\n")
+    (tmp_path / "more.csv").write_text(
+        "participant,part,interest,boredom_hardness\nP02,A,3,2\nP02,B,1,-2\nP03,A,2,0\nP03,B,-1,-3\n"
+    )
     manami("experiment", "import", str(tmp_path / "more.csv"), "--study", study, cwd=tmp_path)
-    bad = manami("experiment", "answer", "P01", "--study", study, "--a", "9", "1", "--b", "0", "0", cwd=tmp_path,
-                 check=False)
+    bad = manami(
+        "experiment", "answer", "P01", "--study", study, "--a", "9", "1", "--b", "0", "0", cwd=tmp_path, check=False
+    )
     assert bad.returncode == 2
     assert "manami experiment: P01 part A interest: 9 is outside the 7-point scale -3..+3" in bad.stderr
     status = manami("experiment", "status", "--study", study, cwd=tmp_path).stdout
@@ -78,8 +94,20 @@ def test_analyze_with_no_answers_says_so(tmp_path):
 
 
 def test_virtual_writes_tables_plots_and_a_record_that_repeats_the_run(tmp_path):
-    out = manami("virtual", "--participants", "300", "--steps", "40", "--algorithms", "frac,q,ducb",
-                 "--seed", "5", "--out", str(tmp_path / "v"), cwd=tmp_path)
+    out = manami(
+        "virtual",
+        "--participants",
+        "300",
+        "--steps",
+        "40",
+        "--algorithms",
+        "frac,q,ducb",
+        "--seed",
+        "5",
+        "--out",
+        str(tmp_path / "v"),
+        cwd=tmp_path,
+    )
     assert "frac against each other algorithm" in out.stdout
     assert "300/300" not in out.stdout and "40/40" in out.stderr  # the progress bar goes to stderr
     record = json.loads((tmp_path / "v" / "results.json").read_text())
@@ -105,24 +133,50 @@ def test_virtual_writes_tables_plots_and_a_record_that_repeats_the_run(tmp_path)
 
 
 def test_virtual_runs_a_config_file_with_other_parameters(tmp_path):
-    config = {"participants": 50, "steps": 20, "algorithms": ["frac"], "seed": 2,
-              "learner": {"t_f": 3, "c_m": 5.0}, "person": {"recovery": 0.5}}
+    config = {
+        "participants": 50,
+        "steps": 20,
+        "algorithms": ["frac"],
+        "seed": 2,
+        "learner": {"t_f": 3, "c_m": 5.0},
+        "person": {"recovery": 0.5},
+    }
     (tmp_path / "config.json").write_text(json.dumps(config))
-    manami("virtual", "--repeat", str(tmp_path / "config.json"), "--out", str(tmp_path / "v"), "--no-plots",
-           "--quiet", cwd=tmp_path)
+    manami(
+        "virtual",
+        "--repeat",
+        str(tmp_path / "config.json"),
+        "--out",
+        str(tmp_path / "v"),
+        "--no-plots",
+        "--quiet",
+        cwd=tmp_path,
+    )
     recorded = json.loads((tmp_path / "v" / "results.json").read_text())["config"]
     assert recorded["learner"]["t_f"] == 3 and recorded["person"]["recovery"] == 0.5
     (tmp_path / "bad.json").write_text(json.dumps({"participants": 50, "learner": {"alpha": 2}}))
-    bad = manami("virtual", "--repeat", str(tmp_path / "bad.json"), "--out", str(tmp_path / "w"), cwd=tmp_path,
-                 check=False)
+    bad = manami(
+        "virtual", "--repeat", str(tmp_path / "bad.json"), "--out", str(tmp_path / "w"), cwd=tmp_path, check=False
+    )
     assert bad.returncode == 2 and "not a virtual experiment config" in bad.stderr and "alpha" in bad.stderr
 
 
 def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
     study = tmp_path / "study"
     for participant in ("S01", "S02", "S03", "S04"):
-        out = manami("experiment", "run", participant, "--study", str(study), "--simulated", "--steps", "50",
-                     "--pause", "0", cwd=tmp_path).stdout
+        out = manami(
+            "experiment",
+            "run",
+            participant,
+            "--study",
+            str(study),
+            "--simulated",
+            "--steps",
+            "50",
+            "--pause",
+            "0",
+            cwd=tmp_path,
+        ).stdout
         assert f"{participant}: the simulated person answered part A interest" in out
     answers = study_answers(study)
     assert len(answers) == 8
@@ -138,8 +192,9 @@ def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
     other = SimulatedRunner(50, person_seed=participant_seed("S01") + 1)
     with pytest.raises(RuntimeError, match="was not answered by this simulated person"):
         other.answer(study / "S03" / "A-frac", record.part("A").seed)
-    refused = manami("experiment", "run", "S09", "--study", str(study), "--questionnaire", "simulated",
-                     cwd=tmp_path, check=False)
+    refused = manami(
+        "experiment", "run", "S09", "--study", str(study), "--questionnaire", "simulated", cwd=tmp_path, check=False
+    )
     assert refused.returncode == 2 and "needs --simulated" in refused.stderr
 
 
@@ -150,9 +205,27 @@ def test_a_simulated_run_has_no_pause_unless_asked_and_ctrl_c_in_a_pause_is_clea
     study = str(tmp_path / "study")
     out = manami("experiment", "run", "S01", "--study", study, "--simulated", "--steps", "5", cwd=tmp_path).stdout
     assert "pause" not in out and load_session(study, "S01").pause_seconds == 0
-    process = subprocess.Popen([sys.executable, "-m", "services.cli", "experiment", "run", "S02", "--study", study,
-                                "--simulated", "--steps", "5", "--pause", "60"], cwd=tmp_path, text=True,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "experiment",
+            "run",
+            "S02",
+            "--study",
+            study,
+            "--simulated",
+            "--steps",
+            "5",
+            "--pause",
+            "60",
+        ],
+        cwd=tmp_path,
+        text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     first = [process.stdout.readline() for _ in range(3)]
     assert first[2] == "pause: 60 s left before the next part\n", first
     process.send_signal(signal.SIGINT)
@@ -167,16 +240,51 @@ def test_a_study_compares_any_two_registered_algorithms(tmp_path):
     """Parts A and B with discounted UCB and FRAC: their folders, logs and answers carry those names; the
     participant keeps them; an unregistered name is refused naming the choices."""
     study = tmp_path / "study"
-    out = manami("experiment", "run", "S05", "--study", str(study), "--simulated", "--steps", "20", "--pause", "0",
-                 "--algorithms", "ducb,frac", cwd=tmp_path).stdout
+    out = manami(
+        "experiment",
+        "run",
+        "S05",
+        "--study",
+        str(study),
+        "--simulated",
+        "--steps",
+        "20",
+        "--pause",
+        "0",
+        "--algorithms",
+        "ducb,frac",
+        cwd=tmp_path,
+    ).stdout
     assert "part A (ducb) done, 20 steps" in out and "part B (frac) done, 20 steps" in out
     record = load_session(study, "S05")
     assert record.algorithms == {"A": "ducb", "B": "frac"}
     assert [r.algorithm for r in read_steps(study / "S05" / "A-ducb" / "steps-ducb.jsonl")] == ["ducb"] * 20
     assert {(a.part, a.algorithm) for a in study_answers(study)} == {("A", "ducb"), ("B", "frac")}
-    again = manami("experiment", "run", "S05", "--study", str(study), "--simulated", "--steps", "20",
-                   "--algorithms", "frac,q", cwd=tmp_path, check=False)
+    again = manami(
+        "experiment",
+        "run",
+        "S05",
+        "--study",
+        str(study),
+        "--simulated",
+        "--steps",
+        "20",
+        "--algorithms",
+        "frac,q",
+        cwd=tmp_path,
+        check=False,
+    )
     assert again.returncode != 0 and "already runs parts A, B with ducb, frac" in again.stderr
-    bad = manami("experiment", "run", "S07", "--study", str(study), "--simulated", "--algorithms", "frac,sarsa",
-                 cwd=tmp_path, check=False)
+    bad = manami(
+        "experiment",
+        "run",
+        "S07",
+        "--study",
+        str(study),
+        "--simulated",
+        "--algorithms",
+        "frac,sarsa",
+        cwd=tmp_path,
+        check=False,
+    )
     assert bad.returncode == 2 and "expected one of frac, q, random, egreedy, ducb, recovering" in bad.stderr

@@ -36,11 +36,17 @@ def test_population_gives_exactly_what_simulated_persons_give():
     n, steps = 12, 250
     draw = np.random.default_rng(5)
     preferences = draw.uniform(0.15, 1.0, (n, CATALOGUE.n_categories))
-    rates = {"category_boredom": draw.uniform(0.1, 0.4, n), "action_boredom": draw.uniform(0.3, 0.6, n),
-             "recovery": draw.uniform(0.6, 0.95, n)}
+    rates = {
+        "category_boredom": draw.uniform(0.1, 0.4, n),
+        "action_boredom": draw.uniform(0.3, 0.6, n),
+        "recovery": draw.uniform(0.6, 0.95, n),
+    }
     persons = [
-        SimulatedPerson(CATALOGUE, seed=i, params=PersonParams(
-            preferences=tuple(preferences[i]), **{k: float(v[i]) for k, v in rates.items()}))
+        SimulatedPerson(
+            CATALOGUE,
+            seed=i,
+            params=PersonParams(preferences=tuple(preferences[i]), **{k: float(v[i]) for k, v in rates.items()}),
+        )
         for i in range(n)
     ]
     twins = [random.Random(i) for i in range(n)]  # the same stream each person draws from
@@ -101,8 +107,12 @@ def test_learners_update_element_wise_as_the_per_step_learner(algorithm, params)
         engine.learn(category, action, reward, next_state)
         column = category if algorithm == "frac" else action
         for i, learner in enumerate(learners):
-            choice = Choice(category=int(category[i]), action=CATALOGUE.actions[action[i]].id,
-                            column=int(column[i]), rank=int(engine.last_rank[i]))
+            choice = Choice(
+                category=int(category[i]),
+                action=CATALOGUE.actions[action[i]].id,
+                column=int(column[i]),
+                rank=int(engine.last_rank[i]),
+            )
             outcome = learner.learn(learner.state, choice, float(reward[i]), int(next_state[i]))
             assert outcome.forgot == engine.forgot[i]
             forgets += outcome.forgot
@@ -217,26 +227,40 @@ def test_a_whole_virtual_run_replays_through_the_per_step_learner(algorithm):
         readings = trace.readings[t]
         for i, learner in enumerate(learners):
             assert learner.state == trace.state[t][i]
-            score = total_score(float(readings.talk_seconds[i]), float(readings.distance_cm[i]),
-                                EMOTION_ORDER[readings.emotion[i]])
+            score = total_score(
+                float(readings.talk_seconds[i]), float(readings.distance_cm[i]), EMOTION_ORDER[readings.emotion[i]]
+            )
             next_state = state_from_score(score)
             assert next_state == trace.next_state[t][i]
             action = int(trace.action[t][i])
-            choice = Choice(category=int(trace.category[t][i]), action=CATALOGUE.actions[action].id,
-                            column=int(trace.category[t][i]) if algorithm == "frac" else action, rank=1)
+            choice = Choice(
+                category=int(trace.category[t][i]),
+                action=CATALOGUE.actions[action].id,
+                column=int(trace.category[t][i]) if algorithm == "frac" else action,
+                rank=1,
+            )
             learner.learn(learner.state, choice, reward_for(next_state), next_state)
     assert np.array_equal(policy.q, np.stack([lr.q for lr in learners]))
     assert run.forgets.tolist() == np.sum(trace.forgot, axis=0).tolist()
     assert isinstance(policy, TableLearners)
 
 
-BASELINE_TABLES = {"random": (), "egreedy": ("estimate",), "ducb": ("counts", "sums"),
-                   "recovering": ("delay", "counts", "sums")}
+BASELINE_TABLES = {
+    "random": (),
+    "egreedy": ("estimate",),
+    "ducb": ("counts", "sums"),
+    "recovering": ("delay", "counts", "sums"),
+}
 
 
-@pytest.mark.parametrize("params", [LearnerParams(), LearnerParams(epsilon=0.3, step_size=0.5, discount=0.7, xi=1.2,
-                                                                   max_delay=3, rewards=(-4.0, -1.0, 2.0, 8.0))],
-                         ids=["defaults", "other"])
+@pytest.mark.parametrize(
+    "params",
+    [
+        LearnerParams(),
+        LearnerParams(epsilon=0.3, step_size=0.5, discount=0.7, xi=1.2, max_delay=3, rewards=(-4.0, -1.0, 2.0, 8.0)),
+    ],
+    ids=["defaults", "other"],
+)
 @pytest.mark.parametrize("name", list(BASELINE_TABLES))
 def test_baselines_update_element_wise_as_the_per_step_learner(name, params):
     """The engine's choices, fed to N per-step learners: every table agrees exactly after every step, the
@@ -281,8 +305,17 @@ def test_baseline_selection_matches_the_per_step_learner(name):
         action = CATALOGUE.actions_in[category][0]
         state = np.full(n, 2)
         engine.learn(np.full(n, category), np.full(n, action), np.full(n, reward), state)
-        learner.learn(learner.state, Choice(category=category, action=CATALOGUE.actions[action].id,
-                                            column=action if name == "random" else category, rank=1), reward, 2)
+        learner.learn(
+            learner.state,
+            Choice(
+                category=category,
+                action=CATALOGUE.actions[action].id,
+                column=action if name == "random" else category,
+                rank=1,
+            ),
+            reward,
+            2,
+        )
     ours = [learner.choose() for _ in range(n)]
     engine_category, engine_action = engine.choose()
     if name in ("egreedy", "random"):

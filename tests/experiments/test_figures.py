@@ -86,12 +86,17 @@ def test_fig7_plots_each_sessions_q_table(study):
     figure = figure_q_tables(tables, CATALOGUE, path=path)
     assert path.stat().st_size > 5000
     heatmaps = [ax for ax in figure.axes if ax.images]
-    assert [ax.get_title(loc="left") for ax in heatmaps] == ["P01 FRAC-Q-learning", "P01 Q-learning",
-                                                             "P02 FRAC-Q-learning", "P02 Q-learning"]
+    assert [ax.get_title(loc="left") for ax in heatmaps] == [
+        "P01 FRAC-Q-learning",
+        "P01 Q-learning",
+        "P02 FRAC-Q-learning",
+        "P02 Q-learning",
+    ]
     for ax, (participant, algorithm) in zip(heatmaps, [("P01", "frac"), ("P01", "q"), ("P02", "frac"), ("P02", "q")]):
         plotted = np.asarray(ax.images[0].get_array())
-        expected = load_learner(study / participant / f"{'A-frac' if algorithm == 'frac' else 'B-q'}"
-                                f"/learner-{algorithm}.json").q
+        expected = load_learner(
+            study / participant / f"{'A-frac' if algorithm == 'frac' else 'B-q'}/learner-{algorithm}.json"
+        ).q
         assert plotted.shape == ((4, 5) if algorithm == "frac" else (4, 45))
         assert np.array_equal(plotted, expected)
     assert [t.get_text() for t in heatmaps[0].get_xticklabels()] == list(CATALOGUE.categories)
@@ -103,7 +108,7 @@ def test_fig7_plots_each_sessions_q_table(study):
     # Q-learning's columns are the actions by name, the categories named above them and divided by lines
     q_panel = heatmaps[3]  # the last row's names them for the column
     assert [t.get_text() for t in q_panel.get_xticklabels()] == [a.id for a in CATALOGUE.actions]
-    top, = q_panel.child_axes
+    (top,) = q_panel.child_axes
     assert [t.get_text() for t in top.get_xticklabels()] == list(CATALOGUE.categories)
     boundaries = sorted(line.get_xdata()[0] for line in q_panel.lines)
     assert boundaries == [members[0] - 0.5 for members in CATALOGUE.actions_in[1:]]  # 2.5, 7.5, 18.5, 28.5
@@ -116,24 +121,29 @@ def test_fig8_plots_the_talk_score_of_every_step_a_panel_per_learner(study):
     panels = [ax for ax in figure.axes if ax.lines]
     assert len(panels) == 4  # P01 FRAC, P01 Q, P02 FRAC, P02 Q: the learners never overlap
     learners = (("frac", "FRAC-Q-learning"), ("q", "Q-learning"))
-    for ax, (participant, algorithm, label) in zip(panels, [(p, *learner) for p in ("P01", "P02")
-                                                           for learner in learners]):
+    for ax, (participant, algorithm, label) in zip(
+        panels, [(p, *learner) for p in ("P01", "P02") for learner in learners]
+    ):
         each, mean = ax.lines
         assert (each.get_label(), mean.get_label()) == (f"{label}: each step", f"{label}: running mean of 4 steps")
-        expected = [0 if r.talk_seconds < 6 else 1 if r.talk_seconds <= 9 else 2
-                    for r in sessions[participant][algorithm]]
+        expected = [
+            0 if r.talk_seconds < 6 else 1 if r.talk_seconds <= 9 else 2 for r in sessions[participant][algorithm]
+        ]
         assert np.asarray(each.get_ydata()).tolist() == expected
         assert np.asarray(each.get_xdata()).tolist() == list(range(1, 81))
         # the running mean by hand: the mean of the last 4 scores (of fewer at the start)
-        by_hand = [np.mean(expected[max(0, i - 3):i + 1]) for i in range(80)]
+        by_hand = [np.mean(expected[max(0, i - 3) : i + 1]) for i in range(80)]
         assert np.asarray(mean.get_ydata()) == pytest.approx(by_hand)
     assert panels[0].get_ylabel() == "P01" and panels[2].get_ylabel() == "P02"
     assert [ax.get_title() for ax in panels[:2]] == ["FRAC-Q-learning", "Q-learning"]
     # one legend, for the whole figure, naming both learners
     assert not any(ax.get_legend() for ax in figure.axes) and len(figure.legends) == 1
     assert [t.get_text() for t in figure.legends[0].get_texts()] == [
-        "FRAC-Q-learning: each step", "FRAC-Q-learning: running mean of 4 steps",
-        "Q-learning: each step", "Q-learning: running mean of 4 steps"]
+        "FRAC-Q-learning: each step",
+        "FRAC-Q-learning: running mean of 4 steps",
+        "Q-learning: each step",
+        "Q-learning: running mean of 4 steps",
+    ]
 
 
 def test_questionnaire_figure_plots_means_and_sds():

@@ -77,8 +77,9 @@ def test_one_row_per_effect_with_the_power_of_the_papers_six_and_six() -> None:
     assert interest.n_per_group_welch == 14  # the unequal SDs cost a participant a group
 
 
-@pytest.mark.parametrize(("power", "alpha", "named"), [(0.8, 0.0, "alpha = 0.0"), (1.0, 0.05, "power = 1.0"),
-                                                       (0.01, 0.05, "power = 0.01")])
+@pytest.mark.parametrize(
+    ("power", "alpha", "named"), [(0.8, 0.0, "alpha = 0.0"), (1.0, 0.05, "power = 1.0"), (0.01, 0.05, "power = 0.01")]
+)
 def test_a_power_or_alpha_out_of_range_is_refused(power: float, alpha: float, named: str) -> None:
     with pytest.raises(ValueError, match=named):
         plan(paper_effects(), power=power, alpha=alpha)
@@ -98,8 +99,13 @@ def test_simulated_power_of_normal_answers_matches_the_formula() -> None:
 
 
 def test_manami_plan_paper_prints_and_writes_the_rows(tmp_path) -> None:
-    out = subprocess.run([sys.executable, "-m", "services.cli", "plan", "--paper", "--out", str(tmp_path)],
-                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "services.cli", "plan", "--paper", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert out.returncode == 0, out.stderr
     text = (tmp_path / "plan.md").read_text()
     assert "| interest | 1.18 | 13 | 14 | 0.46 (n = 6) | 0.40 |" in text
@@ -108,8 +114,9 @@ def test_manami_plan_paper_prints_and_writes_the_rows(tmp_path) -> None:
 
 
 def manami(*args: str) -> subprocess.CompletedProcess[str]:
-    result = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT,
-                            timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
     assert result.returncode == 0, result.stderr
     return result
 
@@ -118,16 +125,47 @@ def test_manami_plan_from_a_virtual_study_and_by_simulation_draws_the_power_curv
     from services.experiments.stats import cohens_d
 
     virtual = tmp_path / "virtual"
-    manami("virtual", "--participants", "40", "--steps", "20", "--algorithms", "frac,q", "--no-plots", "--quiet",
-           "--out", str(virtual))
+    manami(
+        "virtual",
+        "--participants",
+        "40",
+        "--steps",
+        "20",
+        "--algorithms",
+        "frac,q",
+        "--no-plots",
+        "--quiet",
+        "--out",
+        str(virtual),
+    )
     import json
 
     summary = {r["algorithm"]: r for r in json.loads((virtual / "results.json").read_text())["summary"]}
-    d = cohens_d(summary["frac"]["interest_mean"], summary["frac"]["interest_sd"], 40,
-                 summary["q"]["interest_mean"], summary["q"]["interest_sd"], 40)
+    d = cohens_d(
+        summary["frac"]["interest_mean"],
+        summary["frac"]["interest_sd"],
+        40,
+        summary["q"]["interest_mean"],
+        summary["q"]["interest_sd"],
+        40,
+    )
     out = tmp_path / "plan"
-    manami("plan", "--virtual", str(virtual / "results.json"), "--simulate", "--sizes", "3,6,12", "--studies", "15",
-           "--steps", "20", "--person", "default", "--out", str(out))
+    manami(
+        "plan",
+        "--virtual",
+        str(virtual / "results.json"),
+        "--simulate",
+        "--sizes",
+        "3,6,12",
+        "--studies",
+        "15",
+        "--steps",
+        "20",
+        "--person",
+        "default",
+        "--out",
+        str(out),
+    )
     text = (out / "plan.md").read_text()
     assert f"| interest | {d:.2f} |" in text
     rows = [line for line in text.splitlines() if line.startswith(("| 3 |", "| 6 |", "| 12 |"))]
@@ -139,8 +177,13 @@ def test_manami_plan_from_a_virtual_study_and_by_simulation_draws_the_power_curv
 
 
 def test_a_study_without_answers_is_refused_naming_the_folder(tmp_path) -> None:
-    result = subprocess.run([sys.executable, "-m", "services.cli", "plan", "--study", str(tmp_path)],
-                            capture_output=True, text=True, cwd=ROOT, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", "plan", "--study", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert result.returncode == 2 and str(tmp_path) in result.stderr
 
 
@@ -149,7 +192,9 @@ def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
     from services.experiments.questionnaire import study_answers
 
     for participant in ("P01", "P02", "P03"):
-        manami("experiment", "run", participant, "--simulated", "--steps", "10", "--pause", "0", "--study", str(tmp_path))
+        manami(
+            "experiment", "run", participant, "--simulated", "--steps", "10", "--pause", "0", "--study", str(tmp_path)
+        )
     results = analyze(study_answers(tmp_path))
     manami("plan", "--study", str(tmp_path), "--power", "0.9", "--alpha", "0.01", "--out", str(tmp_path / "plan"))
     text = (tmp_path / "plan" / "plan.md").read_text()

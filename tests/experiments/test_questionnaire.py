@@ -19,9 +19,17 @@ def test_scores_on_the_scale(text, value):
     assert parse_score(text, "interest") == value
 
 
-@pytest.mark.parametrize(("text", "message"), [("4", "4 is outside the 7-point scale"), ("-4", "-4 is outside"),
-                                               ("2.5", "'2.5' is not a whole number"), ("", "no answer given"),
-                                               (None, "no answer given"), ("very", "'very' is not")])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("4", "4 is outside the 7-point scale"),
+        ("-4", "-4 is outside"),
+        ("2.5", "'2.5' is not a whole number"),
+        ("", "no answer given"),
+        (None, "no answer given"),
+        ("very", "'very' is not"),
+    ],
+)
 def test_scores_off_the_scale_are_named(text, message):
     with pytest.raises(QuestionnaireError, match=message):
         parse_score(text, "interest")
@@ -35,14 +43,16 @@ def test_csv_with_part_or_algorithm_columns():
 
 
 def test_csv_faults_are_all_named_by_line():
-    text = ("participant,part,algorithm,interest,boredom_hardness\n"
-            "P01,A,frac,2,1\n"
-            "P01,A,frac,2,1\n"      # repeat
-            "P02,A,q,1,1\n"         # disagrees
-            "P03,C,,1,1\n"          # no such part
-            "P04,B,q,7,1\n"         # off the scale
-            "bad id!,A,frac,1,1\n"
-            "P05,B,q,1\n")          # missing answer
+    text = (
+        "participant,part,algorithm,interest,boredom_hardness\n"
+        "P01,A,frac,2,1\n"
+        "P01,A,frac,2,1\n"  # repeat
+        "P02,A,q,1,1\n"  # disagrees
+        "P03,C,,1,1\n"  # no such part
+        "P04,B,q,7,1\n"  # off the scale
+        "bad id!,A,frac,1,1\n"
+        "P05,B,q,1\n"
+    )  # missing answer
     with pytest.raises(QuestionnaireError) as error:
         parse_answers(text, source="answers.csv")
     lines = str(error.value).splitlines()
@@ -71,7 +81,10 @@ def test_recording_keeps_what_is_there(tmp_path):
     record_answers(tmp_path, [Answer("P01", "A", "frac", -2, 1)], replace=True)
     record_answers(tmp_path, [Answer("P02", "B", "q", 3, 3)])
     assert [(a.participant, a.part, a.interest) for a in study_answers(tmp_path)] == [
-        ("P01", "A", -2), ("P01", "B", 0), ("P02", "B", 3)]
+        ("P01", "A", -2),
+        ("P01", "B", 0),
+        ("P02", "B", 3),
+    ]
     assert read_answers(tmp_path / "questionnaire.csv") == study_answers(tmp_path)
     assert list(tmp_path.glob(".*tmp")) == []
 

@@ -14,8 +14,20 @@ pytestmark = pytest.mark.slow
 def test_both_parts_run_on_manami_up_and_feed_the_figures(bare_robot):
     study = bare_robot.folder / "study"
     result = bare_robot.manami(
-        "experiment", "run", "P02", "--study", str(study), "--duration", "4", "--pause", "0",
-        "--config", str(bare_robot.config), "--questionnaire", "skip", timeout=240,
+        "experiment",
+        "run",
+        "P02",
+        "--study",
+        str(study),
+        "--duration",
+        "4",
+        "--pause",
+        "0",
+        "--config",
+        str(bare_robot.config),
+        "--questionnaire",
+        "skip",
+        timeout=240,
     )
     session = json.loads((study / "P02" / "session.json").read_text())
     assert session["order"] == "BA"
@@ -27,8 +39,9 @@ def test_both_parts_run_on_manami_up_and_feed_the_figures(bare_robot):
         assert {r.algorithm for r in records} == {algorithm}
         saved = load_learner(folder / f"learner-{algorithm}.json")
         assert saved.step == len(records)
-    figures = subprocess.run(bare_robot.argv("figures", "--study", str(study)), capture_output=True, text=True,
-                             timeout=120, check=True)
+    figures = subprocess.run(
+        bare_robot.argv("figures", "--study", str(study)), capture_output=True, text=True, timeout=120, check=True
+    )
     assert (study / "figures" / "fig7-q-tables.png").stat().st_size > 0, figures.stdout
     assert (study / "figures" / "fig8-talk.png").stat().st_size > 0
 
@@ -42,8 +55,19 @@ def test_ctrl_c_in_a_robot_part_records_it_interrupted_at_its_step_and_it_contin
 
     study = bare_robot.folder / "study"
     folder = study / "P05" / "A-frac"
-    command = ("experiment", "run", "P05", "--study", str(study), "--duration", "6", "--pause", "0",
-               "--questionnaire", "skip")
+    command = (
+        "experiment",
+        "run",
+        "P05",
+        "--study",
+        str(study),
+        "--duration",
+        "6",
+        "--pause",
+        "0",
+        "--questionnaire",
+        "skip",
+    )
     first = bare_robot.spawn(*command, name="experiment")
     log = folder / "steps-frac.jsonl"
     wait_until(lambda: log.exists() and len(log.read_bytes().splitlines()) >= 20, 60, "20 steps of part A")
@@ -55,11 +79,18 @@ def test_ctrl_c_in_a_robot_part_records_it_interrupted_at_its_step_and_it_contin
     assert "Traceback" not in errors and "Exception ignored" not in errors, errors
     steps = len(list(read_steps(log)))
     session = json.loads((study / "P05" / "session.json").read_text())
-    assert [(p["part"], p["status"], p["steps"]) for p in session["parts"]] == [("A", "interrupted", steps),
-                                                                                ("B", "pending", 0)]
+    assert [(p["part"], p["status"], p["steps"]) for p in session["parts"]] == [
+        ("A", "interrupted", steps),
+        ("B", "pending", 0),
+    ]
     assert "manami up: stopped (Ctrl-C or SIGTERM):" in out.decode()  # manami up stopped cleanly, with its summary
-    status = subprocess.run(bare_robot.argv("experiment", "status", "--study", str(study)), capture_output=True,
-                            text=True, timeout=60, check=True).stdout
+    status = subprocess.run(
+        bare_robot.argv("experiment", "status", "--study", str(study)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout
     assert f"interrupted at step {steps}" in status
     again = bare_robot.manami(*command, timeout=240)
     assert f"P05 part A: continuing frac after step {steps}" in again.stdout
@@ -74,8 +105,21 @@ def test_ctrl_c_in_a_robot_part_records_it_interrupted_at_its_step_and_it_contin
 def test_a_rehearsal_runs_both_parts_in_real_time_with_the_simulated_person(bare_robot):
     study = bare_robot.folder / "study"
     result = bare_robot.manami(
-        "experiment", "run", "P06", "--study", str(study), "--paced", "--duration", "15", "--pause", "0",
-        "--config", str(bare_robot.config), "--questionnaire", "skip", timeout=240,
+        "experiment",
+        "run",
+        "P06",
+        "--study",
+        str(study),
+        "--paced",
+        "--duration",
+        "15",
+        "--pause",
+        "0",
+        "--config",
+        str(bare_robot.config),
+        "--questionnaire",
+        "skip",
+        timeout=240,
     )
     session = json.loads((study / "P06" / "session.json").read_text())
     assert session["runner"] == "rehearsal" and [p["status"] for p in session["parts"]] == ["done", "done"]

@@ -75,6 +75,8 @@ def test_mean_interval_is_the_t_interval():
     assert 1.0 - low[0] == pytest.approx(high[0] - 1.0)
 
 
-@pytest.mark.parametrize(("p", "text"), [(0.0004, "p < 0.001"), (0.004, "p < 0.01"), (0.0908, "p = 0.09"), (0.5, "p = 0.50")])
+@pytest.mark.parametrize(
+    ("p", "text"), [(0.0004, "p < 0.001"), (0.004, "p < 0.01"), (0.0908, "p = 0.09"), (0.5, "p = 0.50")]
+)
 def test_format_p(p, text):
     assert format_p(p) == text

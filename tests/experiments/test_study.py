@@ -12,8 +12,9 @@ from services.learner import load_learner
 from services.learner.steplog import read_steps
 
 
-@pytest.mark.parametrize(("participant", "order"), [("P01", "AB"), ("P02", "BA"), ("S03", "AB"), ("p10", "BA"),
-                                                    ("lab-7", "AB")])
+@pytest.mark.parametrize(
+    ("participant", "order"), [("P01", "AB"), ("P02", "BA"), ("S03", "AB"), ("p10", "BA"), ("lab-7", "AB")]
+)
 def test_order_is_counterbalanced_by_participant_number(participant, order):
     assert order_for(participant) == order
 
@@ -40,8 +41,9 @@ class Pauses:
 def test_both_parts_run_in_order_with_data_apart(tmp_path):
     pauses, said = Pauses(), []
     runner = SimulatedRunner(25, person_seed=participant_seed("P02") + 1)
-    record = run_participant(tmp_path, "P02", runner, duration_seconds=600, pause_seconds=90, say=said.append,
-                             pause=pauses)
+    record = run_participant(
+        tmp_path, "P02", runner, duration_seconds=600, pause_seconds=90, say=said.append, pause=pauses
+    )
     assert record.order == "BA" and [p.part for p in record.parts] == ["B", "A"]
     assert pauses.calls == [90]  # one pause, between the parts
     assert said.index("P02 part B: q, 25 simulated steps") < said.index("P02 part A: frac, 25 simulated steps")
@@ -124,17 +126,47 @@ def test_robot_runner_calls_manami_up():
     runner = RobotRunner(config="deploy/robot.toml")
     argv = runner.argv("q", tmp := __import__("pathlib").Path("data/study/P01/B-q"), 600)
     assert argv[:3] == [sys.executable, "-m", "services.cli"]
-    assert argv[3:] == ["up", "--algorithm", "q", "--duration", "600", "--data", str(tmp),
-                        "--config", "deploy/robot.toml"]
+    assert argv[3:] == [
+        "up",
+        "--algorithm",
+        "q",
+        "--duration",
+        "600",
+        "--data",
+        str(tmp),
+        "--config",
+        "deploy/robot.toml",
+    ]
     # the part's seed from session.json seeds the robot's learner; a rehearsal paces the simulated person
-    assert runner.argv("q", tmp, 600, seed=7)[3:] == ["up", "--algorithm", "q", "--duration", "600", "--data",
-                                                      str(tmp), "--set", "learner.seed=7", "--config",
-                                                      "deploy/robot.toml"]
+    assert runner.argv("q", tmp, 600, seed=7)[3:] == [
+        "up",
+        "--algorithm",
+        "q",
+        "--duration",
+        "600",
+        "--data",
+        str(tmp),
+        "--set",
+        "learner.seed=7",
+        "--config",
+        "deploy/robot.toml",
+    ]
     rehearsal = RobotRunner(paced=True, person_seed=11)
     assert rehearsal.name == "rehearsal"
     assert rehearsal.argv("frac", tmp, 60, seed=3)[3:] == [
-        "up", "--algorithm", "frac", "--duration", "60", "--data", str(tmp), "--set", "learner.seed=3", "--paced",
-        "--set", "participant.seed=11"]
+        "up",
+        "--algorithm",
+        "frac",
+        "--duration",
+        "60",
+        "--data",
+        str(tmp),
+        "--set",
+        "learner.seed=3",
+        "--paced",
+        "--set",
+        "participant.seed=11",
+    ]
 
 
 FAKE_UP = textwrap.dedent("""
@@ -194,13 +226,16 @@ class CtrlC(SimulatedRunner):
             if int(line.split()[1]) == self.at:
                 raise KeyboardInterrupt
 
-        run_offline_session(algorithm, steps=self.steps, seed=seed, data_dir=folder, person_seed=self.person_seed,
-                            on_step=on_step)
+        run_offline_session(
+            algorithm, steps=self.steps, seed=seed, data_dir=folder, person_seed=self.person_seed, on_step=on_step
+        )
 
 
 def logged(folder, algorithm):
-    return [(r.step, r.state, r.action, r.talk_seconds, r.distance_cm, r.emotion, r.reward, r.forgot)
-            for r in read_steps(folder / f"steps-{algorithm}.jsonl")]
+    return [
+        (r.step, r.state, r.action, r.talk_seconds, r.distance_cm, r.emotion, r.reward, r.forgot)
+        for r in read_steps(folder / f"steps-{algorithm}.jsonl")
+    ]
 
 
 def test_an_interrupted_part_is_recorded_at_its_step_and_continues_as_if_never_stopped(tmp_path):
@@ -216,12 +251,14 @@ def test_an_interrupted_part_is_recorded_at_its_step_and_continues_as_if_never_s
     assert said[0] == "S01 part A: continuing frac after step 40, 60 simulated steps to go"
     assert record.complete and [p.steps for p in record.parts] == [100, 100]
     # the same learner and the same (replayed) person: the continued part is the uninterrupted one
-    run_participant(tmp_path / "whole", "S01", SimulatedRunner(100, person_seed=person), pause_seconds=0,
-                    say=lambda s: None)
+    run_participant(
+        tmp_path / "whole", "S01", SimulatedRunner(100, person_seed=person), pause_seconds=0, say=lambda s: None
+    )
     for part in ("A-frac", "B-q"):
         algorithm = part[2:]
-        assert logged(tmp_path / "cut" / "S01" / part, algorithm) == logged(tmp_path / "whole" / "S01" / part,
-                                                                            algorithm)
+        assert logged(tmp_path / "cut" / "S01" / part, algorithm) == logged(
+            tmp_path / "whole" / "S01" / part, algorithm
+        )
     # and the simulated questionnaire, which replays the person on the log, still answers
     SimulatedRunner(100, person_seed=person).answer(tmp_path / "cut" / "S01" / "A-frac", record.part("A").seed)
 
@@ -231,17 +268,21 @@ def test_flags_win_over_saved_ones_until_a_part_ran_with_them(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_participant(tmp_path, "S03", CtrlC(30, 5, None), pause_seconds=0, say=said.append)
     # A was interrupted; --redo A with other lengths: nothing else ran, so the flags win and are saved
-    record = run_participant(tmp_path, "S03", SimulatedRunner(12), duration_seconds=3, pause_seconds=0, redo="A",
-                             say=said.append)
+    record = run_participant(
+        tmp_path, "S03", SimulatedRunner(12), duration_seconds=3, pause_seconds=0, redo="A", say=said.append
+    )
     assert "S03: --steps 12 (session.json: 30)" in said and "S03: --duration 3 (session.json: 600)" in said
     assert (record.steps_per_part, record.duration_seconds) == (12, 3)
     assert [p.steps for p in record.parts] == [12, 12]
     saved = load_session(tmp_path, "S03")
     assert (saved.steps_per_part, saved.duration_seconds) == (12, 3)
     # now that both parts ran with them, another length is refused, saying why; the pause always follows
-    with pytest.raises(StudyError, match=r"^--steps 50 where session.json has 12: S03 part A \(done, 12 steps\) "
-                                         "ran with the values saved in session.json, and parts that ran differently "
-                                         "would not compare"):
+    with pytest.raises(
+        StudyError,
+        match=r"^--steps 50 where session.json has 12: S03 part A \(done, 12 steps\) "
+        "ran with the values saved in session.json, and parts that ran differently "
+        "would not compare",
+    ):
         run_participant(tmp_path, "S03", SimulatedRunner(50), say=lambda s: None)
     with pytest.raises(StudyError, match="this run uses the robot runner, session.json the simulated runner"):
         run_participant(tmp_path, "S03", RobotRunner(), say=lambda s: None)
@@ -250,12 +291,31 @@ def test_flags_win_over_saved_ones_until_a_part_ran_with_them(tmp_path):
     assert "S03: --pause 5 (session.json: 0)" in said and load_session(tmp_path, "S03").pause_seconds == 5
 
 
-@pytest.mark.parametrize(("seconds", "every", "said"), [
-    (3, 1.0, ["pause: 3 s left before the next part", "pause: 2 s left before the next part",
-              "pause: 1 s left before the next part", "pause: over"]),
-    (25, 10.0, ["pause: 25 s left before the next part", "pause: 15 s left before the next part",
-                "pause: 5 s left before the next part", "pause: over"]),
-])
+@pytest.mark.parametrize(
+    ("seconds", "every", "said"),
+    [
+        (
+            3,
+            1.0,
+            [
+                "pause: 3 s left before the next part",
+                "pause: 2 s left before the next part",
+                "pause: 1 s left before the next part",
+                "pause: over",
+            ],
+        ),
+        (
+            25,
+            10.0,
+            [
+                "pause: 25 s left before the next part",
+                "pause: 15 s left before the next part",
+                "pause: 5 s left before the next part",
+                "pause: over",
+            ],
+        ),
+    ],
+)
 def test_the_pause_counts_down_every_second(seconds, every, said):
     from services.experiments.study import countdown
 

@@ -19,13 +19,21 @@ from services.experiments.questionnaire import study_answers
 from services.testing import ROOT
 
 CHROMIUM = "/usr/bin/chromium"
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-         "--disable-component-update", "--disable-sync", "--no-first-run"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+]
 
 
 def manami(*args: str) -> str:
-    result = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT,
-                            timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=300
+    )
     assert result.returncode == 0, result.stderr
     return result.stdout
 
@@ -70,13 +78,15 @@ def test_every_figure_loads_in_chromium_and_the_printed_pdf_has_drawn_pages(repo
 
     with sync_playwright() as playwright:
         context = playwright.chromium.launch_persistent_context(
-            str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True, args=FLAGS)
+            str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True, args=FLAGS
+        )
         try:
             page = context.new_page()
             page.goto(report.as_uri())
             page.wait_for_load_state("load")
             figures = page.eval_on_selector_all(
-                "img", "images => images.map(i => [i.id, i.complete, i.naturalWidth, i.naturalHeight])")
+                "img", "images => images.map(i => [i.id, i.complete, i.naturalWidth, i.naturalHeight])"
+            )
             pdf = tmp_path / "report.pdf"
             page.pdf(path=str(pdf), format="A4", print_background=True)
         finally:
@@ -93,6 +103,11 @@ def test_every_figure_loads_in_chromium_and_the_printed_pdf_has_drawn_pages(repo
 
 
 def test_a_folder_without_sessions_is_refused_naming_it(tmp_path) -> None:
-    result = subprocess.run([sys.executable, "-m", "services.cli", "report", str(tmp_path)], capture_output=True,
-                            text=True, cwd=ROOT, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-m", "services.cli", "report", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert result.returncode == 2 and str(tmp_path) in result.stderr and "session.json" in result.stderr

@@ -48,15 +48,45 @@ KINDS = sorted({kind for kind, _ in LISTENED.values()}, key=lambda k: k.__name__
 EXAMPLES = settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 msgpack_values = st.recursive(
-    st.none() | st.booleans() | st.integers(min_value=-(2**63), max_value=2**64 - 1) | st.floats()
-    | st.text(max_size=20) | st.binary(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers(min_value=-(2**63), max_value=2**64 - 1)
+    | st.floats()
+    | st.text(max_size=20)
+    | st.binary(max_size=20),
     lambda children: st.lists(children, max_size=5) | st.dictionaries(st.text(max_size=8), children, max_size=5),
     max_leaves=20,
 )
-hostile_values = st.sampled_from([
-    -1, -1.0, -1e300, math.nan, math.inf, -math.inf, 2**63 - 1, -(2**63), 2**64 - 1, MAX_STEP + 1, 86400.0001,
-    10000.5, 1.0001, "", "bored", "x" * 65, "../x", "r\x00", None, True, [], {}, b"\x00",
-]) | msgpack_values
+hostile_values = (
+    st.sampled_from(
+        [
+            -1,
+            -1.0,
+            -1e300,
+            math.nan,
+            math.inf,
+            -math.inf,
+            2**63 - 1,
+            -(2**63),
+            2**64 - 1,
+            MAX_STEP + 1,
+            86400.0001,
+            10000.5,
+            1.0001,
+            "",
+            "bored",
+            "x" * 65,
+            "../x",
+            "r\x00",
+            None,
+            True,
+            [],
+            {},
+            b"\x00",
+        ]
+    )
+    | msgpack_values
+)
 
 
 def assert_within_the_contract(message: object) -> None:
@@ -146,10 +176,22 @@ def test_a_step_number_beyond_max_step_is_refused() -> None:
             decode_checked(raw, kind)
 
 
-@pytest.mark.parametrize(("text", "step"), [
-    ("12", 12), ("0", 0), ("9999999999", 9999999999), (None, None), ("", None), ("-1", None), ("1e9", None),
-    ("²", None), ("١٢", None), ("9" * 5000, None), ("1" * 11, None),
-])
+@pytest.mark.parametrize(
+    ("text", "step"),
+    [
+        ("12", 12),
+        ("0", 0),
+        ("9999999999", 9999999999),
+        (None, None),
+        ("", None),
+        ("-1", None),
+        ("1e9", None),
+        ("²", None),
+        ("١٢", None),
+        ("9" * 5000, None),
+        ("1" * 11, None),
+    ],
+)
 def test_a_recall_query_takes_only_a_plain_step_number(text, step) -> None:
     assert asked_step(text) == step
 
@@ -200,8 +242,10 @@ def test_zenoh_drops_a_message_over_max_message_while_reassembling_it_and_the_li
     key = f"manami/{ROBOT}/motion/done"
     counters = Counters()
     heard: list[ActuatorDone] = []
-    with open_session(BusSettings(mode="peer", listen=(endpoint,), gossip=False)) as receiver, \
-            open_session(BusSettings(mode="peer", connect=(endpoint,), gossip=False)) as sender:
+    with (
+        open_session(BusSettings(mode="peer", listen=(endpoint,), gossip=False)) as receiver,
+        open_session(BusSettings(mode="peer", connect=(endpoint,), gossip=False)) as sender,
+    ):
         subscribe(receiver, key, ActuatorDone, heard.append, counters, ROBOT)
         probe = encode(ActuatorDone(robot=ROBOT, step=1, service="motion"))
         deadline = time.monotonic() + 10
@@ -251,11 +295,15 @@ def run_steps(steps: int, noise=None) -> tuple[list, InteractionCycle]:
         out = cycle.begin(now)
         step = cycle.step
         talk, cm, emotion = real_readings(step)
-        real = [ActuatorDone(robot=ROBOT, step=step, service="motion"), ActuatorDone(robot=ROBOT, step=step, service="voice"),
-                TalkReading(robot=ROBOT, step=step, seconds=talk), DistanceReading(robot=ROBOT, step=step, cm=cm),
-                EmotionReading(robot=ROBOT, step=step, emotion=emotion)]
+        real = [
+            ActuatorDone(robot=ROBOT, step=step, service="motion"),
+            ActuatorDone(robot=ROBOT, step=step, service="voice"),
+            TalkReading(robot=ROBOT, step=step, seconds=talk),
+            DistanceReading(robot=ROBOT, step=step, cm=cm),
+            EmotionReading(robot=ROBOT, step=step, emotion=emotion),
+        ]
         for event in real:
-            for extra in (noise(cycle.learner.step) if noise else []):
+            for extra in noise(cycle.learner.step) if noise else []:
                 assert cycle.handle(extra, now) == []
             now += 0.01
             out = cycle.handle(event, now)
@@ -269,14 +317,19 @@ def run_steps(steps: int, noise=None) -> tuple[list, InteractionCycle]:
 @given(data=st.data())
 def test_a_session_fed_noise_between_its_readings_learns_exactly_as_without_it(data) -> None:
     clean, _ = run_steps(12)
-    noisy, cycle = run_steps(12, noise=lambda learner_step: [
-        noise_event(data.draw, learner_step) for _ in range(data.draw(st.integers(0, 3)))])
+    noisy, cycle = run_steps(
+        12,
+        noise=lambda learner_step: [noise_event(data.draw, learner_step) for _ in range(data.draw(st.integers(0, 3)))],
+    )
     assert noisy == clean
     for record in noisy:  # and each is what the scoring rules give for that step's real readings
         talk, cm, emotion = real_readings(record.step)
         score = talk_score(talk) + distance_score(cm) + emotion_score(emotion)
-        assert (record.score, record.next_state, record.reward) == (score, state_from_score(score),
-                                                                    reward_for(state_from_score(score)))
+        assert (record.score, record.next_state, record.reward) == (
+            score,
+            state_from_score(score),
+            reward_for(state_from_score(score)),
+        )
         assert not record.degraded
     assert cycle.stale >= 0
 
@@ -287,8 +340,11 @@ def test_readings_for_absurd_steps_do_not_crowd_out_real_early_ones() -> None:
         assert cycle.handle(TalkReading(robot=ROBOT, step=MAX_STEP - i, seconds=12.0), 0.0) == []
     assert cycle.stale == EARLY_LIMIT + 10 and not cycle._early_readings
     # the real early readings of step 1 (as inject sends them) are still kept, and used
-    for reading in (TalkReading(robot=ROBOT, step=1, seconds=9.0), DistanceReading(robot=ROBOT, step=1, cm=35.0),
-                    EmotionReading(robot=ROBOT, step=1, emotion=Emotion.HAPPY)):
+    for reading in (
+        TalkReading(robot=ROBOT, step=1, seconds=9.0),
+        DistanceReading(robot=ROBOT, step=1, cm=35.0),
+        EmotionReading(robot=ROBOT, step=1, emotion=Emotion.HAPPY),
+    ):
         assert cycle.handle(reading, 0.0) == []
     command, record = cycle.begin(0.0)
     assert (record.talk_seconds, record.distance_cm, record.emotion, record.degraded) == (9.0, 35.0, "happy", False)
@@ -323,8 +379,10 @@ def test_an_actuator_skips_commands_superseded_while_it_was_busy() -> None:
     from services.common.actuator_service import ActuatorCore
 
     core = ActuatorCore(ROBOT, backend=None)
-    commands = [decode_checked(msgspec.msgpack.encode(template("learner/action", ROBOT, step)), ActionCommand)
-                for step in (4, 5, 6)]
+    commands = [
+        decode_checked(msgspec.msgpack.encode(template("learner/action", ROBOT, step)), ActionCommand)
+        for step in (4, 5, 6)
+    ]
     assert core.latest(commands).step == 6 and core.stale == 2
 
 
@@ -336,8 +394,12 @@ actions = st.builds(
     motion=st.sampled_from([m.value for m in Motion]),
 )
 commands = st.builds(
-    dict, type=st.just("action"), robot=st.just(ROBOT), step=st.integers(0, MAX_STEP),
-    category=st.integers(0, 2**63 - 1), action=actions,
+    dict,
+    type=st.just("action"),
+    robot=st.just(ROBOT),
+    step=st.integers(0, MAX_STEP),
+    category=st.integers(0, 2**63 - 1),
+    action=actions,
 )
 
 

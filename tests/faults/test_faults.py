@@ -64,9 +64,24 @@ def test_a_frozen_service_is_dropped_after_the_lease_and_used_again_once_it_goes
 @pytest.mark.slow
 def test_manami_faults_runs_the_network_cut_and_prints_the_table(tmp_path) -> None:
     out = tmp_path / "faults.json"
-    result = subprocess.run([sys.executable, "-m", "services.cli", "faults", "network-cut", "--quick", "--json",
-                             str(out), "--work", str(tmp_path / "work")], capture_output=True, text=True,
-                            timeout=240, cwd=ROOT)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "faults",
+            "network-cut",
+            "--quick",
+            "--json",
+            str(out),
+            "--work",
+            str(tmp_path / "work"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
+    )
     (report,) = msgspec.convert(json.loads(out.read_text()), list[FaultReport])
     if TwoHosts.unavailable():
         assert result.returncode == 0 and "network-cut: skipped: " in result.stdout
@@ -124,11 +139,20 @@ def test_a_state_the_log_does_not_lead_to_is_found(session) -> None:
 
 
 def test_the_table_has_a_total_row_and_the_notes() -> None:
-    text = table([
-        FaultReport(name="a", faults_injected=2, steps_completed=10, recovery_seconds=[0.5, 1.5]),
-        FaultReport(name="bb", faults_injected=1, steps_completed=5, bad_inputs_tried=100, bad_inputs_rejected=100,
-                    recovery_seconds=[3.0], notes="one note"),
-    ])
+    text = table(
+        [
+            FaultReport(name="a", faults_injected=2, steps_completed=10, recovery_seconds=[0.5, 1.5]),
+            FaultReport(
+                name="bb",
+                faults_injected=1,
+                steps_completed=5,
+                bad_inputs_tried=100,
+                bad_inputs_rejected=100,
+                recovery_seconds=[3.0],
+                notes="one note",
+            ),
+        ]
+    )
     rows = [line.split() for line in text.splitlines()]
     assert rows[2] == ["a", "2", "10", "0", "0", "0", "0", "1.00", "s", "1.50", "s"]
     assert rows[5] == ["total", "3", "15", "0", "0", "100", "100", "1.50", "s", "3.00", "s"]

@@ -28,8 +28,18 @@ def test_the_log_check_uses_the_configured_rewards() -> None:
     learner = make_learner("frac", params=params, seed=0)
     records = [settle_step(learner, learner.choose(), 9.5, 40.0, Emotion.HAPPY) for _ in range(3)]
     assert [r.reward for r in records] == [8.0, 8.0, 8.0]  # score 2 + 1 + 2 = 5: S' = 3
-    heard = {r.step: ParticipantResponse(robot="manami", step=r.step, action=r.action, talk_seconds=9.5,
-                                         distance_cm=40.0, emotion=Emotion.HAPPY, engagement=0.9) for r in records}
+    heard = {
+        r.step: ParticipantResponse(
+            robot="manami",
+            step=r.step,
+            action=r.action,
+            talk_seconds=9.5,
+            distance_cm=40.0,
+            emotion=Emotion.HAPPY,
+            engagement=0.9,
+        )
+        for r in records
+    }
     problems: list[str] = []
     _check_log(records, heard, problems, params)
     assert problems == []

@@ -34,9 +34,23 @@ SUBPROTOCOL = "foxglove.sdk.v1"
 
 
 def step(**changes: object) -> StepRecord:
-    fields = dict(robot="r1", algorithm="frac", step=3, state=1, category=2, action="joke_owl", talk_seconds=6.0,
-                  distance_cm=40.0, emotion=Emotion.HAPPY, score=3.0, next_state=2, reward=1.0, forgot=False,
-                  degraded=False, time=1700000000.5)
+    fields = dict(
+        robot="r1",
+        algorithm="frac",
+        step=3,
+        state=1,
+        category=2,
+        action="joke_owl",
+        talk_seconds=6.0,
+        distance_cm=40.0,
+        emotion=Emotion.HAPPY,
+        score=3.0,
+        next_state=2,
+        reward=1.0,
+        forgot=False,
+        degraded=False,
+        time=1700000000.5,
+    )
     fields.update(changes)
     return StepRecord(**fields)
 
@@ -46,10 +60,14 @@ def step(**changes: object) -> StepRecord:
     [
         (step(), []),
         (step(forgot=True), [(Level.INFO, "step 3: forgot, the frac Q-table was reset")]),
-        (step(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
-         [(Level.WARNING, "step 3: degraded (no reading from talk, emotion; not done: voice)")]),
-        (step(markers=(Marker(time=1700000000.5, note="she laughed", source="foxglove"),)),
-         [(Level.INFO, "step 3: marker 'she laughed' from foxglove")]),
+        (
+            step(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
+            [(Level.WARNING, "step 3: degraded (no reading from talk, emotion; not done: voice)")],
+        ),
+        (
+            step(markers=(Marker(time=1700000000.5, note="she laughed", source="foxglove"),)),
+            [(Level.INFO, "step 3: marker 'she laughed' from foxglove")],
+        ),
     ],
 )
 def test_forgetting_and_degraded_steps_become_log_lines(record: StepRecord, expected) -> None:
@@ -62,16 +80,22 @@ def test_a_service_that_leaves_and_returns_is_a_restart() -> None:
     presence = Presence()
     key = keys.alive("r1", "audio")
     messages = [presence.change(key, up, now=1.0).message for up in (True, False, True, False, True)]
-    assert messages == ["audio is on the bus", "audio left the bus", "audio is back (restart 1)",
-                        "audio left the bus", "audio is back (restart 2)"]
+    assert messages == [
+        "audio is on the bus",
+        "audio left the bus",
+        "audio is back (restart 1)",
+        "audio left the bus",
+        "audio is back (restart 2)",
+    ]
     assert presence.restarts == {"r1/audio": 2}
 
 
 def test_a_service_call_becomes_the_consoles_control_message() -> None:
     key, command = control_of_call("marker", b'{"note": "participant laughed", "step": 12}', "r1", now=5.0)
     assert key == keys.control("r1")
-    assert command == ControlCommand(robot="r1", command="marker", step=12, note="participant laughed", time=5.0,
-                                     source="foxglove")
+    assert command == ControlCommand(
+        robot="r1", command="marker", step=12, note="participant laughed", time=5.0, source="foxglove"
+    )
     assert control_of_call("pause", b"", "r1", now=1.0)[1].command == "pause"
     assert control_of_call("stop", b'{"robot": "r2"}', ALL_ROBOTS, now=1.0)[0] == keys.control("r2")
 
@@ -93,7 +117,8 @@ def test_a_bad_service_call_is_refused_naming_the_fault(service, payload, bridge
 
 
 def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_fits_it(
-        robot: TestRobot, tmp_path) -> None:
+    robot: TestRobot, tmp_path
+) -> None:
     from mcap.reader import make_reader
 
     recording = tmp_path / "session.mcap"
@@ -142,7 +167,9 @@ def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_
     assert seen[keys.step(robot.id)] == "manami.StepRecord"
     assert seen["manami/log"] == "foxglove.Log"
     assert [json.loads(m)["message"] for m in logs] == [
-        "step 6: forgot, the frac Q-table was reset", "step 6: degraded (no reading from distance, emotion)"]
+        "step 6: forgot, the frac Q-table was reset",
+        "step 6: degraded (no reading from distance, emotion)",
+    ]
     assert json.loads(logs[0])["timestamp"] == {"sec": 1700000000, "nsec": 250000000}
     assert seen[keys.action(robot.id)] == "manami.ActionCommand"
     assert seen[keys.reading(robot.id, "talk")] == "manami.TalkReading"
@@ -153,6 +180,7 @@ def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_
 
 
 # --- the live bridge, spoken to as Foxglove speaks ------------------------------------------------
+
 
 class FoxgloveClient:
     """The client side of the foxglove.sdk.v1 protocol, just what the tests use."""
@@ -186,7 +214,9 @@ class FoxgloveClient:
     async def subscribe(self, topic: str, subscription: int) -> None:
         self.subscriptions[subscription] = topic
         channel = self.channels[topic]["id"]
-        await self.socket.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": subscription, "channelId": channel}]}))
+        await self.socket.send(
+            json.dumps({"op": "subscribe", "subscriptions": [{"id": subscription, "channelId": channel}]})
+        )
 
     async def call(self, service: str, request: dict, call_id: int) -> bytes:
         encoding = b"json"
@@ -200,7 +230,7 @@ class FoxgloveClient:
             if isinstance(reply, bytes) and reply[0] == 3:
                 _, _service, call, length = struct.unpack_from("<BIII", reply)
                 if call == call_id:
-                    return reply[13 + length:]
+                    return reply[13 + length :]
 
 
 def message_data(frame: bytes) -> tuple[int, int, bytes] | None:
@@ -237,7 +267,10 @@ def test_a_live_session_streams_its_steps_to_a_foxglove_client(robot: TestRobot)
             await client.subscribe("manami/log", 8)
             runner = await asyncio.create_subprocess_exec(
                 *robot.argv("up", "--config", str(robot.config), "--connect", robot.endpoint, "--steps", "4"),
-                stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.DEVNULL, env=robot.env)
+                stdout=asyncio.subprocess.DEVNULL,
+                stderr=asyncio.subprocess.DEVNULL,
+                env=robot.env,
+            )
             assert client.channels["manami/log"]["schemaName"] == "foxglove.Log"
             steps: list[StepRecord] = []
             logs: list[bytes] = []
@@ -280,8 +313,11 @@ def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
 
     reply = msgspec.json.decode(asyncio.run(call()), type=ControlCommand)
     assert reply.command == "pause" and reply.robot == robot.id and reply.source == "foxglove" and reply.step == 2
-    heard = wait_until(lambda: re.search(r"control: pause from foxglove during step (\d+)", learner.log_text()), 10,
-                       "the learner to hear the pause")
+    heard = wait_until(
+        lambda: re.search(r"control: pause from foxglove during step (\d+)", learner.log_text()),
+        10,
+        "the learner to hear the pause",
+    )
     during = int(heard.group(1))
     paused = wait_until(lambda: re.search(r"paused before step (\d+)", learner.log_text()), 10, "the pause")
     assert int(paused.group(1)) == during + 1  # the step under way completed; none began after it

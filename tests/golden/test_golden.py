@@ -64,9 +64,13 @@ def done(step: int, service: Actuator, ok: bool = True) -> ActuatorDone:
 
 
 def _happy(step: int, t: float) -> list[tuple[str, Any, float]]:
-    return [("handle", done(step, "motion"), t), ("handle", done(step, "voice"), t + 0.1),
-            ("handle", talk(step, 9.5), t + 1), ("handle", dist(step, 18.0), t + 1.1),
-            ("handle", face(step, Emotion.HAPPY), t + 1.2)]
+    return [
+        ("handle", done(step, "motion"), t),
+        ("handle", done(step, "voice"), t + 0.1),
+        ("handle", talk(step, 9.5), t + 1),
+        ("handle", dist(step, 18.0), t + 1.1),
+        ("handle", face(step, Emotion.HAPPY), t + 1.2),
+    ]
 
 
 def script() -> list[tuple[str, Any, float]]:
@@ -74,29 +78,62 @@ def script() -> list[tuple[str, Any, float]]:
     s: list[tuple[str, Any, float]] = []
     s += [("begin", None, 0.0), *_happy(1, 0.1)]
     # step 2: voice fails, talk answers "no reading", distance misses its deadline, emotion sad
-    s += [("begin", None, 10.0), ("handle", done(2, "voice", ok=False), 10.1), ("handle", done(2, "motion"), 10.2),
-          ("handle", talk(2, None), 11.0), ("expire", None, 13.0), ("expire", None, 13.6),
-          ("handle", face(2, Emotion.SAD), 14.0)]
+    s += [
+        ("begin", None, 10.0),
+        ("handle", done(2, "voice", ok=False), 10.1),
+        ("handle", done(2, "motion"), 10.2),
+        ("handle", talk(2, None), 11.0),
+        ("expire", None, 13.0),
+        ("expire", None, 13.6),
+        ("handle", face(2, Emotion.SAD), 14.0),
+    ]
     # step 3: voice goes away before it; motion never reports (the actuators' deadline passes)
-    s += [("handle", Liveliness("voice", False), 19.0), ("begin", None, 20.0), ("expire", None, 25.0),
-          ("handle", talk(3, 4.0), 26.0), ("handle", dist(3, 150.0), 26.1), ("handle", face(3, Emotion.ANGRY), 26.2)]
+    s += [
+        ("handle", Liveliness("voice", False), 19.0),
+        ("begin", None, 20.0),
+        ("expire", None, 25.0),
+        ("handle", talk(3, 4.0), 26.0),
+        ("handle", dist(3, 150.0), 26.1),
+        ("handle", face(3, Emotion.ANGRY), 26.2),
+    ]
     # step 4: readings arrive early (inject), a stale one for step 2, vision dies while asked
-    s += [("handle", talk(4, 12.0), 29.0), ("handle", dist(2, 30.0), 29.1), ("begin", None, 30.0),
-          ("handle", done(4, "motion"), 30.1), ("handle", dist(4, 60.0), 30.2),
-          ("handle", Liveliness("vision", False), 30.3)]
+    s += [
+        ("handle", talk(4, 12.0), 29.0),
+        ("handle", dist(2, 30.0), 29.1),
+        ("begin", None, 30.0),
+        ("handle", done(4, "motion"), 30.1),
+        ("handle", dist(4, 60.0), 30.2),
+        ("handle", Liveliness("vision", False), 30.3),
+    ]
     # step 5: the sensors all gone mid-step: the step is abandoned and taken again
-    s += [("handle", Liveliness("voice", True), 39.0), ("handle", Liveliness("vision", True), 39.1),
-          ("begin", None, 40.0), ("handle", done(5, "motion"), 40.1), ("handle", done(5, "voice"), 40.2),
-          ("handle", Liveliness("audio", False), 40.3), ("handle", Liveliness("range", False), 40.4),
-          ("handle", Liveliness("vision", False), 40.5)]
-    s += [("handle", Liveliness("audio", True), 49.0), ("handle", Liveliness("range", True), 49.1),
-          ("handle", Liveliness("vision", True), 49.2), ("begin", None, 50.0), *_happy(5, 50.1)]
+    s += [
+        ("handle", Liveliness("voice", True), 39.0),
+        ("handle", Liveliness("vision", True), 39.1),
+        ("begin", None, 40.0),
+        ("handle", done(5, "motion"), 40.1),
+        ("handle", done(5, "voice"), 40.2),
+        ("handle", Liveliness("audio", False), 40.3),
+        ("handle", Liveliness("range", False), 40.4),
+        ("handle", Liveliness("vision", False), 40.5),
+    ]
+    s += [
+        ("handle", Liveliness("audio", True), 49.0),
+        ("handle", Liveliness("range", True), 49.1),
+        ("handle", Liveliness("vision", True), 49.2),
+        ("begin", None, 50.0),
+        *_happy(5, 50.1),
+    ]
     # steps 6..25: plain steps, so the learner's choices over its updates are pinned too
     for step in range(6, 26):
         t = step * 10.0
-        s += [("begin", None, t), ("handle", done(step, "motion"), t + 0.1), ("handle", done(step, "voice"), t + 0.2),
-              ("handle", talk(step, float(step % 12)), t + 1), ("handle", dist(step, 10.0 * (step % 13)), t + 1.1),
-              ("handle", face(step, tuple(Emotion)[step % len(Emotion)]), t + 1.2)]
+        s += [
+            ("begin", None, t),
+            ("handle", done(step, "motion"), t + 0.1),
+            ("handle", done(step, "voice"), t + 0.2),
+            ("handle", talk(step, float(step % 12)), t + 1),
+            ("handle", dist(step, 10.0 * (step % 13)), t + 1.1),
+            ("handle", face(step, tuple(Emotion)[step % len(Emotion)]), t + 1.2),
+        ]
     return s
 
 
@@ -120,10 +157,18 @@ def cycle_log(algorithm: str) -> list[dict[str, Any]]:
     cycle = InteractionCycle(learner, R, deadlines, alive, clock=lambda: 0.0)
     entries: list[dict[str, Any]] = []
     for call, now, out in apply(script(), alive, cycle):
-        entries.append({
-            "call": call, "now": now, "phase": cycle.phase.value, "step": cycle.step, "stale": cycle.stale,
-            "abandoned": cycle.abandoned, "deadline": cycle.deadline, "out": json.loads(msgspec.json.encode(out)),
-        })
+        entries.append(
+            {
+                "call": call,
+                "now": now,
+                "phase": cycle.phase.value,
+                "step": cycle.step,
+                "stale": cycle.stale,
+                "abandoned": cycle.abandoned,
+                "deadline": cycle.deadline,
+                "out": json.loads(msgspec.json.encode(out)),
+            }
+        )
     entries.append({"q": learner.q.tolist()})
     return entries
 

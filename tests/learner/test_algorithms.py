@@ -261,8 +261,9 @@ def test_random_choice_learns_nothing_and_is_uniform():
     draws = 45_000
     counts = np.bincount([learner.catalogue.index_of[learner.choose().action] for _ in range(draws)], minlength=45)
     assert stats.chisquare(counts).pvalue > 0.001
-    learner.learn(1, Choice(category=4, action="joke_owl", column=learner.catalogue.index_of["joke_owl"], rank=0),
-                  -10.0, 0)
+    learner.learn(
+        1, Choice(category=4, action="joke_owl", column=learner.catalogue.index_of["joke_owl"], rank=0), -10.0, 0
+    )
     assert learner.to_state().tables == before == {} and learner.state == 0 and learner.penalty_count == 1
 
 
@@ -291,5 +292,7 @@ def test_q_is_read_only_and_says_how_to_set_it(kind):
 
 
 def test_unknown_algorithm_names_the_choices():
-    with pytest.raises(ValueError, match="'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering"):
+    with pytest.raises(
+        ValueError, match="'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering"
+    ):
         make_learner("sarsa")

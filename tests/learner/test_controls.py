@@ -17,8 +17,10 @@ SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 
 
 def control_script(command: str, note: str = "") -> str:
-    return (f'hold = 0\n[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "{command}"\n'
-            f'source = "inject"\nnote = "{note}"\n')
+    return (
+        f'hold = 0\n[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "{command}"\n'
+        f'source = "inject"\nnote = "{note}"\n'
+    )
 
 
 def test_pause_resume_marker_and_stop_from_inject(robot: TestRobot) -> None:
@@ -28,8 +30,11 @@ def test_pause_resume_marker_and_stop_from_inject(robot: TestRobot) -> None:
     wait_until(lambda: len(robot.steps()) >= 3, 30, "3 steps")
 
     robot.inject(control_script("pause"))
-    heard = wait_until(lambda: re.search(r"control: pause from inject during step (\d+)", learner.log_text()), 10,
-                       "the learner to hear the pause")
+    heard = wait_until(
+        lambda: re.search(r"control: pause from inject during step (\d+)", learner.log_text()),
+        10,
+        "the learner to hear the pause",
+    )
     during = int(heard.group(1))
     paused = wait_until(lambda: re.search(r"paused before step (\d+)", learner.log_text()), 10, "the pause")
     # the step under way when the pause came completes; none begins after it
@@ -58,9 +63,24 @@ def test_a_marker_is_kept_in_the_json_log_line() -> None:
     from protocol.codec import decode_json, encode_json
     from protocol.messages import Marker
 
-    record = StepRecord(robot="r", algorithm="frac", step=1, state=1, category=0, action="a", talk_seconds=None,
-                        distance_cm=None, emotion=None, score=0.0, next_state=1, reward=-5.0, forgot=False,
-                        degraded=True, time=1.0, markers=(Marker(time=2.5, note="x", source="console"),))
+    record = StepRecord(
+        robot="r",
+        algorithm="frac",
+        step=1,
+        state=1,
+        category=0,
+        action="a",
+        talk_seconds=None,
+        distance_cm=None,
+        emotion=None,
+        score=0.0,
+        next_state=1,
+        reward=-5.0,
+        forgot=False,
+        degraded=True,
+        time=1.0,
+        markers=(Marker(time=2.5, note="x", source="console"),),
+    )
     line = encode_json(record)
     assert b'"markers":[{"time":2.5,"note":"x","source":"console"}]' in line
     assert decode_json(line, StepRecord) == record

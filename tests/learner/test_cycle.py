@@ -27,13 +27,17 @@ DEADLINES = Deadlines(actuators=5.0, talk=60.0, distance=2.0, emotion=10.0, grac
 
 
 def make(alive: set[str] | None = None) -> InteractionCycle:
-    return InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, set(ALL if alive is None else alive),
-                            clock=lambda: 100.0)
+    return InteractionCycle(
+        FracQLearning(seed=3), "r1", DEADLINES, set(ALL if alive is None else alive), clock=lambda: 100.0
+    )
 
 
 def readings(step: int, talk=9.0, cm=35.0, emotion=Emotion.HAPPY):
-    return (TalkReading(robot="r1", step=step, seconds=talk), DistanceReading(robot="r1", step=step, cm=cm),
-            EmotionReading(robot="r1", step=step, emotion=emotion))
+    return (
+        TalkReading(robot="r1", step=step, seconds=talk),
+        DistanceReading(robot="r1", step=step, cm=cm),
+        EmotionReading(robot="r1", step=step, emotion=emotion),
+    )
 
 
 def test_one_step_in_the_papers_order() -> None:
@@ -130,7 +134,10 @@ def test_stale_and_duplicate_messages_are_ignored_and_counted() -> None:
     cycle.handle(first[1], 0.3)
     cycle.handle(first[2], 0.4)
     cycle.begin(0.5)
-    assert cycle.handle(first[1], 0.6) == [] and cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 0.6) == []
+    assert (
+        cycle.handle(first[1], 0.6) == []
+        and cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 0.6) == []
+    )
     assert cycle.stale == 3
     with pytest.raises(RuntimeError, match="still sensing"):
         cycle.begin(0.7)
@@ -273,11 +280,14 @@ def test_a_marker_survives_a_step_the_robot_went_away_in() -> None:
     assert [m.note for m in run_step(cycle, 1.0).markers] == ["lost wifi"]
 
 
-@pytest.mark.parametrize(("alive", "begin_with", "waiting"), [
-    (ALL, (), None),
-    (ALL, ("avatar",), "waiting for a browser: open the avatar page"),
-    (ALL | {"avatar"}, ("avatar",), None),
-    (set(), ("avatar",), "waiting for a browser: open the avatar page"),
-])
+@pytest.mark.parametrize(
+    ("alive", "begin_with", "waiting"),
+    [
+        (ALL, (), None),
+        (ALL, ("avatar",), "waiting for a browser: open the avatar page"),
+        (ALL | {"avatar"}, ("avatar",), None),
+        (set(), ("avatar",), "waiting for a browser: open the avatar page"),
+    ],
+)
 def test_the_session_begins_only_once_its_begin_with_tokens_are_up(alive, begin_with, waiting) -> None:
     assert waiting_to_begin(alive, begin_with) == waiting

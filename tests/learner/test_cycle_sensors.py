@@ -35,8 +35,9 @@ ALIVE = {"audio", "range", "vision", "touch", "motion", "voice"}
 
 
 def stepped_to_touch(alive: set[str]) -> tuple[InteractionCycle, list]:
-    cycle = InteractionCycle(FracQLearning(seed=3), "r1", Deadlines(grace=0.5), alive, clock=lambda: 7.0,
-                             sensors=WITH_TOUCH)
+    cycle = InteractionCycle(
+        FracQLearning(seed=3), "r1", Deadlines(grace=0.5), alive, clock=lambda: 7.0, sensors=WITH_TOUCH
+    )
     cycle.begin(0.0)
     cycle.handle(ActuatorDone(robot="r1", step=1, service="motion"), 0.1)
     cycle.handle(ActuatorDone(robot="r1", step=1, service="voice"), 0.2)
@@ -81,6 +82,16 @@ def test_the_learner_subscribes_to_the_fourth_sensor_from_the_table() -> None:
 
 def test_the_launch_order_and_names_follow_the_service_table() -> None:
     table = (*services.SERVICES[:4], services.ServiceSpec("touch", "sensor", "services.touch"), *services.SERVICES[4:])
-    assert services.names(table) == ("router", "audio", "range", "vision", "touch", "motion", "voice", "participant",
-                                     "web", "learner")
+    assert services.names(table) == (
+        "router",
+        "audio",
+        "range",
+        "vision",
+        "touch",
+        "motion",
+        "voice",
+        "participant",
+        "web",
+        "learner",
+    )
     assert services.names(table, "sensor") == (*services.SENSOR_SERVICES, "touch") == WITH_TOUCH.services

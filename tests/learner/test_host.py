@@ -82,7 +82,8 @@ def test_a_dead_sensor_bad_input_and_a_crash_loop_of_one_robot_never_hold_up_the
     # bad input on B's keys: dropped and counted, nothing of it reaches a step, A goes on
     before = len(steps(data / a))
     script = robot.folder / "bad.toml"
-    script.write_text(textwrap.dedent(f"""\
+    script.write_text(
+        textwrap.dedent(f"""\
         hold = 0.0
         [[message]]
         key = "manami/{b}/audio/talk"
@@ -90,11 +91,15 @@ def test_a_dead_sensor_bad_input_and_a_crash_loop_of_one_robot_never_hold_up_the
         [[message]]
         key = "manami/{b}/range/distance"
         raw_hex = "c1"
-        """))
+        """)
+    )
     robot.manami("inject", str(script))
     wait_until(lambda: len(steps(data / a)) >= before + 20, 30, "20 more steps of A after B's bad input")
-    rows = wait_until(lambda: (r := status_rows(robot)).get(b, {}).get("dropped", 0) >= 2 and r, 20,
-                      "B's dropped payloads in its status")
+    rows = wait_until(
+        lambda: (r := status_rows(robot)).get(b, {}).get("dropped", 0) >= 2 and r,
+        20,
+        "B's dropped payloads in its status",
+    )
     assert rows[a]["dropped"] == 0 and rows[a]["degraded"] == 0 and rows[a]["step"] > rows[b]["step"]
 
     # B's audio in a crash loop: killed and started again, three times; A's steps never stop
@@ -114,8 +119,16 @@ def test_a_dead_sensor_bad_input_and_a_crash_loop_of_one_robot_never_hold_up_the
 def test_sessions_come_and_go_with_their_robots_while_the_host_runs(fleet, tmp_path: Path):
     robot, a, b = fleet
     data = tmp_path / "host"
-    host = robot.start("learner", wait=False, robots=[a], learner__data=str(data), learner__discover=True,
-                       learner__forget_after=1.0, learner__startup_timeout=5.0, **HOST_SETTINGS)
+    host = robot.start(
+        "learner",
+        wait=False,
+        robots=[a],
+        learner__data=str(data),
+        learner__discover=True,
+        learner__forget_after=1.0,
+        learner__startup_timeout=5.0,
+        **HOST_SETTINGS,
+    )
     wait_until(lambda: len(steps(data / a)) >= 3, 60, "A learning")
     assert not (data / b).exists()
     b_services = [start_b(robot, b, service) for service in SERVICES]  # B appears: the host takes it on
@@ -134,16 +147,19 @@ def test_sessions_come_and_go_with_their_robots_while_the_host_runs(fleet, tmp_p
 
 def control(robot: TestRobot, target: str, command: str) -> None:
     script = robot.folder / f"control-{command}.toml"
-    script.write_text(f'hold = 0.0\n[[message]]\nkey = "manami/{target}/control/command"\ntype = "control"\nrobot = "{target}"\n'
-                      f'command = "{command}"\nsource = "test"\n')
+    script.write_text(
+        f'hold = 0.0\n[[message]]\nkey = "manami/{target}/control/command"\ntype = "control"\nrobot = "{target}"\n'
+        f'command = "{command}"\nsource = "test"\n'
+    )
     robot.manami("inject", str(script))
 
 
 def test_an_operator_pauses_resumes_and_stops_one_session_of_the_host(fleet, tmp_path: Path):
     robot, a, _ = fleet
     data = tmp_path / "host"
-    host = robot.start("learner", wait=False, robots=[a], learner__data=str(data), learner__step_interval=0.05,
-                       **HOST_SETTINGS)
+    host = robot.start(
+        "learner", wait=False, robots=[a], learner__data=str(data), learner__step_interval=0.05, **HOST_SETTINGS
+    )
     wait_until(lambda: len(steps(data / a)) >= 3, 60, "A learning")
     control(robot, a, "pause")
     wait_until(lambda: f"robot {a}: control pause" in host.log_text(), 20, "the pause heard")

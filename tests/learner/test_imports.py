@@ -26,9 +26,15 @@ def test_the_cycle_imports_no_zenoh_and_no_service() -> None:
 
 #: what only the learner or the simulated participant are made of (their settings modules are allowed:
 #: services/common/config.py composes them)
-FORBIDDEN = ("services.learner.algorithms", "services.learner.cycle", "services.learner.service",
-             "services.learner.persistence", "services.learner.store", "services.participant.person",
-             "services.participant.core")
+FORBIDDEN = (
+    "services.learner.algorithms",
+    "services.learner.cycle",
+    "services.learner.service",
+    "services.learner.persistence",
+    "services.learner.store",
+    "services.participant.person",
+    "services.participant.core",
+)
 
 
 @pytest.mark.parametrize("service", ["audio", "range", "vision", "motion", "voice"])

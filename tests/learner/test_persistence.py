@@ -67,9 +67,14 @@ def test_checkpointer_resumes_from_the_file(tmp_path):
     ("fresh", "message"),
     [
         (dict(seed=123), r"learner.seed is 123 here, 1 in the checkpoint .*learner.json"),
-        (dict(params=LearnerParams(alpha=0.5)), r"learner.params.alpha is 0.5 here, 0.9 in the checkpoint .*learner.json"),
-        (dict(seed=2, params=LearnerParams(t_f=3, c_m=7.0)),
-         r"learner.seed is 2 here, 1 .*; learner.params.t_f is 3 here, 10 .*; learner.params.c_m is 7.0 here, 15.0 "),
+        (
+            dict(params=LearnerParams(alpha=0.5)),
+            r"learner.params.alpha is 0.5 here, 0.9 in the checkpoint .*learner.json",
+        ),
+        (
+            dict(seed=2, params=LearnerParams(t_f=3, c_m=7.0)),
+            r"learner.seed is 2 here, 1 .*; learner.params.t_f is 3 here, 10 .*; learner.params.c_m is 7.0 here, 15.0 ",
+        ),
     ],
     ids=["seed", "alpha", "three"],
 )
@@ -95,10 +100,19 @@ def test_a_first_format_checkpoint_is_still_read(tmp_path):
     state = learner.to_state()
     version, internal, gauss = learner.rng.getstate()
     old = {
-        "format": "manami-learner-checkpoint", "version": 1, "algorithm": "frac",
-        "catalogue": learner.catalogue.digest(), "params": {"alpha": 0.9}, "seed": 4,
-        "q": state.tables["q"], "tau": state.tables["tau"], "penalty_count": learner.penalty_count,
-        "state": learner.state, "step": 12, "rng": [version, list(internal), gauss], "saved_at": 1.0,
+        "format": "manami-learner-checkpoint",
+        "version": 1,
+        "algorithm": "frac",
+        "catalogue": learner.catalogue.digest(),
+        "params": {"alpha": 0.9},
+        "seed": 4,
+        "q": state.tables["q"],
+        "tau": state.tables["tau"],
+        "penalty_count": learner.penalty_count,
+        "state": learner.state,
+        "step": 12,
+        "rng": [version, list(internal), gauss],
+        "saved_at": 1.0,
     }
     path = tmp_path / "learner.json"
     path.write_text(json.dumps(old))

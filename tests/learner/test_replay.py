@@ -21,7 +21,11 @@ def test_replay_reaches_the_saved_state(tmp_path, kind):
     again = replay(read_steps(tmp_path / f"steps-{kind.algorithm}.jsonl"), kind(seed=21))
     np.testing.assert_array_equal(again.q, saved.q)
     assert (again.tau, again.penalty_count, again.state, again.step) == (
-        saved.tau, saved.penalty_count, saved.state, saved.step)
+        saved.tau,
+        saved.penalty_count,
+        saved.state,
+        saved.step,
+    )
     assert again.rng.getstate() == saved.rng.getstate()
 
 
@@ -65,8 +69,24 @@ def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path, every):
     """Real process, real SIGKILL at spread-out moments, restarted each time on the same folder.
 
     Saved at the end only, each restart replays the logged steps onto the last saved state."""
-    command = [sys.executable, "-m", "services.cli", "sim", "--algorithm", "frac", "--seed", "5", "--quiet",
-               "--durable", "--checkpoint-every", every, "--steps", "100000", "--data", str(tmp_path)]
+    command = [
+        sys.executable,
+        "-m",
+        "services.cli",
+        "sim",
+        "--algorithm",
+        "frac",
+        "--seed",
+        "5",
+        "--quiet",
+        "--durable",
+        "--checkpoint-every",
+        every,
+        "--steps",
+        "100000",
+        "--data",
+        str(tmp_path),
+    ]
     for delay in (0.35, 0.5, 0.42, 0.61, 0.38, 0.55):
         process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
@@ -74,8 +94,9 @@ def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path, every):
         finally:
             process.kill()
             process.wait(timeout=10)
-    subprocess.run(command[:-4] + ["--steps", "5", "--data", str(tmp_path)], check=True, timeout=60,
-                   capture_output=True)
+    subprocess.run(
+        command[:-4] + ["--steps", "5", "--data", str(tmp_path)], check=True, timeout=60, capture_output=True
+    )
     records = list(read_steps(tmp_path / "steps-frac.jsonl"))
     assert records and [r.step for r in records] == list(range(1, len(records) + 1))
     saved = load_learner(tmp_path / "learner-frac.json")

@@ -26,8 +26,17 @@ def test_distance_score(cm, score):
 
 @pytest.mark.parametrize(
     ("label", "score"),
-    [("angry", -2), ("sad", -2), ("fear", -2), ("disgust", -1), ("no_face", 0),
-     ("neutral", 1), ("surprise", 1), ("happy", 2), (None, 0)],
+    [
+        ("angry", -2),
+        ("sad", -2),
+        ("fear", -2),
+        ("disgust", -1),
+        ("no_face", 0),
+        ("neutral", 1),
+        ("surprise", 1),
+        ("happy", 2),
+        (None, 0),
+    ],
 )
 def test_emotion_score(label, score):
     assert emotion_score(label) == score
@@ -55,14 +64,14 @@ def test_state_from_score(score, state):
 @pytest.mark.parametrize(
     ("talk", "distance", "emotion", "state"),
     [
-        (0, 150, "angry", 0),      # 0 - 2 - 2 = -4
-        (0, 50, "no_face", 1),     # 0 + 0 + 0 = 0
-        (6, 50, "no_face", 2),     # 1 + 0 + 0 = 1
-        (3, 30, "neutral", 2),     # 0 + 1 + 1 = 2
-        (12, 20, "happy", 3),      # 2 + 2 + 2 = 6
-        (9, 100, "happy", 3),      # 1 + 0 + 2 = 3
-        (12, 101, "disgust", 0),   # 2 - 2 - 1 = -1
-        (None, None, None, 1),     # every sensor missed its deadline: neutral
+        (0, 150, "angry", 0),  # 0 - 2 - 2 = -4
+        (0, 50, "no_face", 1),  # 0 + 0 + 0 = 0
+        (6, 50, "no_face", 2),  # 1 + 0 + 0 = 1
+        (3, 30, "neutral", 2),  # 0 + 1 + 1 = 2
+        (12, 20, "happy", 3),  # 2 + 2 + 2 = 6
+        (9, 100, "happy", 3),  # 1 + 0 + 2 = 3
+        (12, 101, "disgust", 0),  # 2 - 2 - 1 = -1
+        (None, None, None, 1),  # every sensor missed its deadline: neutral
     ],
 )
 def test_estimate_state(talk, distance, emotion, state):

@@ -25,26 +25,37 @@ ROBOT = ("audio", "range", "vision", "motion", "voice")
 class Learner:
     def __init__(self, tmp_path: Path, node: FakeNode, steps: int) -> None:
         self.node = node
-        self.config = load_config(environ={}, overrides={
-            "robot": R, "learner.steps": steps, "learner.data": str(tmp_path), "learner.durable": False,
-            "learner.quiet": True, "learner.startup_timeout": 0.1,
-        })
+        self.config = load_config(
+            environ={},
+            overrides={
+                "robot": R,
+                "learner.steps": steps,
+                "learner.data": str(tmp_path),
+                "learner.durable": False,
+                "learner.quiet": True,
+                "learner.startup_timeout": 0.1,
+            },
+        )
         self.stop = threading.Event()
         self.result: list[int] = []
-        self.thread = threading.Thread(daemon=True, target=lambda: self.result.append(main(self.config, self.stop, lambda n, c: node)))
+        self.thread = threading.Thread(
+            daemon=True, target=lambda: self.result.append(main(self.config, self.stop, lambda n, c: node))
+        )
 
     def answer_step(self, step: int, talk: float, cm: float, emotion: Emotion) -> StepRecord:
         """Wait for step ``step``'s action, report it done, answer each sense request; its record."""
         node = self.node
-        (action,) = node.wait_published(keys.action(R), count=step)[step - 1:]
+        (action,) = node.wait_published(keys.action(R), count=step)[step - 1 :]
         assert action.step == step
         for actuator in ("motion", "voice"):
             node.deliver(keys.done(R, actuator), ActuatorDone(robot=R, step=step, service=actuator))
-        readings = {"talk": TalkReading(robot=R, step=step, seconds=talk),
-                    "distance": DistanceReading(robot=R, step=step, cm=cm),
-                    "emotion": EmotionReading(robot=R, step=step, emotion=emotion)}
+        readings = {
+            "talk": TalkReading(robot=R, step=step, seconds=talk),
+            "distance": DistanceReading(robot=R, step=step, cm=cm),
+            "emotion": EmotionReading(robot=R, step=step, emotion=emotion),
+        }
         for sensor in SENSORS.names:
-            (request,) = node.wait_published(keys.sense(R, sensor), count=step)[step - 1:]
+            (request,) = node.wait_published(keys.sense(R, sensor), count=step)[step - 1 :]
             assert request.step == step
             assert node.deliver(keys.reading(R, sensor), readings[sensor]) == 1
         record: StepRecord = node.wait_published(keys.step(R), count=step)[step - 1]
@@ -80,8 +91,11 @@ def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: py
     caplog.set_level(logging.INFO, logger="services.learner.service")
     learner = run(tmp_path, ("motion", "voice"), steps=1)
     try:
-        wait_until(lambda: "waiting before step 1: no sensor is alive (audio, range, vision)" in caplog.text, 20,
-                   "the learner to wait for the robot")
+        wait_until(
+            lambda: "waiting before step 1: no sensor is alive (audio, range, vision)" in caplog.text,
+            20,
+            "the learner to wait for the robot",
+        )
         assert learner.node.published(keys.action(R)) == []  # nothing is presented while it waits
         for sensor in ("audio", "range", "vision"):
             learner.node.set_alive(sensor, True)

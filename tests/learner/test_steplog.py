@@ -10,9 +10,21 @@ from services.learner.steplog import StepLog, StepLogError, read_steps
 
 def record(step):
     return StepRecord(
-        robot="manami", algorithm="frac", step=step, state=1, category=2, action="ask_hobby",
-        talk_seconds=9.0, distance_cm=35.0, emotion=Emotion.HAPPY, score=5.0, next_state=3,
-        reward=10.0, forgot=False, degraded=False, time=1700000000.0 + step,
+        robot="manami",
+        algorithm="frac",
+        step=step,
+        state=1,
+        category=2,
+        action="ask_hobby",
+        talk_seconds=9.0,
+        distance_cm=35.0,
+        emotion=Emotion.HAPPY,
+        score=5.0,
+        next_state=3,
+        reward=10.0,
+        forgot=False,
+        degraded=False,
+        time=1700000000.0 + step,
     )
 
 

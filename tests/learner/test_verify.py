@@ -14,8 +14,9 @@ from services.sim import run_offline_session
 
 
 def verify(folder: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", "verify", str(folder)], capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", "verify", str(folder)], capture_output=True, text=True, timeout=60
+    )
 
 
 def rewrite_line(log: Path, step: int, **changes: object) -> None:
@@ -31,8 +32,10 @@ def test_a_whole_session_belongs_together(tmp_path: Path, algorithm: str) -> Non
     run_offline_session(algorithm, steps=40, seed=5, data_dir=tmp_path)
     result = verify(tmp_path)
     assert result.returncode == 0, result.stderr
-    assert result.stdout == (f"{tmp_path}: steps-{algorithm}.jsonl (40 steps) and learner-{algorithm}.json belong "
-                             "together: the log replays exactly to the saved state (step 40)\n")
+    assert result.stdout == (
+        f"{tmp_path}: steps-{algorithm}.jsonl (40 steps) and learner-{algorithm}.json belong "
+        "together: the log replays exactly to the saved state (step 40)\n"
+    )
 
 
 def other_action(log: Path, step: int) -> str:
@@ -44,10 +47,14 @@ def other_action(log: Path, step: int) -> str:
     ("doctor", "expected"),
     [
         (lambda log: rewrite_line(log, 12, action=other_action(log, 12)), "the first step that differs: step 12: "),
-        (lambda log: rewrite_line(log, 7, reward=99.0), "the first step that differs: step 7: replayed, the "
-                                                        "learner's rules give reward "),
-        (lambda log: log.write_text("".join(log.read_text().splitlines(keepends=True)[:30])),
-         "the saved state is at step 40 but the log ends at step 30: the log is missing steps"),
+        (
+            lambda log: rewrite_line(log, 7, reward=99.0),
+            "the first step that differs: step 7: replayed, the learner's rules give reward ",
+        ),
+        (
+            lambda log: log.write_text("".join(log.read_text().splitlines(keepends=True)[:30])),
+            "the saved state is at step 40 but the log ends at step 30: the log is missing steps",
+        ),
     ],
     ids=["another action", "another reward", "steps missing"],
 )
@@ -56,7 +63,7 @@ def test_a_doctored_log_names_the_first_step_that_differs(tmp_path: Path, doctor
     doctor(tmp_path / "steps-frac.jsonl")
     result = verify(tmp_path)
     assert result.returncode == 1
-    line, = result.stdout.splitlines()
+    (line,) = result.stdout.splitlines()
     assert line.startswith(f"{tmp_path}: steps-frac.jsonl (") and " do not belong together: " in line
     assert expected in line
 
@@ -84,4 +91,5 @@ def test_a_folder_without_a_session_is_refused(tmp_path: Path) -> None:
     result = verify(tmp_path)
     assert result.returncode == 2
     assert result.stderr.strip() == (
-        f"manami verify: {tmp_path}: no learner state (learner-<algorithm>.json) with its step log to verify")
+        f"manami verify: {tmp_path}: no learner state (learner-<algorithm>.json) with its step log to verify"
+    )

@@ -44,6 +44,7 @@ class Bus:
             message = decode_checked(sample.payload.to_bytes(), kind)
             with self.lock:
                 into.append((time.monotonic(), message) if stamp else message)
+
         return callback
 
     def command(self, step: int, motion: Motion) -> float:

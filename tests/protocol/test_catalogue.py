@@ -32,24 +32,45 @@ GOOD = Path(__file__).resolve().parents[2] / "deploy" / "catalogue.toml"
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        (lambda t: t.replace('motion = "wave_left"', 'motion = "moonwalk"', 1),
-         r"actions\[1\] \(id 'dance_wave_left'\): Invalid enum value 'moonwalk'"),
-        (lambda t: t.replace('category = "jokes"', 'category = "riddles"', 1),
-         r"actions\[29\] \(id 'joke_skeleton'\): category 'riddles' is not one of"),
-        (lambda t: t.replace('id = "greet_hello"', 'id = "dance_wave_right"'),
-         r"actions\[3\] \(id 'dance_wave_right'\): id repeats actions\[0\]"),
-        (lambda t: t.replace('id = "ask_hobby"', 'id = "Ask Hobby!"'),
-         r"actions\[10\] \(id 'Ask Hobby!'\): Expected `str` matching regex"),
-        (lambda t: t.replace('words = "Pop! Pop pop pop!"', 'words = ""'),
-         r"actions\[21\] \(id 'sound_pop'\): Expected `str` of length >= 1"),
-        (lambda t: t.replace('words = "Pop! Pop pop pop!"\n', ''),
-         r"actions\[21\] \(id 'sound_pop'\): Object missing required field `words`"),
+        (
+            lambda t: t.replace('motion = "wave_left"', 'motion = "moonwalk"', 1),
+            r"actions\[1\] \(id 'dance_wave_left'\): Invalid enum value 'moonwalk'",
+        ),
+        (
+            lambda t: t.replace('category = "jokes"', 'category = "riddles"', 1),
+            r"actions\[29\] \(id 'joke_skeleton'\): category 'riddles' is not one of",
+        ),
+        (
+            lambda t: t.replace('id = "greet_hello"', 'id = "dance_wave_right"'),
+            r"actions\[3\] \(id 'dance_wave_right'\): id repeats actions\[0\]",
+        ),
+        (
+            lambda t: t.replace('id = "ask_hobby"', 'id = "Ask Hobby!"'),
+            r"actions\[10\] \(id 'Ask Hobby!'\): Expected `str` matching regex",
+        ),
+        (
+            lambda t: t.replace('words = "Pop! Pop pop pop!"', 'words = ""'),
+            r"actions\[21\] \(id 'sound_pop'\): Expected `str` of length >= 1",
+        ),
+        (
+            lambda t: t.replace('words = "Pop! Pop pop pop!"\n', ""),
+            r"actions\[21\] \(id 'sound_pop'\): Object missing required field `words`",
+        ),
         (lambda t: t.replace("version = 1", "version = 2"), "version: 2 is not supported"),
         (lambda t: t + "\n[[actions]\n", "not valid TOML"),
         (lambda t: t.replace('"jokes"]', '"jokes", "songs"]'), "categories: 'songs' has no actions"),
     ],
-    ids=["motion", "category", "duplicate-id", "id-pattern", "empty-words", "missing-words",
-         "version", "toml-syntax", "empty-category"],
+    ids=[
+        "motion",
+        "category",
+        "duplicate-id",
+        "id-pattern",
+        "empty-words",
+        "missing-words",
+        "version",
+        "toml-syntax",
+        "empty-category",
+    ],
 )
 def test_bad_catalogue_gets_one_clear_error(tmp_path, edit, message):
     bad = tmp_path / "bad.toml"
@@ -73,7 +94,8 @@ def test_the_japanese_catalogue_has_the_same_45_actions_in_japanese():
     english, japanese = load_catalogue(GOOD), load_catalogue(JAPANESE)
     assert japanese.categories == english.categories
     assert [(a.id, a.category, a.motion) for a in japanese.actions] == [
-        (a.id, a.category, a.motion) for a in english.actions]
+        (a.id, a.category, a.motion) for a in english.actions
+    ]
     assert japanese.digest() == english.digest()  # a learner state goes on with either
     for action in japanese.actions:
         assert re.search(r"[\u3040-\u30ff\u4e00-\u9fff]", action.words), action  # kana or kanji

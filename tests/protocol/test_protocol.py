@@ -38,12 +38,28 @@ GOOD = [
     TalkReading(robot="r1", step=1),
     DistanceReading(robot="r1", step=1, cm=35.5),
     EmotionReading(robot="r1", step=1, emotion=Emotion.NO_FACE),
-    ParticipantResponse(robot="r1", step=1, action=ACTION.id, talk_seconds=6.0, distance_cm=30.0,
-                        emotion=Emotion.HAPPY, engagement=0.5),
+    ParticipantResponse(
+        robot="r1", step=1, action=ACTION.id, talk_seconds=6.0, distance_cm=30.0, emotion=Emotion.HAPPY, engagement=0.5
+    ),
     ServiceStatus(robot="r1", step=3, service="audio", dropped={"k": 1}),
-    StepRecord(robot="r1", algorithm="frac", step=1, state=1, category=0, action=ACTION.id, talk_seconds=None,
-               distance_cm=None, emotion=None, score=0.0, next_state=1, reward=-5.0, forgot=False, degraded=True,
-               time=1.0, degraded_sensors=("audio",)),
+    StepRecord(
+        robot="r1",
+        algorithm="frac",
+        step=1,
+        state=1,
+        category=0,
+        action=ACTION.id,
+        talk_seconds=None,
+        distance_cm=None,
+        emotion=None,
+        score=0.0,
+        next_state=1,
+        reward=-5.0,
+        forgot=False,
+        degraded=True,
+        time=1.0,
+        degraded_sensors=("audio",),
+    ),
     ControlCommand(robot="r1", command="marker", step=4, note="participant laughed", time=12.5, source="console"),
 ]
 
@@ -75,8 +91,19 @@ def _payload(**fields) -> bytes:
         (TalkReading, b"", "truncated"),
         (StepRecord, encode(msgspec.structs.replace(GOOD[-2], score=math.nan)), "score is nan"),
     ],
-    ids=["negative-distance", "nan-talk", "inf-talk", "unknown-emotion", "unknown-sensor", "negative-step",
-         "bad-robot-id", "wrong-type", "not-msgpack", "empty", "nan-score"],
+    ids=[
+        "negative-distance",
+        "nan-talk",
+        "inf-talk",
+        "unknown-emotion",
+        "unknown-sensor",
+        "negative-step",
+        "bad-robot-id",
+        "wrong-type",
+        "not-msgpack",
+        "empty",
+        "nan-score",
+    ],
 )
 def test_bad_payloads_raise_bad_payload_naming_the_fault(kind, payload, fault) -> None:
     with pytest.raises(BadPayload) as error:
@@ -98,10 +125,16 @@ def test_counters_count_every_drop_but_warn_once_per_interval(caplog) -> None:
 
 
 def test_every_key_is_robot_then_its_publisher() -> None:
-    made = [keys.action("r1"), keys.sense("r1", "talk"), keys.step("r1"), keys.response("r1"),
-            *(keys.reading("r1", s) for s in ("talk", "distance", "emotion")),
-            *(keys.done("r1", s) for s in keys.ACTUATOR_SERVICES),
-            *(keys.alive("r1", s) for s in keys.PUBLISHERS), *(keys.status("r1", s) for s in keys.PUBLISHERS)]
+    made = [
+        keys.action("r1"),
+        keys.sense("r1", "talk"),
+        keys.step("r1"),
+        keys.response("r1"),
+        *(keys.reading("r1", s) for s in ("talk", "distance", "emotion")),
+        *(keys.done("r1", s) for s in keys.ACTUATOR_SERVICES),
+        *(keys.alive("r1", s) for s in keys.PUBLISHERS),
+        *(keys.status("r1", s) for s in keys.PUBLISHERS),
+    ]
     for key in made:
         assert keys.robot_of_key(key) == "r1"
         assert keys.service_of_key(key) in keys.PUBLISHERS
@@ -125,8 +158,13 @@ def test_zenoh_config_is_explicit_with_multicast_off() -> None:
 
 @pytest.mark.parametrize(
     ("connect", "mode"),
-    [((), "peer"), (("tcp/127.0.0.1:7447",), "peer"), (("tcp/localhost:7447",), "peer"),
-     (("tcp/192.168.1.20:7447",), "client"), (("tcp/127.0.0.1:7447", "tcp/10.0.0.1:7447"), "client")],
+    [
+        ((), "peer"),
+        (("tcp/127.0.0.1:7447",), "peer"),
+        (("tcp/localhost:7447",), "peer"),
+        (("tcp/192.168.1.20:7447",), "client"),
+        (("tcp/127.0.0.1:7447", "tcp/10.0.0.1:7447"), "client"),
+    ],
 )
 def test_auto_mode_is_a_peer_beside_the_router_and_a_client_away_from_it(connect, mode) -> None:
     assert resolved_mode(BusSettings(connect=connect)) == mode

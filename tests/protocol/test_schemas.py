@@ -15,9 +15,23 @@ from protocol.schemas import MESSAGE_TYPES, key_types, object_schema, schema_nam
 
 
 def step(**changes: object) -> StepRecord:
-    fields = dict(robot="r1", algorithm="frac", step=3, state=1, category=2, action="joke_owl", talk_seconds=6.0,
-                  distance_cm=40.0, emotion=Emotion.HAPPY, score=3.0, next_state=2, reward=1.0, forgot=False,
-                  degraded=False, time=1700000000.5)
+    fields = dict(
+        robot="r1",
+        algorithm="frac",
+        step=3,
+        state=1,
+        category=2,
+        action="joke_owl",
+        talk_seconds=6.0,
+        distance_cm=40.0,
+        emotion=Emotion.HAPPY,
+        score=3.0,
+        next_state=2,
+        reward=1.0,
+        forgot=False,
+        degraded=False,
+        time=1700000000.5,
+    )
     fields.update(changes)
     return StepRecord(**fields)
 

@@ -21,9 +21,12 @@ def test_every_sensor_belongs_to_a_sensor_service() -> None:
 
 @pytest.mark.parametrize(
     ("reading", "value", "term"),
-    [(TalkReading(robot="r", step=1, seconds=9.0), 9.0, 1), (DistanceReading(robot="r", step=1, cm=101.0), 101.0, -2),
-     (EmotionReading(robot="r", step=1, emotion=Emotion.FEAR), Emotion.FEAR, -2),
-     (TalkReading(robot="r", step=1), None, 0)],
+    [
+        (TalkReading(robot="r", step=1, seconds=9.0), 9.0, 1),
+        (DistanceReading(robot="r", step=1, cm=101.0), 101.0, -2),
+        (EmotionReading(robot="r", step=1, emotion=Emotion.FEAR), Emotion.FEAR, -2),
+        (TalkReading(robot="r", step=1), None, 0),
+    ],
 )
 def test_a_reading_gives_its_value_and_its_term(reading, value, term) -> None:
     spec = sensors.SENSORS.of_reading(reading)
@@ -55,10 +58,13 @@ def test_the_config_has_a_section_and_a_deadline_for_each() -> None:
     assert config.learner.wait_for == ("audio", "range", "vision", "motion", "voice")
 
 
-@pytest.mark.parametrize(("field", "value", "named"), [
-    ("up.services", ["router", "smell"], r"up: services: unknown services \['smell'\]"),
-    ("learner.wait_for", ["learner"], r"learner: wait_for: unknown services \['learner'\]"),
-])
+@pytest.mark.parametrize(
+    ("field", "value", "named"),
+    [
+        ("up.services", ["router", "smell"], r"up: services: unknown services \['smell'\]"),
+        ("learner.wait_for", ["learner"], r"learner: wait_for: unknown services \['learner'\]"),
+    ],
+)
 def test_the_config_refuses_a_service_not_in_the_table(field, value, named) -> None:
     with pytest.raises(ConfigError, match=named) as caught:
         load_config(overrides={field: value}, environ={})

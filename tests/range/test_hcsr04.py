@@ -74,8 +74,12 @@ class ExactTriggerPin(MockTriggerPin):
 
 
 def person_at(factory: MockFactory, cm: float) -> ExactTriggerPin:
-    return factory.pin(TRIGGER, pin_class=ExactTriggerPin, echo_pin=factory.pin(ECHO, pin_class=StampedEchoPin),
-                       echo_time=echo_time(cm))
+    return factory.pin(
+        TRIGGER,
+        pin_class=ExactTriggerPin,
+        echo_pin=factory.pin(ECHO, pin_class=StampedEchoPin),
+        echo_time=echo_time(cm),
+    )
 
 
 @pytest.mark.parametrize(("cm", "score"), [(12.0, 2), (30.0, 1), (70.0, 0), (180.0, -2)])
@@ -89,8 +93,9 @@ def test_distance_bands(factory, cm, score):
 
 def test_farther_than_the_maximum_reads_as_the_maximum(factory):
     person_at(factory, 150.0)
-    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, max_distance_cm=100, sample_wait=0.01,
-                      pin_factory=factory) as sensor:
+    with HCSR04Sensor(
+        echo_pin=ECHO, trigger_pin=TRIGGER, max_distance_cm=100, sample_wait=0.01, pin_factory=factory
+    ) as sensor:
         assert sensor.distance_cm(step=1, timeout=2.0) == 100.0
 
 

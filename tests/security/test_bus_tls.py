@@ -34,7 +34,10 @@ def test_a_tls_session_is_a_client_that_speaks_mutual_tls_only(pki: Pki):
     assert get("transport/link/protocols") == ["tls"]
     tls = get("transport/link/tls")
     assert tls["root_ca_certificate"] == str(pki.robot / "ca.pem")
-    assert (tls["connect_certificate"], tls["connect_private_key"]) == (str(pki.robot / "cert.pem"), str(pki.robot / "key.pem"))
+    assert (tls["connect_certificate"], tls["connect_private_key"]) == (
+        str(pki.robot / "cert.pem"),
+        str(pki.robot / "key.pem"),
+    )
     assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
     assert get("scouting/multicast/enabled") is False
     assert resolved_mode(BusSettings(connect=("tls/127.0.0.1:7447",))) == "peer"  # the same without TLS
@@ -43,7 +46,10 @@ def test_a_tls_session_is_a_client_that_speaks_mutual_tls_only(pki: Pki):
 @pytest.mark.parametrize(
     ("fields", "message"),
     [
-        ({"connect": ("tcp/127.0.0.1:7447",)}, "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint, but bus.tls is set; use 'tls/127.0.0.1:7447'"),
+        (
+            {"connect": ("tcp/127.0.0.1:7447",)},
+            "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint, but bus.tls is set; use 'tls/127.0.0.1:7447'",
+        ),
         ({"listen": ("tcp/0.0.0.0:7447",), "mode": "client"}, "bus.listen: 'tcp/0.0.0.0:7447' is not a TLS endpoint"),
         ({"connect": ("tls/127.0.0.1:7447", "udp/10.0.0.1:7447")}, "bus.connect: 'udp/10.0.0.1:7447'"),
         ({"mode": "peer", "connect": ("tls/127.0.0.1:7447",)}, "bus.mode: a peer with bus.tls set"),
@@ -56,7 +62,9 @@ def test_what_tls_cannot_work_with_is_refused_naming_the_field(pki: Pki, fields,
 
 
 def test_a_missing_identity_file_is_named(pki: Pki, tmp_path: Path):
-    missing = BusSettings(connect=("tls/127.0.0.1:7447",), tls=TlsSettings(dir=str(pki.robot), cert=str(tmp_path / "no.pem")))
+    missing = BusSettings(
+        connect=("tls/127.0.0.1:7447",), tls=TlsSettings(dir=str(pki.robot), cert=str(tmp_path / "no.pem"))
+    )
     with pytest.raises(SecurityConfigError, match=f"{tmp_path / 'no.pem'}: cannot read the certificate"):
         zenoh_config(missing)
 
@@ -74,16 +82,25 @@ def test_the_tls_folder_comes_from_the_config_file_or_the_environment(tmp_path: 
     ("service", "sets", "message"),
     [
         ("router", [], "router.listen: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
-        ("router", ["router.access_control=\"/nonexistent/acl.json5\"", "router.listen=[\"tls/127.0.0.1:1\"]"],
-         "/nonexistent/acl.json5: no such zenoh config file"),
-        ("audio", ["bus.connect=[\"tcp/127.0.0.1:7447\"]"], "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
+        (
+            "router",
+            ['router.access_control="/nonexistent/acl.json5"', 'router.listen=["tls/127.0.0.1:1"]'],
+            "/nonexistent/acl.json5: no such zenoh config file",
+        ),
+        ("audio", ['bus.connect=["tcp/127.0.0.1:7447"]'], "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
     ],
 )
 def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str, sets: list[str], message: str):
     argv = [sys.executable, "-m", "services.cli", "run", service, "--set", f"bus.tls.dir={json.dumps(str(pki.robot))}"]
     for item in sets:
         argv += ["--set", item]
-    refused = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=ROOT,
-                             env={"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"})
+    refused = subprocess.run(
+        argv,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+        env={"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"},
+    )
     assert refused.returncode == 2, refused.stderr
     assert f"manami {service}: " in refused.stderr and message in refused.stderr

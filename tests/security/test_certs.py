@@ -26,8 +26,11 @@ from services.common.security import (
     load_config,
 )
 
-FILES = ["ca/ca.pem", "ca/ca-key.pem", *(f"{side}/{name}" for side in ("robot", "pc")
-                                          for name in ("ca.pem", "cert.pem", "key.pem"))]
+FILES = [
+    "ca/ca.pem",
+    "ca/ca-key.pem",
+    *(f"{side}/{name}" for side in ("robot", "pc") for name in ("ca.pem", "cert.pem", "key.pem")),
+]
 
 
 def manami_certs(*args: str) -> subprocess.CompletedProcess[str]:
@@ -39,8 +42,20 @@ def manami_certs(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.fixture(scope="module")
 def made(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("certs") / "out"
-    done = manami_certs("--out", str(out), "--robot", "manami-7.local", "--robot", "192.168.1.40",
-                        "--robot", "MANAMI-7.local", "--pc", "lab-pc", "--days", "30")
+    done = manami_certs(
+        "--out",
+        str(out),
+        "--robot",
+        "manami-7.local",
+        "--robot",
+        "192.168.1.40",
+        "--robot",
+        "MANAMI-7.local",
+        "--pc",
+        "lab-pc",
+        "--days",
+        "30",
+    )
     assert done.returncode == 0, done.stderr
     return out
 
@@ -79,14 +94,19 @@ def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: s
 
 
 def test_the_robot_certificate_names_its_hosts_and_loopback(made: Path):
-    names = certificate(made / "robot" / "cert.pem").extensions.get_extension_for_class(
-        x509.SubjectAlternativeName).value
+    names = (
+        certificate(made / "robot" / "cert.pem").extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    )
     # MANAMI-7.local repeats manami-7.local (host names are case-insensitive): written once
     assert names.get_values_for_type(x509.DNSName) == ["manami-7.local", "localhost"]
     assert names.get_values_for_type(x509.IPAddress) == [
-        ipaddress.ip_address("192.168.1.40"), ipaddress.ip_address("127.0.0.1"), ipaddress.ip_address("::1")]
-    pc_names = certificate(made / "pc" / "cert.pem").extensions.get_extension_for_class(
-        x509.SubjectAlternativeName).value
+        ipaddress.ip_address("192.168.1.40"),
+        ipaddress.ip_address("127.0.0.1"),
+        ipaddress.ip_address("::1"),
+    ]
+    pc_names = (
+        certificate(made / "pc" / "cert.pem").extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    )
     assert pc_names.get_values_for_type(x509.DNSName) == ["lab-pc"]
 
 
@@ -96,7 +116,9 @@ def test_existing_files_are_not_replaced_without_force(tmp_path: Path):
     before = {relative: (out / relative).read_bytes() for relative in FILES}
     again = manami_certs("--out", str(out))
     assert again.returncode == 2
-    assert "already exist" in again.stderr and "--force" in again.stderr and str(out / "robot" / "key.pem") in again.stderr
+    assert (
+        "already exist" in again.stderr and "--force" in again.stderr and str(out / "robot" / "key.pem") in again.stderr
+    )
     assert {relative: (out / relative).read_bytes() for relative in FILES} == before
 
     forced = manami_certs("--out", str(out), "--force")
@@ -118,9 +140,11 @@ def test_one_existing_key_is_enough_to_refuse_and_nothing_is_written(tmp_path: P
 
 @pytest.mark.parametrize(
     ("args", "message"),
-    [(["--robot", "bad host"], "'bad host' is neither a host name nor an IP address"),
-     (["--robot", ""], "an empty host name"),
-     (["--days", "0"], "at least 1 day, not 0")],
+    [
+        (["--robot", "bad host"], "'bad host' is neither a host name nor an IP address"),
+        (["--robot", ""], "an empty host name"),
+        (["--days", "0"], "at least 1 day, not 0"),
+    ],
 )
 def test_bad_arguments_are_refused_by_name(tmp_path: Path, args: list[str], message: str):
     refused = manami_certs("--out", str(tmp_path / "out"), *args)
@@ -147,8 +171,10 @@ def test_the_acl_grants_rights_to_the_identities_the_certificates_carry():
     assert rules["learner-publishes"]["key_exprs"] == ["manami/*/learner/**"]
     assert policies["robot"] == (["robot-publishes", "robot-asks-participant"], ["robot"])
     assert rules["robot-publishes"]["key_exprs"] == [
-        *(f"manami/*/{publisher}/**" for publisher in ("audio", "range", "vision", "motion", "voice", "participant",
-                                                        "web")),
+        *(
+            f"manami/*/{publisher}/**"
+            for publisher in ("audio", "range", "vision", "motion", "voice", "participant", "web")
+        ),
         "manami/*/avatar/alive",  # the web service's token while an avatar page is connected
     ]
     assert rules["robot-asks-participant"]["key_exprs"] == ["manami/*/participant/response"]
@@ -216,8 +242,10 @@ def test_endpoints_and_settings():
     assert tls_endpoint("::1", 7447) == "tls/[::1]:7447"
     assert TlsSettings().files() is None
     assert TlsSettings(dir="/etc/manami/tls").files() == TlsFiles(
-        Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/etc/manami/tls/key.pem"))
+        Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/etc/manami/tls/key.pem")
+    )
     assert TlsSettings(dir="/etc/manami/tls", key="/root/key.pem").files() == TlsFiles(
-        Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/root/key.pem"))
+        Path("/etc/manami/tls/ca.pem"), Path("/etc/manami/tls/cert.pem"), Path("/root/key.pem")
+    )
     with pytest.raises(SecurityConfigError, match=r"bus\.tls\.key: not set"):
         TlsSettings(ca="/a/ca.pem", cert="/a/cert.pem").files()

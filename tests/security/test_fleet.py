@@ -35,30 +35,36 @@ ARRIVAL_DEADLINE = 10.0  # arrivals take milliseconds here; this is margin
 
 
 def manami_certs(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "services.cli", "certs", *args], capture_output=True, text=True,
-                          timeout=60, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", "certs", *args], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
 
 
 @pytest.fixture(scope="module")
 def fleet(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("fleet") / "out"
-    done = manami_certs("--out", str(out), "--robots", ",".join(ROBOTS), "--learners", ",".join(LEARNERS),
-                        "--days", "2")
+    done = manami_certs(
+        "--out", str(out), "--robots", ",".join(ROBOTS), "--learners", ",".join(LEARNERS), "--days", "2"
+    )
     assert done.returncode == 0, done.stderr
     return out
 
 
 def subject(path: Path) -> tuple[str, str]:
     name = x509.load_pem_x509_certificate(path.read_bytes()).subject
-    return (name.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value,
-            name.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)[0].value)  # type: ignore[return-value]
+    return (
+        name.get_attributes_for_oid(NameOID.COMMON_NAME)[0].value,
+        name.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)[0].value,
+    )  # type: ignore[return-value]
 
 
 def test_each_robot_and_learner_host_has_its_own_identity(fleet: Path):
     ca = x509.load_pem_x509_certificate((fleet / "ca" / "ca.pem").read_bytes())
-    expected = {**{f"robots/{r}": (r, ROBOT_ROLE) for r in ROBOTS},
-                **{f"learners/{h}": (h, LEARNER_ROLE) for h in LEARNERS},
-                "router": (ROUTER_COMMON_NAME, ROUTER_ROLE)}
+    expected = {
+        **{f"robots/{r}": (r, ROBOT_ROLE) for r in ROBOTS},
+        **{f"learners/{h}": (h, LEARNER_ROLE) for h in LEARNERS},
+        "router": (ROUTER_COMMON_NAME, ROUTER_ROLE),
+    }
     for folder, identity in expected.items():
         cert = fleet / folder / "cert.pem"
         assert subject(cert) == identity
@@ -70,15 +76,25 @@ def test_each_robot_and_learner_host_has_its_own_identity(fleet: Path):
 
 def test_the_generated_acl_is_the_one_made_from_the_names(fleet: Path):
     loaded = access_control_config(fleet / "router" / "access-control.json5")  # zenoh fills in unset fields
-    acl = {section: [{k: v for k, v in item.items() if v is not None} for item in items] if isinstance(items, list)
-           else items for section, items in loaded.items()}
+    acl = {
+        section: [{k: v for k, v in item.items() if v is not None} for item in items]
+        if isinstance(items, list)
+        else items
+        for section, items in loaded.items()
+    }
     assert acl == fleet_access_control(ROBOTS, LEARNERS)
     rules = {rule["id"]: rule for rule in acl["rules"]}
     assert rules["robot-r2-publishes"]["key_exprs"] == [f"manami/r2/{p}/**" for p in ROBOT_PUBLISHERS]
     assert rules["learners-publish"]["key_exprs"] == ["manami/*/learner/**", "manami/*/control/**"]
     subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
-    assert subjects == {"robot-r1": ["r1"], "robot-r2": ["r2"], "robot-r3": ["r3"], "learner-hostA": ["hostA"],
-                        "learner-hostB": ["hostB"], "routers": [ROUTER_COMMON_NAME]}
+    assert subjects == {
+        "robot-r1": ["r1"],
+        "robot-r2": ["r2"],
+        "robot-r3": ["r3"],
+        "learner-hostA": ["hostA"],
+        "learner-hostB": ["hostB"],
+        "routers": [ROUTER_COMMON_NAME],
+    }
     policies = {p["id"]: p for p in acl["policies"]}
     assert policies["learners"]["subjects"] == ["learner-hostA", "learner-hostB"]
     assert policies["robot-r3"]["rules"] == ["robot-r3-publishes", "robot-r3-asks-participant"]
@@ -86,11 +102,13 @@ def test_the_generated_acl_is_the_one_made_from_the_names(fleet: Path):
 
 @pytest.mark.parametrize(
     ("args", "message"),
-    [(["--robots", "r1,r1"], "'r1' is named twice"),
-     (["--robots", "r1", "--learners", "r1"], "'r1' is named as a robot and as a learner host"),
-     (["--robots", "r/1"], "robot name 'r/1': use 1-64 letters"),
-     (["--robots", ROUTER_COMMON_NAME], "is the routers' identity"),
-     (["--learners", "hostA"], "--learners: only with --robots")],
+    [
+        (["--robots", "r1,r1"], "'r1' is named twice"),
+        (["--robots", "r1", "--learners", "r1"], "'r1' is named as a robot and as a learner host"),
+        (["--robots", "r/1"], "robot name 'r/1': use 1-64 letters"),
+        (["--robots", ROUTER_COMMON_NAME], "is the routers' identity"),
+        (["--learners", "hostA"], "--learners: only with --robots"),
+    ],
 )
 def test_bad_fleets_are_refused_by_name(tmp_path: Path, args: list[str], message: str):
     refused = manami_certs("--out", str(tmp_path / "out"), *args)
@@ -100,19 +118,23 @@ def test_bad_fleets_are_refused_by_name(tmp_path: Path, args: list[str], message
 
 @pytest.mark.parametrize(
     ("service", "robot", "folder", "message"),
-    [("learner", "r1", "robots/r1", "is the identity of robot 'r1', but this is the learner"),
-     ("audio", "r1", "learners/hostA", "is the identity of learner 'hostA', but this is the audio"),
-     ("motion", "r1", "robots/r2", "is the identity of robot 'r2', but this service is robot 'r1'"),
-     ("participant", "r1", "router", "is the identity of router 'manami-router'")],
+    [
+        ("learner", "r1", "robots/r1", "is the identity of robot 'r1', but this is the learner"),
+        ("audio", "r1", "learners/hostA", "is the identity of learner 'hostA', but this is the audio"),
+        ("motion", "r1", "robots/r2", "is the identity of robot 'r2', but this service is robot 'r1'"),
+        ("participant", "r1", "router", "is the identity of router 'manami-router'"),
+    ],
 )
-def test_an_identity_of_another_role_or_robot_is_refused(fleet: Path, service: str, robot: str, folder: str,
-                                                         message: str):
+def test_an_identity_of_another_role_or_robot_is_refused(
+    fleet: Path, service: str, robot: str, folder: str, message: str
+):
     with pytest.raises(SecurityConfigError, match=message):
         check_identity(service, robot, TlsSettings(dir=str(fleet / folder)))
 
 
-@pytest.mark.parametrize(("service", "folder"), [("learner", "learners/hostB"), ("range", "robots/r1"),
-                                                 ("router", "router")])
+@pytest.mark.parametrize(
+    ("service", "folder"), [("learner", "learners/hostB"), ("range", "robots/r1"), ("router", "router")]
+)
 def test_the_right_identity_is_taken(fleet: Path, service: str, folder: str):
     check_identity(service, "r1", TlsSettings(dir=str(fleet / folder)))
 
@@ -120,10 +142,25 @@ def test_the_right_identity_is_taken(fleet: Path, service: str, folder: str):
 def test_a_learner_given_a_robots_identity_does_not_start(fleet: Path, tmp_path: Path):
     port = free_port()
     done = subprocess.run(
-        [sys.executable, "-m", "services.cli", "run", "learner", "--connect", f"tls/127.0.0.1:{port}",
-         "--set", "robot=r1", "--set", f"bus.tls.dir={fleet / 'robots' / 'r1'}",
-         "--set", f"learner.data={tmp_path / 'data'}"],
-        capture_output=True, text=True, timeout=60, cwd=ROOT,
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "run",
+            "learner",
+            "--connect",
+            f"tls/127.0.0.1:{port}",
+            "--set",
+            "robot=r1",
+            "--set",
+            f"bus.tls.dir={fleet / 'robots' / 'r1'}",
+            "--set",
+            f"learner.data={tmp_path / 'data'}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
     )
     assert done.returncode == 2
     assert "needs a learner's identity" in done.stderr and str(fleet / "robots" / "r1" / "cert.pem") in done.stderr
@@ -138,8 +175,14 @@ class Member:
         self._subscribers: list[zenoh.Subscriber] = []
 
     def watch(self, key: str) -> None:
-        self._subscribers.append(self.session.declare_subscriber(key, zenoh.handlers.Callback(
-            lambda sample: self.arrived.put((str(sample.key_expr), sample.payload.to_bytes())), indirect=False)))
+        self._subscribers.append(
+            self.session.declare_subscriber(
+                key,
+                zenoh.handlers.Callback(
+                    lambda sample: self.arrived.put((str(sample.key_expr), sample.payload.to_bytes())), indirect=False
+                ),
+            )
+        )
 
     def publisher(self, key: str) -> zenoh.Publisher:
         return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -165,10 +208,20 @@ class Member:
 @pytest.fixture
 def fleet_router(fleet: Path, tmp_path: Path) -> Iterator[str]:
     endpoint = f"tls/127.0.0.1:{free_port()}"
-    router = ServiceProcess("router", service_argv("router", None, {
-        "bus.listen": [endpoint], "bus.tls.dir": str(fleet / "router"),
-        "router.access_control": str(fleet / "router" / "access-control.json5")}), log_path=tmp_path / "router.log",
-        cwd=ROOT)
+    router = ServiceProcess(
+        "router",
+        service_argv(
+            "router",
+            None,
+            {
+                "bus.listen": [endpoint],
+                "bus.tls.dir": str(fleet / "router"),
+                "router.access_control": str(fleet / "router" / "access-control.json5"),
+            },
+        ),
+        log_path=tmp_path / "router.log",
+        cwd=ROOT,
+    )
     try:
         wait_for_port(endpoint, 20)
         yield endpoint
@@ -204,8 +257,10 @@ def test_manami_up_tls_takes_each_process_identity_from_a_fleet_folder(fleet: Pa
 
     identities = tls_identities(str(fleet), ["router", "audio", "learner"], "r2")
     assert identities == {
-        "router": {"bus.tls.dir": str(fleet / "router"),
-                   "router.access_control": str(fleet / "router" / "access-control.json5")},
+        "router": {
+            "bus.tls.dir": str(fleet / "router"),
+            "router.access_control": str(fleet / "router" / "access-control.json5"),
+        },
         "audio": {"bus.tls.dir": str(fleet / "robots" / "r2")},
         "learner": {"bus.tls.dir": str(fleet / "learners" / "hostA")},
     }

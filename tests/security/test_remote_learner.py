@@ -48,8 +48,15 @@ def free_port() -> int:
 class Node:
     """A ``zenoh_node.py`` process; its JSON-line events are collected by a reader thread."""
 
-    def __init__(self, config: Path, *, tls_dir: Path | None, entries: dict[str, Any],
-                 subscribe: str | None = None, lifetime: float = 120.0) -> None:
+    def __init__(
+        self,
+        config: Path,
+        *,
+        tls_dir: Path | None,
+        entries: dict[str, Any],
+        subscribe: str | None = None,
+        lifetime: float = 120.0,
+    ) -> None:
         command = [sys.executable, str(NODE_SCRIPT), str(config), "--lifetime", str(lifetime)]
         if tls_dir is not None:
             command += ["--tls-dir", str(tls_dir)]
@@ -178,7 +185,9 @@ def start_router(tls_dir: Path, **extra_entries: Any) -> RobotRouter:
 def start_robot_subscriber(tls_dir: Path, router: RobotRouter) -> Node:
     """A robot-side process (deployed robot config) listening for what the learner publishes."""
     return Node(
-        ROBOT_TLS_CONFIG, tls_dir=tls_dir, entries={"connect/endpoints": [router.endpoint()]},
+        ROBOT_TLS_CONFIG,
+        tls_dir=tls_dir,
+        entries={"connect/endpoints": [router.endpoint()]},
         subscribe=f"manami/{ROBOT}/learner/**",
     )
 
@@ -221,9 +230,7 @@ def unique(label: str) -> str:
     return f"{label}-{next(_serial)}-{time.monotonic_ns()}"
 
 
-def put_until_received(
-    session: zenoh.Session, key: str, received: Callable[[str, float], bool], label: str
-) -> str:
+def put_until_received(session: zenoh.Session, key: str, received: Callable[[str, float], bool], label: str) -> str:
     """Put fresh payloads until one arrives: the route from ``session`` to the subscriber is up."""
     deadline = time.monotonic() + ARRIVAL_DEADLINE
     while time.monotonic() < deadline:
@@ -259,8 +266,10 @@ def test_declared_publishers_deliver_every_message_both_ways(
     block = zenoh.CongestionControl.BLOCK
     commands = [unique("command") for _ in range(50)]
     distances = [unique("distance") for _ in range(50)]
-    with learner.declare_publisher(ACTION, congestion_control=block) as command_publisher, \
-            robot.declare_publisher(f"manami/{ROBOT}/range/distance", congestion_control=block) as range_publisher:
+    with (
+        learner.declare_publisher(ACTION, congestion_control=block) as command_publisher,
+        robot.declare_publisher(f"manami/{ROBOT}/range/distance", congestion_control=block) as range_publisher,
+    ):
         for command, distance in zip(commands, distances):
             command_publisher.put(command)
             range_publisher.put(distance)
@@ -369,21 +378,28 @@ def test_a_client_without_a_certificate_cannot_connect(pki: Pki, router: RobotRo
     (a client does not get a session that silently carries nothing). With the router's mTLS off the
     same client connects, which is how this test was checked."""
     config = zenoh.Config()
-    insert_entries(config, {
-        "mode": "client",
-        "connect/endpoints": [router.endpoint()],
-        "scouting/multicast/enabled": False,
-        "transport/link/tls/root_ca_certificate": str(pki.learner / CA_FILE),
-    })
+    insert_entries(
+        config,
+        {
+            "mode": "client",
+            "connect/endpoints": [router.endpoint()],
+            "scouting/multicast/enabled": False,
+            "transport/link/tls/root_ca_certificate": str(pki.learner / CA_FILE),
+        },
+    )
     assert "Unable to connect" in _open_fails(config)
 
 
 def test_plain_tcp_cannot_connect(router: RobotRouter):
     config = zenoh.Config()
-    insert_entries(config, {
-        "mode": "client", "connect/endpoints": [f"tcp/127.0.0.1:{router.port}"],
-        "scouting/multicast/enabled": False,
-    })
+    insert_entries(
+        config,
+        {
+            "mode": "client",
+            "connect/endpoints": [f"tcp/127.0.0.1:{router.port}"],
+            "scouting/multicast/enabled": False,
+        },
+    )
     _open_fails(config)
 
 

@@ -145,14 +145,18 @@ def session_under_attack(tls_robot: TlsRobot) -> dict[str, Any]:
     robot, pki = tls_robot.robot, tls_robot.pki
     script = robot.folder / "forgeries.toml"
     script.write_text(forgery_script(robot.id, STEPS))
-    intruder = robot.spawn("inject", str(script), "--match-timeout", "0", *set_identity(pki.intruder),
-                           name="intruder")
+    intruder = robot.spawn("inject", str(script), "--match-timeout", "0", *set_identity(pki.intruder), name="intruder")
     # the intruder is connected (TLS accepts its certificate) and sending
-    wait_until(lambda: "joined the bus" in intruder.log_text() or not intruder.running(), 20,
-               "the intruder to start sending")
+    wait_until(
+        lambda: "joined the bus" in intruder.log_text() or not intruder.running(), 20, "the intruder to start sending"
+    )
     assert intruder.running(), f"the intruder could not connect:\n{intruder.log_text()}"
     learner = robot.start(
-        "learner", wait=False, **identity(pki.learner), learner__steps=STEPS, learner__step_interval=0.1,
+        "learner",
+        wait=False,
+        **identity(pki.learner),
+        learner__steps=STEPS,
+        learner__step_interval=0.1,
         learner__wait_for=list(ROBOT_SERVICES),
     )
     assert learner.popen.wait(60) == 0, learner.log_text()
@@ -163,7 +167,8 @@ def session_under_attack(tls_robot: TlsRobot) -> dict[str, Any]:
     # control: one action command from the learner's identity, through a process on the same path
     control = robot.folder / "control.toml"
     action = load_catalogue().actions[1]
-    control.write_text(textwrap.dedent(f"""
+    control.write_text(
+        textwrap.dedent(f"""
         [[message]]
         at = 0.0
         key = "learner/action"
@@ -171,10 +176,14 @@ def session_under_attack(tls_robot: TlsRobot) -> dict[str, Any]:
         step = {STEPS + 1}
         category = 1
         action = {{ id = "{action.id}", category = "{action.category}", words = "{action.words}", motion = "{action.motion}" }}
-        """))
+        """)
+    )
     robot.manami("inject", str(control), *set_identity(pki.learner))
-    wait_until(lambda: tls_robot.action_commands_received("motion") > counts["motion"], 10,
-               "the learner identity's control command to reach motion")
+    wait_until(
+        lambda: tls_robot.action_commands_received("motion") > counts["motion"],
+        10,
+        "the learner identity's control command to reach motion",
+    )
     return {
         "steps": list(read_steps(robot.data / "steps-frac.jsonl")),
         "data": robot.data,
@@ -223,8 +232,9 @@ def test_each_identity_may_ask_only_what_it_needs(tls_robot: TlsRobot, session_u
 def test_a_client_without_a_certificate_cannot_connect(how: str, tls_robot: TlsRobot):
     robot = tls_robot.robot
     endpoint = robot.endpoint if how == "no certificate" else robot.endpoint.replace("tls/", "tcp/")
-    refused = robot.manami("status", "motion", "--set", f"bus.connect=[{json.dumps(endpoint)}]", check=False,
-                           timeout=30)
+    refused = robot.manami(
+        "status", "motion", "--set", f"bus.connect=[{json.dumps(endpoint)}]", check=False, timeout=30
+    )
     assert refused.returncode == 2, refused.stdout + refused.stderr
     assert "manami status: cannot join the bus" in refused.stderr
     assert refused.stdout == ""
@@ -236,12 +246,32 @@ def test_manami_up_with_tls_runs_the_robot_with_both_identities(tmp_path: Path, 
     robot = TestRobot(tmp_path, protocol="tls")
     try:
         certs = pki.robot.parent
-        refused = robot.manami("up", "--config", str(robot.config), "--tls", str(certs), "--steps", "3",
-                               "--listen", robot.endpoint.replace("tls/", "tcp/"), check=False)
+        refused = robot.manami(
+            "up",
+            "--config",
+            str(robot.config),
+            "--tls",
+            str(certs),
+            "--steps",
+            "3",
+            "--listen",
+            robot.endpoint.replace("tls/", "tcp/"),
+            check=False,
+        )
         assert refused.returncode == 2 and "router.listen (--listen): 'tcp/127.0.0.1:" in refused.stderr
         assert not (robot.data / "logs").exists()
-        result = robot.manami("up", "--config", str(robot.config), "--tls", str(certs), "--steps", "5",
-                              "--listen", robot.endpoint, timeout=90)
+        result = robot.manami(
+            "up",
+            "--config",
+            str(robot.config),
+            "--tls",
+            str(certs),
+            "--steps",
+            "5",
+            "--listen",
+            robot.endpoint,
+            timeout=90,
+        )
         assert sum(line.startswith("step ") for line in result.stdout.splitlines()) == 5, result.stdout
         steps = robot.steps()
         assert [s.step for s in steps] == [1, 2, 3, 4, 5] and not any(s.degraded for s in steps)

@@ -53,7 +53,9 @@ def main() -> int:
             session.declare_subscriber(
                 args.subscribe,
                 lambda sample: emit(
-                    event="sample", key=str(sample.key_expr), kind=str(sample.kind),
+                    event="sample",
+                    key=str(sample.key_expr),
+                    kind=str(sample.kind),
                     payload=sample.payload.to_bytes().decode("utf-8", "replace"),
                 ),
             )

@@ -10,8 +10,21 @@ from services.learner import ALGORITHMS, load_learner, reward_for, state_from_sc
 from services.learner.steplog import read_steps
 from services.sim import run_offline_session
 
-FIELDS = {"step", "state", "category", "action", "talk_seconds", "distance_cm", "emotion", "score",
-          "next_state", "reward", "forgot", "degraded", "time"}
+FIELDS = {
+    "step",
+    "state",
+    "category",
+    "action",
+    "talk_seconds",
+    "distance_cm",
+    "emotion",
+    "score",
+    "next_state",
+    "reward",
+    "forgot",
+    "degraded",
+    "time",
+}
 
 
 @pytest.mark.parametrize("algorithm", ["frac", "q"])
@@ -54,7 +67,10 @@ def test_forgetting_shows_in_the_log(tmp_path):
 def test_manami_sim_prints_one_line_a_step(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "sim", "--steps", "7", "--data", str(tmp_path), "--algorithm", "q"],
-        capture_output=True, text=True, timeout=60, check=True,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
     )
     out = result.stdout.splitlines()
     assert [line.split()[:2] for line in out[:7]] == [["step", str(i)] for i in range(1, 8)]
@@ -64,7 +80,9 @@ def test_manami_sim_prints_one_line_a_step(tmp_path):
 def test_manami_sim_names_a_bad_argument(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "sim", "--steps", "-1", "--data", str(tmp_path)],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2 and "steps (-1)" in result.stderr
 
@@ -81,17 +99,36 @@ def test_every_baseline_runs_a_whole_session_and_resumes(tmp_path, algorithm):
 
 def test_manami_sim_compares_two_algorithms_and_lists_the_registry(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "services.cli", "sim", "--steps", "5", "--data", str(tmp_path), "--quiet",
-         "--algorithm", "ducb,frac"],
-        capture_output=True, text=True, timeout=60, check=True,
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "sim",
+            "--steps",
+            "5",
+            "--data",
+            str(tmp_path),
+            "--quiet",
+            "--algorithm",
+            "ducb,frac",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
     )
     out = result.stdout.splitlines()
     assert [line.split(":")[0] for line in out] == ["ducb", "frac"]
     assert len(list(read_steps(tmp_path / "steps-ducb.jsonl"))) == 5
-    bad = subprocess.run([sys.executable, "-m", "services.cli", "sim", "--algorithm", "frac,sarsa"],
-                         capture_output=True, text=True, timeout=60)
+    bad = subprocess.run(
+        [sys.executable, "-m", "services.cli", "sim", "--algorithm", "frac,sarsa"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert bad.returncode == 2
     assert "'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering" in bad.stderr
-    helped = subprocess.run([sys.executable, "-m", "services.cli", "sim", "--help"], capture_output=True, text=True,
-                            timeout=60, check=True)
+    helped = subprocess.run(
+        [sys.executable, "-m", "services.cli", "sim", "--help"], capture_output=True, text=True, timeout=60, check=True
+    )
     assert "ducb: discounted UCB" in " ".join(helped.stdout.split())

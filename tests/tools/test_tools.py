@@ -38,7 +38,10 @@ def test_a_script_is_typed_robot_filled_and_time_ordered() -> None:
     script = parse_script(SCRIPT, robot="r1")
     assert script.alive == ("audio",) and script.hold == 0.5
     assert [(e.at, e.key) for e in script.entries] == [
-        (0.0, "manami/r1/audio/talk"), (0.1, "manami/other/audio/talk"), (0.2, "manami/r1/range/distance")]
+        (0.0, "manami/r1/audio/talk"),
+        (0.1, "manami/other/audio/talk"),
+        (0.2, "manami/r1/range/distance"),
+    ]
     assert decode_checked(script.entries[0].payload, TalkReading) == TalkReading(robot="r1", step=1, seconds=6.0)
     assert decode_checked(script.entries[2].payload, DistanceReading).cm == 40.0
     assert script.entries[1].payload == b"\xc1\xff"
@@ -49,22 +52,34 @@ def test_a_script_sends_operator_controls_on_the_control_key() -> None:
     (entry,) = parse_script(text, robot="r1").entries
     assert entry.key == "manami/r1/control/command"
     assert decode_checked(entry.payload, ControlCommand) == ControlCommand(
-        robot="r1", command="marker", note="tea", time=5.5)
+        robot="r1", command="marker", note="tea", time=5.5
+    )
 
 
 @pytest.mark.parametrize(
     ("text", "named"),
     [
-        ('[[message]]\nkey = "range/distance"\ntype = "distance"\nstep = 1\ncm = -4\n', "message[0]: Expected `float` >= 0.0"),
-        ('[[message]]\nkey = "vision/emotion"\ntype = "emotion"\nstep = 1\nemotion = "bored"\n', "message[0]: Invalid enum value 'bored'"),
+        (
+            '[[message]]\nkey = "range/distance"\ntype = "distance"\nstep = 1\ncm = -4\n',
+            "message[0]: Expected `float` >= 0.0",
+        ),
+        (
+            '[[message]]\nkey = "vision/emotion"\ntype = "emotion"\nstep = 1\nemotion = "bored"\n',
+            "message[0]: Invalid enum value 'bored'",
+        ),
         ('[[message]]\ntype = "talk"\nstep = 1\n', "message[0]: key: missing"),
         ('[[message]]\nkey = "a"\ntype = "teleport"\n', "message[0]: Invalid value 'teleport'"),
         ('alive = ["kitchen"]\n', "alive:"),
-        ('hold = -1\n', "hold:"),
-        ('speed = 3\n', "unknown top-level fields ['speed']"),
-        ('[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "dance"\n', "message[0]: Invalid enum value 'dance'"),
-        (f'[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "marker"\nnote = "{"x" * (MAX_NOTE + 1)}"\n',
-         f"message[0]: Expected `str` of length <= {MAX_NOTE}"),
+        ("hold = -1\n", "hold:"),
+        ("speed = 3\n", "unknown top-level fields ['speed']"),
+        (
+            '[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "dance"\n',
+            "message[0]: Invalid enum value 'dance'",
+        ),
+        (
+            f'[[message]]\nkey = "control/command"\ntype = "control"\ncommand = "marker"\nnote = "{"x" * (MAX_NOTE + 1)}"\n',
+            f"message[0]: Expected `str` of length <= {MAX_NOTE}",
+        ),
     ],
 )
 def test_a_bad_script_names_the_entry_and_the_fault(text, named) -> None:
@@ -80,8 +95,16 @@ def test_overrides_pass_to_children_as_toml_values(value) -> None:
 
 def test_service_command_line_and_endpoints() -> None:
     argv = service_argv("range", "c.toml", {"bus.connect": ["tcp/127.0.0.1:9"]})
-    assert argv[1:] == ["-m", "services.cli", "run", "range", "--config", "c.toml", "--set",
-                        'bus.connect=["tcp/127.0.0.1:9"]']
+    assert argv[1:] == [
+        "-m",
+        "services.cli",
+        "run",
+        "range",
+        "--config",
+        "c.toml",
+        "--set",
+        'bus.connect=["tcp/127.0.0.1:9"]',
+    ]
     assert connect_endpoint("tcp/0.0.0.0:7447") == "tcp/127.0.0.1:7447"
     with pytest.raises(ValueError, match="tcp/HOST:PORT"):
         connect_endpoint("udp/1.2.3.4")

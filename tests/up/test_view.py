@@ -19,24 +19,52 @@ from services.up.view import READABLE_RATE, RATE_WINDOW, SessionSummary, StepVie
 CATEGORIES = load_catalogue().categories
 
 
-def record(step: int, time: float, reward: float = 5.0, forgot: bool = False,
-           degraded: tuple[str, ...] = (), missing: tuple[str, ...] = ()) -> StepRecord:
-    return StepRecord(robot="r1", algorithm="frac", step=step, state=1, category=4, action="joke_owl",
-                      talk_seconds=6.0, distance_cm=50.0, emotion="happy", score=1.0, next_state=2,
-                      reward=reward, forgot=forgot, degraded=bool(degraded), time=time,
-                      degraded_sensors=degraded, missing_actuators=missing)
+def record(
+    step: int,
+    time: float,
+    reward: float = 5.0,
+    forgot: bool = False,
+    degraded: tuple[str, ...] = (),
+    missing: tuple[str, ...] = (),
+) -> StepRecord:
+    return StepRecord(
+        robot="r1",
+        algorithm="frac",
+        step=step,
+        state=1,
+        category=4,
+        action="joke_owl",
+        talk_seconds=6.0,
+        distance_cm=50.0,
+        emotion="happy",
+        score=1.0,
+        next_state=2,
+        reward=reward,
+        forgot=forgot,
+        degraded=bool(degraded),
+        time=time,
+        degraded_sensors=degraded,
+        missing_actuators=missing,
+    )
 
 
 def test_the_summary_counts_this_runs_steps_once() -> None:
     summary = SessionSummary(resumed_at=2)
-    records = [record(1, 0, reward=100), record(2, 1, reward=100),  # before the resume: not this run's
-               record(3, 2, reward=10, forgot=True), record(4, 3, reward=-5, degraded=("talk", "emotion")),
-               record(5, 4, reward=5, degraded=("talk",), missing=("voice",)), record(6, 5, reward=0)]
+    records = [
+        record(1, 0, reward=100),
+        record(2, 1, reward=100),  # before the resume: not this run's
+        record(3, 2, reward=10, forgot=True),
+        record(4, 3, reward=-5, degraded=("talk", "emotion")),
+        record(5, 4, reward=5, degraded=("talk",), missing=("voice",)),
+        record(6, 5, reward=0),
+    ]
     counted = [summary.add(r) for r in [*records, records[3]]]  # step 4 again: a log read twice
     assert counted == [False, False, True, True, True, True, False]
     assert (summary.steps, summary.first, summary.last, summary.forgot) == (4, 3, 6, 1)
     assert summary.mean_reward == pytest.approx((10 - 5 + 5 + 0) / 4)  # 2.5
-    lines = summary.lines(Path("data/demo"), Path("data/demo/steps-frac.jsonl"), {"audio": 2, "learner": 1}, "stopped (Ctrl-C or SIGTERM)")
+    lines = summary.lines(
+        Path("data/demo"), Path("data/demo/steps-frac.jsonl"), {"audio": 2, "learner": 1}, "stopped (Ctrl-C or SIGTERM)"
+    )
     assert lines == [
         "manami up: stopped (Ctrl-C or SIGTERM): 4 steps this run (steps 3-6), mean reward +2.50, 1 forgetting events"
         " (resumed after step 2)",
@@ -49,7 +77,8 @@ def test_the_summary_counts_this_runs_steps_once() -> None:
 
 def test_no_step_is_said_so() -> None:
     assert SessionSummary().lines(Path("d"), Path("d/steps-q.jsonl"), {}, "finished")[0] == (
-        "manami up: finished: no step this run")
+        "manami up: finished: no step this run"
+    )
 
 
 def view(terminal: bool) -> tuple[StepView, io.StringIO]:

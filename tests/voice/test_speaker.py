@@ -77,8 +77,10 @@ def test_the_readmes_japanese_voices_command_makes_every_voice(tmp_path, capsys)
     """`manami voices --catalogue deploy/catalogue-ja.toml --voice ja --out DIR`, as the README gives it."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "voices"
-    assert main(["voices", "--catalogue", str(root / "deploy" / "catalogue-ja.toml"), "--voice", "ja",
-                 "--out", str(out)]) == 0
+    assert (
+        main(["voices", "--catalogue", str(root / "deploy" / "catalogue-ja.toml"), "--voice", "ja", "--out", str(out)])
+        == 0
+    )
     assert "made 45, kept 0" in capsys.readouterr().out
     for path in out.iterdir():
         with wave.open(str(path), "rb") as wav:
@@ -99,7 +101,7 @@ def test_say_plays_the_whole_voice_file(tmp_path, catalogue_file, speaker_file):
     played = np.fromfile(speaker_file, dtype="<i2")
     # what was played is the file's samples, then at most one buffer of padding silence
     assert np.array_equal(played[: len(expected)], expected)
-    assert not np.any(played[len(expected):])
+    assert not np.any(played[len(expected) :])
 
 
 @needs_espeak
@@ -135,4 +137,3 @@ def test_bad_option_is_named():
 
     with pytest.raises(OptionError, match="'missing'"):
         PyAudioSpeaker(missing="shout")
-

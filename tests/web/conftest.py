@@ -79,14 +79,26 @@ class BrowserBody:
         self.web_port, self.bus_port = free_port(), free_port()
         fields = dict(BODY_SETTINGS, **settings)
         fields["web.listen"] = f'"127.0.0.1:{self.web_port}"'
-        argv = [sys.executable, "-m", "services.cli", "up", "--body", "browser", "--data", str(self.data),
-                "--listen", f"tcp/127.0.0.1:{self.bus_port}", *args]
+        argv = [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--body",
+            "browser",
+            "--data",
+            str(self.data),
+            "--listen",
+            f"tcp/127.0.0.1:{self.bus_port}",
+            *args,
+        ]
         for name, value in fields.items():
             argv += ["--set", f"{name}={value}"]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("MANAMI_CONFIG", None)
-        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT,
-                                        env=env)
+        self.process = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT, env=env
+        )
         self.lines: list[str] = []
         self._lines: queue.Queue[str] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -161,5 +173,3 @@ def body_factory(tmp_path: Path) -> Iterator:
     finally:
         for body in started:
             body.stop()
-
-

@@ -57,7 +57,10 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
     assert all(r.emotion is Emotion.HAPPY for r in records), records
     assert all(abs(r.distance_cm - KNOWN_DISTANCE_CM) <= RANGE_ERROR * KNOWN_DISTANCE_CM for r in records), records
     # the WAV speaks once, from when the page opened the microphone: step 1 hears it, the rest silence
-    assert abs(records[0].talk_seconds - media.speech_seconds) <= WINDOW, (records[0].talk_seconds, media.speech_seconds)
+    assert abs(records[0].talk_seconds - media.speech_seconds) <= WINDOW, (
+        records[0].talk_seconds,
+        media.speech_seconds,
+    )
     assert [r.talk_seconds for r in records[1:]] == [0.0, 0.0]
     assert not any(r.degraded or r.missing_actuators for r in records), records
 
@@ -66,7 +69,8 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
     shown = console.evaluate("window.manamiConsole.shown")
     assert [s["step"] for s in shown][-3:] == [1, 2, 3]
     assert [(s["talk"], s["distance"], s["emotion"]) for s in shown[-3:]] == [
-        (r.talk_seconds, r.distance_cm, str(r.emotion)) for r in records]
+        (r.talk_seconds, r.distance_cm, str(r.emotion)) for r in records
+    ]
     assert console.inner_text("#emotion") == "happy"
     assert console.inner_text("#action") == records[-1].action
     state = load_learner(body.data / "learner-frac.json")
@@ -120,7 +124,9 @@ def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(b
     if how == "closed":
         avatar.close()  # mid-step: step 2 has begun or is about to
     else:  # the socket stays open; nothing is sent, nothing read
-        avatar.evaluate(f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)")
+        avatar.evaluate(
+            f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)"
+        )
     closed_at = len(body.steps())
     degraded = wait_until(lambda: [r for r in body.steps()[closed_at:] if r.degraded], 90, "a degraded step")
     later = degraded[-1]
@@ -129,7 +135,10 @@ def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(b
     count = len(body.steps())
     if how == "closed":
         browser.open(body.avatar)
-    again = wait_until(lambda: [r for r in body.steps()[count:] if not r.degraded and not r.missing_actuators], 120,
-                       "a whole step with the reopened page")
+    again = wait_until(
+        lambda: [r for r in body.steps()[count:] if not r.degraded and not r.missing_actuators],
+        120,
+        "a whole step with the reopened page",
+    )
     assert again[0].emotion is Emotion.HAPPY
     assert body.stop() in (0, 130)

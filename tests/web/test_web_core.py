@@ -35,7 +35,8 @@ def test_the_gate_turns_the_pages_media_and_done_reports_into_bus_messages() -> 
     camera = gate.admit(frame())
     assert camera == CameraFrame(robot="r1", jpeg=JPEG, seq=1, taken=1.7e9)
     assert gate.admit('{"type": "level", "rms": 0.25, "seconds": 0.1, "taken": 2000}') == MicLevel(
-        robot="r1", rms=0.25, seconds=0.1, taken=2.0)
+        robot="r1", rms=0.25, seconds=0.1, taken=2.0
+    )
     assert gate.admit('{"type": "done", "cue": 7, "part": "voice"}') == AvatarDone(robot="r1", cue=7, part="voice")
 
 
@@ -66,7 +67,9 @@ def test_console_buttons_become_control_commands_and_the_token_is_checked() -> N
     for bad in ('{"command": "explode"}', '{"command": "marker", "note": "%s"}' % ("x" * 1001), "[]"):
         with pytest.raises(BadPayload, match="not a control"):
             control_from_console(bad, "r1", step=0)
-    assert token_ok("abc", "abc") and not token_ok("abd", "abc") and not token_ok(None, "abc") and not token_ok("", "abc")
+    assert (
+        token_ok("abc", "abc") and not token_ok("abd", "abc") and not token_ok(None, "abc") and not token_ok("", "abc")
+    )
 
 
 def test_the_console_view_mirrors_the_learners_q_table_and_r_values_from_the_records() -> None:
@@ -100,11 +103,14 @@ def test_a_level_is_a_frame_of_its_rms_for_the_microphones_talk_rule() -> None:
     assert meter.talk_seconds == 9.0
 
 
-@pytest.mark.parametrize(("face", "frame_width", "fov", "expected"), [
-    (49, 320, 60.0, 82.0),   # the astronaut in the page's 320 px frame: 277.1 px focal length
-    (98, 640, 60.0, 82.0),   # the same face at twice the resolution
-    (100, 640, 90.0, 46.4),  # a wide-angle camera: focal length 320 px
-])
+@pytest.mark.parametrize(
+    ("face", "frame_width", "fov", "expected"),
+    [
+        (49, 320, 60.0, 82.0),  # the astronaut in the page's 320 px frame: 277.1 px focal length
+        (98, 640, 60.0, 82.0),  # the same face at twice the resolution
+        (100, 640, 90.0, 46.4),  # a wide-angle camera: focal length 320 px
+    ],
+)
 def test_the_pinhole_estimate_by_hand(face, frame_width, fov, expected) -> None:
     assert pinhole_distance_cm(face, frame_width, 14.5, fov) == pytest.approx(expected, abs=0.05)
 

@@ -51,12 +51,17 @@ class BrowserTalkSensor(PageBackend):
         owner = "audio (browser)"
         self.level_seconds = positive(owner, "level_seconds", level_seconds)
         self.rule = TalkRule.from_options(
-            max(1, round(SAMPLES_PER_LEVEL / self.level_seconds)), frame_seconds=self.level_seconds,
-            window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds, max_seconds=max_seconds,
-            threshold_factor=threshold_factor, min_threshold=min_threshold,
+            max(1, round(SAMPLES_PER_LEVEL / self.level_seconds)),
+            frame_seconds=self.level_seconds,
+            window_seconds=window_seconds,
+            min_voiced_seconds=min_voiced_seconds,
+            max_seconds=max_seconds,
+            threshold_factor=threshold_factor,
+            min_threshold=min_threshold,
         )
-        self.calibration_levels = max(1, round(positive(owner, "calibration_seconds", calibration_seconds)
-                                               / self.level_seconds))
+        self.calibration_levels = max(
+            1, round(positive(owner, "calibration_seconds", calibration_seconds) / self.level_seconds)
+        )
         super().__init__(bus, robot, ("level",))
         self.threshold: float | None = None
         self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
@@ -74,11 +79,15 @@ class BrowserTalkSensor(PageBackend):
 
     def _calibrate(self, deadline: float) -> float | None:
         """The threshold for the current stream, waiting for its ambient levels until ``deadline``."""
+
         def ready() -> bool:
             start = self._stream_start()
             if start is None:
                 return False
-            return start == self._calibrated_from or len(self.feed.heard_levels(start - 1e-9)) >= self.calibration_levels
+            return (
+                start == self._calibrated_from or len(self.feed.heard_levels(start - 1e-9)) >= self.calibration_levels
+            )
+
         if not self.feed.wait(ready, deadline):
             return None
         start = self._stream_start()
@@ -87,8 +96,9 @@ class BrowserTalkSensor(PageBackend):
             samples = np.concatenate([level_samples(level.rms) for level in ambient])
             self.threshold = threshold_from_ambient(samples, self.rule)
             self._calibrated_from = start
-            log.info("audio (browser): calibrated on %d levels from the page: threshold %.0f", len(ambient),
-                     self.threshold)
+            log.info(
+                "audio (browser): calibrated on %d levels from the page: threshold %.0f", len(ambient), self.threshold
+            )
         return self.threshold
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:

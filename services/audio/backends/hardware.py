@@ -52,8 +52,11 @@ class PyAudioTalkSensor:
         whole(owner, "sample_rate", sample_rate, low=8000)
         self.rule = TalkRule.from_options(
             sample_rate,
-            window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds, max_seconds=max_seconds,
-            threshold_factor=threshold_factor, min_threshold=min_threshold,
+            window_seconds=window_seconds,
+            min_voiced_seconds=min_voiced_seconds,
+            max_seconds=max_seconds,
+            threshold_factor=threshold_factor,
+            min_threshold=min_threshold,
         )
         self.chunk_frames = max(1, int(round(positive(owner, "chunk_seconds", chunk_seconds) * sample_rate)))
         self.calibration_seconds = positive(owner, "calibration_seconds", calibration_seconds)

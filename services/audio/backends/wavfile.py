@@ -51,8 +51,11 @@ class WavFileTalkSensor:
         self.samples, rate = read_wav_mono(self.path)
         self.rule = TalkRule.from_options(
             rate,
-            window_seconds=window_seconds, min_voiced_seconds=min_voiced_seconds, max_seconds=max_seconds,
-            threshold_factor=threshold_factor, min_threshold=min_threshold,
+            window_seconds=window_seconds,
+            min_voiced_seconds=min_voiced_seconds,
+            max_seconds=max_seconds,
+            threshold_factor=threshold_factor,
+            min_threshold=min_threshold,
         )
         self.calibration_length = int(round(positive(owner, "calibration_seconds", calibration_seconds) * rate))
         if self.calibration_length >= len(self.samples):
@@ -95,7 +98,9 @@ class WavFileTalkSensor:
         while True:
             chunk = self._next_chunk()
             if self.realtime:
-                time.sleep(max(0.0, start + (meter.samples_heard + len(chunk)) / self.rule.sample_rate - time.monotonic()))
+                time.sleep(
+                    max(0.0, start + (meter.samples_heard + len(chunk)) / self.rule.sample_rate - time.monotonic())
+                )
             if meter.feed(chunk):
                 return meter.talk_seconds
             if time.monotonic() >= deadline:

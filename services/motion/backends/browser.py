@@ -52,9 +52,15 @@ class BrowserArms(PageBackend):
 
     def _send(self, poses: tuple[Pose, ...]) -> int:
         cue = next(self._cues)
-        self.feed.send_cue(AvatarCue(robot=self.robot, cue=cue, part="motion",
-                                     poses=tuple((p.left, p.right, p.beats) for p in poses),
-                                     beat_seconds=self.beat_seconds))
+        self.feed.send_cue(
+            AvatarCue(
+                robot=self.robot,
+                cue=cue,
+                part="motion",
+                poses=tuple((p.left, p.right, p.beats) for p in poses),
+                beat_seconds=self.beat_seconds,
+            )
+        )
         return cue
 
     def perform(self, motion: Motion) -> None:
@@ -70,7 +76,9 @@ class BrowserArms(PageBackend):
         if self._stop.is_set():
             return  # cut short: the caller rests the arms
         if not done:
-            raise PageNotDone(f"motion: the avatar page did not report {motion} done within {length + DONE_SLACK:.1f} s")
+            raise PageNotDone(
+                f"motion: the avatar page did not report {motion} done within {length + DONE_SLACK:.1f} s"
+            )
         if not done.ok:
             raise PageNotDone(f"motion: the avatar page failed {motion}: {done.error}")
         self._angles = (poses[-1].left, poses[-1].right)

@@ -60,7 +60,9 @@ class ServoArms:
         self.lowest = at_least(owner, "lowest_angle", lowest_angle, 0.0)
         self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
         if self.highest > SERVO_TRAVEL:
-            raise OptionError(f"{owner}: option 'highest_angle' {highest_angle} is beyond the servo's {SERVO_TRAVEL:.0f}")
+            raise OptionError(
+                f"{owner}: option 'highest_angle' {highest_angle} is beyond the servo's {SERVO_TRAVEL:.0f}"
+            )
         if not self.lowest <= REST_ANGLE <= self.highest:
             raise OptionError(f"{owner}: the rest angle {REST_ANGLE} must lie within 'lowest_angle'..'highest_angle'")
         self.min_pulse = positive(owner, "min_pulse_ms", min_pulse_ms) / 1000.0

@@ -147,7 +147,12 @@ class HCSR04Sensor:
                     break
                 self._changed.wait(remaining)
         if len(fresh) < self.min_readings:
-            log.warning("range: step %d: %d echoes in %.2f s (%d pings unanswered)",
-                        step, len(fresh), timeout, self.no_echo_count)
+            log.warning(
+                "range: step %d: %d echoes in %.2f s (%d pings unanswered)",
+                step,
+                len(fresh),
+                timeout,
+                self.no_echo_count,
+            )
             return None
         return round(statistics.median(fresh[: self.readings]) * self.max_distance_m * 100.0, 1)

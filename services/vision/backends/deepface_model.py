@@ -36,7 +36,7 @@ def missing_weights_message(path: Path) -> str:
     return (
         f"vision: DeepFace's emotion weights are not at {path}. On a machine that is online run "
         f"`manami vision fetch-weights --home {path.parents[2]}` (it downloads {WEIGHTS_FILE} to that "
-        f"path), or copy {WEIGHTS_FILE} to {path}; or set model = \"light\" in [vision.options]"
+        f'path), or copy {WEIGHTS_FILE} to {path}; or set model = "light" in [vision.options]'
     )
 
 
@@ -87,8 +87,9 @@ class DeepFaceEmotionModel:
             raise ModelMissing(f"vision: DeepFace cannot load {self.weights}: {exc}") from None
         self._deepface = deepface
         warm = np.full((240, 320, 3), 128, dtype=np.uint8)
-        deepface.analyze(warm, actions=("emotion",), detector_backend=self.detector,
-                         enforce_detection=False, silent=True)
+        deepface.analyze(
+            warm, actions=("emotion",), detector_backend=self.detector, enforce_detection=False, silent=True
+        )
 
     def analyze(self, frame_bgr: np.ndarray) -> Emotion:
         if self._deepface is None:
@@ -96,8 +97,9 @@ class DeepFaceEmotionModel:
         from deepface.modules.exceptions import FaceNotDetected
 
         try:
-            faces = self._deepface.analyze(frame_bgr, actions=("emotion",), detector_backend=self.detector,
-                                           enforce_detection=True, silent=True)
+            faces = self._deepface.analyze(
+                frame_bgr, actions=("emotion",), detector_backend=self.detector, enforce_detection=True, silent=True
+            )
         except FaceNotDetected:
             return Emotion.NO_FACE
         largest = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])

@@ -20,7 +20,13 @@ from services.vision.faces import FaceDetector
 
 #: fer's label order for this model (fer.FER._get_labels)
 FER_EMOTION_ORDER = (
-    Emotion.ANGRY, Emotion.DISGUST, Emotion.FEAR, Emotion.HAPPY, Emotion.SAD, Emotion.SURPRISE, Emotion.NEUTRAL,
+    Emotion.ANGRY,
+    Emotion.DISGUST,
+    Emotion.FEAR,
+    Emotion.HAPPY,
+    Emotion.SAD,
+    Emotion.SURPRISE,
+    Emotion.NEUTRAL,
 )
 FER_MODEL_FILE = "fer/data/emotion_model_quantized.tflite"
 FER_PADDING = 40  # fer pads the grey image by 40 px and widens each face box by 10 px
@@ -62,8 +68,14 @@ class LightEmotionModel:
 
     name = "light"
 
-    def __init__(self, model_path: str | None = None, threads: int = 1, scale_factor: float = 1.1,
-                 min_neighbors: int = 5, min_face_size: int = 50) -> None:
+    def __init__(
+        self,
+        model_path: str | None = None,
+        threads: int = 1,
+        scale_factor: float = 1.1,
+        min_neighbors: int = 5,
+        min_face_size: int = 50,
+    ) -> None:
         self.threads = whole("vision (light)", "threads", threads)
         if model_path is not None:
             self.model_path = Path(model_path)
@@ -107,8 +119,9 @@ class LightEmotionModel:
         elif w > h:
             y, h = y - (w - h) // 2, w
         border = float(np.mean(gray[-2:, :]))
-        padded = cv2.copyMakeBorder(gray, FER_PADDING, FER_PADDING, FER_PADDING, FER_PADDING,
-                                    cv2.BORDER_CONSTANT, value=border)
+        padded = cv2.copyMakeBorder(
+            gray, FER_PADDING, FER_PADDING, FER_PADDING, FER_PADDING, cv2.BORDER_CONSTANT, value=border
+        )
         x1, y1 = max(0, x - FER_OFFSET + FER_PADDING), max(0, y - FER_OFFSET + FER_PADDING)
         x2, y2 = x + w + FER_OFFSET + FER_PADDING, y + h + FER_OFFSET + FER_PADDING
         return padded[y1:y2, x1:x2]

@@ -51,9 +51,9 @@ def choose_model(
     """The model and a sentence saying why it was chosen."""
     one_of("vision", "model", model, MODEL_CHOICES)
     if model == "deepface":
-        return DeepFaceEmotionModel(detector, deepface_home), "model = \"deepface\" in the config"
+        return DeepFaceEmotionModel(detector, deepface_home), 'model = "deepface" in the config'
     if model == "light":
-        return LightEmotionModel(light_model_path, threads), "model = \"light\" in the config"
+        return LightEmotionModel(light_model_path, threads), 'model = "light" in the config'
     weights = weights_path(deepface_home)
     if not weights.is_file():
         reason = f"auto: DeepFace's weights are not at {weights} (`manami vision fetch-weights` gets them)"
@@ -69,7 +69,9 @@ class _AnalysisWorker:
     process from stopping (a ThreadPoolExecutor's thread would be joined at exit)."""
 
     def __init__(self) -> None:
-        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future, Callable[[], object]] | None] = queue.SimpleQueue()
+        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future, Callable[[], object]] | None] = (
+            queue.SimpleQueue()
+        )
         self._thread = threading.Thread(target=self._run, name="vision-analysis", daemon=True)
         self._thread.start()
 
@@ -106,10 +108,14 @@ class FrameEmotionSensor:
 
     owner = "vision"
 
-    def __init__(self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None,
-                 threads: int) -> None:
+    def __init__(
+        self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None, threads: int
+    ) -> None:
         self.model, self.model_reason = choose_model(
-            model, detector=detector, deepface_home=deepface_home, light_model_path=light_model_path,
+            model,
+            detector=detector,
+            deepface_home=deepface_home,
+            light_model_path=light_model_path,
             threads=threads,
         )
         self._worker: _AnalysisWorker | None = None
@@ -123,8 +129,11 @@ class FrameEmotionSensor:
 
     def _result(self, future: concurrent.futures.Future, deadline: float) -> Emotion | None:
         """``future``'s result by ``deadline`` (else TimeoutError); ``None`` at once when cancelled."""
-        done, _ = concurrent.futures.wait([future, self._cancelled], max(0.0, deadline - time.monotonic()),
-                                          return_when=concurrent.futures.FIRST_COMPLETED)
+        done, _ = concurrent.futures.wait(
+            [future, self._cancelled],
+            max(0.0, deadline - time.monotonic()),
+            return_when=concurrent.futures.FIRST_COMPLETED,
+        )
         if future in done:
             return future.result()
         if self._cancelled in done:
@@ -166,8 +175,9 @@ class FrameEmotionSensor:
                 self._worker = None
                 return
             if not self._worker.stop(timeout=STOP_TIMEOUT):
-                log.warning("%s: an analysis still runs after %.0f s; closing the source under it", self.owner,
-                            STOP_TIMEOUT)
+                log.warning(
+                    "%s: an analysis still runs after %.0f s; closing the source under it", self.owner, STOP_TIMEOUT
+                )
             self._worker = None
         self._close()
 

@@ -19,8 +19,13 @@ class BrowserSpeaker(PageBackend):
     """Options (``[voice.options]``): voices_dir "voices" (the web service's ``web.voices_dir`` must
     be the same folder), done_timeout (s) 30."""
 
-    def __init__(self, bus: BusSettings | None = None, robot: str = "manami", voices_dir: str = "voices",
-                 done_timeout: float = 30.0) -> None:
+    def __init__(
+        self,
+        bus: BusSettings | None = None,
+        robot: str = "manami",
+        voices_dir: str = "voices",
+        done_timeout: float = 30.0,
+    ) -> None:
         self.voices_dir = voices_dir
         self.done_timeout = positive("voice (browser)", "done_timeout", done_timeout)
         self.robot = robot
@@ -33,6 +38,8 @@ class BrowserSpeaker(PageBackend):
         self.feed.send_cue(AvatarCue(robot=self.robot, cue=cue, part="voice", words=action.words, voice=voice))
         done = self.feed.done_for(cue, time.monotonic() + self.done_timeout)
         if done is None:
-            raise RuntimeError(f"voice: the avatar page did not report {action.id!r} said within {self.done_timeout:g} s")
+            raise RuntimeError(
+                f"voice: the avatar page did not report {action.id!r} said within {self.done_timeout:g} s"
+            )
         if not done.ok:
             raise RuntimeError(f"voice: the avatar page could not say {action.id!r}: {done.error}")
