@@ -22,7 +22,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from protocol.messages import StepRecord
+from protocol.messages import Emotion, StepRecord
 from services.learner.steplog import read_steps
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
 
@@ -170,6 +170,40 @@ def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval
         time.sleep(interval)
 
 
+def step_record(**changes: object) -> StepRecord:
+    """A whole step record (step 3, a happy joke, no fault), with ``changes`` applied."""
+    fields = dict(
+        robot="r1",
+        algorithm="frac",
+        step=3,
+        state=1,
+        category=2,
+        action="joke_owl",
+        talk_seconds=6.0,
+        distance_cm=40.0,
+        emotion=Emotion.HAPPY,
+        score=3.0,
+        next_state=2,
+        reward=1.0,
+        forgot=False,
+        degraded=False,
+        time=1700000000.5,
+    )
+    fields.update(changes)
+    return StepRecord(**fields)
+
+
+def logged_steps(folder: Path, algorithm: str = "frac") -> list[StepRecord]:
+    """The records of ``<folder>/steps-<algorithm>.jsonl`` so far; none while it is missing."""
+    path = folder / f"steps-{algorithm}.jsonl"
+    if not path.exists():
+        return []
+    try:
+        return list(read_steps(path))
+    except Exception:  # a line being written right now: read again at the next poll
+        return []
+
+
 class TestRobot:
     """One robot's processes for one test."""
 
@@ -264,13 +298,7 @@ class TestRobot:
         return self.manami("inject", str(path), timeout=timeout)
 
     def steps(self, algorithm: str = "frac") -> list[StepRecord]:
-        path = self.data / f"steps-{algorithm}.jsonl"
-        if not path.exists():
-            return []
-        try:
-            return list(read_steps(path))
-        except Exception:  # a line being written right now: read again at the next poll
-            return []
+        return logged_steps(self.data, algorithm)
 
     def stop_all(self) -> None:
         for process in reversed(self.processes):

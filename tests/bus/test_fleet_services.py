@@ -8,23 +8,13 @@ from pathlib import Path
 
 import pytest
 
-from protocol.messages import StepRecord
-from services.learner.steplog import read_steps
-from services.testing import TestRobot, wait_until
+from services.testing import TestRobot, logged_steps as steps, wait_until
 from tests.bus.test_processes import assert_whole_log
 
 pytestmark = pytest.mark.slow
 
 FLEET_SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 STEPS = 6
-
-
-def steps(folder: Path) -> list[StepRecord]:
-    path = folder / "steps-frac.jsonl"
-    try:
-        return list(read_steps(path)) if path.exists() else []
-    except Exception:  # a line being written: read again at the next poll
-        return []
 
 
 def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(robot: TestRobot, tmp_path: Path):

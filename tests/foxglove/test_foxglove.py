@@ -18,7 +18,7 @@ import pytest
 
 from protocol import keys
 from protocol.codec import decode_json
-from protocol.messages import ControlCommand, Emotion, Marker, StepRecord
+from protocol.messages import ControlCommand, Marker, StepRecord
 from protocol.schemas import key_types, schema_name
 from services.foxglove.bridge import (
     ALL_ROBOTS,
@@ -28,44 +28,22 @@ from services.foxglove.bridge import (
     control_of_call,
     step_log_lines,
 )
-from services.testing import TestRobot, wait_until
+from services.testing import TestRobot, step_record, wait_until
 
 SUBPROTOCOL = "foxglove.sdk.v1"
-
-
-def step(**changes: object) -> StepRecord:
-    fields = dict(
-        robot="r1",
-        algorithm="frac",
-        step=3,
-        state=1,
-        category=2,
-        action="joke_owl",
-        talk_seconds=6.0,
-        distance_cm=40.0,
-        emotion=Emotion.HAPPY,
-        score=3.0,
-        next_state=2,
-        reward=1.0,
-        forgot=False,
-        degraded=False,
-        time=1700000000.5,
-    )
-    fields.update(changes)
-    return StepRecord(**fields)
 
 
 @pytest.mark.parametrize(
     ("record", "expected"),
     [
-        (step(), []),
-        (step(forgot=True), [(Level.INFO, "step 3: forgot, the frac Q-table was reset")]),
+        (step_record(), []),
+        (step_record(forgot=True), [(Level.INFO, "step 3: forgot, the frac Q-table was reset")]),
         (
-            step(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
+            step_record(degraded=True, degraded_sensors=("talk", "emotion"), missing_actuators=("voice",)),
             [(Level.WARNING, "step 3: degraded (no reading from talk, emotion; not done: voice)")],
         ),
         (
-            step(markers=(Marker(time=1700000000.5, note="she laughed", source="foxglove"),)),
+            step_record(markers=(Marker(time=1700000000.5, note="she laughed", source="foxglove"),)),
             [(Level.INFO, "step 3: marker 'she laughed' from foxglove")],
         ),
     ],

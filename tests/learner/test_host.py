@@ -16,22 +16,13 @@ from pathlib import Path
 import pytest
 
 from protocol.messages import StepRecord
-from services.learner.steplog import read_steps
-from services.testing import TestRobot, wait_until
+from services.testing import TestRobot, logged_steps as steps, wait_until
 from tests.bus.test_processes import assert_whole_log
 
 pytestmark = pytest.mark.slow
 
 SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 HOST_SETTINGS = {"learner__quiet": True, "learner__wait_for": [*SERVICES]}
-
-
-def steps(folder: Path) -> list[StepRecord]:
-    path = folder / "steps-frac.jsonl"
-    try:
-        return list(read_steps(path)) if path.exists() else []
-    except Exception:  # a line being written: read again at the next poll
-        return []
 
 
 def between(records: list[StepRecord], start: float, end: float) -> int:

@@ -10,30 +10,9 @@ import pytest
 
 from protocol import keys
 from protocol.codec import encode_json
-from protocol.messages import BusMessage, ControlCommand, Emotion, StepRecord
+from protocol.messages import BusMessage, ControlCommand, StepRecord
 from protocol.schemas import MESSAGE_TYPES, key_types, object_schema, schema_name
-
-
-def step(**changes: object) -> StepRecord:
-    fields = dict(
-        robot="r1",
-        algorithm="frac",
-        step=3,
-        state=1,
-        category=2,
-        action="joke_owl",
-        talk_seconds=6.0,
-        distance_cm=40.0,
-        emotion=Emotion.HAPPY,
-        score=3.0,
-        next_state=2,
-        reward=1.0,
-        forgot=False,
-        degraded=False,
-        time=1700000000.5,
-    )
-    fields.update(changes)
-    return StepRecord(**fields)
+from services.testing import step_record
 
 
 def test_every_message_type_has_an_object_schema_with_its_defs_resolved() -> None:
@@ -47,9 +26,9 @@ def test_every_message_type_has_an_object_schema_with_its_defs_resolved() -> Non
     assert {"reward", "talk_seconds", "forgot", "degraded"} <= set(step_schema["properties"])
     assert "Emotion" in step_schema["$defs"]  # the nested $ref resolves against the carried $defs
     validator = jsonschema.Draft202012Validator(step_schema)
-    validator.validate(json.loads(encode_json(step())))
+    validator.validate(json.loads(encode_json(step_record())))
     with pytest.raises(jsonschema.ValidationError):
-        validator.validate(dict(json.loads(encode_json(step())), emotion="bored"))
+        validator.validate(dict(json.loads(encode_json(step_record())), emotion="bored"))
 
 
 def test_each_data_key_of_a_robot_names_its_type() -> None:

@@ -19,9 +19,7 @@ import pytest
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.messages import StepRecord
-from services.learner.steplog import read_steps
-from services.testing import ROOT, Lab, TwoHosts, wait_until
+from services.testing import ROOT, Lab, TwoHosts, logged_steps as steps, wait_until
 from services.up.processes import ServiceProcess, free_port, service_argv
 from tests.bus.test_processes import assert_whole_log
 
@@ -49,14 +47,6 @@ def lab() -> Iterator[Lab]:
         yield network
     finally:
         network.teardown()
-
-
-def steps(folder: Path) -> list[StepRecord]:
-    path = folder / "steps-frac.jsonl"
-    try:
-        return list(read_steps(path)) if path.exists() else []
-    except Exception:  # a line being written: read again at the next poll
-        return []
 
 
 def test_three_robots_learn_through_one_router_and_none_can_command_another(lab: Lab, tmp_path: Path):
