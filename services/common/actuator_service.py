@@ -248,6 +248,7 @@ def serve_fleet(
         node = stack.enter_context(FleetNode(name, config))
         commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
         node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        node.publishes(any_robot(keys.done("x", name)))
         for robot in cores:
             node.add(robot)
         for command in drain(commands, stop):

@@ -11,7 +11,10 @@ Zenoh routes a message on a key it has a resource for from a cached route; any o
 matches against its whole key tree, every robot's tokens included, on every hop: at 1,000 robots
 that matching was most of the CPU of the router and of every fleet process. So what a node sends
 goes through a publisher declared once per key (``put``: a put 12 times faster at 1,000 robots),
-and ``add`` declares the robot's key of each wildcard subscription (delivery 5 times faster).
+and ``add`` declares the robot's key of each wildcard subscription (delivery 5 times faster). A
+declaration costs Zenoh a walk of every robot's keys, in this process and in the router, so ``add``
+also declares the publishers of the keys named by ``publishes``: declared lazily, by a robot's first
+put, they held up the other robots' steps while a thousand robots took their first.
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ class FleetNode:
         self.last_step: dict[str, int] = {}
         self._subscribers: list[zenoh.Subscriber[None]] = []
         self._subscribed: list[str] = []  # the wildcard keys subscribed to
+        self._published: list[str] = []  # the wildcard keys put to (``publishes``)
         self._keyexprs: dict[str, list[zenoh.KeyExpr]] = {}  # robot -> its keys of those, declared
         self._queryables: list[zenoh.Queryable[None]] = []
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
@@ -90,6 +94,9 @@ class FleetNode:
                 return
             self.last_step.setdefault(robot, 0)
             self._keyexprs[robot] = [self.session.declare_keyexpr(for_robot(key, robot)) for key in self._subscribed]
+            publishers = self._publishers.setdefault(robot, {})
+            for key in self._published:
+                publishers[for_robot(key, robot)] = self._declare_publisher(for_robot(key, robot))
             self._tokens[robot] = self.session.liveliness().declare_token(keys.alive(robot, self.name))
         log.info("%s up for robot %s (%s)", self.name, robot, keys.alive(robot, self.name))
 
@@ -163,16 +170,30 @@ class FleetNode:
             for robot, declared in self._keyexprs.items():
                 declared.append(self.session.declare_keyexpr(for_robot(key, robot)))
 
+    def publishes(self, key: str) -> None:
+        """Declare now, for each robot it serves or will serve, the publisher of ``key`` (``*`` for the
+        robot): a first put would otherwise declare it in the middle of that robot's step."""
+        self._published.append(key)
+        with self._lock:
+            for robot in self._tokens:
+                publishers = self._publishers.setdefault(robot, {})
+                if for_robot(key, robot) not in publishers:
+                    publishers[for_robot(key, robot)] = self._declare_publisher(for_robot(key, robot))
+
+    def _declare_publisher(self, key: str) -> zenoh.Publisher:
+        return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+
     def put(self, key: str, message: Any) -> None:
         """Publish ``message`` on ``key`` (``manami/<robot>/...``) through the key's publisher, declared
-        on its first use and undeclared with its robot; BLOCK congestion control, as every manami publisher."""
+        with its robot (``publishes``) or else on its first use, and undeclared with its robot; BLOCK
+        congestion control, as every manami publisher."""
         robot = keys.robot_of_key(key)
         publisher = self._publishers.get(robot, {}).get(key)
         if publisher is None:
             with self._lock:
                 publisher = self._publishers.setdefault(robot, {}).get(key)
                 if publisher is None:
-                    publisher = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+                    publisher = self._declare_publisher(key)
                     self._publishers[robot][key] = publisher
         publisher.put(encode(message))
 

@@ -160,6 +160,7 @@ def serve_fleet(
         publish = {robot: node.publisher(keys.reading(robot, sensor)) for robot in cores}
         node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, events.put_nowait)
         node.subscribe(any_robot(keys.response("x")), ParticipantResponse, events.put_nowait)
+        node.publishes(any_robot(keys.reading("x", sensor)))
         for robot in cores:
             node.add(robot)
 

@@ -59,6 +59,8 @@ log = logging.getLogger(__name__)
 RETURN_GRACE = 0.2
 #: concurrent fsyncs of different files share one journal commit (ext4: 4 threads about 7x one, 32 about 19x)
 WRITERS = 16
+#: sessions opened at once (their robots' keys are declared one robot at a time: ``FleetNode.add``)
+OPENERS = 2
 _READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
 
 
@@ -115,6 +117,8 @@ class LearnerHost:
         self._timer_order = itertools.count()
         self._timer_cond = threading.Condition()
         self._writers = ThreadPoolExecutor(WRITERS, thread_name_prefix="learner-commit")
+        # not the writers: a thousand sessions arriving must not hold up the commits of those already stepping
+        self._openers = ThreadPoolExecutor(OPENERS, thread_name_prefix="learner-open")
         self._stop = threading.Event()
         self._timer_thread = threading.Thread(target=self._run_timers, name="learner-timers", daemon=True)
         self._subscribe()
@@ -128,6 +132,8 @@ class LearnerHost:
         for actuator in keys.ACTUATOR_SERVICES:
             node.subscribe(any_robot(keys.done("x", actuator)), ActuatorDone, self._on_event)
         node.subscribe(any_robot(keys.control("x")), ControlCommand, self._on_control)
+        for key in (keys.action("x"), *(keys.sense("x", sensor) for sensor in _READINGS), keys.step("x")):
+            node.publishes(any_robot(key))
         self._liveliness = node.session.liveliness().declare_subscriber(
             keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
         )
@@ -196,13 +202,13 @@ class LearnerHost:
 
     # --- sessions --------------------------------------------------------------------------------
     def add(self, robot: str) -> None:
-        """Start serving ``robot``: its folder is opened on a writer thread (a new log's directory is
+        """Start serving ``robot``: its folder is opened on an opener thread (a new log's directory is
         fsynced once), so adding a thousand sessions holds up no one's step."""
         with self._lock:
             if robot in self.sessions or robot in self._opening:
                 return
             self._opening.add(robot)
-        self._writers.submit(self._open, robot)
+        self._openers.submit(self._open, robot)
 
     def _open(self, robot: str) -> Session | None:
         try:
@@ -424,6 +430,7 @@ class LearnerHost:
             self._timer_cond.notify()
         self._timer_thread.join(timeout=2)
         self._liveliness.undeclare()
+        self._openers.shutdown(wait=True)
         self._writers.shutdown(wait=True)
         for robot in list(self.sessions):
             self.remove(robot)

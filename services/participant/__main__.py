@@ -105,6 +105,7 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
             any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False)
         )
         node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        node.publishes(any_robot(keys.response("x")))
         for robot in cores:
             node.add(robot)
 
