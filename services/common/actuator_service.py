@@ -13,8 +13,9 @@ the last command (the setting of the service, 0: never), and when an operator's 
 short first.
 
 With ``robots`` set, one process performs for every robot in it with the simulated back-end
-(``serve_fleet``): a simulated device has no safe state to keep, and one robot's command is
-performed after another's, each at once.
+(``serve_fleet``): a simulated device has no safe state to keep; a command is performed where it
+arrives (on Zenoh's thread) when the simulated action takes no time, else one robot's after
+another's on the main thread.
 """
 
 from __future__ import annotations
@@ -246,13 +247,21 @@ def serve_fleet(
             for robot in config.robots
         }
         node = stack.enter_context(FleetNode(name, config))
+
+        def perform(command: ActionCommand) -> None:
+            done = cores[command.robot].handle(command)
+            node.put(keys.done(command.robot, name), done)
+            node.last_step[command.robot] = command.step
+
+        # a simulated action that takes no time is performed where its command arrives, on Zenoh's
+        # thread (a hand-over to the main thread cost the step a thread switch); one that takes time
+        # (options seconds_per_motion, seconds_per_word) is performed on the main thread
+        at_once = all(getattr(core.backend, "at_once", False) for core in cores.values())
         commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
-        node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, perform if at_once else commands.put_nowait)
         node.publishes(any_robot(keys.done("x", name)))
         for robot in cores:
             node.add(robot)
         for command in drain(commands, stop):
-            done = cores[command.robot].handle(command)
-            node.put(keys.done(command.robot, name), done)
-            node.last_step[command.robot] = command.step
+            perform(command)
     return 0

@@ -7,8 +7,8 @@ When the service stops, a reading in progress is cut short: the participant feed
 ``cancel()`` (if it has one; called from another thread) end their waits at once.
 
 With ``robots`` set, one process serves the simulated sensor of each of them (``serve_fleet``): a
-request is answered as soon as its robot's participant response is in, never waiting on another
-robot's; one whose response does not come by its timeout gets "no reading".
+request is answered as soon as its robot's participant response is in (on Zenoh's thread), never
+waiting on another robot's; one whose response does not come by its timeout gets "no reading".
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from services.common.config import Config
 from services.common.backends import BackendError
 from services.common.fleet_node import FleetNode, any_robot
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
-from services.common.service import INBOX_SIZE, POLL_SECONDS, ServiceNode, drain, inbox, make_backend, open_backend
+from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, make_backend, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -136,11 +136,14 @@ class _Waiting(NamedTuple):
 def serve_fleet(
     config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
 ) -> int:
-    """The simulated sensor of every robot in ``config.robots``, from one process and one thread.
+    """The simulated sensor of every robot in ``config.robots``, from one process.
 
     Each robot has its own participant feed, back-end and core. A request whose response is not in
     yet waits (for at most its timeout) without holding up anyone else's; a response that arrives
-    answers the request waiting for it at once.
+    answers the request waiting for it at once. Both are handled where they arrive, on Zenoh's
+    thread: a simulated reading whose response is in takes microseconds, and a hand-over to the
+    main thread cost each step a thread switch per sensor (tens of ms at the tail on a busy
+    machine). The main thread only gives "no reading" to what waited past its timeout.
     """
     name, sensor = core_class.service, core_class.sensor
     cores: dict[str, SensorCore] = {}
@@ -154,44 +157,42 @@ def serve_fleet(
                 f" serves one robot); got {type(backend).__name__}"
             )
         cores[robot] = core_class(robot, backend)
-    events: queue.Queue[SenseRequest | ParticipantResponse] = inbox(max(INBOX_SIZE, 4 * len(cores)))
-    waiting: dict[str, _Waiting] = {}
+    waiting: dict[str, _Waiting] = {}  # robot -> its request whose response is not in yet
+    lock = threading.Lock()  # the feeds with ``waiting``: a request and its response may arrive on two threads
     with FleetNode(name, config) as node:
-        publish = {robot: node.publisher(keys.reading(robot, sensor)) for robot in cores}
-        node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, events.put_nowait)
-        node.subscribe(any_robot(keys.response("x")), ParticipantResponse, events.put_nowait)
+
+        def answer(request: SenseRequest) -> None:
+            node.put(keys.reading(request.robot, sensor), cores[request.robot].handle(request))
+            node.last_step[request.robot] = request.step
+
+        def on_request(request: SenseRequest) -> None:
+            with lock:
+                if not feeds[request.robot].has(request.step):
+                    waiting[request.robot] = _Waiting(time.monotonic() + request.timeout, request)
+                    return
+            answer(request)
+
+        def on_response(response: ParticipantResponse) -> None:
+            with lock:
+                feeds[response.robot].put(response)
+                parked = waiting.get(response.robot)
+                if parked is None or parked.request.step != response.step:
+                    return
+                del waiting[response.robot]
+            answer(parked.request)
+
+        node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, on_request)
+        node.subscribe(any_robot(keys.response("x")), ParticipantResponse, on_response)
         node.publishes(any_robot(keys.reading("x", sensor)))
         for robot in cores:
             node.add(robot)
-
-        def answer(robot: str, request: SenseRequest) -> None:
-            publish[robot](cores[robot].handle(request))
-            node.last_step[robot] = request.step
-
-        next_expiry = time.monotonic() + POLL_SECONDS
-        while not stop.is_set():
-            try:
-                event = events.get(timeout=POLL_SECONDS)
-            except queue.Empty:
-                event = None
+        while not stop.wait(POLL_SECONDS):  # what waited past its timeout gets "no reading"
             now = time.monotonic()
-            if isinstance(event, SenseRequest):
-                robot = event.robot
-                if feeds[robot].has(event.step):
-                    answer(robot, event)
-                else:
-                    waiting[robot] = _Waiting(now + event.timeout, event)
-            elif isinstance(event, ParticipantResponse):
-                robot = event.robot
-                feeds[robot].put(event)
-                parked = waiting.get(robot)
-                if parked is not None and parked.request.step == event.step:
-                    del waiting[robot]
-                    answer(robot, parked.request)
-            if now >= next_expiry:  # what waited past its timeout gets "no reading"
-                next_expiry = now + POLL_SECONDS
-                for robot, parked in [item for item in waiting.items() if item[1].deadline <= now]:
-                    del waiting[robot]
-                    publish[robot](cores[robot].reading(parked.request.step, None))
-                    node.counters.count_stale()
+            with lock:
+                expired = [parked.request for parked in waiting.values() if parked.deadline <= now]
+                for request in expired:
+                    del waiting[request.robot]
+            for request in expired:
+                node.put(keys.reading(request.robot, sensor), cores[request.robot].reading(request.step, None))
+                node.counters.count_stale()
     return 0

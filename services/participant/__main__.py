@@ -83,6 +83,9 @@ def person_seed(seed: int | None, index: int) -> int | None:
 
 
 def serve_fleet(config: Config, stop: threading.Event) -> int:
+    """The person of every robot in ``config.robots``. A command is answered where it arrives, on
+    Zenoh's thread (the person hears the action then, not when a busy main thread gets to it); a
+    paced answer waits in ``due`` for the main thread to send it when its talk is over."""
     settings = config.participant
     catalogue = load_catalogue(config.catalogue)
     cores = {
@@ -90,9 +93,9 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
         for index, robot in enumerate(config.robots)
     }
     answered: dict[str, dict[int, ParticipantResponse]] = {robot: {} for robot in cores}
-    commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
     due: list[tuple[float, int, ParticipantResponse]] = []  # paced answers, soonest first
     order = itertools.count()
+    sooner = threading.Condition()  # guards ``due`` and the cores; notified when an answer is due sooner
     with FleetNode("participant", config) as node:
 
         def recall(query: zenoh.Query) -> None:
@@ -101,14 +104,6 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
             if response is not None:
                 query.reply(keys.response(robot), encode(response))
 
-        recall_queryable = node.session.declare_queryable(
-            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False)
-        )
-        node.subscribe(any_robot(keys.action("x")), ActionCommand, commands.put_nowait)
-        node.publishes(any_robot(keys.response("x")))
-        for robot in cores:
-            node.add(robot)
-
         def send(response: ParticipantResponse) -> None:
             kept = answered[response.robot]
             kept[response.step] = response
@@ -116,23 +111,38 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
             node.put(keys.response(response.robot), response)
             node.last_step[response.robot] = response.step
 
+        def on_command(command: ActionCommand) -> None:
+            heard = time.monotonic()
+            with sooner:
+                response = cores[command.robot].respond(command)
+                if response is None:
+                    node.counters.count_stale()
+                    return
+                if settings.paced:
+                    heapq.heappush(due, (heard + response.talk_seconds, next(order), response))
+                    if due[0][2] is response:
+                        sooner.notify()
+                    return
+            send(response)
+
+        recall_queryable = node.session.declare_queryable(
+            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False)
+        )
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, on_command)
+        node.publishes(any_robot(keys.response("x")))
+        for robot in cores:
+            node.add(robot)
         try:
             while not stop.is_set():
-                wait = min(POLL_SECONDS, max(0.0, due[0][0] - time.monotonic())) if due else POLL_SECONDS
-                try:
-                    command: ActionCommand | None = commands.get(timeout=wait)
-                except queue.Empty:
-                    command = None
-                if command is not None:
-                    response = cores[command.robot].respond(command)
-                    if response is None:
-                        node.counters.count_stale()
-                    elif settings.paced:
-                        heapq.heappush(due, (time.monotonic() + response.talk_seconds, next(order), response))
-                    else:
-                        send(response)
-                while due and due[0][0] <= time.monotonic():
-                    send(heapq.heappop(due)[2])
+                with sooner:
+                    wait = min(POLL_SECONDS, due[0][0] - time.monotonic()) if due else POLL_SECONDS
+                    if wait > 0:
+                        sooner.wait(wait)
+                    ready = []
+                    while due and due[0][0] <= time.monotonic():
+                        ready.append(heapq.heappop(due)[2])
+                for response in ready:
+                    send(response)
         finally:
             recall_queryable.undeclare()
     return 0

@@ -21,6 +21,11 @@ class SimulatedArms:
         self._angles = (REST_ANGLE, REST_ANGLE)
         self._stop = threading.Event()
 
+    @property
+    def at_once(self) -> bool:
+        """A motion takes no time: a fleet performs it on Zenoh's thread (``actuator_service.serve_fleet``)."""
+        return not self.seconds_per_motion
+
     def __enter__(self) -> SimulatedArms:
         return self
 

@@ -14,6 +14,11 @@ class SimulatedSpeaker:
         self.seconds_per_word = seconds_per_word
         self.said: list[str] = []
 
+    @property
+    def at_once(self) -> bool:
+        """Saying takes no time: a fleet says it on Zenoh's thread (``actuator_service.serve_fleet``)."""
+        return not self.seconds_per_word
+
     def __enter__(self) -> SimulatedSpeaker:
         return self
 
