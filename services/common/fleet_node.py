@@ -94,10 +94,12 @@ class FleetNode:
                 return
             self.last_step.setdefault(robot, 0)
             self._keyexprs[robot] = [self.session.declare_keyexpr(for_robot(key, robot)) for key in self._subscribed]
-            publishers = self._publishers.setdefault(robot, {})
-            for key in self._published:
-                publishers[for_robot(key, robot)] = self._declare_publisher(for_robot(key, robot))
+            publishers = {
+                for_robot(key, robot): self._declare_publisher(for_robot(key, robot)) for key in self._published
+            }
             self._tokens[robot] = self.session.liveliness().declare_token(keys.alive(robot, self.name))
+            # seen by put only now: an answer to what it sends must find the robot served (``_tokens``)
+            self._publishers.setdefault(robot, {}).update(publishers)
         log.info("%s up for robot %s (%s)", self.name, robot, keys.alive(robot, self.name))
 
     def remove(self, robot: str) -> None:

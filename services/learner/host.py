@@ -233,6 +233,9 @@ class LearnerHost:
             self.failed[robot] = str(exc)
             log.error("robot %s: cannot open its session: %s", robot, exc)
             return None
+        # the robot served before its session is seen: a token event may begin its first step at once,
+        # and the answers to that step are dropped as another process's until the node serves the robot
+        self.node.add(robot)
         with self._lock:
             alive = set(self._alive.get(robot, ()))
             self._alive[robot] = alive  # the session's view is the host's set for it
@@ -241,7 +244,6 @@ class LearnerHost:
             for service in alive:  # up before the session began: a later return is a restart
                 session.returns.observe(service, True)
             self.sessions[robot] = session
-        self.node.add(robot)
         if restored:
             log.info("robot %s: resumed its %s learner at step %d", robot, learner.algorithm, learner.step)
         self._schedule(time.monotonic(), robot, "begin")
