@@ -1,14 +1,22 @@
 """Many robots from one process per service: the simulated sensors, actuators and participant serve
-two robots each, beside one learner per robot, on one router; ``manami status --all`` lists both."""
+two robots each, beside one learner per robot, on one router; ``manami status --all`` lists both.
+The paced person of each robot answers after its own talk; an actuator whose action takes simulated
+time performs one robot's after another's."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import pytest
 
+from protocol import keys
+from protocol.catalogue import Action, load_catalogue
+from services.participant.__main__ import person_seed
+from services.participant.person import SimulatedPerson
 from services.testing import TestRobot, logged_steps as steps, wait_until
+from services.up.processes import ServiceProcess
 from tests.bus.test_processes import assert_whole_log
 
 pytestmark = pytest.mark.slow
@@ -54,3 +62,58 @@ def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(
     # each robot's person is its own (seeds 1 and 2): their answers differ
     answers = {name: [(r.talk_seconds, r.distance_cm, r.emotion) for r in records] for name, records in logs.items()}
     assert answers[names[0]] != answers[names[1]]
+
+
+def inject_actions(robot: TestRobot, names: list[str], action: Action) -> float:
+    """The same action command, step 1, to each of ``names`` in one instant; when it was sent."""
+    messages = "".join(
+        f'[[message]]\nkey = "manami/{name}/learner/action"\ntype = "action"\nrobot = "{name}"\nstep = 1\n'
+        f'category = 4\naction = {{ id = "{action.id}", category = "{action.category}", words = "{action.words}",'
+        f' motion = "{action.motion}" }}\n'
+        for name in names
+    )
+    sent = time.monotonic()
+    robot.inject("hold = 0.0\n" + messages)
+    return sent
+
+
+def arrivals(echo: ServiceProcess, count: int) -> dict[str, float]:
+    """When each of ``count`` messages printed by ``manami echo`` arrived, by robot."""
+    assert echo.popen.stdout is not None
+    arrived = {}
+    for _ in range(count):
+        line = echo.popen.stdout.readline().decode()
+        arrived[keys.robot_of_key(line.split(" ", 1)[0])] = time.monotonic()
+    return arrived
+
+
+def test_a_paced_fleet_person_answers_each_robot_after_its_own_talk(robot: TestRobot) -> None:
+    """Each robot's person talks as long as its response says, from when the command arrived (where
+    it arrives, on Zenoh's thread); one person's longer talk holds up no other robot's answer."""
+    names = [f"{robot.id}a", f"{robot.id}b"]
+    action = load_catalogue().action("joke_owl")
+    # seed 4 gives the two robots' persons (seeds 4 and 5) 3 s and 9 s of talk for this action
+    talks = [SimulatedPerson(load_catalogue(), seed=person_seed(4, i)).respond(action.id).talk_seconds for i in (0, 1)]
+    assert talks == [3.0, 9.0]
+    participant = robot.start("participant", wait=False, robots=names, participant__seed=4, participant__paced=True)
+    wait_until(lambda: f"participant up for robot {names[1]}" in participant.log_text(), 20, "the participant")
+    echo = robot.spawn("echo", "manami/*/participant/response", "--count", "2", "--timeout", "30", name="echo")
+    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+    sent = inject_actions(robot, names, action)
+    arrived = arrivals(echo, 2)
+    for name, talk in zip(names, talks):
+        assert talk <= arrived[name] - sent < talk + 2, (name, arrived[name] - sent)
+
+
+def test_a_fleet_actuator_whose_action_takes_time_performs_one_robot_after_another(robot: TestRobot) -> None:
+    """With simulated time for a motion (options.seconds_per_motion), fleet motion performs on its main
+    thread (not Zenoh's, which it would hold up), one robot's after another's: each done comes after
+    its motion's time, the second after both."""
+    names = [f"{robot.id}a", f"{robot.id}b"]
+    motion = robot.start("motion", wait=False, robots=names, motion__options__seconds_per_motion=0.5)
+    wait_until(lambda: f"motion up for robot {names[1]}" in motion.log_text(), 20, "motion")
+    echo = robot.spawn("echo", "manami/*/motion/done", "--count", "2", "--timeout", "30", name="echo")
+    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
+    sent = inject_actions(robot, names, load_catalogue().action("joke_owl"))
+    took = sorted(when - sent for when in arrivals(echo, 2).values())
+    assert 0.5 <= took[0] and 1.0 <= took[1] < 10, took
