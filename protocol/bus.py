@@ -44,6 +44,7 @@ class BusSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     connect_retry_ms: Annotated[int, msgspec.Meta(ge=10, le=60_000)] = 250
     lease_ms: Annotated[int, msgspec.Meta(ge=500, le=600_000)] = 3000
     lowlatency: bool = False
+    qos: bool = False
     tls: TlsSettings = TlsSettings()
 
 
@@ -107,6 +108,10 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
         # both ends of a link must agree, so every manami process sets it from [bus]. Not over TLS:
         # zenoh 1.10 then panics closing a link ("handle should be set", zenoh-link-commons tls.rs)
         config.insert_json5("transport/unicast/lowlatency", "true")
+    if not settings.qos or (settings.lowlatency and tls_files is None):
+        # one queue a link instead of one a priority: every manami message has the same priority, and
+        # the queues cost each message CPU on both ends (about 15% of a step here); the two ends of a
+        # link agree on it by themselves, so a router with QoS on is fine
         config.insert_json5("transport/unicast/qos/enabled", "false")
     config.insert_json5("scouting/multicast/enabled", json.dumps(settings.multicast_scouting))
     config.insert_json5("scouting/gossip/enabled", json.dumps(settings.gossip))

@@ -213,7 +213,12 @@ class LearnerHost:
 
     def _open_session(self, robot: str) -> Session | None:
         settings = self.settings
-        store = SessionStore(Path(settings.data) / robot, settings.algorithm, durable=settings.durable)
+        store = SessionStore(
+            Path(settings.data) / robot,
+            settings.algorithm,
+            durable=settings.durable,
+            checkpoint_seconds=settings.checkpoint_seconds,
+        )
         try:
             learner, restored = store.open(
                 make_learner(

@@ -183,9 +183,13 @@ def save_learner(
     last_record: StepRecord | None = None,
     sync_directory: bool = True,
 ) -> None:
-    write_atomic(
-        Path(path), encode_json(snapshot(learner, last_record)) + b"\n", durable=durable, sync_directory=sync_directory
-    )
+    write_checkpoint(snapshot(learner, last_record), path, durable=durable, sync_directory=sync_directory)
+
+
+def write_checkpoint(
+    checkpoint: Checkpoint, path: str | os.PathLike[str], durable: bool = True, sync_directory: bool = True
+) -> None:
+    write_atomic(Path(path), encode_json(checkpoint) + b"\n", durable=durable, sync_directory=sync_directory)
 
 
 def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = None) -> Learner:
@@ -264,6 +268,8 @@ class Checkpointer:
         return restored, True
 
     def save(self, learner: Learner, last_record: StepRecord | None = None) -> None:
-        save_learner(
-            learner, self.path, durable=self.durable, last_record=last_record, sync_directory=self.sync_directory
-        )
+        self.write(snapshot(learner, last_record))
+
+    def write(self, checkpoint: Checkpoint) -> None:
+        """Save a ``snapshot`` taken earlier (the learner has gone on since)."""
+        write_checkpoint(checkpoint, self.path, durable=self.durable, sync_directory=self.sync_directory)

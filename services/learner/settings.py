@@ -42,6 +42,9 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     duration: _Seconds = 0.0
     data: str = "data/robot"
     durable: bool = True
+    #: the learner state is saved at most once in this many seconds (0: every step) and when the
+    #: learner stops; the step log, written every step, is the truth a restart replays onto it
+    checkpoint_seconds: _Seconds = 1.0
     step_interval: _Seconds = 0.0
     startup_timeout: _Seconds = 10.0
     wait_for: tuple[str, ...] = STEP_SERVICES

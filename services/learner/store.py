@@ -1,10 +1,13 @@
 """One session's learner state and step log, kept consistent through crashes.
 
 The log is the truth and the state a checkpoint the log can replay. Each step the record is
-appended to the log (fsynced when durable: the one fsync of a step), then the learner state, with
-the record inside it, replaces the checkpoint atomically without an fsync of its own. A crash
-between the two, or a power cut that loses the state's newest write, leaves the log ahead of the
-state, and the next ``open`` replays the later steps onto it; a state file a power cut left empty
+appended to the log (fsynced when durable: the one fsync of a step); then, at most once every
+``checkpoint_seconds`` (and when the store closes), the learner state, with the record inside it,
+replaces the checkpoint atomically without an fsync of its own. At a person's pace (a step every
+few seconds) that is every step; a session running flat out skips the rename, which costs more
+than the rest of a step's disk work. A crash before the next checkpoint, or a power cut that loses
+the state's newest write, leaves the log ahead of the state, and the next ``open`` replays the
+later steps onto it, which gives exactly the state the run had; a state file a power cut left empty
 or torn is set aside and the whole log replayed onto a fresh learner. A torn last line of the log is
 cut first. A state one step ahead of its log (folders written before the log came first) gets that
 record appended from the checkpoint. So after any crash the log holds every step exactly once, and
@@ -16,11 +19,19 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
-from services.learner.persistence import CheckpointError, Checkpointer, ResumeRule, read_checkpoint
+from services.learner.persistence import (
+    Checkpoint,
+    CheckpointError,
+    Checkpointer,
+    ResumeRule,
+    read_checkpoint,
+    snapshot,
+)
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import StepLog, read_steps, repair_torn_tail
 
@@ -30,13 +41,28 @@ log = logging.getLogger(__name__)
 class SessionStore:
     """``learner-<algorithm>.json`` and ``steps-<algorithm>.jsonl`` in one folder."""
 
-    def __init__(self, folder: str | os.PathLike[str], algorithm: str, durable: bool = True) -> None:
+    def __init__(
+        self,
+        folder: str | os.PathLike[str],
+        algorithm: str,
+        durable: bool = True,
+        checkpoint_seconds: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if checkpoint_seconds < 0:
+            raise ValueError(f"checkpoint_seconds must be 0 or more, not {checkpoint_seconds}")
         self.folder = Path(folder)
         # no fsync of the state: if a power cut loses its last write, the log (fsynced) is ahead of
         # the state and open() replays it, which gives the same state exactly
         self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=False, sync_directory=False)
         self.log_path = self.folder / f"steps-{algorithm}.jsonl"
         self.durable = durable
+        #: 0: the state is saved after every step; else at most once in that many seconds, and on close
+        self.checkpoint_seconds = checkpoint_seconds
+        self._clock = clock
+        self._saved_at = -float("inf")
+        #: the state of the last step committed while no checkpoint was due (``flush`` and ``close`` save it)
+        self._unsaved: Checkpoint | None = None
         self.steplog: StepLog | None = None
         #: what ``open`` had to mend: a torn line cut (bytes), a record re-appended, lines set aside
         self.repaired_bytes = 0
@@ -84,18 +110,34 @@ class SessionStore:
         )
 
     def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
-        """Close one step: log the record (durable: fsynced), then save the state (unless ``save`` is False)."""
+        """Close one step: log the record (durable: fsynced), then save the state when a checkpoint
+        is due (``checkpoint_seconds``; never when ``save`` is False: the caller saves at the end)."""
         if self.steplog is None:
             raise RuntimeError("SessionStore.commit before open")
         self.steplog.append(record)
-        if save:
+        if not save:
+            return
+        now = self._clock()
+        if now - self._saved_at >= self.checkpoint_seconds:
             self.checkpointer.save(learner, last_record=record)
+            self._saved_at, self._unsaved = now, None
+        else:  # a copy: by the time it is saved the learner may be in its next step
+            self._unsaved = snapshot(learner, record)
+
+    def flush(self) -> None:
+        """Save the state of the last step committed, if it is not saved yet."""
+        if self._unsaved is not None:
+            self.checkpointer.write(self._unsaved)
+            self._saved_at, self._unsaved = self._clock(), None
 
     def save(self, learner: Learner) -> None:
         self.checkpointer.save(learner)
+        self._saved_at, self._unsaved = self._clock(), None
 
     def close(self) -> None:
+        """Save what is not saved yet and close the log."""
         if self.steplog is not None:
+            self.flush()
             self.steplog.close()
             self.steplog = None
 

@@ -17,6 +17,7 @@ from protocol.messages import ServiceStatus, StepRecord
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import replay
+from services.learner.verify import verify_session
 from services.learner.scoring import distance_score, emotion_score, talk_score
 
 pytestmark = pytest.mark.slow
@@ -404,8 +405,9 @@ def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
     wait_until(lambda: len(robot.steps()) >= 4, 30, "4 steps")
     learner.kill()
     killed_at = len(robot.steps())
-    saved = load_learner(robot.data / "learner-frac.json")
-    assert saved.step == killed_at
+    # the state is a checkpoint of at most a second ago: the log replays onto it, as the restart does
+    verdict = verify_session(robot.data / "steps-frac.jsonl", robot.data / "learner-frac.json")
+    assert verdict.ok and verdict.steps == killed_at, verdict.line()
     robot.start("learner", log_name="learner-again", learner__step_interval=0.2)
     wait_until(lambda: len(robot.steps()) >= killed_at + 3, 30, "3 steps after the restart")
     records = robot.steps()

@@ -5,7 +5,7 @@ import os
 import numpy as np
 import pytest
 
-from services.learner import CheckpointError, FracQLearning
+from services.learner import CheckpointError, FracQLearning, load_learner
 from services.learner.step import settle_step
 from services.learner.steplog import read_steps
 from services.learner.store import SessionStore
@@ -141,3 +141,47 @@ def test_a_durable_step_costs_one_fsync_the_logs(tmp_path, monkeypatch):
     steps(store, learner, 3, person)
     store.close()
     assert synced == [str(store.log_path)] * 3
+
+
+def saved_step(store: SessionStore) -> int:
+    return load_learner(store.checkpointer.path).step
+
+
+def test_the_state_is_saved_at_most_once_a_checkpoint_interval_and_on_close(tmp_path):
+    times = iter([0.0, 0.5, 0.99, 1.0, 1.2, 5.0])  # the clock at each commit, then at close
+    store = SessionStore(tmp_path, "frac", checkpoint_seconds=1.0, clock=lambda: next(times))
+    learner, _ = store.open(FracQLearning(seed=4))
+    person = SimulatedPerson(learner.catalogue, seed=5)
+    saved = []
+    for _ in range(5):
+        steps(store, learner, 1, person)
+        saved.append(saved_step(store))
+    # steps 1 (the first) and 4 (1.0 s after it) were saved; the log has every step
+    assert saved == [1, 1, 1, 4, 4] and logged(store) == [1, 2, 3, 4, 5]
+    store.close()
+    assert saved_step(store) == 5
+
+
+def test_a_crash_between_checkpoints_resumes_exactly_from_the_log(tmp_path):
+    store = SessionStore(tmp_path, "frac", checkpoint_seconds=3600.0)
+    learner, _ = store.open(FracQLearning(seed=4))
+    steps(store, learner, 7, SimulatedPerson(learner.catalogue, seed=5))
+    assert saved_step(store) == 1 and logged(store) == list(range(1, 8))
+    # the process dies here: its files are closed, the state is not saved again
+    store.steplog.close()
+    # the next start replays steps 2-7 onto the saved step 1
+    again = SessionStore(tmp_path, "frac")
+    resumed, restored = again.open(FracQLearning(seed=4))
+    assert restored and again.replayed_records == 6
+    assert resumed.to_state() == learner.to_state()
+    again.close()
+
+
+def test_the_state_saved_later_is_the_committed_steps_not_the_learners_next(tmp_path):
+    store = SessionStore(tmp_path, "frac", checkpoint_seconds=3600.0)
+    learner, _ = store.open(FracQLearning(seed=4))
+    steps(store, learner, 2, SimulatedPerson(learner.catalogue, seed=5))
+    committed = learner.to_state()
+    learner.choose(learner.state)  # the next step has begun (its draw made) when the learner stops
+    store.close()
+    assert load_learner(store.checkpointer.path).to_state() == committed
