@@ -5,17 +5,20 @@ learner) run as separate processes on loopback, as ``manami up`` starts them, wi
 back-ends that answer at once and the participant in simulated time. The learner runs WARMUP + STEPS
 steps back to back; a step's overhead is the time between the settle times (``StepRecord.time``) of
 consecutive steps: one full cycle of about 16 one-way messages (action, 2 done reports, participant
-response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the learner state
-saved atomically and the record appended to the step log and flushed. It is run twice: durable
-(fsync of the state and the log every step; the robot's default) and not durable. In the same run,
-a raw Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte
-payload, a callback answering on Zenoh's thread) gives the round trip the step is compared with, and
-the raw 7-process chain of the same 16 messages (``bench/_raw_chain.py``: peers with
-``lowlatency``, callbacks on Zenoh's thread, the record fsynced, nothing decoded) gives the bus's own
-cost of the same work: ``durable step / raw chain = R`` is manami's overhead over it. Resident memory (VmRSS) of each service is read from /proc while the learner runs, and the whole robot's PSS
-(the sum of every process's Pss in /proc/PID/smaps_rollup: shared pages counted once). With --tls, a
-third session (not durable) runs over mutual TLS with the router's ACL, as ``manami up --tls`` starts
-it (every service then a client of the router), beside the plain one of the same run.
+response x3 listeners, 3 sense requests, 3 readings, step record), the Q update, the record appended
+to the step log and fsynced (durable, the robot's default; a second session flushes only) and the
+learner state saved at most once a second (``learner.checkpoint_seconds``). In the same run, a raw
+Zenoh ping-pong between two peer processes through the same kind of router (a 124-byte payload, a
+callback answering on Zenoh's thread) gives the round trip the step is compared with, and the raw
+7-process chain of the same 16 messages (``bench/_raw_chain.py``: peers with ``lowlatency``,
+callbacks on Zenoh's thread, the record fsynced, nothing decoded) gives the bus's own cost of the
+same work. The raw chain and the durable session alternate, ``--rounds`` pairs, so that each pair
+sees the same load: ``durable step / raw chain = R`` is the median of the pairs' ratios, manami's
+overhead over the bus. Resident memory (VmRSS) of each service is read from /proc while the learner
+runs, and the whole robot's PSS (the sum of every process's Pss in /proc/PID/smaps_rollup: shared
+pages counted once). With --tls, a third session (not durable) runs over mutual TLS with the
+router's ACL, as ``manami up --tls`` starts it (every service then a client of the router), beside
+the plain one of the same run.
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ from pathlib import Path
 from bench.common import machine_line, percentile
 from services.learner.steplog import read_steps
 from services.up.command import tls_identities
-from services.up.launcher import ORDER, Launcher
+from protocol.services import UP_SERVICES
+from services.up.launcher import Launcher
 from services.up.processes import free_port
 
 TARGET_MEDIAN_MS, TARGET_P99_MS, TARGET_RSS_MB, TARGET_CHAIN_RATIO = 3.0, 10.0, 40.0, 1.2
@@ -74,9 +78,15 @@ def run_session(
         "learner.wait_for": ["audio", "range", "vision", "motion", "voice", "participant"],
     }
     rss: dict[str, float] = {}
-    identities = tls_identities(str(tls), list(ORDER)) if tls else None
+    identities = tls_identities(str(tls), list(UP_SERVICES)) if tls else None
     with Launcher(
-        ORDER, None, overrides, endpoint, folder / "logs", learner_stdout=subprocess.DEVNULL, per_service=identities
+        UP_SERVICES,
+        None,
+        overrides,
+        endpoint,
+        folder / "logs",
+        learner_stdout=subprocess.DEVNULL,
+        per_service=identities,
     ) as launcher:
         launcher.start()
         log = folder / "steps-frac.jsonl"
@@ -221,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--warmup", type=int, default=50)
     parser.add_argument("--data", default=None, help="folder for the sessions (default: a temporary one in ./data)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="pairs of (raw chain, durable step) run one after the other"
+    )
     parser.add_argument("--tls", action="store_true", help="also a session over mutual TLS with the ACL")
     args = parser.parse_args(argv)
     base = Path(args.data) if args.data else Path("data")
@@ -237,40 +250,56 @@ def main(argv: list[str] | None = None) -> int:
             f"raw zenoh ping-pong ({len(rtts)} round trips, 124 B): median {rtt_median:.3f} ms, "
             f"p99 {percentile(rtts, 99):.3f} ms"
         )
-        chain = raw_chain(folder / "raw", args.steps, args.warmup)
+        # the raw chain and the durable step alternate, a pair a round: on a shared machine the load
+        # drifts, and each ratio compares two runs made side by side
+        ratios, chains, durables = [], [], []
+        for round_ in range(1, args.rounds + 1):
+            chain = raw_chain(folder / f"raw-{round_}", args.steps, args.warmup)
+            deltas, rss = run_session(folder / f"durable-{round_}", args.steps, args.warmup, True)
+            chain_median, median = statistics.median(chain), statistics.median(deltas)
+            chains.append(chain)
+            durables.append(deltas)
+            ratios.append(median / chain_median)
+            print(
+                f"round {round_}: raw chain median {chain_median:.3f} ms, durable step median {median:.3f} ms:"
+                f" {median / chain_median:.2f}",
+                flush=True,
+            )
+        chain, deltas = [x for c in chains for x in c], [x for d in durables for x in d]
         chain_median = statistics.median(chain)
         print(
             f"raw zenoh chain (7 peer processes + router, lowlatency, callbacks on Zenoh's thread, the record"
             f" fsynced; {len(chain)} steps): median {chain_median:.3f} ms, p99 {percentile(chain, 99):.3f} ms"
         )
         failed = []
-        for durable in (True, False):
-            deltas, rss = run_session(
-                folder / ("durable" if durable else "not-durable"), args.steps, args.warmup, durable
-            )
-            median, p99 = statistics.median(deltas), percentile(deltas, 99)
-            label = "durable (fsync every step)" if durable else "not durable (flush only)"
-            print(
-                f"step, {label}: {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f} ms, "
-                f"max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}"
-            )
-            print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
-            plain_median = median
-            if durable:
-                print(f"durable step / raw chain = {median / chain_median:.2f}")
-                if median > TARGET_CHAIN_RATIO * chain_median:
-                    failed.append(f"durable step / raw chain {median / chain_median:.2f} > {TARGET_CHAIN_RATIO}")
-                if median > TARGET_MEDIAN_MS:
-                    failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
-                if p99 > TARGET_P99_MS:
-                    failed.append(f"p99 {p99:.3f} ms > {TARGET_P99_MS} ms")
-                over = {
-                    n: round(mb, 1)
-                    for n, mb in rss.items()
-                    if n not in ("vision", "PSS of the whole robot") and mb > TARGET_RSS_MB
-                }
-                if over:
-                    failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
+        median, p99 = statistics.median(deltas), percentile(deltas, 99)
+        print(
+            f"step, durable (the log fsynced every step): {len(deltas)} steps, median {median:.3f} ms, p99 {p99:.3f}"
+            f" ms, max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}"
+        )
+        print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
+        ratio = statistics.median(ratios)
+        print(f"durable step / raw chain = {ratio:.2f} (the median of the {len(ratios)} rounds' ratios)")
+        if ratio > TARGET_CHAIN_RATIO:
+            failed.append(f"durable step / raw chain {ratio:.2f} > {TARGET_CHAIN_RATIO}")
+        if median > TARGET_MEDIAN_MS:
+            failed.append(f"median {median:.3f} ms > {TARGET_MEDIAN_MS} ms")
+        if p99 > TARGET_P99_MS:
+            failed.append(f"p99 {p99:.3f} ms > {TARGET_P99_MS} ms")
+        over = {
+            n: round(mb, 1)
+            for n, mb in rss.items()
+            if n not in ("vision", "PSS of the whole robot") and mb > TARGET_RSS_MB
+        }
+        if over:
+            failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
+        deltas, rss = run_session(folder / "not-durable", args.steps, args.warmup, False)
+        plain_median = statistics.median(deltas)
+        print(
+            f"step, not durable (flush only): {len(deltas)} steps, median {plain_median:.3f} ms, p99"
+            f" {percentile(deltas, 99):.3f} ms, max {max(deltas):.3f} ms; step / round trip ="
+            f" {plain_median / rtt_median:.1f}"
+        )
         if args.tls:
             from services.certs.command import make_certificates
 

@@ -202,7 +202,19 @@ def run_actuator_service(
             if reason is not None:
                 safety(reason)
 
-        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
+        # a back-end that performs in microseconds (the simulated one with no duration) is driven on
+        # Zenoh's thread: the hand-over to the main thread would cost more than the action
+        instant = bool(getattr(backend, "instant", False))
+        loop_lock = threading.Lock()
+
+        def on_command(command: ActionCommand) -> None:
+            if not instant:
+                commands.put_nowait(command)
+                return
+            with loop_lock:
+                publish(loop.take([command], time.monotonic(), stopping=stop.is_set()))
+
+        node.subscribe(keys.action(robot), ActionCommand, on_command)
         node.subscribe(keys.control(robot), ControlCommand, on_control)
         node.watch_alive(on_liveliness)
 
@@ -226,8 +238,10 @@ def run_actuator_service(
                     batch.append(commands.get_nowait())
                 except queue.Empty:
                     break
-            publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
-        publish(loop.settle("stopping"))
+            with loop_lock:
+                publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
+        with loop_lock:
+            publish(loop.settle("stopping"))
         watcher.join(timeout=2 * POLL_SECONDS)
     return 0
 

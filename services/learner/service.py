@@ -8,6 +8,7 @@ resumes the learner exactly and mends the log.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
 import threading
@@ -18,7 +19,7 @@ from typing import Any
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, SenseRequest, StepRecord
+from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
 from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
@@ -30,13 +31,22 @@ from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
 
+#: put in the inbox by Zenoh's thread when it has finished a step: the main loop commits it
+_WAKE = object()
+
 #: seconds to let every service's token come back once the robot is reachable again
 RETURN_GRACE = 1.0
 
 
 def session_store(config: Config) -> SessionStore:
     """The learner state and the step log of this configuration."""
-    return SessionStore(Path(config.learner.data), config.learner.algorithm, durable=config.learner.durable)
+    settings = config.learner
+    return SessionStore(
+        Path(settings.data),
+        settings.algorithm,
+        durable=settings.durable,
+        checkpoint_seconds=settings.checkpoint_seconds,
+    )
 
 
 def subscriptions(
@@ -72,11 +82,6 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         }
         for sensor in SENSORS.names:
             publishers[sensor] = node.publisher(keys.sense(robot, sensor))
-        for key, kind in subscriptions(robot):
-            node.subscribe(key, kind, events.put_nowait)
-        # a liveliness change or an operator's control must not be lost to a flood of readings: it
-        # waits for room
-        node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
         returns = Returns()
 
         def on_change(service: str, up: bool) -> None:
@@ -84,6 +89,29 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             events.put(Liveliness(service, up), timeout=5.0)
 
         alive = node.watch_alive(on_change)
+        cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
+        cycle_lock = threading.Lock()  # the cycle is fed on two threads: Zenoh's and this one
+        halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on
+
+        def on_step_event(event: Any) -> None:
+            """A reading or a done report, on Zenoh's thread. Mid-step it is handled right here and the
+            next sense request goes out at once: the hand-over to the main thread would cost more than
+            the rest of the turn. The main thread is woken only when the step has settled (to commit
+            it); between steps (early or stale) the event waits in the inbox, as every other does."""
+            with cycle_lock:
+                if cycle.phase in (Phase.ACTING, Phase.SENSING) and not halted.is_set():
+                    publish(cycle.handle(event, time.monotonic()))
+                    if cycle.phase not in (Phase.ACTING, Phase.SENSING):
+                        with contextlib.suppress(queue.Full):  # a flood: the main thread looks again within 0.2 s
+                            events.put_nowait(_WAKE)
+                    return
+            events.put_nowait(event)
+
+        for key, kind in subscriptions(robot):
+            node.subscribe(key, kind, on_step_event)
+        # a liveliness change or an operator's control must not be lost to a flood of readings: it
+        # waits for room
+        node.subscribe(keys.control(robot), ControlCommand, lambda command: events.put(command, timeout=5.0))
         degraded = 0
         node.announce()
         missing = alive.wait_for(settings.wait_for, settings.startup_timeout, stop)
@@ -93,17 +121,13 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             )
 
         def publish(messages: list[Any]) -> None:
+            """The cycle's requests and commands; its step record is committed by the main loop."""
             for message in messages:
                 if isinstance(message, SenseRequest):
                     publishers[message.sensor].put(message)
                 elif isinstance(message, ActionCommand):
                     publishers["action"].put(message)
-                elif isinstance(message, StepRecord):
-                    # the record is durable before anyone hears of it
-                    store.commit(learner, message)
-                    publishers["step"].put(message)
 
-        cycle = InteractionCycle(learner, robot, settings.deadlines, alive, expected=settings.wait_for)
         node.core_stale = lambda: cycle.stale
         node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
         started, done = time.monotonic(), 0
@@ -122,7 +146,10 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 event = events.get(timeout=max(timeout, 0.0))
             except queue.Empty:
                 return False
-            publish(cycle.handle(event, time.monotonic()))
+            if event is _WAKE:
+                return True
+            with cycle_lock:
+                publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
                 say(
                     f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
@@ -156,36 +183,53 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 if cycle.may_begin:
                     say(f"resumed; going on with step {learner.step + 1}")
                 continue
-            away = cycle.wait_if_away()
+            with cycle_lock:
+                away = cycle.wait_if_away()
             if away is not None:
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
                 while cycle.phase is Phase.AWAY and cycle.may_begin and not stop.is_set() and not out_of_time():
                     if not feed(0.2):  # late readings and reports are counted by the cycle as stale
-                        cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
+                        with cycle_lock:
+                            cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
                 if cycle.phase is Phase.AWAY:
                     continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
                 log.info(
                     "the robot is back after %.2f s; going on with step %d", time.monotonic() - waited, learner.step + 1
                 )
-            publish(cycle.begin(time.monotonic()))
-            while cycle.phase in (Phase.ACTING, Phase.SENSING) and not stop.is_set():
-                assert cycle.deadline is not None
-                if not feed(min(cycle.deadline - time.monotonic(), 0.2)):
-                    publish(cycle.expire(time.monotonic()))
+            with cycle_lock:
+                publish(cycle.begin(time.monotonic()))
+            while not stop.is_set():
+                with cycle_lock:
+                    if cycle.phase not in (Phase.ACTING, Phase.SENSING):
+                        break
+                    deadline = cycle.deadline
+                assert deadline is not None
+                if not feed(min(deadline - time.monotonic(), 0.2)):
+                    with cycle_lock:
+                        publish(cycle.expire(time.monotonic()))
+            with cycle_lock:
+                if cycle.phase in (Phase.ACTING, Phase.SENSING):
+                    halted.set()  # stopped mid-step
+                record = cycle.finished if cycle.phase is Phase.DONE else None
             if cycle.phase is Phase.IDLE and not stop.is_set():
                 log.warning("the robot went away during step %d; it will be taken again", cycle.step)
                 continue
-            if cycle.finished is None:
+            if record is None:
                 break  # stopped mid-step: nothing of it was learned or saved
+            # the record is durable before anyone hears of it
+            store.commit(learner, record)
+            publishers["step"].put(record)
             done += 1
-            degraded += cycle.finished.degraded
-            node.last_step = cycle.finished.step
+            degraded += record.degraded
+            node.last_step = record.step
             if not settings.quiet:
-                print(describe_step(cycle.finished, catalogue.categories), flush=True)
+                print(describe_step(record, catalogue.categories), flush=True)
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
+        with cycle_lock:
+            halted.set()  # from here on Zenoh's thread hands everything to the inbox, publishing nothing
         if cycle.stopping:
             say(f"stopped by the operator after step {learner.step}; everything is saved")
         if cycle.pending_markers:

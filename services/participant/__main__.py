@@ -54,7 +54,6 @@ def main(config: Config, stop: threading.Event) -> int:
     with ServiceNode("participant", config) as node:
         commands: queue.Queue[ActionCommand] = inbox()
         publisher = node.publisher(keys.response(robot))
-        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
         answered: dict[int, ParticipantResponse] = {}  # recent responses, for sensors that missed the push
 
         def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
@@ -62,13 +61,36 @@ def main(config: Config, stop: threading.Event) -> int:
             return None if step is None else answered.get(step)
 
         node.serve(keys.response(robot), recall)
+        respond_lock = threading.Lock()
+
+        def answer(command: ActionCommand) -> None:
+            with respond_lock:
+                if stop.is_set():  # the session is closing: a put now would fail
+                    return
+                response = core.respond(command)
+                if response is None:
+                    node.counters.count_stale()
+                    return
+                answered[response.step] = response
+                answered.pop(response.step - RECALL_STEPS, None)
+                publisher.put(response)
+                node.last_step = command.step
+
+        if not settings.paced:
+            # in simulated time an answer takes microseconds: given on Zenoh's thread, it saves the hand-over
+            node.subscribe(keys.action(robot), ActionCommand, answer)
+            node.announce()
+            stop.wait()
+            with respond_lock:  # an answer under way is sent before the session closes; none starts after
+                return 0
+        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
         node.announce()
         for command in drain(commands, stop):
             response = core.respond(command)
             if response is None:
                 node.counters.count_stale()
                 continue
-            if settings.paced and stop.wait(response.talk_seconds):
+            if stop.wait(response.talk_seconds):
                 break
             answered[response.step] = response
             answered.pop(response.step - RECALL_STEPS, None)

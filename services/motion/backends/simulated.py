@@ -21,6 +21,11 @@ class SimulatedArms:
         self._angles = (REST_ANGLE, REST_ANGLE)
         self._stop = threading.Event()
 
+    @property
+    def instant(self) -> bool:
+        """A motion takes no time: the service may perform it on Zenoh's thread."""
+        return not self.seconds_per_motion
+
     def __enter__(self) -> SimulatedArms:
         return self
 

@@ -14,6 +14,11 @@ class SimulatedSpeaker:
         self.seconds_per_word = seconds_per_word
         self.said: list[str] = []
 
+    @property
+    def instant(self) -> bool:
+        """Saying takes no time: the service may say it on Zenoh's thread."""
+        return not self.seconds_per_word
+
     def __enter__(self) -> SimulatedSpeaker:
         return self
 
