@@ -7,22 +7,43 @@ command (``inject``, ``echo``, ``status``, ...) with a timeout. ``stop_all`` end
 started (SIGTERM, then SIGKILL of the Popen it owns, never by name). ``TwoHosts`` makes a robot
 and a PC of two network namespaces joined by a veth pair (root only), whose link can be cut.
 tests/conftest.py makes fixtures of them; services/faults runs its scenarios on them.
+
+In one process, on real Zenoh: ``loopback_router`` is a router on a free loopback port, and
+``BusRobots`` plays robots' services to a learner (their tokens, their answers, step by step).
 """
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import os
 import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from protocol.messages import Emotion, StepRecord
+import zenoh
+
+from protocol import keys
+from protocol.bus import BusSettings, open_session
+from protocol.codec import decode_checked, encode
+from protocol.messages import (
+    ActionCommand,
+    ActuatorDone,
+    DistanceReading,
+    Emotion,
+    EmotionReading,
+    SenseRequest,
+    StepRecord,
+    TalkReading,
+)
+from protocol.sensors import SENSORS
+from protocol.services import ACTUATOR_SERVICES, STEP_SERVICES
 from services.learner.steplog import read_steps
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
 
@@ -303,3 +324,141 @@ class TestRobot:
     def stop_all(self) -> None:
         for process in reversed(self.processes):
             process.stop(timeout=5)
+
+
+@contextlib.contextmanager
+def loopback_router(adminspace: bool = False) -> Iterator[str]:
+    """A Zenoh router in this process on a free loopback port (multicast off); yields its endpoint.
+
+    ``adminspace``: it answers ``@/**`` queries, among them ``@/<zid>/router/publisher/<key>`` for
+    each publisher its clients have declared (what a subscriber's side can know of a publisher)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    extra = {"adminspace/enabled": True} if adminspace else None
+    with open_session(BusSettings(mode="router", listen=(endpoint,)), extra):
+        yield endpoint
+
+
+#: a person's answers to one step: talk seconds, distance in cm, emotion
+Answers = tuple[float, float, Emotion]
+
+
+class BusRobots:
+    """Robots' services played by a test over a real Zenoh session (a client of ``endpoint``).
+
+    ``up``/``down`` declare and undeclare their liveliness tokens; ``actions``, ``requests`` and
+    ``records`` are what the learner sent each robot; ``answer_step`` answers one step by hand (each
+    actuator done, each sensor's request answered in its order), or with ``answers`` every action
+    and request is answered at once, on Zenoh's thread, as the simulated services do.
+    """
+
+    def __init__(self, endpoint: str, answers: Answers | None = None) -> None:
+        self.session = open_session(BusSettings(mode="client", connect=(endpoint,)))
+        self.answers = answers
+        self.actions: dict[str, list[ActionCommand]] = {}
+        self.requests: dict[str, list[SenseRequest]] = {}
+        self.records: dict[str, list[StepRecord]] = {}
+        self._lock = threading.Lock()
+        self._tokens: dict[tuple[str, str], zenoh.LivelinessToken] = {}
+        self._subscribers = [
+            self.session.declare_subscriber(key, zenoh.handlers.Callback(handler, indirect=False))
+            for key, handler in (
+                (keys.action("*"), self._on_action),
+                (keys.sense("*", "*"), self._on_request),
+                (keys.step("*"), self._on_record),
+            )
+        ]
+
+    def up(self, robot: str, *services: str) -> None:
+        """Their tokens appear (default: every service a step needs)."""
+        for service in services or STEP_SERVICES:
+            self._tokens[(robot, service)] = self.session.liveliness().declare_token(keys.alive(robot, service))
+
+    def down(self, robot: str, *services: str) -> None:
+        for service in services or STEP_SERVICES:
+            self._tokens.pop((robot, service)).undeclare()
+
+    def put(self, key: str, message: Any) -> None:
+        self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def heard(self, robot: str) -> tuple[list[ActionCommand], list[SenseRequest], list[StepRecord]]:
+        """What the learner has sent ``robot`` so far: its actions, sense requests and records."""
+        with self._lock:
+            return (
+                list(self.actions.get(robot, [])),
+                list(self.requests.get(robot, [])),
+                list(self.records.get(robot, [])),
+            )
+
+    def answer_step(
+        self, robot: str, step: int, answers: Answers, early: Sequence[str] = (), timeout: float = 20
+    ) -> StepRecord:
+        """Answer ``robot``'s step ``step`` (its latest action) and return its record; sensors in
+        ``early`` were answered before and must not be asked."""
+        action = wait_until(lambda: (a := self.heard(robot)[0]) and a[-1].step == step and a[-1], timeout, "the action")
+        for actuator in ACTUATOR_SERVICES:
+            self.put(keys.done(robot, actuator), ActuatorDone(robot=robot, step=step, service=actuator))
+        readings = self.readings(robot, step, answers)
+        for sensor in SENSORS.names:
+            if sensor in early:
+                continue
+            wait_until(
+                lambda s=sensor: any(r.step == step and r.sensor == s for r in self.heard(robot)[1]),
+                timeout,
+                f"the {sensor} request of step {step}",
+            )
+            self.put(keys.reading(robot, sensor), readings[sensor])
+        record: StepRecord = wait_until(
+            lambda: next((r for r in self.heard(robot)[2] if r.step == step), None),
+            timeout,
+            f"the record of step {step}",
+        )
+        asked = {r.sensor for r in self.heard(robot)[1] if r.step == step}
+        assert not asked & set(early), f"step {step} asked for {sorted(asked & set(early))}, answered early"
+        assert (action.category, action.action.id) == (record.category, record.action)
+        return record
+
+    @staticmethod
+    def readings(robot: str, step: int, answers: Answers) -> dict[str, Any]:
+        talk, cm, emotion = answers
+        return {
+            "talk": TalkReading(robot=robot, step=step, seconds=talk),
+            "distance": DistanceReading(robot=robot, step=step, cm=cm),
+            "emotion": EmotionReading(robot=robot, step=step, emotion=emotion),
+        }
+
+    def _on_action(self, sample: zenoh.Sample) -> None:
+        action = decode_checked(sample.payload.to_bytes(), ActionCommand)
+        with self._lock:
+            self.actions.setdefault(action.robot, []).append(action)
+        if self.answers is not None:
+            for actuator in ACTUATOR_SERVICES:
+                self.put(
+                    keys.done(action.robot, actuator),
+                    ActuatorDone(robot=action.robot, step=action.step, service=actuator),
+                )
+
+    def _on_request(self, sample: zenoh.Sample) -> None:
+        request = decode_checked(sample.payload.to_bytes(), SenseRequest)
+        with self._lock:
+            self.requests.setdefault(request.robot, []).append(request)
+        if self.answers is not None:
+            reading = self.readings(request.robot, request.step, self.answers)[request.sensor]
+            self.put(keys.reading(request.robot, request.sensor), reading)
+
+    def _on_record(self, sample: zenoh.Sample) -> None:
+        record = decode_checked(sample.payload.to_bytes(), StepRecord)
+        with self._lock:
+            self.records.setdefault(record.robot, []).append(record)
+
+    def close(self) -> None:
+        for token in self._tokens.values():
+            token.undeclare()
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self.session.close()
+
+    def __enter__(self) -> BusRobots:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -13,6 +13,12 @@ is committed (the log fsynced) by a small pool of writer threads, after which it
 session's next step begins. A session whose handling raises is stopped and counted, the rest go on;
 a bad payload is dropped and counted at the bus's edge (``FleetNode``); a robot whose sensors are
 dead gets its neutral readings at its own deadlines.
+
+A session waits as the single-robot learner (services/learner/service.py) does: its first step for
+every ``learner.wait_for`` service (up to ``learner.startup_timeout``), then for its robot's
+``learner.begin_with`` tokens (the avatar page, no time limit; ``learner.duration`` counts from its
+beginning); between steps, while its robot is away, in its cycle's AWAY phase (``wait_if_away``),
+which the robot's tokens coming back end (each one reaches the cycle as an event, so no polling).
 """
 
 from __future__ import annotations
@@ -49,14 +55,13 @@ from services.common.config import Config
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode, any_robot
 from services.learner.algorithms import make_learner
-from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, robot_away
+from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
+from services.learner.service import RETURN_GRACE
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
 
-#: seconds to let a returning robot's other tokens come back before its next step
-RETURN_GRACE = 0.2
 #: concurrent fsyncs of different files share one journal commit (ext4: 4 threads about 7x one, 32 about 19x)
 WRITERS = 16
 _READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
@@ -77,10 +82,13 @@ class Session:
     alive: set[str]
     lock: threading.Lock = field(default_factory=threading.Lock)
     returns: Returns = field(default_factory=Returns)
-    started: float = field(default_factory=time.monotonic)
+    opened: float = field(default_factory=time.monotonic)  # learner.startup_timeout counts from it
+    started: float = 0.0  # when its first step began: learner.duration counts from it
     steps: int = 0
     degraded: int = 0
     waiting: str = "start"  # "start", "away", "paused", "timer", "commit", "" (mid-step), "done", "failed"
+    told: str = ""  # why it waits to begin, once said
+    away_since: float = 0.0  # when its cycle went AWAY
     step_began: float = 0.0
     scheduled: float = 0.0  # when the next step is due to begin (with learner.step_interval)
     timer: float | None = None  # the deadline a timer is set for
@@ -289,13 +297,14 @@ class LearnerHost:
         session.returns.observe(service, up)
         cycle = session.cycle
         was_running = cycle.phase in (Phase.ACTING, Phase.SENSING)
-        self._emit(session, cycle.handle(Liveliness(service, up), time.monotonic()))
+        self._emit(session, cycle.handle(Liveliness(service, up), time.monotonic()))  # AWAY: back if reachable
         if was_running and cycle.phase is Phase.IDLE:  # abandoned: the robot went away mid-step
             log.warning("robot %s: went away during step %d; it will be taken again", session.robot, cycle.step)
             session.waiting = "away"
-        if up and session.waiting in ("away", "start"):
-            expected = set(self.settings.wait_for)
-            soon = 0.0 if expected <= session.alive else RETURN_GRACE
+            self._begin(session)  # into the AWAY phase (or the same step again, were it back already)
+        elif up and (session.waiting == "start" or (session.waiting == "away" and cycle.phase is not Phase.AWAY)):
+            # the next step once every expected service is up again, or RETURN_GRACE after the first
+            soon = 0.0 if set(self.settings.wait_for) <= session.alive else RETURN_GRACE
             self._schedule(time.monotonic() + soon, session.robot, "begin")
 
     def _expire(self, session: Session) -> None:
@@ -304,32 +313,85 @@ class LearnerHost:
     def _begin(self, session: Session) -> None:
         if session.waiting not in ("start", "away", "timer"):
             return
-        settings, now = self.settings, time.monotonic()
+        settings, cycle, now = self.settings, session.cycle, time.monotonic()
+        if session.waiting == "timer" and now < session.scheduled:
+            return  # a begin timer set before this step was paced (a token's return)
+        if session.waiting == "start" and not self._ready_to_start(session, now):
+            return
         if (
             settings.steps
             and session.steps >= settings.steps
             or (settings.duration and now - session.started >= settings.duration)
-            or session.cycle.stopping
+            or cycle.stopping
         ):
             session.waiting = "done"
             return
-        if session.cycle.paused:
+        if cycle.paused:
             session.waiting = "paused"  # a resume brings it back here
+            self._schedule_end(session)
             return
-        if (
-            session.waiting == "start"
-            and not set(settings.wait_for) <= session.alive
-            and (now - session.started < settings.startup_timeout)
-        ):
-            # the first step waits for every service: a token brings it back here, or the timeout
-            self._schedule(session.started + settings.startup_timeout, session.robot, "begin")
+        entering = cycle.phase is not Phase.AWAY
+        away = cycle.wait_if_away()
+        if away is not None:  # the cycle is AWAY: its robot's tokens coming back bring it back here
+            if entering:
+                log.warning("robot %s: waiting before step %d: %s", session.robot, cycle.learner.step + 1, away)
+                session.away_since = now
+            session.waiting = "away"
+            self._schedule_end(session)
             return
-        if robot_away(session.alive, settings.wait_for) is not None:
-            session.waiting = "away"  # a token coming back brings it back here
-            return
+        if session.waiting == "away":
+            log.info(
+                "robot %s: the robot is back after %.2f s; going on with step %d",
+                session.robot,
+                now - session.away_since,
+                cycle.learner.step + 1,
+            )
         session.waiting = ""
         session.step_began = now
         self._emit(session, session.cycle.begin(now))
+
+    def _ready_to_start(self, session: Session, now: float) -> bool:
+        """Whether the session may take its first step; if so, it begins now (``learner.duration``
+        counts from here). As the single-robot learner: every ``wait_for`` service first, up to
+        ``startup_timeout``; then its robot's ``begin_with`` tokens, with no time limit."""
+        settings = self.settings
+        missing = set(settings.wait_for) - session.alive
+        if missing and now - session.opened < settings.startup_timeout:
+            # a token brings it back here, or the timeout
+            self._schedule(session.opened + settings.startup_timeout, session.robot, "begin")
+            return False
+        waiting = waiting_to_begin(session.alive, settings.begin_with)
+        if waiting is not None:  # its token coming up brings it back here
+            if not session.told:
+                session.told = waiting
+                self._say(session, f"{waiting} (the session begins when it connects)")
+            return False
+        if session.told:
+            self._say(
+                session,
+                "the avatar page is open; the session begins"
+                if keys.AVATAR in settings.begin_with
+                else "the session begins",
+            )
+        if missing:
+            log.warning(
+                "robot %s: starting without %s (no liveliness token after %g s)",
+                session.robot,
+                sorted(missing),
+                settings.startup_timeout,
+            )
+        session.started = now
+        return True
+
+    def _schedule_end(self, session: Session) -> None:
+        """A session waiting (paused, its robot away) ends at its ``learner.duration`` all the same."""
+        if self.settings.duration:
+            self._schedule(session.started + self.settings.duration, session.robot, "begin")
+
+    def _say(self, session: Session, line: str) -> None:
+        log.info("robot %s: %s", session.robot, line)
+        if not self.settings.quiet:
+            print(f"{session.robot:>10} {line}", flush=True)
 
     def _commit(self, session: Session, record: StepRecord) -> None:
         """On a writer thread: make the record durable, publish it, then go on with the next step.

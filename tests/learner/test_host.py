@@ -154,7 +154,8 @@ def test_an_operator_pauses_resumes_and_stops_one_session_of_the_host(fleet, tmp
     wait_until(lambda: len(steps(data / a)) >= 3, 60, "A learning")
     control(robot, a, "pause")
     wait_until(lambda: f"robot {a}: control pause" in host.log_text(), 20, "the pause heard")
-    paused_at = len(steps(data / a))  # the step under way, if any, completes: at most one more
+    # the step under way, if any, completes: at most one more (a log read mid-line is empty: read again)
+    paused_at = len(wait_until(lambda: steps(data / a), 20, "A's log"))
     control(robot, a, "resume")  # a later control message: what the pause held back is known by now
     wait_until(lambda: f"robot {a}: control resume" in host.log_text(), 20, "the resume heard")
     assert len(steps(data / a)) <= paused_at + 1

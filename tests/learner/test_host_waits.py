@@ -1,0 +1,146 @@
+"""The learner host's sessions wait as the single-robot learner does (services/learner/service.py):
+for their own robot's ``begin_with`` tokens before the first step, and in their cycle's AWAY phase
+while their robot is away between steps.
+
+A real ``LearnerHost`` on a real ``FleetNode``, a client of a Zenoh router on loopback; the test
+plays the robots over its own session (``BusRobots``: their tokens, and their answers step by step).
+Scores by hand, docs/design.md: talk < 6 s 0, 6-9 s +1, > 9 s +2; distance > 100 cm -2, 40-100 cm 0,
+<= 20 cm +2; sad -2, neutral +1, happy +2; the state of s: s < 0 0, 0 <= s < 1 1, 1 <= s < 3 2, s >= 3 3;
+the reward of S_{t+1}: 0 -10, 2 +5, 3 +10.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from protocol import keys
+from protocol.messages import ActuatorDone, Emotion, TalkReading
+from protocol.services import SENSOR_SERVICES
+from services.common.config import load_config
+from services.common.fleet_node import FleetNode
+from services.learner.cycle import Phase
+from services.learner.host import LearnerHost
+from services.testing import BusRobots, logged_steps, loopback_router, wait_until
+from tests.bus.test_processes import assert_whole_log
+
+pytestmark = pytest.mark.slow
+
+
+@contextlib.contextmanager
+def serving(endpoint: str, data: Path, robots: list[str], **learner: Any) -> Iterator[LearnerHost]:
+    """A learner host serving ``robots`` (``learner``: its ``[learner]`` settings)."""
+    overrides = {
+        "robots": robots,
+        "bus.mode": "client",
+        "bus.connect": [endpoint],
+        "learner.data": str(data),
+        "learner.durable": False,
+        "learner.quiet": True,
+        **{f"learner.{name}": value for name, value in learner.items()},
+    }
+    config = load_config(environ={}, overrides=overrides)
+    with FleetNode("learner", config) as node:
+        host = LearnerHost(config, node)
+        try:
+            for robot in robots:
+                host.add(robot)
+            yield host
+        finally:
+            host.close()
+
+
+def test_a_session_waits_for_its_robot_in_the_cycles_away_phase_and_takes_an_abandoned_step_again(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="services.learner.host")
+    r = "r1"
+    with loopback_router() as endpoint, BusRobots(endpoint) as robots:
+        robots.up(r)
+        with serving(endpoint, tmp_path, [r], steps=3, step_interval=1.5) as host:
+            first = robots.answer_step(r, 1, (3.0, 150.0, Emotion.SAD))  # 0 -2 -2 = -4: S' 0, r -10
+            robots.down(r, *SENSOR_SERVICES)  # before step 2 is due (1.5 s after step 1 began)
+            assert (first.state, first.score, first.next_state, first.reward) == (1, -4.0, 0, -10.0)
+            wait_until(
+                lambda: f"robot {r}: waiting before step 2: no sensor is alive (audio, range, vision)" in caplog.text,
+                10,
+                "the session to wait for its robot",
+            )
+            assert host.sessions[r].cycle.phase is Phase.AWAY
+            # fed while away, to the cycle: a reading for step 2 kept for it, two of step 1 stale
+            robots.put(keys.reading(r, "talk"), TalkReading(robot=r, step=2, seconds=9.5))
+            robots.put(keys.reading(r, "talk"), TalkReading(robot=r, step=1, seconds=6.0))
+            robots.put(keys.done(r, "motion"), ActuatorDone(robot=r, step=1, service="motion"))
+            wait_until(lambda: host.node.status(r).stale == 2, 10, "the two late messages counted stale")
+            assert [a.step for a in robots.heard(r)[0]] == [1]  # nothing presented while it is away
+            robots.up(r, *SENSOR_SERVICES)
+            # talk is not asked: the reading kept while away is step 2's; +2 +2 +2 = 6: S' 3, r +10
+            second = robots.answer_step(r, 2, (0.0, 18.0, Emotion.HAPPY), early=("talk",))
+            assert (second.state, second.talk_seconds, second.score, second.next_state, second.reward) == (
+                0,
+                9.5,
+                6.0,
+                3,
+                10.0,
+            )
+            assert f"robot {r}: the robot is back after" in caplog.text
+
+            # away mid-step: step 3 presented, then every sensor gone; it is abandoned and taken again
+            wait_until(lambda: len(robots.heard(r)[0]) == 3, 10, "step 3 presented")
+            robots.down(r, *SENSOR_SERVICES)
+            wait_until(lambda: f"robot {r}: waiting before step 3" in caplog.text, 10, "the wait before step 3")
+            assert f"robot {r}: went away during step 3; it will be taken again" in caplog.text
+            robots.up(r, *SENSOR_SERVICES)
+            wait_until(lambda: len(robots.heard(r)[0]) == 4, 10, "step 3 presented again")
+            third = robots.answer_step(r, 3, (7.0, 50.0, Emotion.NEUTRAL))  # +1 0 +1 = 2: S' 2, r +5
+            assert (third.state, third.score, third.next_state, third.reward) == (3, 2.0, 2, 5.0)
+            abandoned, again = robots.heard(r)[0][2:]
+            assert (abandoned.step, abandoned.category, abandoned.action.id) == (3, again.category, again.action.id)
+            wait_until(host.finished, 10, "the session to end after its 3 steps")
+            assert host.node.status(r).stale == 2
+            assert [a.step for a in robots.heard(r)[0]] == [1, 2, 3, 3]
+    records = logged_steps(tmp_path / r)
+    assert_whole_log(records, 3)
+    assert [(x.state, x.next_state, x.reward) for x in records] == [(1, 0, -10.0), (0, 3, 10.0), (3, 2, 5.0)]
+
+
+def test_each_session_begins_when_its_own_avatar_page_connects_and_its_duration_counts_from_there(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="services.learner.host")
+    first, second = "r1", "r2"
+    with loopback_router() as endpoint, BusRobots(endpoint, answers=(7.0, 50.0, Emotion.NEUTRAL)) as robots:
+        for robot in (first, second):
+            robots.up(robot)
+        with serving(
+            endpoint, tmp_path, [first, second], begin_with=["avatar"], step_interval=0.5, duration=1.25
+        ) as host:
+            for robot in (first, second):
+                wait_until(
+                    lambda r=robot: (
+                        f"robot {r}: waiting for a browser: open the avatar page "
+                        "(the session begins when it connects)" in caplog.text
+                    ),
+                    10,
+                    f"{robot}'s session to wait for its page",
+                )
+            opened = time.monotonic()
+            robots.up(first, keys.AVATAR)
+            wait_until(lambda: host.sessions[first].waiting == "done", 20, "the first session's 1.25 s")
+            assert f"robot {first}: the avatar page is open; the session begins" in caplog.text
+            assert robots.heard(second) == ([], [], [])  # its page is not open: nothing presented to it
+            time.sleep(max(0.0, opened + 1.5 - time.monotonic()))  # longer than its duration since it opened
+            connected = time.time()
+            robots.up(second, keys.AVATAR)
+            wait_until(host.finished, 20, "the second session's 1.25 s")
+    for robot in (first, second):
+        records = logged_steps(tmp_path / robot)
+        assert_whole_log(records, 3)  # steps at 0, 0.5 and 1 s of its 1.25 s; +1 0 +1 = 2: S' 2, r +5
+        assert [(x.state, x.next_state, x.reward) for x in records] == [(1, 2, 5.0), (2, 2, 5.0), (2, 2, 5.0)]
+    assert logged_steps(tmp_path / second)[0].time > connected
