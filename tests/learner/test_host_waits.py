@@ -80,6 +80,7 @@ def test_a_session_waits_for_its_robot_in_the_cycles_away_phase_and_takes_an_aba
             wait_until(lambda: host.node.status(r).stale == 2, 10, "the two late messages counted stale")
             assert [a.step for a in robots.heard(r)[0]] == [1]  # nothing presented while it is away
             robots.up(r, *SENSOR_SERVICES)
+            back = time.monotonic()  # step 2 begins once all three are up, step 3 1.5 s after step 2 began
             # talk is not asked: the reading kept while away is step 2's; +2 +2 +2 = 6: S' 3, r +10
             second = robots.answer_step(r, 2, (0.0, 18.0, Emotion.HAPPY), early=("talk",))
             assert (second.state, second.talk_seconds, second.score, second.next_state, second.reward) == (
@@ -93,6 +94,8 @@ def test_a_session_waits_for_its_robot_in_the_cycles_away_phase_and_takes_an_aba
 
             # away mid-step: step 3 presented, then every sensor gone; it is abandoned and taken again
             wait_until(lambda: len(robots.heard(r)[0]) == 3, 10, "step 3 presented")
+            # not early: the begin timers the first two sensors' return set (RETURN_GRACE, 1 s) start nothing
+            assert time.monotonic() - back > 1.4
             robots.down(r, *SENSOR_SERVICES)
             wait_until(lambda: f"robot {r}: waiting before step 3" in caplog.text, 10, "the wait before step 3")
             assert f"robot {r}: went away during step 3; it will be taken again" in caplog.text
