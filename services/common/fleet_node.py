@@ -106,6 +106,15 @@ class FleetNode:
             token.undeclare()
             log.info("%s no longer serves robot %s", self.name, robot)
 
+    def declared(self, robot: str) -> dict[str, tuple[str, ...]]:
+        """What this node holds declared on Zenoh for ``robot``: the keys of its ``publishers`` and its
+        keys of the wildcard ``subscriptions`` (both undeclared by ``remove``)."""
+        with self._lock:
+            return {
+                "publishers": tuple(sorted(self._publishers.get(robot, {}))),
+                "subscriptions": tuple(sorted(str(keyexpr) for keyexpr in self._keyexprs.get(robot, []))),
+            }
+
     def status(self, robot: str) -> ServiceStatus:
         received, dropped, stale = self.counters.snapshot()
         mine = f"{keys.prefix(robot)}/"

@@ -1,0 +1,110 @@
+"""``FleetNode`` on a real Zenoh router on loopback: what ``add`` declares for a robot (its token,
+its keys of the wildcard subscriptions, a publisher per key it puts to), ``remove`` undeclares, and
+a robot added again is served again. The router's admin space says which publishers it knows of."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+
+import zenoh
+
+from protocol import keys
+from protocol.bus import BusSettings, open_session
+from protocol.codec import decode_checked, encode
+from protocol.messages import SenseRequest, TalkReading
+from services.common.config import load_config
+from services.common.fleet_node import FleetNode, any_robot
+from services.testing import loopback_router, wait_until
+
+
+def published_keys(session: zenoh.Session, zid: str) -> set[str]:
+    """The keys the router knows session ``zid`` (a peer or a client of it) has a publisher on."""
+    found = set()
+    for reply in session.get("@/*/router/publisher/**", timeout=2.0):
+        if reply.ok is not None and any(zid in faces for faces in json.loads(reply.ok.payload.to_bytes()).values()):
+            found.add(str(reply.ok.key_expr).split("/router/publisher/", 1)[1])
+    return found
+
+
+def robots_with(session: zenoh.Session, key: str, liveliness: bool = False) -> set[str]:
+    """The robots whose ``key`` (a wildcard for the robot) answers a get, or holds a token."""
+    getter = session.liveliness().get if liveliness else session.get
+    return {keys.robot_of_key(str(r.ok.key_expr)) for r in getter(key, timeout=2.0) if r.ok is not None}
+
+
+def until(send: Callable[[], None], condition: Callable[[], object], what: str) -> None:
+    """``send`` again every 0.1 s until ``condition`` (a declaration may still be on its way)."""
+    wait_until(lambda: send() or condition(), 10, what, interval=0.1)
+
+
+def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_served_again_once_added():
+    with (
+        loopback_router(adminspace=True) as endpoint,
+        open_session(BusSettings(mode="client", connect=(endpoint,))) as other,
+    ):
+        readings: list[TalkReading] = []
+        listener = other.declare_subscriber(
+            any_robot(keys.reading("x", "talk")),
+            zenoh.handlers.Callback(
+                lambda sample: readings.append(decode_checked(sample.payload.to_bytes(), TalkReading)), indirect=False
+            ),
+        )
+        heard: list[SenseRequest] = []
+        with FleetNode("audio", load_config(environ={}, overrides={"bus.connect": [endpoint]})) as node:
+            node.subscribe(any_robot(keys.sense("x", "talk")), SenseRequest, heard.append)
+            node.add("r1")
+            node.add("r2")
+            zid = str(node.session.zid())
+            talk = {robot: keys.reading(robot, "talk") for robot in ("r1", "r2")}
+
+            def put(robots: tuple[str, ...], step: int) -> None:
+                """The node puts a reading for each robot, the other side a sense request."""
+                for robot in robots:
+                    node.put(talk[robot], TalkReading(robot=robot, step=step, seconds=1.0))
+                for robot in ("r1", "r2"):
+                    request = SenseRequest(robot=robot, step=step, sensor="talk", timeout=1.0)
+                    other.put(keys.sense(robot, "talk"), encode(request))
+
+            def reached(messages: list, step: int) -> set[str]:  # type: ignore[type-arg]
+                return {m.robot for m in list(messages) if m.step == step}
+
+            until(
+                lambda: put(("r1", "r2"), 1),
+                lambda: reached(heard, 1) == reached(readings, 1) == {"r1", "r2"},
+                "both robots' messages each way",
+            )
+            assert published_keys(other, zid) == set(talk.values())
+            assert robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r1", "r2"}
+            assert robots_with(other, keys.status("*", "audio")) == {"r1", "r2"}
+            assert node.declared("r1") == {
+                "publishers": (talk["r1"],),
+                "subscriptions": (keys.sense("r1", "talk"),),
+            }
+
+            counted = node.status("r1").received
+            node.remove("r1")
+            assert node.declared("r1") == {"publishers": (), "subscriptions": ()} and node.robots == {"r2"}
+            wait_until(lambda: published_keys(other, zid) == {talk["r2"]}, 10, "r1's publisher undeclared")
+            wait_until(
+                lambda: robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r2"}, 10, "r1's token gone"
+            )
+            assert robots_with(other, keys.status("*", "audio")) == {"r2"}
+            # r1's request put first, r2's after it on the same link: once r2's is in, r1's was dropped
+            until(lambda: put(("r2",), 2), lambda: "r2" in reached(heard, 2), "r2's request after r1 left")
+            assert reached(heard, 2) == {"r2"}
+            assert node.status("r1").received == counted  # nothing of r1's counted either
+
+            node.add("r1")
+            until(
+                lambda: put(("r1", "r2"), 3),
+                lambda: reached(heard, 3) == reached(readings, 3) == {"r1", "r2"},
+                "both robots' messages each way again",
+            )
+            assert published_keys(other, zid) == set(talk.values())
+            assert robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r1", "r2"}
+            assert node.declared("r1") == {
+                "publishers": (talk["r1"],),
+                "subscriptions": (keys.sense("r1", "talk"),),
+            }
+        listener.undeclare()
