@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -35,10 +36,15 @@ def robots_with(session: zenoh.Session, key: str, liveliness: bool = False) -> s
 
 def until(send: Callable[[], None], condition: Callable[[], object], what: str) -> None:
     """``send`` again every 0.1 s until ``condition`` (a declaration may still be on its way)."""
-    wait_until(lambda: send() or condition(), 10, what, interval=0.1)
+
+    def sent_and_arrived() -> object:
+        send()
+        return condition()
+
+    wait_until(sent_and_arrived, 10, what, interval=0.1)
 
 
-def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_served_again_once_added():
+def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_served_again_once_added() -> None:
     with (
         loopback_router(adminspace=True) as endpoint,
         open_session(BusSettings(mode="client", connect=(endpoint,))) as other,
@@ -66,7 +72,7 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
                     request = SenseRequest(robot=robot, step=step, sensor="talk", timeout=1.0)
                     other.put(keys.sense(robot, "talk"), encode(request))
 
-            def reached(messages: list, step: int) -> set[str]:  # type: ignore[type-arg]
+            def reached(messages: list[Any], step: int) -> set[str]:
                 return {m.robot for m in list(messages) if m.step == step}
 
             until(
