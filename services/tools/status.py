@@ -3,9 +3,10 @@
 A table (rich) by default, refreshed every ``--watch`` seconds; ``--json`` gives one JSON line a
 service instead. Gathering the answers (``gather``) and drawing them (``status_table``) are apart.
 
-``manami status --all``: every robot alive on the network, one JSON line each (``robot_rows``): the
-services whose liveliness tokens are up, and from its learner the step, the algorithm, the steps
-marked degraded and how often a service came back.
+``manami status --all``: every robot alive on the network, a row each (``robot_rows``, drawn by
+``robots_table``; ``--json``: one JSON line each): from its learner the step, the algorithm, the
+steps marked degraded and how often a service came back; the bad payloads its services dropped; the
+services whose liveliness tokens are up. ``--watch`` redraws either table.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 import msgspec
@@ -21,6 +22,7 @@ import msgspec
 from protocol import keys
 from protocol.codec import BadPayload, decode_checked, encode_json
 from protocol.messages import ServiceStatus
+from protocol.services import STEP_SERVICES
 from services.tools.common import add_bus_arguments, tool_config
 
 
@@ -89,7 +91,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SECONDS",
         help="ask again every SECONDS (default 2) and redraw the table, until Ctrl-C",
     )
-    parser.add_argument("--all", action="store_true", help="every robot alive on the network, one JSON line each")
+    parser.add_argument(
+        "--all", action="store_true", help="every robot alive on the network, a row each (--json: a JSON line each)"
+    )
 
 
 def gather(session: Any, robot: str, services: Sequence[str], timeout: float) -> dict[str, ServiceStatus]:
@@ -139,43 +143,86 @@ def status_table(statuses: dict[str, ServiceStatus], robot: str, asked: Iterable
     return table
 
 
+#: the services a robot that learns has, whose tokens missing ``robots_table`` names
+EXPECTED = (*STEP_SERVICES, "learner")
+
+
+def robots_table(rows: Sequence[RobotRow]) -> Any:
+    """The rich table of ``robot_rows``: a row a robot, which fits 80 columns. ``missing``: which of a
+    step's services and the learner have no token up (``--json`` lists the services alive)."""
+    from rich.table import Table
+
+    table = Table(title=f"{len(rows)} robot{'' if len(rows) == 1 else 's'} on the network", title_justify="left")
+    for column in ("robot", "step", "algorithm", "degraded", "restarts", "dropped"):
+        table.add_column(column, justify="left" if column in ("robot", "algorithm") else "right")
+    table.add_column("missing")
+    for row in rows:
+        learner = (
+            ("-", "", "", "")  # no learner answered: "missing" says whether its token is up
+            if row.step is None
+            else (str(row.step), row.algorithm, _count(row.degraded, "yellow"), _count(row.restarts, "yellow"))
+        )
+        missing = ", ".join(s for s in EXPECTED if s not in row.alive)
+        table.add_row(row.robot, *learner, _count(row.dropped, "red"), f"[red]{missing}[/red]" if missing else "-")
+    return table
+
+
+def _count(count: int, colour: str) -> str:
+    return f"[{colour}]{count}[/{colour}]" if count else "0"
+
+
+def _watch(console: Any, draw: Callable[[], Any], seconds: float) -> None:
+    """Draw ``draw()`` every ``seconds`` in place, until Ctrl-C."""
+    from rich.live import Live
+
+    with Live(draw(), console=console, auto_refresh=False) as live:
+        try:
+            while True:
+                time.sleep(seconds)
+                live.update(draw(), refresh=True)
+        except KeyboardInterrupt:
+            pass
+
+
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
-    from rich.live import Live
 
     from protocol.bus import open_session
 
     config = tool_config(args)
+    console = Console()
     if args.all:
         with open_session(config.bus) as session:
+            if args.watch and not args.json:  # --json prints once
+                _watch(console, lambda: robots_table(robot_rows(session, args.timeout)), args.watch)
+                return 0
             rows = robot_rows(session, args.timeout)
-        for row in rows:
-            sys.stdout.buffer.write(encode_json(row) + b"\n")
-        sys.stdout.flush()
+        if args.json:
+            for row in rows:
+                sys.stdout.buffer.write(encode_json(row) + b"\n")
+            sys.stdout.flush()
+        elif rows:
+            console.print(robots_table(rows))
         if not rows:
             print("manami status: no robot is alive on the bus", file=sys.stderr)
         return 0 if rows else 1
     asked = args.services or list(keys.PUBLISHERS)
-    console = Console()
     with open_session(config.bus) as session:
-        statuses = gather(session, config.robot, asked, args.timeout)
-        if args.json:
-            for service in asked:
-                if service in statuses:
-                    sys.stdout.buffer.write(encode_json(statuses[service]) + b"\n")
-            sys.stdout.flush()
-        elif args.watch:
-            with Live(status_table(statuses, config.robot, asked), console=console, auto_refresh=False) as live:
-                try:
-                    while True:
-                        time.sleep(args.watch)
-                        statuses = gather(session, config.robot, asked, args.timeout)
-                        live.update(status_table(statuses, config.robot, asked), refresh=True)
-                except KeyboardInterrupt:
-                    pass
+        if args.watch and not args.json:  # --json prints once
+            _watch(
+                console,
+                lambda: status_table(gather(session, config.robot, asked, args.timeout), config.robot, asked),
+                args.watch,
+            )
             return 0
-        else:
-            console.print(status_table(statuses, config.robot, asked))
+        statuses = gather(session, config.robot, asked, args.timeout)
+    if args.json:
+        for service in asked:
+            if service in statuses:
+                sys.stdout.buffer.write(encode_json(statuses[service]) + b"\n")
+        sys.stdout.flush()
+    else:
+        console.print(status_table(statuses, config.robot, asked))
     missing = [s for s in args.services if s not in statuses]
     if missing:
         print(f"manami status: no answer from {', '.join(missing)}", file=sys.stderr)

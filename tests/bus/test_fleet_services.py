@@ -1,9 +1,11 @@
 """Many robots from one process per service: the simulated sensors, actuators and participant serve
-two robots each, beside one learner per robot, on one router; ``manami status --all`` lists both."""
+two robots each, beside one learner per robot, on one router; ``manami status --all`` lists both
+(a table, or with ``--json`` a JSON line each)."""
 
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -39,13 +41,23 @@ def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(
             learner__wait_for=[*FLEET_SERVICES],
         )
     wait_until(lambda: all(len(steps(folder)) >= STEPS for folder in data.values()), 60, f"{STEPS} steps each")
-    rows = [json.loads(line) for line in robot.manami("status", "--all").stdout.splitlines()]
+    rows = [json.loads(line) for line in robot.manami("status", "--all", "--json").stdout.splitlines()]
     mine = {row["robot"]: row for row in rows if row["robot"] in names}
     assert sorted(mine) == names
     for row in mine.values():
         assert row["alive"] == sorted([*FLEET_SERVICES, "learner"])
         assert row["step"] >= STEPS and row["algorithm"] == "frac"
         assert row["degraded"] == row["restarts"] == row["dropped"] == 0
+    # the same as a table, a row a robot
+    drawn = robot.manami("status", "--all").stdout
+    assert "2 robots on the network" in drawn
+    table = [
+        [cell.strip() for cell in re.split("[│┃]", line)[1:-1]] for line in drawn.splitlines() if re.match("[│┃]", line)
+    ]
+    assert table[0] == ["robot", "step", "algorithm", "degraded", "restarts", "dropped", "missing"]
+    assert [cells[0] for cells in table[1:]] == names
+    for cells in table[1:]:  # every service and the learner alive: none missing
+        assert int(cells[1]) >= STEPS and cells[2:] == ["frac", "0", "0", "0", "-"]
     logs = {name: steps(folder)[:STEPS] for name, folder in data.items()}
     for name, records in logs.items():
         assert_whole_log(records, STEPS)

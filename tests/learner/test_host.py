@@ -30,7 +30,7 @@ def between(records: list[StepRecord], start: float, end: float) -> int:
 
 
 def status_rows(robot: TestRobot) -> dict[str, dict]:
-    rows = (json.loads(line) for line in robot.manami("status", "--all", check=False).stdout.splitlines())
+    rows = (json.loads(line) for line in robot.manami("status", "--all", "--json", check=False).stdout.splitlines())
     return {row["robot"]: row for row in rows}
 
 

@@ -1,13 +1,19 @@
-"""The inject script format and the launcher's command lines (the tools run for real in test_processes)."""
+"""The inject script format, the launcher's command lines and the status tables (the tools run for
+real in test_processes)."""
 
 from __future__ import annotations
 
+import io
+import re
+
 import pytest
+from rich.console import Console
 
 from protocol.codec import decode_checked
 from protocol.messages import MAX_NOTE, ControlCommand, DistanceReading, TalkReading
 from services.common.config import parse_value
 from services.tools.inject import ScriptError, parse_script
+from services.tools.status import RobotRow, robots_table
 from services.up.processes import connect_endpoint, service_argv, toml_value
 
 SCRIPT = """
@@ -122,3 +128,29 @@ def test_a_router_endpoint_already_in_use_is_refused_before_starting() -> None:
         with pytest.raises(RuntimeError, match="cannot listen on .*--listen"):
             ensure_free(endpoint)
     ensure_free(endpoint)
+
+
+def table_rows(table: object) -> list[list[str]]:
+    """The cells of a rich table as drawn, a list a line (the header first)."""
+    console = Console(file=io.StringIO(), width=160, color_system=None)
+    console.print(table)
+    drawn = console.file.getvalue()  # type: ignore[attr-defined]
+    return [
+        [cell.strip() for cell in re.split("[│┃]", line)[1:-1]] for line in drawn.splitlines() if re.match("[│┃]", line)
+    ]
+
+
+def test_status_all_draws_a_row_a_robot_naming_the_services_it_misses() -> None:
+    everything = ("audio", "learner", "motion", "participant", "range", "vision", "voice")
+    rows = [
+        RobotRow(robot="r1", alive=everything, step=12, algorithm="frac", degraded=2, restarts=1),
+        RobotRow(robot="r2", alive=("audio", "range"), dropped=3),
+    ]
+    table = robots_table(rows)
+    assert table.title == "2 robots on the network"
+    assert table_rows(table) == [
+        ["robot", "step", "algorithm", "degraded", "restarts", "dropped", "missing"],
+        ["r1", "12", "frac", "2", "1", "0", "-"],
+        ["r2", "-", "", "", "", "3", "vision, motion, voice, learner"],
+    ]
+    assert robots_table(rows[:1]).title == "1 robot on the network"
