@@ -311,7 +311,7 @@ class LearnerHost:
         self._emit(session, session.cycle.expire(time.monotonic()))
 
     def _begin(self, session: Session) -> None:
-        if session.waiting not in ("start", "away", "timer"):
+        if session.waiting not in ("start", "away", "timer", "paused"):
             return
         settings, cycle, now = self.settings, session.cycle, time.monotonic()
         if session.waiting == "timer" and now < session.scheduled:
@@ -327,8 +327,9 @@ class LearnerHost:
             session.waiting = "done"
             return
         if cycle.paused:
+            if session.waiting != "paused":
+                self._schedule_end(session)
             session.waiting = "paused"  # a resume brings it back here
-            self._schedule_end(session)
             return
         entering = cycle.phase is not Phase.AWAY
         away = cycle.wait_if_away()
@@ -336,8 +337,8 @@ class LearnerHost:
             if entering:
                 log.warning("robot %s: waiting before step %d: %s", session.robot, cycle.learner.step + 1, away)
                 session.away_since = now
+                self._schedule_end(session)
             session.waiting = "away"
-            self._schedule_end(session)
             return
         if session.waiting == "away":
             log.info(
@@ -384,7 +385,8 @@ class LearnerHost:
         return True
 
     def _schedule_end(self, session: Session) -> None:
-        """A session waiting (paused, its robot away) ends at its ``learner.duration`` all the same."""
+        """A session that waits (paused, its robot away) ends at its ``learner.duration`` all the same:
+        a begin then, which finds it out of time."""
         if self.settings.duration:
             self._schedule(session.started + self.settings.duration, session.robot, "begin")
 

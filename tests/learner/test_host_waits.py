@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 
 from protocol import keys
-from protocol.messages import ActuatorDone, Emotion, TalkReading
+from protocol.messages import ActuatorDone, ControlCommand, Emotion, TalkReading
 from protocol.services import SENSOR_SERVICES
 from services.common.config import load_config
 from services.common.fleet_node import FleetNode
@@ -147,3 +147,21 @@ def test_each_session_begins_when_its_own_avatar_page_connects_and_its_duration_
         assert_whole_log(records, 3)  # steps at 0, 0.5 and 1 s of its 1.25 s; +1 0 +1 = 2: S' 2, r +5
         assert [(x.state, x.next_state, x.reward) for x in records] == [(1, 2, 5.0), (2, 2, 5.0), (2, 2, 5.0)]
     assert logged_steps(tmp_path / second)[0].time > connected
+
+
+def test_a_session_waiting_for_its_robot_or_paused_ends_at_its_duration_all_the_same(tmp_path: Path) -> None:
+    away, paused = "r1", "r2"
+    with loopback_router() as endpoint, BusRobots(endpoint, answers=(7.0, 50.0, Emotion.NEUTRAL)) as robots:
+        robots.up(away, "motion", "voice")  # no sensor: the robot is away from the start
+        robots.up(paused)
+        with serving(endpoint, tmp_path, [away, paused], duration=1.0, step_interval=0.3, startup_timeout=0.1) as host:
+            wait_until(lambda: robots.heard(paused)[2], 10, "the first step of the other robot")
+            pause = ControlCommand(robot=paused, command="pause", source="test")
+            robots.put(keys.control(paused), pause)  # heard before its step 2 is due, 0.3 s after step 1
+            started = time.monotonic()
+            wait_until(host.finished, 5, "both sessions to end at their 1 s")
+            # at their durations (the first's after its 0.1 s start-up wait), with no step to notice it
+            assert time.monotonic() - started < 1.5
+            assert host.sessions[away].cycle.phase is Phase.AWAY and host.sessions[paused].cycle.paused
+    assert logged_steps(tmp_path / away) == []
+    assert [r.step for r in logged_steps(tmp_path / paused)] == [1]
