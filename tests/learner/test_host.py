@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import signal
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -156,9 +157,10 @@ def test_an_operator_pauses_resumes_and_stops_one_session_of_the_host(fleet, tmp
     wait_until(lambda: f"robot {a}: control pause" in host.log_text(), 20, "the pause heard")
     # the step under way, if any, completes: at most one more (a log read mid-line is empty: read again)
     paused_at = len(wait_until(lambda: steps(data / a), 20, "A's log"))
-    control(robot, a, "resume")  # a later control message: what the pause held back is known by now
-    wait_until(lambda: f"robot {a}: control resume" in host.log_text(), 20, "the resume heard")
+    time.sleep(0.5)  # ten step intervals
     assert len(steps(data / a)) <= paused_at + 1
+    control(robot, a, "resume")
+    wait_until(lambda: f"robot {a}: control resume" in host.log_text(), 20, "the resume heard")
     wait_until(lambda: len(steps(data / a)) >= paused_at + 5, 30, "steps again after the resume")
     control(robot, a, "stop")
     wait_until(lambda: f"robot {a}: control stop" in host.log_text(), 20, "the stop heard")
