@@ -122,7 +122,7 @@ def test_each_session_begins_when_its_own_avatar_page_connects_and_its_duration_
         for robot in (first, second):
             robots.up(robot)
         with serving(
-            endpoint, tmp_path, [first, second], begin_with=["avatar"], step_interval=0.5, duration=1.25
+            endpoint, tmp_path, [first, second], begin_with=["avatar"], step_interval=0.5, duration=1.4
         ) as host:
             for robot in (first, second):
                 wait_until(
@@ -135,16 +135,16 @@ def test_each_session_begins_when_its_own_avatar_page_connects_and_its_duration_
                 )
             opened = time.monotonic()
             robots.up(first, keys.AVATAR)
-            wait_until(lambda: host.sessions[first].waiting == "done", 20, "the first session's 1.25 s")
+            wait_until(lambda: host.sessions[first].waiting == "done", 20, "the first session's 1.4 s")
             assert f"robot {first}: the avatar page is open; the session begins" in caplog.text
             assert robots.heard(second) == ([], [], [])  # its page is not open: nothing presented to it
-            time.sleep(max(0.0, opened + 1.5 - time.monotonic()))  # longer than its duration since it opened
+            time.sleep(max(0.0, opened + 1.6 - time.monotonic()))  # longer than its duration since it opened
             connected = time.time()
             robots.up(second, keys.AVATAR)
-            wait_until(host.finished, 20, "the second session's 1.25 s")
+            wait_until(host.finished, 20, "the second session's 1.4 s")
     for robot in (first, second):
         records = logged_steps(tmp_path / robot)
-        assert_whole_log(records, 3)  # steps at 0, 0.5 and 1 s of its 1.25 s; +1 0 +1 = 2: S' 2, r +5
+        assert_whole_log(records, 3)  # steps at 0, 0.5 and 1 s of its 1.4 s (a 4th at 1.5); +1 0 +1 = 2: S' 2, r +5
         assert [(x.state, x.next_state, x.reward) for x in records] == [(1, 2, 5.0), (2, 2, 5.0), (2, 2, 5.0)]
     assert logged_steps(tmp_path / second)[0].time > connected
 
