@@ -29,6 +29,9 @@ MOMENTS: dict[str, tuple[str, float]] = {
 }
 
 
+#: durable, and the state saved every step: a kill can land in the state's save as well as in the log's
+LEARNER = {"learner__durable": True, "learner__checkpoint_seconds": 0.0}
+
 def run(work_dir: Path, quick: bool) -> FaultReport:
     rounds = 1 if quick else 3
     folder = work_dir / "learner-kill"
@@ -42,7 +45,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
     try:
         start_robot(robot)
         watch = BusWatch(robot)
-        learner = robot.start("learner", wait=False, log_name="learner-0", learner__durable=True)
+        learner = robot.start("learner", wait=False, log_name="learner-0", **LEARNER)
         watch.wait_for("learner/step", 0.0, 60)
         for kill in range(rounds * len(MOMENTS)):
             moment = list(MOMENTS)[kill % len(MOMENTS)]
@@ -53,7 +56,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             killed = time.monotonic()
             killed_in[moment] = killed_in.get(moment, 0) + 1
             checkpoints.append(load_learner(robot.data / "learner-frac.json"))
-            learner = robot.start("learner", wait=False, log_name=f"learner-{kill + 1}", learner__durable=True)
+            learner = robot.start("learner", wait=False, log_name=f"learner-{kill + 1}", **LEARNER)
             # back: the restarted learner's first action command (it redoes the step it was killed in)
             recoveries.append(watch.wait_for("learner/action", killed, 60) - killed)
             watch.wait_for("learner/step", killed, 60)  # and it finishes a step before the next kill
