@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import enum
-import hashlib
 import os
 import re
 import tomllib
@@ -11,6 +10,11 @@ from pathlib import Path
 from typing import Annotated
 
 import msgspec
+
+try:  # CPython's own SHA-256: hashlib would map OpenSSL's libcrypto (3.4 MiB of RSS) into every service
+    from _sha256 import sha256
+except ImportError:  # another Python
+    from hashlib import sha256
 
 from deploy import packaged
 
@@ -83,7 +87,7 @@ class Catalogue:
         """A short fingerprint of what the learner depends on (ids and categories, in order)."""
         if not self._digest:
             text = "|".join(self.categories) + "#" + "|".join(f"{a.id}:{a.category}" for a in self.actions)
-            self._digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+            self._digest = sha256(text.encode()).hexdigest()[:16]
         return self._digest
 
 
