@@ -94,13 +94,19 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on
 
         def on_step_event(event: Any) -> None:
-            """A reading or a done report, on Zenoh's thread. Mid-step it is handled right here and the
-            next sense request goes out at once: the hand-over to the main thread would cost more than
-            the rest of the turn. The main thread is woken only when the step has settled (to commit
-            it); between steps (early or stale) the event waits in the inbox, as every other does."""
+            """A reading or a done report, on Zenoh's thread. Mid-step it is handled right here: the next
+            sense request goes out at once and a step it settles is committed here, and the next one
+            begun when nothing stands in its way (a hand-over to the main thread costs more than the
+            rest of the turn, and much more when the CPUs are busy). Otherwise, and between steps
+            (early or stale events), the main thread takes over, as for every other event."""
             with cycle_lock:
                 if cycle.phase in (Phase.ACTING, Phase.SENSING) and not halted.is_set():
                     publish(cycle.handle(event, time.monotonic()))
+                    if cycle.finished is not None:  # the step settled
+                        finish_step()
+                        if may_go_on() and cycle.wait_if_away() is None:
+                            publish(cycle.begin(time.monotonic()))
+                            return
                     if cycle.phase not in (Phase.ACTING, Phase.SENSING):
                         with contextlib.suppress(queue.Full):  # a flood: the main thread looks again within 0.2 s
                             events.put_nowait(_WAKE)
@@ -130,10 +136,33 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
 
         node.core_stale = lambda: cycle.stale
         node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
-        started, done = time.monotonic(), 0
+        started, done, committed = time.monotonic(), 0, 0
 
         def out_of_time() -> bool:
             return bool(settings.duration) and time.monotonic() - started >= settings.duration
+
+        def may_go_on() -> bool:
+            """Whether the next step may begin at once (the main loop's checks, but for the robot away)."""
+            if stop.is_set() or halted.is_set() or not cycle.may_begin or settings.step_interval:
+                return False
+            return not (settings.steps and done >= settings.steps) and not out_of_time()
+
+        def finish_step() -> None:
+            """Commit the step the cycle settled (under ``cycle_lock``): the record is durable before
+            anyone hears of it."""
+            nonlocal done, degraded, committed
+            record = cycle.finished
+            assert record is not None and cycle.phase is Phase.DONE
+            if committed == record.step:
+                return
+            store.commit(learner, record)
+            publishers["step"].put(record)
+            committed = record.step
+            done += 1
+            degraded += record.degraded
+            node.last_step = record.step
+            if not settings.quiet:
+                print(describe_step(record, catalogue.categories), flush=True)
 
         def say(line: str) -> None:
             log.info("%s", line)
@@ -200,32 +229,28 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 )
             with cycle_lock:
                 publish(cycle.begin(time.monotonic()))
-            while not stop.is_set():
+            while True:  # until the step is over; Zenoh's thread may take it, and those after it, meanwhile
                 with cycle_lock:
-                    if cycle.phase not in (Phase.ACTING, Phase.SENSING):
+                    phase = cycle.phase
+                    if phase in (Phase.ACTING, Phase.SENSING) and stop.is_set():
+                        halted.set()  # stopped mid-step
+                        break
+                    if phase not in (Phase.ACTING, Phase.SENSING):
+                        if phase is Phase.DONE:
+                            finish_step()  # unless Zenoh's thread did
                         break
                     deadline = cycle.deadline
                 assert deadline is not None
                 if not feed(min(deadline - time.monotonic(), 0.2)):
                     with cycle_lock:
                         publish(cycle.expire(time.monotonic()))
-            with cycle_lock:
-                if cycle.phase in (Phase.ACTING, Phase.SENSING):
-                    halted.set()  # stopped mid-step
-                record = cycle.finished if cycle.phase is Phase.DONE else None
-            if cycle.phase is Phase.IDLE and not stop.is_set():
+            if phase is Phase.IDLE and not stop.is_set():
                 log.warning("the robot went away during step %d; it will be taken again", cycle.step)
                 continue
-            if record is None:
+            if phase is Phase.AWAY:
+                continue  # Zenoh's thread finished a step and found the robot away: the loop waits for it
+            if phase is not Phase.DONE:
                 break  # stopped mid-step: nothing of it was learned or saved
-            # the record is durable before anyone hears of it
-            store.commit(learner, record)
-            publishers["step"].put(record)
-            done += 1
-            degraded += record.degraded
-            node.last_step = record.step
-            if not settings.quiet:
-                print(describe_step(record, catalogue.categories), flush=True)
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
         with cycle_lock:
