@@ -203,7 +203,19 @@ def run_actuator_service(
             if reason is not None:
                 safety(reason)
 
-        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
+        # a back-end that performs in microseconds (the simulated one with no duration) is driven on
+        # Zenoh's thread: the hand-over to the main thread would cost more than the action
+        instant = bool(getattr(backend, "instant", False))
+        loop_lock = threading.Lock()
+
+        def on_command(command: ActionCommand) -> None:
+            if not instant:
+                commands.put_nowait(command)
+                return
+            with loop_lock:
+                publish(loop.take([command], time.monotonic(), stopping=stop.is_set()))
+
+        node.subscribe(keys.action(robot), ActionCommand, on_command)
         node.subscribe(keys.control(robot), ControlCommand, on_control)
         node.watch_alive(on_liveliness)
 
@@ -227,8 +239,10 @@ def run_actuator_service(
                     batch.append(commands.get_nowait())
                 except queue.Empty:
                     break
-            publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
-        publish(loop.settle("stopping"))
+            with loop_lock:
+                publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
+        with loop_lock:
+            publish(loop.settle("stopping"))
         watcher.join(timeout=2 * POLL_SECONDS)
     return 0
 
@@ -256,9 +270,9 @@ def serve_fleet(
         # a simulated action that takes no time is performed where its command arrives, on Zenoh's
         # thread (a hand-over to the main thread cost the step a thread switch); one that takes time
         # (options seconds_per_motion, seconds_per_word) is performed on the main thread
-        at_once = all(getattr(core.backend, "at_once", False) for core in cores.values())
+        instant = all(getattr(core.backend, "instant", False) for core in cores.values())
         commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
-        node.subscribe(any_robot(keys.action("x")), ActionCommand, perform if at_once else commands.put_nowait)
+        node.subscribe(any_robot(keys.action("x")), ActionCommand, perform if instant else commands.put_nowait)
         node.publishes(any_robot(keys.done("x", name)))
         for robot in cores:
             node.add(robot)

@@ -22,8 +22,8 @@ class SimulatedArms:
         self._stop = threading.Event()
 
     @property
-    def at_once(self) -> bool:
-        """A motion takes no time: a fleet performs it on Zenoh's thread (``actuator_service.serve_fleet``)."""
+    def instant(self) -> bool:
+        """A motion takes no time: the service may perform it on Zenoh's thread."""
         return not self.seconds_per_motion
 
     def __enter__(self) -> SimulatedArms:

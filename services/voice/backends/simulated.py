@@ -15,8 +15,8 @@ class SimulatedSpeaker:
         self.said: list[str] = []
 
     @property
-    def at_once(self) -> bool:
-        """Saying takes no time: a fleet says it on Zenoh's thread (``actuator_service.serve_fleet``)."""
+    def instant(self) -> bool:
+        """Saying takes no time: the service may say it on Zenoh's thread."""
         return not self.seconds_per_word
 
     def __enter__(self) -> SimulatedSpeaker:
