@@ -114,3 +114,25 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
                 "subscriptions": (keys.sense("r1", "talk"),),
             }
         listener.undeclare()
+
+
+def test_the_publishers_of_the_keys_named_by_publishes_are_declared_with_their_robot_before_any_put() -> None:
+    """A first put would declare its publisher in the middle of a robot's step (at 1,000 robots that
+    held up every other robot's step): ``publishes`` has ``add`` declare them, for robots already
+    served too, and ``remove`` undeclare them."""
+    with (
+        loopback_router(adminspace=True) as endpoint,
+        open_session(BusSettings(mode="client", connect=(endpoint,))) as other,
+        FleetNode("audio", load_config(environ={}, overrides={"bus.connect": [endpoint]})) as node,
+    ):
+        zid = str(node.session.zid())
+        node.add("r1")
+        node.publishes(any_robot(keys.reading("x", "talk")))
+        node.add("r2")
+        talk = {robot: keys.reading(robot, "talk") for robot in ("r1", "r2")}
+        assert node.declared("r1")["publishers"] == (talk["r1"],)
+        assert node.declared("r2")["publishers"] == (talk["r2"],)
+        wait_until(lambda: published_keys(other, zid) == set(talk.values()), 10, "both publishers, no put made")
+        node.remove("r1")
+        assert node.declared("r1")["publishers"] == ()
+        wait_until(lambda: published_keys(other, zid) == {talk["r2"]}, 10, "r1's publisher undeclared")
