@@ -32,6 +32,7 @@ MOMENTS: dict[str, tuple[str, float]] = {
 #: durable, and the state saved every step: a kill can land in the state's save as well as in the log's
 LEARNER = {"learner__durable": True, "learner__checkpoint_seconds": 0.0}
 
+
 def run(work_dir: Path, quick: bool) -> FaultReport:
     rounds = 1 if quick else 3
     folder = work_dir / "learner-kill"
