@@ -61,10 +61,12 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
                 time.sleep(downtime)
                 if not learner.running():
                     raise RuntimeError(f"the learner stopped while {target} was away:\n{learner.log_text()}")
+                # away: the steps settled before the restart began (one settled while it starts may use it)
+                restarting_wall = time.time()
                 processes[target] = robot.start(target, log_name=f"{target}-{round_ + 1}")
                 back, back_wall = time.monotonic(), time.time()
                 while_away.setdefault(target, []).extend(
-                    r for r in robot.steps() if under_way < r.step and r.time < back_wall
+                    r for r in robot.steps() if under_way < r.step and r.time < restarting_wall
                 )
 
                 def used_again(back_wall: float = back_wall, target: str = target) -> StepRecord | None:
