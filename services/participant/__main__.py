@@ -63,6 +63,12 @@ def main(config: Config, stop: threading.Event) -> int:
         node.serve(keys.response(robot), recall)
         respond_lock = threading.Lock()
 
+        def send(response: ParticipantResponse) -> None:
+            answered[response.step] = response
+            answered.pop(response.step - RECALL_STEPS, None)
+            publisher.put(response)
+            node.last_step = response.step
+
         def answer(command: ActionCommand) -> None:
             with respond_lock:
                 if stop.is_set():  # the session is closing: a put now would fail
@@ -71,10 +77,7 @@ def main(config: Config, stop: threading.Event) -> int:
                 if response is None:
                     node.counters.count_stale()
                     return
-                answered[response.step] = response
-                answered.pop(response.step - RECALL_STEPS, None)
-                publisher.put(response)
-                node.last_step = command.step
+                send(response)
 
         if not settings.paced:
             # in simulated time an answer takes microseconds: given on Zenoh's thread, it saves the hand-over
@@ -92,10 +95,7 @@ def main(config: Config, stop: threading.Event) -> int:
                 continue
             if stop.wait(response.talk_seconds):
                 break
-            answered[response.step] = response
-            answered.pop(response.step - RECALL_STEPS, None)
-            publisher.put(response)
-            node.last_step = command.step
+            send(response)
     return 0
 
 

@@ -75,18 +75,23 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
             def reached(messages: list[Any], step: int) -> set[str]:
                 return {m.robot for m in list(messages) if m.step == step}
 
-            until(
-                lambda: put(("r1", "r2"), 1),
-                lambda: reached(heard, 1) == reached(readings, 1) == {"r1", "r2"},
-                "both robots' messages each way",
-            )
-            assert published_keys(other, zid) == set(talk.values())
-            assert robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r1", "r2"}
-            assert robots_with(other, keys.status("*", "audio")) == {"r1", "r2"}
-            assert node.declared("r1") == {
-                "publishers": (talk["r1"],),
-                "subscriptions": (keys.sense("r1", "talk"),),
-            }
+            def both_served(step: int, status: bool = True) -> None:
+                """Each robot's messages get through both ways, and r1 is declared on Zenoh."""
+                until(
+                    lambda: put(("r1", "r2"), step),
+                    lambda: reached(heard, step) == reached(readings, step) == {"r1", "r2"},
+                    f"both robots' messages each way (step {step})",
+                )
+                assert published_keys(other, zid) == set(talk.values())
+                assert robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r1", "r2"}
+                if status:
+                    assert robots_with(other, keys.status("*", "audio")) == {"r1", "r2"}
+                assert node.declared("r1") == {
+                    "publishers": (talk["r1"],),
+                    "subscriptions": (keys.sense("r1", "talk"),),
+                }
+
+            both_served(1)
 
             counted = node.status("r1").received
             node.remove("r1")
@@ -102,17 +107,7 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
             assert node.status("r1").received == counted  # nothing of r1's counted either
 
             node.add("r1")
-            until(
-                lambda: put(("r1", "r2"), 3),
-                lambda: reached(heard, 3) == reached(readings, 3) == {"r1", "r2"},
-                "both robots' messages each way again",
-            )
-            assert published_keys(other, zid) == set(talk.values())
-            assert robots_with(other, keys.alive("*", "audio"), liveliness=True) == {"r1", "r2"}
-            assert node.declared("r1") == {
-                "publishers": (talk["r1"],),
-                "subscriptions": (keys.sense("r1", "talk"),),
-            }
+            both_served(3, status=False)
         listener.undeclare()
 
 

@@ -42,3 +42,9 @@ def test_a_sensor_or_actuator_process_loads_no_learner_and_no_participant(servic
     loaded = modules_after_import(f"services.{service}.__main__")
     assert f"services.{service}.__main__" in loaded and "zenoh" in loaded  # it is a bus process
     assert sorted(m for m in loaded if m.startswith(FORBIDDEN)) == []
+
+
+@pytest.mark.parametrize("module", ["services.learner.service", "services.audio.__main__"])
+def test_no_service_maps_openssl(module: str) -> None:
+    """The catalogue's digest uses CPython's own SHA-256: hashlib's ``_hashlib`` maps libcrypto (3.4 MiB of RSS)."""
+    assert "_hashlib" not in modules_after_import(module)

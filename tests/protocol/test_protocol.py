@@ -157,6 +157,13 @@ def test_zenoh_config_is_explicit_with_multicast_off() -> None:
 
 
 @pytest.mark.parametrize(
+    ("settings", "qos"), [({}, "false"), ({"qos": True}, "true"), ({"qos": True, "lowlatency": True}, "false")]
+)
+def test_zenohs_qos_queues_are_off_unless_asked_for(settings: dict[str, bool], qos: str) -> None:
+    assert zenoh_config(BusSettings(**settings)).get_json("transport/unicast/qos/enabled") == qos
+
+
+@pytest.mark.parametrize(
     ("connect", "mode"),
     [
         ((), "peer"),
