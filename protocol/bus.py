@@ -165,6 +165,13 @@ class Counters:
         with self._lock:
             return dict(self.received), dict(self.dropped), self.stale
 
+    def forget(self, prefix: str) -> None:
+        """Drop the counts of every key under ``prefix`` (a robot no longer served)."""
+        with self._lock:
+            for table in (self.received, self.dropped, self._warned_at, self._unwarned):
+                for key in [k for k in table if k.startswith(prefix)]:
+                    del table[key]
+
 
 class TypedPublisher:
     """Publishes messages on one key; BLOCK congestion control (DROP loses messages at full rate)."""

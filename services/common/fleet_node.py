@@ -107,6 +107,8 @@ class FleetNode:
             token = self._tokens.pop(robot, None)
             publishers = self._publishers.pop(robot, {})
             keyexprs = self._keyexprs.pop(robot, [])
+            self.last_step.pop(robot, None)
+        self.counters.forget(f"{keys.prefix(robot)}/")
         for publisher in publishers.values():
             publisher.undeclare()
         for keyexpr in keyexprs:
@@ -197,15 +199,19 @@ class FleetNode:
     def put(self, key: str, message: Any) -> None:
         """Publish ``message`` on ``key`` (``manami/<robot>/...``) through the key's publisher, declared
         with its robot (``publishes``) or else on its first use, and undeclared with its robot; BLOCK
-        congestion control, as every manami publisher."""
+        congestion control, as every manami publisher. For a robot not served (a late answer after
+        ``remove``) it is a plain put: a publisher kept for it would outlive the robot."""
         robot = keys.robot_of_key(key)
         publisher = self._publishers.get(robot, {}).get(key)
         if publisher is None:
             with self._lock:
-                publisher = self._publishers.setdefault(robot, {}).get(key)
-                if publisher is None:
-                    publisher = self._declare_publisher(key)
-                    self._publishers[robot][key] = publisher
+                served = self._publishers.get(robot)
+                publisher = None if served is None else served.get(key)
+                if publisher is None and served is not None:
+                    publisher = served[key] = self._declare_publisher(key)
+            if publisher is None:
+                self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+                return
         publisher.put(encode(message))
 
     def publisher(self, key: str) -> Callable[[Any], None]:

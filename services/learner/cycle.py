@@ -256,13 +256,16 @@ class InteractionCycle:
             return self.away
         if self.phase not in (Phase.IDLE, Phase.DONE):
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
-        away = robot_away(self.alive, self.expected, self.sensors, self.actuators)
+        away = self._robot_away()
         if away is not None:
             self._before_away, self.phase, self.away = self.phase, Phase.AWAY, away
         return away
 
+    def _robot_away(self) -> str | None:
+        return robot_away(self.alive, self.expected, self.sensors, self.actuators)
+
     def _back_if_reachable(self) -> None:
-        self.away = robot_away(self.alive, self.expected, self.sensors, self.actuators)
+        self.away = self._robot_away()
         if self.away is None:
             self.phase = self._before_away
 
@@ -277,7 +280,7 @@ class InteractionCycle:
             return []
         if event.up:
             return []
-        if self.phase in (Phase.ACTING, Phase.SENSING) and robot_away(self.alive, self.expected) is not None:
+        if self.phase in (Phase.ACTING, Phase.SENSING) and self._robot_away() is not None:
             self._abandon()
             return []
         if self.phase is Phase.ACTING and event.service in self._pending_actuators:

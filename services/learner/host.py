@@ -10,7 +10,8 @@ Nothing a session does waits on another. Each session's events are handled under
 right where they arrive (Zenoh's thread: no hand-over to another thread, which is a step's largest
 cost after the bus itself); deadlines and paced starts are kept in one timer heap; a step's record
 is committed (the log fsynced) by a small pool of writer threads, after which it is published and the
-session's next step begins. A session whose handling raises is stopped and counted, the rest go on;
+session's next step begins; the state's checkpoint is written after that, so it is no part of a
+step (the log already holds the step, and a crash before the checkpoint replays it). A session whose handling raises is stopped and counted, the rest go on;
 a bad payload is dropped and counted at the bus's edge (``FleetNode``); a robot whose sensors are
 dead gets its neutral readings at its own deadlines.
 
@@ -409,7 +410,8 @@ class LearnerHost:
             print(f"{session.robot:>10} {line}", flush=True)
 
     def _commit(self, session: Session, record: StepRecord) -> None:
-        """On a writer thread: make the record durable, publish it, then go on with the next step.
+        """On a writer thread: make the record durable, publish it, go on with the next step, then
+        save the state if a checkpoint is due.
 
         The store is written outside the session's lock (nothing else touches it while the session
         waits for its commit), so an event for it meanwhile holds up no thread."""
@@ -417,7 +419,7 @@ class LearnerHost:
             with session.io_lock:
                 if session.waiting != "commit":
                     return  # removed meanwhile
-                session.store.commit(session.cycle.learner, record)
+                session.store.commit(session.cycle.learner, record, defer=True)
         except Exception as exc:
             self._guarded(session, lambda error=exc: self._raise(error))  # type: ignore[misc]
             return
@@ -441,6 +443,11 @@ class LearnerHost:
                 self._begin(session)
 
         self._guarded(session, work)
+        try:  # the state's checkpoint once the step is told and the next one under way: it is no part of the step
+            with session.io_lock:
+                session.store.save_due()
+        except Exception as exc:
+            self._guarded(session, lambda error=exc: self._raise(error))  # type: ignore[misc]
 
     @staticmethod
     def _raise(exc: BaseException) -> None:

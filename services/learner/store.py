@@ -5,7 +5,9 @@ appended to the log (fsynced when durable: the one fsync of a step); then, at mo
 ``checkpoint_seconds`` (and when the store closes), the learner state, with the record inside it,
 replaces the checkpoint atomically without an fsync of its own. At a person's pace (a step every
 few seconds) that is every step; a session running flat out skips the rename, which costs more
-than the rest of a step's disk work. A crash before the next checkpoint, or a power cut that loses
+than the rest of a step's disk work. A caller that must not hold the step up by the state's write
+(the learner host) commits with ``defer`` and writes the due checkpoint with ``save_due`` once the
+next step is under way. A crash before the next checkpoint, or a power cut that loses
 the state's newest write, leaves the log ahead of the state, and the next ``open`` replays the
 later steps onto it, which gives exactly the state the run had; a state file a power cut left empty
 or torn is set aside and the whole log replayed onto a fresh learner. A torn last line of the log is
@@ -63,6 +65,7 @@ class SessionStore:
         self._saved_at = -float("inf")
         #: the state of the last step committed while no checkpoint was due (``flush`` and ``close`` save it)
         self._unsaved: Checkpoint | None = None
+        self._due = False  # ``_unsaved`` is a checkpoint due that ``commit(defer=True)`` left for ``save_due``
         self.steplog: StepLog | None = None
         #: what ``open`` had to mend: a torn line cut (bytes), a record re-appended, lines set aside
         self.repaired_bytes = 0
@@ -109,30 +112,41 @@ class SessionStore:
             f"step {learner.step}; the log is missing steps, so this folder does not belong together"
         )
 
-    def commit(self, learner: Learner, record: StepRecord, save: bool = True) -> None:
+    def commit(self, learner: Learner, record: StepRecord, save: bool = True, defer: bool = False) -> None:
         """Close one step: log the record (durable: fsynced), then save the state when a checkpoint
-        is due (``checkpoint_seconds``; never when ``save`` is False: the caller saves at the end)."""
+        is due (``checkpoint_seconds``; never when ``save`` is False: the caller saves at the end).
+
+        ``defer``: a due checkpoint is kept for ``save_due``, which the caller runs once it has told
+        others of the step, so the state's write is not part of the step (the log already holds it)."""
         if self.steplog is None:
             raise RuntimeError("SessionStore.commit before open")
         self.steplog.append(record)
         if not save:
             return
         now = self._clock()
-        if now - self._saved_at >= self.checkpoint_seconds:
+        due = now - self._saved_at >= self.checkpoint_seconds
+        if due and not defer:
             self.checkpointer.save(learner, last_record=record)
             self._saved_at, self._unsaved = now, None
         else:  # a copy: by the time it is saved the learner may be in its next step
             self._unsaved = snapshot(learner, record)
+            self._due = self._due or due
+
+    def save_due(self) -> None:
+        """After ``commit(..., defer=True)``: write the checkpoint if one was due."""
+        if self._due:
+            self.flush()
 
     def flush(self) -> None:
         """Save the state of the last step committed, if it is not saved yet."""
         if self._unsaved is not None:
             self.checkpointer.write(self._unsaved)
             self._saved_at, self._unsaved = self._clock(), None
+        self._due = False
 
     def save(self, learner: Learner) -> None:
         self.checkpointer.save(learner)
-        self._saved_at, self._unsaved = self._clock(), None
+        self._saved_at, self._unsaved, self._due = self._clock(), None, False
 
     def close(self) -> None:
         """Save what is not saved yet and close the log."""

@@ -93,8 +93,12 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
 
             both_served(1)
 
-            counted = node.status("r1").received
+            assert node.status("r1").received and node.status("r1").step == 0
+            node.last_step["r1"] = 1
             node.remove("r1")
+            # what the node counted of r1 goes with it (a host whose robots come and go does not grow)
+            status = node.status("r1")
+            assert (status.received, status.dropped, status.step) == ({}, {}, 0) and "r1" not in node.last_step
             assert node.declared("r1") == {"publishers": (), "subscriptions": ()} and node.robots == {"r2"}
             wait_until(lambda: published_keys(other, zid) == {talk["r2"]}, 10, "r1's publisher undeclared")
             wait_until(
@@ -104,10 +108,14 @@ def test_a_removed_robot_has_no_token_publisher_or_subscription_left_and_is_serv
             # r1's request put first, r2's after it on the same link: once r2's is in, r1's was dropped
             until(lambda: put(("r2",), 2), lambda: "r2" in reached(heard, 2), "r2's request after r1 left")
             assert reached(heard, 2) == {"r2"}
-            assert node.status("r1").received == counted  # nothing of r1's counted either
+            assert node.status("r1").received == {}  # nothing of r1's counted either
+            # a late answer for r1 still goes out, through no publisher kept for it
+            until(lambda: put(("r1",), 3), lambda: "r1" in reached(readings, 3), "a put for r1 after it left")
+            assert node.declared("r1") == {"publishers": (), "subscriptions": ()}
+            assert published_keys(other, zid) == {talk["r2"]}
 
             node.add("r1")
-            both_served(3, status=False)
+            both_served(4, status=False)
         listener.undeclare()
 
 

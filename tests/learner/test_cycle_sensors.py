@@ -12,7 +12,7 @@ from protocol import services
 from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, Message, SenseRequest, TalkReading
 from protocol.sensors import SENSORS, SensorSpec
 from services.learner.algorithms import FracQLearning
-from services.learner.cycle import Deadlines, InteractionCycle, Phase, robot_away
+from services.learner.cycle import Deadlines, InteractionCycle, Liveliness, Phase, robot_away
 from services.learner.service import subscriptions
 
 
@@ -71,6 +71,18 @@ def test_the_robot_is_away_only_when_every_sensor_of_the_table_is() -> None:
     expected = (*WITH_TOUCH.services, "motion")
     assert robot_away({"touch", "motion"}, expected, WITH_TOUCH) is None
     assert robot_away({"motion"}, expected, WITH_TOUCH) == "no sensor is alive (audio, range, vision, touch)"
+
+
+def test_a_step_goes_on_while_the_fourth_sensor_alone_is_alive() -> None:
+    alive = set(ALIVE)
+    cycle = InteractionCycle(FracQLearning(seed=3), "r1", Deadlines(grace=0.5), alive, sensors=WITH_TOUCH)
+    cycle.begin(0.0)
+    alive -= {"audio", "range", "vision"}
+    assert cycle.handle(Liveliness("vision", up=False), 0.1) == []
+    assert cycle.phase is Phase.ACTING and cycle.abandoned == 0  # touch still sees the answer
+    alive.discard("touch")
+    assert cycle.handle(Liveliness("touch", up=False), 0.2) == []
+    assert cycle.phase is Phase.IDLE and cycle.abandoned == 1
 
 
 def test_the_learner_subscribes_to_the_fourth_sensor_from_the_table() -> None:

@@ -12,11 +12,11 @@ from services.learner.store import SessionStore
 from services.participant import SimulatedPerson
 
 
-def steps(store, learner, n, person):
+def steps(store, learner, n, person, defer=False):
     for _ in range(n):
         choice = learner.choose(learner.state)
         r = person.respond(choice.action)
-        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion))
+        store.commit(learner, settle_step(learner, choice, r.talk_seconds, r.distance_cm, r.emotion), defer=defer)
 
 
 def logged(store):
@@ -160,6 +160,26 @@ def test_the_state_is_saved_at_most_once_a_checkpoint_interval_and_on_close(tmp_
     assert saved == [1, 1, 1, 4, 4] and logged(store) == [1, 2, 3, 4, 5]
     store.close()
     assert saved_step(store) == 5
+
+
+def test_a_deferred_checkpoint_is_written_by_save_due_with_the_committed_steps_state(tmp_path):
+    times = iter([0.0, 0.01, 0.5, 1.01, 1.02])  # the clock at each commit and each checkpoint written
+    store = SessionStore(tmp_path, "frac", checkpoint_seconds=1.0, clock=lambda: next(times))
+    learner, _ = store.open(FracQLearning(seed=4))
+    person = SimulatedPerson(learner.catalogue, seed=5)
+    saved, states = [], []
+    for _ in range(3):
+        steps(store, learner, 1, person, defer=True)
+        states.append(learner.to_state())
+        saved.append(store.checkpointer.path.exists() and saved_step(store))
+        learner.choose(learner.state)  # the next step has begun before the checkpoint is written
+        store.save_due()
+        saved.append(saved_step(store))
+    # commits 1 (the first) and 3 (1.0 s after the first checkpoint) were due: written by save_due, not commit
+    assert saved == [False, 1, 1, 1, 1, 3] and logged(store) == [1, 2, 3]
+    assert load_learner(store.checkpointer.path).to_state() == states[2]
+    store.close()
+    assert saved_step(store) == 3
 
 
 def test_a_crash_between_checkpoints_resumes_exactly_from_the_log(tmp_path):
