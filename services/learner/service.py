@@ -106,6 +106,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                         finish_step()
                         if may_go_on() and cycle.wait_if_away() is None:
                             publish(cycle.begin(time.monotonic()))
+                            store.save_due()  # the checkpoint once the next step is under way
                             return
                     if cycle.phase not in (Phase.ACTING, Phase.SENSING):
                         with contextlib.suppress(queue.Full):  # a flood: the main thread looks again within 0.2 s
@@ -155,7 +156,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             assert record is not None and cycle.phase is Phase.DONE
             if committed == record.step:
                 return
-            store.commit(learner, record)
+            store.commit(learner, record, defer=True)  # the state's checkpoint: save_due, after the step
             publishers["step"].put(record)
             committed = record.step
             done += 1
@@ -251,6 +252,8 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 continue  # Zenoh's thread finished a step and found the robot away: the loop waits for it
             if phase is not Phase.DONE:
                 break  # stopped mid-step: nothing of it was learned or saved
+            with cycle_lock:
+                store.save_due()
             if settings.step_interval and stop.wait(settings.step_interval):
                 break
         with cycle_lock:
