@@ -36,7 +36,7 @@ def test_the_newest_command_of_a_batch_is_performed_the_older_ones_are_stale() -
     done, pose = loop.take([command(1), command(2, DANCE), command(3)], now=1.0)
     assert done == ActuatorDone(robot="r1", step=3, service="motion")
     assert isinstance(pose, ArmsPose) and pose.reason == "done" and pose.at_rest and pose.step == 3
-    assert arms.performed == [Motion.WAVE_RIGHT] and loop.core.stale == 2
+    assert list(arms.performed) == [Motion.WAVE_RIGHT] and loop.core.stale == 2
 
 
 def test_a_command_before_a_safety_event_is_not_performed() -> None:
@@ -44,14 +44,14 @@ def test_a_command_before_a_safety_event_is_not_performed() -> None:
     out = loop.take([command(4), SafetyEvent("learner lost"), command(5, DANCE)], now=2.0)
     assert [type(m) for m in out] == [ArmsPose, ActuatorDone, ArmsPose]
     assert out[0].reason == "learner lost" and out[1].step == 5
-    assert arms.performed == [Motion.FLAP] and loop.core.stale == 1
+    assert list(arms.performed) == [Motion.FLAP] and loop.core.stale == 1
     (only_safe,) = loop.take([command(6), SafetyEvent("learner lost")], now=3.0)
-    assert only_safe.reason == "learner lost" and arms.performed == [Motion.FLAP] and loop.core.stale == 2
+    assert only_safe.reason == "learner lost" and list(arms.performed) == [Motion.FLAP] and loop.core.stale == 2
 
 
 def test_nothing_is_performed_while_stopping() -> None:
     loop, arms = make_loop()
-    assert loop.take([command(1)], now=1.0, stopping=True) == [] and arms.performed == []
+    assert loop.take([command(1)], now=1.0, stopping=True) == [] and list(arms.performed) == []
 
 
 def test_the_idle_rest_is_due_once_per_quiet_spell() -> None:

@@ -18,6 +18,7 @@ from services.common.participant_feed import ParticipantFeed
 from services.common.sensors import Arms, DistanceSensor, EmotionSensor, Speaker, TalkSensor
 from services.common.service import make_backend
 from services.motion.backends import BACKENDS as MOTION
+from services.motion.backends.simulated import REMEMBERED, SimulatedArms
 from services.motion.core import MotionCore
 from services.participant.core import ParticipantCore
 from services.participant.person import PersonParams
@@ -26,6 +27,7 @@ from services.range.core import RangeCore
 from services.vision.backends import BACKENDS as VISION
 from services.vision.core import VisionCore
 from services.voice.backends import BACKENDS as VOICE
+from services.voice.backends.simulated import SimulatedSpeaker
 from services.voice.core import VoiceCore
 
 CATALOGUE = load_catalogue()
@@ -134,9 +136,21 @@ def test_motion_performs_then_rests_and_voice_says_the_words() -> None:
     arms = make_backend("motion", load_config(environ={}), MOTION)
     done = MotionCore("r1", arms).handle(command(dance.id, step=4))
     assert (done.step, done.service, done.ok) == (4, "motion", True)
-    assert arms.performed == [dance.motion] and arms.position is Motion.REST
+    assert list(arms.performed) == [dance.motion] and arms.position is Motion.REST
     speaker = make_backend("voice", load_config(environ={}), VOICE)
-    assert VoiceCore("r1", speaker).handle(command(dance.id)).ok and speaker.said == [dance.id]
+    assert VoiceCore("r1", speaker).handle(command(dance.id)).ok and list(speaker.said) == [dance.id]
+
+
+def test_the_simulated_actuators_remember_only_their_last_actions() -> None:
+    """A long demo or a fleet flat out must not grow: the last ``REMEMBERED`` are kept."""
+    arms, speaker = SimulatedArms(), SimulatedSpeaker()
+    dance, other = CATALOGUE.actions[0], CATALOGUE.actions[1]
+    for i in range(REMEMBERED + 2):
+        action = other if i >= 2 else dance
+        arms.perform(action.motion)
+        speaker.say(action)
+    assert len(arms.performed) == len(speaker.said) == REMEMBERED
+    assert set(speaker.said) == {other.id} and set(arms.performed) == {other.motion}
 
 
 def test_an_actuator_failure_is_reported_not_raised() -> None:

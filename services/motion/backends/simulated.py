@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import logging
 import threading
+from collections import deque
 
 from protocol.catalogue import Motion
 from services.motion.choreography import REST_ANGLE, choreography
 
 log = logging.getLogger(__name__)
+
+#: how many of the last motions ``performed`` keeps
+REMEMBERED = 1000
 
 
 class SimulatedArms:
@@ -16,7 +20,7 @@ class SimulatedArms:
         if seconds_per_motion < 0:
             raise ValueError(f"seconds_per_motion must be 0 or more, not {seconds_per_motion}")
         self.seconds_per_motion = seconds_per_motion
-        self.performed: list[Motion] = []
+        self.performed: deque[Motion] = deque(maxlen=REMEMBERED)  # the last ones, for tests: a long run must not grow
         self.position = Motion.REST
         self._angles = (REST_ANGLE, REST_ANGLE)
         self._stop = threading.Event()

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import time
+from collections import deque
 
 from protocol.catalogue import Action
+
+#: how many of the last actions ``said`` keeps
+REMEMBERED = 1000
 
 
 class SimulatedSpeaker:
@@ -12,7 +16,7 @@ class SimulatedSpeaker:
         if seconds_per_word < 0:
             raise ValueError(f"seconds_per_word must be 0 or more, not {seconds_per_word}")
         self.seconds_per_word = seconds_per_word
-        self.said: list[str] = []
+        self.said: deque[str] = deque(maxlen=REMEMBERED)  # the last ones, for tests: a long run must not grow
 
     @property
     def instant(self) -> bool:
