@@ -182,6 +182,16 @@ def ping_pong(count: int, warmup: int = 100) -> list[float]:
                     process.stdout.close()
 
 
+#: a raw chain with no end by then has stalled (zenoh 1.10's lowlatency transport, about 1 run in 10 here)
+RAW_CHAIN_SECONDS = 60.0
+#: times a stalled raw chain is run again
+RAW_CHAIN_TRIES = 3
+
+
+class RawChainStalled(RuntimeError):
+    pass
+
+
 def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
     """The step's 16 messages over 7 raw Zenoh peer processes and a router (``bench._raw_chain``)."""
     from services.up.processes import wait_for_port
@@ -208,7 +218,10 @@ def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
             assert process.stdout is not None and process.stdout.readline().strip() == "ready"
         learner = start("learner", str(warmup + steps), str(folder / "raw-steps.log"))
         processes.append(learner)
-        out, _ = learner.communicate(timeout=600)
+        try:
+            out, _ = learner.communicate(timeout=RAW_CHAIN_SECONDS + steps * 0.01)
+        except subprocess.TimeoutExpired:
+            raise RawChainStalled(f"the raw chain has not ended in {RAW_CHAIN_SECONDS + steps * 0.01:g} s") from None
         if learner.returncode != 0:
             raise RuntimeError(f"the raw chain's learner exited with {learner.returncode}")
         times = [float(line) for line in out.split()]
@@ -254,7 +267,14 @@ def main(argv: list[str] | None = None) -> int:
         # drifts, and each ratio compares two runs made side by side
         ratios, chains, durables = [], [], []
         for round_ in range(1, args.rounds + 1):
-            chain = raw_chain(folder / f"raw-{round_}", args.steps, args.warmup)
+            for attempt in range(1, RAW_CHAIN_TRIES + 1):
+                try:
+                    chain = raw_chain(folder / f"raw-{round_}-{attempt}", args.steps, args.warmup)
+                    break
+                except RawChainStalled as stalled:
+                    print(f"round {round_}: {stalled} (stalled); run again", flush=True)
+            else:
+                raise RawChainStalled(f"the raw chain stalled {RAW_CHAIN_TRIES} times in a row")
             deltas, rss = run_session(folder / f"durable-{round_}", args.steps, args.warmup, True)
             chain_median, median = statistics.median(chain), statistics.median(deltas)
             chains.append(chain)

@@ -77,6 +77,60 @@ class SensorCore:
         return reading
 
 
+#: how long a simulated request waits for its pushed response before the main thread takes it (and
+#: asks the participant for the response: a service just restarted may have missed the push); also
+#: how often it looks
+PUSH_GRACE = 0.05
+
+
+class Parked(NamedTuple):
+    deadline: float
+    request: SenseRequest
+
+
+class ParkedRequests:
+    """Simulated sense requests whose participant response is not in yet, one a robot.
+
+    The response's arrival answers its request at once, on the thread it arrives on (a request
+    often comes before its response: the action reaches the participant and, through the actuators
+    and the learner, the first sensor at about the same time; handing it to the main thread cost
+    that step a thread switch). Parked past its deadline, a request is the caller's: ``expired``
+    takes it out, so that one answer only is ever given."""
+
+    def __init__(self, feeds: Mapping[str, ParticipantFeed]) -> None:
+        self.feeds = feeds
+        self._lock = (
+            threading.Lock()
+        )  # the feeds with ``_waiting``: a request and its response may arrive on two threads
+        self._waiting: dict[str, Parked] = {}  # robot -> its request whose response is not in yet
+
+    def request(self, request: SenseRequest, deadline: float) -> bool:
+        """Whether ``request`` can be answered now (its response is in); else it waits for it."""
+        with self._lock:
+            if self.feeds[request.robot].has(request.step):
+                return True
+            self._waiting[request.robot] = Parked(deadline, request)
+            return False
+
+    def response(self, response: ParticipantResponse) -> SenseRequest | None:
+        """Keep ``response``; the request it answers, if one waited for it (to be answered now)."""
+        with self._lock:
+            self.feeds[response.robot].put(response)
+            parked = self._waiting.get(response.robot)
+            if parked is None or parked.request.step != response.step:
+                return None
+            del self._waiting[response.robot]
+        return parked.request
+
+    def expired(self, now: float) -> list[Parked]:
+        """Take out the requests that waited past their deadline."""
+        with self._lock:
+            expired = [parked for parked in self._waiting.values() if parked.deadline <= now]
+            for parked in expired:
+                del self._waiting[parked.request.robot]
+        return expired
+
+
 def run_sensor_service(
     config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
 ) -> int:
@@ -104,33 +158,41 @@ def run_sensor_service(
         )
         requests: queue.Queue[tuple[float, SenseRequest]] = inbox()
         publisher = node.publisher(keys.reading(robot, sensor))
-        # a simulated reading whose response is already in takes microseconds: answered on Zenoh's
-        # thread, it saves the hand-over to the main thread; anything that may wait goes there
+        # a simulated reading whose response is in takes microseconds: answered on Zenoh's thread
+        # (the request's or, when the request came first, the response's), it saves the hand-over
+        # to the main thread; anything that may wait goes there
         at_once = isinstance(backend, SimulatedSensor) and not backend.delay
+        parked = ParkedRequests({robot: feed})
+
+        def answer(request: SenseRequest, waited: float = 0.0) -> None:
+            publisher.put(core.handle(request, waited))
+            node.last_step = request.step
 
         def on_request(request: SenseRequest) -> None:
-            if at_once and feed.has(request.step):
-                publisher.put(core.handle(request))
-                node.last_step = request.step
-            else:
+            if not at_once:
                 requests.put_nowait((time.monotonic(), request))
+            elif parked.request(request, time.monotonic() + PUSH_GRACE):
+                answer(request)
+
+        def on_response(response: ParticipantResponse) -> None:
+            waited = parked.response(response)
+            if waited is not None:
+                answer(waited)
 
         node.subscribe(keys.sense(robot, sensor), SenseRequest, on_request)
-        node.subscribe(keys.response(robot), ParticipantResponse, feed.put)
+        node.subscribe(keys.response(robot), ParticipantResponse, on_response)
         node.announce()
+        # a request parked past PUSH_GRACE: its response was missed, the back-end asks for it
+        while at_once and not stop.wait(PUSH_GRACE):
+            for deadline, request in parked.expired(time.monotonic()):
+                answer(request, time.monotonic() - deadline + PUSH_GRACE)
         for arrived, request in drain(requests, stop):
             waited = time.monotonic() - arrived
             if waited >= request.timeout:  # queued behind a slow reading: the learner has given up on it
                 node.counters.count_stale()
                 continue
-            publisher.put(core.handle(request, waited))
-            node.last_step = request.step
+            answer(request, waited)
     return 0
-
-
-class _Waiting(NamedTuple):
-    deadline: float
-    request: SenseRequest
 
 
 def serve_fleet(
@@ -157,8 +219,7 @@ def serve_fleet(
                 f" serves one robot); got {type(backend).__name__}"
             )
         cores[robot] = core_class(robot, backend)
-    waiting: dict[str, _Waiting] = {}  # robot -> its request whose response is not in yet
-    lock = threading.Lock()  # the feeds with ``waiting``: a request and its response may arrive on two threads
+    parked = ParkedRequests(feeds)
     with FleetNode(name, config) as node:
 
         def answer(request: SenseRequest) -> None:
@@ -166,20 +227,13 @@ def serve_fleet(
             node.last_step[request.robot] = request.step
 
         def on_request(request: SenseRequest) -> None:
-            with lock:
-                if not feeds[request.robot].has(request.step):
-                    waiting[request.robot] = _Waiting(time.monotonic() + request.timeout, request)
-                    return
-            answer(request)
+            if parked.request(request, time.monotonic() + request.timeout):
+                answer(request)
 
         def on_response(response: ParticipantResponse) -> None:
-            with lock:
-                feeds[response.robot].put(response)
-                parked = waiting.get(response.robot)
-                if parked is None or parked.request.step != response.step:
-                    return
-                del waiting[response.robot]
-            answer(parked.request)
+            waited = parked.response(response)
+            if waited is not None:
+                answer(waited)
 
         node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, on_request)
         node.subscribe(any_robot(keys.response("x")), ParticipantResponse, on_response)
@@ -187,12 +241,7 @@ def serve_fleet(
         for robot in cores:
             node.add(robot)
         while not stop.wait(POLL_SECONDS):  # what waited past its timeout gets "no reading"
-            now = time.monotonic()
-            with lock:
-                expired = [parked.request for parked in waiting.values() if parked.deadline <= now]
-                for request in expired:
-                    del waiting[request.robot]
-            for request in expired:
+            for _, request in parked.expired(time.monotonic()):
                 node.put(keys.reading(request.robot, sensor), cores[request.robot].reading(request.step, None))
                 node.counters.count_stale()
     return 0
