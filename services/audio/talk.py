@@ -93,7 +93,8 @@ def frame_levels(samples: np.ndarray, frame_length: int) -> np.ndarray:
     """RMS level of each whole frame of ``frame_length`` samples (a partial tail is left out)."""
     count = len(samples) // frame_length
     frames = np.asarray(samples[: count * frame_length], dtype=np.float64).reshape(count, frame_length)
-    return np.sqrt(np.mean(frames * frames, axis=1))
+    levels: np.ndarray = np.sqrt(np.mean(frames * frames, axis=1))
+    return levels
 
 
 def threshold_from_ambient(samples: np.ndarray, rule: TalkRule) -> float:

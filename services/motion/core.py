@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import ClassVar
 
 from protocol import keys
@@ -17,7 +18,7 @@ REST_TOLERANCE = 0.5
 
 class MotionCore(ActuatorCore):
     service = "motion"
-    report_key: ClassVar = staticmethod(keys.pose)
+    report_key: ClassVar[Callable[[str], str] | None] = staticmethod(keys.pose)
     backend: Arms
 
     def perform(self, command: ActionCommand) -> None:

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     setup_logging()
     config = tool_config(args)
     key = keys.everything(config.robot) if args.key == "**" else keys.absolute(config.robot, args.key)
-    inbox: queue.SimpleQueue[tuple[str, int, object, bytes]] = queue.SimpleQueue()
+    inbox: queue.SimpleQueue[tuple[str, int, msgspec.Struct, bytes]] = queue.SimpleQueue()
     bad = 0
 
     def callback(sample: zenoh.Sample) -> None:
@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
                         )
                     writer.add_message(log_channel, log_time=stamp, data=log_json(line), publish_time=stamp)
                     print(f"manami record: {line.name} {line.message}", file=sys.stderr, flush=True)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
     print(
         f"manami record: {written} messages on {len({t for t, _ in channels})} keys to {args.file}"
         + (f"; {bad} payloads were not manami messages" if bad else ""),

@@ -58,23 +58,20 @@ def robot_rows(session: Any, timeout: float) -> list[RobotRow]:
     for robot in sorted(alive):
         answered = statuses.get(robot, [])
         learner = next((s for s in answered if s.service == "learner"), None)
-        rows.append(
-            RobotRow(
-                robot=robot,
-                alive=tuple(sorted(alive[robot])),
-                dropped=sum(sum(s.dropped.values()) for s in answered),
-                **(
-                    {}
-                    if learner is None
-                    else {
-                        "step": learner.step,
-                        "algorithm": learner.algorithm,
-                        "degraded": learner.degraded,
-                        "restarts": learner.restarts,
-                    }
-                ),
-            )
+        row = RobotRow(
+            robot=robot,
+            alive=tuple(sorted(alive[robot])),
+            dropped=sum(sum(s.dropped.values()) for s in answered),
         )
+        if learner is not None:
+            row = msgspec.structs.replace(
+                row,
+                step=learner.step,
+                algorithm=learner.algorithm,
+                degraded=learner.degraded,
+                restarts=learner.restarts,
+            )
+        rows.append(row)
     return rows
 
 

@@ -30,7 +30,7 @@ def astronaut_frame() -> np.ndarray:
     import cv2
     from skimage import data
 
-    photo = cv2.resize(data.astronaut(), (HEIGHT, HEIGHT), interpolation=cv2.INTER_AREA)
+    photo = cv2.resize(data.astronaut(), (HEIGHT, HEIGHT), interpolation=cv2.INTER_AREA)  # type: ignore[no-untyped-call]
     frame = np.full((HEIGHT, WIDTH, 3), 128, dtype=np.uint8)
     left = (WIDTH - HEIGHT) // 2
     frame[:, left : left + HEIGHT] = photo
@@ -46,7 +46,8 @@ def write_y4m(path: Path, rgb: np.ndarray, frames: int = 1, fps: int = 5) -> Pat
     v = 0.5 * r - 0.418688 * g - 0.081312 * b + 128
 
     def half(plane: np.ndarray) -> np.ndarray:
-        return plane.reshape(height // 2, 2, width // 2, 2).mean(axis=(1, 3))
+        halved: np.ndarray = plane.reshape(height // 2, 2, width // 2, 2).mean(axis=(1, 3))
+        return halved
 
     planes = b"".join(np.clip(np.rint(p), 0, 255).astype(np.uint8).tobytes() for p in (y, half(u), half(v)))
     with path.open("wb") as handle:

@@ -91,6 +91,8 @@ class BrowserTalkSensor(PageBackend):
         if not self.feed.wait(ready, deadline):
             return None
         start = self._stream_start()
+        if start is None:  # the page went between ``ready`` and here
+            return None
         if start != self._calibrated_from:
             ambient = [level for _, level in self.feed.heard_levels(start - 1e-9)[: self.calibration_levels]]
             samples = np.concatenate([level_samples(level.rms) for level in ambient])

@@ -26,7 +26,7 @@ def _timestamped_sensor_class() -> type:
     from gpiozero import DistanceSensor
     from gpiozero.exc import DistanceSensorNoEcho
 
-    class TimestampedDistanceSensor(DistanceSensor):  # type: ignore[misc, valid-type]
+    class TimestampedDistanceSensor(DistanceSensor):  # type: ignore[misc]
         """gpiozero's sensor, handing each raw reading (or ``None``: no echo) to ``on_reading``."""
 
         def __init__(self, *args: Any, on_reading: Any, **kwargs: Any) -> None:
@@ -35,7 +35,7 @@ def _timestamped_sensor_class() -> type:
 
         def _read(self) -> float | None:
             try:
-                value = super()._read()
+                value: float | None = super()._read()
             except DistanceSensorNoEcho:
                 # raised instead of warned when warnings are errors; either way: no reading
                 value = None
