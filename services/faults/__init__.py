@@ -32,4 +32,5 @@ def load(name: str) -> Scenario:
     except KeyError:
         raise ValueError(f"no fault scenario {name!r}; there are {', '.join(SCENARIOS)}") from None
     module, _, function = target.partition(":")
-    return getattr(importlib.import_module(module), function)
+    scenario: Scenario = getattr(importlib.import_module(module), function)
+    return scenario

@@ -11,6 +11,7 @@ Recovery: from the link's return to the first whole step settled after it.
 
 from __future__ import annotations
 
+import functools
 import subprocess
 import time
 from pathlib import Path
@@ -19,6 +20,11 @@ from protocol.messages import StepRecord
 from services.faults.report import FaultReport
 from services.faults.session import PROBLEM, ROBOT_SERVICES, check_session, problem_notes
 from services.testing import TestRobot, TwoHosts, wait_until
+
+
+def _says_up(log: Path, name: str) -> bool:
+    """Whether service ``name``'s log says it is up."""
+    return log.exists() and f"{name} up for robot" in log.read_text()
 
 
 def skipped(reason: str) -> FaultReport:
@@ -56,11 +62,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
         )
         for name in ROBOT_SERVICES:
             log = folder / "robot" / "logs" / f"{name}.log"
-            wait_until(
-                lambda log=log, name=name: log.exists() and f"{name} up for robot" in log.read_text(),
-                30,
-                f"{name} on the robot host",
-            )
+            wait_until(functools.partial(_says_up, log, name), 30, f"{name} on the robot host")
         learner = robot.spawn(
             "run",
             "learner",

@@ -35,7 +35,7 @@ def _seconds(values: list[float], pick: str) -> str:
 def table(reports: Iterable[FaultReport]) -> str:
     """The reports as one plain-text table, a total row, and each scenario's notes below it."""
     reports = list(reports)
-    rows = [
+    rows: list[tuple[str, ...]] = [
         (
             r.name,
             str(r.faults_injected),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from protocol import keys
 from protocol.messages import StepRecord
@@ -19,7 +20,7 @@ from services.faults.session import PROBLEM, ROBOT_SERVICES, check_session, prob
 from services.testing import TestRobot, wait_until
 
 TARGETS = (*ROBOT_SERVICES, "router")
-LEARNER = {
+LEARNER: dict[str, Any] = {
     "bus__mode": "client",
     "learner__step_interval": 0.05,
     "learner__deadlines__talk": 1.0,

@@ -23,7 +23,7 @@ class FaceDetector:
         self.scale_factor = at_least(owner, "scale_factor", scale_factor, 1.01)
         self.min_neighbors = whole(owner, "min_neighbors", min_neighbors, low=0)
         self.min_face_size = whole(owner, "min_face_size", min_face_size, low=8)
-        cascade = cv2.data.haarcascades + "haarcascade_frontalface_default.xml"
+        cascade = cv2.data.haarcascades + "haarcascade_frontalface_default.xml"  # type: ignore[attr-defined]
         self._cascade = cv2.CascadeClassifier(cascade)
         if self._cascade.empty():
             raise OptionError(f"{owner}: OpenCV's face cascade {cascade} cannot be loaded")

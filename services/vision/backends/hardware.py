@@ -49,7 +49,9 @@ class CameraEmotionSensor(FrameEmotionSensor):
     ) -> None:
         if device is None:
             raise OptionError(f"{self.owner}: option 'device' must be a camera index or a path")
-        self.device = device_choice(self.owner, "device", device)
+        chosen = device_choice(self.owner, "device", device)
+        assert chosen is not None  # refused above
+        self.device: int | str = chosen
         self.width = whole(self.owner, "width", width, low=32)
         self.height = whole(self.owner, "height", height, low=32)
         self.flush_frames = whole(self.owner, "flush_frames", flush_frames, low=0)

@@ -15,7 +15,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -69,14 +69,14 @@ class _AnalysisWorker:
     process from stopping (a ThreadPoolExecutor's thread would be joined at exit)."""
 
     def __init__(self) -> None:
-        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future, Callable[[], object]] | None] = (
+        self._tasks: queue.SimpleQueue[tuple[concurrent.futures.Future[Any], Callable[[], object]] | None] = (
             queue.SimpleQueue()
         )
         self._thread = threading.Thread(target=self._run, name="vision-analysis", daemon=True)
         self._thread.start()
 
-    def submit(self, task: Callable[[], object]) -> concurrent.futures.Future:
-        future: concurrent.futures.Future = concurrent.futures.Future()
+    def submit(self, task: Callable[[], object]) -> concurrent.futures.Future[Any]:
+        future: concurrent.futures.Future[Any] = concurrent.futures.Future()
         self._tasks.put((future, task))
         return future
 
@@ -119,15 +119,15 @@ class FrameEmotionSensor:
             threads=threads,
         )
         self._worker: _AnalysisWorker | None = None
-        self._pending: concurrent.futures.Future | None = None
-        self._cancelled: concurrent.futures.Future = concurrent.futures.Future()  # done once cancelled
+        self._pending: concurrent.futures.Future[Any] | None = None
+        self._cancelled: concurrent.futures.Future[Any] = concurrent.futures.Future()  # done once cancelled
 
     def cancel(self) -> None:
         """End the wait for an analysis now (from any thread): the service is stopping."""
         with contextlib.suppress(concurrent.futures.InvalidStateError):
             self._cancelled.set_result(None)
 
-    def _result(self, future: concurrent.futures.Future, deadline: float) -> Emotion | None:
+    def _result(self, future: concurrent.futures.Future[Any], deadline: float) -> Emotion | None:
         """``future``'s result by ``deadline`` (else TimeoutError); ``None`` at once when cancelled."""
         done, _ = concurrent.futures.wait(
             [future, self._cancelled],
@@ -135,7 +135,8 @@ class FrameEmotionSensor:
             return_when=concurrent.futures.FIRST_COMPLETED,
         )
         if future in done:
-            return future.result()
+            emotion: Emotion | None = future.result()
+            return emotion
         if self._cancelled in done:
             return None
         raise concurrent.futures.TimeoutError
