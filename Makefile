@@ -24,7 +24,7 @@ $(DEMO_STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
-# ruff (lint and format check) and mypy (strict on protocol/ and services/learner/): configs in pyproject.toml
+# ruff (lint and format check) and mypy (all of protocol/ and services/, strict on protocol/ and services/learner/): configs in pyproject.toml
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .

@@ -25,7 +25,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import zenoh
 
@@ -34,6 +34,7 @@ from protocol.bus import BusSettings, open_session
 from protocol.codec import decode_checked, encode
 from protocol.messages import (
     ActionCommand,
+    Actuator,
     ActuatorDone,
     DistanceReading,
     Emotion,
@@ -43,7 +44,7 @@ from protocol.messages import (
     TalkReading,
 )
 from protocol.sensors import SENSORS
-from protocol.services import ACTUATOR_SERVICES, STEP_SERVICES
+from protocol.services import STEP_SERVICES
 from services.learner.steplog import read_steps
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
 
@@ -73,6 +74,9 @@ distance = 2.0
 emotion = 2.0
 grace = 0.3
 """
+
+#: the actuators ``ActuatorDone.service`` names, typed (the service table's: tests/protocol checks they agree)
+ACTUATORS: tuple[Actuator, ...] = get_args(Actuator)
 
 
 class TwoHosts:
@@ -191,9 +195,9 @@ def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval
         time.sleep(interval)
 
 
-def step_record(**changes: object) -> StepRecord:
+def step_record(**changes: Any) -> StepRecord:
     """A whole step record (step 3, a happy joke, no fault), with ``changes`` applied."""
-    fields = dict(
+    fields: dict[str, Any] = dict(
         robot="r1",
         algorithm="frac",
         step=3,
@@ -394,18 +398,23 @@ class BusRobots:
     ) -> StepRecord:
         """Answer ``robot``'s step ``step`` (its latest action) and return its record; sensors in
         ``early`` were answered before and must not be asked."""
-        action = wait_until(lambda: (a := self.heard(robot)[0]) and a[-1].step == step and a[-1], timeout, "the action")
-        for actuator in ACTUATOR_SERVICES:
+
+        def latest_action() -> ActionCommand | None:
+            actions = self.heard(robot)[0]
+            return actions[-1] if actions and actions[-1].step == step else None
+
+        action = wait_until(latest_action, timeout, "the action")
+        for actuator in ACTUATORS:
             self.put(keys.done(robot, actuator), ActuatorDone(robot=robot, step=step, service=actuator))
         readings = self.readings(robot, step, answers)
         for sensor in SENSORS.names:
             if sensor in early:
                 continue
-            wait_until(
-                lambda s=sensor: any(r.step == step and r.sensor == s for r in self.heard(robot)[1]),
-                timeout,
-                f"the {sensor} request of step {step}",
-            )
+
+            def requested(s: str = sensor) -> bool:
+                return any(r.step == step and r.sensor == s for r in self.heard(robot)[1])
+
+            wait_until(requested, timeout, f"the {sensor} request of step {step}")
             self.put(keys.reading(robot, sensor), readings[sensor])
         record: StepRecord = wait_until(
             lambda: next((r for r in self.heard(robot)[2] if r.step == step), None),
@@ -431,7 +440,7 @@ class BusRobots:
         with self._lock:
             self.actions.setdefault(action.robot, []).append(action)
         if self.answers is not None:
-            for actuator in ACTUATOR_SERVICES:
+            for actuator in ACTUATORS:
                 self.put(
                     keys.done(action.robot, actuator),
                     ActuatorDone(robot=action.robot, step=action.step, service=actuator),

@@ -27,13 +27,16 @@ import sys
 import time
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
 
 from services.experiments.analysis import PAPER, PAPER_N
-from services.participant.person import PersonParams
+from services.participant.settings import PersonParams
+
+if TYPE_CHECKING:
+    from services.experiments.virtual import VirtualConfig
 
 PARAMETERS: tuple[str, ...] = (
     "category_boredom",
@@ -68,7 +71,7 @@ PEOPLE = 600  # 100 groups of 6 per evaluation
 DATA_FILE = "person-paper.json"
 
 
-def config_for(theta: dict[str, float], people: int = PEOPLE, seed: int = 0, steps: int = STEPS):
+def config_for(theta: dict[str, float], people: int = PEOPLE, seed: int = 0, steps: int = STEPS) -> VirtualConfig:
     from services.experiments.virtual import VirtualConfig
 
     person = PersonParams(
@@ -105,10 +108,11 @@ def simulate(theta: dict[str, float], seed: int = 0, people: int = PEOPLE, steps
             out[f"{question}_{alg}_mean"] = float(answers.mean())
             out[f"{question}_{alg}_sd"] = float(answers.reshape(groups, PAPER_N).std(axis=1, ddof=1).mean())
     scorer = Scorer(config.person, config.learner.rewards)
-    talk = {
-        alg: np.mean([scorer.talk[r.talk_windows] for r in result.runs[alg].trace.readings], axis=0)
-        for alg in ("frac", "q")
-    }
+    talk = {}
+    for alg in ("frac", "q"):
+        trace = result.runs[alg].trace
+        assert trace is not None  # run with keep_trace
+        talk[alg] = np.mean([scorer.talk[r.talk_windows] for r in trace.readings], axis=0)
     out["talk_more_with_frac"] = float(np.mean(talk["frac"] > talk["q"]))
     return out
 

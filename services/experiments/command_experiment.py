@@ -22,7 +22,7 @@ from services.experiments.questionnaire import (
     record_answers,
     study_answers,
 )
-from services.experiments.runners import RobotRunner, SimulatedRunner
+from services.experiments.runners import PartRunner, RobotRunner, SimulatedRunner
 from services.experiments.study import countdown, load_session, participant_seed, run_participant, study_sessions
 from services.learner.algorithms import algorithm_help, algorithm_list
 
@@ -128,7 +128,7 @@ def _run(args: argparse.Namespace) -> int:
     if args.simulated:
         saved = load_session(args.study, args.participant)
         steps = args.steps or (saved.steps_per_part if saved is not None and saved.steps_per_part else 60)
-        runner = SimulatedRunner(steps, person_seed=person_seed)
+        runner: PartRunner = SimulatedRunner(steps, person_seed=person_seed)
     else:
         runner = RobotRunner(
             config=args.config,
@@ -163,6 +163,7 @@ def _run(args: argparse.Namespace) -> int:
         + ", ".join(f"part {p.part} ({p.algorithm}) {p.status}, {p.steps} steps" for p in record.parts)
     )
     if questionnaire == "simulated" and record.complete:
+        assert isinstance(runner, SimulatedRunner)  # checked above: a simulated questionnaire needs --simulated
         answers = []
         for part in sorted(record.parts, key=lambda p: p.part):
             interest, hardness = runner.answer(Path(args.study) / record.participant / part.folder, part.seed)
@@ -197,8 +198,8 @@ def _answer(args: argparse.Namespace) -> int:
     parts = session.algorithms if session is not None else PARTS
     if args.a is not None:
         answers = [
-            make_answer(args.participant, "A", None, *args.a, parts=parts),
-            make_answer(args.participant, "B", None, *args.b, parts=parts),
+            make_answer(args.participant, "A", None, args.a[0], args.a[1], parts=parts),
+            make_answer(args.participant, "B", None, args.b[0], args.b[1], parts=parts),
         ]
     else:
         answers = prompt_answers(args.participant, parts=parts)

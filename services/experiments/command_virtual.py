@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from services.experiments.policies import POLICIES
 from services.experiments.virtual import DEFAULT_ALGORITHMS, VirtualConfig, run_virtual
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     pairs = Table(title=f"{first} against each other algorithm (Welch's t-test, Hedges' g)")
     for column in ("vs", "interest p", "g", "boredom hardness p", "g", "engagement p", "g"):
         pairs.add_column(column, justify="right")
-    by_pair: dict[str, dict[str, dict]] = {}
+    by_pair: dict[str, dict[str, dict[str, Any]]] = {}
     for r in pair_rows(result):
         if r["a"] == first:
             by_pair.setdefault(r["b"], {})[r["metric"]] = r

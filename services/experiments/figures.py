@@ -15,6 +15,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -25,10 +26,13 @@ from services.experiments.analysis import QUESTION_NAMES, QuestionResult
 from services.experiments.questionnaire import PARTS
 from services.experiments.runners import step_logs
 from services.experiments.stats import format_p
-from services.learner.algorithms import Choice, make_learner
+from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
 from services.learner.scoring import STATE_NAMES, talk_score
 from services.learner.steplog import read_steps
+
+if TYPE_CHECKING:
+    from services.experiments.virtual import VirtualResult
 
 ALGORITHM_NAMES = {"frac": "FRAC-Q-learning", "q": "Q-learning"}
 COLOURS = {"frac": "tab:orange", "q": "tab:blue"}
@@ -44,6 +48,8 @@ def replay_q_table(
     """The Q-table after the logged steps, recomputed with the learner's ``learn`` (4 x columns)."""
     catalogue = catalogue or load_catalogue()
     learner = make_learner(algorithm, catalogue=catalogue, params=params, seed=0)
+    if not isinstance(learner, TableLearner):
+        raise ValueError(f"{source}: {algorithm} keeps no Q-table (FRAC-Q-learning and Q-learning do)")
     for record in records:
         if record.algorithm != algorithm:
             raise ValueError(f"{source}: step {record.step} is from {record.algorithm!r}, not {algorithm!r}")
@@ -151,7 +157,8 @@ def running_mean(values: np.ndarray, window: int) -> np.ndarray:
     sums = np.cumsum(np.asarray(values, dtype=float))
     counts = np.minimum(np.arange(1, len(sums) + 1), window)
     shifted = np.concatenate([np.zeros(window), sums])[: len(sums)]
-    return (sums - shifted) / counts
+    means: np.ndarray = (sums - shifted) / counts
+    return means
 
 
 def figure_talk(
@@ -231,7 +238,7 @@ def figure_questionnaire(
     return _save(figure, path, dpi)
 
 
-def figure_engagement(result, path: str | os.PathLike[str] | None = None, dpi: int = 90) -> Figure:
+def figure_engagement(result: VirtualResult, path: str | os.PathLike[str] | None = None, dpi: int = 90) -> Figure:
     """Virtual experiment: mean engagement per step with its 95% confidence band, per algorithm."""
     figure = Figure(figsize=(8, 3.6), layout="constrained")
     ax = figure.subplots()
@@ -247,7 +254,9 @@ def figure_engagement(result, path: str | os.PathLike[str] | None = None, dpi: i
     return _save(figure, path, dpi)
 
 
-def figure_virtual_questionnaire(result, path: str | os.PathLike[str] | None = None, dpi: int = 90) -> Figure:
+def figure_virtual_questionnaire(
+    result: VirtualResult, path: str | os.PathLike[str] | None = None, dpi: int = 90
+) -> Figure:
     """Virtual experiment: simulated interest and boredom hardness per algorithm, mean +- SD."""
     names = list(result.runs)
     figure = Figure(figsize=(8, 2.8), layout="constrained")

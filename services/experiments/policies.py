@@ -67,7 +67,8 @@ class Policy:
         """An action uniformly inside each category (u uniform in [0, 1))."""
         sizes = self.category_sizes[category]
         slot = np.minimum((u * sizes).astype(np.int64), sizes - 1)
-        return self.members[category, slot]
+        action: np.ndarray = self.members[category, slot]
+        return action
 
 
 def pick_ranked(
@@ -206,7 +207,8 @@ class QLearners(TableLearners):
 def argmax_random_ties(values: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Row-wise argmax, ties broken uniformly (u: [N, width] uniforms)."""
     best = values.max(axis=1, keepdims=True)
-    return np.argmax(np.where(values == best, u, -1.0), axis=1)
+    chosen: np.ndarray = np.argmax(np.where(values == best, u, -1.0), axis=1)
+    return chosen
 
 
 class RandomChoice(Policy):

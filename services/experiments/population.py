@@ -30,8 +30,8 @@ from services.participant.person import (
     DELIGHTED_WEIGHTS,
     EMOTIONS,
     TALK_WINDOW_SECONDS,
-    PersonParams,
 )
+from services.participant.settings import PersonParams
 
 #: emotion labels in the order of ``Readings.emotion`` indices
 EMOTION_ORDER = EMOTIONS
@@ -81,13 +81,16 @@ class Scorer:
 
     def score(self, readings: Readings) -> np.ndarray:
         tenths = np.minimum(readings.distance_tenths, len(self.distance) - 1)
-        return self.talk[readings.talk_windows] + self.distance[tenths] + self.emotion[readings.emotion]
+        score: np.ndarray = self.talk[readings.talk_windows] + self.distance[tenths] + self.emotion[readings.emotion]
+        return score
 
     def next_state(self, score: np.ndarray) -> np.ndarray:
-        return self.state[score - self.lowest]
+        state: np.ndarray = self.state[score - self.lowest]
+        return state
 
     def reward(self, next_state: np.ndarray) -> np.ndarray:
-        return self.rewards[next_state]
+        reward: np.ndarray = self.rewards[next_state]
+        return reward
 
 
 def draw_preferences(

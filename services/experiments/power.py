@@ -15,8 +15,10 @@ completed study's answers, or from a virtual study.
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import msgspec
 import numpy as np
@@ -24,6 +26,11 @@ from scipy import stats
 
 from services.experiments.analysis import PAPER, PAPER_N, QUESTION_NAMES, QuestionResult
 from services.experiments.stats import welch, welch_df
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from services.experiments.virtual import VirtualConfig
 
 #: the largest group size searched for a Welch power (beyond it a study is not a plan)
 MAX_N = 100_000
@@ -215,7 +222,7 @@ def simulated_power(
     )
 
 
-def virtual_answers(config) -> Callable[[int], dict[str, tuple[np.ndarray, np.ndarray]]]:
+def virtual_answers(config: VirtualConfig) -> Callable[[int], dict[str, tuple[np.ndarray, np.ndarray]]]:
     """``answers`` for ``simulated_power`` from the virtual engine: k people of ``config``'s person
     meet FRAC-Q-learning and Q-learning; each call draws new people (its own seed)."""
     from services.experiments.virtual import QUESTIONS, run_virtual
@@ -233,7 +240,12 @@ def virtual_answers(config) -> Callable[[int], dict[str, tuple[np.ndarray, np.nd
     return answers
 
 
-def figure_power(result: SimulatedPower, rows: Sequence[PlanRow] = (), path=None, dpi: int = 90):
+def figure_power(
+    result: SimulatedPower,
+    rows: Sequence[PlanRow] = (),
+    path: str | os.PathLike[str] | None = None,
+    dpi: int = 90,
+) -> Figure:
     """The simulated power curve per question, with the paper's 6 + 6 and the target power marked."""
     from matplotlib.figure import Figure
 

@@ -135,7 +135,9 @@ def parse_answers(
     if missing or not {"part", "algorithm"} & set(header):
         need = missing + ([] if {"part", "algorithm"} & set(header) else ["part or algorithm"])
         raise QuestionnaireError(f"{source}: the header lacks {', '.join(need)} (it has {header})")
-    answers, faults, seen = [], [], {}
+    answers: list[Answer] = []
+    faults: list[str] = []
+    seen: dict[tuple[str, str | None], int] = {}
     for line, row in enumerate(reader, start=2):
         if not any((value or "").strip() for value in row.values() if isinstance(value, str)):
             continue  # a blank line
@@ -228,7 +230,12 @@ def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bo
     return merged
 
 
-def prompt_answers(participant: str, ask=input, say=print, parts: Mapping[str, str] = PARTS) -> list[Answer]:
+def prompt_answers(
+    participant: str,
+    ask: Callable[[str], str] = input,
+    say: Callable[[str], object] = print,
+    parts: Mapping[str, str] = PARTS,
+) -> list[Answer]:
     """Ask the four questions at the terminal; a bad answer is explained and asked again."""
     check_participant(participant)
     answers = []

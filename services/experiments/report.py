@@ -11,12 +11,16 @@ import platform
 import sys
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 import numpy as np
 
 from services.experiments.stats import format_p, mean_interval
-from services.experiments.virtual import VirtualResult
+from services.experiments.virtual import VirtualConfig, VirtualResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 SUMMARY_COLUMNS = (
     "algorithm",
@@ -34,7 +38,7 @@ SUMMARY_COLUMNS = (
 PAIR_COLUMNS = ("a", "b", "metric", "mean_a", "mean_b", "t", "df", "p", "cohens_d", "hedges_g")
 
 
-def summary_rows(result: VirtualResult) -> list[dict[str, object]]:
+def summary_rows(result: VirtualResult) -> list[dict[str, Any]]:
     """One row per algorithm: session means over participants, with a 95% interval for engagement."""
     n = result.config.participants
     rows = []
@@ -59,7 +63,7 @@ def summary_rows(result: VirtualResult) -> list[dict[str, object]]:
     return rows
 
 
-def pair_rows(result: VirtualResult) -> list[dict[str, object]]:
+def pair_rows(result: VirtualResult) -> list[dict[str, Any]]:
     return [
         {
             "a": a,
@@ -167,10 +171,8 @@ def write_report(result: VirtualResult, out: Path, argv: list[str] | None = None
     return paths
 
 
-def load_config(path: str | Path):
+def load_config(path: str | Path) -> VirtualConfig:
     """The config a results.json recorded (or a JSON file holding just a config), to repeat or vary a run."""
-    from services.experiments.virtual import VirtualConfig
-
     file = Path(path)
     try:
         data = json.loads(file.read_text(encoding="utf-8"))
@@ -187,7 +189,7 @@ def load_config(path: str | Path):
 # where the part ran on the robot. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
 
 
-def figure_data_uri(figure) -> str:
+def figure_data_uri(figure: Figure) -> str:
     """A Matplotlib figure as a ``data:image/png;base64,...`` URI (the report embeds its figures)."""
     import base64
 

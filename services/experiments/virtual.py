@@ -36,7 +36,7 @@ from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
 from services.learner.algorithms import ALGORITHMS
 from services.learner.registry import ALGORITHM_NAMES
-from services.participant.person import PersonParams
+from services.participant.settings import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
 BOREDOM_RANGES: dict[str, tuple[float, float]] = {

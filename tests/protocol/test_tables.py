@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import typing
+
 import msgspec
 import pytest
 
 from protocol import keys, sensors, services
-from protocol.messages import DistanceReading, Emotion, EmotionReading, TalkReading
+from protocol.messages import Actuator, DistanceReading, Emotion, EmotionReading, TalkReading
 from services.common.config import Config, ConfigError, load_config
 from services.common.security import access_control_config
 from services.learner.settings import Deadlines
+from services.testing import ACTUATORS
 from services.up.launcher import ORDER
 
 
@@ -17,6 +20,10 @@ def test_every_sensor_belongs_to_a_sensor_service() -> None:
     assert sensors.SENSORS.services == services.SENSOR_SERVICES == ("audio", "range", "vision")
     assert sensors.SENSOR_NAMES == ("talk", "distance", "emotion")  # the paper's order
     assert keys.reading("r1", "distance") == "manami/r1/range/distance"
+
+
+def test_the_actuator_literal_of_the_done_report_is_the_service_tables() -> None:
+    assert typing.get_args(Actuator) == services.ACTUATOR_SERVICES == ACTUATORS == ("motion", "voice")
 
 
 @pytest.mark.parametrize(
