@@ -183,3 +183,8 @@ def test_logs_are_found_in_any_layout_under_the_part_folder(tmp_path):
     run_offline_session("q", steps=12, seed=1, data_dir=tmp_path / "P04" / "B-q" / "learner")
     sessions = load_study_logs(tmp_path)
     assert list(sessions) == ["P04"] and len(sessions["P04"]["q"]) == 12
+
+
+def test_a_learner_with_no_q_table_is_named_not_replayed() -> None:
+    with pytest.raises(ValueError, match="the log: random keeps no Q-table"):
+        replay_q_table([], "random", CATALOGUE)
