@@ -8,7 +8,7 @@ import msgspec
 import pytest
 
 from protocol import keys, sensors, services
-from protocol.messages import Actuator, DistanceReading, Emotion, EmotionReading, TalkReading
+from protocol.messages import Actuator, DistanceReading, Emotion, EmotionReading, Sensor, TalkReading
 from services.common.config import Config, ConfigError, load_config
 from services.common.security import access_control_config
 from services.learner.settings import Deadlines
@@ -22,8 +22,9 @@ def test_every_sensor_belongs_to_a_sensor_service() -> None:
     assert keys.reading("r1", "distance") == "manami/r1/range/distance"
 
 
-def test_the_actuator_literal_of_the_done_report_is_the_service_tables() -> None:
+def test_the_literals_of_the_sense_request_and_the_done_report_are_the_tables() -> None:
     assert typing.get_args(Actuator) == services.ACTUATOR_SERVICES == ACTUATORS == ("motion", "voice")
+    assert typing.get_args(Sensor) == sensors.SENSOR_NAMES
 
 
 @pytest.mark.parametrize(
