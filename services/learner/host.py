@@ -11,9 +11,10 @@ right where they arrive (Zenoh's thread: no hand-over to another thread, which i
 cost after the bus itself); deadlines and paced starts are kept in one timer heap; a step's record
 is committed (the log fsynced) by a small pool of writer threads, after which it is published and the
 session's next step begins; the state's checkpoint is written after that, so it is no part of a
-step (the log already holds the step, and a crash before the checkpoint replays it). A session whose handling raises is stopped and counted, the rest go on;
-a bad payload is dropped and counted at the bus's edge (``FleetNode``); a robot whose sensors are
-dead gets its neutral readings at its own deadlines.
+step (the log already holds the step, and a crash before the checkpoint replays it). A session
+whose handling raises is stopped and counted, the rest go on; a bad payload is dropped and counted
+at the bus's edge (``FleetNode``); a robot whose sensors are dead gets its neutral readings at its
+own deadlines.
 
 A session waits as the single-robot learner (services/learner/service.py) does: its first step for
 every ``learner.wait_for`` service (up to ``learner.startup_timeout``), then for its robot's
