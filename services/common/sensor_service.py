@@ -99,9 +99,8 @@ class ParkedRequests:
 
     def __init__(self, feeds: Mapping[str, ParticipantFeed]) -> None:
         self.feeds = feeds
-        self._lock = (
-            threading.Lock()
-        )  # the feeds with ``_waiting``: a request and its response may arrive on two threads
+        # the feeds with ``_waiting``: a request and its response may arrive on two threads
+        self._lock = threading.Lock()
         self._waiting: dict[str, Parked] = {}  # robot -> its request whose response is not in yet
 
     def request(self, request: SenseRequest, deadline: float) -> bool:
