@@ -16,7 +16,9 @@ same work. The raw chain and the durable session alternate, ``--rounds`` pairs, 
 sees the same load: ``durable step / raw chain = R`` is the median of the pairs' ratios, manami's
 overhead over the bus. Resident memory (VmRSS) of each service is read from /proc while the learner
 runs, and the whole robot's PSS (the sum of every process's Pss in /proc/PID/smaps_rollup: shared
-pages counted once). With --tls, a third session (not durable) runs over mutual TLS with the
+pages counted once). Each process's CPU a step (user + system time from /proc over the first half
+of the measured steps) is printed for the durable step beside the raw chain's: on a machine of
+few cores the seven processes keep them nearly busy, and a step's time follows its CPU. With --tls, a third session (not durable) runs over mutual TLS with the
 router's ACL, as ``manami up --tls`` starts it (every service then a client of the router), beside
 the plain one of the same run.
 """
@@ -32,9 +34,10 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from bench.common import machine_line, percentile
+from bench.common import cpu_seconds, machine_line, percentile
 from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from protocol.services import UP_SERVICES
@@ -62,10 +65,59 @@ def pss_kib(pid: int) -> int:
     return 0
 
 
+class StepCount:
+    """The lines a step log has so far, read on from where the last look ended (a look reads only what is new)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.lines = 0
+        self._offset = 0
+
+    def look(self) -> int:
+        try:
+            with self.path.open("rb") as log:
+                log.seek(self._offset)
+                data = log.read()
+        except FileNotFoundError:
+            return 0
+        self._offset += len(data)
+        self.lines += data.count(b"\n")
+        return self.lines
+
+
+def cpu_so_far(pids: Mapping[str, int]) -> dict[str, float]:
+    used = {}
+    for name, pid in pids.items():
+        try:
+            used[name] = cpu_seconds(pid)
+        except OSError:  # gone: left out
+            pass
+    return used
+
+
+def cpu_a_step(
+    pids: Mapping[str, int], log: Path, first: int, last: int, running: Callable[[], bool], deadline: float
+) -> dict[str, float]:
+    """Each process's CPU (ms) a step from step ``first`` to step ``last`` of the run that writes ``log``
+    (a line a step); ``{}`` if the run ends or ``deadline`` passes first."""
+    count = StepCount(log)
+    marks: list[tuple[int, dict[str, float]]] = []
+    for target in (first, last):
+        while (lines := count.look()) < target:
+            if not running() or time.monotonic() > deadline:
+                return {}
+            time.sleep(0.05)
+        marks.append((lines, cpu_so_far(pids)))
+    (first_line, before), (last_line, after) = marks
+    return {name: (after[name] - before[name]) * 1000 / (last_line - first_line) for name in after if name in before}
+
+
 def run_session(
     folder: Path, steps: int, warmup: int, durable: bool, tls: Path | None = None
-) -> tuple[list[float], dict[str, float]]:
-    """``tls``: the folder ``manami certs --out`` made; every service then gets its identity from it."""
+) -> tuple[list[float], dict[str, float], dict[str, float]]:
+    """The steps' durations, each process's RSS and each one's CPU a step (``cpu_a_step``).
+
+    ``tls``: the folder ``manami certs --out`` made; every service then gets its identity from it."""
     endpoint = f"{'tls' if tls else 'tcp'}/127.0.0.1:{free_port()}"
     robot = f"bench{os.getpid()}"
     overrides = {
@@ -89,13 +141,11 @@ def run_session(
         per_service=identities,
     ) as launcher:
         launcher.start()
+        # CPU over the first half of the measured steps, then memory, the session under way
+        pids = {name: process.pid for name, process in launcher.processes.items()}
+        learner = launcher.processes["learner"]
         log = folder / "steps-frac.jsonl"
-        # sample memory once the session is under way
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and launcher.processes["learner"].running():
-            if log.exists() and log.stat().st_size > 0 and sum(1 for _ in log.open("rb")) > warmup + steps // 2:
-                break
-            time.sleep(0.05)
+        cpu = cpu_a_step(pids, log, warmup, warmup + steps // 2, learner.running, time.monotonic() + 120)
         for name, process in launcher.processes.items():
             kib = process.rss_kib()
             if kib is not None:
@@ -110,7 +160,7 @@ def run_session(
     times = [r.time for r in records[warmup:]]
     # the first kept step's duration is measured from the last warm-up step
     deltas = [(b - a) * 1000 for a, b in zip([records[warmup - 1].time, *times], times)]
-    return deltas, rss
+    return deltas, rss, cpu
 
 
 PONG = """
@@ -192,8 +242,9 @@ class RawChainStalled(RuntimeError):
     pass
 
 
-def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
-    """The step's 16 messages over 7 raw Zenoh peer processes and a router (``bench._raw_chain``)."""
+def raw_chain(folder: Path, steps: int, warmup: int) -> tuple[list[float], dict[str, float]]:
+    """The step's 16 messages over 7 raw Zenoh peer processes and a router (``bench._raw_chain``):
+    the steps' durations and each process's CPU a step (``cpu_a_step``)."""
     from services.up.processes import wait_for_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -208,26 +259,30 @@ def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
             text=True,
         )
 
-    processes: list[subprocess.Popen[str]] = []
+    processes: dict[str, subprocess.Popen[str]] = {}
     try:
-        processes.append(start("router"))
+        processes["router"] = start("router")
         wait_for_port(endpoint, 20)
         for role in ("motion", "voice", "participant", "audio", "range", "vision"):
-            processes.append(start(role))
-        for process in processes:
+            processes[role] = start(role)
+        for process in processes.values():
             assert process.stdout is not None and process.stdout.readline().strip() == "ready"
-        learner = start("learner", str(warmup + steps), str(folder / "raw-steps.log"))
-        processes.append(learner)
+        learner = processes["learner"] = start("learner", str(warmup + steps), str(folder / "raw-steps.log"))
+        deadline = time.monotonic() + RAW_CHAIN_SECONDS + steps * 0.01
+        pids = {role: process.pid for role, process in processes.items()}
+        cpu = cpu_a_step(
+            pids, folder / "raw-steps.log", warmup, warmup + steps // 2, lambda: learner.poll() is None, deadline
+        )
         try:
-            out, _ = learner.communicate(timeout=RAW_CHAIN_SECONDS + steps * 0.01)
+            out, _ = learner.communicate(timeout=max(0.1, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
             raise RawChainStalled(f"the raw chain has not ended in {RAW_CHAIN_SECONDS + steps * 0.01:g} s") from None
         if learner.returncode != 0:
             raise RuntimeError(f"the raw chain's learner exited with {learner.returncode}")
         times = [float(line) for line in out.split()]
-        return [(b - a) * 1000 for a, b in zip(times[warmup - 1 :], times[warmup:])]
+        return [(b - a) * 1000 for a, b in zip(times[warmup - 1 :], times[warmup:])], cpu
     finally:
-        for process in processes:
+        for process in processes.values():
             if process.stdin and not process.stdin.closed:
                 process.stdin.close()
             try:
@@ -237,6 +292,26 @@ def raw_chain(folder: Path, steps: int, warmup: int) -> list[float]:
                 process.wait()
             if process.stdout:
                 process.stdout.close()
+
+
+def cpu_line(durable: list[dict[str, float]], chain: list[dict[str, float]]) -> str:
+    """Each process's CPU a step, the median of the rounds, manami's durable step beside the raw chain's."""
+
+    def median(rounds: list[dict[str, float]], name: str) -> float | None:
+        values = [cpu[name] for cpu in rounds if name in cpu]
+        return statistics.median(values) if values else None
+
+    def ms(value: float | None) -> str:
+        return "?" if value is None else f"{value:.2f}"
+
+    names = sorted({name for cpu in durable + chain for name in cpu})
+    each = ", ".join(f"{name} {ms(median(durable, name))} ({ms(median(chain, name))})" for name in names)
+    totals = [statistics.median([sum(cpu.values()) for cpu in rounds if cpu] or [0.0]) for rounds in (durable, chain)]
+    ratio = f"{totals[0] / totals[1]:.2f}" if totals[1] else "?"
+    return (
+        f"  CPU a step, ms, durable step (raw chain), the median of the rounds: {each}; all processes"
+        f" {totals[0]:.2f} ({totals[1]:.2f}): {ratio}x"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -266,16 +341,20 @@ def main(argv: list[str] | None = None) -> int:
         # the raw chain and the durable step alternate, a pair a round: on a shared machine the load
         # drifts, and each ratio compares two runs made side by side
         ratios, chains, durables = [], [], []
+        cpu_chain: list[dict[str, float]] = []
+        cpu_durable: list[dict[str, float]] = []
         for round_ in range(1, args.rounds + 1):
             for attempt in range(1, RAW_CHAIN_TRIES + 1):
                 try:
-                    chain = raw_chain(folder / f"raw-{round_}-{attempt}", args.steps, args.warmup)
+                    chain, cpu = raw_chain(folder / f"raw-{round_}-{attempt}", args.steps, args.warmup)
+                    cpu_chain.append(cpu)
                     break
                 except RawChainStalled as stalled:
                     print(f"round {round_}: {stalled} (stalled); run again", flush=True)
             else:
                 raise RawChainStalled(f"the raw chain stalled {RAW_CHAIN_TRIES} times in a row")
-            deltas, rss = run_session(folder / f"durable-{round_}", args.steps, args.warmup, True)
+            deltas, rss, cpu = run_session(folder / f"durable-{round_}", args.steps, args.warmup, True)
+            cpu_durable.append(cpu)
             chain_median, median = statistics.median(chain), statistics.median(deltas)
             chains.append(chain)
             durables.append(deltas)
@@ -298,6 +377,7 @@ def main(argv: list[str] | None = None) -> int:
             f" ms, max {max(deltas):.3f} ms; step / round trip = {median / rtt_median:.1f}"
         )
         print("  RSS MiB: " + ", ".join(f"{name} {mb:.1f}" for name, mb in rss.items()))
+        print(cpu_line(cpu_durable, cpu_chain))
         ratio = statistics.median(ratios)
         print(f"durable step / raw chain = {ratio:.2f} (the median of the {len(ratios)} rounds' ratios)")
         if ratio > TARGET_CHAIN_RATIO:
@@ -313,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         }
         if over:
             failed.append(f"RSS over {TARGET_RSS_MB} MB: {over}")
-        deltas, rss = run_session(folder / "not-durable", args.steps, args.warmup, False)
+        deltas, _, _ = run_session(folder / "not-durable", args.steps, args.warmup, False)
         plain_median = statistics.median(deltas)
         print(
             f"step, not durable (flush only): {len(deltas)} steps, median {plain_median:.3f} ms, p99"
@@ -324,7 +404,7 @@ def main(argv: list[str] | None = None) -> int:
             from services.certs.command import make_certificates
 
             make_certificates(folder / "certs", robot_hosts=[], pc_hosts=[], days=2)
-            deltas, rss = run_session(folder / "tls", args.steps, args.warmup, False, tls=folder / "certs")
+            deltas, _, _ = run_session(folder / "tls", args.steps, args.warmup, False, tls=folder / "certs")
             median = statistics.median(deltas)
             print(
                 f"step, not durable, mutual TLS + ACL (clients of the router): {len(deltas)} steps, median "

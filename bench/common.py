@@ -6,6 +6,7 @@ import os
 import platform
 import statistics
 from importlib import metadata
+from pathlib import Path
 
 
 def _cpu_model() -> str:
@@ -33,6 +34,12 @@ def machine_line(*packages: str) -> str:
         f"{platform.release()} {platform.machine()}, load average {load} at the start\n"
         f"versions: Python {platform.python_version()}" + "".join(f", {v}" for v in versions)
     )
+
+
+def cpu_seconds(pid: int) -> float:
+    """The CPU seconds (user + system) process ``pid`` has used so far; ``OSError`` once it is gone."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def percentile(values: list[float], q: float) -> float:

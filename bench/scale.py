@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.common import machine_line, percentile
+from bench.common import cpu_seconds, machine_line, percentile
 from protocol.codec import decode_json
 from protocol.messages import StepRecord
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
@@ -112,12 +112,10 @@ class Fleet:
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU seconds each fleet process has used so far (utime + stime from /proc)."""
-        ticks = os.sysconf("SC_CLK_TCK")
         used = {}
         for process in self.processes:
             try:
-                fields = Path(f"/proc/{process.pid}/stat").read_text().rsplit(")", 1)[1].split()
-                used[process.name] = (int(fields[11]) + int(fields[12])) / ticks
+                used[process.name] = cpu_seconds(process.pid)
             except OSError:
                 pass
         return used

@@ -29,11 +29,6 @@ from pathlib import Path
 TARGET_MS = 100.0
 
 
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.web", description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=8)
@@ -42,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     import zenoh
     from playwright.sync_api import sync_playwright
 
-    from bench.common import machine_line
+    from bench.common import cpu_seconds, machine_line
     from protocol import keys
     from protocol.bus import BusSettings, open_session
     from protocol.codec import decode_checked
