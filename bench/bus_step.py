@@ -18,9 +18,10 @@ overhead over the bus. Resident memory (VmRSS) of each service is read from /pro
 runs, and the whole robot's PSS (the sum of every process's Pss in /proc/PID/smaps_rollup: shared
 pages counted once). Each process's CPU a step (user + system time from /proc over the first half
 of the measured steps) is printed for the durable step beside the raw chain's: on a machine of
-few cores the seven processes keep them nearly busy, and a step's time follows its CPU. With --tls, a third session (not durable) runs over mutual TLS with the
-router's ACL, as ``manami up --tls`` starts it (every service then a client of the router), beside
-the plain one of the same run.
+few cores the seven processes keep them nearly busy, and a step's time follows its CPU. With
+--tls, a third session (not durable) runs over mutual TLS with the router's ACL, as ``manami up
+--tls`` starts it (every service then a client of the router), beside the plain one of the same
+run.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from bench.common import cpu_seconds, machine_line, percentile
+from bench.common import cpu_seconds_of, machine_line, percentile
 from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from protocol.services import UP_SERVICES
@@ -85,16 +86,6 @@ class StepCount:
         return self.lines
 
 
-def cpu_so_far(pids: Mapping[str, int]) -> dict[str, float]:
-    used = {}
-    for name, pid in pids.items():
-        try:
-            used[name] = cpu_seconds(pid)
-        except OSError:  # gone: left out
-            pass
-    return used
-
-
 def cpu_a_step(
     pids: Mapping[str, int], log: Path, first: int, last: int, running: Callable[[], bool], deadline: float
 ) -> dict[str, float]:
@@ -107,7 +98,7 @@ def cpu_a_step(
             if not running() or time.monotonic() > deadline:
                 return {}
             time.sleep(0.05)
-        marks.append((lines, cpu_so_far(pids)))
+        marks.append((lines, cpu_seconds_of(pids)))
     (first_line, before), (last_line, after) = marks
     return {name: (after[name] - before[name]) * 1000 / (last_line - first_line) for name in after if name in before}
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
 
@@ -40,6 +41,17 @@ def cpu_seconds(pid: int) -> float:
     """The CPU seconds (user + system) process ``pid`` has used so far; ``OSError`` once it is gone."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def cpu_seconds_of(pids: Mapping[str, int]) -> dict[str, float]:
+    """``cpu_seconds`` of each named process, the ones gone left out."""
+    used = {}
+    for name, pid in pids.items():
+        try:
+            used[name] = cpu_seconds(pid)
+        except OSError:
+            pass
+    return used
 
 
 def percentile(values: list[float], q: float) -> float:

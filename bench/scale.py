@@ -34,7 +34,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from bench.common import cpu_seconds, machine_line, percentile
+from bench.common import cpu_seconds_of, machine_line, percentile
 from protocol.codec import decode_json
 from protocol.messages import StepRecord
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
@@ -112,13 +112,7 @@ class Fleet:
 
     def cpu_seconds(self) -> dict[str, float]:
         """CPU seconds each fleet process has used so far (utime + stime from /proc)."""
-        used = {}
-        for process in self.processes:
-            try:
-                used[process.name] = cpu_seconds(process.pid)
-            except OSError:
-                pass
-        return used
+        return cpu_seconds_of({process.name: process.pid for process in self.processes})
 
     def host(self, seconds: float, stagger: float) -> dict[str, Any]:
         before = self.cpu_seconds()

@@ -422,7 +422,7 @@ class LearnerHost:
                     return  # removed meanwhile
                 session.store.commit(session.cycle.learner, record, defer=True)
         except Exception as exc:
-            self._guarded(session, lambda error=exc: self._raise(error))  # type: ignore[misc]
+            self._fail(session, exc)
             return
         committed = time.monotonic()
 
@@ -448,11 +448,15 @@ class LearnerHost:
             with session.io_lock:
                 session.store.save_due()
         except Exception as exc:
-            self._guarded(session, lambda error=exc: self._raise(error))  # type: ignore[misc]
+            self._fail(session, exc)
 
-    @staticmethod
-    def _raise(exc: BaseException) -> None:
-        raise exc
+    def _fail(self, session: Session, exc: Exception) -> None:
+        """Stop ``session`` for ``exc``, raised outside its lock (by its store), as ``_guarded`` stops one."""
+
+        def reraise() -> None:
+            raise exc
+
+        self._guarded(session, reraise)
 
     # --- time -----------------------------------------------------------------------------------
     def _schedule(self, when: float, robot: str, kind: str) -> None:

@@ -6,7 +6,7 @@ appended to the log (fsynced when durable: the one fsync of a step); then, at mo
 replaces the checkpoint atomically without an fsync of its own. At a person's pace (a step every
 few seconds) that is every step; a session running flat out skips the rename, which costs more
 than the rest of a step's disk work. A caller that must not hold the step up by the state's write
-(the learner host) commits with ``defer`` and writes the due checkpoint with ``save_due`` once the
+(the learner host, the single robot's learner) commits with ``defer`` and writes the due checkpoint with ``save_due`` once the
 next step is under way. A crash before the next checkpoint, or a power cut that loses
 the state's newest write, leaves the log ahead of the state, and the next ``open`` replays the
 later steps onto it, which gives exactly the state the run had; a state file a power cut left empty
