@@ -289,7 +289,10 @@ class LearnerHost:
             self.failed[session.robot] = repr(exc)
             with self._lock:
                 self.sessions.pop(session.robot, None)
-            session.store.close()
+            try:
+                session.store.close()
+            except Exception:  # the state's last save failed as well: the log, closed, holds every step
+                log.exception("robot %s: its state could not be saved as its session stopped", session.robot)
             self.node.remove(session.robot)
 
     # --- one session's step (always under its lock) ---------------------------------------------

@@ -149,11 +149,13 @@ class SessionStore:
         self._saved_at, self._unsaved, self._due = self._clock(), None, False
 
     def close(self) -> None:
-        """Save what is not saved yet and close the log."""
+        """Save what is not saved yet and close the log (closed also when the save raises)."""
         if self.steplog is not None:
-            self.flush()
-            self.steplog.close()
-            self.steplog = None
+            try:
+                self.flush()
+            finally:  # a state that cannot be written leaves the log, which holds every step, closed
+                self.steplog.close()
+                self.steplog = None
 
     def _rebuild(self, fresh: Learner, damaged: CheckpointError) -> Learner:
         """A state file that does not read while a log exists (a power cut took a write that was never

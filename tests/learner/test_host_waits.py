@@ -1,6 +1,7 @@
 """The learner host's sessions wait as the single-robot learner does (services/learner/service.py):
 for their own robot's ``begin_with`` tokens before the first step, and in their cycle's AWAY phase
-while their robot is away between steps.
+while their robot is away between steps; a session whose checkpoint cannot be written is stopped
+alone, its log kept.
 
 A real ``LearnerHost`` on a real ``FleetNode``, a client of a Zenoh router on loopback; the test
 plays the robots over its own session (``BusRobots``: their tokens, and their answers step by step).
@@ -165,3 +166,25 @@ def test_a_session_waiting_for_its_robot_or_paused_ends_at_its_duration_all_the_
             assert host.sessions[away].cycle.phase is Phase.AWAY and host.sessions[paused].cycle.paused
     assert logged_steps(tmp_path / away) == []
     assert [r.step for r in logged_steps(tmp_path / paused)] == [1]
+
+
+def test_a_session_whose_checkpoint_cannot_be_written_is_stopped_alone_its_log_kept(tmp_path: Path) -> None:
+    """The state's checkpoint is written after the step (``save_due``), outside the session's lock: a
+    write that fails there stops that session as a failure inside it would, and no other."""
+    with loopback_router() as endpoint, BusRobots(endpoint) as robots:
+        robots.up("r1")
+        robots.up("r2")
+        with serving(endpoint, tmp_path, ["r1", "r2"], steps=3, checkpoint_seconds=0.0) as host:
+            wait_until(lambda: robots.heard("r2")[0], 10, "r2's first action")
+            state = host.sessions["r2"].store.checkpointer.path
+            state.unlink(missing_ok=True)
+            (state / "in-the-way").mkdir(parents=True)  # a rename cannot replace a directory that is not empty
+            robots.answer_step("r2", 1, (7.0, 50.0, Emotion.NEUTRAL))
+            wait_until(lambda: "r2" in host.failed, 10, "r2's session stopped")
+            assert "Is a directory" in host.failed["r2"] and "r2" not in host.sessions
+            assert host.node.robots == {"r1"}  # its token and keys gone, though its state's last save failed too
+            for step in (1, 2, 3):
+                robots.answer_step("r1", step, (7.0, 50.0, Emotion.NEUTRAL))
+            wait_until(host.finished, 10, "r1's session to end after its 3 steps")
+    assert [r.step for r in logged_steps(tmp_path / "r2")] == [1]  # the log, the truth, has the step
+    assert_whole_log(logged_steps(tmp_path / "r1"), 3)

@@ -182,6 +182,17 @@ def test_a_deferred_checkpoint_is_written_by_save_due_with_the_committed_steps_s
     assert saved_step(store) == 3
 
 
+def test_a_close_whose_last_save_fails_still_closes_the_log(tmp_path):
+    store = SessionStore(tmp_path, "frac", checkpoint_seconds=3600.0)
+    learner, _ = store.open(FracQLearning(seed=4))
+    steps(store, learner, 2, SimulatedPerson(learner.catalogue, seed=5))  # step 2 not saved yet
+    store.checkpointer.path.unlink()
+    (store.checkpointer.path / "in-the-way").mkdir(parents=True)  # a rename cannot replace it
+    with pytest.raises(IsADirectoryError):
+        store.close()
+    assert store.steplog is None and logged(store) == [1, 2]
+
+
 def test_a_crash_between_checkpoints_resumes_exactly_from_the_log(tmp_path):
     store = SessionStore(tmp_path, "frac", checkpoint_seconds=3600.0)
     learner, _ = store.open(FracQLearning(seed=4))
