@@ -9,7 +9,7 @@
 #
 # For machines without a Docker engine or a reachable container registry (Debian, root, with or
 # without systemd). It sets up what it needs, each time only what is missing:
-#   - apt: podman runc qemu-user-static binfmt-support debootstrap docker-compose;
+#   - apt: podman runc catatonit qemu-user-static binfmt-support debootstrap docker-compose;
 #   - the binfmt_misc mount and qemu-aarch64's entry (arm64 binaries run under qemu-user);
 #   - a containers.conf of its own (CONTAINERS_CONF, under the output folder; the machine's
 #     config is not changed): runc (crun refuses hybrid cgroups), cgroupfs, nproc and nofile
@@ -35,7 +35,9 @@ OUT=${MANAMI_CHECK_OUT:-$ROOT/build/check-image}
 HOST_PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
 SUITE=bookworm
 MIRROR=${DEBIAN_MIRROR:-http://deb.debian.org/debian}
-APT_PACKAGES=(podman runc qemu-user-static binfmt-support debootstrap docker-compose)
+# catatonit: the init that podman run --init and compose's `init: true` start (a Recommended package of
+# podman, which --no-install-recommends leaves out)
+APT_PACKAGES=(podman runc catatonit qemu-user-static binfmt-support debootstrap docker-compose)
 NICE=(nice -n 10)
 
 usage() { sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'; }

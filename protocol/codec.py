@@ -49,8 +49,8 @@ MAX_PAYLOAD = 64 * 1024
 
 
 def _non_finite_field(message: Any) -> str | None:
-    name: str
-    for name in getattr(message, "__struct_fields__", ()):
+    fields: tuple[str, ...] = getattr(message, "__struct_fields__", ())
+    for name in fields:
         value = getattr(message, name)
         if isinstance(value, float) and not math.isfinite(value):
             return name

@@ -29,6 +29,7 @@ import math
 from typing import ClassVar
 
 import numpy as np
+import numpy.typing as npt
 
 from protocol.catalogue import Catalogue
 from services.learner.registry import ALGORITHM_NAMES
@@ -231,7 +232,7 @@ class _CategoryBandit(Policy):
         self.k = catalogue.n_categories
         self.t = 0
 
-    def scaled(self, reward: np.ndarray) -> np.ndarray:
+    def scaled(self, reward: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         return (reward - self.low) / (self.high - self.low)
 
     def index(self) -> np.ndarray:

@@ -20,8 +20,10 @@ in tenths of a cm), so the rules live in one place.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from protocol.catalogue import Catalogue
 from services.learner.scoring import EMOTION_SCORES, distance_score, state_from_score, talk_score
@@ -47,18 +49,18 @@ TALK_WINDOW_NOISE = 0.5
 class Readings:
     """One step's responses of every participant (arrays of shape [N])."""
 
-    talk_windows: np.ndarray  # int: talk_seconds = windows * 3
-    distance_tenths: np.ndarray  # int: distance_cm = tenths / 10
+    talk_windows: npt.NDArray[np.int64]  # talk_seconds = windows * 3
+    distance_tenths: npt.NDArray[np.int64]  # distance_cm = tenths / 10
     emotion: np.ndarray  # int index into EMOTION_ORDER
     engagement: np.ndarray  # after noise, clipped to [0, 1] (Response.engagement)
     freshness: np.ndarray  # (1 - category boredom) * (1 - action boredom) before this presentation
 
     @property
-    def talk_seconds(self) -> np.ndarray:
+    def talk_seconds(self) -> npt.NDArray[np.floating[Any]]:
         return self.talk_windows * TALK_WINDOW_SECONDS
 
     @property
-    def distance_cm(self) -> np.ndarray:
+    def distance_cm(self) -> npt.NDArray[np.float64]:
         return self.distance_tenths / 10.0
 
 

@@ -241,10 +241,12 @@ def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
         *sources, _ = line.split()
         for source in sources:
             assert (ROOT / source).exists(), f"Dockerfile copies {source}, which is not in the repository"
-    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
-    assert "robot" in extras and "'.[robot]'" in dockerfile
-    fer = re.findall(r"fer==[\d.]+", dockerfile)
-    assert fer and fer == re.findall(r"fer==[\d.]+", (ROOT / "deploy" / "setup-dev.sh").read_text())
+    pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    # the robot extra and the light model's file, from the lock (tests/deploy/test_lock.py checks how)
+    assert (
+        "robot" in pyproject["project"]["optional-dependencies"] and "--extra robot --group light-model" in dockerfile
+    )
+    assert pyproject["dependency-groups"]["light-model"] == ["fer==25.10.3"]
     assert re.search(r'^ENTRYPOINT \["manami"\]$', dockerfile, re.M)
 
 

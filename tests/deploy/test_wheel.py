@@ -66,8 +66,25 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
     fresh = tmp_path / "fresh-venv"
     venv.EnvBuilder(with_pip=True).create(fresh)
     python = fresh / "bin" / "python"
-    # the dependencies come from PyPI through the pip cache (the same one the checkout's venv filled)
-    _run([str(python), "-m", "pip", "install", "--disable-pip-version-check", "-q", str(wheel)], cwd=tmp_path, env=env)
+    # the dependencies are the lock's, each checked against its hash (as the image installs them), then the wheel
+    requirements = tmp_path / "requirements.txt"
+    uv = str(Path(sys.executable).with_name("uv"))
+    export = [
+        uv,
+        "export",
+        "--frozen",
+        "--no-dev",
+        "--no-emit-project",
+        "--no-header",
+        "--quiet",
+        "-o",
+        str(requirements),
+    ]
+    _run(export, cwd=ROOT, env=env)
+    pip = [str(python), "-m", "pip", "install", "--disable-pip-version-check", "-q", "--no-deps"]
+    _run([*pip, "--require-hashes", "-r", str(requirements)], cwd=tmp_path, env=env)
+    _run([*pip, str(wheel)], cwd=tmp_path, env=env)
+    _run([str(python), "-m", "pip", "check", "--disable-pip-version-check"], cwd=tmp_path, env=env)
     manami = str(fresh / "bin" / "manami")
 
     where = _run(

@@ -133,8 +133,9 @@ class LightEmotionModel:
         if self._interpreter is None:
             raise RuntimeError("vision: the light model is not loaded")
         face = cv2.resize(face_gray, (64, 64)).astype(np.float32)
-        face = (face / 255.0 - 0.5) * 2.0
-        self._interpreter.set_tensor(self._input["index"], face[np.newaxis, :, :, np.newaxis])
+        # float32 throughout (NumPy 2 keeps a float32 array's type against a Python float); the cast says so
+        model_input = ((face / 255.0 - 0.5) * 2.0).astype(np.float32, copy=False)
+        self._interpreter.set_tensor(self._input["index"], model_input[np.newaxis, :, :, np.newaxis])
         self._interpreter.invoke()
         scores = np.array(self._interpreter.get_tensor(self._output["index"])[0], dtype=np.float64)
         return FER_EMOTION_ORDER[int(np.argmax(scores))], scores
