@@ -1,6 +1,8 @@
 # make demo: set up manami alone (no robot hardware stacks) and run the robot with a simulated participant.
 # make test: set up the whole test set (dev, bus-tools, experiments, security, robot), lint, type-check and
 # run all tests.
+# make check: lint and the tests that start no process (the fast tier, about two minutes).
+# make lock: refresh uv.lock (every dependency, with hashes) on purpose; review its diff (README: "Upgrading a dependency").
 # make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
@@ -9,18 +11,20 @@ STAMP := $(VENV)/.manami-installed
 DEMO_STAMP := $(VENV)/.manami-demo-installed
 TEST_EXTRAS := dev,bus-tools,experiments,security,robot
 PYTEST_ARGS ?=
+# the upgrade `make lock` makes: every package to its newest allowed release, or PACKAGE=name alone
+PACKAGE ?=
 IMAGE_ARGS ?=
 
-.PHONY: setup test lint demo bench image clean
+.PHONY: setup test check lint lock demo bench image clean
 
 setup: $(STAMP)
 
 # the whole test set; it holds the demo's too
-$(STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
+$(STAMP): pyproject.toml uv.lock deploy/uv-requirements.txt deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" "$(TEST_EXTRAS)"
 	touch $@ $(DEMO_STAMP)
 
-$(DEMO_STAMP): pyproject.toml deploy/setup-dev.sh deploy/apt-packages.txt
+$(DEMO_STAMP): pyproject.toml uv.lock deploy/uv-requirements.txt deploy/setup-dev.sh deploy/apt-packages.txt
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
@@ -32,6 +36,12 @@ lint: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+check: lint
+	$(BIN)/python -m pytest -m "not process" $(PYTEST_ARGS)
+
+lock: $(STAMP)
+	bash deploy/lock.sh $(PACKAGE)
 
 demo: $(DEMO_STAMP)
 	$(BIN)/manami up --steps 30 --data data/demo
