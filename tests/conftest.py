@@ -1,14 +1,52 @@
-"""Fixtures that run manami as real processes on loopback (the machinery is services/testing.py)."""
+"""Fixtures that run manami as real processes on loopback (the machinery is services/testing.py), and the
+rule behind make check's fast tier: a test that starts a process is marked ``process`` (``browser`` and
+``netns`` imply it), and one that is not marked and starts one fails, naming the rule."""
 
 from __future__ import annotations
 
+import multiprocessing.process
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from services.testing import TestRobot, TwoHosts
+
+#: the test running now in this process, while it is one that may start no process
+_UNMARKED: list[str] = []
+
+
+def _refusing(start: Callable[..., Any]) -> Callable[..., Any]:
+    def guarded(*args: Any, **kwargs: Any) -> Any:
+        if _UNMARKED:
+            raise RuntimeError(
+                f"{_UNMARKED[0]} starts a process: mark it @pytest.mark.process (make check leaves it out)"
+            )
+        return start(*args, **kwargs)
+
+    return guarded
+
+
+subprocess.Popen.__init__ = _refusing(subprocess.Popen.__init__)  # type: ignore[method-assign]
+multiprocessing.process.BaseProcess.start = _refusing(multiprocessing.process.BaseProcess.start)  # type: ignore[method-assign]
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker("browser") or item.get_closest_marker("netns"):
+            item.add_marker(pytest.mark.process)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    if item.get_closest_marker("process") is None:
+        _UNMARKED.append(item.nodeid)
+    try:
+        return (yield)
+    finally:
+        _UNMARKED.clear()
 
 
 @pytest.fixture

@@ -13,6 +13,7 @@ import bench
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.process
 def test_bench_help_lists_every_benchmark_and_runs_none():
     out = subprocess.run(
         [sys.executable, "-m", "bench", "--help"], capture_output=True, text=True, timeout=60, check=True, cwd=ROOT
@@ -22,6 +23,7 @@ def test_bench_help_lists_every_benchmark_and_runs_none():
     assert "===" not in out.stdout  # no benchmark ran
 
 
+@pytest.mark.process
 def test_bench_names_an_unknown_benchmark():
     out = subprocess.run(
         [sys.executable, "-m", "bench", "no_such_bench"], capture_output=True, text=True, timeout=60, cwd=ROOT
@@ -57,6 +59,7 @@ with open(sys.argv[1], "ab", buffering=0) as log:
 
 
 @pytest.mark.parametrize("lines, expected", [(40, "20 ms a line"), (8, "ended first")])
+@pytest.mark.process
 def test_cpu_a_step_of_a_process_that_burns_20_ms_a_line(tmp_path, lines, expected):
     import time
 

@@ -11,6 +11,7 @@ HEAVY = ("scipy", "matplotlib", "cv2", "onnxruntime", "cryptography", "services.
 
 
 @pytest.mark.parametrize("command", ["run", "up", "sim", "echo"])
+@pytest.mark.process
 def test_a_command_imports_only_its_own_module(command):
     probe = (
         "import sys, services.cli as cli\n"
@@ -24,6 +25,7 @@ def test_a_command_imports_only_its_own_module(command):
     assert loaded == repr([command])
 
 
+@pytest.mark.process
 def test_help_lists_every_command():
     out = subprocess.run(
         [sys.executable, "-m", "services.cli", "--help"], capture_output=True, text=True, timeout=60, check=True
@@ -38,6 +40,7 @@ def manami(*args: str, **kwargs) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.process
 def test_a_flag_a_command_does_not_take_is_refused_by_that_command_with_a_hint():
     result = manami("run", "learner", "--paced")
     assert result.returncode == 2
@@ -75,6 +78,7 @@ def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(ru
 
 
 @pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"), ("experiment", "run")])
+@pytest.mark.process
 def test_every_help_lists_the_registered_algorithms(command, flag):
     from services.learner import ALGORITHMS
 

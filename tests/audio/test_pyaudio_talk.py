@@ -61,6 +61,7 @@ def microphone(tmp_path, monkeypatch):
 
 
 @pytest.mark.parametrize(("talk", "seconds", "score"), [(0.0, 0.0, 0), (4.5, 6.0, 1), (7.5, 9.0, 1), (10.5, 12.0, 2)])
+@pytest.mark.process
 def test_talk_length_through_pyaudio(microphone, speech, talk, seconds, score):
     speech_part = np.resize(speech, int(talk * RATE))  # repeats the words when talk is longer
     calibration = ambient(2.0, seed=1)
@@ -72,6 +73,7 @@ def test_talk_length_through_pyaudio(microphone, speech, talk, seconds, score):
     assert talk_score(measured) == score
 
 
+@pytest.mark.process
 def test_two_steps_in_a_row_hear_what_follows(microphone, speech):
     # step 1 hears 4.5 s of talk, then the quiet window [6, 9) ends it; step 2 starts at 9 s
     first, second = np.resize(speech, int(4.5 * RATE)), np.resize(speech, int(10.5 * RATE))

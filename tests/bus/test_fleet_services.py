@@ -20,7 +20,7 @@ from services.testing import TestRobot, logged_steps as steps, wait_until
 from services.up.processes import ServiceProcess
 from tests.bus.test_processes import assert_whole_log
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 FLEET_SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 STEPS = 6

@@ -97,6 +97,7 @@ def summary(robot: TestRobot) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
     steps = 16
     up = bare_robot.spawn(
@@ -126,6 +127,7 @@ def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: 
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_stop(bare_robot: TestRobot) -> None:
     up = bare_robot.spawn("up", "--steps", "0", "--listen", bare_robot.endpoint, name="up", read_stdout=False)
     for death in range(5):
@@ -165,6 +167,7 @@ STOPPED_WITHIN = 20.0
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("service", SERVICES)
+@pytest.mark.process
 def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(
     bare_robot: TestRobot, mode: str, service: str
 ) -> None:
@@ -194,6 +197,7 @@ def test_sigterm_to_one_service_ends_it_at_once_with_exit_code_0(
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("to", ["launcher", "group"])
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.process
 def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_code_0(
     bare_robot: TestRobot, mode: str, to: str, signum: int
 ) -> None:

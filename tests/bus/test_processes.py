@@ -20,7 +20,7 @@ from services.learner.replay import replay
 from services.learner.verify import verify_session
 from services.learner.scoring import distance_score, emotion_score, talk_score
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 
@@ -271,6 +271,7 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     assert robot_side.popen.returncode == 0
 
 
+@pytest.mark.netns
 def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: TestRobot, two_hosts, tmp_path) -> None:
     router = f"tcp/{two_hosts.robot_ip}:{bare_robot.port}"
     robot_side = bare_robot.spawn(

@@ -91,6 +91,7 @@ def test_a_bad_override_names_where_it_came_from_not_the_defaults_or_the_file(
     assert str(error.value) == expected
 
 
+@pytest.mark.process
 def test_manami_up_names_the_set_flag_for_a_bad_value(tmp_path) -> None:
     """The README's example error, as `manami up --set` gives it (no "defaults:")."""
     result = subprocess.run(

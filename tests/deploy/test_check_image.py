@@ -16,6 +16,8 @@ from skimage import data
 
 from services.cli import build_parser
 
+pytestmark = pytest.mark.process
+
 ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "deploy" / "check-image.sh"
 SIM = ROOT / "deploy" / "docker" / "compose.sim.yml"
@@ -23,12 +25,14 @@ PROBE = ROOT / "deploy" / "docker" / "check_image_probe.py"
 BACKEND_SERVICES = ("audio", "range", "vision", "motion", "voice")
 
 
+@pytest.mark.process
 def test_the_script_parses():
     result = subprocess.run(["bash", "-n", str(SCRIPT)], capture_output=True, text=True, timeout=30)
     assert result.returncode == 0, result.stderr
 
 
 @pytest.mark.skipif(shutil.which("shellcheck") is None, reason="shellcheck (deploy/apt-packages.txt)")
+@pytest.mark.process
 def test_the_script_passes_shellcheck():
     result = subprocess.run(["shellcheck", str(SCRIPT)], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stdout
@@ -45,6 +49,7 @@ def test_the_script_passes_shellcheck():
         (["--colour"], "--colour"),
     ],
 )
+@pytest.mark.process
 def test_bad_arguments_are_refused_before_anything_is_done(argv, named, tmp_path):
     out = tmp_path / "out"
     result = subprocess.run(
@@ -59,6 +64,7 @@ def test_bad_arguments_are_refused_before_anything_is_done(argv, named, tmp_path
     assert not out.exists()
 
 
+@pytest.mark.process
 def test_help_says_how_to_run_it():
     result = subprocess.run(["bash", str(SCRIPT), "--help"], capture_output=True, text=True, timeout=30)
     assert result.returncode == 0
@@ -93,6 +99,7 @@ def simulated_robot() -> dict:
     }
 
 
+@pytest.mark.process
 def test_the_simulated_robot_is_the_robot_with_a_participant(simulated_robot):
     assert set(simulated_robot) == {"router", *BACKEND_SERVICES, "learner", "participant"}
     for name, service in simulated_robot.items():
@@ -139,6 +146,7 @@ def astronaut(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("xnnpack", [True, False], ids=["xnnpack", "no-xnnpack"])
 @pytest.mark.parametrize(("expected", "code"), [("happy", 0), ("sad", 1)])
+@pytest.mark.process
 def test_the_probe_reads_the_smile_and_fails_on_the_wrong_emotion(astronaut, xnnpack, expected, code):
     argv = [sys.executable, str(PROBE), "--expect", expected, "light", str(astronaut)]
     result = subprocess.run(
@@ -148,6 +156,7 @@ def test_the_probe_reads_the_smile_and_fails_on_the_wrong_emotion(astronaut, xnn
     assert f"light model ({'XNNPACK' if xnnpack else 'no XNNPACK'}, 1 thread(s)): happy" in result.stdout
 
 
+@pytest.mark.process
 def test_the_probe_checks_the_wheels_of_this_environment(tmp_path):
     """The same probe the image runs, on the development environment (which has the robot extra)."""
     env = {**os.environ, "DEEPFACE_HOME": str(tmp_path)}  # importing deepface makes its folders there

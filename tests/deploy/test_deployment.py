@@ -75,6 +75,7 @@ def compose_commands() -> list[tuple[str, str, list[str]]]:
 
 @needs_compose
 @pytest.mark.parametrize("path", COMPOSE_FILES, ids=lambda p: p.name)
+@pytest.mark.process
 def test_compose_file_validates(path):
     result = subprocess.run(
         ["docker-compose", "-f", str(path), "config", "-q"], capture_output=True, text=True, timeout=60, cwd=ROOT
@@ -84,6 +85,7 @@ def test_compose_file_validates(path):
 
 
 @needs_compose
+@pytest.mark.process
 def test_robot_compose_starts_a_router_and_the_six_services():
     services = compose_config(ROOT / "docker-compose.yml")["services"]
     started = {name for name, service in services.items() if not service.get("profiles")}
@@ -137,6 +139,7 @@ def test_every_systemd_command_is_a_manami_command(unit, argv):
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze")
 @pytest.mark.parametrize("tls", [False, True], ids=["tcp", "tls"])
+@pytest.mark.process
 def test_systemd_units_verify(tmp_path, tls):
     """The units, and with ``tls`` the TLS drop-ins installed where the README says (systemd-analyze
     reads them from $SYSTEMD_UNIT_PATH, as it would from /etc/systemd/system)."""
@@ -280,6 +283,7 @@ def merged_compose(override: str) -> dict:
 
 @needs_compose
 @pytest.mark.parametrize(("override", "service"), tls_containers())
+@pytest.mark.process
 def test_the_tls_compose_overrides_give_each_container_its_identity_and_tls_endpoints(
     override, service, tls_certs, monkeypatch
 ):

@@ -24,6 +24,7 @@ except ImportError:  # the bus services and their test machinery are on another 
 from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 
 pytestmark = [
+    pytest.mark.process,
     pytest.mark.slow,
     pytest.mark.skipif(
         TestRobot is None, reason="the bus services (services/testing.py) are not merged on this branch"

@@ -3,6 +3,7 @@ emotion-model stacks), `make test` the whole test set, and setuptools gets a lic
 
 from __future__ import annotations
 
+import pytest
 import os
 import re
 import shlex
@@ -62,6 +63,7 @@ def make_dry_run(target: str) -> list[list[str]]:
     return [shlex.split(line) for line in out.splitlines() if line.strip()]
 
 
+@pytest.mark.process
 def test_make_demo_installs_manami_alone_and_make_test_the_test_set() -> None:
     demo = make_dry_run("demo")
     assert ["bash", "deploy/setup-dev.sh", "python3", ".venv", ""] in demo
@@ -76,6 +78,7 @@ def test_make_demo_installs_manami_alone_and_make_test_the_test_set() -> None:
     assert re.search(r'\[\[ "\$extra" == robot \]\] && sync\+=\(--group light-model\)', script)
 
 
+@pytest.mark.process
 def test_the_simulated_robot_runs_without_the_robots_stacks(tmp_path: Path) -> None:
     """`manami up`, as make demo runs it, with every robot-only module made unimportable in every process."""
     blocker = tmp_path / "block"

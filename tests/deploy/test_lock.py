@@ -28,6 +28,7 @@ def packages() -> dict[tuple[str, str], dict[str, object]]:
     return {(p["name"], p["version"]): p for p in LOCK["package"] if "registry" in p["source"]}
 
 
+@pytest.mark.process
 def test_the_lock_matches_pyproject() -> None:
     checked = subprocess.run([UV, "lock", "--check", "--offline"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert checked.returncode == 0, f"uv.lock is not pyproject.toml's lock; run make lock:\n{checked.stderr}"
@@ -67,6 +68,7 @@ def _wheel_fits(filename: str, python: str, machine: str) -> bool:
 
 
 @pytest.mark.parametrize(("python", "machine"), TARGETS, ids=[f"py{p}-{m}" for p, m in TARGETS])
+@pytest.mark.process
 def test_every_dependency_of_every_extra_installs_on_each_platform(python: str, machine: str, tmp_path: Path) -> None:
     """What `uv sync --locked --all-extras --all-groups` would install there has a wheel for it in the lock
     (or is one of the few built from source), so no robot or PC ends up with a resolver's surprise."""

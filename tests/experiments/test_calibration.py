@@ -79,6 +79,7 @@ def test_person_arguments_and_a_bad_one(tmp_path) -> None:
         person_from_argument(str(tmp_path / "missing.json"))
 
 
+@pytest.mark.process
 def test_manami_virtual_person_paper_runs_the_fitted_person(tmp_path) -> None:
     out = tmp_path / "v"
     result = subprocess.run(

@@ -17,6 +17,8 @@ from services.experiments.study import load_session, participant_seed
 from services.experiments.virtual import run_virtual
 from services.learner.steplog import read_steps
 
+pytestmark = pytest.mark.process
+
 
 def manami(*args, cwd, check=True, stdin=subprocess.DEVNULL):
     result = subprocess.run(

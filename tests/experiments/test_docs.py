@@ -17,6 +17,7 @@ make_docs = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(make_docs)
 
 
+@pytest.mark.process
 def test_the_readmes_command_outputs_are_what_the_commands_print(tmp_path: Path) -> None:
     written = make_docs.readme_blocks(make_docs.README.read_text())
     fresh = make_docs.transcripts(tmp_path)

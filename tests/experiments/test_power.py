@@ -98,6 +98,7 @@ def test_simulated_power_of_normal_answers_matches_the_formula() -> None:
         assert share == pytest.approx(power_welch(effect, n, 0.05), abs=0.03)
 
 
+@pytest.mark.process
 def test_manami_plan_paper_prints_and_writes_the_rows(tmp_path) -> None:
     out = subprocess.run(
         [sys.executable, "-m", "services.cli", "plan", "--paper", "--out", str(tmp_path)],
@@ -121,6 +122,7 @@ def manami(*args: str) -> subprocess.CompletedProcess[str]:
     return result
 
 
+@pytest.mark.process
 def test_manami_plan_from_a_virtual_study_and_by_simulation_draws_the_power_curve(tmp_path) -> None:
     from services.experiments.stats import cohens_d
 
@@ -176,6 +178,7 @@ def test_manami_plan_from_a_virtual_study_and_by_simulation_draws_the_power_curv
     assert image.shape[0] > 100 and image.std() > 0  # drawn, not blank
 
 
+@pytest.mark.process
 def test_a_study_without_answers_is_refused_naming_the_folder(tmp_path) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "plan", "--study", str(tmp_path)],
@@ -187,6 +190,7 @@ def test_a_study_without_answers_is_refused_naming_the_folder(tmp_path) -> None:
     assert result.returncode == 2 and str(tmp_path) in result.stderr
 
 
+@pytest.mark.process
 def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
     from services.experiments.analysis import analyze
     from services.experiments.questionnaire import study_answers

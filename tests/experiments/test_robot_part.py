@@ -8,7 +8,7 @@ import pytest
 from services.learner import load_learner
 from services.learner.steplog import read_steps
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 
 def test_both_parts_run_on_manami_up_and_feed_the_figures(bare_robot):

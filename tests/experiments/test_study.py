@@ -184,6 +184,7 @@ FAKE_UP = textwrap.dedent("""
 """)
 
 
+@pytest.mark.process
 def test_robot_runner_runs_a_real_process_and_reports_its_failure(tmp_path, capfd):
     script = tmp_path / "fake_manami.py"
     script.write_text(FAKE_UP)
@@ -196,6 +197,7 @@ def test_robot_runner_runs_a_real_process_and_reports_its_failure(tmp_path, capf
     assert record.runner == "robot"
 
 
+@pytest.mark.process
 def test_robot_runner_that_overruns_is_stopped(tmp_path):
     script = tmp_path / "slow.py"
     script.write_text("import time\ntime.sleep(30)\n")
@@ -204,6 +206,7 @@ def test_robot_runner_that_overruns_is_stopped(tmp_path):
         runner.run("frac", tmp_path / "part", 1, 0, lambda s: None)
 
 
+@pytest.mark.process
 def test_robot_runner_that_writes_no_log_fails(tmp_path):
     script = tmp_path / "quiet.py"
     script.write_text("")

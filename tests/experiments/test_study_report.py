@@ -18,6 +18,8 @@ from services.experiments.analysis import analyze
 from services.experiments.questionnaire import study_answers
 from services.testing import ROOT
 
+pytestmark = pytest.mark.browser
+
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [
     "--headless",

@@ -26,6 +26,7 @@ def assert_whole(report: FaultReport, faults: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_learner_killed_at_every_phase_of_a_step_resumes_exactly(tmp_path) -> None:
     report = load("learner-kill")(tmp_path, True)
     assert_whole(report, 6)
@@ -37,6 +38,7 @@ def test_learner_killed_at_every_phase_of_a_step_resumes_exactly(tmp_path) -> No
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_every_service_and_the_router_killed_and_restarted(tmp_path) -> None:
     report = load("service-restart")(tmp_path, True)
     assert_whole(report, 7)
@@ -51,6 +53,7 @@ def test_every_service_and_the_router_killed_and_restarted(tmp_path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_a_frozen_service_is_dropped_after_the_lease_and_used_again_once_it_goes_on(tmp_path) -> None:
     report = load("service-hang")(tmp_path, True)
     assert_whole(report, 2)
@@ -62,6 +65,8 @@ def test_a_frozen_service_is_dropped_after_the_lease_and_used_again_once_it_goes
 
 
 @pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.process
 def test_manami_faults_runs_the_network_cut_and_prints_the_table(tmp_path) -> None:
     out = tmp_path / "faults.json"
     result = subprocess.run(

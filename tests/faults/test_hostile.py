@@ -11,6 +11,7 @@ from services.learner.step import settle_step
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_a_robot_fuzzed_on_every_key_rejects_and_counts_everything_and_keeps_learning(tmp_path) -> None:
     report = run(tmp_path, quick=True)
     assert report.name == "hostile"

@@ -94,6 +94,7 @@ def test_a_bad_service_call_is_refused_naming_the_fault(service, payload, bridge
         control_of_call(service, payload, bridged, now=1.0)
 
 
+@pytest.mark.process
 def test_a_recorded_session_has_one_object_schema_per_channel_and_every_message_fits_it(
     robot: TestRobot, tmp_path
 ) -> None:
@@ -225,6 +226,7 @@ def start_bridge(robot: TestRobot):
     return bridge, int(text.group(1))
 
 
+@pytest.mark.process
 def test_a_live_session_streams_its_steps_to_a_foxglove_client(robot: TestRobot) -> None:
     import websockets
 
@@ -272,6 +274,7 @@ def test_a_live_session_streams_its_steps_to_a_foxglove_client(robot: TestRobot)
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
     for name in ("participant", "audio", "range", "vision", "motion", "voice"):
         robot.start(name)
@@ -303,6 +306,7 @@ def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
     assert learner.running() and bridge.stop() == 0
 
 
+@pytest.mark.process
 def test_a_port_in_use_is_refused_naming_the_flag(robot: TestRobot) -> None:
     import socket
 

@@ -23,6 +23,7 @@ def control_script(command: str, note: str = "") -> str:
     )
 
 
+@pytest.mark.process
 def test_pause_resume_marker_and_stop_from_inject(robot: TestRobot) -> None:
     for name in SERVICES:
         robot.start(name)

@@ -20,7 +20,7 @@ from protocol.messages import StepRecord
 from services.testing import TestRobot, logged_steps as steps, wait_until
 from tests.bus.test_processes import assert_whole_log
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")
 HOST_SETTINGS = {"learner__quiet": True, "learner__wait_for": [*SERVICES]}

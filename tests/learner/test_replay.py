@@ -65,6 +65,7 @@ def test_steps_an_actuator_missed_replay_as_logged(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("every", ["1", "0"], ids=["saved-every-step", "saved-at-the-end"])
+@pytest.mark.process
 def test_sigkill_at_any_moment_loses_and_repeats_nothing(tmp_path, every):
     """Real process, real SIGKILL at spread-out moments, restarted each time on the same folder.
 

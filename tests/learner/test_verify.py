@@ -12,6 +12,8 @@ import pytest
 
 from services.sim import run_offline_session
 
+pytestmark = pytest.mark.process
+
 
 def verify(folder: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

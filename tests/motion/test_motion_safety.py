@@ -20,7 +20,7 @@ from protocol.codec import decode_checked, decode_json
 from protocol.messages import ActionCommand, ActuatorDone, ArmsPose, ServiceStatus
 from services.testing import TestRobot, wait_until
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 ACTIONS = {action.motion: action for action in load_catalogue().actions}
 
 

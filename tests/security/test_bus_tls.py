@@ -90,6 +90,7 @@ def test_the_tls_folder_comes_from_the_config_file_or_the_environment(tmp_path: 
         ("audio", ['bus.connect=["tcp/127.0.0.1:7447"]'], "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
     ],
 )
+@pytest.mark.process
 def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str, sets: list[str], message: str):
     argv = [sys.executable, "-m", "services.cli", "run", service, "--set", f"bus.tls.dir={json.dumps(str(pki.robot))}"]
     for item in sets:

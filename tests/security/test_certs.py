@@ -64,6 +64,7 @@ def certificate(path: Path) -> x509.Certificate:
     return x509.load_pem_x509_certificate(path.read_bytes())
 
 
+@pytest.mark.process
 def test_every_file_is_written_with_owner_only_keys(made: Path):
     assert sorted(str(p.relative_to(made)) for p in made.rglob("*") if p.is_file()) == sorted(FILES)
     for relative in FILES:
@@ -74,6 +75,7 @@ def test_every_file_is_written_with_owner_only_keys(made: Path):
 
 
 @pytest.mark.parametrize(("side", "common_name"), [("robot", ROBOT_COMMON_NAME), ("pc", LEARNER_COMMON_NAME)])
+@pytest.mark.process
 def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: str, common_name: str):
     ca = certificate(made / "ca" / "ca.pem")
     leaf = certificate(made / side / "cert.pem")
@@ -93,6 +95,7 @@ def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: s
     assert leaf.not_valid_after_utc == min(thirty_days, ca.not_valid_after_utc)
 
 
+@pytest.mark.process
 def test_the_robot_certificate_names_its_hosts_and_loopback(made: Path):
     names = (
         certificate(made / "robot" / "cert.pem").extensions.get_extension_for_class(x509.SubjectAlternativeName).value
@@ -110,6 +113,7 @@ def test_the_robot_certificate_names_its_hosts_and_loopback(made: Path):
     assert pc_names.get_values_for_type(x509.DNSName) == ["lab-pc"]
 
 
+@pytest.mark.process
 def test_existing_files_are_not_replaced_without_force(tmp_path: Path):
     out = tmp_path / "out"
     assert manami_certs("--out", str(out)).returncode == 0
@@ -130,6 +134,7 @@ def test_existing_files_are_not_replaced_without_force(tmp_path: Path):
     assert not [p for p in out.rglob(".*") if p.is_file()]  # no temporary files left behind
 
 
+@pytest.mark.process
 def test_one_existing_key_is_enough_to_refuse_and_nothing_is_written(tmp_path: Path):
     (tmp_path / "out" / "pc").mkdir(parents=True)
     (tmp_path / "out" / "pc" / "key.pem").write_text("someone's key\n")
@@ -146,12 +151,14 @@ def test_one_existing_key_is_enough_to_refuse_and_nothing_is_written(tmp_path: P
         (["--days", "0"], "at least 1 day, not 0"),
     ],
 )
+@pytest.mark.process
 def test_bad_arguments_are_refused_by_name(tmp_path: Path, args: list[str], message: str):
     refused = manami_certs("--out", str(tmp_path / "out"), *args)
     assert refused.returncode == 2 and message in refused.stderr
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.process
 def test_an_authority_reloaded_from_its_files_issues_certificates_it_signed(made: Path):
     ca = Authority.from_pem((made / "ca" / "ca.pem").read_bytes(), (made / "ca" / "ca-key.pem").read_bytes())
     issued = ca.issue("second-robot", ["robot2.local"], days=3)
@@ -198,6 +205,7 @@ def test_the_deployed_configs_are_tls_only_with_mutual_authentication(deployed: 
     assert endpoints and all(endpoint.startswith("tls/") for endpoint in endpoints)
 
 
+@pytest.mark.process
 def test_tls_config_entries_fit_zenoh_and_name_the_files(made: Path):
     files = TlsFiles.from_dir(made / "robot")
     config = insert_entries(zenoh.Config(), tls_config(files))
@@ -208,6 +216,7 @@ def test_tls_config_entries_fit_zenoh_and_name_the_files(made: Path):
     assert tls["enable_mtls"] is True
 
 
+@pytest.mark.process
 def test_bad_tls_files_are_named(tmp_path: Path, made: Path):
     folder = tmp_path / "tls"
     folder.mkdir()

@@ -29,6 +29,8 @@ from services.common.security import access_control_config, check_identity
 from services.testing import ROOT
 from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
 
+pytestmark = pytest.mark.process
+
 ROBOTS = ("r1", "r2", "r3")
 LEARNERS = ("hostA", "hostB")
 ARRIVAL_DEADLINE = 10.0  # arrivals take milliseconds here; this is margin
@@ -58,6 +60,7 @@ def subject(path: Path) -> tuple[str, str]:
     )  # type: ignore[return-value]
 
 
+@pytest.mark.process
 def test_each_robot_and_learner_host_has_its_own_identity(fleet: Path):
     ca = x509.load_pem_x509_certificate((fleet / "ca" / "ca.pem").read_bytes())
     expected = {
@@ -74,6 +77,7 @@ def test_each_robot_and_learner_host_has_its_own_identity(fleet: Path):
     assert not (fleet / "robot").exists() and not (fleet / "pc").exists()
 
 
+@pytest.mark.process
 def test_the_generated_acl_is_the_one_made_from_the_names(fleet: Path):
     loaded = access_control_config(fleet / "router" / "access-control.json5")  # zenoh fills in unset fields
     acl = {
@@ -110,6 +114,7 @@ def test_the_generated_acl_is_the_one_made_from_the_names(fleet: Path):
         (["--learners", "hostA"], "--learners: only with --robots"),
     ],
 )
+@pytest.mark.process
 def test_bad_fleets_are_refused_by_name(tmp_path: Path, args: list[str], message: str):
     refused = manami_certs("--out", str(tmp_path / "out"), *args)
     assert refused.returncode == 2 and message in refused.stderr
@@ -139,6 +144,7 @@ def test_the_right_identity_is_taken(fleet: Path, service: str, folder: str):
     check_identity(service, "r1", TlsSettings(dir=str(fleet / folder)))
 
 
+@pytest.mark.process
 def test_a_learner_given_a_robots_identity_does_not_start(fleet: Path, tmp_path: Path):
     port = free_port()
     done = subprocess.run(
@@ -229,6 +235,7 @@ def fleet_router(fleet: Path, tmp_path: Path) -> Iterator[str]:
         router.stop(timeout=5)
 
 
+@pytest.mark.process
 def test_only_a_learner_host_commands_a_robot_and_each_robot_reports_only_as_itself(fleet: Path, fleet_router: str):
     r1, r2, host = (Member(fleet_router, fleet / folder) for folder in ("robots/r1", "robots/r2", "learners/hostA"))
     try:

@@ -23,7 +23,7 @@ from services.testing import ROOT, Lab, TwoHosts, logged_steps as steps, wait_un
 from services.up.processes import ServiceProcess, free_port, service_argv
 from tests.bus.test_processes import assert_whole_log
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.netns]
 
 ROBOTS = ("r1", "r2", "r3")
 SERVICES = ("participant", "audio", "range", "vision", "motion", "voice")

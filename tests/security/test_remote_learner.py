@@ -31,7 +31,7 @@ from services.common.security import PC_TLS_CONFIG, ROBOT_TLS_CONFIG, ROUTER_TLS
 if TYPE_CHECKING:
     from tests.security.conftest import Pki  # the pki fixture's type
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 NODE_SCRIPT = Path(__file__).with_name("zenoh_node.py")
 ROBOT = "r1"
@@ -241,6 +241,7 @@ def put_until_received(session: zenoh.Session, key: str, received: Callable[[str
     raise AssertionError(f"nothing put on {key} arrived within {ARRIVAL_DEADLINE} s")
 
 
+@pytest.mark.process
 def test_learner_commands_reach_the_robot(pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session):
     learner = open_session(pki.learner, router.endpoint())
     put_until_received(learner, ACTION, robot_subscriber.received, "warm-up")
@@ -250,6 +251,7 @@ def test_learner_commands_reach_the_robot(pki: Pki, router: RobotRouter, robot_s
     assert (sample["key"], sample["kind"]) == (ACTION, "SampleKind.PUT")
 
 
+@pytest.mark.process
 def test_declared_publishers_deliver_every_message_both_ways(
     pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session
 ):
@@ -280,6 +282,7 @@ def test_declared_publishers_deliver_every_message_both_ways(
 
 
 @pytest.mark.parametrize("identity", ["intruder", "robot"])
+@pytest.mark.process
 def test_other_identities_cannot_command_the_motors(
     identity: str, pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session
 ):
@@ -299,6 +302,7 @@ def test_other_identities_cannot_command_the_motors(
     assert not [p for p in robot_subscriber.payloads() if p.startswith(f"forged-by-{identity}")]
 
 
+@pytest.mark.process
 def test_without_the_acl_the_intruder_would_get_through(pki: Pki, open_session):
     """The same intruder against a router with access control off: its command does arrive, so the
     absence above is the ACL's doing, not the test's timing."""
@@ -312,6 +316,7 @@ def test_without_the_acl_the_intruder_would_get_through(pki: Pki, open_session):
         assert open_router.node.close() == 0
 
 
+@pytest.mark.process
 def test_robot_readings_reach_the_learner_and_forged_ones_do_not(pki: Pki, router: RobotRouter, open_session):
     learner = open_session(pki.learner, router.endpoint())
     readings = Collector()
@@ -331,6 +336,7 @@ def test_robot_readings_reach_the_learner_and_forged_ones_do_not(pki: Pki, route
     assert not [p for p in readings.payloads if p.startswith("forged-by")]
 
 
+@pytest.mark.process
 def test_an_intruder_cannot_listen_in(pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session):
     eavesdropper = Collector()
     intruder = open_session(pki.intruder, router.endpoint())
@@ -344,6 +350,7 @@ def test_an_intruder_cannot_listen_in(pki: Pki, router: RobotRouter, robot_subsc
     assert eavesdropper.payloads == []
 
 
+@pytest.mark.process
 def test_liveliness_crosses_for_members_only(pki: Pki, router: RobotRouter, open_session):
     """The robot sees the learner appear and vanish (how motion knows it lost the learner); a token an
     intruder or the learner declares under a robot service's prefix is not seen."""
@@ -372,6 +379,7 @@ def _open_fails(config: zenoh.Config) -> str:
     return str(refused.value)
 
 
+@pytest.mark.process
 def test_a_client_without_a_certificate_cannot_connect(pki: Pki, router: RobotRouter):
     """It trusts the robot's CA but has no certificate of its own (and does not ask for mTLS itself, so
     nothing on its side stops it): the router ends the handshake, and zenoh.open raises ZError at once
@@ -390,6 +398,7 @@ def test_a_client_without_a_certificate_cannot_connect(pki: Pki, router: RobotRo
     assert "Unable to connect" in _open_fails(config)
 
 
+@pytest.mark.process
 def test_plain_tcp_cannot_connect(router: RobotRouter):
     config = zenoh.Config()
     insert_entries(
@@ -420,6 +429,7 @@ def test_the_learner_checks_the_robot_name(host: str, pki: Pki, router: RobotRou
     assert list(learner.info.routers_zid())
 
 
+@pytest.mark.process
 def test_a_robot_certificate_for_another_host_is_refused(pki: Pki):
     """Right CA, right CN, but it names elsewhere.test: the PC will not take it for localhost."""
     impostor = start_router(pki.misnamed_robot)

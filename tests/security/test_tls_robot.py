@@ -35,7 +35,7 @@ from services.testing import TestRobot, wait_until
 if TYPE_CHECKING:
     from tests.security.conftest import Pki  # the pki fixture's type
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 STEPS = 8
 ROBOT_SERVICES = ("audio", "range", "vision", "motion", "voice", "participant")
@@ -194,6 +194,7 @@ def session_under_attack(tls_robot: TlsRobot) -> dict[str, Any]:
     }
 
 
+@pytest.mark.process
 def test_the_learner_completes_its_session_over_tls(session_under_attack):
     steps = session_under_attack["steps"]
     assert [s.step for s in steps] == list(range(1, STEPS + 1))  # whole: each step once, in order
@@ -205,6 +206,7 @@ def test_the_learner_completes_its_session_over_tls(session_under_attack):
     assert (replayed.step, replayed.state, replayed.q.tolist()) == (saved.step, saved.state, saved.q.tolist())
 
 
+@pytest.mark.process
 def test_the_intruder_moves_nothing_and_forges_no_reading(session_under_attack):
     assert session_under_attack["forging_throughout"], "the intruder stopped before the learner's session ended"
     # motion, voice and the participant acted on the learner's commands only: one a step
@@ -229,6 +231,7 @@ def test_each_identity_may_ask_only_what_it_needs(tls_robot: TlsRobot, session_u
 
 
 @pytest.mark.parametrize("how", ["no certificate", "plain tcp"])
+@pytest.mark.process
 def test_a_client_without_a_certificate_cannot_connect(how: str, tls_robot: TlsRobot):
     robot = tls_robot.robot
     endpoint = robot.endpoint if how == "no certificate" else robot.endpoint.replace("tls/", "tcp/")
@@ -240,6 +243,7 @@ def test_a_client_without_a_certificate_cannot_connect(how: str, tls_robot: TlsR
     assert refused.stdout == ""
 
 
+@pytest.mark.process
 def test_manami_up_with_tls_runs_the_robot_with_both_identities(tmp_path: Path, pki: Pki):
     """--tls takes the folder `manami certs --out` made: robot/ for the router and the robot's services,
     pc/ for the learner; a plain-TCP router endpoint with it is refused before anything starts."""

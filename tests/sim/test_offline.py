@@ -64,6 +64,7 @@ def test_forgetting_shows_in_the_log(tmp_path):
     assert forgot == [10, 20]
 
 
+@pytest.mark.process
 def test_manami_sim_prints_one_line_a_step(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "sim", "--steps", "7", "--data", str(tmp_path), "--algorithm", "q"],
@@ -77,6 +78,7 @@ def test_manami_sim_prints_one_line_a_step(tmp_path):
     assert out[7].startswith("q: 7 steps")
 
 
+@pytest.mark.process
 def test_manami_sim_names_a_bad_argument(tmp_path):
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "sim", "--steps", "-1", "--data", str(tmp_path)],
@@ -97,6 +99,7 @@ def test_every_baseline_runs_a_whole_session_and_resumes(tmp_path, algorithm):
     assert load_learner(tmp_path / f"learner-{algorithm}.json").step == 60
 
 
+@pytest.mark.process
 def test_manami_sim_compares_two_algorithms_and_lists_the_registry(tmp_path):
     result = subprocess.run(
         [

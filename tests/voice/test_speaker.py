@@ -56,6 +56,7 @@ def frames_of(path) -> np.ndarray:
 
 
 @needs_espeak
+@pytest.mark.process
 def test_manami_voices_makes_missing_files_and_keeps_existing_ones(tmp_path, catalogue_file, capsys):
     out = tmp_path / "voices"
     assert main(["voices", "--catalogue", str(catalogue_file), "--out", str(out)]) == 0
@@ -73,6 +74,7 @@ def test_manami_voices_makes_missing_files_and_keeps_existing_ones(tmp_path, cat
 
 
 @needs_espeak
+@pytest.mark.process
 def test_the_readmes_japanese_voices_command_makes_every_voice(tmp_path, capsys):
     """`manami voices --catalogue deploy/catalogue-ja.toml --voice ja --out DIR`, as the README gives it."""
     root = Path(__file__).resolve().parents[2]
@@ -89,6 +91,7 @@ def test_the_readmes_japanese_voices_command_makes_every_voice(tmp_path, capsys)
 
 
 @needs_espeak
+@pytest.mark.process
 def test_say_plays_the_whole_voice_file(tmp_path, catalogue_file, speaker_file):
     from protocol.catalogue import load_catalogue
 
@@ -105,6 +108,7 @@ def test_say_plays_the_whole_voice_file(tmp_path, catalogue_file, speaker_file):
 
 
 @needs_espeak
+@pytest.mark.process
 def test_lines_said_one_after_another_are_all_played_in_order(tmp_path, catalogue_file, speaker_file):
     from protocol.catalogue import load_catalogue
 

@@ -116,6 +116,7 @@ def test_the_pinhole_estimate_by_hand(face, frame_width, fov, expected) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_messages(robot: TestRobot) -> None:
     from websockets.exceptions import InvalidStatus
     from websockets.sync.client import connect
@@ -145,6 +146,7 @@ def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_message
 
 
 @pytest.mark.slow
+@pytest.mark.process
 def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: TestRobot) -> None:
     robot.start("audio", audio__backend="browser")
     robot.start("range", range__backend="browser")
