@@ -1,110 +1,94 @@
-"""Every Zenoh key expression manami uses, in one place.
+"""Every Zenoh key expression manami uses: the service table's keys with the robot's prefix on.
 
 Scheme: ``manami/<robot>/<publisher>/<topic...>``
 
 - ``<robot>``: the robot id (config ``robot``), so one Zenoh network can carry a fleet.
 - ``<publisher>``: the one service that PUTs on the key: learner, audio, range, vision, motion,
-  voice or participant. Access control follows from it: only the learner's identity may put on
-  ``manami/*/learner/**``, only the robot's sensor and actuator services on theirs.
+  voice, participant or web (``control/`` is the operator's). Access control follows from it: only
+  the learner's identity may put on ``manami/*/learner/**``, only the robot's services on theirs.
 
-| key (after ``manami/<robot>/``) | message | publisher -> listeners |
-|---|---|---|
-| ``learner/action`` | ActionCommand | learner -> motion, voice, participant |
-| ``learner/sense/talk`` | SenseRequest | learner -> audio |
-| ``learner/sense/distance`` | SenseRequest | learner -> range |
-| ``learner/sense/emotion`` | SenseRequest | learner -> vision |
-| ``learner/step`` | StepRecord | learner -> monitors, ``manami echo``/``record`` |
-| ``audio/talk`` | TalkReading | audio -> learner |
-| ``range/distance`` | DistanceReading | range -> learner |
-| ``vision/emotion`` | EmotionReading | vision -> learner |
-| ``motion/done``, ``voice/done`` | ActuatorDone | motion, voice -> learner |
-| ``participant/response`` | ParticipantResponse | participant -> simulated audio, range, vision; also a |
-| | | queryable (``?step=N``) for a sensor that missed the push |
-| ``motion/pose`` | ArmsPose | motion -> monitors, tests; also a queryable (the pose now) |
-| ``control/command`` | ControlCommand | an operator (console, Foxglove, ``manami inject``) -> learner, motion |
-| ``web/frame`` | CameraFrame | web (the avatar page's camera) -> vision, range browser back-ends |
-| ``web/level`` | MicLevel | web (the avatar page's microphone) -> audio browser back-end |
-| ``web/done`` | AvatarDone | web (the avatar page) -> motion, voice browser back-ends |
-| ``motion/cue``, ``voice/cue`` | AvatarCue | motion, voice browser back-ends -> web -> the avatar page |
-| ``avatar/alive`` | liveliness token | web, while an avatar page is connected (a learner may wait for it) |
-| ``<service>/alive`` | liveliness token (no payload) | every service; the learner watches them |
-| ``<service>/status`` | ServiceStatus (queryable) | every service answers a get with its counters |
+The keys after ``manami/<robot>/``, with their message types, publishers and listeners, are the
+table of ``protocol/services.py``; docs/dataflow.md (``manami dataflow``) shows them as a graph.
 """
 
 from __future__ import annotations
 
-# the names come from the tables (protocol/services.py, protocol/sensors.py), re-exported here
+# the names and the relative keys come from the tables (protocol/services.py, protocol/sensors.py)
+from protocol import services as _table
 from protocol.sensors import SERVICE_OF_SENSOR
-from protocol.services import ACTUATOR_SERVICES, PUBLISHERS, SENSOR_SERVICES
+from protocol.services import ACTUATOR_SERVICES, AVATAR, PUBLISHERS, SENSOR_SERVICES
 
 ROOT = "manami"
-#: the liveliness token the web service holds while an avatar page is connected
-AVATAR = "avatar"
 
 
 def prefix(robot: str) -> str:
     return f"{ROOT}/{robot}"
 
 
+def at(robot: str, key: str) -> str:
+    """A key of the service table (``learner/action``) for ``robot`` (``*``: any robot)."""
+    return f"{ROOT}/{robot}/{key}"
+
+
 def action(robot: str) -> str:
-    return f"{ROOT}/{robot}/learner/action"
+    return at(robot, _table.ACTION)
 
 
 def sense(robot: str, sensor: str) -> str:
-    return f"{ROOT}/{robot}/learner/sense/{sensor}"
+    return at(robot, _table.sense_key(sensor))
 
 
 def step(robot: str) -> str:
-    return f"{ROOT}/{robot}/learner/step"
+    return at(robot, _table.STEP)
 
 
 def reading(robot: str, sensor: str, service: str | None = None) -> str:
     """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``
     (``<service>/<sensor>``; ``service`` None: the sensor's service in the sensor table)."""
-    return f"{ROOT}/{robot}/{SERVICE_OF_SENSOR[sensor] if service is None else service}/{sensor}"
+    return at(robot, _table.reading_key(sensor, SERVICE_OF_SENSOR[sensor] if service is None else service))
 
 
 def control(robot: str) -> str:
     """Operator controls (pause, resume, stop, rest, marker); ``control`` is not a service."""
-    return f"{ROOT}/{robot}/control/command"
+    return at(robot, _table.CONTROL)
 
 
 def web(robot: str, topic: str) -> str:
     """What the web service puts from the avatar page: ``frame``, ``level``, ``done``."""
-    return f"{ROOT}/{robot}/web/{topic}"
+    return at(robot, _table.web_key(topic))
 
 
 def cue(robot: str, service: str) -> str:
     """Where motion's or voice's browser back-end puts the avatar page's cues."""
-    return f"{ROOT}/{robot}/{service}/cue"
+    return at(robot, _table.cue_key(service))
 
 
 def done(robot: str, service: str) -> str:
-    return f"{ROOT}/{robot}/{service}/done"
+    return at(robot, _table.done_key(service))
 
 
 def pose(robot: str) -> str:
-    return f"{ROOT}/{robot}/motion/pose"
+    return at(robot, _table.POSE)
 
 
 def response(robot: str) -> str:
-    return f"{ROOT}/{robot}/participant/response"
+    return at(robot, _table.RESPONSE)
 
 
 def alive(robot: str, service: str) -> str:
-    return f"{ROOT}/{robot}/{service}/alive"
+    return at(robot, _table.alive_key(service))
 
 
 def alive_any(robot: str) -> str:
-    return f"{ROOT}/{robot}/*/alive"
+    return at(robot, _table.ANY_ALIVE)
 
 
 def status(robot: str, service: str) -> str:
-    return f"{ROOT}/{robot}/{service}/status"
+    return at(robot, _table.status_key(service))
 
 
 def everything(robot: str) -> str:
-    return f"{ROOT}/{robot}/**"
+    return at(robot, _table.EVERYTHING)
 
 
 def service_of_key(key: str) -> str:
@@ -134,6 +118,7 @@ __all__ = [
     "action",
     "alive",
     "alive_any",
+    "at",
     "control",
     "cue",
     "done",

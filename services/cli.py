@@ -34,6 +34,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "replay": ("services.tools.replay", "publish the messages of an MCAP recording again"),
     "foxglove": ("services.foxglove.command", "watch a robot live in Foxglove or Lichtblick (WebSocket server)"),
     "status": ("services.tools.status", "ask services what they received and dropped"),
+    "dataflow": ("services.tools.dataflow", "what each service publishes and hears: a page with a Mermaid graph"),
     "verify": ("services.learner.verify", "check that a session's step log replays to its saved learner state"),
     "faults": (
         "services.faults.command",

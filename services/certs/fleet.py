@@ -17,15 +17,28 @@ from collections.abc import Sequence
 from typing import Any
 
 from protocol import keys
+from protocol.services import SERVICES, TOOLS, foreign_keys, own_prefixes
 from services.certs.authority import ROUTER_COMMON_NAME
 
 #: the robot ids the bus accepts (protocol.messages.RobotId): a name outside them is no robot's
 NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: what a member may send on the keys it owns: messages, liveliness tokens, answers to gets
 _PUBLISH = ["put", "delete", "liveliness_token", "declare_queryable", "reply"]
-ROBOT_PUBLISHERS: tuple[str, ...] = tuple(p for p in keys.PUBLISHERS if p != "learner")
-#: what only learner hosts publish under each robot's prefix
-LEARNER_PREFIXES: tuple[str, ...] = ("learner", "control")
+#: the robot's services that publish, each under its own prefix (the service table's, protocol/services.py).
+#: What the web service puts outside its prefix (the console's ``control/command``, the ``avatar/alive``
+#: token) is not granted, as before the table: deriving it too would add both to each robot's rule (its
+#: console could then stop its own session, which these rules refuse), a change left to issue 21.
+ROBOT_PUBLISHERS: tuple[str, ...] = own_prefixes("robot", SERVICES)
+#: what only learner hosts publish under each robot's prefix: the learner's own prefix, and the keys
+#: of the operator's tools, which run on the PC with its identity (``control/`` of Foxglove's calls)
+LEARNER_PREFIXES: tuple[str, ...] = tuple(
+    dict.fromkeys(
+        [
+            *own_prefixes("learner", SERVICES),
+            *(f.key.split("/")[0] for tool in TOOLS for f in foreign_keys(tool) if not f.wildcard),
+        ]
+    )
+)
 
 
 def check_names(robots: Sequence[str], learners: Sequence[str]) -> None:

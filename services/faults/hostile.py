@@ -35,7 +35,6 @@ from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked
 from protocol.messages import (
     MAX_STEP,
-    ActionCommand,
     ActuatorDone,
     DistanceReading,
     EmotionReading,
@@ -44,8 +43,8 @@ from protocol.messages import (
     ServiceStatus,
     TalkReading,
 )
-from protocol.sensors import SENSORS
-from protocol.services import ACTUATOR_SERVICES, ROBOT_SERVICES
+from protocol import services as services_table
+from protocol.services import ROBOT_SERVICES, ServiceSpec
 from services.faults.report import FaultReport
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
@@ -56,16 +55,27 @@ from services.testing import TestRobot, wait_until
 
 NAME = "hostile"
 SERVICES = ROBOT_SERVICES
-
-#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners,
-#: from the tables (protocol/sensors.py, protocol/services.py)
-LISTENED: dict[str, tuple[type, tuple[str, ...]]] = {
-    **{f"{s.service}/{s.name}": (s.reading, ("learner",)) for s in SENSORS},
-    **{f"{actuator}/done": (ActuatorDone, ("learner",)) for actuator in ACTUATOR_SERVICES},
-    **{f"learner/sense/{s.name}": (SenseRequest, (s.service,)) for s in SENSORS},
-    "participant/response": (ParticipantResponse, SENSORS.services),
-    "learner/action": (ActionCommand, (*ACTUATOR_SERVICES, "participant")),
+#: the keys some service of the scenario subscribes to that it does not fuzz, and why
+NOT_FUZZED: dict[str, str] = {
+    services_table.CONTROL: "the operator's controls are not among the step's inputs this scenario fuzzes (it never did)",
 }
+
+
+def listened(table: tuple[ServiceSpec, ...] = services_table.SERVICES) -> dict[str, tuple[type, tuple[str, ...]]]:
+    """Every key a service of the scenario (the learner and ``SERVICES``, default back-ends) subscribes
+    to, after ``manami/<robot>/``: its message type and its listeners, from the service table."""
+    running = [services_table.service(name, table) for name in ("learner", *SERVICES)]
+    out: dict[str, tuple[type, tuple[str, ...]]] = {}
+    for spec in running:
+        for flow in spec.subscribes:
+            if flow.browser or flow.key in NOT_FUZZED or flow.key in out or flow.message is None:
+                continue
+            out[flow.key] = (flow.message, tuple(s.name for s in services_table.listeners(flow.key, running)))
+    return out
+
+
+#: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners
+LISTENED: dict[str, tuple[type, tuple[str, ...]]] = listened()
 #: the keys whose valid messages only the learner hears, and it must ignore for a past or far step
 LEARNER_KEYS = tuple(key for key, (_, listeners) in LISTENED.items() if listeners == ("learner",))
 

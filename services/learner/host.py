@@ -43,19 +43,11 @@ import zenoh
 
 from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
-from protocol.messages import (
-    ActionCommand,
-    ActuatorDone,
-    ControlCommand,
-    DistanceReading,
-    EmotionReading,
-    SenseRequest,
-    StepRecord,
-    TalkReading,
-)
+from protocol.messages import ActionCommand, ControlCommand, SenseRequest, StepRecord
+from protocol import services as services_table
 from services.common.config import Config
 from services.learner.settings import LearnerSettings
-from services.common.fleet_node import FleetNode, any_robot
+from services.common.fleet_node import FleetNode
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
 from services.learner.service import RETURN_GRACE
@@ -68,7 +60,6 @@ log = logging.getLogger(__name__)
 WRITERS = 16
 #: sessions opened at once (their robots' keys are declared one robot at a time: ``FleetNode.add``)
 OPENERS = 2
-_READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
 
 
 def session_seed(seed: int | None, robot: str) -> int | None:
@@ -137,13 +128,16 @@ class LearnerHost:
     # --- the bus --------------------------------------------------------------------------------
     def _subscribe(self) -> None:
         node = self.node
-        for sensor, kind in _READINGS.items():
-            node.subscribe(any_robot(keys.reading("x", sensor)), kind, self._on_event)
-        for actuator in keys.ACTUATOR_SERVICES:
-            node.subscribe(any_robot(keys.done("x", actuator)), ActuatorDone, self._on_event)
-        node.subscribe(any_robot(keys.control("x")), ControlCommand, self._on_control)
-        for key in (keys.action("x"), *(keys.sense("x", sensor) for sensor in _READINGS), keys.step("x")):
-            node.publishes(any_robot(key))
+        # the learner's row of the service table (protocol/services.py), for every robot
+        learner = services_table.service("learner")
+        for flow in learner.subscribes:
+            node.subscribe(
+                keys.at("*", flow.key),
+                flow.message,
+                self._on_control if flow.key == services_table.CONTROL else self._on_event,
+            )
+        for flow in learner.publishes:
+            node.publishes(keys.at("*", flow.key))
         self._liveliness = node.session.liveliness().declare_subscriber(
             keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
         )

@@ -19,9 +19,9 @@ from typing import Any
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, SenseRequest
+from protocol.messages import ActionCommand, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
-from protocol.services import ACTUATOR_SERVICES
+from protocol.services import CONTROL, SERVICES, service, service_table
 from services.common.config import Config
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
@@ -49,13 +49,12 @@ def session_store(config: Config) -> SessionStore:
     )
 
 
-def subscriptions(
-    robot: str, sensors: SensorTable = SENSORS, actuators: tuple[str, ...] = ACTUATOR_SERVICES
-) -> list[tuple[str, type]]:
-    """What the learner listens to: each sensor's reading key and type, each actuator's done key."""
-    return [(keys.reading(robot, s.name, s.service), s.reading) for s in sensors] + [
-        (keys.done(robot, actuator), ActuatorDone) for actuator in actuators
-    ]
+def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str, type]]:
+    """What the learner hears of a step, from its row of the service table (protocol/services.py): each
+    sensor's reading key and type, each actuator's done key (not the operator's controls: they are
+    subscribed apart, and wait for room in the inbox)."""
+    learner = service("learner", SERVICES if sensors is SENSORS else service_table(sensors))
+    return [(keys.at(robot, f.key), f.message) for f in learner.subscribes if f.key != CONTROL and f.message]
 
 
 def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:

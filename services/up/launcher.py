@@ -24,12 +24,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from protocol.services import SERVICE_NAMES, SERVICES, names
+from protocol.services import SERVICES, launch_order, names
 from services.common.service import CANNOT_START
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
-#: the launch order is the service table's (protocol/services.py)
-ORDER = SERVICE_NAMES
+#: the launch order, from the service table's dataflow (protocol/services.py): the router first, the
+#: learner after every service that hears what it puts
+ORDER = launch_order(SERVICES)
 
 #: how often ``supervise`` looks at its processes
 POLL_SECONDS = 0.05

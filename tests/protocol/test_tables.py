@@ -80,16 +80,20 @@ def test_the_config_refuses_a_service_not_in_the_table(field, value, named) -> N
 
 
 def test_the_acl_grants_publishing_as_the_table_says() -> None:
-    """deploy/zenoh/router-tls.json5 is a file; it must name exactly the table's publishers."""
+    """deploy/zenoh/router-tls.json5 is a file; it must name exactly the table's publishers: each identity's
+    services under their own prefixes, and the web service's avatar token. Not the console's
+    ``control/command`` (web's other key outside its prefix): no rule names it (issue 21)."""
     acl = access_control_config()
     rules = {rule["id"]: rule for rule in acl["rules"]}
-    by_identity: dict[str, list[str]] = {}
-    for spec in services.SERVICES:
-        if spec.identity:
-            by_identity.setdefault(spec.identity, []).append(f"manami/*/{spec.name}/**")
-    assert sorted(rules["learner-publishes"]["key_exprs"]) == sorted(by_identity["learner"])
-    # and the web service's avatar token, which is not a service of its own
-    assert sorted(rules["robot-publishes"]["key_exprs"]) == sorted([*by_identity["robot"], "manami/*/avatar/alive"])
+    web = services.service("web")
+    tokens = [f"manami/*/{f.key}" for f in services.foreign_keys(web) if f in web.tokens]
+    assert sorted(rules["learner-publishes"]["key_exprs"]) == sorted(
+        f"manami/*/{name}/**" for name in services.own_prefixes("learner", services.SERVICES)
+    )
+    assert sorted(rules["robot-publishes"]["key_exprs"]) == sorted(
+        [*(f"manami/*/{name}/**" for name in services.own_prefixes("robot", services.SERVICES)), *tokens]
+    )
+    assert tokens == ["manami/*/avatar/alive"]
     assert set(keys.PUBLISHERS) == {s.name for s in services.SERVICES if s.identity}
 
 
