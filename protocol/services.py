@@ -222,8 +222,15 @@ def _sensor_service(name: str, summary: str, sensors: SensorTable) -> ServiceSpe
 
 
 def _actuator_service(
-    name: str, summary: str, publishes: Iterable[Flow] = (), answers: Iterable[Flow] = ()
+    name: str,
+    summary: str,
+    publishes: Iterable[Flow] = (),
+    answers: Iterable[Flow] = (),
+    browser_part: bool = False,
+    control: str = "",
 ) -> ServiceSpec:
+    """An actuator: an action command in, a done report out. ``browser_part``: the avatar page can be
+    its body (a browser back-end, ``AvatarCue.part``); ``control``: what an operator's control makes it do."""
     return _service(
         name,
         "actuator",
@@ -231,26 +238,34 @@ def _actuator_service(
         publishes=[
             Flow(done_key(name), ActuatorDone),
             *publishes,
-            Flow(cue_key(name), AvatarCue, browser=True, note="the browser back-end's cues for the avatar page"),
+            *(
+                [Flow(cue_key(name), AvatarCue, browser=True, note="the browser back-end's cues")]
+                if browser_part
+                else []
+            ),
         ],
         subscribes=[
             Flow(ACTION, ActionCommand),
-            Flow(CONTROL, ControlCommand, note="rest and stop: the arms go to rest"),
-            Flow(web_key("done"), AvatarDone, browser=True, note="the avatar page performed a cue"),
+            Flow(CONTROL, ControlCommand, note=control),
+            *(
+                [Flow(web_key("done"), AvatarDone, browser=True, note="the page performed a cue")]
+                if browser_part
+                else []
+            ),
         ],
         answers=answers,
-        watches=[Flow(ANY_ALIVE, note="the learner's token going: the arms go to rest")],
+        watches=[Flow(ANY_ALIVE, note="the learner's token going makes it safe")],
     )
 
 
 def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
-    """The robot's services, the rows of the sensor services and of the learner made from ``sensors``.
+    """The robot's services, the rows of the sensor services and of the learner made from ``sensors``,
+    what web and the learner hear of the actuators from the actuators' rows.
 
     In launch order (``launch_order`` derives it, and checks it): the router first, the sensors,
     actuators, participant and web; the learner last (it waits for its listeners' tokens).
     """
-    actuators = ("motion", "voice")
-    return (
+    robot = (
         ServiceSpec("router", "router", "services.router", "", summary="the Zenoh router every process connects to"),
         _sensor_service("audio", "how long the person talks", sensors),
         _sensor_service("range", "how far away the person is", sensors),
@@ -259,9 +274,11 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             "motion",
             "the arms perform the action's moves",
             publishes=[Flow(POSE, ArmsPose, note="for monitors (Foxglove, manami record) and tests")],
-            answers=[Flow(POSE, ArmsPose)],
+            answers=[Flow(POSE, ArmsPose, note="where the arms are now")],
+            browser_part=True,
+            control="rest and stop: the arms go to rest at once",
         ),
-        _actuator_service("voice", "the robot says the action's words"),
+        _actuator_service("voice", "the robot says the action's words", browser_part=True),
         _service(
             "participant",
             "participant",
@@ -270,6 +287,11 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             subscribes=[Flow(ACTION, ActionCommand)],
             answers=[Flow(RESPONSE, ParticipantResponse, note="a past step's response, for a sensor that missed it")],
         ),
+    )
+    actuators = [s for s in robot if s.kind == "actuator"]
+    cues = [f for a in actuators for f in a.publishes if f.key == cue_key(a.name)]
+    return (
+        *robot,
         _service(
             "web",
             "web",
@@ -284,7 +306,7 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
                 Flow(STEP, StepRecord),
                 Flow(ACTION, ActionCommand),
                 Flow(CONTROL, ControlCommand),
-                *(Flow(cue_key(a), AvatarCue, browser=True) for a in actuators),
+                *(Flow(cue.key, AvatarCue, browser=True, note="for the avatar page") for cue in cues),
             ],
             tokens=[Flow(f"{AVATAR}/alive", browser=True, note="while an avatar page is connected")],
             watches=[Flow(ANY_ALIVE, note="the console shows who is up")],
@@ -301,7 +323,7 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             ],
             subscribes=[
                 *(Flow(reading_key(s.name, s.service), s.reading) for s in sensors),
-                *(Flow(done_key(a), ActuatorDone) for a in actuators),
+                *(Flow(done_key(a.name), ActuatorDone) for a in actuators),
                 Flow(CONTROL, ControlCommand, note="pause, resume, stop, markers"),
             ],
             watches=[Flow(ANY_ALIVE, note="a step waits only for services that are up")],

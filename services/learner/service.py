@@ -21,7 +21,7 @@ from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
-from protocol.services import CONTROL, SERVICES, service, service_table
+from protocol.services import ACTION, CONTROL, STEP, sense_key, service, service_table
 from services.common.config import Config
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
@@ -30,6 +30,9 @@ from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
+
+#: the learner's row of the service table (protocol/services.py)
+LEARNER = service("learner")
 
 #: put in the inbox by Zenoh's thread when it has finished a step: the main loop commits it
 _WAKE = object()
@@ -53,7 +56,7 @@ def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str,
     """What the learner hears of a step, from its row of the service table (protocol/services.py): each
     sensor's reading key and type, each actuator's done key (not the operator's controls: they are
     subscribed apart, and wait for room in the inbox)."""
-    learner = service("learner", SERVICES if sensors is SENSORS else service_table(sensors))
+    learner = LEARNER if sensors is SENSORS else service("learner", service_table(sensors))
     return [(keys.at(robot, f.key), f.message) for f in learner.subscribes if f.key != CONTROL and f.message]
 
 
@@ -75,12 +78,8 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         log.info("resumed %s learner at step %d from %s", learner.algorithm, learner.step, state_path)
     events: queue.Queue[Any] = inbox()
     with store, node_factory("learner", config) as node:
-        publishers: dict[str, Publisher] = {
-            "action": node.publisher(keys.action(robot)),
-            "step": node.publisher(keys.step(robot)),
-        }
-        for sensor in SENSORS.names:
-            publishers[sensor] = node.publisher(keys.sense(robot, sensor))
+        # the learner's row of the service table: the action, each sensor's sense request, the record
+        publishers: dict[str, Publisher] = {f.key: node.publisher(keys.at(robot, f.key)) for f in LEARNER.publishes}
         returns = Returns()
 
         def on_change(service: str, up: bool) -> None:
@@ -130,9 +129,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             """The cycle's requests and commands; its step record is committed by the main loop."""
             for message in messages:
                 if isinstance(message, SenseRequest):
-                    publishers[message.sensor].put(message)
+                    publishers[sense_key(message.sensor)].put(message)
                 elif isinstance(message, ActionCommand):
-                    publishers["action"].put(message)
+                    publishers[ACTION].put(message)
 
         node.core_stale = lambda: cycle.stale
         node.core_details = lambda: {"algorithm": learner.algorithm, "degraded": degraded, "restarts": returns.count}
@@ -156,7 +155,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             if committed == record.step:
                 return
             store.commit(learner, record, defer=True)  # the state's checkpoint: save_due, after the step
-            publishers["step"].put(record)
+            publishers[STEP].put(record)
             committed = record.step
             done += 1
             degraded += record.degraded
