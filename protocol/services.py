@@ -12,9 +12,11 @@ publishers, the hostile fault scenario's targets (``services/faults/hostile.py``
 access control (``services/certs/fleet.py``) and the graph of docs/dataflow.md (``manami
 dataflow``). The robot's ACL file (``deploy/zenoh/router-tls.json5``) is checked against it by
 tests/protocol/test_tables.py; tests/protocol/test_dataflow.py checks that every key heard has a
-publisher and that a real session uses exactly the keys of the table. The sensor services' and the
-learner's rows are made from the sensor table (``protocol/sensors.py``): a sensor added there is
-published, requested and heard without a change here.
+publisher, that a real session uses exactly the keys of the table, and what of each row's ``rights``
+(what the router's access control must let it send) the robot's and the fleet's ACLs refuse. The
+sensor services' and the learner's rows are made from the sensor table (``protocol/sensors.py``): a
+sensor added there is published, requested and heard without a change here; what web and the learner
+hear of the actuators, from the actuators' rows.
 
 A row is what the process does with its default back-end and, marked ``browser``, what it does
 only with the browser body (``manami up --body browser``: the avatar page is the robot's camera,
@@ -114,6 +116,20 @@ def _matches(pattern: list[str], key: list[str]) -> bool:
 
 
 # --- the table ------------------------------------------------------------------------------------
+Part = Literal["publishes", "subscribes", "answers", "asks", "tokens", "watches"]
+PARTS: tuple[Part, ...] = ("publishes", "subscribes", "answers", "asks", "tokens", "watches")
+#: the messages of Zenoh's access control each part of a row sends (``access_control.rules[].messages``);
+#: a liveliness subscriber with history (``AliveServices``) also sends a liveliness query
+ACL_MESSAGES: dict[Part, tuple[str, ...]] = {
+    "publishes": ("put",),
+    "subscribes": ("declare_subscriber",),
+    "answers": ("declare_queryable", "reply"),
+    "asks": ("query",),
+    "tokens": ("liveliness_token",),
+    "watches": ("declare_liveliness_subscriber", "liveliness_query"),
+}
+
+
 @dataclass(frozen=True)
 class Flow:
     """One key a process uses, relative to ``manami/<robot>/``, and the message type on it.
@@ -142,7 +158,7 @@ class ServiceSpec:
     on the key is answered with the message); ``asks``: gets it sends; ``tokens``: the liveliness
     tokens it holds; ``watches``: the liveliness tokens it follows (a subscriber, or a get);
     ``awaits_listeners``: it waits for the tokens of the services that hear what it puts before it
-    begins (so it starts after them).
+    begins (so it starts after them). ``summary``: what it does, in a few words (docs/dataflow.md).
     """
 
     name: str
@@ -158,11 +174,23 @@ class ServiceSpec:
     awaits_listeners: bool = False
     summary: str = field(default="", compare=False)
 
-    def flows(self) -> Iterator[tuple[str, Flow]]:
+    def flows(self) -> Iterator[tuple[Part, Flow]]:
         """Every flow of the row with its part (``publishes``, ``subscribes``, ...), in that order."""
-        for part in ("publishes", "subscribes", "answers", "asks", "tokens", "watches"):
+        for part in PARTS:
             for flow in getattr(self, part):
                 yield part, flow
+
+    def rights(self) -> dict[str, tuple[str, ...]]:
+        """What the router's access control must let this process send, as Zenoh's ACL names the
+        messages (``put``, ``declare_subscriber``, ...): each message and its keys, in table order
+        (the browser body's included: a robot may run either body)."""
+        out: dict[str, list[str]] = {}
+        for part, flow in self.flows():
+            for message in ACL_MESSAGES[part]:
+                keys = out.setdefault(message, [])
+                if flow.key not in keys:
+                    keys.append(flow.key)
+        return {message: tuple(keys) for message, keys in out.items()}
 
 
 def _service(
@@ -472,5 +500,9 @@ ROBOT_SERVICES: tuple[str, ...] = names(SERVICES, "sensor", "actuator", "partici
 PUBLISHERS: tuple[str, ...] = (*names(SERVICES, "learner"), *ROBOT_SERVICES, *names(SERVICES, "web"))
 #: what ``manami up`` starts by default: every service but the browser body's web service
 UP_SERVICES: tuple[str, ...] = tuple(s for s in SERVICE_NAMES if s != "web")
-#: the services a step needs by default (the learner's ``wait_for``)
-STEP_SERVICES: tuple[str, ...] = names(SERVICES, "sensor", "actuator")
+#: the services a step needs by default (the learner's ``wait_for``): those that put what it hears of a step
+STEP_SERVICES: tuple[str, ...] = tuple(
+    dict.fromkeys(
+        p.name for f in service("learner").subscribes if f.key != CONTROL for p in publishers(f.key, SERVICES)
+    )
+)

@@ -7,6 +7,7 @@ import ast
 import json
 import struct
 import threading
+from typing import Any
 
 import pytest
 import zenoh
@@ -24,8 +25,10 @@ from protocol.messages import (
     ServiceStatus,
     TalkReading,
 )
-from protocol.services import BUS, SERVICES, Flow, ServiceSpec, launch_order, listeners, matches, publishers
+from protocol.services import BUS, SERVICES, TOOLS, Flow, ServiceSpec, launch_order, listeners, matches, publishers
+from services.certs.authority import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME
 from services.certs.fleet import LEARNER_PREFIXES, ROBOT_PUBLISHERS, fleet_access_control
+from services.common.security import access_control_config
 from services.faults.hostile import LISTENED
 from services.learner.service import subscriptions
 from services.testing import ROOT, TestRobot, wait_until
@@ -178,6 +181,48 @@ def test_the_fleets_publishing_rules_are_the_tables() -> None:
         f"manami/r1/{name}/**" for name in ("audio", "range", "vision", "motion", "voice", "participant", "web")
     ]
     assert rules["learners-publish"]["key_exprs"] == ["manami/*/learner/**", "manami/*/control/**"]
+
+
+def refused(acl: dict[str, Any], common_name: str, spec: ServiceSpec, robot: str = "r1") -> set[tuple[str, str, str]]:
+    """What of ``spec.rights()`` the router's ingress rules refuse an identity named ``common_name``:
+    (service, message, key) for each message and key no allowing rule of its policies covers."""
+    subjects = {s["id"] for s in acl["subjects"] if common_name in s["cert_common_names"]}
+    ids = {rule for p in acl["policies"] if subjects & set(p["subjects"]) for rule in p["rules"]}
+    rules = [r for r in acl["rules"] if r["id"] in ids and r["permission"] == "allow" and "ingress" in r["flows"]]
+    return {
+        (spec.name, message, key)
+        for message, relative in spec.rights().items()
+        for key in relative
+        if not any(
+            message in r["messages"] and any(matches(e, keys.at(robot, key)) for e in r["key_exprs"]) for r in rules
+        )
+    }
+
+
+#: the processes whose every key is the table's (not the tools that put or hear what their user names)
+CHECKED = (*SERVICES[1:], services.service("foxglove", TOOLS), services.service("status", TOOLS))
+
+
+def test_the_robots_acl_file_lets_through_all_the_table_asks_but_the_operators_controls() -> None:
+    """deploy/zenoh/router-tls.json5 against each service's rights: the console's and Foxglove's
+    ``control/command`` (Stop, pause, rest) is in no rule (issue 21's "Stop is lost"); all else passes."""
+    acl = access_control_config()
+    names = {"robot": ROBOT_COMMON_NAME, "learner": LEARNER_COMMON_NAME}
+    gaps = set().union(*(refused(acl, names[spec.identity], spec) for spec in CHECKED))
+    assert gaps == {("web", "put", "control/command"), ("foxglove", "put", "control/command")}
+
+
+def test_the_fleets_acl_lets_through_all_the_table_asks_but_the_web_services_keys_outside_its_prefix() -> None:
+    """A fleet's rules (services/certs/fleet.py) give Foxglove on a learner host the controls, but a
+    robot's web service neither its console's controls nor the avatar page's token."""
+    acl = fleet_access_control(["r1", "r2"], ["pc"])
+    names = {"robot": "r1", "learner": "pc"}
+    gaps = set().union(*(refused(acl, names[spec.identity], spec) for spec in CHECKED))
+    assert gaps == {("web", "put", "control/command"), ("web", "liveliness_token", "avatar/alive")}
+    # and robot r2's identity may put none of r1's keys
+    assert {key for _, message, key in refused(acl, "r2", services.service("audio")) if message == "put"} == {
+        "audio/talk"
+    }
 
 
 # --- the table is what the code does ------------------------------------------------------------------
