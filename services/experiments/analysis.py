@@ -14,6 +14,8 @@ from pathlib import Path
 
 import msgspec
 
+from services.common.private_files import write_private
+
 from services.experiments.questionnaire import QUESTIONS, Answer
 from services.experiments.stats import Welch, format_p, welch, welch_from_stats
 
@@ -120,8 +122,5 @@ def csv_table(results: list[QuestionResult]) -> str:
 def write_tables(
     results: list[QuestionResult], out: Path, title: str = "", stem: str = "analysis"
 ) -> tuple[Path, Path]:
-    out.mkdir(parents=True, exist_ok=True)
-    md, table = out / f"{stem}.md", out / f"{stem}.csv"
-    md.write_text(markdown_table(results, title), encoding="utf-8")
-    table.write_text(csv_table(results), encoding="utf-8")
-    return md, table
+    md = write_private(out / f"{stem}.md", markdown_table(results, title))
+    return md, write_private(out / f"{stem}.csv", csv_table(results))

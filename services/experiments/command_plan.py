@@ -12,6 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
+from services.common.private_files import private_folder, write_private
+
 from services.experiments.power import Effect, effects_from_results, markdown_plan, paper_effects, plan
 
 DEFAULT_SIZES = "3,4,6,8,10,12,15,20,25,30"
@@ -85,8 +87,7 @@ def run(args: argparse.Namespace) -> int:
         effects, source = virtual_effects(args.virtual), args.virtual
     rows = plan(effects, args.power, args.alpha)
     text = markdown_plan(rows, args.power, args.alpha, source)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = private_folder(args.out)
     written = [out / "plan.md"]
     if args.simulate:
         from services.experiments.analysis import QUESTION_NAMES
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
             text += f"| {n} | " + " | ".join(f"{v[i]:.2f}" for v in result.power.values()) + " |\n"
         figure_power(result, rows, out / "plan-power.png")
         written.append(out / "plan-power.png")
-    (out / "plan.md").write_text(text, encoding="utf-8")
+    write_private(out / "plan.md", text)
     print(text, end="")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

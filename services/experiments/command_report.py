@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from services.common.private_files import write_private
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study", metavar="STUDY", help="the study folder (manami experiment's --study)")
@@ -24,7 +26,6 @@ def run(args: argparse.Namespace) -> int:
 
     html = study_report_html(args.study, args.config)
     out = Path(args.out or Path(args.study) / "report.html")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(html, encoding="utf-8")
+    write_private(out, html)
     print(f"wrote {out} ({len(html) // 1024} KiB)")
     return 0

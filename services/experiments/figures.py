@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol.messages import StepRecord
+from services.common.private_files import open_private
 from services.experiments.analysis import QUESTION_NAMES, QuestionResult
 from services.experiments.questionnaire import PARTS
 from services.experiments.runners import step_logs
@@ -90,8 +91,8 @@ def load_study_logs(study: str | os.PathLike[str]) -> dict[str, dict[str, list[S
 
 def _save(figure: Figure, path: str | os.PathLike[str] | None, dpi: int) -> Figure:
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        figure.savefig(path, dpi=dpi)
+        with open_private(path, "wb") as handle:
+            figure.savefig(handle, dpi=dpi, format=Path(path).suffix.lstrip(".") or None)
     return figure
 
 

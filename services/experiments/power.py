@@ -24,6 +24,8 @@ import msgspec
 import numpy as np
 from scipy import stats
 
+from services.common.private_files import open_private
+
 from services.experiments.analysis import PAPER, PAPER_N, QUESTION_NAMES, QuestionResult
 from services.experiments.stats import welch, welch_df
 
@@ -269,5 +271,6 @@ def figure_power(
     ax.set_title(f"Power by simulation: {result.studies} virtual studies per N", fontsize=9)
     ax.legend(fontsize=7)
     if path is not None:
-        figure.savefig(path, dpi=dpi)
+        with open_private(path, "wb") as handle:
+            figure.savefig(handle, dpi=dpi, format=os.fspath(path).rsplit(".", 1)[-1])
     return figure

@@ -12,12 +12,12 @@ import csv
 import io
 import os
 import re
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import msgspec
 
+from services.common.private_files import write_private
 from services.learner.registry import ALGORITHM_NAMES
 
 #: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning (the default design; a
@@ -196,23 +196,12 @@ def study_answers(study: str | os.PathLike[str]) -> list[Answer]:
 
 def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
     """Write atomically (a temporary file renamed over the old one), sorted by participant and part."""
-    file = Path(path)
-    file.parent.mkdir(parents=True, exist_ok=True)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(COLUMNS)
     for a in sorted(answers, key=lambda a: (a.participant, a.part)):
         writer.writerow([a.participant, a.part, a.algorithm, a.interest, a.boredom_hardness])
-    handle, temporary = tempfile.mkstemp(dir=file.parent, prefix=f".{file.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8") as out:
-            out.write(buffer.getvalue())
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temporary, file)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    write_private(path, buffer.getvalue(), durable=True, sync_directory=False)
 
 
 def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bool = False) -> list[Answer]:

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 import numpy as np
 
+from services.common.private_files import write_private
+
 from services.experiments.stats import format_p, mean_interval
 from services.experiments.virtual import VirtualConfig, VirtualResult
 
@@ -130,7 +132,6 @@ def provenance() -> dict[str, object]:
 
 def write_report(result: VirtualResult, out: Path, argv: list[str] | None = None) -> list[Path]:
     """summary.md, summary.csv, pairs.csv, per-step.csv and results.json (config, seeds, provenance)."""
-    out.mkdir(parents=True, exist_ok=True)
     files = {
         "summary.md": markdown(result),
         "summary.csv": _csv(summary_rows(result), SUMMARY_COLUMNS),
@@ -166,8 +167,7 @@ def write_report(result: VirtualResult, out: Path, argv: list[str] | None = None
     files["results.json"] = json.dumps(record, indent=2) + "\n"
     paths = []
     for name, text in files.items():
-        (out / name).write_text(text, encoding="utf-8")
-        paths.append(out / name)
+        paths.append(write_private(out / name, text))
     return paths
 
 

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import time
 import zlib
 from collections.abc import Callable
@@ -41,6 +40,7 @@ from pathlib import Path
 
 import msgspec
 
+from services.common.private_files import write_private
 from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner, count_steps
 from services.learner.registry import check_algorithm
@@ -150,18 +150,8 @@ def load_session(study: str | os.PathLike[str], participant: str) -> SessionReco
 
 
 def save_session(study: Path, record: SessionRecord) -> None:
-    folder = study / record.participant
-    folder.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=folder, prefix=f".{SESSION_FILE}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as out:
-            out.write(msgspec.json.format(msgspec.json.encode(record), indent=2) + b"\n")
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(temporary, folder / SESSION_FILE)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    data = msgspec.json.format(msgspec.json.encode(record), indent=2) + b"\n"
+    write_private(study / record.participant / SESSION_FILE, data, durable=True, sync_directory=False)
 
 
 def new_session(

@@ -9,7 +9,6 @@ from __future__ import annotations
 import glob
 import logging
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Literal
@@ -19,7 +18,7 @@ import msgspec
 from protocol.catalogue import Catalogue
 from protocol.codec import decode_json, encode_json
 from protocol.messages import StepRecord
-from services.learner.steplog import fsync_directory
+from services.common.private_files import private_folder, temporary_prefix, write_private
 from services.learner.algorithms import ALGORITHMS, Learner, LearnerState, LearnerStateError, catalogue_or_default
 from services.learner.params import LearnerParams
 
@@ -133,37 +132,13 @@ def resume_differences(fresh: Learner, saved: LearnerState) -> list[tuple[str, o
     return out
 
 
-def _temporary_prefix(path: Path) -> str:
-    return f".{path.name}."
-
-
-def write_atomic(path: Path, data: bytes, durable: bool = True, sync_directory: bool = True) -> None:
-    """Replace ``path`` with ``data`` so a reader sees the old file or the new one, never a part.
-
-    ``durable``: the data is on disk before the rename; with ``sync_directory`` the rename too."""
-    directory = path.parent
-    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            if durable:
-                handle.flush()
-                os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    if durable and sync_directory:
-        fsync_directory(directory)
-
-
 def remove_leftovers(path: Path) -> list[Path]:
     """Delete the temporary files a write of ``path`` killed before its rename left behind.
 
     Such a file never became the state (the rename is the commit), so ``path`` is the truth; left
     alone, every crash in a save would leave one more. Returns what was deleted.
     """
-    leftovers = sorted(path.parent.glob(f"{glob.escape(_temporary_prefix(path))}*.tmp"))
+    leftovers = sorted(path.parent.glob(f"{glob.escape(temporary_prefix(path))}*.tmp"))
     for leftover in leftovers:
         leftover.unlink(missing_ok=True)
     if leftovers:
@@ -189,7 +164,7 @@ def save_learner(
 def write_checkpoint(
     checkpoint: Checkpoint, path: str | os.PathLike[str], durable: bool = True, sync_directory: bool = True
 ) -> None:
-    write_atomic(Path(path), encode_json(checkpoint) + b"\n", durable=durable, sync_directory=sync_directory)
+    write_private(Path(path), encode_json(checkpoint) + b"\n", durable=durable, sync_directory=sync_directory)
 
 
 def load_learner(path: str | os.PathLike[str], catalogue: Catalogue | None = None) -> Learner:
@@ -238,7 +213,7 @@ class Checkpointer:
         if self.path.parent.is_dir():
             remove_leftovers(self.path)
         if not self.path.exists():
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+            private_folder(self.path.parent)
             self.save(fresh)
             return fresh, False
         checkpoint = read_checkpoint(self.path)

@@ -15,6 +15,7 @@ import msgspec
 
 from protocol.codec import decode_json, encode_json
 from protocol.messages import StepRecord
+from services.common.private_files import fsync_directory, open_private, private_folder
 
 log = logging.getLogger(__name__)
 
@@ -70,14 +71,6 @@ def last_logged_step(path: str | os.PathLike[str]) -> int:
     return 0
 
 
-def fsync_directory(directory: Path) -> None:
-    descriptor = os.open(directory, os.O_RDONLY)
-    try:
-        os.fsync(descriptor)
-    finally:
-        os.close(descriptor)
-
-
 def read_steps(path: str | os.PathLike[str]) -> Iterator[StepRecord]:
     """Every record of a step log, in order; a bad line raises ``StepLogError``."""
     file = Path(path)
@@ -96,11 +89,11 @@ class StepLog:
 
     def __init__(self, path: str | os.PathLike[str], durable: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        private_folder(self.path.parent)
         self.repaired_bytes = repair_torn_tail(self.path)
         self.durable = durable
         created = not self.path.exists()
-        self._handle = self.path.open("ab")
+        self._handle = open_private(self.path, "ab")
         if durable and created:  # the new name itself must survive a power cut, once
             fsync_directory(self.path.parent)
 

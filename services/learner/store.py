@@ -25,6 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from protocol.messages import StepRecord
+from services.common.private_files import open_private, write_private
 from services.learner.algorithms import Learner
 from services.learner.persistence import (
     Checkpoint,
@@ -211,13 +212,11 @@ class SessionStore:
         lines = self.log_path.read_bytes().splitlines(keepends=True)
         keep = sum(1 for record in read_steps(self.log_path) if record.step <= step)
         aside = self.log_path.with_name(f"{self.log_path.stem}.after-step-{step}.jsonl")
-        with aside.open("ab") as handle:
+        with open_private(aside, "ab") as handle:
             handle.writelines(lines[keep:])
             handle.flush()
             os.fsync(handle.fileno())
-        tmp = self.log_path.with_suffix(".jsonl.tmp")
-        tmp.write_bytes(b"".join(lines[:keep]))
-        os.replace(tmp, self.log_path)
+        write_private(self.log_path, b"".join(lines[:keep]))
         self.set_aside_path = aside
         log.warning(
             "%s: %d logged steps after step %d have no saved learner state; moved them to %s",

@@ -20,6 +20,7 @@ import msgspec
 from protocol import keys
 from protocol.codec import BadPayload, encode_json
 from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, schema_name
+from services.common.private_files import open_private
 from services.common.service import setup_logging, stop_on_signals
 from services.foxglove.bridge import LOG_SCHEMA, LOG_TOPIC, log_json, step_log_lines
 from services.tools.common import add_bus_arguments, decode_any, tool_config
@@ -57,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
 
     written = 0
     deadline = time.monotonic() + args.duration if args.duration else None
-    with open(args.file, "wb") as handle:
+    with open_private(args.file, "wb") as handle:
         writer = Writer(handle)
         writer.start(profile="", library="manami")
         schemas: dict[type, int] = {}

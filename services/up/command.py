@@ -34,6 +34,7 @@ from typing import IO, Any
 from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
+from services.common.private_files import write_private
 from services.common.service import CANNOT_START, stop_on_signals
 from services.learner.algorithms import ALGORITHMS, algorithm_help
 from services.learner.service import session_store
@@ -302,14 +303,10 @@ def learner_left(name: str, config: Config, log_path: Path, first_step: int, sta
 def write_summary(data: Path, launcher: Launcher, outcome: Outcome, codes: dict[str, int]) -> Path:
     """``<data>/session-summary.json``: how the session ended, and each service's restarts and exit code."""
     path = data / SUMMARY_FILE
-    data.mkdir(parents=True, exist_ok=True)
     summary = {
         "outcome": outcome.reason,
         "service": outcome.service,
         "restarts": launcher.restarts,
         "exit_codes": codes,
     }
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(json.dumps(summary, indent=2) + "\n")
-    temporary.replace(path)
-    return path
+    return write_private(path, json.dumps(summary, indent=2) + "\n")

@@ -20,6 +20,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from services.common.private_files import open_private
+
 _PR_SET_PDEATHSIG = 1
 
 
@@ -72,8 +74,7 @@ class ServiceProcess:
         self.log_path = Path(log_path) if log_path is not None else None
         self._log: IO[bytes] | None = None
         if self.log_path is not None:
-            self.log_path.parent.mkdir(parents=True, exist_ok=True)
-            self._log = self.log_path.open("ab")
+            self._log = open_private(self.log_path, "ab")
         self.popen = subprocess.Popen(
             self.argv,
             stdout=self._log if stdout is None else stdout,

@@ -175,7 +175,7 @@ def test_save_leaves_no_temporary_files(tmp_path):
 
 
 def test_opening_deletes_the_unfinished_saves_a_crash_left(tmp_path):
-    """A process killed inside ``write_atomic`` (after mkstemp, before the rename) leaves a
+    """A process killed inside ``write_private`` (after mkstemp, before the rename) leaves a
     temporary file; the next start deletes it and keeps the state that was committed."""
     checkpointer = Checkpointer(tmp_path / "learner.json")
     learner, _ = checkpointer.open(FracQLearning(seed=1))
