@@ -18,6 +18,7 @@ import contextlib
 import itertools
 import os
 import shutil
+import stat
 import subprocess
 import sys
 import textwrap
@@ -193,6 +194,31 @@ def wait_until(condition: Callable[[], Any], timeout: float, what: str, interval
         if time.monotonic() >= deadline:
             raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
         time.sleep(interval)
+
+
+@contextlib.contextmanager
+def umask(mask: int) -> Iterator[None]:
+    """This process's umask set to ``mask`` (and so every child's it starts), restored after."""
+    before = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(before)
+
+
+def not_private(*roots: Path) -> list[str]:
+    """Every file under ``roots`` (and each root) that is not 0600, every folder not 0700, with its mode."""
+    from services.common.private_files import PRIVATE_FILE, PRIVATE_FOLDER
+
+    wrong = []
+    for root in roots:
+        for path in [root, *sorted(root.rglob("*"))]:
+            if path.is_symlink():
+                continue
+            mode = stat.S_IMODE(path.stat().st_mode)
+            if mode != (PRIVATE_FOLDER if path.is_dir() else PRIVATE_FILE):
+                wrong.append(f"{path} {mode:04o}")
+    return wrong
 
 
 def step_record(**changes: Any) -> StepRecord:

@@ -10,6 +10,7 @@ from services.learner.step import settle_step
 from services.learner.steplog import read_steps
 from services.learner.store import SessionStore
 from services.participant import SimulatedPerson
+from services.testing import not_private, umask
 
 
 def steps(store, learner, n, person, defer=False):
@@ -90,10 +91,12 @@ def test_log_ahead_that_does_not_replay_is_set_aside_not_lost(tmp_path):
     assert b'"forgot":false' in lines[4]
     lines[4] = lines[4].replace(b'"forgot":false', b'"forgot":true')  # step 5 no longer follows the rules
     log_path.write_bytes(b"".join(lines))
-    store = SessionStore(tmp_path, "frac")
-    learner, _ = store.open(FracQLearning(seed=4))
+    with umask(0o022):
+        store = SessionStore(tmp_path, "frac")
+        learner, _ = store.open(FracQLearning(seed=4))
     assert learner.step == 3 and logged(store) == [1, 2, 3]
     assert [r.step for r in read_steps(store.set_aside_path)] == [4, 5, 6, 7]
+    assert not_private(store.set_aside_path, log_path) == []  # the set-aside copy and the shortened log
     store.close()
 
 
@@ -118,6 +121,7 @@ def test_a_state_a_power_cut_left_unreadable_is_rebuilt_from_the_log(session, le
     np.testing.assert_array_equal(learner.q, before.q)
     assert learner.rng.getstate() == before.rng.getstate() and learner.tau == before.tau
     assert [p.read_bytes() for p in folder.glob("learner-frac.json.damaged-*")] == [left]
+    assert not_private(*folder.glob("learner-frac.json*")) == []  # the set-aside state and the rebuilt one
     assert logged(store) == [1, 2, 3, 4, 5, 6]
     store.close()
 
