@@ -6,7 +6,7 @@ Schema evolution: append fields with defaults; never change an existing field's 
 from __future__ import annotations
 
 import enum
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal, get_args
 
 import msgspec
 
@@ -31,9 +31,24 @@ EMOTIONS: tuple[Emotion, ...] = tuple(Emotion)
 SCHEMA_VERSION = 1
 
 
+class Sensitivity(enum.StrEnum):
+    """What a message type carries of the person in front of the robot: its ``sensitivity`` tag.
+
+    ``RAW_MEDIA`` is the person's face or voice itself (a camera frame; sound, were it ever put on the
+    bus): it stays on the robot. The tools that show or keep what goes over the bus (``manami
+    record``, ``echo``, ``foxglove``) leave it out unless asked with ``--include-media``. ``DERIVED``
+    is everything else: readings, labels and numbers derived on the robot, commands, steps.
+    """
+
+    DERIVED = "derived"
+    RAW_MEDIA = "raw_media"
+
+
 class Message(msgspec.Struct, frozen=True, tag_field="type", kw_only=True, forbid_unknown_fields=False):
     """Base of every bus message: the tag names the type, ``schema`` its version."""
 
+    #: what the type carries of the person (a class constant, not a field: never on the wire)
+    sensitivity: ClassVar[Sensitivity] = Sensitivity.DERIVED
     schema: int = SCHEMA_VERSION
 
 
@@ -223,6 +238,7 @@ MAX_POSES = 64
 class CameraFrame(Message, frozen=True, tag="frame"):
     """web -> vision, range (browser back-ends): one downscaled JPEG from the avatar page's camera."""
 
+    sensitivity: ClassVar[Sensitivity] = Sensitivity.RAW_MEDIA
     robot: RobotId
     jpeg: Annotated[bytes, msgspec.Meta(max_length=MAX_JPEG)]
     seq: Annotated[int, msgspec.Meta(ge=0)] = 0
@@ -284,3 +300,13 @@ BusMessage = (
     | AvatarCue
     | AvatarDone
 )
+
+#: the message types tagged raw media (a person's face or voice), derived from their tags
+RAW_MEDIA_TYPES: frozenset[type[Message]] = frozenset(
+    kind for kind in get_args(BusMessage) if kind.sensitivity is Sensitivity.RAW_MEDIA
+)
+
+
+def is_raw_media(message: Message) -> bool:
+    """Whether ``message`` carries raw media (its type's ``sensitivity`` tag)."""
+    return type(message).sensitivity is Sensitivity.RAW_MEDIA

@@ -6,7 +6,8 @@ Starts ``foxglove.start_server`` (foxglove-sdk, the ``foxglove`` extra) on loopb
 ``--listen`` names another address, and bridges every key of the robot (or of every robot) to a
 channel of its own message type's schema. Open it in Foxglove or Lichtblick: "Open connection",
 "Foxglove WebSocket", ``ws://HOST:PORT``. The rules (channels, Log lines, services) are in
-``services.foxglove.bridge``.
+``services.foxglove.bridge``. Raw media (camera frames: a child's face) is not bridged unless
+``--include-media`` is given.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from services.foxglove.bridge import (
     response_of,
     step_log_lines,
 )
-from services.tools.common import decode_any
+from services.tools.common import MediaGate, add_media_argument, decode_any
 
 log = logging.getLogger("manami.foxglove")
 MISSING = (
@@ -61,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--all-robots", action="store_true", help="bridge every robot on the bus, not just the config's"
     )
+    add_media_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
     channels: dict[tuple[str, type], foxglove.Channel] = {}
     log_channel = foxglove.channels.LogChannel(LOG_TOPIC, context=context)
     presence = Presence()
+    media = MediaGate(args.include_media)
 
     def channel_for(topic: str, kind: type) -> foxglove.Channel:
         channel = channels.get((topic, kind))
@@ -161,9 +164,11 @@ def run(args: argparse.Namespace) -> int:
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
-                inbox.put((str(sample.key_expr), decode_any(sample.payload.to_bytes())))
+                message = decode_any(sample.payload.to_bytes())
             except BadPayload:
-                pass  # not a manami message: nothing to show
+                return  # not a manami message: nothing to show
+            if media.passes(message):
+                inbox.put((str(sample.key_expr), message))
 
         def on_alive(sample: zenoh.Sample) -> None:
             inbox.put((str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
@@ -174,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
             f"{prefix}/*/alive", zenoh.handlers.Callback(on_alive, indirect=False), history=True
         )
         print(f"manami foxglove: serving {prefix}/** on ws://{args.listen}:{server.port}", file=sys.stderr, flush=True)
+        print(media.announcement("manami foxglove"), file=sys.stderr, flush=True)
         try:
             while not stop.is_set():
                 try:
@@ -188,4 +194,7 @@ def run(args: argparse.Namespace) -> int:
                     write_log(line)
         finally:
             server.stop()
+    left_out = media.summary("manami foxglove")
+    if left_out:
+        print(left_out, file=sys.stderr)
     return 0

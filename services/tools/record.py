@@ -5,7 +5,8 @@ messages are stored as JSON (``message_encoding = "json"``) with the object sche
 own message type (``protocol.schemas``), the same schemas ``manami foxglove`` gives its live
 channels, so a recording and a live session look the same in a viewer; the steps' Log lines
 (forgetting, degraded steps, markers) go on ``manami/log`` as foxglove.Log in JSON, as the bridge
-shows them live. Stops on Ctrl-C, after ``--duration`` or ``--count``.
+shows them live. Stops on Ctrl-C, after ``--duration`` or ``--count``. Raw media (camera frames: a
+child's face) is left out unless ``--include-media`` is given; the file is 0600 in 0700 folders.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, sc
 from services.common.private_files import open_private
 from services.common.service import setup_logging, stop_on_signals
 from services.foxglove.bridge import LOG_SCHEMA, LOG_TOPIC, log_json, step_log_lines
-from services.tools.common import add_bus_arguments, decode_any, tool_config
+from services.tools.common import MediaGate, add_bus_arguments, add_media_argument, decode_any, tool_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,6 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--key", default="**", help="what to record, inside the robot (default: '**', everything)")
     parser.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds")
     parser.add_argument("--count", type=int, default=0, help="stop after N messages")
+    add_media_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     key = keys.everything(config.robot) if args.key == "**" else keys.absolute(config.robot, args.key)
     inbox: queue.SimpleQueue[tuple[str, int, msgspec.Struct, bytes]] = queue.SimpleQueue()
     bad = 0
+    media = MediaGate(args.include_media)
 
     def callback(sample: zenoh.Sample) -> None:
         nonlocal bad
@@ -53,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
             message = decode_any(sample.payload.to_bytes())
         except BadPayload:
             bad += 1
+            return
+        if not media.passes(message):
             return
         inbox.put((str(sample.key_expr), received, message, encode_json(message)))
 
@@ -67,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
         with stop_on_signals() as stop, open_session(config.bus) as session:
             session.declare_subscriber(key, zenoh.handlers.Callback(callback, indirect=False))
             print(f"manami record: recording {key} to {args.file}", file=sys.stderr, flush=True)
+            print(media.announcement("manami record"), file=sys.stderr, flush=True)
             while not stop.is_set() and (not args.count or written < args.count):
                 if deadline is not None and time.monotonic() >= deadline:
                     break
@@ -102,4 +108,7 @@ def run(args: argparse.Namespace) -> int:
         + (f"; {bad} payloads were not manami messages" if bad else ""),
         file=sys.stderr,
     )
+    left_out = media.summary("manami record")
+    if left_out:
+        print(left_out, file=sys.stderr)
     return 0

@@ -313,3 +313,92 @@ def test_a_port_in_use_is_refused_naming_the_flag(robot: TestRobot) -> None:
         result = robot.manami("foxglove", "--port", str(port), check=False, timeout=60)
     assert result.returncode == 2
     assert f"cannot serve WebSocket on 127.0.0.1:{port}" in result.stderr and "--port" in result.stderr
+
+
+def frames_then_a_step(first_seq: int) -> str:
+    """An inject script: two camera frames (a JPEG's first bytes), then a step record after them."""
+    frames = "".join(
+        f"""
+        [[message]]
+        at = {0.05 * index}
+        key = "web/frame"
+        type = "frame"
+        jpeg = "/9j/4AAQSkZJRg=="
+        seq = {first_seq + index}
+        """
+        for index in range(2)
+    )
+    return (
+        "hold = 0.0\n"
+        + frames
+        + f"""
+        [[message]]
+        at = 0.3
+        key = "learner/step"
+        type = "step"
+        algorithm = "frac"
+        step = {first_seq}
+        state = 1
+        category = 1
+        action = "joke_owl"
+        talk_seconds = 0.0
+        distance_cm = 50.0
+        emotion = "happy"
+        score = 2.0
+        next_state = 2
+        reward = 5.0
+        forgot = false
+        degraded = false
+        time = 1700000000.25
+        """
+    )
+
+
+@pytest.mark.process
+def test_camera_frames_are_bridged_only_with_include_media(robot: TestRobot) -> None:
+    import websockets
+
+    kept_out, kept_out_port = start_bridge(robot)
+    included = robot.spawn("foxglove", "--port", "0", "--include-media", name="foxglove-media")
+    served = wait_until(lambda: re.search(r"on ws://127\.0\.0\.1:(\d+)", included.log_text()), 30, "the bridge")
+    steps, frames = keys.step(robot.id), keys.web(robot.id, "frame")
+
+    async def session() -> tuple[list[dict], dict[str, dict]]:
+        async with (
+            websockets.connect(f"ws://127.0.0.1:{served.group(1)}", subprotocols=[SUBPROTOCOL]) as with_media,
+            websockets.connect(f"ws://127.0.0.1:{kept_out_port}", subprotocols=[SUBPROTOCOL]) as without,
+        ):
+            shows, hides = FoxgloveClient(with_media), FoxgloveClient(without)
+            for client in (shows, hides):
+                await client.until(lambda c=client: steps in c.channels, "the step channel")
+                await client.subscribe(steps, 1)
+            step_seen: list[bytes] = []
+
+            async def until_step(client: FoxgloveClient) -> None:
+                step_seen.clear()
+                while not step_seen:
+                    data = message_data(await client.next())
+                    if data is not None and data[0] == 1:
+                        step_seen.append(data[2])
+
+            await asyncio.to_thread(robot.inject, frames_then_a_step(1))
+            await shows.until(lambda: frames in shows.channels, "the frame channel, with --include-media")
+            await until_step(hides)  # the step came after the frames: they reached the bridge, and stayed there
+            await shows.subscribe(frames, 2)
+            await asyncio.to_thread(robot.inject, frames_then_a_step(3))
+            received: list[dict] = []
+            while not step_seen or len(received) < 2:
+                data = message_data(await shows.next())
+                if data is not None and data[0] == 2:
+                    received.append(json.loads(data[2]))
+                elif data is not None and data[0] == 1:
+                    step_seen.append(data[2])
+            await until_step(hides)
+            return received, hides.channels
+
+    received, channels_without_media = asyncio.run(session())
+    assert [(f["seq"], f["jpeg"]) for f in received] == [(3, "/9j/4AAQSkZJRg=="), (4, "/9j/4AAQSkZJRg==")]
+    assert frames not in channels_without_media
+    assert kept_out.stop() == 0 and included.stop() == 0
+    assert "left out 4 raw-media messages (CameraFrame)" in kept_out.log_text()
+    assert "left out" not in included.log_text()
