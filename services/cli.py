@@ -14,6 +14,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.experiments.command_experiment",
         "run the paper's protocol with a participant; record answers",
     ),
+    "participants": (
+        "services.experiments.command_participants",
+        "add a participant to a study under a random pseudonym",
+    ),
     "analyze": (
         "services.experiments.command_analyze",
         "Welch's t-tests of the questionnaire, as the paper reports them",

@@ -23,7 +23,15 @@ from services.experiments.questionnaire import (
     study_answers,
 )
 from services.experiments.runners import PartRunner, RobotRunner, SimulatedRunner
-from services.experiments.study import countdown, load_session, participant_seed, run_participant, study_sessions
+from services.experiments.study import (
+    added_participants,
+    check_new_id,
+    countdown,
+    load_session,
+    participant_seed,
+    run_participant,
+    study_sessions,
+)
 from services.learner.algorithms import algorithm_help, algorithm_list
 
 DEFAULT_STUDY = "data/study"
@@ -57,6 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     run.add_argument("--config", help="config file passed to `manami up --config`")
     run.add_argument(
+        "--allow-id",
+        action="store_true",
+        help="accept a participant id that looks like a name (a code that says nothing about the child)",
+    )
+    run.add_argument(
         "--robot-command", help="how to start manami for a robot part (default: this Python -m services.cli)"
     )
     run.add_argument(
@@ -83,12 +96,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     answer.add_argument("--a", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part A's answers, -3..+3")
     answer.add_argument("--b", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part B's answers, -3..+3")
     answer.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
+    answer.add_argument(
+        "--allow-id",
+        action="store_true",
+        help="accept a participant id that looks like a name (a code that says nothing about the child)",
+    )
     imports = sub.add_parser(
         "import", help="import answers from a CSV file (participant,part|algorithm,interest,boredom_hardness)"
     )
     imports.add_argument("csv")
     imports.add_argument("--study", default=DEFAULT_STUDY)
     imports.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
+    imports.add_argument(
+        "--allow-id",
+        action="store_true",
+        help="accept a participant id that looks like a name (a code that says nothing about the child)",
+    )
     status = sub.add_parser("status", help="list the participants of a study: order, parts done, answers")
     status.add_argument("--study", default=DEFAULT_STUDY)
 
@@ -154,6 +177,7 @@ def _run(args: argparse.Namespace) -> int:
             say=_say,
             pause=_pause,
             algorithms=tuple(args.algorithms) if args.algorithms else None,
+            allow_id=args.allow_id,
         )
     except KeyboardInterrupt:
         print(f"\n{args.participant}: stopped; `manami experiment status` shows where", file=sys.stderr)
@@ -194,6 +218,7 @@ def _run(args: argparse.Namespace) -> int:
 def _answer(args: argparse.Namespace) -> int:
     if (args.a is None) != (args.b is None):
         raise ValueError("give both --a and --b, or neither (to be asked at the prompt)")
+    check_new_id(args.study, args.participant, args.allow_id)
     session = load_session(args.study, args.participant)
     parts = session.algorithms if session is not None else PARTS
     if args.a is not None:
@@ -210,6 +235,8 @@ def _answer(args: argparse.Namespace) -> int:
 
 def _import(args: argparse.Namespace) -> int:
     answers = read_answers(args.csv, args.study)
+    for participant in sorted({answer.participant for answer in answers}):
+        check_new_id(args.study, participant, args.allow_id)
     merged = record_answers(args.study, answers, replace=args.replace)
     print(f"imported {len(answers)} answers from {args.csv}; {args.study}/{FILE_NAME} holds {len(merged)}")
     return 0
@@ -227,11 +254,14 @@ def _status(args: argparse.Namespace) -> int:
     for answer in study_answers(args.study):
         answers.setdefault(answer.participant, set()).add(answer.part)
     sessions = {record.participant: record for record in study_sessions(args.study)}
-    everyone = sorted(set(sessions) | set(answers))
+    added = {entry.participant: entry for entry in added_participants(args.study)}
+    everyone = sorted(set(sessions) | set(answers) | set(added))
     print(f"{'participant':<12} {'order':<5} {'part A':<28} {'part B':<28} {'runner':<10} answers in")
     for participant in everyone:
         record = sessions.get(participant)
-        if record is None:  # answers recorded (answer, import) for a session run elsewhere
+        if record is None and participant in added:  # `manami participants add`, no part run yet
+            cells, order, runner = {"A": "not run yet", "B": "not run yet"}, added[participant].order, "-"
+        elif record is None:  # answers recorded (answer, import) for a session run elsewhere
             cells, order, runner = {"A": "no session here", "B": "no session here"}, "-", "-"
         else:
             cells = {p.part: f"{p.algorithm}: {p.describe()}" for p in record.parts}

@@ -46,6 +46,8 @@ from services.experiments.runners import PartRunner, count_steps
 from services.learner.registry import check_algorithm
 
 SESSION_FILE = "session.json"
+#: a participant added with ``manami participants add`` before their first part
+PARTICIPANT_FILE = "participant.json"
 ORDERS = ("AB", "BA")
 
 
@@ -98,6 +100,16 @@ class SessionRecord(msgspec.Struct, kw_only=True):
         return all(p.status == "done" for p in self.parts)
 
 
+class ParticipantEntry(msgspec.Struct, frozen=True, kw_only=True):
+    """``<study>/<id>/participant.json``: a participant added to the study (``add_participant``)."""
+
+    participant: str
+    order: str
+    added: float
+    #: made by ``new_pseudonym`` (else the experimenter's own id, checked by ``check_pseudonymous``)
+    pseudonym: bool = True
+
+
 def participant_number(participant: str) -> int | None:
     match = re.search(r"(\d+)$", participant)
     return int(match.group(1)) if match else None
@@ -135,6 +147,64 @@ def check_algorithms(algorithms: tuple[str, ...]) -> dict[str, str]:
         return {part: check_algorithm(name) for part, name in zip(PARTS, algorithms)}
     except ValueError as exc:
         raise StudyError(str(exc)) from None
+
+
+def load_added(study: str | os.PathLike[str], participant: str) -> ParticipantEntry | None:
+    """The ``participant.json`` of ``participant`` (None: not added with ``add_participant``)."""
+    file = Path(study) / participant / PARTICIPANT_FILE
+    if not file.exists():
+        return None
+    try:
+        return msgspec.json.decode(file.read_bytes(), type=ParticipantEntry)
+    except msgspec.DecodeError as exc:
+        raise StudyError(f"{file}: not a participant record ({exc})") from None
+
+
+def added_participants(study: str | os.PathLike[str]) -> list[ParticipantEntry]:
+    """Every participant added to a study folder (``participant.json``), by id."""
+    folder = Path(study)
+    found = sorted(file.parent.name for file in folder.glob(f"*/{PARTICIPANT_FILE}")) if folder.is_dir() else []
+    return [entry for name in found if (entry := load_added(folder, name)) is not None]
+
+
+def add_participant(
+    study: str | os.PathLike[str], participant: str | None = None, allow_id: bool = False, order: str | None = None
+) -> ParticipantEntry:
+    """Add a participant to ``study``: a new random pseudonym (``participant`` None), whose number
+    keeps the study's orders AB and BA balanced, or the experimenter's own id, refused when it
+    looks like a name unless ``allow_id``; ``order`` for an id that ends in no number. Writes
+    ``<study>/<id>/participant.json``, whose order ``run_participant`` follows."""
+    from services.experiments.pseudonyms import check_pseudonymous, new_pseudonym
+
+    folder = Path(study)
+    taken = {child.name for child in folder.iterdir()} if folder.is_dir() else set()
+    if participant is None:
+        orders = {record.participant: record.order for record in (study_sessions(folder) if taken else [])}
+        orders |= {entry.participant: entry.order for entry in added_participants(folder)}
+        participant = new_pseudonym(taken, orders.values())
+        pseudonym = True
+    else:
+        check_participant(participant)
+        check_pseudonymous(participant, allow_id)
+        if participant in taken:
+            raise StudyError(f"{folder / participant} exists already: {participant} is in the study")
+        pseudonym = False
+    entry = ParticipantEntry(
+        participant=participant, order=order_for(participant, order), added=time.time(), pseudonym=pseudonym
+    )
+    data = msgspec.json.format(msgspec.json.encode(entry), indent=2) + b"\n"
+    write_private(folder / participant / PARTICIPANT_FILE, data, durable=True, sync_directory=False)
+    return entry
+
+
+def check_new_id(study: str | os.PathLike[str], participant: str, allow_id: bool) -> None:
+    """An id that is not in the study yet (no ``participant.json``, no session) gets the check of
+    ``check_pseudonymous``; one already there was checked when it came in."""
+    from services.experiments.pseudonyms import check_pseudonymous
+
+    here = Path(study) / participant
+    if not (here / PARTICIPANT_FILE).exists() and not (here / SESSION_FILE).exists():
+        check_pseudonymous(participant, allow_id)
 
 
 def load_session(study: str | os.PathLike[str], participant: str) -> SessionRecord | None:
@@ -250,20 +320,24 @@ def run_participant(
     say: Callable[[str], None] = print,
     pause: Callable[[float, Callable[[str], None]], None] = countdown,
     algorithms: tuple[str, ...] | None = None,
+    allow_id: bool = False,
 ) -> SessionRecord:
     """Run the parts of ``participant`` still to do, in their order, and record each in session.json.
 
     ``duration_seconds`` and ``pause_seconds``: None keeps the saved values (600 s and 120 s for a
     new participant); given, they win or are refused (``apply_flags``). ``algorithms``: part A's and
-    part B's (default: the session's, or frac and q for a new one)."""
+    part B's (default: the session's, or frac and q for a new one). A participant new to the study
+    (not added, no session) whose id looks like a name is refused unless ``allow_id``."""
     check_participant(participant)
+    check_new_id(study, participant, allow_id)
     if duration_seconds is not None and duration_seconds <= 0:
         raise StudyError(f"duration ({duration_seconds:g} s) must be > 0")
     if pause_seconds is not None and pause_seconds < 0:
         raise StudyError(f"pause ({pause_seconds:g} s) must be >= 0")
     folder = Path(study)
     record = load_session(folder, participant)
-    wanted = order_for(participant, order)
+    entry = load_added(folder, participant)
+    wanted = order_for(participant, order or (entry.order if entry is not None else None))
     steps = getattr(runner, "steps", None)
     if redo is not None:
         redo = redo.upper()

@@ -23,6 +23,7 @@ from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, Sense
 from protocol.sensors import SENSORS, SensorTable
 from protocol.services import ACTUATOR_SERVICES
 from services.common.config import Config
+from services.common.personal_data import marker_warning
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
@@ -185,6 +186,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                     f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
                     f" from {event.source or 'an operator'} during step {learner.step + 1}"
                 )
+                warning = marker_warning(event.note) if event.command == "marker" else None
+                if warning is not None:
+                    say(f"warning: {warning}")
             return True
 
         waiting = waiting_to_begin(alive, settings.begin_with)

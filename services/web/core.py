@@ -36,6 +36,7 @@ from protocol.messages import (
     MicLevel,
     StepRecord,
 )
+from services.common.personal_data import marker_warning
 from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
 
@@ -187,7 +188,10 @@ class ConsoleView:
             )
         self.last = record
         self.history = (self.history + [(record.step, record.talk_seconds, record.reward)])[-HISTORY:]
-        self.markers += [{"time": m.time, "note": m.note, "step": record.step} for m in record.markers]
+        self.markers += [
+            {"time": m.time, "note": m.note, "step": record.step, "warning": marker_warning(m.note) or ""}
+            for m in record.markers
+        ]
         self.version += 1
 
     def on_action(self, command: ActionCommand) -> None:

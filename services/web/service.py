@@ -23,6 +23,7 @@ from protocol.bus import AliveServices, TypedPublisher, declare_alive, is_loopba
 from protocol.catalogue import load_catalogue
 from protocol.codec import BadPayload, encode_json
 from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicLevel, StepRecord
+from services.common.personal_data import marker_warning
 from services.common.config import Config
 from services.common.service import ServiceNode
 from services.web.app import Client, dumps, make_app
@@ -106,6 +107,9 @@ class BusBridge:
         self.node.counters.receive("ws/console")
         self.controls.put(command)
         log.info("web: the console sent %s%s", command.command, f" {command.note!r}" if command.note else "")
+        warning = marker_warning(command.note) if command.command == "marker" else None
+        if warning is not None:
+            log.warning("web: %s", warning)
 
     def drop(self, where: str, reason: str) -> None:
         self.node.counters.drop(where, reason)

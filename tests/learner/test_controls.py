@@ -41,12 +41,16 @@ def test_pause_resume_marker_and_stop_from_inject(robot: TestRobot) -> None:
     assert int(paused.group(1)) == during + 1
     robot.inject(control_script("marker", "she looked away"))
     wait_until(lambda: "control: marker 'she looked away'" in learner.log_text(), 10, "the marker to be heard")
+    robot.inject(control_script("marker", "child's name: Aiko T., age 4"))
+    wait_until(lambda: "personal data (a name, an age)" in learner.log_text(), 10, "the warning of the second marker")
+    assert "'she looked away' looks like" not in learner.log_text()  # the first marker holds none
     assert [r.step for r in robot.steps()] == list(range(1, during + 1))  # still paused: no new step
 
     robot.inject(control_script("resume"))
     wait_until(lambda: len(robot.steps()) >= during + 3, 30, "steps after resume")
     records = robot.steps()
-    assert [m.note for m in records[during].markers] == ["she looked away"]  # step during+1, the first after
+    # step during+1, the first after; a marker that warned is kept as it was typed
+    assert [m.note for m in records[during].markers] == ["she looked away", "child's name: Aiko T., age 4"]
     assert all(not r.markers for i, r in enumerate(records) if i != during)
 
     robot.inject(control_script("stop"))

@@ -98,12 +98,18 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
     console.fill("#note", "the participant sneezed")
     console.click("#marker")
     body.wait_line("control: marker 'the participant sneezed'")
+    console.fill("#note", "child's name: Aiko T., age 4")  # personal data: kept, and warned about
+    console.click("#marker")
+    body.wait_line("personal data (a name, an age)")
     assert len(body.steps()) == heard
     wait_until(lambda: console.inner_text("#mode") == "paused", 10, "the console to show the pause")
 
     console.click("#resume")
     records = body.wait_steps(heard + 1)
-    assert [m.note for m in records[heard].markers] == ["the participant sneezed"]
+    assert [m.note for m in records[heard].markers] == ["the participant sneezed", "child's name: Aiko T., age 4"]
+    flagged = wait_until(lambda: console.query_selector_all("#markers .warning"), 10, "the console to flag a marker")
+    assert len(flagged) == 1 and "personal data (a name, an age)" in flagged[0].get_attribute("title")
+    assert "personal data (a name, an age)" in body.log("web")
     console.click("#stop")
     wait_until(lambda: body.process.poll() is not None, 90, "manami up to end after stop")
     assert body.process.returncode == 0, "\n".join(body.lines)

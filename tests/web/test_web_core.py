@@ -11,7 +11,7 @@ import pytest
 
 from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_json
-from protocol.messages import AvatarDone, CameraFrame, MicLevel, ServiceStatus, StepRecord
+from protocol.messages import AvatarDone, CameraFrame, Marker, MicLevel, ServiceStatus, StepRecord
 from services.audio.backends.browser import SAMPLES_PER_LEVEL, BrowserTalkSensor, level_samples
 from services.audio.talk import TalkMeter, frame_levels
 from services.learner.algorithms import make_learner
@@ -19,7 +19,7 @@ from services.learner.params import LearnerParams
 from services.learner.replay import replay
 from services.learner.step import settle_step
 from services.range.backends.browser import pinhole_distance_cm
-from services.testing import TestRobot, wait_until
+from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
 from services.web.core import ConsoleView, PageGate, control_from_console, token_ok
 
@@ -88,6 +88,19 @@ def test_the_console_view_mirrors_the_learners_q_table_and_r_values_from_the_rec
     assert shown["step"]["step"] == 6 and shown["step"]["category"] == catalogue.categories[records[-1].category]
     json.dumps(shown)  # what the console is sent
     assert replay(records, make_learner("frac", catalogue=catalogue, seed=5)).q.tolist() == learner.q.tolist()
+
+
+def test_the_console_flags_a_marker_that_looks_like_personal_data() -> None:
+    view = ConsoleView(load_catalogue(), "frac", LearnerParams())
+    notes = ("she laughed at the owl", "child's name: Aiko T., age 4")
+    view.on_record(step_record(step=1, markers=tuple(Marker(time=1.0, note=note, source="console") for note in notes)))
+    shown = view.snapshot()["markers"]
+    assert [(m["note"], m["step"]) for m in shown] == [(note, 1) for note in notes]
+    assert shown[0]["warning"] == ""
+    assert shown[1]["warning"] == (
+        'marker "child\'s name: Aiko T., age 4" looks like it holds personal data (a name, an age); it is kept '
+        "in the step log as typed: note what happened, not who the child is"
+    )
 
 
 def test_a_level_is_a_frame_of_its_rms_for_the_microphones_talk_rule() -> None:

@@ -68,7 +68,9 @@ function show(state) {
   plot(state.history);
   $("services").innerHTML = Object.entries(state.alive).map(([name, up]) =>
     `<span class="${up ? "alive" : "dead"}">${up ? "●" : "○"} ${name}</span>`).join(" &nbsp; ");
-  $("markers").innerHTML = state.markers.map((m) => `<div>step ${m.step}: ${m.note.replace(/</g, "&lt;")}</div>`).join("");
+  $("markers").innerHTML = state.markers.map((m) => `<div>step ${m.step}: ${m.note.replace(/</g, "&lt;")}` +
+    (m.warning ? ` <span class="warning" title="${m.warning.replace(/&/g, "&amp;").replace(/"/g, "&quot;").replace(/</g, "&lt;")}">⚠ may be personal data</span>` : "") +
+    "</div>").join("");
 }
 
 function tick() {
