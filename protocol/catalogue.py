@@ -19,7 +19,7 @@ except ImportError:  # another Python
 from deploy import packaged
 
 CATALOGUE_ENV = "MANAMI_CATALOGUE"
-_ID_PATTERN = r"^[a-z0-9_]{1,64}$"
+_ID_PATTERN = r"^[a-z0-9_]{1,64}(?!\n)$"  # (?!\n): Python's $ alone matches before a final newline
 
 
 class Motion(enum.StrEnum):

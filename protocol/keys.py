@@ -34,6 +34,7 @@ Scheme: ``manami/<robot>/<publisher>/<topic...>``
 from __future__ import annotations
 
 # the names come from the tables (protocol/services.py, protocol/sensors.py), re-exported here
+from protocol.messages import is_robot_id
 from protocol.sensors import SERVICE_OF_SENSOR
 from protocol.services import ACTUATOR_SERVICES, PUBLISHERS, SENSOR_SERVICES
 
@@ -114,8 +115,11 @@ def service_of_key(key: str) -> str:
 
 
 def robot_of_key(key: str) -> str:
+    """The robot of a manami key (``manami/r1/range/alive`` -> ``r1``); ``""`` when the key's robot
+    segment is not a robot id (``manami/../audio/alive``: the rule of config ids, ``is_robot_id``), so
+    no segment taken off the bus becomes a robot, a folder or a session unchecked."""
     parts = key.split("/")
-    return parts[1] if len(parts) > 1 and parts[0] == ROOT else ""
+    return parts[1] if len(parts) > 1 and parts[0] == ROOT and is_robot_id(parts[1]) else ""
 
 
 def absolute(robot: str, key: str) -> str:

@@ -6,6 +6,7 @@ Schema evolution: append fields with defaults; never change an existing field's 
 from __future__ import annotations
 
 import enum
+import re
 from typing import Annotated, Literal
 
 import msgspec
@@ -76,7 +77,21 @@ class StepRecord(Message, frozen=True, tag="step"):
 # checked when a payload is decoded (protocol.codec.decode_checked); a payload outside them is
 # dropped by the receiver, never raised into a service.
 
-RobotId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+#: the one rule for a robot id, wherever one comes from: the config's ``robot`` and ``robots``, every
+#: message's ``robot``, a key's robot segment (``keys.robot_of_key``). An id names a key segment and a
+#: folder under ``learner.data``, so 1 to 64 letters, digits, ``_`` or ``-`` and nothing else
+#: (``(?!\n)``: Python's ``$`` alone also matches before a final newline)
+ROBOT_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?!\n)$"
+ROBOT_ID_RULE = "1 to 64 letters, digits, '_' or '-'"
+RobotId = Annotated[str, msgspec.Meta(pattern=ROBOT_ID_PATTERN)]
+_ROBOT_ID = re.compile(ROBOT_ID_PATTERN)
+
+
+def is_robot_id(text: str) -> bool:
+    """Whether ``text`` is a robot id (``RobotId``'s rule, ``ROBOT_ID_RULE``)."""
+    return _ROBOT_ID.search(text) is not None
+
+
 #: a step a second for 30 years; a larger step number is refused, so one absurd message cannot
 #: push a receiver's idea of "the latest step" out of reach of the real session
 MAX_STEP = 10**9

@@ -25,6 +25,7 @@ from typing import Annotated, Any
 import msgspec
 
 from protocol.bus import BusSettings
+from protocol.messages import RobotId
 from protocol.services import SERVICE_NAMES, UP_SERVICES
 from services.learner.settings import Deadlines, LearnerSettings
 from services.participant.settings import ParticipantSettings
@@ -69,12 +70,9 @@ class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
 
 
-RobotName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
-
-
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: RobotName = "manami"
-    robots: tuple[RobotName, ...] = ()  # a fleet served from one process; empty: just ``robot``
+    robot: RobotId = "manami"
+    robots: tuple[RobotId, ...] = ()  # a fleet served from one process; empty: just ``robot``
     catalogue: str | None = None
     bus: BusSettings = BusSettings()
     router: RouterSettings = RouterSettings()

@@ -46,12 +46,14 @@ from protocol.catalogue import Catalogue, load_catalogue
 from protocol.messages import (
     ActionCommand,
     ActuatorDone,
+    ROBOT_ID_RULE,
     ControlCommand,
     DistanceReading,
     EmotionReading,
     SenseRequest,
     StepRecord,
     TalkReading,
+    is_robot_id,
 )
 from services.common.config import Config
 from services.learner.settings import LearnerSettings
@@ -68,6 +70,8 @@ log = logging.getLogger(__name__)
 WRITERS = 16
 #: sessions opened at once (their robots' keys are declared one robot at a time: ``FleetNode.add``)
 OPENERS = 2
+#: the refused tokens' keys logged, one line each; more are counted only
+MAX_REFUSED_LOGGED = 100
 _READINGS = {"talk": TalkReading, "distance": DistanceReading, "emotion": EmotionReading}
 
 
@@ -123,6 +127,8 @@ class LearnerHost:
         self._lock = threading.Lock()
         self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
         self._gone_since: dict[str, float] = {}
+        self.refused_tokens = 0  # liveliness tokens whose robot segment is no robot id
+        self._refused_keys: set[str] = set()
         self._timers: list[tuple[float, int, str, str]] = []
         self._timer_order = itertools.count()
         self._timer_cond = threading.Condition()
@@ -173,7 +179,10 @@ class LearnerHost:
         where = str(sample.key_expr)
         robot, service = keys.robot_of_key(where), keys.service_of_key(where)
         up = sample.kind == zenoh.SampleKind.PUT
-        if not robot or service == "learner":
+        if not robot:  # its robot segment is no robot id (manami/../audio/alive): no session, no folder
+            self._refuse_token(where)
+            return
+        if service == "learner":
             return
         with self._lock:
             services = self._alive.setdefault(robot, set())
@@ -189,6 +198,25 @@ class LearnerHost:
                 self.add(robot)
             return
         self._guarded(session, lambda: self._liveliness_changed(session, service, up))
+
+    def _refuse_token(self, key: str) -> None:
+        """Count a token whose robot is no robot id; log each such key once (its put and its delete
+        are one), and only the first ``MAX_REFUSED_LOGGED`` keys, so a flood of them is no log flood."""
+        with self._lock:
+            self.refused_tokens += 1
+            first = key not in self._refused_keys and len(self._refused_keys) < MAX_REFUSED_LOGGED
+            if first:
+                self._refused_keys.add(key)
+        if first:
+            log.warning(
+                "refused the liveliness token %r: its robot %r is not a robot id (%s)%s",
+                key,
+                key.split("/")[1] if "/" in key else key,
+                ROBOT_ID_RULE,
+                "; further refused tokens are counted, not logged"
+                if len(self._refused_keys) == MAX_REFUSED_LOGGED
+                else "",
+            )
 
     def _on_control(self, command: ControlCommand) -> None:
         """An operator's pause, resume, stop or marker for one session (the cycle keeps them)."""
@@ -214,6 +242,8 @@ class LearnerHost:
     def add(self, robot: str) -> None:
         """Start serving ``robot``: its folder is opened on an opener thread (a new log's directory is
         fsynced once), so adding a thousand sessions holds up no one's step."""
+        if not is_robot_id(robot):  # it names the session's folder under learner.data
+            raise ValueError(f"robot {robot!r} is not a robot id ({ROBOT_ID_RULE})")
         with self._lock:
             if robot in self.sessions or robot in self._opening:
                 return

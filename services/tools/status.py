@@ -44,7 +44,9 @@ def robot_rows(session: Any, timeout: float) -> list[RobotRow]:
     for reply in session.liveliness().get(f"{keys.ROOT}/*/*/alive", timeout=timeout):
         if reply.ok is not None:
             key = str(reply.ok.key_expr)
-            alive.setdefault(keys.robot_of_key(key), set()).add(keys.service_of_key(key))
+            robot = keys.robot_of_key(key)
+            if robot:  # a token whose robot segment is no robot id is no robot
+                alive.setdefault(robot, set()).add(keys.service_of_key(key))
     statuses: dict[str, list[ServiceStatus]] = {}
     for reply in session.get(f"{keys.ROOT}/*/*/status", timeout=timeout):
         if reply.ok is None:
