@@ -258,7 +258,7 @@ class AvatarCue(Message, frozen=True, tag="cue"):
 
     motion: ``poses`` as (left, right, beats) degrees raised, ``beat_seconds`` the tempo; voice:
     ``words`` and the ``voice`` file's name under the web service's ``/voices/`` (``""``: none, the
-    page speaks the words itself). ``cue`` numbers the cues of one back-end; the page's done report
+    page speaks the words itself), of the catalogue's ``action``. ``cue`` numbers the cues of one back-end; the page's done report
     names it.
     """
 
@@ -269,6 +269,9 @@ class AvatarCue(Message, frozen=True, tag="cue"):
     beat_seconds: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
     words: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
     voice: Annotated[str, msgspec.Meta(max_length=128)] = ""
+    #: voice: the catalogue action whose words these are (the web service sends the page its own
+    #: catalogue's words for it, and nothing for an id it does not know)
+    action: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
 
 class AvatarDone(Message, frozen=True, tag="avatar_done"):

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import queue
 import threading
 import time
@@ -31,6 +32,7 @@ from typing import Any, ClassVar
 import msgspec
 
 from protocol import keys
+from protocol.catalogue import Action, Catalogue, load_catalogue
 from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlCommand
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import Config
@@ -39,35 +41,95 @@ from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbo
 
 log = logging.getLogger(__name__)
 
+#: refused commands are logged at most once every this many seconds (each is counted)
+REFUSAL_LOG_SECONDS = 10.0
+
+
+class ActionRefused(ValueError):
+    """A command whose action id is not in the robot's own catalogue: nothing of it is performed."""
+
 
 class ActuatorCore:
+    """Performs the robot's own catalogue actions, by id: the words said and the motion made are the
+    catalogue's entry for the command's action id, never the command's (whoever can put on the bus
+    could put words in the robot's mouth otherwise). A learner whose catalogue has other words for
+    the same ids (another language) is obeyed with the robot's words; that difference is logged
+    once an action. An id the catalogue lacks is refused: not performed, counted in ``failed`` (the
+    status's), logged (at most once every ``REFUSAL_LOG_SECONDS``, with how many more since), and
+    reported done with ``ok`` false."""
+
     service: ClassVar[Actuator]
     #: the key the core reports its device's state on (published, and answered to gets), if any
     report_key: ClassVar[Callable[[str], str] | None] = None
 
-    def __init__(self, robot: str, backend: Any) -> None:
+    def __init__(self, robot: str, backend: Any, catalogue: Catalogue | None = None) -> None:
+        """``catalogue``: the robot's own (``None``: the default one, ``$MANAMI_CATALOGUE``)."""
         self.robot = robot
         self.backend = backend
+        self.catalogue = catalogue if catalogue is not None else load_catalogue()
         self.failed = 0
+        self.refused = 0  # of ``failed``: commands whose action is not in the catalogue
         self.stale = 0
         self.last_step = 0
         self._cut_short = ""  # why the action in progress was interrupted, if it was
+        self._refusal_logged = -math.inf
+        self._refusals_unlogged = 0
+        self._differences_logged: set[str] = set()  # ids, so at most one line an action of the catalogue
 
-    def perform(self, command: ActionCommand) -> None:
+    def perform(self, action: Action) -> None:
+        """Perform ``action``, the catalogue's own entry."""
         raise NotImplementedError
+
+    def own_action(self, command: ActionCommand) -> Action:
+        """The robot's catalogue entry for the command's action id; ``ActionRefused`` if it has none."""
+        wanted = command.action
+        index = self.catalogue.index_of.get(wanted.id)
+        if index is None:
+            raise ActionRefused(
+                f"{self.service}: action {wanted.id!r} is not in the robot's catalogue ({self.catalogue.source});"
+                " refused, nothing performed"
+            )
+        own = self.catalogue.actions[index]
+        if own != wanted and own.id not in self._differences_logged:
+            self._differences_logged.add(own.id)
+            differ = [f for f in ("category", "words", "motion") if getattr(own, f) != getattr(wanted, f)]
+            log.warning(
+                "%s: action %r: the command's %s differ from the robot's catalogue (%s); the catalogue's are"
+                " performed (logged once an action)",
+                self.service,
+                own.id,
+                " and ".join(differ),
+                self.catalogue.source,
+            )
+        return own
 
     def handle(self, command: ActionCommand) -> ActuatorDone:
         self.last_step = command.step
         self._cut_short = ""
         try:
-            self.perform(command)
+            self.perform(self.own_action(command))
             if self._cut_short:
                 raise RuntimeError(f"{self.service}: step {command.step} cut short: {self._cut_short}")
+        except ActionRefused as exc:
+            self.failed += 1
+            self.refused += 1
+            self._log_refusal(command.step, str(exc))
+            return ActuatorDone(robot=self.robot, step=command.step, service=self.service, ok=False, error=str(exc))
         except Exception as exc:  # a failing device (or a refused pose) fails this action, not the service
             self.failed += 1
             log.warning("%s: step %d failed: %s", self.service, command.step, exc)
             return ActuatorDone(robot=self.robot, step=command.step, service=self.service, ok=False, error=str(exc))
         return ActuatorDone(robot=self.robot, step=command.step, service=self.service)
+
+    def _log_refusal(self, step: int, why: str) -> None:
+        """Every refusal is counted; a flood of them is a line every ``REFUSAL_LOG_SECONDS``, not one each."""
+        now = time.monotonic()
+        if now - self._refusal_logged < REFUSAL_LOG_SECONDS:
+            self._refusals_unlogged += 1
+            return
+        more = f" (and {self._refusals_unlogged} more refused since the last line)" if self._refusals_unlogged else ""
+        log.warning("%s: step %d: %s%s", self.service, step, why, more)
+        self._refusal_logged, self._refusals_unlogged = now, 0
 
     def interrupt(self, reason: str) -> None:
         """Cut the action in progress short (from any thread); the back-end's ``stop``, if it has one."""
@@ -166,7 +228,7 @@ def run_actuator_service(
         open_backend(name, config, registry, bus=config.bus, robot=robot) as backend,
         node_factory(name, config) as node,
     ):
-        core = core_class(robot, backend)
+        core = core_class(robot, backend, load_catalogue(config.catalogue))
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
         loop = ActuatorLoop(core, idle_rest, time.monotonic())
         node.core_stale = lambda: core.stale
@@ -255,9 +317,10 @@ def serve_fleet(
         raise BackendError(
             f"robots: {name} serves several robots only with its simulated back-end (a device serves one robot)"
         )
+    catalogue = load_catalogue(config.catalogue)
     with contextlib.ExitStack() as stack:
         cores = {
-            robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)))
+            robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)), catalogue)
             for robot in config.robots
         }
         node = stack.enter_context(FleetNode(name, config))

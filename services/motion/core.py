@@ -1,4 +1,5 @@
-"""motion's pure core: perform the action's arm motion, then rest; report done and the arms' pose."""
+"""motion's pure core: perform the arm motion of the robot's own catalogue entry for the action, then
+rest; report done and the arms' pose."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ from collections.abc import Callable
 from typing import ClassVar
 
 from protocol import keys
-from protocol.catalogue import Motion
-from protocol.messages import ActionCommand, ArmsPose, ControlCommand
+from protocol.catalogue import Action, Motion
+from protocol.messages import ArmsPose, ControlCommand
 from services.common.actuator_service import ActuatorCore
 from services.common.sensors import Arms
 from services.motion.choreography import REST_ANGLE
@@ -21,10 +22,10 @@ class MotionCore(ActuatorCore):
     report_key: ClassVar[Callable[[str], str] | None] = staticmethod(keys.pose)
     backend: Arms
 
-    def perform(self, command: ActionCommand) -> None:
+    def perform(self, action: Action) -> None:
         try:
-            if command.action.motion is not Motion.REST:
-                self.backend.perform(command.action.motion)
+            if action.motion is not Motion.REST:
+                self.backend.perform(action.motion)
         finally:  # a motion that failed or was cut short still ends at rest
             self.backend.rest()
 

@@ -1,8 +1,8 @@
-"""voice's pure core: say the action's words; report done."""
+"""voice's pure core: say the words of the robot's own catalogue entry for the action; report done."""
 
 from __future__ import annotations
 
-from protocol.messages import ActionCommand
+from protocol.catalogue import Action
 from services.common.actuator_service import ActuatorCore
 from services.common.sensors import Speaker
 
@@ -11,5 +11,5 @@ class VoiceCore(ActuatorCore):
     service = "voice"
     backend: Speaker
 
-    def perform(self, command: ActionCommand) -> None:
-        self.backend.say(command.action)
+    def perform(self, action: Action) -> None:
+        self.backend.say(action)

@@ -1,6 +1,9 @@
 """The web service's decisions, with no bus and no server: what a page may send, and what the
 console shows.
 
+``CueGate`` lets through to the page only cues of the robot's own catalogue (a voice cue is sent
+that catalogue's words, a motion cue must be an arm motion's choreography).
+
 ``PageGate`` turns one WebSocket message from the avatar page into a bus message, or refuses it
 with a reason (too big, not JSON, not a known kind, out of range): the page may send only its own
 media and done reports. A binary message is a camera frame: 8 bytes of the page's clock (float64
@@ -25,11 +28,12 @@ from typing import Any, Literal
 import msgspec
 
 from protocol import keys
-from protocol.catalogue import Catalogue
+from protocol.catalogue import Catalogue, Motion
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json, encode
 from protocol.messages import (
     MAX_JPEG,
     ActionCommand,
+    AvatarCue,
     AvatarDone,
     CameraFrame,
     ControlCommand,
@@ -38,6 +42,8 @@ from protocol.messages import (
 )
 from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
+from services.motion.choreography import REST_ANGLE, choreography
+from services.voice.voices import voice_file
 
 FRAME_HEADER = struct.Struct("<d")
 JPEG_START = b"\xff\xd8"
@@ -130,6 +136,32 @@ class PageGate:
         return decode_checked(encode(message), type(message))
 
 
+class CueGate:
+    """What of the bus's cues reaches the avatar page: only what the robot's own catalogue holds.
+
+    A voice cue names its catalogue action; the page is sent that action's words from the web
+    service's catalogue (never the cue's) and its voice file (``<id>.wav``) or none. A motion cue's
+    poses must be one of the arm motions' own choreography, or the rest pose. Anything else is
+    refused with ``BadPayload`` (the service drops and counts it on the cue's key)."""
+
+    def __init__(self, catalogue: Catalogue) -> None:
+        self.catalogue = catalogue
+        rest = ((REST_ANGLE, REST_ANGLE, 0.0),)  # services/motion/backends/browser.py's ``rest``
+        self.motions = {tuple((p.left, p.right, p.beats) for p in choreography(m)) for m in Motion} | {rest}
+
+    def admit(self, cue: AvatarCue) -> AvatarCue:
+        if cue.part == "motion":
+            if cue.poses not in self.motions:
+                raise BadPayload(f"motion cue {cue.cue}: its poses are no arm motion's; refused")
+            return cue
+        index = self.catalogue.index_of.get(cue.action)
+        if index is None:
+            raise BadPayload(f"voice cue {cue.cue}: action {cue.action!r} is not in the catalogue; refused")
+        own = self.catalogue.actions[index]
+        voice = cue.voice if cue.voice == voice_file("", own).name else ""
+        return msgspec.structs.replace(cue, words=own.words, voice=voice)
+
+
 def control_from_console(data: str, robot: str, step: int) -> ControlCommand:
     """A console's button press as the ControlCommand the learner and motion obey."""
     try:
@@ -218,6 +250,17 @@ class ConsoleView:
             "r": [round(mirror.r_value(c), 3) for c in range(len(self.catalogue.categories))],
         }
 
+    def _presenting(self, command: ActionCommand) -> dict[str, Any]:
+        """What the robot performs for ``command``: its catalogue's words (the actuators say those)."""
+        index = self.catalogue.index_of.get(command.action.id)
+        own = None if index is None else self.catalogue.actions[index]
+        return {
+            "step": command.step,
+            "action": command.action.id,
+            "category": command.action.category if own is None else own.category,
+            "words": "(not in the catalogue: refused by the robot)" if own is None else own.words,
+        }
+
     def snapshot(self) -> dict[str, Any]:
         record = self.last
         step: dict[str, Any] | None = None
@@ -244,14 +287,7 @@ class ConsoleView:
             "started": self.started,
             "now": time.time(),
             "step": step,
-            "presenting": None
-            if presenting is None
-            else {
-                "step": presenting.step,
-                "action": presenting.action.id,
-                "category": self.catalogue.categories[presenting.category],
-                "words": presenting.action.words,
-            },
+            "presenting": None if presenting is None else self._presenting(presenting),
             **self._tables(),
             "categories": list(self.catalogue.categories),
             "history": [{"step": s, "talk": t, "reward": r} for s, t, r in self.history],

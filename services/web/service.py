@@ -26,7 +26,7 @@ from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame,
 from services.common.config import Config
 from services.common.service import ServiceNode
 from services.web.app import Client, dumps, make_app
-from services.web.core import ConsoleView, PageGate, control_from_console, new_token, parse_listen
+from services.web.core import ConsoleView, CueGate, PageGate, control_from_console, new_token, parse_listen
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +52,7 @@ class BusBridge:
             "robot": config.robot,
         }
         self.gate = PageGate(config.robot)
+        self.cues = CueGate(view.catalogue)
         self.publishers: dict[type, TypedPublisher] = {
             CameraFrame: node.publisher(keys.web(config.robot, "frame")),
             MicLevel: node.publisher(keys.web(config.robot, "level")),
@@ -141,7 +142,12 @@ class BusBridge:
         self.changed(self.view.on_record, record)
 
     def on_cue(self, cue: AvatarCue) -> None:
-        self._soon(self._push_avatars, encode_json(cue).decode())
+        try:
+            admitted = self.cues.admit(cue)
+        except BadPayload as exc:
+            self.drop(keys.cue(self.robot, cue.part), str(exc))
+            return
+        self._soon(self._push_avatars, encode_json(admitted).decode())
 
 
 def main(config: Config, stop: threading.Event) -> int:

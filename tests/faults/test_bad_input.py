@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 
 from protocol.bus import MAX_MESSAGE, BusSettings, Counters, open_session, subscribe
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
-from protocol.catalogue import Motion
+from protocol.catalogue import Motion, load_catalogue
 from protocol.messages import (
     EMOTIONS,
     MAX_STEP,
@@ -388,7 +388,8 @@ def test_an_actuator_skips_commands_superseded_while_it_was_busy() -> None:
 
 actions = st.builds(
     dict,
-    id=st.from_regex(r"^[a-z0-9_]{1,64}$", fullmatch=True),
+    # half of them the catalogue's ids (with any words and motion), half others
+    id=st.from_regex(r"^[a-z0-9_]{1,64}$", fullmatch=True) | st.sampled_from(sorted(load_catalogue().index_of)),
     category=st.text(min_size=1, max_size=30),
     words=st.text(min_size=1, max_size=200),
     motion=st.sampled_from([m.value for m in Motion]),
@@ -414,7 +415,8 @@ def test_the_participant_and_motion_cores_take_any_valid_command_without_raising
 
     catalogue = load_catalogue()
     participant = ParticipantCore(ROBOT, catalogue, 1, PersonParams())
-    motion = MotionCore(ROBOT, SimulatedArms())
+    arms = SimulatedArms()
+    motion = MotionCore(ROBOT, arms, catalogue)
     answered: list[int] = []
     for item in raw:
         command = decode_checked(msgspec.msgpack.encode(item), ActionCommand)
@@ -423,6 +425,15 @@ def test_the_participant_and_motion_cores_take_any_valid_command_without_raising
             assert command.action.id in catalogue.index_of and (not answered or command.step > answered[-1])
             answered.append(command.step)
             assert_within_the_contract(decode_checked(encode(response), ParticipantResponse))
+        performed = len(arms.performed)
         done = motion.handle(command)
-        assert done.ok and done.step == command.step
+        own = (
+            catalogue.actions[catalogue.index_of[command.action.id]]
+            if command.action.id in catalogue.index_of
+            else None
+        )
+        # performed only when its id is the catalogue's, and then the catalogue's motion, whatever the command's
+        assert done.ok is (own is not None) and done.step == command.step
+        moved = own is not None and own.motion is not Motion.REST
+        assert len(arms.performed) == performed + moved and (not moved or arms.performed[-1] is own.motion)
         assert motion.report("done").at_rest  # every motion ends with the arms down

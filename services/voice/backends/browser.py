@@ -1,6 +1,7 @@
 """The avatar page's voice: it plays the action's voice file (``manami voices`` makes them; the web
 service serves them) or, when the file is missing, speaks the words with the browser's own speech
-synthesis; done when the page says so."""
+synthesis; done when the page says so. The action is the robot's own catalogue entry
+(services/common/actuator_service.py); the web service checks each cue against its catalogue too."""
 
 from __future__ import annotations
 
@@ -35,7 +36,9 @@ class BrowserSpeaker(PageBackend):
     def say(self, action: Action) -> None:
         cue = next(self._cues)
         voice = voice_file(self.voices_dir, action).name if voice_file(self.voices_dir, action).is_file() else ""
-        self.feed.send_cue(AvatarCue(robot=self.robot, cue=cue, part="voice", words=action.words, voice=voice))
+        self.feed.send_cue(
+            AvatarCue(robot=self.robot, cue=cue, part="voice", words=action.words, voice=voice, action=action.id)
+        )
         done = self.feed.done_for(cue, time.monotonic() + self.done_timeout)
         if done is None:
             raise RuntimeError(
