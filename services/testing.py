@@ -46,7 +46,7 @@ from protocol.messages import (
 from protocol.sensors import SENSORS
 from protocol.services import STEP_SERVICES
 from services.learner.steplog import read_steps
-from services.up.processes import ServiceProcess, free_port, service_argv, wait_for_port
+from services.up.processes import ServiceProcess, free_port, service_command, wait_for_port
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout, the cwd of every process
 _robots = itertools.count(1)
@@ -252,9 +252,8 @@ class TestRobot:
         """Start service ``name``; ``overrides`` are config fields with ``__`` for dots."""
         fields = {key.replace("__", "."): value for key, value in overrides.items()}
         log_path = self.logs / f"{log_name or name}.log"
-        process = ServiceProcess(
-            name, service_argv(name, self.config, fields), log_path=log_path, env=self.env, cwd=ROOT
-        )
+        argv, secrets = service_command(name, self.config, fields)
+        process = ServiceProcess(name, argv, log_path=log_path, env={**self.env, **secrets}, cwd=ROOT)
         self.processes.append(process)
         if wait:
             if name == "router":

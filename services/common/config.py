@@ -97,6 +97,31 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
         return self.robots or (self.robot,)
 
 
+#: the config fields that hold secrets: never on a command line (``ps`` shows every process's to every
+#: user), in a log or in a report. ``manami up`` passes them to the one service of their section
+#: through its environment (``secret_variable``); reports show them ``redacted``.
+SECRET_FIELDS: tuple[str, ...] = ("web.token",)
+REDACTED = "(redacted)"
+
+
+def secret_variable(field: str) -> str:
+    """The environment variable that sets ``field`` (``web.token`` -> ``MANAMI__WEB__TOKEN``)."""
+    return ENV_PREFIX + "__".join(part.upper() for part in field.split("."))
+
+
+def redacted(config: Config) -> dict[str, Any]:
+    """``config`` as plain data, each secret field that is set shown as ``REDACTED``."""
+    tree: dict[str, Any] = msgspec.to_builtins(config)
+    for field in SECRET_FIELDS:
+        *sections, name = field.split(".")
+        node = tree
+        for section in sections:
+            node = node[section]
+        if node.get(name):
+            node[name] = REDACTED
+    return tree
+
+
 def parse_value(text: str) -> Any:
     """A TOML value (``5``, ``true``, ``[1, 2]``, ``"x"``), or the text itself."""
     try:

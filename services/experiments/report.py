@@ -207,8 +207,8 @@ def part_restarts(folder: Path) -> dict[str, int] | None:
 
 
 def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
-    """Everything the study report shows, as plain values for the template."""
-    from services.common.config import load_config
+    """Everything the study report shows, as plain values for the template (the config's secrets redacted)."""
+    from services.common.config import load_config, redacted
     from services.experiments.analysis import PAPER, QUESTION_NAMES, analyze, paper_results
     from services.experiments.figures import (
         figure_q_tables,
@@ -315,7 +315,7 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
         "analysis_error": analysis_error,
         "version": version,
         "provenance": provenance(),
-        "config": msgspec.json.format(msgspec.json.encode(config), indent=2).decode(),
+        "config": msgspec.json.format(msgspec.json.encode(redacted(config)), indent=2).decode(),
         "config_source": config_path or "the defaults (and $MANAMI_CONFIG if set)",
         "paper": PAPER,
         "restarts_file": "session-summary.json",

@@ -26,7 +26,7 @@ from typing import IO, Any
 
 from protocol.services import SERVICE_NAMES, SERVICES, names
 from services.common.service import CANNOT_START
-from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
+from services.up.processes import ServiceProcess, ensure_free, service_command, wait_for_port
 
 #: the launch order is the service table's (protocol/services.py)
 ORDER = SERVICE_NAMES
@@ -110,12 +110,13 @@ class Launcher:
             overrides["router.listen"] = [self.router_listen]
         overrides.update(self.per_service.get(name, {}))
         overrides.update(extra or {})
+        argv, secrets = service_command(name, self.config, overrides)
         process = ServiceProcess(
             name,
-            service_argv(name, self.config, overrides),
+            argv,
             log_path=self.log_dir / f"{name}.log",
             stdout=self.learner_stdout if name == "learner" else None,
-            env=self.env,
+            env={**(os.environ if self.env is None else self.env), **secrets} if secrets else self.env,
         )
         self.processes[name] = process
         return process

@@ -1,7 +1,8 @@
 """Service processes owned by a launcher (``manami up``, the benchmark, the test fixtures).
 
 Each process is started with ``python -m services.cli run NAME`` and the launcher's overrides as
-``--set`` pairs, so its command line shows exactly what it runs with. Stopping: SIGTERM, wait,
+``--set`` pairs, so its command line shows exactly what it runs with; all but the secret ones
+(``web.token``), which reach the one service that needs them through its environment. Stopping: SIGTERM, wait,
 then SIGKILL of the Popen we own, never anything found by name. On Linux a child also gets SIGTERM
 when its launcher dies (PR_SET_PDEATHSIG), so nothing outlives a killed launcher.
 """
@@ -19,6 +20,8 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any
+
+from services.common.config import SECRET_FIELDS, secret_variable
 
 _PR_SET_PDEATHSIG = 1
 
@@ -47,12 +50,36 @@ def toml_value(value: Any) -> str:
 
 
 def service_argv(name: str, config: str | os.PathLike[str] | None, overrides: Mapping[str, Any]) -> list[str]:
+    """The command line of service ``name``; a secret field among ``overrides`` is refused (``service_command``)."""
+    secret = [field for field in overrides if field in SECRET_FIELDS]
+    if secret:
+        raise ValueError(
+            f"{secret[0]} is a secret: it reaches a service through its environment (service_command), never"
+            " its command line"
+        )
     argv = [sys.executable, "-m", "services.cli", "run", name]
     if config is not None:
         argv += ["--config", str(config)]
     for field, value in overrides.items():
         argv += ["--set", f"{field}={toml_value(value)}"]
     return argv
+
+
+def service_command(
+    name: str, config: str | os.PathLike[str] | None, overrides: Mapping[str, Any]
+) -> tuple[list[str], dict[str, str]]:
+    """The command line of service ``name`` and the environment variables to add to its own.
+
+    A secret field of ``overrides`` (``web.token``) goes to the environment (``MANAMI__WEB__TOKEN``,
+    readable by the process's own user only, where ``ps`` shows a command line to everyone), and only
+    to the service of its section (the web service's token to the web service alone)."""
+    public = {field: value for field, value in overrides.items() if field not in SECRET_FIELDS}
+    secrets = {
+        secret_variable(field): toml_value(value)
+        for field, value in overrides.items()
+        if field in SECRET_FIELDS and field.split(".", 1)[0] == name
+    }
+    return service_argv(name, config, public), secrets
 
 
 class ServiceProcess:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import sys
 import threading
 import time
 from pathlib import Path
@@ -150,6 +151,16 @@ class BusBridge:
         self._soon(self._push_avatars, encode_json(admitted).decode())
 
 
+def console_line(address: str, token: str, configured: bool, terminal: bool | None = None) -> str:
+    """The console's address as the service prints it. The whole address (its token too) only to a
+    terminal: under ``manami up`` and systemd its output is a log file or the journal, which keeps no
+    secret (``manami up`` prints the whole address on its own terminal)."""
+    if sys.stdout.isatty() if terminal is None else terminal:
+        return f"console: {address}?token={token}"
+    where = "web.token" if configured else "a new token, shown on a terminal only: set web.token to know it"
+    return f"console: {address}?token=... (the token is not logged: {where})"
+
+
 def main(config: Config, stop: threading.Event) -> int:
     import uvicorn
 
@@ -191,7 +202,7 @@ def main(config: Config, stop: threading.Event) -> int:
             server.should_exit = True
             raise RuntimeError(f"web: cannot serve on {config.web.listen} (in use? see the log above)")
         print(f"avatar: http://{host}:{port}/", flush=True)
-        print(f"console: http://{host}:{port}/console?token={bridge.token}", flush=True)
+        print(console_line(f"http://{host}:{port}/console", bridge.token, bool(config.web.token)), flush=True)
         node.announce()
         stop.wait()
         server.should_exit = True

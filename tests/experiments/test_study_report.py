@@ -111,3 +111,15 @@ def test_a_folder_without_sessions_is_refused_naming_it(tmp_path) -> None:
         timeout=120,
     )
     assert result.returncode == 2 and str(tmp_path) in result.stderr and "session.json" in result.stderr
+
+
+@pytest.mark.process
+def test_the_config_the_report_shows_has_its_console_token_redacted(study: Path, tmp_path) -> None:
+    token = "0badc0ffee" * 3
+    config = tmp_path / "manami.toml"
+    config.write_text(f'robot = "r-report"\n[web]\ntoken = "{token}"\n')
+    out = tmp_path / "report.html"
+    assert f"wrote {out}" in manami("report", str(study), "--config", str(config), "--out", str(out))
+    html = unescape(out.read_text())
+    assert token not in html
+    assert '"token": "(redacted)"' in html and '"robot": "r-report"' in html
