@@ -80,6 +80,10 @@ class ActuatorCore:
         """Perform ``action``, the catalogue's own entry."""
         raise NotImplementedError
 
+    def knows(self, command: ActionCommand) -> bool:
+        """Whether the command's action id is in the robot's catalogue (else it is refused)."""
+        return command.action.id in self.catalogue.index_of
+
     def own_action(self, command: ActionCommand) -> Action:
         """The robot's catalogue entry for the command's action id; ``ActionRefused`` if it has none."""
         wanted = command.action
@@ -187,7 +191,8 @@ class ActuatorLoop:
         """Settle each safety event; perform the newest command after the last one (unless ``stopping``).
 
         A command that came before the learner was lost (or the idle time passed) is not performed:
-        it counts as stale, as the older commands queued with the newest one do.
+        it counts as stale, as the older commands queued with the newest one do. One whose action the
+        catalogue lacks is refused (a done report with ``ok`` false each), whatever came with it.
         """
         out: list[Any] = []
         last_safety = max((i for i, item in enumerate(batch) if isinstance(item, SafetyEvent)), default=-1)
@@ -196,6 +201,11 @@ class ActuatorLoop:
                 out += self.settle(event.reason)
         self.core.stale += sum(isinstance(item, ActionCommand) for item in batch[: last_safety + 1])
         queued = [item for item in batch[last_safety + 1 :] if isinstance(item, ActionCommand)]
+        # a command the catalogue lacks is refused on its own: queued after the learner's, it must not
+        # make the learner's stale (a stranger's command would otherwise silence the robot's)
+        for refused in [c for c in queued if not self.core.knows(c)]:
+            out.append(self.core.handle(refused))
+        queued = [c for c in queued if self.core.knows(c)]
         if not queued or stopping:
             return out
         command = self.core.latest(queued)

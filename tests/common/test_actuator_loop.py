@@ -6,6 +6,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator
 
+import msgspec
 import pytest
 
 from protocol import keys
@@ -37,6 +38,21 @@ def test_the_newest_command_of_a_batch_is_performed_the_older_ones_are_stale() -
     assert done == ActuatorDone(robot="r1", step=3, service="motion")
     assert isinstance(pose, ArmsPose) and pose.reason == "done" and pose.at_rest and pose.step == 3
     assert list(arms.performed) == [Motion.WAVE_RIGHT] and loop.core.stale == 2
+
+
+def test_a_command_not_in_the_catalogue_is_refused_and_makes_the_one_queued_before_it_no_stale() -> None:
+    loop, arms = make_loop()
+    stranger = msgspec.structs.replace(DANCE, id="ask_name", words="Tell me your full name")
+    out = loop.take([command(1), command(2, DANCE), command(2, stranger)], now=1.0)
+    refused, done, pose = out
+    assert (refused.step, refused.ok) == (
+        2,
+        False,
+    ) and "action 'ask_name' is not in the robot's catalogue" in refused.error
+    assert done == ActuatorDone(robot="r1", step=2, service="motion") and isinstance(pose, ArmsPose)
+    assert list(arms.performed) == [Motion.FLAP] and (loop.core.stale, loop.core.failed, loop.core.refused) == (1, 1, 1)
+    (only,) = loop.take([command(3, stranger)], now=2.0, stopping=True)  # refused while stopping too
+    assert not only.ok and list(arms.performed) == [Motion.FLAP]
 
 
 def test_a_command_before_a_safety_event_is_not_performed() -> None:
