@@ -181,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
                 except queue.Empty:
                     continue
                 if isinstance(item, bool):
-                    write_log(presence.change(topic, item))
+                    if keys.robot_of_key(topic):  # a token whose robot segment is no robot id names no robot
+                        write_log(presence.change(topic, item))
                     continue
                 channel_for(topic, type(item)).log(encode_json(item))
                 for line in step_log_lines(topic, item):

@@ -4,7 +4,7 @@ A real ``LearnerHost`` (``learner.discover``) on a real ``FleetNode``, a client 
 loopback; the test declares liveliness tokens over its own session (``BusRobots``). A token whose robot
 segment is no robot id (``manami/../audio/alive`` would put a session's files one folder above
 ``learner.data``) is refused, counted and logged once, and nothing is written for it; a robot with a
-good id beside it is discovered and learns as usual.
+good id beside it is discovered and learns as usual. ``manami status --all`` shows no row for one.
 """
 
 from __future__ import annotations
@@ -59,3 +59,14 @@ def test_adding_a_robot_that_is_no_robot_id_is_refused_naming_it(tmp_path: Path,
             host.add(bad)
         assert not host.sessions
     assert not list(tmp_path.iterdir())  # no folder made, for it or for learner.data
+
+
+def test_manami_status_shows_no_row_for_a_token_whose_robot_is_no_robot_id() -> None:
+    from services.tools.status import robot_rows
+
+    with loopback_router() as endpoint, BusRobots(endpoint) as robots:
+        robots.up("r1", "audio")
+        for bad in BAD_ROBOTS:
+            robots.up(bad, "audio")
+        rows = wait_until(lambda: robot_rows(robots.session, timeout=2.0), 10, "r1's row")
+    assert [(row.robot, row.alive) for row in rows] == [("r1", ("audio",))]
