@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -210,6 +211,14 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if not sep or not name.strip():
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
         pairs[name.strip()] = parse_value(value)
+        if name.strip() in SECRET_FIELDS:
+            print(
+                f"manami: warning: --set {name.strip()} puts a secret on this command line, which ps shows to every"
+                f" user of this machine; set it in a config file only you can read (0600) or in"
+                f" ${secret_variable(name.strip())}",
+                file=sys.stderr,
+                flush=True,
+            )
     return pairs
 
 

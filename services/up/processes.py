@@ -2,8 +2,8 @@
 
 Each process is started with ``python -m services.cli run NAME`` and the launcher's overrides as
 ``--set`` pairs, so its command line shows exactly what it runs with; all but the secret ones
-(``web.token``), which reach the one service that needs them through its environment. Stopping: SIGTERM, wait,
-then SIGKILL of the Popen we own, never anything found by name. On Linux a child also gets SIGTERM
+(``web.token``), which reach the one service that needs them through its environment. Stopping:
+SIGTERM, wait, then SIGKILL of the Popen we own, never anything found by name. On Linux a child also gets SIGTERM
 when its launcher dies (PR_SET_PDEATHSIG), so nothing outlives a killed launcher.
 """
 

@@ -106,3 +106,18 @@ def test_manami_up_puts_the_token_on_no_command_line_and_in_no_log_or_summary(bo
     files = [p for p in body.data.rglob("*") if p.is_file()]
     assert any(p.name == "session-summary.json" for p in files) and any(p.name == "web.log" for p in files)
     assert [p for p in files if token.encode() in p.read_bytes()] == []
+
+
+def test_a_secret_given_with_set_is_taken_with_a_warning_naming_the_safer_ways(capsys) -> None:
+    import argparse
+
+    from services.common.config import overrides_from_args
+
+    assert overrides_from_args(argparse.Namespace(set=[f"web.token={TOKEN}", "robot=r1"])) == {
+        "web.token": TOKEN,
+        "robot": "r1",
+    }
+    assert capsys.readouterr().err == (
+        "manami: warning: --set web.token puts a secret on this command line, which ps shows to every user of this"
+        " machine; set it in a config file only you can read (0600) or in $MANAMI__WEB__TOKEN\n"
+    )
