@@ -6,6 +6,7 @@ Schema evolution: append fields with defaults; never change an existing field's 
 from __future__ import annotations
 
 import enum
+import re
 from typing import Annotated, ClassVar, Literal, get_args
 
 import msgspec
@@ -91,7 +92,21 @@ class StepRecord(Message, frozen=True, tag="step"):
 # checked when a payload is decoded (protocol.codec.decode_checked); a payload outside them is
 # dropped by the receiver, never raised into a service.
 
-RobotId = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
+#: the one rule for a robot id, wherever one comes from: the config's ``robot`` and ``robots``, every
+#: message's ``robot``, a key's robot segment (``keys.robot_of_key``). An id names a key segment and a
+#: folder under ``learner.data``, so 1 to 64 letters, digits, ``_`` or ``-`` and nothing else
+#: (``(?!\n)``: Python's ``$`` alone also matches before a final newline)
+ROBOT_ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}(?!\n)$"
+ROBOT_ID_RULE = "1 to 64 letters, digits, '_' or '-'"
+RobotId = Annotated[str, msgspec.Meta(pattern=ROBOT_ID_PATTERN)]
+_ROBOT_ID = re.compile(ROBOT_ID_PATTERN)
+
+
+def is_robot_id(text: str) -> bool:
+    """Whether ``text`` is a robot id (``RobotId``'s rule, ``ROBOT_ID_RULE``)."""
+    return _ROBOT_ID.search(text) is not None
+
+
 #: a step a second for 30 years; a larger step number is refused, so one absurd message cannot
 #: push a receiver's idea of "the latest step" out of reach of the real session
 MAX_STEP = 10**9
@@ -259,7 +274,7 @@ class AvatarCue(Message, frozen=True, tag="cue"):
 
     motion: ``poses`` as (left, right, beats) degrees raised, ``beat_seconds`` the tempo; voice:
     ``words`` and the ``voice`` file's name under the web service's ``/voices/`` (``""``: none, the
-    page speaks the words itself). ``cue`` numbers the cues of one back-end; the page's done report
+    page speaks the words itself), of the catalogue's ``action``. ``cue`` numbers the cues of one back-end; the page's done report
     names it.
     """
 
@@ -270,6 +285,9 @@ class AvatarCue(Message, frozen=True, tag="cue"):
     beat_seconds: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
     words: Annotated[str, msgspec.Meta(max_length=MAX_NOTE)] = ""
     voice: Annotated[str, msgspec.Meta(max_length=128)] = ""
+    #: voice: the catalogue action whose words these are (the web service sends the page its own
+    #: catalogue's words for it, and nothing for an id it does not know)
+    action: Annotated[str, msgspec.Meta(max_length=64)] = ""
 
 
 class AvatarDone(Message, frozen=True, tag="avatar_done"):

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -25,6 +26,7 @@ from typing import Annotated, Any
 import msgspec
 
 from protocol.bus import BusSettings
+from protocol.messages import RobotId
 from protocol.services import SERVICE_NAMES, UP_SERVICES
 from services.learner.settings import Deadlines, LearnerSettings
 from services.participant.settings import ParticipantSettings
@@ -69,12 +71,9 @@ class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_field
             raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
 
 
-RobotName = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_-]{1,64}$")]
-
-
 class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: RobotName = "manami"
-    robots: tuple[RobotName, ...] = ()  # a fleet served from one process; empty: just ``robot``
+    robot: RobotId = "manami"
+    robots: tuple[RobotId, ...] = ()  # a fleet served from one process; empty: just ``robot``
     catalogue: str | None = None
     bus: BusSettings = BusSettings()
     router: RouterSettings = RouterSettings()
@@ -97,6 +96,31 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     def served_robots(self) -> tuple[str, ...]:
         """The robots this process serves: ``robots``, else ``robot`` alone."""
         return self.robots or (self.robot,)
+
+
+#: the config fields that hold secrets: never on a command line (``ps`` shows every process's to every
+#: user), in a log or in a report. ``manami up`` passes them to the one service of their section
+#: through its environment (``secret_variable``); reports show them ``redacted``.
+SECRET_FIELDS: tuple[str, ...] = ("web.token",)
+REDACTED = "(redacted)"
+
+
+def secret_variable(field: str) -> str:
+    """The environment variable that sets ``field`` (``web.token`` -> ``MANAMI__WEB__TOKEN``)."""
+    return ENV_PREFIX + "__".join(part.upper() for part in field.split("."))
+
+
+def redacted(config: Config) -> dict[str, Any]:
+    """``config`` as plain data, each secret field that is set shown as ``REDACTED``."""
+    tree: dict[str, Any] = msgspec.to_builtins(config)
+    for field in SECRET_FIELDS:
+        *sections, name = field.split(".")
+        node = tree
+        for section in sections:
+            node = node[section]
+        if node.get(name):
+            node[name] = REDACTED
+    return tree
 
 
 def parse_value(text: str) -> Any:
@@ -187,6 +211,14 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         if not sep or not name.strip():
             raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
         pairs[name.strip()] = parse_value(value)
+        if name.strip() in SECRET_FIELDS:
+            print(
+                f"manami: warning: --set {name.strip()} puts a secret on this command line, which ps shows to every"
+                f" user of this machine; set it in a config file only you can read (0600) or in"
+                f" ${secret_variable(name.strip())}",
+                file=sys.stderr,
+                flush=True,
+            )
     return pairs
 
 
