@@ -37,6 +37,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker("browser") or item.get_closest_marker("netns"):
             item.add_marker(pytest.mark.process)
+    # the slow ones first, then the other process tests: handed out one at a time (--maxschedchunk=1),
+    # the quick ones then fill in around them instead of a slow one starting last and running alone
+    items.sort(key=lambda item: (item.get_closest_marker("slow") is None, item.get_closest_marker("process") is None))
 
 
 @pytest.hookimpl(wrapper=True)

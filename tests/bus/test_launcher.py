@@ -98,6 +98,7 @@ def summary(robot: TestRobot) -> dict:
 
 @pytest.mark.slow
 @pytest.mark.process
+@pytest.mark.timeout(300)  # eight kills, each waited out to its restart and a whole step: 90 s on 2 loaded cores
 def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
     steps = 16
     up = bare_robot.spawn(

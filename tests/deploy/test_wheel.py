@@ -17,7 +17,8 @@ from services.up.processes import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = [pytest.mark.slow, pytest.mark.process]
+#: builds the wheel and installs the locked dependencies into a fresh venv: 20-60 s, more on a cold pip cache
+pytestmark = [pytest.mark.slow, pytest.mark.process, pytest.mark.timeout(300)]
 
 
 def _run(argv: list[str], cwd: Path, env: dict[str, str], timeout: float = 600) -> subprocess.CompletedProcess[str]:

@@ -163,6 +163,7 @@ def test_virtual_runs_a_config_file_with_other_parameters(tmp_path):
     assert bad.returncode == 2 and "not a virtual experiment config" in bad.stderr and "alpha" in bad.stderr
 
 
+@pytest.mark.timeout(240)  # a whole simulated study with its questionnaire and analysis: 25-80 s on 2 loaded cores
 def test_a_simulated_study_answers_its_own_questionnaire(tmp_path):
     study = tmp_path / "study"
     for participant in ("S01", "S02", "S03", "S04"):

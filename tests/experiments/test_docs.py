@@ -18,6 +18,7 @@ spec.loader.exec_module(make_docs)
 
 
 @pytest.mark.process
+@pytest.mark.timeout(240)  # runs every experiment command the README shows: 15-65 s on 2 loaded cores
 def test_the_readmes_command_outputs_are_what_the_commands_print(tmp_path: Path) -> None:
     written = make_docs.readme_blocks(make_docs.README.read_text())
     fresh = make_docs.transcripts(tmp_path)

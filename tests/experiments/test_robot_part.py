@@ -8,7 +8,8 @@ import pytest
 from services.learner import load_learner
 from services.learner.steplog import read_steps
 
-pytestmark = [pytest.mark.slow, pytest.mark.process]
+#: both parts of a study run on manami up in real time: 20-50 s each on 2 loaded cores
+pytestmark = [pytest.mark.slow, pytest.mark.process, pytest.mark.timeout(240)]
 
 
 def test_both_parts_run_on_manami_up_and_feed_the_figures(bare_robot):

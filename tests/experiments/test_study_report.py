@@ -18,7 +18,8 @@ from services.experiments.analysis import analyze
 from services.experiments.questionnaire import study_answers
 from services.testing import ROOT
 
-pytestmark = pytest.mark.browser
+#: the module's study runs a robot part on manami up before the report: 15-60 s on 2 loaded cores
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
 
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [

@@ -18,7 +18,8 @@ from services.learner.persistence import load_learner
 from services.range.backends.browser import RANGE_ERROR
 from services.testing import ROOT, wait_until
 
-pytestmark = [pytest.mark.slow, pytest.mark.browser]
+#: real-time sessions in chromium that wait out the learner's deadlines: 40-120 s each on 2 loaded cores
+pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.timeout(300)]
 
 #: the known case of the range estimate (README, "Meet manami in your browser"): the astronaut's
 #: cheek-to-cheek width measured by hand on the 640 x 480 frame, 83 px, with an adult's 13 cm at

@@ -15,7 +15,8 @@ import pytest
 from services.testing import ROOT, not_private, umask, wait_until
 from services.up.processes import ServiceProcess
 
-pytestmark = [pytest.mark.browser, pytest.mark.slow]
+#: a real-time session in chromium, recorded twice: 40-90 s on 2 loaded cores
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 def frames_and_steps(recording: Path) -> tuple[list[bytes], int]:
