@@ -17,6 +17,7 @@ except ImportError:  # another Python
     from hashlib import sha256
 
 from deploy import packaged
+from protocol.errors import Permanent
 
 CATALOGUE_ENV = "MANAMI_CATALOGUE"
 _ID_PATTERN = r"^[a-z0-9_]{1,64}$"
@@ -36,7 +37,7 @@ class Motion(enum.StrEnum):
     NOD = "nod"
 
 
-class CatalogueError(ValueError):
+class CatalogueError(ValueError, Permanent):
     """A catalogue file that cannot be used; the message names the file, the entry and the fault."""
 
 

@@ -21,10 +21,12 @@ from typing import Any
 import msgspec
 import zenoh
 
+from protocol.errors import Permanent
+
 CA_FILE, CERT_FILE, KEY_FILE = "ca.pem", "cert.pem", "key.pem"
 
 
-class SecurityConfigError(ValueError):
+class SecurityConfigError(ValueError, Permanent):
     """A certificate or key file that is missing, unreadable, malformed or too open; or a TLS setting
     that cannot work (a plain-TCP endpoint, a peer)."""
 

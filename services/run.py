@@ -10,7 +10,7 @@ from types import ModuleType
 
 from protocol.services import SERVICE_NAMES, service
 from services.common.config import Config, config_from_args
-from services.common.service import add_service_arguments, run_main, service_overrides
+from services.common.service import CANNOT_START, PERMANENT, add_service_arguments, run_main, service_overrides
 
 SERVICES = SERVICE_NAMES
 
@@ -65,7 +65,11 @@ def alone_hint(service: str, config: Config) -> str | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    config = config_from_args(args, service_overrides(args))
+    try:
+        config = config_from_args(args, service_overrides(args))
+    except PERMANENT as exc:  # a bad setting: a launcher must not start this service again
+        print(f"manami {args.service}: {exc}", file=sys.stderr)
+        return CANNOT_START
     hint = alone_hint(args.service, config)
     if hint:
         print(hint, file=sys.stderr, flush=True)

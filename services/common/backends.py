@@ -11,8 +11,10 @@ import importlib
 import os
 from collections.abc import Mapping
 
+from protocol.errors import Permanent
 
-class BackendError(LookupError):
+
+class BackendError(LookupError, Permanent):
     """A back-end that cannot be found or loaded; names the service and the choice."""
 
 

@@ -25,6 +25,7 @@ from typing import Annotated, Any
 import msgspec
 
 from protocol.bus import BusSettings
+from protocol.errors import Permanent
 from protocol.services import SERVICE_NAMES, UP_SERVICES
 from services.learner.settings import Deadlines, LearnerSettings
 from services.participant.settings import ParticipantSettings
@@ -37,7 +38,7 @@ _Seconds = Annotated[float, msgspec.Meta(ge=0)]
 _Positive = Annotated[float, msgspec.Meta(gt=0)]
 
 
-class ConfigError(ValueError):
+class ConfigError(ValueError, Permanent):
     """A configuration that cannot be used; names the source and the field."""
 
 

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 from collections.abc import Collection
 
+from protocol.errors import Permanent
 
-class OptionError(ValueError):
+
+class OptionError(ValueError, Permanent):
     """A back-end option that cannot be used; the message names the back-end and the option."""
 
 

@@ -32,6 +32,7 @@ from protocol.bus import (
     serve_status,
     subscribe,
 )
+from protocol.errors import Permanent
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
@@ -47,8 +48,12 @@ INBOX_SIZE = 1024
 
 ServiceMain = Callable[[Config, threading.Event], int]
 
-#: a service's exit code when its back-end (or its choice) cannot start: restarting it would not help
+#: a service's exit code when it cannot start and a restart would not help (a ``Permanent`` error: its
+#: back-end or its choice, a setting, a missing or foreign file, its data folder in use)
 CANNOT_START = 78  # EX_CONFIG of sysexits.h
+
+#: what a service stops on with ``CANNOT_START``: a retry cannot fix it
+PERMANENT: tuple[type[BaseException], ...] = (Permanent, FileNotFoundError)
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -128,18 +133,27 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
     parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=f"the manami {name} service")
     add_service_arguments(parser)
     args = parser.parse_args(argv)
-    return run_main(name, main, config_from_args(args, service_overrides(args)))
+    try:
+        config = config_from_args(args, service_overrides(args))
+    except PERMANENT as exc:
+        print(f"manami {name}: {exc}", file=sys.stderr)
+        return CANNOT_START
+    return run_main(name, main, config)
 
 
 def run_main(name: str, main: ServiceMain, config: Config) -> int:
-    """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when its back-end cannot start."""
+    """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when it stops on an error that
+    a restart would not fix (``PERMANENT``)."""
     setup_logging()
     try:
         with stop_on_signals() as stop:
             try:
                 return main(config, stop)
-            except BackendError as exc:
+            except BackendError as exc:  # its message names the service already
                 print(exc, file=sys.stderr)
+                return CANNOT_START
+            except PERMANENT as exc:
+                print(f"manami {name}: {exc}", file=sys.stderr)
                 return CANNOT_START
             except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
                 print(f"manami {name}: {exc}", file=sys.stderr)

@@ -32,7 +32,7 @@ import logging
 import threading
 import time
 import zlib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,6 +119,8 @@ class LearnerHost:
         self.on_step = on_step
         self.sessions: dict[str, Session] = {}
         self.failed: dict[str, str] = {}  # robot -> why its session stopped
+        #: robot -> why its folder could not be opened (damaged, foreign, or another session's)
+        self.unopened: dict[str, Exception] = {}
         self._opening: set[str] = set()
         self._lock = threading.Lock()
         self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
@@ -244,8 +246,9 @@ class LearnerHost:
                     seed=session_seed(settings.seed, robot),
                 )
             )
-        except Exception as exc:  # a damaged or foreign folder stops this session only
+        except Exception as exc:  # a damaged or foreign folder, or one in use, stops this session only
             self.failed[robot] = str(exc)
+            self.unopened[robot] = exc
             log.error("robot %s: cannot open its session: %s", robot, exc)
             return None
         # the robot served before its session is seen: a token event may begin its first step at once,
@@ -505,6 +508,13 @@ class LearnerHost:
         """From now on end, now and then, the sessions of robots whose services have all gone."""
         self._schedule(time.monotonic() + self.settings.forget_after, "", "forget")
 
+    def none_opened(self, robots: Sequence[str]) -> Exception | None:
+        """When not one of ``robots`` could be opened (and none is still opening): why the first could not."""
+        with self._lock:
+            if self._opening or not robots or any(robot not in self.unopened for robot in robots):
+                return None
+            return self.unopened[robots[0]]
+
     def finished(self) -> bool:
         """Every session has done its ``learner.steps`` (or ``duration``)."""
         sessions = list(self.sessions.values())
@@ -543,6 +553,9 @@ def main(config: Config, stop: threading.Event) -> int:
             while not stop.wait(0.2):
                 if (config.learner.steps or config.learner.duration) and host.finished():
                     break
+                unusable = None if config.learner.discover else host.none_opened(config.robots)
+                if unusable is not None:  # serving no one, for good: say why (78 when a retry cannot help)
+                    raise unusable
         finally:
             host.close()
     for robot, why in host.failed.items():

@@ -18,6 +18,7 @@ import msgspec
 
 from protocol.catalogue import Catalogue
 from protocol.codec import decode_json, encode_json
+from protocol.errors import Permanent
 from protocol.messages import StepRecord
 from services.learner.steplog import fsync_directory
 from services.learner.algorithms import ALGORITHMS, Learner, LearnerState, LearnerStateError, catalogue_or_default
@@ -33,7 +34,7 @@ CHECKPOINT_FORMAT: Literal["manami-learner-checkpoint"] = "manami-learner-checkp
 CHECKPOINT_VERSION = 2
 
 
-class CheckpointError(RuntimeError):
+class CheckpointError(RuntimeError, Permanent):
     """A checkpoint that cannot be used; the message names the file and what is wrong."""
 
 

@@ -14,12 +14,13 @@ from pathlib import Path
 import msgspec
 
 from protocol.codec import decode_json, encode_json
+from protocol.errors import Permanent
 from protocol.messages import StepRecord
 
 log = logging.getLogger(__name__)
 
 
-class StepLogError(RuntimeError):
+class StepLogError(RuntimeError, Permanent):
     """A step log line that is not a step record; names the file and the line."""
 
 

@@ -14,6 +14,9 @@ or torn is set aside and the whole log replayed onto a fresh learner. A torn las
 cut first. A state one step ahead of its log (folders written before the log came first) gets that
 record appended from the checkpoint. So after any crash the log holds every step exactly once, and
 the learner resumes exactly.
+
+One session at a time: ``open`` takes the folder's lock (services/learner/folderlock.py) before it
+reads anything, and ``close`` lets it go; a second store on a folder in use raises ``FolderInUse``.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from pathlib import Path
 
 from protocol.messages import StepRecord
 from services.learner.algorithms import Learner
+from services.learner.folderlock import FolderLock
 from services.learner.persistence import (
     Checkpoint,
     CheckpointError,
@@ -54,6 +58,7 @@ class SessionStore:
         if checkpoint_seconds < 0:
             raise ValueError(f"checkpoint_seconds must be 0 or more, not {checkpoint_seconds}")
         self.folder = Path(folder)
+        self.lock = FolderLock(self.folder)
         # no fsync of the state: if a power cut loses its last write, the log (fsynced) is ahead of
         # the state and open() replays it, which gives the same state exactly
         self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=False, sync_directory=False)
@@ -78,15 +83,16 @@ class SessionStore:
 
         ``resume``: ``Checkpointer.open``'s rule for a state made with other settings."""
         path = self.checkpointer.path
+        self.lock.acquire()  # FolderInUse: another session writes here; nothing was read or touched
         try:
-            if path.exists():
-                read_checkpoint(path)  # one that does not even decode is rebuilt from the log
-        except CheckpointError as damaged:
-            learner, restored = self._rebuild(fresh, damaged), True
-        else:
-            learner, restored = self.checkpointer.open(fresh, resume=resume)
-        self.steplog = StepLog(self.log_path, durable=self.durable)
-        try:
+            try:
+                if path.exists():
+                    read_checkpoint(path)  # one that does not even decode is rebuilt from the log
+            except CheckpointError as damaged:
+                learner, restored = self._rebuild(fresh, damaged), True
+            else:
+                learner, restored = self.checkpointer.open(fresh, resume=resume)
+            self.steplog = StepLog(self.log_path, durable=self.durable)
             learner = self._reconcile(learner)
         except BaseException:
             self.close()
@@ -150,12 +156,15 @@ class SessionStore:
 
     def close(self) -> None:
         """Save what is not saved yet and close the log (closed also when the save raises)."""
-        if self.steplog is not None:
-            try:
-                self.flush()
-            finally:  # a state that cannot be written leaves the log, which holds every step, closed
-                self.steplog.close()
-                self.steplog = None
+        try:
+            if self.steplog is not None:
+                try:
+                    self.flush()
+                finally:  # a state that cannot be written leaves the log, which holds every step, closed
+                    self.steplog.close()
+                    self.steplog = None
+        finally:
+            self.lock.release()
 
     def _rebuild(self, fresh: Learner, damaged: CheckpointError) -> Learner:
         """A state file that does not read while a log exists (a power cut took a write that was never

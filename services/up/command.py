@@ -36,9 +36,10 @@ from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.service import CANNOT_START, stop_on_signals
 from services.learner.algorithms import ALGORITHMS, algorithm_help
+from services.learner.folderlock import FolderInUse, FolderLock
 from services.learner.service import session_store
 from services.learner.steplog import StepTail, last_logged_step
-from services.up.launcher import ORDER, Launcher, Outcome, log_tail
+from services.up.launcher import ORDER, Launcher, Outcome, cannot_start_line
 from services.up.processes import connect_endpoint
 from services.up.view import SessionSummary, StepView
 from services.web.core import new_token, parse_listen
@@ -194,12 +195,48 @@ def run(args: argparse.Namespace) -> int:
     if browser:
         services, body = browser_body(services, config.web.token or new_token())
         overrides = body | overrides  # --set wins over the body's choices
-        token = overrides["web.token"]
     if "participant" in services and "participant" not in config.learner.wait_for:
         # the simulated sensors hear the person from it: the first step waits until it is up too
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
     data = Path(config.learner.data)
+    # one session per data folder: taken before anything is written there (the services' logs, the
+    # summary), and handed to the learner, which writes the step log
+    folder_lock = FolderLock(data, "manami up") if "learner" in services else None
+    if folder_lock is not None:
+        try:
+            folder_lock.acquire()
+        except FolderInUse as exc:
+            print(f"manami up: {exc}", file=sys.stderr, flush=True)
+            return 1
+        if folder_lock.took_over is not None:
+            print(
+                f"manami up: {data}: the session before ({folder_lock.took_over.describe()}) ended without letting"
+                " the folder go; taking it over",
+                file=sys.stderr,
+                flush=True,
+            )
+    try:
+        return run_session(args, config, services, overrides, router_listen, connect, identities, browser, folder_lock)
+    finally:
+        if folder_lock is not None:
+            folder_lock.release()
+
+
+def run_session(
+    args: argparse.Namespace,
+    config: Config,
+    services: list[str],
+    overrides: dict[str, Any],
+    router_listen: str,
+    connect: str,
+    identities: dict[str, dict[str, Any]],
+    browser: bool,
+    folder_lock: FolderLock | None,
+) -> int:
+    """The session of ``run``, its data folder held (``folder_lock``) when it has a learner."""
+    data = Path(config.learner.data)
     log_dir = data / "logs"
+    token = overrides.get("web.token", "")
     # the steps are shown from the step log (StepView); the learner's other lines (an operator's
     # controls) pass through, its own step lines are dropped (forward_learner_lines)
     launcher = Launcher(
@@ -211,6 +248,7 @@ def run(args: argparse.Namespace) -> int:
         learner_stdout=subprocess.PIPE,
         stop_timeout=config.up.stop_timeout,
         per_service=identities,
+        folder_lock=folder_lock,
     )
     log_path = session_store(config).log_path
     first_step = last_logged_step(log_path)
@@ -264,10 +302,7 @@ def run(args: argparse.Namespace) -> int:
     summary_path = write_summary(data, launcher, outcome, codes)
     for name, code in codes.items():  # the others that could not start either, while it was stopping
         if code == CANNOT_START and name != outcome.service:
-            print(
-                f"manami up: {' '.join(log_tail(log_dir / f'{name}.log', 1))} (in {log_dir / f'{name}.log'})",
-                file=sys.stderr,
-            )
+            print(cannot_start_line(name, log_dir / f"{name}.log"), file=sys.stderr)
     bad = {n: c for n, c in codes.items() if c not in (0, -signal.SIGTERM, CANNOT_START)}
     if any(launcher.restarts.values()):
         print(

@@ -6,10 +6,13 @@ Service logs go to ``<log_dir>/<name>.log``; the learner's step lines go to ``le
 
 ``supervise`` keeps a session alive: a service that ends is started again after a backoff
 (``RestartPolicy``: 0.25 s, doubling to 5 s); one that ends 5 times within 60 s is given up on, and
-so is one whose back-end cannot start (exit code ``CANNOT_START``: trying again would not help).
+so is one that exits ``CANNOT_START`` (78: its back-end cannot start, a bad setting, a missing or
+foreign file, its data folder in use; trying again would not help).
 The learner resumes from its checkpoint, so a restart loses no step and takes none twice; it ending
-by itself (exit code 0) ends the session. ``stop`` ends the learner first (it saves its state), then
-every other service at once, the router last.
+by itself (exit code 0) ends the session. ``stop`` ends the learner first (it saves its state, and
+drops a step under way), then every other service at once, the router last. Each service runs in a
+process group of its own, so a terminal's Ctrl-C reaches the launcher alone and that order holds: a
+learner that saw its sensors end before its own stop would learn their silence as a step.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from typing import IO, Any
 
 from protocol.services import SERVICE_NAMES, SERVICES, names
 from services.common.service import CANNOT_START
+from services.learner.folderlock import INHERITED_FD, FolderLock
 from services.up.processes import ServiceProcess, ensure_free, service_argv, wait_for_port
 
 #: the launch order is the service table's (protocol/services.py)
@@ -71,6 +75,15 @@ def log_tail(path: Path, lines: int) -> list[str]:
     return path.read_text(errors="replace").splitlines()[-lines:] if path.exists() else []
 
 
+def cannot_start_line(name: str, log: Path) -> str:
+    """What ``manami up`` says of a service that exited ``CANNOT_START``: its name and its one line."""
+    last = log_tail(log, 1)
+    reason = last[0] if last else "no reason given"
+    for prefix in (f"manami {name}: ", f"{name}: "):
+        reason = reason.removeprefix(prefix)
+    return f"manami up: {name} cannot start, and a restart would not help: {reason} (in {log})"
+
+
 class Launcher:
     def __init__(
         self,
@@ -84,8 +97,11 @@ class Launcher:
         stop_timeout: float = 5.0,
         per_service: Mapping[str, Mapping[str, Any]] | None = None,
         policy: RestartPolicy | None = None,
+        folder_lock: FolderLock | None = None,
     ) -> None:
-        """``per_service``: overrides for one service only, on top of ``overrides`` (its TLS identity)."""
+        """``per_service``: overrides for one service only, on top of ``overrides`` (its TLS identity).
+
+        ``folder_lock``: the data folder's lock, held by the caller; the learner inherits it."""
         unknown = sorted(set(services) - set(ORDER))
         if unknown:
             raise ValueError(f"unknown services {unknown}; expected some of {list(ORDER)}")
@@ -99,6 +115,7 @@ class Launcher:
         self.stop_timeout = stop_timeout
         self.per_service = {name: dict(fields) for name, fields in (per_service or {}).items()}
         self.policy = policy or RestartPolicy()
+        self.folder_lock = folder_lock
         self.processes: dict[str, ServiceProcess] = {}
         #: how many times each service was started again this session
         self.restarts: dict[str, int] = {name: 0 for name in self.services}
@@ -110,12 +127,19 @@ class Launcher:
             overrides["router.listen"] = [self.router_listen]
         overrides.update(self.per_service.get(name, {}))
         overrides.update(extra or {})
+        env: Mapping[str, str] | None = self.env
+        inherited: tuple[int, ...] = ()
+        if name == "learner" and self.folder_lock is not None:
+            inherited = (self.folder_lock.descriptor,)
+            env = {**(os.environ if env is None else env), INHERITED_FD: str(self.folder_lock.descriptor)}
         process = ServiceProcess(
             name,
             service_argv(name, self.config, overrides),
             log_path=self.log_dir / f"{name}.log",
             stdout=self.learner_stdout if name == "learner" else None,
-            env=self.env,
+            env=env,
+            pass_fds=inherited,
+            own_group=True,  # Ctrl-C reaches us alone: the learner must stop before the services it waits on
         )
         self.processes[name] = process
         return process
@@ -177,7 +201,7 @@ class Launcher:
                     return Outcome("finished", name, code)
                 log = self.log_dir / f"{name}.log"
                 if code == CANNOT_START:  # its one line says why; all of them, when several cannot
-                    say(f"manami up: {log_tail(log, 1)[0] if log_tail(log, 1) else f'{name} cannot start'} (in {log})")
+                    say(cannot_start_line(name, log))
                     cannot_start = cannot_start or Outcome("cannot start", name, code)
                     continue
                 delay = self.policy.died(name, now)

@@ -66,7 +66,13 @@ class ServiceProcess:
         stdout: int | IO[Any] | None = None,
         env: Mapping[str, str] | None = None,
         cwd: str | os.PathLike[str] | None = None,
+        pass_fds: Sequence[int] = (),
+        own_group: bool = False,
     ) -> None:
+        """``pass_fds``: descriptors the process inherits (its data folder's lock, for the learner).
+
+        ``own_group``: the process gets a process group of its own, so a terminal's Ctrl-C (sent to
+        the launcher's group) reaches the launcher alone, which then stops its services in order."""
         self.name = name
         self.argv = list(argv)
         self.log_path = Path(log_path) if log_path is not None else None
@@ -81,6 +87,8 @@ class ServiceProcess:
             stdin=subprocess.DEVNULL,
             env=dict(env) if env is not None else None,
             cwd=cwd,
+            pass_fds=tuple(pass_fds),
+            process_group=0 if own_group else None,
             preexec_fn=_die_with_parent,
         )
 

@@ -200,6 +200,7 @@ def test_a_crash_between_checkpoints_resumes_exactly_from_the_log(tmp_path):
     assert saved_step(store) == 1 and logged(store) == list(range(1, 8))
     # the process dies here: its files are closed, the state is not saved again
     store.steplog.close()
+    store.lock.drop()
     # the next start replays steps 2-7 onto the saved step 1
     again = SessionStore(tmp_path, "frac")
     resumed, restored = again.open(FracQLearning(seed=4))

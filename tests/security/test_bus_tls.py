@@ -102,5 +102,5 @@ def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str,
         cwd=ROOT,
         env={"PATH": "/usr/bin:/bin", "PYTHONUNBUFFERED": "1"},
     )
-    assert refused.returncode == 2, refused.stderr
+    assert refused.returncode == 78, refused.stderr  # EX_CONFIG: a launcher does not start it again
     assert f"manami {service}: " in refused.stderr and message in refused.stderr

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from protocol.errors import Permanent
 from protocol.messages import Emotion
 from services.common.options import OptionError, whole
 from services.vision.faces import FaceDetector
@@ -33,7 +34,7 @@ FER_PADDING = 40  # fer pads the grey image by 40 px and widens each face box by
 FER_OFFSET = 10
 
 
-class ModelMissing(RuntimeError):
+class ModelMissing(RuntimeError, Permanent):
     """An emotion model that cannot be used; the message says what to install or copy where."""
 
 
