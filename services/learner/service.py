@@ -100,7 +100,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             rest of the turn, and much more when the CPUs are busy). Otherwise, and between steps
             (early or stale events), the main thread takes over, as for every other event."""
             with cycle_lock:
-                if cycle.phase in (Phase.ACTING, Phase.SENSING) and not halted.is_set():
+                # once stopped, a step under way is no step: the services it waits on may be ending
+                # too, and their silence is not the person's answer (the main loop drops it)
+                if cycle.phase in (Phase.ACTING, Phase.SENSING) and not halted.is_set() and not stop.is_set():
                     publish(cycle.handle(event, time.monotonic()))
                     if cycle.finished is not None:  # the step settled
                         finish_step()
@@ -179,6 +181,8 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             if event is _WAKE:
                 return True
             with cycle_lock:
+                if stop.is_set() and cycle.phase in (Phase.ACTING, Phase.SENSING):
+                    return True  # stopped mid-step: the loop drops the step (a service ending is no answer)
                 publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
                 say(
@@ -251,6 +255,9 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             if phase is Phase.AWAY:
                 continue  # Zenoh's thread finished a step and found the robot away: the loop waits for it
             if phase is not Phase.DONE:
+                log.warning(
+                    "stopped during step %d: it is not learned nor logged (its answers were not all in)", cycle.step
+                )
                 break  # stopped mid-step: nothing of it was learned or saved
             with cycle_lock:
                 store.save_due()

@@ -18,7 +18,7 @@ from services.common.config import load_config
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import replay
-from services.testing import TestRobot, wait_until
+from services.testing import ROOT, BusRobots, TestRobot, wait_until
 from protocol.services import UP_SERVICES
 from services.up.launcher import RestartPolicy
 from services.up.processes import ServiceProcess
@@ -214,4 +214,53 @@ def test_a_signal_to_manami_up_or_its_process_group_ends_everything_with_exit_co
     assert sum(summary(bare_robot)["restarts"].values()) == 0  # stopping, nothing is started again
     for name in SERVICES:
         assert "Traceback" not in (bare_robot.data / "logs" / f"{name}.log").read_text(), name
+    assert_replays(bare_robot)
+
+
+@pytest.mark.slow
+@pytest.mark.process
+@pytest.mark.parametrize(("to", "when"), [("group", "acting"), ("group", "sensing"), ("every process", "sensing")])
+def test_a_stop_while_a_step_is_under_way_neither_logs_nor_learns_that_step(
+    bare_robot: TestRobot, to: str, when: str
+) -> None:
+    """SIGINT to ``manami up``'s process group (a terminal's Ctrl-C), or to every process at once, while
+    step 2 is under way: its action sent (``acting``), or its talk asked for (``sensing``; the simulated
+    sensors hear the person from the participant, which may be ending too). The services' ending must
+    not reach the learner as step 2 with its sensors missing: the log holds whole steps only, the
+    learner says which step it dropped, and the saved state is the log's."""
+    up = ServiceProcess(
+        "up",
+        bare_robot.argv("up", "--paced", "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS)
+        + ["--config", str(bare_robot.config)],
+        log_path=bare_robot.logs / "up.log",
+        env=bare_robot.env,
+        cwd=ROOT,
+        own_group=True,  # as a terminal runs a command: its own process group, Ctrl-C sent to all of it
+    )
+    bare_robot.processes.append(up)
+    wait_until(lambda: len(children(up)) == len(SERVICES), 60, "every service")
+    with BusRobots(bare_robot.endpoint) as heard:
+
+        def under_way() -> bool:
+            actions, requests, _ = heard.heard(bare_robot.id)
+            if when == "acting":
+                return any(a.step == 2 for a in actions)
+            return any(r.step == 2 and r.sensor == "talk" for r in requests)
+
+        wait_until(under_way, 60, f"step 2 {when}")
+        pids = [up.pid, *children(up).values()]
+        if to == "group":
+            os.killpg(up.pid, signal.SIGINT)
+        else:
+            for pid in pids:
+                os.kill(pid, signal.SIGINT)
+        assert ended_within(pids, STOPPED_WITHIN), [p for p in pids if alive(p)]
+    up.popen.wait()
+    assert up.popen.returncode == 0, up.log_text()
+    records = bare_robot.steps()
+    assert [r.step for r in records] == [1], records
+    assert not records[0].degraded and not records[0].missing_actuators, records
+    learner_log = (bare_robot.data / "logs" / "learner.log").read_text()
+    assert "stopped during step 2: it is not learned nor logged" in learner_log, learner_log
+    assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
     assert_replays(bare_robot)

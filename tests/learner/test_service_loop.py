@@ -14,6 +14,7 @@ from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionRea
 from protocol.sensors import SENSORS
 from services.common.config import load_config
 from services.common.fake_node import FakeNode
+from services.learner.persistence import load_learner
 from services.learner.service import main
 from services.learner.steplog import read_steps
 from services.testing import wait_until
@@ -105,3 +106,39 @@ def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: py
     finally:
         learner.stop.set()
         finish(learner)
+
+
+@pytest.mark.parametrize("ending", ["no readings", "services gone"])
+def test_a_step_under_way_when_the_learner_is_stopped_is_neither_logged_nor_learned(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, ending: str
+) -> None:
+    """Stopped during step 2, then what a stopping robot sends: its sensors answer "no reading" (the
+    participant they hear ended first), or their tokens go. Neither reaches the learner as step 2."""
+    caplog.set_level(logging.INFO, logger="services.learner.service")
+    learner = run(tmp_path, (*ROBOT, "participant"), steps=0)
+    node = learner.node
+    try:
+        learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
+        (action,) = node.wait_published(keys.action(R), count=2)[1:]
+        assert action.step == 2
+        learner.stop.set()
+        node.set_alive("participant", False)
+        for actuator in ("motion", "voice"):
+            node.deliver(keys.done(R, actuator), ActuatorDone(robot=R, step=2, service=actuator))
+        if ending == "no readings":
+            for sensor, reading in (
+                ("talk", TalkReading(robot=R, step=2, seconds=None)),
+                ("distance", DistanceReading(robot=R, step=2, cm=None)),
+                ("emotion", EmotionReading(robot=R, step=2, emotion=None)),
+            ):
+                node.deliver(keys.reading(R, sensor), reading)
+        else:
+            for service in ROBOT:
+                node.set_alive(service, False)
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert [r.step for r in node.published(keys.step(R))] == [1]
+    assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1]
+    assert "stopped during step 2: it is not learned nor logged" in caplog.text
+    assert load_learner(tmp_path / "learner-frac.json").step == 1
