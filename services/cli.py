@@ -7,6 +7,8 @@ import importlib
 import signal
 import sys
 
+from services.common.extras import missing_extra
+
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("services.sim.command", "run one simulated participant against a learner, offline"),
@@ -53,7 +55,14 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         command = sub.add_parser(name, help=help_text, description=help_text)
         command.set_defaults(_module=module, _parser=command)
         if only is None or name == only:
-            importlib.import_module(module).add_arguments(command)
+            try:
+                importlib.import_module(module).add_arguments(command)
+            except ModuleNotFoundError as exc:  # its extra is missing: its help says so, running it too
+                line = missing_extra(exc, f"manami {name}")
+                if line is None:
+                    raise
+                command.description = f"{help_text}. {line}"
+                command.set_defaults(_missing=line)
     return parser
 
 
@@ -66,7 +75,7 @@ def parse(words: list[str]) -> argparse.Namespace:
     hint when the flag belongs elsewhere), not by the top-level parser."""
     chosen = next((word for word in words if not word.startswith("-")), None)
     args, unknown = build_parser(chosen if chosen in COMMANDS else None).parse_known_args(words)
-    if unknown:
+    if unknown and not getattr(args, "_missing", None):  # a command without its extra takes no arguments here
         command: argparse.ArgumentParser = args._parser
         hint = getattr(importlib.import_module(args._module), "unknown_argument_hint", None)
         extra = hint(args, unknown) if hint is not None else None
@@ -84,7 +93,16 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(signum, _exit_while_starting)
     args = parse(words)
     try:
+        if getattr(args, "_missing", None):
+            print(args._missing, file=sys.stderr)
+            return 2
         return int(importlib.import_module(args._module).run(args) or 0)
+    except ModuleNotFoundError as exc:
+        line = missing_extra(exc, f"manami {args.command}")
+        if line is None:
+            raise
+        print(line, file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         # stopping already: a second Ctrl-C while the interpreter winds down (waiting for threads)
         # would only print "Exception ignored in: <module 'threading'>" and a traceback

@@ -24,7 +24,10 @@ import os
 import tempfile
 from pathlib import Path
 
-from services.certs.authority import (
+from typing import TYPE_CHECKING
+
+from services.certs.fleet import check_names, router_config_text
+from services.certs.identities import (
     DEFAULT_DAYS,
     LEARNER_COMMON_NAME,
     LEARNER_ROLE,
@@ -33,11 +36,11 @@ from services.certs.authority import (
     ROBOT_ROLE,
     ROUTER_COMMON_NAME,
     ROUTER_ROLE,
-    Authority,
-    Issued,
 )
-from services.certs.fleet import check_names, router_config_text
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
+
+if TYPE_CHECKING:
+    from services.certs.authority import Issued
 
 CA_KEY_FILE = "ca-key.pem"
 ACCESS_CONTROL_FILE = "access-control.json5"
@@ -125,6 +128,8 @@ def make_certificates(
     out: Path, *, robot_hosts: list[str], pc_hosts: list[str], days: int = DEFAULT_DAYS, force: bool = False
 ) -> list[Path]:
     """Make the CA and both identities under ``out``; returns the files written."""
+    from services.certs.authority import Authority  # the security extra's cryptography
+
     ca = Authority.create(days=days)
     robot = ca.issue(ROBOT_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days, role=ROBOT_ROLE)
     pc = ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE)
@@ -152,6 +157,8 @@ def make_fleet_certificates(
 ) -> list[Path]:
     """The CA, one identity per robot and learner host, the router's, and the router's ACL file."""
     check_names(robots, learners)
+    from services.certs.authority import Authority  # the security extra's cryptography
+
     ca = Authority.create(days=days)
     identities: dict[Path, Issued] = {}
     for robot in robots:

@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from protocol import keys
-from services.certs.authority import ROUTER_COMMON_NAME
+from services.certs.identities import ROUTER_COMMON_NAME
 
 #: the robot ids the bus accepts (protocol.messages.RobotId): a name outside them is no robot's
 NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

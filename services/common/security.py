@@ -56,8 +56,10 @@ def check_identity(service: str, robot: str, tls: TlsSettings) -> None:
     files = tls.files()
     if files is None:
         return
+    from services.certs.identities import ROBOT_COMMON_NAME
+
     try:
-        from services.certs.authority import ROBOT_COMMON_NAME, common_name_of, role_of
+        from services.certs.authority import common_name_of, role_of
     except ImportError:  # without the security extra the ACL alone decides
         return
     try:

@@ -36,6 +36,7 @@ from protocol.errors import Permanent
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
+from services.common.extras import missing_extra
 from services.common.security import check_identity
 
 log = logging.getLogger(__name__)
@@ -154,6 +155,12 @@ def run_main(name: str, main: ServiceMain, config: Config) -> int:
                 return CANNOT_START
             except PERMANENT as exc:
                 print(f"manami {name}: {exc}", file=sys.stderr)
+                return CANNOT_START
+            except ModuleNotFoundError as exc:  # an extra not installed: installing it is the fix, not a retry
+                line = missing_extra(exc, f"manami {name}")
+                if line is None:
+                    raise
+                print(line, file=sys.stderr)
                 return CANNOT_START
             except (ValueError, RuntimeError, OSError, zenoh.ZError) as exc:
                 print(f"manami {name}: {exc}", file=sys.stderr)

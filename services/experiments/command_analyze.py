@@ -9,9 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.experiments.analysis import analyze, markdown_table, paper_results, write_tables
-from services.experiments.questionnaire import FILE_NAME, study_answers
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
@@ -30,6 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: --help works without the experiments extra (SciPy, Matplotlib)
+    from services.experiments.analysis import analyze, markdown_table, paper_results, write_tables
+    from services.experiments.questionnaire import FILE_NAME, study_answers
+
     if args.paper:
         results, title, stem = (
             paper_results(),

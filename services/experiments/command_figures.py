@@ -8,8 +8,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from services.experiments.figures import figure_q_tables, figure_talk, load_study_logs, replay_q_table, talk_scores
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
@@ -17,6 +15,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: --help works without the experiments extra (Matplotlib)
+    from services.experiments.figures import figure_q_tables, figure_talk, load_study_logs, replay_q_table, talk_scores
+
     sessions = load_study_logs(args.study)
     if not sessions:
         raise ValueError(f"{args.study}: no part folder holds a step log yet (run `manami experiment run` first)")

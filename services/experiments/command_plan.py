@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from services.experiments.power import Effect, effects_from_results, markdown_plan, paper_effects, plan
+if TYPE_CHECKING:
+    from services.experiments.power import Effect
 
 DEFAULT_SIZES = "3,4,6,8,10,12,15,20,25,30"
 
@@ -47,6 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def virtual_effects(path: str) -> list[Effect]:
     """The FRAC against Q-learning effects of a virtual study's results.json."""
+    from services.experiments.power import Effect
     from services.experiments.stats import cohens_d
 
     file = Path(path)
@@ -71,6 +74,9 @@ def virtual_effects(path: str) -> list[Effect]:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: --help works without the experiments extra (SciPy)
+    from services.experiments.power import effects_from_results, markdown_plan, paper_effects, plan
+
     if args.paper:
         effects, source = paper_effects(), "the paper (6 + 6)"
     elif args.study:

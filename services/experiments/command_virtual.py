@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from services.experiments.policies import POLICIES
-from services.experiments.virtual import DEFAULT_ALGORITHMS, VirtualConfig, run_virtual
+from services.learner.registry import ALGORITHM_NAMES
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--steps", type=int, default=300, help="steps per session (default: 300)")
     parser.add_argument(
         "--algorithms",
-        default=",".join(DEFAULT_ALGORITHMS),
+        default=",".join(ALGORITHM_NAMES),  # virtual.DEFAULT_ALGORITHMS, which needs SciPy to import
         help=f"comma-separated, from {', '.join(POLICIES)} (default: all)",
     )
     parser.add_argument("--seed", type=int, default=0, help="master seed (default: 0)")
@@ -61,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
     from services.experiments.report import load_config, pair_rows, summary_rows, write_report
     from services.experiments.stats import format_p
+    from services.experiments.virtual import VirtualConfig, run_virtual
 
     if args.repeat:
         config = load_config(args.repeat)

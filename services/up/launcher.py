@@ -81,7 +81,7 @@ def cannot_start_line(name: str, log: Path) -> str:
     reason = last[0] if last else "no reason given"
     for prefix in (f"manami {name}: ", f"{name}: "):
         reason = reason.removeprefix(prefix)
-    return f"manami up: {name} cannot start, and a restart would not help: {reason} (in {log})"
+    return f"manami up: {name} stopped, and a restart would not help: {reason} (in {log})"
 
 
 class Launcher:

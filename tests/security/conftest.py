@@ -14,7 +14,8 @@ from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
-from services.certs.authority import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROBOT_COMMON_NAME, Authority
+from services.certs.authority import Authority
+from services.certs.identities import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROBOT_COMMON_NAME
 from services.cli import main as manami
 
 

@@ -23,7 +23,8 @@ from cryptography.x509.oid import NameOID
 from protocol import keys
 from protocol.bus import BusSettings, open_session
 from protocol.tls import SecurityConfigError, TlsSettings
-from services.certs.authority import LEARNER_ROLE, ROBOT_ROLE, ROUTER_COMMON_NAME, ROUTER_ROLE, role_of
+from services.certs.authority import role_of
+from services.certs.identities import LEARNER_ROLE, ROBOT_ROLE, ROUTER_COMMON_NAME, ROUTER_ROLE
 from services.certs.fleet import ROBOT_PUBLISHERS, fleet_access_control
 from services.common.security import access_control_config, check_identity
 from services.testing import ROOT
@@ -162,7 +163,7 @@ def test_a_learner_given_a_robots_identity_does_not_start(fleet: Path, tmp_path:
         timeout=60,
         cwd=ROOT,
     )
-    assert done.returncode == 2
+    assert done.returncode == 78  # EX_CONFIG: no launcher starts it again, a retry cannot fix it
     assert "needs a learner's identity" in done.stderr and str(fleet / "robots" / "r1" / "cert.pem") in done.stderr
 
 

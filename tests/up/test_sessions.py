@@ -106,7 +106,7 @@ def test_a_seed_mismatch_on_resume_is_said_once_and_not_retried(bare_robot: Test
     assert resumed.returncode == 1
     (line,) = lines(resumed.stderr)
     assert line == (
-        "manami up: learner cannot start, and a restart would not help: cannot resume: learner.seed is 5 here, 0 in"
+        "manami up: learner stopped, and a restart would not help: cannot resume: learner.seed is 5 here, 0 in"
         f" the checkpoint {bare_robot.data / 'learner-frac.json'}. To resume with the checkpoint's values give"
         f" --set learner.resume=override; or use another data folder (in {bare_robot.data / 'logs' / 'learner.log'})"
     )

@@ -1,0 +1,22 @@
+"""The names of the identities a manami CA issues (pure: no cryptography, so ``manami certs --help``
+works in an install without the ``security`` extra)."""
+
+from __future__ import annotations
+
+#: The identities the router's ACL knows. Changing them means changing the ACL too.
+ROBOT_COMMON_NAME = "manami-robot"
+LEARNER_COMMON_NAME = "manami-learner"
+ROUTER_COMMON_NAME = "manami-router"
+CA_COMMON_NAME = "manami certificate authority"
+
+#: What an identity is, in its certificate's organizational unit (OU): a fleet's ACL names robots by
+#: their CN (the robot id), so the role cannot be told from the CN alone
+ROBOT_ROLE, LEARNER_ROLE, ROUTER_ROLE = "robot", "learner", "router"
+ROLES = (ROBOT_ROLE, LEARNER_ROLE, ROUTER_ROLE)
+#: the roles of the single-robot identities, whose certificates (made before roles) carry no OU
+LEGACY_ROLES = {ROBOT_COMMON_NAME: ROBOT_ROLE, LEARNER_COMMON_NAME: LEARNER_ROLE}
+
+#: Always in the robot's certificate: the robot's own services and the tests reach its router here.
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+DEFAULT_DAYS = 825
