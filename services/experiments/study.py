@@ -43,6 +43,7 @@ import msgspec
 
 from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner, count_steps
+from services.learner.folderlock import FolderLock
 from services.learner.registry import check_algorithm
 
 SESSION_FILE = "session.json"
@@ -265,12 +266,34 @@ def run_participant(
 
     ``duration_seconds`` and ``pause_seconds``: None keeps the saved values (600 s and 120 s for a
     new participant); given, they win or are refused (``apply_flags``). ``algorithms``: part A's and
-    part B's (default: the session's, or frac and q for a new one)."""
+    part B's (default: the session's, or frac and q for a new one).
+
+    One run of a participant at a time: the participant's folder is locked for the run
+    (services/learner/folderlock.py); a second run of them is refused (``FolderInUse``), naming the first."""
     check_participant(participant)
     if duration_seconds is not None and duration_seconds <= 0:
         raise StudyError(f"duration ({duration_seconds:g} s) must be > 0")
     if pause_seconds is not None and pause_seconds < 0:
         raise StudyError(f"pause ({pause_seconds:g} s) must be >= 0")
+    with FolderLock(Path(study) / participant, "manami experiment run"):
+        return _run_participant(
+            study, participant, runner, duration_seconds, pause_seconds, order, redo, say, pause, algorithms
+        )
+
+
+def _run_participant(
+    study: str | os.PathLike[str],
+    participant: str,
+    runner: PartRunner,
+    duration_seconds: float | None,
+    pause_seconds: float | None,
+    order: str | None,
+    redo: str | None,
+    say: Callable[[str], None],
+    pause: Callable[[float, Callable[[str], None]], None],
+    algorithms: tuple[str, ...] | None,
+) -> SessionRecord:
+    """``run_participant``, its participant's folder held."""
     folder = Path(study)
     record = load_session(folder, participant)
     wanted = order_for(participant, order)

@@ -9,6 +9,7 @@ import pytest
 from services.experiments.runners import RobotRunner, SimulatedRunner
 from services.experiments.study import StudyError, load_session, order_for, participant_seed, run_participant
 from services.learner import load_learner
+from services.learner.folderlock import LOCK_FILE, FolderInUse, FolderLock
 from services.learner.steplog import read_steps
 
 
@@ -49,7 +50,12 @@ def test_both_parts_run_in_order_with_data_apart(tmp_path):
     assert said.index("P02 part B: q, 25 simulated steps") < said.index("P02 part A: frac, 25 simulated steps")
     for part, algorithm in (("A", "frac"), ("B", "q")):
         folder = tmp_path / "P02" / f"{part}-{algorithm}"
-        assert sorted(p.name for p in folder.iterdir()) == [f"learner-{algorithm}.json", f"steps-{algorithm}.jsonl"]
+        assert sorted(p.name for p in folder.iterdir()) == [
+            f"learner-{algorithm}.json",
+            LOCK_FILE,  # empty: the session let it go
+            f"steps-{algorithm}.jsonl",
+        ]
+        assert (folder / LOCK_FILE).read_bytes() == b""
         records = list(read_steps(folder / f"steps-{algorithm}.jsonl"))
         assert len(records) == 25 and {r.algorithm for r in records} == {algorithm}
         assert load_learner(folder / f"learner-{algorithm}.json").algorithm == algorithm
@@ -58,6 +64,17 @@ def test_both_parts_run_in_order_with_data_apart(tmp_path):
     assert [(p["part"], p["status"], p["steps"]) for p in saved["parts"]] == [("B", "done", 25), ("A", "done", 25)]
     assert saved["parts"][0]["started"] <= saved["parts"][0]["finished"] <= saved["parts"][1]["started"]
     assert {p["seed"] for p in saved["parts"]} == {participant_seed("P02") * 2, participant_seed("P02") * 2 + 1}
+
+
+def test_a_participant_being_run_is_not_run_a_second_time_at_once(tmp_path):
+    with FolderLock(tmp_path / "P01", "manami experiment run"):
+        with pytest.raises(
+            FolderInUse, match=f"{tmp_path / 'P01'} is in use by another session .*manami experiment run"
+        ):
+            run_participant(tmp_path, "P01", SimulatedRunner(5), pause_seconds=0)
+    assert sorted(p.name for p in (tmp_path / "P01").iterdir()) == [LOCK_FILE]  # nothing of a session begun
+    record = run_participant(tmp_path, "P01", SimulatedRunner(5), pause_seconds=0)  # once let go, it runs
+    assert [p.steps for p in record.parts] == [5, 5]
 
 
 def test_running_again_resumes_and_never_reruns_a_done_part(tmp_path):
