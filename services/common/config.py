@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -161,13 +162,24 @@ def load_config(
         message = str(exc)
         what, _, where = message.partition(" - at `")
         field = where.rstrip("`").removeprefix("$").removeprefix(".") or "top level"
-        setters = [
-            label
-            for name, label in origin.items()
-            if name == field or name.startswith(f"{field}.") or field.startswith(f"{name}.")
-        ]
+        bad = _bad_field(field, what)
+        # who set the bad field (or a table holding it); the fields inside the table only when the
+        # message does not say which of them is bad
+        setters = [label for name, label in origin.items() if name == bad or bad.startswith(f"{name}.")]
+        if not setters and bad == field:
+            setters = [label for name, label in origin.items() if name.startswith(f"{field}.")]
         source = setters[-1] if setters else str(file) if file else "the built-in defaults"
         raise ConfigError(f"{source}: {field}: {what}") from None
+
+
+def _bad_field(field: str, what: str) -> str:
+    """The field a validation error at ``field`` is about: an unknown field inside it, or the one its
+    message names (a section's check names its field: "learner.algorithm 'fracq' is unknown")."""
+    unknown = re.search(r"unknown field `([^`]+)`", what)
+    if unknown:
+        return unknown[1] if field == "top level" else f"{field}.{unknown[1]}"
+    named = re.search(rf"(?<![\w.]){re.escape(field)}\.[\w.]*\w", what) if field != "top level" else None
+    return named[0] if named else field
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:

@@ -91,6 +91,27 @@ def test_a_bad_override_names_where_it_came_from_not_the_defaults_or_the_file(
     assert str(error.value) == expected
 
 
+@pytest.mark.parametrize(
+    ("text", "overrides", "blamed"),
+    [
+        # manami up adds learner.data (--data) after every --set: the bad field's setter is blamed, not it
+        ("", {"learner.nosuch": 1, "learner.data": "d"}, "the command line (learner.nosuch=1): learner: "),
+        ("[learner]\nalgorithm = 'fracq'\n", {"learner.data": "d"}, "FILE: learner: learner.algorithm 'fracq'"),
+        ("", {"learner.algorithm": "fracq", "learner.data": "d"}, "the command line (learner.algorithm='fracq'): "),
+        ("[learner]\nnosuch = 1\n", {"learner.data": "d", "learner.steps": 2}, "FILE: learner: Object contains"),
+        ("algorithm = 'fracq'\n", {"learner.data": "d"}, "FILE: top level: Object contains unknown field"),
+    ],
+)
+def test_an_error_inside_a_section_blames_who_set_that_field_not_another_of_the_section(
+    tmp_path, text, overrides, blamed
+) -> None:
+    file = tmp_path / "study.toml"
+    file.write_text(text)
+    with pytest.raises(ConfigError) as error:
+        load_config(file, overrides, environ={})
+    assert str(error.value).startswith(blamed.replace("FILE", str(file))), error.value
+
+
 def test_manami_up_names_the_set_flag_for_a_bad_value(tmp_path) -> None:
     """The README's example error, as `manami up --set` gives it (no "defaults:")."""
     result = subprocess.run(
