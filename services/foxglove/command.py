@@ -35,7 +35,7 @@ from services.foxglove.bridge import (
     response_of,
     step_log_lines,
 )
-from services.tools.common import decode_any
+from services.tools.common import decode_any, joining
 
 log = logging.getLogger("manami.foxglove")
 MISSING = (
@@ -77,7 +77,10 @@ def run(args: argparse.Namespace) -> int:
     from protocol.schemas import key_types
 
     setup_logging()
-    config = config_from_args(args, {"bus.connect": args.connect, "bus.mode": args.mode or "client"})
+    # with no --connect, the router of this machine, as every bus tool (its --listen is the WebSocket's)
+    config = joining(
+        config_from_args(args, {"bus.connect": args.connect, "bus.mode": args.mode or "client"}), "manami foxglove"
+    )
     bridged = ALL_ROBOTS if args.all_robots else config.robot
     inbox: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
     context = foxglove.Context()

@@ -6,6 +6,8 @@ import argparse
 import sys
 from typing import Any
 
+import msgspec
+
 from protocol.codec import decode_checked
 from protocol.messages import BusMessage
 from services.common.config import Config, config_from_args
@@ -24,12 +26,16 @@ def tool_config(args: argparse.Namespace) -> Config:
     the tool joins the router of this machine (``router.listen``, where ``manami up`` starts it), or
     says that none is there. It says on stderr which endpoint it joined.
     """
-    from services.up.processes import connect_endpoint, local_router
-
     overrides = service_overrides(args)
     overrides["bus.mode"] = args.mode or "client"
-    config = config_from_args(args, overrides)
-    tool = f"manami {getattr(args, 'command', 'tool')}"
+    return joining(config_from_args(args, overrides), f"manami {getattr(args, 'command', 'tool')}")
+
+
+def joining(config: Config, tool: str) -> Config:
+    """``config`` as ``tool`` joins the bus with it: its ``bus.connect``, or else the router of this
+    machine (``router.listen``) when one answers there; RuntimeError when none does."""
+    from services.up.processes import connect_endpoint, local_router
+
     if config.bus.connect:
         print(f"{tool}: joining {', '.join(config.bus.connect)}", file=sys.stderr, flush=True)
         return config
@@ -41,7 +47,7 @@ def tool_config(args: argparse.Namespace) -> Config:
             "start the robot (`manami up`) or give the router's endpoint with --connect ENDPOINT"
         )
     print(f"{tool}: joining the local router at {found} (no --connect given)", file=sys.stderr, flush=True)
-    return config_from_args(args, overrides | {"bus.connect": [found]})
+    return msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, connect=(found,)))
 
 
 def decode_any(payload: bytes) -> Any:

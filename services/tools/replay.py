@@ -26,7 +26,11 @@ def read_recording(path: str) -> list[tuple[str, int, object]]:
     from protocol.codec import decode_json
 
     messages = []
-    with open(path, "rb") as handle:
+    try:
+        handle = open(path, "rb")
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the recording: {exc.strerror}") from None
+    with handle:
         for _schema, channel, record in make_reader(handle).iter_messages(log_time_order=True):
             try:
                 messages.append((channel.topic, record.log_time, decode_json(record.data, BusMessage)))
@@ -55,8 +59,9 @@ def run(args: argparse.Namespace) -> int:
     from protocol.bus import open_session
 
     setup_logging()
-    config = tool_config(args)
+    # the file first: a missing or damaged recording is what is wrong, whether a router runs or not
     messages = [m for m in read_recording(args.file) if fnmatch.fnmatchcase(m[0], args.key)]
+    config = tool_config(args)
     sent = 0
     with stop_on_signals() as stop, open_session(config.bus) as session:
         publishers: dict[str, zenoh.Publisher] = {}
