@@ -266,10 +266,7 @@ def run_session(
         try:
             launcher.start(stop=stop)
             watcher.start()
-            print(
-                f"manami up: {', '.join(launcher.services)} for robot {config.robot} on {connect}; logs in {log_dir}",
-                flush=True,
-            )
+            print(banner(launcher.services, config.robot, router_listen, connect, log_dir), flush=True)
             if browser and "web" in launcher.services:
                 host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
                 print(f"avatar: http://{host}:{port}/", flush=True)
@@ -313,6 +310,13 @@ def run_session(
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
     return 1 if outcome.reason in ("gave up", "cannot start") else 0
+
+
+def banner(services: list[str], robot: str, router_listen: str, connect: str, log_dir: Path) -> str:
+    """The first line: what runs, and where the router is (where it listens, when it runs here: a
+    listen on 0.0.0.0 is open to the network, which dialling it on 127.0.0.1 would not show)."""
+    where = f"the router listening on {router_listen}" if "router" in services else f"the router at {connect}"
+    return f"manami up: {', '.join(services)} for robot {robot}, {where}; logs in {log_dir}"
 
 
 def learner_left(name: str, config: Config, log_path: Path, first_step: int, started: float) -> dict[str, Any] | None:

@@ -14,6 +14,7 @@ from protocol.catalogue import load_catalogue
 from protocol.codec import encode_json
 from protocol.messages import StepRecord
 from services.learner.steplog import StepTail
+from services.up.command import banner
 from services.up.view import READABLE_RATE, RATE_WINDOW, SessionSummary, StepView
 
 CATEGORIES = load_catalogue().categories
@@ -133,3 +134,20 @@ def test_the_tail_gives_whole_new_records_and_rereads_a_rewritten_log(tmp_path: 
     assert tail.read() == [second]
     log.write_bytes(encode_json(third) + b"\n")  # shorter: rewritten (a log mended at open)
     assert tail.read() == [third]
+
+
+@pytest.mark.parametrize(
+    ("services", "listen", "connect", "where"),
+    [
+        (
+            ["router", "audio", "learner"],
+            "tcp/0.0.0.0:7447",
+            "tcp/127.0.0.1:7447",
+            "the router listening on tcp/0.0.0.0:7447",
+        ),
+        (["learner"], "tcp/0.0.0.0:7447", "tcp/10.0.0.5:7447", "the router at tcp/10.0.0.5:7447"),
+    ],
+)
+def test_the_banner_says_where_the_router_listens_not_where_up_dials_it(services, listen, connect, where) -> None:
+    line = banner(services, "manami", listen, connect, Path("data/demo/logs"))
+    assert line == f"manami up: {', '.join(services)} for robot manami, {where}; logs in data/demo/logs"
