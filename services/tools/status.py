@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Container, Iterable, Sequence
 from typing import Any
 
 import msgspec
@@ -114,8 +114,13 @@ def _per_key(counts: dict[str, int], robot: str) -> str:
     return ", ".join(f"{key.removeprefix(prefix)} {n}" for key, n in sorted(counts.items()) if n) or "-"
 
 
-def status_table(statuses: dict[str, ServiceStatus], robot: str, asked: Iterable[str]) -> Any:
-    """The rich table of ``statuses``: a row a service asked, in the order asked; no answer said so."""
+def status_table(
+    statuses: dict[str, ServiceStatus], robot: str, asked: Iterable[str], running: Container[str] | None = None
+) -> Any:
+    """The rich table of ``statuses``: a row a service asked, in the order asked; no answer said so.
+
+    ``running``: the services whose liveliness token is up; one that did not answer and has none is
+    "not running" (no web service with the simulated body), not a service that fails to answer."""
     from rich.table import Table
 
     table = Table(title=f"robot {robot}", title_justify="left")
@@ -125,7 +130,8 @@ def status_table(statuses: dict[str, ServiceStatus], robot: str, asked: Iterable
     for service in asked:
         status = statuses.get(service)
         if status is None:
-            table.add_row(service, "[dim]no answer[/dim]", "", "", "", "", "")
+            why = "no answer" if running is None or service in running else "not running"
+            table.add_row(service, f"[dim]{why}[/dim]", "", "", "", "", "")
             continue
         dropped = sum(status.dropped.values())
         table.add_row(
@@ -184,7 +190,7 @@ def _watch(console: Any, draw: Callable[[], Any], seconds: float) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
-    from protocol.bus import open_session
+    from protocol.bus import AliveServices, open_session
 
     config = tool_config(args)
     console = Console()
@@ -205,10 +211,11 @@ def run(args: argparse.Namespace) -> int:
         return 0 if rows else 1
     asked = args.services or list(keys.PUBLISHERS)
     with open_session(config.bus) as session:
+        running = AliveServices(session, config.robot)  # its tokens' history is in by the time gather is done
         if args.watch and not args.json:  # --json prints once
             _watch(
                 console,
-                lambda: status_table(gather(session, config.robot, asked, args.timeout), config.robot, asked),
+                lambda: status_table(gather(session, config.robot, asked, args.timeout), config.robot, asked, running),
                 args.watch,
             )
             return 0
@@ -219,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
                 sys.stdout.buffer.write(encode_json(statuses[service]) + b"\n")
         sys.stdout.flush()
     else:
-        console.print(status_table(statuses, config.robot, asked))
+        console.print(status_table(statuses, config.robot, asked, running))
     missing = [s for s in args.services if s not in statuses]
     if missing:
         print(f"manami status: no answer from {', '.join(missing)}", file=sys.stderr)

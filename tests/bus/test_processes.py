@@ -430,7 +430,9 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
     assert rows[0] == ["service", "step", "received", "dropped", "stale", "failed", "dropped per key"]
     assert rows[1][0] == "audio" and rows[1][3:6] == ["0", "0", "0"] and rows[1][6] == "-"
     table = robot.manami("status", "audio", "range", "--set", "bus.connect=[]", check=False)
-    assert table.returncode == 1 and "no answer" in table.stdout
+    # range was never started: no token, so "not running" (not a service that fails to answer)
+    row = next(line for line in table.stdout.splitlines() if re.match(r"[│┃]\s*range\s", line))
+    assert table.returncode == 1 and [c.strip() for c in re.split("[│┃]", row)[1:3]] == ["range", "not running"]
     assert "manami status: no answer from range" in table.stderr
     # --watch redraws the table until Ctrl-C (at a terminal, as rich sees FORCE_COLOR): three drawings, then SIGINT
     import subprocess

@@ -13,7 +13,7 @@ from protocol.codec import decode_checked
 from protocol.messages import MAX_NOTE, ControlCommand, DistanceReading, TalkReading
 from services.common.config import parse_value
 from services.tools.inject import ScriptError, parse_script
-from services.tools.status import RobotRow, robots_table
+from services.tools.status import RobotRow, robots_table, status_table
 from services.up.processes import connect_endpoint, service_argv, toml_value
 
 SCRIPT = """
@@ -154,3 +154,16 @@ def test_status_all_draws_a_row_a_robot_naming_the_services_it_misses() -> None:
         ["r2", "-", "", "", "", "3", "vision, motion, voice, learner"],
     ]
     assert robots_table(rows[:1]).title == "1 robot on the network"
+
+
+def test_a_service_without_an_answer_is_not_running_when_it_has_no_token() -> None:
+    """`manami status` with the simulated body lists web too: with no web token it is "not running";
+    a service whose token is up but that does not answer is "no answer"."""
+    console = Console(file=io.StringIO(), width=120)
+    console.print(status_table({}, "manami", ["audio", "web"], running={"audio"}))
+    rows = {
+        cells[0]: cells[1]
+        for line in console.file.getvalue().splitlines()
+        if re.match("[│┃]", line) and (cells := [c.strip() for c in re.split("[│┃]", line)[1:-1]])
+    }
+    assert rows["audio"] == "no answer" and rows["web"] == "not running"
