@@ -90,7 +90,11 @@ def power_ttest(d: float, n: int, alpha: float) -> float:
     """Two-sided power of the two-sample t-test for Cohen's d with n per group (statsmodels)."""
     from statsmodels.stats.power import TTestIndPower
 
-    return float(TTestIndPower().power(effect_size=abs(d), nobs1=n, alpha=alpha, ratio=1.0, alternative="two-sided"))
+    power = float(TTestIndPower().power(effect_size=abs(d), nobs1=n, alpha=alpha, ratio=1.0, alternative="two-sided"))
+    if math.isnan(power):  # SciPy's noncentral t fails far in the tail away from the effect (d sqrt(n/2) ~ 10
+        # and more), which is then below 1e-30: the tail on the effect's side is the power
+        power = float(TTestIndPower().power(effect_size=abs(d), nobs1=n, alpha=alpha / 2, alternative="larger"))
+    return power
 
 
 def n_for_power_ttest(d: float, power: float, alpha: float) -> int:
@@ -118,7 +122,9 @@ def power_welch(effect: Effect, n: int, alpha: float) -> float:
     df = welch_df(effect.sd_a, n, effect.sd_b, n)
     noncentrality = (effect.mean_a - effect.mean_b) / se
     critical = stats.t.ppf(1 - alpha / 2, df)
-    return float(stats.nct.sf(critical, df, noncentrality) + stats.nct.cdf(-critical, df, noncentrality))
+    # P(T < -c) as P(T' > c) with T' = -T: SciPy's nct.cdf gives nan far in the lower tail (a large
+    # noncentrality: n = 1000), its sf does not
+    return float(stats.nct.sf(critical, df, noncentrality) + stats.nct.sf(critical, df, -noncentrality))
 
 
 def n_for_power_welch(effect: Effect, power: float, alpha: float) -> int:

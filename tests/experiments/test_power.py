@@ -42,6 +42,23 @@ def test_statsmodels_power_is_the_noncentral_t_by_hand(d: float, n: int) -> None
     assert power_ttest(d, n, 0.05) == pytest.approx(hand_power(d, n, 0.05), abs=1e-9)
 
 
+@pytest.mark.parametrize(
+    ("mean_a", "sd_a", "mean_b", "sd_b"), [(0.654, 0.841, -0.051, 0.883), (2.36, 0.579, 1.328, 0.760)]
+)
+@pytest.mark.parametrize("n", [1000, 5000])
+def test_the_power_of_a_large_virtual_study_is_a_number_not_nan(
+    mean_a: float, sd_a: float, mean_b: float, sd_b: float, n: int
+) -> None:
+    """`manami virtual`'s 1000 participants: SciPy's noncentral t cdf is nan that far in the tail; the power
+    is then 1 to double precision (the normal approximation's miss is below 1e-70)."""
+    d = (mean_a - mean_b) / math.sqrt((sd_a**2 + sd_b**2) / 2)
+    effect = Effect(question="interest", mean_a=mean_a, sd_a=sd_a, mean_b=mean_b, sd_b=sd_b, n=n, cohens_d=d)
+    for power in (power_welch(effect, n, 0.05), power_ttest(d, n, 0.05)):
+        assert power == pytest.approx(1.0, abs=1e-12)
+    (row,) = plan([effect])
+    assert row.power_at_source_n == row.power_at_source_n_welch == pytest.approx(1.0, abs=1e-12)
+
+
 @pytest.mark.parametrize(("d", "n"), [(0.2, 394), (0.5, 64), (0.8, 26)])
 def test_participants_match_cohens_table_for_power_080(d: float, n: int) -> None:
     # Cohen (1988), Table 2.4.1, two-sided alpha 0.05: small, medium and large effects
