@@ -22,6 +22,8 @@ from services.experiments.virtual import VirtualConfig, VirtualResult
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from services.experiments.study import SessionRecord
+
 SUMMARY_COLUMNS = (
     "algorithm",
     "engagement",
@@ -206,6 +208,13 @@ def part_restarts(folder: Path) -> dict[str, int] | None:
     return session_restarts(folder) if (folder / SUMMARY_FILE).exists() else None
 
 
+def part_length(record: SessionRecord) -> str:
+    """How long each part of ``record`` lasts: a simulated part its steps, one on the robot its seconds."""
+    if record.runner == "simulated" and record.steps_per_part:
+        return f"{record.steps_per_part} steps"
+    return f"{record.duration_seconds:g} s"
+
+
 def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
     """Everything the study report shows, as plain values for the template."""
     from services.common.config import load_config
@@ -257,6 +266,7 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
                     "forgets": sum(s.forgot for s in steps),
                     "restarts": part_restarts(folder / record.participant / part.folder),
                     "duration": record.duration_seconds,
+                    "length": part_length(record),
                     "detail": part.detail,
                 }
             )

@@ -339,3 +339,13 @@ def test_the_pause_counts_down_every_second(seconds, every, said):
     slept, lines = [], []
     countdown(seconds, lines.append, sleep=slept.append, every=every)
     assert slept == [1.0] * seconds and lines == said
+
+
+def test_the_reports_design_gives_a_simulated_part_in_steps_and_a_robots_in_seconds(tmp_path):
+    import msgspec
+
+    from services.experiments.report import part_length
+
+    record = run_participant(tmp_path, "P01", SimulatedRunner(5), pause_seconds=0)
+    assert part_length(record) == "5 steps"  # not its unused 600 s
+    assert part_length(msgspec.structs.replace(record, runner="robot")) == "600 s"

@@ -62,7 +62,7 @@ def test_the_report_holds_the_design_participants_welch_table_and_health(study: 
     for participant in ("P01", "P02", "P03", "P04"):
         assert f"<td>{participant}</td>" in html
     # the design: P01 meets A first (AB), P02 B first (BA)
-    assert re.search(r"<td>P01</td><td>AB</td>\s*<td>A</td><td>frac</td>", html)
+    assert re.search(r"<td>P01</td><td>AB</td>\s*<td>A</td><td>frac</td><td>\d+</td><td>25 steps</td>", html)
     assert re.search(r"<td>P02</td><td>BA</td>\s*<td>B</td><td>q</td>", html)
     interest = analyze(study_answers(study))[0].test
     row = f"<td>interest</td><td>{interest.mean_a:.2f} ± {interest.sd_a:.2f} (4)</td>"
