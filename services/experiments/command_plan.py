@@ -44,7 +44,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --simulate: 'paper' (calibrated), 'default', or a JSON file of PersonParams (default: paper)",
     )
     parser.add_argument("--seed", type=int, default=0, help="with --simulate: master seed (default: 0)")
-    parser.add_argument("--out", default="data/plan", help="folder for plan.md and the plot (default: data/plan)")
+    parser.add_argument(
+        "--out",
+        help="folder for plan.md and the plot (default: one per source, so one plan does not replace"
+        " another's: data/plan/paper, data/plan/study-NAME, data/plan/virtual-NAME)",
+    )
+
+
+def default_out(args: argparse.Namespace) -> Path:
+    """The folder a plan goes to without --out: its source's own, under data/plan."""
+    if args.paper:
+        return Path("data/plan/paper")
+    if args.study:
+        return Path("data/plan") / f"study-{Path(args.study).resolve().name}"
+    source = Path(args.virtual).resolve()  # data/virtual/results.json: virtual-virtual
+    return Path("data/plan") / f"virtual-{source.parent.name if source.name == 'results.json' else source.stem}"
 
 
 def virtual_effects(path: str) -> list[Effect]:
@@ -91,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
         effects, source = virtual_effects(args.virtual), args.virtual
     rows = plan(effects, args.power, args.alpha)
     text = markdown_plan(rows, args.power, args.alpha, source)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else default_out(args)
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "plan.md"]
     if args.simulate:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -220,3 +222,29 @@ def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
         d = result.test.cohens_d
         row = next(line for line in text.splitlines() if line.startswith(f"| {result.question.replace('_', ' ')} |"))
         assert f"| {d:.2f} |" in row and f"{power_ttest(d, 3, 0.01):.2f} (n = 3)" in row
+
+
+def test_each_source_plans_into_its_own_folder_so_one_plan_does_not_replace_another(tmp_path) -> None:
+    def plan_in(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "services.cli", "plan", *args],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=120,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
+
+    paper = plan_in("--paper")
+    assert paper.returncode == 0, paper.stderr
+    (tmp_path / "runs" / "v7").mkdir(parents=True)
+    (tmp_path / "runs" / "v7" / "results.json").write_text(
+        '{"config": {"participants": 10}, "summary": ['
+        '{"algorithm": "frac", "interest_mean": 1, "interest_sd": 1, "boredom_hardness_mean": 1, "boredom_hardness_sd": 1},'
+        '{"algorithm": "q", "interest_mean": 0, "interest_sd": 1, "boredom_hardness_mean": 0, "boredom_hardness_sd": 1}]}'
+    )
+    virtual = plan_in("--virtual", "runs/v7/results.json")
+    assert virtual.returncode == 0, virtual.stderr
+    assert "from the paper" in (tmp_path / "data" / "plan" / "paper" / "plan.md").read_text()
+    assert "runs/v7/results.json" in (tmp_path / "data" / "plan" / "virtual-v7" / "plan.md").read_text()
+    assert virtual.stdout.splitlines()[-1] == f"wrote {Path('data/plan/virtual-v7/plan.md')}"
