@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Prepare this machine for manami: Debian packages that are missing, a virtual environment, the project.
-# Usage: deploy/setup-dev.sh [PYTHON] [VENV] [EXTRAS]     (make runs it; root, or sudo when not root)
+# Usage: deploy/setup-dev.sh [PYTHON] [VENV] [EXTRAS]     (make runs it; with extras, root or sudo for apt-get)
 # EXTRAS: the comma-separated extras to install, "" for manami alone (make demo); make test and make
 # setup install the whole test set (dev,bus-tools,experiments,security,robot).
 # Every Python package comes from the lock file (uv.lock, with hashes): a fresh machine on any day gets
@@ -13,14 +13,18 @@ venv="${2:-.venv}"
 extras="${3-dev,bus-tools,experiments,security,robot}"
 
 packages=()
-while read -r name _; do
-  [[ -z "$name" || "$name" == \#* ]] && continue
-  dpkg-query -W -f='${Status}' "$name" 2>/dev/null | grep -q "install ok installed" || packages+=("$name")
-done < deploy/apt-packages.txt
+# the demo (manami alone, no extras) needs no Debian package and so no root: only the test set does
+if [[ -n "$extras" ]]; then
+  while read -r name _; do
+    [[ -z "$name" || "$name" == \#* ]] && continue
+    dpkg-query -W -f='${Status}' "$name" 2>/dev/null | grep -q "install ok installed" || packages+=("$name")
+  done < deploy/apt-packages.txt
+fi
 if ((${#packages[@]})); then
   sudo=""
   [[ $(id -u) -eq 0 ]] || sudo="sudo"
-  echo "setup: installing Debian packages: ${packages[*]}"
+  echo "setup: installing the Debian packages the tests need, with apt-get (as root${sudo:+, through sudo};" \
+    "deploy/apt-packages.txt says what each is for): ${packages[*]}"
   $sudo apt-get update -qq
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends "${packages[@]}" >/dev/null
 fi
