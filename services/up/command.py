@@ -309,7 +309,14 @@ def run_session(
         )
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
-    return 1 if outcome.reason in ("gave up", "cannot start") else 0
+    killed = [name for name, code in codes.items() if code == -signal.SIGKILL]
+    if killed:  # a stop that needed SIGKILL is no clean stop: whatever it was doing was cut, say so
+        print(
+            f"manami up: {', '.join(killed)} did not end within {config.up.stop_timeout:g} s of SIGTERM"
+            " (up.stop_timeout) and had to be killed (SIGKILL)",
+            file=sys.stderr,
+        )
+    return 1 if outcome.reason in ("gave up", "cannot start") or killed else 0
 
 
 def banner(services: list[str], robot: str, router_listen: str, connect: str, log_dir: Path) -> str:

@@ -264,3 +264,31 @@ def test_a_stop_while_a_step_is_under_way_neither_logs_nor_learns_that_step(
     assert "stopped during step 2: it is not learned nor logged" in learner_log, learner_log
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
     assert_replays(bare_robot)
+
+
+@pytest.mark.process
+def test_a_stop_that_needs_sigkill_makes_manami_up_exit_non_zero_and_say_so(bare_robot: TestRobot) -> None:
+    """With 1 ms to end after SIGTERM (up.stop_timeout) no service makes it: each is killed, and `manami up`
+    says which and exits 1 (a clean stop needs no SIGKILL; README)."""
+    up = bare_robot.spawn(
+        "up",
+        "--steps",
+        "0",
+        "--listen",
+        bare_robot.endpoint,
+        "--set",
+        "up.stop_timeout=0.001",
+        name="up",
+        read_stdout=False,
+    )
+    wait_until(lambda: len(bare_robot.steps()) >= 1 and len(children(up)) == len(SERVICES), 60, "a step")
+    up.signal(signal.SIGTERM)
+    up.popen.wait(timeout=60)
+    errors = up.log_text()
+    assert up.popen.returncode == 1, errors
+    killed = [name for name, code in summary(bare_robot)["exit_codes"].items() if code == -signal.SIGKILL]
+    assert "learner" in killed, summary(bare_robot)
+    assert (
+        f"manami up: {', '.join(killed)} did not end within 0.001 s of SIGTERM (up.stop_timeout) and had to be killed (SIGKILL)"
+        in errors
+    )
