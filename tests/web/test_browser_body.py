@@ -142,3 +142,30 @@ def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(b
     )
     assert again[0].emotion is Emotion.HAPPY
     assert body.stop() in (0, 130)
+
+
+@pytest.mark.process
+@pytest.mark.browser
+def test_the_voice_waiting_for_a_closed_page_ends_at_once_on_the_stop_with_exit_code_0(body_factory, browser) -> None:
+    """The avatar page closed: the voice service waits (up to its done_timeout, 30 s) for the page to say
+    the next action. A stop then must cut that wait short, not wait for manami up's SIGKILL (5 s)."""
+    import json
+    import time
+
+    from services.testing import BusRobots
+
+    body = body_factory()
+    avatar = browser.open(body.avatar)
+    done = len(body.wait_steps(1))
+    robot = next(line for line in body.lines if line.startswith("manami up:")).split(" for robot ")[1].split(",")[0]
+    with BusRobots(f"tcp/127.0.0.1:{body.bus_port}") as heard:
+        avatar.close()
+        # the next action sent after the page went: the voice is waiting for the page's word on it
+        wait_until(lambda: any(a.step > done for a in heard.heard(robot)[0]), 60, "an action after the page went")
+        asked = time.monotonic()
+        code = body.stop()
+        took = time.monotonic() - asked
+    summary = json.loads((body.data / "session-summary.json").read_text())
+    assert code == 0 and summary["exit_codes"]["voice"] == 0, (summary, "\n".join(body.lines))
+    assert "had to be killed" not in "\n".join(body.lines)
+    assert took < 5.0, took  # under up.stop_timeout: nothing waited for the SIGKILL

@@ -5,6 +5,7 @@ synthesis; done when the page says so."""
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 
 from protocol.bus import BusSettings
@@ -31,15 +32,24 @@ class BrowserSpeaker(PageBackend):
         self.robot = robot
         super().__init__(bus, robot, ("done",), cue_service="voice")
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)
+        self._stop = threading.Event()
 
     def say(self, action: Action) -> None:
         cue = next(self._cues)
         voice = voice_file(self.voices_dir, action).name if voice_file(self.voices_dir, action).is_file() else ""
+        self._stop.clear()
         self.feed.send_cue(AvatarCue(robot=self.robot, cue=cue, part="voice", words=action.words, voice=voice))
-        done = self.feed.done_for(cue, time.monotonic() + self.done_timeout)
+        done = self.feed.done_for(cue, time.monotonic() + self.done_timeout, self._stop)
+        if self._stop.is_set():
+            return  # cut short (the service stops): the caller reports the action not done
         if done is None:
             raise RuntimeError(
                 f"voice: the avatar page did not report {action.id!r} said within {self.done_timeout:g} s"
             )
         if not done.ok:
             raise RuntimeError(f"voice: the avatar page could not say {action.id!r}: {done.error}")
+
+    def stop(self) -> None:
+        """Cut a wait for the page short (from another thread): a stop must not wait out ``done_timeout``."""
+        self._stop.set()
+        self.feed.interrupt()
