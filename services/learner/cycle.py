@@ -86,14 +86,20 @@ def robot_away(
     expected: Iterable[str],
     sensors: SensorTable = SENSORS,
     actuators: tuple[str, ...] = ACTUATOR_SERVICES,
+    needed: Iterable[str] = (),
 ) -> str | None:
     """Why no step can be taken now, else ``None``.
 
     A step needs one of the ``expected`` actuators to present the action and one of the
     ``expected`` sensors to see the answer. While all of either are gone (the robot unreachable: a
     cut network, its router away), the learner waits rather than learn from steps nobody saw; one
-    sensor or actuator away only degrades the step.
+    sensor or actuator away only degrades the step. ``needed``: tokens without which nobody is there
+    at all (``learner.begin_with``: the avatar page, the browser body's camera, microphone, arms and
+    voice): while one is gone the learner waits too, rather than learn -5 a step from an empty room.
     """
+    missing = [name for name in needed if name not in alive]
+    if missing:
+        return "the avatar page is closed" if missing == [AVATAR] else f"no {', '.join(missing)}"
     wanted = set(expected)
     for kind, services in (("actuator", actuators), ("sensor", sensors.services)):
         named = [s for s in services if s in wanted]
@@ -105,8 +111,8 @@ def robot_away(
 def waiting_to_begin(alive: Container[str], begin_with: Iterable[str]) -> str | None:
     """Why the session cannot begin yet (a ``begin_with`` token is not up), else ``None``.
 
-    Unlike ``robot_away`` this has no time limit and holds only before the first step: the avatar
-    page that goes away later gives degraded steps, not a wait.
+    It holds before the first step; an avatar page that goes away later puts the cycle in its AWAY
+    phase (``robot_away``'s ``needed``), which its return ends.
     """
     missing = [name for name in begin_with if name not in alive]
     if not missing:
@@ -132,7 +138,9 @@ class InteractionCycle:
         expected: Iterable[str] | None = None,
         sensors: SensorTable = SENSORS,
         actuators: tuple[str, ...] = ACTUATOR_SERVICES,
+        needed: Iterable[str] = (),
     ) -> None:
+        """``needed``: the tokens without which no step is taken (``robot_away``), nor finished."""
         self.sensors = sensors
         self.actuators = actuators
         if expected is None:
@@ -142,6 +150,7 @@ class InteractionCycle:
         self.deadlines = deadlines
         self.alive = alive
         self.expected = tuple(expected)  # the services a step needs (robot_away); the learner's wait_for
+        self.needed = tuple(needed)
         self.abandoned = 0
         self._rng_before: Any = None
         self.clock = clock  # wall clock for the record's time; None: settle_step's default
@@ -262,7 +271,7 @@ class InteractionCycle:
         return away
 
     def _robot_away(self) -> str | None:
-        return robot_away(self.alive, self.expected, self.sensors, self.actuators)
+        return robot_away(self.alive, self.expected, self.sensors, self.actuators, self.needed)
 
     def _back_if_reachable(self) -> None:
         self.away = self._robot_away()

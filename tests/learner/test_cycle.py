@@ -200,6 +200,40 @@ def test_the_robot_away_between_steps_is_the_away_phase() -> None:
     assert (record.talk_seconds, record.distance_cm, record.degraded_sensors) == (9.0, 35.0, ("vision",))
 
 
+@pytest.mark.parametrize(
+    ("alive", "away"),
+    [
+        (ALL | {"avatar"}, None),
+        (ALL, "the avatar page is closed"),  # the browser body's services run, nobody is there
+        (set(), "the avatar page is closed"),
+    ],
+)
+def test_with_an_avatar_page_needed_the_learner_waits_while_it_is_closed(alive, away) -> None:
+    assert robot_away(alive, ALL, needed=("avatar",)) == away
+
+
+@pytest.mark.parametrize("phase", ["acting", "sensing"])
+def test_the_avatar_page_closed_is_no_step_learned_and_its_return_goes_on(phase) -> None:
+    """The browser body's page closed (its token gone): the cycle waits in its AWAY phase, a step under
+    way is undone, not learned as -5 from an empty room; the page back, the same step is taken."""
+    alive = ALL | {"avatar"}
+    cycle = InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, alive, clock=lambda: 100.0, needed=("avatar",))
+    first = cycle.begin(0.0)[0]
+    if phase == "sensing":
+        for actuator in ("motion", "voice"):
+            cycle.handle(ActuatorDone(robot="r1", step=1, service=actuator), 0.1)
+        cycle.handle(readings(1)[0], 0.2)
+    alive.discard("avatar")
+    assert cycle.handle(Liveliness("avatar", up=False), 0.3) == []
+    assert cycle.phase is Phase.IDLE and cycle.finished is None
+    assert cycle.learner.step == 0 and not cycle.learner.q.any()  # nothing learned
+    assert cycle.wait_if_away() == "the avatar page is closed" and cycle.phase is Phase.AWAY
+    alive.add("avatar")
+    assert cycle.handle(Liveliness("avatar", up=True), 5.0) == [] and cycle.phase is Phase.IDLE
+    again = cycle.begin(5.0)[0]
+    assert (again.step, again.action, again.category) == (first.step, first.action, first.category)
+
+
 def test_the_away_phase_ends_on_expire_when_the_events_were_missed() -> None:
     alive = {"motion", "voice"}
     cycle = InteractionCycle(FracQLearning(seed=3), "r1", DEADLINES, alive)

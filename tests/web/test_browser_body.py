@@ -116,29 +116,47 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
 FREEZE_SECONDS = 25
 
 
-@pytest.mark.parametrize("how", ["closed", "frozen"])
-def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(body_factory, browser, how) -> None:
+def test_a_closed_page_is_waited_for_no_step_learned_and_the_session_goes_on_once_it_is_back(
+    body_factory, browser
+) -> None:
+    """Nobody there: the page closed (its token gone) is no -5 a step but a wait, the step under way
+    undone; the page opened again, the session goes on with whole steps. The learner logs both."""
     body = body_factory()
     avatar = browser.open(body.avatar)
     body.wait_steps(1)
-    if how == "closed":
-        avatar.close()  # mid-step: step 2 has begun or is about to
-    else:  # the socket stays open; nothing is sent, nothing read
-        avatar.evaluate(
-            f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)"
-        )
-    closed_at = len(body.steps())
-    degraded = wait_until(lambda: [r for r in body.steps()[closed_at:] if r.degraded], 90, "a degraded step")
+    avatar.close()  # mid-step: step 2 has begun or is about to
+    wait_until(lambda: "the avatar page is closed" in body.log("learner"), 60, "the learner to wait for the page")
+    waiting = len(body.steps())
+    assert body.process.poll() is None
+    browser.open(body.avatar)
+    wait_until(lambda: len(body.steps()) > waiting, 120, "a step with the reopened page")
+    records = body.steps()
+    empty_room = [r for r in records if {"audio", "range", "vision"} <= set(r.degraded_sensors)]
+    assert not empty_room, empty_room  # no step learned with every sensor missing
+    assert records[waiting].emotion is Emotion.HAPPY  # the face seen again
+    assert "the robot is back after" in body.log("learner")
+    assert body.stop() in (0, 130)
+
+
+def test_a_frozen_page_gives_degraded_steps_and_is_used_again_once_back(body_factory, browser) -> None:
+    """The socket stays open (the page's token stays), nothing is sent nor read: its steps are degraded,
+    never a stall, and once it runs again the steps are whole."""
+    body = body_factory()
+    avatar = browser.open(body.avatar)
+    body.wait_steps(1)
+    avatar.evaluate(
+        f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)"
+    )
+    frozen_at = len(body.steps())
+    degraded = wait_until(lambda: [r for r in body.steps()[frozen_at:] if r.degraded], 90, "a degraded step")
     later = degraded[-1]
     assert {"audio", "range", "vision"} <= set(later.degraded_sensors) or later.missing_actuators, later
     assert body.process.poll() is None  # no stall, no crash: the session goes on
     count = len(body.steps())
-    if how == "closed":
-        browser.open(body.avatar)
     again = wait_until(
         lambda: [r for r in body.steps()[count:] if not r.degraded and not r.missing_actuators],
         120,
-        "a whole step with the reopened page",
+        "a whole step with the page running again",
     )
     assert again[0].emotion is Emotion.HAPPY
     assert body.stop() in (0, 130)
@@ -147,25 +165,28 @@ def test_a_page_gone_mid_step_gives_degraded_steps_and_is_used_again_once_back(b
 @pytest.mark.process
 @pytest.mark.browser
 def test_the_voice_waiting_for_a_closed_page_ends_at_once_on_the_stop_with_exit_code_0(body_factory, browser) -> None:
-    """The avatar page closed: the voice service waits (up to its done_timeout, 30 s) for the page to say
-    the next action. A stop then must cut that wait short, not wait for manami up's SIGKILL (5 s)."""
+    """The avatar page closed while it says an action: the voice service waits (up to its done_timeout,
+    30 s) for the page's word on it. A stop then must cut that wait short, not wait for manami up's
+    SIGKILL (5 s)."""
     import json
     import time
 
     from services.testing import BusRobots
 
     body = body_factory()
-    avatar = browser.open(body.avatar)
-    done = len(body.wait_steps(1))
     robot = next(line for line in body.lines if line.startswith("manami up:")).split(" for robot ")[1].split(",")[0]
     with BusRobots(f"tcp/127.0.0.1:{body.bus_port}") as heard:
+        avatar = browser.open(body.avatar)
+        body.wait_steps(1)
+        # step 2's action: the page is saying it (seconds of speech) when it closes, so it never says it done
+        wait_until(lambda: any(a.step == 2 for a in heard.heard(robot)[0]), 60, "step 2's action")
         avatar.close()
-        # the next action sent after the page went: the voice is waiting for the page's word on it
-        wait_until(lambda: any(a.step > done for a in heard.heard(robot)[0]), 60, "an action after the page went")
+        wait_until(lambda: "the avatar page is closed" in body.log("learner"), 60, "the learner to wait for the page")
         asked = time.monotonic()
         code = body.stop()
         took = time.monotonic() - asked
     summary = json.loads((body.data / "session-summary.json").read_text())
     assert code == 0 and summary["exit_codes"]["voice"] == 0, (summary, "\n".join(body.lines))
     assert "had to be killed" not in "\n".join(body.lines)
+    assert "voice: step 2 cut short: " in body.log("voice")  # it was waiting for the page, and was cut short
     assert took < 5.0, took  # under up.stop_timeout: nothing waited for the SIGKILL
