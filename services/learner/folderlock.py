@@ -52,10 +52,12 @@ class Holder:
 def this_command() -> str:
     """This process's command as a person types it (``manami up``, ``manami run learner``); never its
     arguments, which may hold a token."""
-    program, words = Path(sys.argv[0]).name, sys.argv[1:]
-    if program in ("manami", "cli.py") and words:
+    script, words = Path(sys.argv[0]), sys.argv[1:]
+    if script.name in ("manami", "cli.py") and words:
         return " ".join(["manami", *(words[:2] if words[0] == "run" else words[:1])])
-    return program or "python"
+    if script.name == "__main__.py":  # python -m services.learner
+        return f"python -m services.{script.parent.name}"
+    return script.name or "python"
 
 
 def _read_holder(descriptor: int) -> Holder | None:

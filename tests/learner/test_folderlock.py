@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from services.learner.algorithms import FracQLearning
-from services.learner.folderlock import INHERITED_FD, LOCK_FILE, FolderInUse, FolderLock, Holder
+from services.learner.folderlock import INHERITED_FD, LOCK_FILE, FolderInUse, FolderLock, Holder, this_command
 from services.learner.store import SessionStore
 from services.sim.offline import run_offline_session
 
@@ -74,3 +74,18 @@ def test_a_second_store_on_a_folder_in_use_touches_nothing(tmp_path: Path) -> No
         run_offline_session("frac", steps=3, seed=0, data_dir=tmp_path)
     store.close()
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != LOCK_FILE} == before
+
+
+@pytest.mark.parametrize(
+    ("argv", "command"),
+    [
+        (["/x/.venv/bin/manami", "up", "--data", "d", "--set", "web.token=secret"], "manami up"),
+        (["/x/services/cli.py", "run", "learner", "--set", "learner.steps=3"], "manami run learner"),
+        (["/x/services/learner/__main__.py", "--connect", "tcp/h:7447"], "python -m services.learner"),
+    ],
+)
+def test_the_lock_names_the_command_and_never_its_arguments(
+    monkeypatch: pytest.MonkeyPatch, argv: list[str], command: str
+) -> None:
+    monkeypatch.setattr("sys.argv", argv)
+    assert this_command() == command
