@@ -18,7 +18,7 @@ from typing import Any
 
 from protocol import keys
 from protocol.services import SERVICES, TOOLS, foreign_keys, own_prefixes
-from services.certs.authority import ROUTER_COMMON_NAME
+from services.certs.identities import ROUTER_COMMON_NAME
 
 #: the robot ids the bus accepts (protocol.messages.RobotId): a name outside them is no robot's
 NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from services.common.private_files import private_folder, write_private
 
-from services.experiments.power import Effect, effects_from_results, markdown_plan, paper_effects, plan
+if TYPE_CHECKING:
+    from services.experiments.power import Effect
 
 DEFAULT_SIZES = "3,4,6,8,10,12,15,20,25,30"
 
@@ -44,11 +46,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="with --simulate: 'paper' (calibrated), 'default', or a JSON file of PersonParams (default: paper)",
     )
     parser.add_argument("--seed", type=int, default=0, help="with --simulate: master seed (default: 0)")
-    parser.add_argument("--out", default="data/plan", help="folder for plan.md and the plot (default: data/plan)")
+    parser.add_argument(
+        "--out",
+        help="folder for plan.md and the plot (default: one per source, so one plan does not replace"
+        " another's: data/plan/paper, data/plan/study-NAME, data/plan/virtual-NAME)",
+    )
+
+
+def default_out(args: argparse.Namespace) -> Path:
+    """The folder a plan goes to without --out: its source's own, under data/plan."""
+    if args.paper:
+        return Path("data/plan/paper")
+    if args.study:
+        return Path("data/plan") / f"study-{Path(args.study).resolve().name}"
+    source = Path(args.virtual).resolve()  # data/virtual/results.json: virtual-virtual
+    return Path("data/plan") / f"virtual-{source.parent.name if source.name == 'results.json' else source.stem}"
 
 
 def virtual_effects(path: str) -> list[Effect]:
     """The FRAC against Q-learning effects of a virtual study's results.json."""
+    from services.experiments.power import Effect
     from services.experiments.stats import cohens_d
 
     file = Path(path)
@@ -73,6 +90,9 @@ def virtual_effects(path: str) -> list[Effect]:
 
 
 def run(args: argparse.Namespace) -> int:
+    # here, not at the top: --help works without the experiments extra (SciPy)
+    from services.experiments.power import effects_from_results, markdown_plan, paper_effects, plan
+
     if args.paper:
         effects, source = paper_effects(), "the paper (6 + 6)"
     elif args.study:
@@ -87,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
         effects, source = virtual_effects(args.virtual), args.virtual
     rows = plan(effects, args.power, args.alpha)
     text = markdown_plan(rows, args.power, args.alpha, source)
-    out = private_folder(args.out)
+    out = private_folder(args.out if args.out else default_out(args))
     written = [out / "plan.md"]
     if args.simulate:
         from services.experiments.analysis import QUESTION_NAMES

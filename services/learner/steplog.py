@@ -14,13 +14,14 @@ from pathlib import Path
 import msgspec
 
 from protocol.codec import decode_json, encode_json
+from protocol.errors import Permanent
 from protocol.messages import StepRecord
 from services.common.private_files import fsync_directory, open_private, private_folder
 
 log = logging.getLogger(__name__)
 
 
-class StepLogError(RuntimeError):
+class StepLogError(RuntimeError, Permanent):
     """A step log line that is not a step record; names the file and the line."""
 
 

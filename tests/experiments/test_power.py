@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+from pathlib import Path
 import subprocess
 import sys
 
@@ -40,6 +42,23 @@ def test_the_papers_effects_are_the_reported_d() -> None:
 @pytest.mark.parametrize(("d", "n"), [(0.5, 64), (1.18, 6), (2.12, 6), (0.8, 10)])
 def test_statsmodels_power_is_the_noncentral_t_by_hand(d: float, n: int) -> None:
     assert power_ttest(d, n, 0.05) == pytest.approx(hand_power(d, n, 0.05), abs=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("mean_a", "sd_a", "mean_b", "sd_b"), [(0.654, 0.841, -0.051, 0.883), (2.36, 0.579, 1.328, 0.760)]
+)
+@pytest.mark.parametrize("n", [1000, 5000])
+def test_the_power_of_a_large_virtual_study_is_a_number_not_nan(
+    mean_a: float, sd_a: float, mean_b: float, sd_b: float, n: int
+) -> None:
+    """`manami virtual`'s 1000 participants: SciPy's noncentral t cdf is nan that far in the tail; the power
+    is then 1 to double precision (the normal approximation's miss is below 1e-70)."""
+    d = (mean_a - mean_b) / math.sqrt((sd_a**2 + sd_b**2) / 2)
+    effect = Effect(question="interest", mean_a=mean_a, sd_a=sd_a, mean_b=mean_b, sd_b=sd_b, n=n, cohens_d=d)
+    for power in (power_welch(effect, n, 0.05), power_ttest(d, n, 0.05)):
+        assert power == pytest.approx(1.0, abs=1e-12)
+    (row,) = plan([effect])
+    assert row.power_at_source_n == row.power_at_source_n_welch == pytest.approx(1.0, abs=1e-12)
 
 
 @pytest.mark.parametrize(("d", "n"), [(0.2, 394), (0.5, 64), (0.8, 26)])
@@ -207,3 +226,29 @@ def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
         d = result.test.cohens_d
         row = next(line for line in text.splitlines() if line.startswith(f"| {result.question.replace('_', ' ')} |"))
         assert f"| {d:.2f} |" in row and f"{power_ttest(d, 3, 0.01):.2f} (n = 3)" in row
+
+
+def test_each_source_plans_into_its_own_folder_so_one_plan_does_not_replace_another(tmp_path) -> None:
+    def plan_in(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "services.cli", "plan", *args],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=120,
+            env={**os.environ, "PYTHONPATH": str(ROOT)},
+        )
+
+    paper = plan_in("--paper")
+    assert paper.returncode == 0, paper.stderr
+    (tmp_path / "runs" / "v7").mkdir(parents=True)
+    (tmp_path / "runs" / "v7" / "results.json").write_text(
+        '{"config": {"participants": 10}, "summary": ['
+        '{"algorithm": "frac", "interest_mean": 1, "interest_sd": 1, "boredom_hardness_mean": 1, "boredom_hardness_sd": 1},'
+        '{"algorithm": "q", "interest_mean": 0, "interest_sd": 1, "boredom_hardness_mean": 0, "boredom_hardness_sd": 1}]}'
+    )
+    virtual = plan_in("--virtual", "runs/v7/results.json")
+    assert virtual.returncode == 0, virtual.stderr
+    assert "from the paper" in (tmp_path / "data" / "plan" / "paper" / "plan.md").read_text()
+    assert "runs/v7/results.json" in (tmp_path / "data" / "plan" / "virtual-v7" / "plan.md").read_text()
+    assert virtual.stdout.splitlines()[-1] == f"wrote {Path('data/plan/virtual-v7/plan.md')}"
