@@ -228,6 +228,7 @@ def test_manami_plan_from_a_completed_study_uses_its_answers(tmp_path) -> None:
         assert f"| {d:.2f} |" in row and f"{power_ttest(d, 3, 0.01):.2f} (n = 3)" in row
 
 
+@pytest.mark.process
 def test_each_source_plans_into_its_own_folder_so_one_plan_does_not_replace_another(tmp_path) -> None:
     def plan_in(*args: str) -> subprocess.CompletedProcess[str]:
         return subprocess.run(

@@ -26,7 +26,7 @@ from protocol.messages import (
     TalkReading,
 )
 from protocol.services import BUS, SERVICES, TOOLS, Flow, ServiceSpec, launch_order, listeners, matches, publishers
-from services.certs.authority import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME
+from services.certs.identities import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME
 from services.certs.fleet import LEARNER_PREFIXES, ROBOT_PUBLISHERS, fleet_access_control
 from services.common.security import access_control_config
 from services.faults.hostile import LISTENED
