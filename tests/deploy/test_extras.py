@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import os
 import subprocess
 import sys
 import tomllib
@@ -18,6 +17,7 @@ from packaging.requirements import Requirement
 
 from services.cli import COMMANDS
 from services.common.extras import EXTRA_OF_MODULE
+from tests.blocked_imports import without_modules
 
 pytestmark = pytest.mark.process
 
@@ -29,20 +29,7 @@ BLOCKED = ("scipy", "matplotlib", "statsmodels", "jinja2", "threadpoolctl", "cry
 
 def without_extras(tmp_path: Path) -> dict[str, str]:
     """An environment whose every Python process finds none of ``BLOCKED`` (as if not installed)."""
-    blocker = tmp_path / "block"
-    blocker.mkdir()
-    (blocker / "sitecustomize.py").write_text(
-        "import sys\n"
-        f"BLOCKED = {BLOCKED!r}\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.split('.')[0] in BLOCKED:\n"
-        "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
-        "sys.meta_path.insert(0, Block())\n"
-    )
-    environment = {k: v for k, v in os.environ.items() if not k.startswith("MANAMI")}
-    environment["PYTHONPATH"] = os.pathsep.join([str(blocker), str(ROOT)])
-    return environment
+    return without_modules(BLOCKED, tmp_path)
 
 
 def manami(environment: dict[str, str], cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:

@@ -4,7 +4,6 @@ emotion-model stacks), `make test` the whole test set, and setuptools gets a lic
 from __future__ import annotations
 
 import pytest
-import os
 import re
 import shlex
 import subprocess
@@ -16,6 +15,7 @@ from packaging.requirements import Requirement
 from packaging.version import Version
 
 from services.up.processes import free_port
+from tests.blocked_imports import without_modules
 
 ROOT = Path(__file__).resolve().parents[2]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
@@ -81,19 +81,7 @@ def test_make_demo_installs_manami_alone_and_make_test_the_test_set() -> None:
 @pytest.mark.process
 def test_the_simulated_robot_runs_without_the_robots_stacks(tmp_path: Path) -> None:
     """`manami up`, as make demo runs it, with every robot-only module made unimportable in every process."""
-    blocker = tmp_path / "block"
-    blocker.mkdir()
-    (blocker / "sitecustomize.py").write_text(
-        "import sys\n"
-        f"BLOCKED = {ROBOT_MODULES!r}\n"
-        "class Block:\n"
-        "    def find_spec(self, name, path=None, target=None):\n"
-        "        if name.split('.')[0] in BLOCKED:\n"
-        "            raise ImportError(f'{name} is not installed (blocked by the test)')\n"
-        "sys.meta_path.insert(0, Block())\n"
-    )
-    environment = {k: v for k, v in os.environ.items() if not k.startswith("MANAMI")}
-    environment["PYTHONPATH"] = os.pathsep.join([str(blocker), str(ROOT)])
+    environment = without_modules(ROBOT_MODULES, tmp_path)
     result = subprocess.run(
         [
             sys.executable,
@@ -116,4 +104,4 @@ def test_the_simulated_robot_runs_without_the_robots_stacks(tmp_path: Path) -> N
     assert result.returncode == 0, result.stdout + result.stderr
     assert "manami up: finished: 5 steps this run (steps 1-5)" in result.stdout
     probe = subprocess.run([sys.executable, "-c", "import cv2"], capture_output=True, text=True, env=environment)
-    assert "blocked by the test" in probe.stderr  # the blocker works in child processes
+    assert "No module named 'cv2'" in probe.stderr  # the blocker works in child processes
