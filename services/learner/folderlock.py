@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.errors import Permanent
+from services.common.private_files import private_folder
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +97,7 @@ class FolderLock:
     def acquire(self) -> FolderLock:
         if self._descriptor is not None:
             return self
-        self.folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        private_folder(self.folder)  # it and its missing parents 0700, whatever the umask
         inherited = self._inherited_descriptor()
         if inherited is not None:
             self._descriptor, self._inherited = inherited, True
