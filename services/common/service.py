@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import faulthandler
 import inspect
 import logging
 import os
@@ -131,9 +132,15 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
     return run_main(name, main, config_from_args(args, service_overrides(args)))
 
 
+#: the signal that makes a service write every thread's stack to stderr (its log): a launcher sends
+#: it before it SIGKILLs a service that did not end on SIGTERM, so the log says where it hung
+DUMP_STACKS = signal.SIGUSR1
+
+
 def run_main(name: str, main: ServiceMain, config: Config) -> int:
     """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when its back-end cannot start."""
     setup_logging()
+    faulthandler.register(DUMP_STACKS, file=sys.stderr, all_threads=True)
     try:
         with stop_on_signals() as stop:
             try:

@@ -3,12 +3,14 @@
 Each process is started with ``python -m services.cli run NAME`` and the launcher's overrides as
 ``--set`` pairs, so its command line shows exactly what it runs with; all but the secret ones
 (``web.token``), which reach the one service that needs them through its environment. Stopping:
-SIGTERM, wait, then SIGKILL of the Popen we own, never anything found by name. On Linux a child also gets SIGTERM
-when its launcher dies (PR_SET_PDEATHSIG), so nothing outlives a killed launcher.
+SIGTERM, wait, then (every thread's stack asked into its log with ``DUMP_STACKS``) SIGKILL of the
+Popen we own, never anything found by name. On Linux a child also gets SIGTERM when its launcher
+dies (PR_SET_PDEATHSIG), so nothing outlives a killed launcher.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -23,8 +25,11 @@ from typing import IO, Any
 
 from services.common.private_files import open_private
 from services.common.config import SECRET_FIELDS, secret_variable
+from services.common.service import DUMP_STACKS
 
 _PR_SET_PDEATHSIG = 1
+#: how long a hung service is given to write its stacks to its log before it is killed
+DUMP_SECONDS = 0.5
 
 
 def _die_with_parent() -> None:
@@ -139,6 +144,7 @@ class ServiceProcess:
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
+                self.dump_stacks()
                 self.popen.kill()
                 self.popen.wait()
         for pipe in (self.popen.stdout, self.popen.stderr):
@@ -148,6 +154,16 @@ class ServiceProcess:
             self._log.close()
             self._log = None
         return self.popen.returncode
+
+    def dump_stacks(self) -> None:
+        """Have a hung service write every thread's stack to its log (``DUMP_STACKS``), before it is killed.
+
+        The dump is written by a C signal handler, whatever the Python threads are doing; a moment is
+        left for it to reach the log. (A process that never set the handler up ends on it instead.)"""
+        if self.running():
+            self.popen.send_signal(DUMP_STACKS)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.popen.wait(DUMP_SECONDS)
 
     def log_text(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path and self.log_path.exists() else ""

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -94,6 +95,33 @@ def starts(robot: TestRobot, name: str) -> int:
 
 def summary(robot: TestRobot) -> dict:
     return json.loads((robot.data / "session-summary.json").read_text())
+
+
+#: a service whose main never looks at its stop event: SIGTERM sets it, and nothing ends
+IGNORES_ITS_STOP = """
+import sys, threading
+from services.common.config import Config
+from services.common.service import run_main
+
+def waits_for_nothing_it_will_get(config, stop):
+    print("waiting", file=sys.stderr, flush=True)
+    threading.Event().wait()
+
+run_main("hung", waits_for_nothing_it_will_get, Config())
+"""
+
+
+@pytest.mark.process
+def test_a_service_that_ignores_sigterm_has_its_threads_stacks_in_its_log_before_it_is_killed(tmp_path: Path) -> None:
+    log = tmp_path / "hung.log"
+    process = ServiceProcess("hung", [sys.executable, "-c", IGNORES_ITS_STOP], log_path=log)
+    wait_until(lambda: "waiting" in process.log_text(), 30, "the service to wait")
+    assert process.stop(timeout=0.5) == -signal.SIGKILL
+    text = log.read_text()
+    # faulthandler's dump: the main thread where it hung, and the stop-on-signals thread that did set the event
+    assert "(most recent call first):" in text, text
+    assert "line 8 in waits_for_nothing_it_will_get" in text, text
+    assert "in watch" in text, text
 
 
 @pytest.mark.slow
