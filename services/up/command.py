@@ -310,11 +310,13 @@ def run_session(
         )
     if bad:
         print(f"manami up: exit codes {bad}; see the logs in {log_dir}", file=sys.stderr)
-    killed = [name for name, code in codes.items() if code == -signal.SIGKILL]
-    if killed:  # a stop that needed SIGKILL is no clean stop: whatever it was doing was cut, say so
+    # a stop that needed SIGKILL is no clean stop: whatever it was doing was cut, say so (one that ended only
+    # while its stacks were being dumped, after the timeout, counts too: it was not done in time)
+    killed = [name for name, code in codes.items() if code == -signal.SIGKILL or launcher.overran(name)]
+    if killed:
         print(
             f"manami up: {', '.join(killed)} did not end within {config.up.stop_timeout:g} s of SIGTERM"
-            " (up.stop_timeout) and had to be killed (SIGKILL)",
+            " (up.stop_timeout): stacks in their logs, then killed (SIGKILL) if still running",
             file=sys.stderr,
         )
     return 1 if outcome.reason in ("gave up", "cannot start") or killed else 0

@@ -165,6 +165,11 @@ class Launcher:
             self.stop()
             raise
 
+    def overran(self, name: str) -> bool:
+        """Service ``name``, at its last stop, did not end within the stop's timeout (``ServiceProcess.overran``)."""
+        process = self.processes.get(name)
+        return process is not None and process.overran
+
     def exited(self) -> dict[str, int]:
         """Services that have ended, with their exit codes."""
         return {name: p.popen.returncode for name, p in self.processes.items() if not p.running()}

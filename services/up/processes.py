@@ -112,6 +112,9 @@ class ServiceProcess:
         self._log: IO[bytes] | None = None
         if self.log_path is not None:
             self._log = open_private(self.log_path, "ab")
+        #: it did not end within ``stop``'s timeout of SIGTERM: its stacks were asked for, then it was killed
+        #: (it may end by itself while it writes them, with its own exit code: the overrun stands all the same)
+        self.overran = False
         self.popen = subprocess.Popen(
             self.argv,
             stdout=self._log if stdout is None else stdout,
@@ -152,6 +155,7 @@ class ServiceProcess:
             try:
                 self.popen.wait(timeout)
             except subprocess.TimeoutExpired:
+                self.overran = True
                 self.dump_stacks()
                 self.popen.kill()
                 self.popen.wait()

@@ -319,9 +319,8 @@ def test_a_stop_that_needs_sigkill_makes_manami_up_exit_non_zero_and_say_so(bare
     up.popen.wait(timeout=60)
     errors = up.log_text()
     assert up.popen.returncode == 1, errors
-    killed = [name for name, code in summary(bare_robot)["exit_codes"].items() if code == -signal.SIGKILL]
-    assert "learner" in killed, summary(bare_robot)
-    assert (
-        f"manami up: {', '.join(killed)} did not end within 0.001 s of SIGTERM (up.stop_timeout) and had to be killed (SIGKILL)"
-        in errors
-    )
+    # each overran the 1 ms: killed, or ended only while its stacks were being written (ServiceProcess.stop)
+    (line,) = (line for line in errors.splitlines() if "did not end within 0.001 s of SIGTERM" in line)
+    overran = line.removeprefix("manami up: ").split(" did not end")[0].split(", ")
+    assert "learner" in overran and set(overran) <= set(SERVICES), line
+    assert line.endswith("(up.stop_timeout): stacks in their logs, then killed (SIGKILL) if still running"), line

@@ -458,6 +458,9 @@ def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_pat
         _, errors = watch.communicate(timeout=30)
     finally:
         guard.cancel()
+        if watch.poll() is None:  # it did not end: this test fails alone, with no process left to the next ones
+            watch.kill()
+            watch.communicate()
     assert watch.returncode == 0 and "Traceback" not in errors, errors
     from services.up.processes import free_port
 

@@ -229,11 +229,16 @@ def test_a_simulated_run_has_no_pause_unless_asked_and_ctrl_c_in_a_pause_is_clea
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
-    first = [process.stdout.readline() for _ in range(3)]
-    assert first[2] == "pause: 60 s left before the next part\n", first
-    process.send_signal(signal.SIGINT)
-    started = time.monotonic()
-    out, err = process.communicate(timeout=30)
+    try:
+        first = [process.stdout.readline() for _ in range(3)]
+        assert first[2] == "pause: 60 s left before the next part\n", first
+        process.send_signal(signal.SIGINT)
+        started = time.monotonic()
+        out, err = process.communicate(timeout=30)
+    finally:  # a run that did not end fails this test alone, not the next ones with a leaked process
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
     assert process.returncode == 130 and time.monotonic() - started < 10
     assert err == "\nS02: stopped; `manami experiment status` shows where\n"  # no traceback of any kind
     assert [(p.part, p.status) for p in load_session(study, "S02").parts] == [("B", "done"), ("A", "pending")]

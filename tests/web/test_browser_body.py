@@ -194,6 +194,6 @@ def test_the_voice_waiting_for_a_closed_page_ends_at_once_on_the_stop_with_exit_
         took = time.monotonic() - asked
     summary = json.loads((body.data / "session-summary.json").read_text())
     assert code == 0 and summary["exit_codes"]["voice"] == 0, (summary, "\n".join(body.lines))
-    assert "had to be killed" not in "\n".join(body.lines)
+    assert "of SIGTERM (up.stop_timeout)" not in "\n".join(body.lines)
     assert "voice: step 2 cut short: " in body.log("voice")  # it was waiting for the page, and was cut short
     assert took < 5.0, took  # under up.stop_timeout: nothing waited for the SIGKILL
