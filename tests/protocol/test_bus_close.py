@@ -78,9 +78,8 @@ def test_a_peer_closes_within_a_lease_while_it_dials_a_peer_that_does_not_answer
         started = time.monotonic()
         closing.close()
         took = time.monotonic() - started
-        # zenoh's default handshake timeout held it 10 s (then "close operation timed out"); now a lease
-        # (1 s), with room for a loaded machine
-        assert took < 5 * LEASE_MS / 1000, f"close took {took:.1f} s"
+        # zenoh's default handshake timeout (10 s) held it that long; a lease is the bound now
+        assert took < 2 * LEASE_MS / 1000, f"close took {took:.1f} s"
     finally:
         silent.kill()  # SIGKILL ends a stopped process too
         silent.wait()
