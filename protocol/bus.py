@@ -103,12 +103,6 @@ def zenoh_config(settings: BusSettings) -> zenoh.Config:
     # a link whose process dies is seen at once (its socket closes); one that goes silent (a cut
     # network, a hung process) only when this lease, announced to every neighbour, runs out
     config.insert_json5("transport/link/tx/lease", json.dumps(settings.lease_ms))
-    # opening or accepting a link may take at most a lease too (zenoh's default: 10 s): gossip has a
-    # peer dial every peer it hears of, and closing a session waits for every dial under way (zenoh
-    # 1.10, eclipse-zenoh/zenoh#2733), so one to a peer that stops, or is too busy to answer, at the
-    # same time (a restart, everything stopping at once) held the stop for 10 s
-    config.insert_json5("transport/unicast/open_timeout", json.dumps(settings.lease_ms))
-    config.insert_json5("transport/unicast/accept_timeout", json.dumps(settings.lease_ms))
     if settings.lowlatency and tls_files is None:
         # no batching and no priority queues: a message goes out at once (10-15% off a step here);
         # both ends of a link must agree, so every manami process sets it from [bus]. Not over TLS:

@@ -154,9 +154,6 @@ def test_zenoh_config_is_explicit_with_multicast_off() -> None:
     retry = json.loads(config.get_json("connect/retry"))
     assert retry == {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 1.5}
     assert config.get_json("transport/link/tx/lease") == "3000"
-    # a handshake may take a lease, not zenoh's 10 s (a session's close waits for one under way)
-    assert config.get_json("transport/unicast/open_timeout") == "3000"
-    assert config.get_json("transport/unicast/accept_timeout") == "3000"
 
 
 @pytest.mark.parametrize(
