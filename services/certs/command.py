@@ -20,13 +20,12 @@ Private keys are 0600, folders 0700. Existing files are never overwritten withou
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 
 from typing import TYPE_CHECKING
 
 from services.certs.fleet import check_names, router_config_text
+from services.common.private_files import private_folder, write_private
 from services.certs.identities import (
     DEFAULT_DAYS,
     LEARNER_COMMON_NAME,
@@ -188,22 +187,7 @@ def _write_all(files: dict[Path, tuple[bytes, int]], force: bool) -> list[Path]:
             f" new ones; every node then needs the new files): {', '.join(str(p) for p in existing)}"
         )
     for path, (data, mode) in files.items():
-        path.parent.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-        _write_private(path, data, mode)
+        # its mode from the first byte (no window where a key is readable), atomically, its folders 0700
+        private_folder(path.parent)
+        write_private(path, data, durable=True, sync_directory=False, mode=mode)
     return list(files)
-
-
-def _write_private(path: Path, data: bytes, mode: int) -> None:
-    """Write ``data`` with ``mode`` from the first byte (no window where a key is readable), atomically."""
-    fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")  # mkstemp makes it 0600
-    try:
-        with os.fdopen(fd, "wb") as file:
-            file.write(data)
-            file.flush()
-            os.fsync(file.fileno())
-        os.chmod(temporary, mode)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise

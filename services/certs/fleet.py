@@ -12,16 +12,15 @@ a robot may ask only its own participant for a response. Anything else is denied
 from __future__ import annotations
 
 import json
-import re
 from collections.abc import Sequence
 from typing import Any
 
 from protocol import keys
 from protocol.services import SERVICES, TOOLS, foreign_keys, own_prefixes
+from protocol.messages import is_robot_id
 from services.certs.identities import ROUTER_COMMON_NAME
 
 #: the robot ids the bus accepts (protocol.messages.RobotId): a name outside them is no robot's
-NAME = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: what a member may send on the keys it owns: messages, liveliness tokens, answers to gets
 _PUBLISH = ["put", "delete", "liveliness_token", "declare_queryable", "reply"]
 #: the robot's services that publish, each under its own prefix (the service table's, protocol/services.py).
@@ -48,7 +47,7 @@ def check_names(robots: Sequence[str], learners: Sequence[str]) -> None:
     seen: dict[str, str] = {}
     for kind, names in (("robot", robots), ("learner host", learners)):
         for name in names:
-            if not NAME.match(name):
+            if not is_robot_id(name):
                 raise ValueError(
                     f"{kind} name {name!r}: use 1-64 letters, digits, '-' or '_' (it is the robot id"
                     " on the bus and the certificate's common name)"

@@ -93,11 +93,16 @@ def fsync_directory(directory: Path) -> None:
 
 
 def write_private(
-    path: str | os.PathLike[str], data: bytes | str, durable: bool = False, sync_directory: bool = True
+    path: str | os.PathLike[str],
+    data: bytes | str,
+    durable: bool = False,
+    sync_directory: bool = True,
+    mode: int = PRIVATE_FILE,
 ) -> Path:
     """Replace ``path`` with ``data`` (str: UTF-8) atomically, as a 0600 file; its missing folders 0700.
 
-    ``durable``: the data is on disk before the rename; with ``sync_directory`` the rename too."""
+    ``durable``: the data is on disk before the rename; with ``sync_directory`` the rename too. ``mode``:
+    another mode for a file that is public on purpose (a certificate), set before any byte is written."""
     file = Path(path)
     directory = file.parent
     payload = data.encode("utf-8") if isinstance(data, str) else data
@@ -107,7 +112,7 @@ def write_private(
         private_folder(directory)
         fd, tmp = tempfile.mkstemp(prefix=temporary_prefix(file), suffix=".tmp", dir=directory)
     try:
-        os.fchmod(fd, PRIVATE_FILE)  # mkstemp's 0600 passes through the umask
+        os.fchmod(fd, mode)  # mkstemp's 0600 passes through the umask
         with os.fdopen(fd, "wb") as handle:
             handle.write(payload)
             if durable:

@@ -3,6 +3,7 @@ every set-up installs from it (the set-up script, the image, the wheel test)."""
 
 from __future__ import annotations
 
+import functools
 import re
 import subprocess
 import sys
@@ -67,12 +68,10 @@ def _wheel_fits(filename: str, python: str, machine: str) -> bool:
     return False
 
 
-@pytest.mark.parametrize(("python", "machine"), TARGETS, ids=[f"py{p}-{m}" for p, m in TARGETS])
-@pytest.mark.process
-def test_every_dependency_of_every_extra_installs_on_each_platform(python: str, machine: str, tmp_path: Path) -> None:
-    """What `uv sync --locked --all-extras --all-groups` would install there has a wheel for it in the lock
-    (or is one of the few built from source), so no robot or PC ends up with a resolver's surprise."""
-    exported = subprocess.run(
+@functools.cache
+def everything_exported() -> str:
+    """Every requirement of every extra and group, with its environment markers (one export for all targets)."""
+    return subprocess.run(
         [UV, "export", "--frozen", "--all-extras", "--all-groups", "--no-emit-project", "--no-header", "--no-hashes"],
         cwd=ROOT,
         capture_output=True,
@@ -80,6 +79,14 @@ def test_every_dependency_of_every_extra_installs_on_each_platform(python: str, 
         timeout=60,
         check=True,
     ).stdout
+
+
+@pytest.mark.parametrize(("python", "machine"), TARGETS, ids=[f"py{p}-{m}" for p, m in TARGETS])
+@pytest.mark.process
+def test_every_dependency_of_every_extra_installs_on_each_platform(python: str, machine: str) -> None:
+    """What `uv sync --locked --all-extras --all-groups` would install there has a wheel for it in the lock
+    (or is one of the few built from source), so no robot or PC ends up with a resolver's surprise."""
+    exported = everything_exported()
     environment = {
         "python_full_version": f"{python}.0",
         "python_version": python,
