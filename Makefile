@@ -40,8 +40,9 @@ test: lint
 check: lint
 	$(BIN)/python -m pytest -m "not process" $(PYTEST_ARGS)
 
-lock: $(STAMP)
-	bash deploy/lock.sh $(PACKAGE)
+# no set-up first: its uv sync --locked refuses the very pyproject.toml change that wants a new lock
+lock:
+	PYTHON="$(PYTHON)" bash deploy/lock.sh $(PACKAGE)
 
 demo: $(DEMO_STAMP)
 	$(BIN)/manami up --steps 30 --data data/demo

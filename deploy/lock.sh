@@ -5,6 +5,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 uv=${UV:-.venv/bin/uv}
+# uv from its hash file, not from the lock (which may not match pyproject.toml yet: that is why it is locked)
+[[ -n "${UV:-}" ]] || MANAMI_SETUP_UV_ONLY=1 bash deploy/setup-dev.sh "${PYTHON:-python3}" .venv ""
 if [[ $# -gt 0 ]]; then "$uv" lock --upgrade-package "$1"; else "$uv" lock --upgrade; fi
 version=$(sed -n '/^name = "uv"$/{n;s/^version = "\(.*\)"$/\1/p;}' uv.lock)
 [[ -n "$version" ]] || { echo "lock: uv.lock has no uv (the dev extra must list it)" >&2; exit 1; }

@@ -43,6 +43,8 @@ if [[ "$("$venv/bin/uv" --version 2>/dev/null)" != "uv $uv_version" ]]; then
   "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-input --require-hashes --no-deps \
     -r deploy/uv-requirements.txt
 fi
+# make lock needs uv alone: the sync below would refuse the pyproject.toml it is about to lock
+[[ "${MANAMI_SETUP_UV_ONLY:-}" == 1 ]] && exit 0
 sync=(--locked --quiet)
 IFS=, read -r -a wanted <<< "$extras"
 for extra in "${wanted[@]}"; do

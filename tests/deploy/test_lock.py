@@ -142,4 +142,4 @@ def test_every_set_up_installs_from_the_lock() -> None:
     assert installs and all("--no-deps" in line for line in installs)
     assert sum("--require-hashes" in line for line in installs) == 3  # uv, setuptools, the robot's requirements
     makefile = (ROOT / "Makefile").read_text()
-    assert re.search(r"^lock: .*\n\tbash deploy/lock\.sh \$\(PACKAGE\)$", makefile, re.M)
+    assert re.search(r'^lock:\n\tPYTHON="\$\(PYTHON\)" bash deploy/lock\.sh \$\(PACKAGE\)$', makefile, re.M)
