@@ -223,6 +223,11 @@ def subscribe(
         except queue.Full:
             counters.drop(where, "the service's inbox is full (a flood): message dropped")
             return
+        except zenoh.ZError:
+            if session.is_closed():  # the service is ending: a reply it can no longer send is no fault
+                log.debug("dropped a reply on %s: the session closed while it was handled", where)
+                return
+            log.exception("handling a message on %s failed", where)
         except Exception:  # a bug in a handler must not kill Zenoh's thread
             log.exception("handling a message on %s failed", where)
         counters.receive(where)

@@ -354,6 +354,14 @@ class TestRobot:
         for process in reversed(self.processes):
             process.stop(timeout=5)
 
+    def log_tails(self, lines: int = 40) -> str:
+        """The last ``lines`` of each service's log, for a failed test's report."""
+        parts = []
+        for path in sorted(self.logs.glob("*.log")):
+            tail = path.read_text(errors="replace").splitlines()[-lines:]
+            parts.append(f"----- {path.name} (last {len(tail)} lines) -----\n" + "\n".join(tail))
+        return "\n".join(parts)
+
 
 @contextlib.contextmanager
 def loopback_router(adminspace: bool = False) -> Iterator[str]:

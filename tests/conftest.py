@@ -52,25 +52,44 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         _UNMARKED.clear()
 
 
+#: whether the test's call phase failed (its robot's service logs are then printed)
+_CALL_FAILED = pytest.StashKey[bool]()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[pytest.TestReport]:
+    report: pytest.TestReport = yield
+    if report.when == "call":
+        item.stash[_CALL_FAILED] = report.failed
+    return report
+
+
+def _stopped(test_robot: TestRobot, request: pytest.FixtureRequest) -> None:
+    """End the robot's processes; a failed test's report then shows what its services logged."""
+    test_robot.stop_all()
+    if request.node.stash.get(_CALL_FAILED, False):
+        print(test_robot.log_tails())
+
+
 @pytest.fixture
-def robot(tmp_path: Path) -> Iterator[TestRobot]:
+def robot(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[TestRobot]:
     """A robot with its router running; start services with ``robot.start(name)``."""
     test_robot = TestRobot(tmp_path)
     try:
         test_robot.start("router")
         yield test_robot
     finally:
-        test_robot.stop_all()
+        _stopped(test_robot, request)
 
 
 @pytest.fixture
-def bare_robot(tmp_path: Path) -> Iterator[TestRobot]:
+def bare_robot(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[TestRobot]:
     """Like ``robot`` but nothing started (for tests that run ``manami up`` themselves)."""
     test_robot = TestRobot(tmp_path)
     try:
         yield test_robot
     finally:
-        test_robot.stop_all()
+        _stopped(test_robot, request)
 
 
 @pytest.fixture

@@ -11,6 +11,7 @@ import logging
 import math
 import queue
 import random
+import threading
 import time
 
 import msgspec
@@ -19,7 +20,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.bus import MAX_MESSAGE, BusSettings, Counters, open_session, subscribe
+from protocol.bus import MAX_MESSAGE, BusSettings, Counters, TypedPublisher, open_session, subscribe
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.catalogue import Motion, load_catalogue
 from protocol.messages import (
@@ -41,6 +42,7 @@ from services.learner.algorithms import FracQLearning
 from services.learner.cycle import EARLY_LIMIT, EARLY_STEPS, InteractionCycle
 from services.learner.scoring import distance_score, emotion_score, reward_for, state_from_score, talk_score
 from services.participant.__main__ import asked_step
+from services.testing import wait_until
 from services.up.processes import free_port
 
 ROBOT = "r1"
@@ -220,6 +222,38 @@ def test_a_full_inbox_drops_and_counts_instead_of_raising_into_zenoh(session, ca
     assert [inbox.get_nowait().step for _ in range(5)] == [1, 2, 3, 4, 5]
     assert not [r for r in caplog.records if r.levelno >= logging.ERROR]  # no traceback per message
     assert len([r for r in caplog.records if "inbox is full" in r.getMessage()]) == 1  # rate-limited
+
+
+def test_a_reply_cut_off_by_the_session_closing_is_no_error(caplog) -> None:
+    """A service ending while Zenoh's thread still handles a request: the reply it can no longer send
+    is dropped quietly (a traceback here once failed a signal test of manami up)."""
+    key = f"manami/{ROBOT}/audio/talk"
+    own = open_session(BusSettings(mode="peer", listen=("tcp/127.0.0.1:0",)))
+    publisher = TypedPublisher(own, f"manami/{ROBOT}/audio/reading/talk")
+    inside, go = threading.Event(), threading.Event()
+
+    def reply(message: TalkReading) -> None:
+        inside.set()
+        go.wait(5)
+        publisher.put(message)
+
+    counters = Counters()
+    subscribe(own, key, TalkReading, reply, counters, ROBOT)
+    with caplog.at_level(logging.DEBUG, logger="protocol.bus"):
+        threading.Thread(target=own.put, args=(key, encode(TalkReading(robot=ROBOT, step=1, seconds=3.0)))).start()
+        assert inside.wait(5)
+        closing = threading.Thread(target=own.close)
+        closing.start()
+        wait_until(own.is_closed, 5, "the session to close")
+        go.set()
+        wait_until(
+            lambda: any("the session closed while it was handled" in r.getMessage() for r in caplog.records),
+            5,
+            "the reply to be dropped",
+        )
+        closing.join(5)
+    assert not closing.is_alive()
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
 
 
 def test_a_huge_payload_on_the_bus_is_dropped_without_copying_it_out(session) -> None:

@@ -18,7 +18,8 @@ from services.learner import emotion_score
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.hardware import CameraEmotionSensor
 from services.vision.backends.imagefile import ImageFileEmotionSensor
-from services.vision.backends.light import LightEmotionModel, ModelMissing
+from services.common.model_files import ModelMissing
+from services.vision.backends.light import LightEmotionModel
 from services.vision.backends.models import choose_model
 from services.vision.standin import write_standin_emotion_onnx
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from protocol.messages import Emotion
 from services.common.options import one_of
-from services.vision.backends.light import ModelMissing
+from services.common.model_files import ModelMissing
 
 WEIGHTS_FILE = "facial_expression_model_weights.onnx"
 #: deepface detectors that need nothing beyond deepface's own dependencies
