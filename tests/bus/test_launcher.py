@@ -25,6 +25,8 @@ from services.up.launcher import RestartPolicy
 from services.up.processes import ServiceProcess
 
 SERVICES = UP_SERVICES  # what manami up starts: router, sensors, actuators, the participant, the learner
+#: the person answering in real time, in talks of one 3 s window: the paced paths, without 12 s talks
+PACED = ("--paced", "--set", "participant.person.max_talk_windows=1")
 
 
 def test_restart_policy_doubles_from_a_quarter_second_and_gives_up_on_the_fifth_death_in_a_minute() -> None:
@@ -130,7 +132,7 @@ def test_a_service_that_ignores_sigterm_has_its_threads_stacks_in_its_log_before
 def test_kill_9_of_each_service_in_turn_costs_steps_not_the_session(bare_robot: TestRobot) -> None:
     steps = 16
     up = bare_robot.spawn(
-        "up", "--paced", "--steps", str(steps), "--listen", bare_robot.endpoint, name="up", read_stdout=False
+        "up", *PACED, "--steps", str(steps), "--listen", bare_robot.endpoint, name="up", read_stdout=False
     )
     killed = []
     for name in SERVICES:
@@ -178,7 +180,7 @@ def test_a_service_dying_five_times_within_a_minute_is_given_up_on_and_the_rest_
     assert_replays(bare_robot)
 
 
-MODES = {"paced": ("--paced",), "fast": ()}
+MODES = {"paced": PACED, "fast": ()}
 #: the waits a stop must cut short last a minute, and the launcher would SIGKILL only after 30 s: a
 #: stop that waited for either shows as a failure, while a loaded machine's slow exit does not
 #: (how long a stop takes is bench/stop.py's figure, not a test's)
@@ -263,7 +265,7 @@ def test_a_stop_while_a_step_is_under_way_neither_logs_nor_learns_that_step(
     learner says which step it dropped, and the saved state is the log's."""
     up = ServiceProcess(
         "up",
-        bare_robot.argv("up", "--paced", "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS)
+        bare_robot.argv("up", *PACED, "--steps", "0", "--listen", bare_robot.endpoint, *LONG_WAITS)
         + ["--config", str(bare_robot.config)],
         log_path=bare_robot.logs / "up.log",
         env=bare_robot.env,

@@ -90,7 +90,8 @@ def start_motion(robot: TestRobot, beat_seconds: float, **overrides):
 
 
 def moving(bus: Bus) -> ArmsPose:
-    return wait_until(lambda: (p := bus.pose_now()) is not None and not p.at_rest and p, 5, "the arms to move")
+    # within the 8 beats of a dance at 1 s a beat: twice in full-suite runs the first pose came after 5 s
+    return wait_until(lambda: (p := bus.pose_now()) is not None and not p.at_rest and p, 8, "the arms to move")
 
 
 def test_a_pose_beyond_the_limits_is_refused_on_the_bus_counted_and_the_service_goes_on(robot, bus) -> None:
