@@ -20,6 +20,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "services.experiments.command_participants",
         "add a participant to a study under a random pseudonym",
     ),
+    "export": (
+        "services.experiments.command_export",
+        "one archive of everything a study holds about one participant",
+    ),
+    "erase": ("services.experiments.command_erase", "remove every trace of one participant from a study"),
+    "retention": (
+        "services.experiments.command_retention",
+        "erase the participants of a study last seen longer ago than an age",
+    ),
     "analyze": (
         "services.experiments.command_analyze",
         "Welch's t-tests of the questionnaire, as the paper reports them",

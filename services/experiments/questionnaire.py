@@ -194,14 +194,19 @@ def study_answers(study: str | os.PathLike[str]) -> list[Answer]:
     return read_answers(file, study) if file.exists() else []
 
 
-def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
-    """Write atomically (a temporary file renamed over the old one), sorted by participant and part."""
+def answers_csv(answers: list[Answer]) -> str:
+    """The answers as ``questionnaire.csv`` holds them, sorted by participant and part."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(COLUMNS)
     for a in sorted(answers, key=lambda a: (a.participant, a.part)):
         writer.writerow([a.participant, a.part, a.algorithm, a.interest, a.boredom_hardness])
-    write_private(path, buffer.getvalue(), durable=True, sync_directory=False)
+    return buffer.getvalue()
+
+
+def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
+    """Write atomically (a temporary file renamed over the old one), sorted by participant and part."""
+    write_private(path, answers_csv(answers), durable=True, sync_directory=False)
 
 
 def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bool = False) -> list[Answer]:

@@ -24,6 +24,7 @@ from services.experiments.virtual import VirtualConfig, VirtualResult
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
+    from protocol.messages import StepRecord
     from services.experiments.study import SessionRecord
 
 SUMMARY_COLUMNS = (
@@ -215,6 +216,44 @@ def part_length(record: SessionRecord) -> str:
     return f"{record.duration_seconds:g} s"
 
 
+def report_rows(
+    folder: Path,
+    record: SessionRecord,
+    answers: dict[str, tuple[int, int]],
+    logs: dict[str, dict[str, list[StepRecord]]],
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """A participant's row of the study report's participants table and their rows of its parts table;
+    ``answers``: algorithm -> (interest, boredom hardness); ``logs``: ``figures.load_study_logs``'."""
+    row = {
+        "id": record.participant,
+        "order": record.order,
+        "runner": record.runner,
+        "complete": record.complete,
+        "answers": answers,
+    }
+    parts = []
+    for part in record.parts:
+        steps = logs.get(record.participant, {}).get(part.algorithm, [])
+        parts.append(
+            {
+                "participant": record.participant,
+                "part": part.part,
+                "algorithm": part.algorithm,
+                "seed": part.seed,
+                "status": part.status,
+                "steps": part.steps,
+                "degraded": sum(s.degraded for s in steps),
+                "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
+                "forgets": sum(s.forgot for s in steps),
+                "restarts": part_restarts(folder / record.participant / part.folder),
+                "duration": record.duration_seconds,
+                "length": part_length(record),
+                "detail": part.detail,
+            }
+        )
+    return row, parts
+
+
 def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
     """Everything the study report shows, as plain values for the template (the config's secrets redacted)."""
     from services.common.config import load_config, redacted
@@ -242,34 +281,9 @@ def study_context(study: str | Path, config_path: str | None = None) -> dict[str
     logs = load_study_logs(folder)
     participants, parts = [], []
     for record in sessions:
-        participants.append(
-            {
-                "id": record.participant,
-                "order": record.order,
-                "runner": record.runner,
-                "complete": record.complete,
-                "answers": by_participant.get(record.participant, {}),
-            }
-        )
-        for part in record.parts:
-            steps = logs.get(record.participant, {}).get(part.algorithm, [])
-            parts.append(
-                {
-                    "participant": record.participant,
-                    "part": part.part,
-                    "algorithm": part.algorithm,
-                    "seed": part.seed,
-                    "status": part.status,
-                    "steps": part.steps,
-                    "degraded": sum(s.degraded for s in steps),
-                    "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
-                    "forgets": sum(s.forgot for s in steps),
-                    "restarts": part_restarts(folder / record.participant / part.folder),
-                    "duration": record.duration_seconds,
-                    "length": part_length(record),
-                    "detail": part.detail,
-                }
-            )
+        row, part_rows = report_rows(folder, record, by_participant.get(record.participant, {}), logs)
+        participants.append(row)
+        parts += part_rows
     figures = {}
     if logs:
         tables = {

@@ -68,6 +68,9 @@ class PartRecord(msgspec.Struct, kw_only=True):
     detail: str = ""
     #: how long the part has run, over all its runs (a continued part's runs add up)
     seconds: float = 0.0
+    #: each run's wall-clock start and end (None: the run's command was killed before it could say);
+    #: what a recording made meanwhile holds of this participant (services/experiments/erasure.py)
+    runs: list[tuple[float, float | None]] = []
 
     def describe(self) -> str:
         """The part's status for a person: ``done, 30 steps``, ``interrupted at step 2169``."""
@@ -423,12 +426,14 @@ def _run_participant(
             say(f"{participant} part {part.part}: {part.algorithm}, {runner.describe(length)}")
         part.status, part.detail = "running", ""
         part.started = part.started or time.time()
+        part.runs.append((time.time(), None))
         save_session(folder, record)
         began = time.monotonic()
         try:
             result = runner.run(part.algorithm, data, length, part.seed, say)
         except BaseException as exc:
             part.finished, part.seconds = time.time(), part.seconds + time.monotonic() - began
+            part.runs[-1] = (part.runs[-1][0], part.finished)
             part.steps = count_steps(data)[0] if data.exists() else 0
             if isinstance(exc, KeyboardInterrupt):
                 part.status = "interrupted"
@@ -444,6 +449,7 @@ def _run_participant(
             raise
         part.status, part.finished, part.steps = "done", time.time(), result.steps
         part.seconds += time.monotonic() - began
+        part.runs[-1] = (part.runs[-1][0], part.finished)
         save_session(folder, record)
         say(f"{participant} part {part.part} done: {result.steps} steps in {result.seconds:.1f} s")
         ran_one = True

@@ -1,8 +1,11 @@
 """A study of three participants, run under the usual umask 022, leaves nothing that another user of
 the machine can read: every file it wrote is 0600 and every folder 0700 (issue 22, part 1)."""
 
+import io
+import json
 import signal
 import subprocess
+import zipfile
 
 import pytest
 
@@ -10,6 +13,16 @@ from services.testing import not_private, umask, wait_until
 from services.up.processes import wait_for_port
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
+
+
+def messages(mcap: bytes) -> list[tuple[str, int, bytes]]:
+    """A recording's messages: topic, log time and data."""
+    from mcap.reader import make_reader
+
+    return [
+        (channel.topic, message.log_time, message.data)
+        for _, channel, message in make_reader(io.BytesIO(mcap)).iter_messages(log_time_order=False)
+    ]
 
 
 def run(robot, *args: str) -> str:
@@ -62,6 +75,14 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
         wait_until(lambda: not killed.running(), 10, "P03's run to die")
         redone = run(bare_robot, "experiment", "run", "P03", *simulated, "--steps", "10", "--redo", "A")
         assert "moved the unfinished part's data to" in redone
+        set_aside = sorted(p.relative_to(root).as_posix() for p in study.glob("P03/A-frac.interrupted-*/*"))
+        assert "study/P03/A-frac/steps-frac.jsonl" in {p.relative_to(root).as_posix() for p in study.rglob("*")}
+        assert set_aside and not_private(study / "P03") == []
+        # P01 exported (their messages of the recording cut out of it), P03 erased, set-aside copy and all;
+        # the analysis, the figures and the report are then made of the others
+        exported = root / "export" / "P01.zip"
+        run(bare_robot, "export", "P01", "--study", str(study), "--out", str(exported))
+        run(bare_robot, "erase", "P03", "--study", str(study), "--yes")
         run(bare_robot, "analyze", "--study", str(study))
         run(bare_robot, "figures", "--study", str(study))
         run(bare_robot, "report", str(study))
@@ -78,7 +99,7 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
         "study/P01/B-q/logs/learner.log",
         "study/P01/B-q/logs/router.log",
         "study/recordings/P01.mcap",
-        "study/P03/A-frac/steps-frac.jsonl",
+        "study/erasures.jsonl",
         "study/analysis.md",
         "study/analysis.csv",
         "study/analysis-questionnaire.png",
@@ -87,6 +108,14 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
         "sim/steps-frac.jsonl",
     ):
         assert expected in written, written
-    assert any(name.startswith("study/P03/A-frac.interrupted-") for name in written), written
+    assert not any(name.startswith("study/P03") for name in written), written
     assert recording.stat().st_size > 0
-    assert not_private(study, root / "sim") == []
+    with zipfile.ZipFile(exported) as archive:
+        manifest = json.loads(archive.read("manifest.json"))
+        theirs = archive.read("recordings/P01.mcap")
+    assert {"P01/session.json", "P01/A-frac/steps-frac.jsonl", "recordings/P01.mcap"} <= {
+        entry["path"] for entry in manifest["files"]
+    }
+    # the recording was made during P01's part: all of it is theirs, and erasing P03 cut nothing out of it
+    assert messages(theirs) == messages(recording.read_bytes()) and len(messages(theirs)) > 0
+    assert not_private(study, root / "sim", root / "export") == []

@@ -1,0 +1,61 @@
+"""``manami erase PARTICIPANT --study DIR [--yes]``: every trace of one participant removed from a study.
+
+Their folder (set-aside copies included), their answers, their messages in the study's recordings and
+the outputs made from their data go; the others' data stays whole; ``erasures.jsonl`` gets a line that
+names nobody (services/experiments/erasure.py). It asks first; ``--yes`` does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+
+from services.experiments.command_experiment import DEFAULT_STUDY
+from services.experiments.erasure import ERASURE_FILE, Erasure, ParticipantData
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("participant", metavar="PARTICIPANT", help="the participant's id, e.g. P-7KQ3")
+    parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    parser.add_argument("--yes", action="store_true", help="erase without asking")
+
+
+def erase(
+    participants: list[ParticipantData], why: str, yes: bool, ask: Callable[[str], str] = input
+) -> Erasure | None:
+    """Lock, plan, ask (unless ``yes``), erase: what the erase and retention commands share. None: not erased."""
+    from services.experiments.erasure import carry_out, held, plan_erasure
+
+    with held(participants, "manami erase"):
+        erasure = plan_erasure(participants)
+        print(f"to erase from {erasure.study}, for good:")
+        for line in erasure.describe():
+            print(f"  {line}")
+        print(
+            "  (copies of them written elsewhere, e.g. with --out, are not known to the study: remove those yourself)"
+        )
+        if not yes:
+            try:
+                reply = ask("erase? type yes: ")
+            except EOFError:
+                reply = ""
+            if reply.strip().lower() not in ("y", "yes"):
+                print("nothing was erased" + ("" if sys.stdin.isatty() else " (pass --yes to erase without asking)"))
+                return None
+        carry_out(erasure, why)
+    return erasure
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.experiments.erasure import find_participant
+
+    data = find_participant(args.study, args.participant)
+    erasure = erase([data], "on request", args.yes)
+    if erasure is None:
+        return 1
+    print(
+        f"erased {args.participant} from {args.study}; {args.study}/{ERASURE_FILE} records it by count and "
+        "day, without their id"
+    )
+    return 0
