@@ -224,8 +224,8 @@ def cut_recording(path: Path, ranges: list[tuple[float, float]], inside: bool = 
                     writer.add_metadata(record.name, record.metadata)
     except Exception as exc:  # what a torn file raises: McapError, struct.error, a decompressor's own
         raise ValueError(
-            f"{path}: not a whole MCAP recording ({type(exc).__name__}: {exc}), so the participant's messages "
-            "cannot be cut out of it; nothing was changed"
+            f"{path}: not a whole MCAP recording ({type(exc).__name__}: {exc}): one still being recorded, or "
+            "whose recorder was killed; the participant's messages cannot be told apart in it, nothing was changed"
         ) from None
     writer.finish()  # type: ignore[no-untyped-call]
     return out.getvalue(), kept, left_out
@@ -312,8 +312,9 @@ def export_participant(
     target = Path(out)
     if target.exists():
         raise StudyError(f"{target} exists already; choose another --out (nothing is overwritten)")
-    if data.folder is not None and target.resolve().is_relative_to(data.folder.resolve()):
-        raise StudyError(f"{target} is inside {data.folder}, which the archive holds; write it elsewhere")
+    if target.resolve().is_relative_to(data.study.resolve()):
+        # there it would be a copy of their data that erase does not know of
+        raise StudyError(f"{target} is inside the study folder {data.study}; write the archive elsewhere")
     with held([data], "manami export"):
         members = export_members(data)
     stamp = time.time() if now is None else now

@@ -180,12 +180,13 @@ def test_export_holds_everything_of_one_participant_with_each_file_s_sha256(stud
     assert [(p["part"], p["status"], p["steps"]) for p in report["parts"]] == [("A", "done", 10), ("B", "done", 10)]
 
 
-def test_export_refuses_an_archive_that_exists_or_would_be_inside_their_folder(study, tmp_path, capsys):
+def test_export_refuses_an_archive_that_exists_or_would_be_inside_the_study(study, tmp_path, capsys):
     (tmp_path / "there.zip").write_bytes(b"mine")
-    for out in (tmp_path / "there.zip", study / "P01" / "x.zip"):
+    for out in (tmp_path / "there.zip", study / "P01" / "x.zip", study / "exports" / "P01.zip"):
         code, _, err = manami(capsys, "export", "P01", "--study", str(study), "--out", str(out))
         assert code == 2 and str(out) in err
     assert (tmp_path / "there.zip").read_bytes() == b"mine" and not (study / "P01" / "x.zip").exists()
+    assert not (study / "exports").exists()
 
 
 def test_erase_removes_every_trace_and_leaves_the_others_whole(study, capsys):
