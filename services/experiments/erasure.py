@@ -92,10 +92,11 @@ class ParticipantData:
     answers: tuple[Answer, ...]
 
     def files(self) -> list[Path]:
-        """Every file in their folder, set-aside copies included, by path."""
+        """Every file in their folder, set-aside copies included, by path; not the folders' lock files
+        (a pid and a time, nothing of the child, and ``held`` writes them itself)."""
         if self.folder is None:
             return []
-        return sorted(p for p in self.folder.rglob("*") if p.is_file() or p.is_symlink())
+        return sorted(p for p in self.folder.rglob("*") if (p.is_file() or p.is_symlink()) and p.name != LOCK_FILE)
 
 
 def is_participant_folder(folder: Path) -> bool:
@@ -164,8 +165,7 @@ def time_ranges(data: ParticipantData) -> list[tuple[float, float]]:
     if data.session is None:
         return []
     runs = [run for part in data.session.parts for run in part_runs(part)]
-    # not the lock files: taking a folder's lock (``held``) writes its own, now
-    mtimes = [file.stat().st_mtime for file in data.files() if file.is_file() and file.name != LOCK_FILE]
+    mtimes = [file.stat().st_mtime for file in data.files() if file.is_file()]
     return [(start - MARGIN, end + MARGIN) for start, end in close_runs(runs, mtimes)]
 
 
@@ -276,9 +276,7 @@ def export_members(data: ParticipantData) -> list[tuple[str, bytes]]:
     their paths in the study (lock files left out: a pid and a time, nothing of the child), their
     answers as ``questionnaire.csv``, each recording's messages of theirs at the recording's path,
     ``time-ranges.json`` and ``report-rows.json``."""
-    members = [
-        (file.relative_to(data.study).as_posix(), file.read_bytes()) for file in data.files() if file.name != LOCK_FILE
-    ]
+    members = [(file.relative_to(data.study).as_posix(), file.read_bytes()) for file in data.files()]
     if data.answers:
         members.append((FILE_NAME, answers_csv(list(data.answers)).encode()))
     ranges = time_ranges(data)

@@ -223,7 +223,7 @@ def report_rows(
     logs: dict[str, dict[str, list[StepRecord]]],
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """A participant's row of the study report's participants table and their rows of its parts table;
-    ``answers``: algorithm -> (interest, boredom hardness); ``logs``: ``figures.load_study_logs``'."""
+    ``answers``: algorithm -> (interest, boredom hardness); ``logs``: as ``figures.load_study_logs`` gives them."""
     row = {
         "id": record.participant,
         "order": record.order,

@@ -217,7 +217,7 @@ def test_erase_removes_every_trace_and_leaves_the_others_whole(study, capsys):
         "date": time.strftime("%Y-%m-%d", time.gmtime()),
         "participants": 1,
         "why": "on request",
-        "files": len([n for n in before if n.startswith("P01/")]),
+        "files": len([n for n in before if n.startswith("P01/") and not n.endswith("session.lock")]),
         "answers": 2,
         "recording_messages": 3,
     }
@@ -315,3 +315,14 @@ def test_ages_are_days(text, seconds):
 def test_other_ages_are_refused(text):
     with pytest.raises(ValueError, match="give a number of days"):
         parse_age(text)
+
+
+def test_erasing_one_added_and_never_run_keeps_the_outputs_made_without_them(study, capsys):
+    (added,) = [p.name for p in study.glob("P-*")]
+    manami(capsys, "analyze", "--study", str(study), "--no-figure")
+    analysis = (study / "analysis.md").read_bytes()
+    code, said, _ = manami(capsys, "erase", added, "--study", str(study), "--yes")
+    assert code == 0 and f"{added}: 1 files in" in said and "made from their data" not in said
+    assert not (study / added).exists() and (study / "analysis.md").read_bytes() == analysis
+    record = json.loads((study / ERASURE_FILE).read_text())
+    assert (record["files"], record["answers"], record["recording_messages"]) == (1, 0, 0)
