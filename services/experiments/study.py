@@ -8,6 +8,8 @@ Layout of a study folder (default ``data/study``)::
         session.json             order, seeds, runner, and each part's status, times and step count
         A-frac/steps-frac.jsonl  part A's data (FRAC-Q-learning); nothing else writes here
         B-q/steps-q.jsonl        part B's data (traditional Q-learning)
+      recordings/P03.mcap        what `manami record` recorded meanwhile, if you put it here
+      erasures.jsonl             one line per `manami erase` or `retention`, naming nobody (erasure.py)
 
 Parts A and B take any two registered algorithms (``algorithms``; default frac and q, the paper's
 design); a participant's session.json keeps theirs, and a rerun asking for others is refused.

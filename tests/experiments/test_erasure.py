@@ -326,3 +326,13 @@ def test_erasing_one_added_and_never_run_keeps_the_outputs_made_without_them(stu
     assert not (study / added).exists() and (study / "analysis.md").read_bytes() == analysis
     record = json.loads((study / ERASURE_FILE).read_text())
     assert (record["files"], record["answers"], record["recording_messages"]) == (1, 0, 0)
+
+
+def test_erasing_one_with_only_answers_here_removes_their_rows_and_the_outputs_made_with_them(study, capsys):
+    manami(capsys, "analyze", "--study", str(study), "--no-figure")
+    before = tree(study)
+    code, said, _ = manami(capsys, "erase", "P09", "--study", str(study), "--yes")
+    assert code == 0 and "P09: no folder, 2 answers in questionnaire.csv" in said
+    assert "P09" not in {a.participant for a in study_answers(study)} and not (study / "analysis.md").exists()
+    assert recorded_steps(study / "recordings" / "study.mcap") == list(range(len(MESSAGES)))  # no time of theirs
+    assert {n for n, h in tree(study).items() if before.get(n) != h} == {"questionnaire.csv", ERASURE_FILE}
