@@ -25,10 +25,11 @@ def erase(
     participants: list[ParticipantData], why: str, yes: bool, ask: Callable[[str], str] = input
 ) -> Erasure | None:
     """Lock, plan, ask (unless ``yes``), erase: what the erase and retention commands share. None: not erased."""
-    from services.experiments.erasure import carry_out, held, plan_erasure
+    from services.experiments.erasure import carry_out, find_participant, held, plan_erasure
 
     with held(participants, "manami erase"):
-        erasure = plan_erasure(participants)
+        # read again now that nobody can run them: a run that ended meanwhile has its times saved
+        erasure = plan_erasure([find_participant(data.study, data.participant) for data in participants])
         print(f"to erase from {erasure.study}, for good:")
         for line in erasure.describe():
             print(f"  {line}")

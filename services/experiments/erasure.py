@@ -50,7 +50,14 @@ from typing import Any
 import msgspec
 
 from services.common.private_files import PRIVATE_FILE, open_private, write_private
-from services.experiments.questionnaire import FILE_NAME, Answer, answers_csv, check_participant, study_answers
+from services.experiments.questionnaire import (
+    FILE_NAME,
+    Answer,
+    answers_csv,
+    check_participant,
+    study_answers,
+    write_answers,
+)
 from services.experiments.study import (
     PARTICIPANT_FILE,
     SESSION_FILE,
@@ -314,7 +321,7 @@ def export_participant(
         # there it would be a copy of their data that erase does not know of
         raise StudyError(f"{target} is inside the study folder {data.study}; write the archive elsewhere")
     with held([data], "manami export"):
-        members = export_members(data)
+        members = export_members(find_participant(study, participant))  # as it is now that none can change it
     stamp = time.time() if now is None else now
     entries = [
         {"path": name, "bytes": len(content), "sha256": hashlib.sha256(content).hexdigest()}
@@ -406,8 +413,6 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
     for recording, kept, _ in erasure.recordings:
         write_private(recording, kept, durable=True)
     if answers:
-        from services.experiments.questionnaire import write_answers
-
         gone = {data.participant for data in erasure.participants}
         write_answers(study / FILE_NAME, [a for a in study_answers(study) if a.participant not in gone])
     for path in erasure.derived:
