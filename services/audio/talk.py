@@ -1,16 +1,21 @@
 """Talk length as the paper measures it, with no audio I/O: pure functions over 16-bit samples.
 
-The person's talk is counted in windows of 3 s. A window counts as talk when the sound is over the
-threshold for at least ``min_voiced_seconds`` of it (one cough or a door is shorter than that);
-listening stops at the first window without talk, or at ``max_seconds``. The threshold comes from
-the ambient sound recorded at start-up: ``threshold_factor`` times the loud end (95th percentile)
-of the ambient frame levels, never below ``min_threshold``.
+The person's talk is counted in windows of 3 s. A window counts as talk when a voice detector
+finds speech in at least ``min_voiced_seconds`` of it (one cough or a door is shorter than that);
+listening stops at the first window without talk, or at ``max_seconds``. The detector is either
+Silero VAD (services.audio.vad, the default of the microphone and the WAV file) or the energy rule:
+a frame is voiced when its RMS level is over a threshold that comes from the ambient sound recorded
+at start-up, ``threshold_factor`` times the loud end (95th percentile) of the ambient frame levels,
+never below ``min_threshold``. Either detector gives one verdict per frame of its own length; the
+windows count samples, so a frame that straddles two windows counts in each for its part.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Protocol
 
 import numpy as np
 
@@ -77,16 +82,17 @@ class TalkRule:
         return int(round(self.sample_rate * self.frame_seconds))
 
     @property
-    def frames_per_window(self) -> int:
-        return max(1, int(round(self.window_seconds / self.frame_seconds)))
+    def window_length(self) -> int:
+        return max(1, int(round(self.window_seconds * self.sample_rate)))
 
     @property
     def max_windows(self) -> int:
         return int(self.max_seconds // self.window_seconds)
 
     @property
-    def min_voiced_frames(self) -> int:
-        return int(np.ceil(self.min_voiced_seconds / self.frame_seconds - 1e-9))
+    def min_voiced_samples(self) -> int:
+        """Voiced samples a window needs to be talk (at least one)."""
+        return max(1, int(np.ceil(self.min_voiced_seconds * self.sample_rate - 1e-9)))
 
 
 def frame_levels(samples: np.ndarray, frame_length: int) -> np.ndarray:
@@ -107,6 +113,38 @@ def threshold_from_ambient(samples: np.ndarray, rule: TalkRule) -> float:
     return max(rule.min_threshold, rule.threshold_factor * float(np.percentile(levels, 95)))
 
 
+class VoiceDetector(Protocol):
+    """Finds speech: one verdict for each whole frame of ``frame_length`` samples it is given.
+
+    It may keep state from call to call (Silero's recurrent state); ``reset`` forgets it."""
+
+    frame_length: int
+
+    def voiced(self, samples: np.ndarray) -> np.ndarray: ...
+
+    def reset(self) -> None: ...
+
+    def describe(self) -> str: ...
+
+
+class EnergyDetector:
+    """The energy rule: a frame is voiced when its RMS level is over ``threshold``."""
+
+    def __init__(self, threshold: float, frame_length: int) -> None:
+        self.threshold = float(threshold)
+        self.frame_length = frame_length
+
+    def voiced(self, samples: np.ndarray) -> np.ndarray:
+        verdicts: np.ndarray = frame_levels(samples, self.frame_length) > self.threshold
+        return verdicts
+
+    def reset(self) -> None:
+        pass
+
+    def describe(self) -> str:
+        return f"energy rule, threshold {self.threshold:.0f}"
+
+
 class TalkEnd(StrEnum):
     SILENCE = "silence"  # a window without talk: the person stopped (or never started)
     MAXIMUM = "maximum"  # talked through max_seconds
@@ -118,15 +156,16 @@ class TalkMeter:
     ``feed`` returns True once the measurement is over; ``talk_seconds`` is then the result.
     """
 
-    def __init__(self, threshold: float, rule: TalkRule) -> None:
-        self.threshold = float(threshold)
+    def __init__(self, detector: VoiceDetector, rule: TalkRule) -> None:
+        self.detector = detector
         self.rule = rule
         self.talk_windows = 0
         self.end: TalkEnd | None = None
         self.samples_heard = 0
         self._pending = np.empty(0, dtype=np.int16)
-        self._frames_in_window = 0
+        self._samples_in_window = 0
         self._voiced_in_window = 0
+        detector.reset()
 
     @property
     def done(self) -> bool:
@@ -146,24 +185,26 @@ class TalkMeter:
         self.samples_heard += len(samples)
         if self._pending.size:
             samples = np.concatenate((self._pending, samples))
-        length = self.rule.frame_length
+        length = self.detector.frame_length
         usable = len(samples) - len(samples) % length
         self._pending = samples[usable:].copy()
-        voiced = frame_levels(samples[:usable], length) > self.threshold
-        per_window = self.rule.frames_per_window
+        if not usable:  # not one whole frame yet
+            return False
+        voiced = np.repeat(self.detector.voiced(samples[:usable]), length)  # each frame's verdict, per sample
+        per_window = self.rule.window_length
         start = 0
         while start < len(voiced) and not self.done:
-            take = min(per_window - self._frames_in_window, len(voiced) - start)
+            take = min(per_window - self._samples_in_window, len(voiced) - start)
             self._voiced_in_window += int(np.count_nonzero(voiced[start : start + take]))
-            self._frames_in_window += take
+            self._samples_in_window += take
             start += take
-            if self._frames_in_window == per_window:
+            if self._samples_in_window == per_window:
                 self._close_window()
         return self.done
 
     def _close_window(self) -> None:
-        talked = self._voiced_in_window >= max(1, self.rule.min_voiced_frames)
-        self._frames_in_window = 0
+        talked = self._voiced_in_window >= self.rule.min_voiced_samples
+        self._samples_in_window = 0
         self._voiced_in_window = 0
         if not talked:
             self.end = TalkEnd.SILENCE
@@ -173,9 +214,29 @@ class TalkMeter:
             self.end = TalkEnd.MAXIMUM
 
 
-def measure_talk(samples: np.ndarray, threshold: float, rule: TalkRule) -> float:
+def measure_talk(samples: np.ndarray, detector: VoiceDetector, rule: TalkRule) -> float:
     """Talk seconds in a whole recording (audio after its end counts as silence)."""
-    meter = TalkMeter(threshold, rule)
+    meter = TalkMeter(detector, rule)
     if not meter.feed(np.asarray(samples, dtype=np.int16)):
-        meter.feed(np.zeros(2 * rule.frames_per_window * rule.frame_length, dtype=np.int16))
+        meter.feed(np.zeros(2 * rule.window_length + detector.frame_length, dtype=np.int16))
     return meter.talk_seconds
+
+
+#: the voice detectors a back-end can use (option ``detector``); the first is the default
+DETECTORS = ("silero", "energy")
+
+
+def detector_choice(owner: str, detector: str) -> str:
+    if detector not in DETECTORS:
+        raise OptionError(f"{owner}: option 'detector' must be one of {', '.join(DETECTORS)}, not {detector!r}")
+    return detector
+
+
+def open_detector(name: str, rule: TalkRule, vad_threshold: float, ambient: Callable[[], np.ndarray]) -> VoiceDetector:
+    """The detector ``name``: Silero VAD (its model checked and loaded), or the energy rule calibrated on
+    ``ambient()`` (called only for it: Silero needs no calibration)."""
+    if name == "energy":
+        return EnergyDetector(threshold_from_ambient(ambient(), rule), rule.frame_length)
+    from services.audio.vad import SileroDetector  # onnxruntime only when it is used
+
+    return SileroDetector(vad_threshold)

@@ -142,6 +142,9 @@ def run_sensor_service(
         ServiceNode(name, config) as node,
     ):
         core = core_class(robot, backend)
+        describe = getattr(backend, "describe", None)
+        if describe is not None:  # which device, model and detector this run's readings come from
+            log.info("%s: back-end %s", name, describe())
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
 
         def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop

@@ -1,8 +1,8 @@
 """The microphone back-end through real PyAudio, PortAudio and ALSA, with no sound card.
 
 Speech is made with espeak-ng and padded with ambient noise to known lengths; an ALSA file-backed
-capture device (``type file``, ``infile``) plays it into the back-end, which calibrates on the first
-2 s (noise only) and then measures talk in 3 s windows.
+capture device (``type file``, ``infile``) plays it into the back-end, which measures talk in 3 s
+windows with Silero VAD, or with the energy rule after calibrating on the first 2 s (noise only).
 """
 
 import shutil
@@ -60,14 +60,18 @@ def microphone(tmp_path, monkeypatch):
     return hear
 
 
+@pytest.mark.parametrize("detector", ["silero", "energy"])
 @pytest.mark.parametrize(("talk", "seconds", "score"), [(0.0, 0.0, 0), (4.5, 6.0, 1), (7.5, 9.0, 1), (10.5, 12.0, 2)])
 @pytest.mark.process
-def test_talk_length_through_pyaudio(microphone, speech, talk, seconds, score):
+def test_talk_length_through_pyaudio(microphone, speech, detector, talk, seconds, score):
     speech_part = np.resize(speech, int(talk * RATE))  # repeats the words when talk is longer
     calibration = ambient(2.0, seed=1)
-    microphone(np.concatenate((calibration, speech_part, ambient(4.0, seed=2))))
-    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0) as sensor:
-        assert sensor.threshold == pytest.approx(threshold_from_ambient(calibration, sensor.rule))
+    # Silero VAD needs no calibration: the microphone then hears the ambient part as the step's start
+    heard = (calibration,) if detector == "energy" else ()
+    microphone(np.concatenate((*heard, speech_part, ambient(4.0, seed=2))))
+    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0, detector=detector) as sensor:
+        if detector == "energy":
+            assert sensor.threshold == pytest.approx(threshold_from_ambient(calibration, sensor.rule))
         measured = sensor.talk_seconds(step=1, timeout=10.0)
     assert measured == seconds
     assert talk_score(measured) == score
@@ -78,7 +82,7 @@ def test_two_steps_in_a_row_hear_what_follows(microphone, speech):
     # step 1 hears 4.5 s of talk, then the quiet window [6, 9) ends it; step 2 starts at 9 s
     first, second = np.resize(speech, int(4.5 * RATE)), np.resize(speech, int(10.5 * RATE))
     microphone(np.concatenate((ambient(2.0, 1), first, ambient(4.5, 2), second, ambient(4.0, 3))))
-    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0) as sensor:
+    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0, detector="energy") as sensor:
         assert sensor.talk_seconds(step=1, timeout=10.0) == 6.0
         assert sensor.talk_seconds(step=2, timeout=10.0) == 12.0
 

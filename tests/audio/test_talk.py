@@ -7,11 +7,15 @@ computed by hand: ambient +-50 gives threshold max(100, 4 x 50) = 200; talk is +
 import numpy as np
 import pytest
 
-from services.audio.talk import TalkEnd, TalkMeter, TalkRule, measure_talk, threshold_from_ambient
+from services.audio.talk import EnergyDetector, TalkEnd, TalkMeter, TalkRule, measure_talk, threshold_from_ambient
 from services.common.options import OptionError
 
 RATE = 16000
 RULE = TalkRule(sample_rate=RATE)
+
+
+def energy(threshold: float = 200.0, frame_length: int = RULE.frame_length) -> EnergyDetector:
+    return EnergyDetector(threshold, frame_length)
 
 
 def square(amplitude: int, seconds: float) -> np.ndarray:
@@ -56,13 +60,13 @@ def test_calibration_needs_at_least_one_frame():
     ],
 )
 def test_talk_windows(talk, expected):
-    assert measure_talk(talk_then_ambient(talk), 200.0, RULE) == expected
+    assert measure_talk(talk_then_ambient(talk), energy(), RULE) == expected
 
 
 @pytest.mark.parametrize("chunk", [1, 7, 320, 1600, 48000, 10**6])
 def test_chunk_size_does_not_change_the_result(chunk):
     samples = talk_then_ambient(7.0)
-    meter = TalkMeter(200.0, RULE)
+    meter = TalkMeter(energy(), RULE)
     for start in range(0, len(samples), chunk):
         if meter.feed(samples[start : start + chunk]):
             break
@@ -73,14 +77,30 @@ def test_chunk_size_does_not_change_the_result(chunk):
     assert meter.seconds_heard < 12.0 + chunk / RATE + 0.02
 
 
+@pytest.mark.parametrize(
+    ("talk", "expected"),
+    [
+        # frames of 512 samples (Silero's 32 ms) do not tile a 3 s window (48000 samples = 93.75 frames);
+        # the frame over the boundary counts in each window for its samples. 3.3 s of talk: frames up to
+        # sample 53248 are voiced (the last holds 64 loud samples: RMS 356 > 200), 5248 samples (0.328 s)
+        # of window 2: talk
+        (3.3, 6.0),
+        # 3.25 s: voiced up to sample 52224 (288 loud samples in the last frame), 4224 (0.264 s) of window 2
+        (3.25, 3.0),
+    ],
+)
+def test_a_frame_over_a_window_boundary_counts_in_both(talk, expected):
+    assert measure_talk(talk_then_ambient(talk), energy(frame_length=512), RULE) == expected
+
+
 def test_talk_through_the_maximum_ends_there():
-    meter = TalkMeter(200.0, TalkRule(sample_rate=RATE, max_seconds=9.0))
+    meter = TalkMeter(energy(), TalkRule(sample_rate=RATE, max_seconds=9.0))
     assert meter.feed(square(1000, 20.0))
     assert (meter.talk_seconds, meter.end) == (9.0, TalkEnd.MAXIMUM)
 
 
 def test_feeding_after_the_end_changes_nothing():
-    meter = TalkMeter(200.0, RULE)
+    meter = TalkMeter(energy(), RULE)
     assert meter.feed(square(50, 3.0))
     assert meter.feed(square(1000, 10.0))
     assert meter.talk_seconds == 0.0

@@ -1,4 +1,7 @@
-"""The WAV-file talk source: one recording heard step after step with the microphone's rules."""
+"""The WAV-file talk source: one recording heard step after step with the microphone's rules.
+
+These square waves are not speech: they test the energy rule (``detector = "energy"``), whose
+thresholds are known exactly; tests/audio/test_vad.py hears real speech with Silero VAD."""
 
 import wave
 
@@ -32,7 +35,7 @@ def recording() -> np.ndarray:
 
 def test_steps_follow_the_recording(tmp_path):
     path = write_wav(tmp_path / "session.wav", recording())
-    with WavFileTalkSensor(path=path) as sensor:
+    with WavFileTalkSensor(detector="energy", path=path) as sensor:
         assert sensor.threshold == pytest.approx(200.0)
         # step 1: [0,3) talk, [3,6) 1 s of talk, [6,9) quiet -> 6 s; talk 2 starts at 9 s
         assert sensor.talk_seconds(step=1, timeout=5.0) == 6.0
@@ -43,14 +46,14 @@ def test_steps_follow_the_recording(tmp_path):
 
 def test_loop_starts_again_after_calibration(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 2), square(1000, 4), square(50, 5))))
-    with WavFileTalkSensor(path=path, loop=True) as sensor:
+    with WavFileTalkSensor(detector="energy", path=path, loop=True) as sensor:
         assert [sensor.talk_seconds(step=s, timeout=5.0) for s in (1, 2)] == [6.0, 6.0]
 
 
 def test_stereo_is_averaged(tmp_path):
     mono = recording()
     stereo = np.stack((mono, mono), axis=1).reshape(-1)
-    with WavFileTalkSensor(path=write_wav(tmp_path / "stereo.wav", stereo, channels=2)) as sensor:
+    with WavFileTalkSensor(detector="energy", path=write_wav(tmp_path / "stereo.wav", stereo, channels=2)) as sensor:
         assert sensor.talk_seconds(step=1, timeout=5.0) == 6.0
 
 
@@ -59,6 +62,7 @@ def test_realtime_takes_as_long_as_the_recording(tmp_path):
 
     path = write_wav(tmp_path / "short.wav", np.concatenate((square(50, 0.5), square(1000, 0.2))))
     with WavFileTalkSensor(
+        detector="energy",
         path=path,
         calibration_seconds=0.5,
         window_seconds=0.3,
@@ -83,18 +87,21 @@ def test_realtime_takes_as_long_as_the_recording(tmp_path):
 )
 def test_bad_files_are_named(tmp_path, make, message):
     with pytest.raises(OptionError, match=message):
-        WavFileTalkSensor(path=make(tmp_path))
+        WavFileTalkSensor(detector="energy", path=make(tmp_path))
 
 
 def test_timeout_before_a_whole_window_gives_no_reading(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 0.5), square(1000, 5.0))))
-    with WavFileTalkSensor(path=path, calibration_seconds=0.5, realtime=True, chunk_seconds=0.05) as sensor:
+    with WavFileTalkSensor(
+        detector="energy", path=path, calibration_seconds=0.5, realtime=True, chunk_seconds=0.05
+    ) as sensor:
         assert sensor.talk_seconds(step=1, timeout=0.2) is None  # 0.2 s heard of a 3 s window
 
 
 def test_timeout_while_talking_gives_the_talk_so_far(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 0.5), square(1000, 5.0))))
     with WavFileTalkSensor(
+        detector="energy",
         path=path,
         calibration_seconds=0.5,
         window_seconds=0.3,

@@ -13,7 +13,7 @@ from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_json
 from protocol.messages import AvatarDone, CameraFrame, Marker, MicLevel, ServiceStatus, StepRecord
 from services.audio.backends.browser import SAMPLES_PER_LEVEL, BrowserTalkSensor, level_samples
-from services.audio.talk import TalkMeter, frame_levels
+from services.audio.talk import EnergyDetector, TalkMeter, frame_levels
 from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
 from services.learner.replay import replay
@@ -106,11 +106,12 @@ def test_the_console_flags_a_marker_that_looks_like_personal_data() -> None:
 def test_a_level_is_a_frame_of_its_rms_for_the_microphones_talk_rule() -> None:
     sensor = BrowserTalkSensor()  # not entered: no session
     rule = sensor.rule
-    assert (rule.frame_length, rule.frames_per_window, rule.min_voiced_frames) == (SAMPLES_PER_LEVEL, 30, 3)
+    # 100 samples a second: a window is 30 levels, and 3 of them (0.3 s) make it talk
+    assert (rule.frame_length, rule.window_length, rule.min_voiced_samples) == (SAMPLES_PER_LEVEL, 300, 30)
     assert frame_levels(level_samples(0.5), SAMPLES_PER_LEVEL)[0] == pytest.approx(16384, abs=1)
     # 7.0 s of talk at level 0.2 then silence, ten levels a second: windows 1-3 talk (the third has
     # 1.0 s of it), the fourth none: 9 s, as the paper's 3 s windows count it
-    meter = TalkMeter(threshold=1000, rule=rule)
+    meter = TalkMeter(EnergyDetector(1000, rule.frame_length), rule)
     levels = [0.2] * 70 + [0.0] * 60
     assert any(meter.feed(level_samples(level)) for level in levels)
     assert meter.talk_seconds == 9.0

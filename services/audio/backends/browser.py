@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from protocol.bus import BusSettings
-from services.audio.talk import TalkMeter, TalkRule, threshold_from_ambient
+from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, threshold_from_ambient
 from services.common.options import positive
 from services.web.feed import PageBackend
 
@@ -110,7 +110,7 @@ class BrowserTalkSensor(PageBackend):
         if threshold is None:
             log.warning("audio (browser): step %d: no levels from an avatar page to calibrate on", step)
             return None
-        meter = TalkMeter(threshold, self.rule)
+        meter = TalkMeter(EnergyDetector(threshold, self.rule.frame_length), self.rule)
         cursor = asked
         while True:
             fresh = self.feed.wait(lambda since=cursor: self.feed.heard_levels(since), deadline)

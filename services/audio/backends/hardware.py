@@ -9,25 +9,35 @@ from typing import Any
 
 import numpy as np
 
-from services.audio.talk import TalkMeter, TalkRule, threshold_from_ambient
+from services.audio.talk import (
+    EnergyDetector,
+    TalkMeter,
+    TalkRule,
+    VoiceDetector,
+    detector_choice,
+    open_detector,
+)
+from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.common.audio_devices import find_device, open_pyaudio
-from services.common.options import device_choice, positive, whole
+from services.common.options import OptionError, device_choice, positive, whole
 
 log = logging.getLogger(__name__)
 
 
 class PyAudioTalkSensor:
-    """Talk length from a microphone: calibrates on ambient sound at start, then 3 s windows.
+    """Talk length from a microphone, in 3 s windows, with Silero VAD or the energy rule.
 
     Options (``[audio.options]``):
       device               PortAudio device index or (part of) its name; default: system default
-      sample_rate          Hz, 16000
+      sample_rate          Hz, 16000 (Silero VAD takes 16000 only)
       chunk_seconds        one read from the device, 0.1 s
-      calibration_seconds  ambient sound recorded at start to set the threshold, 2.0 s (stay quiet)
-      threshold_factor     threshold = factor x loud end of ambient levels, 4.0
-      min_threshold        lowest threshold (RMS of 16-bit samples), 100
+      detector             "silero" (Silero VAD, services.audio.vad) or "energy" (the level rule), "silero"
+      vad_threshold        silero: speech from this probability on, 0.5
+      calibration_seconds  energy: ambient sound recorded at start to set the threshold, 2.0 s (stay quiet)
+      threshold_factor     energy: threshold = factor x loud end of ambient levels, 4.0
+      min_threshold        energy: lowest threshold (RMS of 16-bit samples), 100
       window_seconds       3.0 (the paper's window)
-      min_voiced_seconds   sound over the threshold a window needs to count as talk, 0.3 s
+      min_voiced_seconds   speech a window needs to count as talk, 0.3 s
       max_seconds          stop listening after this much talk, 60 s
 
     The stream runs only while listening, so a step never hears sound from before it. When the
@@ -46,10 +56,19 @@ class PyAudioTalkSensor:
         window_seconds: float = 3.0,
         min_voiced_seconds: float = 0.3,
         max_seconds: float = 60.0,
+        detector: str = "silero",
+        vad_threshold: float = 0.5,
     ) -> None:
         owner = "audio (pyaudio)"
         self.device = device_choice(owner, "device", device)
         whole(owner, "sample_rate", sample_rate, low=8000)
+        self.detector_name = detector_choice(owner, detector)
+        if self.detector_name == "silero" and sample_rate != VAD_RATE:
+            raise OptionError(
+                f"{owner}: option 'sample_rate' must be {VAD_RATE} for Silero VAD, not {sample_rate!r}"
+                ' (or choose detector = "energy")'
+            )
+        self.vad_threshold = vad_threshold
         self.rule = TalkRule.from_options(
             sample_rate,
             window_seconds=window_seconds,
@@ -60,7 +79,8 @@ class PyAudioTalkSensor:
         )
         self.chunk_frames = max(1, int(round(positive(owner, "chunk_seconds", chunk_seconds) * sample_rate)))
         self.calibration_seconds = positive(owner, "calibration_seconds", calibration_seconds)
-        self.threshold: float | None = None
+        self.threshold: float | None = None  # the energy rule's, once calibrated
+        self.detector: VoiceDetector | None = None
         self._pa: Any = None
         self._stream: Any = None
         self._cancelled = False
@@ -84,7 +104,11 @@ class PyAudioTalkSensor:
                 frames_per_buffer=self.chunk_frames,
                 start=False,
             )
-            self.calibrate()
+            self.detector = open_detector(self.detector_name, self.rule, self.vad_threshold, self.record_ambient)
+            if isinstance(self.detector, EnergyDetector):
+                self.threshold = self.detector.threshold
+                log.info("audio: threshold %.0f from %.1f s of ambient sound", self.threshold, self.calibration_seconds)
+            log.info("audio: %s", self.describe())
         except BaseException:
             self._release()
             raise
@@ -107,8 +131,13 @@ class PyAudioTalkSensor:
         data = self._stream.read(self.chunk_frames, exception_on_overflow=False)
         return np.frombuffer(data, dtype=np.int16)
 
-    def calibrate(self) -> float:
-        """Record ambient sound (nobody talking) and set the talk threshold from it."""
+    def describe(self) -> str:
+        where = "the default input" if self.device is None else f"input {self.device!r}"
+        found = "not open" if self.detector is None else self.detector.describe()
+        return f"microphone ({where}, PyAudio, {self.rule.sample_rate} Hz); talk by {found}"
+
+    def record_ambient(self) -> np.ndarray:
+        """Ambient sound (nobody talking) for the energy rule's threshold: ``calibration_seconds`` of it."""
         needed = int(round(self.calibration_seconds * self.rule.sample_rate))
         chunks: list[np.ndarray] = []
         self._stream.start_stream()
@@ -117,14 +146,12 @@ class PyAudioTalkSensor:
                 chunks.append(self._read())
         finally:
             self._stream.stop_stream()
-        self.threshold = threshold_from_ambient(np.concatenate(chunks)[:needed], self.rule)
-        log.info("audio: threshold %.0f from %.1f s of ambient sound", self.threshold, self.calibration_seconds)
-        return self.threshold
+        return np.concatenate(chunks)[:needed]
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:
-        if self._stream is None or self.threshold is None:
+        if self._stream is None or self.detector is None:
             raise RuntimeError("audio: the microphone is not open (use the back-end as a context manager)")
-        meter = TalkMeter(self.threshold, self.rule)
+        meter = TalkMeter(self.detector, self.rule)
         deadline = time.monotonic() + timeout
         self._stream.start_stream()
         try:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 import wave
 from pathlib import Path
@@ -9,23 +10,28 @@ from types import TracebackType
 
 import numpy as np
 
-from services.audio.talk import TalkMeter, TalkRule, threshold_from_ambient
+from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, VoiceDetector, detector_choice, open_detector
+from services.audio.vad import SAMPLE_RATE as VAD_RATE
+from services.audio.vad import resample
 from services.common.options import OptionError, positive
+
+log = logging.getLogger(__name__)
 
 
 class WavFileTalkSensor:
     """Talk length from a WAV file, with the microphone's rules (services.audio.talk).
 
     The file is one continuous recording: its first ``calibration_seconds`` are the ambient sound
-    that sets the threshold, and each step goes on listening where the previous one stopped. After
-    the end of the file there is silence, or the recording starts again after the calibration part
-    when ``loop`` is true.
+    (that sets the energy rule's threshold; skipped by Silero VAD alike, so both detectors hear the
+    same steps), and each step goes on listening where the previous one stopped. After the end of
+    the file there is silence, or the recording starts again after the calibration part when
+    ``loop`` is true. For Silero VAD a file not at 16 kHz is resampled to it once, when it is read.
 
     Options (``[audio.options]``):
       path                 the WAV file (16-bit PCM; stereo is averaged to mono), required
       calibration_seconds  2.0
-      threshold_factor, min_threshold, window_seconds, min_voiced_seconds, max_seconds
-                           as for the microphone (PyAudioTalkSensor)
+      detector, vad_threshold, threshold_factor, min_threshold, window_seconds, min_voiced_seconds,
+      max_seconds          as for the microphone (PyAudioTalkSensor); detector "silero" by default
       loop                 start again after the end, false
       realtime             take as long as the recording lasts, as a microphone does, false
       chunk_seconds        0.1
@@ -43,12 +49,19 @@ class WavFileTalkSensor:
         loop: bool = False,
         realtime: bool = False,
         chunk_seconds: float = 0.1,
+        detector: str = "silero",
+        vad_threshold: float = 0.5,
     ) -> None:
         owner = "audio (wav)"
         if not path:
             raise OptionError(f"{owner}: option 'path' must name a WAV file")
+        self.detector_name = detector_choice(owner, detector)
+        self.vad_threshold = vad_threshold
         self.path = Path(path)
         self.samples, rate = read_wav_mono(self.path)
+        self.file_rate = rate
+        if self.detector_name == "silero" and rate != VAD_RATE:
+            self.samples, rate = resample(self.samples, rate, VAD_RATE), VAD_RATE
         self.rule = TalkRule.from_options(
             rate,
             window_seconds=window_seconds,
@@ -66,18 +79,32 @@ class WavFileTalkSensor:
         self.chunk = max(1, int(round(positive(owner, "chunk_seconds", chunk_seconds) * rate)))
         self.loop = bool(loop)
         self.realtime = bool(realtime)
-        self.threshold: float | None = None
+        self.threshold: float | None = None  # the energy rule's, once calibrated
+        self.detector: VoiceDetector | None = None
         self.position = 0
 
     def __enter__(self) -> WavFileTalkSensor:
-        self.threshold = threshold_from_ambient(self.samples[: self.calibration_length], self.rule)
+        self.detector = open_detector(
+            self.detector_name, self.rule, self.vad_threshold, lambda: self.samples[: self.calibration_length]
+        )
+        if isinstance(self.detector, EnergyDetector):
+            self.threshold = self.detector.threshold
         self.position = self.calibration_length
+        log.info("audio: %s", self.describe())
         return self
 
     def __exit__(
         self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
     ) -> None:
         self.threshold = None
+        self.detector = None
+
+    def describe(self) -> str:
+        heard = f"{self.file_rate} Hz" + (
+            f", heard at {self.rule.sample_rate} Hz" if self.file_rate != self.rule.sample_rate else ""
+        )
+        found = "not open" if self.detector is None else self.detector.describe()
+        return f"WAV file {self.path} ({heard}); talk by {found}"
 
     def _next_chunk(self) -> np.ndarray:
         if self.position >= len(self.samples):
@@ -90,9 +117,9 @@ class WavFileTalkSensor:
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:
         """Like the microphone's; with ``realtime`` the timeout can cut listening short."""
-        if self.threshold is None:
+        if self.detector is None:
             raise RuntimeError("audio: the WAV source is not open (use the back-end as a context manager)")
-        meter = TalkMeter(self.threshold, self.rule)
+        meter = TalkMeter(self.detector, self.rule)
         start = time.monotonic()
         deadline = start + timeout
         while True:
