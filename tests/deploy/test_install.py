@@ -76,6 +76,8 @@ def test_make_demo_installs_manami_alone_and_make_test_the_test_set() -> None:
     script = (ROOT / "deploy" / "setup-dev.sh").read_text()
     assert "sync=(--locked --quiet)" in script and 'sync+=(--extra "$extra")' in script
     assert re.search(r'\[\[ "\$extra" == robot \]\] && sync\+=\(--group light-model\)', script)
+    # and the audio tests' real speech recording only with the dev extra
+    assert re.search(r'\[\[ "\$extra" == dev \]\] && sync\+=\(--group speech-samples\)', script)
 
 
 @pytest.mark.process
