@@ -6,7 +6,9 @@ return at once), so the figure is CPU seconds of the whole process (all threads,
 divided by the seconds of audio listened to: on a real microphone reads wait for the sound, and
 this is the share of a core the listening takes. 60 s of speech-like sound (the maximum), at two
 read sizes. A second figure paces the WAV-file source in real time (sleeping between reads, as a
-microphone makes the reader wait) and divides its CPU by the wall time. Not included: the bus
+microphone makes the reader wait) and divides its CPU by the wall time. Both with the energy rule
+(the sound is noise shaped like syllables, which Silero VAD rightly does not take for talk): this is
+the cost of reading and counting; Silero VAD's own is bench.audio_vad. Not included: the bus
 session of the audio service process.
 """
 
@@ -55,7 +57,9 @@ def main(argv: list[str] | None = None) -> int:
         os.environ["ALSA_CONFIG_PATH"] = alsa_config_path(config)
         for chunk_seconds in (0.1, 0.032):
             np.concatenate((calibration, talk)).astype("<i2").tofile(capture)
-            with PyAudioTalkSensor(device="mic", calibration_seconds=2.0, chunk_seconds=chunk_seconds) as sensor:
+            with PyAudioTalkSensor(
+                device="mic", calibration_seconds=2.0, chunk_seconds=chunk_seconds, detector="energy"
+            ) as sensor:
                 before = _cpu()
                 seconds = sensor.talk_seconds(step=1, timeout=120.0)
                 used = _cpu() - before
@@ -73,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             wav.setsampwidth(2)
             wav.setframerate(RATE)
             wav.writeframes(np.concatenate((calibration, talk[: 10 * RATE])).astype("<i2").tobytes())
-        with WavFileTalkSensor(path=str(wav_path), realtime=True, max_seconds=9.0) as sensor:
+        with WavFileTalkSensor(path=str(wav_path), realtime=True, max_seconds=9.0, detector="energy") as sensor:
             before, start = _cpu(), time.monotonic()
             seconds = sensor.talk_seconds(step=1, timeout=30.0)
             used, wall = _cpu() - before, time.monotonic() - start
