@@ -1,8 +1,8 @@
 """The real services (manami run ...) with every hardware back-end, each in its own process, on the
 libraries' own stand-ins for the hardware: PyAudio through ALSA file devices (microphone: a raw
-file of ambient noise and espeak-ng speech; speaker: a file of what was played), gpiozero's mock
-pins (GPIOZERO_PIN_FACTORY=mock: the HC-SR04 gets no echo, the servos MockPWMPin), and the camera
-back-end's OpenCV capture over an image sequence of a smiling face.
+file of ambient noise and espeak-ng speech, heard by Silero VAD; speaker: a file of what was
+played), gpiozero's mock pins (GPIOZERO_PIN_FACTORY=mock: the HC-SR04 gets no echo, the servos
+MockPWMPin), and the camera back-end's OpenCV capture over an image sequence of a smiling face.
 """
 
 import shutil
@@ -21,6 +21,7 @@ try:
 except ImportError:  # the bus services and their test machinery are on another branch until merged
     TestRobot = None
 
+from services.audio.vad import SILERO_VAD
 from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 
 pytestmark = [
@@ -76,10 +77,11 @@ def hardware_robot(tmp_path):
     robot = TestRobot(tmp_path)
     capture, playback = tmp_path / "mic.raw", tmp_path / "speaker.raw"
     alsa = write_file_pcm_config(tmp_path / "asound.conf", capture=capture, playback=playback)
-    # step 1 hears 4.5 s of talk (6 s counted), step 2 10.5 s (12 s), step 3 nothing (0 s)
-    np.concatenate(
-        (ambient(2.0, 1), speech(tmp_path, 4.5), ambient(4.5, 2), speech(tmp_path, 10.5), ambient(6.0, 3))
-    ).astype("<i2").tofile(capture)
+    # step 1 hears 4.5 s of talk (6 s counted), step 2 10.5 s (12 s), step 3 nothing (0 s); Silero VAD,
+    # the default detector, records no ambient sound to calibrate on: step 1 hears the file from its start
+    np.concatenate((speech(tmp_path, 4.5), ambient(4.5, 2), speech(tmp_path, 10.5), ambient(6.0, 3))).astype(
+        "<i2"
+    ).tofile(capture)
     frames = tmp_path / "frames"
     frames.mkdir()
     for i in range(8):
@@ -139,7 +141,10 @@ def test_three_steps_on_the_hardware_backends(hardware_robot):
     robot.start("learner", learner__steps=3)
     wait_until(lambda: len(robot.steps()) >= 3, 60, "3 steps")
     records = robot.steps()
+    # heard by Silero VAD, the microphone's default detector, whose model and hash the service logs
     assert [r.talk_seconds for r in records] == [6.0, 12.0, 0.0]
+    audio_log = (robot.logs / "audio.log").read_text()
+    assert "talk by Silero VAD" in audio_log and SILERO_VAD.describe() in audio_log
     assert [r.emotion for r in records] == ["happy"] * 3
     # the HC-SR04 never echoes on plain mock pins: no reading, never an old one, and the step goes on
     assert all(r.distance_cm is None and r.degraded_sensors == ("range",) for r in records)

@@ -92,6 +92,13 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
         [str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"], cwd=tmp_path, env=env
     ).stdout
     assert str(ROOT) not in where and str(fresh) in where
+    # Silero VAD's model is package data, its hash checked (onnxruntime, the robot extra's, is not needed for that)
+    model = _run(
+        [str(python), "-c", "from services.audio.vad import SILERO_VAD; print(SILERO_VAD.verified())"],
+        cwd=tmp_path,
+        env=env,
+    ).stdout
+    assert str(fresh) in model and model.strip().endswith("silero_vad_16k_op15.onnx")
 
     empty = tmp_path / "empty"
     empty.mkdir()

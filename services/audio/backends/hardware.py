@@ -108,7 +108,6 @@ class PyAudioTalkSensor:
             if isinstance(self.detector, EnergyDetector):
                 self.threshold = self.detector.threshold
                 log.info("audio: threshold %.0f from %.1f s of ambient sound", self.threshold, self.calibration_seconds)
-            log.info("audio: %s", self.describe())
         except BaseException:
             self._release()
             raise

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 import time
 import wave
 from pathlib import Path
@@ -14,8 +13,6 @@ from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, VoiceDetect
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.audio.vad import resample
 from services.common.options import OptionError, positive
-
-log = logging.getLogger(__name__)
 
 
 class WavFileTalkSensor:
@@ -90,7 +87,6 @@ class WavFileTalkSensor:
         if isinstance(self.detector, EnergyDetector):
             self.threshold = self.detector.threshold
         self.position = self.calibration_length
-        log.info("audio: %s", self.describe())
         return self
 
     def __exit__(
