@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from services.audio.talk import vad_threshold_choice
 from services.common.model_files import ModelFile, ModelMissing
-from services.common.options import OptionError
 
 SAMPLE_RATE = 16000
 CHUNK = 512  # samples a call at 16 kHz (32 ms): the only size the model takes
@@ -60,9 +60,7 @@ class SileroDetector:
     frame_length = CHUNK
 
     def __init__(self, threshold: float = 0.5, threads: int = 1, model_path: Path | None = None) -> None:
-        if not 0.0 < threshold < 1.0:
-            raise OptionError(f"audio: option 'vad_threshold' must be between 0 and 1, not {threshold!r}")
-        self.threshold = float(threshold)
+        self.threshold = vad_threshold_choice("audio", threshold)
         self.exit_threshold = max(0.01, self.threshold - EXIT_MARGIN)
         self.model_path = SILERO_VAD.verified(model_path)
         self._session = _session(self.model_path, threads)

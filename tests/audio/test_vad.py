@@ -24,10 +24,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.audio.backends.hardware import PyAudioTalkSensor
 from services.audio.backends.wavfile import WavFileTalkSensor
 from services.audio.talk import EnergyDetector, TalkRule, measure_talk, threshold_from_ambient
 from services.audio.vad import CHUNK, SILERO_VAD, SileroDetector, resample
 from services.common.model_files import ModelFile, ModelMissing
+from services.common.options import OptionError
 from services.learner import talk_score
 
 RATE = 16000
@@ -250,3 +252,17 @@ def test_an_altered_model_is_one_line_naming_it(tmp_path):
     message = str(raised.value)
     assert "\n" not in message and "Silero VAD" in message and "not the pinned model" in message
     assert str(altered) in message and "detector=energy" in message
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        ({"detector": "webrtc"}, "option 'detector' must be one of silero, energy, not 'webrtc'"),
+        ({"vad_threshold": 1.5}, "option 'vad_threshold' must be between 0 and 1, not 1.5"),
+        ({"sample_rate": 44100}, "option 'sample_rate' must be 16000 for Silero VAD, not 44100"),
+    ],
+)
+def test_a_bad_detector_option_is_named_before_any_device_opens(options, message):
+    with pytest.raises(OptionError, match=f"^audio \\(pyaudio\\): {message}"):
+        PyAudioTalkSensor(**options)
+    assert PyAudioTalkSensor(sample_rate=44100, detector="energy").rule.sample_rate == 44100

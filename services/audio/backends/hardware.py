@@ -16,6 +16,7 @@ from services.audio.talk import (
     VoiceDetector,
     detector_choice,
     open_detector,
+    vad_threshold_choice,
 )
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.common.audio_devices import find_device, open_pyaudio
@@ -68,7 +69,7 @@ class PyAudioTalkSensor:
                 f"{owner}: option 'sample_rate' must be {VAD_RATE} for Silero VAD, not {sample_rate!r}"
                 ' (or choose detector = "energy")'
             )
-        self.vad_threshold = vad_threshold
+        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
         self.rule = TalkRule.from_options(
             sample_rate,
             window_seconds=window_seconds,

@@ -9,7 +9,15 @@ from types import TracebackType
 
 import numpy as np
 
-from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, VoiceDetector, detector_choice, open_detector
+from services.audio.talk import (
+    EnergyDetector,
+    TalkMeter,
+    TalkRule,
+    VoiceDetector,
+    detector_choice,
+    open_detector,
+    vad_threshold_choice,
+)
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.audio.vad import resample
 from services.common.options import OptionError, positive
@@ -53,7 +61,7 @@ class WavFileTalkSensor:
         if not path:
             raise OptionError(f"{owner}: option 'path' must name a WAV file")
         self.detector_name = detector_choice(owner, detector)
-        self.vad_threshold = vad_threshold
+        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
         self.path = Path(path)
         self.samples, rate = read_wav_mono(self.path)
         self.file_rate = rate
