@@ -4,7 +4,7 @@ Target: at most 1% of one core (issue 20). Method: the talk meter (services/audi
 60 s of sound in reads of 0.1 s, as the microphone and WAV back-ends feed it, and the CPU seconds
 of the whole process (all threads: onnxruntime's too, getrusage) are divided by the seconds of
 audio. The sound is the real conversation of pyannote.audio's sample (its 23 s of talk, looped;
-tests/audio/test_vad.py), or pink noise when that is not installed: the model's cost is the same
+services/audio/speech_sample.py), or pink noise when that is not installed: the model's cost is the same
 for any sound, one run per 32 ms. Three runs; the median. Also: the time to check and load the
 model (the audio service's start), and the talk each detector counted.
 """
@@ -30,18 +30,16 @@ def _cpu() -> float:
 
 
 def _sound() -> tuple[np.ndarray, str]:
-    from importlib import metadata
+    from services.audio import speech_sample
 
-    try:
-        path = metadata.distribution("pyannote-audio").locate_file("pyannote/audio/sample/sample.wav")
-        with wave.open(str(path), "rb") as wav:
+    if speech_sample.installed():
+        with wave.open(str(speech_sample.SAMPLE_WAV.verified()), "rb") as wav:
             talk = np.frombuffer(wav.readframes(wav.getnframes()), dtype="<i2")[int(6.6 * RATE) :]
         return np.resize(talk, int(SECONDS * RATE)).astype(np.int16), "pyannote.audio's sample conversation, looped"
-    except (metadata.PackageNotFoundError, OSError):
-        spectrum = np.fft.rfft(np.random.default_rng(0).normal(size=int(SECONDS * RATE)))
-        spectrum[1:] /= np.sqrt(np.arange(1, len(spectrum)))
-        noise = np.fft.irfft(spectrum, n=int(SECONDS * RATE))
-        return (noise / np.std(noise) * 2000).astype(np.int16), "pink noise (pyannote-audio is not installed)"
+    spectrum = np.fft.rfft(np.random.default_rng(0).normal(size=int(SECONDS * RATE)))
+    spectrum[1:] /= np.sqrt(np.arange(1, len(spectrum)))
+    noise = np.fft.irfft(spectrum, n=int(SECONDS * RATE))
+    return (noise / np.std(noise) * 2000).astype(np.int16), "pink noise (pyannote-audio is not installed)"
 
 
 def main(argv: list[str] | None = None) -> int:

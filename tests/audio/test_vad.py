@@ -5,8 +5,8 @@ wheel: ``pyannote/audio/sample/sample.wav`` (30 s, 16 kHz, 16-bit mono) with ``s
 speaker turn labelled. pyannote.audio 4.2.0, licence MIT (Copyright (c) 2024-2025 CNRS, 2026-
 pyannoteAI; the wheel's License-Expression: MIT). It is installed from the lock with the dev extra,
 without pyannote's own dependencies (the ``speech-samples`` group, deploy/setup-dev.sh), and pinned
-here by SHA-256. Its first 6.69 s are the line's hiss; then the two talk, with pauses under 0.5 s,
-to the end.
+by SHA-256 (services/audio/speech_sample.py). Its first 6.69 s are the line's hiss; then the two
+talk, with pauses under 0.5 s, to the end.
 
 The truth is the labels: a 3 s window is talk when the labelled turns cover at least 0.3 s of it,
 counted here on its own (not with services.audio.talk), and each expected length below was checked
@@ -24,53 +24,35 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.audio import speech_sample
 from services.audio.backends.hardware import PyAudioTalkSensor
 from services.audio.backends.wavfile import WavFileTalkSensor
 from services.audio.talk import EnergyDetector, TalkRule, measure_talk, threshold_from_ambient
 from services.audio.vad import CHUNK, SILERO_VAD, SileroDetector, resample
-from services.common.model_files import ModelFile, ModelMissing
+from services.common.model_files import ModelMissing
 from services.common.options import OptionError
 from services.learner import talk_score
 
 RATE = 16000
 RULE = TalkRule(sample_rate=RATE)
-SAMPLE_INSTALL = "it comes with the dev extra: make setup (the speech-samples group of pyproject.toml)"
-SAMPLE_WAV = ModelFile(
-    name="tests: pyannote.audio's sample.wav",
-    package="pyannote-audio",
-    member="pyannote/audio/sample/sample.wav",
-    sha256="c319b4abca767b124e41432d364fd7df006cb26bb79d09326c487d606a134e6e",
-    install=SAMPLE_INSTALL,
-    distribution=True,
-)
-SAMPLE_RTTM = ModelFile(
-    name="tests: pyannote.audio's sample.rttm",
-    package="pyannote-audio",
-    member="pyannote/audio/sample/sample.rttm",
-    sha256="d78fe62c69d8e6dcbb42c26adfce83faccb374c5a1e6d987fe37f85f1c173c87",
-    install=SAMPLE_INSTALL,
-    distribution=True,
-)
 HISS = 6 * RATE  # the recording's first 6 s: no one talks (the first turn starts at 6.69 s)
 
 
-def sample_path(file: ModelFile) -> Path:
-    if file.path() is None:
-        pytest.skip(f"{file.name}: pyannote-audio is not installed; {SAMPLE_INSTALL}")
-    return file.verified()
+def sample_path() -> Path:
+    if not speech_sample.installed():
+        pytest.skip(f"{speech_sample.SAMPLE_WAV.name}: pyannote-audio is not installed; {speech_sample.INSTALL}")
+    return speech_sample.SAMPLE_WAV.verified()
 
 
 @pytest.fixture(scope="module")
 def conversation() -> tuple[np.ndarray, np.ndarray]:
     """The recording's samples, and for each sample whether a labelled turn covers it."""
-    with wave.open(str(sample_path(SAMPLE_WAV)), "rb") as wav:
+    with wave.open(str(sample_path()), "rb") as wav:
         assert (wav.getframerate(), wav.getnchannels(), wav.getsampwidth()) == (RATE, 1, 2)
         samples = np.frombuffer(wav.readframes(wav.getnframes()), dtype="<i2").astype(np.int16)
     labelled = np.zeros(len(samples), dtype=bool)
-    for line in sample_path(SAMPLE_RTTM).read_text().splitlines():
-        fields = line.split()  # SPEAKER uri channel onset duration ...
-        onset, duration = float(fields[3]), float(fields[4])
-        labelled[int(round(onset * RATE)) : int(round((onset + duration) * RATE))] = True
+    for start, end in speech_sample.speech_turns():
+        labelled[int(round(start * RATE)) : int(round(end * RATE))] = True
     return samples, labelled
 
 
@@ -217,7 +199,7 @@ def write_wav(path: Path, samples: np.ndarray, rate: int) -> str:
 @pytest.mark.parametrize("rate", [16000, 44100])
 def test_the_wav_back_end_hears_the_conversation_with_silero_by_default(conversation, tmp_path, rate):
     samples, labelled = conversation
-    path = sample_path(SAMPLE_WAV)
+    path = sample_path()
     if rate != RATE:  # up by linear interpolation: another resampler than the back-end's own
         at = np.arange(int(len(samples) * rate / RATE)) * RATE / rate
         path = Path(

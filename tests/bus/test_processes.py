@@ -19,6 +19,8 @@ from services.learner.persistence import load_learner
 from services.learner.replay import replay
 from services.learner.verify import verify_session
 from services.learner.scoring import distance_score, emotion_score, talk_score
+from services.audio import speech_sample
+from services.audio.vad import SILERO_VAD
 
 pytestmark = [pytest.mark.slow, pytest.mark.process]
 
@@ -230,6 +232,8 @@ def test_bad_payloads_on_every_key_are_dropped_and_counted(robot: TestRobot) -> 
 
 
 def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestRobot, tmp_path) -> None:
+    # the robot side hears a real conversation from a WAV file, with Silero VAD (the default detector)
+    conversation = speech_sample.SAMPLE_WAV.verified()
     robot_side = bare_robot.spawn(
         "up",
         "--only",
@@ -238,6 +242,10 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
         bare_robot.endpoint,
         "--data",
         str(tmp_path / "robot"),
+        "--set",
+        "audio.backend=wav",
+        "--set",
+        f"audio.options.path={conversation}",
         name="robot-side",
     )
     for name in SERVICES:
@@ -265,6 +273,11 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     records = bare_robot.steps()
     assert_whole_log(records, 10)
     assert not any(r.degraded or r.missing_actuators for r in records)
+    # after the 2 s the energy rule would calibrate on, step 1 hears [2, 5): the line's hiss; step 2 the
+    # talk from 5 s to the end of the file (9 windows, tests/audio/test_vad.py); then silence
+    assert [r.talk_seconds for r in records] == [0.0, 27.0] + [0.0] * 8
+    audio_log = (tmp_path / "robot" / "logs" / "audio.log").read_text()
+    assert "talk by Silero VAD" in audio_log and SILERO_VAD.describe() in audio_log
     assert robot_side.running()
     robot_side.signal(signal.SIGINT)
     wait_until(lambda: not robot_side.running(), 20, "the robot side to stop on SIGINT")

@@ -1,0 +1,45 @@
+"""A real labelled conversation for the audio tests and benchmarks, from a pinned wheel.
+
+pyannote.audio 4.2.0 (licence MIT: Copyright (c) 2024-2025 CNRS, 2026- pyannoteAI) ships
+``pyannote/audio/sample/sample.wav``, 30 s of a two-speaker telephone conversation (16 kHz, 16-bit
+mono), and ``sample.rttm``, each speaker turn labelled. The dev extra's set-up installs that wheel
+from the lock without its dependencies (the ``speech-samples`` group; only these two files are
+read, pyannote is never imported), and both are pinned here by SHA-256 like a model.
+"""
+
+from __future__ import annotations
+
+from services.common.model_files import ModelFile
+
+INSTALL = "it comes with the dev extra: make setup (the speech-samples group of pyproject.toml)"
+
+SAMPLE_WAV = ModelFile(
+    name="audio tests: pyannote.audio's sample.wav",
+    package="pyannote-audio",
+    member="pyannote/audio/sample/sample.wav",
+    sha256="c319b4abca767b124e41432d364fd7df006cb26bb79d09326c487d606a134e6e",
+    install=INSTALL,
+    distribution=True,
+)
+SAMPLE_TURNS = ModelFile(
+    name="audio tests: pyannote.audio's sample.rttm",
+    package="pyannote-audio",
+    member="pyannote/audio/sample/sample.rttm",
+    sha256="d78fe62c69d8e6dcbb42c26adfce83faccb374c5a1e6d987fe37f85f1c173c87",
+    install=INSTALL,
+    distribution=True,
+)
+
+
+def installed() -> bool:
+    return SAMPLE_WAV.path() is not None
+
+
+def speech_turns() -> list[tuple[float, float]]:
+    """Each labelled turn's (start, end) in seconds, from the RTTM (``SPEAKER uri channel onset duration ...``)."""
+    turns = []
+    for line in SAMPLE_TURNS.verified().read_text().splitlines():
+        fields = line.split()
+        onset, duration = float(fields[3]), float(fields[4])
+        turns.append((onset, onset + duration))
+    return turns
