@@ -105,6 +105,7 @@ def test_the_console_flags_a_marker_that_looks_like_personal_data() -> None:
 
 def test_a_level_is_a_frame_of_its_rms_for_the_microphones_talk_rule() -> None:
     sensor = BrowserTalkSensor()  # not entered: no session
+    assert "talk by the energy rule" in sensor.describe()  # what the audio service's log says it runs
     rule = sensor.rule
     # 100 samples a second: a window is 30 levels, and 3 of them (0.3 s) make it talk
     assert (rule.frame_length, rule.window_length, rule.min_voiced_samples) == (SAMPLES_PER_LEVEL, 300, 30)

@@ -66,6 +66,13 @@ class BrowserTalkSensor(PageBackend):
         self.threshold: float | None = None
         self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
 
+    def describe(self) -> str:
+        # the page sends loudness levels only, so no detector better than the level rule can run on them
+        return (
+            f"the avatar page's microphone levels (one every {self.level_seconds:g} s); talk by the energy rule,"
+            f" its threshold from the first {self.calibration_levels} levels of each stream"
+        )
+
     def _stream_start(self) -> float | None:
         """When the page's current level stream began (the first level after a gap)."""
         heard = [at for at, _ in self.feed.heard_levels()]
