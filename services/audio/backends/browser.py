@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from protocol.bus import BusSettings
-from services.audio.talk import TalkMeter, TalkRule, threshold_from_ambient
+from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, threshold_from_ambient
 from services.common.options import positive
 from services.web.feed import PageBackend
 
@@ -66,6 +66,13 @@ class BrowserTalkSensor(PageBackend):
         self.threshold: float | None = None
         self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
 
+    def describe(self) -> str:
+        # the page sends loudness levels only, so no detector better than the level rule can run on them
+        return (
+            f"the avatar page's microphone levels (one every {self.level_seconds:g} s); talk by the energy rule,"
+            f" its threshold from the first {self.calibration_levels} levels of each stream"
+        )
+
     def _stream_start(self) -> float | None:
         """When the page's current level stream began (the first level after a gap)."""
         heard = [at for at, _ in self.feed.heard_levels()]
@@ -110,7 +117,7 @@ class BrowserTalkSensor(PageBackend):
         if threshold is None:
             log.warning("audio (browser): step %d: no levels from an avatar page to calibrate on", step)
             return None
-        meter = TalkMeter(threshold, self.rule)
+        meter = TalkMeter(EnergyDetector(threshold, self.rule.frame_length), self.rule)
         cursor = asked
         while True:
             fresh = self.feed.wait(lambda since=cursor: self.feed.heard_levels(since), deadline)
