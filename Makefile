@@ -28,11 +28,13 @@ $(DEMO_STAMP): pyproject.toml uv.lock deploy/uv-requirements.txt deploy/setup-de
 	bash deploy/setup-dev.sh "$(PYTHON)" "$(VENV)" ""
 	touch $@
 
-# ruff (lint and format check) and mypy (all of protocol/ and services/, strict on protocol/ and services/learner/): configs in pyproject.toml
+# ruff (lint and format check), mypy (all of protocol/ and services/, strict on protocol/ and services/learner/) and
+# import-linter (the layering contracts): configs in pyproject.toml
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports --no-cache
 
 test: lint
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
