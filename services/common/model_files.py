@@ -43,6 +43,8 @@ class ModelFile:
     ``package`` and ``member``: either a package whose data holds the file (``importlib.resources``)
     or, with ``distribution=True``, an installed distribution whose wheel ships it at ``member``
     (``importlib.metadata``: the package is never imported). ``install``: how to get it, for the error.
+    A file with no place in a package (DeepFace's weights, in DeepFace's home) has ``package=""`` and
+    is always checked at a path given to ``verified``.
     """
 
     name: str
@@ -53,7 +55,9 @@ class ModelFile:
     distribution: bool = False
 
     def path(self) -> Path | None:
-        """Where the file is, or ``None`` when its package is not installed."""
+        """Where the file is, or ``None`` when its package is not installed (or it has none)."""
+        if not self.package:
+            return None
         try:
             if self.distribution:
                 return Path(str(importlib.metadata.distribution(self.package).locate_file(self.member)))
@@ -65,7 +69,10 @@ class ModelFile:
         """``path`` (default: where it is found) once its SHA-256 is the pinned one; ``ModelMissing`` else."""
         where = path if path is not None else self.path()
         if where is None or not where.is_file():
-            at = f" at {where}" if where is not None else f" ({self.package} is not installed)"
+            if where is not None:
+                at = f" at {where}"
+            else:
+                at = f" ({self.package} is not installed)" if self.package else " (no path was given)"
             raise ModelMissing(f"{self.name}: the model file is missing{at}; {self.install}")
         found = file_sha256(where)
         if found != self.sha256:

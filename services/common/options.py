@@ -26,6 +26,12 @@ def at_least(owner: str, name: str, value: float, low: float) -> float:
     return float(value)
 
 
+def between(owner: str, name: str, value: float, low: float, high: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+        raise OptionError(f"{owner}: option {name!r} must be a number from {low} to {high}, not {value!r}")
+    return float(value)
+
+
 def whole(owner: str, name: str, value: int, low: int = 1) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         raise OptionError(f"{owner}: option {name!r} must be a whole number of at least {low}, not {value!r}")

@@ -1,20 +1,71 @@
-"""Face finding with the Haar cascade that ships inside OpenCV (no download, fast on a Pi)."""
+"""Face finding: OpenCV's YuNet (the default) or its Haar cascade (the fallback), each model pinned.
+
+YuNet (``cv2.FaceDetectorYN``, the 2023mar model of the OpenCV model zoo, MIT licence, 232 kB) is
+package data (``services/vision/models/``, with its licence beside it); it finds faces that fill the
+frame, faces ~1/10 of it wide (a child at 2 m), faces tilted 30 degrees, in dim, noisy and
+JPEG-compressed frames, where the cascade misses the first three (tests/vision/test_faces.py). It
+runs on the frame scaled down to ``detect_width`` pixels: 4-6 ms a frame on the robot's CPU, and a
+face that fills a 640 x 480 frame falls within the 10-300 px faces it was trained on.
+
+The Haar cascade is the file that ships inside OpenCV (``cv2/data``), pinned by its hash too.
+"""
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from services.common.options import OptionError, at_least, whole
+from services.common.model_files import ModelFile
+from services.common.options import OptionError, at_least, between, one_of, whole
 
 Box = tuple[int, int, int, int]  # x, y, width, height
 
+#: the model zoo's face_detection_yunet_2023mar.onnx; its SHA-256 is the one the zoo's Git LFS
+#: pointer records (opencv/opencv_zoo, models/face_detection_yunet/)
+YUNET_MODEL = ModelFile(
+    name="vision: the YuNet face detector (face_detection_yunet_2023mar.onnx)",
+    package="services.vision",
+    member="models/face_detection_yunet_2023mar.onnx",
+    sha256="8f2383e4dd3cfbb4553ea8718107fc0423210dc964f9f4280604804ed2552fa4",
+    install="it is package data of manami (services/vision/models/): reinstall manami, "
+    'or set face_detector = "haar" in [vision.options]',
+)
 
-class FaceDetector:
-    """The largest frontal face in a grey image, or ``None``.
+#: OpenCV's frontal face cascade, as opencv(-contrib)-python(-headless) wheels ship it in cv2/data
+HAAR_CASCADE = ModelFile(
+    name="vision: OpenCV's Haar face cascade (haarcascade_frontalface_default.xml)",
+    package="cv2.data",
+    member="haarcascade_frontalface_default.xml",
+    sha256="0f7d4527844eb514d4a4948e822da90fbb16a34a0bbbbc6adc6498747a5aafb0",
+    install="it ships with OpenCV: pip install 'manami[robot]' (opencv-contrib-python-headless)",
+)
+
+FACE_DETECTORS = ("yunet", "haar")
+
+
+class FaceFinder(Protocol):
+    name: str
+
+    def describe(self) -> str: ...
+
+    def largest(self, frame: np.ndarray) -> Box | None: ...
+
+
+def _grey(frame: np.ndarray) -> np.ndarray:
+    import cv2
+
+    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+
+
+class HaarFaceDetector:
+    """The largest frontal face in a frame (grey or BGR), or ``None``, from OpenCV's Haar cascade.
 
     ``scale_factor``, ``min_neighbors`` and ``min_face_size`` (pixels) are OpenCV's
     ``detectMultiScale`` parameters; the defaults are those of the ``fer`` package.
     """
+
+    name = "haar"
 
     def __init__(self, scale_factor: float = 1.1, min_neighbors: int = 5, min_face_size: int = 50) -> None:
         import cv2
@@ -23,16 +74,19 @@ class FaceDetector:
         self.scale_factor = at_least(owner, "scale_factor", scale_factor, 1.01)
         self.min_neighbors = whole(owner, "min_neighbors", min_neighbors, low=0)
         self.min_face_size = whole(owner, "min_face_size", min_face_size, low=8)
-        cascade = cv2.data.haarcascades + "haarcascade_frontalface_default.xml"  # type: ignore[attr-defined]
-        self._cascade = cv2.CascadeClassifier(cascade)
+        cascade = HAAR_CASCADE.verified()
+        self._cascade = cv2.CascadeClassifier(str(cascade))
         if self._cascade.empty():
             raise OptionError(f"{owner}: OpenCV's face cascade {cascade} cannot be loaded")
 
-    def largest(self, gray: np.ndarray) -> Box | None:
+    def describe(self) -> str:
+        return f"Haar cascade, {HAAR_CASCADE.describe()}"
+
+    def largest(self, frame: np.ndarray) -> Box | None:
         import cv2
 
         faces = self._cascade.detectMultiScale(
-            gray,
+            _grey(frame),
             scaleFactor=self.scale_factor,
             minNeighbors=self.min_neighbors,
             flags=cv2.CASCADE_SCALE_IMAGE,
@@ -42,3 +96,77 @@ class FaceDetector:
             return None
         x, y, w, h = max(faces, key=lambda box: int(box[2]) * int(box[3]))
         return int(x), int(y), int(w), int(h)
+
+
+class YuNetFaceDetector:
+    """The largest face in a frame (BGR or grey), or ``None``, from YuNet.
+
+    ``score_threshold`` (0.6: faces in the tests score 0.89-0.96 and nothing on the photographs
+    without one scores over 0.33), ``nms_threshold`` (0.3, the zoo's), ``detect_width`` (320: a wider
+    frame is scaled down to it for finding; the box is given in the frame's own pixels).
+    """
+
+    name = "yunet"
+
+    def __init__(self, score_threshold: float = 0.6, nms_threshold: float = 0.3, detect_width: int = 320) -> None:
+        import cv2
+
+        owner = "vision (faces)"
+        self.score_threshold = between(owner, "score_threshold", score_threshold, 0.0, 1.0)
+        self.nms_threshold = between(owner, "nms_threshold", nms_threshold, 0.0, 1.0)
+        self.detect_width = whole(owner, "detect_width", detect_width, low=32)
+        self.model = YUNET_MODEL.verified()
+        # OpenCV 5 warns at each create that its new graph engine ignores targets: nothing to act on
+        level = cv2.utils.logging.getLogLevel()
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+        try:
+            # the input size is set per frame (setInputSize); top_k: candidates kept before NMS
+            square = (self.detect_width, self.detect_width)
+            self._net = cv2.FaceDetectorYN.create(
+                str(self.model), "", square, self.score_threshold, self.nms_threshold, 50
+            )
+        finally:
+            cv2.utils.logging.setLogLevel(level)
+        self._input_size = (0, 0)
+
+    def describe(self) -> str:
+        return f"YuNet at {self.detect_width} px wide, score >= {self.score_threshold}, {YUNET_MODEL.describe()}"
+
+    def largest(self, frame: np.ndarray) -> Box | None:
+        import cv2
+
+        height, width = frame.shape[:2]
+        image = cv2.cvtColor(frame, cv2.COLOR_GRAY2BGR) if frame.ndim == 2 else frame
+        scale = min(1.0, self.detect_width / width)
+        if scale < 1.0:
+            image = cv2.resize(image, (round(width * scale), round(height * scale)), interpolation=cv2.INTER_AREA)
+        size = (image.shape[1], image.shape[0])
+        if size != self._input_size:
+            self._net.setInputSize(size)
+            self._input_size = size
+        _, faces = self._net.detect(image)
+        if faces is None or len(faces) == 0:
+            return None
+        x, y, w, h = (float(v) / scale for v in max(faces, key=lambda face: float(face[2]) * float(face[3]))[:4])
+        # a face filling the frame is boxed past its edges: the box is cut to the frame
+        x1, y1 = max(0, round(x)), max(0, round(y))
+        x2, y2 = min(width, round(x + w)), min(height, round(y + h))
+        if x2 - x1 < 1 or y2 - y1 < 1:
+            return None
+        return x1, y1, x2 - x1, y2 - y1
+
+
+def face_detector(
+    name: str = "yunet",
+    *,
+    scale_factor: float = 1.1,
+    min_neighbors: int = 5,
+    min_face_size: int = 50,
+    score_threshold: float = 0.6,
+    detect_width: int = 320,
+) -> FaceFinder:
+    """The face detector ``name`` ("yunet" or "haar") with its options; the others are not used."""
+    one_of("vision", "face_detector", name, FACE_DETECTORS)
+    if name == "haar":
+        return HaarFaceDetector(scale_factor, min_neighbors, min_face_size)
+    return YuNetFaceDetector(score_threshold, detect_width=detect_width)

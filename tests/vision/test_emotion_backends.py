@@ -5,7 +5,11 @@ The light model is the real one (fer's quantized model through LiteRT). DeepFace
 cannot be downloaded here, so the DeepFace tests run DeepFace and ONNX Runtime on a stand-in ONNX
 file with the real model's layers and shapes and random weights, biased to answer "surprise":
 they prove the wiring (weights check, loading, warming, detection, label mapping), not accuracy.
+The stand-in is not the pinned file: the tests that load it pin its own SHA-256 in the real
+one's place (``standin_pinned``); the others show that an unpinned file is refused.
 """
+
+import dataclasses
 
 import cv2
 import numpy as np
@@ -15,10 +19,11 @@ from skimage import data
 from protocol.messages import Emotion
 from services.common.options import OptionError
 from services.learner import emotion_score
+from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.hardware import CameraEmotionSensor
 from services.vision.backends.imagefile import ImageFileEmotionSensor
-from services.common.model_files import ModelMissing
+from services.common.model_files import ModelMissing, file_sha256
 from services.vision.backends.light import LightEmotionModel
 from services.vision.backends.models import choose_model
 from services.vision.standin import write_standin_emotion_onnx
@@ -48,6 +53,14 @@ def deepface_standin_home(tmp_path_factory):
 
 
 @pytest.fixture
+def standin_pinned(monkeypatch, deepface_standin_home):
+    """The stand-in's own SHA-256 pinned in place of the real weights' (only for this test)."""
+    standin = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(weights_path(deepface_standin_home)))
+    monkeypatch.setattr(deepface_model, "WEIGHTS", standin)
+    return deepface_standin_home
+
+
+@pytest.fixture
 def isolated_deepface_env(monkeypatch, tmp_path):
     # deepface is pointed at its home through the environment; keep the test's changes to it
     monkeypatch.setenv("DEEPFACE_HOME", str(tmp_path / "default_home"))
@@ -62,8 +75,9 @@ def test_light_model_reads_a_smile(light_model, photos):
 
 
 def test_light_model_scores_sum_to_one_on_the_face(light_model, photos):
-    gray = cv2.cvtColor(cv2.imread(str(photos / "1_face.png")), cv2.COLOR_BGR2GRAY)
-    box = light_model.detector.largest(gray)
+    frame = cv2.imread(str(photos / "1_face.png"))
+    gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    box = light_model.detector.largest(frame)
     assert box is not None and box[2] >= 50
     emotion, scores = light_model.classify_face(light_model.face_input(gray, box))
     assert emotion is Emotion.HAPPY
@@ -126,18 +140,37 @@ def test_deepface_without_weights_says_what_to_do(isolated_deepface_env, tmp_pat
     assert 'model = "light"' in str(error.value)
 
 
-def test_deepface_wiring_with_standin_weights(isolated_deepface_env, deepface_standin_home, photos):
+def test_deepface_wiring_with_standin_weights(isolated_deepface_env, standin_pinned, photos):
     """Wiring, not accuracy: the stand-in answers "surprise" for every face it is given."""
-    model = DeepFaceEmotionModel(deepface_home=str(deepface_standin_home))
+    model = DeepFaceEmotionModel(deepface_home=str(standin_pinned))
     model.load()
     assert model.analyze(cv2.imread(str(photos / "1_face.png"))) is Emotion.SURPRISE
     assert model.analyze(cv2.imread(str(photos / "2_no_face.png"))) is Emotion.NO_FACE
 
 
-def test_auto_picks_deepface_when_its_weights_are_there(isolated_deepface_env, deepface_standin_home, photos):
-    with ImageFileEmotionSensor(path=str(photos), deepface_home=str(deepface_standin_home)) as sensor:
+def test_deepface_weights_that_are_not_the_pinned_file_are_refused_in_one_line(
+    isolated_deepface_env, deepface_standin_home
+):
+    model = DeepFaceEmotionModel(deepface_home=str(deepface_standin_home))
+    with pytest.raises(ModelMissing) as error:
+        model.load()
+    message = str(error.value)
+    assert "\n" not in message
+    assert message.startswith(
+        f"vision: DeepFace's emotion weights (facial_expression_model_weights.onnx): "
+        f"{weights_path(deepface_standin_home)} is not the pinned model (SHA-256 "
+    )
+    assert "expected 2131942f16003c51..." in message
+    # auto does not pick a file that is not the pinned one, and says why
+    model, reason = choose_model("auto", deepface_home=str(deepface_standin_home))
+    assert model.name == "light" and reason.startswith("auto: vision: DeepFace's emotion weights")
+    assert "is not the pinned model" in reason
+
+
+def test_auto_picks_deepface_when_its_weights_are_there(isolated_deepface_env, standin_pinned, photos):
+    with ImageFileEmotionSensor(path=str(photos), deepface_home=str(standin_pinned)) as sensor:
         assert sensor.model.name == "deepface"
-        assert str(weights_path(deepface_standin_home)) in sensor.model_reason
+        assert str(weights_path(standin_pinned)) in sensor.model_reason
         assert sensor.emotion(1, timeout=30.0) is Emotion.SURPRISE
 
 
@@ -164,24 +197,58 @@ def test_bad_options_are_named(tmp_path, make, option):
         make(tmp_path)
 
 
-def test_manami_vision_check_says_which_model_and_why(isolated_deepface_env, deepface_standin_home, tmp_path, capsys):
+def test_manami_vision_check_says_which_model_and_why(isolated_deepface_env, standin_pinned, tmp_path, capsys):
     from services.cli import main
 
-    assert main(["vision", "check", "--home", str(deepface_standin_home)]) == 0
+    assert main(["vision", "check", "--home", str(standin_pinned)]) == 0
     out = capsys.readouterr().out
-    assert "uses the DeepFace" in out and str(weights_path(deepface_standin_home)) in out
+    assert "uses the DeepFace" in out and str(weights_path(standin_pinned)) in out
     assert main(["vision", "check", "--home", str(tmp_path / "empty")]) == 0
     out = capsys.readouterr().out
     assert "uses the light model" in out and "manami vision fetch-weights" in out
 
 
-def test_fetch_weights_leaves_a_file_that_is_there(isolated_deepface_env, deepface_standin_home, capsys):
+def test_fetch_weights_leaves_a_file_that_is_there_and_checks_it(
+    isolated_deepface_env, deepface_standin_home, monkeypatch, capsys
+):
     from services.cli import main
 
     before = weights_path(deepface_standin_home).read_bytes()
+    assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 1
+    assert "is not the pinned model" in capsys.readouterr().err
+    pinned = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(weights_path(deepface_standin_home)))
+    monkeypatch.setattr(deepface_model, "WEIGHTS", pinned)
     assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 0
-    assert "is there already" in capsys.readouterr().out
+    assert "is there already and is the pinned file" in capsys.readouterr().out
     assert weights_path(deepface_standin_home).read_bytes() == before
+
+
+def test_fetch_weights_refuses_a_download_that_is_not_the_pinned_file(
+    isolated_deepface_env, deepface_standin_home, tmp_path, capsys
+):
+    from services.cli import main
+
+    source = weights_path(deepface_standin_home)
+    home = tmp_path / "robot"
+    assert main(["vision", "fetch-weights", "--home", str(home), "--url", source.as_uri()]) == 1
+    err = capsys.readouterr().err
+    assert f"vision: the download failed: {source.as_uri()}: vision: DeepFace's emotion weights" in err
+    assert "is not the pinned model" in err and "copy facial_expression_model_weights.onnx" in err
+    assert list(weights_path(home).parent.iterdir()) == []  # neither the file nor a part of it is left
+
+
+def test_fetch_weights_tries_each_source_and_installs_the_pinned_file(
+    isolated_deepface_env, standin_pinned, tmp_path, capsys
+):
+    from services.cli import main
+
+    source = weights_path(standin_pinned)
+    home = tmp_path / "robot"
+    missing = (tmp_path / "no_such_file.onnx").as_uri()
+    assert main(["vision", "fetch-weights", "--home", str(home), "--url", missing, "--url", source.as_uri()]) == 0
+    assert f"{weights_path(home)} is ready" in capsys.readouterr().out
+    assert weights_path(home).read_bytes() == source.read_bytes()
+    assert [p.name for p in weights_path(home).parent.iterdir()] == ["facial_expression_model_weights.onnx"]
 
 
 def test_a_stuck_source_costs_each_step_its_timeout_and_never_more(photos):

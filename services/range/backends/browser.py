@@ -17,7 +17,7 @@ import time
 from protocol.bus import BusSettings
 from services.common.options import positive
 from services.vision.backends.browser import decode_jpeg
-from services.vision.faces import FaceDetector
+from services.vision.faces import HaarFaceDetector
 from services.web.feed import PageBackend
 
 #: the relative error the estimate is documented to, against the known case (README)
@@ -46,18 +46,17 @@ class BrowserDistanceSensor(PageBackend):
         self.face_width_cm = positive(owner, "face_width_cm", face_width_cm)
         self.fov_degrees = positive(owner, "fov_degrees", fov_degrees)
         self.frame_wait = positive(owner, "frame_wait", frame_wait)
-        self.detector = FaceDetector(min_face_size=min_face_size)
+        # the Haar cascade: face_width_cm is the width its box spans
+        self.detector = HaarFaceDetector(min_face_size=min_face_size)
         super().__init__(bus, robot, ("frame",))
 
     def distance_cm(self, step: int, timeout: float) -> float | None:
-        import cv2
-
         asked = time.monotonic()
         frame = self.feed.frame_after(asked, asked + min(timeout, self.frame_wait))
         image = None if frame is None else decode_jpeg(frame.jpeg)
         if image is None:
             return None
-        box = self.detector.largest(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY))
+        box = self.detector.largest(image)
         if box is None:
             return None
         return round(pinhole_distance_cm(box[2], image.shape[1], self.face_width_cm, self.fov_degrees), 1)

@@ -26,7 +26,7 @@ def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
 class BrowserEmotionSensor(FrameEmotionSensor):
     """Options (``[vision.options]``): the camera's ``model`` ("auto": DeepFace when its weights are
     there, else the light model), ``detector``, ``deepface_home``, ``light_model_path``, ``threads``,
-    and ``frame_wait`` (s, 2.0)."""
+    ``face_detector``, and ``frame_wait`` (s, 2.0)."""
 
     owner = "vision (browser)"
 
@@ -39,13 +39,14 @@ class BrowserEmotionSensor(FrameEmotionSensor):
         deepface_home: str | None = None,
         light_model_path: str | None = None,
         threads: int = 1,
+        face_detector: str = "yunet",
         frame_wait: float = FRAME_WAIT,
     ) -> None:
         self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
         self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self.frame_wait = float(frame_wait)
         self._asked = 0.0
-        super().__init__(model, detector, deepface_home, light_model_path, threads)
+        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector)
 
     def _open(self) -> None:
         self.feed.__enter__()

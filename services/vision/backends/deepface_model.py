@@ -16,9 +16,19 @@ import numpy as np
 
 from protocol.messages import Emotion
 from services.common.options import one_of
-from services.common.model_files import ModelMissing
+from services.common.model_files import ModelFile, ModelMissing
 
 WEIGHTS_FILE = "facial_expression_model_weights.onnx"
+#: DeepFace's ONNX emotion weights (5,947,004 bytes) as its v1.0 release and its Hugging Face copy
+#: serve them; checked when the model loads and when ``manami vision fetch-weights`` downloads them
+WEIGHTS = ModelFile(
+    name=f"vision: DeepFace's emotion weights ({WEIGHTS_FILE})",
+    package="",
+    member=WEIGHTS_FILE,
+    sha256="2131942f16003c515f6b1fb09827f9eef111048f033bcc477fbb71f0d446f2a9",
+    install=f"delete it and run `manami vision fetch-weights` on a machine that is online, or copy {WEIGHTS_FILE} "
+    'from one that has it; or set model = "light" in [vision.options]',
+)
 #: deepface detectors that need nothing beyond deepface's own dependencies
 DETECTORS = ("opencv", "retinaface", "yunet", "centerface", "skip")
 
@@ -70,11 +80,12 @@ class DeepFaceEmotionModel:
         self._deepface: Any = None
 
     def describe(self) -> str:
-        return f"DeepFace (emotion model {self.weights}, detector {self.detector}, ONNX Runtime)"
+        return f"DeepFace (emotion model {self.weights}, {WEIGHTS.describe()}, detector {self.detector}, ONNX Runtime)"
 
     def check_weights(self) -> None:
         if not self.weights.is_file():
             raise ModelMissing(missing_weights_message(self.weights))
+        WEIGHTS.verified(self.weights)
 
     def load(self) -> None:
         """Check the weights, build the model and run one whole analysis, so no step pays for it."""

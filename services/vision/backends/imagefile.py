@@ -17,7 +17,7 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
 
     Options (``[vision.options]``): ``path`` (required), ``loop`` (start again after the last
     image, true; else ``None`` after it), and the camera's model options: ``model``, ``detector``,
-    ``deepface_home``, ``light_model_path``, ``threads``.
+    ``deepface_home``, ``light_model_path``, ``threads``, ``face_detector``.
     """
 
     owner = "vision (images)"
@@ -31,6 +31,7 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
         deepface_home: str | None = None,
         light_model_path: str | None = None,
         threads: int = 1,
+        face_detector: str = "yunet",
     ) -> None:
         if not path:
             raise OptionError(f"{self.owner}: option 'path' must name an image or a folder of images")
@@ -45,7 +46,7 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
             raise OptionError(f"{self.owner}: option 'path': {path} has no images ({sorted(IMAGE_SUFFIXES)})")
         self.loop = bool(loop)
         self.position = 0
-        super().__init__(model, detector, deepface_home, light_model_path, threads)
+        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector)
 
     def _warm_frame(self) -> np.ndarray | None:
         return self._read(self.images[0])

@@ -1,7 +1,7 @@
 """Choosing the emotion model, and running it off the caller's thread with a deadline.
 
-``model = "auto"`` (the default) picks DeepFace when its weights are present and deepface is
-installed, else the light model, and says which it chose and why.
+``model = "auto"`` (the default) picks DeepFace when its weights are present (and the pinned file)
+and deepface is installed, else the light model, and says which it chose and why.
 """
 
 from __future__ import annotations
@@ -20,7 +20,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from protocol.messages import Emotion
+from services.common.model_files import ModelMissing
 from services.common.options import one_of
+from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.light import LightEmotionModel
 
@@ -47,21 +49,28 @@ def choose_model(
     deepface_home: str | None = None,
     light_model_path: str | None = None,
     threads: int = 1,
+    face_detector: str = "yunet",
 ) -> tuple[EmotionModel, str]:
     """The model and a sentence saying why it was chosen."""
     one_of("vision", "model", model, MODEL_CHOICES)
     if model == "deepface":
         return DeepFaceEmotionModel(detector, deepface_home), 'model = "deepface" in the config'
     if model == "light":
-        return LightEmotionModel(light_model_path, threads), 'model = "light" in the config'
+        light = LightEmotionModel(light_model_path, threads, face_detector=face_detector)
+        return light, 'model = "light" in the config'
     weights = weights_path(deepface_home)
     if not weights.is_file():
         reason = f"auto: DeepFace's weights are not at {weights} (`manami vision fetch-weights` gets them)"
     elif importlib.util.find_spec("deepface") is None:
         reason = "auto: deepface is not installed (pip install 'manami[robot]')"
     else:
-        return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
-    return LightEmotionModel(light_model_path, threads), reason
+        try:
+            deepface_model.WEIGHTS.verified(weights)
+        except ModelMissing as altered:
+            reason = f"auto: {altered}"
+        else:
+            return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
+    return LightEmotionModel(light_model_path, threads, face_detector=face_detector), reason
 
 
 class _AnalysisWorker:
@@ -109,7 +118,13 @@ class FrameEmotionSensor:
     owner = "vision"
 
     def __init__(
-        self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None, threads: int
+        self,
+        model: str,
+        detector: str,
+        deepface_home: str | None,
+        light_model_path: str | None,
+        threads: int,
+        face_detector: str = "yunet",
     ) -> None:
         self.model, self.model_reason = choose_model(
             model,
@@ -117,6 +132,7 @@ class FrameEmotionSensor:
             deepface_home=deepface_home,
             light_model_path=light_model_path,
             threads=threads,
+            face_detector=face_detector,
         )
         self._worker: _AnalysisWorker | None = None
         self._pending: concurrent.futures.Future[Any] | None = None
