@@ -92,6 +92,9 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
         [str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"], cwd=tmp_path, env=env
     ).stdout
     assert str(ROOT) not in where and str(fresh) in where
+    # the YuNet face detector's model is the wheel's package data, the pinned file
+    yunet = "from services.vision.faces import YUNET_MODEL; print(YUNET_MODEL.verified())"
+    assert str(fresh) in _run([str(python), "-c", yunet], cwd=tmp_path, env=env).stdout
 
     empty = tmp_path / "empty"
     empty.mkdir()
