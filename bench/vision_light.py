@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         f"(answer: {emotion}); target <= {TARGET_MS} ms: {'met' if p95 <= TARGET_MS else 'MISSED'}"
     )
     print(
-        f"face detection (Haar, 512x512 grey, not in the figure above): median {statistics.median(detect) * 1000:.1f} ms"
+        f"face detection ({model.detector.name}, 512x512 grey, not in the figure above): "
+        f"median {statistics.median(detect) * 1000:.1f} ms (face and emotion per frame: bench.vision_faces)"
     )
     return 0 if p95 <= TARGET_MS else 1
 
