@@ -25,7 +25,7 @@ from services.vision.backends.hardware import CameraEmotionSensor
 from services.vision.backends.imagefile import ImageFileEmotionSensor
 from services.common.model_files import ModelMissing, file_sha256
 from services.vision.backends.light import LightEmotionModel
-from services.vision.backends.models import choose_model
+from services.vision.backends.models import choose_model, combined_emotion
 from services.vision.standin import write_standin_emotion_onnx
 
 
@@ -83,6 +83,11 @@ def test_light_model_scores_sum_to_one_on_the_face(light_model, photos):
     assert emotion is Emotion.HAPPY
     assert scores.sum() == pytest.approx(1.0, abs=0.02)
     assert scores.max() > 0.9
+    probabilities = light_model.probabilities(frame)
+    assert set(probabilities) == set(Emotion) - {Emotion.NO_FACE}
+    assert max(probabilities, key=probabilities.get) is Emotion.HAPPY
+    assert probabilities[Emotion.HAPPY] == pytest.approx(scores.max())
+    assert light_model.probabilities(cv2.imread(str(photos / "2_no_face.png"))) is None
 
 
 def test_no_face_gives_not_detected(light_model, photos):
@@ -106,15 +111,29 @@ def test_camera_through_opencv_capture(photos, tmp_path):
     # OpenCV's VideoCapture opens an image sequence the way it opens a camera; frame 0 warms up
     for i, name in enumerate(["2_no_face.png", "1_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
-    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light") as camera:
+    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frames=1) as camera:
         assert [camera.emotion(s, timeout=10.0) for s in range(3)] == [Emotion.HAPPY, Emotion.NO_FACE, Emotion.HAPPY]
         assert camera.emotion(4, timeout=10.0) is None  # the sequence is over: no frame
+
+
+def test_camera_reads_three_frames_a_step_and_combines_them(photos, tmp_path):
+    # frame 0 warms up; step 1 sees face, none, face; step 2 no face three times; then the sequence is over
+    sequence = ["1_face.png", "1_face.png", "2_no_face.png", "1_face.png"] + ["2_no_face.png"] * 3
+    for i, name in enumerate(sequence):
+        (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
+    with CameraEmotionSensor(
+        device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frame_gap=0.0
+    ) as camera:
+        assert camera.frames == 3  # the camera's default
+        assert camera.emotion(1, timeout=10.0) is Emotion.HAPPY  # the frame without a face does not vote
+        assert camera.emotion(2, timeout=10.0) is Emotion.NO_FACE
+        assert camera.emotion(3, timeout=10.0) is None
 
 
 def test_flushed_frames_are_not_analysed(photos, tmp_path):
     for i, name in enumerate(["1_face.png", "2_no_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
-    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=2, model="light") as camera:
+    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=2, model="light", frames=1) as camera:
         assert camera.emotion(1, timeout=10.0) is Emotion.HAPPY
 
 
@@ -146,6 +165,10 @@ def test_deepface_wiring_with_standin_weights(isolated_deepface_env, standin_pin
     model.load()
     assert model.analyze(cv2.imread(str(photos / "1_face.png"))) is Emotion.SURPRISE
     assert model.analyze(cv2.imread(str(photos / "2_no_face.png"))) is Emotion.NO_FACE
+    probabilities = model.probabilities(cv2.imread(str(photos / "1_face.png")))
+    assert set(probabilities) == set(Emotion) - {Emotion.NO_FACE}  # DeepFace's seven labels, as fractions
+    assert max(probabilities, key=probabilities.get) is Emotion.SURPRISE
+    assert sum(probabilities.values()) == pytest.approx(1.0)
 
 
 def test_deepface_weights_that_are_not_the_pinned_file_are_refused_in_one_line(
@@ -189,6 +212,8 @@ def test_auto_falls_back_to_the_light_model_and_says_why(isolated_deepface_env, 
         (lambda p: CameraEmotionSensor(model="huge"), "'model'"),
         (lambda p: CameraEmotionSensor(model="deepface", detector="mtcnn"), "'detector'"),
         (lambda p: CameraEmotionSensor(width=0, model="light"), "'width'"),
+        (lambda p: CameraEmotionSensor(frames=0, model="light"), "'frames'"),
+        (lambda p: CameraEmotionSensor(frame_gap=-1.0, model="light"), "'frame_gap'"),
         (lambda p: LightEmotionModel(model_path=str(p / "x.tflite")), "'model_path'"),
     ],
 )
@@ -276,3 +301,21 @@ def test_a_stuck_source_costs_each_step_its_timeout_and_never_more(photos):
         unstuck.set()
         assert sensor.emotion(3, timeout=10.0) is Emotion.HAPPY
         assert sensor.images_read == 2  # step 1's late read and step 3's: nothing was queued for step 2
+
+
+H, S, N = Emotion.HAPPY, Emotion.SAD, Emotion.NEUTRAL
+
+
+@pytest.mark.parametrize(
+    ("readings", "expected"),
+    [
+        ([{H: 0.6, S: 0.4}, None, {H: 0.2, S: 0.8}], S),  # means: happy 0.4, sad 0.6; no face: no vote
+        # the mean of the probabilities, not a majority of the frames: happy 0.6 against sad 0.4
+        ([{H: 0.9, S: 0.1}, {H: 0.45, S: 0.55}, {H: 0.45, S: 0.55}], H),
+        ([{N: 1.0}], N),
+        ([None, None, None], Emotion.NO_FACE),
+        ([{H: 0.5, S: 0.5}], S),  # a tie: sad comes first in Emotion
+    ],
+)
+def test_combined_emotion_is_the_largest_mean_probability(readings, expected):
+    assert combined_emotion(readings) is expected

@@ -26,7 +26,8 @@ def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
 class BrowserEmotionSensor(FrameEmotionSensor):
     """Options (``[vision.options]``): the camera's ``model`` ("auto": DeepFace when its weights are
     there, else the light model), ``detector``, ``deepface_home``, ``light_model_path``, ``threads``,
-    ``face_detector``, and ``frame_wait`` (s, 2.0)."""
+    ``face_detector``, ``frames`` (1: frames read per step, their emotion combined), ``frame_gap`` (s, 0.1)
+    and ``frame_wait`` (s, 2.0)."""
 
     owner = "vision (browser)"
 
@@ -40,13 +41,15 @@ class BrowserEmotionSensor(FrameEmotionSensor):
         light_model_path: str | None = None,
         threads: int = 1,
         face_detector: str = "yunet",
+        frames: int = 1,
+        frame_gap: float = 0.1,
         frame_wait: float = FRAME_WAIT,
     ) -> None:
         self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
         self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
         self.frame_wait = float(frame_wait)
         self._asked = 0.0
-        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector)
+        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector, frames, frame_gap)
 
     def _open(self) -> None:
         self.feed.__enter__()
@@ -60,6 +63,7 @@ class BrowserEmotionSensor(FrameEmotionSensor):
 
     def _frame(self) -> np.ndarray | None:
         frame = self.feed.frame_after(self._asked, time.monotonic() + self.frame_wait)
+        self._asked = time.monotonic()  # a step's next frame is one heard after this one
         return None if frame is None else decode_jpeg(frame.jpeg)
 
     def emotion(self, step: int, timeout: float) -> Emotion | None:

@@ -102,7 +102,7 @@ class DeepFaceEmotionModel:
             warm, actions=("emotion",), detector_backend=self.detector, enforce_detection=False, silent=True
         )
 
-    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+    def _largest_face(self, frame_bgr: np.ndarray) -> dict[str, Any] | None:
         if self._deepface is None:
             raise RuntimeError("vision: the DeepFace model is not loaded")
         from deepface.modules.exceptions import FaceNotDetected
@@ -112,6 +112,17 @@ class DeepFaceEmotionModel:
                 frame_bgr, actions=("emotion",), detector_backend=self.detector, enforce_detection=True, silent=True
             )
         except FaceNotDetected:
-            return Emotion.NO_FACE
-        largest = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])
-        return Emotion(largest["dominant_emotion"])
+            return None
+        largest: dict[str, Any] = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])
+        return largest
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+        face = self._largest_face(frame_bgr)
+        return Emotion.NO_FACE if face is None else Emotion(face["dominant_emotion"])
+
+    def probabilities(self, frame_bgr: np.ndarray) -> dict[Emotion, float] | None:
+        """DeepFace's probability of each emotion (it gives percentages) for the largest face; ``None``: no face."""
+        face = self._largest_face(frame_bgr)
+        if face is None:
+            return None
+        return {Emotion(label): float(percent) / 100.0 for label, percent in face["emotion"].items()}

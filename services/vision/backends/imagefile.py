@@ -17,7 +17,8 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
 
     Options (``[vision.options]``): ``path`` (required), ``loop`` (start again after the last
     image, true; else ``None`` after it), and the camera's model options: ``model``, ``detector``,
-    ``deepface_home``, ``light_model_path``, ``threads``, ``face_detector``.
+    ``deepface_home``, ``light_model_path``, ``threads``, ``face_detector``, ``frames`` (images read
+    per step, their emotion combined: 1) and ``frame_gap`` (s, 0.1).
     """
 
     owner = "vision (images)"
@@ -32,6 +33,8 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
         light_model_path: str | None = None,
         threads: int = 1,
         face_detector: str = "yunet",
+        frames: int = 1,
+        frame_gap: float = 0.1,
     ) -> None:
         if not path:
             raise OptionError(f"{self.owner}: option 'path' must name an image or a folder of images")
@@ -46,7 +49,7 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
             raise OptionError(f"{self.owner}: option 'path': {path} has no images ({sorted(IMAGE_SUFFIXES)})")
         self.loop = bool(loop)
         self.position = 0
-        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector)
+        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector, frames, frame_gap)
 
     def _warm_frame(self) -> np.ndarray | None:
         return self._read(self.images[0])

@@ -140,11 +140,22 @@ class LightEmotionModel:
         scores = np.array(self._interpreter.get_tensor(self._output["index"])[0], dtype=np.float64)
         return FER_EMOTION_ORDER[int(np.argmax(scores))], scores
 
-    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+    def _face_scores(self, frame_bgr: np.ndarray) -> tuple[Emotion, np.ndarray] | None:
         import cv2
 
         box = self.detector.largest(frame_bgr)
         if box is None:
-            return Emotion.NO_FACE
+            return None
         gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-        return self.classify_face(self.face_input(gray, box))[0]
+        return self.classify_face(self.face_input(gray, box))
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+        found = self._face_scores(frame_bgr)
+        return Emotion.NO_FACE if found is None else found[0]
+
+    def probabilities(self, frame_bgr: np.ndarray) -> dict[Emotion, float] | None:
+        """The model's probability of each emotion for the largest face; ``None``: no face."""
+        found = self._face_scores(frame_bgr)
+        if found is None:
+            return None
+        return {emotion: float(p) for emotion, p in zip(FER_EMOTION_ORDER, found[1], strict=True)}

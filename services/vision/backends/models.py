@@ -21,7 +21,7 @@ import numpy as np
 
 from protocol.messages import Emotion
 from services.common.model_files import ModelMissing
-from services.common.options import one_of
+from services.common.options import at_least, one_of, whole
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.light import LightEmotionModel
@@ -40,6 +40,20 @@ class EmotionModel(Protocol):
     def load(self) -> None: ...
 
     def analyze(self, frame_bgr: np.ndarray) -> Emotion: ...
+
+    def probabilities(self, frame_bgr: np.ndarray) -> dict[Emotion, float] | None: ...
+
+
+def combined_emotion(readings: list[dict[Emotion, float] | None]) -> Emotion:
+    """The emotion of several frames: the largest mean probability over the frames that show a face
+    (a frame without one does not vote: a child turning away for a moment is still there);
+    ``no_face`` when none does. A tie goes to the emotion first in ``protocol.messages.Emotion``."""
+    faces = [reading for reading in readings if reading is not None]
+    if not faces:
+        return Emotion.NO_FACE
+    emotions = [emotion for emotion in Emotion if emotion is not Emotion.NO_FACE]
+    means = [sum(reading.get(emotion, 0.0) for reading in faces) / len(faces) for emotion in emotions]
+    return emotions[int(np.argmax(means))]
 
 
 def choose_model(
@@ -113,6 +127,8 @@ class FrameEmotionSensor:
     entering loads the model and analyses one frame from the source, so the first step is warm.
     Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
     step at most its timeout; while an analysis is still running no other is queued behind it.
+    Options ``frames`` (1) and ``frame_gap`` (s, 0.1): a step reads that many frames that far
+    apart and gives their combined emotion (``combined_emotion``); one frame gives its own.
     """
 
     owner = "vision"
@@ -125,7 +141,11 @@ class FrameEmotionSensor:
         light_model_path: str | None,
         threads: int,
         face_detector: str = "yunet",
+        frames: int = 1,
+        frame_gap: float = 0.1,
     ) -> None:
+        self.frames = whole(self.owner, "frames", frames)
+        self.frame_gap = at_least(self.owner, "frame_gap", frame_gap, 0.0)
         self.model, self.model_reason = choose_model(
             model,
             detector=detector,
@@ -199,11 +219,29 @@ class FrameEmotionSensor:
         self._close()
 
     def _take_and_analyze(self, step: int) -> Emotion | None:
-        frame = self._frame()
-        if frame is None:
+        if self.frames == 1:
+            frame = self._frame()
+            if frame is None:
+                log.warning("%s: step %d: no frame", self.owner, step)
+                return None
+            return self.model.analyze(frame)
+        # several frames frame_gap apart, their probabilities combined (combined_emotion)
+        readings: list[dict[Emotion, float] | None] = []
+        for taken in range(self.frames):
+            if taken and self._cancelled_within(self.frame_gap):
+                return None
+            frame = self._frame()
+            if frame is None:
+                break  # the source ran out: what was read so far counts
+            readings.append(self.model.probabilities(frame))
+        if not readings:
             log.warning("%s: step %d: no frame", self.owner, step)
             return None
-        return self.model.analyze(frame)
+        return combined_emotion(readings)
+
+    def _cancelled_within(self, seconds: float) -> bool:
+        done, _ = concurrent.futures.wait([self._cancelled], seconds)
+        return bool(done)
 
     def emotion(self, step: int, timeout: float) -> Emotion | None:
         if self._worker is None:
