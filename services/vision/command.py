@@ -9,7 +9,7 @@ import sys
 import urllib.request
 from pathlib import Path
 
-from services.common.model_files import ModelMissing
+from services.common.model_files import ModelMissing, file_sha256
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import WEIGHTS_FILE, weights_path
 
@@ -67,11 +67,16 @@ def fetch_weights(home: str | None, urls: list[str] | None = None) -> int:
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(target.name + ".part")  # never at the model's path until its hash is right
     failures = []
+    pinned = deepface_model.WEIGHTS.sha256
     for url in urls or _default_urls():
         try:
             _download(url, partial)
-            deepface_model.WEIGHTS.verified(partial)
-        except (OSError, ValueError, ModelMissing) as exc:
+            found = file_sha256(partial)
+            if found != pinned:
+                raise ValueError(
+                    f"it sent a file that is not the pinned one (SHA-256 {found[:16]}..., expected {pinned[:16]}...)"
+                )
+        except (OSError, ValueError) as exc:
             failures.append(f"{url}: {exc}")
             with contextlib.suppress(FileNotFoundError):
                 partial.unlink()

@@ -257,8 +257,12 @@ def test_fetch_weights_refuses_a_download_that_is_not_the_pinned_file(
     home = tmp_path / "robot"
     assert main(["vision", "fetch-weights", "--home", str(home), "--url", source.as_uri()]) == 1
     err = capsys.readouterr().err
-    assert f"vision: the download failed: {source.as_uri()}: vision: DeepFace's emotion weights" in err
-    assert "is not the pinned model" in err and "copy facial_expression_model_weights.onnx" in err
+    found = file_sha256(source)
+    assert (
+        f"vision: the download failed: {source.as_uri()}: it sent a file that is not the pinned one "
+        f"(SHA-256 {found[:16]}..., expected 2131942f16003c51...)\n" in err
+    )
+    assert "copy facial_expression_model_weights.onnx from a machine that has it" in err
     assert list(weights_path(home).parent.iterdir()) == []  # neither the file nor a part of it is left
 
 
