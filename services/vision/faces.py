@@ -3,9 +3,12 @@
 YuNet (``cv2.FaceDetectorYN``, the 2023mar model of the OpenCV model zoo, MIT licence, 232 kB) is
 package data (``services/vision/models/``, with its licence beside it); it finds faces that fill the
 frame, faces ~1/10 of it wide (a child at 2 m), faces tilted 30 degrees, in dim, noisy and
-JPEG-compressed frames, where the cascade misses the first three (tests/vision/test_faces.py). It
-runs on the frame scaled down to ``detect_width`` pixels: 4-6 ms a frame on the robot's CPU, and a
-face that fills a 640 x 480 frame falls within the 10-300 px faces it was trained on.
+JPEG-compressed frames and from a 320 x 240 camera, where the cascade misses one of the two faces
+filling the frame, all four tilted ones and one of two at 2 m from the small camera
+(tests/vision/test_faces.py). It
+runs on the frame scaled down to ``detect_width`` pixels: 4-6 ms a frame on the 2-core development
+VM (``python -m bench.vision_faces``), and a face that fills a 640 x 480 frame falls within the
+10-300 px faces it was trained on.
 
 The Haar cascade is the file that ships inside OpenCV (``cv2/data``), pinned by its hash too.
 """
@@ -21,8 +24,8 @@ from services.common.options import OptionError, at_least, between, one_of, whol
 
 Box = tuple[int, int, int, int]  # x, y, width, height
 
-#: the model zoo's face_detection_yunet_2023mar.onnx; its SHA-256 is the one the zoo's Git LFS
-#: pointer records (opencv/opencv_zoo, models/face_detection_yunet/)
+#: the model zoo's face_detection_yunet_2023mar.onnx (opencv/opencv_zoo, models/face_detection_yunet/,
+#: MIT, Shiqi Yu): its SHA-256 is the one the zoo's Git LFS pointer for it records
 YUNET_MODEL = ModelFile(
     name="vision: the YuNet face detector (face_detection_yunet_2023mar.onnx)",
     package="services.vision",

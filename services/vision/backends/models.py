@@ -25,6 +25,7 @@ from services.common.options import at_least, one_of, whole
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.light import LightEmotionModel
+from services.vision.faces import FACE_DETECTORS
 
 log = logging.getLogger(__name__)
 
@@ -144,6 +145,7 @@ class FrameEmotionSensor:
         frames: int = 1,
         frame_gap: float = 0.1,
     ) -> None:
+        one_of(self.owner, "face_detector", face_detector, FACE_DETECTORS)  # also when DeepFace is chosen
         self.frames = whole(self.owner, "frames", frames)
         self.frame_gap = at_least(self.owner, "frame_gap", frame_gap, 0.0)
         self.model, self.model_reason = choose_model(
