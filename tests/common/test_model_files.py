@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from services.common.model_files import ModelFile, ModelMissing, file_sha256
+from services.vision.backends.deepface_model import HAAR_EYE_CASCADE
 from services.vision.backends.light import FER_MODEL
 from services.vision.faces import HAAR_CASCADE, YUNET_MODEL
 
@@ -92,8 +93,14 @@ def test_a_missing_member_of_an_installed_package_names_where_it_was_looked_for(
             (900_000, 1_000_000),
             "vision: OpenCV's Haar face cascade (haarcascade_frontalface_default.xml) (sha256 0f7d4527844e)",
         ),
+        (
+            HAAR_EYE_CASCADE,
+            "haarcascade_eye.xml",
+            (300_000, 400_000),
+            "vision: OpenCV's Haar eye cascade (haarcascade_eye.xml, DeepFace's opencv detector) (sha256 71cc64fc305a)",
+        ),
     ],
-    ids=["fer", "yunet", "haar"],
+    ids=["fer", "yunet", "haar", "haar-eye"],
 )
 def test_each_installed_model_file_is_the_pinned_one(
     pinned: ModelFile, name: str, size: tuple[int, int], description: str

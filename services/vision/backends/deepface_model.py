@@ -17,6 +17,7 @@ import numpy as np
 from protocol.messages import Emotion
 from services.common.options import one_of
 from services.common.model_files import ModelFile, ModelMissing
+from services.vision.faces import HAAR_CASCADE
 
 WEIGHTS_FILE = "facial_expression_model_weights.onnx"
 #: DeepFace's ONNX emotion weights (5,947,004 bytes) as its v1.0 release and its Hugging Face copy
@@ -29,7 +30,16 @@ WEIGHTS = ModelFile(
     install=f"delete it and run `manami vision fetch-weights` on a machine that is online, or copy {WEIGHTS_FILE} "
     'from one that has it; or set model = "light" in [vision.options]',
 )
-#: deepface detectors that need nothing beyond deepface's own dependencies
+#: the eye cascade DeepFace's "opencv" detector loads beside the face one, from OpenCV's wheel
+HAAR_EYE_CASCADE = ModelFile(
+    name="vision: OpenCV's Haar eye cascade (haarcascade_eye.xml, DeepFace's opencv detector)",
+    package="cv2.data",
+    member="haarcascade_eye.xml",
+    sha256="71cc64fc305a355dc60067880f6fbbd43dd155bd63ee3844661a1bda34b2fd8c",
+    install="it ships with OpenCV: pip install 'manami[robot]' (opencv-contrib-python-headless)",
+)
+#: deepface detectors that need nothing beyond deepface's own dependencies ("opencv": OpenCV's
+#: cascades, pinned here; the others download their weights the first time they are used)
 DETECTORS = ("opencv", "retinaface", "yunet", "centerface", "skip")
 
 
@@ -90,6 +100,10 @@ class DeepFaceEmotionModel:
     def load(self) -> None:
         """Check the weights, build the model and run one whole analysis, so no step pays for it."""
         self.check_weights()
+        if self.detector == "opencv":
+            # DeepFace reads them from cv2/data (and downloads them when they are not there)
+            HAAR_CASCADE.verified()
+            HAAR_EYE_CASCADE.verified()
         deepface = _use_deepface(self.home)
         try:
             deepface.build_model(task="facial_attribute", model_name="Emotion")
