@@ -31,7 +31,7 @@ import numpy as np
 
 Box = tuple[int, int, int, int]  # x, y, width, height
 
-#: each portrait's face box in the photograph (pixels, measured by eye with both detectors' boxes)
+#: each portrait's face box in the photograph (pixels: YuNet's box on it, checked by eye)
 PORTRAIT_FACES: dict[str, Box] = {"astronaut": (178, 62, 90, 112), "grace_hopper": (182, 120, 170, 212)}
 FACELESS = ("coffee", "rocket", "chelsea", "brick", "coins")
 CONDITIONS = ("near", "far", "tilt+30", "tilt-30", "dim", "noisy", "jpeg30", "320x240", "far 320x240")
