@@ -16,10 +16,30 @@ import numpy as np
 
 from protocol.messages import Emotion
 from services.common.options import one_of
-from services.common.model_files import ModelMissing
+from services.common.model_files import ModelFile, ModelMissing
+from services.vision.faces import HAAR_CASCADE
 
 WEIGHTS_FILE = "facial_expression_model_weights.onnx"
-#: deepface detectors that need nothing beyond deepface's own dependencies
+#: DeepFace's ONNX emotion weights (5,947,004 bytes) as its v1.0 release and its Hugging Face copy
+#: serve them; checked when the model loads and when ``manami vision fetch-weights`` downloads them
+WEIGHTS = ModelFile(
+    name=f"vision: DeepFace's emotion weights ({WEIGHTS_FILE})",
+    package="",
+    member=WEIGHTS_FILE,
+    sha256="2131942f16003c515f6b1fb09827f9eef111048f033bcc477fbb71f0d446f2a9",
+    install=f"delete it and run `manami vision fetch-weights` on a machine that is online, or copy {WEIGHTS_FILE} "
+    'from one that has it; or set model = "light" in [vision.options]',
+)
+#: the eye cascade DeepFace's "opencv" detector loads beside the face one, from OpenCV's wheel
+HAAR_EYE_CASCADE = ModelFile(
+    name="vision: OpenCV's Haar eye cascade (haarcascade_eye.xml, DeepFace's opencv detector)",
+    package="cv2.data",
+    member="haarcascade_eye.xml",
+    sha256="71cc64fc305a355dc60067880f6fbbd43dd155bd63ee3844661a1bda34b2fd8c",
+    install="it ships with OpenCV: pip install 'manami[robot]' (opencv-contrib-python-headless)",
+)
+#: deepface detectors that need nothing beyond deepface's own dependencies ("opencv": OpenCV's
+#: cascades, pinned here; the others download their weights the first time they are used)
 DETECTORS = ("opencv", "retinaface", "yunet", "centerface", "skip")
 
 
@@ -70,15 +90,20 @@ class DeepFaceEmotionModel:
         self._deepface: Any = None
 
     def describe(self) -> str:
-        return f"DeepFace (emotion model {self.weights}, detector {self.detector}, ONNX Runtime)"
+        return f"DeepFace (emotion model {self.weights}, {WEIGHTS.describe()}, detector {self.detector}, ONNX Runtime)"
 
     def check_weights(self) -> None:
         if not self.weights.is_file():
             raise ModelMissing(missing_weights_message(self.weights))
+        WEIGHTS.verified(self.weights)
 
     def load(self) -> None:
         """Check the weights, build the model and run one whole analysis, so no step pays for it."""
         self.check_weights()
+        if self.detector == "opencv":
+            # DeepFace reads them from cv2/data (and downloads them when they are not there)
+            HAAR_CASCADE.verified()
+            HAAR_EYE_CASCADE.verified()
         deepface = _use_deepface(self.home)
         try:
             deepface.build_model(task="facial_attribute", model_name="Emotion")
@@ -91,7 +116,7 @@ class DeepFaceEmotionModel:
             warm, actions=("emotion",), detector_backend=self.detector, enforce_detection=False, silent=True
         )
 
-    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+    def _largest_face(self, frame_bgr: np.ndarray) -> dict[str, Any] | None:
         if self._deepface is None:
             raise RuntimeError("vision: the DeepFace model is not loaded")
         from deepface.modules.exceptions import FaceNotDetected
@@ -101,6 +126,17 @@ class DeepFaceEmotionModel:
                 frame_bgr, actions=("emotion",), detector_backend=self.detector, enforce_detection=True, silent=True
             )
         except FaceNotDetected:
-            return Emotion.NO_FACE
-        largest = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])
-        return Emotion(largest["dominant_emotion"])
+            return None
+        largest: dict[str, Any] = max(faces, key=lambda face: face["region"]["w"] * face["region"]["h"])
+        return largest
+
+    def analyze(self, frame_bgr: np.ndarray) -> Emotion:
+        face = self._largest_face(frame_bgr)
+        return Emotion.NO_FACE if face is None else Emotion(face["dominant_emotion"])
+
+    def probabilities(self, frame_bgr: np.ndarray) -> dict[Emotion, float] | None:
+        """DeepFace's probability of each emotion (it gives percentages) for the largest face; ``None``: no face."""
+        face = self._largest_face(frame_bgr)
+        if face is None:
+            return None
+        return {Emotion(label): float(percent) / 100.0 for label, percent in face["emotion"].items()}

@@ -1,7 +1,7 @@
 """Choosing the emotion model, and running it off the caller's thread with a deadline.
 
-``model = "auto"`` (the default) picks DeepFace when its weights are present and deepface is
-installed, else the light model, and says which it chose and why.
+``model = "auto"`` (the default) picks DeepFace when its weights are present (and the pinned file)
+and deepface is installed, else the light model, and says which it chose and why.
 """
 
 from __future__ import annotations
@@ -20,9 +20,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from protocol.messages import Emotion
-from services.common.options import one_of
+from services.common.model_files import ModelMissing
+from services.common.options import at_least, one_of, whole
+from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.light import LightEmotionModel
+from services.vision.faces import FACE_DETECTORS
 
 log = logging.getLogger(__name__)
 
@@ -39,6 +42,20 @@ class EmotionModel(Protocol):
 
     def analyze(self, frame_bgr: np.ndarray) -> Emotion: ...
 
+    def probabilities(self, frame_bgr: np.ndarray) -> dict[Emotion, float] | None: ...
+
+
+def combined_emotion(readings: list[dict[Emotion, float] | None]) -> Emotion:
+    """The emotion of several frames: the largest mean probability over the frames that show a face
+    (a frame without one does not vote: a child turning away for a moment is still there);
+    ``no_face`` when none does. A tie goes to the emotion first in ``protocol.messages.Emotion``."""
+    faces = [reading for reading in readings if reading is not None]
+    if not faces:
+        return Emotion.NO_FACE
+    emotions = [emotion for emotion in Emotion if emotion is not Emotion.NO_FACE]
+    means = [sum(reading.get(emotion, 0.0) for reading in faces) / len(faces) for emotion in emotions]
+    return emotions[int(np.argmax(means))]
+
 
 def choose_model(
     model: str = "auto",
@@ -47,21 +64,28 @@ def choose_model(
     deepface_home: str | None = None,
     light_model_path: str | None = None,
     threads: int = 1,
+    face_detector: str = "yunet",
 ) -> tuple[EmotionModel, str]:
     """The model and a sentence saying why it was chosen."""
     one_of("vision", "model", model, MODEL_CHOICES)
     if model == "deepface":
         return DeepFaceEmotionModel(detector, deepface_home), 'model = "deepface" in the config'
     if model == "light":
-        return LightEmotionModel(light_model_path, threads), 'model = "light" in the config'
+        light = LightEmotionModel(light_model_path, threads, face_detector=face_detector)
+        return light, 'model = "light" in the config'
     weights = weights_path(deepface_home)
     if not weights.is_file():
         reason = f"auto: DeepFace's weights are not at {weights} (`manami vision fetch-weights` gets them)"
     elif importlib.util.find_spec("deepface") is None:
         reason = "auto: deepface is not installed (pip install 'manami[robot]')"
     else:
-        return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
-    return LightEmotionModel(light_model_path, threads), reason
+        try:
+            deepface_model.WEIGHTS.verified(weights)
+        except ModelMissing as altered:
+            reason = f"auto: {altered}"
+        else:
+            return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
+    return LightEmotionModel(light_model_path, threads, face_detector=face_detector), reason
 
 
 class _AnalysisWorker:
@@ -104,19 +128,33 @@ class FrameEmotionSensor:
     entering loads the model and analyses one frame from the source, so the first step is warm.
     Frame taking and analysis run on one worker thread, so a slow model or a stuck camera costs a
     step at most its timeout; while an analysis is still running no other is queued behind it.
+    Options ``frames`` (1) and ``frame_gap`` (s, 0.1): a step reads that many frames that far
+    apart and gives their combined emotion (``combined_emotion``); one frame gives its own.
     """
 
     owner = "vision"
 
     def __init__(
-        self, model: str, detector: str, deepface_home: str | None, light_model_path: str | None, threads: int
+        self,
+        model: str,
+        detector: str,
+        deepface_home: str | None,
+        light_model_path: str | None,
+        threads: int,
+        face_detector: str = "yunet",
+        frames: int = 1,
+        frame_gap: float = 0.1,
     ) -> None:
+        one_of(self.owner, "face_detector", face_detector, FACE_DETECTORS)  # also when DeepFace is chosen
+        self.frames = whole(self.owner, "frames", frames)
+        self.frame_gap = at_least(self.owner, "frame_gap", frame_gap, 0.0)
         self.model, self.model_reason = choose_model(
             model,
             detector=detector,
             deepface_home=deepface_home,
             light_model_path=light_model_path,
             threads=threads,
+            face_detector=face_detector,
         )
         self._worker: _AnalysisWorker | None = None
         self._pending: concurrent.futures.Future[Any] | None = None
@@ -183,11 +221,29 @@ class FrameEmotionSensor:
         self._close()
 
     def _take_and_analyze(self, step: int) -> Emotion | None:
-        frame = self._frame()
-        if frame is None:
+        if self.frames == 1:
+            frame = self._frame()
+            if frame is None:
+                log.warning("%s: step %d: no frame", self.owner, step)
+                return None
+            return self.model.analyze(frame)
+        # several frames frame_gap apart, their probabilities combined (combined_emotion)
+        readings: list[dict[Emotion, float] | None] = []
+        for taken in range(self.frames):
+            if taken and self._cancelled_within(self.frame_gap):
+                return None
+            frame = self._frame()
+            if frame is None:
+                break  # the source ran out: what was read so far counts
+            readings.append(self.model.probabilities(frame))
+        if not readings:
             log.warning("%s: step %d: no frame", self.owner, step)
             return None
-        return self.model.analyze(frame)
+        return combined_emotion(readings)
+
+    def _cancelled_within(self, seconds: float) -> bool:
+        done, _ = concurrent.futures.wait([self._cancelled], seconds)
+        return bool(done)
 
     def emotion(self, step: int, timeout: float) -> Emotion | None:
         if self._worker is None:
