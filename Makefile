@@ -2,7 +2,8 @@
 # make test: set up the whole test set (dev, bus-tools, experiments, security, robot), lint, type-check and
 # run all tests.
 # make check: lint and the tests that start no process (the fast tier, about two minutes).
-# make lock: refresh uv.lock (every dependency, with hashes) on purpose; review its diff (README: "Upgrading a dependency").
+# make docs: build the manual (docs/, mkdocs.yml) as a website into site/; make test builds it with --strict too.
+# make lock: refresh uv.lock (every dependency, with hashes) on purpose; review its diff (docs/development.md: "Upgrading a dependency").
 # make image: build the container image for amd64 and arm64 with podman and run the robot in it (slow; as root).
 PYTHON ?= python3
 VENV ?= .venv
@@ -15,7 +16,7 @@ PYTEST_ARGS ?=
 PACKAGE ?=
 IMAGE_ARGS ?=
 
-.PHONY: setup test check lint lock demo bench image clean
+.PHONY: setup test check lint docs lock demo bench image clean
 
 setup: $(STAMP)
 
@@ -40,6 +41,10 @@ test: lint
 check: lint
 	$(BIN)/python -m pytest -m "not process" $(PYTEST_ARGS)
 
+# the site offline, with its search box; tests/test_docs_site.py (in make test) builds it with --strict
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
+
 # no set-up first: its uv sync --locked refuses the very pyproject.toml change that wants a new lock
 lock:
 	PYTHON="$(PYTHON)" bash deploy/lock.sh $(PACKAGE)
@@ -54,4 +59,4 @@ image: $(STAMP)
 	PYTHON=$(BIN)/python bash deploy/check-image.sh $(IMAGE_ARGS)
 
 clean:
-	rm -rf $(VENV) data .pytest_cache
+	rm -rf $(VENV) data site .pytest_cache

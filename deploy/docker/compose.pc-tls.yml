@@ -1,4 +1,4 @@
-# The learner on a PC over mutual TLS, as the learner's identity (README, "Security"):
+# The learner on a PC over mutual TLS, as the learner's identity (docs/security.md):
 #   MANAMI_ROBOT_HOST=raspberrypi.local docker-compose -f deploy/docker/compose.pc.yml -f deploy/docker/compose.pc-tls.yml up
 # The PC's identity (the pc/ folder of `manami certs`) is in /etc/manami/tls, mounted read-only.
 # MANAMI_ROBOT_HOST must be a name the robot's certificate carries (`manami certs --robot HOST`).

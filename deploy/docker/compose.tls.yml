@@ -1,4 +1,4 @@
-# The robot over mutual TLS, the router with its access control (README, "Security"):
+# The robot over mutual TLS, the router with its access control (docs/security.md):
 #   docker-compose -f docker-compose.yml -f deploy/docker/compose.tls.yml up -d router audio range vision motion voice
 # The robot's identity (the robot/ folder of `manami certs`) is in /etc/manami/tls on the robot,
 # mounted read-only. Every service is a client of the router over TLS; the router accepts TLS only.

@@ -1,9 +1,9 @@
-"""Regenerate what the README shows of the experiment commands: ``.venv/bin/python docs/experiments/make_docs.py``.
+"""Regenerate what the manual shows of the experiment commands: ``.venv/bin/python docs/experiments/make_docs.py``.
 
-Runs each command in a temporary folder, as a user would, and writes what it printed into the
-README as a text block (between ``<!-- output: NAME -->`` and ``<!-- end of output -->``), and the
+Runs each command in a temporary folder, as a user would, and writes what it printed into its
+page, docs/experiments.md, as a text block (between ``<!-- output: NAME -->`` and ``<!-- end of output -->``), and the
 figures it made into docs/experiments/. tests/experiments/test_docs.py runs the same commands and
-checks that the README's blocks are what they print (timings aside).
+checks that the page's blocks are what they print (timings aside).
 """
 
 from __future__ import annotations
@@ -18,7 +18,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-README = ROOT / "README.md"
+#: the manual's page of the experiment commands (it was the README's "Experiments")
+PAGE = ROOT / "docs" / "experiments.md"
 BLOCK = re.compile(r"(<!-- output: (?P<name>[\w-]+) -->\n```text\n)(?P<text>.*?)(```\n<!-- end of output -->)", re.S)
 #: what changes from run to run: how long something took
 TIMING = re.compile(r"\d+\.\d+ s\b")
@@ -54,14 +55,14 @@ def transcripts(work: Path) -> dict[str, str]:
     }
 
 
-def readme_blocks(text: str) -> dict[str, str]:
+def page_blocks(text: str) -> dict[str, str]:
     return {match["name"]: match["text"] for match in BLOCK.finditer(text)}
 
 
 def with_blocks(text: str, blocks: dict[str, str]) -> str:
-    missing = set(blocks) - set(readme_blocks(text))
+    missing = set(blocks) - set(page_blocks(text))
     if missing:
-        raise ValueError(f"README.md has no block for {sorted(missing)}")
+        raise ValueError(f"{PAGE.relative_to(ROOT)} has no block for {sorted(missing)}")
     return BLOCK.sub(lambda m: m.group(1) + blocks[m["name"]] + m.group(4), text)
 
 
@@ -73,7 +74,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         blocks = transcripts(work)
-        README.write_text(with_blocks(README.read_text(), blocks))
+        PAGE.write_text(with_blocks(PAGE.read_text(), blocks))
         shutil.copy(work / "data/analysis/paper-questionnaire.png", HERE / "paper-questionnaire.png")
         manami("figures", cwd=work)
         shutil.copy(work / "data/study/figures/fig7-q-tables.png", HERE / "fig7-q-tables.png")

@@ -304,7 +304,7 @@ def test_a_stop_while_a_step_is_under_way_neither_logs_nor_learns_that_step(
 @pytest.mark.process
 def test_a_stop_that_needs_sigkill_makes_manami_up_exit_non_zero_and_say_so(bare_robot: TestRobot) -> None:
     """With 1 ms to end after SIGTERM (up.stop_timeout) no service makes it: each is killed, and `manami up`
-    says which and exits 1 (a clean stop needs no SIGKILL; README)."""
+    says which and exits 1 (a clean stop needs no SIGKILL; docs/robot.md)."""
     up = bare_robot.spawn(
         "up",
         "--steps",

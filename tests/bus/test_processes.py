@@ -430,7 +430,7 @@ def test_a_killed_learner_resumes_where_it_stopped(robot: TestRobot) -> None:
 
 
 def test_the_tools_find_the_local_router_by_themselves(robot: TestRobot, tmp_path) -> None:
-    """`manami status` as the README shows it, with no --connect: it joins the router of this machine
+    """`manami status` as docs/robot.md shows it, with no --connect: it joins the router of this machine
     (router.listen, here the test robot's port), says so, and draws a table; with no router there it
     says where it looked."""
     robot.start("audio")

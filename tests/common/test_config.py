@@ -114,7 +114,7 @@ def test_an_error_inside_a_section_blames_who_set_that_field_not_another_of_the_
 
 @pytest.mark.process
 def test_manami_up_names_the_set_flag_for_a_bad_value(tmp_path) -> None:
-    """The README's example error, as `manami up --set` gives it (no "defaults:")."""
+    """The example error of docs/robot.md ("Configuration"), as `manami up --set` gives it (no "defaults:")."""
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", "up", "--set", "learner.deadlines.talk=abc", "--data", str(tmp_path)],
         capture_output=True,

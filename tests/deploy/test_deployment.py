@@ -141,7 +141,7 @@ def test_every_systemd_command_is_a_manami_command(unit, argv):
 @pytest.mark.parametrize("tls", [False, True], ids=["tcp", "tls"])
 @pytest.mark.process
 def test_systemd_units_verify(tmp_path, tls):
-    """The units, and with ``tls`` the TLS drop-ins installed where the README says (systemd-analyze
+    """The units, and with ``tls`` the TLS drop-ins installed where docs/security.md says (systemd-analyze
     reads them from $SYSTEMD_UNIT_PATH, as it would from /etc/systemd/system)."""
     manami = Path(sys.executable).parent / "manami"
     for unit in [*SYSTEMD.glob("*.service"), *SYSTEMD.glob("*.target")]:

@@ -50,7 +50,7 @@ def test_the_shipped_fit_reproduces_its_own_statistics_and_beats_the_default_per
     vector = np.array([fitted.parameters[p] for p in PARAMETERS])
     assert loss(vector, fitted.seeds[0], fitted.people) == pytest.approx(fitted.loss, rel=1e-9)
     default = loss(np.array([DEFAULT_PERSON[p] for p in PARAMETERS]), fitted.seeds[0], fitted.people)
-    assert fitted.loss < default / 2  # 104 against 231: the fit halves the error, no more (README)
+    assert fitted.loss < default / 2  # 104 against 231: the fit halves the error, no more (docs/experiments.md)
     keys = [k for k in TARGETS if k != "talk_more_with_frac"]
     rms = np.sqrt(np.mean([(fitted.fitted[k] - TARGETS[k][0]) ** 2 for k in keys]))
     assert fitted.rms_error == pytest.approx(rms)

@@ -1,5 +1,6 @@
-"""The README's terminal blocks are what the commands print: docs/experiments/make_docs.py runs them
-again here and every block must match (timings aside). No picture of text stands in for them."""
+"""The terminal blocks of the manual's experiments page (docs/experiments.md) are what the commands print:
+docs/experiments/make_docs.py runs them again here and every block must match (timings aside). No picture of
+text stands in for them."""
 
 from __future__ import annotations
 
@@ -18,9 +19,9 @@ spec.loader.exec_module(make_docs)
 
 
 @pytest.mark.process
-@pytest.mark.timeout(240)  # runs every experiment command the README shows: 15-65 s on 2 loaded cores
-def test_the_readmes_command_outputs_are_what_the_commands_print(tmp_path: Path) -> None:
-    written = make_docs.readme_blocks(make_docs.README.read_text())
+@pytest.mark.timeout(240)  # runs every experiment command the page shows: 15-65 s on 2 loaded cores
+def test_the_pages_command_outputs_are_what_the_commands_print(tmp_path: Path) -> None:
+    written = make_docs.page_blocks(make_docs.PAGE.read_text())
     fresh = make_docs.transcripts(tmp_path)
     assert sorted(written) == sorted(fresh)
     for name, text in fresh.items():
@@ -28,8 +29,9 @@ def test_the_readmes_command_outputs_are_what_the_commands_print(tmp_path: Path)
 
 
 def test_no_picture_of_a_terminal_is_left() -> None:
-    readme = make_docs.README.read_text()
-    pictures = re.findall(r"!\[[^\]]*\]\((docs/[^)]+)\)", readme)
-    assert all((ROOT / picture).exists() for picture in pictures)
+    # the page's pictures are relative to docs/, where it lives
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", make_docs.PAGE.read_text())
+    assert len(pictures) >= 6 and all(picture.startswith("experiments/") for picture in pictures)
+    assert all((make_docs.PAGE.parent / picture).exists() for picture in pictures)
     for stem in ("experiment-run", "experiment-status", "analyze-paper", "analyze-study", "virtual-table"):
         assert not (ROOT / "docs" / "experiments" / f"{stem}.png").exists()

@@ -76,7 +76,7 @@ def test_manami_voices_makes_missing_files_and_keeps_existing_ones(tmp_path, cat
 @needs_espeak
 @pytest.mark.process
 def test_the_readmes_japanese_voices_command_makes_every_voice(tmp_path, capsys):
-    """`manami voices --catalogue deploy/catalogue-ja.toml --voice ja --out DIR`, as the README gives it."""
+    """`manami voices --catalogue deploy/catalogue-ja.toml --voice ja --out DIR`, as docs/deployment.md gives it."""
     root = Path(__file__).resolve().parents[2]
     out = tmp_path / "voices"
     assert (

@@ -21,7 +21,7 @@ from services.testing import ROOT, wait_until
 #: real-time sessions in chromium that wait out the learner's deadlines: 40-120 s each on 2 loaded cores
 pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.timeout(300)]
 
-#: the known case of the range estimate (README, "Meet manami in your browser"): the astronaut's
+#: the known case of the range estimate (docs/browser.md, "Meet manami in your browser"): the astronaut's
 #: cheek-to-cheek width measured by hand on the 640 x 480 frame, 83 px, with an adult's 13 cm at
 #: a 60-degree camera's 554 px focal length
 KNOWN_DISTANCE_CM = 554.3 * 13.0 / 83
@@ -30,7 +30,7 @@ SCREENSHOTS = ROOT / "docs" / "web"
 
 
 def save_screenshot(page, name: str, tmp_path: Path) -> None:
-    """Every run makes the screenshot; MANAMI_SCREENSHOTS=1 also puts it in docs/web for the README."""
+    """Every run makes the screenshot; MANAMI_SCREENSHOTS=1 also puts it in docs/web for the README and docs/browser.md."""
     shot = tmp_path / name
     page.screenshot(path=str(shot), full_page=True)
     assert shot.stat().st_size > 10_000  # a rendered page, not a blank one

@@ -5,7 +5,7 @@ it) that appears ``w`` pixels wide in a frame ``W`` pixels wide, taken by a came
 field of view is ``fov_degrees`` (60: a typical laptop webcam), is at
 ``d = (W / 2) / tan(fov / 2) * face_width_cm / w``. Its error is that of its two assumptions: a real
 face is 13-16 cm wide (about +-10 %) and a webcam's field of view is 55-78 degrees; against the
-known case of the README ("Meet manami in your browser") it is within the ``RANGE_ERROR`` below.
+known case of docs/browser.md ("Meet manami in your browser") it is within the ``RANGE_ERROR`` below.
 No face in the frame gives no reading (the step is degraded, as an HC-SR04 with no echo).
 """
 
@@ -20,7 +20,7 @@ from services.vision.backends.browser import decode_jpeg
 from services.vision.faces import FaceDetector
 from services.web.feed import PageBackend
 
-#: the relative error the estimate is documented to, against the known case (README)
+#: the relative error the estimate is documented to, against the known case (docs/browser.md)
 RANGE_ERROR = 0.15
 
 
