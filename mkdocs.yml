@@ -10,6 +10,7 @@ site_dir: site
 # the manual's own folder holds a script that writes its experiment pages; it is no page
 exclude_docs: |
   experiments/make_docs.py
+  __pycache__/
 theme:
   name: material
   # the system's fonts: Google Fonts would be fetched by every reader's browser
