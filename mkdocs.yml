@@ -43,7 +43,7 @@ nav:
       - Adding an algorithm: adding-an-algorithm.md
       - Development: development.md
   - API reference:
-      - api/index.md
+      - Overview: api/index.md
       - protocol.messages: api/messages.md
       - protocol.keys: api/keys.md
       - protocol.services: api/services.md

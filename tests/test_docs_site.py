@@ -36,6 +36,7 @@ def test_every_protocol_module_has_its_api_page() -> None:
 
 
 @pytest.mark.process
+@pytest.mark.slow  # 3-4 s of CPU: 5 s on an idle machine, 10-16 s beside a full suite
 def test_the_site_builds_strictly_and_works_offline(tmp_path: Path) -> None:
     site = tmp_path / "site"
     environment = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
