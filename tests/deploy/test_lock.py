@@ -143,3 +143,20 @@ def test_every_set_up_installs_from_the_lock() -> None:
     assert sum("--require-hashes" in line for line in installs) == 3  # uv, setuptools, the robot's requirements
     makefile = (ROOT / "Makefile").read_text()
     assert re.search(r'^lock:\n\tPYTHON="\$\(PYTHON\)" bash deploy/lock\.sh \$\(PACKAGE\)$', makefile, re.M)
+
+
+def test_every_installed_package_accepts_this_python_as_pip_would() -> None:
+    """uv installs a locked package whose Requires-Python refuses the interpreter; pip, which the image
+    installs with, stops there (backports-strenum 1.3.1, <3.11, under ai-edge-litert 2.4.1 did)."""
+    import importlib.metadata
+    import platform
+
+    from packaging.specifiers import SpecifierSet
+
+    running = platform.python_version()
+    refused = sorted(
+        f"{d.metadata['Name']} {d.version} (Requires-Python {d.metadata['Requires-Python']})"
+        for d in importlib.metadata.distributions()
+        if d.metadata["Requires-Python"] and running not in SpecifierSet(d.metadata["Requires-Python"])
+    )
+    assert refused == [], f"pip would refuse these on Python {running}; fix their metadata in pyproject.toml"
