@@ -6,7 +6,9 @@
 #   docker-compose run --rm fetch-weights                 (DeepFace's weights, robot online)
 # Host networking: the router is reachable on the robot's address at 7447 and the services meet it
 # on loopback; no Docker bridge, whose multicast many setups drop (scouting is off anyway).
-# The services run as root in their containers, so the devices passed through need no groups.
+# The services run as uid 1000 (MANAMI_UID, MANAMI_GID: the user who owns ./state, made before the first
+# up with `install -d -m 0700 state`), never root; each one gets the group of the devices it is given
+# (audio and video as on Raspberry Pi OS and Debian; gpio's number is MANAMI_GPIO_GID: `getent group gpio`).
 # The configuration is deploy/robot.toml; voices, weights and the learner's data are in ./state.
 version: "3.8"
 
@@ -17,6 +19,7 @@ x-manami: &manami
     dockerfile: deploy/docker/Dockerfile
   network_mode: host
   restart: unless-stopped
+  user: "${MANAMI_UID:-1000}:${MANAMI_GID:-1000}"
   # an init as PID 1: a service that crashes then ends (and is restarted) even under qemu-user,
   # whose re-raised SIGSEGV PID 1 itself would ignore, hanging instead
   init: true
@@ -32,6 +35,7 @@ x-gpio: &gpio
   devices:
     - /dev/gpiomem:/dev/gpiomem
     - /dev/gpiochip0:/dev/gpiochip0
+  group_add: ["${MANAMI_GPIO_GID:-997}"]
 
 services:
   router:
@@ -44,6 +48,7 @@ services:
     depends_on: [router]
     devices:
       - /dev/snd:/dev/snd
+    group_add: [audio]
 
   range:
     <<: [*manami, *gpio]
@@ -56,6 +61,7 @@ services:
     depends_on: [router]
     devices:
       - /dev/video0:/dev/video0
+    group_add: [video]
 
   motion:
     <<: [*manami, *gpio]
@@ -68,6 +74,7 @@ services:
     depends_on: [router]
     devices:
       - /dev/snd:/dev/snd
+    group_add: [audio]
 
   learner:
     <<: *manami

@@ -302,7 +302,9 @@ compose() {
 session() {
     local arch=$1 steplog learner code
     steplog=$OUT/$arch/state/data/steps-frac.jsonl
-    mkdir -p "$OUT/$arch/state"
+    # the state folder is the services' user's (uid 1000 in the image), as ./state is on a robot
+    install -d -m 0700 "$OUT/$arch/state"
+    chown -R 1000:1000 "$OUT/$arch/state"
     python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' > "$OUT/$arch/port"
     start_podman_service
     touch "$OUT/$arch/compose-up"

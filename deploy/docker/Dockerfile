@@ -55,7 +55,12 @@ RUN pip install --no-cache-dir --disable-pip-version-check --no-deps --no-build-
 # live in the volume
 ENV DEEPFACE_HOME=/var/lib/manami \
     PYTHONUNBUFFERED=1
+# the services run as an unprivileged user, uid 1000 (a Raspberry Pi's first user, who owns ./state and
+# the TLS identity on the robot); docker-compose.yml adds each service's device group (audio, video, gpio)
+RUN useradd --uid 1000 --user-group --no-create-home --home-dir /var/lib/manami --shell /usr/sbin/nologin manami \
+ && install -d -m 0700 -o manami -g manami /var/lib/manami
 WORKDIR /var/lib/manami
 VOLUME ["/var/lib/manami"]
+USER manami
 ENTRYPOINT ["manami"]
 CMD ["--help"]
