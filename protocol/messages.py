@@ -111,6 +111,9 @@ def is_robot_id(text: str) -> bool:
 #: push a receiver's idea of "the latest step" out of reach of the real session
 MAX_STEP = 10**9
 StepNumber = Annotated[int, msgspec.Meta(ge=0, le=MAX_STEP)]
+#: the step of a sense request that asks for no step: is anyone there? (the learner's presence probe,
+#: services/learner/presence.py; no step has this number, steps count from 1)
+PROBE_STEP = 0
 Seconds = Annotated[float, msgspec.Meta(ge=0, le=86400)]
 Centimetres = Annotated[float, msgspec.Meta(ge=0, le=10000)]
 #: the sensors of protocol/sensors.py's table (a new sensor is added there and here)

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from typing import Self
 
-from protocol.messages import ParticipantResponse
+from protocol.messages import PROBE_STEP, ParticipantResponse
 
 KEEP = 32
 FETCH_INTERVAL = 0.2
@@ -32,6 +32,8 @@ class ParticipantFeed:
         self._cancelled = False
 
     def put(self, response: ParticipantResponse) -> None:
+        if response.step == PROBE_STEP:  # a stance is asked afresh each time: a gone person shows nobody
+            return
         with self._cond:
             self._by_step[response.step] = response
             if len(self._by_step) > KEEP:

@@ -13,6 +13,7 @@ waiting on another robot's; one whose response does not come by its timeout gets
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import queue
@@ -24,7 +25,7 @@ from typing import Any, ClassVar, NamedTuple
 from protocol import keys
 from protocol.bus import fetch
 from protocol.codec import BadPayload, decode_checked, encode
-from protocol.messages import ParticipantResponse, SenseRequest
+from protocol.messages import PROBE_STEP, ParticipantResponse, SenseRequest
 from services.common.config import Config
 from services.common.backends import BackendError
 from services.common.fleet_node import FleetNode, any_robot
@@ -219,13 +220,22 @@ def serve_fleet(
             )
         cores[robot] = core_class(robot, backend)
     parked = ParkedRequests(feeds)
+    probes: queue.Queue[SenseRequest] = inbox()
     with FleetNode(name, config) as node:
+        for robot, feed in feeds.items():  # a presence probe's stance is asked for, never pushed
+            feed.fetch = lambda step, timeout, robot=robot: fetch(
+                node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
+            )
 
         def answer(request: SenseRequest) -> None:
             node.put(keys.reading(request.robot, sensor), cores[request.robot].handle(request))
             node.last_step[request.robot] = request.step
 
         def on_request(request: SenseRequest) -> None:
+            if request.step == PROBE_STEP:  # the learner asks whether anyone is there: a query, not on Zenoh's thread
+                with contextlib.suppress(queue.Full):
+                    probes.put_nowait(request)
+                return
             if parked.request(request, time.monotonic() + request.timeout):
                 answer(request)
 
@@ -239,7 +249,11 @@ def serve_fleet(
         node.publishes(any_robot(keys.reading("x", sensor)))
         for robot in cores:
             node.add(robot)
-        while not stop.wait(POLL_SECONDS):  # what waited past its timeout gets "no reading"
+        while not stop.is_set():  # what waited past its timeout gets "no reading"
+            try:
+                answer(probes.get(timeout=POLL_SECONDS))
+            except queue.Empty:
+                pass
             for _, request in parked.expired(time.monotonic()):
                 node.put(keys.reading(request.robot, sensor), cores[request.robot].reading(request.step, None))
                 node.counters.count_stale()

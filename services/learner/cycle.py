@@ -20,6 +20,11 @@ The core has no bus and no clock of its own: the caller passes ``now`` (monotoni
 events to ``handle``, calls ``expire`` when ``deadline`` passes and publishes what they return.
 Between steps, ``wait_if_away`` puts the cycle in its AWAY phase while the robot is unreachable
 (``robot_away``); it leaves it by itself when a liveliness event or an ``expire`` finds it back.
+A step whose readings say nobody is there (``Presence``, services/learner/presence.py) is not
+settled: it is undone, as one the robot left mid-way, and the cycle goes AWAY at once. While it is
+AWAY for that, ``expire`` asks the sensors that see a person (``PROBED``) again and again, for step 0
+(no step's number: a late answer can never be taken for a step's), with no action; the first
+reading that shows someone ends the wait (``back_with`` says what it showed).
 """
 
 from __future__ import annotations
@@ -33,10 +38,20 @@ import msgspec
 
 from protocol.catalogue import Catalogue
 from protocol.keys import AVATAR
-from protocol.messages import ActionCommand, ActuatorDone, ControlCommand, Marker, SenseRequest, Sensor, StepRecord
+from protocol.messages import (
+    PROBE_STEP,
+    ActionCommand,
+    ActuatorDone,
+    ControlCommand,
+    Marker,
+    SenseRequest,
+    Sensor,
+    StepRecord,
+)
 from protocol.sensors import SENSORS, SensorTable, StepReading
 from protocol.services import ACTUATOR_SERVICES
 from services.learner.algorithms import Choice, Learner
+from services.learner.presence import PROBED, Presence
 from services.learner.settings import Deadlines
 from services.learner.step import settle_readings
 
@@ -47,11 +62,13 @@ EARLY_LIMIT = 256
 #: how far ahead an early one may be: one for step 10**12 would otherwise hold its place forever
 #: (only steps already passed are cleared), and 256 of them would refuse every real early reading
 EARLY_STEPS = 64
+#: seconds between one round of presence probes answered (or timed out) and the next
+PROBE_PAUSE = 1.0
 
 
 class Phase(enum.Enum):
     IDLE = "idle"
-    AWAY = "away"  # between steps: the robot is unreachable, no step is begun
+    AWAY = "away"  # between steps: the robot is unreachable, or nobody is there; no step is begun
     ACTING = "acting"
     SENSING = "sensing"
     DONE = "done"
@@ -139,8 +156,10 @@ class InteractionCycle:
         sensors: SensorTable = SENSORS,
         actuators: tuple[str, ...] = ACTUATOR_SERVICES,
         needed: Iterable[str] = (),
+        presence: Presence | None = None,
     ) -> None:
-        """``needed``: the tokens without which no step is taken (``robot_away``), nor finished."""
+        """``needed``: the tokens without which no step is taken (``robot_away``), nor finished.
+        ``presence``: the rule that finds nobody there (default: ``Presence()``, 3 empty steps)."""
         self.sensors = sensors
         self.actuators = actuators
         if expected is None:
@@ -151,6 +170,11 @@ class InteractionCycle:
         self.alive = alive
         self.expected = tuple(expected)  # the services a step needs (robot_away); the learner's wait_for
         self.needed = tuple(needed)
+        self.presence = Presence() if presence is None else presence
+        self.absent: str | None = None  # why nobody is there (the cycle is AWAY until someone is seen)
+        self.back_with: str | None = None  # what the reading that ended the last absence showed
+        self._probes: dict[str, float] = {}  # presence probes under way: sensor -> deadline
+        self._probe_at = 0.0  # when the next round of probes may go
         self.abandoned = 0
         self._rng_before: Any = None
         self.clock = clock  # wall clock for the record's time; None: settle_step's default
@@ -245,8 +269,7 @@ class InteractionCycle:
         """The deadline passed: give up on what is waited for, go on. AWAY: look again whether the
         robot is back (the caller calls this when no event came for a while)."""
         if self.phase is Phase.AWAY:
-            self._back_if_reachable()
-            return []
+            return self._look_again(now)
         if self.deadline is None or now < self.deadline:
             return []
         if self.phase is Phase.ACTING:
@@ -265,7 +288,7 @@ class InteractionCycle:
             return self.away
         if self.phase not in (Phase.IDLE, Phase.DONE):
             raise RuntimeError(f"step {self._step} is still {self.phase.value}")
-        away = self._robot_away()
+        away = self._away()
         if away is not None:
             self._before_away, self.phase, self.away = self.phase, Phase.AWAY, away
         return away
@@ -273,10 +296,74 @@ class InteractionCycle:
     def _robot_away(self) -> str | None:
         return robot_away(self.alive, self.expected, self.sensors, self.actuators, self.needed)
 
+    def _away(self) -> str | None:
+        """Why no step is begun: the robot unreachable first, then nobody there."""
+        return self._robot_away() or self.absent
+
+    def _look_again(self, now: float) -> list[Any]:
+        """AWAY: the robot back? Nobody there: the next round of presence probes, when due."""
+        out = self._probe(now) if self.absent is not None else []
+        self._back_if_reachable()
+        return out
+
     def _back_if_reachable(self) -> None:
-        self.away = self._robot_away()
+        self.away = self._away()
         if self.away is None:
             self.phase = self._before_away
+            self.deadline = None
+
+    # --- nobody there -----------------------------------------------------------------------
+    def _nobody_there(self, now: float) -> bool:
+        """At the end of a step's sensing: if its readings say nobody is there, undo the step (it is
+        neither learned nor logged) and go AWAY until someone is seen."""
+        why = self.presence.step(self._values)
+        if why is None:
+            return False
+        self._abandon()
+        self.absent = f"nobody is there ({why}; step {self._step} is not learned)"
+        self.back_with = None
+        self._probes.clear()
+        self._probe_at = now + PROBE_PAUSE
+        self._before_away, self.phase, self.away = Phase.IDLE, Phase.AWAY, self.absent
+        self.deadline = self._probe_at
+        return True
+
+    def _probe(self, now: float) -> list[SenseRequest]:
+        """AWAY, nobody there: the next round of presence probes once the last one is over."""
+        for sensor in [s for s, due in self._probes.items() if now >= due]:
+            del self._probes[sensor]  # no answer by its deadline: it saw no one
+            if not self._probes:
+                self._probe_at = now + PROBE_PAUSE
+        out: list[SenseRequest] = []
+        if not self._probes and now >= self._probe_at and self._robot_away() is None:
+            for sensor in PROBED:
+                if sensor not in self.sensors.names or self.sensors[sensor].service not in self.alive:
+                    continue
+                timeout = self.deadlines.sensor(sensor, self.sensors[sensor].deadline)
+                self._probes[sensor] = now + timeout + self.deadlines.grace
+                out.append(
+                    SenseRequest(robot=self.robot, step=PROBE_STEP, sensor=cast(Sensor, sensor), timeout=timeout)
+                )
+            if not out:  # no sensor that sees a person is up: its token's return brings a round
+                self._probe_at = now + PROBE_PAUSE
+        self.deadline = min(self._probes.values(), default=self._probe_at)
+        return out
+
+    def _on_probe(self, sensor: str, value: Any, now: float) -> list[Any]:
+        if self._probes.pop(sensor, None) is None:
+            self.stale += 1  # not asked for now (a round that timed out)
+            return []
+        if self.presence.shows_someone(sensor, value):
+            self.back_with = f"a face ({value})" if sensor == "emotion" else f"something in range ({value:g} cm)"
+            self.absent = None
+            self.presence.back()
+            self._probes.clear()  # their late answers, for step 0, are stale
+            self._back_if_reachable()
+            return []
+        if not self._probes:
+            self._probe_at = now + PROBE_PAUSE
+        self.deadline = min(self._probes.values(), default=self._probe_at)
+        return []
 
     def _resting(self) -> Phase:
         """The phase between steps, AWAY or not: events are handled as in the phase before it."""
@@ -285,8 +372,7 @@ class InteractionCycle:
     # --- events -----------------------------------------------------------------------------
     def _on_liveliness(self, event: Liveliness, now: float) -> list[Any]:
         if self.phase is Phase.AWAY:
-            self._back_if_reachable()
-            return []
+            return self._look_again(now)
         if event.up:
             return []
         if self.phase in (Phase.ACTING, Phase.SENSING) and self._robot_away() is not None:
@@ -327,6 +413,8 @@ class InteractionCycle:
     def _on_reading(self, reading: StepReading, now: float) -> list[Any]:
         spec = self.sensors.of_reading(reading)
         sensor = spec.name
+        if self.phase is Phase.AWAY and self.absent is not None and reading.step == PROBE_STEP:
+            return self._on_probe(sensor, spec.value(reading), now)
         if reading.step < self._step or (reading.step == self._step and sensor in self._values):
             self.stale += 1
             return []
@@ -381,6 +469,8 @@ class InteractionCycle:
                 # a sensor of an extended table is not in the Sensor literal of the bus contract
                 return [SenseRequest(robot=self.robot, step=self._step, sensor=cast(Sensor, sensor), timeout=timeout)]
             self._sensor_index += 1
+        if self._nobody_there(now):
+            return []
         return [self._settle()]
 
     def _settle(self) -> StepRecord:

@@ -280,7 +280,13 @@ class LearnerHost:
             alive = set(self._alive.get(robot, ()))
             self._alive[robot] = alive  # the session's view is the host's set for it
             cycle = InteractionCycle(
-                learner, robot, settings.deadlines, alive, expected=settings.wait_for, needed=settings.begin_with
+                learner,
+                robot,
+                settings.deadlines,
+                alive,
+                expected=settings.wait_for,
+                needed=settings.begin_with,
+                presence=settings.presence(),
             )
             session = Session(robot, cycle, store, alive, on_step=self.on_step)
             for service in alive:  # up before the session began: a later return is a restart
@@ -331,18 +337,42 @@ class LearnerHost:
             else:
                 self._publish(session.robot, message)
         cycle = session.cycle
-        if cycle.phase in (Phase.ACTING, Phase.SENSING) and cycle.deadline not in (None, session.timer):
+        # mid-step a deadline; nobody there (AWAY), when the next presence probe is due
+        if cycle.phase in (Phase.ACTING, Phase.SENSING, Phase.AWAY) and cycle.deadline not in (None, session.timer):
             session.timer = cycle.deadline  # one timer a deadline, not one an event
             self._schedule(cycle.deadline, session.robot, "expire")
 
     def _handle(self, session: Session, event: Any) -> None:
+        running = session.cycle.phase in (Phase.ACTING, Phase.SENSING)
         self._emit(session, session.cycle.handle(event, time.monotonic()))
+        self._presence_changed(session, running)
+
+    def _presence_changed(self, session: Session, running: bool) -> None:
+        """A step that found nobody there puts its session in the cycle's AWAY phase; the probe
+        that sees someone again takes it out, and its next step begins."""
+        cycle, now = session.cycle, time.monotonic()
+        if running and cycle.phase is Phase.AWAY:
+            log.warning("robot %s: waiting before step %d: %s", session.robot, cycle.learner.step + 1, cycle.away)
+            session.waiting, session.away_since = "away", now
+            self._schedule_end(session)
+        elif session.waiting == "away" and cycle.phase is not Phase.AWAY and cycle.back_with is not None:
+            log.info(
+                "robot %s: someone is there again (%s) after %.2f s; going on with step %d",
+                session.robot,
+                cycle.back_with,
+                now - session.away_since,
+                cycle.learner.step + 1,
+            )
+            cycle.back_with = None
+            session.waiting = "timer"
+            self._begin(session)
 
     def _liveliness_changed(self, session: Session, service: str, up: bool) -> None:
         session.returns.observe(service, up)
         cycle = session.cycle
         was_running = cycle.phase in (Phase.ACTING, Phase.SENSING)
         self._emit(session, cycle.handle(Liveliness(service, up), time.monotonic()))  # AWAY: back if reachable
+        self._presence_changed(session, was_running)  # a sensor gone ended the step: nobody there?
         if was_running and cycle.phase is Phase.IDLE:  # abandoned: the robot went away mid-step
             log.warning("robot %s: went away during step %d; it will be taken again", session.robot, cycle.step)
             session.waiting = "away"
@@ -353,7 +383,9 @@ class LearnerHost:
             self._schedule(time.monotonic() + soon, session.robot, "begin")
 
     def _expire(self, session: Session) -> None:
+        running = session.cycle.phase in (Phase.ACTING, Phase.SENSING)
         self._emit(session, session.cycle.expire(time.monotonic()))
+        self._presence_changed(session, running)
 
     def _begin(self, session: Session) -> None:
         if session.waiting not in ("start", "away", "timer", "paused"):

@@ -89,7 +89,13 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
 
         alive = node.watch_alive(on_change)
         cycle = InteractionCycle(
-            learner, robot, settings.deadlines, alive, expected=settings.wait_for, needed=settings.begin_with
+            learner,
+            robot,
+            settings.deadlines,
+            alive,
+            expected=settings.wait_for,
+            needed=settings.begin_with,
+            presence=settings.presence(),
         )
         cycle_lock = threading.Lock()  # the cycle is fed on two threads: Zenoh's and this one
         halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on
@@ -227,15 +233,27 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 log.warning("waiting before step %d: %s", learner.step + 1, away)
                 waited = time.monotonic()
                 while cycle.phase is Phase.AWAY and cycle.may_begin and not stop.is_set() and not out_of_time():
-                    if not feed(0.2):  # late readings and reports are counted by the cycle as stale
-                        with cycle_lock:
-                            cycle.expire(time.monotonic())  # AWAY: looks again whether the robot is back
+                    due = cycle.deadline  # nobody there: when the next presence probe is due
+                    feed(0.2 if due is None else min(0.2, due - time.monotonic()))  # late ones: stale
+                    with cycle_lock:  # AWAY: looks again whether the robot is back (nobody there: probes)
+                        publish(cycle.expire(time.monotonic()))
                 if cycle.phase is Phase.AWAY:
                     continue  # stopped, paused or out of time: the loop's checks say what next
                 alive.wait_for(settings.wait_for, RETURN_GRACE, stop)  # the other tokens follow within ms
-                log.info(
-                    "the robot is back after %.2f s; going on with step %d", time.monotonic() - waited, learner.step + 1
-                )
+                if cycle.back_with is not None:
+                    log.info(
+                        "someone is there again (%s) after %.2f s; going on with step %d",
+                        cycle.back_with,
+                        time.monotonic() - waited,
+                        learner.step + 1,
+                    )
+                    cycle.back_with = None
+                else:
+                    log.info(
+                        "the robot is back after %.2f s; going on with step %d",
+                        time.monotonic() - waited,
+                        learner.step + 1,
+                    )
             with cycle_lock:
                 publish(cycle.begin(time.monotonic()))
             while True:  # until the step is over; Zenoh's thread may take it, and those after it, meanwhile

@@ -10,6 +10,7 @@ import msgspec
 from protocol.sensors import SENSORS
 from protocol.services import PUBLISHERS, STEP_SERVICES
 from services.learner.params import LearnerParams
+from services.learner.presence import Presence
 from services.learner.registry import check_algorithm
 
 _Seconds = Annotated[float, msgspec.Meta(ge=0)]
@@ -57,6 +58,14 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     forget_after: _Positive = 60.0  # with discover: end a session this long after its robot's services went
     #: liveliness tokens the first step waits for with no time limit ("avatar": an avatar page is open)
     begin_with: tuple[Literal["avatar"], ...] = ()
+    #: nobody there (services/learner/presence.py): this many steps in a row with no face, nothing in
+    #: range and no talk (0: never); a distance at or beyond ``away_beyond_cm`` is nothing in range
+    away_after: Annotated[int, msgspec.Meta(ge=0)] = 3
+    away_beyond_cm: _Positive = 400.0
+
+    def presence(self) -> Presence:
+        """The rule that finds nobody there, from these settings."""
+        return Presence(self.away_after, self.away_beyond_cm)
 
     def __post_init__(self) -> None:
         check_algorithm(self.algorithm, "learner.algorithm")

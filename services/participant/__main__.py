@@ -23,7 +23,7 @@ import zenoh
 from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.codec import encode
-from protocol.messages import ActionCommand, ParticipantResponse
+from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
 from services.common.config import Config
 from services.common.fleet_node import FleetNode, any_robot
 from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, service_main
@@ -58,10 +58,14 @@ def main(config: Config, stop: threading.Event) -> int:
 
         def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
             step = asked_step(parameters.get("step"))
+            if step == PROBE_STEP:  # a presence probe: the person is there, standing as they do
+                with respond_lock:
+                    return core.stance()
             return None if step is None else answered.get(step)
 
-        node.serve(keys.response(robot), recall)
         respond_lock = threading.Lock()
+
+        node.serve(keys.response(robot), recall)
 
         def send(response: ParticipantResponse) -> None:
             answered[response.step] = response
@@ -123,6 +127,9 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
         def recall(query: zenoh.Query) -> None:
             robot, step = keys.robot_of_key(str(query.key_expr)), asked_step(query.parameters.get("step"))
             response = None if step is None else answered.get(robot, {}).get(step)
+            if step == PROBE_STEP and robot in cores:  # a presence probe: the person is there
+                with sooner:
+                    response = cores[robot].stance()
             if response is not None:
                 query.reply(keys.response(robot), encode(response))
 

@@ -209,3 +209,40 @@ def test_a_feed_that_missed_the_push_asks_for_the_response() -> None:
     assert [step for step, _ in asked] == [7, 7, 7] and all(t <= 0.2 for _, t in asked)
     assert time.monotonic() - started < 2.0
     assert feed.wait(7, timeout=0.0).distance_cm == 61.0  # kept
+
+
+def test_the_participant_tells_its_stance_for_a_presence_probe_and_draws_nothing_for_it() -> None:
+    """A probe (step 0: is anyone there?) gets how the person stands: before any action at their far
+    distance with a neutral face, after one as in their last response, with no talk; their answers
+    to the actions are the same as a person never probed (no draw of the random generator)."""
+    core = ParticipantCore("r1", CATALOGUE, seed=11, params=PersonParams())
+    unprobed = ParticipantCore("r1", CATALOGUE, seed=11, params=PersonParams())
+    before = core.stance()
+    assert (before.step, before.distance_cm, before.emotion, before.talk_seconds) == (0, 120.0, "neutral", 0.0)
+    first = core.respond(command("joke_owl", step=1))
+    after = core.stance()
+    assert (after.step, after.distance_cm, after.emotion, after.talk_seconds) == (
+        0,
+        first.distance_cm,
+        first.emotion,
+        0.0,
+    )
+    assert unprobed.respond(command("joke_owl", step=1)) == first
+    core.stance()
+    assert core.respond(command("joke_owl", step=2)) == unprobed.respond(command("joke_owl", step=2))
+
+
+@pytest.mark.parametrize(("core_class", "value"), [(RangeCore, 120.0), (VisionCore, Emotion.NEUTRAL)])
+def test_a_probe_is_asked_of_the_participant_each_time_and_never_kept(core_class, value) -> None:
+    """The simulated sensors answer a probe from the participant's query (its stance), never from a
+    stance kept before: a participant that is gone shows nobody."""
+    stances = [response(0, talk=0.0, cm=120.0, emotion=Emotion.NEUTRAL), None]
+    feed = ParticipantFeed(fetch=lambda step, timeout: stances.pop(0) if step == 0 else None)
+    core = core_class(
+        "r1",
+        make_backend(core_class.service, load_config(environ={}), REGISTRIES[core_class.service], participant=feed),
+    )
+    probe = SenseRequest(robot="r1", step=0, sensor=core.sensor, timeout=0.3)
+    assert reading_value(core.handle(probe)) == value
+    assert not feed.has(0)
+    assert reading_value(core.handle(probe)) is None  # the participant gone: no answer, nobody there

@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 
 from protocol import keys
-from protocol.messages import ActuatorDone, ControlCommand, Emotion, TalkReading
+from protocol.messages import ActuatorDone, ControlCommand, Emotion, EmotionReading, TalkReading
 from protocol.services import SENSOR_SERVICES
 from services.common.config import load_config
 from services.common.fleet_node import FleetNode
@@ -188,3 +188,42 @@ def test_a_session_whose_checkpoint_cannot_be_written_is_stopped_alone_its_log_k
             wait_until(host.finished, 10, "r1's session to end after its 3 steps")
     assert [r.step for r in logged_steps(tmp_path / "r2")] == [1]  # the log, the truth, has the step
     assert_whole_log(logged_steps(tmp_path / "r1"), 3)
+
+
+def test_a_session_that_finds_nobody_there_waits_probing_and_takes_that_step_again_once_a_face_is_seen(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """learner.away_after = 1: step 1 of an empty room is not learned; the session asks range and vision
+    for step 0, with no action, until a face is seen; then step 1 again, learned."""
+    caplog.set_level(logging.INFO, logger="services.learner.host")
+    r = "r1"
+    with loopback_router() as endpoint, BusRobots(endpoint) as robots:
+        robots.up(r)
+        with serving(endpoint, tmp_path, [r], steps=1, away_after=1) as host:
+            wait_until(lambda: len(robots.heard(r)[0]) == 1, 10, "step 1 presented")
+            for actuator in ("motion", "voice"):
+                robots.put(keys.done(r, actuator), ActuatorDone(robot=r, step=1, service=actuator))
+            empty = robots.readings(r, 1, (0.0, None, Emotion.NO_FACE))
+            for sensor in ("talk", "distance", "emotion"):
+                wait_until(lambda s=sensor: any(q.sensor == s for q in robots.heard(r)[1]), 10, f"the {sensor} request")
+                robots.put(keys.reading(r, sensor), empty[sensor])
+            wait_until(
+                lambda: (
+                    f"robot {r}: waiting before step 1: nobody is there (no face, nothing in range and no talk"
+                    " for 1 steps; step 1 is not learned)" in caplog.text
+                ),
+                10,
+                "the session to wait",
+            )
+            assert host.sessions[r].cycle.phase is Phase.AWAY
+            probes = wait_until(lambda: [q for q in robots.heard(r)[1] if q.step == 0] or None, 10, "the probes")
+            assert {q.sensor for q in probes} <= {"distance", "emotion"} and len(robots.heard(r)[0]) == 1
+            robots.put(keys.reading(r, "emotion"), EmotionReading(robot=r, step=0, emotion=Emotion.NEUTRAL))
+            wait_until(lambda: len(robots.heard(r)[0]) == 2, 10, "step 1 presented again")
+            assert f"robot {r}: someone is there again (a face (neutral)) after" in caplog.text
+            again = robots.answer_step(r, 1, (7.0, 50.0, Emotion.NEUTRAL))  # +1 0 +1 = 2: S' 2, r +5
+            assert (again.step, again.score, again.reward) == (1, 2.0, 5.0)
+            undone, taken = robots.heard(r)[0]
+            assert (undone.category, undone.action.id) == (taken.category, taken.action.id)
+            wait_until(host.finished, 10, "the session to end after its step")
+    assert [(x.step, x.reward) for x in logged_steps(tmp_path / r)] == [(1, 5.0)]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import threading
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -24,7 +25,7 @@ ROBOT = ("audio", "range", "vision", "motion", "voice")
 
 
 class Learner:
-    def __init__(self, tmp_path: Path, node: FakeNode, steps: int) -> None:
+    def __init__(self, tmp_path: Path, node: FakeNode, steps: int, **learner: Any) -> None:
         self.node = node
         self.config = load_config(
             environ={},
@@ -35,6 +36,7 @@ class Learner:
                 "learner.durable": False,
                 "learner.quiet": True,
                 "learner.startup_timeout": 0.1,
+                **{f"learner.{name}": value for name, value in learner.items()},
             },
         )
         self.stop = threading.Event()
@@ -43,10 +45,21 @@ class Learner:
             daemon=True, target=lambda: self.result.append(main(self.config, self.stop, lambda n, c: node))
         )
 
-    def answer_step(self, step: int, talk: float, cm: float, emotion: Emotion) -> StepRecord:
-        """Wait for step ``step``'s action, report it done, answer each sense request; its record."""
-        node = self.node
-        (action,) = node.wait_published(keys.action(R), count=step)[step - 1 :]
+    def answer_step(
+        self,
+        step: int,
+        talk: float | None,
+        cm: float | None,
+        emotion: Emotion | None,
+        nth: dict[str, int] | None = None,
+        record: bool = True,
+    ) -> StepRecord | None:
+        """Wait for step ``step``'s action, report it done, answer each sense request; its record
+        (``record`` false: none is waited for). ``nth``: which action or request (by key: "action"
+        or the sensor) it is, when not the ``step``-th (a step taken again, presence probes)."""
+        node, nth = self.node, nth or {}
+        count = nth.get("action", step)
+        action = node.wait_published(keys.action(R), count=count)[count - 1]
         assert action.step == step
         for actuator in ("motion", "voice"):
             node.deliver(keys.done(R, actuator), ActuatorDone(robot=R, step=step, service=actuator))
@@ -56,15 +69,18 @@ class Learner:
             "emotion": EmotionReading(robot=R, step=step, emotion=emotion),
         }
         for sensor in SENSORS.names:
-            (request,) = node.wait_published(keys.sense(R, sensor), count=step)[step - 1 :]
+            count = nth.get(sensor, step)
+            request = node.wait_published(keys.sense(R, sensor), count=count)[count - 1]
             assert request.step == step
             assert node.deliver(keys.reading(R, sensor), readings[sensor]) == 1
-        record: StepRecord = node.wait_published(keys.step(R), count=step)[step - 1]
-        return record
+        if not record:
+            return None
+        settled: StepRecord = node.wait_published(keys.step(R), count=step)[step - 1]
+        return settled
 
 
-def run(tmp_path: Path, alive: tuple[str, ...], steps: int) -> Learner:
-    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps)
+def run(tmp_path: Path, alive: tuple[str, ...], steps: int, **settings: Any) -> Learner:
+    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps, **settings)
     learner.thread.start()
     return learner
 
@@ -142,3 +158,41 @@ def test_a_step_under_way_when_the_learner_is_stopped_is_neither_logged_nor_lear
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1]
     assert "stopped during step 2: it is not learned nor logged" in caplog.text
     assert load_learner(tmp_path / "learner-frac.json").step == 1
+
+
+def test_nobody_there_pauses_the_learner_until_a_probe_sees_someone_and_that_step_is_not_learned(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """learner.away_after = 2: two steps of an empty room (no face, 400 cm: nothing in range, no talk);
+    the second is not learned, the learner asks range and vision for step 0 until one sees someone."""
+    caplog.set_level(logging.INFO, logger="services.learner.service")
+    learner = run(tmp_path, ROBOT, steps=2, away_after=2)
+    node = learner.node
+    try:
+        first = learner.answer_step(1, talk=0.0, cm=400.0, emotion=Emotion.NO_FACE)  # 0 -2 0: S' 0, r -10
+        assert first is not None and (first.score, first.reward) == (-2.0, -10.0)
+        learner.answer_step(2, talk=0.0, cm=400.0, emotion=Emotion.NO_FACE, record=False)
+        wait_until(
+            lambda: (
+                "waiting before step 2: nobody is there (no face, nothing in range and no talk for 2 steps;"
+                " step 2 is not learned)" in caplog.text
+            ),
+            10,
+            "the learner to pause",
+        )
+        probe = node.wait_published(keys.sense(R, "distance"), count=3)[2]  # steps 1 and 2, then the probe
+        assert (probe.step, node.wait_published(keys.sense(R, "emotion"), count=3)[2].step) == (0, 0)
+        assert len(node.published(keys.action(R))) == 2  # no action while nobody is there
+        node.deliver(keys.reading(R, "emotion"), EmotionReading(robot=R, step=0, emotion=Emotion.NO_FACE))
+        node.deliver(keys.reading(R, "distance"), DistanceReading(robot=R, step=0, cm=30.0))
+        wait_until(lambda: "someone is there again (something in range (30 cm))" in caplog.text, 10, "the return")
+        # step 2 again (the 3rd action; the 3rd talk request, the 4th distance and emotion ones)
+        again = learner.answer_step(
+            2, talk=9.5, cm=30.0, emotion=Emotion.HAPPY, nth={"action": 3, "talk": 3, "distance": 4, "emotion": 4}
+        )
+        assert again is not None and (again.score, again.reward) == (5.0, 10.0)  # +2 +1 +2: S' 3
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert [(r.step, r.reward) for r in read_steps(tmp_path / "steps-frac.jsonl")] == [(1, -10.0), (2, 10.0)]
+    assert load_learner(tmp_path / "learner-frac.json").step == 2

@@ -145,9 +145,10 @@ def test_a_closed_page_is_waited_for_no_step_learned_and_the_session_goes_on_onc
     assert body.stop() in (0, 130)
 
 
-def test_a_frozen_page_gives_degraded_steps_and_is_used_again_once_back(body_factory, browser) -> None:
-    """The socket stays open (the page's token stays), nothing is sent nor read: its steps are degraded,
-    never a stall, and once it runs again the steps are whole."""
+def test_a_frozen_page_is_no_step_learned_without_a_reading_and_is_used_again_once_back(body_factory, browser) -> None:
+    """The socket stays open (the page's token stays), nothing is sent nor read: never a stall, and
+    never a step learned with no reading at all (that is nobody there: the learner waits, asking
+    range and vision); once the page runs again the steps are whole."""
     body = body_factory()
     avatar = browser.open(body.avatar)
     body.wait_steps(1)
@@ -155,9 +156,16 @@ def test_a_frozen_page_gives_degraded_steps_and_is_used_again_once_back(body_fac
         f"setTimeout(() => {{ const end = Date.now() + {FREEZE_SECONDS * 1000}; while (Date.now() < end) {{}} }}, 0)"
     )
     frozen_at = len(body.steps())
-    degraded = wait_until(lambda: [r for r in body.steps()[frozen_at:] if r.degraded], 90, "a degraded step")
-    later = degraded[-1]
-    assert {"audio", "range", "vision"} <= set(later.degraded_sensors) or later.missing_actuators, later
+    # the step under way misses the frozen page: degraded (a reading came before or after the freeze),
+    # or, with none at all, not learned, the learner waiting until a probe sees the face again
+    wait_until(
+        lambda: (
+            [r for r in body.steps()[frozen_at:] if r.degraded or r.missing_actuators]
+            or "nobody is there (every sensor gave no reading" in body.log("learner")
+        ),
+        90,
+        "a degraded step or a wait for someone",
+    )
     assert body.process.poll() is None  # no stall, no crash: the session goes on
     count = len(body.steps())
     again = wait_until(
@@ -166,6 +174,8 @@ def test_a_frozen_page_gives_degraded_steps_and_is_used_again_once_back(body_fac
         "a whole step with the page running again",
     )
     assert again[0].emotion is Emotion.HAPPY
+    empty_room = [r for r in body.steps() if {"audio", "range", "vision"} <= set(r.degraded_sensors)]
+    assert not empty_room, empty_room
     assert body.stop() in (0, 130)
 
 
