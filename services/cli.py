@@ -88,10 +88,14 @@ def parse(words: list[str]) -> argparse.Namespace:
     return args
 
 
+def chosen_command(words: list[str]) -> str | None:
+    """The command ``words`` name (``run``, ``up``, ...), if any."""
+    return next((word for word in words if not word.startswith("-")), None)
+
+
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
-    chosen = next((word for word in words if not word.startswith("-")), None)
-    if chosen == "run":
+    if chosen_command(words) == "run":
         # a service stopped while it starts (a launcher stopping just after a restart) has nothing to
         # save yet: it exits 0 as it would later; its own handler replaces this one once it runs
         for signum in (signal.SIGINT, signal.SIGTERM):
@@ -126,4 +130,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    code = main()
+    if chosen_command(sys.argv[1:]) == "run":  # a service, all closed: no interpreter teardown (end_process)
+        from services.common.service import end_process
+
+        end_process(code)
+    sys.exit(code)

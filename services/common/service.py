@@ -8,6 +8,7 @@ one the same command line (``python -m services.<name>`` and ``manami run <name>
 from __future__ import annotations
 
 import argparse
+import atexit
 import contextlib
 import faulthandler
 import inspect
@@ -18,7 +19,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any, Protocol
+from typing import Any, NoReturn, Protocol
 
 import zenoh
 
@@ -141,6 +142,25 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
         print(f"manami {name}: {exc}", file=sys.stderr)
         return CANNOT_START
     return run_main(name, main, config)
+
+
+def end_process(code: int) -> NoReturn:
+    """End a service's process with ``code`` once its ``main`` has returned, everything closed.
+
+    The exit handlers run (logging's flush and close) and stdio is flushed; then the process ends
+    without the interpreter's teardown of its modules, which frees what the kernel frees anyway and
+    was most of a stop: a range service closed its sessions 0.1 s after SIGTERM, then took 0.2 s
+    (idle) to 1.6 s (two busy cores) to tear down zenoh, NumPy and OpenCV. A thread still at work
+    (none is, after a main returns) is waited for, as ``sys.exit`` waits."""
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not threading.main_thread()):
+        sys.exit(code)
+    try:
+        atexit._run_exitfuncs()
+    finally:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
 
 
 #: the signal that makes a service write every thread's stack to stderr (its log): a launcher sends

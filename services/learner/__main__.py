@@ -1,9 +1,7 @@
 """``python -m services.learner`` (or ``manami run learner``): the interaction cycle on the bus."""
 
-import sys
-
-from services.common.service import service_main
+from services.common.service import end_process, service_main
 from services.learner.service import main
 
 if __name__ == "__main__":
-    sys.exit(service_main("learner", main))
+    end_process(service_main("learner", main))

@@ -14,7 +14,6 @@ import heapq
 import itertools
 import logging
 import queue
-import sys
 import threading
 import time
 
@@ -26,7 +25,7 @@ from protocol.codec import encode
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
 from services.common.config import Config
 from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, service_main
+from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, end_process, service_main
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -178,4 +177,4 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("participant", main))
+    end_process(service_main("participant", main))

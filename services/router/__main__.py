@@ -9,7 +9,6 @@ deploy/zenoh/router-tls.json5): only the learner's identity may command, only th
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 from typing import Any
 
@@ -19,7 +18,7 @@ from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
 from services.common.config import Config
 from services.common.security import ROUTER_TLS_CONFIG, access_control_config, check_identity
-from services.common.service import service_main
+from services.common.service import end_process, service_main
 
 log = logging.getLogger(__name__)
 
@@ -51,4 +50,4 @@ def main(config: Config, stop: threading.Event) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("router", main))
+    end_process(service_main("router", main))

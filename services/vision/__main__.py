@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 import threading
 
 from services.common.config import Config
 from services.common.sensor_service import run_sensor_service
-from services.common.service import service_main
+from services.common.service import end_process, service_main
 from services.vision.backends import BACKENDS
 from services.vision.core import VisionCore
 
@@ -17,4 +16,4 @@ def main(config: Config, stop: threading.Event) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(service_main("vision", main))
+    end_process(service_main("vision", main))

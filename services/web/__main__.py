@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import sys
 
-from services.common.service import service_main
+from services.common.service import end_process, service_main
 from services.web.service import main
 
 if __name__ == "__main__":
-    sys.exit(service_main("web", main))
+    end_process(service_main("web", main))
