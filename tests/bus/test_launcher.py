@@ -294,7 +294,10 @@ def test_a_stop_while_a_step_is_under_way_neither_logs_nor_learns_that_step(
     assert [r.step for r in records] == [1], records
     assert not records[0].degraded and not records[0].missing_actuators, records
     learner_log = (bare_robot.data / "logs" / "learner.log").read_text()
-    assert "stopped during step 2: it is not learned nor logged" in learner_log, learner_log
+    # the learner heard its stop first, or (every process signalled at once, on a busy machine) the
+    # sensors' tokens going first: either way step 2 was dropped, and the log says which
+    dropped = ("stopped during step 2: it is not learned nor logged", "the robot went away during step 2")
+    assert any(line in learner_log for line in dropped), learner_log
     assert summary(bare_robot)["exit_codes"] == {name: 0 for name in SERVICES}
     assert_replays(bare_robot)
 
