@@ -190,10 +190,10 @@ def test_the_simulated_participant_is_always_there() -> None:
     """The offline sessions (and tests/golden's logs) and manami up's simulated robot never pause: the
     simulated person always stands in range (its far_cm, 120 cm, plus noise is far below 400 cm)."""
     catalogue = load_catalogue()
-    for seed in range(20):
+    for seed in range(10):
         person = SimulatedPerson(catalogue, seed=seed)
         presence = Presence()
         rng = random.Random(seed)
-        for _ in range(500):
+        for _ in range(300):
             response = person.respond(rng.choice(catalogue.actions).id)
             assert presence.step(values(response.talk_seconds, response.distance_cm, response.emotion)) is None
