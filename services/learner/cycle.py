@@ -317,7 +317,7 @@ class InteractionCycle:
         """At the end of a step's sensing: if its readings say nobody is there, undo the step (it is
         neither learned nor logged) and go AWAY until someone is seen."""
         why = self.presence.step(self._values)
-        if why is None:
+        if why is None or not self._can_probe():
             return False
         self._abandon()
         self.absent = f"nobody is there ({why}; step {self._step} is not learned)"
@@ -327,6 +327,11 @@ class InteractionCycle:
         self._before_away, self.phase, self.away = Phase.IDLE, Phase.AWAY, self.absent
         self.deadline = self._probe_at
         return True
+
+    def _can_probe(self) -> bool:
+        """Whether a sensor that sees a person comes back is one this robot has (``expected``): a
+        robot without range and vision could never see anyone again, so it learns every step."""
+        return any(s in self.sensors.names and self.sensors[s].service in self.expected for s in PROBED)
 
     def _probe(self, now: float) -> list[SenseRequest]:
         """AWAY, nobody there: the next round of presence probes once the last one is over."""

@@ -197,3 +197,15 @@ def test_the_simulated_participant_is_always_there() -> None:
         for _ in range(300):
             response = person.respond(rng.choice(catalogue.actions).id)
             assert presence.step(values(response.talk_seconds, response.distance_cm, response.emotion)) is None
+
+
+def test_a_robot_without_range_and_vision_learns_every_step_as_before() -> None:
+    """Nobody could be seen coming back (no sensor that sees a person is expected): no pause."""
+    cycle = InteractionCycle(
+        FracQLearning(seed=3), "r1", DEADLINES, {"audio", "motion", "voice"}, expected=("audio", "motion", "voice")
+    )
+    cycle.begin(0.0)
+    for service in ("motion", "voice"):
+        cycle.handle(ActuatorDone(robot="r1", step=1, service=service), 0.1)
+    (record,) = cycle.handle(TalkReading(robot="r1", step=1, seconds=None), 0.2)  # no reading at all
+    assert isinstance(record, StepRecord) and record.degraded_sensors == ("audio", "range", "vision")
