@@ -6,7 +6,7 @@ Method: a router in its own process (spawned), and two client sessions in this p
 "robot" echoes every action command it receives as a done report, the "learner" puts a command
 and waits for the report (one round trip = 2 one-way messages through the router, 60 B payload,
 congestion control BLOCK). Three set-ups on loopback, side by side and measured in turns: plain TCP, TLS (mTLS) with access control
-off, and TLS with the deployed ACL (deploy/zenoh/router-tls.json5). Also the time zenoh.open takes
+off, and TLS with the ACL the router makes from the service table. Also the time zenoh.open takes
 for a client to connect. Certificates are made fresh in a temporary folder by ``manami certs``.
 Figures are medians and 99th percentiles of one run; compare the set-ups against each other.
 """
@@ -27,13 +27,16 @@ from typing import Any
 
 import zenoh
 
+from services.certs.acl import access_control
 from services.certs.command import make_certificates
+from services.certs.identities import LEARNER_COMMON_NAME
 from protocol.tls import TlsFiles, insert_entries, tls_config, tls_endpoint
 from services.common.security import ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
 from bench.common import machine_line, percentile
 
-ACTION = "manami/bench/learner/action"
-DONE = "manami/bench/motion/done"
+ROBOT = "bench"
+ACTION = f"manami/{ROBOT}/learner/action"
+DONE = f"manami/{ROBOT}/motion/done"
 PAYLOAD = b"x" * 60
 ROUNDS = 10  # the set-ups take turns, so a slow moment of the machine hits them alike
 
@@ -78,7 +81,9 @@ class Link:
             router_path = str(ROUTER_TLS_CONFIG)
             entries = {
                 "listen/endpoints": [tls_endpoint("127.0.0.1", port)],
-                **tls_config(TlsFiles.from_dir(certs / "robot")),
+                **tls_config(TlsFiles.from_dir(certs / "robot" / "router")),
+                # what `manami run router` enforces for this robot
+                "access_control": access_control([ROBOT], [LEARNER_COMMON_NAME]),
             }
             if setup == "tls":
                 entries["access_control/enabled"] = False
@@ -88,7 +93,7 @@ class Link:
         self.router.start()
         if not ready.wait(30):
             raise RuntimeError(f"{setup}: the router did not start")
-        self.robot = zenoh.open(client(setup, self.endpoint, certs / "robot"))
+        self.robot = zenoh.open(client(setup, self.endpoint, certs / "robot" / "motion"))
         self.learner = zenoh.open(client(setup, self.endpoint, certs / "pc"))
         block = zenoh.CongestionControl.BLOCK
         done_publisher = self.robot.declare_publisher(DONE, congestion_control=block)
@@ -144,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"method: {args.round_trips} round trips and {args.opens} client opens per set-up (see --help)")
     with tempfile.TemporaryDirectory() as folder:
         certs = Path(folder) / "certs"
-        make_certificates(certs, robot_hosts=[], pc_hosts=[], days=1)
+        make_certificates(certs, robot=ROBOT, robot_hosts=[], pc_hosts=[], days=1)
         links = [Link(setup, certs) for setup in ("tcp", "tls", "tls+acl")]
         try:
             for _ in range(ROUNDS):

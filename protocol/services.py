@@ -8,12 +8,12 @@ foxglove``, ``inject``, ``echo``, ...) are ``TOOLS``.
 
 Derived from here: the launch order of ``manami up`` (``launch_order``), ``manami run``'s choices,
 the config's service names, the keys (``protocol/keys.py``), the learner's subscriptions and
-publishers, the hostile fault scenario's targets (``services/faults/hostile.py``), the fleet's
-access control (``services/certs/fleet.py``) and the graph of docs/dataflow.md (``manami
-dataflow``). The robot's ACL file (``deploy/zenoh/router-tls.json5``) is checked against it by
-tests/protocol/test_tables.py; tests/protocol/test_dataflow.py checks that every key heard has a
-publisher, that a real session uses exactly the keys of the table, and what of each row's ``rights``
-(what the router's access control must let it send) the robot's and the fleet's ACLs refuse. The
+publishers, the hostile fault scenario's targets (``services/faults/hostile.py``), the router's
+access control and the identities ``manami certs`` makes, one per service (``services/certs/acl.py``:
+each may send its row's ``rights`` and is delivered its ``deliveries``), and the graph of
+docs/dataflow.md (``manami dataflow``). tests/protocol/test_dataflow.py checks that every key heard
+has a publisher, that a real session uses exactly the keys of the table, and that the ACL grants
+each identity its row and no more. The
 sensor services' and the learner's rows are made from the sensor table (``protocol/sensors.py``): a
 sensor added there is published, requested and heard without a change here; what web and the learner
 hear of the actuators, from the actuators' rows.
@@ -130,6 +130,19 @@ ACL_MESSAGES: dict[Part, tuple[str, ...]] = {
 }
 
 
+#: what the router delivers to a process for each part of its row (``flows: ["egress"]``): the messages
+#: it subscribed to, the gets on its queryables, the replies to its gets, the tokens it watches
+DELIVERED: dict[Part, tuple[str, ...]] = {
+    "subscribes": ("put",),
+    "answers": ("query",),
+    "asks": ("reply",),
+    "watches": ("liveliness_token",),
+}
+#: what only a process that names its key hears: never delivered on a wildcard subscription (a tool's
+#: ``**``), so a child's camera frames reach only the services whose row subscribes to them
+RAW_MEDIA: tuple[type[Message], ...] = (CameraFrame,)
+
+
 @dataclass(frozen=True)
 class Flow:
     """One key a process uses, relative to ``manami/<robot>/``, and the message type on it.
@@ -179,6 +192,28 @@ class ServiceSpec:
         for part in PARTS:
             for flow in getattr(self, part):
                 yield part, flow
+
+    def deliveries(self, services: Iterable[ServiceSpec]) -> dict[str, tuple[str, ...]]:
+        """What the router must deliver to this process (``DELIVERED``), each message and its keys: a
+        wildcard subscription gets the keys of ``services`` it covers that carry no ``RAW_MEDIA``; a
+        queryable, the gets of ``services`` on a wildcard that covers it (``*/status``; not a tool's
+        ``**``, which may ask for anything its user names)."""
+        services = tuple(services)
+        put = sorted({f.key for s in services for f in s.publishes if not f.wildcard and f.message not in RAW_MEDIA})
+        asked = list(dict.fromkeys(f.key for s in services for f in s.asks if f.wildcard and f.key != EVERYTHING))
+        out: dict[str, list[str]] = {}
+        for part, flow in self.flows():
+            if part not in DELIVERED:
+                continue
+            covered = [flow.key]
+            if part == "subscribes" and flow.wildcard:
+                covered = [k for k in put if matches(flow.key, k)]
+            elif part == "answers":
+                covered += [k for k in asked if matches(k, flow.key)]
+            for message in DELIVERED[part]:
+                keys = out.setdefault(message, [])
+                keys += [k for k in covered if k not in keys]
+        return {message: tuple(keys) for message, keys in out.items() if keys}
 
     def rights(self) -> dict[str, tuple[str, ...]]:
         """What the router's access control must let this process send, as Zenoh's ACL names the
@@ -433,16 +468,6 @@ def listeners(key: str, services: Iterable[ServiceSpec]) -> tuple[ServiceSpec, .
 def publishers(key: str, services: Iterable[ServiceSpec]) -> tuple[ServiceSpec, ...]:
     """The services that put on ``key`` by name (a tool that puts on what its user names does not count)."""
     return tuple(s for s in services if any(f.key == key for f in s.publishes))
-
-
-def own_prefixes(identity: Identity, services: Iterable[ServiceSpec]) -> tuple[str, ...]:
-    """The services of ``identity`` that own keys: each puts, answers and holds its token under
-    ``<name>/`` (its key segment), in table order."""
-    return tuple(
-        s.name
-        for s in services
-        if s.identity == identity and s.kind != "tool" and any(f.key.startswith(f"{s.name}/") for _, f in s.flows())
-    )
 
 
 def foreign_keys(spec: ServiceSpec) -> tuple[Flow, ...]:

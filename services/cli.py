@@ -31,7 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "plan": ("services.experiments.command_plan", "how many participants a study needs: power of Welch's test"),
     "report": ("services.experiments.command_report", "one self-contained HTML report of a study"),
-    "certs": ("services.certs.command", "make the TLS certificates for a robot and a PC (learner)"),
+    "certs": ("services.certs.command", "make the TLS certificates: one per service of a robot, and a PC's (learner)"),
     "run": ("services.run", "run one service (router, audio, range, vision, motion, voice, participant, learner)"),
     "up": ("services.up.command", "start the whole robot as separate processes on loopback"),
     "echo": ("services.tools.echo", "print the messages on a key, decoded, one a line"),

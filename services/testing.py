@@ -260,10 +260,11 @@ class TestRobot:
 
     __test__ = False
 
-    def __init__(self, folder: Path, protocol: str = "tcp") -> None:
-        """``protocol="tls"``: the router's endpoint is tls/; each process then needs ``bus.tls`` set."""
+    def __init__(self, folder: Path, protocol: str = "tcp", robot: str = "") -> None:
+        """``protocol="tls"``: the router's endpoint is tls/; each process then needs ``bus.tls`` set (and
+        ``robot``, the id its services' certificates name). Else a robot id of its own."""
         self.folder = folder
-        self.id = f"t{os.getpid()}x{next(_robots)}"
+        self.id = robot or f"t{os.getpid()}x{next(_robots)}"
         self.port = free_port()
         self.endpoint = f"{protocol}/127.0.0.1:{self.port}"
         self.data = folder / "data"

@@ -1,16 +1,22 @@
-"""``manami certs``: a CA, the robot's certificate and the PC's (learner's) certificate, in one go.
+"""``manami certs``: a CA, one certificate per service of the robot and the PC's (learner's), in one go.
 
 Writes::
 
-    OUT/ca/ca.pem, ca-key.pem           the CA; keep ca-key.pem off the robot and the PC
-    OUT/robot/ca.pem, cert.pem, key.pem copy to the robot's /etc/manami/tls
-    OUT/pc/ca.pem, cert.pem, key.pem    copy to the PC's /etc/manami/tls
+    OUT/ca/ca.pem, ca-key.pem                   the CA; keep ca-key.pem off the robot and the PC
+    OUT/robot/router/ca.pem, cert.pem, key.pem  the router (CN manami-router, naming the robot's hosts)
+    OUT/robot/<service>/...                     each of the robot's services: CN <service>.<robot id>
+    OUT/pc/ca.pem, cert.pem, key.pem            the PC (CN manami-learner): copy to its /etc/manami/tls
+
+Copy ``OUT/robot`` to the robot's /etc/manami/tls: each service takes /etc/manami/tls/<service>. The
+router makes its access control from the service table (services/certs/acl.py): each identity may
+send and hear only what its service's row says.
 
 For a fleet, ``--robots r1,r2`` (and ``--learners HOST,...``, default ``manami-learner``) writes one
-identity per robot and per learner host instead, and the router's access control made from them::
+identity per service of each robot and per learner host instead, and the router's access control
+made from them::
 
-    OUT/robots/<robot>/...              CN = the robot id: may publish only under manami/<robot>/
-    OUT/learners/<host>/...             CN = the host's name: may command any robot
+    OUT/robots/<robot>/<service>/...    CN <service>.<robot>: that service's row, under manami/<robot>/ only
+    OUT/learners/<host>/...             CN = the host's name: the learner's and the tools' rows, any robot
     OUT/router/...                      CN manami-router: the fleet's router(s)
     OUT/router/access-control.json5     router.access_control for the router(s)
 
@@ -24,26 +30,28 @@ from pathlib import Path
 
 from typing import TYPE_CHECKING
 
-from services.certs.fleet import check_names, router_config_text
+from services.common.config import Config
+from services.certs.acl import ROBOT_IDENTITIES, check_names, router_config_text
 from services.common.private_files import private_folder, write_private
 from services.certs.identities import (
     DEFAULT_DAYS,
     LEARNER_COMMON_NAME,
     LEARNER_ROLE,
     LOOPBACK_NAMES,
-    ROBOT_COMMON_NAME,
     ROBOT_ROLE,
     ROUTER_COMMON_NAME,
     ROUTER_ROLE,
+    service_common_name,
 )
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
 
 if TYPE_CHECKING:
-    from services.certs.authority import Issued
+    from services.certs.authority import Authority, Issued
 
 CA_KEY_FILE = "ca-key.pem"
 ACCESS_CONTROL_FILE = "access-control.json5"
 DEFAULT_ROBOT_HOSTS = ("manami.local",)
+DEFAULT_ROBOT_ID = Config().robot
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -62,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="HOST",
         default=None,
         help="a host name or IP address of the PC, for its certificate (default: none but the identity)",
+    )
+    parser.add_argument(
+        "--robot-id",
+        default=DEFAULT_ROBOT_ID,
+        help=f"the robot's id (config `robot`), in its services' certificates (default: {DEFAULT_ROBOT_ID})",
     )
     parser.add_argument(
         "--robots",
@@ -108,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     written = make_certificates(
         args.out,
+        robot=args.robot_id,
         robot_hosts=args.robot or list(DEFAULT_ROBOT_HOSTS),
         pc_hosts=args.pc or [],
         days=args.days,
@@ -116,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     for path in written:
         print(f"{oct(path.stat().st_mode & 0o777)[2:]:>4}  {path}")
     print(
-        f"robot identity {ROBOT_COMMON_NAME!r}: copy {args.out / 'robot'} to the robot's /etc/manami/tls;"
+        f"robot {args.robot_id!r}, one identity per service: copy {args.out / 'robot'} to the robot's"
+        " /etc/manami/tls (each service takes its own folder there);"
         f" learner identity {LEARNER_COMMON_NAME!r}: copy {args.out / 'pc'} to the PC's /etc/manami/tls;"
         f" keep {args.out / 'ca'} elsewhere"
     )
@@ -124,24 +139,50 @@ def run(args: argparse.Namespace) -> int:
 
 
 def make_certificates(
-    out: Path, *, robot_hosts: list[str], pc_hosts: list[str], days: int = DEFAULT_DAYS, force: bool = False
+    out: Path,
+    *,
+    robot: str = DEFAULT_ROBOT_ID,
+    robot_hosts: list[str],
+    pc_hosts: list[str],
+    days: int = DEFAULT_DAYS,
+    force: bool = False,
 ) -> list[Path]:
-    """Make the CA and both identities under ``out``; returns the files written."""
+    """Make the CA, the router's, each robot service's and the PC's identities under ``out``; returns
+    the files written."""
+    check_names([robot], [LEARNER_COMMON_NAME])
     from services.certs.authority import Authority  # the security extra's cryptography
 
     ca = Authority.create(days=days)
-    robot = ca.issue(ROBOT_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days, role=ROBOT_ROLE)
-    pc = ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE)
+    identities: dict[Path, Issued] = {
+        out / "robot" / "router": ca.issue(
+            ROUTER_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days, role=ROUTER_ROLE
+        ),
+        **_service_identities(ca, out / "robot", robot, days),
+        out / "pc": ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE),
+    }
+    return _write_all(_files(out, ca, identities), force)
+
+
+def _service_identities(ca: Authority, folder: Path, robot: str, days: int) -> dict[Path, Issued]:
+    """``folder/<service>``: an identity for each of the robot's services (its CN names both)."""
+    return {
+        folder / spec.name: ca.issue(
+            service_common_name(spec.name, robot), [service_common_name(spec.name, robot)], days=days, role=ROBOT_ROLE
+        )
+        for spec in ROBOT_IDENTITIES
+    }
+
+
+def _files(out: Path, ca: Authority, identities: dict[Path, Issued]) -> dict[Path, tuple[bytes, int]]:
     files: dict[Path, tuple[bytes, int]] = {
         out / "ca" / CA_FILE: (ca.certificate_pem, 0o644),
         out / "ca" / CA_KEY_FILE: (ca.key_pem, 0o600),
     }
-    for folder, issued in (("robot", robot), ("pc", pc)):
-        files[out / folder / CA_FILE] = (ca.certificate_pem, 0o644)
-        files[out / folder / CERT_FILE] = (issued.certificate_pem, 0o644)
-        files[out / folder / KEY_FILE] = (issued.key_pem, 0o600)
-
-    return _write_all(files, force)
+    for folder, issued in identities.items():
+        files[folder / CA_FILE] = (ca.certificate_pem, 0o644)
+        files[folder / CERT_FILE] = (issued.certificate_pem, 0o644)
+        files[folder / KEY_FILE] = (issued.key_pem, 0o600)
+    return files
 
 
 def make_fleet_certificates(
@@ -161,21 +202,14 @@ def make_fleet_certificates(
     ca = Authority.create(days=days)
     identities: dict[Path, Issued] = {}
     for robot in robots:
-        identities[out / "robots" / robot] = ca.issue(robot, [robot, *LOOPBACK_NAMES], days=days, role=ROBOT_ROLE)
+        identities |= _service_identities(ca, out / "robots" / robot, robot, days)
     for host in learners:
         identities[out / "learners" / host] = ca.issue(host, [*pc_hosts] or [host], days=days, role=LEARNER_ROLE)
     identities[out / "router"] = ca.issue(
         ROUTER_COMMON_NAME, [*router_hosts, *LOOPBACK_NAMES], days=days, role=ROUTER_ROLE
     )
-    files: dict[Path, tuple[bytes, int]] = {
-        out / "ca" / CA_FILE: (ca.certificate_pem, 0o644),
-        out / "ca" / CA_KEY_FILE: (ca.key_pem, 0o600),
-        out / "router" / ACCESS_CONTROL_FILE: (router_config_text(robots, learners).encode(), 0o644),
-    }
-    for folder, issued in identities.items():
-        files[folder / CA_FILE] = (ca.certificate_pem, 0o644)
-        files[folder / CERT_FILE] = (issued.certificate_pem, 0o644)
-        files[folder / KEY_FILE] = (issued.key_pem, 0o600)
+    files = _files(out, ca, identities)
+    files[out / "router" / ACCESS_CONTROL_FILE] = (router_config_text(robots, learners).encode(), 0o644)
     return _write_all(files, force)
 
 

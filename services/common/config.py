@@ -59,7 +59,7 @@ class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_
 
 class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    access_control: str = ""  # "": the packaged deploy/zenoh/router-tls.json5
+    access_control: str = ""  # "": made from the service table (services/certs/acl.py)
     connect: tuple[str, ...] = ()  # other routers to mesh with
 
 

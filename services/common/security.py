@@ -3,10 +3,10 @@
 The TLS entries every node needs are in ``protocol.tls`` (``protocol.bus`` adds them to each
 session when ``[bus.tls]`` is set). The router (``manami run router``) adds the ACL on top::
 
-    insert_entries(config, {"access_control": access_control_config()})
+    insert_entries(config, {"access_control": access_control(robots, [LEARNER_COMMON_NAME])})
 
-The ACL itself lives in ``deploy/zenoh/router-tls.json5`` (the one copy); ``access_control_config``
-reads it from there, or from the file ``router.access_control`` names.
+The ACL is made from the service table (``services.certs.acl``) for the robots the router serves,
+or read from the file ``router.access_control`` names (a fleet's, from ``manami certs --robots``).
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ ROBOT_TLS_CONFIG = DEPLOY_ZENOH / "robot-tls.json5"
 PC_TLS_CONFIG = DEPLOY_ZENOH / "pc-tls.json5"
 
 
-def access_control_config(path: str | os.PathLike[str] = ROUTER_TLS_CONFIG) -> dict[str, Any]:
-    """The ``access_control`` section of the router config at ``path`` (by default the deployed one)."""
+def access_control_config(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The ``access_control`` section of the router config at ``path``."""
     config = load_config(path)
     acl: dict[str, Any] = json.loads(config.get_json("access_control"))
     if not acl.get("enabled"):
@@ -47,16 +47,17 @@ def load_config(path: str | os.PathLike[str]) -> zenoh.Config:
 
 
 def check_identity(service: str, robot: str, tls: TlsSettings) -> None:
-    """Refuse, naming the file, a TLS identity made for another role or another robot.
+    """Refuse, naming the file, a TLS identity made for another role, another service or another robot.
 
     The router's ACL would otherwise drop what the process sends without a word: a learner host given
-    a robot's identity would send commands nobody hears. Identities of unknown role (no OU, a CN that
-    is none of manami's) are left to the ACL.
+    a robot's identity would send commands nobody hears, a service given another's identity could
+    send nothing of its own. Identities of unknown role (no OU, a CN that is none of manami's) are
+    left to the ACL.
     """
     files = tls.files()
     if files is None:
         return
-    from services.certs.identities import ROBOT_COMMON_NAME
+    from services.certs.identities import ROBOT_COMMON_NAME, service_common_name
 
     try:
         from services.certs.authority import common_name_of, role_of
@@ -69,16 +70,23 @@ def check_identity(service: str, robot: str, tls: TlsSettings) -> None:
         raise SecurityConfigError(f"{files.cert}: cannot read the certificate: {exc}") from exc
     if role is None:
         return
-    wanted = {"learner": ("learner",), "router": ("router", "robot")}.get(service, ("robot",))
-    if role not in wanted:
-        how = "manami certs --robots ... --learners HOST" if service == "learner" else "manami certs --robots NAME"
+    wanted = {"learner": "learner", "router": "router"}.get(service, "robot")
+    if name == ROBOT_COMMON_NAME:
+        raise SecurityConfigError(
+            f"bus.tls: {files.cert} is the identity {ROBOT_COMMON_NAME!r} all of a robot's services shared, which the"
+            f" router's access control no longer knows; make one identity per service with manami certs and give"
+            f" the {service} its own folder (robot/{service}/)"
+        )
+    if role != wanted:
+        how = "manami certs --robots ... --learners HOST" if service == "learner" else "manami certs"
         raise SecurityConfigError(
             f"bus.tls: {files.cert} is the identity of {role} {name!r}, but this is the {service} of robot {robot!r},"
-            f" which needs a {wanted[0]}'s identity (made by {how}); the router's access control would drop"
+            f" which needs a {wanted}'s identity (made by {how}); the router's access control would drop"
             " everything it sends"
         )
-    if role == "robot" and service != "router" and name not in (robot, ROBOT_COMMON_NAME):
+    if role == "robot" and name != service_common_name(service, robot):
         raise SecurityConfigError(
-            f"bus.tls: {files.cert} is the identity of robot {name!r}, but this service is robot {robot!r}'s; the router"
-            f" lets {name!r} publish only under manami/{name}/ (use robots/{robot}/ of manami certs --robots)"
+            f"bus.tls: {files.cert} is the identity {name!r}, but this is the {service} of robot {robot!r}, whose"
+            f" identity is {service_common_name(service, robot)!r}: the router lets each identity send only its own"
+            f" service's keys of its own robot (use the {service}/ folder of the robot's identities from manami certs)"
         )

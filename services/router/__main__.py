@@ -2,8 +2,9 @@
 
 It listens on ``router.listen``; multicast scouting stays off (as everywhere in manami), gossip on so
 the peers that connect to it find each other. With ``[bus.tls]`` set it accepts mutual TLS only
-(``tls/`` endpoints) and enforces the access control of ``router.access_control`` (by default
-deploy/zenoh/router-tls.json5): only the learner's identity may command, only the robot's may report.
+(``tls/`` endpoints) and enforces an access control made from the service table for the robots it serves
+(services/certs/acl.py: each service's identity may send and hear only its row's keys), or the one in
+the file ``router.access_control`` names (a fleet's, made by ``manami certs --robots``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ import msgspec
 from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
 from services.common.config import Config
-from services.common.security import ROUTER_TLS_CONFIG, access_control_config, check_identity
+from services.certs.identities import LEARNER_COMMON_NAME
+from services.common.security import access_control_config, check_identity
 from services.common.service import service_main
 
 log = logging.getLogger(__name__)
@@ -34,14 +36,25 @@ def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
         return settings, {}
     require_tls_endpoints("bus.listen" if config.bus.listen else "router.listen", listen)
     require_tls_endpoints("router.connect", config.router.connect)
-    return settings, {"access_control": access_control_config(config.router.access_control or ROUTER_TLS_CONFIG)}
+    if config.router.access_control:
+        return settings, {"access_control": access_control_config(config.router.access_control)}
+    from services.certs.acl import access_control
+
+    return settings, {"access_control": access_control(config.served_robots, [LEARNER_COMMON_NAME])}
+
+
+def acl_source(config: Config) -> str:
+    """Where the router's access control comes from, for its log."""
+    if config.router.access_control:
+        return f"access control of {config.router.access_control}"
+    return f"access control of the service table for robot {', '.join(config.served_robots)}"
 
 
 def main(config: Config, stop: threading.Event) -> int:
     settings, extra = router_settings(config)
     check_identity("router", config.robot, settings.tls)
     session = open_session(settings, extra)
-    security = f" (mutual TLS, access control of {config.router.access_control or ROUTER_TLS_CONFIG})" if extra else ""
+    security = f" (mutual TLS, {acl_source(config)})" if extra else ""
     log.info("router listening on %s%s", ", ".join(settings.listen), security)
     try:
         stop.wait()

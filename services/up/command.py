@@ -137,38 +137,43 @@ ENDED = {
 
 
 def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
-    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself.
+    """``bus.tls.dir`` for each service, from a ``manami certs --out`` folder: each of the robot's services
+    and the router its own (``robot/<service>/``), the learner the PC's (``pc/``). The robot/ folder
+    alone (``/etc/manami/tls`` on the robot) serves the robot's services.
 
-    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/``, the
-    learner the first learner host's identity, the router ``router/`` and the fleet's access control.
+    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/<service>/``,
+    the learner the first learner host's identity, the router ``router/`` and the fleet's access control.
     """
     base = Path(folder).expanduser().resolve()
+    identities: dict[str, dict[str, Any]] = {}
     if (base / "robots").is_dir():
         robot_dir, hosts = base / "robots" / robot, sorted((base / "learners").glob("*/" + CERT_FILE))
-        if not (robot_dir / CERT_FILE).is_file():
+        if not robot_dir.is_dir():
             known = ", ".join(sorted(p.name for p in (base / "robots").iterdir()))
             raise ValueError(f"--tls {folder}: no identity for robot {robot!r} in robots/ (there are: {known})")
         if not hosts:
             raise ValueError(f"--tls {folder}: no learner host identity in learners/")
-        identities: dict[str, dict[str, Any]] = {
-            name: {"bus.tls.dir": str(hosts[0].parent if name == "learner" else robot_dir)} for name in services
-        }
-        if "router" in identities:
-            identities["router"] = {
-                "bus.tls.dir": str(base / "router"),
-                "router.access_control": str(base / "router" / "access-control.json5"),
-            }
-        return identities
-    if (base / "robot").is_dir() or (base / "pc").is_dir():
+        learner, router = hosts[0].parent, base / "router"
+        if "router" in services:
+            identities["router"] = {"router.access_control": str(router / "access-control.json5")}
+    elif (base / "robot").is_dir() or (base / "pc").is_dir():
         robot_dir, learner = base / "robot", base / "pc"
-    elif (base / CERT_FILE).is_file():
-        robot_dir = learner = base
+        router = robot_dir / "router"
+    elif any((base / name / CERT_FILE).is_file() for name in ("router", *services)):
+        robot_dir, learner, router = base, base / "pc", base / "router"  # the robot/ folder, as on the robot
     else:
         raise ValueError(
-            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/, or robots/) nor an identity's"
-            f" folder ({CERT_FILE})"
+            f"--tls {folder}: not a `manami certs --out` folder (robot/ and pc/, or robots/) nor its robot/ folder"
         )
-    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot_dir)} for name in services}
+    for name in services:
+        identity = learner if name == "learner" else router if name == "router" else robot_dir / name
+        if not (identity / CERT_FILE).is_file():
+            raise ValueError(
+                f"--tls {folder}: no identity for the {name} ({identity / CERT_FILE} is missing; identities made"
+                " before each service had its own are not enough: run manami certs again)"
+            )
+        identities[name] = {**identities.get(name, {}), "bus.tls.dir": str(identity)}
+    return identities
 
 
 def run(args: argparse.Namespace) -> int:

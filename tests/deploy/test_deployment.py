@@ -297,7 +297,9 @@ def test_the_tls_compose_overrides_give_each_container_its_identity_and_tls_endp
 
     container = merged_compose(override)["services"][service]
     assert "/etc/manami/tls:/etc/manami/tls:ro" in container["volumes"]
-    assert container["environment"]["MANAMI__BUS__TLS__DIR"] == "/etc/manami/tls"
+    # the PC's one identity; on the robot each service's own (robot/<service>/ of manami certs)
+    mounted = "/etc/manami/tls" if service == "learner" else f"/etc/manami/tls/{service}"
+    assert container["environment"]["MANAMI__BUS__TLS__DIR"] == mounted
 
     identity = tls_certs / ("pc" if service == "learner" else "robot")
     for name in [n for n in os.environ if n.startswith("MANAMI")]:

@@ -25,10 +25,9 @@ from protocol.messages import (
     ServiceStatus,
     TalkReading,
 )
-from protocol.services import BUS, SERVICES, TOOLS, Flow, ServiceSpec, launch_order, listeners, matches, publishers
-from services.certs.identities import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME
-from services.certs.fleet import LEARNER_PREFIXES, ROBOT_PUBLISHERS, fleet_access_control
-from services.common.security import access_control_config
+from protocol.services import BUS, SERVICES, Flow, ServiceSpec, launch_order, listeners, matches, publishers
+from services.certs.acl import LEARNER_HOST_ROWS, ROBOT_IDENTITIES, access_control
+from services.certs.identities import service_common_name
 from services.faults.hostile import LISTENED
 from services.learner.service import subscriptions
 from services.testing import ROOT, TestRobot, wait_until
@@ -173,56 +172,101 @@ def test_the_hostile_scenarios_targets_are_what_the_robot_hears() -> None:
     }
 
 
-def test_the_fleets_publishing_rules_are_the_tables() -> None:
-    assert ROBOT_PUBLISHERS == ("audio", "range", "vision", "motion", "voice", "participant", "web")
-    assert LEARNER_PREFIXES == ("learner", "control")
-    rules = {rule["id"]: rule for rule in fleet_access_control(["r1"], ["pc"])["rules"]}
-    assert rules["robot-r1-publishes"]["key_exprs"] == [
-        f"manami/r1/{name}/**" for name in ("audio", "range", "vision", "motion", "voice", "participant", "web")
-    ]
-    assert rules["learners-publish"]["key_exprs"] == ["manami/*/learner/**", "manami/*/control/**"]
-
-
 def refused(acl: dict[str, Any], common_name: str, spec: ServiceSpec, robot: str = "r1") -> set[tuple[str, str, str]]:
     """What of ``spec.rights()`` the router's ingress rules refuse an identity named ``common_name``:
     (service, message, key) for each message and key no allowing rule of its policies covers."""
-    subjects = {s["id"] for s in acl["subjects"] if common_name in s["cert_common_names"]}
-    ids = {rule for p in acl["policies"] if subjects & set(p["subjects"]) for rule in p["rules"]}
-    rules = [r for r in acl["rules"] if r["id"] in ids and r["permission"] == "allow" and "ingress" in r["flows"]]
     return {
         (spec.name, message, key)
         for message, relative in spec.rights().items()
         for key in relative
-        if not any(
-            message in r["messages"] and any(matches(e, keys.at(robot, key)) for e in r["key_exprs"]) for r in rules
-        )
+        if not allows(acl, common_name, "ingress", message, keys.at(robot, key))
     }
 
 
-#: the processes whose every key is the table's (not the tools that put or hear what their user names)
-CHECKED = (*SERVICES[1:], services.service("foxglove", TOOLS), services.service("status", TOOLS))
+def allows(acl: dict[str, Any], common_name: str, flow: str, message: str, key: str) -> bool:
+    """Whether an allowing rule of the policies of ``common_name`` covers ``message`` on ``key`` (as
+    zenoh does: the rule's key expression includes the message's)."""
+    subjects = {s["id"] for s in acl["subjects"] if common_name in s["cert_common_names"]}
+    ids = {rule for p in acl["policies"] if subjects & set(p["subjects"]) for rule in p["rules"]}
+    return any(
+        r["permission"] == "allow" and flow in r["flows"] and message in r["messages"]
+        for r in acl["rules"]
+        if r["id"] in ids and any(matches(e, key) for e in r["key_exprs"])
+    )
 
 
-def test_the_robots_acl_file_lets_through_all_the_table_asks_but_the_operators_controls() -> None:
-    """deploy/zenoh/router-tls.json5 against each service's rights: the console's and Foxglove's
-    ``control/command`` (Stop, pause, rest) is in no rule (issue 21's "Stop is lost"); all else passes."""
-    acl = access_control_config()
-    names = {"robot": ROBOT_COMMON_NAME, "learner": LEARNER_COMMON_NAME}
-    gaps = set().union(*(refused(acl, names[spec.identity], spec) for spec in CHECKED))
-    assert gaps == {("web", "put", "control/command"), ("foxglove", "put", "control/command")}
+FLEET = access_control(["r1", "r2"], ["pc"])
+#: every identity of the fleet above: each service's of each robot, the learner host's
+IDENTITIES = [*(service_common_name(s.name, r) for r in ("r1", "r2") for s in ROBOT_IDENTITIES), "pc"]
 
 
-def test_the_fleets_acl_lets_through_all_the_table_asks_but_the_web_services_keys_outside_its_prefix() -> None:
-    """A fleet's rules (services/certs/fleet.py) give Foxglove on a learner host the controls, but a
-    robot's web service neither its console's controls nor the avatar page's token."""
-    acl = fleet_access_control(["r1", "r2"], ["pc"])
-    names = {"robot": "r1", "learner": "pc"}
-    gaps = set().union(*(refused(acl, names[spec.identity], spec) for spec in CHECKED))
-    assert gaps == {("web", "put", "control/command"), ("web", "liveliness_token", "avatar/alive")}
-    # and robot r2's identity may put none of r1's keys
-    assert {key for _, message, key in refused(acl, "r2", services.service("audio")) if message == "put"} == {
-        "audio/talk"
+def hearers(key: str) -> set[str]:
+    return {name for name in IDENTITIES if allows(FLEET, name, "egress", "put", key)}
+
+
+def senders(key: str) -> set[str]:
+    return {name for name in IDENTITIES if allows(FLEET, name, "ingress", "put", key)}
+
+
+def test_the_acl_lets_each_identity_send_all_its_row_asks_but_a_tools_wildcard_sends() -> None:
+    """Each service's identity, of each robot, gets its row's ``rights()`` (the console's Stop among
+    them); the learner host gets the learner's and the tools', but the tools' sends to any key."""
+    for robot in ("r1", "r2"):
+        for spec in ROBOT_IDENTITIES:
+            assert refused(FLEET, service_common_name(spec.name, robot), spec, robot) == set()
+    gaps = set().union(*(refused(FLEET, "pc", spec) for spec in LEARNER_HOST_ROWS))
+    assert gaps == {
+        ("inject", "put", "**"),
+        ("inject", "liveliness_token", "*/alive"),
+        ("replay", "put", "**"),
+        ("faults", "put", "**"),
+        ("faults", "query", "**"),
+        ("faults", "liveliness_token", "*/alive"),
     }
+
+
+def test_each_service_may_put_only_what_its_row_publishes() -> None:
+    for spec in ROBOT_IDENTITIES:
+        (put,) = [r for r in FLEET["rules"] if r["id"].startswith(f"{spec.name}.r1-ingress") and "put" in r["messages"]]
+        assert put["key_exprs"] == [keys.at("r1", f.key) for f in spec.publishes], spec.name
+    assert senders(keys.action("r1")) == {"pc"}
+    assert senders(keys.reading("r1", "talk")) == {"audio.r1"}
+    assert senders(keys.web("r1", "frame")) == {"web.r1"}
+    assert senders(keys.done("r2", "voice")) == {"voice.r2"}
+
+
+def test_stop_pause_and_rest_go_from_the_console_and_the_learner_host_to_who_acts_on_them() -> None:
+    """Over TLS, with a real router and sessions: tests/security/test_fleet.py, ``stop from ...``."""
+    assert senders(keys.control("r1")) == {"web.r1", "pc"}
+    assert hearers(keys.control("r1")) == {"motion.r1", "voice.r1", "web.r1", "pc"}
+
+
+def test_camera_frames_reach_only_the_services_that_subscribe_to_them() -> None:
+    """The table's: vision (the face's emotion) and range (its size) with the browser body; the web
+    service is their source. Not the PC, whose tools subscribe to every key (``RAW_MEDIA``)."""
+    assert hearers(keys.web("r1", "frame")) == {"vision.r1", "range.r1"}
+    assert allows(FLEET, "pc", "ingress", "declare_subscriber", keys.everything("r1"))  # it may ask, gets no frame
+    assert hearers(keys.web("r1", "level")) == {"audio.r1", "pc"}
+    assert not allows(FLEET, "voice.r1", "ingress", "declare_subscriber", keys.web("r1", "frame"))
+
+
+def told_who_listens(rule: dict[str, Any]) -> bool:
+    """A rule that lets the router tell a publisher that someone subscribes (no message's content)."""
+    return rule["flows"] == ["egress"] and rule["messages"] == ["declare_subscriber"]
+
+
+def test_no_robot_of_a_fleet_sends_or_hears_anothers_keys() -> None:
+    """Every rule of r2's identities is under ``manami/r2/``, but that its publishers are told of a fleet
+    learner host's subscriptions to every robot's keys (``manami/*/audio/talk``)."""
+    r2 = tuple(f"{name}-" for name in IDENTITIES if name.endswith(".r2"))
+    mine = [r for r in FLEET["rules"] if r["id"].startswith(r2)]
+    assert {
+        e for r in mine if not told_who_listens(r) for e in r["key_exprs"] if not e.startswith("manami/r2/")
+    } == set()
+    told = {e for r in mine if told_who_listens(r) for e in r["key_exprs"] if not e.startswith("manami/r2/")}
+    assert told == {f"manami/*/{f.key}" for s in ROBOT_IDENTITIES for f in s.publishes}
+    for key in (keys.step("r1"), keys.reading("r1", "talk"), keys.web("r1", "frame"), keys.control("r1")):
+        assert not (hearers(key) | senders(key)) & set(r2), key
 
 
 # --- the table is what the code does ------------------------------------------------------------------

@@ -10,7 +10,6 @@ import pytest
 from protocol import keys, sensors, services
 from protocol.messages import Actuator, DistanceReading, Emotion, EmotionReading, Sensor, TalkReading
 from services.common.config import Config, ConfigError, load_config
-from services.common.security import access_control_config
 from services.learner.settings import Deadlines
 from services.testing import ACTUATORS
 from services.up.launcher import ORDER
@@ -79,21 +78,9 @@ def test_the_config_refuses_a_service_not_in_the_table(field, value, named) -> N
     assert "expected some of" in str(caught.value)
 
 
-def test_the_acl_grants_publishing_as_the_table_says() -> None:
-    """deploy/zenoh/router-tls.json5 is a file; it must name exactly the table's publishers: each identity's
-    services under their own prefixes, and the web service's avatar token. Not the console's
-    ``control/command`` (web's other key outside its prefix): no rule names it (issue 21)."""
-    acl = access_control_config()
-    rules = {rule["id"]: rule for rule in acl["rules"]}
-    web = services.service("web")
-    tokens = [f"manami/*/{f.key}" for f in services.foreign_keys(web) if f in web.tokens]
-    assert sorted(rules["learner-publishes"]["key_exprs"]) == sorted(
-        f"manami/*/{name}/**" for name in services.own_prefixes("learner", services.SERVICES)
-    )
-    assert sorted(rules["robot-publishes"]["key_exprs"]) == sorted(
-        [*(f"manami/*/{name}/**" for name in services.own_prefixes("robot", services.SERVICES)), *tokens]
-    )
-    assert tokens == ["manami/*/avatar/alive"]
+def test_the_publishers_of_the_keys_are_the_services_with_an_identity() -> None:
+    """The services that own keys (their first segment) are those that show a certificate: the router's
+    ACL (services/certs/acl.py, tests/protocol/test_dataflow.py) goes by both."""
     assert set(keys.PUBLISHERS) == {s.name for s in services.SERVICES if s.identity}
 
 

@@ -15,20 +15,28 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
 from services.certs.authority import Authority
-from services.certs.identities import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROBOT_COMMON_NAME
+from services.certs.identities import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROUTER_COMMON_NAME, ROUTER_ROLE
 from services.cli import main as manami
+
+
+#: the robot id the services' certificates name (a TLS test's ``TestRobot(..., robot=ROBOT)``)
+ROBOT = "tls-robot"
 
 
 @dataclass(frozen=True)
 class Pki:
     """One CA made by ``manami certs`` and every identity the tests need, each a folder of 3 files."""
 
-    robot: Path
+    robot: Path  # robot/: one identity per service of robot ``ROBOT``, robot/<service>/ (router/ included)
     learner: Path
     intruder: Path  # same CA, CN "intruder"
     foreign: Path  # another CA, claiming the learner's CN; trusts the real CA for the router
-    misnamed_robot: Path  # the robot's CN from the real CA, but naming another host
+    misnamed_router: Path  # the router's CN from the real CA, but naming another host
     expired_learner: Path  # the learner's CN from the real CA, valid until yesterday
+
+    def service(self, name: str) -> Path:
+        """The identity of the robot's service ``name`` (``router`` too)."""
+        return self.robot / name
 
 
 def _write_identity(folder: Path, ca_pem: bytes, certificate_pem: bytes, key_pem: bytes) -> Path:
@@ -66,11 +74,12 @@ def _expired(ca: Authority, common_name: str) -> tuple[bytes, bytes]:
 @pytest.fixture(scope="session")
 def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
     out = tmp_path_factory.mktemp("pki")
-    assert manami(["certs", "--out", str(out / "made"), "--robot", "robot.test", "--days", "2"]) == 0
+    made = ["certs", "--out", str(out / "made"), "--robot", "robot.test", "--robot-id", ROBOT, "--days", "2"]
+    assert manami(made) == 0
     ca_pem = (out / "made" / "ca" / CA_FILE).read_bytes()
     ca = Authority.from_pem(ca_pem, (out / "made" / "ca" / "ca-key.pem").read_bytes())
     intruder = ca.issue("intruder", ["intruder.test"], days=2)
-    misnamed = ca.issue(ROBOT_COMMON_NAME, ["elsewhere.test"], days=2)
+    misnamed = ca.issue(ROUTER_COMMON_NAME, ["elsewhere.test"], days=2, role=ROUTER_ROLE)
     foreign = Authority.create(days=2).issue("manami-learner", list(LOOPBACK_NAMES), days=2)
     expired = _expired(ca, LEARNER_COMMON_NAME)
     return Pki(
@@ -78,6 +87,6 @@ def pki(tmp_path_factory: pytest.TempPathFactory) -> Pki:
         learner=out / "made" / "pc",
         intruder=_write_identity(out / "intruder", ca_pem, intruder.certificate_pem, intruder.key_pem),
         foreign=_write_identity(out / "foreign", ca_pem, foreign.certificate_pem, foreign.key_pem),
-        misnamed_robot=_write_identity(out / "misnamed", ca_pem, misnamed.certificate_pem, misnamed.key_pem),
+        misnamed_router=_write_identity(out / "misnamed", ca_pem, misnamed.certificate_pem, misnamed.key_pem),
         expired_learner=_write_identity(out / "expired", ca_pem, *expired),
     )

@@ -12,15 +12,20 @@ import pytest
 
 from protocol.bus import BusSettings, resolved_mode, zenoh_config
 from protocol.tls import SecurityConfigError, TlsSettings
+from services.certs.authority import Authority
+from services.certs.identities import ROBOT_COMMON_NAME
+from services.common.security import check_identity
 from services.common.config import load_config
 from services.testing import ROOT
+
+from tests.security.conftest import ROBOT
 
 if TYPE_CHECKING:
     from tests.security.conftest import Pki  # the pki fixture's type
 
 
 def settings(pki: Pki, **fields) -> BusSettings:
-    return BusSettings(tls=TlsSettings(dir=str(pki.robot)), **fields)
+    return BusSettings(tls=TlsSettings(dir=str(pki.service("audio"))), **fields)
 
 
 def test_a_tls_session_is_a_client_that_speaks_mutual_tls_only(pki: Pki):
@@ -33,11 +38,9 @@ def test_a_tls_session_is_a_client_that_speaks_mutual_tls_only(pki: Pki):
     assert get("connect/endpoints") == ["tls/127.0.0.1:7447"]
     assert get("transport/link/protocols") == ["tls"]
     tls = get("transport/link/tls")
-    assert tls["root_ca_certificate"] == str(pki.robot / "ca.pem")
-    assert (tls["connect_certificate"], tls["connect_private_key"]) == (
-        str(pki.robot / "cert.pem"),
-        str(pki.robot / "key.pem"),
-    )
+    audio = pki.service("audio")
+    assert tls["root_ca_certificate"] == str(audio / "ca.pem")
+    assert (tls["connect_certificate"], tls["connect_private_key"]) == (str(audio / "cert.pem"), str(audio / "key.pem"))
     assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
     assert get("scouting/multicast/enabled") is False
     assert resolved_mode(BusSettings(connect=("tls/127.0.0.1:7447",))) == "peer"  # the same without TLS
@@ -63,7 +66,7 @@ def test_what_tls_cannot_work_with_is_refused_naming_the_field(pki: Pki, fields,
 
 def test_a_missing_identity_file_is_named(pki: Pki, tmp_path: Path):
     missing = BusSettings(
-        connect=("tls/127.0.0.1:7447",), tls=TlsSettings(dir=str(pki.robot), cert=str(tmp_path / "no.pem"))
+        connect=("tls/127.0.0.1:7447",), tls=TlsSettings(dir=str(pki.service("audio")), cert=str(tmp_path / "no.pem"))
     )
     with pytest.raises(SecurityConfigError, match=f"{tmp_path / 'no.pem'}: cannot read the certificate"):
         zenoh_config(missing)
@@ -92,7 +95,9 @@ def test_the_tls_folder_comes_from_the_config_file_or_the_environment(tmp_path: 
 )
 @pytest.mark.process
 def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str, sets: list[str], message: str):
-    argv = [sys.executable, "-m", "services.cli", "run", service, "--set", f"bus.tls.dir={json.dumps(str(pki.robot))}"]
+    identity = json.dumps(str(pki.service(service)))
+    argv = [sys.executable, "-m", "services.cli", "run", service, "--set", f"bus.tls.dir={identity}"]
+    argv += ["--set", f"robot={json.dumps(ROBOT)}"]
     for item in sets:
         argv += ["--set", item]
     refused = subprocess.run(
@@ -105,3 +110,35 @@ def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str,
     )
     assert refused.returncode == 78, refused.stderr  # EX_CONFIG: a launcher does not start it again
     assert f"manami {service}: " in refused.stderr and message in refused.stderr
+
+
+def test_manami_up_tls_gives_each_service_its_own_identity(pki: Pki):
+    from services.up.command import tls_identities
+
+    made = pki.robot.parent
+    assert tls_identities(str(made), ["router", "vision", "learner"]) == {
+        "router": {"bus.tls.dir": str(made / "robot" / "router")},
+        "vision": {"bus.tls.dir": str(made / "robot" / "vision")},
+        "learner": {"bus.tls.dir": str(made / "pc")},
+    }
+    # the robot/ folder alone, as /etc/manami/tls on the robot
+    assert tls_identities(str(pki.robot), ["voice"]) == {"voice": {"bus.tls.dir": str(pki.robot / "voice")}}
+    with pytest.raises(ValueError, match=r"no identity for the learner \(.*pc/cert.pem is missing"):
+        tls_identities(str(pki.robot), ["learner"])
+
+
+def test_a_service_refuses_another_services_identity_and_the_old_shared_one(pki: Pki, tmp_path: Path):
+    check_identity("vision", ROBOT, TlsSettings(dir=str(pki.service("vision"))))
+    with pytest.raises(SecurityConfigError, match=r"is the identity 'vision.tls-robot', but this is the voice"):
+        check_identity("voice", ROBOT, TlsSettings(dir=str(pki.service("vision"))))
+    with pytest.raises(
+        SecurityConfigError, match=r"but this is the vision of robot 'r9', whose identity is 'vision.r9'"
+    ):
+        check_identity("vision", "r9", TlsSettings(dir=str(pki.service("vision"))))
+    ca = Authority.from_pem(
+        (pki.robot.parent / "ca" / "ca.pem").read_bytes(), (pki.robot.parent / "ca" / "ca-key.pem").read_bytes()
+    )
+    shared = ca.issue(ROBOT_COMMON_NAME, ["localhost"], days=1, role="robot")
+    (tmp_path / "cert.pem").write_bytes(shared.certificate_pem)
+    with pytest.raises(SecurityConfigError, match="'manami-robot' all of a robot's services shared"):
+        check_identity("vision", ROBOT, TlsSettings(dir=str(tmp_path), cert=str(tmp_path / "cert.pem")))

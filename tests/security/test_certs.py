@@ -17,7 +17,8 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from services.certs.authority import Authority, common_name_of
-from services.certs.identities import LEARNER_COMMON_NAME, ROBOT_COMMON_NAME
+from services.certs.acl import ROBOT_IDENTITIES, access_control
+from services.certs.identities import LEARNER_COMMON_NAME, ROUTER_COMMON_NAME
 from protocol.tls import SecurityConfigError, TlsFiles, TlsSettings, insert_entries, tls_config, tls_endpoint
 from services.common.security import (
     PC_TLS_CONFIG,
@@ -27,10 +28,13 @@ from services.common.security import (
     load_config,
 )
 
+#: the folders of the identities: the router's and each robot service's under robot/, the PC's
+IDENTITIES = ["robot/router", "robot/audio", "robot/range", "robot/vision", "robot/motion", "robot/voice"]
+IDENTITIES += ["robot/participant", "robot/web", "pc"]
 FILES = [
     "ca/ca.pem",
     "ca/ca-key.pem",
-    *(f"{side}/{name}" for side in ("robot", "pc") for name in ("ca.pem", "cert.pem", "key.pem")),
+    *(f"{side}/{name}" for side in IDENTITIES for name in ("ca.pem", "cert.pem", "key.pem")),
 ]
 
 
@@ -71,11 +75,14 @@ def test_every_file_is_written_with_owner_only_keys(made: Path):
     for relative in FILES:
         mode = stat.S_IMODE((made / relative).stat().st_mode)
         assert mode == (0o600 if "key" in relative else 0o644), relative
-    for folder in ("ca", "robot", "pc"):
+    for folder in ("ca", "robot", *IDENTITIES):
         assert stat.S_IMODE((made / folder).stat().st_mode) == 0o700
 
 
-@pytest.mark.parametrize(("side", "common_name"), [("robot", ROBOT_COMMON_NAME), ("pc", LEARNER_COMMON_NAME)])
+@pytest.mark.parametrize(
+    ("side", "common_name"),
+    [("robot/router", ROUTER_COMMON_NAME), ("robot/vision", "vision.manami"), ("pc", LEARNER_COMMON_NAME)],
+)
 @pytest.mark.process
 def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: str, common_name: str):
     ca = certificate(made / "ca" / "ca.pem")
@@ -99,7 +106,9 @@ def test_each_identity_is_issued_by_the_ca_for_both_tls_ends(made: Path, side: s
 @pytest.mark.process
 def test_the_robot_certificate_names_its_hosts_and_loopback(made: Path):
     names = (
-        certificate(made / "robot" / "cert.pem").extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        certificate(made / "robot" / "router" / "cert.pem")
+        .extensions.get_extension_for_class(x509.SubjectAlternativeName)
+        .value
     )
     # MANAMI-7.local repeats manami-7.local (host names are case-insensitive): written once
     assert names.get_values_for_type(x509.DNSName) == ["manami-7.local", "localhost"]
@@ -122,15 +131,17 @@ def test_existing_files_are_not_replaced_without_force(tmp_path: Path):
     again = manami_certs("--out", str(out))
     assert again.returncode == 2
     assert (
-        "already exist" in again.stderr and "--force" in again.stderr and str(out / "robot" / "key.pem") in again.stderr
+        "already exist" in again.stderr
+        and "--force" in again.stderr
+        and str(out / "robot" / "audio" / "key.pem") in again.stderr
     )
     assert {relative: (out / relative).read_bytes() for relative in FILES} == before
 
     forced = manami_certs("--out", str(out), "--force")
     assert forced.returncode == 0, forced.stderr
     assert (out / "ca" / "ca.pem").read_bytes() != before["ca/ca.pem"]
-    assert (out / "robot" / "key.pem").read_bytes() != before["robot/key.pem"]
-    certificate(out / "robot" / "cert.pem").verify_directly_issued_by(certificate(out / "ca" / "ca.pem"))
+    assert (out / "robot" / "audio" / "key.pem").read_bytes() != before["robot/audio/key.pem"]
+    certificate(out / "robot" / "audio" / "cert.pem").verify_directly_issued_by(certificate(out / "ca" / "ca.pem"))
     assert stat.S_IMODE((out / "pc" / "key.pem").stat().st_mode) == 0o600
     assert not [p for p in out.rglob(".*") if p.is_file()]  # no temporary files left behind
 
@@ -169,29 +180,19 @@ def test_an_authority_reloaded_from_its_files_issues_certificates_it_signed(made
 
 
 def test_the_acl_grants_rights_to_the_identities_the_certificates_carry():
-    acl = access_control_config()
+    """The router's ACL for robot ``manami`` (the config's default, and manami certs') knows each service's
+    CN and the PC's, allows only, and denies the rest."""
+    acl = access_control(["manami"], [LEARNER_COMMON_NAME])
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
-    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
-    assert subjects == {"learner": [LEARNER_COMMON_NAME], "robot": [ROBOT_COMMON_NAME]}
-    rules = {r["id"]: r for r in acl["rules"]}
-    policies = {p["id"]: (p["rules"], p["subjects"]) for p in acl["policies"]}
-    assert policies["learner"] == (["learner-publishes"], ["learner"])
-    assert rules["learner-publishes"]["key_exprs"] == ["manami/*/learner/**"]
-    assert policies["robot"] == (["robot-publishes", "robot-asks-participant"], ["robot"])
-    assert rules["robot-publishes"]["key_exprs"] == [
-        *(
-            f"manami/*/{publisher}/**"
-            for publisher in ("audio", "range", "vision", "motion", "voice", "participant", "web")
-        ),
-        "manami/*/avatar/alive",  # the web service's token while an avatar page is connected
+    assert [s["cert_common_names"] for s in acl["subjects"]] == [
+        *([f"{spec.name}.manami"] for spec in ROBOT_IDENTITIES),
+        [LEARNER_COMMON_NAME],
     ]
-    assert rules["robot-asks-participant"]["key_exprs"] == ["manami/*/participant/response"]
-    # what may enter is what an identity publishes or answers on its own keys; queries are narrow
-    for rule in ("learner-publishes", "robot-publishes"):
-        assert rules[rule]["flows"] == ["ingress"]
-        assert "query" not in rules[rule]["messages"] and "declare_subscriber" not in rules[rule]["messages"]
-    assert rules["members-ask-status"]["key_exprs"] == ["manami/*/*/status"]
+    assert [s.name for s in ROBOT_IDENTITIES] == ["audio", "range", "vision", "motion", "voice", "participant", "web"]
     assert all(rule["permission"] == "allow" for rule in acl["rules"])
+    policies = {p["id"]: p for p in acl["policies"]}
+    rules = {rule["id"] for rule in acl["rules"]}
+    assert {r for p in policies.values() for r in p["rules"]} == rules  # every rule is some identity's
 
 
 @pytest.mark.parametrize("deployed", [ROUTER_TLS_CONFIG, ROBOT_TLS_CONFIG, PC_TLS_CONFIG])
@@ -200,7 +201,9 @@ def test_the_deployed_configs_are_tls_only_with_mutual_authentication(deployed: 
     assert json.loads(config.get_json("transport/link/protocols")) == ["tls"]
     tls = json.loads(config.get_json("transport/link/tls"))
     assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
-    assert tls["root_ca_certificate"] == "/etc/manami/tls/ca.pem"
+    # the robot's identities are folders of /etc/manami/tls, one a service (the router's: router/)
+    folder = {"router-tls.json5": "/etc/manami/tls/router"}.get(deployed.name, "/etc/manami/tls")
+    assert tls["root_ca_certificate"] == f"{folder}/ca.pem"
     assert json.loads(config.get_json("scouting/multicast/enabled")) is False
     endpoints = json.loads(config.get_json("listen/endpoints" if "router" in deployed.name else "connect/endpoints"))
     assert endpoints and all(endpoint.startswith("tls/") for endpoint in endpoints)
@@ -208,12 +211,12 @@ def test_the_deployed_configs_are_tls_only_with_mutual_authentication(deployed: 
 
 @pytest.mark.process
 def test_tls_config_entries_fit_zenoh_and_name_the_files(made: Path):
-    files = TlsFiles.from_dir(made / "robot")
+    files = TlsFiles.from_dir(made / "robot" / "router")
     config = insert_entries(zenoh.Config(), tls_config(files))
     tls = json.loads(config.get_json("transport/link/tls"))
-    assert tls["root_ca_certificate"] == str(made / "robot" / "ca.pem")
-    assert tls["listen_certificate"] == tls["connect_certificate"] == str(made / "robot" / "cert.pem")
-    assert tls["listen_private_key"] == tls["connect_private_key"] == str(made / "robot" / "key.pem")
+    assert tls["root_ca_certificate"] == str(made / "robot" / "router" / "ca.pem")
+    assert tls["listen_certificate"] == tls["connect_certificate"] == str(made / "robot" / "router" / "cert.pem")
+    assert tls["listen_private_key"] == tls["connect_private_key"] == str(made / "robot" / "router" / "key.pem")
     assert tls["enable_mtls"] is True
 
 
@@ -224,7 +227,7 @@ def test_bad_tls_files_are_named(tmp_path: Path, made: Path):
     with pytest.raises(SecurityConfigError, match=r"ca\.pem: cannot read the CA certificate"):
         tls_config(TlsFiles.from_dir(folder))
     for name in ("ca.pem", "cert.pem", "key.pem"):
-        (folder / name).write_bytes((made / "robot" / name).read_bytes())
+        (folder / name).write_bytes((made / "robot" / "router" / name).read_bytes())
     (folder / "key.pem").chmod(0o644)
     with pytest.raises(SecurityConfigError, match=r"key\.pem: the private key is readable by others \(mode 0644\)"):
         tls_config(TlsFiles.from_dir(folder))

@@ -108,7 +108,7 @@ def test_three_robots_learn_through_one_router_and_none_can_command_another(lab:
                     {
                         "robot": robot,
                         "bus.connect": [f"tls/{lab.lab_ip(index)}:{port}"],
-                        "bus.tls.dir": str(certs / "robots" / robot),
+                        "bus.tls.dir": str(certs / "robots" / robot / service),
                     },
                 )
         host = start(
@@ -166,7 +166,7 @@ def test_three_robots_learn_through_one_router_and_none_can_command_another(lab:
                 "--connect",
                 f"tls/{lab.lab_ip(1)}:{port}",
                 "--set",
-                f"bus.tls.dir={certs / 'robots' / 'r2'}",
+                f"bus.tls.dir={certs / 'robots' / 'r2' / 'web'}",  # the console's: its row puts no action
             ],
             capture_output=True,
             text=True,

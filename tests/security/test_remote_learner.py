@@ -1,6 +1,8 @@
-"""The robot's router over mutual TLS with the deployed ACL: who may connect, command and report.
+"""The robot's router over mutual TLS with the ACL made from the service table: who may connect, command
+and report.
 
-Real processes: the router (deploy/zenoh/router-tls.json5) and a robot-side subscriber
+Real processes: the router (deploy/zenoh/router-tls.json5, with the ACL ``manami run router`` makes)
+and a robot-side subscriber (motion's identity)
 (deploy/zenoh/robot-tls.json5) each run in their own process (tests/security/zenoh_node.py); the
 learner (deploy/zenoh/pc-tls.json5) and the intruders are sessions in the test process. Every
 certificate is made at test time, by `manami certs` and, for the intruders, by the same CA or another.
@@ -26,7 +28,10 @@ import pytest
 import zenoh
 
 from protocol.tls import CA_FILE, TlsFiles, insert_entries, tls_config, tls_endpoint
+from services.certs.acl import access_control
+from services.certs.identities import LEARNER_COMMON_NAME
 from services.common.security import PC_TLS_CONFIG, ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
+from tests.security.conftest import ROBOT
 
 if TYPE_CHECKING:
     from tests.security.conftest import Pki  # the pki fixture's type
@@ -34,7 +39,6 @@ if TYPE_CHECKING:
 pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 NODE_SCRIPT = Path(__file__).with_name("zenoh_node.py")
-ROBOT = "r1"
 ARRIVAL_DEADLINE = 10.0  # what must arrive arrives in milliseconds here; 10 s is margin, not expectation
 ABSENCE_WINDOW = 1.0  # what is denied gets this long to show up anyway, before the control message
 
@@ -176,32 +180,36 @@ class RobotRouter:
 
 
 def start_router(tls_dir: Path, **extra_entries: Any) -> RobotRouter:
-    """The deployed router config (its ACL included), listening on a fresh loopback port."""
+    """The deployed router config with the ACL of the robot ``ROBOT``, listening on a fresh loopback port."""
     port = free_port()
-    entries = {"listen/endpoints": [tls_endpoint("127.0.0.1", port)], **extra_entries}
+    entries = {
+        "listen/endpoints": [tls_endpoint("127.0.0.1", port)],
+        "access_control": access_control([ROBOT], [LEARNER_COMMON_NAME]),
+        **extra_entries,
+    }
     return RobotRouter(port, Node(ROUTER_TLS_CONFIG, tls_dir=tls_dir, entries=entries))
 
 
 def start_robot_subscriber(tls_dir: Path, router: RobotRouter) -> Node:
-    """A robot-side process (deployed robot config) listening for what the learner publishes."""
+    """A robot-side process (deployed robot config) listening for the learner's action commands."""
     return Node(
         ROBOT_TLS_CONFIG,
         tls_dir=tls_dir,
         entries={"connect/endpoints": [router.endpoint()]},
-        subscribe=f"manami/{ROBOT}/learner/**",
+        subscribe=f"manami/{ROBOT}/learner/action",
     )
 
 
 @pytest.fixture(scope="module")
 def router(pki: Pki) -> Iterator[RobotRouter]:
-    robot_router = start_router(pki.robot)
+    robot_router = start_router(pki.service("router"))
     yield robot_router
     assert robot_router.node.close() == 0
 
 
 @pytest.fixture(scope="module")
 def robot_subscriber(pki: Pki, router: RobotRouter) -> Iterator[Node]:
-    node = start_robot_subscriber(pki.robot, router)
+    node = start_robot_subscriber(pki.service("motion"), router)
     yield node
     assert node.close() == 0
 
@@ -261,7 +269,7 @@ def test_declared_publishers_deliver_every_message_both_ways(
     learner = open_session(pki.learner, router.endpoint())
     readings = Collector()
     learner.declare_subscriber(f"manami/{ROBOT}/range/**", readings)
-    robot = open_session(pki.robot, router.endpoint(), deployed=ROBOT_TLS_CONFIG)
+    robot = open_session(pki.service("range"), router.endpoint(), deployed=ROBOT_TLS_CONFIG)
     put_until_received(learner, ACTION, robot_subscriber.received, "warm-up")
     put_until_received(robot, f"manami/{ROBOT}/range/distance", readings.received, "warm-up")
 
@@ -281,15 +289,18 @@ def test_declared_publishers_deliver_every_message_both_ways(
     assert [p for p in readings.payloads if p.startswith("distance-")] == distances
 
 
-@pytest.mark.parametrize("identity", ["intruder", "robot"])
+@pytest.mark.parametrize("identity", ["intruder", "voice"])
 @pytest.mark.process
 def test_other_identities_cannot_command_the_motors(
     identity: str, pki: Pki, router: RobotRouter, robot_subscriber: Node, open_session
 ):
-    """A valid certificate of the manami CA is not enough: only the learner's CN may put actions."""
+    """A valid certificate of the manami CA is not enough, nor a robot service's: only the learner's CN may
+    put actions."""
     learner = open_session(pki.learner, router.endpoint())
     put_until_received(learner, ACTION, robot_subscriber.received, "warm-up")
-    other = open_session(getattr(pki, identity), router.endpoint())  # it does connect: TLS accepts it
+    other = open_session(
+        pki.intruder if identity == "intruder" else pki.service(identity), router.endpoint()
+    )  # it does connect: TLS accepts it
     forged = [unique(f"forged-by-{identity}") for _ in range(5)]
     for payload in forged:
         other.put(ACTION, payload)
@@ -306,8 +317,8 @@ def test_other_identities_cannot_command_the_motors(
 def test_without_the_acl_the_intruder_would_get_through(pki: Pki, open_session):
     """The same intruder against a router with access control off: its command does arrive, so the
     absence above is the ACL's doing, not the test's timing."""
-    open_router = start_router(pki.robot, **{"access_control/enabled": False})
-    subscriber = start_robot_subscriber(pki.robot, open_router)
+    open_router = start_router(pki.service("router"), **{"access_control/enabled": False})
+    subscriber = start_robot_subscriber(pki.service("motion"), open_router)
     try:
         intruder = open_session(pki.intruder, open_router.endpoint())
         put_until_received(intruder, ACTION, subscriber.received, "forged-by-intruder")
@@ -321,7 +332,7 @@ def test_robot_readings_reach_the_learner_and_forged_ones_do_not(pki: Pki, route
     learner = open_session(pki.learner, router.endpoint())
     readings = Collector()
     learner.declare_subscriber(f"manami/{ROBOT}/**", readings)
-    robot = open_session(pki.robot, router.endpoint(), deployed=ROBOT_TLS_CONFIG)
+    robot = open_session(pki.service("audio"), router.endpoint(), deployed=ROBOT_TLS_CONFIG)
     put_until_received(robot, TALK, readings.received, "talk-warm-up")
 
     forger = open_session(pki.learner, router.endpoint())  # the learner's own identity, another session
@@ -354,7 +365,7 @@ def test_an_intruder_cannot_listen_in(pki: Pki, router: RobotRouter, robot_subsc
 def test_liveliness_crosses_for_members_only(pki: Pki, router: RobotRouter, open_session):
     """The robot sees the learner appear and vanish (how motion knows it lost the learner); a token an
     intruder or the learner declares under a robot service's prefix is not seen."""
-    robot = open_session(pki.robot, router.endpoint(), deployed=ROBOT_TLS_CONFIG)
+    robot = open_session(pki.service("motion"), router.endpoint(), deployed=ROBOT_TLS_CONFIG)
     alive = Collector()
     robot.liveliness().declare_subscriber(f"manami/{ROBOT}/*/alive", alive, history=True)
     intruder = open_session(pki.intruder, router.endpoint())
@@ -432,7 +443,7 @@ def test_the_learner_checks_the_robot_name(host: str, pki: Pki, router: RobotRou
 @pytest.mark.process
 def test_a_robot_certificate_for_another_host_is_refused(pki: Pki):
     """Right CA, right CN, but it names elsewhere.test: the PC will not take it for localhost."""
-    impostor = start_router(pki.misnamed_robot)
+    impostor = start_router(pki.misnamed_router)
     try:
         _open_fails(client_config(PC_TLS_CONFIG, impostor.endpoint("localhost"), pki.learner))
     finally:

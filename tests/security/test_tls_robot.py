@@ -1,7 +1,7 @@
-"""The real robot over mutual TLS with the deployed ACL, end to end.
+"""The real robot over mutual TLS with the ACL made from the service table, end to end.
 
 Real processes with certificates made at test time: ``manami run router`` (TLS and the ACL), the six
-robot services as the robot identity, ``manami run learner`` as the learner identity, and an
+robot services each as its own identity, ``manami run learner`` as the learner identity, and an
 intruder (``manami inject``) with a certificate of the same CA under another CN, forging action
 commands, readings, done reports and the participant's responses the whole time the learner runs.
 The session must be the learner's own: every step whole and its readings the simulated person's,
@@ -31,6 +31,8 @@ from services.learner.persistence import load_learner
 from services.learner.replay import replay
 from services.learner.steplog import read_steps
 from services.testing import TestRobot, wait_until
+
+from tests.security.conftest import ROBOT
 
 if TYPE_CHECKING:
     from tests.security.conftest import Pki  # the pki fixture's type
@@ -105,13 +107,13 @@ def forgery_script(robot: str, steps: int) -> str:
 
 
 class TlsRobot:
-    """A robot whose router speaks mutual TLS only, its services running as the robot identity."""
+    """A robot whose router speaks mutual TLS only, each of its services running as its own identity."""
 
     def __init__(self, folder: Path, pki: Pki) -> None:
         self.pki = pki
-        self.robot = TestRobot(folder, protocol="tls")
-        self.robot.start("router", **identity(pki.robot))
-        services = [self.robot.start(name, wait=False, **identity(pki.robot)) for name in ROBOT_SERVICES]
+        self.robot = TestRobot(folder, protocol="tls", robot=ROBOT)
+        self.robot.start("router", **identity(pki.service("router")))
+        services = [self.robot.start(name, wait=False, **identity(pki.service(name))) for name in ROBOT_SERVICES]
         for process in services:
             self.robot.wait_up(process)
 
@@ -125,7 +127,7 @@ class TlsRobot:
             return fetch(session, keys.status(self.robot.id, service), ServiceStatus, "", 2.0, Counters())
 
     def action_commands_received(self, service: str) -> int:
-        status = self.status(service, self.pki.robot)
+        status = self.status(service, self.pki.learner)
         assert status is not None, f"{service} did not answer its status query"
         return status.received.get(keys.action(self.robot.id), 0)
 
@@ -217,16 +219,17 @@ def test_the_intruder_moves_nothing_and_forges_no_reading(session_under_attack):
 
 
 def test_each_identity_may_ask_only_what_it_needs(tls_robot: TlsRobot, session_under_attack):
-    """Status: the robot's and the learner's identities; the participant's recall: the robot's only."""
+    """Status: the learner host's identity (``manami status`` runs there), not a service's; the
+    participant's recall: a sensor's only (its row asks for it)."""
     robot, pki = tls_robot.robot, tls_robot.pki
-    assert tls_robot.status("motion", pki.robot) is not None
     assert tls_robot.status("participant", pki.learner) is not None
+    assert tls_robot.status("motion", pki.service("voice")) is None
     assert tls_robot.status("motion", pki.intruder) is None
     recall: dict[str, ParticipantResponse | None] = {}
-    for name in ("robot", "learner", "intruder"):
-        with tls_robot.session(getattr(pki, name)) as session:
+    for name, folder in (("vision", pki.service("vision")), ("learner", pki.learner), ("intruder", pki.intruder)):
+        with tls_robot.session(folder) as session:
             recall[name] = fetch(session, keys.response(robot.id), ParticipantResponse, "step=1", 1.0, Counters())
-    assert recall["robot"] is not None and recall["robot"].step == 1
+    assert recall["vision"] is not None and recall["vision"].step == 1
     assert recall["learner"] is None and recall["intruder"] is None
 
 
@@ -245,9 +248,10 @@ def test_a_client_without_a_certificate_cannot_connect(how: str, tls_robot: TlsR
 
 @pytest.mark.process
 def test_manami_up_with_tls_runs_the_robot_with_both_identities(tmp_path: Path, pki: Pki):
-    """--tls takes the folder `manami certs --out` made: robot/ for the router and the robot's services,
-    pc/ for the learner; a plain-TCP router endpoint with it is refused before anything starts."""
-    robot = TestRobot(tmp_path, protocol="tls")
+    """--tls takes the folder `manami certs --out` made: robot/<service>/ for the router and each of the
+    robot's services, pc/ for the learner; a plain-TCP router endpoint with it is refused before anything
+    starts."""
+    robot = TestRobot(tmp_path, protocol="tls", robot=ROBOT)
     try:
         certs = pki.robot.parent
         refused = robot.manami(
