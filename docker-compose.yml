@@ -4,6 +4,10 @@
 #                                                          deploy/docker/compose.pc.yml there)
 #   docker-compose run --rm voices                        (make the voice files once)
 #   docker-compose run --rm fetch-weights                 (DeepFace's weights, robot online)
+#   MANAMI_ROBOT_HOST=raspberrypi.local docker-compose run --rm certs   (first: the identities)
+# Mutual TLS with the router's access control: each service shows its own certificate, from
+# /etc/manami/certs/robot/<service> (made by the certs step; README, "Security", says where the CA
+# key goes and how to add a PC).
 # Host networking: the router is reachable on the robot's address at 7447 and the services meet it
 # on loopback; no Docker bridge, whose multicast many setups drop (scouting is off anyway).
 # The services run as root in their containers, so the devices passed through need no groups.
@@ -23,6 +27,7 @@ x-manami: &manami
   volumes:
     - ./deploy/robot.toml:/etc/manami/robot.toml:ro
     - ./state:/var/lib/manami
+    - /etc/manami/certs/robot:/etc/manami/tls:ro
   environment:
     MANAMI_CONFIG: /etc/manami/robot.toml
     DEEPFACE_HOME: /var/lib/manami
@@ -36,7 +41,7 @@ x-gpio: &gpio
 services:
   router:
     <<: *manami
-    command: ["run", "router", "--listen", "tcp/0.0.0.0:7447", "--config", "/etc/manami/robot.toml"]
+    command: ["run", "router", "--listen", "tls/0.0.0.0:7447", "--config", "/etc/manami/robot.toml"]
 
   audio:
     <<: *manami
@@ -80,6 +85,14 @@ services:
     profiles: ["setup"]
     restart: "no"
     command: ["voices", "--out", "/var/lib/manami/voices"]
+
+  certs:
+    <<: *manami
+    profiles: ["setup"]
+    restart: "no"
+    volumes:
+      - /etc/manami/certs:/etc/manami/certs
+    command: ["certs", "--out", "/etc/manami/certs", "--robot", "${MANAMI_ROBOT_HOST:-raspberrypi.local}"]
 
   fetch-weights:
     <<: *manami

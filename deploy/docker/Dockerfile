@@ -5,7 +5,8 @@
 # debootstrap (python3, python3-venv, python3-dev) where no container registry can be reached.
 ARG BASE=python:3.11-slim-bookworm
 
-# The dependencies of manami and its robot extra, exported from the lock file (uv.lock: every version
+# The dependencies of manami, its robot extra and its security extra (`manami certs`, and each service
+# checking that its certificate is its own), exported from the lock file (uv.lock: every version
 # pinned, with its hashes) by uv, itself pinned by hash. Copied from this stage, they are compared by
 # content: a pyproject.toml or uv.lock change that moves no robot dependency keeps the wheels' layer
 # below (on an emulated arm64 build the wheels take a quarter of an hour).
@@ -19,7 +20,7 @@ RUN cd /tmp/lock \
  && /opt/uv/bin/uv export --frozen --no-emit-project --no-header --quiet --only-group build \
       --format requirements-txt -o /tmp/build-requirements.txt \
  && /opt/uv/bin/uv export --frozen --no-emit-project --no-dev --no-header --quiet \
-      --extra robot --group light-model --format requirements-txt -o /tmp/robot-requirements.txt
+      --extra robot --group light-model --extra security --format requirements-txt -o /tmp/robot-requirements.txt
 
 FROM ${BASE}
 

@@ -5,6 +5,7 @@ Writes::
     OUT/ca/ca.pem, ca-key.pem                   the CA; keep ca-key.pem off the robot and the PC
     OUT/robot/router/ca.pem, cert.pem, key.pem  the router (CN manami-router, naming the robot's hosts)
     OUT/robot/<service>/...                     each of the robot's services: CN <service>.<robot id>
+    OUT/robot/learner/...                       a learner on the robot itself: CN manami-learner
     OUT/pc/ca.pem, cert.pem, key.pem            the PC (CN manami-learner): copy to its /etc/manami/tls
 
 Copy ``OUT/robot`` to the robot's /etc/manami/tls: each service takes /etc/manami/tls/<service>. The
@@ -158,6 +159,8 @@ def make_certificates(
             ROUTER_COMMON_NAME, [*robot_hosts, *LOOPBACK_NAMES], days=days, role=ROUTER_ROLE
         ),
         **_service_identities(ca, out / "robot", robot, days),
+        # a learner on the robot itself (deploy/robot.toml's default): the learner host's identity
+        out / "robot" / "learner": ca.issue(LEARNER_COMMON_NAME, [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE),
         out / "pc": ca.issue(LEARNER_COMMON_NAME, [*pc_hosts] or [LEARNER_COMMON_NAME], days=days, role=LEARNER_ROLE),
     }
     return _write_all(_files(out, ca, identities), force)

@@ -16,10 +16,11 @@ import os
 from pathlib import Path
 from typing import Any
 
+import msgspec
 import zenoh
 
 from deploy import packaged
-from protocol.tls import SecurityConfigError, TlsSettings
+from protocol.tls import CERT_FILE, SecurityConfigError, TlsSettings
 
 DEPLOY_ZENOH = packaged("zenoh")
 ROUTER_TLS_CONFIG = DEPLOY_ZENOH / "router-tls.json5"
@@ -44,6 +45,16 @@ def load_config(path: str | os.PathLike[str]) -> zenoh.Config:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as exc:
         raise SecurityConfigError(f"{path}: not a valid zenoh config: {exc}") from exc
+
+
+def own_identity(service: str, tls: TlsSettings) -> TlsSettings:
+    """``bus.tls.dir`` naming a folder of identities, one a service (the robot/ folder of ``manami certs``,
+    ``/etc/manami/tls`` on the robot), means ``service``'s own folder in it: one setting for the robot's
+    config file (deploy/robot.toml), each service its own certificate."""
+    folder = Path(tls.dir).expanduser() if tls.dir else None
+    if folder is None or tls.cert or (folder / CERT_FILE).exists() or not (folder / service / CERT_FILE).is_file():
+        return tls
+    return msgspec.structs.replace(tls, dir=str(folder / service))
 
 
 def check_identity(service: str, robot: str, tls: TlsSettings) -> None:

@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any, Protocol
 
+import msgspec
 import zenoh
 
 from protocol import keys
@@ -38,7 +39,7 @@ from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
 from services.common.extras import missing_extra
-from services.common.security import check_identity
+from services.common.security import check_identity, own_identity
 
 log = logging.getLogger(__name__)
 
@@ -140,6 +141,9 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
     except PERMANENT as exc:
         print(f"manami {name}: {exc}", file=sys.stderr)
         return CANNOT_START
+    tls = own_identity(name, config.bus.tls)
+    if tls != config.bus.tls:
+        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, tls=tls))
     return run_main(name, main, config)
 
 

@@ -22,6 +22,7 @@ printed on lines that begin ``avatar: `` and ``console: `` (the console's carrie
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import signal
 import subprocess
@@ -32,7 +33,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
-from protocol.tls import CERT_FILE, require_tls_endpoints
+from protocol.tls import CERT_FILE, SecurityConfigError, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.private_files import write_private
 from services.common.service import CANNOT_START, stop_on_signals
@@ -65,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT", help="the router's endpoint (router.listen)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without --tls, let the router listen on a network over plain TCP (an isolated test network only:"
+        " whoever reaches it can command the robot and read its camera)",
+    )
     parser.add_argument(
         "--body",
         choices=BODIES,
@@ -136,6 +143,28 @@ ENDED = {
 }
 
 
+PLAIN_TCP = (
+    "manami up: plain TCP on loopback, for development: no certificates and no access control; a robot on a"
+    ' network runs with --tls (README, "Security")'
+)
+
+
+def require_loopback(listen: str) -> None:
+    """Without TLS the router ``manami up`` starts listens on loopback only: a plain-TCP endpoint open
+    to the network would let anyone there command the robot and read its camera."""
+    host = listen.partition("/")[2].rpartition(":")[0].strip("[]")
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        raise SecurityConfigError(
+            f"router.listen (--listen): {listen!r} is open to the network over plain TCP, where anyone could command"
+            " the robot; without --tls, manami up listens on loopback only (tcp/127.0.0.1:PORT); on a network,"
+            ' --tls DIR (README, "Security")'
+        )
+
+
 def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
     """``bus.tls.dir`` for each service, from a ``manami certs --out`` folder: each of the robot's services
     and the router its own (``robot/<service>/``), the learner the PC's (``pc/``). The robot/ folder
@@ -160,7 +189,7 @@ def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[st
         robot_dir, learner = base / "robot", base / "pc"
         router = robot_dir / "router"
     elif any((base / name / CERT_FILE).is_file() for name in ("router", *services)):
-        robot_dir, learner, router = base, base / "pc", base / "router"  # the robot/ folder, as on the robot
+        robot_dir, learner, router = base, base / "learner", base / "router"  # the robot/ folder, as on the robot
     else:
         raise ValueError(
             f"--tls {folder}: not a `manami certs --out` folder (robot/ and pc/, or robots/) nor its robot/ folder"
@@ -195,6 +224,8 @@ def run(args: argparse.Namespace) -> int:
     if args.tls:
         require_tls_endpoints("router.listen (--listen)", [router_listen], because="--tls is given")
         require_tls_endpoints("--connect", [connect], because="--tls is given")
+    elif not config.bus.tls.enabled and "router" in services and not args.insecure:
+        require_loopback(router_listen)
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
     browser = args.body == "browser"
@@ -273,6 +304,8 @@ def run_session(
             launcher.start(stop=stop)
             watcher.start()
             print(banner(launcher.services, config.robot, router_listen, connect, log_dir), flush=True)
+            if not identities and not config.bus.tls.enabled:
+                print(PLAIN_TCP, flush=True)
             if browser and "web" in launcher.services:
                 host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
                 print(f"avatar: http://{host}:{port}/", flush=True)

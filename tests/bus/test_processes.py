@@ -10,6 +10,7 @@ import time
 import msgspec
 import pytest
 
+from services.up.command import PLAIN_TCP
 from services.testing import TestRobot, wait_until
 from protocol import keys
 from protocol.codec import decode_json
@@ -40,6 +41,7 @@ def test_manami_up_runs_30_steps_and_leaves_a_whole_log(bare_robot: TestRobot) -
     )
     step_lines = [line for line in result.stdout.splitlines() if line.startswith("step ")]
     assert len(step_lines) == 30, result.stdout
+    assert result.stdout.splitlines()[1] == PLAIN_TCP  # after the banner: it says it is a development set-up
     records = bare_robot.steps()
     assert_whole_log(records, 30)
     assert not any(r.degraded or r.missing_actuators for r in records), [r for r in records if r.degraded]
@@ -278,6 +280,7 @@ def test_learner_on_another_host_with_manami_run_learner_connect(bare_robot: Tes
         "up",
         "--only",
         "router,audio,range,vision,motion,voice,participant",
+        "--insecure",  # the namespaces' own network, no one else on it
         "--listen",
         router,
         "--data",

@@ -210,14 +210,21 @@ def test_zenoh_configs_reconnect_as_the_services_do(name):
         assert get(config, "connect/retry") == get(made, "connect/retry")
 
 
+def tls(endpoints: list[str]) -> list[str]:
+    return [endpoint.replace("tcp/", "tls/", 1) for endpoint in endpoints]
+
+
 def test_zenoh_configs_agree_with_the_robot_and_pc_configs():
+    """The shipped robot and PC configs are the plain-TCP zenoh files' endpoints over mutual TLS."""
     robot, pc = toml("robot.toml"), toml("pc.toml")
-    assert get(zenoh_file("robot-router.json5"), "listen/endpoints") == robot["router"]["listen"]
+    assert robot["bus"]["tls"] == pc["bus"]["tls"] == {"dir": "/etc/manami/tls"}
+    assert tls(get(zenoh_file("robot-router.json5"), "listen/endpoints")) == robot["router"]["listen"]
     peer = zenoh_file("robot-peer.json5")
     robot_bus = msgspec.convert(robot["bus"], BusSettings)
-    assert (get(peer, "mode"), get(peer, "connect/endpoints")) == (resolved_mode(robot_bus), robot["bus"]["connect"])
+    assert resolved_mode(robot_bus) == "client"  # with TLS: everything passes the router's access control
+    assert tls(get(peer, "connect/endpoints")) == robot["bus"]["connect"]
     client = zenoh_file("pc-client.json5")
-    assert (get(client, "mode"), get(client, "connect/endpoints")) == (pc["bus"]["mode"], pc["bus"]["connect"])
+    assert (get(client, "mode"), tls(get(client, "connect/endpoints"))) == (pc["bus"]["mode"], pc["bus"]["connect"])
     assert robot["bus"]["multicast_scouting"] is pc["bus"]["multicast_scouting"] is False
     router_argv = yaml.safe_load((ROOT / "docker-compose.yml").read_text())["services"]["router"]["command"]
     assert router_argv[router_argv.index("--listen") + 1] == robot["router"]["listen"][0]

@@ -14,7 +14,8 @@ from protocol.bus import BusSettings, resolved_mode, zenoh_config
 from protocol.tls import SecurityConfigError, TlsSettings
 from services.certs.authority import Authority
 from services.certs.identities import ROBOT_COMMON_NAME
-from services.common.security import check_identity
+from services.common.security import check_identity, own_identity
+from services.up.command import require_loopback
 from services.common.config import load_config
 from services.testing import ROOT
 
@@ -122,9 +123,20 @@ def test_manami_up_tls_gives_each_service_its_own_identity(pki: Pki):
         "learner": {"bus.tls.dir": str(made / "pc")},
     }
     # the robot/ folder alone, as /etc/manami/tls on the robot
-    assert tls_identities(str(pki.robot), ["voice"]) == {"voice": {"bus.tls.dir": str(pki.robot / "voice")}}
-    with pytest.raises(ValueError, match=r"no identity for the learner \(.*pc/cert.pem is missing"):
-        tls_identities(str(pki.robot), ["learner"])
+    assert tls_identities(str(pki.robot), ["voice", "learner"]) == {
+        "voice": {"bus.tls.dir": str(pki.robot / "voice")},
+        "learner": {"bus.tls.dir": str(pki.robot / "learner")},  # a learner on the robot
+    }
+    with pytest.raises(ValueError, match=r"no identity for the smell \(.*smell/cert.pem is missing"):
+        tls_identities(str(pki.robot), ["smell"])
+
+
+def test_one_folder_of_identities_gives_each_service_its_own(pki: Pki, tmp_path: Path):
+    """deploy/robot.toml's one bus.tls.dir (the robot/ folder): each service takes its folder in it."""
+    assert own_identity("vision", TlsSettings(dir=str(pki.robot))) == TlsSettings(dir=str(pki.robot / "vision"))
+    assert own_identity("learner", TlsSettings(dir=str(pki.robot))) == TlsSettings(dir=str(pki.robot / "learner"))
+    for kept in (TlsSettings(dir=str(pki.learner)), TlsSettings(dir=str(tmp_path)), TlsSettings()):
+        assert own_identity("vision", kept) == kept  # an identity's own folder, no such folder, no TLS
 
 
 def test_a_service_refuses_another_services_identity_and_the_old_shared_one(pki: Pki, tmp_path: Path):
@@ -142,3 +154,16 @@ def test_a_service_refuses_another_services_identity_and_the_old_shared_one(pki:
     (tmp_path / "cert.pem").write_bytes(shared.certificate_pem)
     with pytest.raises(SecurityConfigError, match="'manami-robot' all of a robot's services shared"):
         check_identity("vision", ROBOT, TlsSettings(dir=str(tmp_path), cert=str(tmp_path / "cert.pem")))
+
+
+@pytest.mark.parametrize("listen", ["tcp/127.0.0.1:7447", "tcp/[::1]:7447", "tcp/localhost:7447", "tcp/127.0.0.2:1"])
+def test_manami_up_without_tls_listens_on_loopback(listen: str):
+    require_loopback(listen)
+
+
+@pytest.mark.parametrize("listen", ["tcp/0.0.0.0:7447", "tcp/[::]:7447", "tcp/192.168.1.40:7447", "tcp/robot.local:1"])
+def test_manami_up_without_tls_refuses_a_router_open_to_the_network(listen: str):
+    with pytest.raises(SecurityConfigError) as refused:
+        require_loopback(listen)
+    assert str(refused.value).startswith(f"router.listen (--listen): {listen!r} is open to the network over plain TCP")
+    assert "--tls DIR" in str(refused.value)

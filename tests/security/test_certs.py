@@ -30,7 +30,7 @@ from services.common.security import (
 
 #: the folders of the identities: the router's and each robot service's under robot/, the PC's
 IDENTITIES = ["robot/router", "robot/audio", "robot/range", "robot/vision", "robot/motion", "robot/voice"]
-IDENTITIES += ["robot/participant", "robot/web", "pc"]
+IDENTITIES += ["robot/participant", "robot/web", "robot/learner", "pc"]
 FILES = [
     "ca/ca.pem",
     "ca/ca-key.pem",
