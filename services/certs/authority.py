@@ -1,8 +1,8 @@
-"""A small private certificate authority for one robot and one PC (the learner).
+"""A small private certificate authority for a robot's services (or a fleet's) and its PCs (learners).
 
-Zenoh's TLS (rustls) authenticates both ends of the robot-PC link against this CA, and its access
-control (ACL) tells them apart by the certificate's common name (CN), so the CNs below are the
-identities the router's ACL in ``deploy/zenoh/router-tls.json5`` grants rights to.
+Zenoh's TLS (rustls) authenticates both ends of every link against this CA, and its access control
+(ACL) tells them apart by the certificate's common name (CN), so the CNs (``services.certs.identities``)
+are the identities the router's ACL (``services.certs.acl``) grants rights to.
 
 Everything here is pure (no files): it returns PEM bytes. ``services.certs.command`` writes them.
 """
