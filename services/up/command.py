@@ -22,6 +22,7 @@ printed on lines that begin ``avatar: `` and ``console: `` (the console's carrie
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import json
 import signal
 import subprocess
@@ -32,7 +33,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
-from protocol.tls import CERT_FILE, require_tls_endpoints
+from protocol.tls import CERT_FILE, SecurityConfigError, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.private_files import write_private
 from services.common.service import CANNOT_START, stop_on_signals
@@ -65,6 +66,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT", help="the router's endpoint (router.listen)")
     parser.add_argument("--connect", metavar="ENDPOINT", help="use the router at ENDPOINT instead of starting one")
     parser.add_argument("--paced", action="store_true", help="the simulated participant answers in real time")
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="without --tls, let the router listen on a network over plain TCP (an isolated test network only:"
+        " whoever reaches it can command the robot and read its camera)",
+    )
     parser.add_argument(
         "--body",
         choices=BODIES,
@@ -136,39 +143,66 @@ ENDED = {
 }
 
 
-def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
-    """``bus.tls.dir`` for each service: ``folder``'s robot/ or pc/ (the learner's), or ``folder`` itself.
+PLAIN_TCP = (
+    "manami up: plain TCP on loopback, for development: no certificates and no access control; a robot on a"
+    " network runs with --tls (docs/security.md)"
+)
 
-    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/``, the
-    learner the first learner host's identity, the router ``router/`` and the fleet's access control.
+
+def require_loopback(listen: str) -> None:
+    """Without TLS the router ``manami up`` starts listens on loopback only: a plain-TCP endpoint open
+    to the network would let anyone there command the robot and read its camera."""
+    host = listen.partition("/")[2].rpartition(":")[0].strip("[]")
+    try:
+        loopback = ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        loopback = host == "localhost"
+    if not loopback:
+        raise SecurityConfigError(
+            f"router.listen (--listen): {listen!r} is open to the network over plain TCP, where anyone could command"
+            " the robot; without --tls, manami up listens on loopback only (tcp/127.0.0.1:PORT); on a network,"
+            " --tls DIR (docs/security.md)"
+        )
+
+
+def tls_identities(folder: str, services: list[str], robot: str = "") -> dict[str, dict[str, Any]]:
+    """``bus.tls.dir`` for each service, from a ``manami certs --out`` folder: each of the robot's services
+    and the router its own (``robot/<service>/``), the learner the PC's (``pc/``). The robot/ folder
+    alone (``/etc/manami/tls`` on the robot) serves the robot's services.
+
+    A fleet's folder (``manami certs --robots``): the robot's services get ``robots/<robot>/<service>/``,
+    the learner the first learner host's identity, the router ``router/`` and the fleet's access control.
     """
     base = Path(folder).expanduser().resolve()
+    identities: dict[str, dict[str, Any]] = {}
     if (base / "robots").is_dir():
         robot_dir, hosts = base / "robots" / robot, sorted((base / "learners").glob("*/" + CERT_FILE))
-        if not (robot_dir / CERT_FILE).is_file():
+        if not robot_dir.is_dir():
             known = ", ".join(sorted(p.name for p in (base / "robots").iterdir()))
             raise ValueError(f"--tls {folder}: no identity for robot {robot!r} in robots/ (there are: {known})")
         if not hosts:
             raise ValueError(f"--tls {folder}: no learner host identity in learners/")
-        identities: dict[str, dict[str, Any]] = {
-            name: {"bus.tls.dir": str(hosts[0].parent if name == "learner" else robot_dir)} for name in services
-        }
-        if "router" in identities:
-            identities["router"] = {
-                "bus.tls.dir": str(base / "router"),
-                "router.access_control": str(base / "router" / "access-control.json5"),
-            }
-        return identities
-    if (base / "robot").is_dir() or (base / "pc").is_dir():
+        learner, router = hosts[0].parent, base / "router"
+        if "router" in services:
+            identities["router"] = {"router.access_control": str(router / "access-control.json5")}
+    elif (base / "robot").is_dir() or (base / "pc").is_dir():
         robot_dir, learner = base / "robot", base / "pc"
-    elif (base / CERT_FILE).is_file():
-        robot_dir = learner = base
+        router = robot_dir / "router"
+    elif any((base / name / CERT_FILE).is_file() for name in ("router", *services)):
+        robot_dir, learner, router = base, base / "learner", base / "router"  # the robot/ folder, as on the robot
     else:
         raise ValueError(
-            f"--tls {folder}: neither a `manami certs --out` folder (robot/, pc/, or robots/) nor an identity's"
-            f" folder ({CERT_FILE})"
+            f"--tls {folder}: not a `manami certs --out` folder (robot/ and pc/, or robots/) nor its robot/ folder"
         )
-    return {name: {"bus.tls.dir": str(learner if name == "learner" else robot_dir)} for name in services}
+    for name in services:
+        identity = learner if name == "learner" else router if name == "router" else robot_dir / name
+        if not (identity / CERT_FILE).is_file():
+            raise ValueError(
+                f"--tls {folder}: no identity for the {name} ({identity / CERT_FILE} is missing; identities made"
+                " before each service had its own are not enough: run manami certs again)"
+            )
+        identities[name] = {**identities.get(name, {}), "bus.tls.dir": str(identity)}
+    return identities
 
 
 def run(args: argparse.Namespace) -> int:
@@ -190,6 +224,8 @@ def run(args: argparse.Namespace) -> int:
     if args.tls:
         require_tls_endpoints("router.listen (--listen)", [router_listen], because="--tls is given")
         require_tls_endpoints("--connect", [connect], because="--tls is given")
+    elif not config.bus.tls.enabled and "router" in services and not args.insecure:
+        require_loopback(router_listen)
     overrides = overrides_from_args(args) | {k: v for k, v in extra.items() if v is not None}
     overrides["bus.connect"] = [connect]
     browser = args.body == "browser"
@@ -268,6 +304,8 @@ def run_session(
             launcher.start(stop=stop)
             watcher.start()
             print(banner(launcher.services, config.robot, router_listen, connect, log_dir), flush=True)
+            if not identities and not config.bus.tls.enabled:
+                print(PLAIN_TCP, flush=True)
             if browser and "web" in launcher.services:
                 host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
                 print(f"avatar: http://{host}:{port}/", flush=True)
