@@ -85,6 +85,10 @@ class StepRecord(Message, frozen=True, tag="step"):
     readings: dict[str, float | str | bool | None] = {}
     #: operator markers heard during this step (or while paused before it)
     markers: tuple[Marker, ...] = ()
+    #: sensors this session does not ask (the participant did not consent: services/common/consent.py):
+    #: their term is 0 and the step is not degraded. Unset (left out of the log line and the payload)
+    #: when every sensor is asked, so such a session's log is byte for byte what it was before
+    not_sensed: tuple[str, ...] | msgspec.UnsetType = msgspec.UNSET
 
 
 # --- bus messages -------------------------------------------------------------------------------

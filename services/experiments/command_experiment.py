@@ -13,6 +13,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
+from services.common.consent import describe
 from services.experiments.questionnaire import (
     FILE_NAME,
     PARTS,
@@ -256,7 +257,7 @@ def _status(args: argparse.Namespace) -> int:
     sessions = {record.participant: record for record in study_sessions(args.study)}
     added = {entry.participant: entry for entry in added_participants(args.study)}
     everyone = sorted(set(sessions) | set(answers) | set(added))
-    print(f"{'participant':<12} {'order':<5} {'part A':<28} {'part B':<28} {'runner':<10} answers in")
+    print(f"{'participant':<12} {'order':<5} {'part A':<28} {'part B':<28} {'runner':<10} {'answers in':<10} consent")
     for participant in everyone:
         record = sessions.get(participant)
         if record is None and participant in added:  # `manami participants add`, no part run yet
@@ -266,9 +267,11 @@ def _status(args: argparse.Namespace) -> int:
         else:
             cells = {p.part: f"{p.algorithm}: {p.describe()}" for p in record.parts}
             order, runner = record.order, record.runner
+        # consent: participant.json's scopes; "-": none on record (not added with `participants add`)
+        consent = describe(added[participant].consent) if participant in added else "-"
         print(
             f"{participant:<12} {order:<5} {cells['A']:<28} {cells['B']:<28} {runner:<10} "
-            f"{answered(answers.get(participant, set()))}"
+            f"{answered(answers.get(participant, set())):<10} {consent}"
         )
     orders = [r.order for r in sessions.values()]
     complete = sum(r.complete for r in sessions.values())

@@ -165,6 +165,11 @@ class RobotRunner:
     that dies, so a crash costs the part degraded steps, not the part; the restarts are said.
     ``paced`` is the rehearsal: the whole robot with its simulated back-ends and the simulated person
     answering in real time (``manami up --paced``), the same person (``person_seed``) in both parts.
+
+    On the robot (not paced) a child meets it: ``run_participant`` sets ``consent`` from their
+    participant.json first (and refuses one with none that lets them run), and ``manami up`` gets
+    it as ``--consent``, which leaves out what they did not consent to (services/common/consent.py).
+    A rehearsal has nobody in front of the robot and needs no consent.
     """
 
     def __init__(
@@ -186,6 +191,8 @@ class RobotRunner:
         self.paced = paced
         self.person_seed = person_seed
         self.name = "rehearsal" if paced else "robot"
+        self.meets_a_person = not paced
+        self.consent: tuple[str, ...] | None = None
 
     def argv(self, algorithm: str, folder: Path, duration_seconds: float, seed: int | None = None) -> list[str]:
         argv = [
@@ -200,6 +207,8 @@ class RobotRunner:
         ]
         if seed is not None:
             argv += ["--set", f"learner.seed={seed}"]
+        if self.consent is not None:
+            argv += ["--consent", ",".join(self.consent) or "none"]
         if self.paced:
             argv += ["--paced"] + (
                 ["--set", f"participant.seed={self.person_seed}"] if self.person_seed is not None else []

@@ -42,9 +42,10 @@ from pathlib import Path
 
 import msgspec
 
+from services.common.consent import Scope, check_scopes, describe, session_plan
 from services.common.private_files import write_private
 from services.experiments.questionnaire import PARTS, check_participant
-from services.experiments.runners import PartRunner, count_steps
+from services.experiments.runners import PartRunner, RobotRunner, count_steps
 from services.learner.folderlock import FolderLock
 from services.learner.registry import check_algorithm
 
@@ -114,6 +115,9 @@ class ParticipantEntry(msgspec.Struct, frozen=True, kw_only=True):
     added: float
     #: made by ``new_pseudonym`` (else the experimenter's own id, checked by ``check_pseudonymous``)
     pseudonym: bool = True
+    #: what the participant (their parents) consented to (services/common/consent.py); none by
+    #: default, and none for a participant.json from before consent was recorded
+    consent: tuple[Scope, ...] = ()
 
 
 def participant_number(participant: str) -> int | None:
@@ -174,12 +178,18 @@ def added_participants(study: str | os.PathLike[str]) -> list[ParticipantEntry]:
 
 
 def add_participant(
-    study: str | os.PathLike[str], participant: str | None = None, allow_id: bool = False, order: str | None = None
+    study: str | os.PathLike[str],
+    participant: str | None = None,
+    allow_id: bool = False,
+    order: str | None = None,
+    consent: tuple[Scope, ...] = (),
 ) -> ParticipantEntry:
     """Add a participant to ``study``: a new random pseudonym (``participant`` None), whose number
     keeps the study's orders AB and BA balanced, or the experimenter's own id, refused when it
-    looks like a name unless ``allow_id``; ``order`` for an id that ends in no number. Writes
-    ``<study>/<id>/participant.json``, whose order ``run_participant`` follows."""
+    looks like a name unless ``allow_id``; ``order`` for an id that ends in no number; ``consent``
+    their scopes (none by default). Writes ``<study>/<id>/participant.json``, whose order
+    ``run_participant`` follows and whose consent the robot's session follows."""
+    consent = check_scopes(consent)
     from services.experiments.pseudonyms import check_pseudonymous, new_pseudonym
 
     folder = Path(study)
@@ -196,11 +206,38 @@ def add_participant(
             raise StudyError(f"{folder / participant} exists already: {participant} is in the study")
         pseudonym = False
     entry = ParticipantEntry(
-        participant=participant, order=order_for(participant, order), added=time.time(), pseudonym=pseudonym
+        participant=participant,
+        order=order_for(participant, order),
+        added=time.time(),
+        pseudonym=pseudonym,
+        consent=consent,
     )
-    data = msgspec.json.format(msgspec.json.encode(entry), indent=2) + b"\n"
-    write_private(folder / participant / PARTICIPANT_FILE, data, durable=True, sync_directory=False)
+    save_added(folder, entry)
     return entry
+
+
+def save_added(study: Path, entry: ParticipantEntry) -> None:
+    data = msgspec.json.format(msgspec.json.encode(entry), indent=2) + b"\n"
+    write_private(study / entry.participant / PARTICIPANT_FILE, data, durable=True, sync_directory=False)
+
+
+def set_consent(
+    study: str | os.PathLike[str], participant: str, grant: tuple[Scope, ...] = (), withdraw: tuple[Scope, ...] = ()
+) -> tuple[ParticipantEntry, tuple[Scope, ...]]:
+    """Give (``grant``) or withdraw scopes of a participant's consent in their participant.json;
+    returns the new entry and the scopes it had before. A withdrawal holds from the next session:
+    a part under way keeps the sensors it started with."""
+    from services.common.consent import change_scopes
+
+    entry = load_added(study, participant)
+    if entry is None:
+        raise StudyError(
+            f"{participant} was not added to {study} (no {PARTICIPANT_FILE}); add them with "
+            f"`manami participants add --study {study} --id {participant} --consent ...`"
+        )
+    updated = msgspec.structs.replace(entry, consent=change_scopes(entry.consent, grant, withdraw))
+    save_added(Path(study), updated)
+    return updated, entry.consent
 
 
 def check_new_id(study: str | os.PathLike[str], participant: str, allow_id: bool) -> None:
@@ -211,6 +248,23 @@ def check_new_id(study: str | os.PathLike[str], participant: str, allow_id: bool
     here = Path(study) / participant
     if not (here / PARTICIPANT_FILE).exists() and not (here / SESSION_FILE).exists():
         check_pseudonymous(participant, allow_id)
+
+
+def consent_for_run(study: Path, participant: str, entry: ParticipantEntry | None) -> tuple[Scope, ...]:
+    """The consent a robot part of ``participant`` runs with; StudyError, in one line, when there is
+    none on record or it does not let them be run (no audio: ``session_plan``)."""
+    from services.common.consent import ConsentError
+
+    if entry is None:
+        raise StudyError(
+            f"{participant}: no consent on record ({study / participant / PARTICIPANT_FILE}); add them with "
+            f"`manami participants add --study {study} --id {participant} --consent SCOPES`"
+        )
+    try:
+        session_plan(entry.consent)
+    except ConsentError as exc:
+        raise StudyError(f"{participant}: {exc}") from None
+    return entry.consent
 
 
 def load_session(study: str | os.PathLike[str], participant: str) -> SessionRecord | None:
@@ -395,6 +449,9 @@ def _run_participant(
         raise StudyError(
             f"{participant} part {redo} is done; its data stays (move the folder aside by hand to redo it)"
         )
+    if isinstance(runner, RobotRunner) and runner.meets_a_person:  # a child meets the robot: consent first
+        runner.consent = consent_for_run(folder, participant, entry)
+        say(f"{participant}: consent {describe(runner.consent)}: {session_plan(runner.consent).describe()}")
     save_session(folder, record)
     ran_one = False
     for part in record.parts:

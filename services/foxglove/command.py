@@ -36,7 +36,7 @@ from services.foxglove.bridge import (
     response_of,
     step_log_lines,
 )
-from services.tools.common import MediaGate, add_media_argument, decode_any, joining
+from services.tools.common import add_media_argument, media_gate, decode_any, joining
 
 log = logging.getLogger("manami.foxglove")
 MISSING = (
@@ -79,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     from protocol.schemas import key_types
 
     setup_logging()
+    media = media_gate(args)  # refused before it joins the bus
     # with no --connect, the router of this machine, as every bus tool (its --listen is the WebSocket's)
     config = joining(
         config_from_args(args, {"bus.connect": args.connect, "bus.mode": args.mode or "client"}), "manami foxglove"
@@ -89,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
     channels: dict[tuple[str, type], foxglove.Channel] = {}
     log_channel = foxglove.channels.LogChannel(LOG_TOPIC, context=context)
     presence = Presence()
-    media = MediaGate(args.include_media)
 
     def channel_for(topic: str, kind: type) -> foxglove.Channel:
         channel = channels.get((topic, kind))

@@ -139,8 +139,17 @@ class InteractionCycle:
         sensors: SensorTable = SENSORS,
         actuators: tuple[str, ...] = ACTUATOR_SERVICES,
         needed: Iterable[str] = (),
+        not_sensed: Iterable[str] = (),
     ) -> None:
-        """``needed``: the tokens without which no step is taken (``robot_away``), nor finished."""
+        """``needed``: the tokens without which no step is taken (``robot_away``), nor finished.
+        ``not_sensed``: sensors of ``sensors`` never asked (no consent): a step has their neutral
+        term, is not degraded by them, and names them in its record; a reading of one is stale."""
+        self.not_sensed = tuple(not_sensed)
+        unknown = [name for name in self.not_sensed if name not in sensors.names]
+        if unknown:
+            raise ValueError(f"not_sensed: no sensor {unknown}; the sensors are {list(sensors.names)}")
+        if self.not_sensed:
+            sensors = SensorTable(tuple(spec for spec in sensors if spec.name not in self.not_sensed))
         self.sensors = sensors
         self.actuators = actuators
         if expected is None:
@@ -325,7 +334,11 @@ class InteractionCycle:
         return [] if self._pending_actuators else self._sense_next(now)
 
     def _on_reading(self, reading: StepReading, now: float) -> list[Any]:
-        spec = self.sensors.of_reading(reading)
+        try:
+            spec = self.sensors.of_reading(reading)
+        except KeyError:  # a sensor this session does not ask (not_sensed): nobody waits for it
+            self.stale += 1
+            return []
         sensor = spec.name
         if reading.step < self._step or (reading.step == self._step and sensor in self._values):
             self.stale += 1
@@ -395,6 +408,7 @@ class InteractionCycle:
             sensors=self.sensors,
             clock=time.time if self.clock is None else self.clock,
             markers=self._markers,
+            not_sensed=self.not_sensed,
         )
         self._markers = []
         self.finished = record

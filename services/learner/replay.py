@@ -41,6 +41,7 @@ def replay(records: Iterable[StepRecord], learner: Learner) -> Learner:
             clock=functools.partial(float, record.time),
             missing_actuators=record.missing_actuators,
             markers=record.markers,
+            not_sensed=record.not_sensed or (),
         )
         if again != record:
             differ = ", ".join(

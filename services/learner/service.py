@@ -89,7 +89,13 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
 
         alive = node.watch_alive(on_change)
         cycle = InteractionCycle(
-            learner, robot, settings.deadlines, alive, expected=settings.wait_for, needed=settings.begin_with
+            learner,
+            robot,
+            settings.deadlines,
+            alive,
+            expected=settings.wait_for,
+            needed=settings.begin_with,
+            not_sensed=settings.not_sensed,
         )
         cycle_lock = threading.Lock()  # the cycle is fed on two threads: Zenoh's and this one
         halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on

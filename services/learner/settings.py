@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from protocol.messages import Sensor
 from protocol.sensors import SENSORS
 from protocol.services import PUBLISHERS, STEP_SERVICES
 from services.learner.params import LearnerParams
@@ -57,6 +58,9 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     forget_after: _Positive = 60.0  # with discover: end a session this long after its robot's services went
     #: liveliness tokens the first step waits for with no time limit ("avatar": an avatar page is open)
     begin_with: tuple[Literal["avatar"], ...] = ()
+    #: sensors not asked at all (the participant did not consent; `manami up --consent` sets it): their
+    #: term is 0, the step names them in ``not_sensed`` and is not degraded
+    not_sensed: tuple[Sensor, ...] = ()
 
     def __post_init__(self) -> None:
         check_algorithm(self.algorithm, "learner.algorithm")

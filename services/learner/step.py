@@ -9,6 +9,8 @@ import time
 from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
+import msgspec
+
 from protocol.messages import Emotion, Marker, StepRecord
 from protocol.sensors import SENSORS, SensorTable
 from services.learner.algorithms import Choice, Learner
@@ -26,6 +28,7 @@ def settle_step(
     clock: Callable[[], float] = time.time,
     missing_actuators: Iterable[str] = (),
     markers: Iterable[Marker] = (),
+    not_sensed: Iterable[str] = (),
 ) -> StepRecord:
     """``settle_readings`` for the paper's three sensors."""
     return settle_readings(
@@ -37,6 +40,7 @@ def settle_step(
         clock=clock,
         missing_actuators=missing_actuators,
         markers=markers,
+        not_sensed=not_sensed,
     )
 
 
@@ -50,14 +54,20 @@ def settle_readings(
     missing_actuators: Iterable[str] = (),
     sensors: SensorTable = SENSORS,
     markers: Iterable[Marker] = (),
+    not_sensed: Iterable[str] = (),
 ) -> StepRecord:
     """Score the readings (``values``: sensor -> value; ``None`` or absent: the sensor missed its
     deadline), learn, and describe the step.
 
     ``missing_actuators``: the services that did not perform the action (recorded, not scored).
-    A sensor with no record field of its own goes into the record's ``readings``.
+    A sensor with no record field of its own goes into the record's ``readings``. ``not_sensed``:
+    the sensors the session does not ask (no consent), absent from ``values``: their neutral term,
+    named in the record's ``not_sensed`` (left unset when none is).
     """
     state = learner.state
+    skipped = tuple(not_sensed)
+    if any(values.get(name) is not None for name in skipped):
+        raise ValueError(f"a reading of a sensor not sensed ({', '.join(skipped)}) cannot be scored")
     score = sensors.score(values)
     next_state = state_from_score(score)
     reward = reward_for(next_state, learner.params.rewards)
@@ -85,6 +95,7 @@ def settle_readings(
         missing_actuators=tuple(missing_actuators),
         readings=extra,
         markers=tuple(markers),
+        not_sensed=skipped if skipped else msgspec.UNSET,
     )
 
 
@@ -99,6 +110,7 @@ def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
         (" forgot" if record.forgot else "")
         + (f" degraded({','.join(record.degraded_sensors)})" if record.degraded else "")
         + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
+        + (f" not-sensed({','.join(record.not_sensed)})" if record.not_sensed else "")
         + "".join(f" marker({marker.note!r})" for marker in record.markers)
     )
     return (

@@ -1,5 +1,12 @@
 """What the bus tools share: the flags to join the bus, the decoder for any manami message, and the
-gate that keeps raw media (a person's face or voice: ``protocol.messages.RAW_MEDIA_TYPES``) out."""
+gate that keeps raw media (a person's face or voice: ``protocol.messages.RAW_MEDIA_TYPES``) out.
+
+Raw media passes a tool only when both the command asks (``--include-media``) and the participant
+whose session it is consented to recording (``--participant P --study DIR``: their participant.json).
+The tool is told whose session it is rather than guessing it from the bus: a recording belongs to
+one participant's session (``data/study/recordings/P.mcap``), and the experimenter who starts it
+says whose; consent is read when the tool starts, so a withdrawal holds from the next recording.
+"""
 
 from __future__ import annotations
 
@@ -65,8 +72,39 @@ def add_media_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--include-media",
         action="store_true",
-        help=f"pass raw media on too (a person's face or voice: {RAW_MEDIA_NAMES}); left out by default",
+        help=f"pass raw media on too (a person's face or voice: {RAW_MEDIA_NAMES}), for a --participant who "
+        "consented to its recording; left out by default",
     )
+    parser.add_argument(
+        "--participant",
+        metavar="P",
+        help="with --include-media: whose session this is (their participant.json in --study must give recording)",
+    )
+    parser.add_argument(
+        "--study", default="data/study", help="with --participant: their study folder (default: data/study)"
+    )
+
+
+def media_gate(args: argparse.Namespace) -> MediaGate:
+    """The gate of a tool's flags: raw media passes only when both ``--include-media`` asks and
+    ``--participant`` consented to recording (services/common/consent.py); asked for someone who
+    did not, or for nobody, the tool refuses to start (ValueError, one line)."""
+    from services.common.consent import media_decision
+
+    if not args.include_media:
+        if args.participant is not None:
+            raise ValueError("--participant names whose media --include-media passes on; without it, give neither")
+        return MediaGate(False)
+    scopes = None
+    if args.participant is not None:
+        from services.experiments.study import load_added
+
+        entry = load_added(args.study, args.participant)
+        scopes = entry.consent if entry is not None else None
+    refused = media_decision(True, scopes, args.participant)
+    if refused is not None:
+        raise ValueError(refused)
+    return MediaGate(True, participant=args.participant)
 
 
 class MediaGate:
@@ -75,8 +113,9 @@ class MediaGate:
     Frames are decoded before they are known to be frames (the type is in the payload), then dropped:
     nothing of them is printed, written or served."""
 
-    def __init__(self, include_media: bool) -> None:
+    def __init__(self, include_media: bool, participant: str | None = None) -> None:
         self.include_media = include_media
+        self.participant = participant  # whose consent to recording lets it pass (``media_gate``)
         self.left_out = 0
         self._lock = threading.Lock()  # Zenoh's callbacks may run on more than one thread
 
@@ -90,7 +129,8 @@ class MediaGate:
     def announcement(self, tool: str) -> str:
         """The line a tool says when it starts."""
         if self.include_media:
-            return f"{tool}: --include-media: raw media ({RAW_MEDIA_NAMES}) is passed on too"
+            whose = f" ({self.participant} consented to its recording)" if self.participant else ""
+            return f"{tool}: --include-media: raw media ({RAW_MEDIA_NAMES}) is passed on too{whose}"
         return f"{tool}: raw media ({RAW_MEDIA_NAMES}) is left out; --include-media passes it on"
 
     def summary(self, tool: str) -> str | None:

@@ -16,7 +16,7 @@ import sys
 from protocol import keys
 from protocol.codec import BadPayload, encode_json
 from services.common.service import setup_logging, stop_on_signals
-from services.tools.common import MediaGate, add_bus_arguments, add_media_argument, decode_any, tool_config
+from services.tools.common import add_bus_arguments, add_media_argument, media_gate, decode_any, tool_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -35,13 +35,13 @@ def run(args: argparse.Namespace) -> int:
     from protocol.bus import open_session
 
     setup_logging()
+    media = media_gate(args)  # refused before it joins the bus
     config = tool_config(args)
     key = keys.absolute(config.robot, args.key)
     if args.key == "**":
         key = keys.everything(config.robot)
     lines: queue.SimpleQueue[bytes] = queue.SimpleQueue()
     bad = 0
-    media = MediaGate(args.include_media)
 
     def callback(sample: zenoh.Sample) -> None:
         nonlocal bad

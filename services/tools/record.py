@@ -24,7 +24,7 @@ from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, sc
 from services.common.private_files import open_private
 from services.common.service import setup_logging, stop_on_signals
 from services.foxglove.bridge import LOG_SCHEMA, LOG_TOPIC, log_json, step_log_lines
-from services.tools.common import MediaGate, add_bus_arguments, add_media_argument, decode_any, tool_config
+from services.tools.common import add_bus_arguments, add_media_argument, media_gate, decode_any, tool_config
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,11 +43,11 @@ def run(args: argparse.Namespace) -> int:
     from protocol.bus import open_session
 
     setup_logging()
+    media = media_gate(args)  # refused before it joins the bus
     config = tool_config(args)
     key = keys.everything(config.robot) if args.key == "**" else keys.absolute(config.robot, args.key)
     inbox: queue.SimpleQueue[tuple[str, int, msgspec.Struct, bytes]] = queue.SimpleQueue()
     bad = 0
-    media = MediaGate(args.include_media)
 
     def callback(sample: zenoh.Sample) -> None:
         nonlocal bad

@@ -33,6 +33,7 @@ from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
 from protocol.tls import CERT_FILE, require_tls_endpoints
+from services.common.consent import Scope, describe, scopes_argument, session_plan
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.private_files import write_private
 from services.common.service import CANNOT_START, stop_on_signals
@@ -79,6 +80,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " the router and the robot's services, pc/ for the learner) or one identity's folder, for every"
         " service started; the endpoints must then be tls/ (--listen tls/127.0.0.1:7447)",
     )
+    parser.add_argument(
+        "--consent",
+        type=scopes_argument,
+        metavar="SCOPES",
+        help="the participant's consent scopes (camera, audio, emotion, recording; `manami experiment run` passes"
+        " theirs): what they did not consent to is not sensed (no vision without emotion or camera); no audio is"
+        " refused. Not given: a session with nobody's consent on record, every sensor on",
+    )
 
 
 BODIES = ("simulated", "browser")
@@ -95,6 +104,25 @@ def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, 
     overrides: dict[str, Any] = {f"{name}.backend": "browser" for name in BROWSER_SERVICES}
     overrides |= {"learner.begin_with": ["avatar"], "web.token": token}
     return chosen, overrides
+
+
+def consent_overrides(
+    consent: tuple[Scope, ...], services: list[str], config: Config, browser: bool, overrides: dict[str, Any]
+) -> tuple[list[str], dict[str, Any]]:
+    """The services to start and the overrides for a participant's consent (``session_plan``): the
+    services of sensors not sensed are left out, the learner does not ask or wait for them, and the
+    avatar page's camera is off without camera consent. ConsentError for consent that runs nobody."""
+    camera_gives_distance = browser or overrides.get("range.backend", config.range.backend) == "browser"
+    plan = session_plan(consent, camera_gives_distance=camera_gives_distance)
+    wait_for = overrides.get("learner.wait_for", config.learner.wait_for)
+    print(f"manami up: consent {describe(consent)}: {plan.describe()}", flush=True)
+    changes: dict[str, Any] = {
+        "learner.not_sensed": list(plan.not_sensed),
+        "learner.wait_for": [s for s in wait_for if s not in plan.left_out],
+    }
+    if not plan.camera:
+        changes["web.camera"] = False
+    return [s for s in services if s not in plan.left_out], changes
 
 
 def forward_learner_lines(stdout: IO[bytes] | None, console: Any) -> threading.Thread | None:
@@ -196,6 +224,9 @@ def run(args: argparse.Namespace) -> int:
     if browser:
         services, body = browser_body(services, config.web.token or new_token())
         overrides = body | overrides  # --set wins over the body's choices
+    if args.consent is not None:
+        services, consented = consent_overrides(args.consent, services, config, browser, overrides)
+        overrides |= consented
     if "participant" in services and "participant" not in config.learner.wait_for:
         # the simulated sensors hear the person from it: the first step waits until it is up too
         overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]

@@ -93,9 +93,10 @@ class ControlFromConsole(msgspec.Struct, frozen=True, forbid_unknown_fields=True
 class PageGate:
     """Checks what one avatar page sends; ``refused`` counts what it dropped, by reason."""
 
-    def __init__(self, robot: str, limit: int = MAX_PAYLOAD) -> None:
+    def __init__(self, robot: str, limit: int = MAX_PAYLOAD, camera: bool = True) -> None:
         self.robot = robot
         self.limit = limit
+        self.camera = camera  # false: no camera consent, a frame is refused whatever the page does
         self.seq = 0
 
     def admit(self, data: bytes | str) -> CameraFrame | MicLevel | AvatarDone:
@@ -104,6 +105,8 @@ class PageGate:
         if size > self.limit:
             raise BadPayload(f"a message of {size} bytes is over the {self.limit}-byte limit")
         if isinstance(data, bytes):
+            if not self.camera:
+                raise BadPayload("a camera frame, and the camera is off (web.camera: no consent to the camera)")
             return self._frame(data)
         try:
             item = decode_json(data, FromPage)

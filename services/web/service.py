@@ -52,8 +52,9 @@ class BusBridge:
             "height": web.frame_height,
             "quality": web.jpeg_quality,
             "robot": config.robot,
+            "camera": web.camera,
         }
-        self.gate = PageGate(config.robot)
+        self.gate = PageGate(config.robot, camera=web.camera)
         self.cues = CueGate(view.catalogue)
         self.publishers: dict[type, TypedPublisher] = {
             CameraFrame: node.publisher(keys.web(config.robot, "frame")),

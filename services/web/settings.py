@@ -19,3 +19,6 @@ class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     frame_width: Annotated[int, msgspec.Meta(ge=80, le=640)] = 320
     frame_height: Annotated[int, msgspec.Meta(ge=60, le=480)] = 240
     jpeg_quality: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.7
+    #: the avatar page opens the camera (false: a participant with no camera consent, set by
+    #: `manami up --consent`; the page asks for the microphone alone and a frame it sends is refused)
+    camera: bool = True

@@ -62,10 +62,10 @@ def test_a_simulated_study_from_protocol_to_figures(tmp_path):
     status = manami("experiment", "status", "--study", study, cwd=tmp_path).stdout
     # P03's answers came by import, with no session in this folder: counted all the same
     assert status.splitlines() == [
-        "participant  order part A                       part B                       runner     answers in",
-        "P01          AB    frac: done, 30 steps         q: done, 30 steps            simulated  both",
-        "P02          BA    frac: done, 30 steps         q: done, 30 steps            simulated  both",
-        "P03          -     no session here              no session here              -          both",
+        "participant  order part A                       part B                       runner     answers in consent",
+        "P01          AB    frac: done, 30 steps         q: done, 30 steps            simulated  both       -",
+        "P02          BA    frac: done, 30 steps         q: done, 30 steps            simulated  both       -",
+        "P03          -     no session here              no session here              -          both       -",
         "3 participants (2 with sessions here, 2 complete; 3 with both parts' answers); order AB 1, BA 1",
     ]
 

@@ -76,7 +76,7 @@ def test_participants_add_makes_private_pseudonyms_that_experiment_status_lists(
     with umask(0o022):
         for _ in range(3):
             assert main(["participants", "add", "--study", str(study)]) == 0
-    out = capsys.readouterr().out.splitlines()
+    out = [line for line in capsys.readouterr().out.splitlines() if "added to" in line]  # and a consent line each
     made = [line.split(":")[0] for line in out]
     assert [order_for(p) for p in made] == ["AB", "BA", "AB"] and all(PSEUDONYM.match(p) for p in made)
     assert out[0] == (

@@ -6,8 +6,16 @@ import textwrap
 
 import pytest
 
+from services.common.consent import SCOPES
 from services.experiments.runners import RobotRunner, SimulatedRunner
-from services.experiments.study import StudyError, load_session, order_for, participant_seed, run_participant
+from services.experiments.study import (
+    StudyError,
+    add_participant,
+    load_session,
+    order_for,
+    participant_seed,
+    run_participant,
+)
 from services.learner import load_learner
 from services.learner.folderlock import LOCK_FILE, FolderInUse, FolderLock
 from services.learner.steplog import read_steps
@@ -191,7 +199,9 @@ FAKE_UP = textwrap.dedent("""
     parser = argparse.ArgumentParser()
     parser.add_argument("command"); parser.add_argument("--algorithm"); parser.add_argument("--duration", type=float)
     parser.add_argument("--data"); parser.add_argument("--config"); parser.add_argument("--set", action="append")
+    parser.add_argument("--consent")
     args = parser.parse_args()
+    assert args.consent == "camera,audio,emotion,recording", args.consent  # P01's participant.json
     assert args.set == ["learner.seed=%d" % (2 * 207915 + (args.algorithm == "q"))], args.set  # P01
     if args.algorithm == "q":
         print("no robot here", file=sys.stderr); sys.exit(3)
@@ -206,6 +216,7 @@ def test_robot_runner_runs_a_real_process_and_reports_its_failure(tmp_path, capf
     script = tmp_path / "fake_manami.py"
     script.write_text(FAKE_UP)
     runner = RobotRunner(command=[sys.executable, str(script)], grace_seconds=60)
+    add_participant(tmp_path / "study", "P01", consent=SCOPES)  # a child on the robot: their consent first
     with pytest.raises(RuntimeError, match="exited with code 3"):
         run_participant(tmp_path / "study", "P01", runner, duration_seconds=12, pause_seconds=0, say=lambda s: None)
     assert "no robot here" in capfd.readouterr().err

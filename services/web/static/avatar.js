@@ -12,6 +12,22 @@ window.manamiPage = page; // for tests and the curious
 
 function say(text) { statusLine.textContent = text; }
 
+// --- what is in use: the camera and the microphone, shown while their tracks are live ----------
+function inUse(kind) {
+  const tracks = page.stream ? page.stream.getTracks().filter((t) => t.kind === kind) : [];
+  return tracks.some((t) => t.readyState === "live" && t.enabled);
+}
+
+function showInUse() {
+  for (const [id, kind, name] of [["camera-in-use", "video", "camera"], ["mic-in-use", "audio", "microphone"]]) {
+    const on = inUse(kind);
+    const shown = document.getElementById(id);
+    shown.dataset.on = String(on);
+    shown.textContent = name + (on ? " on" : " off");
+  }
+}
+setInterval(showInUse, 1000);  // a track the browser ends (a device unplugged, permission taken back)
+
 // --- drawing -------------------------------------------------------------------------------
 function arm(x, y, degrees, side) {
   // degrees raised from hanging down: 0 at the side, 90 out, 180 straight up
@@ -112,7 +128,10 @@ function connect() {
   const scheme = location.protocol === "https:" ? "wss://" : "ws://";
   const socket = new WebSocket(scheme + location.host + "/ws/avatar");
   socket.binaryType = "arraybuffer";
-  socket.onopen = () => { page.socket = socket; say("connected: manami can see and hear you"); };
+  socket.onopen = () => {
+    page.socket = socket;
+    say(page.settings.camera === false ? "connected: manami can hear you (no camera)" : "connected: manami can see and hear you");
+  };
   socket.onmessage = (event) => { try { onCue(JSON.parse(event.data)); } catch (e) { console.warn(e); } };
   socket.onclose = () => { page.socket = null; say("disconnected; trying again…"); setTimeout(connect, 1000); };
 }
@@ -162,17 +181,22 @@ function sendLevels() {
 
 async function begin() {
   page.settings = await (await fetch("/page.json")).json();
+  const camera = page.settings.camera !== false;  // false: no consent to the camera, only the microphone
   try {
     page.stream = await navigator.mediaDevices.getUserMedia({
-      video: { width: 640, height: 480 }, audio: { echoCancellation: true, noiseSuppression: false },
+      video: camera ? { width: 640, height: 480 } : false,
+      audio: { echoCancellation: true, noiseSuppression: false },
     });
   } catch (error) {
-    say("manami needs the camera and the microphone: " + error.message + " (allow them and reload)");
+    say("manami needs " + (camera ? "the camera and the microphone: " : "the microphone: ") + error.message
+      + " (allow them and reload)");
     return;
   }
+  for (const track of page.stream.getTracks()) track.addEventListener("ended", showInUse);
+  showInUse();
   video.srcObject = page.stream;
   const context = sendLevels();
-  const go = () => { connect(); sendFrames(); };
+  const go = () => { connect(); if (camera) sendFrames(); };
   if (context.state === "suspended") {  // browsers start sound only after a click
     const start = document.getElementById("start");
     start.hidden = false;
