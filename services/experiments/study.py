@@ -226,10 +226,15 @@ def set_consent(
 ) -> tuple[ParticipantEntry, tuple[Scope, ...]]:
     """Give (``grant``) or withdraw scopes of a participant's consent in their participant.json;
     returns the new entry and the scopes it had before. A withdrawal holds from the next session:
-    a part under way keeps the sensors it started with."""
+    a part under way keeps the sensors it started with. A participant run before consent was
+    recorded (a session.json and no participant.json) gets a participant.json with their order."""
     from services.common.consent import change_scopes
 
+    check_participant(participant)
     entry = load_added(study, participant)
+    session = load_session(study, participant) if entry is None else None
+    if session is not None:
+        entry = ParticipantEntry(participant=participant, order=session.order, added=time.time(), pseudonym=False)
     if entry is None:
         raise StudyError(
             f"{participant} was not added to {study} (no {PARTICIPANT_FILE}); add them with "

@@ -266,6 +266,10 @@ def test_the_robot_runs_a_participant_with_their_consent_and_a_simulation_needs_
     assert runner.ran[-2:] == ["--consent", "camera,audio"]
     # a simulated person is nobody: no consent on record is needed
     assert run_participant(tmp_path, "S07", SimulatedRunner(2), pause_seconds=0, say=lambda s: None).complete
+    # S07 on the robot later: their consent is recorded in a participant.json of their own
+    assert main(["participants", "consent", "S07", "--study", str(tmp_path), "--consent", "audio"]) == 0
+    entry = load_added(tmp_path, "S07")
+    assert (entry.order, entry.consent, entry.pseudonym) == ("AB", ("audio",), False)
 
 
 # --- the tools' gate -----------------------------------------------------------------------------

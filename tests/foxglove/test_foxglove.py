@@ -20,6 +20,7 @@ from protocol import keys
 from protocol.codec import decode_json
 from protocol.messages import ControlCommand, Marker, StepRecord
 from protocol.schemas import key_types, schema_name
+from services.experiments.study import add_participant
 from services.foxglove.bridge import (
     ALL_ROBOTS,
     Level,
@@ -363,7 +364,19 @@ def test_camera_frames_are_bridged_only_with_include_media(robot: TestRobot) -> 
     import websockets
 
     kept_out, kept_out_port = start_bridge(robot)
-    included = robot.spawn("foxglove", "--port", "0", "--include-media", name="foxglove-media")
+    # --include-media for a participant whose consent gives the recording of media (participant.json)
+    add_participant(robot.folder / "study", "S01", consent=("camera", "audio", "recording"))
+    included = robot.spawn(
+        "foxglove",
+        "--port",
+        "0",
+        "--include-media",
+        "--participant",
+        "S01",
+        "--study",
+        str(robot.folder / "study"),
+        name="foxglove-media",
+    )
     served = wait_until(lambda: re.search(r"on ws://127\.0\.0\.1:(\d+)", included.log_text()), 30, "the bridge")
     steps, frames = keys.step(robot.id), keys.web(robot.id, "frame")
 

@@ -112,3 +112,23 @@ def test_a_seed_mismatch_on_resume_is_said_once_and_not_retried(bare_robot: Test
     )
     assert "started again" not in resumed.stdout + resumed.stderr
     assert [r.step for r in bare_robot.steps()] == [1, 2]
+
+
+def test_a_session_without_emotion_consent_starts_no_vision_and_logs_the_term_as_not_sensed(
+    bare_robot: TestRobot,
+) -> None:
+    result = bare_robot.manami(
+        *up(bare_robot, "--steps", "2", "--listen", bare_robot.endpoint, "--consent", "camera,audio"), timeout=60
+    )
+    assert "manami up: consent camera,audio: not sensed: emotion (vision not started); camera on" in result.stdout
+    assert "vision" not in next(line for line in result.stdout.splitlines() if line.startswith("manami up: router"))
+    assert not (bare_robot.data / "logs" / "vision.log").exists()
+    records = bare_robot.steps()
+    assert [r.step for r in records] == [1, 2]
+    # the emotion term is 0 and says why; no step is degraded, nor did the learner wait for vision
+    assert all(r.emotion is None and r.not_sensed == ("emotion",) and not r.degraded for r in records), records
+    refused = bare_robot.manami(*up(bare_robot, "--steps", "1", "--consent", "camera"), check=False, timeout=30)
+    assert refused.returncode == 2 and lines(refused.stderr) == [
+        "manami up: no consent to audio: the talk length is the main reward, so this participant cannot be run on"
+        " the robot (record their consent with `manami participants consent P --consent audio,...` if they gave it)"
+    ]

@@ -49,6 +49,11 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
     body.wait_steps(2)
     # mid-session, step 3 being presented: the pages as a participant and an experimenter see them
     wait_until(lambda: avatar.inner_text("#bubble").strip(), 30, "the avatar to say step 3's line")
+    # the page shows the camera and the microphone in use (their tracks are live)
+    assert avatar.evaluate("[...document.querySelectorAll('#in-use [data-on]')].map(e => e.textContent)") == [
+        "camera on",
+        "microphone on",
+    ]
     save_screenshot(avatar, "avatar.png", tmp_path)
     save_screenshot(console, "console.png", tmp_path)
     records = body.wait_steps(3)

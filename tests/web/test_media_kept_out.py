@@ -1,5 +1,5 @@
 """A browser body's camera frames (a child's face) stay out of ``manami record`` and ``manami echo``
-unless ``--include-media`` asks for them (issue 22, part 3): the frames are the real ones the
+unless ``--include-media`` asks for them and the participant consented (issue 22, part 3): the frames are the real ones the
 avatar page's camera sends, recorded from a real session next to recorders that keep them."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from services.experiments.study import add_participant
 from services.testing import ROOT, not_private, umask, wait_until
 from services.up.processes import ServiceProcess
 
@@ -40,8 +41,12 @@ def test_a_browser_session_is_recorded_and_echoed_without_its_frames_unless_aske
     endpoint = f"tcp/127.0.0.1:{body.bus_port}"
     tools: dict[str, ServiceProcess] = {}
     env = {name: value for name, value in os.environ.items() if name != "MANAMI_CONFIG"}
+    # the frames are kept only for a participant whose consent gives their recording, and when asked
+    study = tmp_path / "study"
+    add_participant(study, "S01", consent=("camera", "audio", "emotion", "recording"))
+    asked = ("--include-media", "--participant", "S01", "--study", str(study))
     with umask(0o022):
-        for name, media in (("kept-out", ()), ("included", ("--include-media",))):
+        for name, media in (("kept-out", ()), ("included", asked)):
             recording = tmp_path / "recordings" / f"{name}.mcap"
             tools[f"record {name}"] = ServiceProcess(
                 f"record-{name}",
