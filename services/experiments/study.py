@@ -5,6 +5,7 @@ Layout of a study folder (default ``data/study``)::
     data/study/
       questionnaire.csv          every participant's answers (see questionnaire.py)
       P03/
+        participant.json         added by `manami participants add`: order, pseudonym or not, consent scopes
         session.json             order, seeds, runner, and each part's status, times and step count
         A-frac/steps-frac.jsonl  part A's data (FRAC-Q-learning); nothing else writes here
         B-q/steps-q.jsonl        part B's data (traditional Q-learning)
@@ -225,8 +226,8 @@ def set_consent(
     study: str | os.PathLike[str], participant: str, grant: tuple[Scope, ...] = (), withdraw: tuple[Scope, ...] = ()
 ) -> tuple[ParticipantEntry, tuple[Scope, ...]]:
     """Give (``grant``) or withdraw scopes of a participant's consent in their participant.json;
-    returns the new entry and the scopes it had before. A withdrawal holds from the next session:
-    a part under way keeps the sensors it started with. A participant run before consent was
+    returns the new entry and the scopes it had before. A withdrawal holds from the next part (a
+    part under way keeps the sensors it started with). A participant run before consent was
     recorded (a session.json and no participant.json) gets a participant.json with their order."""
     from services.common.consent import change_scopes
 
@@ -480,6 +481,14 @@ def _run_participant(
                 part.steps, part.seconds, part.started = 0, 0.0, None
         if ran_one and record.pause_seconds > 0:
             pause(record.pause_seconds, say)
+        if ran_one and isinstance(runner, RobotRunner) and runner.meets_a_person:
+            # consent read again before the second part: one withdrawn in the pause holds for it
+            before, runner.consent = (
+                runner.consent,
+                consent_for_run(folder, participant, load_added(folder, participant)),
+            )
+            if runner.consent != before:
+                say(f"{participant}: consent now {describe(runner.consent)}: {session_plan(runner.consent).describe()}")
         length = record.duration_seconds
         if continuing:
             length = max(record.duration_seconds - part.seconds, 1.0)

@@ -33,7 +33,14 @@ from services.common.consent import (
     session_plan,
 )
 from services.experiments.runners import RobotRunner, SimulatedRunner
-from services.experiments.study import StudyError, add_participant, load_added, load_session, run_participant
+from services.experiments.study import (
+    StudyError,
+    add_participant,
+    load_added,
+    load_session,
+    run_participant,
+    set_consent,
+)
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import Deadlines, InteractionCycle
 from services.learner.replay import replay
@@ -254,6 +261,44 @@ class NoRobot(RobotRunner):
     def run(self, algorithm, folder, duration_seconds, seed, say):
         self.ran = self.argv(algorithm, folder, duration_seconds, seed)
         raise RuntimeError("no robot here")
+
+
+class OfflineRobot(RobotRunner):
+    """The robot runner whose `manami up` is the offline session: its argv kept, a part in no time."""
+
+    def run(self, algorithm, folder, duration_seconds, seed, say):
+        self.ran.append(self.argv(algorithm, folder, duration_seconds, seed))
+        return SimulatedRunner(2).run(algorithm, folder, duration_seconds, seed, say)
+
+
+def test_consent_withdrawn_in_the_pause_holds_for_the_second_part(tmp_path) -> None:
+    add_participant(tmp_path, "S01", consent=SCOPES)
+    runner = OfflineRobot()
+    runner.ran = []
+
+    def withdraw(seconds, say):  # the parents change their mind between the parts
+        set_consent(tmp_path, "S01", withdraw=("emotion",))
+
+    said: list[str] = []
+    record = run_participant(tmp_path, "S01", runner, pause_seconds=1, say=said.append, pause=withdraw)
+    assert record.complete and [argv[-1] for argv in runner.ran] == [
+        "camera,audio,emotion,recording",
+        "camera,audio,recording",
+    ]
+    assert "S01: consent now camera,audio,recording: not sensed: emotion (vision not started); camera on" in said
+    # audio withdrawn in the pause: the second part is not run, and stays to do
+    add_participant(tmp_path, "S03", consent=SCOPES)
+    runner.ran = []
+    with pytest.raises(StudyError, match="^S03: no consent to audio"):
+        run_participant(
+            tmp_path,
+            "S03",
+            runner,
+            pause_seconds=1,
+            say=said.append,
+            pause=lambda seconds, say: set_consent(tmp_path, "S03", withdraw=("audio",)),
+        )
+    assert [p.status for p in load_session(tmp_path, "S03").parts] == ["done", "pending"] and len(runner.ran) == 1
 
 
 def test_the_robot_runs_a_participant_with_their_consent_and_a_simulation_needs_none(tmp_path) -> None:
