@@ -227,9 +227,10 @@ def run(args: argparse.Namespace) -> int:
     if args.consent is not None:
         services, consented = consent_overrides(args.consent, services, config, browser, overrides)
         overrides |= consented
-    if "participant" in services and "participant" not in config.learner.wait_for:
+    wait_for = overrides.get("learner.wait_for", config.learner.wait_for)  # the consent's, if given
+    if "participant" in services and "participant" not in wait_for:
         # the simulated sensors hear the person from it: the first step waits until it is up too
-        overrides["learner.wait_for"] = [*config.learner.wait_for, "participant"]
+        overrides["learner.wait_for"] = [*wait_for, "participant"]
     data = Path(config.learner.data)
     # one session per data folder: taken before anything is written there (the services' logs, the
     # summary), and handed to the learner, which writes the step log

@@ -123,6 +123,7 @@ def test_a_session_without_emotion_consent_starts_no_vision_and_logs_the_term_as
     assert "manami up: consent camera,audio: not sensed: emotion (vision not started); camera on" in result.stdout
     assert "vision" not in next(line for line in result.stdout.splitlines() if line.startswith("manami up: router"))
     assert not (bare_robot.data / "logs" / "vision.log").exists()
+    assert "starting without" not in (bare_robot.data / "logs" / "learner.log").read_text()  # it waited for nobody
     records = bare_robot.steps()
     assert [r.step for r in records] == [1, 2]
     # the emotion term is 0 and says why; no step is degraded, nor did the learner wait for vision
