@@ -283,6 +283,7 @@ class ConsoleView:
                 "emotion": None if record.emotion is None else str(record.emotion),
                 "degraded": list(record.degraded_sensors),
                 "not_done": list(record.missing_actuators),
+                "not_sensed": list(record.not_sensed or ()),  # no consent: shown as such, not as a miss
                 "score": record.score,
                 "reward": record.reward,
                 "forgot": record.forgot,

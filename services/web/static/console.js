@@ -53,8 +53,9 @@ function show(state) {
     $("step").textContent = step.step; $("state").textContent = step.state; $("next").textContent = step.next_state;
     $("category").textContent = step.category; $("action").textContent = step.action;
     mark("talk", fmt(step.talk, " s"), step.degraded.includes("audio"));
-    mark("distance", fmt(step.distance, " cm"), step.degraded.includes("range"));
-    mark("emotion", step.emotion === null ? "–" : step.emotion, step.degraded.includes("vision"));
+    const off = (sensor, shown) => (step.not_sensed.includes(sensor) ? "not sensed (no consent)" : shown);
+    mark("distance", off("distance", fmt(step.distance, " cm")), step.degraded.includes("range"));
+    mark("emotion", off("emotion", step.emotion === null ? "–" : step.emotion), step.degraded.includes("vision"));
     $("score").textContent = step.score; $("reward").textContent = step.reward;
     $("forgot").textContent = step.forgot ? "forgot: Q-table reset" : "";
     document.body.dataset.step = step.step;
