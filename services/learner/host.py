@@ -287,6 +287,7 @@ class LearnerHost:
                 expected=settings.wait_for,
                 needed=settings.begin_with,
                 presence=settings.presence(),
+                not_sensed=settings.not_sensed,
             )
             session = Session(robot, cycle, store, alive, on_step=self.on_step)
             for service in alive:  # up before the session began: a later return is a restart

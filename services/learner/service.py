@@ -96,6 +96,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             expected=settings.wait_for,
             needed=settings.begin_with,
             presence=settings.presence(),
+            not_sensed=settings.not_sensed,
         )
         cycle_lock = threading.Lock()  # the cycle is fed on two threads: Zenoh's and this one
         halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on

@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 import msgspec
 
+from protocol.messages import Sensor
 from protocol.sensors import SENSORS
 from protocol.services import PUBLISHERS, STEP_SERVICES
 from services.learner.params import LearnerParams
@@ -66,6 +67,10 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     def presence(self) -> Presence:
         """The rule that finds nobody there, from these settings."""
         return Presence(self.away_after, self.away_beyond_cm)
+
+    #: sensors not asked at all (the participant did not consent; `manami up --consent` sets it): their
+    #: term is 0, the step names them in ``not_sensed`` and is not degraded
+    not_sensed: tuple[Sensor, ...] = ()
 
     def __post_init__(self) -> None:
         check_algorithm(self.algorithm, "learner.algorithm")
