@@ -137,7 +137,7 @@ def test_every_set_up_installs_from_the_lock() -> None:
     assert "--require-hashes" in setup and "deploy/uv-requirements.txt" in setup
     assert "pip install -e" not in setup and "install -e" not in setup
     dockerfile = (ROOT / "deploy" / "docker" / "Dockerfile").read_text()
-    assert "uv export --frozen" in dockerfile and "--extra robot --group light-model" in dockerfile
+    assert "uv export --frozen" in dockerfile and "--extra robot --format" in dockerfile
     installs = re.findall(r"pip install [^\n]*", dockerfile)
     assert installs and all("--no-deps" in line for line in installs)
     assert sum("--require-hashes" in line for line in installs) == 3  # uv, setuptools, the robot's requirements

@@ -92,14 +92,23 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
         [str(python), "-c", "import deploy, protocol; print(deploy.__file__, protocol.__file__)"], cwd=tmp_path, env=env
     ).stdout
     assert str(ROOT) not in where and str(fresh) in where
-    # the models the wheel ships as package data are the pinned files (onnxruntime is not needed to check them)
+    # the models the wheel ships as package data are the pinned files (onnxruntime and LiteRT are not needed to
+    # check them), each with its licence beside it
     models = (
         "from services.audio.vad import SILERO_VAD; from services.vision.faces import YUNET_MODEL;"
-        " print(SILERO_VAD.verified()); print(YUNET_MODEL.verified())"
+        " from services.vision.backends.light import FER_MODEL;"
+        " print(SILERO_VAD.verified()); print(YUNET_MODEL.verified()); print(FER_MODEL.verified())"
     )
-    paths = _run([str(python), "-c", models], cwd=tmp_path, env=env).stdout.split()
-    assert [Path(p).name for p in paths] == ["silero_vad_16k_op15.onnx", "face_detection_yunet_2023mar.onnx"]
-    assert all(p.startswith(str(fresh)) for p in paths), paths
+    paths = [Path(p) for p in _run([str(python), "-c", models], cwd=tmp_path, env=env).stdout.split()]
+    assert [p.name for p in paths] == [
+        "silero_vad_16k_op15.onnx",
+        "face_detection_yunet_2023mar.onnx",
+        "emotion_model_quantized.tflite",
+    ]
+    assert all(str(p).startswith(str(fresh)) for p in paths), paths
+    licences = {p.name for path in paths for p in path.parent.glob("LICENSE-*")}
+    assert licences == {"LICENSE-silero-vad", "LICENSE-yunet", "LICENSE-fer"}
+    assert "Copyright (c) 2018 Justin Shenk" in (paths[2].parent / "LICENSE-fer").read_text()
 
     empty = tmp_path / "empty"
     empty.mkdir()
