@@ -56,6 +56,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "kill, restart and cut the robot's processes for real; a table of what survived",
     ),
     "vision": ("services.vision.command", "get DeepFace's emotion weights; see which emotion model is used"),
+    "perception": (
+        "services.perception.command",
+        "measure talk and face finding on your own labelled recordings and photographs",
+    ),
     "voices": ("services.voice.command", "make the robot's missing voice files from the catalogue (espeak-ng)"),
 }
 

@@ -35,11 +35,27 @@ def installed() -> bool:
     return SAMPLE_WAV.path() is not None
 
 
-def speech_turns() -> list[tuple[float, float]]:
-    """Each labelled turn's (start, end) in seconds, from the RTTM (``SPEAKER uri channel onset duration ...``)."""
+def rttm_turns(text: str, source: str = "RTTM") -> list[tuple[float, float]]:
+    """Each speaker turn's (start, end) in seconds from RTTM text (``SPEAKER uri channel onset duration ...``;
+    lines of other types are left out). A line that is not one is a ``ValueError`` naming ``source`` and it."""
     turns = []
-    for line in SAMPLE_TURNS.verified().read_text().splitlines():
+    for number, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
-        onset, duration = float(fields[3]), float(fields[4])
+        if not fields or fields[0] != "SPEAKER":
+            continue
+        try:
+            onset, duration = float(fields[3]), float(fields[4])
+        except (IndexError, ValueError):
+            raise ValueError(
+                f"{source}:{number}: a SPEAKER line needs its onset and duration (fields 4 and 5)"
+            ) from None
+        if not (onset >= 0.0 and duration >= 0.0):
+            raise ValueError(f"{source}:{number}: onset {fields[3]} and duration {fields[4]} must be >= 0")
         turns.append((onset, onset + duration))
     return turns
+
+
+def speech_turns() -> list[tuple[float, float]]:
+    """Each labelled turn's (start, end) in seconds, from the sample's RTTM."""
+    path = SAMPLE_TURNS.verified()
+    return rttm_turns(path.read_text(), str(path))

@@ -1,0 +1,1 @@
+"""``manami perception``: how well the robot's senses do on a researcher's own labelled recordings."""
