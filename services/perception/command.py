@@ -39,13 +39,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.perception.evaluation import Settings, as_json, evaluate, figure, find_conditions, table
+    from services.perception.evaluation import PLOT, Settings, as_json, evaluate, figure, find_conditions, table
 
     if not args.calibration_seconds > 0:
         raise ValueError(f"--calibration-seconds must be more than 0, not {args.calibration_seconds:g}")
     settings = Settings(args.calibration_seconds, args.vad_threshold, args.threshold_factor)
     results = evaluate(find_conditions(args.folder), settings)
-    out = Path(args.out) if args.out else Path(args.folder) / "perception-eval.png"
+    out = Path(args.out) if args.out else Path(args.folder) / PLOT
     figure(results, path=out)
     if args.json:
         print(json.dumps({**as_json(results, settings), "plot": str(out)}, indent=2))

@@ -10,7 +10,9 @@ folders directly in it are a condition named after it). A condition holds:
   As the WAV back-end hears a file, its first ``calibration_seconds`` (2) are the room with nobody
   talking: the energy rule's threshold comes from them, and both detectors are measured after them.
 - folders named by label, each holding photographs (PNG, JPEG, BMP): an emotion
-  (``happy/``, ``neutral/``, ... the values of ``protocol.messages.Emotion``) or ``no_face/``.
+  (``happy/``, ``neutral/``, ... the values of ``protocol.messages.Emotion``) or ``no_face/``;
+  a photograph outside one is an error (the plot's default file, ``perception-eval.png`` in the
+  folder itself, is not a photograph), and folders whose name starts with a dot are left out.
 
 Per condition and per detector it gives:
 
@@ -54,6 +56,7 @@ LABEL_SUFFIXES = (".rttm", ".txt")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
 LABELS = tuple(emotion.value for emotion in EMOTIONS)
 TALK_SCORES = (0, 1, 2)
+PLOT = "perception-eval.png"  # the plot's default name, in the folder itself (not a photograph of the set)
 Turns = list[tuple[float, float]]
 
 
@@ -99,7 +102,7 @@ def read_labels(path: Path) -> Turns:
     return turns
 
 
-def _condition(folder: Path, name: str) -> Condition:
+def _condition(folder: Path, name: str, skip: tuple[str, ...] = ()) -> Condition:
     recordings = []
     for wav in sorted(folder.glob("*.wav")):
         labels = [wav.with_suffix(suffix) for suffix in LABEL_SUFFIXES if wav.with_suffix(suffix).is_file()]
@@ -107,8 +110,15 @@ def _condition(folder: Path, name: str) -> Condition:
             found = "none" if not labels else " and ".join(p.name for p in labels)
             raise ValueError(f"{wav}: needs one labels file, {wav.stem}.rttm or {wav.stem}.txt (found {found})")
         recordings.append(Recording(wav, read_labels(labels[0])))
+    loose = sorted(
+        p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES and p.name not in skip
+    )
+    if loose:
+        raise ValueError(
+            f"{folder / loose[0]}: a photograph goes in a folder named by its label (happy/, no_face/, ...)"
+        )
     images = []
-    for sub in sorted(p for p in folder.iterdir() if p.is_dir()):
+    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith(".")):
         if sub.name not in LABELS:
             raise ValueError(
                 f"{sub}: a folder in a condition is named by its photographs' label: one of {', '.join(LABELS)}"
@@ -124,9 +134,15 @@ def find_conditions(root: str | os.PathLike[str]) -> list[Condition]:
     if not folder.is_dir():
         raise ValueError(f"{folder}: not a folder")
     conditions = []
-    if any(folder.glob("*.wav")) or any((folder / label).is_dir() for label in LABELS):
-        conditions.append(_condition(folder, folder.resolve().name))
-    for sub in sorted(p for p in folder.iterdir() if p.is_dir() and p.name not in LABELS):
+    if (
+        any(folder.glob("*.wav"))
+        or any((folder / label).is_dir() for label in LABELS)
+        or any(p.suffix.lower() in IMAGE_SUFFIXES and p.name != PLOT for p in folder.iterdir())
+    ):
+        conditions.append(_condition(folder, folder.resolve().name, skip=(PLOT,)))
+    for sub in sorted(
+        p for p in folder.iterdir() if p.is_dir() and p.name not in LABELS and not p.name.startswith(".")
+    ):
         conditions.append(_condition(sub, sub.name))
     conditions = [c for c in conditions if c.recordings or c.images]
     if not conditions:

@@ -259,6 +259,8 @@ def test_a_bad_labels_line_is_named(tmp_path, name, content, message):
         (("quiet/a.wav",), r"quiet/a.wav: needs one labels file, a.rttm or a.txt \(found none\)"),
         (("quiet/a.wav", "quiet/a.txt", "quiet/a.rttm"), r"\(found a.rttm and a.txt\)"),
         (("quiet/smiling/x.png",), r"quiet/smiling: a folder in a condition is named by its photographs' label"),
+        (("quiet/x.png",), r"quiet/x.png: a photograph goes in a folder named by its label"),
+        (("x.png", ".git/HEAD"), r"/x.png: a photograph goes in a folder named by its label"),
     ],
 )
 def test_a_set_not_in_the_layout_is_one_line_naming_what_is_wrong(tmp_path, capsys, files, message):
@@ -269,6 +271,15 @@ def test_a_set_not_in_the_layout_is_one_line_naming_what_is_wrong(tmp_path, caps
     error = capsys.readouterr().err
     assert error.startswith("manami perception: ") and error.count("\n") == 1
     assert re.search(message, error), error
+
+
+def test_the_plot_of_a_run_before_is_not_taken_for_a_photograph(tmp_path):
+    (tmp_path / "quiet").mkdir()
+    (tmp_path / "quiet" / "a.wav").write_bytes(b"")
+    (tmp_path / "quiet" / "a.txt").write_text("1 2\n")
+    (tmp_path / "perception-eval.png").write_bytes(b"")
+    (condition,) = find_conditions(tmp_path)
+    assert (condition.name, condition.recordings[0].turns, condition.images) == ("quiet", [(1.0, 2.0)], ())
 
 
 @pytest.mark.process
