@@ -253,7 +253,10 @@ def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():
             assert (ROOT / source).exists(), f"Dockerfile copies {source}, which is not in the repository"
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text())
     # the robot extra, from the lock (tests/deploy/test_lock.py checks how); the light model's file is package data
-    assert "robot" in pyproject["project"]["optional-dependencies"] and "--extra robot --extra security --format" in dockerfile
+    assert (
+        "robot" in pyproject["project"]["optional-dependencies"]
+        and "--extra robot --extra security --format" in dockerfile
+    )
     assert re.search(r'^ENTRYPOINT \["manami"\]$', dockerfile, re.M)
 
 
