@@ -356,11 +356,12 @@ class TestRobot:
             process.stop(timeout=5)
 
     def log_tails(self, lines: int = 40) -> str:
-        """The last ``lines`` of each service's log, for a failed test's report."""
+        """The last ``lines`` of each service's log (those it started, and those of a ``manami up`` it
+        ran, in the data folder), for a failed test's report."""
         parts = []
-        for path in sorted(self.logs.glob("*.log")):
+        for path in [*sorted(self.logs.glob("*.log")), *sorted((self.data / "logs").glob("*.log"))]:
             tail = path.read_text(errors="replace").splitlines()[-lines:]
-            parts.append(f"----- {path.name} (last {len(tail)} lines) -----\n" + "\n".join(tail))
+            parts.append(f"----- {path.relative_to(self.folder)} (last {len(tail)} lines) -----\n" + "\n".join(tail))
         return "\n".join(parts)
 
 

@@ -5,6 +5,7 @@ rule behind make check's fast tier: a test that starts a process is marked ``pro
 from __future__ import annotations
 
 import multiprocessing.process
+import signal
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -28,6 +29,13 @@ def _refusing(start: Callable[..., Any]) -> Callable[..., Any]:
 
     return guarded
 
+
+# a suite started in the background (`cmd &` in a script, nohup) inherits SIGINT ignored, and so would
+# every process it starts: Python then installs no KeyboardInterrupt, and the tests' Ctrl-C (SIGINT) to
+# manami status --watch or experiment run --pause was lost (they ran on, and failed after 30 s). A handler
+# here is reset to the default by exec, so the processes the tests start get SIGINT as a terminal gives it.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 subprocess.Popen.__init__ = _refusing(subprocess.Popen.__init__)  # type: ignore[method-assign]
 multiprocessing.process.BaseProcess.start = _refusing(multiprocessing.process.BaseProcess.start)  # type: ignore[method-assign]

@@ -102,7 +102,10 @@ def _canonical(name: str) -> str:
 
 
 #: the project's source: beside this file in a checkout, /opt/manami in the image (the Dockerfile's COPY)
-PYPROJECTS = (Path(__file__).resolve().parents[2] / "pyproject.toml", Path("/opt/manami/pyproject.toml"))
+PYPROJECTS = (
+    *(folder / "pyproject.toml" for folder in Path(__file__).resolve().parents[2:3]),  # none for /probe.py
+    Path("/opt/manami/pyproject.toml"),
+)
 
 
 def dropped_requirements() -> dict[tuple[str, str], set[str] | None]:
