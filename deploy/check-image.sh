@@ -294,6 +294,7 @@ compose() {
     local arch=$1
     shift
     MANAMI_IMAGE=localhost/manami:$arch MANAMI_STATE=$OUT/$arch/state MANAMI_PORT=$(cat "$OUT/$arch/port") \
+        MANAMI_CERTS=$OUT/$arch/certs \
         MANAMI_ROBOT=check-$arch MANAMI_STEPS=$STEPS \
         docker-compose --project-directory "$ROOT" -p "manami-check-$arch" \
         -f "$ROOT/docker-compose.yml" -f "$ROOT/deploy/docker/compose.sim.yml" "$@"
@@ -305,6 +306,10 @@ session() {
     # the state folder is the services' user's (uid 1000 in the image), as ./state is on a robot
     install -d -m 0700 "$OUT/$arch/state"
     chown -R 1000:1000 "$OUT/$arch/state"
+    # the robot's identities, as the compose file's certs step makes them, for this run's robot id
+    rm -rf "$OUT/$arch/certs"
+    "$HOST_PYTHON" -m services.cli certs --out "$OUT/$arch/certs" --robot-id "check-$arch" > /dev/null
+    chown -R 1000:1000 "$OUT/$arch/certs"
     python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])' > "$OUT/$arch/port"
     start_podman_service
     touch "$OUT/$arch/compose-up"

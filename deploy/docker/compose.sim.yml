@@ -6,12 +6,13 @@
 # of the host is passed in: each one the robot's file names is /dev/null here. The variables:
 #   MANAMI_IMAGE  the image (manami:latest)         MANAMI_STATE  the state folder (./state)
 #   MANAMI_PORT   the router's port on loopback     MANAMI_ROBOT  the robot's name (manami)
-#   MANAMI_STEPS  the learner's steps (5)
+#   MANAMI_STEPS  the learner's steps (5)       MANAMI_CERTS  the identities (/etc/manami/certs, of `manami certs`)
+# Over mutual TLS with the router's access control, as the robot runs.
 version: "3.8"
 
 x-sim-environment: &sim-environment
   MANAMI__ROBOT: ${MANAMI_ROBOT:-manami}
-  MANAMI__BUS__CONNECT: '["tcp/127.0.0.1:${MANAMI_PORT:-7447}"]'
+  MANAMI__BUS__CONNECT: '["tls/127.0.0.1:${MANAMI_PORT:-7447}"]'
   MANAMI__AUDIO__BACKEND: simulated
   MANAMI__AUDIO__OPTIONS: "{}"
   MANAMI__RANGE__BACKEND: simulated
@@ -27,12 +28,13 @@ x-sim: &sim
   image: ${MANAMI_IMAGE:-manami:latest}
   volumes:
     - ${MANAMI_STATE:-./state}:/var/lib/manami
+    - ${MANAMI_CERTS:-/etc/manami/certs}/robot:/etc/manami/tls:ro
   environment: *sim-environment
 
 services:
   router:
     <<: *sim
-    command: ["run", "router", "--listen", "tcp/127.0.0.1:${MANAMI_PORT:-7447}", "--config", "/etc/manami/robot.toml"]
+    command: ["run", "router", "--listen", "tls/127.0.0.1:${MANAMI_PORT:-7447}", "--config", "/etc/manami/robot.toml"]
   audio:
     <<: *sim
     devices: ["/dev/null:/dev/snd"]
@@ -65,6 +67,7 @@ services:
     volumes:
       - ./deploy/robot.toml:/etc/manami/robot.toml:ro
       - ${MANAMI_STATE:-./state}:/var/lib/manami
+      - ${MANAMI_CERTS:-/etc/manami/certs}/robot:/etc/manami/tls:ro
     environment:
       <<: *sim-environment
       MANAMI_CONFIG: /etc/manami/robot.toml

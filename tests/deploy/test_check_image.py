@@ -82,6 +82,7 @@ def simulated_robot() -> dict:
         "MANAMI_PORT": "17447",
         "MANAMI_ROBOT": "check-arm64",
         "MANAMI_STEPS": "7",
+        "MANAMI_CERTS": "/tmp/certs",
     }
     files = ["-f", str(ROOT / "docker-compose.yml"), "-f", str(SIM)]
     validated = subprocess.run(
@@ -106,17 +107,21 @@ def test_the_simulated_robot_is_the_robot_with_a_participant(simulated_robot):
         assert service["image"] == "localhost/manami:arm64"
         assert service["init"] is True  # a crash ends the container (under qemu-user too), never hangs it
         assert "/tmp/state:/var/lib/manami:rw" in service["volumes"]
+        # the run's own identities, over mutual TLS as the robot runs (the robot's own folder replaced)
+        assert [v for v in service["volumes"] if v.endswith(":/etc/manami/tls:ro")] == [
+            "/tmp/certs/robot:/etc/manami/tls:ro"
+        ]
         assert all(device.startswith("/dev/null:") for device in service.get("devices", [])), name
         environment = service["environment"]
         assert environment["MANAMI_CONFIG"] == "/etc/manami/robot.toml"
         assert environment["MANAMI__ROBOT"] == "check-arm64"
-        assert environment["MANAMI__BUS__CONNECT"] == '["tcp/127.0.0.1:17447"]'
+        assert environment["MANAMI__BUS__CONNECT"] == '["tls/127.0.0.1:17447"]'
         for backend_service in BACKEND_SERVICES:
             assert environment[f"MANAMI__{backend_service.upper()}__BACKEND"] == "simulated"
             assert environment[f"MANAMI__{backend_service.upper()}__OPTIONS"] == "{}"
         args = build_parser().parse_args([str(part) for part in service["command"]])
         assert args.service == name
-    assert simulated_robot["router"]["command"][3] == "tcp/127.0.0.1:17447"
+    assert simulated_robot["router"]["command"][3] == "tls/127.0.0.1:17447"
     learner = simulated_robot["learner"]
     assert learner["restart"] == "no"  # it ends after its steps; started again, it would take more
     assert learner["environment"]["MANAMI__LEARNER__STEPS"] == "7"
@@ -132,7 +137,7 @@ def test_the_simulated_settings_load_into_the_robots_config(simulated_robot):
     config = load_config(ROOT / "deploy" / "robot.toml", environ=environment)
     for name in BACKEND_SERVICES:
         assert (config.service(name).backend, config.service(name).options) == ("simulated", {})
-    assert config.bus.connect == ("tcp/127.0.0.1:17447",)
+    assert config.bus.connect == ("tls/127.0.0.1:17447",)
     assert config.learner.steps == 7
     assert config.robot == "check-arm64"
 
