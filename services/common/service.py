@@ -142,9 +142,6 @@ def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) ->
     except PERMANENT as exc:
         print(f"manami {name}: {exc}", file=sys.stderr)
         return CANNOT_START
-    tls = own_identity(name, config.bus.tls)
-    if tls != config.bus.tls:
-        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, tls=tls))
     return run_main(name, main, config)
 
 
@@ -174,7 +171,11 @@ DUMP_STACKS = signal.SIGUSR1
 
 def run_main(name: str, main: ServiceMain, config: Config) -> int:
     """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when it stops on an error that
-    a restart would not fix (``PERMANENT``)."""
+    a restart would not fix (``PERMANENT``). ``bus.tls.dir`` naming a folder of identities, one a
+    service, gives this service its own (``own_identity``), whichever way it was started."""
+    tls = own_identity(name, config.bus.tls)
+    if tls != config.bus.tls:
+        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, tls=tls))
     setup_logging()
     faulthandler.register(DUMP_STACKS, file=sys.stderr, all_threads=True)
     try:

@@ -92,11 +92,15 @@ def test_the_tls_folder_comes_from_the_config_file_or_the_environment(tmp_path: 
             "/nonexistent/acl.json5: no such zenoh config file",
         ),
         ("audio", ['bus.connect=["tcp/127.0.0.1:7447"]'], "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
+        # the robot/ folder of every identity, as deploy/robot.toml gives it: manami run takes the service's own
+        # (the image's services, started so, read /etc/manami/tls/cert.pem and stopped)
+        ("robot/", ['bus.connect=["tcp/127.0.0.1:7447"]'], "bus.connect: 'tcp/127.0.0.1:7447' is not a TLS endpoint"),
     ],
 )
 @pytest.mark.process
 def test_a_service_with_a_bad_tls_setting_stops_at_start(pki: Pki, service: str, sets: list[str], message: str):
-    identity = json.dumps(str(pki.service(service)))
+    identity = json.dumps(str(pki.robot if service == "robot/" else pki.service(service)))
+    service = "vision" if service == "robot/" else service
     argv = [sys.executable, "-m", "services.cli", "run", service, "--set", f"bus.tls.dir={identity}"]
     argv += ["--set", f"robot={json.dumps(ROBOT)}"]
     for item in sets:
