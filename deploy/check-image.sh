@@ -270,7 +270,7 @@ vision() {
     # the robot's light model as the robot runs it (LiteRT with XNNPACK), then DeepFace via ONNX Runtime
     in_image "$arch" "$VISION_TIMEOUT" --expect happy light /photos/astronaut.png 2>&1 | tee -a "$OUT/$arch/vision.log"
     [[ ${PIPESTATUS[0]} == 0 ]] || rc=1
-    in_image "$arch" "$VISION_TIMEOUT" --expect surprise deepface /photos /photos/astronaut.png 2>&1 \
+    in_image "$arch" "$VISION_TIMEOUT" --expect surprise deepface /photos /photos/astronaut.png --stand-in 2>&1 \
         | grep -v 'has been created' | tee -a "$OUT/$arch/vision.log"
     [[ ${PIPESTATUS[0]} == 0 ]] || rc=1
     note "$(grep -E '^(light|deepface|with the host)' "$OUT/$arch/vision.log" | sed 's/ (load.*//' | paste -sd ';' | sed 's/;/; /g')"

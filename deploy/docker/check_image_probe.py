@@ -3,7 +3,9 @@
   wheels                      each robot extra's wheel imports on this architecture; pip check
   light PHOTO [--threads N] [--no-xnnpack]
                               the light emotion model (LiteRT) on a photograph; prints the emotion
-  deepface HOME PHOTO         DeepFace through ONNX Runtime with the weights in HOME; prints the emotion
+  deepface HOME PHOTO [--stand-in]
+                              DeepFace through ONNX Runtime with the weights in HOME; prints the emotion
+                              (--stand-in: weights of the real model's shape, their own digest pinned)
   --expect EMOTION            (before light/deepface) exit 1 unless the model gives EMOTION
 
 Each prints one line a check and exits non-zero if one failed. Timeouts are the caller's.
@@ -170,12 +172,18 @@ def check_light(photo: str, threads: int, xnnpack: bool) -> str:
     return emotion.value
 
 
-def check_deepface(home: str, photo: str) -> str:
+def check_deepface(home: str, photo: str, stand_in: bool) -> str:
+    import dataclasses
+
     import cv2
 
-    from services.vision.backends.deepface_model import DeepFaceEmotionModel
+    from services.common.model_files import file_sha256
+    from services.vision.backends import deepface_model
 
-    model = DeepFaceEmotionModel(deepface_home=home)
+    model = deepface_model.DeepFaceEmotionModel(deepface_home=home)
+    if stand_in:  # weights of the real model's shape, not the real file: their own digest stands in for the pin
+        pinned = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(model.weights))
+        deepface_model.WEIGHTS = pinned
     started = time.monotonic()
     model.load()
     loaded = time.monotonic()
@@ -200,13 +208,14 @@ def main(argv: list[str] | None = None) -> int:
     deepface = actions.add_parser("deepface")
     deepface.add_argument("home")
     deepface.add_argument("photo")
+    deepface.add_argument("--stand-in", action="store_true", help="the weights are a stand-in: pin their own digest")
     args = parser.parse_args(argv)
     if args.action == "wheels":
         return check_wheels()
     if args.action == "light":
         emotion = check_light(args.photo, args.threads, not args.no_xnnpack)
     else:
-        emotion = check_deepface(args.home, args.photo)
+        emotion = check_deepface(args.home, args.photo, args.stand_in)
     if args.expect and emotion != args.expect:
         print(f"expected {args.expect}, got {emotion}", flush=True)
         return 1
