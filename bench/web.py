@@ -7,7 +7,7 @@ the light model; a step settled to the console showing it, median <= 100 ms.
 Method: the robot of ``manami up --body browser`` (router, the five services with browser back-ends,
 web, learner; the Launcher, as manami up starts them) on loopback, and Debian's headless Chromium
 (Playwright) on the avatar page and the console, its camera a y4m of scikit-image's astronaut at 5
-frames a second (320 x 240 JPEG, quality 0.7 on the bus), its microphone an espeak-ng WAV. For
+frames a second (320 x 240 JPEG, quality 0.7 on the bus), its microphone a real conversation (WAV). For
 every step the bench's own Zenoh session hears the emotion SenseRequest, the first camera frame
 after it (stamped by the page's clock just before it is encoded), and the reading: the figure is
 the reading's arrival minus that stamp (one machine, one clock). The console records when it showed
@@ -46,13 +46,13 @@ def main(argv: list[str] | None = None) -> int:
     from services.up.launcher import Launcher
     from services.up.processes import free_port
     from services.web.core import new_token
-    from services.web.fake_media import astronaut_frame, chromium_with_fake_media, speech_wav, write_y4m
+    from services.web.fake_media import astronaut_frame, chromium_with_fake_media, conversation_wav, write_y4m
 
     print(machine_line("starlette", "uvicorn", "websockets", "playwright", "eclipse-zenoh", "ai-edge-litert"))
     with tempfile.TemporaryDirectory(prefix="manami-bench-web-") as folder:
         work = Path(folder)
-        video, audio = write_y4m(work / "astronaut.y4m", astronaut_frame()), work / "speech.wav"
-        speech_wav(audio)
+        video, audio = write_y4m(work / "astronaut.y4m", astronaut_frame()), work / "conversation.wav"
+        conversation_wav(audio)
         web_port, bus_port = free_port(), free_port()
         robot = f"benchweb{os.getpid()}"
         services, body = browser_body(["router", "audio", "range", "vision", "motion", "voice", "learner"], new_token())

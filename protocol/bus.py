@@ -220,6 +220,9 @@ def subscribe(
             return
         try:
             on_message(message)
+        except BadPayload as exc:  # valid, but not one the handler can use (sound that is not 16-bit samples)
+            counters.drop(where, str(exc))
+            return
         except queue.Full:
             counters.drop(where, "the service's inbox is full (a flood): message dropped")
             return

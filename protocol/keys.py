@@ -55,7 +55,7 @@ def control(robot: str) -> str:
 
 
 def web(robot: str, topic: str) -> str:
-    """What the web service puts from the avatar page: ``frame``, ``level``, ``done``."""
+    """What the web service puts from the avatar page: ``frame``, ``audio``, ``done``."""
     return at(robot, _table.web_key(topic))
 
 

@@ -261,11 +261,30 @@ class CameraFrame(Message, frozen=True, tag="frame"):
 
 
 class MicLevel(Message, frozen=True, tag="level"):
-    """web -> audio (browser back-end): the microphone's RMS level over the last ``seconds``, 0..1."""
+    """The avatar page's microphone level (RMS over the last ``seconds``, 0..1), as pages sent it before
+    they sent their sound (``MicAudio``): no longer on the bus, kept so that older recordings decode."""
 
     robot: RobotId
     rms: Annotated[float, msgspec.Meta(ge=0, le=1)]
     seconds: Annotated[float, msgspec.Meta(gt=0, le=1)] = 0.1
+    taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0
+
+
+#: the avatar page's sound: 16 kHz mono, 16-bit little-endian PCM (what Silero VAD hears)
+MIC_RATE = 16000
+#: the most sound one MicAudio may carry: 0.5 s (the page sends 0.1 s chunks)
+MAX_PCM = MIC_RATE
+
+
+class MicAudio(Message, frozen=True, tag="audio"):
+    """web -> audio (browser back-end): a chunk of the avatar page's microphone, ``MIC_RATE`` Hz mono
+    16-bit little-endian PCM. ``start``: its first sample's index in the page's stream (0 when the page
+    opens the microphone: a new stream begins); ``taken``: the page's wall clock when it left (s)."""
+
+    sensitivity: ClassVar[Sensitivity] = Sensitivity.RAW_MEDIA
+    robot: RobotId
+    pcm: Annotated[bytes, msgspec.Meta(max_length=MAX_PCM)] = b""
+    start: Annotated[int, msgspec.Meta(ge=0)] = 0
     taken: Annotated[float, msgspec.Meta(ge=0)] = 0.0
 
 
@@ -317,6 +336,7 @@ BusMessage = (
     | MicLevel
     | AvatarCue
     | AvatarDone
+    | MicAudio
 )
 
 #: the message types tagged raw media (a person's face or voice), derived from their tags

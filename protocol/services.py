@@ -39,7 +39,7 @@ from protocol.messages import (
     CameraFrame,
     ControlCommand,
     Message,
-    MicLevel,
+    MicAudio,
     ParticipantResponse,
     SenseRequest,
     ServiceStatus,
@@ -90,7 +90,7 @@ def cue_key(service: str) -> str:
 
 
 def web_key(topic: str) -> str:
-    """What the web service puts from the avatar page: ``web/frame``, ``web/level``, ``web/done``."""
+    """What the web service puts from the avatar page: ``web/frame``, ``web/audio``, ``web/done``."""
     return f"web/{topic}"
 
 
@@ -227,7 +227,7 @@ def _service(
 _WATCH_ALL = Flow(ANY_ALIVE)
 #: what each sensor service's browser back-end hears of the avatar page
 _BROWSER_INPUT: dict[str, Flow] = {
-    "audio": Flow(web_key("level"), MicLevel, browser=True, note="the page's microphone levels"),
+    "audio": Flow(web_key("audio"), MicAudio, browser=True, note="the page's microphone: its sound (raw media)"),
     "range": Flow(web_key("frame"), CameraFrame, browser=True, note="the page's camera: a face's size"),
     "vision": Flow(web_key("frame"), CameraFrame, browser=True, note="the page's camera: a face's emotion"),
 }
@@ -326,7 +326,7 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             "the avatar page (the browser body) and the experimenter's console",
             publishes=[
                 Flow(web_key("frame"), CameraFrame, browser=True),
-                Flow(web_key("level"), MicLevel, browser=True),
+                Flow(web_key("audio"), MicAudio, browser=True),
                 Flow(web_key("done"), AvatarDone, browser=True),
                 Flow(CONTROL, ControlCommand, note="the console's buttons"),
             ],

@@ -12,7 +12,7 @@ windows count samples, so a frame that straddles two windows counts in each for 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import Protocol
@@ -220,6 +220,26 @@ def measure_talk(samples: np.ndarray, detector: VoiceDetector, rule: TalkRule) -
     if not meter.feed(np.asarray(samples, dtype=np.int16)):
         meter.feed(np.zeros(2 * rule.window_length + detector.frame_length, dtype=np.int16))
     return meter.talk_seconds
+
+
+def talk_from_labels(turns: Iterable[tuple[float, float]], start: float, rule: TalkRule) -> float:
+    """The talk seconds ``rule`` gives labelled speech ``turns`` ((start, end) in s) listening from
+    ``start``: what a detector that heard exactly the labels would give (overlapping turns count once)."""
+    spans = sorted(turns)
+    windows = 0
+    while windows < rule.max_windows:
+        low = start + windows * rule.window_seconds
+        high = low + rule.window_seconds
+        voiced, reached = 0.0, low
+        for begin, end in spans:
+            begin, end = max(begin, reached), min(end, high)
+            if end > begin:
+                voiced += end - begin
+                reached = end
+        if voiced < rule.min_voiced_seconds - 1e-9:
+            break
+        windows += 1
+    return windows * rule.window_seconds
 
 
 #: the voice detectors a back-end can use (option ``detector``); the first is the default

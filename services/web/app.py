@@ -24,6 +24,7 @@ ASSETS = {
     "console.html": "text/html",
     "avatar.js": "text/javascript",
     "console.js": "text/javascript",
+    "microphone.js": "text/javascript",
     "style.css": "text/css",
 }
 VOICE_NAME = re.compile(r"^[A-Za-z0-9_-]{1,100}\.wav$")

@@ -5,10 +5,14 @@ console shows.
 that catalogue's words, a motion cue must be an arm motion's choreography).
 
 ``PageGate`` turns one WebSocket message from the avatar page into a bus message, or refuses it
-with a reason (too big, not JSON, not a known kind, out of range): the page may send only its own
-media and done reports. A binary message is a camera frame: 8 bytes of the page's clock (float64
-little-endian, ms since the epoch) and a JPEG. A text message is JSON: ``{"type": "level", "rms",
-"seconds", "taken"}`` or ``{"type": "done", "cue", "part", "ok", "error"}``.
+with a reason (too big, not JSON, not a known kind, out of range, too much sound): the page may send
+only its own media and done reports. A binary message is media, after 8 bytes of the page's clock
+(float64 little-endian, ms since the epoch): a JPEG (a camera frame), or ``PCM1``, the index of its
+first sample in the page's stream (uint64 little-endian) and 16 kHz mono 16-bit PCM (the
+microphone, at most ``MAX_PCM`` bytes a message). The sound may come at ``AUDIO_RATE`` samples a
+second at most, in bursts of up to ``AUDIO_BURST`` samples (``AudioBudget``); what comes over is
+dropped and counted, never queued. A text message is JSON: ``{"type": "done", "cue", "part", "ok",
+"error"}``.
 
 ``ConsoleView`` follows the session from the bus (step records, action commands, liveliness,
 controls) and gives the console its state as one JSON-able dict; it mirrors the Q-table and the
@@ -22,7 +26,7 @@ import math
 import secrets
 import struct
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any, Literal
 
 import msgspec
@@ -32,12 +36,14 @@ from protocol.catalogue import Catalogue, Motion
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json, encode
 from protocol.messages import (
     MAX_JPEG,
+    MAX_PCM,
+    MIC_RATE,
     ActionCommand,
     AvatarCue,
     AvatarDone,
     CameraFrame,
     ControlCommand,
-    MicLevel,
+    MicAudio,
     StepRecord,
 )
 from services.common.personal_data import marker_warning
@@ -48,6 +54,13 @@ from services.voice.voices import voice_file
 
 FRAME_HEADER = struct.Struct("<d")
 JPEG_START = b"\xff\xd8"
+#: a sound message's header: the page's clock (ms), ``PCM1``, its first sample's index in the stream
+AUDIO_HEADER = struct.Struct("<d4sQ")
+PCM_MAGIC = b"PCM1"
+#: the page's sound: 16000 samples a second and 10% for a fast clock, in bursts of up to 1 s (a
+#: network stall delivers the chunks the page queued meanwhile at once)
+AUDIO_RATE = MIC_RATE * 1.1
+AUDIO_BURST = MIC_RATE
 #: steps of talk and reward the console's plot keeps
 HISTORY = 600
 
@@ -68,12 +81,6 @@ def token_ok(given: str | None, expected: str) -> bool:
     return bool(given) and hmac.compare_digest(str(given).encode(), expected.encode())
 
 
-class LevelFromPage(msgspec.Struct, frozen=True, tag="level", forbid_unknown_fields=True):
-    rms: float
-    seconds: float = 0.1
-    taken: float = 0.0
-
-
 class DoneFromPage(msgspec.Struct, frozen=True, tag="done", forbid_unknown_fields=True):
     cue: int
     part: Literal["motion", "voice"]
@@ -81,7 +88,25 @@ class DoneFromPage(msgspec.Struct, frozen=True, tag="done", forbid_unknown_field
     error: str = ""
 
 
-FromPage = LevelFromPage | DoneFromPage
+class AudioBudget:
+    """A token bucket of samples: ``rate`` a second, at most ``burst`` at once (it starts full)."""
+
+    def __init__(
+        self, rate: float = AUDIO_RATE, burst: float = AUDIO_BURST, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        self.rate, self.burst, self.clock = rate, burst, clock
+        self.left = burst
+        self._at = clock()
+
+    def take(self, samples: int) -> bool:
+        """Whether ``samples`` more fit (then they are taken from the budget)."""
+        now = self.clock()
+        self.left = min(self.burst, self.left + (now - self._at) * self.rate)
+        self._at = now
+        if samples > self.left:
+            return False
+        self.left -= samples
+        return True
 
 
 class ControlFromConsole(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
@@ -93,38 +118,60 @@ class ControlFromConsole(msgspec.Struct, frozen=True, forbid_unknown_fields=True
 class PageGate:
     """Checks what one avatar page sends; ``refused`` counts what it dropped, by reason."""
 
-    def __init__(self, robot: str, limit: int = MAX_PAYLOAD) -> None:
+    def __init__(self, robot: str, limit: int = MAX_PAYLOAD, budget: AudioBudget | None = None) -> None:
         self.robot = robot
         self.limit = limit
         self.seq = 0
+        self.budget = budget or AudioBudget()
 
-    def admit(self, data: bytes | str) -> CameraFrame | MicLevel | AvatarDone:
+    def admit(self, data: bytes | str) -> CameraFrame | MicAudio | AvatarDone:
         """The bus message for one WebSocket message; ``BadPayload`` names why it is refused."""
         size = len(data)
         if size > self.limit:
             raise BadPayload(f"a message of {size} bytes is over the {self.limit}-byte limit")
         if isinstance(data, bytes):
+            if data[FRAME_HEADER.size : FRAME_HEADER.size + len(PCM_MAGIC)] == PCM_MAGIC:
+                return self._sound(data)
             return self._frame(data)
         try:
-            item = decode_json(data, FromPage)
+            item = decode_json(data, DoneFromPage)
         except msgspec.DecodeError as exc:
-            raise BadPayload(f"not a level or a done report: {exc}") from None
-        if isinstance(item, LevelFromPage):
-            message: Any = MicLevel(robot=self.robot, rms=item.rms, seconds=item.seconds, taken=item.taken / 1000)
-        else:
-            message = AvatarDone(robot=self.robot, cue=item.cue, part=item.part, ok=item.ok, error=item.error[:500])
-        checked: CameraFrame | MicLevel | AvatarDone = self._checked(message)
+            raise BadPayload(f"not a done report: {exc}") from None
+        done: AvatarDone = self._checked(
+            AvatarDone(robot=self.robot, cue=item.cue, part=item.part, ok=item.ok, error=item.error[:500])
+        )
+        return done
+
+    @staticmethod
+    def _taken(taken_ms: float, what: str) -> float:
+        if not math.isfinite(taken_ms) or taken_ms < 0:
+            raise BadPayload(f"the {what}'s clock stamp {taken_ms!r} is not a time")
+        return taken_ms / 1000
+
+    def _sound(self, data: bytes) -> MicAudio:
+        if len(data) < AUDIO_HEADER.size:
+            raise BadPayload("a sound message is cut short in its header")
+        taken_ms, _, start = AUDIO_HEADER.unpack_from(data)
+        pcm = data[AUDIO_HEADER.size :]
+        if len(pcm) > MAX_PCM or len(pcm) % 2:
+            raise BadPayload(f"sound of {len(pcm)} bytes: 16-bit samples, at most {MAX_PCM} bytes a message")
+        taken = self._taken(taken_ms, "sound")
+        if not self.budget.take(len(pcm) // 2):
+            raise BadPayload(
+                f"sound over the page's budget ({self.budget.rate:.0f} samples a second, bursts of"
+                f" {self.budget.burst:.0f}): {len(pcm) // 2} samples dropped"
+            )
+        checked: MicAudio = self._checked(MicAudio(robot=self.robot, pcm=pcm, start=start, taken=taken))
         return checked
 
     def _frame(self, data: bytes) -> CameraFrame:
         if len(data) <= FRAME_HEADER.size or data[FRAME_HEADER.size : FRAME_HEADER.size + 2] != JPEG_START:
-            raise BadPayload("a binary message must be a clock stamp and a JPEG")
+            raise BadPayload("a binary message must be a clock stamp and a JPEG or sound")
         (taken_ms,) = FRAME_HEADER.unpack_from(data)
         jpeg = data[FRAME_HEADER.size :]
         if len(jpeg) > MAX_JPEG:
             raise BadPayload(f"a JPEG of {len(jpeg)} bytes is over the {MAX_JPEG}-byte limit")
-        if not math.isfinite(taken_ms) or taken_ms < 0:
-            raise BadPayload(f"the frame's clock stamp {taken_ms!r} is not a time")
+        self._taken(taken_ms, "frame")
         self.seq += 1
         checked: CameraFrame = self._checked(
             CameraFrame(robot=self.robot, jpeg=jpeg, seq=self.seq, taken=taken_ms / 1000)

@@ -1,12 +1,10 @@
 """The fake camera and microphone Chromium is given in the browser tests and the benchmark: a y4m
-video of a real photograph (scikit-image's astronaut) and a WAV of espeak-ng speech padded with
-known silence. A test double shipped in the package, like gpiozero's mock pins; it needs the dev
-extra (scikit-image) and espeak-ng."""
+video of a real photograph (scikit-image's astronaut) and a WAV of a real labelled conversation
+(pyannote.audio's sample) followed by silence. A test double shipped in the package, like
+gpiozero's mock pins; it needs the dev extra (scikit-image and the speech sample)."""
 
 from __future__ import annotations
 
-import shutil
-import subprocess
 import wave
 from pathlib import Path
 from typing import Any
@@ -16,13 +14,11 @@ import numpy as np
 #: the camera's frame (a webcam's VGA) and where the photograph sits in it
 WIDTH, HEIGHT = 640, 480
 SAMPLE_RATE = 16000
-#: the WAV: silence (the page's ambient calibration), speech, then silence to the end
-LEAD_SILENCE = 3.0
+#: the microphone's WAV: pyannote.audio's labelled telephone conversation (services/audio/speech_sample.py)
+#: from 3 s to 18 s of it, 3.69 s of the line's hiss and then 11.2 s of two people talking, and
+#: silence after it to the end (Chromium plays the file once, from when the page opens the microphone)
+CONVERSATION = (3.0, 18.0)
 TAIL_SILENCE = 90.0
-SENTENCE = (
-    "Hello manami, I like your dance very much. Tell me another joke please, "
-    "the one about the cat was so funny, and then wave your arms again for me."
-)
 
 
 def astronaut_frame() -> np.ndarray:
@@ -57,37 +53,25 @@ def write_y4m(path: Path, rgb: np.ndarray, frames: int = 1, fps: int = 5) -> Pat
     return path
 
 
-def speech_wav(path: Path) -> float:
-    """Write the test's microphone WAV; returns the seconds of speech in it."""
-    espeak = shutil.which("espeak-ng")
-    assert espeak is not None, "espeak-ng is a Debian package of the project (deploy/apt-packages.txt)"
-    raw = path.with_suffix(".speech.wav")
-    subprocess.run(
-        [espeak, "-v", "en-us", "-s", "150", "-w", str(raw), "--", SENTENCE],
-        check=True,
-        capture_output=True,
-        timeout=60,
-    )
-    with wave.open(str(raw), "rb") as source:
-        rate = source.getframerate()
-        speech = np.frombuffer(source.readframes(source.getnframes()), dtype="<i2")
-    raw.unlink()
-    speech = np.interp(np.arange(0, len(speech), rate / SAMPLE_RATE), np.arange(len(speech)), speech).astype(np.int16)
-    voiced = np.flatnonzero(np.abs(speech) > 300)
-    speech = speech[voiced[0] : voiced[-1] + 1]  # espeak's own lead and tail silence off: the length is the talk
-    samples = np.concatenate(
-        [
-            np.zeros(int(LEAD_SILENCE * SAMPLE_RATE), np.int16),
-            speech,
-            np.zeros(int(TAIL_SILENCE * SAMPLE_RATE), np.int16),
-        ]
-    )
+def conversation_wav(path: Path) -> list[tuple[float, float]]:
+    """Write the test's microphone WAV; returns its labelled speech turns, (start, end) in seconds of it."""
+    from services.audio import speech_sample
+    from services.audio.backends.wavfile import read_wav_mono
+
+    samples, rate = read_wav_mono(speech_sample.SAMPLE_WAV.verified())
+    assert rate == SAMPLE_RATE, rate
+    first, last = CONVERSATION
+    part = samples[int(first * rate) : int(last * rate)]
     with wave.open(str(path), "wb") as target:
         target.setnchannels(1)
         target.setsampwidth(2)
         target.setframerate(SAMPLE_RATE)
-        target.writeframes(samples.tobytes())
-    return len(speech) / SAMPLE_RATE
+        target.writeframes(np.concatenate([part, np.zeros(int(TAIL_SILENCE * rate), np.int16)]).tobytes())
+    return [
+        (max(start, first) - first, min(end, last) - first)
+        for start, end in speech_sample.speech_turns()
+        if start < last and end > first
+    ]
 
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package; Playwright never downloads a browser here

@@ -1,6 +1,6 @@
 """The web service process: the ASGI app on uvicorn (in a thread of its own) and the bus.
 
-What the avatar page sends is checked (``PageGate``) and put on ``web/frame``, ``web/level`` and
+What the avatar page sends is checked (``PageGate``) and put on ``web/frame``, ``web/audio`` and
 ``web/done``; the browser back-ends' cues (``motion/cue``, ``voice/cue``) go to every open avatar
 page. While at least one avatar page is connected the service holds the ``avatar`` liveliness
 token (a learner with ``begin_with = ["avatar"]`` waits for it). The console is sent the session's
@@ -23,7 +23,7 @@ from protocol import keys
 from protocol.bus import AliveServices, TypedPublisher, declare_alive, is_loopback
 from protocol.catalogue import load_catalogue
 from protocol.codec import BadPayload, encode_json
-from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicLevel, StepRecord
+from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicAudio, StepRecord
 from services.common.personal_data import marker_warning
 from services.common.config import Config
 from services.common.service import ServiceNode
@@ -57,7 +57,7 @@ class BusBridge:
         self.cues = CueGate(view.catalogue)
         self.publishers: dict[type, TypedPublisher] = {
             CameraFrame: node.publisher(keys.web(config.robot, "frame")),
-            MicLevel: node.publisher(keys.web(config.robot, "level")),
+            MicAudio: node.publisher(keys.web(config.robot, "audio")),
             AvatarDone: node.publisher(keys.web(config.robot, "done")),
         }
         self.controls = node.publisher(keys.control(config.robot))

@@ -7,7 +7,15 @@ computed by hand: ambient +-50 gives threshold max(100, 4 x 50) = 200; talk is +
 import numpy as np
 import pytest
 
-from services.audio.talk import EnergyDetector, TalkEnd, TalkMeter, TalkRule, measure_talk, threshold_from_ambient
+from services.audio.talk import (
+    EnergyDetector,
+    TalkEnd,
+    TalkMeter,
+    TalkRule,
+    measure_talk,
+    talk_from_labels,
+    threshold_from_ambient,
+)
 from services.common.options import OptionError
 
 RATE = 16000
@@ -119,3 +127,18 @@ def test_feeding_after_the_end_changes_nothing():
 def test_bad_rule_names_the_option(options, option):
     with pytest.raises(OptionError, match=option):
         TalkRule(**options)
+
+
+@pytest.mark.parametrize(
+    ("turns", "start", "expected"),
+    [
+        ([(0.0, 0.29)], 0.0, 0.0),  # under 0.3 s of speech: no talk
+        ([(0.0, 0.3)], 0.0, 3.0),  # 0.3 s: one window, the next has none
+        ([(2.8, 3.1)], 0.0, 0.0),  # 0.2 s in the first window, 0.1 s in the second: neither is talk
+        ([(0.0, 1.0), (0.5, 2.0), (1.9, 2.0)], 0.0, 3.0),  # overlapping turns count once
+        ([(4.0, 9.5)], 3.5, 6.0),  # from 3.5 s: [3.5, 6.5) and [6.5, 9.5) talk, [9.5, 12.5) none
+        ([(0.0, 100.0)], 0.0, 60.0),  # talked through max_seconds
+    ],
+)
+def test_talk_from_labels_counts_the_papers_windows_by_hand(turns, start, expected) -> None:
+    assert talk_from_labels(turns, start, TalkRule()) == expected

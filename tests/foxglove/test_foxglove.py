@@ -404,5 +404,5 @@ def test_camera_frames_are_bridged_only_with_include_media(robot: TestRobot) -> 
     assert [(f["seq"], f["jpeg"]) for f in received] == [(3, "/9j/4AAQSkZJRg=="), (4, "/9j/4AAQSkZJRg==")]
     assert frames not in channels_without_media
     assert kept_out.stop() == 0 and included.stop() == 0
-    assert "left out 4 raw-media messages (CameraFrame)" in kept_out.log_text()
+    assert "left out 4 raw-media messages (CameraFrame, MicAudio)" in kept_out.log_text()
     assert "left out" not in included.log_text()

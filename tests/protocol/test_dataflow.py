@@ -114,7 +114,7 @@ def test_the_graph_has_an_arrow_for_each_publisher_and_listener() -> None:
         's_learner -->|"learner/sense/talk"| s_audio',
         's_participant -->|"participant/response"| s_vision',
         's_audio -->|"audio/talk"| s_learner',
-        's_web -.->|"web/level"| s_audio',  # the browser body only: dashed
+        's_web -.->|"web/audio"| s_audio',  # the browser body only: dashed
         's_motion -.->|"motion/cue"| s_web',
         's_foxglove -->|"control/command"| s_learner',
         's_vision -.->|"get participant/response"| s_participant',
@@ -281,7 +281,7 @@ def test_a_real_session_uses_exactly_the_keys_of_the_table(robot: TestRobot) -> 
             robot.start("learner", learner__quiet=True, learner__step_interval=0.05)
             wait_until(lambda: len(robot.steps()) >= 2, 60, "two steps")
             avatar.send(struct.pack("<d", 1.7e12) + b"\xff\xd8\xff\xe0" + bytes(100))
-            avatar.send('{"type": "level", "rms": 0.25, "seconds": 0.1, "taken": 2000}')
+            avatar.send(struct.pack("<d4sQ", 1.7e12, b"PCM1", 0) + bytes(3200))  # 0.1 s of the page's sound
             avatar.send('{"type": "done", "cue": 1, "part": "voice"}')
             console.send(json.dumps({"command": "marker", "note": "dataflow"}))
             marked = wait_until(lambda: [r for r in robot.steps() if r.markers], 30, "the console's marker in a step")

@@ -13,6 +13,7 @@ from protocol.messages import (
     RAW_MEDIA_TYPES,
     BusMessage,
     CameraFrame,
+    MicAudio,
     MicLevel,
     Sensitivity,
     StepRecord,
@@ -23,9 +24,9 @@ from services.testing import step_record
 from services.tools.common import RAW_MEDIA_NAMES, MediaGate
 
 
-def test_the_camera_frame_is_the_raw_media_type_and_the_microphone_level_is_not() -> None:
-    # MicLevel carries an RMS number the page computed, not the sound: no voice is in it
-    assert RAW_MEDIA_TYPES == {CameraFrame} and RAW_MEDIA_NAMES == "CameraFrame"
+def test_the_camera_frame_and_the_pages_sound_are_the_raw_media_types_and_a_level_is_not() -> None:
+    # MicAudio is the page's sound itself (a voice); MicLevel carried an RMS number, no voice
+    assert RAW_MEDIA_TYPES == {CameraFrame, MicAudio} and RAW_MEDIA_NAMES == "CameraFrame, MicAudio"
     assert MicLevel.sensitivity is Sensitivity.DERIVED
     assert {kind.sensitivity for kind in typing.get_args(BusMessage)} == set(Sensitivity)
 
@@ -42,7 +43,11 @@ def test_the_tag_belongs_to_the_type_never_to_the_wire() -> None:
 @pytest.mark.parametrize(
     ("include_media", "passed", "summary"),
     [
-        (False, ["step"], "manami record: left out 2 raw-media messages (CameraFrame); --include-media keeps them"),
+        (
+            False,
+            ["step"],
+            "manami record: left out 2 raw-media messages (CameraFrame, MicAudio); --include-media keeps them",
+        ),
         (True, ["frame", "step", "frame"], None),
     ],
     ids=["default", "include-media"],

@@ -1,6 +1,6 @@
 """A browser body for tests: ``manami up --body browser`` as a real process tree, and a real
 headless Chromium (Debian's, driven by Playwright; it never downloads one) whose camera is a y4m
-of scikit-image's astronaut and whose microphone is an espeak-ng WAV (services/web/fake_media.py)."""
+of scikit-image's astronaut and whose microphone is a real labelled conversation (services/web/fake_media.py)."""
 
 from __future__ import annotations
 
@@ -16,15 +16,15 @@ import pytest
 
 from services.testing import ROOT, wait_until
 from services.up.processes import free_port
-from services.web.fake_media import astronaut_frame, chromium_with_fake_media, speech_wav, write_y4m
+from services.web.fake_media import astronaut_frame, chromium_with_fake_media, conversation_wav, write_y4m
 
 
 class Media:
     def __init__(self, folder: Path) -> None:
         folder.mkdir(parents=True, exist_ok=True)
         self.video = write_y4m(folder / "astronaut.y4m", astronaut_frame())
-        self.audio = folder / "speech.wav"
-        self.speech_seconds = speech_wav(self.audio)
+        self.audio = folder / "conversation.wav"
+        self.turns = conversation_wav(self.audio)  # its labelled speech, (start, end) in s
 
 
 @pytest.fixture(scope="session")

@@ -1,5 +1,5 @@
 """The browser body in a real headless Chromium: ``manami up --body browser`` learns from the
-astronaut's face and an espeak-ng voice through the avatar page, the console shows it and steers
+astronaut's face and a real conversation through the avatar page, the console shows it and steers
 it, and a page that goes away mid-step costs degraded steps, never a stall."""
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from protocol.messages import Emotion
+from services.audio.talk import TalkRule, talk_from_labels
 from services.learner.persistence import load_learner
 from services.range.backends.browser import RANGE_ERROR
 from services.testing import ROOT, wait_until
@@ -57,12 +58,18 @@ def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factor
 
     assert all(r.emotion is Emotion.HAPPY for r in records), records
     assert all(abs(r.distance_cm - KNOWN_DISTANCE_CM) <= RANGE_ERROR * KNOWN_DISTANCE_CM for r in records), records
-    # the WAV speaks once, from when the page opened the microphone: step 1 hears it, the rest silence
-    assert abs(records[0].talk_seconds - media.speech_seconds) <= WINDOW, (
-        records[0].talk_seconds,
-        media.speech_seconds,
-    )
-    assert [r.talk_seconds for r in records[1:]] == [0.0, 0.0]
+    # the conversation plays once, from when the page opened the microphone, and Silero VAD hears the
+    # page's sound: each step's talk is what the labels give from where in that sound it listened
+    # (its log says), within one window; step 1 hears the conversation, the later ones the silence after it
+    audio_log = body.log("audio")
+    assert "talk by Silero VAD" in audio_log
+    began = {
+        int(step): float(at)
+        for step, at in re.findall(r"step (\d+): heard the page's sound from ([\d.]+) s", audio_log)
+    }
+    expected = [talk_from_labels(media.turns, began[r.step], TalkRule()) for r in records]
+    assert all(abs(r.talk_seconds - talk) <= WINDOW for r, talk in zip(records, expected)), (records, began)
+    assert records[0].talk_seconds > 0 and [r.talk_seconds for r in records[1:]] == [0.0, 0.0], (records, began)
     assert not any(r.degraded or r.missing_actuators for r in records), records
 
     # the console shows the same steps, from its DOM

@@ -76,8 +76,8 @@ def test_a_browser_session_is_recorded_and_echoed_without_its_frames_unless_aske
     assert included and steps == 3
     assert all(jpeg.startswith(b"\xff\xd8") for jpeg in included)  # the page's JPEGs themselves
     left_out = tools["record kept-out"].log_text()
-    assert "raw media (CameraFrame) is left out; --include-media passes it on" in left_out
-    assert "raw-media messages (CameraFrame); --include-media keeps them" in left_out
+    assert "raw media (CameraFrame, MicAudio) is left out; --include-media passes it on" in left_out
+    assert "raw-media messages (CameraFrame, MicAudio); --include-media keeps them" in left_out
     assert not_private(tmp_path / "recordings") == []  # a recording is 0600 under umask 022
 
     for name, holds_frames in (("kept-out", False), ("included", True)):

@@ -5,15 +5,20 @@ from __future__ import annotations
 
 import json
 import struct
+import time
+import wave
 
 import msgspec
+import numpy as np
 import pytest
 
 from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_json
-from protocol.messages import AvatarDone, CameraFrame, Marker, MicLevel, ServiceStatus, StepRecord
-from services.audio.backends.browser import SAMPLES_PER_LEVEL, BrowserTalkSensor, level_samples
-from services.audio.talk import EnergyDetector, TalkMeter, frame_levels
+from protocol.messages import MIC_RATE, AvatarDone, CameraFrame, Marker, MicAudio, ServiceStatus, StepRecord
+from services.audio import speech_sample
+from services.audio.backends.browser import BrowserTalkSensor
+from services.audio.talk import TalkRule, talk_from_labels
+from services.audio.vad import SileroDetector
 from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
 from services.learner.replay import replay
@@ -21,7 +26,9 @@ from services.learner.step import settle_step
 from services.range.backends.browser import pinhole_distance_cm
 from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
-from services.web.core import ConsoleView, PageGate, control_from_console, token_ok
+from services.web.core import AudioBudget, ConsoleView, PageGate, control_from_console, token_ok
+from services.web.fake_media import conversation_wav
+from services.web.feed import SOUND_KEPT
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(1000)
 
@@ -30,13 +37,17 @@ def frame(taken_ms: float = 1.7e12, jpeg: bytes = JPEG) -> bytes:
     return struct.pack("<d", taken_ms) + jpeg
 
 
+def sound(start: int = 0, pcm: bytes = bytes(3200), taken_ms: float = 2000.0) -> bytes:
+    """What the page sends of its microphone (avatar.js): its clock, ``PCM1``, the first sample's index, PCM."""
+    return struct.pack("<d4sQ", taken_ms, b"PCM1", start) + pcm
+
+
 def test_the_gate_turns_the_pages_media_and_done_reports_into_bus_messages() -> None:
     gate = PageGate("r1")
     camera = gate.admit(frame())
     assert camera == CameraFrame(robot="r1", jpeg=JPEG, seq=1, taken=1.7e9)
-    assert gate.admit('{"type": "level", "rms": 0.25, "seconds": 0.1, "taken": 2000}') == MicLevel(
-        robot="r1", rms=0.25, seconds=0.1, taken=2.0
-    )
+    pcm = struct.pack("<4h", 0, 1000, -1000, 32767)
+    assert gate.admit(sound(start=1600, pcm=pcm)) == MicAudio(robot="r1", pcm=pcm, start=1600, taken=2.0)
     assert gate.admit('{"type": "done", "cue": 7, "part": "voice"}') == AvatarDone(robot="r1", cue=7, part="voice")
 
 
@@ -45,12 +56,16 @@ def test_the_gate_turns_the_pages_media_and_done_reports_into_bus_messages() -> 
     [
         (frame(jpeg=b"\xff\xd8" + bytes(MAX_PAYLOAD)), "over the 65536-byte limit"),
         (frame(jpeg=b"\xff\xd8" + bytes(62 * 1024)), "a JPEG of 63490 bytes is over the 61440-byte limit"),
-        (frame(jpeg=b"GIF89a" + bytes(10)), "a clock stamp and a JPEG"),
+        (frame(jpeg=b"GIF89a" + bytes(10)), "a clock stamp and a JPEG or sound"),
         (frame(taken_ms=float("nan")), "is not a time"),
-        ("{not json", "not a level or a done report"),
-        ('{"type": "teleport"}', "not a level or a done report"),
-        ('{"type": "level", "rms": 3.0}', "Expected `float` <= 1"),
-        ('{"type": "level", "rms": 0.1, "robot": "other"}', "unknown field `robot`"),  # a page names no robot
+        (sound(pcm=bytes(16002)), "sound of 16002 bytes: 16-bit samples, at most 16000 bytes a message"),
+        (sound(pcm=bytes(33)), "sound of 33 bytes: 16-bit samples"),
+        (sound(taken_ms=-1.0), "the sound's clock stamp -1.0 is not a time"),
+        (sound()[:15], "cut short in its header"),
+        ("{not json", "not a done report"),
+        ('{"type": "teleport"}', "not a done report"),
+        ('{"type": "level", "rms": 0.5}', "not a done report"),  # a page sends its sound, not levels
+        ('{"type": "done", "cue": 1, "part": "voice", "robot": "other"}', "unknown field `robot`"),  # no robot named
         ('{"type": "done", "cue": -1, "part": "voice"}', "Expected `int` >= 0"),
         ('{"type": "done", "cue": 1, "part": "learner"}', "Invalid enum value 'learner'"),
     ],
@@ -103,19 +118,74 @@ def test_the_console_flags_a_marker_that_looks_like_personal_data() -> None:
     )
 
 
-def test_a_level_is_a_frame_of_its_rms_for_the_microphones_talk_rule() -> None:
-    sensor = BrowserTalkSensor()  # not entered: no session
-    assert "talk by the energy rule" in sensor.describe()  # what the audio service's log says it runs
-    rule = sensor.rule
-    # 100 samples a second: a window is 30 levels, and 3 of them (0.3 s) make it talk
-    assert (rule.frame_length, rule.window_length, rule.min_voiced_samples) == (SAMPLES_PER_LEVEL, 300, 30)
-    assert frame_levels(level_samples(0.5), SAMPLES_PER_LEVEL)[0] == pytest.approx(16384, abs=1)
-    # 7.0 s of talk at level 0.2 then silence, ten levels a second: windows 1-3 talk (the third has
-    # 1.0 s of it), the fourth none: 9 s, as the paper's 3 s windows count it
-    meter = TalkMeter(EnergyDetector(1000, rule.frame_length), rule)
-    levels = [0.2] * 70 + [0.0] * 60
-    assert any(meter.feed(level_samples(level)) for level in levels)
-    assert meter.talk_seconds == 9.0
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_the_pages_sound_is_bounded_to_its_rate_and_the_rest_dropped() -> None:
+    clock = Clock()
+    budget = AudioBudget(rate=17600, burst=16000, clock=clock)
+    assert budget.take(16000) and not budget.take(1)  # a full second at once, then nothing more
+    clock.now = 0.5  # half a second: 8800 samples back
+    assert budget.take(8800) and not budget.take(1)
+    clock.now = 60.0  # a minute idle: never more than the burst
+    assert budget.take(16000) and not budget.take(1)
+    # through the gate: ten 0.1 s chunks at once pass, the eleventh is refused, 0.1 s later one passes again
+    clock.now = 0.0
+    gate = PageGate("r1", budget=AudioBudget(clock=clock))
+    assert all(gate.admit(sound(start=1600 * n)) for n in range(10))
+    with pytest.raises(BadPayload, match=r"over the page's budget \(17600 samples a second, bursts of 16000\)"):
+        gate.admit(sound(start=16000))
+    clock.now = 1600 / 17600
+    assert gate.admit(sound(start=17600)).start == 17600
+
+
+def page_stream(sensor: BrowserTalkSensor, samples: np.ndarray, chunk: int = 1600) -> None:
+    """``samples`` as the page sends them, one stream from index 0, into the sensor's feed (no bus)."""
+    for start in range(0, len(samples), chunk):
+        part = samples[start : start + chunk].astype("<i2").tobytes()
+        sensor.feed._on_audio(MicAudio(robot="r1", pcm=part, start=start))
+
+
+def square(rms: int, seconds: float) -> np.ndarray:
+    return np.resize(np.array([rms, -rms], np.int16), int(seconds * MIC_RATE))
+
+
+def test_the_energy_rule_on_the_pages_sound_is_calibrated_on_each_stream() -> None:
+    sensor = BrowserTalkSensor(detector="energy")  # not entered: no session, the feed filled by hand
+    assert "talk by the energy rule" in sensor.describe()
+    # 2 s of ambient at RMS 100: threshold 4 x 100 = 400; then 7 s of talk at RMS 2000 and silence:
+    # windows 1-3 talk (the third has 1.0 s of it), the fourth none: 9 s
+    page_stream(sensor, np.concatenate([square(100, 2.0), square(2000, 7.0), square(0, 6.0)]))
+    assert sensor.listen(1, time.monotonic() + 5, cursor=20) == 9.0
+    assert sensor.threshold == 400
+    # the page opens its microphone again: a louder room (RMS 1000), threshold 4000; talk at 2000 is not heard
+    page_stream(sensor, np.concatenate([square(1000, 2.0), square(2000, 4.0)]))
+    assert sensor.listen(2, time.monotonic() + 5, cursor=150 + 20) == 0.0
+    assert (sensor.threshold, sensor.feed.streams) == (4000, 2)
+    kept = sum(len(heard.chunk.pcm) // 2 for heard in sensor.feed.sound)
+    assert kept <= SOUND_KEPT and sum(map(len, sensor.feed.opening)) == 2 * MIC_RATE
+
+
+def test_silero_vad_hears_the_real_conversation_the_page_sends(tmp_path) -> None:
+    if not speech_sample.installed():
+        pytest.skip(f"{speech_sample.SAMPLE_WAV.name}: {speech_sample.INSTALL}")
+    turns = conversation_wav(tmp_path / "conversation.wav")
+    with wave.open(str(tmp_path / "conversation.wav")) as wav:
+        samples = np.frombuffer(wav.readframes(wav.getnframes()), "<i2")[: int(21.5 * MIC_RATE)]  # the feed keeps 20 s
+    sensor = BrowserTalkSensor()  # Silero VAD, its model loaded on enter; the feed filled by hand
+    sensor.detector = SileroDetector()
+    page_stream(sensor, samples)
+    # listening from 2.0 s (chunk 20): the labels give 15 s (the windows from 2, 5, 8, 11 and 14 s hold
+    # speech, the one from 17 s none); from 3.0 s, 12 s
+    assert [talk_from_labels(turns, start, TalkRule()) for start in (2.0, 3.0)] == [15.0, 12.0]
+    assert sensor.listen(1, time.monotonic() + 5, cursor=20) == 15.0
+    assert sensor.listen(2, time.monotonic() + 5, cursor=30) == 12.0
+    assert "talk by Silero VAD" in sensor.describe()
 
 
 @pytest.mark.parametrize(
@@ -141,8 +211,8 @@ def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_message
     with connect(f"ws://127.0.0.1:{port}/ws/avatar", max_size=None) as socket:
         socket.send(frame(jpeg=b"\xff\xd8" + bytes(100_000)))  # over the bus's limit
         socket.send("{not json")
-        socket.send('{"type": "level", "rms": -1}')
-        socket.send('{"type": "level", "rms": 0.5}')  # the one good message
+        socket.send('{"type": "level", "rms": 0.5}')  # a page sends its sound, not levels
+        socket.send(sound())  # the good messages
         socket.send(frame())
     with pytest.raises(InvalidStatus):
         connect(f"ws://127.0.0.1:{port}/ws/console?token=wrong").close()
@@ -168,26 +238,30 @@ def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: 
     robot.inject("""
         hold = 0
         [[message]]
-        key = "web/level"
+        key = "web/audio"
         raw_hex = "c1"
         [[message]]
-        key = "web/level"
-        type = "level"
+        key = "web/audio"
+        type = "audio"
         robot = "someone-else"
-        rms = 0.5
+        pcm = "AAAAAA=="
+        [[message]]
+        key = "web/audio"
+        type = "audio"
+        pcm = "AAAA"  # 3 bytes: not 16-bit samples
         [[message]]
         key = "web/frame"
         raw = "not msgpack at all"
         [[message]]
-        key = "web/level"
-        type = "level"
-        rms = 0.25
+        key = "web/audio"
+        type = "audio"
+        pcm = "AAAAAA=="
     """)
 
     def status(service: str) -> ServiceStatus:
         return decode_json(robot.manami("status", service, "--json").stdout, ServiceStatus)
 
-    level_key, frame_key = f"manami/{robot.id}/web/level", f"manami/{robot.id}/web/frame"
-    audio = wait_until(lambda: (s := status("audio")).received.get(level_key) and s, 20, "audio to hear the level")
-    assert (audio.dropped[level_key], audio.received[level_key]) == (2, 1)
+    sound_key, frame_key = f"manami/{robot.id}/web/audio", f"manami/{robot.id}/web/frame"
+    audio = wait_until(lambda: (s := status("audio")).received.get(sound_key) and s, 20, "audio to hear the sound")
+    assert (audio.dropped[sound_key], audio.received[sound_key]) == (3, 1)
     assert status("range").dropped[frame_key] == 1

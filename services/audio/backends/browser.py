@@ -1,40 +1,40 @@
-"""Talk length from the avatar page's microphone: its RMS levels (one every ~0.1 s) on the bus.
+"""Talk length from the avatar page's microphone: its sound (16 kHz mono PCM, ``MicAudio``) on the bus.
 
-The rules are the microphone's (services.audio.talk): 3 s windows, a window is talk when the level
-is over the threshold for ``min_voiced_seconds`` of it, and the threshold comes from the ambient
-sound of the first ``calibration_seconds`` after the page connects (again after each reconnect).
-Each level stands for ``level_seconds`` of sound; it is fed to the same ``TalkMeter`` as a frame
-of that length whose RMS is the level, so not one rule is written twice.
+The page sends its microphone as it comes, in chunks of 0.1 s from an AudioWorklet (the web service
+lets through at most 16000 samples a second and a little more, and drops and counts the rest).
+The rules are the microphone's (services.audio.talk), with the same detectors: Silero VAD by
+default, or the energy rule, whose threshold comes from the first ``calibration_seconds`` of each
+of the page's sound streams (a page that opens its microphone again starts a new one). A step
+hears the sound that comes after its request, until the person stops, the maximum, or its timeout.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-
-import numpy as np
+from types import TracebackType
 
 from protocol.bus import BusSettings
-from services.audio.talk import EnergyDetector, TalkMeter, TalkRule, threshold_from_ambient
+from protocol.messages import MIC_RATE
+from services.audio.talk import (
+    EnergyDetector,
+    TalkMeter,
+    TalkRule,
+    VoiceDetector,
+    detector_choice,
+    threshold_from_ambient,
+    vad_threshold_choice,
+)
 from services.common.options import positive
 from services.web.feed import PageBackend
 
 log = logging.getLogger(__name__)
 
-#: samples that stand for one level (its frame); any number gives the same RMS
-SAMPLES_PER_LEVEL = 10
-#: a pause in the level stream this long means the page went away; the next levels recalibrate
-RECONNECT_GAP = 1.0
-FULL_SCALE = 32767  # the page's levels are 0..1; the talk rules' thresholds are in 16-bit units
-
-
-def level_samples(rms: float) -> np.ndarray:
-    return np.full(SAMPLES_PER_LEVEL, min(FULL_SCALE, round(rms * FULL_SCALE)), dtype=np.int16)
-
 
 class BrowserTalkSensor(PageBackend):
-    """Options (``[audio.options]``): calibration_seconds 2.0, threshold_factor, min_threshold,
-    window_seconds, min_voiced_seconds, max_seconds (as for the microphone), level_seconds 0.1."""
+    """Options (``[audio.options]``): detector ("silero" or "energy"), vad_threshold 0.5,
+    calibration_seconds 2.0 (the energy rule's ambient sound), threshold_factor, min_threshold,
+    window_seconds, min_voiced_seconds, max_seconds (as for the microphone)."""
 
     def __init__(
         self,
@@ -46,85 +46,102 @@ class BrowserTalkSensor(PageBackend):
         window_seconds: float = 3.0,
         min_voiced_seconds: float = 0.3,
         max_seconds: float = 60.0,
-        level_seconds: float = 0.1,
+        detector: str = "silero",
+        vad_threshold: float = 0.5,
     ) -> None:
         owner = "audio (browser)"
-        self.level_seconds = positive(owner, "level_seconds", level_seconds)
+        self.detector_name = detector_choice(owner, detector)
+        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
         self.rule = TalkRule.from_options(
-            max(1, round(SAMPLES_PER_LEVEL / self.level_seconds)),
-            frame_seconds=self.level_seconds,
+            MIC_RATE,
             window_seconds=window_seconds,
             min_voiced_seconds=min_voiced_seconds,
             max_seconds=max_seconds,
             threshold_factor=threshold_factor,
             min_threshold=min_threshold,
         )
-        self.calibration_levels = max(
-            1, round(positive(owner, "calibration_seconds", calibration_seconds) / self.level_seconds)
-        )
-        super().__init__(bus, robot, ("level",))
+        self.calibration_length = round(positive(owner, "calibration_seconds", calibration_seconds) * MIC_RATE)
+        opening = self.calibration_length if self.detector_name == "energy" else 0
+        super().__init__(bus, robot, ("audio",), opening_samples=opening)
+        self.detector: VoiceDetector | None = None  # Silero's, once open; the energy rule's, once calibrated
         self.threshold: float | None = None
-        self._calibrated_from: float | None = None  # when the stream the threshold belongs to began
+        self._calibrated_stream = 0
+
+    def __enter__(self) -> BrowserTalkSensor:
+        if self.detector_name == "silero":  # its model is checked and loaded before the service says it is up
+            from services.audio.vad import SileroDetector  # onnxruntime only when it is used
+
+            self.detector = SileroDetector(self.vad_threshold)
+        super().__enter__()
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, trace: TracebackType | None
+    ) -> None:
+        super().__exit__(kind, error, trace)
+        self.detector = None
 
     def describe(self) -> str:
-        # the page sends loudness levels only, so no detector better than the level rule can run on them
-        return (
-            f"the avatar page's microphone levels (one every {self.level_seconds:g} s); talk by the energy rule,"
-            f" its threshold from the first {self.calibration_levels} levels of each stream"
-        )
-
-    def _stream_start(self) -> float | None:
-        """When the page's current level stream began (the first level after a gap)."""
-        heard = [at for at, _ in self.feed.heard_levels()]
-        if not heard:
-            return None
-        start = heard[0]
-        for before, after in zip(heard, heard[1:]):
-            if after - before > RECONNECT_GAP:
-                start = after
-        return start
-
-    def _calibrate(self, deadline: float) -> float | None:
-        """The threshold for the current stream, waiting for its ambient levels until ``deadline``."""
-
-        def ready() -> bool:
-            start = self._stream_start()
-            if start is None:
-                return False
-            return (
-                start == self._calibrated_from or len(self.feed.heard_levels(start - 1e-9)) >= self.calibration_levels
+        if self.detector_name == "energy":
+            found = (
+                f"the energy rule, its threshold from the first {self.calibration_length / MIC_RATE:g} s"
+                " of each of the page's sound streams"
             )
+        else:
+            found = "not open" if self.detector is None else self.detector.describe()
+        return f"the avatar page's microphone ({MIC_RATE} Hz PCM from its AudioWorklet); talk by {found}"
 
-        if not self.feed.wait(ready, deadline):
+    def _energy_detector(self, deadline: float) -> VoiceDetector | None:
+        """The energy rule calibrated on the current stream's opening, waiting for it until ``deadline``."""
+        opening = self.feed.wait(self.feed.stream_opening, deadline)
+        if opening is None:
             return None
-        start = self._stream_start()
-        if start is None:  # the page went between ``ready`` and here
-            return None
-        if start != self._calibrated_from:
-            ambient = [level for _, level in self.feed.heard_levels(start - 1e-9)[: self.calibration_levels]]
-            samples = np.concatenate([level_samples(level.rms) for level in ambient])
-            self.threshold = threshold_from_ambient(samples, self.rule)
-            self._calibrated_from = start
+        stream, ambient = opening
+        if stream != self._calibrated_stream:
+            self.threshold = threshold_from_ambient(ambient, self.rule)
+            self.detector = EnergyDetector(self.threshold, self.rule.frame_length)
+            self._calibrated_stream = stream
             log.info(
-                "audio (browser): calibrated on %d levels from the page: threshold %.0f", len(ambient), self.threshold
+                "audio (browser): calibrated on the first %.1f s of the page's sound: threshold %.0f",
+                len(ambient) / MIC_RATE,
+                self.threshold,
             )
-        return self.threshold
+        return self.detector
 
     def talk_seconds(self, step: int, timeout: float) -> float | None:
-        asked = time.monotonic()
-        deadline = asked + timeout
-        threshold = self._calibrate(deadline)
-        if threshold is None:
-            log.warning("audio (browser): step %d: no levels from an avatar page to calibrate on", step)
+        # from the first chunk to come after the request
+        return self.listen(step, time.monotonic() + timeout, self.feed.sound_heard)
+
+    def listen(self, step: int, deadline: float, cursor: int) -> float | None:
+        """The talk in the page's sound from its ``cursor``-th chunk heard on, until ``deadline`` (monotonic)."""
+        detector = self._energy_detector(deadline) if self.detector_name == "energy" else self.detector
+        if detector is None:
+            log.warning("audio (browser): step %d: no sound from an avatar page to calibrate on", step)
             return None
-        meter = TalkMeter(EnergyDetector(threshold, self.rule.frame_length), self.rule)
-        cursor = asked
+        meter = TalkMeter(detector, self.rule)
+        began: float | None = None
         while True:
-            fresh = self.feed.wait(lambda since=cursor: self.feed.heard_levels(since), deadline)
-            for heard_at, level in fresh or ():
-                cursor = heard_at
-                if meter.feed(level_samples(level.rms)):
-                    return meter.talk_seconds
-            if not fresh and time.monotonic() >= deadline:
-                # the page went quiet (closed, frozen): the talk so far, or no reading
-                return meter.talk_seconds if meter.talk_windows else None
+            fresh = self.feed.wait(lambda since=cursor: self.feed.sound_from(since), deadline)
+            for heard in fresh or ():
+                cursor = heard.number + 1
+                if began is None:
+                    began = heard.chunk.start / MIC_RATE
+                if meter.feed(heard.samples):
+                    break
+            if meter.done or time.monotonic() >= deadline:
+                break
+        if began is None:
+            log.warning("audio (browser): step %d: no sound from an avatar page", step)
+            return None
+        # where in the page's stream the step listened: what a step heard can be found in a recording of it
+        log.info(
+            "audio (browser): step %d: heard the page's sound from %.2f s of its stream for %.1f s: %g s of talk",
+            step,
+            began,
+            meter.seconds_heard,
+            meter.talk_seconds,
+        )
+        if meter.done:
+            return meter.talk_seconds
+        # the timeout first (the page went quiet, or the person still talks): the talk so far, or no reading
+        return meter.talk_seconds if meter.talk_windows else None

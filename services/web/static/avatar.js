@@ -1,5 +1,5 @@
 // The avatar page: draws manami, performs the cues the web service sends (arm poses, a voice line),
-// and streams the camera (JPEG frames) and the microphone (RMS levels every 100 ms) back to it.
+// and streams the camera (JPEG frames) and the microphone (16 kHz PCM, 0.1 s a message) back to it.
 "use strict";
 const statusLine = document.getElementById("status");
 const bubble = document.getElementById("bubble");
@@ -7,7 +7,7 @@ const canvas = document.getElementById("avatar");
 const video = document.getElementById("video");
 const draw2d = canvas.getContext("2d");
 const manami = { left: 0, right: 0, mouth: 0, blink: 0, cue: null };
-const page = { socket: null, settings: null, stream: null, sent: 0, audio: null, squares: 0, samples: 0 };
+const page = { socket: null, settings: null, stream: null, sent: 0, audio: null, sound: 0, soundSent: 0 };
 window.manamiPage = page; // for tests and the curious
 
 function say(text) { statusLine.textContent = text; }
@@ -139,24 +139,40 @@ function sendFrames() {
   }, 1000 / s.fps);
 }
 
-function sendLevels() {
-  const context = new AudioContext();
+async function soundContext() {
+  // 16 kHz from the browser's own resampler where it can; else the context's rate, brought down by the worklet
+  let wanted = null;
+  try {
+    wanted = new AudioContext({ sampleRate: 16000 });
+    return [wanted, wanted.createMediaStreamSource(page.stream)];
+  } catch (error) {  // a browser that cannot resample a microphone into such a context
+    if (wanted) wanted.close();
+    const context = new AudioContext();
+    return [context, context.createMediaStreamSource(page.stream)];
+  }
+}
+
+async function sendSound() {
+  const [context, source] = await soundContext();
   page.audio = context;
-  const source = context.createMediaStreamSource(page.stream);
-  const meter = context.createScriptProcessor(2048, 1, 1);
-  meter.onaudioprocess = (event) => {
-    const samples = event.inputBuffer.getChannelData(0);
-    for (let i = 0; i < samples.length; i++) page.squares += samples[i] * samples[i];
-    page.samples += samples.length;
+  await context.audioWorklet.addModule("/static/microphone.js");
+  const microphone = new AudioWorkletNode(context, "manami-microphone");
+  microphone.port.onmessage = (event) => {
+    const pcm = new Uint8Array(event.data);
+    const start = page.sound;  // its first sample's index in this stream: a chunk not sent leaves a gap
+    page.sound += pcm.length / 2;
+    if (!page.socket || page.socket.bufferedAmount > 256 * 1024) return;  // a slow link loses sound, never queues it
+    const message = new Uint8Array(20 + pcm.length);
+    const header = new DataView(message.buffer);
+    header.setFloat64(0, Date.now(), true);
+    message.set([80, 67, 77, 49], 8);  // "PCM1"
+    header.setBigUint64(12, BigInt(start), true);
+    message.set(pcm, 20);
+    send(message.buffer);
+    page.soundSent += 1;
   };
   const silent = context.createGain(); silent.gain.value = 0;
-  source.connect(meter); meter.connect(silent); silent.connect(context.destination);
-  setInterval(() => {
-    if (page.samples === 0) return;
-    const rms = Math.min(1, Math.sqrt(page.squares / page.samples));
-    page.squares = 0; page.samples = 0;
-    send(JSON.stringify({ type: "level", rms: rms, seconds: 0.1, taken: Date.now() }));
-  }, 100);
+  source.connect(microphone); microphone.connect(silent); silent.connect(context.destination);
   return context;
 }
 
@@ -171,7 +187,7 @@ async function begin() {
     return;
   }
   video.srcObject = page.stream;
-  const context = sendLevels();
+  const context = await sendSound();
   const go = () => { connect(); sendFrames(); };
   if (context.state === "suspended") {  // browsers start sound only after a click
     const start = document.getElementById("start");
