@@ -101,5 +101,8 @@ class SimulatedSensor:
     def __exit__(self, *exc: object) -> None:
         return None
 
+    def describe(self) -> str:
+        return "simulated: the simulated participant's responses" + (f", {self.delay:g} s each" if self.delay else "")
+
     def response(self, step: int, timeout: float) -> ParticipantResponse | None:
         return self.participant.wait(step, timeout, self.delay)

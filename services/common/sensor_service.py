@@ -34,6 +34,21 @@ from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, mak
 log = logging.getLogger(__name__)
 
 
+#: how a sensor service's log names its back-end (device, model, detector, with the models' hashes),
+#: once each start: ``<service>: back-end <description>``; ``manami up``'s session summary reads it back
+BACKEND_SAID = ": back-end "
+
+
+def backend_said(service: str, log_text: str) -> str | None:
+    """The back-end the last start of ``service`` named in its log ``log_text``; ``None`` if none did."""
+    said = None
+    for line in log_text.splitlines():
+        at = line.find(f"{service}{BACKEND_SAID}")
+        if at >= 0:
+            said = line[at + len(service) + len(BACKEND_SAID) :].strip()
+    return said
+
+
 class SensorCore:
     """Turns a request into a reading with ``backend``; a reading out of range becomes ``None``."""
 
@@ -144,7 +159,7 @@ def run_sensor_service(
         core = core_class(robot, backend)
         describe = getattr(backend, "describe", None)
         if describe is not None:  # which device, model and detector this run's readings come from
-            log.info("%s: back-end %s", name, describe())
+            log.info("%s%s%s", name, BACKEND_SAID, describe())
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
 
         def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop

@@ -188,8 +188,8 @@ def load_config(path: str | Path) -> VirtualConfig:
 
 # --- one study as one self-contained HTML file (manami report STUDY) -------------------------------
 # The data: session.json of each participant (design), questionnaire.csv (answers), each part's step
-# log (Figs. 7 and 8, degraded steps) and the session-summary.json that ``manami up`` writes (restarts)
-# where the part ran on the robot. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
+# log (Figs. 7 and 8, degraded steps) and the session-summary.json that ``manami up`` writes (restarts,
+# and the senses: which detectors and models, with their hashes) where the part ran on the robot. The template is templates/study.html (Jinja2, autoescaped); figures are PNG data URIs.
 
 
 def figure_data_uri(figure: Figure) -> str:
@@ -207,6 +207,13 @@ def part_restarts(folder: Path) -> dict[str, int] | None:
     from services.up.command import SUMMARY_FILE
 
     return session_restarts(folder) if (folder / SUMMARY_FILE).exists() else None
+
+
+def part_senses(folder: Path) -> dict[str, str] | None:
+    """sensor service -> the back-end it ran during a part (detectors, models, hashes); None when not recorded."""
+    from services.experiments.runners import session_senses
+
+    return session_senses(folder) or None
 
 
 def part_length(record: SessionRecord) -> str:
@@ -246,6 +253,7 @@ def report_rows(
                 "missing_actuators": sum(bool(s.missing_actuators) for s in steps),
                 "forgets": sum(s.forgot for s in steps),
                 "restarts": part_restarts(folder / record.participant / part.folder),
+                "senses": part_senses(folder / record.participant / part.folder),
                 "duration": record.duration_seconds,
                 "length": part_length(record),
                 "detail": part.detail,

@@ -67,6 +67,17 @@ def session_restarts(folder: Path) -> dict[str, int]:
     return {name: count for name, count in json.loads(path.read_text()).get("restarts", {}).items() if count}
 
 
+def session_senses(folder: Path) -> dict[str, str]:
+    """The back-end each sensor ran during a part (its ``session-summary.json``): detectors, models, hashes."""
+    from services.up.command import SUMMARY_FILE
+
+    path = folder / SUMMARY_FILE
+    if not path.exists():
+        return {}
+    senses = json.loads(path.read_text()).get("senses", {})
+    return {str(name): str(said) for name, said in senses.items()} if isinstance(senses, dict) else {}
+
+
 class SimulatedRunner:
     """The offline session against a simulated person; the duration is ``steps`` interaction steps.
 

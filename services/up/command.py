@@ -6,7 +6,8 @@ live status line when faster), and everything stops after ``--steps N`` (or ``--
 Ctrl-C) with a closing summary, leaving the step log, the learner state and each service's log in
 ``--data DIR``.
 A service that dies is started again (``Launcher.supervise``: backoff, given up on after 5 deaths
-in 60 s); the restarts are printed and written to ``<data>/session-summary.json``. SIGINT or
+in 60 s); the restarts are printed and written to ``<data>/session-summary.json``, with the back-end each
+sensor ran (its detector and models, with their hashes, as its log named it). SIGINT or
 SIGTERM stops the whole robot within a second with exit code 0, the learner's data saved.
 ``--only`` runs part of the robot: e.g. the sensors and actuators with the router on the robot,
 ``--only router,audio,range,vision,motion,voice,participant --listen tcp/0.0.0.0:7447``, and the
@@ -32,9 +33,11 @@ from pathlib import Path
 from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
+from protocol.keys import SENSOR_SERVICES
 from protocol.tls import CERT_FILE, require_tls_endpoints
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.private_files import write_private
+from services.common.sensor_service import backend_said
 from services.common.service import CANNOT_START, stop_on_signals
 from services.learner.algorithms import ALGORITHMS, algorithm_help
 from services.learner.folderlock import FolderInUse, FolderLock
@@ -262,6 +265,7 @@ def run_session(
     view = StepView(console, load_catalogue(config.catalogue).categories, summary)
     done = threading.Event()
     watcher = threading.Thread(target=follow, args=(launcher, tail, view, console, done), name="steps", daemon=True)
+    logs_before = log_sizes(log_dir, [name for name in services if name in SENSOR_SERVICES])
     with stop_on_signals() as stop:  # SIGINT and SIGTERM only set it: stopping is the code below
         started = time.monotonic()
         try:
@@ -297,7 +301,7 @@ def run_session(
     if "learner" in launcher.services:
         for line in summary.lines(data, log_path, launcher.restarts, ENDED.get(outcome.reason, outcome.reason)):
             console.print(line, markup=False, highlight=False, soft_wrap=True)
-    summary_path = write_summary(data, launcher, outcome, codes)
+    summary_path = write_summary(data, launcher, outcome, codes, senses_said(log_dir, logs_before))
     for name, code in codes.items():  # the others that could not start either, while it was stopping
         if code == CANNOT_START and name != outcome.service:
             print(cannot_start_line(name, log_dir / f"{name}.log"), file=sys.stderr)
@@ -348,13 +352,40 @@ def learner_left(name: str, config: Config, log_path: Path, first_step: int, sta
     return left
 
 
-def write_summary(data: Path, launcher: Launcher, outcome: Outcome, codes: dict[str, int]) -> Path:
-    """``<data>/session-summary.json``: how the session ended, and each service's restarts and exit code."""
+def log_sizes(log_dir: Path, services: list[str]) -> dict[str, int]:
+    """How long each service's log is before a session (a log is appended to, session after session)."""
+    return {
+        name: (log_dir / f"{name}.log").stat().st_size if (log_dir / f"{name}.log").exists() else 0 for name in services
+    }
+
+
+def senses_said(log_dir: Path, since: dict[str, int]) -> dict[str, str]:
+    """Each sensor service's back-end (its device, model, detector and the models' hashes) as its log named
+    it in this session, from ``since`` (``log_sizes`` when it began); a service that named none is left out."""
+    said = {}
+    for name in SENSOR_SERVICES:
+        path = log_dir / f"{name}.log"
+        if name not in since or not path.exists():
+            continue
+        with path.open("rb") as log:
+            log.seek(since[name])
+            backend = backend_said(name, log.read().decode(errors="replace"))
+        if backend is not None:
+            said[name] = backend
+    return said
+
+
+def write_summary(
+    data: Path, launcher: Launcher, outcome: Outcome, codes: dict[str, int], senses: dict[str, str] | None = None
+) -> Path:
+    """``<data>/session-summary.json``: how the session ended, each service's restarts and exit code, and
+    the back-end each sensor ran (``senses``: which detectors and models, with their hashes)."""
     path = data / SUMMARY_FILE
     summary = {
         "outcome": outcome.reason,
         "service": outcome.service,
         "restarts": launcher.restarts,
         "exit_codes": codes,
+        "senses": senses or {},
     }
     return write_private(path, json.dumps(summary, indent=2) + "\n")

@@ -3,6 +3,7 @@ mid-session, bad payloads on every key, two launchers, record and replay."""
 
 from __future__ import annotations
 
+import json
 import re
 import signal
 import time
@@ -282,6 +283,10 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
     robot_side.signal(signal.SIGINT)
     wait_until(lambda: not robot_side.running(), 20, "the robot side to stop on SIGINT")
     assert robot_side.popen.returncode == 0
+    # its session summary names the senses it ran: Silero VAD with its model's hash, the simulated others
+    senses = json.loads((tmp_path / "robot" / "session-summary.json").read_text())["senses"]
+    assert SILERO_VAD.describe() in senses["audio"] and senses["audio"].startswith(f"WAV file {conversation}")
+    assert senses["range"] == senses["vision"] == "simulated: the simulated participant's responses"
 
 
 @pytest.mark.netns

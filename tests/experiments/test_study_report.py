@@ -6,6 +6,7 @@ closed network needs and a fresh profile; the PDF's pages are rendered by popple
 
 from __future__ import annotations
 
+import json
 import re
 from html import unescape
 import subprocess
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import pytest
 
+from services.audio.vad import SILERO_VAD
 from services.experiments.analysis import analyze
 from services.experiments.questionnaire import study_answers
 from services.testing import ROOT
@@ -33,6 +35,12 @@ FLAGS = [
 ]
 
 
+#: what an audio service with the WAV back-end names in its log (services/common/sensor_service.py)
+SENSED_AUDIO = (
+    f"WAV file sample.wav (16000 Hz); talk by Silero VAD, speech from probability 0.5 ({SILERO_VAD.describe()})"
+)
+
+
 def manami(*args: str) -> str:
     result = subprocess.run(
         [sys.executable, "-m", "services.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=300
@@ -46,7 +54,8 @@ def study(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("study")
     for participant in ("P01", "P02", "P03", "P04"):
         manami("experiment", "run", participant, "--simulated", "--steps", "25", "--pause", "0", "--study", str(folder))
-    (folder / "P02" / "B-q" / "session-summary.json").write_text('{"restarts": {"audio": 2, "learner": 1, "range": 0}}')
+    summary = {"restarts": {"audio": 2, "learner": 1, "range": 0}, "senses": {"audio": SENSED_AUDIO}}
+    (folder / "P02" / "B-q" / "session-summary.json").write_text(json.dumps(summary))
     return folder
 
 
@@ -72,6 +81,8 @@ def test_the_report_holds_the_design_participants_welch_table_and_health(study: 
     assert row in html and f"<td>{interest.cohens_d:.2f}</td>" in html
     assert "<td>P02</td><td>B</td><td>q</td><td>25</td>" in html
     assert "audio 2, learner 1" in html and "not recorded" in html
+    # which detector the part on the robot heard talk with, and its model's hash
+    assert f"<td>P02</td><td>B</td><td>audio</td><td>{SENSED_AUDIO}</td>" in unescape(html)
     assert '"alpha": 0.9' in unescape(html)  # the config's learner parameters (Table 1)
 
 

@@ -141,6 +141,10 @@ class FrameEmotionSensor:
             return None
         raise concurrent.futures.TimeoutError
 
+    def describe(self) -> str:
+        """The emotion model (and its face finder, its files' hashes) this back-end reads faces with."""
+        return f"the {self.model.describe()}; {self.model_reason}"
+
     def _open(self) -> None: ...
 
     def _close(self) -> None: ...
