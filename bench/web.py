@@ -46,7 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     from services.up.launcher import Launcher
     from services.up.processes import free_port
     from services.web.core import new_token
-    from services.web.fake_media import astronaut_frame, chromium_with_fake_media, conversation_wav, write_y4m
+    from services.audio.speech_sample import conversation_wav
+    from services.web.fake_media import astronaut_frame, chromium_with_fake_media, write_y4m
 
     print(machine_line("starlette", "uvicorn", "websockets", "playwright", "eclipse-zenoh", "ai-edge-litert"))
     with tempfile.TemporaryDirectory(prefix="manami-bench-web-") as folder:

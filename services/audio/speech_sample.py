@@ -9,6 +9,11 @@ read, pyannote is never imported), and both are pinned here by SHA-256 like a mo
 
 from __future__ import annotations
 
+import wave
+from pathlib import Path
+
+import numpy as np
+
 from services.common.model_files import ModelFile
 
 INSTALL = "it comes with the dev extra: make setup (the speech-samples group of pyproject.toml)"
@@ -43,3 +48,29 @@ def speech_turns() -> list[tuple[float, float]]:
         onset, duration = float(fields[3]), float(fields[4])
         turns.append((onset, onset + duration))
     return turns
+
+
+#: the browser tests' microphone (services/web/fake_media.py's Chromium plays it once, from when the
+#: page opens the microphone): the sample from 3 s to 18 s, 3.69 s of the line's hiss and then 11.2 s of
+#: two people talking, and silence after it to the end
+CONVERSATION = (3.0, 18.0)
+TAIL_SILENCE = 90.0
+
+
+def conversation_wav(path: Path) -> list[tuple[float, float]]:
+    """Write the browser tests' microphone WAV; returns its labelled speech turns, (start, end) in s of it."""
+    from services.audio.backends.wavfile import read_wav_mono
+
+    samples, rate = read_wav_mono(SAMPLE_WAV.verified())
+    first, last = CONVERSATION
+    part = samples[int(first * rate) : int(last * rate)]
+    with wave.open(str(path), "wb") as target:
+        target.setnchannels(1)
+        target.setsampwidth(2)
+        target.setframerate(rate)
+        target.writeframes(np.concatenate([part, np.zeros(int(TAIL_SILENCE * rate), np.int16)]).tobytes())
+    return [
+        (max(start, first) - first, min(end, last) - first)
+        for start, end in speech_turns()
+        if start < last and end > first
+    ]

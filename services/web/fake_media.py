@@ -1,11 +1,10 @@
 """The fake camera and microphone Chromium is given in the browser tests and the benchmark: a y4m
-video of a real photograph (scikit-image's astronaut) and a WAV of a real labelled conversation
-(pyannote.audio's sample) followed by silence. A test double shipped in the package, like
-gpiozero's mock pins; it needs the dev extra (scikit-image and the speech sample)."""
+video of a real photograph (scikit-image's astronaut); the microphone's WAV, a real labelled
+conversation, is services/audio/speech_sample.py's ``conversation_wav``. A test double shipped in
+the package, like gpiozero's mock pins; it needs the dev extra (scikit-image)."""
 
 from __future__ import annotations
 
-import wave
 from pathlib import Path
 from typing import Any
 
@@ -13,12 +12,6 @@ import numpy as np
 
 #: the camera's frame (a webcam's VGA) and where the photograph sits in it
 WIDTH, HEIGHT = 640, 480
-SAMPLE_RATE = 16000
-#: the microphone's WAV: pyannote.audio's labelled telephone conversation (services/audio/speech_sample.py)
-#: from 3 s to 18 s of it, 3.69 s of the line's hiss and then 11.2 s of two people talking, and
-#: silence after it to the end (Chromium plays the file once, from when the page opens the microphone)
-CONVERSATION = (3.0, 18.0)
-TAIL_SILENCE = 90.0
 
 
 def astronaut_frame() -> np.ndarray:
@@ -51,27 +44,6 @@ def write_y4m(path: Path, rgb: np.ndarray, frames: int = 1, fps: int = 5) -> Pat
         for _ in range(frames):
             handle.write(b"FRAME\n" + planes)
     return path
-
-
-def conversation_wav(path: Path) -> list[tuple[float, float]]:
-    """Write the test's microphone WAV; returns its labelled speech turns, (start, end) in seconds of it."""
-    from services.audio import speech_sample
-    from services.audio.backends.wavfile import read_wav_mono
-
-    samples, rate = read_wav_mono(speech_sample.SAMPLE_WAV.verified())
-    assert rate == SAMPLE_RATE, rate
-    first, last = CONVERSATION
-    part = samples[int(first * rate) : int(last * rate)]
-    with wave.open(str(path), "wb") as target:
-        target.setnchannels(1)
-        target.setsampwidth(2)
-        target.setframerate(SAMPLE_RATE)
-        target.writeframes(np.concatenate([part, np.zeros(int(TAIL_SILENCE * rate), np.int16)]).tobytes())
-    return [
-        (max(start, first) - first, min(end, last) - first)
-        for start, end in speech_sample.speech_turns()
-        if start < last and end > first
-    ]
 
 
 CHROMIUM = "/usr/bin/chromium"  # Debian's package; Playwright never downloads a browser here

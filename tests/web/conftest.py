@@ -16,7 +16,8 @@ import pytest
 
 from services.testing import ROOT, wait_until
 from services.up.processes import free_port
-from services.web.fake_media import astronaut_frame, chromium_with_fake_media, conversation_wav, write_y4m
+from services.audio.speech_sample import conversation_wav
+from services.web.fake_media import astronaut_frame, chromium_with_fake_media, write_y4m
 
 
 class Media:

@@ -27,7 +27,7 @@ from services.range.backends.browser import pinhole_distance_cm
 from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
 from services.web.core import AudioBudget, ConsoleView, PageGate, control_from_console, token_ok
-from services.web.fake_media import conversation_wav
+
 from services.web.feed import SOUND_KEPT
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(1000)
@@ -174,7 +174,7 @@ def test_the_energy_rule_on_the_pages_sound_is_calibrated_on_each_stream() -> No
 def test_silero_vad_hears_the_real_conversation_the_page_sends(tmp_path) -> None:
     if not speech_sample.installed():
         pytest.skip(f"{speech_sample.SAMPLE_WAV.name}: {speech_sample.INSTALL}")
-    turns = conversation_wav(tmp_path / "conversation.wav")
+    turns = speech_sample.conversation_wav(tmp_path / "conversation.wav")
     with wave.open(str(tmp_path / "conversation.wav")) as wav:
         samples = np.frombuffer(wav.readframes(wav.getnframes()), "<i2")[: int(21.5 * MIC_RATE)]  # the feed keeps 20 s
     sensor = BrowserTalkSensor()  # Silero VAD, its model loaded on enter; the feed filled by hand
