@@ -91,6 +91,11 @@ def test_distance_bands(factory, cm, score):
     assert distance_score(measured) == score
 
 
+def test_the_sensor_names_itself_for_the_session_summary() -> None:
+    sensor = HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, readings=7, min_readings=3)  # not entered: no pins
+    assert sensor.describe() == "HC-SR04 ultrasonic (echo 24, trigger 23): the median of up to 7 echoes, at least 3"
+
+
 def test_farther_than_the_maximum_reads_as_the_maximum(factory):
     person_at(factory, 150.0)
     with HCSR04Sensor(

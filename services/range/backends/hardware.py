@@ -98,6 +98,12 @@ class HCSR04Sensor:
             self._cancelled = True
             self._changed.notify_all()
 
+    def describe(self) -> str:
+        return (
+            f"HC-SR04 ultrasonic (echo {self.echo_pin}, trigger {self.trigger_pin}): the median of up to"
+            f" {self.readings} echoes, at least {self.min_readings}"
+        )
+
     def _on_reading(self, value: float | None) -> None:
         with self._changed:
             if value is None:
