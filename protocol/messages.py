@@ -200,6 +200,8 @@ class ServiceStatus(Message, frozen=True, tag="status"):
     algorithm: str = ""
     degraded: int = 0
     restarts: int = 0
+    #: a sensor service's: its back-end, as its log names it (device, detector, models with their hashes)
+    backend: str = ""
 
 
 class ArmsPose(Message, frozen=True, tag="pose"):

@@ -159,7 +159,9 @@ def run_sensor_service(
         core = core_class(robot, backend)
         describe = getattr(backend, "describe", None)
         if describe is not None:  # which device, model and detector this run's readings come from
-            log.info("%s%s%s", name, BACKEND_SAID, describe())
+            described = str(describe())
+            log.info("%s%s%s", name, BACKEND_SAID, described)
+            node.core_details = lambda: {"backend": described}
         node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
 
         def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop

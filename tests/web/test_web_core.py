@@ -18,7 +18,7 @@ from protocol.messages import MIC_RATE, AvatarDone, CameraFrame, Marker, MicAudi
 from services.audio import speech_sample
 from services.audio.backends.browser import BrowserTalkSensor
 from services.audio.talk import TalkRule, talk_from_labels
-from services.audio.vad import SileroDetector
+from services.audio.vad import SILERO_VAD, SileroDetector
 from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
 from services.learner.replay import replay
@@ -264,4 +264,6 @@ def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: 
     sound_key, frame_key = f"manami/{robot.id}/web/audio", f"manami/{robot.id}/web/frame"
     audio = wait_until(lambda: (s := status("audio")).received.get(sound_key) and s, 20, "audio to hear the sound")
     assert (audio.dropped[sound_key], audio.received[sound_key]) == (3, 1)
+    # its status names its back-end and detector, with the model's hash
+    assert audio.backend.startswith("the avatar page's microphone") and SILERO_VAD.describe() in audio.backend
     assert status("range").dropped[frame_key] == 1
