@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from protocol.messages import (
+    RAW_MEDIA_TYPES,
     ActionCommand,
     ActuatorDone,
     ArmsPose,
@@ -39,7 +40,7 @@ from protocol.messages import (
     CameraFrame,
     ControlCommand,
     Message,
-    MicLevel,
+    MicAudio,
     ParticipantResponse,
     SenseRequest,
     ServiceStatus,
@@ -90,7 +91,7 @@ def cue_key(service: str) -> str:
 
 
 def web_key(topic: str) -> str:
-    """What the web service puts from the avatar page: ``web/frame``, ``web/level``, ``web/done``."""
+    """What the web service puts from the avatar page: ``web/frame``, ``web/audio``, ``web/done``."""
     return f"web/{topic}"
 
 
@@ -140,7 +141,7 @@ DELIVERED: dict[Part, tuple[str, ...]] = {
 }
 #: what only a process that names its key hears: never delivered on a wildcard subscription (a tool's
 #: ``**``), so a child's camera frames reach only the services whose row subscribes to them
-RAW_MEDIA: tuple[type[Message], ...] = (CameraFrame,)
+RAW_MEDIA: tuple[type[Message], ...] = tuple(sorted(RAW_MEDIA_TYPES, key=lambda kind: kind.__name__))
 
 
 @dataclass(frozen=True)
@@ -262,7 +263,7 @@ def _service(
 _WATCH_ALL = Flow(ANY_ALIVE)
 #: what each sensor service's browser back-end hears of the avatar page
 _BROWSER_INPUT: dict[str, Flow] = {
-    "audio": Flow(web_key("level"), MicLevel, browser=True, note="the page's microphone levels"),
+    "audio": Flow(web_key("audio"), MicAudio, browser=True, note="the page's microphone: its sound (raw media)"),
     "range": Flow(web_key("frame"), CameraFrame, browser=True, note="the page's camera: a face's size"),
     "vision": Flow(web_key("frame"), CameraFrame, browser=True, note="the page's camera: a face's emotion"),
 }
@@ -361,7 +362,7 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             "the avatar page (the browser body) and the experimenter's console",
             publishes=[
                 Flow(web_key("frame"), CameraFrame, browser=True),
-                Flow(web_key("level"), MicLevel, browser=True),
+                Flow(web_key("audio"), MicAudio, browser=True),
                 Flow(web_key("done"), AvatarDone, browser=True),
                 Flow(CONTROL, ControlCommand, note="the console's buttons"),
             ],

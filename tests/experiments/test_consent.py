@@ -338,7 +338,7 @@ def test_media_pass_a_tool_when_both_the_command_asks_and_the_participant_consen
     assert gate.passes(FRAME) is passes
     if passes:
         assert gate.announcement("manami record") == (
-            "manami record: --include-media: raw media (CameraFrame) is passed on too (S01 consented to its recording)"
+            "manami record: --include-media: raw media (CameraFrame, MicAudio) is passed on too (S01 consented to its recording)"
         )
 
 
