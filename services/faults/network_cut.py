@@ -55,6 +55,7 @@ def run(work_dir: Path, quick: bool) -> FaultReport:
             ",".join(("router", *ROBOT_SERVICES)),
             "--listen",
             router,
+            "--insecure",  # plain TCP between two namespaces of this machine, an isolated test network
             "--data",
             str(folder / "robot"),
             name="robot-host",

@@ -40,6 +40,7 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
     study = root / "study"
     recording = study / "recordings" / "P01.mcap"
     with umask(0o022):  # every process below inherits it
+        run(bare_robot, "participants", "add", "--study", str(study), "--id", "P01", "--consent", "all")
         # P01 on the robot (manami up: service logs, session summaries), recorded meanwhile
         robot_part = bare_robot.spawn(
             "experiment",

@@ -12,8 +12,15 @@ from services.learner.steplog import read_steps
 pytestmark = [pytest.mark.slow, pytest.mark.process, pytest.mark.timeout(240)]
 
 
+def consented(robot, study, participant: str) -> None:
+    """A participant on record with every consent scope: a robot part runs only so."""
+    add = robot.argv("participants", "add", "--study", str(study), "--id", participant, "--consent", "all")
+    subprocess.run(add, capture_output=True, text=True, timeout=60, env=robot.env, check=True)
+
+
 def test_both_parts_run_on_manami_up_and_feed_the_figures(bare_robot):
     study = bare_robot.folder / "study"
+    consented(bare_robot, study, "P02")
     result = bare_robot.manami(
         "experiment",
         "run",
@@ -55,6 +62,7 @@ def test_ctrl_c_in_a_robot_part_records_it_interrupted_at_its_step_and_it_contin
     from services.testing import wait_until
 
     study = bare_robot.folder / "study"
+    consented(bare_robot, study, "P05")
     folder = study / "P05" / "A-frac"
     command = (
         "experiment",
