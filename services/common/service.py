@@ -132,6 +132,15 @@ def stop_on_signals() -> Iterator[threading.Event]:
             os.close(read_fd)
 
 
+def wait_for_stop(stop: threading.Event) -> None:
+    """On the main thread: wait for ``stop``, waking every ``POLL_SECONDS``. A signal the kernel hands
+    to another thread (zenoh's) interrupts no lock wait of the main thread, and Python runs its handler
+    only when the main thread runs again: an untimed ``stop.wait()`` then never ended (a participant
+    went on 30 s after its SIGTERM, its main thread in ``Event.wait``, its handler never run)."""
+    while not stop.wait(POLL_SECONDS):
+        pass
+
+
 def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) -> int:
     """``python -m services.<name>``: parse the shared flags, load the config, run ``main``."""
     parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=f"the manami {name} service")

@@ -25,7 +25,7 @@ from protocol.codec import encode
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
 from services.common.config import Config
 from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, end_process, service_main
+from services.common.service import POLL_SECONDS, ServiceNode, drain, end_process, inbox, service_main, wait_for_stop
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -86,7 +86,7 @@ def main(config: Config, stop: threading.Event) -> int:
             # in simulated time an answer takes microseconds: given on Zenoh's thread, it saves the hand-over
             node.subscribe(keys.action(robot), ActionCommand, answer)
             node.announce()
-            stop.wait()
+            wait_for_stop(stop)
             with respond_lock:  # an answer under way is sent before the session closes; none starts after
                 return 0
         node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)

@@ -20,7 +20,7 @@ from protocol.tls import require_tls_endpoints
 from services.common.config import Config
 from services.certs.identities import LEARNER_COMMON_NAME
 from services.common.security import access_control_config, check_identity
-from services.common.service import end_process, service_main
+from services.common.service import end_process, service_main, wait_for_stop
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +56,7 @@ def main(config: Config, stop: threading.Event) -> int:
     security = f" (mutual TLS, {acl_source(config)})" if extra else ""
     log.info("router listening on %s%s", ", ".join(settings.listen), security)
     try:
-        stop.wait()
+        wait_for_stop(stop)
     finally:
         session.close()
     return 0

@@ -26,7 +26,7 @@ from protocol.codec import BadPayload, encode_json
 from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicAudio, StepRecord
 from services.common.personal_data import marker_warning
 from services.common.config import Config
-from services.common.service import ServiceNode
+from services.common.service import ServiceNode, wait_for_stop
 from services.web.app import Client, dumps, make_app
 from services.web.core import ConsoleView, CueGate, PageGate, control_from_console, new_token, parse_listen
 
@@ -209,7 +209,7 @@ def main(config: Config, stop: threading.Event) -> int:
         print(f"avatar: http://{host}:{port}/", flush=True)
         print(console_line(f"http://{host}:{port}/console", bridge.token, bool(config.web.token)), flush=True)
         node.announce()
-        stop.wait()
+        wait_for_stop(stop)
         server.should_exit = True
         thread.join(timeout=5)
         log.info("web: stopped; watched %s", sorted(watched.current()))
