@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import signal
 import sys
 
@@ -85,7 +87,13 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def _exit_while_starting(signum: int, frame: object) -> None:
-    raise SystemExit(0)
+    # os._exit, not SystemExit: the handler may run inside a callback that swallows exceptions
+    # (importlib's module-lock weakref printed "Exception ignored", and the service started after its
+    # stop, to be killed); nothing is open yet, the service's own handler comes before its session
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(0)
 
 
 def parse(words: list[str]) -> argparse.Namespace:
