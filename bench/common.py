@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
 from collections.abc import Mapping
 from importlib import metadata
 from pathlib import Path
@@ -64,3 +67,18 @@ def summary_us(samples: list[float]) -> str:
     """Median, p99 and mean of samples given in seconds, in microseconds."""
     us = [s * 1e6 for s in samples]
     return f"median {statistics.median(us):.2f} us, p99 {percentile(us, 99):.2f} us, mean {statistics.fmean(us):.2f} us"
+
+
+def run_child(module: str, *args: str, timeout: float = 300) -> dict:
+    """``python -m module args`` in a fresh process (its own memory, its own first run), from the
+    checkout; its figures are the JSON object on its last line of output."""
+    result = subprocess.run(
+        [sys.executable, "-m", module, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    figures: dict = json.loads(result.stdout.strip().splitlines()[-1])
+    return figures

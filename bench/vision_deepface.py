@@ -14,11 +14,12 @@ from __future__ import annotations
 import json
 import os
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench.common import run_child
 
 RATIO_TARGET = 1.5
 WARM_RUNS = 20
@@ -63,15 +64,7 @@ def _child(home: str, mode: str) -> None:
 
 
 def _run(home: str, mode: str) -> dict:
-    result = subprocess.run(
-        [sys.executable, "-m", "bench.vision_deepface", "--child", home, mode],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=True,
-        cwd=Path(__file__).resolve().parents[1],
-    )
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return run_child("bench.vision_deepface", "--child", home, mode)
 
 
 def main(argv: list[str] | None = None) -> int:

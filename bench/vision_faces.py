@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import json
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench.common import run_child
 
 TARGET_MS = 25.0
 DETECTORS = ("yunet", "haar")
@@ -37,15 +38,7 @@ def _memory_child(detector: str, image: str) -> None:
 
 
 def _memory(detector: str, image: str) -> dict:
-    result = subprocess.run(
-        [sys.executable, "-m", "bench.vision_faces", "--memory", detector, image],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=True,
-        cwd=Path(__file__).resolve().parents[1],
-    )
-    return json.loads(result.stdout.strip().splitlines()[-1])
+    return run_child("bench.vision_faces", "--memory", detector, image)
 
 
 def _ms_per_frame(analyze, frame) -> tuple[float, float, float]:  # type: ignore[no-untyped-def]

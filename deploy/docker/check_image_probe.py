@@ -89,9 +89,9 @@ def check_wheels() -> int:
     if platform.machine() in ("aarch64", "armv7l"):
         report("rpi-gpio", rpi_gpio)
     pip = subprocess.run([sys.executable, "-m", "pip", "check"], capture_output=True, text=True)
-    dropped = dropped_requirements()
-    broken = [line for line in pip.stdout.splitlines() if line.strip() and not _on_purpose(line, dropped)]
-    exempt = ", ".join(f"{name} {ver}" for name, ver in sorted(dropped)) or "none"
+    kept = kept_requirements()
+    broken = [line for line in pip.stdout.splitlines() if line.strip() and not _on_purpose(line, kept)]
+    exempt = ", ".join(f"{name} {ver}" for name, ver in sorted(kept)) or "none"
     print(
         f"pip check: {'FAILED: ' + '; '.join(broken) if broken else 'ok'} (metadata the lock rewrites: {exempt})",
         flush=True,
@@ -110,32 +110,30 @@ PYPROJECTS = (
 )
 
 
-def dropped_requirements() -> dict[tuple[str, str], set[str] | None]:
+def kept_requirements() -> dict[tuple[str, str], set[str]]:
     """The packages whose metadata pyproject.toml's lock rewrites ([[tool.uv.dependency-metadata]]),
-    each with what it no longer requires here (``None``: nothing at all of its own list)."""
+    each with what it still requires here (unconditionally); whatever else pip check misses is meant."""
     import tomllib
 
     path = next((p for p in PYPROJECTS if p.is_file()), None)
     if path is None:
         return {}
     overrides = tomllib.loads(path.read_text()).get("tool", {}).get("uv", {}).get("dependency-metadata", [])
-    dropped: dict[tuple[str, str], set[str] | None] = {}
-    for entry in overrides:
-        kept = {_canonical(_name(r)) for r in entry.get("requires-dist", []) if ";" not in r}
-        dropped[(_canonical(entry["name"]), entry["version"])] = None if not kept else kept
-    return dropped
+    return {
+        (_canonical(entry["name"]), entry["version"]): {
+            _canonical(_name(r)) for r in entry.get("requires-dist", []) if ";" not in r
+        }
+        for entry in overrides
+    }
 
 
-def _on_purpose(line: str, dropped: dict[tuple[str, str], set[str] | None]) -> bool:
+def _on_purpose(line: str, kept: dict[tuple[str, str], set[str]]) -> bool:
     """A pip check line ``NAME VERSION requires DEP, which is not installed.`` that the lock meant."""
     words = line.split()
     if len(words) < 4 or words[2] != "requires":
         return False
     key = (_canonical(words[0]), words[1])
-    if key not in dropped:
-        return False
-    kept = dropped[key]
-    return kept is None or _canonical(_name(words[3].rstrip(","))) not in kept
+    return key in kept and _canonical(_name(words[3].rstrip(","))) not in kept[key]
 
 
 def _name(requirement: str) -> str:

@@ -52,7 +52,7 @@ from protocol.sensors import SENSORS, SensorTable, StepReading
 from protocol.services import ACTUATOR_SERVICES
 from services.learner.algorithms import Choice, Learner
 from services.learner.presence import PROBED, Presence
-from services.learner.settings import Deadlines
+from services.learner.settings import Deadlines, LearnerSettings
 from services.learner.step import settle_readings
 
 __all__ = ["Deadlines", "Event", "InteractionCycle", "Liveliness", "Phase", "robot_away", "waiting_to_begin"]
@@ -205,6 +205,22 @@ class InteractionCycle:
         self.paused = False
         self.stopping = False
         self._markers: list[Marker] = []
+
+    @classmethod
+    def from_settings(
+        cls, learner: Learner, robot: str, settings: LearnerSettings, alive: Container[str]
+    ) -> InteractionCycle:
+        """The cycle a learner's settings describe (its deadlines, waits, presence rule, sensors left out)."""
+        return cls(
+            learner,
+            robot,
+            settings.deadlines,
+            alive,
+            expected=settings.wait_for,
+            needed=settings.begin_with,
+            presence=settings.presence(),
+            not_sensed=settings.not_sensed,
+        )
 
     @property
     def step(self) -> int:

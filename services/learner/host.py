@@ -279,16 +279,7 @@ class LearnerHost:
         with self._lock:
             alive = set(self._alive.get(robot, ()))
             self._alive[robot] = alive  # the session's view is the host's set for it
-            cycle = InteractionCycle(
-                learner,
-                robot,
-                settings.deadlines,
-                alive,
-                expected=settings.wait_for,
-                needed=settings.begin_with,
-                presence=settings.presence(),
-                not_sensed=settings.not_sensed,
-            )
+            cycle = InteractionCycle.from_settings(learner, robot, settings, alive)
             session = Session(robot, cycle, store, alive, on_step=self.on_step)
             for service in alive:  # up before the session began: a later return is a restart
                 session.returns.observe(service, True)

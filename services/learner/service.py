@@ -88,16 +88,7 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
             events.put(Liveliness(service, up), timeout=5.0)
 
         alive = node.watch_alive(on_change)
-        cycle = InteractionCycle(
-            learner,
-            robot,
-            settings.deadlines,
-            alive,
-            expected=settings.wait_for,
-            needed=settings.begin_with,
-            presence=settings.presence(),
-            not_sensed=settings.not_sensed,
-        )
+        cycle = InteractionCycle.from_settings(learner, robot, settings, alive)
         cycle_lock = threading.Lock()  # the cycle is fed on two threads: Zenoh's and this one
         halted = threading.Event()  # stopped (mid-step, or the session ends): Zenoh's thread must not go on
 
