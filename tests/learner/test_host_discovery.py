@@ -35,12 +35,15 @@ def test_discovery_refuses_tokens_whose_robot_is_no_robot_id_and_writes_nothing_
         with serving(endpoint, data, [], discover=True, steps=2) as host:
             for bad in BAD_ROBOTS:
                 robots.up(bad, "audio")
+            # waited for before ..'s delete: a token that goes and comes back before the host's
+            # subscription reaches the router is one put in its history, not a delete and a put
+            wait_until(lambda: host.refused_tokens == len(BAD_ROBOTS), 10, "every bad token refused")
             robots.down("..", "audio")  # its token goes and comes back: still one line in the log
+            wait_until(lambda: host.refused_tokens == len(BAD_ROBOTS) + 1, 10, "..'s delete refused")
             robots.up("..", "audio")
+            wait_until(lambda: host.refused_tokens == len(BAD_ROBOTS) + 2, 10, "..'s put again refused")
             robots.up(good)
             wait_until(lambda: len(logged_steps(data / good)) == 2, 20, "the good robot's two steps")
-            # each bad token put (and ..'s delete and put again) is refused
-            wait_until(lambda: host.refused_tokens == len(BAD_ROBOTS) + 2, 10, "every bad token refused")
             assert sorted(host.sessions) == [good] and not host.failed
     refusals = [r.getMessage() for r in caplog.records if r.getMessage().startswith("refused the liveliness token")]
     assert refusals == [
