@@ -39,6 +39,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from bench.common import cpu_seconds_of, machine_line, percentile
+from protocol.bus import wait_matched
 from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from protocol.services import UP_SERVICES
@@ -195,9 +196,7 @@ def ping_pong(count: int, warmup: int = 100) -> list[float]:
             publisher = session.declare_publisher(f"{prefix}/ping", congestion_control=zenoh.CongestionControl.BLOCK)
             payload = bytes(124)
             rtts = []
-            deadline = time.monotonic() + 20
-            while not publisher.matching_status and time.monotonic() < deadline:
-                time.sleep(0.01)
+            wait_matched(publisher, 20)
             time.sleep(0.5)  # let the peers dial each other directly, as the services have by then
             for i in range(warmup + count):
                 arrived.clear()

@@ -173,6 +173,26 @@ class Counters:
                     del table[key]
 
 
+def matched(publisher: zenoh.Publisher) -> bool:
+    """Whether a subscriber matches ``publisher`` now."""
+    # zenoh's stub types matching_status as bool; it is a MatchingStatus, always true: its field tells
+    status: Any = publisher.matching_status
+    return bool(status.matching)
+
+
+def wait_matched(publisher: zenoh.Publisher, timeout: float, stop: threading.Event | None = None) -> bool:
+    """Wait up to ``timeout`` s (or until ``stop`` is set) for a subscriber to match ``publisher``.
+
+    A client's put goes no further than its router when the router has not yet told it of a subscriber:
+    the first messages on a new publisher are lost without this wait."""
+    deadline = time.monotonic() + timeout
+    while not matched(publisher):
+        if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
+            return False
+        time.sleep(0.01)
+    return True
+
+
 class TypedPublisher:
     """Publishes messages on one key; BLOCK congestion control (DROP loses messages at full rate)."""
 
@@ -185,7 +205,10 @@ class TypedPublisher:
 
     @property
     def matched(self) -> bool:
-        return bool(self._publisher.matching_status)
+        return matched(self._publisher)
+
+    def wait_matched(self, timeout: float, stop: threading.Event | None = None) -> bool:
+        return wait_matched(self._publisher, timeout, stop)
 
     def undeclare(self) -> None:
         self._publisher.undeclare()

@@ -358,11 +358,18 @@ class TestRobot:
     def log_tails(self, lines: int = 40) -> str:
         """The last ``lines`` of each service's log (those it started, and those of a ``manami up`` it
         ran, in the data folder), for a failed test's report."""
-        parts = []
-        for path in [*sorted(self.logs.glob("*.log")), *sorted((self.data / "logs").glob("*.log"))]:
-            tail = path.read_text(errors="replace").splitlines()[-lines:]
-            parts.append(f"----- {path.relative_to(self.folder)} (last {len(tail)} lines) -----\n" + "\n".join(tail))
-        return "\n".join(parts)
+        return log_tails(
+            [*sorted(self.logs.glob("*.log")), *sorted((self.data / "logs").glob("*.log"))], self.folder, lines
+        )
+
+
+def log_tails(paths: list[Path], folder: Path, lines: int = 40) -> str:
+    """The last ``lines`` of each log in ``paths``, each headed by its path under ``folder``."""
+    parts = []
+    for path in paths:
+        tail = path.read_text(errors="replace").splitlines()[-lines:]
+        parts.append(f"----- {path.relative_to(folder)} (last {len(tail)} lines) -----\n" + "\n".join(tail))
+    return "\n".join(parts)
 
 
 @contextlib.contextmanager

@@ -72,6 +72,16 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) ->
     return report
 
 
+@pytest.fixture
+def on_failure(request: pytest.FixtureRequest) -> Iterator[list[Callable[[], str]]]:
+    """Texts to print when the test's call fails: append a function that gives one (a body's logs)."""
+    reports: list[Callable[[], str]] = []
+    yield reports
+    if request.node.stash.get(_CALL_FAILED, False):
+        for report in reports:
+            print(report())
+
+
 def _stopped(test_robot: TestRobot, request: pytest.FixtureRequest) -> None:
     """End the robot's processes; a failed test's report then shows what its services logged."""
     test_robot.stop_all()

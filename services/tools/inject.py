@@ -35,6 +35,7 @@ import msgspec
 
 from protocol import keys
 from protocol.codec import encode
+from protocol.bus import wait_matched
 from protocol.messages import BusMessage
 from services.common.service import setup_logging, stop_on_signals
 from services.tools.common import add_bus_arguments, tool_config
@@ -137,10 +138,7 @@ def run(args: argparse.Namespace) -> int:
             if publisher is None:
                 publisher = session.declare_publisher(entry.key, congestion_control=zenoh.CongestionControl.BLOCK)
                 publishers[entry.key] = publisher
-                deadline = time.monotonic() + args.match_timeout
-                while not publisher.matching_status and time.monotonic() < deadline and not stop.is_set():
-                    time.sleep(0.01)
-                if not publisher.matching_status:
+                if not wait_matched(publisher, args.match_timeout, stop) and not stop.is_set():
                     unmatched += 1
                     print(f"manami inject: nobody listens on {entry.key}; sending anyway", file=sys.stderr)
             publisher.put(entry.payload)

@@ -13,6 +13,7 @@ import sys
 import time
 
 from protocol.codec import decode_checked, encode
+from protocol.bus import wait_matched
 from protocol.messages import BusMessage
 from services.common.service import setup_logging, stop_on_signals
 from services.tools.common import add_bus_arguments, tool_config
@@ -75,9 +76,7 @@ def run(args: argparse.Namespace) -> int:
                 publisher = publishers[key] = session.declare_publisher(
                     key, congestion_control=zenoh.CongestionControl.BLOCK
                 )
-                deadline = time.monotonic() + args.match_timeout
-                while not publisher.matching_status and time.monotonic() < deadline and not stop.is_set():
-                    time.sleep(0.01)
+                wait_matched(publisher, args.match_timeout, stop)
             payload = encode(message)
             decode_checked(payload, BusMessage)  # what was recorded is valid; a damaged file fails here
             publisher.put(payload)

@@ -14,10 +14,12 @@ import contextlib
 import ctypes
 import json
 import os
+import random
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -256,9 +258,44 @@ def ensure_free(endpoint: str) -> None:
             ) from None
 
 
+def ephemeral_ports(path: Path = Path("/proc/sys/net/ipv4/ip_local_port_range")) -> range:
+    """The ports the kernel gives outgoing connections and binds to port 0 (``ip_local_port_range``)."""
+    try:
+        low, high = (int(field) for field in path.read_text().split())
+    except (OSError, ValueError):
+        return range(32768, 61000)  # Linux's default
+    return range(low, high + 1)
+
+
+def picked_ports(ephemeral: range) -> range:
+    """Where ``free_port`` picks: the 12,000 ports below the ephemeral range (or, when that range starts
+    too low to leave them, those above it)."""
+    if ephemeral.start >= 1024 + 12000:
+        return range(ephemeral.start - 12000, ephemeral.start)
+    return range(ephemeral.stop, min(ephemeral.stop + 12000, 65536))
+
+
+#: free_port's ports, and where this process's next pick begins (a random place, so that processes
+#: picking at once, a test suite's workers, start far apart; each then walks on, never picking a port twice)
+_PICKED: Sequence[int] = picked_ports(ephemeral_ports())
+_next_pick = [random.SystemRandom().randrange(len(_PICKED))]
+_pick_lock = threading.Lock()
+
+
 def free_port() -> int:
-    """A TCP port free on loopback right now (the kernel's pick)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
+    """A TCP port free on loopback now, for a test or a benchmark to give a process it starts.
+
+    Not the kernel's pick (a bind to port 0): that port is one of the ephemeral range, which any
+    process's next outgoing connection may take before the started process binds it (a browser's
+    page then reached a Zenoh router there), or a probe of it may connect to itself."""
+    with _pick_lock:
+        for _ in range(len(_PICKED)):
+            port = _PICKED[_next_pick[0] % len(_PICKED)]
+            _next_pick[0] += 1
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                try:
+                    sock.bind(("127.0.0.1", port))
+                except OSError:
+                    continue
+                return port
+    raise RuntimeError(f"no free TCP port on loopback (tried {min(_PICKED)} to {max(_PICKED)})")

@@ -42,7 +42,7 @@ from services.learner.algorithms import FracQLearning
 from services.learner.cycle import EARLY_LIMIT, EARLY_STEPS, InteractionCycle
 from services.learner.scoring import distance_score, emotion_score, reward_for, state_from_score, talk_score
 from services.participant.__main__ import asked_step
-from services.testing import wait_until
+from services.testing import loopback_router, wait_until
 from services.up.processes import free_port
 
 ROBOT = "r1"
@@ -254,6 +254,25 @@ def test_a_reply_cut_off_by_the_session_closing_is_no_error(caplog) -> None:
         closing.join(5)
     assert not closing.is_alive()
     assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_a_publisher_is_matched_once_its_router_knows_a_subscriber_and_not_before() -> None:
+    """Zenoh's ``matching_status`` object is always true: ``matched`` reads its field (inject, replay and
+    the tests waited for nothing, and a client's first put could go no further than its router)."""
+    key = f"manami/{ROBOT}/motion/action"
+    with loopback_router() as endpoint, open_session(BusSettings(connect=(endpoint,))) as sender:
+        publisher = TypedPublisher(sender, key)
+        assert not publisher.matched
+        started = time.monotonic()
+        assert not publisher.wait_matched(0.3)
+        assert time.monotonic() - started >= 0.3
+        with open_session(BusSettings(connect=(endpoint,))) as hearer:
+            heard: queue.Queue[bytes] = queue.Queue()
+            hearer.declare_subscriber(key, lambda sample: heard.put(sample.payload.to_bytes()))
+            assert publisher.wait_matched(10)
+            publisher.put(TalkReading(robot=ROBOT, step=1, seconds=3.0))
+            assert decode_checked(heard.get(timeout=5), TalkReading).seconds == 3.0
+        wait_until(lambda: not publisher.matched, 10, "the match to end with the subscriber's session")
 
 
 def test_a_huge_payload_on_the_bus_is_dropped_without_copying_it_out(session) -> None:

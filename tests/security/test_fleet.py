@@ -22,7 +22,7 @@ from cryptography import x509
 from cryptography.x509.oid import NameOID
 
 from protocol import keys, services
-from protocol.bus import BusSettings, open_session
+from protocol.bus import BusSettings, open_session, wait_matched
 from protocol.codec import encode
 from protocol.messages import ControlCommand
 from protocol.tls import SecurityConfigError, TlsSettings
@@ -340,10 +340,7 @@ def test_each_identity_sends_and_hears_only_its_rows_keys(fleet: Path, fleet_rou
             members[route.denied].watch(route.key)
             barrier(route.denied, members[route.denied], witness)
         publisher = members[route.sender].publisher(route.key)
-        deadline = time.monotonic() + ARRIVAL_DEADLINE
-        while not publisher.matching_status.matching:
-            assert time.monotonic() < deadline, f"{route.sender} was never told that {route.hearer} listens"
-            time.sleep(0.01)
+        assert wait_matched(publisher, ARRIVAL_DEADLINE), f"{route.sender} was never told that {route.hearer} listens"
         if route.forger:  # plain puts: a declared publisher would not even send without a listener
             for number in range(3):
                 members[route.forger].session.put(route.key, b"forged %d" % number)

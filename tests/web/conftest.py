@@ -9,12 +9,12 @@ import queue
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
 
-from services.testing import ROOT, wait_until
+from services.testing import ROOT, log_tails, wait_until
 from services.up.processes import free_port
 from services.audio.speech_sample import conversation_wav
 from services.web.fake_media import astronaut_frame, chromium_with_fake_media, write_y4m
@@ -145,6 +145,11 @@ class BrowserBody:
         path = self.data / "logs" / f"{service}.log"
         return path.read_text(errors="replace") if path.exists() else ""
 
+    def report(self, lines: int = 40) -> str:
+        """What manami up printed and the last ``lines`` of each service's log, for a failed test."""
+        output = "\n".join([f"----- manami up's output (last {lines} lines) -----", *self.lines[-lines:]])
+        return output + "\n" + log_tails(sorted((self.data / "logs").glob("*.log")), self.data, lines)
+
     def stop(self) -> int:
         if self.process.poll() is None:
             self.process.terminate()
@@ -160,12 +165,13 @@ class BrowserBody:
 
 
 @pytest.fixture
-def body_factory(tmp_path: Path) -> Iterator:
+def body_factory(tmp_path: Path, on_failure: list[Callable[[], str]]) -> Iterator:
     started: list[BrowserBody] = []
 
     def start(*args: str, **settings: str) -> BrowserBody:
         body = BrowserBody(tmp_path / f"body{len(started)}", *args, **settings)
         started.append(body)
+        on_failure.append(body.report)
         body.wait_web()
         return body
 
