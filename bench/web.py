@@ -56,7 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         conversation_wav(audio)
         web_port, bus_port = free_port(), free_port()
         robot = f"benchweb{os.getpid()}"
-        services, body = browser_body(["router", "audio", "range", "vision", "motion", "voice", "learner"], new_token())
+        services, body = browser_body(
+            ["router", "audio", "range", "vision", "motion", "voice", "learner"], new_token(), new_token()
+        )
         overrides = body | {
             "robot": robot,
             "bus.connect": [f"tcp/127.0.0.1:{bus_port}"],
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
                 console = context.new_page()
                 console.goto(f"http://127.0.0.1:{web_port}/console?token={overrides['web.token']}")
                 cpu_before, wall_before = cpu_seconds(web.pid), time.monotonic()
-                context.new_page().goto(f"http://127.0.0.1:{web_port}/")
+                context.new_page().goto(f"http://127.0.0.1:{web_port}/?token={overrides['web.avatar_token']}")
                 launcher.wait("learner", timeout=60 + 30 * args.steps)
                 cpu = (cpu_seconds(web.pid) - cpu_before) / (time.monotonic() - wall_before)
                 rss = web.rss_kib() or 0

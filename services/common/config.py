@@ -103,7 +103,7 @@ class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
 #: the config fields that hold secrets: never on a command line (``ps`` shows every process's to every
 #: user), in a log or in a report. ``manami up`` passes them to the one service of their section
 #: through its environment (``secret_variable``); reports show them ``redacted``.
-SECRET_FIELDS: tuple[str, ...] = ("web.token",)
+SECRET_FIELDS: tuple[str, ...] = ("web.token", "web.avatar_token")
 REDACTED = "(redacted)"
 
 

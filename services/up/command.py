@@ -17,7 +17,7 @@ learner elsewhere, ``manami run learner --connect tcp/ROBOT:7447`` (or ``manami 
 ``--body browser``: the robot's body is a web page. The sensors and actuators run with their
 browser back-ends, the web service serves the avatar page and the console, and there is no
 simulated participant; the session begins when an avatar page connects. The two addresses are
-printed on lines that begin ``avatar: `` and ``console: `` (the console's carries its token).
+printed on lines that begin ``avatar: `` and ``console: `` (each carries its own token).
 """
 
 from __future__ import annotations
@@ -105,14 +105,15 @@ BODIES = ("simulated", "browser")
 BROWSER_SERVICES = ("audio", "range", "vision", "motion", "voice")
 
 
-def browser_body(services: list[str], token: str) -> tuple[list[str], dict[str, Any]]:
-    """The services and overrides of ``--body browser``: no participant, the web service, browser
-    back-ends, and a learner that begins when an avatar page connects."""
+def browser_body(services: list[str], token: str, avatar_token: str) -> tuple[list[str], dict[str, Any]]:
+    """The services and overrides of ``--body browser``: no participant, the web service (the
+    console's ``token``, the avatar page's ``avatar_token``), browser back-ends, and a learner that
+    begins when an avatar page connects."""
     chosen = [s for s in services if s != "participant"]
     if "web" not in chosen:
         chosen.append("web")
     overrides: dict[str, Any] = {f"{name}.backend": "browser" for name in BROWSER_SERVICES}
-    overrides |= {"learner.begin_with": ["avatar"], "web.token": token}
+    overrides |= {"learner.begin_with": ["avatar"], "web.token": token, "web.avatar_token": avatar_token}
     return chosen, overrides
 
 
@@ -261,7 +262,8 @@ def run(args: argparse.Namespace) -> int:
     overrides["bus.connect"] = [connect]
     browser = args.body == "browser"
     if browser:
-        services, body = browser_body(services, config.web.token or new_token())
+        web = config.web
+        services, body = browser_body(services, web.token or new_token(), web.avatar_token or new_token())
         overrides = body | overrides  # --set wins over the body's choices
     if args.consent is not None:
         services, consented = consent_overrides(args.consent, services, config, browser, overrides)
@@ -308,7 +310,7 @@ def run_session(
     """The session of ``run``, its data folder held (``folder_lock``) when it has a learner."""
     data = Path(config.learner.data)
     log_dir = data / "logs"
-    token = overrides.get("web.token", "")
+    token, avatar_token = overrides.get("web.token", ""), overrides.get("web.avatar_token", "")
     # the steps are shown from the step log (StepView); the learner's other lines (an operator's
     # controls) pass through, its own step lines are dropped (forward_learner_lines)
     launcher = Launcher(
@@ -344,7 +346,7 @@ def run_session(
                 print(PLAIN_TCP, flush=True)
             if browser and "web" in launcher.services:
                 host, port = parse_listen(str(overrides.get("web.listen", config.web.listen)))
-                print(f"avatar: http://{host}:{port}/", flush=True)
+                print(f"avatar: http://{host}:{port}/?token={avatar_token}", flush=True)
                 print(f"console: http://{host}:{port}/console?token={token}", flush=True)
                 print(
                     "manami up: waiting for a browser: open the avatar address (it asks for the camera and the"

@@ -17,7 +17,17 @@ from starlette.responses import FileResponse, JSONResponse, PlainTextResponse, R
 from starlette.routing import Route, WebSocketRoute
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from services.web.core import token_ok
+from protocol.codec import BadPayload
+from services.web.core import (
+    AVATAR_LIMITS,
+    CONSOLE_LIMITS,
+    MessageGuard,
+    ServedAt,
+    SocketLimits,
+    SocketOverrun,
+    socket_refusal,
+    token_ok,
+)
 
 ASSETS = {
     "avatar.html": "text/html",
@@ -33,10 +43,17 @@ CLIENT_QUEUE = 16
 TOKEN_REFUSED = (
     "this console needs its token: open the console address printed when manami started (/console?token=...)"
 )
+AVATAR_REFUSED = (
+    "this avatar page needs its own token: open the avatar address printed when manami started (/?token=...)"
+)
+#: a socket closed for a policy's sake (its rate), as RFC 6455 numbers it
+POLICY_VIOLATION = 1008
 
 
 class Bridge(Protocol):
     token: str
+    avatar_token: str
+    served: ServedAt
     page_settings: dict[str, Any]
     voices_dir: Path
 
@@ -73,7 +90,11 @@ def asset(name: str) -> bytes:
 
 
 def make_app(bridge: Bridge) -> Starlette:
+    open_now = {AVATAR_LIMITS.kind: 0, CONSOLE_LIMITS.kind: 0}
+
     async def avatar_page(request: Request) -> Response:
+        if not token_ok(request.query_params.get("token"), bridge.avatar_token):
+            return PlainTextResponse(AVATAR_REFUSED, status_code=403)
         return Response(asset("avatar.html"), media_type="text/html")
 
     async def console_page(request: Request) -> Response:
@@ -88,6 +109,8 @@ def make_app(bridge: Bridge) -> Starlette:
         return Response(asset(name), media_type=ASSETS[name], headers={"Cache-Control": "no-cache"})
 
     async def page_settings(request: Request) -> Response:
+        if not token_ok(request.query_params.get("token"), bridge.avatar_token):
+            return PlainTextResponse(AVATAR_REFUSED, status_code=403)
         return JSONResponse(bridge.page_settings)
 
     async def voice(request: Request) -> Response:
@@ -97,36 +120,76 @@ def make_app(bridge: Bridge) -> Starlette:
             return PlainTextResponse(f"no voice file {name!r}", status_code=404)
         return FileResponse(path, media_type="audio/wav")
 
-    async def serve(socket: WebSocket, client: Client, joined: Any, left: Any, receive: Any) -> None:
+    async def opened(socket: WebSocket, limits: SocketLimits, expected: str) -> bool:
+        """Accepts ``socket`` (counted open) unless its handshake is refused: then a 403 or 503 and its
+        reason, counted and logged (rate-limited) under ``ws/<kind>/refused``, never with its token."""
+        refused = socket_refusal(
+            limits,
+            socket.query_params.get("token"),
+            expected,
+            socket.headers.get("origin"),
+            socket.url.scheme,
+            socket.headers.get("host"),
+            bridge.served,
+            open_now[limits.kind],
+        )
+        if refused is None:
+            open_now[limits.kind] += 1  # before any await: the check and the count are one step of the loop
+            try:
+                await socket.accept()
+            except BaseException:
+                open_now[limits.kind] -= 1
+                raise
+            return True
+        status, reason = refused
+        client = socket.client.host if socket.client else "an unknown address"
+        bridge.drop(f"ws/{limits.kind}/refused", f"a socket from {client}: {reason} (HTTP {status})")
+        await socket.send_denial_response(PlainTextResponse(reason, status_code=status))
+        return False
+
+    async def serve(
+        socket: WebSocket, client: Client, limits: SocketLimits, joined: Any, left: Any, receive: Any
+    ) -> None:
+        guard = MessageGuard(limits)
+        where = f"ws/{limits.kind}"
         pump = asyncio.create_task(client.pump())
-        joined(client)
         try:
+            joined(client)
             while True:
                 message = await socket.receive()
                 if message["type"] == "websocket.disconnect":
                     break
                 data = message.get("bytes") if message.get("bytes") is not None else message.get("text")
-                if data is not None:
-                    receive(data)
+                if data is None:
+                    continue
+                try:
+                    guard.admit(len(data) if isinstance(data, bytes) else len(data.encode()))
+                except SocketOverrun as exc:
+                    bridge.drop(where, f"{exc}: the socket is closed")
+                    await socket.close(code=POLICY_VIOLATION, reason=str(exc))
+                    break
+                except BadPayload as exc:
+                    bridge.drop(where, str(exc))
+                    continue
+                receive(data)
         except WebSocketDisconnect:
             pass
         finally:
+            open_now[limits.kind] -= 1
             left(client)
             pump.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await pump
 
     async def avatar_socket(socket: WebSocket) -> None:
-        await socket.accept()
-        await serve(
-            socket, Client(socket, "avatar", bridge), bridge.avatar_joined, bridge.avatar_left, bridge.from_avatar
-        )
+        if not await opened(socket, AVATAR_LIMITS, bridge.avatar_token):
+            return
+        client = Client(socket, "avatar", bridge)
+        await serve(socket, client, AVATAR_LIMITS, bridge.avatar_joined, bridge.avatar_left, bridge.from_avatar)
 
     async def console_socket(socket: WebSocket) -> None:
-        if not token_ok(socket.query_params.get("token"), bridge.token):
-            await socket.close(code=1008, reason="wrong or missing token")
+        if not await opened(socket, CONSOLE_LIMITS, bridge.token):
             return
-        await socket.accept()
 
         def receive(data: bytes | str) -> None:
             if isinstance(data, bytes):
@@ -134,7 +197,8 @@ def make_app(bridge: Bridge) -> Starlette:
             else:
                 bridge.from_console(data)
 
-        await serve(socket, Client(socket, "console", bridge), bridge.console_joined, bridge.console_left, receive)
+        client = Client(socket, "console", bridge)
+        await serve(socket, client, CONSOLE_LIMITS, bridge.console_joined, bridge.console_left, receive)
 
     async def no_icon(request: Request) -> Response:
         return Response(status_code=204)

@@ -10,7 +10,7 @@ only its own media and done reports. A binary message is media, after 8 bytes of
 (float64 little-endian, ms since the epoch): a JPEG (a camera frame), or ``PCM1``, the index of its
 first sample in the page's stream (uint64 little-endian) and 16 kHz mono 16-bit PCM (the
 microphone, at most ``MAX_PCM`` bytes a message). The sound may come at ``AUDIO_RATE`` samples a
-second at most, in bursts of up to ``AUDIO_BURST`` samples (``AudioBudget``); what comes over is
+second at most, in bursts of up to ``AUDIO_BURST`` samples (a ``TokenBucket``); what comes over is
 dropped and counted, never queued. A text message is JSON: ``{"type": "done", "cue", "part", "ok",
 "error"}``.
 
@@ -22,10 +22,12 @@ R-values by learning each record with the learner's own rules (from the first st
 from __future__ import annotations
 
 import hmac
+import ipaddress
 import math
 import secrets
 import struct
 import time
+import urllib.parse
 from collections.abc import Callable, Iterable
 from typing import Any, Literal
 
@@ -36,6 +38,7 @@ from protocol.catalogue import Catalogue, Motion
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json, encode
 from protocol.messages import (
     MAX_JPEG,
+    MAX_NOTE,
     MAX_PCM,
     MIC_RATE,
     ActionCommand,
@@ -81,6 +84,148 @@ def token_ok(given: str | None, expected: str) -> bool:
     return bool(given) and hmac.compare_digest(str(given).encode(), expected.encode())
 
 
+#: the host names a browser may use for a page served on loopback (browsers resolve ``localhost``
+#: to loopback themselves, so no other site's page can carry it: DNS rebinding needs a name of its own)
+LOCALHOST = "localhost"
+WILDCARD_HOSTS = ("0.0.0.0", "::", "")
+DEFAULT_PORTS = {"http": 80, "https": 443}
+
+
+class ServedAt(msgspec.Struct, frozen=True):
+    """Where the pages are served: ``web.listen``'s host and port, ``web.origins``, the machine's names."""
+
+    host: str
+    port: int
+    origins: tuple[str, ...] = ()  # other addresses the pages are opened at (a TLS proxy's)
+    names: tuple[str, ...] = ()  # the machine's own names (its hostname), for a wildcard listen
+
+
+def _origin_parts(text: str) -> tuple[str, str, int] | None:
+    """``scheme://host[:port]`` as (scheme, host, port), the port its scheme's default if not given."""
+    try:
+        parts = urllib.parse.urlsplit(text)
+        port = parts.port
+    except ValueError:
+        return None
+    if parts.scheme not in DEFAULT_PORTS or not parts.hostname or parts.path or parts.query or parts.username:
+        return None
+    return parts.scheme, parts.hostname.lower(), port or DEFAULT_PORTS[parts.scheme]
+
+
+def _is_ip(host: str) -> bool:
+    try:
+        ipaddress.ip_address(host)
+    except ValueError:
+        return False
+    return True
+
+
+def _loopback(host: str) -> bool:
+    return host == LOCALHOST or (_is_ip(host) and ipaddress.ip_address(host).is_loopback)
+
+
+def origin_refusal(origin: str | None, scheme: str, host_header: str | None, served: ServedAt) -> str | None:
+    """Why a socket whose handshake came with ``origin`` is refused, or None: it is a page of this
+    server's own address. ``scheme`` is the socket's as served (``ws``: the page is ``http``, ``wss``:
+    ``https``), ``host_header`` the handshake's Host.
+
+    The Origin must be ``scheme://host:port`` with this server's port and its listen host (a
+    loopback listen: any loopback address or ``localhost``); listening on every interface, the host
+    the browser asked for (the Host header), which must be an IP address, ``localhost`` or one of the
+    machine's names (any other name may be a stranger's, re-pointed at this machine). ``web.origins``
+    adds addresses as they are (a proxy's). No Origin: None (a browser always sends one; a program
+    can forge any, so the token alone stands between it and the socket)."""
+    if origin is None:
+        return None
+    shown = repr(origin[:100])
+    given = _origin_parts(origin)
+    if given is None:
+        return f"Origin {shown} is not a page's address"
+    if any(_origin_parts(extra) == given for extra in served.origins):
+        return None
+    page_scheme = "https" if scheme == "wss" else "http"
+    host = served.host.lower()
+    wildcard = host in WILDCARD_HOSTS
+    if wildcard:
+        asked = _origin_parts(f"{page_scheme}://{host_header}") if host_header else None
+        names = {LOCALHOST, *(n.lower() for n in served.names)}
+        allowed = asked is not None and asked[1:] == given[1:] and (_is_ip(given[1]) or given[1] in names)
+    else:
+        allowed = given[1] == host or (_loopback(host) and _loopback(given[1]))
+    if given[0] != page_scheme or given[2] != served.port or not allowed:
+        where = f"{page_scheme}://{'<this machine>' if wildcard else served.host}:{served.port}"
+        return f"Origin {shown} is not this server's ({where}): a page of another site"
+    return None
+
+
+class SocketLimits(msgspec.Struct, frozen=True):
+    """One kind of socket's bounds: how many may be open at once, the largest message, and the
+    messages a second (``rate``, in bursts of ``burst``)."""
+
+    kind: str
+    most_open: int
+    max_message: int
+    rate: float
+    burst: float
+
+
+#: the avatar page sends at most 30 frames a second (web.fps), 10 sound chunks and a few done reports;
+#: a burst of 2 s is what a stalled link delivers at once (the page stops queueing at 256 KiB unsent)
+AVATAR_LIMITS = SocketLimits("avatar", most_open=4, max_message=MAX_PAYLOAD, rate=60, burst=120)
+#: a console sends a button's press: a note of MAX_NOTE characters, each escaped in JSON (6 bytes), and the rest
+CONSOLE_LIMITS = SocketLimits("console", most_open=8, max_message=6 * MAX_NOTE + 1024, rate=5, burst=20)
+
+
+class SocketOverrun(BadPayload):
+    """A socket far over its rate: it is closed."""
+
+
+class MessageGuard:
+    """One open socket's message bounds. A message over the rate (``limits.rate`` a second, bursts of
+    ``limits.burst``) or over ``limits.max_message`` is refused (dropped and counted); a socket that
+    goes on at over twice its rate, until its drops outrun the rate by another burst, is closed (the
+    drops come out of a second bucket of the same rate and burst)."""
+
+    def __init__(self, limits: SocketLimits, clock: Callable[[], float] = time.monotonic) -> None:
+        self.limits = limits
+        self.messages = TokenBucket(limits.rate, limits.burst, clock)
+        self.slack = TokenBucket(limits.rate, limits.burst, clock)
+
+    def admit(self, size: int) -> None:
+        """Raises ``BadPayload`` for a message to drop, ``SocketOverrun`` for a socket to close."""
+        limits = self.limits
+        if not self.messages.take():
+            if not self.slack.take():
+                raise SocketOverrun(f"over twice the {limits.kind} socket's {limits.rate:g} messages a second")
+            raise BadPayload(f"over the {limits.kind} socket's {limits.rate:g} messages a second: dropped")
+        if size > limits.max_message:
+            raise BadPayload(
+                f"a message of {size} bytes is over the {limits.kind} socket's {limits.max_message}-byte limit"
+            )
+
+
+def socket_refusal(
+    limits: SocketLimits,
+    token: str | None,
+    expected: str,
+    origin: str | None,
+    scheme: str,
+    host_header: str | None,
+    served: ServedAt,
+    open_now: int,
+) -> tuple[int, str] | None:
+    """Whether a socket's handshake is refused: the HTTP status and the reason (naming no token), or
+    None. First its Origin, then its token, then the count of this kind already open."""
+    refused = origin_refusal(origin, scheme, host_header, served)
+    if refused is not None:
+        return 403, refused
+    if not token_ok(token, expected):
+        return 403, f"the {limits.kind} socket needs its token: a wrong or missing one"
+    if open_now >= limits.most_open:
+        return 503, f"{open_now} {limits.kind} sockets are open already, {limits.most_open} at most"
+    return None
+
+
 class DoneFromPage(msgspec.Struct, frozen=True, tag="done", forbid_unknown_fields=True):
     cue: int
     part: Literal["motion", "voice"]
@@ -88,24 +233,23 @@ class DoneFromPage(msgspec.Struct, frozen=True, tag="done", forbid_unknown_field
     error: str = ""
 
 
-class AudioBudget:
-    """A token bucket of samples: ``rate`` a second, at most ``burst`` at once (it starts full)."""
+class TokenBucket:
+    """``rate`` a second, at most ``burst`` at once (it starts full): the page's sound samples, a
+    socket's messages."""
 
-    def __init__(
-        self, rate: float = AUDIO_RATE, burst: float = AUDIO_BURST, clock: Callable[[], float] = time.monotonic
-    ) -> None:
+    def __init__(self, rate: float, burst: float, clock: Callable[[], float] = time.monotonic) -> None:
         self.rate, self.burst, self.clock = rate, burst, clock
         self.left = burst
         self._at = clock()
 
-    def take(self, samples: int) -> bool:
-        """Whether ``samples`` more fit (then they are taken from the budget)."""
+    def take(self, amount: float = 1) -> bool:
+        """Whether ``amount`` more fit (then it is taken from the bucket)."""
         now = self.clock()
         self.left = min(self.burst, self.left + (now - self._at) * self.rate)
         self._at = now
-        if samples > self.left:
+        if amount > self.left:
             return False
-        self.left -= samples
+        self.left -= amount
         return True
 
 
@@ -119,13 +263,13 @@ class PageGate:
     """Checks what one avatar page sends; ``refused`` counts what it dropped, by reason."""
 
     def __init__(
-        self, robot: str, limit: int = MAX_PAYLOAD, camera: bool = True, budget: AudioBudget | None = None
+        self, robot: str, limit: int = MAX_PAYLOAD, camera: bool = True, budget: TokenBucket | None = None
     ) -> None:
         self.robot = robot
         self.limit = limit
         self.camera = camera  # false: no camera consent, a frame is refused whatever the page does
         self.seq = 0
-        self.budget = budget or AudioBudget()
+        self.budget = budget or TokenBucket(AUDIO_RATE, AUDIO_BURST)
 
     def admit(self, data: bytes | str) -> CameraFrame | MicAudio | AvatarDone:
         """The bus message for one WebSocket message; ``BadPayload`` names why it is refused."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import socket
 import sys
 import threading
 import time
@@ -22,19 +23,27 @@ import zenoh
 from protocol import keys
 from protocol.bus import AliveServices, TypedPublisher, declare_alive, is_loopback
 from protocol.catalogue import load_catalogue
-from protocol.codec import BadPayload, encode_json
+from protocol.codec import MAX_PAYLOAD, BadPayload, encode_json
 from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicAudio, StepRecord
 from services.common.personal_data import marker_warning
 from services.common.config import Config
 from services.common.service import ServiceNode, wait_for_stop
 from services.web.app import Client, dumps, make_app
-from services.web.core import ConsoleView, CueGate, PageGate, control_from_console, new_token, parse_listen
+from services.web.core import (
+    ConsoleView,
+    CueGate,
+    PageGate,
+    ServedAt,
+    control_from_console,
+    new_token,
+    parse_listen,
+)
 
 log = logging.getLogger(__name__)
 
-#: the largest WebSocket message the server reads at all (bigger: the connection is closed); the
-#: gate drops and counts anything over the bus's own limit well below it
-WS_MAX_SIZE = 1 << 20
+#: the largest WebSocket message the server reads at all (bigger: the connection is closed, 1009);
+#: each socket drops and counts anything over its own limit below it (core.AVATAR_LIMITS, CONSOLE_LIMITS)
+WS_MAX_SIZE = 4 * MAX_PAYLOAD
 START_TIMEOUT = 20.0
 
 
@@ -45,6 +54,10 @@ class BusBridge:
         web = config.web
         self.node, self.robot, self.view = node, config.robot, view
         self.token = web.token or new_token()
+        self.avatar_token = web.avatar_token or new_token()
+        host, port = parse_listen(web.listen)
+        hostname = socket.gethostname()
+        self.served = ServedAt(host, port, web.origins, (hostname, f"{hostname}.local"))
         self.voices_dir = Path(web.voices_dir)
         self.page_settings = {
             "fps": web.fps,
@@ -156,14 +169,17 @@ class BusBridge:
         self._soon(self._push_avatars, encode_json(admitted).decode())
 
 
-def console_line(address: str, token: str, configured: bool, terminal: bool | None = None) -> str:
-    """The console's address as the service prints it. The whole address (its token too) only to a
-    terminal: under ``manami up`` and systemd its output is a log file or the journal, which keeps no
-    secret (``manami up`` prints the whole address on its own terminal)."""
+def address_line(
+    page: str, address: str, token: str, field: str, configured: bool, terminal: bool | None = None
+) -> str:
+    """A page's address as the service prints it (``page``: the avatar, the console; ``field``: the
+    config field of its token). The whole address (its token too) only to a terminal: under ``manami
+    up`` and systemd its output is a log file or the journal, which keeps no secret (``manami up``
+    prints the whole addresses on its own terminal)."""
     if sys.stdout.isatty() if terminal is None else terminal:
-        return f"console: {address}?token={token}"
-    where = "web.token" if configured else "a new token, shown on a terminal only: set web.token to know it"
-    return f"console: {address}?token=... (the token is not logged: {where})"
+        return f"{page}: {address}?token={token}"
+    where = field if configured else f"a new token, shown on a terminal only: set {field} to know it"
+    return f"{page}: {address}?token=... (the token is not logged: {where})"
 
 
 def main(config: Config, stop: threading.Event) -> int:
@@ -172,7 +188,7 @@ def main(config: Config, stop: threading.Event) -> int:
     host, port = parse_listen(config.web.listen)
     if not is_loopback(f"tcp/{host}:{port}") and host not in ("localhost",):
         log.warning(
-            "web: listening on %s: the pages can be reached from other machines (the console still needs its token)",
+            "web: listening on %s: the pages can be reached from other machines (each still needs its token)",
             config.web.listen,
         )
     catalogue = load_catalogue(config.catalogue)
@@ -206,8 +222,15 @@ def main(config: Config, stop: threading.Event) -> int:
         if not server.started:
             server.should_exit = True
             raise RuntimeError(f"web: cannot serve on {config.web.listen} (in use? see the log above)")
-        print(f"avatar: http://{host}:{port}/", flush=True)
-        print(console_line(f"http://{host}:{port}/console", bridge.token, bool(config.web.token)), flush=True)
+        web = config.web
+        avatar = address_line(
+            "avatar", f"http://{host}:{port}/", bridge.avatar_token, "web.avatar_token", bool(web.avatar_token)
+        )
+        print(avatar, flush=True)
+        print(
+            address_line("console", f"http://{host}:{port}/console", bridge.token, "web.token", bool(web.token)),
+            flush=True,
+        )
         node.announce()
         wait_for_stop(stop)
         server.should_exit = True

@@ -9,11 +9,16 @@ import msgspec
 
 
 class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """The avatar page and the console. ``listen`` is loopback unless told otherwise; ``token`` ""
-    makes a new random one at each start (printed, like Jupyter's)."""
+    """The avatar page and the console. ``listen`` is loopback unless told otherwise; ``token`` (the
+    console's) and ``avatar_token`` (the avatar page's) "" make a new random one at each start
+    (printed, like Jupyter's)."""
 
     listen: str = "127.0.0.1:8080"
     token: str = ""
+    avatar_token: str = ""
+    #: addresses other than ``listen`` that the pages are opened at, as a browser's Origin names them
+    #: (``https://robot.example.org``: a TLS proxy in front); the sockets refuse every other site's page
+    origins: tuple[Annotated[str, msgspec.Meta(pattern=r"^https?://[^/?#@]+$")], ...] = ()
     voices_dir: str = "voices"  # the voice files the avatar page plays (voice.options.voices_dir)
     fps: Annotated[float, msgspec.Meta(gt=0, le=30)] = 5.0  # camera frames a second from the page
     frame_width: Annotated[int, msgspec.Meta(ge=80, le=640)] = 320

@@ -179,8 +179,8 @@ def test_on_a_real_bus_a_strangers_actions_and_cues_make_the_robot_say_and_do_on
     robot: TestRobot,
 ) -> None:
     port = free_port()
-    robot.start("web", web__listen=f"127.0.0.1:{port}", web__token="s3cret")
-    page = AvatarPage(f"ws://127.0.0.1:{port}/ws/avatar")
+    robot.start("web", web__listen=f"127.0.0.1:{port}", web__token="s3cret", web__avatar_token="av4tar")
+    page = AvatarPage(f"ws://127.0.0.1:{port}/ws/avatar?token=av4tar")
     dones: list[ActuatorDone] = []
     session = open_session(BusSettings(connect=(robot.endpoint,)))
     try:

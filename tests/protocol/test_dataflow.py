@@ -312,7 +312,11 @@ def test_a_real_session_uses_exactly_the_keys_of_the_table(robot: TestRobot) -> 
             robot.start(
                 s.name,
                 wait=False,
-                **({"web__listen": f"127.0.0.1:{port}", "web__token": "t0ken"} if s.name == "web" else {}),
+                **(
+                    {"web__listen": f"127.0.0.1:{port}", "web__token": "t0ken", "web__avatar_token": "av4tar"}
+                    if s.name == "web"
+                    else {}
+                ),
             )
             for s in running
             if s.name != "learner"
@@ -320,7 +324,7 @@ def test_a_real_session_uses_exactly_the_keys_of_the_table(robot: TestRobot) -> 
         for process in started:
             robot.wait_up(process, timeout=60)
         with (
-            connect(f"ws://127.0.0.1:{port}/ws/avatar") as avatar,
+            connect(f"ws://127.0.0.1:{port}/ws/avatar?token=av4tar") as avatar,
             connect(f"ws://127.0.0.1:{port}/ws/console?token=t0ken") as console,
         ):
             robot.start("learner", learner__quiet=True, learner__step_interval=0.05)

@@ -26,7 +26,7 @@ pytestmark = pytest.mark.process
 
 TOKEN = "t" * 32
 #: the browser body's services, as manami up starts them
-SERVICES, BODY = browser_body(list(load_config(environ={}).up.services), TOKEN)
+SERVICES, BODY = browser_body(list(load_config(environ={}).up.services), TOKEN, "a" * 32)
 #: each service with a signal, in turn
 STOPS = [(service, (signal.SIGINT, signal.SIGTERM)[i % 2]) for i, service in enumerate(SERVICES)]
 #: the bound of a clean stop

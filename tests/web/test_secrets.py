@@ -1,6 +1,6 @@
-"""No secret leaks: the console's token reaches the web service alone, through its environment, never
-a command line (``ps`` shows every process's to every user); the logs print the console's address
-without it; reports show the config with its secrets redacted.
+"""No secret leaks: the console's token and the avatar page's reach the web service alone, through its
+environment, never a command line (``ps`` shows every process's to every user); the logs print the
+pages' addresses without them; reports show the config with its secrets redacted.
 
 In process: ``service_command`` (what ``manami up`` and the test fixtures start a service with),
 ``redacted``, the web service's console line. Then a real ``manami up --body browser``: the
@@ -18,19 +18,23 @@ import pytest
 from services.common.config import REDACTED, SECRET_FIELDS, load_config, parse_value, redacted
 from services.testing import wait_until
 from services.up.processes import service_argv, service_command
-from services.web.service import console_line
+from services.web.service import address_line
 
 TOKEN = "5c0f" * 8
+AVATAR_TOKEN = "a7a7" * 8
 
 
 @pytest.mark.parametrize("service", ["web", "learner", "router", "audio"])
 def test_a_secret_goes_to_its_own_services_environment_only_and_never_on_a_command_line(service: str) -> None:
-    argv, env = service_command(service, "c.toml", {"web.token": TOKEN, "robot": "r1", "web.listen": "127.0.0.1:9"})
-    assert TOKEN not in " ".join(argv)
+    overrides = {"web.token": TOKEN, "robot": "r1", "web.avatar_token": AVATAR_TOKEN, "web.listen": "127.0.0.1:9"}
+    argv, env = service_command(service, "c.toml", overrides)
+    assert TOKEN not in " ".join(argv) and AVATAR_TOKEN not in " ".join(argv)
     assert argv[-4:] == ["--set", 'robot="r1"', "--set", 'web.listen="127.0.0.1:9"']
-    assert env == ({"MANAMI__WEB__TOKEN": f'"{TOKEN}"'} if service == "web" else {})
-    if env:  # the service reads it back as the config's token (a TOML string, so digits stay text)
-        assert load_config(environ=env).web.token == TOKEN
+    secrets = {"MANAMI__WEB__TOKEN": f'"{TOKEN}"', "MANAMI__WEB__AVATAR_TOKEN": f'"{AVATAR_TOKEN}"'}
+    assert env == (secrets if service == "web" else {})
+    if env:  # the service reads them back as the config's tokens (TOML strings, so digits stay text)
+        web = load_config(environ=env).web
+        assert (web.token, web.avatar_token) == (TOKEN, AVATAR_TOKEN)
     assert parse_value(service_command("web", None, {"web.token": "12345"})[1]["MANAMI__WEB__TOKEN"]) == "12345"
 
 
@@ -40,28 +44,40 @@ def test_a_secret_on_a_command_line_is_refused() -> None:
 
 
 def test_the_config_in_a_report_has_its_secrets_redacted() -> None:
-    assert SECRET_FIELDS == ("web.token",)
-    shown = redacted(load_config(environ={"MANAMI__WEB__TOKEN": TOKEN}, overrides={"robot": "r7"}))
-    assert shown["web"]["token"] == REDACTED and shown["robot"] == "r7" and TOKEN not in json.dumps(shown)
+    assert SECRET_FIELDS == ("web.token", "web.avatar_token")
+    environ = {"MANAMI__WEB__TOKEN": TOKEN, "MANAMI__WEB__AVATAR_TOKEN": AVATAR_TOKEN}
+    shown = redacted(load_config(environ=environ, overrides={"robot": "r7"}))
+    assert shown["web"]["token"] == shown["web"]["avatar_token"] == REDACTED and shown["robot"] == "r7"
+    assert TOKEN not in json.dumps(shown) and AVATAR_TOKEN not in json.dumps(shown)
     plain = load_config(environ={})
     assert redacted(plain) == msgspec.to_builtins(plain)  # no token set: nothing to hide, shown as it is
 
 
 @pytest.mark.parametrize(
+    ("page", "address", "field"),
+    [
+        ("console", "http://127.0.0.1:8080/console", "web.token"),
+        ("avatar", "http://127.0.0.1:8080/", "web.avatar_token"),
+    ],
+)
+@pytest.mark.parametrize(
     ("terminal", "configured", "line"),
     [
-        (True, False, f"console: http://127.0.0.1:8080/console?token={TOKEN}"),
-        (False, True, "console: http://127.0.0.1:8080/console?token=... (the token is not logged: web.token)"),
+        (True, False, "{page}: {address}?token=" + TOKEN),
+        (False, True, "{page}: {address}?token=... (the token is not logged: {field})"),
         (
             False,
             False,
-            "console: http://127.0.0.1:8080/console?token=... (the token is not logged: a new token, shown on a"
-            " terminal only: set web.token to know it)",
+            "{page}: {address}?token=... (the token is not logged: a new token, shown on a terminal only: set"
+            " {field} to know it)",
         ),
     ],
 )
-def test_the_web_service_prints_the_consoles_token_to_a_terminal_only(terminal, configured, line) -> None:
-    assert console_line("http://127.0.0.1:8080/console", TOKEN, configured, terminal) == line
+def test_the_web_service_prints_each_pages_token_to_a_terminal_only(
+    page, address, field, terminal, configured, line
+) -> None:
+    shown = line.format(page=page, address=address, field=field)
+    assert address_line(page, address, TOKEN, field, configured, terminal) == shown
 
 
 def children(pid: int) -> list[int]:
@@ -80,8 +96,8 @@ def proc_text(pid: int, name: str) -> str:
 @pytest.mark.slow
 def test_manami_up_puts_the_token_on_no_command_line_and_in_no_log_or_summary(body_factory) -> None:
     body = body_factory()
-    token = body.console.split("?token=", 1)[1]
-    assert len(token) == 32
+    token, avatar_token = body.console.split("?token=", 1)[1], body.avatar.split("?token=", 1)[1]
+    assert len(token) == len(avatar_token) == 32 and token != avatar_token
     services = ("router", "audio", "range", "vision", "motion", "voice", "web", "learner")
 
     def running() -> dict[str, int] | None:
@@ -90,22 +106,26 @@ def test_manami_up_puts_the_token_on_no_command_line_and_in_no_log_or_summary(bo
         return found if sorted(found) == sorted(services) and up else None
 
     pids = wait_until(running, 60, "the 8 services of manami up to be up")
-    for name, pid in pids.items():
-        assert token not in proc_text(pid, "cmdline"), name
-        environ = proc_text(pid, "environ")
-        assert (token in environ) is (name == "web"), name  # the web service's alone, MANAMI__WEB__TOKEN
-    assert token not in proc_text(body.process.pid, "cmdline")
-    assert f'MANAMI__WEB__TOKEN="{token}"' in proc_text(pids["web"], "environ")
+    for secret in (token, avatar_token):
+        for name, pid in pids.items():
+            assert secret not in proc_text(pid, "cmdline"), name
+            environ = proc_text(pid, "environ")
+            assert (secret in environ) is (name == "web"), name  # the web service's alone
+        assert secret not in proc_text(body.process.pid, "cmdline")
+    web_environ = proc_text(pids["web"], "environ")
+    assert f'MANAMI__WEB__TOKEN="{token}"' in web_environ
+    assert f'MANAMI__WEB__AVATAR_TOKEN="{avatar_token}"' in web_environ
     web_log = body.log("web")
-    assert (
-        f"console: http://127.0.0.1:{body.web_port}/console?token=... (the token is not logged: web.token)" in web_log
-    )
+    base = f"http://127.0.0.1:{body.web_port}"
+    assert f"avatar: {base}/?token=... (the token is not logged: web.avatar_token)" in web_log
+    assert f"console: {base}/console?token=... (the token is not logged: web.token)" in web_log
     assert body.stop() == 0
-    # manami up told its own terminal the whole address, once; no file it leaves holds the token
+    # manami up told its own terminal each whole address, once; no file it leaves holds a token
     assert [line for line in body.lines if token in line] == [f"console: {body.console}"]
+    assert [line for line in body.lines if avatar_token in line] == [f"avatar: {body.avatar}"]
     files = [p for p in body.data.rglob("*") if p.is_file()]
     assert any(p.name == "session-summary.json" for p in files) and any(p.name == "web.log" for p in files)
-    assert [p for p in files if token.encode() in p.read_bytes()] == []
+    assert [p for p in files if token.encode() in p.read_bytes() or avatar_token.encode() in p.read_bytes()] == []
 
 
 def test_a_secret_given_with_set_is_taken_with_a_warning_naming_the_safer_ways(capsys) -> None:

@@ -26,7 +26,15 @@ from services.learner.step import settle_step
 from services.range.backends.browser import pinhole_distance_cm
 from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
-from services.web.core import AudioBudget, ConsoleView, PageGate, control_from_console, token_ok
+from services.web.core import (
+    AUDIO_BURST,
+    AUDIO_RATE,
+    ConsoleView,
+    PageGate,
+    TokenBucket,
+    control_from_console,
+    token_ok,
+)
 
 from services.web.feed import SOUND_KEPT
 
@@ -128,7 +136,7 @@ class Clock:
 
 def test_the_pages_sound_is_bounded_to_its_rate_and_the_rest_dropped() -> None:
     clock = Clock()
-    budget = AudioBudget(rate=17600, burst=16000, clock=clock)
+    budget = TokenBucket(rate=17600, burst=16000, clock=clock)
     assert budget.take(16000) and not budget.take(1)  # a full second at once, then nothing more
     clock.now = 0.5  # half a second: 8800 samples back
     assert budget.take(8800) and not budget.take(1)
@@ -136,7 +144,7 @@ def test_the_pages_sound_is_bounded_to_its_rate_and_the_rest_dropped() -> None:
     assert budget.take(16000) and not budget.take(1)
     # through the gate: ten 0.1 s chunks at once pass, the eleventh is refused, 0.1 s later one passes again
     clock.now = 0.0
-    gate = PageGate("r1", budget=AudioBudget(clock=clock))
+    gate = PageGate("r1", budget=TokenBucket(AUDIO_RATE, AUDIO_BURST, clock=clock))
     assert all(gate.admit(sound(start=1600 * n)) for n in range(10))
     with pytest.raises(BadPayload, match=r"over the page's budget \(17600 samples a second, bursts of 16000\)"):
         gate.admit(sound(start=16000))
@@ -202,32 +210,77 @@ def test_the_pinhole_estimate_by_hand(face, frame_width, fov, expected) -> None:
 
 @pytest.mark.slow
 @pytest.mark.process
-def test_the_web_service_drops_and_counts_oversized_and_malformed_socket_messages(robot: TestRobot) -> None:
-    from websockets.exceptions import InvalidStatus
+def test_the_web_service_refuses_strangers_sockets_and_drops_and_counts_bad_messages(robot: TestRobot) -> None:
+    """One web service, a websockets client (no browser): the sockets' refusals (a wrong or missing
+    token, a foreign Origin with the right token, one socket too many: 403s and a 503 with their
+    reasons), a flood closed with 1008, and what is dropped and counted, by key."""
+    import contextlib
+    import urllib.error
+    import urllib.request
+
+    from websockets.exceptions import ConnectionClosed, InvalidStatus
     from websockets.sync.client import connect
 
     port = free_port()
-    robot.start("web", web__listen=f"127.0.0.1:{port}", web__token="s3cret")
-    with connect(f"ws://127.0.0.1:{port}/ws/avatar", max_size=None) as socket:
+    robot.start("web", web__listen=f"127.0.0.1:{port}", web__token="s3cret", web__avatar_token="av4tar")
+    base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
+
+    def refused(url: str, origin: str | None = None) -> tuple[int, str]:
+        with pytest.raises(InvalidStatus) as caught:
+            connect(url, origin=origin).close()  # type: ignore[arg-type]
+        return caught.value.response.status_code, caught.value.response.body.decode()
+
+    for page in ("/", "/page.json", "/?token=s3cret"):  # the console's token is not the avatar page's
+        with pytest.raises(urllib.error.HTTPError) as page_refused:
+            urllib.request.urlopen(base + page, timeout=10)
+        assert page_refused.value.code == 403 and b"needs its own token" in page_refused.value.read()
+    assert json.loads(urllib.request.urlopen(f"{base}/page.json?token=av4tar", timeout=10).read())["robot"] == robot.id
+    assert refused(f"{ws}/ws/avatar") == (403, "the avatar socket needs its token: a wrong or missing one")
+    foreign = (
+        403,
+        f"Origin 'http://evil.example:{port}' is not this server's ({base}): a page of another site",
+    )
+    assert refused(f"{ws}/ws/avatar?token=av4tar", origin=f"http://evil.example:{port}") == foreign
+    assert refused(f"{ws}/ws/console?token=s3cret", origin=f"http://evil.example:{port}") == foreign
+    assert refused(f"{ws}/ws/console?token=wrong")[0] == 403
+    with connect(f"{ws}/ws/avatar?token=av4tar", max_size=None) as socket:  # a program, no Origin: the token
         socket.send(frame(jpeg=b"\xff\xd8" + bytes(100_000)))  # over the bus's limit
         socket.send("{not json")
         socket.send('{"type": "level", "rms": 0.5}')  # a page sends its sound, not levels
         socket.send(sound())  # the good messages
         socket.send(frame())
-    with pytest.raises(InvalidStatus):
-        connect(f"ws://127.0.0.1:{port}/ws/console?token=wrong").close()
-    with connect(f"ws://127.0.0.1:{port}/ws/console?token=s3cret") as console:
+    with connect(f"{ws}/ws/console?token=s3cret", origin=base) as console:  # a page of this server's own
         state = json.loads(console.recv(timeout=10))
         assert state["step"] is None and state["alive"]["avatar"] is False
         console.send(b"\x00binary")
         console.send('{"command": "dance"}')
+    with contextlib.ExitStack() as pages:  # four pages open (localhost is this loopback server's name too)
+        for _ in range(4):
+            pages.enter_context(connect(f"{ws}/ws/avatar?token=av4tar", origin=f"http://localhost:{port}"))
+        assert refused(f"{ws}/ws/avatar?token=av4tar") == (503, "4 avatar sockets are open already, 4 at most")
 
     def status() -> ServiceStatus:
         return decode_json(robot.manami("status", "web", "--json").stdout, ServiceStatus)
 
-    counted = wait_until(lambda: (s := status()).dropped.get("ws/console") == 2 and s, 20, "the drops to be counted")
+    def all_counted() -> ServiceStatus | None:
+        s = status()
+        return s if s.dropped.get("ws/console") == 2 and s.dropped.get("ws/avatar/refused") == 3 else None
+
+    counted = wait_until(all_counted, 20, "the drops to be counted")
     assert counted.dropped["ws/avatar"] == 3 and counted.received["ws/avatar"] == 2
+    assert counted.dropped["ws/console/refused"] == 2
     assert msgspec.to_builtins(counted)["service"] == "web"
+    # a flood: 120 at once, 60 a second, then closed once its drops outrun the rate by another 120
+    with connect(f"{ws}/ws/avatar?token=av4tar") as flood:
+        with pytest.raises(ConnectionClosed) as closed:
+            for _ in range(2000):
+                flood.send("{}")
+            flood.recv(timeout=10)
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+    assert closed.value.rcvd.reason == "over twice the avatar socket's 60 messages a second"
+    web_log = (robot.logs / "web.log").read_text()
+    assert "ws/avatar/refused: a socket from 127.0.0.1: the avatar socket needs its token" in web_log
+    assert "av4tar" not in web_log and "s3cret" not in web_log
 
 
 @pytest.mark.slow

@@ -1,6 +1,8 @@
 // The avatar page: draws manami, performs the cues the web service sends (arm poses, a voice line),
 // and streams the camera (JPEG frames) and the microphone (16 kHz PCM, 0.1 s a message) back to it.
 "use strict";
+// the page's own token, from its address (/?token=...): the socket and the page's settings need it
+const token = new URLSearchParams(location.search).get("token") || "";
 const statusLine = document.getElementById("status");
 const bubble = document.getElementById("bubble");
 const canvas = document.getElementById("avatar");
@@ -126,7 +128,7 @@ function send(data) {
 
 function connect() {
   const scheme = location.protocol === "https:" ? "wss://" : "ws://";
-  const socket = new WebSocket(scheme + location.host + "/ws/avatar");
+  const socket = new WebSocket(`${scheme}${location.host}/ws/avatar?token=${encodeURIComponent(token)}`);
   socket.binaryType = "arraybuffer";
   socket.onopen = () => {
     page.socket = socket;
@@ -196,7 +198,7 @@ async function sendSound() {
 }
 
 async function begin() {
-  page.settings = await (await fetch("/page.json")).json();
+  page.settings = await (await fetch(`/page.json?token=${encodeURIComponent(token)}`)).json();
   const camera = page.settings.camera !== false;  // false: no consent to the camera, only the microphone
   try {
     page.stream = await navigator.mediaDevices.getUserMedia({
