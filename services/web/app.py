@@ -1,5 +1,7 @@
 """The ASGI app: Starlette routes for the two pages, their assets, the voice files and two
-WebSockets, over a ``Bridge`` to the bus (services.web.service) that it only calls."""
+WebSockets, over a ``Bridge`` to the bus (services.web.service) that it only calls. Each page needs
+its own token; each socket is opened, bounded and closed by the rules of services.web.core
+(``socket_refusal``, ``MessageGuard``)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,10 @@
-"""The web service's decisions, with no bus and no server: what a page may send, and what the
-console shows.
+"""The web service's decisions, with no bus and no server: who may open a socket, what a page may
+send, and what the console shows.
+
+``socket_refusal`` decides a socket's handshake: its Origin must be a page of this server's own
+address (``origin_refusal``, ``ServedAt``), its token the page's own, and fewer than its kind's
+``SocketLimits.most_open`` already open. ``MessageGuard`` bounds each open socket's messages (size,
+a ``TokenBucket`` of messages a second; far over the rate, the socket is closed).
 
 ``CueGate`` lets through to the page only cues of the robot's own catalogue (a voice cue is sent
 that catalogue's words, a motion cue must be an arm motion's choreography).
