@@ -11,10 +11,12 @@ from typing import Annotated
 
 import msgspec
 
-try:  # CPython's own SHA-256: hashlib would map OpenSSL's libcrypto (3.4 MiB of RSS) into every service
-    from _sha256 import sha256
+# CPython's own SHA-256: hashlib would map OpenSSL's libcrypto (3.4 MiB of RSS) into every service.
+# The one place that picks it: services/common/model_files.py hashes model files with this one too.
+try:
+    from _sha256 import sha256 as sha256
 except ImportError:  # another Python
-    from hashlib import sha256
+    from hashlib import sha256 as sha256
 
 from deploy import packaged
 from protocol.errors import Permanent

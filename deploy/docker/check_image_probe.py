@@ -178,10 +178,10 @@ def check_deepface(home: str, photo: str, stand_in: bool) -> str:
     from services.common.model_files import file_sha256
     from services.vision.backends import deepface_model
 
-    model = deepface_model.DeepFaceEmotionModel(deepface_home=home)
+    pin = deepface_model.WEIGHTS
     if stand_in:  # weights of the real model's shape, not the real file: their own digest stands in for the pin
-        pinned = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(model.weights))
-        deepface_model.WEIGHTS = pinned
+        pin = dataclasses.replace(pin, sha256=file_sha256(deepface_model.weights_path(home)))
+    model = deepface_model.DeepFaceEmotionModel(deepface_home=home, pin=pin)
     started = time.monotonic()
     model.load()
     loaded = time.monotonic()

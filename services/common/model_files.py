@@ -13,11 +13,7 @@ import importlib.resources
 from dataclasses import dataclass
 from pathlib import Path
 
-try:  # CPython's own SHA-256: hashlib would map OpenSSL's libcrypto into every service (protocol/catalogue.py)
-    from _sha256 import sha256
-except ImportError:  # pragma: no cover - another interpreter
-    from hashlib import sha256
-
+from protocol.catalogue import sha256  # CPython's own, not OpenSSL's: the one place that picks it
 from protocol.errors import Permanent
 
 CHUNK = 1 << 20

@@ -9,7 +9,7 @@ import sys
 import urllib.request
 from pathlib import Path
 
-from services.common.model_files import ModelMissing, file_sha256
+from services.common.model_files import ModelFile, ModelMissing, file_sha256
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import WEIGHTS_FILE, weights_path
 
@@ -54,11 +54,11 @@ def _default_urls() -> list[str]:
     return [WEIGHTS_URL] if isinstance(WEIGHTS_URL, str) else list(WEIGHTS_URL)
 
 
-def fetch_weights(home: str | None, urls: list[str] | None = None) -> int:
+def fetch_weights(home: str | None, urls: list[str] | None = None, pin: ModelFile = deepface_model.WEIGHTS) -> int:
     target = weights_path(home)
     if target.is_file():
         try:
-            deepface_model.WEIGHTS.verified(target)
+            pin.verified(target)
         except ModelMissing as altered:
             print(altered, file=sys.stderr)
             return 1
@@ -67,7 +67,7 @@ def fetch_weights(home: str | None, urls: list[str] | None = None) -> int:
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(target.name + ".part")  # never at the model's path until its hash is right
     failures = []
-    pinned = deepface_model.WEIGHTS.sha256
+    pinned = pin.sha256
     for url in urls or _default_urls():
         try:
             _download(url, partial)
@@ -93,16 +93,15 @@ def fetch_weights(home: str | None, urls: list[str] | None = None) -> int:
     session = onnxruntime.InferenceSession(str(target), providers=["CPUExecutionProvider"])
     shape = session.get_inputs()[0].shape
     print(
-        f"vision: {target} is ready ({deepface_model.WEIGHTS.describe()}, input {shape}); "
-        "copy it to the same place on the robot if needed"
+        f"vision: {target} is ready ({pin.describe()}, input {shape}); copy it to the same place on the robot if needed"
     )
     return 0
 
 
-def check(home: str | None) -> int:
+def check(home: str | None, pin: ModelFile = deepface_model.WEIGHTS) -> int:
     from services.vision.backends.models import choose_model
 
-    model, reason = choose_model("auto", deepface_home=home)
+    model, reason = choose_model("auto", deepface_home=home, deepface_pin=pin)
     print(f'vision: model "auto" uses the {model.describe()}\nvision: {reason}')
     return 0
 

@@ -6,7 +6,8 @@ cannot be downloaded here, so the DeepFace tests run DeepFace and ONNX Runtime o
 file with the real model's layers and shapes and random weights, biased to answer "surprise":
 they prove the wiring (weights check, loading, warming, detection, label mapping), not accuracy.
 The stand-in is not the pinned file: the tests that load it pin its own SHA-256 in the real
-one's place (``standin_pinned``); the others show that an unpinned file is refused.
+one's place (``standin_pin``, given as the models' and commands' ``pin``); the others show that an
+unpinned file is refused.
 """
 
 import dataclasses
@@ -52,12 +53,10 @@ def deepface_standin_home(tmp_path_factory):
     return home
 
 
-@pytest.fixture
-def standin_pinned(monkeypatch, deepface_standin_home):
-    """The stand-in's own SHA-256 pinned in place of the real weights' (only for this test)."""
-    standin = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(weights_path(deepface_standin_home)))
-    monkeypatch.setattr(deepface_model, "WEIGHTS", standin)
-    return deepface_standin_home
+@pytest.fixture(scope="module")
+def standin_pin(deepface_standin_home):
+    """The stand-in's own SHA-256 as the pin, given in place of the real weights' (``WEIGHTS``)."""
+    return dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(weights_path(deepface_standin_home)))
 
 
 @pytest.fixture
@@ -159,9 +158,9 @@ def test_deepface_without_weights_says_what_to_do(isolated_deepface_env, tmp_pat
     assert 'model = "light"' in str(error.value)
 
 
-def test_deepface_wiring_with_standin_weights(isolated_deepface_env, standin_pinned, photos):
+def test_deepface_wiring_with_standin_weights(isolated_deepface_env, deepface_standin_home, standin_pin, photos):
     """Wiring, not accuracy: the stand-in answers "surprise" for every face it is given."""
-    model = DeepFaceEmotionModel(deepface_home=str(standin_pinned))
+    model = DeepFaceEmotionModel(deepface_home=str(deepface_standin_home), pin=standin_pin)
     model.load()
     assert model.analyze(cv2.imread(str(photos / "1_face.png"))) is Emotion.SURPRISE
     assert model.analyze(cv2.imread(str(photos / "2_no_face.png"))) is Emotion.NO_FACE
@@ -190,11 +189,10 @@ def test_deepface_weights_that_are_not_the_pinned_file_are_refused_in_one_line(
     assert "is not the pinned model" in reason
 
 
-def test_auto_picks_deepface_when_its_weights_are_there(isolated_deepface_env, standin_pinned, photos):
-    with ImageFileEmotionSensor(path=str(photos), deepface_home=str(standin_pinned)) as sensor:
-        assert sensor.model.name == "deepface"
-        assert str(weights_path(standin_pinned)) in sensor.model_reason
-        assert sensor.emotion(1, timeout=30.0) is Emotion.SURPRISE
+def test_auto_picks_deepface_when_its_weights_are_there(isolated_deepface_env, deepface_standin_home, standin_pin):
+    model, reason = choose_model("auto", deepface_home=str(deepface_standin_home), deepface_pin=standin_pin)
+    assert model.name == "deepface" and model.pin is standin_pin
+    assert reason == f"auto: DeepFace's weights are at {weights_path(deepface_standin_home)}"
 
 
 def test_auto_falls_back_to_the_light_model_and_says_why(isolated_deepface_env, tmp_path):
@@ -223,28 +221,30 @@ def test_bad_options_are_named(tmp_path, make, option):
         make(tmp_path)
 
 
-def test_manami_vision_check_says_which_model_and_why(isolated_deepface_env, standin_pinned, tmp_path, capsys):
+def test_manami_vision_check_says_which_model_and_why(
+    isolated_deepface_env, deepface_standin_home, standin_pin, tmp_path, capsys
+):
     from services.cli import main
+    from services.vision.command import check
 
-    assert main(["vision", "check", "--home", str(standin_pinned)]) == 0
+    assert check(str(deepface_standin_home), pin=standin_pin) == 0
     out = capsys.readouterr().out
-    assert "uses the DeepFace" in out and str(weights_path(standin_pinned)) in out
+    assert "uses the DeepFace" in out and str(weights_path(deepface_standin_home)) in out
     assert main(["vision", "check", "--home", str(tmp_path / "empty")]) == 0
     out = capsys.readouterr().out
     assert "uses the light model" in out and "manami vision fetch-weights" in out
 
 
 def test_fetch_weights_leaves_a_file_that_is_there_and_checks_it(
-    isolated_deepface_env, deepface_standin_home, monkeypatch, capsys
+    isolated_deepface_env, deepface_standin_home, standin_pin, capsys
 ):
     from services.cli import main
+    from services.vision.command import fetch_weights
 
     before = weights_path(deepface_standin_home).read_bytes()
     assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 1
     assert "is not the pinned model" in capsys.readouterr().err
-    pinned = dataclasses.replace(deepface_model.WEIGHTS, sha256=file_sha256(weights_path(deepface_standin_home)))
-    monkeypatch.setattr(deepface_model, "WEIGHTS", pinned)
-    assert main(["vision", "fetch-weights", "--home", str(deepface_standin_home)]) == 0
+    assert fetch_weights(str(deepface_standin_home), pin=standin_pin) == 0
     assert "is there already and is the pinned file" in capsys.readouterr().out
     assert weights_path(deepface_standin_home).read_bytes() == before
 
@@ -268,14 +268,14 @@ def test_fetch_weights_refuses_a_download_that_is_not_the_pinned_file(
 
 
 def test_fetch_weights_tries_each_source_and_installs_the_pinned_file(
-    isolated_deepface_env, standin_pinned, tmp_path, capsys
+    isolated_deepface_env, deepface_standin_home, standin_pin, tmp_path, capsys
 ):
-    from services.cli import main
+    from services.vision.command import fetch_weights
 
-    source = weights_path(standin_pinned)
+    source = weights_path(deepface_standin_home)
     home = tmp_path / "robot"
     missing = (tmp_path / "no_such_file.onnx").as_uri()
-    assert main(["vision", "fetch-weights", "--home", str(home), "--url", missing, "--url", source.as_uri()]) == 0
+    assert fetch_weights(str(home), [missing, source.as_uri()], pin=standin_pin) == 0
     assert f"{weights_path(home)} is ready" in capsys.readouterr().out
     assert weights_path(home).read_bytes() == source.read_bytes()
     assert [p.name for p in weights_path(home).parent.iterdir()] == ["facial_expression_model_weights.onnx"]

@@ -78,24 +78,26 @@ class DeepFaceEmotionModel:
 
     Options: ``detector`` (DeepFace's face detector: "opencv", the default and the fastest on a Pi;
     also "retinaface", "yunet", "centerface", "skip"), ``deepface_home`` (default ``$DEEPFACE_HOME``
-    or the user's home).
+    or the user's home). ``pin``: the weights' pinned digest (``WEIGHTS``; a check with stand-in
+    weights pins their own).
     """
 
     name = "deepface"
 
-    def __init__(self, detector: str = "opencv", deepface_home: str | None = None) -> None:
+    def __init__(self, detector: str = "opencv", deepface_home: str | None = None, pin: ModelFile = WEIGHTS) -> None:
         self.detector = one_of("vision (deepface)", "detector", detector, DETECTORS)
+        self.pin = pin
         self.home = resolve_deepface_home(deepface_home)
         self.weights = weights_path(self.home)
         self._deepface: Any = None
 
     def describe(self) -> str:
-        return f"DeepFace (emotion model {self.weights}, {WEIGHTS.describe()}, detector {self.detector}, ONNX Runtime)"
+        return f"DeepFace (emotion model {self.weights}, {self.pin.describe()}, detector {self.detector}, ONNX Runtime)"
 
     def check_weights(self) -> None:
         if not self.weights.is_file():
             raise ModelMissing(missing_weights_message(self.weights))
-        WEIGHTS.verified(self.weights)
+        self.pin.verified(self.weights)
 
     def load(self) -> None:
         """Check the weights, build the model and run one whole analysis, so no step pays for it."""

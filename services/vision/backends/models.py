@@ -20,7 +20,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from protocol.messages import Emotion
-from services.common.model_files import ModelMissing
+from services.common.model_files import ModelFile, ModelMissing
 from services.common.options import at_least, one_of, whole
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
@@ -65,11 +65,12 @@ def choose_model(
     light_model_path: str | None = None,
     threads: int = 1,
     face_detector: str = "yunet",
+    deepface_pin: ModelFile = deepface_model.WEIGHTS,
 ) -> tuple[EmotionModel, str]:
-    """The model and a sentence saying why it was chosen."""
+    """The model and a sentence saying why it was chosen (``deepface_pin``: DeepFace's weights' pin)."""
     one_of("vision", "model", model, MODEL_CHOICES)
     if model == "deepface":
-        return DeepFaceEmotionModel(detector, deepface_home), 'model = "deepface" in the config'
+        return DeepFaceEmotionModel(detector, deepface_home, deepface_pin), 'model = "deepface" in the config'
     if model == "light":
         light = LightEmotionModel(light_model_path, threads, face_detector=face_detector)
         return light, 'model = "light" in the config'
@@ -80,11 +81,13 @@ def choose_model(
         reason = "auto: deepface is not installed (pip install 'manami[robot]')"
     else:
         try:
-            deepface_model.WEIGHTS.verified(weights)
+            deepface_pin.verified(weights)
         except ModelMissing as altered:
             reason = f"auto: {altered}"
         else:
-            return DeepFaceEmotionModel(detector, deepface_home), f"auto: DeepFace's weights are at {weights}"
+            return DeepFaceEmotionModel(
+                detector, deepface_home, deepface_pin
+            ), f"auto: DeepFace's weights are at {weights}"
     return LightEmotionModel(light_model_path, threads, face_detector=face_detector), reason
 
 
