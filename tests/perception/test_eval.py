@@ -17,6 +17,8 @@ the 2 s calibration 28 s are measured, and the nine trials start at 2, 5, ..., 2
 hears [2, 5) without a turn: 0 s, score 0. The one at 5 s hears talk in every window up to [29, 32)
 (it holds the last 1.0 s): 27 s, +2; those at 8, 11, 14, 17 and 20 s: 24, 21, 18, 15 and 12 s, +2;
 those at 23 and 26 s: 9 and 6 s, +1. So the labels' scores are one 0, two +1 and six +2.
+Real sounds that are not talk (music, doors, a roar, water: services/audio/room_sounds.py, from
+Debian packages) are one set of their own, written by that module (the last test).
 The faces' counts are those tests/vision/test_faces.py pins: YuNet finds 18 of 18 faces and none on
 the five photographs without one; Haar misses three of each portrait and makes up one face.
 Everything runs in this process except the one command-line test.
@@ -38,7 +40,7 @@ import numpy as np
 import pytest
 
 from protocol.messages import Emotion
-from services.audio import speech_sample
+from services.audio import room_sounds, speech_sample
 from services.audio.vad import CHUNK, SileroDetector
 from services.cli import main
 from services.perception.evaluation import (
@@ -302,3 +304,28 @@ def test_the_command_prints_json_and_writes_the_plot(tmp_path):
         [0, 0, 0],
     ]
     assert list(data["conditions"]) == ["hiss"] and data["settings"]["calibration_seconds"] == 2.0
+
+
+@pytest.mark.process  # sox decodes and resamples the packages' recordings
+def test_real_sounds_that_are_not_talk_give_silero_a_score_of_0(tmp_path):
+    """services/audio/room_sounds.py's set: music, six doors, a steady roar, running water (Debian's
+    packages), each after 2 s of line hiss. The trials are one a 3 s window measured: 20 s of each of
+    the five pieces of music (6 each), the doors' 11.7 s (3), the roar's 10 s (3), the water's 6 s (2).
+    Silero hears no speech in any of them, so every trial's score is 0 (the labels': no speech); the
+    energy rule, calibrated on the hiss, takes each loud part for talk."""
+    missing = [s.path for s in (*room_sounds.MUSIC, *room_sounds.DOORS, room_sounds.ROAR, room_sounds.WATER)]
+    if not all(path.is_file() for path in missing):
+        pytest.skip(f"the room sounds' Debian packages are not installed; {room_sounds.INSTALL}")
+    conversation()  # the hiss before each: pyannote's sample
+    results = {r.name: r for r in evaluate(find_conditions(room_sounds.write_set(tmp_path / "room")))}
+    trials = {"doors": 3, "music": 30, "roar": 3, "water": 2}
+    assert {name: r.talk["silero"].confusion.tolist() for name, r in results.items()} == {
+        name: [[count, 0, 0], [0, 0, 0], [0, 0, 0]] for name, count in trials.items()
+    }
+    assert all(r.talk["silero"].false_positive == 0.0 for r in results.values())  # not one chunk voiced
+    assert {name: r.talk["energy"].confusion[0].tolist() for name, r in results.items()} == {
+        "doors": [0, 2, 1],
+        "music": [0, 10, 20],
+        "roar": [0, 2, 1],
+        "water": [1, 1, 0],
+    }
