@@ -1,10 +1,13 @@
-"""Face finding (YuNet, Haar) plus the light emotion model: ms per frame at 640x480 and 320x240, faces found.
+"""Face finding (YuNet, Haar, BlazeFace) plus the light emotion model: ms per frame at 640x480 and 320x240, faces found.
 
 Target: face plus emotion in at most 25 ms per 640 x 480 frame on this CPU, with the default detector.
 Method: the light model's ``analyze`` (face finding, the crop, fer's model on LiteRT) on the
 astronaut portrait framed by services/vision/camera_conditions.py (the face 1/4 of the frame wide)
 at 640 x 480 and 320 x 240; 10 warm-up runs, then 100; OpenCV's default threads and one thread;
 wall time (the target's) and CPU time of all threads.
+BlazeFace full-range on LiteRT (bench/_blazeface.py; measured beside the two, not a back-end of the
+service: it finds no face that fills the frame) takes the light model's detector's place, when its
+model is installed (the face-models group).
 Then every camera condition of that module (two real portraits, five photographs without a
 face): found / total per detector and condition. Then the vision back-end's memory: a fresh
 process imports the vision service and enters the image-file back-end with the light model and
@@ -58,7 +61,9 @@ def _ms_per_frame(analyze, frame) -> tuple[float, float, float]:  # type: ignore
 def main(argv: list[str] | None = None) -> int:
     import cv2
 
+    from bench._blazeface import BlazeFaceDetector
     from bench.common import machine_line
+    from services.common.model_files import ModelMissing
     from services.vision.backends.light import LightEmotionModel
     from services.vision.camera_conditions import PORTRAIT_FACES, box_holds, camera_frames, framed, photograph
 
@@ -71,6 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     models = {name: LightEmotionModel(face_detector=name) for name in DETECTORS}
     for model in models.values():
         model.load()
+    try:
+        blazeface = BlazeFaceDetector()
+    except ModelMissing as missing:
+        print(f"BlazeFace left out: {missing}")
+    else:
+        models["blazeface"] = LightEmotionModel()
+        models["blazeface"].load()
+        models["blazeface"].detector = blazeface  # the same model, another face finder
     default_threads = cv2.getNumThreads()
     print(f"method: face + emotion (LightEmotionModel.analyze), {RUNS} runs after 10 warm-up, the light model 1 thread")
     verdict = 0
@@ -81,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                 median, p95, cpu = _ms_per_frame(model.analyze, frame)
                 answer = model.analyze(frame)
                 line = (
-                    f"{name:5} {size} OpenCV threads {threads}: median {median:.1f} ms, p95 {p95:.1f} ms, "
+                    f"{name:9} {size} OpenCV threads {threads}: median {median:.1f} ms, p95 {p95:.1f} ms, "
                     f"CPU {cpu:.1f} ms ({answer})"
                 )
                 if name == "yunet" and size == "640x480" and threads == default_threads:
@@ -101,9 +114,9 @@ def main(argv: list[str] | None = None) -> int:
             right = box is None if case.face_centre is None else box_holds(box, case.face_centre)
             found, total = tally[name][case.condition]
             tally[name][case.condition] = (found + right, total + 1)
-    print(f"  {'condition':12}" + "".join(f"{name:>8}" for name in models))
+    print(f"  {'condition':12}" + "".join(f"{name:>10}" for name in models))
     for condition in conditions:
-        cells = "".join(f"{f'{tally[name][condition][0]}/{tally[name][condition][1]}':>8}" for name in models)
+        cells = "".join(f"{f'{tally[name][condition][0]}/{tally[name][condition][1]}':>10}" for name in models)
         print(f"  {condition:12}{cells}")
     for name in models:
         faces = [tally[name][c] for c in conditions if c != "no face"]
