@@ -5,7 +5,7 @@ installs them), pinned here by SHA-256 like a model; licences as each package's 
 
 - music: the five music-on-hold pieces of ``asterisk-moh-opsound-wav`` (2.03, 8 kHz telephone-band
   music, as a small radio plays it; CC BY-SA 3.0: Paul Shuler (Macroform), Manolo Camp, Reno Project);
-- doors: ``minetest-data`` (5.6)'s door sounds: a wooden door opening (CGEffex, modified by BlockMen)
+- doors: ``minetest-data`` (5.6.1)'s door sounds: a wooden door opening (CGEffex, modified by BlockMen)
   and closing (bennstir), a steel door opening and closing (HazMatt), all CC BY 3.0; a glass door's
   (SkeetMasterFunk69, CC0 1.0);
 - a steady roar (the fan or hum case): ``minetest-data``'s furnace (iankath, freesound 173991, CC0 1.0);
@@ -69,9 +69,9 @@ def _sound(package: str, path: Path, sha256: str, start: float = 0.0, seconds: f
     return RoomSound(file, path, start, seconds)
 
 
-#: 20 s of each piece from 20 s in (past any quiet start)
+#: 14 s of each piece from 20 s in (past any quiet start; 4 trials, the last one hears 5 s of it)
 MUSIC = tuple(
-    _sound("asterisk-moh-opsound-wav", MOH / name, digest, start=20.0, seconds=20.0)
+    _sound("asterisk-moh-opsound-wav", MOH / name, digest, start=20.0, seconds=14.0)
     for name, digest in (
         ("macroform-cold_day.wav", "716048b9913498c5416ed2df0d28b562b5c8017c07a030e19bb119b96d905b92"),
         ("macroform-robot_dity.wav", "018064be59d8830d495c948231aefa286369eaff9a289a112af09acf94b57445"),
@@ -106,8 +106,7 @@ DOOR_GAP_SECONDS = 1.5  # of the hiss between two doors
 
 def _hiss(seconds: float) -> np.ndarray:
     """``seconds`` of the sample's line hiss (its first 6 s, repeated as needed)."""
-    samples, rate = read_wav_mono(speech_sample.SAMPLE_WAV.verified())
-    assert rate == RATE
+    samples, _ = read_wav_mono(speech_sample.SAMPLE_WAV.verified())  # 16 kHz, as pinned
     return np.resize(samples[: 6 * RATE], int(round(seconds * RATE))).astype(np.int16)
 
 

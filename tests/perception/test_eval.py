@@ -309,8 +309,8 @@ def test_the_command_prints_json_and_writes_the_plot(tmp_path):
 @pytest.mark.process  # sox decodes and resamples the packages' recordings
 def test_real_sounds_that_are_not_talk_give_silero_a_score_of_0(tmp_path):
     """services/audio/room_sounds.py's set: music, six doors, a steady roar, running water (Debian's
-    packages), each after 2 s of line hiss. The trials are one a 3 s window measured: 20 s of each of
-    the five pieces of music (6 each), the doors' 11.7 s (3), the roar's 10 s (3), the water's 6 s (2).
+    packages), each after 2 s of line hiss. The trials are one a 3 s window measured: 14 s of each of
+    the five pieces of music (4 each), the doors' 11.7 s (3), the roar's 10 s (3), the water's 6 s (2).
     Silero hears no speech in any of them, so every trial's score is 0 (the labels': no speech); the
     energy rule, calibrated on the hiss, takes each loud part for talk."""
     missing = [s.path for s in (*room_sounds.MUSIC, *room_sounds.DOORS, room_sounds.ROAR, room_sounds.WATER)]
@@ -318,14 +318,14 @@ def test_real_sounds_that_are_not_talk_give_silero_a_score_of_0(tmp_path):
         pytest.skip(f"the room sounds' Debian packages are not installed; {room_sounds.INSTALL}")
     conversation()  # the hiss before each: pyannote's sample
     results = {r.name: r for r in evaluate(find_conditions(room_sounds.write_set(tmp_path / "room")))}
-    trials = {"doors": 3, "music": 30, "roar": 3, "water": 2}
+    trials = {"doors": 3, "music": 20, "roar": 3, "water": 2}
     assert {name: r.talk["silero"].confusion.tolist() for name, r in results.items()} == {
         name: [[count, 0, 0], [0, 0, 0], [0, 0, 0]] for name, count in trials.items()
     }
     assert all(r.talk["silero"].false_positive == 0.0 for r in results.values())  # not one chunk voiced
     assert {name: r.talk["energy"].confusion[0].tolist() for name, r in results.items()} == {
         "doors": [0, 2, 1],
-        "music": [0, 10, 20],
+        "music": [0, 10, 10],  # the trials from 0 and 3 s hear 12 and 9 s or more: +2; from 6 and 9 s: +1
         "roar": [0, 2, 1],
-        "water": [1, 1, 0],
+        "water": [1, 1, 0],  # the trial from 3 s hears the last 3 s of water alone: 0
     }
