@@ -64,7 +64,7 @@ def test_the_manual_lists_every_fault_scenario() -> None:
     section = reliability[reliability.index("## `manami faults`") :]
     listed = re.findall(r"^- `([\w-]+)`:", section, re.M)
     assert listed == list(SCENARIOS)
-    assert "all five scenarios" in section and len(SCENARIOS) == 5
+    assert "all six scenarios" in section and len(SCENARIOS) == 6
 
 
 def test_the_manual_names_the_files_analyze_writes() -> None:

@@ -1,8 +1,8 @@
 """Fault scenarios run for real: real processes, real signals, real network namespaces.
 
 Each scenario is a function ``(work_dir: Path, quick: bool) -> FaultReport`` in a module of its
-own; ``manami faults`` runs them and prints one table, and tests/faults/ calls the same functions
-in quick mode and checks the figures.
+own (or a list of them, a row each: the stranger's refused attempts); ``manami faults`` runs them
+and prints one table, and tests/faults/ calls the same functions in quick mode and checks the figures.
 """
 
 from __future__ import annotations
@@ -20,9 +20,10 @@ SCENARIOS: dict[str, str] = {
     "service-hang": "services.faults.service_hang:run",
     "network-cut": "services.faults.network_cut:run",
     "hostile": "services.faults.hostile:run",
+    "stranger": "services.faults.stranger:run",
 }
 
-Scenario = Callable[[Path, bool], FaultReport]
+Scenario = Callable[[Path, bool], FaultReport | list[FaultReport]]
 
 
 def load(name: str) -> Scenario:

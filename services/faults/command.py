@@ -40,11 +40,11 @@ def run(args: argparse.Namespace) -> int:
             started = time.monotonic()
             print(f"{name}: running ...", file=sys.stderr, flush=True)
             try:
-                report = scenario(work, args.quick)
+                found = scenario(work, args.quick)
             except Exception as exc:  # a scenario that cannot finish is a finding, not the end of the run
-                report = FaultReport(name=name, notes=f"FAILED: {type(exc).__name__}: {exc}")
+                found = FaultReport(name=name, notes=f"FAILED: {type(exc).__name__}: {exc}")
             print(f"{name}: done in {time.monotonic() - started:.0f} s", file=sys.stderr, flush=True)
-            reports.append(report)
+            reports += found if isinstance(found, list) else [found]
     print(table(reports))
     if args.json:
         Path(args.json).write_text(json.dumps(msgspec.to_builtins(reports), indent=2) + "\n")

@@ -101,8 +101,10 @@ class ServiceProcess:
         cwd: str | os.PathLike[str] | None = None,
         pass_fds: Sequence[int] = (),
         own_group: bool = False,
+        stdin: int | IO[Any] = subprocess.DEVNULL,
     ) -> None:
         """``pass_fds``: descriptors the process inherits (its data folder's lock, for the learner).
+        ``stdin``: a pipe for a process driven a line at a time (the fault scenarios' seats).
 
         ``own_group``: the process gets a process group of its own, so a terminal's Ctrl-C (sent to
         the launcher's group) reaches the launcher alone, which then stops its services in order."""
@@ -119,7 +121,7 @@ class ServiceProcess:
             self.argv,
             stdout=self._log if stdout is None else stdout,
             stderr=self._log if self._log is not None else None,
-            stdin=subprocess.DEVNULL,
+            stdin=stdin,
             env=dict(env) if env is not None else None,
             cwd=cwd,
             pass_fds=tuple(pass_fds),
@@ -159,7 +161,7 @@ class ServiceProcess:
                 self.dump_stacks()
                 self.popen.kill()
                 self.popen.wait()
-        for pipe in (self.popen.stdout, self.popen.stderr):
+        for pipe in (self.popen.stdin, self.popen.stdout, self.popen.stderr):
             if pipe is not None:
                 pipe.close()
         if self._log is not None:
