@@ -190,7 +190,8 @@ def skipped(reason: str) -> list[FaultReport]:
 
 
 @contextmanager
-def _network(folder: Path) -> Iterator[TwoHosts | str]:
+def _network() -> Iterator[TwoHosts | str]:
+    """Two namespaces joined by a veth pair, torn down after; or why they cannot be made here."""
     hosts = TwoHosts()
     try:
         hosts.setup()
@@ -212,7 +213,13 @@ def _certificates(folder: Path, robot_ip: str) -> Path:
 
     certs = folder / "certs"
     make_fleet_certificates(
-        certs, robots=[ROBOT, OTHER], learners=[LEARNER_COMMON_NAME], router_hosts=[robot_ip], pc_hosts=[], days=2
+        certs,
+        robots=[ROBOT, OTHER],
+        learners=[LEARNER_COMMON_NAME],
+        router_hosts=[robot_ip],
+        pc_hosts=[],
+        days=2,
+        force=True,  # the scenario's own, made again each run (--work kept from a run before)
     )
     other = Authority.create(days=2).issue(LEARNER_COMMON_NAME, list(LOOPBACK_NAMES), days=2, role=LEARNER_ROLE)
     foreign = private_folder(certs / "other-ca")
@@ -231,7 +238,7 @@ def run(work_dir: Path, quick: bool) -> list[FaultReport]:
         return skipped(reason)
     folder = work_dir / NAME
     folder.mkdir(parents=True, exist_ok=True)
-    with _network(folder) as hosts:
+    with _network() as hosts:
         if isinstance(hosts, str):
             return skipped(hosts)
         return _run(folder, hosts, 3 if quick else 20)
@@ -241,6 +248,8 @@ def _run(folder: Path, hosts: TwoHosts, count: int) -> list[FaultReport]:
     certs = _certificates(folder, hosts.robot_ip)
     port = free_port()
     wifi, loopback = f"tls/{hosts.robot_ip}:{port}", f"tls/127.0.0.1:{port}"
+    log = folder / "logs" / "router.log"
+    listening = f"router listening on {wifi}"  # this run's (a kept --work folder's log has a run before)
     router = ServiceProcess(
         "router",
         [
@@ -256,12 +265,12 @@ def _run(folder: Path, hosts: TwoHosts, count: int) -> list[FaultReport]:
                 },
             ),
         ],
-        log_path=folder / "logs" / "router.log",
+        log_path=log,
         cwd=ROOT,
     )
     seats: list[Seat] = []
     try:
-        wait_until(lambda: "router listening" in router.log_text() or not router.running(), 30, "the robot's router")
+        wait_until(lambda: listening in router.log_text() or not router.running(), 30, "the robot's router")
         if not router.running():
             raise RuntimeError(f"the router stopped: {router.log_text()[-2000:]}")
         robot = Seat("robot", hosts.run_in(hosts.robot), folder / "logs" / "robot-seat.log")
