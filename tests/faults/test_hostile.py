@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from protocol.messages import Emotion, ParticipantResponse
-from services.faults.hostile import _check_log, run
+from services.faults.hostile import LISTENED, QUICK, _check_log, run
 from services.learner import LearnerParams, make_learner
 from services.learner.step import settle_step
 
@@ -15,7 +17,12 @@ from services.learner.step import settle_step
 def test_a_robot_fuzzed_on_every_key_rejects_and_counts_everything_and_keeps_learning(tmp_path) -> None:
     report = run(tmp_path, quick=True)
     assert report.name == "hostile"
-    assert report.bad_inputs_tried >= 5000
+    # every key's fuzz, its oversized messages and a flood timed, not counted (fewer on a loaded machine)
+    flood = int(re.search(r"a flood of (\d+) in", report.notes)[1])
+    assert flood > 0
+    assert (
+        report.bad_inputs_tried == len(LISTENED) * (QUICK.per_key + QUICK.huge_per_key + len(QUICK.oversized)) + flood
+    )
     assert report.bad_inputs_rejected == report.bad_inputs_tried, report.notes
     assert report.faults_injected > report.bad_inputs_tried  # and the stale readings and hostile queries
     assert report.steps_completed >= 10
