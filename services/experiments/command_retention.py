@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from services.experiments.command_experiment import DEFAULT_STUDY
+from services.experiments.command_participants import key_file_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -18,13 +19,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--older-than", required=True, metavar="AGE", help="erase participants last seen longer ago, e.g. 90d"
     )
     parser.add_argument("--yes", action="store_true", help="erase without asking")
+    key_file_argument(parser, "their entries there are removed too")
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.experiments.command_erase import erase
+    from services.experiments.command_erase import erase, key_file
     from services.experiments.erasure import ERASURE_FILE, find_participant, older_than, parse_age
 
     seconds = parse_age(args.older_than)
+    keys = key_file(args)
     old, unknown = older_than(args.study, seconds)
     for participant in unknown:
         print(f"{participant}: only answers in {args.study}, no session time: kept (erase it by name if it must go)")
@@ -35,6 +38,7 @@ def run(args: argparse.Namespace) -> int:
         [find_participant(args.study, p) for p in old],
         f"retention: last seen more than {args.older_than} ago",
         args.yes,
+        keys=keys,
     )
     if erasure is None:
         return 1

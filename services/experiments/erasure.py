@@ -27,6 +27,10 @@ and the folder, and appends one line to ``erasures.jsonl`` (``ErasureRecord``): 
 participants, why, and how much was removed, in counts. Not the pseudonym, nor a hash of it: there are
 about 110,000 pseudonyms, so a hash is undone by hashing them all, and through the experimenter's key
 file it leads to the child; a line that names nobody can be kept as long as the study is.
+
+The experimenter's key file (services/experiments/keyfile.py) lies outside the study: export puts
+their entry in the archive only when asked (``--key-file``), and erase removes it only then, first,
+the record counting it (``key_file_entries``).
 """
 
 from __future__ import annotations
@@ -45,7 +49,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
@@ -70,6 +74,9 @@ from services.experiments.study import (
 )
 from services.learner.folderlock import LOCK_FILE, FolderLock
 
+if TYPE_CHECKING:
+    from services.experiments.keyfile import KeyFile
+
 #: seconds either side of a run that a recording's messages count as the participant's (the recorder
 #: stamps a message when it arrives, a moment after the run's process sent it)
 MARGIN = 1.0
@@ -84,6 +91,8 @@ DERIVED = (
     "report.html",
 )
 MANIFEST = "manifest.json"
+#: the archive's member with their entry of the experimenter's key file (only when asked: ``--key-file``)
+KEY_ENTRY = "key-file-entry.json"
 
 
 @dataclass(frozen=True)
@@ -309,10 +318,16 @@ def export_members(data: ParticipantData) -> list[tuple[str, bytes]]:
 
 
 def export_participant(
-    study: str | os.PathLike[str], participant: str, out: str | os.PathLike[str], now: float | None = None
+    study: str | os.PathLike[str],
+    participant: str,
+    out: str | os.PathLike[str],
+    now: float | None = None,
+    keys: KeyFile | None = None,
 ) -> list[dict[str, Any]]:
     """Write one zip archive (0600, atomically) of everything ``study`` holds about ``participant``,
-    with ``manifest.json`` listing each file, its size and SHA-256; returns the manifest's entries."""
+    with ``manifest.json`` listing each file, its size and SHA-256; returns the manifest's entries.
+    ``keys``: their entry of the experimenter's key file goes in too (``KEY_ENTRY``; one it does not
+    hold is refused before anything is written)."""
     data = find_participant(study, participant)
     target = Path(out)
     if target.exists():
@@ -322,6 +337,12 @@ def export_participant(
         raise StudyError(f"{target} is inside the study folder {data.study}; write the archive elsewhere")
     with held([data], "manami export"):
         members = export_members(find_participant(study, participant))  # as it is now that none can change it
+    if keys is not None:
+        entry = keys.entry(participant)
+        if entry is None:
+            raise StudyError(f"the key file {keys.path} holds nothing of {participant}; nothing was written")
+        body = {"participant": participant, "entry": entry}
+        members.append((KEY_ENTRY, json.dumps(body, indent=2, ensure_ascii=False).encode() + b"\n"))
     stamp = time.time() if now is None else now
     entries = [
         {"path": name, "bytes": len(content), "sha256": hashlib.sha256(content).hexdigest()}
@@ -344,7 +365,7 @@ def export_participant(
 # --- erase --------------------------------------------------------------------------------------
 
 
-class ErasureRecord(msgspec.Struct, frozen=True, kw_only=True):
+class ErasureRecord(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=True):
     """One line of ``erasures.jsonl``: what was erased, in counts; nothing that names anyone."""
 
     date: str  # the UTC day, YYYY-MM-DD
@@ -353,6 +374,9 @@ class ErasureRecord(msgspec.Struct, frozen=True, kw_only=True):
     files: int
     answers: int
     recording_messages: int
+    #: with ``--key-file``: how many entries were removed from the experimenter's key file (not its
+    #: path, which may name someone); left out of the line without it
+    key_file_entries: int | None = None
 
 
 @dataclass(frozen=True)
@@ -364,6 +388,9 @@ class Erasure:
     #: each recording that holds their messages: its new content and how many messages it loses
     recordings: tuple[tuple[Path, bytes, int], ...]
     derived: tuple[Path, ...]
+    #: the experimenter's key file their entries are removed from (``--key-file``), and whose it holds
+    keys: KeyFile | None = None
+    keyed: tuple[str, ...] = ()
 
     @property
     def files(self) -> list[Path]:
@@ -383,6 +410,9 @@ class Erasure:
             lines.append(f"{data.participant}: " + ", ".join(parts))
         for recording, _, cut in self.recordings:
             lines.append(f"{cut} messages cut out of {recording}")
+        if self.keys is not None:
+            held = ", ".join(self.keyed) if self.keyed else "none of them"
+            lines.append(f"their entries in the key file {self.keys.path}: {held}")
         if self.derived:
             lines.append(
                 "made from their data, removed (make them again with manami analyze, figures, report): "
@@ -391,8 +421,10 @@ class Erasure:
         return lines
 
 
-def plan_erasure(participants: list[ParticipantData]) -> Erasure:
-    """What erasing ``participants`` (of one study) removes; reads every recording, changes nothing."""
+def plan_erasure(participants: list[ParticipantData], keys: KeyFile | None = None) -> Erasure:
+    """What erasing ``participants`` (of one study) removes, with their entries of the key file ``keys``
+    when given; reads every recording and the key file (one that is not the study's is refused),
+    changes nothing."""
     study = participants[0].study
     ranges = [span for data in participants for span in time_ranges(data)]
     recordings = []
@@ -403,13 +435,28 @@ def plan_erasure(participants: list[ParticipantData]) -> Erasure:
                 recordings.append((recording, kept, cut))
     ran = any(data.session is not None or data.answers for data in participants)
     derived = tuple(study / name for name in DERIVED if ran and (study / name).exists())
-    return Erasure(study=study, participants=tuple(participants), recordings=tuple(recordings), derived=derived)
+    keyed: tuple[str, ...] = ()
+    if keys is not None:
+        held = keys.check()["participants"]
+        keyed = tuple(data.participant for data in participants if data.participant in held)
+    return Erasure(
+        study=study,
+        participants=tuple(participants),
+        recordings=tuple(recordings),
+        derived=derived,
+        keys=keys,
+        keyed=keyed,
+    )
 
 
 def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRecord:
-    """Erase what ``erasure`` names, then append its record to the study's ``erasures.jsonl``."""
+    """Erase what ``erasure`` names, then append its record to the study's ``erasures.jsonl``. The key
+    file's entries go first: a key file that cannot be written stops the erasure before the study changes."""
     study = erasure.study
     files, answers = len(erasure.files), erasure.answers
+    key_entries = None
+    if erasure.keys is not None:
+        key_entries = erasure.keys.remove([data.participant for data in erasure.participants])
     for recording, kept, _ in erasure.recordings:
         write_private(recording, kept, durable=True)
     if answers:
@@ -428,6 +475,7 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
         files=files,
         answers=answers,
         recording_messages=sum(cut for _, _, cut in erasure.recordings),
+        key_file_entries=key_entries,
     )
     with open_private(study / ERASURE_FILE, "ab") as handle:
         handle.write(msgspec.json.encode(record) + b"\n")

@@ -10,6 +10,7 @@ import hashlib
 import io
 import json
 import shutil
+import stat
 import time
 import zipfile
 from pathlib import Path
@@ -22,7 +23,8 @@ from mcap.writer import Writer
 from protocol.codec import encode_json
 from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, schema_name
 from services.cli import main
-from services.experiments.erasure import ERASURE_FILE, MARGIN, close_runs, parse_age
+from services.experiments.erasure import ERASURE_FILE, KEY_ENTRY, MARGIN, close_runs, parse_age
+from services.experiments.keyfile import KeyFile
 from services.experiments.questionnaire import study_answers
 from services.experiments.runners import SimulatedRunner
 from services.experiments.study import load_session, run_participant, save_session
@@ -336,3 +338,73 @@ def test_erasing_one_with_only_answers_here_removes_their_rows_and_the_outputs_m
     assert "P09" not in {a.participant for a in study_answers(study)} and not (study / "analysis.md").exists()
     assert recorded_steps(study / "recordings" / "study.mcap") == list(range(len(MESSAGES)))  # no time of theirs
     assert {n for n, h in tree(study).items() if before.get(n) != h} == {"questionnaire.csv", ERASURE_FILE}
+
+
+@pytest.fixture
+def keys(study, tmp_path) -> Path:
+    """The experimenter's key file of the study: a note of P01, P02 and P03, and an entry kept by hand."""
+    path = tmp_path / "study-keys.json"
+    for participant in ("P01", "P02", "P03"):
+        KeyFile(path, study).set_note(participant, f"child {participant}")
+    content = json.loads(path.read_text())
+    content["participants"]["P02"]["parent"] = "by phone"
+    path.write_text(json.dumps(content))
+    return path
+
+
+def test_export_holds_their_key_file_entry_only_when_asked(study, keys, tmp_path, capsys):
+    asked, not_asked = tmp_path / "asked.zip", tmp_path / "not-asked.zip"
+    before = keys.read_bytes()
+    assert manami(capsys, "export", "P02", "--study", str(study), "--out", str(not_asked))[0] == 0
+    code, _, _ = manami(capsys, "export", "P02", "--study", str(study), "--out", str(asked), "--key-file", str(keys))
+    assert code == 0 and keys.read_bytes() == before
+    with zipfile.ZipFile(not_asked) as archive:
+        plain = set(archive.namelist())
+    with zipfile.ZipFile(asked) as archive:
+        members = {name: archive.read(name) for name in archive.namelist()}
+    assert KEY_ENTRY not in plain and set(members) == plain | {KEY_ENTRY}
+    entry = json.loads(members[KEY_ENTRY])
+    assert entry == {
+        "participant": "P02",
+        "entry": {"added": entry["entry"]["added"], "note": "child P02", "parent": "by phone"},
+    }
+    listed = {e["path"]: e["sha256"] for e in json.loads(members["manifest.json"])["files"]}
+    assert listed[KEY_ENTRY] == hashlib.sha256(members[KEY_ENTRY]).hexdigest()
+    # asked for an entry the key file does not hold: refused, nothing written
+    code, _, err = manami(
+        capsys, "export", "P09", "--study", str(study), "--out", str(tmp_path / "P09.zip"), "--key-file", str(keys)
+    )
+    assert code == 2 and f"the key file {keys} holds nothing of P09; nothing was written" in err
+    assert not (tmp_path / "P09.zip").exists()
+
+
+def test_erase_with_the_key_file_removes_their_entry_and_the_record_counts_it(study, keys, capsys):
+    code, said, _ = manami(capsys, "erase", "P02", "--study", str(study), "--yes", "--key-file", str(keys))
+    assert code == 0 and f"their entries in the key file {keys}: P02" in said
+    kept = json.loads(keys.read_text())["participants"]
+    assert {p: e["note"] for p, e in kept.items()} == {"P01": "child P01", "P03": "child P03"}
+    assert stat.S_IMODE(keys.stat().st_mode) == 0o600
+    record = json.loads((study / ERASURE_FILE).read_text())
+    assert (record["files"] > 0, record["key_file_entries"]) == (True, 1)
+    assert (
+        b"P02" not in (study / ERASURE_FILE).read_bytes()
+        and str(keys).encode() not in (study / ERASURE_FILE).read_bytes()
+    )
+    # one the key file holds nothing of: erased, and the record says none was removed there
+    code, said, _ = manami(capsys, "erase", "P09", "--study", str(study), "--yes", "--key-file", str(keys))
+    assert code == 0 and "their entries in the key file" in said and "none of them" in said
+    assert json.loads((study / ERASURE_FILE).read_text().splitlines()[1])["key_file_entries"] == 0
+    # without --key-file the line is what it always was, and erase says what it leaves in the key file
+    code, said, _ = manami(capsys, "erase", "P03", "--study", str(study), "--yes")
+    assert code == 0 and "--key-file removes their entry there" in said
+    assert "key_file_entries" not in json.loads((study / ERASURE_FILE).read_text().splitlines()[2])
+    assert "P03" in json.loads(keys.read_text())["participants"]
+
+
+def test_retention_with_the_key_file_removes_the_entries_of_those_it_erases(study, keys, capsys):
+    code, said, _ = manami(
+        capsys, "retention", "--study", str(study), "--older-than", "90d", "--yes", "--key-file", str(keys)
+    )
+    assert code == 0 and f"their entries in the key file {keys}: P01, P02" in said
+    assert list(json.loads(keys.read_text())["participants"]) == ["P03"]
+    assert json.loads((study / ERASURE_FILE).read_text())["key_file_entries"] == 2
