@@ -11,6 +11,7 @@ import pytest
 
 from services.testing import not_private, umask, wait_until
 from services.up.processes import wait_for_port
+from tests.data_page import unlisted
 
 pytestmark = [pytest.mark.process, pytest.mark.slow]
 
@@ -40,7 +41,10 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
     study = root / "study"
     recording = study / "recordings" / "P01.mcap"
     with umask(0o022):  # every process below inherits it
+        keys = root / "keys" / "study-keys.json"  # the experimenter's, outside the study
+        keys.parent.mkdir(mode=0o700)
         run(bare_robot, "participants", "add", "--study", str(study), "--id", "P01", "--consent", "all")
+        run(bare_robot, "participants", "key", "P01", "--study", str(study), "--key-file", str(keys), "--note", "n")
         # P01 on the robot (manami up: service logs, session summaries), recorded meanwhile
         robot_part = bare_robot.spawn(
             "experiment",
@@ -119,4 +123,9 @@ def test_a_study_with_a_recording_and_a_report_writes_only_private_files(bare_ro
     }
     # the recording was made during P01's part: all of it is theirs, and erasing P03 cut nothing out of it
     assert messages(theirs) == messages(recording.read_bytes()) and len(messages(theirs)) > 0
-    assert not_private(study, root / "sim", root / "export") == []
+    assert not_private(study, root / "sim", root / "export", root / "keys") == []
+    # every file written is of a kind the manual's data page lists (docs/participants-data.md)
+    listed = [f"<study>/{p.relative_to(study).as_posix()}" for p in study.rglob("*") if p.is_file()]
+    listed += [f"<data>/{p.relative_to(root / 'sim').as_posix()}" for p in (root / "sim").rglob("*") if p.is_file()]
+    listed += [name.replace("study/", "<study>/", 1) for name in set_aside]
+    assert unlisted(listed) == [] and len(listed) > 20, unlisted(listed)
