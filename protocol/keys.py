@@ -43,6 +43,11 @@ def step(robot: str) -> str:
     return at(robot, _table.STEP)
 
 
+def tables(robot: str) -> str:
+    """The learner's tables after its last step (``LearnerTables``): put after each step, answered to a get."""
+    return at(robot, _table.TABLES)
+
+
 def reading(robot: str, sensor: str, service: str | None = None) -> str:
     """The key a sensor's reading is published on: ``audio/talk``, ``range/distance``, ``vision/emotion``
     (``<service>/<sensor>``; ``service`` None: the sensor's service in the sensor table)."""
@@ -136,5 +141,6 @@ __all__ = [
     "service_of_key",
     "status",
     "step",
+    "tables",
     "web",
 ]

@@ -248,6 +248,28 @@ class ControlCommand(Message, frozen=True, tag="control"):
     source: Annotated[str, msgspec.Meta(max_length=64)] = ""  # "console", "foxglove", "inject"
 
 
+class LearnerTables(Message, frozen=True, tag="tables"):
+    """learner -> the console (web) and monitors: what the learner holds after its step ``step``.
+
+    Put on ``learner/tables`` after every step, and the answer to a get on it (a console opened at any
+    step, or after the learner resumed from its checkpoint: it never has to replay the session).
+    ``columns`` names the algorithm's columns: the categories, or the actions for those that choose
+    among all actions (Q-learning, random). ``q``: the Q-table, a row a state (FRAC and Q; empty for the
+    others); ``r``: each category's R-value R(c, tau_c) (FRAC and Q; empty for the others); ``values``:
+    what the algorithm ranks in its state ``state`` now, one a column (FRAC: Q - R; a bandit: its
+    index, ``None`` where it is infinite: a category never tried).
+    """
+
+    robot: RobotId
+    algorithm: Annotated[str, msgspec.Meta(max_length=64)]
+    step: StepNumber
+    state: Annotated[int, msgspec.Meta(ge=0)]
+    columns: tuple[str, ...]
+    q: tuple[tuple[float, ...], ...] = ()
+    r: tuple[float, ...] = ()
+    values: tuple[float | None, ...] = ()
+
+
 # --- the browser body (services/web) -------------------------------------------------------------
 # The avatar page's camera, microphone and done reports come onto the bus through the web service;
 # the browser back-ends of audio, range, vision, motion and voice read them and send the page cues.
@@ -339,6 +361,7 @@ BusMessage = (
     | ParticipantResponse
     | ServiceStatus
     | StepRecord
+    | LearnerTables
     | ArmsPose
     | ControlCommand
     | CameraFrame

@@ -39,6 +39,7 @@ from protocol.messages import (
     AvatarDone,
     CameraFrame,
     ControlCommand,
+    LearnerTables,
     Message,
     MicAudio,
     ParticipantResponse,
@@ -58,6 +59,8 @@ Identity = Literal["robot", "learner", ""]
 # control goes by it); ``control/`` is the operator's, ``avatar/`` the web service's token for the page.
 ACTION = "learner/action"
 STEP = "learner/step"
+#: the learner's tables after its last step (``LearnerTables``), put after each step and answered to a get
+TABLES = "learner/tables"
 CONTROL = "control/command"
 RESPONSE = "participant/response"
 POSE = "motion/pose"
@@ -368,10 +371,12 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
             ],
             subscribes=[
                 Flow(STEP, StepRecord),
+                Flow(TABLES, LearnerTables, note="the console shows the learner's tables"),
                 Flow(ACTION, ActionCommand),
                 Flow(CONTROL, ControlCommand),
                 *(Flow(cue.key, AvatarCue, browser=True, note="for the avatar page") for cue in cues),
             ],
+            asks=[Flow(TABLES, LearnerTables, note="the learner's tables when its token comes up")],
             tokens=[Flow(f"{AVATAR}/alive", browser=True, note="while an avatar page is connected")],
             watches=[Flow(ANY_ALIVE, note="the console shows who is up")],
         ),
@@ -384,12 +389,14 @@ def service_table(sensors: SensorTable = SENSORS) -> tuple[ServiceSpec, ...]:
                 Flow(ACTION, ActionCommand),
                 *(Flow(sense_key(s.name), SenseRequest) for s in sensors),
                 Flow(STEP, StepRecord),
+                Flow(TABLES, LearnerTables),
             ],
             subscribes=[
                 *(Flow(reading_key(s.name, s.service), s.reading) for s in sensors),
                 *(Flow(done_key(a.name), ActuatorDone) for a in actuators),
                 Flow(CONTROL, ControlCommand, note="pause, resume, stop, markers"),
             ],
+            answers=[Flow(TABLES, LearnerTables, note="its tables now, for a console opened late")],
             watches=[Flow(ANY_ALIVE, note="a step waits only for services that are up")],
             awaits_listeners=True,
         ),

@@ -73,11 +73,7 @@ class FleetNode:
         self._queryables: list[zenoh.Queryable[None]] = []
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
-        self._queryables.append(
-            self.session.declare_queryable(
-                any_robot(keys.status("x", name)), zenoh.handlers.Callback(self._answer_status, indirect=False)
-            )
-        )
+        self.serve(any_robot(keys.status("x", name)), self.status)
 
     @property
     def robots(self) -> frozenset[str]:
@@ -139,14 +135,22 @@ class FleetNode:
             **fields,
         )
 
-    def _answer_status(self, query: zenoh.Query) -> None:
-        try:
-            for robot in sorted(self.robots):
-                key = keys.status(robot, self.name)
-                if query.key_expr.intersects(zenoh.KeyExpr(key)):
-                    query.reply(key, encode(self.status(robot)))
-        except Exception:
-            log.exception("answering a status query failed")
+    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None:
+        """Answer gets on ``key`` (``manami/*/...``, one queryable for every robot) for each robot served
+        that a get covers, with ``answer(robot)``: a message, or ``None`` for no reply."""
+
+        def callback(query: zenoh.Query) -> None:
+            try:
+                for robot in sorted(self.robots):
+                    mine = for_robot(key, robot)
+                    if query.key_expr.intersects(zenoh.KeyExpr(mine)):
+                        message = answer(robot)
+                        if message is not None:
+                            query.reply(mine, encode(message))
+            except Exception:
+                log.exception("answering a query on %s failed", key)
+
+        self._queryables.append(self.session.declare_queryable(key, zenoh.handlers.Callback(callback, indirect=False)))
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
         """Hand each valid ``kind`` message on ``key`` (``*`` for the robot) to ``handler``, for robots served."""

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Self
 import msgspec
 
 from protocol.catalogue import Catalogue, load_catalogue
+from protocol.messages import LearnerTables
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
 from services.learner.registry import ALGORITHM_CLASSES, check_algorithm
 from services.learner.scoring import INITIAL_STATE, N_STATES
@@ -141,6 +142,10 @@ class Learner:
     def _n_columns(self) -> int:
         return self.catalogue.n_categories
 
+    def columns(self) -> tuple[str, ...]:
+        """What each column of its tables is: a category (an action for those over all actions)."""
+        return self.catalogue.categories
+
     def learn(self, state: int, choice: Choice, reward: float, next_state: int) -> Outcome:
         """One step: the algorithm's update, then forgetting. S_t becomes ``next_state``."""
         state = _check_state(state)
@@ -207,6 +212,22 @@ class Learner:
         return learner
 
     def _tables(self) -> dict[str, Any]:
+        return {}
+
+    def shown(self, robot: str) -> LearnerTables:
+        """What the console shows of this learner now (``learner/tables``): its columns and what it
+        ranks in its state; a Q-learner its Q-table and R-values too."""
+        return LearnerTables(
+            robot=robot,
+            algorithm=self.algorithm,
+            step=self.step,
+            state=self.state,
+            columns=self.columns(),
+            values=tuple(v if math.isfinite(v) else None for v in self.values(self.state)),
+            **self._shown_tables(),
+        )
+
+    def _shown_tables(self) -> dict[str, Any]:
         return {}
 
     def _load_tables(self, tables: dict[str, Any]) -> None:
@@ -298,6 +319,12 @@ class TableLearner(Learner):
     def _tables(self) -> dict[str, Any]:
         return {"q": [list(row) for row in self._rows], "tau": list(self.tau)}
 
+    def _shown_tables(self) -> dict[str, Any]:
+        return {
+            "q": tuple(tuple(row) for row in self._rows),
+            "r": tuple(self.r_value(c) for c in range(self.catalogue.n_categories)),
+        }
+
     def _load_tables(self, tables: dict[str, Any]) -> None:
         q, tau = tables["q"], tables["tau"]
         n_cols = self._n_columns()
@@ -331,6 +358,9 @@ class QLearning(TableLearner):
     def _n_columns(self) -> int:
         return self.catalogue.n_actions
 
+    def columns(self) -> tuple[str, ...]:
+        return tuple(action.id for action in self.catalogue.actions)
+
     def _choice(self, column: int, rank: int) -> Choice:
         return _action_choice(self.catalogue, column, rank)
 
@@ -349,6 +379,9 @@ class RandomChoice(Learner):
 
     def _n_columns(self) -> int:
         return self.catalogue.n_actions
+
+    def columns(self) -> tuple[str, ...]:
+        return tuple(action.id for action in self.catalogue.actions)
 
     def values(self, state: int) -> list[float]:
         return [0.0] * self.catalogue.n_actions

@@ -44,7 +44,15 @@ import zenoh
 from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol import services as services_table
-from protocol.messages import ROBOT_ID_RULE, ActionCommand, ControlCommand, SenseRequest, StepRecord, is_robot_id
+from protocol.messages import (
+    ROBOT_ID_RULE,
+    ActionCommand,
+    ControlCommand,
+    LearnerTables,
+    SenseRequest,
+    StepRecord,
+    is_robot_id,
+)
 from services.common.config import Config
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
@@ -93,6 +101,8 @@ class Session:
     io_lock: threading.Lock = field(default_factory=threading.Lock)
     #: per step: (monotonic at begin, monotonic when its record was committed, the record)
     on_step: Callable[[Session, float, float, StepRecord], None] | None = None
+    #: what the console shows: the tables after the last step committed (answered to a get on them)
+    shown: LearnerTables | None = None
 
 
 class LearnerHost:
@@ -144,6 +154,7 @@ class LearnerHost:
             )
         for flow in learner.publishes:
             node.publishes(keys.at("*", flow.key))
+        node.serve(keys.tables("*"), self._shown)
         self._liveliness = node.session.liveliness().declare_subscriber(
             keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
         )
@@ -157,6 +168,10 @@ class LearnerHost:
         else:
             key = keys.step(robot)
         self.node.put(key, message)
+
+    def _shown(self, robot: str) -> LearnerTables | None:
+        session = self.sessions.get(robot)
+        return None if session is None else session.shown
 
     def _details(self, robot: str) -> dict[str, Any]:
         session = self.sessions.get(robot)
@@ -280,7 +295,7 @@ class LearnerHost:
             alive = set(self._alive.get(robot, ()))
             self._alive[robot] = alive  # the session's view is the host's set for it
             cycle = InteractionCycle.from_settings(learner, robot, settings, alive)
-            session = Session(robot, cycle, store, alive, on_step=self.on_step)
+            session = Session(robot, cycle, store, alive, on_step=self.on_step, shown=learner.shown(robot))
             for service in alive:  # up before the session began: a later return is a restart
                 session.returns.observe(service, True)
             self.sessions[robot] = session
@@ -482,6 +497,8 @@ class LearnerHost:
 
         def work() -> None:
             self._publish(session.robot, record)
+            session.shown = session.cycle.learner.shown(session.robot)
+            self.node.put(keys.tables(session.robot), session.shown)
             session.steps += 1
             session.degraded += record.degraded
             self.node.last_step[session.robot] = record.step

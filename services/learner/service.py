@@ -21,7 +21,7 @@ from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
-from protocol.services import ACTION, CONTROL, STEP, sense_key, service, service_table
+from protocol.services import ACTION, CONTROL, STEP, TABLES, sense_key, service, service_table
 from services.common.config import Config
 from services.common.personal_data import marker_warning
 from services.common.service import Node, Publisher, ServiceNode, inbox
@@ -82,6 +82,10 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
         # the learner's row of the service table: the action, each sensor's sense request, the record
         publishers: dict[str, Publisher] = {f.key: node.publisher(keys.at(robot, f.key)) for f in LEARNER.publishes}
         returns = Returns()
+        # what the console shows, answered to a get at any time: the tables of the last step committed
+        # (of the checkpoint, when it resumed), so a console opened late needs no replay of the session
+        shown = [learner.shown(robot)]
+        node.serve(keys.tables(robot), lambda parameters: shown[0])
 
         def on_change(service: str, up: bool) -> None:
             returns.observe(service, up)
@@ -159,6 +163,8 @@ def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Con
                 return
             store.commit(learner, record, defer=True)  # the state's checkpoint: save_due, after the step
             publishers[STEP].put(record)
+            shown[0] = learner.shown(robot)
+            publishers[TABLES].put(shown[0])
             committed = record.step
             done += 1
             degraded += record.degraded

@@ -14,9 +14,9 @@ second at most, in bursts of up to ``AUDIO_BURST`` samples (``AudioBudget``); wh
 dropped and counted, never queued. A text message is JSON: ``{"type": "done", "cue", "part", "ok",
 "error"}``.
 
-``ConsoleView`` follows the session from the bus (step records, action commands, liveliness,
-controls) and gives the console its state as one JSON-able dict; it mirrors the Q-table and the
-R-values by learning each record with the learner's own rules (from the first step it hears).
+``ConsoleView`` follows the session from the bus (step records, the learner's tables, action
+commands, liveliness, controls) and gives the console its state as one JSON-able dict. It shows
+the tables the learner puts on ``learner/tables`` (or answers a get with), never learning itself.
 """
 
 from __future__ import annotations
@@ -43,12 +43,11 @@ from protocol.messages import (
     AvatarDone,
     CameraFrame,
     ControlCommand,
+    LearnerTables,
     MicAudio,
     StepRecord,
 )
 from services.common.personal_data import marker_warning
-from services.learner.algorithms import Choice, TableLearner, make_learner
-from services.learner.params import LearnerParams
 from services.motion.choreography import REST_ANGLE, choreography
 from services.voice.voices import voice_file
 
@@ -244,12 +243,11 @@ class ConsoleView:
     def __init__(
         self,
         catalogue: Catalogue,
-        algorithm: str,
-        params: LearnerParams,
         services: Iterable[str] = (*keys.SENSOR_SERVICES, *keys.ACTUATOR_SERVICES, "learner", keys.AVATAR),
     ):
         self.catalogue = catalogue
-        self.mirror = make_learner(algorithm, catalogue=catalogue, params=params, seed=0)
+        self.tables: LearnerTables | None = None
+        self.tables_heard = 0  # the tables put on the bus so far (a get's late answer must not undo them)
         self.started = time.time()
         self.services = tuple(services)
         self.alive: set[str] = set()
@@ -261,15 +259,17 @@ class ConsoleView:
         self.markers: list[dict[str, Any]] = []
         self.version = 0  # grows with every change: a console's sender sends only new versions
 
+    def on_tables(self, tables: LearnerTables, heard_before: int | None = None) -> None:
+        """The learner's tables: put after a step (``heard_before`` None), or a get's answer, asked when
+        ``heard_before`` tables had been heard (dropped if more were heard meanwhile: they are newer)."""
+        if heard_before is None:
+            self.tables_heard += 1
+        elif heard_before != self.tables_heard:
+            return
+        self.tables = tables
+        self.version += 1
+
     def on_record(self, record: StepRecord) -> None:
-        mirror = self.mirror
-        # heard from its first step on, a Q-learner's mirror is exact; the baselines have no table to show
-        if isinstance(mirror, TableLearner) and record.step == mirror.step + 1:
-            per_category = mirror.q.shape[1] == len(self.catalogue.categories)
-            column = record.category if per_category else self.catalogue.index_of[record.action]
-            mirror.learn(
-                record.state, Choice(record.category, record.action, column, 0), record.reward, record.next_state
-            )
         self.last = record
         self.history = (self.history + [(record.step, record.talk_seconds, record.reward)])[-HISTORY:]
         self.markers += [
@@ -296,14 +296,15 @@ class ConsoleView:
         self.version += 1
 
     def _tables(self) -> dict[str, Any]:
-        mirror = self.mirror
-        if not isinstance(mirror, TableLearner):
-            return {"q": [], "columns": [], "r": []}
-        per_category = mirror.q.shape[1] == len(self.catalogue.categories)
+        tables = self.tables
+        if tables is None:
+            return {"q": [], "columns": [], "r": [], "values": [], "learned": None}
         return {
-            "q": [[round(float(v), 3) for v in row] for row in mirror.q.tolist()],
-            "columns": list(self.catalogue.categories) if per_category else [a.id for a in self.catalogue.actions],
-            "r": [round(mirror.r_value(c), 3) for c in range(len(self.catalogue.categories))],
+            "q": [[round(v, 3) for v in row] for row in tables.q],
+            "columns": list(tables.columns),
+            "r": [round(v, 3) for v in tables.r],
+            "values": [None if v is None else round(v, 3) for v in tables.values],
+            "learned": {"algorithm": tables.algorithm, "step": tables.step, "state": tables.state},
         }
 
     def _presenting(self, command: ActionCommand) -> dict[str, Any]:

@@ -4,7 +4,9 @@ What the avatar page sends is checked (``PageGate``) and put on ``web/frame``, `
 ``web/done``; the browser back-ends' cues (``motion/cue``, ``voice/cue``) go to every open avatar
 page. While at least one avatar page is connected the service holds the ``avatar`` liveliness
 token (a learner with ``begin_with = ["avatar"]`` waits for it). The console is sent the session's
-state (``ConsoleView``) after every change, and its buttons become ControlCommands.
+state (``ConsoleView``) after every change, and its buttons become ControlCommands. The learner's
+tables are what it puts on ``learner/tables``, and its answer to a get on it each time its token comes
+up (this service started late, or the learner restarted or resumed).
 """
 
 from __future__ import annotations
@@ -20,10 +22,19 @@ from typing import Any
 import zenoh
 
 from protocol import keys
-from protocol.bus import AliveServices, TypedPublisher, declare_alive, is_loopback
+from protocol.bus import AliveServices, TypedPublisher, declare_alive, fetch, is_loopback
 from protocol.catalogue import load_catalogue
 from protocol.codec import BadPayload, encode_json
-from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicAudio, StepRecord
+from protocol.messages import (
+    ActionCommand,
+    AvatarCue,
+    AvatarDone,
+    CameraFrame,
+    ControlCommand,
+    LearnerTables,
+    MicAudio,
+    StepRecord,
+)
 from services.common.personal_data import marker_warning
 from services.common.config import Config
 from services.common.service import ServiceNode, wait_for_stop
@@ -32,6 +43,8 @@ from services.web.core import ConsoleView, CueGate, PageGate, control_from_conso
 
 log = logging.getLogger(__name__)
 
+#: how long a get of the learner's tables waits for its answer
+TABLES_TIMEOUT = 5.0
 #: the largest WebSocket message the server reads at all (bigger: the connection is closed); the
 #: gate drops and counts anything over the bus's own limit well below it
 WS_MAX_SIZE = 1 << 20
@@ -147,6 +160,25 @@ class BusBridge:
         self.node.last_step = record.step
         self.changed(self.view.on_record, record)
 
+    def on_alive(self, service: str, up: bool) -> None:
+        self.changed(self.view.on_alive, service, up)
+        if service == "learner" and up:
+            # its tables as they are now (a Zenoh thread must not wait for an answer: one of its own)
+            threading.Thread(target=self.ask_tables, name="web-tables", daemon=True).start()
+
+    def ask_tables(self) -> None:
+        """The learner's tables by a get: the console opened, or the learner came up, between its steps."""
+        with self.lock:
+            heard = self.view.tables_heard
+        try:
+            tables = fetch(
+                self.node.session, keys.tables(self.robot), LearnerTables, "", TABLES_TIMEOUT, self.node.counters
+            )
+        except zenoh.ZError:  # the session closed: the service is stopping
+            return
+        if tables is not None and tables.robot == self.robot:
+            self.changed(self.view.on_tables, tables, heard)
+
     def on_cue(self, cue: AvatarCue) -> None:
         try:
             admitted = self.cues.admit(cue)
@@ -176,16 +208,17 @@ def main(config: Config, stop: threading.Event) -> int:
             config.web.listen,
         )
     catalogue = load_catalogue(config.catalogue)
-    view = ConsoleView(catalogue, config.learner.algorithm, config.learner.params)
+    view = ConsoleView(catalogue)
     with ServiceNode("web", config) as node:
         bridge = BusBridge(node, config, view)
         robot = config.robot
         node.subscribe(keys.step(robot), StepRecord, bridge.on_record)
+        node.subscribe(keys.tables(robot), LearnerTables, lambda t: bridge.changed(view.on_tables, t))
         node.subscribe(keys.action(robot), ActionCommand, lambda c: bridge.changed(view.on_action, c))
         node.subscribe(keys.control(robot), ControlCommand, lambda c: bridge.changed(view.on_control, c))
         for service in keys.ACTUATOR_SERVICES:
             node.subscribe(keys.cue(robot, service), AvatarCue, bridge.on_cue)
-        watched = AliveServices(node.session, robot, on_change=lambda s, up: bridge.changed(view.on_alive, s, up))
+        watched = AliveServices(node.session, robot, on_change=bridge.on_alive)
         server = uvicorn.Server(
             uvicorn.Config(
                 make_app(bridge),

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from protocol.catalogue import load_catalogue
+from protocol.codec import decode_checked, encode
+from protocol.messages import LearnerTables
 from services.learner import ALGORITHMS, DEFAULT_PARAMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
+from services.learner.algorithms import TableLearner
+from services.learner.step import settle_step
 
 
 @pytest.fixture(params=[FracQLearning, QLearning], ids=["frac", "q"])
@@ -296,3 +301,27 @@ def test_unknown_algorithm_names_the_choices():
         ValueError, match="'sarsa' is unknown; expected one of frac, q, random, egreedy, ducb, recovering"
     ):
         make_learner("sarsa")
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_what_the_console_is_shown_of_each_algorithm_goes_over_the_bus(algorithm: str) -> None:
+    """``Learner.shown``: its columns, what it ranks now (an infinite index as None), FRAC's and Q's tables."""
+    catalogue = load_catalogue()
+    learner = make_learner(algorithm, catalogue=catalogue, seed=3)
+    fresh = learner.shown("r1")
+    for talk in (9.0, 0.0):
+        settle_step(learner, learner.choose(), talk, 30.0, None)
+    shown = decode_checked(encode(learner.shown("r1")), LearnerTables)  # what a console hears
+    over_actions = algorithm in ("q", "random")
+    assert shown.columns == (tuple(a.id for a in catalogue.actions) if over_actions else catalogue.categories)
+    assert (shown.algorithm, shown.step, shown.state) == (algorithm, 2, learner.state)
+    assert len(shown.values) == len(shown.columns)
+    if isinstance(learner, TableLearner):
+        assert shown.q == tuple(map(tuple, learner.q.tolist()))
+        assert shown.r == tuple(learner.r_value(c) for c in range(catalogue.n_categories))
+        # nothing learned yet: Q is 0 and every timer at its cap (R 0), so it ranks zeros
+        assert fresh.values == (0.0,) * len(fresh.columns) and set(fresh.r) == {0.0}
+    else:
+        assert shown.q == () and shown.r == ()
+    if algorithm in ("ducb", "recovering"):
+        assert fresh.values == (None,) * catalogue.n_categories  # never tried: an infinite index

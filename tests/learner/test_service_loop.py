@@ -102,6 +102,17 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
         finish(learner)
     assert learner.node.last_step == 2
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2]
+    # its tables after each step, and the latest as the answer to a get (a console opened late); by hand:
+    # Q(S, c) += 0.9 (r + 0.5 max Q(S', .) - Q(S, c)), R(c, tau) = 15 (3 - tau) / 3
+    after_first, after_second = learner.node.published(keys.tables(R))
+    assert (after_first.step, after_first.state, after_second.step, after_second.state) == (1, 3, 2, 0)
+    assert after_first.q[first.state][first.category] == 9.0 and after_first.r[first.category] == 15.0
+    old, best_next = after_first.q[3][second.category], max(after_first.q[0])
+    assert after_second.q[3][second.category] == pytest.approx(old + 0.9 * (-10.0 + 0.5 * best_next - old))
+    assert after_second.r[second.category] == 15.0
+    if first.category != second.category:
+        assert after_second.r[first.category] == 10.0
+    assert learner.node.query(keys.tables(R)) == after_second
 
 
 def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:

@@ -109,7 +109,8 @@ def test_the_graph_has_an_arrow_for_each_publisher_and_listener() -> None:
     graph = mermaid()
     assert graph.startswith("flowchart LR\n")
     for line in (
-        's_learner -->|"learner/action<br>learner/step"| s_web',
+        's_learner -->|"learner/action<br>learner/step<br>learner/tables"| s_web',
+        's_web -.->|"get learner/tables"| s_learner',
         's_learner -->|"learner/sense/talk"| s_audio',
         's_participant -->|"participant/response"| s_vision',
         's_audio -->|"audio/talk"| s_learner',

@@ -13,17 +13,17 @@ import numpy as np
 import pytest
 
 from protocol.catalogue import load_catalogue
-from protocol.codec import MAX_PAYLOAD, BadPayload, decode_json
-from protocol.messages import MIC_RATE, AvatarDone, CameraFrame, Marker, MicAudio, ServiceStatus, StepRecord
+from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json, encode
+from protocol.messages import MIC_RATE, AvatarDone, CameraFrame, LearnerTables, Marker, MicAudio, ServiceStatus
 from services.audio import speech_sample
 from services.audio.backends.browser import BrowserTalkSensor
 from services.audio.talk import TalkRule, talk_from_labels
 from services.audio.vad import SILERO_VAD, SileroDetector
 from services.learner.algorithms import make_learner
-from services.learner.params import LearnerParams
-from services.learner.replay import replay
+from services.learner.persistence import load_learner
 from services.learner.step import settle_step
 from services.range.backends.browser import pinhole_distance_cm
+from services.sim.offline import run_offline_session
 from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
 from services.web.core import AudioBudget, ConsoleView, PageGate, control_from_console, token_ok
@@ -87,26 +87,39 @@ def test_console_buttons_become_control_commands_and_the_token_is_checked() -> N
     )
 
 
-def test_the_console_view_mirrors_the_learners_q_table_and_r_values_from_the_records() -> None:
+def test_the_console_view_shows_the_tables_the_learner_puts_and_a_late_answer_never_undoes_newer_ones() -> None:
     catalogue = load_catalogue()
     learner = make_learner("frac", catalogue=catalogue, seed=5)
-    records: list[StepRecord] = []
-    for talk in (12.0, 0.0, 6.0, 0.0, 9.0, 3.0):
-        records.append(settle_step(learner, learner.choose(), talk, 30.0, None, robot="r1"))
-    view = ConsoleView(catalogue, "frac", LearnerParams())
-    for record in records:
-        view.on_record(record)
+    view = ConsoleView(catalogue)
+    assert view.snapshot()["q"] == [] and view.snapshot()["learned"] is None  # nothing heard yet
+    asked = view.tables_heard  # the console's get of the tables goes out now (the learner came up)
+    answer = decode_checked(encode(learner.shown("r1")), LearnerTables)  # its answer: the tables before step 1
+    record = settle_step(learner, learner.choose(), 12.0, 30.0, None, robot="r1")
+    view.on_record(record)
+    view.on_tables(decode_checked(encode(learner.shown("r1")), LearnerTables))  # put after step 1
+    view.on_tables(answer, asked)  # the get's answer comes after: older, dropped
     shown = view.snapshot()
-    assert shown["q"] == [[round(v, 3) for v in row] for row in learner.q.tolist()]
-    assert shown["r"] == [round(learner.r_value(c), 3) for c in range(len(catalogue.categories))]
-    assert [h["talk"] for h in shown["history"]] == [12.0, 0.0, 6.0, 0.0, 9.0, 3.0]
-    assert shown["step"]["step"] == 6 and shown["step"]["category"] == catalogue.categories[records[-1].category]
+    # by hand: Q(S, c) = alpha * r = 0.9 r (all zeros before, gamma * 0); R(c, tau=0) = C_m = 15, the
+    # others' timers at their cap t_s = 3: R = 0; what FRAC ranks in S' is Q(S', .) - R
+    c, s, s2 = record.category, record.state, record.next_state
+    assert shown["learned"] == {"algorithm": "frac", "step": 1, "state": s2}
+    assert shown["q"][s][c] == round(0.9 * record.reward, 3)
+    assert sum(abs(v) for row in shown["q"] for v in row) == abs(round(0.9 * record.reward, 3))
+    assert shown["r"] == [15.0 if k == c else 0.0 for k in range(len(catalogue.categories))]
+    assert shown["values"] == [round(shown["q"][s2][k] - shown["r"][k], 3) for k in range(len(catalogue.categories))]
+    assert shown["columns"] == list(catalogue.categories)
+    assert shown["step"]["step"] == 1 and shown["step"]["category"] == catalogue.categories[c]
     json.dumps(shown)  # what the console is sent
-    assert replay(records, make_learner("frac", catalogue=catalogue, seed=5)).q.tolist() == learner.q.tolist()
+    # a console opened later (after the learner resumed): a get's answer alone shows the same tables
+    late = ConsoleView(catalogue)
+    late.on_tables(decode_checked(encode(learner.shown("r1")), LearnerTables), late.tables_heard)
+    assert {k: late.snapshot()[k] for k in ("q", "r", "values", "learned")} == {
+        k: shown[k] for k in ("q", "r", "values", "learned")
+    }
 
 
 def test_the_console_flags_a_marker_that_looks_like_personal_data() -> None:
-    view = ConsoleView(load_catalogue(), "frac", LearnerParams())
+    view = ConsoleView(load_catalogue())
     notes = ("she laughed at the owl", "child's name: Aiko T., age 4")
     view.on_record(step_record(step=1, markers=tuple(Marker(time=1.0, note=note, source="console") for note in notes)))
     shown = view.snapshot()["markers"]
@@ -267,3 +280,31 @@ def test_browser_back_ends_drop_and_count_bad_messages_on_the_pages_keys(robot: 
     # its status names its back-end and detector, with the model's hash
     assert audio.backend.startswith("the avatar page's microphone") and SILERO_VAD.describe() in audio.backend
     assert status("range").dropped[frame_key] == 1
+
+
+@pytest.mark.process
+def test_a_console_shows_the_tables_of_a_resumed_learner_whenever_it_is_opened(robot: TestRobot) -> None:
+    """The console's feed holds the learner's tables as the learner answers them: opened before the
+    learner came up (resumed at step 5, its page never open so no step is taken) and after."""
+    from websockets.sync.client import connect
+
+    run_offline_session("frac", steps=5, seed=0, data_dir=robot.data)  # five steps, logged and saved
+    saved = load_learner(robot.data / "learner-frac.json")
+    expected = {
+        "q": [[round(v, 3) for v in row] for row in saved.q.tolist()],
+        "r": [round(saved.r_value(c), 3) for c in range(saved.catalogue.n_categories)],
+        "learned": {"algorithm": "frac", "step": 5, "state": saved.state},
+    }
+    port = free_port()
+    robot.start("web", web__listen=f"127.0.0.1:{port}", web__token="s3cret")
+    feed = f"ws://127.0.0.1:{port}/ws/console?token=s3cret"
+    with connect(feed) as early:
+        assert json.loads(early.recv(timeout=10))["learned"] is None  # no learner yet
+        robot.start("learner", learner__begin_with=["avatar"], learner__wait_for=[])
+        while (state := json.loads(early.recv(timeout=20)))["learned"] is None:
+            pass
+    assert {k: state[k] for k in expected} == expected and state["step"] is None  # no step heard: resumed
+    with connect(feed) as late:  # opened after: the tables at once
+        state = json.loads(late.recv(timeout=10))
+    assert {k: state[k] for k in expected} == expected
+    assert "waiting for" in robot.processes[-1].log_text()  # the learner took no step meanwhile

@@ -14,10 +14,12 @@ function mark(id, text, degraded) {
 
 function heat(table, rows, columns, rowNames) {
   let max = 1e-9;
-  for (const row of rows) for (const v of row) max = Math.max(max, Math.abs(v));
-  let html = "<tr><th></th>" + columns.map((c) => `<th>${c}</th>`).join("") + "</tr>";
+  for (const row of rows) for (const v of row) if (v !== null) max = Math.max(max, Math.abs(v));
+  // the column names come over the bus (the learner's tables): text, never markup
+  let html = "<tr><th></th>" + columns.map((c) => `<th>${String(c).replace(/&/g, "&amp;").replace(/</g, "&lt;")}</th>`).join("") + "</tr>";
   rows.forEach((row, i) => {
     html += `<tr><th>${rowNames[i]}</th>` + row.map((v) => {
+      if (v === null) return "<td>∞</td>"; // a bandit's index of a category never tried
       const a = Math.abs(v) / max, color = v >= 0 ? `rgba(40,160,60,${a})` : `rgba(200,40,40,${a})`;
       return `<td style="background:${color}">${v.toFixed(2)}</td>`;
     }).join("") + "</tr>";
@@ -64,8 +66,12 @@ function show(state) {
                         distance: step.distance, emotion: step.emotion });
     }
   }
+  // the learner's own tables, as it puts them on the bus (learner/tables); the baselines have no Q or R
   heat($("q"), state.q, state.columns, ["S0 negative", "S1 neutral", "S2 positive", "S3 very positive"]);
-  heat($("r"), [state.r], state.categories, ["R"]);
+  heat($("r"), state.r.length ? [state.r] : [], state.categories, ["R"]);
+  const learned = state.learned;
+  $("values-title").textContent = learned ? `What ${learned.algorithm} ranks in S${learned.state} after step ${learned.step}` : "What it ranks now";
+  heat($("values"), state.values.length ? [state.values] : [], state.columns, ["value"]);
   plot(state.history);
   $("services").innerHTML = Object.entries(state.alive).map(([name, up]) =>
     `<span class="${up ? "alive" : "dead"}">${up ? "●" : "○"} ${name}</span>`).join(" &nbsp; ");
