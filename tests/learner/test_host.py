@@ -16,7 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.messages import StepRecord
+from protocol import keys
+from protocol.bus import BusSettings, Counters, fetch, open_session
+from protocol.messages import LearnerTables, StepRecord
 from services.testing import TestRobot, logged_steps as steps, wait_until
 from tests.bus.test_processes import assert_whole_log
 
@@ -134,6 +136,16 @@ def test_sessions_come_and_go_with_their_robots_while_the_host_runs(fleet, tmp_p
     assert b not in rows and rows[a]["alive"] == sorted([*SERVICES, "learner"])
     before = len(steps(data / a))
     wait_until(lambda: len(steps(data / a)) >= before + 5, 30, "A going on after B left")
+    # A's tables as the host answers a get (a console opened late): those of its last step or the one before
+    # (told after its commit); B, no longer served, has no answer
+    session = open_session(BusSettings(mode="client", connect=(robot.endpoint,)))
+    try:
+        logged = len(steps(data / a))
+        shown = fetch(session, keys.tables(a), LearnerTables, "", 5.0, Counters())
+        assert shown is not None and shown.robot == a and logged - 1 <= shown.step <= len(steps(data / a))
+        assert fetch(session, keys.tables(b), LearnerTables, "", 1.0, Counters()) is None
+    finally:
+        session.close()
     host.stop(timeout=10)
 
 
