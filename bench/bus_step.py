@@ -39,9 +39,9 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 
 from bench.common import cpu_seconds_of, machine_line, percentile
-from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from protocol.services import UP_SERVICES
+from protocol.steplog import read_steps
 from services.up.launcher import Launcher
 from services.up.processes import free_port
 

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from bench.common import machine_line
 from protocol.services import UP_SERVICES
-from services.learner.steplog import last_logged_step
+from protocol.steplog import last_logged_step
 from services.up.processes import free_port
 
 TARGET_SECONDS = 1.0

@@ -46,7 +46,7 @@ from protocol.messages import (
 )
 from protocol.sensors import SENSORS
 from protocol.services import STEP_SERVICES
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps, step_log_path
 from services.up.processes import ServiceProcess, free_port, service_command, wait_for_port
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout, the cwd of every process
@@ -246,7 +246,7 @@ def step_record(**changes: Any) -> StepRecord:
 
 def logged_steps(folder: Path, algorithm: str = "frac") -> list[StepRecord]:
     """The records of ``<folder>/steps-<algorithm>.jsonl`` so far; none while it is missing."""
-    path = folder / f"steps-{algorithm}.jsonl"
+    path = step_log_path(folder, algorithm)
     if not path.exists():
         return []
     try:

@@ -80,12 +80,12 @@ def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(ru
 @pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"), ("experiment", "run")])
 @pytest.mark.process
 def test_every_help_lists_the_registered_algorithms(command, flag):
-    from services.learner import ALGORITHMS
+    from services.learner.registry import REGISTRY
 
     argv = [command, "run", "--help"] if flag == "run" else [command, "--help"]
     out = subprocess.run(
         [sys.executable, "-m", "services.cli", *argv], capture_output=True, text=True, timeout=60, check=True
     ).stdout
     text = "".join(out.split())  # argparse wraps lines, also at hyphens
-    for name, kind in ALGORITHMS.items():
-        assert "".join(f"{name}: {kind.description}".split()) in text, name
+    for name, entry in REGISTRY.items():
+        assert "".join(f"{name}: {entry.description}".split()) in text, name

@@ -33,7 +33,7 @@ from services.experiments.study import (
     run_participant,
     study_sessions,
 )
-from services.learner.algorithms import algorithm_help, algorithm_list
+from services.learner.registry import algorithm_help, algorithm_list
 
 DEFAULT_STUDY = "data/study"
 

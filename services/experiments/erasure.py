@@ -266,7 +266,7 @@ def report_rows_json(data: ParticipantData) -> bytes | None:
         return None
     from services.experiments.report import report_rows
     from services.experiments.runners import step_logs
-    from services.learner.steplog import read_steps
+    from protocol.steplog import read_steps
 
     assert data.folder is not None
     logs = {

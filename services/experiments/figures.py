@@ -22,6 +22,7 @@ from matplotlib.figure import Figure
 
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol.messages import StepRecord
+from protocol.steplog import read_steps
 from services.common.private_files import open_private
 from services.experiments.analysis import QUESTION_NAMES, QuestionResult
 from services.experiments.questionnaire import PARTS
@@ -30,7 +31,6 @@ from services.experiments.stats import format_p
 from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
 from services.learner.scoring import STATE_NAMES, talk_score
-from services.learner.steplog import read_steps
 
 if TYPE_CHECKING:
     from services.experiments.virtual import VirtualResult

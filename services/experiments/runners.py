@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import msgspec
 
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 from services.sim.offline import run_offline_session
 
 if TYPE_CHECKING:

@@ -34,8 +34,7 @@ from services.experiments.policies import POLICIES, Policy, TableLearners, make_
 from services.experiments.population import PREFERENCE_RANGE, Population, Readings, Scorer, draw_preferences
 from services.experiments.stats import Welch, mean_interval, welch
 from services.learner.params import DEFAULT_PARAMS, LearnerParams
-from services.learner.algorithms import ALGORITHMS
-from services.learner.registry import ALGORITHM_NAMES
+from services.learner.registry import ALGORITHM_NAMES, REGISTRY
 from services.participant.settings import PersonParams
 
 #: per-person boredom rates, uniform in these ranges, with ``vary_boredom``
@@ -235,7 +234,7 @@ def run_algorithm(
     interest, hardness = answer_questionnaire(mean_engagement, mean_freshness, preferences, noise)
     return AlgorithmRun(
         name=name,
-        description=ALGORITHMS[name].description,
+        description=REGISTRY[name].description,
         seconds=time.perf_counter() - started,
         engagement_mean=engagement_mean,
         engagement_sd=engagement_sd,

@@ -17,6 +17,7 @@ from protocol import services as services_table
 from protocol.bus import BusSettings, open_session
 from protocol.codec import decode_json
 from protocol.messages import StepRecord
+from protocol.steplog import step_log_path
 from services.learner.algorithms import Learner, make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import ReplayMismatch, replay
@@ -122,7 +123,7 @@ def check_session(
     again). Then replay the log through a fresh learner with the session's seed: it must meet each
     of ``checkpoints`` (states saved at the kills) and the final state exactly."""
     problems: list[str] = []
-    log_path = folder / f"steps-{algorithm}.jsonl"
+    log_path = step_log_path(folder, algorithm)
     records: list[StepRecord] = []
     torn = 0
     data = log_path.read_bytes() if log_path.exists() else b""

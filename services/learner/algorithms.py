@@ -14,7 +14,6 @@ The per-step path works on Python floats: for a 4 x 5 table that is faster than 
 
 from __future__ import annotations
 
-import argparse
 import math
 import operator
 import random
@@ -25,7 +24,7 @@ import msgspec
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol.messages import LearnerTables
 from services.learner.params import DEFAULT_PARAMS, LearnerParams, r_table
-from services.learner.registry import ALGORITHM_CLASSES, check_algorithm
+from services.learner.registry import REGISTRY, check_algorithm
 from services.learner.scoring import INITIAL_STATE, N_STATES
 
 if TYPE_CHECKING:
@@ -99,7 +98,6 @@ class Learner:
     """
 
     algorithm: ClassVar[str]
-    description: ClassVar[str]
     forgets: ClassVar[bool] = False
     #: the names in ``LearnerState.tables``
     _TABLES: ClassVar[tuple[str, ...]] = ()
@@ -340,7 +338,6 @@ class FracQLearning(TableLearner):
     """FRAC-Q-learning: Q over categories, minus R-values for recency; random action in the category."""
 
     algorithm = "frac"
-    description = "FRAC-Q-learning (Q over categories, R-values, random action, forgetting)"
     forgets = True
 
     def values(self, state: int) -> list[float]:
@@ -352,7 +349,6 @@ class QLearning(TableLearner):
     """Traditional Q-learning over all actions (eq. 1); it never forgets and has no R-values."""
 
     algorithm = "q"
-    description = "traditional Q-learning over all actions"
     forgets = False
 
     def _n_columns(self) -> int:
@@ -375,7 +371,6 @@ class RandomChoice(Learner):
     """An action uniformly among all; nothing is learned."""
 
     algorithm = "random"
-    description = "an action uniformly among all, no learning"
 
     def _n_columns(self) -> int:
         return self.catalogue.n_actions
@@ -436,7 +431,6 @@ class EpsilonGreedy(CategoryBandit):
     rewards fade and a category that has started to bore loses its lead)."""
 
     algorithm = "egreedy"
-    description = "epsilon-greedy over categories, recency-weighted mean reward"
     _TABLES = ("estimate",)
 
     def __init__(
@@ -473,7 +467,6 @@ class DiscountedUCB(CategoryBandit):
     S_c / N_c + 2 sqrt(xi log(max(sum N, 1)) / N_c), infinite for a category never counted."""
 
     algorithm = "ducb"
-    description = "discounted UCB over categories (Garivier & Moulines 2011)"
     _TABLES = ("counts", "sums")
 
     def __init__(
@@ -520,7 +513,6 @@ class RecoveringUCB(CategoryBandit):
     or more), with a UCB bonus sqrt(2 log(t + 2) / n), so it learns how long each needs to recover."""
 
     algorithm = "recovering"
-    description = "recovering bandit: mean reward per category and delay since last chosen, UCB"
     _TABLES = ("delay", "counts", "sums")
 
     def __init__(
@@ -574,11 +566,11 @@ class RecoveringUCB(CategoryBandit):
 def _registered() -> dict[str, type[Learner]]:
     """services/learner/registry.py's table with its classes (all defined in this module)."""
     loaded: dict[str, type[Learner]] = {}
-    for name, target in ALGORITHM_CLASSES.items():
-        module, _, class_name = target.partition(":")
+    for name, entry in REGISTRY.items():
+        module, _, class_name = entry.target.partition(":")
         kind = globals().get(class_name) if module == __name__ else None
         if not (isinstance(kind, type) and issubclass(kind, Learner) and kind.algorithm == name):
-            raise ImportError(f"registry entry {name!r}: {target} is not a Learner named {name!r}")
+            raise ImportError(f"registry entry {name!r}: {entry.target} is not a Learner named {name!r}")
         loaded[name] = kind
     return loaded
 
@@ -589,24 +581,6 @@ ALGORITHMS: dict[str, type[Learner]] = _registered()
 
 def algorithm_names() -> tuple[str, ...]:
     return tuple(ALGORITHMS)
-
-
-def algorithm_help() -> str:
-    """One line per algorithm, for a command's ``--help``."""
-    return "; ".join(f"{name}: {kind.description}" for name, kind in ALGORITHMS.items())
-
-
-def algorithm_list(text: str) -> list[str]:
-    """``frac,ducb`` -> the registered names, each once; for argparse: a bad name is shown naming the choices."""
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    try:
-        for name in names:
-            check_algorithm(name)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    if not names or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected distinct names from {', '.join(ALGORITHMS)}")
-    return names
 
 
 def make_learner(

@@ -53,13 +53,13 @@ from protocol.messages import (
     StepRecord,
     is_robot_id,
 )
+from protocol.steplog import describe_step
 from services.common.config import Config
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
 from services.learner.service import RETURN_GRACE
-from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)

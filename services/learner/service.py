@@ -22,12 +22,12 @@ from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
 from protocol.services import ACTION, CONTROL, STEP, TABLES, sense_key, service, service_table
+from protocol.steplog import describe_step
 from services.common.config import Config
 from services.common.personal_data import marker_warning
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
-from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)

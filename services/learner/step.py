@@ -97,24 +97,3 @@ def settle_readings(
         markers=tuple(markers),
         not_sensed=skipped if skipped else msgspec.UNSET,
     )
-
-
-def describe_step(record: StepRecord, categories: tuple[str, ...]) -> str:
-    """The one line a step that ``manami sim`` and ``manami up`` print."""
-
-    def show(value: float | None, unit: str) -> str:
-        return "--" if value is None else f"{value:g}{unit}"
-
-    emotion = "--" if record.emotion is None else str(record.emotion)
-    flags = (
-        (" forgot" if record.forgot else "")
-        + (f" degraded({','.join(record.degraded_sensors)})" if record.degraded else "")
-        + (f" not-done({','.join(record.missing_actuators)})" if record.missing_actuators else "")
-        + (f" not-sensed({','.join(record.not_sensed)})" if record.not_sensed else "")
-        + "".join(f" marker({marker.note!r})" for marker in record.markers)
-    )
-    return (
-        f"step {record.step:5d}  S={record.state} {categories[record.category]:>12}/{record.action:<24}"
-        f" talk {show(record.talk_seconds, 's'):>4} dist {show(record.distance_cm, 'cm'):>7}"
-        f" {emotion:<8} s={record.score:+g} S'={record.next_state} r={record.reward:+g}{flags}"
-    )

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from protocol.messages import StepRecord
+from protocol.steplog import read_steps, step_log_path
 from services.common.private_files import open_private, write_private
 from services.learner.algorithms import Learner
 from services.learner.folderlock import FolderLock
@@ -40,7 +41,7 @@ from services.learner.persistence import (
     snapshot,
 )
 from services.learner.replay import ReplayMismatch, replay
-from services.learner.steplog import StepLog, read_steps, repair_torn_tail
+from services.learner.steplog import StepLog, repair_torn_tail
 
 log = logging.getLogger(__name__)
 
@@ -63,7 +64,7 @@ class SessionStore:
         # no fsync of the state: if a power cut loses its last write, the log (fsynced) is ahead of
         # the state and open() replays it, which gives the same state exactly
         self.checkpointer = Checkpointer(self.folder / f"learner-{algorithm}.json", durable=False, sync_directory=False)
-        self.log_path = self.folder / f"steps-{algorithm}.jsonl"
+        self.log_path = step_log_path(self.folder, algorithm)
         self.durable = durable
         #: 0: the state is saved after every step; else at most once in that many seconds, and on close
         self.checkpoint_seconds = checkpoint_seconds

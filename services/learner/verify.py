@@ -16,10 +16,10 @@ from pathlib import Path
 import msgspec
 
 from protocol.catalogue import load_catalogue
+from protocol.steplog import StepLogError, read_steps, step_log_path
 from services.learner.algorithms import Learner, make_learner
 from services.learner.persistence import CheckpointError, from_snapshot, read_checkpoint
 from services.learner.replay import ReplayMismatch, replay
-from services.learner.steplog import StepLogError, read_steps
 
 
 class Verdict(msgspec.Struct, frozen=True):
@@ -100,7 +100,7 @@ def sessions_in(folder: Path) -> list[tuple[Path, Path]]:
         raise ValueError(f"{folder}: no such folder")
     pairs: list[tuple[Path, Path]] = []
     for state in sorted(folder.glob("learner-*.json")):
-        log = folder / f"steps-{state.stem.removeprefix('learner-')}.jsonl"
+        log = step_log_path(folder, state.stem.removeprefix("learner-"))
         if not log.exists():
             raise ValueError(f"{state}: its step log {log.name} is not in {folder}")
         pairs.append((log, state))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from services.learner.algorithms import algorithm_help, algorithm_list
+from services.learner.registry import algorithm_help, algorithm_list
 from services.sim.offline import run_offline_session
 
 

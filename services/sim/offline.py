@@ -9,9 +9,10 @@ from pathlib import Path
 import msgspec
 
 from protocol.catalogue import Catalogue, load_catalogue
+from protocol.steplog import describe_step
 from services.learner.algorithms import make_learner
 from services.learner.params import LearnerParams
-from services.learner.step import describe_step, settle_step
+from services.learner.step import settle_step
 from services.learner.store import SessionStore
 from services.participant.person import SimulatedPerson
 from services.participant.settings import PersonParams

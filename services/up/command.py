@@ -35,16 +35,15 @@ from typing import IO, Any
 
 from protocol.catalogue import load_catalogue
 from protocol.keys import SENSOR_SERVICES
+from protocol.steplog import StepTail, last_logged_step, step_log_path
 from protocol.tls import CERT_FILE, SecurityConfigError, require_tls_endpoints
 from services.common.consent import Scope, describe, scopes_argument, session_plan
 from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
 from services.common.private_files import write_private
 from services.common.sensor_service import backend_said
 from services.common.service import CANNOT_START, stop_on_signals
-from services.learner.algorithms import ALGORITHMS, algorithm_help
+from services.learner.registry import ALGORITHM_NAMES, algorithm_help
 from services.learner.folderlock import FolderInUse, FolderLock
-from services.learner.service import session_store
-from services.learner.steplog import StepTail, last_logged_step
 from services.up.launcher import ORDER, Launcher, Outcome, cannot_start_line
 from services.up.processes import connect_endpoint
 from services.up.view import SessionSummary, StepView
@@ -59,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_config_arguments(parser)
     parser.add_argument(
         "--algorithm",
-        choices=list(ALGORITHMS),
+        choices=list(ALGORITHM_NAMES),
         metavar="NAME",
         help=f"learner (learner.algorithm; default frac): {algorithm_help()}",
     )
@@ -322,7 +321,7 @@ def run_session(
         per_service=identities,
         folder_lock=folder_lock,
     )
-    log_path = session_store(config).log_path
+    log_path = step_log_path(config.learner.data, config.learner.algorithm)
     first_step = last_logged_step(log_path)
     outcome = Outcome("stopped")
     from rich.console import Console

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from protocol.messages import StepRecord
-from services.learner.step import describe_step
+from protocol.steplog import describe_step
 
 #: more steps a second than this (over the last few) is faster than a person reads: one live line
 READABLE_RATE = 2.0

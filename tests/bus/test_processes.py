@@ -410,7 +410,7 @@ def test_two_robots_on_one_network_hear_only_their_own_messages(robot: TestRobot
     for name, launcher in fleet.items():
         wait_until(lambda launcher=launcher: not launcher.running(), 60, f"robot {name} to finish")
         assert launcher.popen.returncode == 0, launcher.log_text()
-    from services.learner.steplog import read_steps
+    from protocol.steplog import read_steps
 
     for name in fleet:
         records = list(read_steps(tmp_path / name / "steps-frac.jsonl"))

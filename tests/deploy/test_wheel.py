@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from protocol.messages import StepRecord
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 from services.up.processes import free_port
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -15,7 +15,7 @@ from services.experiments.report import load_config
 from services.experiments.runners import SimulatedRunner
 from services.experiments.study import load_session, participant_seed
 from services.experiments.virtual import run_virtual
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 
 pytestmark = pytest.mark.process
 

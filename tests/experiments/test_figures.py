@@ -8,6 +8,7 @@ import pytest
 from scipy import stats
 
 from protocol.catalogue import load_catalogue
+from protocol.steplog import read_steps
 from services.experiments.analysis import analyze, csv_table, markdown_table, paper_results
 from services.experiments.figures import (
     figure_engagement,
@@ -24,7 +25,6 @@ from services.experiments.runners import SimulatedRunner
 from services.experiments.study import run_participant
 from services.experiments.virtual import VirtualConfig, run_virtual
 from services.learner import LearnerParams, load_learner
-from services.learner.steplog import read_steps
 from services.participant import PersonParams
 from services.sim import run_offline_session
 

@@ -6,7 +6,7 @@ import subprocess
 import pytest
 
 from services.learner import load_learner
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 
 #: both parts of a study run on manami up in real time: 20-50 s each on 2 loaded cores
 pytestmark = [pytest.mark.slow, pytest.mark.process, pytest.mark.timeout(240)]

@@ -18,7 +18,7 @@ from services.experiments.study import (
 )
 from services.learner import load_learner
 from services.learner.folderlock import LOCK_FILE, FolderInUse, FolderLock
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 
 
 @pytest.mark.parametrize(

@@ -16,11 +16,11 @@ from protocol.messages import (
     StepRecord,
     TalkReading,
 )
+from protocol.steplog import describe_step
 from services.learner.settings import Deadlines
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, robot_away, waiting_to_begin
 from services.learner.replay import replay
-from services.learner.step import describe_step
 
 ALL = {"audio", "range", "vision", "motion", "voice"}
 DEADLINES = Deadlines(actuators=5.0, talk=60.0, distance=2.0, emotion=10.0, grace=0.5)

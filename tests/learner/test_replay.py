@@ -10,7 +10,7 @@ import pytest
 
 from services.learner import ALGORITHMS, FracQLearning, QLearning, load_learner, make_learner
 from services.learner.replay import ReplayMismatch, replay
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 from services.sim import run_offline_session
 
 

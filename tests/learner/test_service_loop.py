@@ -13,11 +13,11 @@ import pytest
 from protocol import keys
 from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
 from protocol.sensors import SENSORS
+from protocol.steplog import read_steps
 from services.common.config import load_config
 from services.common.fake_node import FakeNode
 from services.learner.persistence import load_learner
 from services.learner.service import main
-from services.learner.steplog import read_steps
 from services.testing import wait_until
 
 R = "r1"

@@ -5,7 +5,8 @@ import json
 import pytest
 
 from protocol.messages import Emotion, StepRecord
-from services.learner.steplog import StepLog, StepLogError, read_steps
+from protocol.steplog import StepLogError, read_steps
+from services.learner.steplog import StepLog
 
 
 def record(step):

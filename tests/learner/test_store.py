@@ -7,7 +7,7 @@ import pytest
 
 from services.learner import CheckpointError, FracQLearning, load_learner
 from services.learner.step import settle_step
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 from services.learner.store import SessionStore
 from services.participant import SimulatedPerson
 from services.testing import not_private, umask

@@ -126,7 +126,8 @@ def test_the_graph_has_an_arrow_for_each_publisher_and_listener() -> None:
     pairs = {(p.name, s.name) for p in BUS for f in concrete(p.publishes) for s in listeners(f.key, BUS) if s is not p}
     assert len(pairs) == 27
     # web to motion and to voice twice: the page's done reports dashed, the console's controls solid
-    assert graph.count("->|") == len(pairs) + 2 + 3  # and the three sensors' gets
+    # and the gets: the three sensors' of the participant's responses, web's of the learner's tables
+    assert graph.count("->|") == len(pairs) + 2 + 3 + 1
 
 
 # --- what is derived from it, as it was written by hand before ----------------------------------------

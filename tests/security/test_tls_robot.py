@@ -25,11 +25,11 @@ from protocol import keys
 from protocol.bus import BusSettings, Counters, fetch, open_session
 from protocol.catalogue import load_catalogue
 from protocol.messages import ParticipantResponse, ServiceStatus
+from protocol.steplog import read_steps
 from protocol.tls import TlsSettings
 from services.learner.algorithms import FracQLearning
 from services.learner.persistence import load_learner
 from services.learner.replay import replay
-from services.learner.steplog import read_steps
 from services.testing import TestRobot, wait_until
 
 from tests.security.conftest import ROBOT

@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from services.learner import ALGORITHMS, load_learner, reward_for, state_from_score, total_score
-from services.learner.steplog import read_steps
+from protocol.steplog import read_steps
 from services.sim import run_offline_session
 
 FIELDS = {

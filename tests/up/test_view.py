@@ -13,7 +13,7 @@ from rich.console import Console
 from protocol.catalogue import load_catalogue
 from protocol.codec import encode_json
 from protocol.messages import StepRecord
-from services.learner.steplog import StepTail
+from protocol.steplog import StepTail
 from services.up.command import banner
 from services.up.view import READABLE_RATE, RATE_WINDOW, SessionSummary, StepView
 

@@ -130,7 +130,7 @@ class BrowserBody:
         wait_until(listening, 30, "the web service to listen")
 
     def steps(self):  # noqa: ANN201 - list[StepRecord]
-        from services.learner.steplog import read_steps
+        from protocol.steplog import read_steps
 
         path = self.data / "steps-frac.jsonl"
         try:
