@@ -299,6 +299,9 @@ ROUTES = {
     "a step record stays with its robot": Route(
         keys.step("r1"), "learners/hostA", "robots/r1/web", forger="robots/r1/motion", denied="robots/r2/web"
     ),
+    "the learner's tables, to its robot's console": Route(
+        keys.tables("r1"), "learners/hostA", "robots/r1/web", forger="robots/r1/motion", denied="robots/r2/web"
+    ),
 }  # fmt: skip
 
 
