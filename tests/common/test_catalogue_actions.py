@@ -29,7 +29,6 @@ from services.testing import TestRobot, wait_until
 from services.up.processes import free_port
 from services.voice.core import VoiceCore
 from services.web.core import ConsoleView, CueGate
-from services.learner.params import LearnerParams
 
 CATALOGUE = load_catalogue()
 OWL = CATALOGUE.action("joke_owl")
@@ -121,7 +120,7 @@ def test_the_page_is_sent_only_the_catalogues_words_and_the_arm_motions_own_pose
 
 
 def test_the_console_shows_the_words_the_robot_says_not_the_commands() -> None:
-    view = ConsoleView(CATALOGUE, "frac", LearnerParams())
+    view = ConsoleView(CATALOGUE)
     view.on_action(command(FORGED, 4))
     assert view.snapshot()["presenting"] == {"step": 4, "action": OWL.id, "category": OWL.category, "words": OWL.words}
     view.on_action(ActionCommand(robot="r1", step=5, category=99, action=STRANGER))

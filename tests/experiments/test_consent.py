@@ -381,11 +381,10 @@ def test_the_page_sends_no_frame_without_camera_consent_and_shows_what_is_in_use
 
 def test_the_console_shows_a_sensor_left_out_as_not_sensed() -> None:
     from protocol.catalogue import load_catalogue
-    from services.learner.params import LearnerParams
     from services.web.core import ConsoleView
 
     _, (record,) = consented_step(("emotion",))
-    view = ConsoleView(load_catalogue(), "frac", LearnerParams())
+    view = ConsoleView(load_catalogue())
     view.on_record(record)
     assert view.snapshot()["step"]["not_sensed"] == ["emotion"]
     assert 'step.not_sensed.includes(sensor) ? "not sensed (no consent)"' in asset("console.js").decode()
