@@ -54,6 +54,7 @@ nav:
       - protocol.schemas: api/schemas.md
       - protocol.tls: api/tls.md
       - protocol.errors: api/errors.md
+      - protocol.steplog: api/steplog.md
 # --strict turns each of these into an error: a page outside the nav, a link to a missing page or anchor
 validation:
   omitted_files: warn
