@@ -40,9 +40,9 @@ from pathlib import Path
 
 from bench.common import cpu_seconds_of, machine_line, percentile
 from protocol.bus import wait_matched
-from services.learner.steplog import read_steps
 from services.up.command import tls_identities
 from protocol.services import UP_SERVICES
+from protocol.steplog import read_steps
 from services.up.launcher import Launcher
 from services.up.processes import free_port
 
