@@ -9,9 +9,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
+    add_keys_argument(parser)
     parser.add_argument(
         "--out",
         help="where to write analysis.md, analysis.csv and analysis-questionnaire.png "
@@ -27,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     # here, not at the top: --help works without the experiments extra (SciPy, Matplotlib)
     from services.experiments.analysis import analyze, markdown_table, paper_results, write_tables
     from services.experiments.questionnaire import FILE_NAME, study_answers

@@ -11,6 +11,8 @@ import argparse
 import sys
 from collections.abc import Callable
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 from services.experiments.command_experiment import DEFAULT_STUDY
 from services.experiments.erasure import ERASURE_FILE, Erasure, ParticipantData
 
@@ -18,6 +20,7 @@ from services.experiments.erasure import ERASURE_FILE, Erasure, ParticipantData
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("participant", metavar="PARTICIPANT", help="the participant's id, e.g. P-7KQ3")
     parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(parser)
     parser.add_argument("--yes", action="store_true", help="erase without asking")
 
 
@@ -49,6 +52,7 @@ def erase(
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.erasure import find_participant
 
     data = find_participant(args.study, args.participant)

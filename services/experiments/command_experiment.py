@@ -1,5 +1,6 @@
 """``manami experiment``: the paper's protocol for one participant, and the questionnaire.
 
+manami experiment init [--study DIR] [--encrypt --keys FILE]   (a new study; --encrypt: docs/encryption.md)
 manami experiment run P03 [--duration 600] [--pause 120] [--simulated --steps 60] [--paced] [--algorithms frac,q]
 manami experiment answer P03 [--a 2 1 --b 0 -1]     (interest, boredom hardness per part)
 manami experiment import answers.csv [--replace]
@@ -14,9 +15,19 @@ from collections.abc import Callable
 from pathlib import Path
 
 from services.common.consent import describe
+from services.experiments.encryption import (
+    EncryptionError,
+    add_keys_argument,
+    init_study,
+    is_encrypted,
+    keys_path,
+    study_keys,
+    use_keys,
+)
 from services.experiments.questionnaire import (
     FILE_NAME,
     PARTS,
+    SEALED_FILE,
     make_answer,
     prompt_answers,
     read_answers,
@@ -40,11 +51,20 @@ DEFAULT_STUDY = "data/study"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    init = sub.add_parser("init", help="set up a new study folder, its participants' files encrypted or not")
+    init.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    init.add_argument(
+        "--encrypt",
+        action="store_true",
+        help="seal each participant's data with their own key (kept in --keys, outside the study folder)",
+    )
+    add_keys_argument(init)
     run = sub.add_parser(
         "run", help="run parts A (FRAC-Q) and B (Q), or any two algorithms, for a participant, counterbalanced"
     )
     run.add_argument("participant", help="participant id ending in a number, e.g. P03 (odd: A first, even: B first)")
     run.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(run)
     run.add_argument(
         "--duration",
         type=float,
@@ -94,6 +114,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     answer = sub.add_parser("answer", help="record a participant's questionnaire answers")
     answer.add_argument("participant")
     answer.add_argument("--study", default=DEFAULT_STUDY)
+    add_keys_argument(answer)
     answer.add_argument("--a", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part A's answers, -3..+3")
     answer.add_argument("--b", nargs=2, metavar=("INTEREST", "BOREDOM"), help="part B's answers, -3..+3")
     answer.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
@@ -107,6 +128,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     imports.add_argument("csv")
     imports.add_argument("--study", default=DEFAULT_STUDY)
+    add_keys_argument(imports)
     imports.add_argument("--replace", action="store_true", help="overwrite answers already recorded")
     imports.add_argument(
         "--allow-id",
@@ -115,10 +137,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     status = sub.add_parser("status", help="list the participants of a study: order, parts done, answers")
     status.add_argument("--study", default=DEFAULT_STUDY)
+    add_keys_argument(status)
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"run": _run, "answer": _answer, "import": _import, "status": _status}[args.action](args)
+    use_keys(args.keys)
+    actions = {"init": _init, "run": _run, "answer": _answer, "import": _import, "status": _status}
+    return actions[args.action](args)
+
+
+def _init(args: argparse.Namespace) -> int:
+    if args.keys is not None and not args.encrypt:
+        raise ValueError("--keys names an encrypted study's key store: it goes with --encrypt")
+    design = init_study(args.study, args.encrypt, args.keys)
+    if not design.encrypted:
+        print(f"{args.study}: a new study, its files in the clear (private to you: 0600, 0700)")
+        return 0
+    store = keys_path(args.keys, args.study)
+    print(
+        f"{args.study}: a new encrypted study; each participant added gets their own key in {store}. "
+        "Keep that file off the robot where you can, and back it up: without it nothing sealed can be read"
+    )
+    return 0
 
 
 def _say(message: str) -> None:
@@ -163,6 +203,8 @@ def _run(args: argparse.Namespace) -> int:
     questionnaire = args.questionnaire or ("simulated" if args.simulated else "prompt")
     if questionnaire == "simulated" and not args.simulated:
         raise ValueError("--questionnaire simulated needs --simulated (a person on the robot answers for themselves)")
+    if questionnaire == "simulated" and is_encrypted(args.study):
+        study_keys(args.study)  # the simulated person reads its sealed parts to answer: the store, before they run
     pause = args.pause
     if pause is None and args.simulated and load_session(args.study, args.participant) is None:
         pause = 0.0  # nobody to rest
@@ -239,7 +281,8 @@ def _import(args: argparse.Namespace) -> int:
     for participant in sorted({answer.participant for answer in answers}):
         check_new_id(args.study, participant, args.allow_id)
     merged = record_answers(args.study, answers, replace=args.replace)
-    print(f"imported {len(answers)} answers from {args.csv}; {args.study}/{FILE_NAME} holds {len(merged)}")
+    where = f"sealed in each participant's {SEALED_FILE}" if is_encrypted(args.study) else f"{args.study}/{FILE_NAME}"
+    print(f"imported {len(answers)} answers from {args.csv}; {where} holds {len(merged)} of theirs")
     return 0
 
 
@@ -252,7 +295,12 @@ def answered(parts: set[str]) -> str:
 
 def _status(args: argparse.Namespace) -> int:
     answers: dict[str, set[str]] = {}
-    for answer in study_answers(args.study):
+    try:
+        recorded = study_answers(args.study)
+        sealed = ""
+    except EncryptionError as exc:  # an encrypted study without its key store: everything but the answers
+        recorded, sealed = [], str(exc)
+    for answer in recorded:
         answers.setdefault(answer.participant, set()).add(answer.part)
     sessions = {record.participant: record for record in study_sessions(args.study)}
     added = {entry.participant: entry for entry in added_participants(args.study)}
@@ -269,9 +317,10 @@ def _status(args: argparse.Namespace) -> int:
             order, runner = record.order, record.runner
         # consent: participant.json's scopes; "-": none on record (not added with `participants add`)
         consent = describe(added[participant].consent) if participant in added else "-"
+        said = "sealed" if sealed and (Path(args.study) / participant / SEALED_FILE).exists() else None
         print(
             f"{participant:<12} {order:<5} {cells['A']:<28} {cells['B']:<28} {runner:<10} "
-            f"{answered(answers.get(participant, set())):<10} {consent}"
+            f"{said or answered(answers.get(participant, set())):<10} {consent}"
         )
     orders = [r.order for r in sessions.values()]
     complete = sum(r.complete for r in sessions.values())
@@ -280,4 +329,6 @@ def _status(args: argparse.Namespace) -> int:
         f"{len(everyone)} participants ({len(sessions)} with sessions here, {complete} complete; "
         f"{with_answers} with both parts' answers); order AB {orders.count('AB')}, BA {orders.count('BA')}"
     )
+    if sealed:
+        print(f"answers not shown: {sealed}")
     return 0

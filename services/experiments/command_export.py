@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import argparse
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 from services.experiments.command_experiment import DEFAULT_STUDY
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("participant", metavar="PARTICIPANT", help="the participant's id, e.g. P-7KQ3")
     parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(parser)
     parser.add_argument("--out", required=True, help="the archive to write (a .zip; it must not exist yet)")
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.erasure import export_participant
 
     entries = export_participant(args.study, args.participant, args.out)

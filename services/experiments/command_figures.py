@@ -8,13 +8,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default="data/study", help="study folder (default: data/study)")
+    add_keys_argument(parser)
     parser.add_argument("--out", help="folder for the PNG files (default: STUDY/figures)")
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     # here, not at the top: --help works without the experiments extra (Matplotlib)
     from services.experiments.figures import figure_q_tables, figure_talk, load_study_logs, replay_q_table, talk_scores
 

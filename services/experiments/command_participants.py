@@ -20,6 +20,7 @@ import argparse
 
 from services.common.consent import MEANING, SCOPES, Scope, describe, scopes_argument
 from services.experiments.command_experiment import DEFAULT_STUDY
+from services.experiments.encryption import add_keys_argument, use_keys
 
 SCOPE_HELP = "; ".join(f"{scope}: {meaning}" for scope, meaning in MEANING.items())
 
@@ -52,6 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="accept an --id that looks like a name (a code that says nothing about the child)",
     )
     add.add_argument("--order", choices=["AB", "BA"], help="with an --id that ends in no number: its order")
+    add_keys_argument(add)  # an encrypted study's: the participant's new key goes in it
     add_consent_arguments(add, "the scopes consented to (default: none)")
     consent = sub.add_parser("consent", help="show, give or withdraw a participant's consent scopes")
     consent.add_argument("participant")
@@ -60,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(getattr(args, "keys", None))
     return {"add": _add, "consent": _consent}[args.action](args)
 
 
@@ -88,6 +91,8 @@ def _add(args: argparse.Namespace) -> int:
         f"run it with `manami experiment run {entry.participant} --study {args.study}`"
     )
     print(consent_line(entry.participant, entry.consent))
+    if isinstance(entry.public_key, str):
+        print(f"{entry.participant}: their key is in the study's key store; their files are sealed with it")
     return 0
 
 

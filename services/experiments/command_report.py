@@ -13,15 +13,18 @@ import argparse
 from pathlib import Path
 
 from services.common.private_files import write_private
+from services.experiments.encryption import add_keys_argument, use_keys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("study", metavar="STUDY", help="the study folder (manami experiment's --study)")
+    add_keys_argument(parser)
     parser.add_argument("--out", help="the HTML file to write (default: STUDY/report.html)")
     parser.add_argument("--config", help="the manami config the study ran with (shown in the report)")
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.report import study_report_html
 
     html = study_report_html(args.study, args.config)

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import argparse
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 from services.experiments.command_experiment import DEFAULT_STUDY
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(parser)
     parser.add_argument(
         "--older-than", required=True, metavar="AGE", help="erase participants last seen longer ago, e.g. 90d"
     )
@@ -21,6 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.command_erase import erase
     from services.experiments.erasure import ERASURE_FILE, find_participant, older_than, parse_age
 

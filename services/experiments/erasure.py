@@ -50,11 +50,14 @@ from typing import Any
 import msgspec
 
 from services.common.private_files import PRIVATE_FILE, open_private, write_private
+from services.experiments.encryption import KeyStore, is_encrypted, read_bytes, study_keys
 from services.experiments.questionnaire import (
     FILE_NAME,
+    SEALED_FILE,
     Answer,
     answers_csv,
     check_participant,
+    sealed_answers,
     study_answers,
     write_answers,
 )
@@ -117,7 +120,10 @@ def find_participant(study: str | os.PathLike[str], participant: str) -> Partici
         raise StudyError(f"{folder}: no such study folder")
     check_participant(participant)  # an id is a folder name: nothing like ../ gets this far
     here = folder / participant
-    answers = tuple(a for a in study_answers(folder) if a.participant == participant)
+    if is_encrypted(folder):  # only their own answers, sealed in their folder: no one else's key is needed
+        answers = tuple(sealed_answers(folder, here / SEALED_FILE))
+    else:
+        answers = tuple(a for a in study_answers(folder) if a.participant == participant)
     if not is_participant_folder(here) and not answers:
         raise StudyError(
             f"no participant {participant} in {folder} (no folder with a {SESSION_FILE} or "
@@ -265,14 +271,10 @@ def report_rows_json(data: ParticipantData) -> bytes | None:
     if data.session is None:
         return None
     from services.experiments.report import report_rows
-    from services.experiments.runners import step_logs
-    from services.learner.steplog import read_steps
+    from services.experiments.runners import folder_steps
 
     assert data.folder is not None
-    logs = {
-        part.algorithm: [r for log in step_logs(data.folder / part.folder) for r in read_steps(log)]
-        for part in data.session.parts
-    }
+    logs = {part.algorithm: folder_steps(data.folder / part.folder) for part in data.session.parts}
     answers = {a.algorithm: (a.interest, a.boredom_hardness) for a in data.answers}
     row, parts = report_rows(data.study, data.session, answers, {data.participant: logs})
     return json.dumps({"participant": row, "parts": parts}, indent=2).encode() + b"\n"
@@ -283,7 +285,8 @@ def export_members(data: ParticipantData) -> list[tuple[str, bytes]]:
     their paths in the study (lock files left out: a pid and a time, nothing of the child), their
     answers as ``questionnaire.csv``, each recording's messages of theirs at the recording's path,
     ``time-ranges.json`` and ``report-rows.json``."""
-    members = [(file.relative_to(data.study).as_posix(), file.read_bytes()) for file in data.files()]
+    # an encrypted study's files unsealed: the archive is what is handed over (it is written 0600, outside it)
+    members = [(file.relative_to(data.study).as_posix(), read_bytes(file)) for file in data.files()]
     if data.answers:
         members.append((FILE_NAME, answers_csv(list(data.answers)).encode()))
     ranges = time_ranges(data)
@@ -353,6 +356,9 @@ class ErasureRecord(msgspec.Struct, frozen=True, kw_only=True):
     files: int
     answers: int
     recording_messages: int
+    #: in an encrypted study: how many participants' keys were destroyed (crypto-shredding: any copy
+    #: of their sealed files left, a backup's, is unreadable); left out of other studies' records
+    keys_destroyed: int | msgspec.UnsetType = msgspec.UNSET
 
 
 @dataclass(frozen=True)
@@ -364,6 +370,8 @@ class Erasure:
     #: each recording that holds their messages: its new content and how many messages it loses
     recordings: tuple[tuple[Path, bytes, int], ...]
     derived: tuple[Path, ...]
+    #: an encrypted study's key store, whose keys of the participants go last
+    keys: KeyStore | None = None
 
     @property
     def files(self) -> list[Path]:
@@ -379,7 +387,7 @@ class Erasure:
         for data in self.participants:
             parts = [f"{len(data.files())} files in {data.folder}" if data.folder is not None else "no folder"]
             if data.answers:
-                parts.append(f"{len(data.answers)} answers in {FILE_NAME}")
+                parts.append(f"{len(data.answers)} answers in {SEALED_FILE if self.keys else FILE_NAME}")
             lines.append(f"{data.participant}: " + ", ".join(parts))
         for recording, _, cut in self.recordings:
             lines.append(f"{cut} messages cut out of {recording}")
@@ -388,6 +396,10 @@ class Erasure:
                 "made from their data, removed (make them again with manami analyze, figures, report): "
                 + ", ".join(str(p) for p in self.derived)
             )
+        if self.keys is not None:
+            keyed = [data.participant for data in self.participants if data.participant in self.keys.content.keys]
+            if keyed:
+                lines.append(f"their keys destroyed in {self.keys.path}: {', '.join(keyed)}")
         return lines
 
 
@@ -403,7 +415,10 @@ def plan_erasure(participants: list[ParticipantData]) -> Erasure:
                 recordings.append((recording, kept, cut))
     ran = any(data.session is not None or data.answers for data in participants)
     derived = tuple(study / name for name in DERIVED if ran and (study / name).exists())
-    return Erasure(study=study, participants=tuple(participants), recordings=tuple(recordings), derived=derived)
+    keys = study_keys(study) if is_encrypted(study) else None  # a store missing is refused before any change
+    return Erasure(
+        study=study, participants=tuple(participants), recordings=tuple(recordings), derived=derived, keys=keys
+    )
 
 
 def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRecord:
@@ -412,7 +427,7 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
     files, answers = len(erasure.files), erasure.answers
     for recording, kept, _ in erasure.recordings:
         write_private(recording, kept, durable=True)
-    if answers:
+    if answers and erasure.keys is None:  # an encrypted study's answers are in the folders
         gone = {data.participant for data in erasure.participants}
         write_answers(study / FILE_NAME, [a for a in study_answers(study) if a.participant not in gone])
     for path in erasure.derived:
@@ -420,6 +435,8 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
     for data in erasure.participants:
         if data.folder is not None:
             shutil.rmtree(data.folder)
+    # the keys last: an erasure stopped midway can be run again, reading what is left with them
+    destroyed = [erasure.keys.destroy(data.participant) for data in erasure.participants] if erasure.keys else []
     day = datetime.datetime.fromtimestamp(time.time() if now is None else now, datetime.UTC)
     record = ErasureRecord(
         date=day.date().isoformat(),
@@ -428,6 +445,7 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
         files=files,
         answers=answers,
         recording_messages=sum(cut for _, _, cut in erasure.recordings),
+        keys_destroyed=sum(destroyed) if erasure.keys is not None else msgspec.UNSET,
     )
     with open_private(study / ERASURE_FILE, "ab") as handle:
         handle.write(msgspec.json.encode(record) + b"\n")

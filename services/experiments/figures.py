@@ -25,12 +25,11 @@ from protocol.messages import StepRecord
 from services.common.private_files import open_private
 from services.experiments.analysis import QUESTION_NAMES, QuestionResult
 from services.experiments.questionnaire import PARTS
-from services.experiments.runners import step_logs
+from services.experiments.runners import log_steps, step_logs
 from services.experiments.stats import format_p
 from services.learner.algorithms import Choice, TableLearner, make_learner
 from services.learner.params import LearnerParams
 from services.learner.scoring import STATE_NAMES, talk_score
-from services.learner.steplog import read_steps
 
 if TYPE_CHECKING:
     from services.experiments.virtual import VirtualResult
@@ -85,7 +84,7 @@ def load_study_logs(study: str | os.PathLike[str]) -> dict[str, dict[str, list[S
         for part, algorithm in PARTS.items():
             logs = step_logs(participant / f"{part}-{algorithm}")
             if logs:
-                sessions.setdefault(participant.name, {})[algorithm] = [r for log in logs for r in read_steps(log)]
+                sessions.setdefault(participant.name, {})[algorithm] = [r for log in logs for r in log_steps(log)]
     return sessions
 
 

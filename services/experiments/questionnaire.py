@@ -4,6 +4,9 @@ A study keeps every participant's answers in one CSV file, ``questionnaire.csv``
 with the columns ``participant, part, algorithm, interest, boredom_hardness``. The same format is
 imported; an imported file may give ``part`` (A, B), ``algorithm`` (frac, q) or both (then they must
 agree). A file with any bad row is refused whole, with every fault named by line.
+
+An encrypted study (encryption.py) keeps each participant's answers apart instead, in the same format,
+sealed with their key: ``<study>/<id>/answers.csv``; erasing them, or their key, leaves no answer behind.
 """
 
 from __future__ import annotations
@@ -53,6 +56,8 @@ QUESTION_TEXT: dict[str, str] = {
 }
 COLUMNS: tuple[str, ...] = ("participant", "part", "algorithm", *QUESTIONS)
 FILE_NAME = "questionnaire.csv"
+#: an encrypted study's answers of one participant, sealed, in their folder
+SEALED_FILE = "answers.csv"
 _PARTICIPANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
 
 
@@ -189,9 +194,26 @@ def study_parts(study: str | os.PathLike[str], participant: str) -> Mapping[str,
 
 
 def study_answers(study: str | os.PathLike[str]) -> list[Answer]:
-    """The answers recorded in a study folder (none yet: an empty list)."""
+    """The answers recorded in a study folder (none yet: an empty list), by participant and part."""
+    from services.experiments.encryption import is_encrypted
+
+    if is_encrypted(study):
+        return [a for file in sorted(Path(study).glob(f"*/{SEALED_FILE}")) for a in sealed_answers(study, file)]
     file = Path(study) / FILE_NAME
     return read_answers(file, study) if file.exists() else []
+
+
+def sealed_answers(study: str | os.PathLike[str], file: Path) -> list[Answer]:
+    """One participant's answers in an encrypted study (their ``answers.csv``, unsealed); none: empty."""
+    from services.experiments.encryption import read_bytes
+
+    if not file.exists():
+        return []
+    text = read_bytes(file).decode("utf-8-sig")
+    answers = parse_answers(text, source=str(file), parts_of=lambda participant: study_parts(study, participant))
+    if any(a.participant != file.parent.name for a in answers):
+        raise QuestionnaireError(f"{file}: holds answers of another participant than {file.parent.name}")
+    return answers
 
 
 def answers_csv(answers: list[Answer]) -> str:
@@ -210,18 +232,47 @@ def write_answers(path: str | os.PathLike[str], answers: list[Answer]) -> None:
 
 
 def record_answers(study: str | os.PathLike[str], new: list[Answer], replace: bool = False) -> list[Answer]:
-    """Add answers to the study's file. An answer already there is kept unless ``replace``."""
+    """Add answers to the study's file. An answer already there is kept unless ``replace``. Returns the
+    file's answers; an encrypted study's: those of the participants answering (``record_sealed``)."""
+    from services.experiments.encryption import is_encrypted
+
+    if is_encrypted(study):
+        return record_sealed(Path(study), new, replace)
     file = Path(study) / FILE_NAME
-    existing = {(a.participant, a.part): a for a in study_answers(study)}
-    clashes = [a for a in new if (a.participant, a.part) in existing and existing[(a.participant, a.part)] != a]
+    merged = merge_answers(file, study_answers(study), new, replace)
+    write_answers(file, merged)
+    return merged
+
+
+def merge_answers(file: Path, existing: list[Answer], new: list[Answer], replace: bool) -> list[Answer]:
+    """``existing`` with ``new`` in; QuestionnaireError naming ``file`` when one would change and not ``replace``."""
+    merged = {(a.participant, a.part): a for a in existing}
+    clashes = [a for a in new if (a.participant, a.part) in merged and merged[(a.participant, a.part)] != a]
     if clashes and not replace:
         names = ", ".join(f"{a.participant} part {a.part}" for a in clashes)
         raise QuestionnaireError(f"{file}: answers for {names} are already recorded; pass --replace to overwrite")
     for a in new:
-        existing[(a.participant, a.part)] = a
-    merged = list(existing.values())
-    write_answers(file, merged)
-    return merged
+        merged[(a.participant, a.part)] = a
+    return list(merged.values())
+
+
+def record_sealed(study: Path, new: list[Answer], replace: bool) -> list[Answer]:
+    """``record_answers`` in an encrypted study: each participant's answers sealed in their own file with
+    their public key (so recording new ones needs no key store; changing recorded ones reads them, and
+    does). Every participant's are checked before any is written."""
+    from services.experiments.encryption import seal
+    from services.experiments.study import load_added, sealing_key
+
+    writes = []
+    for participant in sorted({a.participant for a in new}):
+        file = study / participant / SEALED_FILE
+        key = sealing_key(study, participant, load_added(study, participant))
+        assert key is not None  # an encrypted study's
+        theirs = [a for a in new if a.participant == participant]
+        writes.append((file, key, participant, merge_answers(file, sealed_answers(study, file), theirs, replace)))
+    for file, key, participant, merged in writes:
+        write_private(file, seal(key, participant, answers_csv(merged).encode()), durable=True, sync_directory=False)
+    return [a for *_, merged in writes for a in merged]
 
 
 def prompt_answers(

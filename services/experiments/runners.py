@@ -14,7 +14,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -24,6 +24,7 @@ from services.learner.steplog import read_steps
 from services.sim.offline import run_offline_session
 
 if TYPE_CHECKING:
+    from protocol.messages import StepRecord
     from services.participant.person import SimulatedPerson
 
 
@@ -52,9 +53,29 @@ def step_logs(folder: Path) -> list[Path]:
     return sorted(folder.rglob("steps*.jsonl"))
 
 
+def log_steps(log: Path) -> Iterator[StepRecord]:
+    """A step log's records; one of an encrypted study's is unsealed with its participant's key (encryption.py)."""
+    from services.experiments.encryption import read_bytes
+
+    return read_steps(log, read_bytes(log))
+
+
+def folder_steps(folder: Path) -> list[StepRecord]:
+    """Every step a part logged in ``folder``, in order of its logs."""
+    return [record for log in step_logs(folder) for record in log_steps(log)]
+
+
 def count_steps(folder: Path) -> tuple[int, str | None]:
     logs = step_logs(folder)
-    return sum(sum(1 for _ in read_steps(log)) for log in logs), (str(logs[0]) if logs else None)
+    return sum(sum(1 for _ in log_steps(log)) for log in logs), (str(logs[0]) if logs else None)
+
+
+def read_summary(path: Path) -> dict[str, object]:
+    """A part's ``session-summary.json``, unsealed in an encrypted study."""
+    from services.experiments.encryption import read_bytes
+
+    summary = json.loads(read_bytes(path))
+    return summary if isinstance(summary, dict) else {}
 
 
 def session_restarts(folder: Path) -> dict[str, int]:
@@ -64,7 +85,8 @@ def session_restarts(folder: Path) -> dict[str, int]:
     path = folder / SUMMARY_FILE
     if not path.exists():
         return {}
-    return {name: count for name, count in json.loads(path.read_text()).get("restarts", {}).items() if count}
+    restarts = read_summary(path).get("restarts", {})
+    return {str(name): int(count) for name, count in restarts.items() if count} if isinstance(restarts, dict) else {}
 
 
 def session_senses(folder: Path) -> dict[str, str]:
@@ -74,7 +96,7 @@ def session_senses(folder: Path) -> dict[str, str]:
     path = folder / SUMMARY_FILE
     if not path.exists():
         return {}
-    senses = json.loads(path.read_text()).get("senses", {})
+    senses = read_summary(path).get("senses", {})
     return {str(name): str(said) for name, said in senses.items()} if isinstance(senses, dict) else {}
 
 
@@ -117,7 +139,7 @@ class SimulatedRunner:
         from services.participant.person import SimulatedPerson
 
         person = SimulatedPerson(load_catalogue(), seed=seed + 1 if self.person_seed is None else self.person_seed)
-        records = [r for log in step_logs(folder) for r in read_steps(log)]
+        records = folder_steps(folder)
         for record in records:
             response = person.respond(record.action)
             if (response.talk_seconds, response.distance_cm, response.emotion) != (
@@ -142,7 +164,7 @@ class SimulatedRunner:
         from services.participant.person import SimulatedPerson
 
         catalogue = load_catalogue()
-        records = [r for log in step_logs(folder) for r in read_steps(log)]
+        records = folder_steps(folder)
         if not records:
             raise RuntimeError(f"{folder}: no steps logged, nothing to answer about")
         person = SimulatedPerson(catalogue, seed=seed + 1 if self.person_seed is None else self.person_seed)

@@ -45,9 +45,10 @@ import msgspec
 
 from services.common.consent import Scope, check_scopes, describe, session_plan
 from services.common.private_files import write_private
+from services.experiments.encryption import is_encrypted, seal_folder, study_keys
 from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner, RobotRunner, count_steps
-from services.learner.folderlock import FolderLock
+from services.learner.folderlock import LOCK_FILE, FolderLock
 from services.learner.registry import check_algorithm
 
 SESSION_FILE = "session.json"
@@ -119,6 +120,9 @@ class ParticipantEntry(msgspec.Struct, frozen=True, kw_only=True):
     #: what the participant (their parents) consented to (services/common/consent.py); none by
     #: default, and none for a participant.json from before consent was recorded
     consent: tuple[Scope, ...] = ()
+    #: in an encrypted study (encryption.py): the X25519 public key their files are sealed with, base64
+    #: (the private key is in the experimenter's key store); left out of other studies' files
+    public_key: str | msgspec.UnsetType = msgspec.UNSET
 
 
 def participant_number(participant: str) -> int | None:
@@ -213,6 +217,8 @@ def add_participant(
         pseudonym=pseudonym,
         consent=consent,
     )
+    if is_encrypted(folder):  # their own key, in the store before any file of theirs is sealed with it
+        entry = msgspec.structs.replace(entry, public_key=study_keys(folder).new_key(participant))
     save_added(folder, entry)
     return entry
 
@@ -271,6 +277,19 @@ def consent_for_run(study: Path, participant: str, entry: ParticipantEntry | Non
     except ConsentError as exc:
         raise StudyError(f"{participant}: {exc}") from None
     return entry.consent
+
+
+def sealing_key(study: Path, participant: str, entry: ParticipantEntry | None) -> str | None:
+    """The public key ``participant``'s files are sealed with in an encrypted study (None: not encrypted);
+    StudyError when they have none (not added to it with ``manami participants add``)."""
+    if not is_encrypted(study):
+        return None
+    if entry is None or not isinstance(entry.public_key, str):
+        raise StudyError(
+            f"{study} is an encrypted study and {participant} has no key in it; add them with "
+            f"`manami participants add --study {study} --keys FILE` first"
+        )
+    return entry.public_key
 
 
 def load_session(study: str | os.PathLike[str], participant: str) -> SessionRecord | None:
@@ -425,6 +444,7 @@ def _run_participant(
     folder = Path(study)
     record = load_session(folder, participant)
     entry = load_added(folder, participant)
+    public_key = sealing_key(folder, participant, entry)
     wanted = order_for(participant, order or (entry.order if entry is not None else None))
     steps = getattr(runner, "steps", None)
     if redo is not None:
@@ -477,6 +497,8 @@ def _run_participant(
             else:
                 aside = data.with_name(f"{data.name}.interrupted-{time.strftime('%Y%m%dT%H%M%S')}")
                 data.rename(aside)
+                if public_key is not None:
+                    seal_folder(aside, public_key, participant, skip=frozenset({LOCK_FILE}))
                 say(f"moved the unfinished part's data to {aside}")
                 part.steps, part.seconds, part.started = 0, 0.0, None
         if ran_one and record.pause_seconds > 0:
@@ -520,6 +542,8 @@ def _run_participant(
                     f"`manami experiment run {participant}` continues it"
                 )
             raise
+        if public_key is not None:  # done: sealed before it is recorded as done (sealing again finishes it)
+            seal_folder(data, public_key, participant, skip=frozenset({LOCK_FILE}))
         part.status, part.finished, part.steps = "done", time.time(), result.steps
         part.seconds += time.monotonic() - began
         part.runs[-1] = (part.runs[-1][0], part.finished)

@@ -7,6 +7,7 @@ parsing it as data, so every line in the file is a whole step.
 from __future__ import annotations
 
 import logging
+import io
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -72,10 +73,11 @@ def last_logged_step(path: str | os.PathLike[str]) -> int:
     return 0
 
 
-def read_steps(path: str | os.PathLike[str]) -> Iterator[StepRecord]:
-    """Every record of a step log, in order; a bad line raises ``StepLogError``."""
+def read_steps(path: str | os.PathLike[str], data: bytes | None = None) -> Iterator[StepRecord]:
+    """Every record of a step log, in order; a bad line raises ``StepLogError``. ``data``: the log's
+    content read already (an encrypted study's, unsealed), ``path`` only naming it."""
     file = Path(path)
-    with file.open("rb") as handle:
+    with file.open("rb") if data is None else io.BytesIO(data) as handle:
         for number, line in enumerate(handle, start=1):
             if not line.endswith(b"\n"):
                 raise StepLogError(f"{file}:{number}: torn last line (no newline); open it with StepLog to repair")
