@@ -33,6 +33,7 @@ nav:
       - Experiments: experiments.md
   - Running studies safely:
       - Participants' data: participants-data.md
+      - Encryption at rest: encryption.md
       - Security: security.md
       - Safety and hostile input: safety.md
       - Reliability: reliability.md

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from services.common.private_files import private_folder, write_private
+from services.experiments.encryption import add_keys_argument, use_keys
 
 if TYPE_CHECKING:
     from services.experiments.power import Effect
@@ -26,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     source.add_argument("--paper", action="store_true", help="the paper's effects (n = 6 per group)")
     source.add_argument("--study", metavar="DIR", help="a completed study's questionnaire (manami experiment)")
     source.add_argument("--virtual", metavar="JSON", help="a virtual study's results.json (manami virtual)")
+    add_keys_argument(parser)  # with --study: an encrypted study's
     parser.add_argument("--power", type=float, default=0.8, help="the power wanted (default: 0.8)")
     parser.add_argument("--alpha", type=float, default=0.05, help="two-sided significance level (default: 0.05)")
     parser.add_argument(
@@ -90,6 +92,7 @@ def virtual_effects(path: str) -> list[Effect]:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     # here, not at the top: --help works without the experiments extra (SciPy)
     from services.experiments.power import effects_from_results, markdown_plan, paper_effects, plan
 
