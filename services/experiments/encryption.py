@@ -16,7 +16,7 @@ backups included (crypto-shredding).
 What is sealed, and when (docs/encryption.md): a part's folder, every file in it, the moment the part
 is done (``seal_folder``), and a folder set aside by ``--redo``; a participant's answers
 (``<study>/<id>/answers.csv``). A part under way or interrupted stays as the learner writes it, in
-the clear, until it is done: the learner resumes from it. participant.json and session.json stay in
+the clear, until it is done (a failed one until ``--redo`` sets it aside): the learner resumes from it. participant.json and session.json stay in
 the clear (order, seeds, consent, times: what the robot needs to run and enforce consent).
 
 Readers find the key store once per process: ``use_keys(path)`` (a command's ``--keys``), else

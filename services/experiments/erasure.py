@@ -7,7 +7,7 @@ cover (``find_participant``):
   state, service logs and session summary, and every copy set aside there (``A-frac.interrupted-<time>``
   from ``--redo``, ``steps-*.after-step-N.jsonl`` and ``learner-*.json.damaged-<time>`` from a learner
   that mended its folder). Nothing else of theirs is written outside it but the two below;
-- their rows of ``questionnaire.csv``;
+- their rows of ``questionnaire.csv`` (an encrypted study's: their own ``answers.csv``, in their folder);
 - the messages of the study's recordings (``study_recordings``: every ``*.mcap`` in the study folder
   outside the participants' folders, e.g. ``manami record data/study/recordings/P-7KQ3.mcap``) logged
   while one of their parts ran: each run's wall-clock start and end from session.json
@@ -24,9 +24,11 @@ Erase changes nothing until it knows it can do all of it: every recording is rea
 copy made first (one that does not read whole is refused by name). Then it replaces the recordings
 (atomically, one by one), rewrites ``questionnaire.csv`` without the rows, removes the derived outputs
 and the folder, and appends one line to ``erasures.jsonl`` (``ErasureRecord``): the day, how many
-participants, why, and how much was removed, in counts. Not the pseudonym, nor a hash of it: there are
-about 110,000 pseudonyms, so a hash is undone by hashing them all, and through the experimenter's key
-file it leads to the child; a line that names nobody can be kept as long as the study is.
+participants, why, and how much was removed, in counts (in an encrypted study their keys are
+destroyed last, crypto-shredding: encryption.py; the record counts them). Not the pseudonym, nor a
+hash of it: there are about 110,000 pseudonyms, so a hash is undone by hashing them all, and through
+the experimenter's key file it leads to the child; a line that names nobody can be kept as long as
+the study is.
 """
 
 from __future__ import annotations

@@ -3,7 +3,9 @@
 Layout of a study folder (default ``data/study``)::
 
     data/study/
-      questionnaire.csv          every participant's answers (see questionnaire.py)
+      study.json                 the study's design, if set up with `manami experiment init` (encrypted or not)
+      questionnaire.csv          every participant's answers (see questionnaire.py; an encrypted study's
+                                 are each participant's own P03/answers.csv, sealed: encryption.py)
       P03/
         participant.json         added by `manami participants add`: order, pseudonym or not, consent scopes
         session.json             order, seeds, runner, and each part's status, times and step count
