@@ -12,6 +12,8 @@ import sys
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 from services.experiments.command_experiment import DEFAULT_STUDY
 from services.experiments.command_participants import key_file_argument
 from services.experiments.erasure import ERASURE_FILE, Erasure, ParticipantData
@@ -23,6 +25,7 @@ if TYPE_CHECKING:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("participant", metavar="PARTICIPANT", help="the participant's id, e.g. P-7KQ3")
     parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(parser)
     parser.add_argument("--yes", action="store_true", help="erase without asking")
     key_file_argument(parser, "their entries there are removed too")
 
@@ -72,6 +75,7 @@ def key_file(args: argparse.Namespace) -> KeyFile | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.erasure import find_participant
 
     keys = key_file(args)

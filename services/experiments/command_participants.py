@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 from services.common.consent import MEANING, SCOPES, Scope, describe, scopes_argument
 from services.experiments.command_experiment import DEFAULT_STUDY
+from services.experiments.encryption import add_keys_argument, use_keys
 
 if TYPE_CHECKING:
     from services.experiments.keyfile import KeyFile
@@ -89,6 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="accept an --id that looks like a name (a code that says nothing about the child)",
     )
     add.add_argument("--order", choices=["AB", "BA"], help="with an --id that ends in no number: its order")
+    add_keys_argument(add)  # an encrypted study's: the participant's new key goes in it
     add_consent_arguments(add, "the scopes consented to (default: none)")
     add_key_arguments(add)
     key = sub.add_parser("key", help="show or set what the experimenter's key file keeps of a participant")
@@ -104,6 +106,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(getattr(args, "keys", None))
     return {"add": _add, "consent": _consent, "key": _key}[args.action](args)
 
 
@@ -148,6 +151,8 @@ def _add(args: argparse.Namespace) -> int:
         f"run it with `manami experiment run {entry.participant} --study {args.study}`"
     )
     print(consent_line(entry.participant, entry.consent))
+    if isinstance(entry.public_key, str):
+        print(f"{entry.participant}: their key is in the study's key store; their files are sealed with it")
     if keys is not None and note is not None:
         keys.set_note(entry.participant, note)
         print(key_line(entry.participant, keys))

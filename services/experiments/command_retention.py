@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import argparse
 
+from services.experiments.encryption import add_keys_argument, use_keys
+
 from services.experiments.command_experiment import DEFAULT_STUDY
 from services.experiments.command_participants import key_file_argument
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--study", default=DEFAULT_STUDY, help=f"study folder (default: {DEFAULT_STUDY})")
+    add_keys_argument(parser)
     parser.add_argument(
         "--older-than", required=True, metavar="AGE", help="erase participants last seen longer ago, e.g. 90d"
     )
@@ -23,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    use_keys(args.keys)
     from services.experiments.command_erase import erase, key_file
     from services.experiments.erasure import ERASURE_FILE, find_participant, older_than, parse_age
 

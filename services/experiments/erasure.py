@@ -7,7 +7,7 @@ cover (``find_participant``):
   state, service logs and session summary, and every copy set aside there (``A-frac.interrupted-<time>``
   from ``--redo``, ``steps-*.after-step-N.jsonl`` and ``learner-*.json.damaged-<time>`` from a learner
   that mended its folder). Nothing else of theirs is written outside it but the two below;
-- their rows of ``questionnaire.csv``;
+- their rows of ``questionnaire.csv`` (an encrypted study's: their own ``answers.csv``, in their folder);
 - the messages of the study's recordings (``study_recordings``: every ``*.mcap`` in the study folder
   outside the participants' folders, e.g. ``manami record data/study/recordings/P-7KQ3.mcap``) logged
   while one of their parts ran: each run's wall-clock start and end from session.json
@@ -24,13 +24,16 @@ Erase changes nothing until it knows it can do all of it: every recording is rea
 copy made first (one that does not read whole is refused by name). Then it replaces the recordings
 (atomically, one by one), rewrites ``questionnaire.csv`` without the rows, removes the derived outputs
 and the folder, and appends one line to ``erasures.jsonl`` (``ErasureRecord``): the day, how many
-participants, why, and how much was removed, in counts. Not the pseudonym, nor a hash of it: there are
-about 110,000 pseudonyms, so a hash is undone by hashing them all, and through the experimenter's key
-file it leads to the child; a line that names nobody can be kept as long as the study is.
+participants, why, and how much was removed, in counts (in an encrypted study their keys are
+destroyed last, crypto-shredding: encryption.py; the record counts them). Not the pseudonym, nor a
+hash of it: there are about 110,000 pseudonyms, so a hash is undone by hashing them all, and through
+the experimenter's key file it leads to the child; a line that names nobody can be kept as long as
+the study is.
 
-The experimenter's key file (services/experiments/keyfile.py) lies outside the study: export puts
-their entry in the archive only when asked (``--key-file``), and erase removes it only then, first,
-the record counting it (``key_file_entries``).
+The experimenter's key file (services/experiments/keyfile.py, pseudonyms to what the experimenter
+keeps; not an encrypted study's key store) lies outside the study: export puts their entry in the
+archive only when asked (``--key-file``), and erase removes it only then, first, the record counting
+it (``key_file_entries``).
 """
 
 from __future__ import annotations
@@ -54,11 +57,14 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from services.common.private_files import PRIVATE_FILE, open_private, write_private
+from services.experiments.encryption import KeyStore, is_encrypted, read_bytes, study_keys
 from services.experiments.questionnaire import (
     FILE_NAME,
+    SEALED_FILE,
     Answer,
     answers_csv,
     check_participant,
+    sealed_answers,
     study_answers,
     write_answers,
 )
@@ -126,7 +132,10 @@ def find_participant(study: str | os.PathLike[str], participant: str) -> Partici
         raise StudyError(f"{folder}: no such study folder")
     check_participant(participant)  # an id is a folder name: nothing like ../ gets this far
     here = folder / participant
-    answers = tuple(a for a in study_answers(folder) if a.participant == participant)
+    if is_encrypted(folder):  # only their own answers, sealed in their folder: no one else's key is needed
+        answers = tuple(sealed_answers(folder, here / SEALED_FILE))
+    else:
+        answers = tuple(a for a in study_answers(folder) if a.participant == participant)
     if not is_participant_folder(here) and not answers:
         raise StudyError(
             f"no participant {participant} in {folder} (no folder with a {SESSION_FILE} or "
@@ -274,14 +283,10 @@ def report_rows_json(data: ParticipantData) -> bytes | None:
     if data.session is None:
         return None
     from services.experiments.report import report_rows
-    from services.experiments.runners import step_logs
-    from protocol.steplog import read_steps
+    from services.experiments.runners import folder_steps
 
     assert data.folder is not None
-    logs = {
-        part.algorithm: [r for log in step_logs(data.folder / part.folder) for r in read_steps(log)]
-        for part in data.session.parts
-    }
+    logs = {part.algorithm: folder_steps(data.folder / part.folder) for part in data.session.parts}
     answers = {a.algorithm: (a.interest, a.boredom_hardness) for a in data.answers}
     row, parts = report_rows(data.study, data.session, answers, {data.participant: logs})
     return json.dumps({"participant": row, "parts": parts}, indent=2).encode() + b"\n"
@@ -292,7 +297,8 @@ def export_members(data: ParticipantData) -> list[tuple[str, bytes]]:
     their paths in the study (lock files left out: a pid and a time, nothing of the child), their
     answers as ``questionnaire.csv``, each recording's messages of theirs at the recording's path,
     ``time-ranges.json`` and ``report-rows.json``."""
-    members = [(file.relative_to(data.study).as_posix(), file.read_bytes()) for file in data.files()]
+    # an encrypted study's files unsealed: the archive is what is handed over (it is written 0600, outside it)
+    members = [(file.relative_to(data.study).as_posix(), read_bytes(file)) for file in data.files()]
     if data.answers:
         members.append((FILE_NAME, answers_csv(list(data.answers)).encode()))
     ranges = time_ranges(data)
@@ -377,6 +383,9 @@ class ErasureRecord(msgspec.Struct, frozen=True, kw_only=True, omit_defaults=Tru
     #: with ``--key-file``: how many entries were removed from the experimenter's key file (not its
     #: path, which may name someone); left out of the line without it
     key_file_entries: int | None = None
+    #: in an encrypted study: how many participants' keys were destroyed (crypto-shredding: any copy
+    #: of their sealed files left, a backup's, is unreadable); left out of other studies' records
+    keys_destroyed: int | msgspec.UnsetType = msgspec.UNSET
 
 
 @dataclass(frozen=True)
@@ -391,6 +400,8 @@ class Erasure:
     #: the experimenter's key file their entries are removed from (``--key-file``), and whose it holds
     keys: KeyFile | None = None
     keyed: tuple[str, ...] = ()
+    #: an encrypted study's key store, whose keys of the participants go last
+    store: KeyStore | None = None
 
     @property
     def files(self) -> list[Path]:
@@ -406,7 +417,7 @@ class Erasure:
         for data in self.participants:
             parts = [f"{len(data.files())} files in {data.folder}" if data.folder is not None else "no folder"]
             if data.answers:
-                parts.append(f"{len(data.answers)} answers in {FILE_NAME}")
+                parts.append(f"{len(data.answers)} answers in {SEALED_FILE if self.store else FILE_NAME}")
             lines.append(f"{data.participant}: " + ", ".join(parts))
         for recording, _, cut in self.recordings:
             lines.append(f"{cut} messages cut out of {recording}")
@@ -418,6 +429,10 @@ class Erasure:
                 "made from their data, removed (make them again with manami analyze, figures, report): "
                 + ", ".join(str(p) for p in self.derived)
             )
+        if self.store is not None:
+            keyed = [data.participant for data in self.participants if data.participant in self.store.content.keys]
+            if keyed:
+                lines.append(f"their keys destroyed in {self.store.path}: {', '.join(keyed)}")
         return lines
 
 
@@ -439,6 +454,7 @@ def plan_erasure(participants: list[ParticipantData], keys: KeyFile | None = Non
     if keys is not None:
         held = keys.check()["participants"]
         keyed = tuple(data.participant for data in participants if data.participant in held)
+    store = study_keys(study) if is_encrypted(study) else None  # a store missing is refused before any change
     return Erasure(
         study=study,
         participants=tuple(participants),
@@ -446,6 +462,7 @@ def plan_erasure(participants: list[ParticipantData], keys: KeyFile | None = Non
         derived=derived,
         keys=keys,
         keyed=keyed,
+        store=store,
     )
 
 
@@ -459,7 +476,7 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
         key_entries = erasure.keys.remove([data.participant for data in erasure.participants])
     for recording, kept, _ in erasure.recordings:
         write_private(recording, kept, durable=True)
-    if answers:
+    if answers and erasure.store is None:  # an encrypted study's answers are in the folders
         gone = {data.participant for data in erasure.participants}
         write_answers(study / FILE_NAME, [a for a in study_answers(study) if a.participant not in gone])
     for path in erasure.derived:
@@ -467,6 +484,8 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
     for data in erasure.participants:
         if data.folder is not None:
             shutil.rmtree(data.folder)
+    # the keys last: an erasure stopped midway can be run again, reading what is left with them
+    destroyed = [erasure.store.destroy(data.participant) for data in erasure.participants] if erasure.store else []
     day = datetime.datetime.fromtimestamp(time.time() if now is None else now, datetime.UTC)
     record = ErasureRecord(
         date=day.date().isoformat(),
@@ -476,6 +495,7 @@ def carry_out(erasure: Erasure, why: str, now: float | None = None) -> ErasureRe
         answers=answers,
         recording_messages=sum(cut for _, _, cut in erasure.recordings),
         key_file_entries=key_entries,
+        keys_destroyed=sum(destroyed) if erasure.store is not None else msgspec.UNSET,
     )
     with open_private(study / ERASURE_FILE, "ab") as handle:
         handle.write(msgspec.json.encode(record) + b"\n")
