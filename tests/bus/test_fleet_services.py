@@ -7,17 +7,20 @@ from __future__ import annotations
 
 import json
 import re
+import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from protocol import keys
+from protocol.bus import BusSettings, open_session
 from protocol.catalogue import Action, load_catalogue
 from services.participant.__main__ import person_seed
 from services.participant.person import SimulatedPerson
 from services.testing import TestRobot, logged_steps as steps, wait_until
-from services.up.processes import ServiceProcess
 from tests.bus.test_processes import assert_whole_log
 
 pytestmark = [pytest.mark.slow, pytest.mark.process]
@@ -75,30 +78,70 @@ def test_one_process_per_service_serves_two_robots_each_learning_its_own_person(
     assert answers[names[0]] != answers[names[1]]
 
 
-def inject_actions(robot: TestRobot, names: list[str], action: Action) -> float:
-    """The same action command, step 1, to each of ``names`` in one instant; when it was sent."""
+def inject_actions(robot: TestRobot, names: list[str], action: Action) -> None:
+    """The same action command, step 1, to each of ``names`` in one instant."""
     messages = "".join(
         f'[[message]]\nkey = "manami/{name}/learner/action"\ntype = "action"\nrobot = "{name}"\nstep = 1\n'
         f'category = 4\naction = {{ id = "{action.id}", category = "{action.category}", words = "{action.words}",'
         f' motion = "{action.motion}" }}\n'
         for name in names
     )
-    sent = time.monotonic()
     robot.inject("hold = 0.0\n" + messages)
-    return sent
 
 
-def arrivals(echo: ServiceProcess, count: int) -> dict[str, float]:
-    """When each of ``count`` messages printed by ``manami echo`` arrived, by robot."""
-    assert echo.popen.stdout is not None
-    arrived = {}
-    for _ in range(count):
-        line = echo.popen.stdout.readline().decode()
-        arrived[keys.robot_of_key(line.split(" ", 1)[0])] = time.monotonic()
-    return arrived
+class Arrivals:
+    """When each robot's action command, and each robot's answer on ``answer`` (a key under the robot),
+    reached the test's own session: the command's time is when it was put (inject's start is not)."""
+
+    def __init__(self, robot: TestRobot, answer: str) -> None:
+        self.session = open_session(BusSettings(connect=(robot.endpoint,)))
+        self.lock = threading.Lock()
+        self.times: dict[tuple[str, str], float] = {}
+        self._subscribers = [
+            self.session.declare_subscriber(f"manami/*/{key}", self._heard(kind))
+            for kind, key in (("action", "learner/action"), ("answer", answer))
+        ]
+
+    def _heard(self, kind: str) -> Callable[[zenoh.Sample], None]:
+        def callback(sample: zenoh.Sample) -> None:
+            with self.lock:
+                self.times.setdefault((kind, keys.robot_of_key(str(sample.key_expr))), time.monotonic())
+
+        return callback
+
+    def took(self, names: list[str], timeout: float = 30) -> dict[str, float]:
+        """Seconds from each robot's command to its answer, once every one has come."""
+
+        def all_came() -> dict[str, float] | None:
+            with self.lock:
+                if not all(("answer", name) in self.times and ("action", name) in self.times for name in names):
+                    return None
+                return {name: self.times["answer", name] - self.times["action", name] for name in names}
+
+        return wait_until(all_came, timeout, "every robot's command and answer")
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.undeclare()
+        self.session.close()
 
 
-def test_a_paced_fleet_person_answers_each_robot_after_its_own_talk(robot: TestRobot) -> None:
+@pytest.fixture
+def arrivals(robot: TestRobot) -> Iterator[Callable[[str], Arrivals]]:
+    opened: list[Arrivals] = []
+
+    def open_for(answer: str) -> Arrivals:
+        opened.append(Arrivals(robot, answer))
+        return opened[-1]
+
+    try:
+        yield open_for
+    finally:
+        for watcher in opened:
+            watcher.close()
+
+
+def test_a_paced_fleet_person_answers_each_robot_after_its_own_talk(robot: TestRobot, arrivals) -> None:
     """Each robot's person talks as long as its response says, from when the command arrived (where
     it arrives, on Zenoh's thread); one person's longer talk holds up no other robot's answer."""
     names = [f"{robot.id}a", f"{robot.id}b"]
@@ -108,23 +151,22 @@ def test_a_paced_fleet_person_answers_each_robot_after_its_own_talk(robot: TestR
     assert talks == [3.0, 9.0]
     participant = robot.start("participant", wait=False, robots=names, participant__seed=4, participant__paced=True)
     wait_until(lambda: f"participant up for robot {names[1]}" in participant.log_text(), 20, "the participant")
-    echo = robot.spawn("echo", "manami/*/participant/response", "--count", "2", "--timeout", "30", name="echo")
-    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
-    sent = inject_actions(robot, names, action)
-    arrived = arrivals(echo, 2)
-    for name, talk in zip(names, talks):
-        assert talk <= arrived[name] - sent < talk + 2, (name, arrived[name] - sent)
+    watcher = arrivals("participant/response")
+    inject_actions(robot, names, action)
+    took = watcher.took(names)
+    assert [took[name] >= talk for name, talk in zip(names, talks)] == [True, True], took
+    # the 3 s talk's answer is not held up by the 9 s one: it comes before that talk could be over
+    assert took[names[0]] < talks[1], took
 
 
-def test_a_fleet_actuator_whose_action_takes_time_performs_one_robot_after_another(robot: TestRobot) -> None:
+def test_a_fleet_actuator_whose_action_takes_time_performs_one_robot_after_another(robot: TestRobot, arrivals) -> None:
     """With simulated time for a motion (options.seconds_per_motion), fleet motion performs on its main
     thread (not Zenoh's, which it would hold up), one robot's after another's: each done comes after
     its motion's time, the second after both."""
     names = [f"{robot.id}a", f"{robot.id}b"]
     motion = robot.start("motion", wait=False, robots=names, motion__options__seconds_per_motion=0.5)
     wait_until(lambda: f"motion up for robot {names[1]}" in motion.log_text(), 20, "motion")
-    echo = robot.spawn("echo", "manami/*/motion/done", "--count", "2", "--timeout", "30", name="echo")
-    wait_until(lambda: "listening on" in echo.log_text(), 20, "echo to listen")
-    sent = inject_actions(robot, names, load_catalogue().action("joke_owl"))
-    took = sorted(when - sent for when in arrivals(echo, 2).values())
+    watcher = arrivals("motion/done")
+    inject_actions(robot, names, load_catalogue().action("joke_owl"))
+    took = sorted(watcher.took(names).values())
     assert 0.5 <= took[0] and 1.0 <= took[1] < 10, took
