@@ -14,9 +14,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from services.common.consent import describe
+from services.experiments.design import PARTS
 from services.experiments.questionnaire import (
     FILE_NAME,
-    PARTS,
     make_answer,
     prompt_answers,
     read_answers,

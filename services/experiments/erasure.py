@@ -50,11 +50,11 @@ from typing import Any
 import msgspec
 
 from services.common.private_files import PRIVATE_FILE, open_private, write_private
+from services.experiments.design import check_participant
 from services.experiments.questionnaire import (
     FILE_NAME,
     Answer,
     answers_csv,
-    check_participant,
     study_answers,
     write_answers,
 )

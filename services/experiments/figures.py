@@ -24,7 +24,7 @@ from protocol.catalogue import Catalogue, load_catalogue
 from protocol.messages import StepRecord
 from services.common.private_files import open_private
 from services.experiments.analysis import QUESTION_NAMES, QuestionResult
-from services.experiments.questionnaire import PARTS
+from services.experiments.design import PARTS
 from services.experiments.runners import step_logs
 from services.experiments.stats import format_p
 from services.learner.algorithms import Choice, TableLearner, make_learner

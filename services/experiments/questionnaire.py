@@ -11,18 +11,16 @@ from __future__ import annotations
 import csv
 import io
 import os
-import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import msgspec
 
 from services.common.private_files import write_private
+from services.experiments.design import PARTICIPANT_ID, PARTS, ParticipantIdError, check_participant
+from services.experiments.study import load_session
 from services.learner.registry import ALGORITHM_NAMES
 
-#: the paper's parts: A with FRAC-Q-learning, B with traditional Q-learning (the default design; a
-#: study may give its parts any two registered algorithms, kept in each participant's session.json)
-PARTS: dict[str, str] = {"A": "frac", "B": "q"}
 ALGORITHM_PART: dict[str, str] = {algorithm: part for part, algorithm in PARTS.items()}
 QUESTIONS: tuple[str, ...] = ("interest", "boredom_hardness")
 SCALE = range(-3, 4)
@@ -53,7 +51,6 @@ QUESTION_TEXT: dict[str, str] = {
 }
 COLUMNS: tuple[str, ...] = ("participant", "part", "algorithm", *QUESTIONS)
 FILE_NAME = "questionnaire.csv"
-_PARTICIPANT = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
 
 
 class QuestionnaireError(ValueError):
@@ -66,12 +63,6 @@ class Answer(msgspec.Struct, frozen=True):
     algorithm: str
     interest: int
     boredom_hardness: int
-
-
-def check_participant(participant: str) -> str:
-    if not _PARTICIPANT.match(participant):
-        raise QuestionnaireError(f"participant id {participant!r} must be 1-32 letters, digits, '-' or '_' (e.g. P03)")
-    return participant
 
 
 def parse_score(text: object, question: str) -> int:
@@ -151,7 +142,7 @@ def parse_answers(
                 row.get("boredom_hardness", ""),
                 parts=parts_of(participant),
             )
-        except QuestionnaireError as exc:
+        except (QuestionnaireError, ParticipantIdError) as exc:
             faults.append(f"{source}:{line}: {exc}")
             continue
         key = (answer.participant, answer.part)
@@ -179,10 +170,8 @@ def read_answers(path: str | os.PathLike[str], study: str | os.PathLike[str] | N
 
 def study_parts(study: str | os.PathLike[str], participant: str) -> Mapping[str, str]:
     """Part -> algorithm of a participant: their session's, or the paper's for one not run yet."""
-    from services.experiments.study import load_session  # the study module builds on this one
-
     try:
-        record = load_session(study, participant) if _PARTICIPANT.match(participant) else None
+        record = load_session(study, participant) if PARTICIPANT_ID.match(participant) else None
     except ValueError:
         record = None
     return record.algorithms if record is not None else PARTS

@@ -45,7 +45,7 @@ import msgspec
 
 from services.common.consent import Scope, check_scopes, describe, session_plan
 from services.common.private_files import write_private
-from services.experiments.questionnaire import PARTS, check_participant
+from services.experiments.design import PARTS, check_participant
 from services.experiments.runners import PartRunner, RobotRunner, count_steps
 from services.learner.folderlock import FolderLock
 from services.learner.registry import check_algorithm
