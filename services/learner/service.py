@@ -1,4 +1,4 @@
-"""The learner service: the interaction cycle (``InteractionCycle``) on the bus.
+"""The learner service of one robot: the interaction cycle (``InteractionCycle``) on the bus (a fleet's is host.py).
 
 After every step the learner state, with the step's record, is saved and the record appended to the
 step log (``SessionStore``: durable by default, and whole through a crash at any moment), then the
@@ -63,10 +63,6 @@ def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str,
 
 def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
     """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
-    if config.robots or config.learner.discover:
-        from services.learner.host import main as host_main
-
-        return host_main(config, stop)
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)
     store = session_store(config)
