@@ -13,7 +13,7 @@ then ``$MANAMI_<SERVICE>_BACKEND``, then ``"simulated"``), and is called as ``cl
 keyword. Today that is ``participant``: a ``ParticipantFeed`` (services.common.participant_feed) of the
 simulated participant's responses, which the simulated sensor back-ends read; and ``bus`` (the
 service's ``BusSettings``) with ``robot``, from which the browser back-ends open their own session
-to hear the avatar page (services.web.feed). An option the class
+to hear the avatar page (services.common.page_feed). An option the class
 does not take stops the start with an error naming it.
 """
 

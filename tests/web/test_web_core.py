@@ -28,7 +28,7 @@ from services.testing import TestRobot, step_record, wait_until
 from services.up.processes import free_port
 from services.web.core import AudioBudget, ConsoleView, PageGate, control_from_console, token_ok
 
-from services.web.feed import SOUND_KEPT
+from services.common.page_feed import SOUND_KEPT
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(1000)
 

@@ -26,7 +26,7 @@ from services.audio.talk import (
     vad_threshold_choice,
 )
 from services.common.options import positive
-from services.web.feed import PageBackend
+from services.common.page_feed import PageBackend
 
 log = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ from protocol.catalogue import Motion
 from protocol.messages import AvatarCue
 from services.common.options import at_least
 from services.motion.choreography import REST_ANGLE, Pose, check_pose, choreography
-from services.web.feed import PageBackend
+from services.common.page_feed import PageBackend
 
 #: seconds past a motion's own length that the page gets to report it done
 DONE_SLACK = 3.0

@@ -18,7 +18,7 @@ from protocol.bus import BusSettings
 from services.common.options import positive
 from services.vision.backends.browser import decode_jpeg
 from services.vision.faces import HaarFaceDetector
-from services.web.feed import PageBackend
+from services.common.page_feed import PageBackend
 
 #: the relative error the estimate is documented to, against the known case (docs/browser.md)
 RANGE_ERROR = 0.15

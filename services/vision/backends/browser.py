@@ -10,7 +10,7 @@ import numpy as np
 from protocol.bus import BusSettings
 from protocol.messages import Emotion
 from services.vision.backends.models import FrameEmotionSensor
-from services.web.feed import PageFeed
+from services.common.page_feed import PageFeed
 
 #: how long a step waits for a frame fresher than its request before it is given none
 FRAME_WAIT = 2.0

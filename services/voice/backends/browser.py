@@ -14,7 +14,7 @@ from protocol.catalogue import Action
 from protocol.messages import AvatarCue
 from services.common.options import positive
 from services.voice.voices import voice_file
-from services.web.feed import PageBackend
+from services.common.page_feed import PageBackend
 
 
 class BrowserSpeaker(PageBackend):
