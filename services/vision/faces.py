@@ -10,7 +10,7 @@ runs on the frame scaled down to ``detect_width`` pixels: 4-6 ms a frame on the 
 VM (``python -m bench.vision_faces``), and a face that fills a 640 x 480 frame falls within the
 10-300 px faces it was trained on.
 
-The Haar cascade is the file that ships inside OpenCV (``cv2/data``), pinned by its hash too.
+The Haar cascade (services/common/images.py) is the file that ships inside OpenCV (``cv2/data``), pinned by its hash too.
 """
 
 from __future__ import annotations
@@ -19,10 +19,9 @@ from typing import Protocol
 
 import numpy as np
 
+from services.common.images import Box, HaarFaceDetector
 from services.common.model_files import ModelFile
-from services.common.options import OptionError, at_least, between, one_of, whole
-
-Box = tuple[int, int, int, int]  # x, y, width, height
+from services.common.options import between, one_of, whole
 
 #: the model zoo's face_detection_yunet_2023mar.onnx (opencv/opencv_zoo, models/face_detection_yunet/,
 #: MIT, Shiqi Yu): its SHA-256 is the one the zoo's Git LFS pointer for it records
@@ -35,15 +34,6 @@ YUNET_MODEL = ModelFile(
     'or set face_detector = "haar" in [vision.options]',
 )
 
-#: OpenCV's frontal face cascade, as opencv(-contrib)-python(-headless) wheels ship it in cv2/data
-HAAR_CASCADE = ModelFile(
-    name="vision: OpenCV's Haar face cascade (haarcascade_frontalface_default.xml)",
-    package="cv2.data",
-    member="haarcascade_frontalface_default.xml",
-    sha256="0f7d4527844eb514d4a4948e822da90fbb16a34a0bbbbc6adc6498747a5aafb0",
-    install="it ships with OpenCV: pip install 'manami[robot]' (opencv-contrib-python-headless)",
-)
-
 FACE_DETECTORS = ("yunet", "haar")
 
 
@@ -53,52 +43,6 @@ class FaceFinder(Protocol):
     def describe(self) -> str: ...
 
     def largest(self, frame: np.ndarray) -> Box | None: ...
-
-
-def _grey(frame: np.ndarray) -> np.ndarray:
-    import cv2
-
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
-
-
-class HaarFaceDetector:
-    """The largest frontal face in a frame (grey or BGR), or ``None``, from OpenCV's Haar cascade.
-
-    ``scale_factor``, ``min_neighbors`` and ``min_face_size`` (pixels) are OpenCV's
-    ``detectMultiScale`` parameters; the defaults are those of the ``fer`` package.
-    """
-
-    name = "haar"
-
-    def __init__(self, scale_factor: float = 1.1, min_neighbors: int = 5, min_face_size: int = 50) -> None:
-        import cv2
-
-        owner = "vision (faces)"
-        self.scale_factor = at_least(owner, "scale_factor", scale_factor, 1.01)
-        self.min_neighbors = whole(owner, "min_neighbors", min_neighbors, low=0)
-        self.min_face_size = whole(owner, "min_face_size", min_face_size, low=8)
-        cascade = HAAR_CASCADE.verified()
-        self._cascade = cv2.CascadeClassifier(str(cascade))
-        if self._cascade.empty():
-            raise OptionError(f"{owner}: OpenCV's face cascade {cascade} cannot be loaded")
-
-    def describe(self) -> str:
-        return f"Haar cascade, {HAAR_CASCADE.describe()}"
-
-    def largest(self, frame: np.ndarray) -> Box | None:
-        import cv2
-
-        faces = self._cascade.detectMultiScale(
-            _grey(frame),
-            scaleFactor=self.scale_factor,
-            minNeighbors=self.min_neighbors,
-            flags=cv2.CASCADE_SCALE_IMAGE,
-            minSize=(self.min_face_size, self.min_face_size),
-        )
-        if len(faces) == 0:
-            return None
-        x, y, w, h = max(faces, key=lambda box: int(box[2]) * int(box[3]))
-        return int(x), int(y), int(w), int(h)
 
 
 class YuNetFaceDetector:

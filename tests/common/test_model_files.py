@@ -9,7 +9,8 @@ import pytest
 from services.common.model_files import ModelFile, ModelMissing, file_sha256
 from services.vision.backends.deepface_model import HAAR_EYE_CASCADE
 from services.vision.backends.light import FER_MODEL
-from services.vision.faces import HAAR_CASCADE, YUNET_MODEL
+from services.common.images import HAAR_CASCADE
+from services.vision.faces import YUNET_MODEL
 
 #: SHA-256 of b"abc" (FIPS 180-2, appendix B.1)
 ABC = "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"

@@ -24,7 +24,8 @@ from services.common.model_files import ModelMissing
 from services.common.options import OptionError
 from services.vision.backends.light import LightEmotionModel
 from services.vision.camera_conditions import CONDITIONS, FACELESS, PORTRAIT_FACES, box_holds, camera_frames
-from services.vision.faces import HAAR_CASCADE, YUNET_MODEL, HaarFaceDetector, YuNetFaceDetector, face_detector
+from services.common.images import HAAR_CASCADE, HaarFaceDetector
+from services.vision.faces import YUNET_MODEL, YuNetFaceDetector, face_detector
 
 #: what the Haar fallback misses (measured; the reason YuNet is the default)
 HAAR_MISSES = {

@@ -16,8 +16,7 @@ import time
 
 from protocol.bus import BusSettings
 from services.common.options import positive
-from services.vision.backends.browser import decode_jpeg
-from services.vision.faces import HaarFaceDetector
+from services.common.images import HaarFaceDetector, decode_jpeg
 from services.common.page_feed import PageBackend
 
 #: the relative error the estimate is documented to, against the known case (docs/browser.md)

@@ -9,18 +9,12 @@ import numpy as np
 
 from protocol.bus import BusSettings
 from protocol.messages import Emotion
+from services.common.images import decode_jpeg
 from services.vision.backends.models import FrameEmotionSensor
 from services.common.page_feed import PageFeed
 
 #: how long a step waits for a frame fresher than its request before it is given none
 FRAME_WAIT = 2.0
-
-
-def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
-    import cv2
-
-    frame = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_COLOR)
-    return frame if frame is not None and frame.size else None
 
 
 class BrowserEmotionSensor(FrameEmotionSensor):

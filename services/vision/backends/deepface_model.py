@@ -17,7 +17,7 @@ import numpy as np
 from protocol.messages import Emotion
 from services.common.options import one_of
 from services.common.model_files import ModelFile, ModelMissing
-from services.vision.faces import HAAR_CASCADE
+from services.common.images import HAAR_CASCADE
 
 WEIGHTS_FILE = "facial_expression_model_weights.onnx"
 #: DeepFace's ONNX emotion weights (5,947,004 bytes) as its v1.0 release and its Hugging Face copy

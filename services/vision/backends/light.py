@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from protocol.messages import Emotion
+from services.common.images import grey
 from services.common.model_files import ModelFile, ModelMissing
 from services.common.options import OptionError, whole
 from services.vision import faces
@@ -139,13 +140,10 @@ class LightEmotionModel:
         return FER_EMOTION_ORDER[int(np.argmax(scores))], scores
 
     def _face_scores(self, frame_bgr: np.ndarray) -> tuple[Emotion, np.ndarray] | None:
-        import cv2
-
         box = self.detector.largest(frame_bgr)
         if box is None:
             return None
-        gray = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-        return self.classify_face(self.face_input(gray, box))
+        return self.classify_face(self.face_input(grey(frame_bgr), box))
 
     def analyze(self, frame_bgr: np.ndarray) -> Emotion:
         found = self._face_scores(frame_bgr)
