@@ -16,7 +16,8 @@ import tempfile
 import time
 
 from bench.common import machine_line, summary_us
-from services.learner import ALGORITHMS, reward_for
+from services.learner.algorithms import ALGORITHMS
+from services.learner.scoring import reward_for
 from services.sim import run_offline_session
 
 

@@ -80,7 +80,7 @@ def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(ru
 @pytest.mark.parametrize(("command", "flag"), [("up", "--algorithm"), ("sim", "--algorithm"), ("experiment", "run")])
 @pytest.mark.process
 def test_every_help_lists_the_registered_algorithms(command, flag):
-    from services.learner import ALGORITHMS
+    from services.learner.algorithms import ALGORITHMS
 
     argv = [command, "run", "--help"] if flag == "run" else [command, "--help"]
     out = subprocess.run(

@@ -15,7 +15,7 @@ from services.audio.backends.hardware import PyAudioTalkSensor
 from services.audio.talk import threshold_from_ambient
 from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 from services.common.audio_devices import AudioDeviceError
-from services.learner import talk_score
+from services.learner.scoring import talk_score
 
 RATE = 16000
 WORDS = (

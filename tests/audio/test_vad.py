@@ -31,7 +31,7 @@ from services.audio.talk import EnergyDetector, TalkRule, measure_talk, threshol
 from services.audio.vad import CHUNK, SILERO_VAD, SileroDetector, resample
 from services.common.model_files import ModelMissing
 from services.common.options import OptionError
-from services.learner import talk_score
+from services.learner.scoring import talk_score
 
 RATE = 16000
 RULE = TalkRule(sample_rate=RATE)

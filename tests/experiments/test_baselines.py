@@ -8,7 +8,7 @@ import pytest
 from protocol.catalogue import load_catalogue
 from services.experiments.policies import DiscountedUCB, EpsilonGreedy, RandomChoice, RecoveringUCB, make_policy
 from services.experiments.population import Population, Scorer
-from services.learner import LearnerParams
+from services.learner.params import LearnerParams
 from services.experiments.virtual import (
     VirtualConfig,
     answer_questionnaire,

@@ -11,17 +11,9 @@ from protocol.catalogue import load_catalogue
 from services.experiments.policies import POLICIES, FracLearners, QLearners, TableLearners, make_policy, pick_ranked
 from services.experiments.population import EMOTION_ORDER, Population, Scorer
 from services.experiments.virtual import VirtualConfig, draw_population, run_algorithm
-from services.learner import (
-    ALGORITHMS,
-    Choice,
-    FracQLearning,
-    LearnerParams,
-    QLearning,
-    make_learner,
-    reward_for,
-    state_from_score,
-    total_score,
-)
+from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, QLearning, make_learner
+from services.learner.params import LearnerParams
+from services.learner.scoring import reward_for, state_from_score, total_score
 from services.participant.person import PersonParams, SimulatedPerson
 
 CATALOGUE = load_catalogue()

@@ -23,9 +23,10 @@ from services.experiments.questionnaire import Answer
 from services.experiments.runners import SimulatedRunner
 from services.experiments.study import run_participant
 from services.experiments.virtual import VirtualConfig, run_virtual
-from services.learner import LearnerParams, load_learner
+from services.learner.params import LearnerParams
+from services.learner.persistence import load_learner
 from services.learner.steplog import read_steps
-from services.participant import PersonParams
+from services.participant.settings import PersonParams
 from services.sim import run_offline_session
 
 CATALOGUE = load_catalogue()

@@ -5,7 +5,7 @@ import subprocess
 
 import pytest
 
-from services.learner import load_learner
+from services.learner.persistence import load_learner
 from services.learner.steplog import read_steps
 
 #: both parts of a study run on manami up in real time: 20-50 s each on 2 loaded cores

@@ -16,7 +16,7 @@ from services.experiments.study import (
     participant_seed,
     run_participant,
 )
-from services.learner import load_learner
+from services.learner.persistence import load_learner
 from services.learner.folderlock import LOCK_FILE, FolderInUse, FolderLock
 from services.learner.steplog import read_steps
 

@@ -6,7 +6,8 @@ import pytest
 
 from protocol.messages import Emotion, ParticipantResponse
 from services.faults.hostile import _check_log, run
-from services.learner import LearnerParams, make_learner
+from services.learner.algorithms import make_learner
+from services.learner.params import LearnerParams
 from services.learner.step import settle_step
 
 

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from services.learner import ALGORITHMS, DEFAULT_PARAMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
+from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, QLearning, make_learner
+from services.learner.params import DEFAULT_PARAMS, LearnerParams
 
 
 @pytest.fixture(params=[FracQLearning, QLearning], ids=["frac", "q"])

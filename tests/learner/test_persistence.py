@@ -7,19 +7,11 @@ import numpy as np
 import pytest
 
 from protocol.catalogue import load_catalogue, parse_catalogue
-from services.learner import (
-    ALGORITHMS,
-    CheckpointError,
-    Checkpointer,
-    FracQLearning,
-    LearnerParams,
-    QLearning,
-    load_learner,
-    make_learner,
-    save_learner,
-)
+from services.learner.algorithms import ALGORITHMS, FracQLearning, QLearning, make_learner
+from services.learner.params import LearnerParams
+from services.learner.persistence import CheckpointError, Checkpointer, load_learner, save_learner
 from services.learner.step import settle_step
-from services.participant import SimulatedPerson
+from services.participant.person import SimulatedPerson
 
 
 def _run(learner, person, steps):

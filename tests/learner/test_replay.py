@@ -8,7 +8,8 @@ import msgspec
 import numpy as np
 import pytest
 
-from services.learner import ALGORITHMS, FracQLearning, QLearning, load_learner, make_learner
+from services.learner.algorithms import ALGORITHMS, FracQLearning, QLearning, make_learner
+from services.learner.persistence import load_learner
 from services.learner.replay import ReplayMismatch, replay
 from services.learner.steplog import read_steps
 from services.sim import run_offline_session

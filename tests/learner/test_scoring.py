@@ -5,7 +5,14 @@ import math
 import pytest
 
 from protocol.messages import Emotion
-from services.learner import distance_score, emotion_score, estimate_state, reward_for, state_from_score, talk_score
+from services.learner.scoring import (
+    distance_score,
+    emotion_score,
+    estimate_state,
+    reward_for,
+    state_from_score,
+    talk_score,
+)
 
 
 @pytest.mark.parametrize(

@@ -5,11 +5,12 @@ import os
 import numpy as np
 import pytest
 
-from services.learner import CheckpointError, FracQLearning, load_learner
+from services.learner.algorithms import FracQLearning
+from services.learner.persistence import CheckpointError, load_learner
 from services.learner.step import settle_step
 from services.learner.steplog import read_steps
 from services.learner.store import SessionStore
-from services.participant import SimulatedPerson
+from services.participant.person import SimulatedPerson
 from services.testing import not_private, umask
 
 

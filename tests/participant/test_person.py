@@ -3,8 +3,9 @@
 import pytest
 
 from protocol.catalogue import load_catalogue
-from services.learner import total_score
-from services.participant import PersonParams, SimulatedPerson
+from services.learner.scoring import total_score
+from services.participant.person import SimulatedPerson
+from services.participant.settings import PersonParams
 
 CATALOGUE = load_catalogue()
 PREFS = (1.0, 0.2, 0.6, 0.4, 0.8)

@@ -14,7 +14,7 @@ import pytest
 from gpiozero.pins.mock import MockFactory, MockPin, MockTriggerPin
 
 from services.common.options import OptionError
-from services.learner import distance_score
+from services.learner.scoring import distance_score
 from services.range.backends.hardware import HCSR04Sensor
 
 SPEED_OF_SOUND = 343.26  # m/s, gpiozero's figure

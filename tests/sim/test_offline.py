@@ -6,7 +6,9 @@ import sys
 
 import pytest
 
-from services.learner import ALGORITHMS, load_learner, reward_for, state_from_score, total_score
+from services.learner.algorithms import ALGORITHMS
+from services.learner.persistence import load_learner
+from services.learner.scoring import reward_for, state_from_score, total_score
 from services.learner.steplog import read_steps
 from services.sim import run_offline_session
 
@@ -56,7 +58,7 @@ def test_session_resumes_from_its_folder(tmp_path):
 
 
 def test_forgetting_shows_in_the_log(tmp_path):
-    from services.participant import PersonParams
+    from services.participant.settings import PersonParams
 
     grumpy = PersonParams(preferences=(0.0,) * 5, noise=0.0)  # never pleased: every step a penalty
     run_offline_session("frac", steps=25, seed=0, data_dir=tmp_path, person=grumpy)

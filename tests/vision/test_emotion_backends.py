@@ -18,7 +18,7 @@ from skimage import data
 
 from protocol.messages import Emotion
 from services.common.options import OptionError
-from services.learner import emotion_score
+from services.learner.scoring import emotion_score
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.hardware import CameraEmotionSensor
