@@ -19,7 +19,7 @@ import threading
 import time
 
 from protocol.messages import StepRecord
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fleet_node import FleetNode
 from services.learner.host import LearnerHost, Session
 

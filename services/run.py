@@ -1,16 +1,19 @@
-"""``manami run SERVICE``: run one service in this process (the same as ``python -m services.SERVICE``)."""
+"""``manami run SERVICE``: run one service in this process (the same as ``python -m services.SERVICE``,
+whose ``__main__`` calls ``service_main`` here: both load the whole ``Config``, services/config.py)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
 import sys
-
+import threading
+from collections.abc import Callable
 from types import ModuleType
+from typing import Any
 
 from protocol.services import SERVICE_NAMES, service
-from services.common.config import Config, config_from_args
 from services.common.service import CANNOT_START, PERMANENT, add_service_arguments, run_main, service_overrides
+from services.config import Config, config_from_args
 
 SERVICES = SERVICE_NAMES
 
@@ -74,3 +77,16 @@ def run(args: argparse.Namespace) -> int:
     if hint:
         print(hint, file=sys.stderr, flush=True)
     return run_main(args.service, service_module(args.service).main, config)
+
+
+def service_main(name: str, main: Callable[[Any, threading.Event], int], argv: list[str] | None = None) -> int:
+    """``python -m services.<name>``: parse the shared flags, load the config, run ``main``."""
+    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=f"the manami {name} service")
+    add_service_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        config = config_from_args(args, service_overrides(args))
+    except PERMANENT as exc:
+        print(f"manami {name}: {exc}", file=sys.stderr)
+        return CANNOT_START
+    return run_main(name, main, config)

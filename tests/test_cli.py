@@ -58,7 +58,7 @@ def test_a_flag_a_command_does_not_take_is_refused_by_that_command_with_a_hint()
 def test_a_service_with_nothing_to_connect_to_says_so_and_where_the_router_is(running):
     import socket
 
-    from services.common.config import load_config
+    from services.config import load_config
     from services.run import alone_hint
 
     with socket.socket() as listener:

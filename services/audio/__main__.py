@@ -6,14 +6,16 @@ import threading
 
 from services.audio.backends import BACKENDS
 from services.audio.core import AudioCore
-from services.common.config import Config
+from services.common.config import RobotConfig
 from services.common.sensor_service import run_sensor_service
-from services.common.service import end_process, service_main
+from services.common.service import end_process
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: RobotConfig, stop: threading.Event) -> int:
     return run_sensor_service(config, stop, AudioCore, BACKENDS)
 
 
 if __name__ == "__main__":
+    from services.run import service_main  # python -m services.audio is an entry point, manami run audio's
+
     end_process(service_main("audio", main))

@@ -31,7 +31,7 @@ from pathlib import Path
 
 from typing import TYPE_CHECKING
 
-from services.common.config import Config
+from services.config import Config
 from services.certs.acl import ROBOT_IDENTITIES, check_names, router_config_text
 from services.common.private_files import private_folder, write_private
 from services.certs.identities import (

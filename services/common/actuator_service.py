@@ -35,7 +35,7 @@ from protocol import keys
 from protocol.catalogue import Action, Catalogue, load_catalogue
 from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlCommand
 from services.common.backends import BackendError, chosen_backend_name
-from services.common.config import Config
+from services.common.config import RobotConfig
 from services.common.fleet_node import FleetNode, any_robot
 from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbox, make_backend, open_backend
 
@@ -223,11 +223,11 @@ class ActuatorLoop:
 
 
 def run_actuator_service(
-    config: Config,
+    config: RobotConfig,
     stop: threading.Event,
     core_class: type[ActuatorCore],
     registry: Mapping[str, str],
-    node_factory: Callable[[str, Config], Node] = ServiceNode,
+    node_factory: Callable[[str, RobotConfig], Node] = ServiceNode,
 ) -> int:
     """``node_factory``: the node the service runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     if config.robots:
@@ -320,7 +320,7 @@ def run_actuator_service(
 
 
 def serve_fleet(
-    config: Config, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
+    config: RobotConfig, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
 ) -> int:
     name = core_class.service
     if chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":

@@ -1,44 +1,40 @@
-"""The one configuration of a robot: a TOML file decoded and validated with msgspec.
+"""How a robot's configuration is read: a TOML file decoded and validated with msgspec.
 
-Every service reads it the same way (``load_config``): the defaults below (the same as
-deploy/manami.toml, where each field is documented), then the file (``--config FILE`` or
-``$MANAMI_CONFIG``), then environment overrides ``MANAMI__SECTION__FIELD=value`` (double
-underscores between the parts of a path: ``MANAMI__LEARNER__DEADLINES__TALK=5``), then command-line
-overrides (``--set learner.deadlines.talk=5`` and each command's own flags). A value is read as a
-TOML value (``5``, ``true``, ``["tcp/127.0.0.1:7447"]``), or as a plain string when it is not one.
-A bad value stops the start with an error that names the field.
+Every process reads it the same way (``load_config``): the defaults of its schema (services/config.py
+composes the whole one, the same as deploy/manami.toml, where each field is documented), then the
+file (``--config FILE`` or ``$MANAMI_CONFIG``), then environment overrides
+``MANAMI__SECTION__FIELD=value`` (double underscores between the parts of a path:
+``MANAMI__LEARNER__DEADLINES__TALK=5``), then command-line overrides (``--set
+learner.deadlines.talk=5`` and each command's own flags). A value is read as a TOML value (``5``,
+``true``, ``["tcp/127.0.0.1:7447"]``), or as a plain string when it is not one. A bad value stops the
+start with an error that names the field.
 
-Each package owns its settings (``services/learner/settings.py``, ``services/participant/settings.py``,
-``protocol/bus.py``'s ``BusSettings``); this module only composes them, so a sensor's or an
-actuator's process loads no learner and no simulated participant.
+Each package owns its settings (``services/learner/settings.py``, ``protocol/bus.py``'s
+``BusSettings``...); this module knows none of them. A service is handed the whole configuration and
+reads it through ``RobotConfig`` (what every service reads) and its own section.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import msgspec
 
-from protocol.bus import BusSettings
-from protocol.messages import RobotId
 from protocol.errors import Permanent
-from protocol.services import SERVICE_NAMES, UP_SERVICES
-from services.learner.settings import Deadlines, LearnerSettings
-from services.participant.settings import ParticipantSettings
-from services.web.settings import WebSettings
+
+if TYPE_CHECKING:  # protocol.bus loads zenoh, which the pure settings modules that import this one need not
+    from protocol.bus import BusSettings
 
 CONFIG_ENV = "MANAMI_CONFIG"
 ENV_PREFIX = "MANAMI__"
 
-_Seconds = Annotated[float, msgspec.Meta(ge=0)]
-_Positive = Annotated[float, msgspec.Meta(gt=0)]
+_Schema = TypeVar("_Schema", bound=msgspec.Struct)
 
 
 class ConfigError(ValueError, Permanent):
@@ -50,79 +46,39 @@ class ServiceSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     options: dict[str, Any] = {}
 
 
-class MotionSettings(ServiceSettings, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """motion's safety (besides its back-end): the arms go to rest when the service stops, when the
-    learner's liveliness token goes, and ``idle_rest`` seconds after the last action command."""
-
-    idle_rest: _Seconds = 30.0  # 0: never for idleness
-
-
-class RouterSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    access_control: str = ""  # "": made from the service table (services/certs/acl.py)
-    connect: tuple[str, ...] = ()  # other routers to mesh with
-
-
-class UpSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    services: tuple[str, ...] = UP_SERVICES
-    stop_timeout: _Positive = 5.0
-
-    def __post_init__(self) -> None:
-        unknown = [s for s in self.services if s not in SERVICE_NAMES]
-        if unknown:
-            raise ValueError(f"services: unknown services {unknown}; expected some of {list(SERVICE_NAMES)}")
-
-
-class Config(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    robot: RobotId = "manami"
-    robots: tuple[RobotId, ...] = ()  # a fleet served from one process; empty: just ``robot``
-    catalogue: str | None = None
-    bus: BusSettings = BusSettings()
-    router: RouterSettings = RouterSettings()
-    up: UpSettings = UpSettings()
-    learner: LearnerSettings = LearnerSettings()
-    participant: ParticipantSettings = ParticipantSettings()
-    audio: ServiceSettings = ServiceSettings()
-    range: ServiceSettings = ServiceSettings()
-    vision: ServiceSettings = ServiceSettings()
-    motion: MotionSettings = MotionSettings()
-    voice: ServiceSettings = ServiceSettings()
-    web: WebSettings = WebSettings()
-
-    def service(self, name: str) -> ServiceSettings:
-        """A service's section; a service of the table with no section of its own gets the defaults."""
-        section = getattr(self, name, None)
-        return section if isinstance(section, ServiceSettings) else ServiceSettings()
+class RobotConfig(Protocol):
+    """What every service reads of the configuration; services/config.py's ``Config`` is one."""
 
     @property
-    def served_robots(self) -> tuple[str, ...]:
-        """The robots this process serves: ``robots``, else ``robot`` alone."""
-        return self.robots or (self.robot,)
+    def robot(self) -> str: ...
+
+    @property
+    def robots(self) -> tuple[str, ...]: ...
+
+    @property
+    def catalogue(self) -> str | None: ...
+
+    @property
+    def bus(self) -> BusSettings: ...
+
+    @property
+    def served_robots(self) -> tuple[str, ...]: ...
+
+    def service(self, name: str) -> ServiceSettings: ...
 
 
-#: the config fields that hold secrets: never on a command line (``ps`` shows every process's to every
-#: user), in a log or in a report. ``manami up`` passes them to the one service of their section
-#: through its environment (``secret_variable``); reports show them ``redacted``.
-SECRET_FIELDS: tuple[str, ...] = ("web.token",)
-REDACTED = "(redacted)"
+_Config = TypeVar("_Config", bound=RobotConfig)
+
+
+def with_bus(config: _Config, bus: BusSettings) -> _Config:
+    """``config`` with ``bus`` in place of its own."""
+    replaced: _Config = msgspec.structs.replace(config, bus=bus)  # type: ignore[type-var]  # a Struct
+    return replaced
 
 
 def secret_variable(field: str) -> str:
     """The environment variable that sets ``field`` (``web.token`` -> ``MANAMI__WEB__TOKEN``)."""
     return ENV_PREFIX + "__".join(part.upper() for part in field.split("."))
-
-
-def redacted(config: Config) -> dict[str, Any]:
-    """``config`` as plain data, each secret field that is set shown as ``REDACTED``."""
-    tree: dict[str, Any] = msgspec.to_builtins(config)
-    for field in SECRET_FIELDS:
-        *sections, name = field.split(".")
-        node = tree
-        for section in sections:
-            node = node[section]
-        if node.get(name):
-            node[name] = REDACTED
-    return tree
 
 
 def parse_value(text: str) -> Any:
@@ -156,11 +112,12 @@ def env_overrides(environ: Mapping[str, str]) -> dict[str, str]:
 
 
 def load_config(
+    schema: type[_Schema],
     path: str | os.PathLike[str] | None = None,
     overrides: Mapping[str, Any] | None = None,
     environ: Mapping[str, str] | None = None,
-) -> Config:
-    """The configuration: defaults, file, environment, then ``overrides`` ({"a.b": value})."""
+) -> _Schema:
+    """The configuration of ``schema``: defaults, file, environment, then ``overrides`` ({"a.b": value})."""
     environ = os.environ if environ is None else environ
     file = path if path is not None else environ.get(CONFIG_ENV)
     tree: dict[str, Any] = {}
@@ -181,7 +138,7 @@ def load_config(
         _set_path(tree, name, value, f"override {name}")
         origin[name] = f"the command line ({name}={value!r})"
     try:
-        return msgspec.convert(tree, Config)
+        return msgspec.convert(tree, schema)
     except msgspec.ValidationError as exc:
         message = str(exc)
         what, _, where = message.partition(" - at `")
@@ -215,49 +172,3 @@ def add_config_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="FIELD=VALUE",
         help="override one field, e.g. --set learner.deadlines.talk=5 (repeatable)",
     )
-
-
-def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
-    pairs: dict[str, Any] = {}
-    for item in getattr(args, "set", []) or []:
-        name, sep, value = item.partition("=")
-        if not sep or not name.strip():
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE")
-        pairs[name.strip()] = parse_value(value)
-        if name.strip() in SECRET_FIELDS:
-            print(
-                f"manami: warning: --set {name.strip()} puts a secret on this command line, which ps shows to every"
-                f" user of this machine; set it in a config file only you can read (0600) or in"
-                f" ${secret_variable(name.strip())}",
-                file=sys.stderr,
-                flush=True,
-            )
-    return pairs
-
-
-def config_from_args(args: argparse.Namespace, extra: Mapping[str, Any] | None = None) -> Config:
-    """The configuration a command runs with: its ``--config``, ``--set`` pairs, then ``extra``."""
-    overrides = overrides_from_args(args)
-    overrides.update({k: v for k, v in (extra or {}).items() if v is not None})
-    return load_config(getattr(args, "config", None), overrides)
-
-
-__all__ = [
-    "CONFIG_ENV",
-    "ENV_PREFIX",
-    "Config",
-    "ConfigError",
-    "Deadlines",
-    "LearnerSettings",
-    "MotionSettings",
-    "ParticipantSettings",
-    "RouterSettings",
-    "ServiceSettings",
-    "UpSettings",
-    "add_config_arguments",
-    "config_from_args",
-    "env_overrides",
-    "load_config",
-    "overrides_from_args",
-    "parse_value",
-]

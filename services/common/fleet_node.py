@@ -33,7 +33,7 @@ from protocol import keys
 from protocol.bus import Counters, open_session
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.messages import ServiceStatus
-from services.common.config import Config
+from services.common.config import RobotConfig
 from services.common.security import check_identity
 
 log = logging.getLogger(__name__)
@@ -54,7 +54,7 @@ def for_robot(key: str, robot: str) -> str:
 class FleetNode:
     """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots."""
 
-    def __init__(self, name: str, config: Config) -> None:
+    def __init__(self, name: str, config: RobotConfig) -> None:
         self.name = name
         self.counters = Counters()
         check_identity(name, config.robot, config.bus.tls)

@@ -26,7 +26,7 @@ from protocol import keys
 from protocol.bus import fetch
 from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import PROBE_STEP, ParticipantResponse, SenseRequest
-from services.common.config import Config
+from services.common.config import RobotConfig
 from services.common.backends import BackendError
 from services.common.fleet_node import FleetNode, any_robot
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
@@ -147,7 +147,7 @@ class ParkedRequests:
 
 
 def run_sensor_service(
-    config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
+    config: RobotConfig, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
 ) -> int:
     if config.robots:
         return serve_fleet(config, stop, core_class, registry)
@@ -216,7 +216,7 @@ def run_sensor_service(
 
 
 def serve_fleet(
-    config: Config, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
+    config: RobotConfig, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
 ) -> int:
     """The simulated sensor of every robot in ``config.robots``, from one process.
 

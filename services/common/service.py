@@ -1,8 +1,8 @@
 """What every service process shares: its command line, its stop signal, its session and its token.
 
-A service is a thin ``main(config, stop) -> int`` around a pure core. ``service_main`` gives each
-one the same command line (``python -m services.<name>`` and ``manami run <name>``):
-``--config FILE``, ``--set FIELD=VALUE``, ``--connect``/``--listen ENDPOINT``, ``--mode``.
+A service is a thin ``main(config, stop) -> int`` around a pure core. Each one has the same command
+line (``python -m services.<name>`` and ``manami run <name>``, services/run.py): ``--config FILE``,
+``--set FIELD=VALUE``, ``--connect``/``--listen ENDPOINT``, ``--mode``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any, NoReturn, Protocol
+from typing import Any, NoReturn, Protocol, TypeVar
 
 import msgspec
 import zenoh
@@ -38,7 +38,7 @@ from protocol.bus import (
 from protocol.errors import Permanent
 from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
-from services.common.config import Config, add_config_arguments, config_from_args
+from services.common.config import RobotConfig, add_config_arguments, with_bus
 from services.common.extras import missing_extra
 from services.common.security import check_identity, own_identity
 
@@ -50,7 +50,9 @@ POLL_SECONDS = 0.2
 #: per key): a flood then costs a bounded amount of memory, not all of it
 INBOX_SIZE = 1024
 
-ServiceMain = Callable[[Config, threading.Event], int]
+#: the configuration a service's ``main`` is handed: services/config.py's ``Config``, which the service
+#: reads through ``RobotConfig`` and its own section
+_Config = TypeVar("_Config", bound=RobotConfig)
 
 #: a service's exit code when it cannot start and a restart would not help (a ``Permanent`` error: its
 #: back-end or its choice, a setting, a missing or foreign file, its data folder in use)
@@ -141,19 +143,6 @@ def wait_for_stop(stop: threading.Event) -> None:
         pass
 
 
-def service_main(name: str, main: ServiceMain, argv: list[str] | None = None) -> int:
-    """``python -m services.<name>``: parse the shared flags, load the config, run ``main``."""
-    parser = argparse.ArgumentParser(prog=f"python -m services.{name}", description=f"the manami {name} service")
-    add_service_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        config = config_from_args(args, service_overrides(args))
-    except PERMANENT as exc:
-        print(f"manami {name}: {exc}", file=sys.stderr)
-        return CANNOT_START
-    return run_main(name, main, config)
-
-
 def end_process(code: int) -> NoReturn:
     """End a service's process with ``code`` once its ``main`` has returned, everything closed.
 
@@ -178,13 +167,13 @@ def end_process(code: int) -> NoReturn:
 DUMP_STACKS = signal.SIGUSR1
 
 
-def run_main(name: str, main: ServiceMain, config: Config) -> int:
+def run_main(name: str, main: Callable[[_Config, threading.Event], int], config: _Config) -> int:
     """Run a service's ``main``; ``CANNOT_START`` (one line on stderr) when it stops on an error that
     a restart would not fix (``PERMANENT``). ``bus.tls.dir`` naming a folder of identities, one a
     service, gives this service its own (``own_identity``), whichever way it was started."""
     tls = own_identity(name, config.bus.tls)
     if tls != config.bus.tls:
-        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, tls=tls))
+        config = with_bus(config, msgspec.structs.replace(config.bus, tls=tls))
     setup_logging()
     faulthandler.register(DUMP_STACKS, file=sys.stderr, all_threads=True)
     try:
@@ -213,7 +202,7 @@ def run_main(name: str, main: ServiceMain, config: Config) -> int:
             signal.signal(signum, signal.SIG_IGN)
 
 
-def make_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Any:
+def make_backend(service: str, config: RobotConfig, registry: Mapping[str, str], **provided: Any) -> Any:
     """Construct the service's back-end as ``cls(**options, **provided)``.
 
     ``options`` is the config's ``[<service>.options]``; of ``provided`` (what the service can hand
@@ -250,7 +239,7 @@ def backend_start_error(service: str, choice: str, registry: Mapping[str, str], 
 
 
 @contextlib.contextmanager
-def open_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Iterator[Any]:
+def open_backend(service: str, config: RobotConfig, registry: Mapping[str, str], **provided: Any) -> Iterator[Any]:
     """``make_backend``, entered; a back-end that fails to construct or open raises ``backend_start_error``."""
     choice = chosen_backend_name(service, config.service(service).backend, "simulated")
     with contextlib.ExitStack() as stack:
@@ -308,7 +297,7 @@ class ServiceNode:
     Declare subscriptions first, then call ``announce``: the token then means "ready to listen".
     """
 
-    def __init__(self, name: str, config: Config) -> None:
+    def __init__(self, name: str, config: RobotConfig) -> None:
         self.name = name
         self.robot = config.robot
         self.counters = Counters()

@@ -264,7 +264,7 @@ def report_rows(
 
 def study_context(study: str | Path, config_path: str | None = None) -> dict[str, object]:
     """Everything the study report shows, as plain values for the template (the config's secrets redacted)."""
-    from services.common.config import load_config, redacted
+    from services.config import load_config, redacted
     from services.experiments.analysis import PAPER, QUESTION_NAMES, analyze, paper_results
     from services.experiments.figures import (
         figure_q_tables,

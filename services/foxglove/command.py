@@ -22,7 +22,8 @@ from protocol import keys
 from protocol.codec import BadPayload, encode_json
 from protocol.messages import ControlCommand
 from protocol.schemas import MESSAGE_ENCODING, SCHEMA_ENCODING, schema_bytes, schema_name
-from services.common.config import add_config_arguments, config_from_args
+from services.common.config import add_config_arguments
+from services.config import config_from_args
 from services.common.service import setup_logging, stop_on_signals
 from services.foxglove.bridge import (
     ALL_ROBOTS,

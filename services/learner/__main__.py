@@ -3,16 +3,18 @@ robot (service.py), or of a fleet (host.py: ``--robots r1,r2`` or ``learner.disc
 
 import threading
 
-from services.common.config import Config
-from services.common.service import end_process, service_main
+from services.common.service import end_process
 from services.learner import host, service
+from services.learner.service import LearnerConfig
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: LearnerConfig, stop: threading.Event) -> int:
     if config.robots or config.learner.discover:
         return host.main(config, stop)
     return service.main(config, stop)
 
 
 if __name__ == "__main__":
+    from services.run import service_main  # python -m services.learner is an entry point, manami run learner's
+
     end_process(service_main("learner", main))

@@ -45,12 +45,12 @@ from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
 from protocol import services as services_table
 from protocol.messages import ROBOT_ID_RULE, ActionCommand, ControlCommand, SenseRequest, StepRecord, is_robot_id
-from services.common.config import Config
+from services.common.config import with_bus
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
-from services.learner.service import RETURN_GRACE
+from services.learner.service import RETURN_GRACE, LearnerConfig
 from services.learner.step import describe_step
 from services.learner.store import SessionStore
 
@@ -100,7 +100,7 @@ class LearnerHost:
 
     def __init__(
         self,
-        config: Config,
+        config: LearnerConfig,
         node: FleetNode,
         catalogue: Catalogue | None = None,
         on_step: Callable[[Session, float, float, StepRecord], None] | None = None,
@@ -580,12 +580,12 @@ class LearnerHost:
             self.remove(robot)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: LearnerConfig, stop: threading.Event) -> int:
     """``manami run learner --robots r1,r2`` (or ``learner.discover``)."""
     if config.bus.mode == "auto":
         # a client of the router even beside it: one link, which stays put while robots' peers join and
         # leave the mesh (as a peer, the routes to its robots' tokens change with each of them)
-        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, mode="client"))
+        config = with_bus(config, msgspec.structs.replace(config.bus, mode="client"))
     with FleetNode("learner", config) as node:
         host = LearnerHost(config, node)
         try:

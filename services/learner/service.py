@@ -15,14 +15,15 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.messages import ActionCommand, ControlCommand, SenseRequest
 from protocol.sensors import SENSORS, SensorTable
 from protocol.services import ACTION, CONTROL, STEP, sense_key, service, service_table
-from services.common.config import Config
+from services.common.config import RobotConfig
+from services.learner.settings import LearnerSettings
 from services.common.personal_data import marker_warning
 from services.common.service import Node, Publisher, ServiceNode, inbox
 from services.learner.algorithms import make_learner
@@ -35,6 +36,14 @@ log = logging.getLogger(__name__)
 #: the learner's row of the service table (protocol/services.py)
 LEARNER = service("learner")
 
+
+class LearnerConfig(RobotConfig, Protocol):
+    """What the learner reads of the configuration (services/config.py's ``Config`` is one)."""
+
+    @property
+    def learner(self) -> LearnerSettings: ...
+
+
 #: put in the inbox by Zenoh's thread when it has finished a step: the main loop commits it
 _WAKE = object()
 
@@ -42,7 +51,7 @@ _WAKE = object()
 RETURN_GRACE = 1.0
 
 
-def session_store(config: Config) -> SessionStore:
+def session_store(config: LearnerConfig) -> SessionStore:
     """The learner state and the step log of this configuration."""
     settings = config.learner
     return SessionStore(
@@ -61,7 +70,9 @@ def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str,
     return [(keys.at(robot, f.key), f.message) for f in learner.subscribes if f.key != CONTROL and f.message]
 
 
-def main(config: Config, stop: threading.Event, node_factory: Callable[[str, Config], Node] = ServiceNode) -> int:
+def main(
+    config: LearnerConfig, stop: threading.Event, node_factory: Callable[[str, LearnerConfig], Node] = ServiceNode
+) -> int:
     """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     settings, robot = config.learner, config.robot
     catalogue = load_catalogue(config.catalogue)

@@ -1,5 +1,5 @@
 """The learner's settings (config section ``[learner]``): composed into the robot's Config by
-services/common/config.py, read by the learner alone. Pure: no bus, no other service."""
+services/config.py, read by the learner alone. Pure: no bus, no other service."""
 
 from __future__ import annotations
 

@@ -23,9 +23,9 @@ from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.codec import encode
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
-from services.common.config import Config
+from services.participant.settings import ParticipantConfig
 from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, ServiceNode, drain, end_process, inbox, service_main, wait_for_stop
+from services.common.service import POLL_SECONDS, ServiceNode, drain, end_process, inbox, wait_for_stop
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -45,7 +45,7 @@ def asked_step(text: str | None) -> int | None:
     return int(text)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: ParticipantConfig, stop: threading.Event) -> int:
     if config.robots:
         return serve_fleet(config, stop)
     robot, settings = config.robot, config.participant
@@ -107,7 +107,7 @@ def person_seed(seed: int | None, index: int) -> int | None:
     return None if seed is None else seed + index
 
 
-def serve_fleet(config: Config, stop: threading.Event) -> int:
+def serve_fleet(config: ParticipantConfig, stop: threading.Event) -> int:
     """The person of every robot in ``config.robots``. A command is answered where it arrives, on
     Zenoh's thread (the person hears the action then, not when a busy main thread gets to it); a
     paced answer waits in ``due`` for the main thread to send it when its talk is over."""
@@ -177,4 +177,6 @@ def serve_fleet(config: Config, stop: threading.Event) -> int:
 
 
 if __name__ == "__main__":
+    from services.run import service_main  # python -m services.participant is an entry point, manami run participant's
+
     end_process(service_main("participant", main))

@@ -1,13 +1,15 @@
 """The simulated participant's settings (config section ``[participant]``) and its person model's
 parameters (documented in services/participant/person.py): composed into the robot's Config by
-services/common/config.py. Pure: no bus, no model.
+services/config.py. Pure: no bus, no model.
 """
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Protocol
 
 import msgspec
+
+from services.common.config import RobotConfig
 
 _Unit = Annotated[float, msgspec.Meta(ge=0, le=1)]
 
@@ -30,3 +32,10 @@ class ParticipantSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unkn
     seed: int | None = 1
     paced: bool = False
     person: PersonParams = PersonParams()
+
+
+class ParticipantConfig(RobotConfig, Protocol):
+    """What the simulated participant reads of the configuration."""
+
+    @property
+    def participant(self) -> ParticipantSettings: ...

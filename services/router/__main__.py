@@ -17,15 +17,15 @@ import msgspec
 
 from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
-from services.common.config import Config
+from services.router.settings import RouterConfig
 from services.certs.identities import LEARNER_COMMON_NAME
 from services.common.security import access_control_config, check_identity
-from services.common.service import end_process, service_main, wait_for_stop
+from services.common.service import end_process, wait_for_stop
 
 log = logging.getLogger(__name__)
 
 
-def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
+def router_settings(config: RouterConfig) -> tuple[BusSettings, dict[str, Any]]:
     """The router's bus settings and the config entries on top of them (the ACL, with TLS)."""
     listen = config.bus.listen or config.router.listen
     # bus.connect is where the services find this router (deploy/robot.toml sets it for them): the
@@ -42,14 +42,14 @@ def router_settings(config: Config) -> tuple[BusSettings, dict[str, Any]]:
     return settings, {"access_control": access_control(config.served_robots, [LEARNER_COMMON_NAME])}
 
 
-def acl_source(config: Config) -> str:
+def acl_source(config: RouterConfig) -> str:
     """Where the router's access control comes from, for its log."""
     if config.router.access_control:
         return f"access control of {config.router.access_control}"
     return f"access control of the service table for robot {', '.join(config.served_robots)}"
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: RouterConfig, stop: threading.Event) -> int:
     settings, extra = router_settings(config)
     check_identity("router", config.robot, settings.tls)
     session = open_session(settings, extra)
@@ -63,4 +63,6 @@ def main(config: Config, stop: threading.Event) -> int:
 
 
 if __name__ == "__main__":
+    from services.run import service_main  # python -m services.router is an entry point, manami run router's
+
     end_process(service_main("router", main))

@@ -19,7 +19,7 @@ import msgspec
 
 from protocol.codec import decode_checked
 from protocol.messages import RAW_MEDIA_TYPES, BusMessage, Message, is_raw_media
-from services.common.config import Config, config_from_args
+from services.config import Config, config_from_args
 from services.common.service import add_service_arguments, service_overrides
 
 

@@ -37,7 +37,8 @@ from protocol.catalogue import load_catalogue
 from protocol.keys import SENSOR_SERVICES
 from protocol.tls import CERT_FILE, SecurityConfigError, require_tls_endpoints
 from services.common.consent import Scope, describe, scopes_argument, session_plan
-from services.common.config import Config, add_config_arguments, config_from_args, overrides_from_args
+from services.common.config import add_config_arguments
+from services.config import Config, config_from_args, overrides_from_args
 from services.common.private_files import write_private
 from services.common.sensor_service import backend_said
 from services.common.service import CANNOT_START, stop_on_signals

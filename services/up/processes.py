@@ -24,7 +24,8 @@ from pathlib import Path
 from typing import IO, Any
 
 from services.common.private_files import open_private
-from services.common.config import SECRET_FIELDS, secret_variable
+from services.common.config import secret_variable
+from services.config import SECRET_FIELDS
 from services.common.service import DUMP_STACKS
 
 _PR_SET_PDEATHSIG = 1

@@ -25,7 +25,7 @@ from protocol.catalogue import load_catalogue
 from protocol.codec import BadPayload, encode_json
 from protocol.messages import ActionCommand, AvatarCue, AvatarDone, CameraFrame, ControlCommand, MicAudio, StepRecord
 from services.common.personal_data import marker_warning
-from services.common.config import Config
+from services.web.settings import WebConfig
 from services.common.service import ServiceNode, wait_for_stop
 from services.web.app import Client, dumps, make_app
 from services.web.core import ConsoleView, CueGate, PageGate, control_from_console, new_token, parse_listen
@@ -41,7 +41,7 @@ START_TIMEOUT = 20.0
 class BusBridge:
     """What the app calls (server thread) and what the bus calls (Zenoh's threads), in one place."""
 
-    def __init__(self, node: ServiceNode, config: Config, view: ConsoleView) -> None:
+    def __init__(self, node: ServiceNode, config: WebConfig, view: ConsoleView) -> None:
         web = config.web
         self.node, self.robot, self.view = node, config.robot, view
         self.token = web.token or new_token()
@@ -166,7 +166,7 @@ def console_line(address: str, token: str, configured: bool, terminal: bool | No
     return f"console: {address}?token=... (the token is not logged: {where})"
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: WebConfig, stop: threading.Event) -> int:
     import uvicorn
 
     host, port = parse_listen(config.web.listen)

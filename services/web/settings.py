@@ -1,11 +1,13 @@
 """The web service's settings (config section ``[web]``): composed into the robot's Config by
-services/common/config.py. Pure: no bus, no server."""
+services/config.py. Pure: no bus, no server."""
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any, Protocol
 
 import msgspec
+
+from services.common.config import RobotConfig
 
 
 class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -22,3 +24,15 @@ class WebSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fiel
     #: the avatar page opens the camera (false: a participant with no camera consent, set by
     #: `manami up --consent`; the page asks for the microphone alone and a frame it sends is refused)
     camera: bool = True
+
+
+class WebConfig(RobotConfig, Protocol):
+    """What the web service reads of the configuration."""
+
+    @property
+    def web(self) -> WebSettings: ...
+
+    #: the learner's section, from which the console rebuilds the learner's tables (its ``algorithm``
+    #: and ``params``) until it hears them on the bus (issue 23 part 1)
+    @property
+    def learner(self) -> Any: ...

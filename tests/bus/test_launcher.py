@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from protocol.catalogue import load_catalogue
-from services.common.config import load_config
+from services.config import load_config
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
 from services.learner.replay import replay
@@ -102,7 +102,7 @@ def summary(robot: TestRobot) -> dict:
 #: a service whose main never looks at its stop event: SIGTERM sets it, and nothing ends
 IGNORES_ITS_STOP = """
 import sys, threading
-from services.common.config import Config
+from services.config import Config
 from services.common.service import run_main
 
 def waits_for_nothing_it_will_get(config, stop):

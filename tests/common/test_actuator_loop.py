@@ -13,7 +13,7 @@ from protocol import keys
 from protocol.catalogue import Motion, load_catalogue
 from protocol.messages import ActionCommand, ActuatorDone, ArmsPose
 from services.common.actuator_service import ActuatorLoop, SafetyEvent, run_actuator_service
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fake_node import FakeNode
 from services.motion.backends import BACKENDS
 from services.motion.backends.simulated import SimulatedArms

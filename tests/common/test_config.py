@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 from services.cli import build_parser
-from services.common.config import Config, ConfigError, config_from_args, load_config
+from services.common.config import ConfigError
+from services.config import Config, config_from_args, load_config
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy" / "manami.toml"
 

@@ -14,7 +14,7 @@ from protocol import keys
 from protocol.bus import BusSettings, open_session
 from protocol.codec import decode_checked, encode
 from protocol.messages import SenseRequest, TalkReading
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fleet_node import FleetNode, any_robot
 from services.testing import loopback_router, wait_until
 

@@ -12,7 +12,7 @@ from protocol import keys
 from protocol.bus import BusSettings, open_session
 from protocol.codec import decode_checked, encode
 from protocol.messages import PROBE_STEP, DistanceReading, Emotion, ParticipantResponse, SenseRequest
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fleet_node import any_robot
 from services.common.sensor_service import serve_fleet
 from services.range.backends import BACKENDS as RANGE

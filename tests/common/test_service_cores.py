@@ -13,7 +13,7 @@ from protocol.sensors import reading_value
 from services.audio.backends import BACKENDS as AUDIO
 from services.audio.core import AudioCore
 from services.common.backends import BackendError
-from services.common.config import load_config
+from services.config import load_config
 from services.common.participant_feed import ParticipantFeed
 from services.common.sensors import Arms, DistanceSensor, EmotionSensor, Speaker, TalkSensor
 from services.common.service import make_backend

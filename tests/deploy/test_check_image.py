@@ -131,7 +131,7 @@ def test_the_simulated_robot_is_the_robot_with_a_participant(simulated_robot):
 def test_the_simulated_settings_load_into_the_robots_config(simulated_robot):
     """What the containers get: robot.toml with the override's environment gives simulated back-ends
     with no hardware options, the port and the steps."""
-    from services.common.config import load_config
+    from services.config import load_config
 
     environment = {name: str(value) for name, value in simulated_robot["learner"]["environment"].items()}
     config = load_config(ROOT / "deploy" / "robot.toml", environ=environment)

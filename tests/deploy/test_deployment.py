@@ -298,7 +298,7 @@ def test_the_tls_compose_overrides_give_each_container_its_identity_and_tls_endp
     its command with its environment makes a config whose zenoh session is mutual TLS only (every
     endpoint tls/, the router's ACL found)."""
     from protocol.bus import zenoh_config
-    from services.common.config import config_from_args
+    from services.config import config_from_args
     from services.common.service import service_overrides
     from services.router.__main__ import router_settings
 

@@ -23,7 +23,7 @@ from protocol.messages import (
     TalkReading,
 )
 from services.cli import main
-from services.common.config import Config
+from services.config import Config
 from services.common.consent import (
     SCOPES,
     ConsentError,

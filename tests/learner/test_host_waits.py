@@ -24,7 +24,7 @@ import pytest
 from protocol import keys
 from protocol.messages import ActuatorDone, ControlCommand, Emotion, EmotionReading, TalkReading
 from protocol.services import SENSOR_SERVICES
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fleet_node import FleetNode
 from services.learner.cycle import Phase
 from services.learner.host import LearnerHost

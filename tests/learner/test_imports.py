@@ -1,5 +1,5 @@
-"""Layering: the pure cycle loads no bus and no service; a sensor's or an actuator's process loads no
-learner and no simulated participant (checked in a fresh interpreter's ``sys.modules``)."""
+"""Layering: the pure cycle loads no bus and no service; a sensor's or an actuator's service module loads
+no learner and no simulated participant (checked in a fresh interpreter's ``sys.modules``)."""
 
 from __future__ import annotations
 
@@ -26,17 +26,9 @@ def test_the_cycle_imports_no_zenoh_and_no_service() -> None:
     assert "services.learner.service" not in loaded
 
 
-#: what only the learner or the simulated participant are made of (their settings modules are allowed:
-#: services/common/config.py composes them)
-FORBIDDEN = (
-    "services.learner.algorithms",
-    "services.learner.cycle",
-    "services.learner.service",
-    "services.learner.persistence",
-    "services.learner.store",
-    "services.participant.person",
-    "services.participant.core",
-)
+#: no learner and no simulated participant, not even their settings: the whole Config that composes
+#: them (services/config.py) is loaded by the entry points alone, not by a service's code
+FORBIDDEN = ("services.learner", "services.participant", "services.config")
 
 
 @pytest.mark.parametrize("service", ["audio", "range", "vision", "motion", "voice"])

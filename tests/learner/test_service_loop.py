@@ -13,7 +13,7 @@ import pytest
 from protocol import keys
 from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
 from protocol.sensors import SENSORS
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fake_node import FakeNode
 from services.learner.persistence import load_learner
 from services.learner.service import main

@@ -25,7 +25,8 @@ from protocol.messages import (
     TalkReading,
     is_robot_id,
 )
-from services.common.config import ConfigError, load_config
+from services.common.config import ConfigError
+from services.config import load_config
 from services.testing import step_record
 
 NAN, INF = math.nan, math.inf

@@ -9,7 +9,8 @@ import pytest
 
 from protocol import keys, sensors, services
 from protocol.messages import Actuator, DistanceReading, Emotion, EmotionReading, Sensor, TalkReading
-from services.common.config import Config, ConfigError, load_config
+from services.common.config import ConfigError
+from services.config import Config, load_config
 from services.learner.settings import Deadlines
 from services.testing import ACTUATORS
 from services.up.launcher import ORDER

@@ -16,7 +16,7 @@ from services.certs.authority import Authority
 from services.certs.identities import ROBOT_COMMON_NAME
 from services.common.security import check_identity, own_identity
 from services.up.command import require_loopback
-from services.common.config import load_config
+from services.config import load_config
 from services.testing import ROOT
 
 from tests.security.conftest import ROBOT

@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from services.common.config import load_config
+from services.config import load_config
 from services.testing import TestRobot, loopback_router, wait_until
 from services.up.command import browser_body
 from services.up.processes import free_port, wait_for_port

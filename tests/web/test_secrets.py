@@ -15,7 +15,8 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from services.common.config import REDACTED, SECRET_FIELDS, load_config, parse_value, redacted
+from services.common.config import parse_value
+from services.config import REDACTED, SECRET_FIELDS, load_config, redacted
 from services.testing import wait_until
 from services.up.processes import service_argv, service_command
 from services.web.service import console_line
@@ -111,7 +112,7 @@ def test_manami_up_puts_the_token_on_no_command_line_and_in_no_log_or_summary(bo
 def test_a_secret_given_with_set_is_taken_with_a_warning_naming_the_safer_ways(capsys) -> None:
     import argparse
 
-    from services.common.config import overrides_from_args
+    from services.config import overrides_from_args
 
     assert overrides_from_args(argparse.Namespace(set=[f"web.token={TOKEN}", "robot=r1"])) == {
         "web.token": TOKEN,
