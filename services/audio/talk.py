@@ -252,13 +252,6 @@ def detector_choice(owner: str, detector: str) -> str:
     return detector
 
 
-def vad_threshold_choice(owner: str, value: float) -> float:
-    """Silero VAD's speech probability threshold, strictly between 0 and 1."""
-    if not isinstance(value, int | float) or not 0.0 < value < 1.0:
-        raise OptionError(f"{owner}: option 'vad_threshold' must be between 0 and 1, not {value!r}")
-    return float(value)
-
-
 def open_detector(name: str, rule: TalkRule, vad_threshold: float, ambient: Callable[[], np.ndarray]) -> VoiceDetector:
     """The detector ``name``: Silero VAD (its model checked and loaded), or the energy rule calibrated on
     ``ambient()`` (called only for it: Silero needs no calibration)."""

@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from services.audio.talk import vad_threshold_choice
 from services.common.model_files import ModelFile, ModelMissing
+from services.common.options import OptionError
 
 SAMPLE_RATE = 16000
 CHUNK = 512  # samples a call at 16 kHz (32 ms): the only size the model takes
@@ -52,6 +52,13 @@ def _session(path: Path, threads: int) -> Any:
     options.inter_op_num_threads = 1
     options.log_severity_level = 3  # its notices about unused initialisers are not ours to print
     return onnxruntime.InferenceSession(str(path), sess_options=options, providers=["CPUExecutionProvider"])
+
+
+def vad_threshold_choice(owner: str, value: float) -> float:
+    """Silero VAD's speech probability threshold, strictly between 0 and 1."""
+    if not isinstance(value, int | float) or not 0.0 < value < 1.0:
+        raise OptionError(f"{owner}: option 'vad_threshold' must be between 0 and 1, not {value!r}")
+    return float(value)
 
 
 class SileroDetector:

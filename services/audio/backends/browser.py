@@ -23,8 +23,8 @@ from services.audio.talk import (
     VoiceDetector,
     detector_choice,
     threshold_from_ambient,
-    vad_threshold_choice,
 )
+from services.audio.vad import vad_threshold_choice
 from services.common.options import positive
 from services.common.page_feed import PageBackend
 

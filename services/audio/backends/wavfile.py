@@ -16,9 +16,9 @@ from services.audio.talk import (
     VoiceDetector,
     detector_choice,
     open_detector,
-    vad_threshold_choice,
 )
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
+from services.audio.vad import vad_threshold_choice
 from services.audio.vad import resample
 from services.common.options import OptionError, positive
 
