@@ -72,7 +72,8 @@ _Config = TypeVar("_Config", bound=RobotConfig)
 
 def with_bus(config: _Config, bus: BusSettings) -> _Config:
     """``config`` with ``bus`` in place of its own."""
-    replaced: _Config = msgspec.structs.replace(config, bus=bus)  # type: ignore[type-var]  # a Struct
+    # every RobotConfig is a msgspec Struct (services/config.py's Config, or a test's)
+    replaced: _Config = msgspec.structs.replace(config, bus=bus)  # type: ignore[type-var]
     return replaced
 
 
