@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 from services.common.service import end_process
 from services.web.service import main
 
