@@ -54,12 +54,12 @@ from protocol.messages import (
     is_robot_id,
 )
 from protocol.steplog import describe_step
-from services.common.config import Config
+from services.common.config import with_bus
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
-from services.learner.service import RETURN_GRACE
+from services.learner.service import RETURN_GRACE, LearnerConfig
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -110,7 +110,7 @@ class LearnerHost:
 
     def __init__(
         self,
-        config: Config,
+        config: LearnerConfig,
         node: FleetNode,
         catalogue: Catalogue | None = None,
         on_step: Callable[[Session, float, float, StepRecord], None] | None = None,
@@ -597,12 +597,12 @@ class LearnerHost:
             self.remove(robot)
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: LearnerConfig, stop: threading.Event) -> int:
     """``manami run learner --robots r1,r2`` (or ``learner.discover``)."""
     if config.bus.mode == "auto":
         # a client of the router even beside it: one link, which stays put while robots' peers join and
         # leave the mesh (as a peer, the routes to its robots' tokens change with each of them)
-        config = msgspec.structs.replace(config, bus=msgspec.structs.replace(config.bus, mode="client"))
+        config = with_bus(config, msgspec.structs.replace(config.bus, mode="client"))
     with FleetNode("learner", config) as node:
         host = LearnerHost(config, node)
         try:

@@ -9,8 +9,8 @@ from scipy import stats
 from protocol.catalogue import load_catalogue
 from protocol.codec import decode_checked, encode
 from protocol.messages import LearnerTables
-from services.learner import ALGORITHMS, DEFAULT_PARAMS, Choice, FracQLearning, LearnerParams, QLearning, make_learner
-from services.learner.algorithms import TableLearner
+from services.learner.algorithms import ALGORITHMS, Choice, FracQLearning, QLearning, TableLearner, make_learner
+from services.learner.params import DEFAULT_PARAMS, LearnerParams
 from services.learner.step import settle_step
 
 
