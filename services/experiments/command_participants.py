@@ -168,9 +168,9 @@ def key_line(participant: str, keys: KeyFile) -> str:
 def _key(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from services.experiments.design import check_participant
     from services.experiments.erasure import is_participant_folder
     from services.experiments.keyfile import KeyFile
-    from services.experiments.questionnaire import check_participant
 
     check_participant(args.participant)
     keys = KeyFile(args.key_file, args.study)
