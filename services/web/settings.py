@@ -3,7 +3,7 @@ services/config.py. Pure: no bus, no server."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Protocol
+from typing import Annotated, Protocol
 
 import msgspec
 
@@ -36,8 +36,3 @@ class WebConfig(RobotConfig, Protocol):
 
     @property
     def web(self) -> WebSettings: ...
-
-    #: the learner's section, from which the console rebuilds the learner's tables (its ``algorithm``
-    #: and ``params``) until it hears them on the bus (issue 23 part 1)
-    @property
-    def learner(self) -> Any: ...
