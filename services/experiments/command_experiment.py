@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from services.common.consent import describe
+from services.experiments.design import PARTS
 from services.experiments.encryption import (
     EncryptionError,
     add_keys_argument,
@@ -26,7 +27,6 @@ from services.experiments.encryption import (
 )
 from services.experiments.questionnaire import (
     FILE_NAME,
-    PARTS,
     SEALED_FILE,
     make_answer,
     prompt_answers,

@@ -57,13 +57,13 @@ from typing import TYPE_CHECKING, Any
 import msgspec
 
 from services.common.private_files import PRIVATE_FILE, open_private, write_private
+from services.experiments.design import check_participant
 from services.experiments.encryption import KeyStore, is_encrypted, read_bytes, study_keys
 from services.experiments.questionnaire import (
     FILE_NAME,
     SEALED_FILE,
     Answer,
     answers_csv,
-    check_participant,
     sealed_answers,
     study_answers,
     write_answers,

@@ -47,8 +47,8 @@ import msgspec
 
 from services.common.consent import Scope, check_scopes, describe, session_plan
 from services.common.private_files import write_private
+from services.experiments.design import PARTS, check_participant
 from services.experiments.encryption import is_encrypted, seal_folder, study_keys
-from services.experiments.questionnaire import PARTS, check_participant
 from services.experiments.runners import PartRunner, RobotRunner, count_steps
 from services.learner.folderlock import LOCK_FILE, FolderLock
 from services.learner.registry import check_algorithm

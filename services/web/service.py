@@ -37,7 +37,7 @@ from protocol.messages import (
     StepRecord,
 )
 from services.common.personal_data import marker_warning
-from services.common.config import Config
+from services.web.settings import WebConfig
 from services.common.service import ServiceNode, wait_for_stop
 from services.web.app import Client, dumps, make_app
 from services.web.core import (
@@ -63,7 +63,7 @@ START_TIMEOUT = 20.0
 class BusBridge:
     """What the app calls (server thread) and what the bus calls (Zenoh's threads), in one place."""
 
-    def __init__(self, node: ServiceNode, config: Config, view: ConsoleView) -> None:
+    def __init__(self, node: ServiceNode, config: WebConfig, view: ConsoleView) -> None:
         web = config.web
         self.node, self.robot, self.view = node, config.robot, view
         self.token = web.token or new_token()
@@ -214,7 +214,7 @@ def address_line(
     return f"{page}: {address}?token=... (the token is not logged: {where})"
 
 
-def main(config: Config, stop: threading.Event) -> int:
+def main(config: WebConfig, stop: threading.Event) -> int:
     import uvicorn
 
     host, port = parse_listen(config.web.listen)

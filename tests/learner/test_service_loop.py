@@ -14,7 +14,7 @@ from protocol import keys
 from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
-from services.common.config import load_config
+from services.config import load_config
 from services.common.fake_node import FakeNode
 from services.learner.persistence import load_learner
 from services.learner.service import main

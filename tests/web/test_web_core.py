@@ -36,7 +36,7 @@ from services.web.core import (
     token_ok,
 )
 
-from services.web.feed import SOUND_KEPT
+from services.common.page_feed import SOUND_KEPT
 
 JPEG = b"\xff\xd8\xff\xe0" + bytes(1000)
 
