@@ -89,6 +89,10 @@ def inject_actions(robot: TestRobot, names: list[str], action: Action) -> None:
     robot.inject("hold = 0.0\n" + messages)
 
 
+#: how much earlier a service may hear a command than the test's own session does (seen: 0.8 ms)
+HEARD_APART = 0.05
+
+
 class Arrivals:
     """When each robot's action command, and each robot's answer on ``answer`` (a key under the robot),
     reached the test's own session: the command's time is when it was put (inject's start is not)."""
@@ -154,7 +158,8 @@ def test_a_paced_fleet_person_answers_each_robot_after_its_own_talk(robot: TestR
     watcher = arrivals("participant/response")
     inject_actions(robot, names, action)
     took = watcher.took(names)
-    assert [took[name] >= talk for name, talk in zip(names, talks)] == [True, True], took
+    # timed from when the test's session heard the command, which the participant may hear a little before
+    assert [took[name] >= talk - HEARD_APART for name, talk in zip(names, talks)] == [True, True], took
     # the 3 s talk's answer is not held up by the 9 s one: it comes before that talk could be over
     assert took[names[0]] < talks[1], took
 
@@ -169,4 +174,4 @@ def test_a_fleet_actuator_whose_action_takes_time_performs_one_robot_after_anoth
     watcher = arrivals("motion/done")
     inject_actions(robot, names, load_catalogue().action("joke_owl"))
     took = sorted(watcher.took(names).values())
-    assert 0.5 <= took[0] and 1.0 <= took[1] < 10, took
+    assert 0.5 - HEARD_APART <= took[0] and 1.0 - HEARD_APART <= took[1] < 10, took
