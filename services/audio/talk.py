@@ -15,11 +15,36 @@ from __future__ import annotations
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from enum import StrEnum
-from typing import Protocol
+from typing import Annotated, Protocol
+
+import msgspec
 
 import numpy as np
 
-from services.common.options import OptionError, at_least, positive
+from services.common.options import BackendOptions, NotNegative, OptionError, Positive, at_least, positive
+
+
+class TalkOptions(BackendOptions, frozen=True):
+    """The options the three talk back-ends share (``[audio.options]``: the microphone's, the WAV
+    file's and the avatar page's); their own add to these. The windows' bounds against each other
+    are ``TalkRule``'s checks."""
+
+    #: "silero" (Silero VAD, services.audio.vad) or "energy" (the level rule)
+    detector: str = "silero"
+    #: silero: speech from this probability on
+    vad_threshold: Annotated[float, msgspec.Meta(gt=0, lt=1)] = 0.5
+    #: energy: ambient sound heard first to set the threshold (stay quiet), seconds
+    calibration_seconds: Positive = 2.0
+    #: energy: threshold = factor x loud end of ambient levels
+    threshold_factor: Positive = 4.0
+    #: energy: lowest threshold (RMS of 16-bit samples)
+    min_threshold: NotNegative = 100.0
+    #: the paper's window, seconds
+    window_seconds: Positive = 3.0
+    #: speech a window needs to count as talk, seconds
+    min_voiced_seconds: NotNegative = 0.3
+    #: stop listening after this much talk, seconds
+    max_seconds: Positive = 60.0
 
 
 @dataclass(frozen=True)
@@ -55,26 +80,15 @@ class TalkRule:
             )
 
     @classmethod
-    def from_options(
-        cls,
-        sample_rate: int,
-        *,
-        window_seconds: float,
-        min_voiced_seconds: float,
-        max_seconds: float,
-        threshold_factor: float,
-        min_threshold: float,
-        frame_seconds: float | None = None,
-    ) -> TalkRule:
-        """The rule from a back-end's talk options (each back-end keeps its own defaults)."""
+    def from_options(cls, sample_rate: int, options: TalkOptions) -> TalkRule:
+        """The rule from a back-end's talk options."""
         return cls(
             sample_rate=sample_rate,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
-            frame_seconds=cls.frame_seconds if frame_seconds is None else frame_seconds,
+            window_seconds=options.window_seconds,
+            min_voiced_seconds=options.min_voiced_seconds,
+            max_seconds=options.max_seconds,
+            threshold_factor=options.threshold_factor,
+            min_threshold=options.min_threshold,
         )
 
     @property

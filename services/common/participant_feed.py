@@ -14,9 +14,12 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import Self
+from typing import ClassVar, Self
+
+import msgspec
 
 from protocol.messages import PROBE_STEP, ParticipantResponse
+from services.common.options import BackendOptions, NotNegative
 
 KEEP = 32
 FETCH_INTERVAL = 0.2
@@ -85,17 +88,25 @@ class ParticipantFeed:
                     self._cond.wait(max(0.0, min(deadline - time.monotonic(), FETCH_INTERVAL)))
 
 
+class SimulatedOptions(BackendOptions, frozen=True):
+    """The simulated sensors' options (``[audio.options]``, ``[range.options]``, ``[vision.options]``)."""
+
+    #: seconds the reading takes (0: answers at once, as the benchmark wants)
+    delay: NotNegative = 0.0
+
+
 class SimulatedSensor:
     """What the simulated sensor back-ends share: they report a field of the participant's response.
 
-    ``delay``: seconds the reading takes (0: answers at once, as the benchmark wants).
+    Options: ``SimulatedOptions``; the service hands it the feed it fills (``participant``).
     """
 
-    def __init__(self, participant: ParticipantFeed, delay: float = 0.0) -> None:
-        if delay < 0:
-            raise ValueError(f"delay must be 0 or more, not {delay}")
+    Options: ClassVar[type[msgspec.Struct]] = SimulatedOptions
+    provided: ClassVar[tuple[str, ...]] = ("participant",)
+
+    def __init__(self, options: SimulatedOptions, *, participant: ParticipantFeed) -> None:
         self.participant = participant
-        self.delay = delay
+        self.delay = options.delay
 
     def __enter__(self) -> Self:
         return self

@@ -11,7 +11,6 @@ import argparse
 import atexit
 import contextlib
 import faulthandler
-import inspect
 import logging
 import os
 import queue
@@ -40,6 +39,7 @@ from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import Config, add_config_arguments, config_from_args
 from services.common.extras import missing_extra
+from services.common.options import OptionError, read_options
 from services.common.security import check_identity, own_identity
 
 log = logging.getLogger(__name__)
@@ -214,27 +214,28 @@ def run_main(name: str, main: ServiceMain, config: Config) -> int:
 
 
 def make_backend(service: str, config: Config, registry: Mapping[str, str], **provided: Any) -> Any:
-    """Construct the service's back-end as ``cls(**options, **provided)``.
+    """Construct the service's back-end as ``cls(options, **provided)``.
 
-    ``options`` is the config's ``[<service>.options]``; of ``provided`` (what the service can hand
-    a back-end, such as the simulated participant's feed), only the keywords the class declares
-    are passed. Unknown options get an error naming them.
+    ``options`` is the config's ``[<service>.options]`` read as the class's ``Options`` struct
+    (``read_options``: an unknown option or a wrong value is an error naming it); of ``provided``
+    (what the service can hand a back-end, such as the simulated participant's feed), only the
+    keywords the class names in its ``provided`` are passed.
     """
     settings = config.service(service)
     cls = load_backend(service, settings.backend, registry, "simulated")
-    parameters = inspect.signature(cls).parameters
-    wanted = {k: v for k, v in provided.items() if k in parameters}
-    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values())
-    unknown = sorted(set(settings.options) - set(parameters)) if not takes_any else []
-    if unknown:
-        raise BackendError(
-            f"{service}.options: {cls.__name__} has no option {', '.join(map(repr, unknown))};"
-            f" it takes {sorted(p for p in parameters if p not in provided)}"
-        )
+    owner = f"{service}.options: {cls.__name__}"
+    kind = getattr(cls, "Options", None)
+    if not (isinstance(kind, type) and issubclass(kind, msgspec.Struct)):
+        raise BackendError(f"{owner}: the back-end declares no Options struct (docs/adding-a-backend.md)")
     try:
-        return cls(**settings.options, **wanted)
+        options = read_options(owner, kind, settings.options)
+    except OptionError as exc:
+        raise BackendError(str(exc)) from exc
+    wanted = {k: v for k, v in provided.items() if k in getattr(cls, "provided", ())}
+    try:
+        return cls(options, **wanted)
     except (TypeError, ValueError) as exc:
-        raise BackendError(f"{service}.options: {cls.__name__}: {exc}") from exc
+        raise BackendError(f"{owner}: {exc}") from exc
 
 
 def backend_start_error(service: str, choice: str, registry: Mapping[str, str], exc: BaseException) -> BackendError:

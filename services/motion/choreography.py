@@ -10,8 +10,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from protocol.catalogue import Motion
+from services.common.options import BackendOptions, NotNegative
 
 REST_ANGLE = 0.0
+
+
+class ArmOptions(BackendOptions, frozen=True):
+    """The options of the arms, servos or the avatar page's (``[motion.options]``); a pose outside
+    ``lowest_angle``..``highest_angle`` is refused before anything moves."""
+
+    #: the motions' tempo, seconds a beat
+    beat_seconds: NotNegative = 0.4
+    #: arm limit, degrees raised from hanging down
+    lowest_angle: NotNegative = 0.0
+    #: arm limit (the toy's shoulder seam); at least lowest_angle
+    highest_angle: NotNegative = 165.0
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from services.common.actuator_service import ActuatorLoop, SafetyEvent, run_actu
 from services.common.config import load_config
 from services.common.fake_node import FakeNode
 from services.motion.backends import BACKENDS
-from services.motion.backends.simulated import SimulatedArms
+from services.motion.backends.simulated import SimulatedArms, SimulatedArmsOptions
 from services.motion.core import MotionCore
 
 ACTIONS = {action.motion: action for action in load_catalogue().actions}
@@ -28,7 +28,7 @@ def command(step: int, action=WAVE) -> ActionCommand:
 
 
 def make_loop(idle_rest: float = 0.0) -> tuple[ActuatorLoop, SimulatedArms]:
-    arms = SimulatedArms()
+    arms = SimulatedArms(SimulatedArmsOptions())
     return ActuatorLoop(MotionCore("r1", arms), idle_rest, now=0.0), arms
 
 

@@ -22,7 +22,7 @@ from protocol.bus import BusSettings, open_session
 from protocol.catalogue import Action, Motion, load_catalogue
 from protocol.codec import BadPayload, decode_checked, decode_json
 from protocol.messages import ActionCommand, ActuatorDone, AvatarCue, ServiceStatus
-from services.motion.backends.simulated import SimulatedArms
+from services.motion.backends.simulated import SimulatedArms, SimulatedArmsOptions
 from services.motion.choreography import choreography
 from services.motion.core import MotionCore
 from services.testing import TestRobot, wait_until
@@ -67,7 +67,7 @@ def core(request: pytest.FixtureRequest) -> VoiceCore | MotionCore:
     return (
         VoiceCore("r1", Speaker(), CATALOGUE)
         if request.param == "voice"
-        else MotionCore("r1", SimulatedArms(), CATALOGUE)
+        else MotionCore("r1", SimulatedArms(SimulatedArmsOptions()), CATALOGUE)
     )
 
 

@@ -18,7 +18,7 @@ from services.common.participant_feed import ParticipantFeed
 from services.common.sensors import Arms, DistanceSensor, EmotionSensor, Speaker, TalkSensor
 from services.common.service import make_backend
 from services.motion.backends import BACKENDS as MOTION
-from services.motion.backends.simulated import REMEMBERED, SimulatedArms
+from services.motion.backends.simulated import REMEMBERED, SimulatedArms, SimulatedArmsOptions
 from services.motion.core import MotionCore
 from services.participant.core import ParticipantCore
 from services.participant.person import PersonParams
@@ -27,7 +27,7 @@ from services.range.core import RangeCore
 from services.vision.backends import BACKENDS as VISION
 from services.vision.core import VisionCore
 from services.voice.backends import BACKENDS as VOICE
-from services.voice.backends.simulated import SimulatedSpeaker
+from services.voice.backends.simulated import SimulatedSpeaker, SimulatedSpeakerOptions
 from services.voice.core import VoiceCore
 
 CATALOGUE = load_catalogue()
@@ -143,7 +143,7 @@ def test_motion_performs_then_rests_and_voice_says_the_words() -> None:
 
 def test_the_simulated_actuators_remember_only_their_last_actions() -> None:
     """A long demo or a fleet flat out must not grow: the last ``REMEMBERED`` are kept."""
-    arms, speaker = SimulatedArms(), SimulatedSpeaker()
+    arms, speaker = SimulatedArms(SimulatedArmsOptions()), SimulatedSpeaker(SimulatedSpeakerOptions())
     dance, other = CATALOGUE.actions[0], CATALOGUE.actions[1]
     for i in range(REMEMBERED + 2):
         action = other if i >= 2 else dance

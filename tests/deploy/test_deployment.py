@@ -23,6 +23,7 @@ import zenoh
 from protocol.bus import BusSettings, resolved_mode
 from services.cli import COMMANDS, build_parser
 from services.common.backends import load_backend
+from services.common.options import read_options
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPOSE_FILES = [ROOT / "docker-compose.yml", ROOT / "deploy" / "docker" / "compose.pc.yml"]
@@ -240,7 +241,7 @@ def test_robot_config_builds_each_hardware_backend(service):
         assert registry["hardware"] == HARDWARE[service]
     backend = load_backend(service, section["backend"], registry or {"hardware": HARDWARE[service]}, "simulated")
     # building checks every option's name and value; the hardware is touched only on enter
-    backend(**section.get("options", {}))
+    backend(read_options(f"{service}.options: {backend.__name__}", backend.Options, section.get("options", {})))
 
 
 def test_dockerfile_copies_what_exists_and_installs_the_robot_extra():

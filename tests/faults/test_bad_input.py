@@ -461,14 +461,14 @@ commands = st.builds(
 @given(raw=st.lists(commands, max_size=20))
 def test_the_participant_and_motion_cores_take_any_valid_command_without_raising(raw) -> None:
     from protocol.catalogue import load_catalogue
-    from services.motion.backends.simulated import SimulatedArms
+    from services.motion.backends.simulated import SimulatedArms, SimulatedArmsOptions
     from services.motion.core import MotionCore
     from services.participant.core import ParticipantCore
     from services.participant.person import PersonParams
 
     catalogue = load_catalogue()
     participant = ParticipantCore(ROBOT, catalogue, 1, PersonParams())
-    arms = SimulatedArms()
+    arms = SimulatedArms(SimulatedArmsOptions())
     motion = MotionCore(ROBOT, arms, catalogue)
     answered: list[int] = []
     for item in raw:

@@ -13,54 +13,40 @@ from __future__ import annotations
 import logging
 import time
 from types import TracebackType
+from typing import ClassVar
+
+import msgspec
 
 from protocol.bus import BusSettings
 from protocol.messages import MIC_RATE
 from services.audio.talk import (
     EnergyDetector,
     TalkMeter,
+    TalkOptions,
     TalkRule,
     VoiceDetector,
     detector_choice,
     threshold_from_ambient,
-    vad_threshold_choice,
 )
-from services.common.options import positive
 from services.web.feed import PageBackend
 
 log = logging.getLogger(__name__)
 
 
 class BrowserTalkSensor(PageBackend):
-    """Options (``[audio.options]``): detector ("silero" or "energy"), vad_threshold 0.5,
+    """Options (``[audio.options]``, ``TalkOptions``): detector ("silero" or "energy"), vad_threshold 0.5,
     calibration_seconds 2.0 (the energy rule's ambient sound), threshold_factor, min_threshold,
     window_seconds, min_voiced_seconds, max_seconds (as for the microphone)."""
 
-    def __init__(
-        self,
-        bus: BusSettings | None = None,
-        robot: str = "manami",
-        calibration_seconds: float = 2.0,
-        threshold_factor: float = 4.0,
-        min_threshold: float = 100.0,
-        window_seconds: float = 3.0,
-        min_voiced_seconds: float = 0.3,
-        max_seconds: float = 60.0,
-        detector: str = "silero",
-        vad_threshold: float = 0.5,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = TalkOptions
+    provided: ClassVar[tuple[str, ...]] = ("bus", "robot")
+
+    def __init__(self, options: TalkOptions, bus: BusSettings | None = None, robot: str = "manami") -> None:
         owner = "audio (browser)"
-        self.detector_name = detector_choice(owner, detector)
-        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
-        self.rule = TalkRule.from_options(
-            MIC_RATE,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
-        )
-        self.calibration_length = round(positive(owner, "calibration_seconds", calibration_seconds) * MIC_RATE)
+        self.detector_name = detector_choice(owner, options.detector)
+        self.vad_threshold = options.vad_threshold
+        self.rule = TalkRule.from_options(MIC_RATE, options)
+        self.calibration_length = round(options.calibration_seconds * MIC_RATE)
         opening = self.calibration_length if self.detector_name == "energy" else 0
         super().__init__(bus, robot, ("audio",), opening_samples=opening)
         self.detector: VoiceDetector | None = None  # Silero's, once open; the energy rule's, once calibrated

@@ -5,24 +5,36 @@ from __future__ import annotations
 import logging
 import time
 from types import TracebackType
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
+import msgspec
 import numpy as np
 
 from services.audio.talk import (
     EnergyDetector,
     TalkMeter,
+    TalkOptions,
     TalkRule,
     VoiceDetector,
     detector_choice,
     open_detector,
-    vad_threshold_choice,
 )
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.common.audio_devices import find_device, open_pyaudio
-from services.common.options import OptionError, device_choice, positive, whole
+from services.common.options import OptionError, Positive, device_choice
 
 log = logging.getLogger(__name__)
+
+
+class MicrophoneOptions(TalkOptions, frozen=True):
+    """The microphone's options: the talk options and where its sound comes from."""
+
+    #: PortAudio device index or (part of) its name; None: the system default
+    device: int | str | None = None
+    #: Hz (Silero VAD takes 16000 only)
+    sample_rate: Annotated[int, msgspec.Meta(ge=8000)] = 16000
+    #: one read from the device, seconds
+    chunk_seconds: Positive = 0.1
 
 
 class PyAudioTalkSensor:
@@ -46,40 +58,22 @@ class PyAudioTalkSensor:
     ``None`` when not even one whole window was heard by then.
     """
 
-    def __init__(
-        self,
-        device: int | str | None = None,
-        sample_rate: int = 16000,
-        chunk_seconds: float = 0.1,
-        calibration_seconds: float = 2.0,
-        threshold_factor: float = 4.0,
-        min_threshold: float = 100.0,
-        window_seconds: float = 3.0,
-        min_voiced_seconds: float = 0.3,
-        max_seconds: float = 60.0,
-        detector: str = "silero",
-        vad_threshold: float = 0.5,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = MicrophoneOptions
+
+    def __init__(self, options: MicrophoneOptions) -> None:
         owner = "audio (pyaudio)"
-        self.device = device_choice(owner, "device", device)
-        whole(owner, "sample_rate", sample_rate, low=8000)
-        self.detector_name = detector_choice(owner, detector)
+        self.device = device_choice(owner, "device", options.device)
+        sample_rate = options.sample_rate
+        self.detector_name = detector_choice(owner, options.detector)
         if self.detector_name == "silero" and sample_rate != VAD_RATE:
             raise OptionError(
                 f"{owner}: option 'sample_rate' must be {VAD_RATE} for Silero VAD, not {sample_rate!r}"
                 ' (or choose detector = "energy")'
             )
-        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
-        self.rule = TalkRule.from_options(
-            sample_rate,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
-        )
-        self.chunk_frames = max(1, int(round(positive(owner, "chunk_seconds", chunk_seconds) * sample_rate)))
-        self.calibration_seconds = positive(owner, "calibration_seconds", calibration_seconds)
+        self.vad_threshold = options.vad_threshold
+        self.rule = TalkRule.from_options(sample_rate, options)
+        self.chunk_frames = max(1, int(round(options.chunk_seconds * sample_rate)))
+        self.calibration_seconds = options.calibration_seconds
         self.threshold: float | None = None  # the energy rule's, once calibrated
         self.detector: VoiceDetector | None = None
         self._pa: Any = None

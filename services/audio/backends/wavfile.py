@@ -6,21 +6,36 @@ import time
 import wave
 from pathlib import Path
 from types import TracebackType
+from typing import ClassVar
 
+import msgspec
 import numpy as np
 
 from services.audio.talk import (
     EnergyDetector,
     TalkMeter,
+    TalkOptions,
     TalkRule,
     VoiceDetector,
     detector_choice,
     open_detector,
-    vad_threshold_choice,
 )
 from services.audio.vad import SAMPLE_RATE as VAD_RATE
 from services.audio.vad import resample
-from services.common.options import OptionError, positive
+from services.common.options import OptionError, Positive
+
+
+class WavOptions(TalkOptions, frozen=True):
+    """The WAV file's options: the talk options and the file."""
+
+    #: the WAV file (16-bit PCM; stereo is averaged to mono), required
+    path: str = ""
+    #: start again after the end
+    loop: bool = False
+    #: take as long as the recording lasts, as a microphone does
+    realtime: bool = False
+    #: one read from the file, seconds
+    chunk_seconds: Positive = 0.1
 
 
 class WavFileTalkSensor:
@@ -42,48 +57,29 @@ class WavFileTalkSensor:
       chunk_seconds        0.1
     """
 
-    def __init__(
-        self,
-        path: str = "",
-        calibration_seconds: float = 2.0,
-        threshold_factor: float = 4.0,
-        min_threshold: float = 100.0,
-        window_seconds: float = 3.0,
-        min_voiced_seconds: float = 0.3,
-        max_seconds: float = 60.0,
-        loop: bool = False,
-        realtime: bool = False,
-        chunk_seconds: float = 0.1,
-        detector: str = "silero",
-        vad_threshold: float = 0.5,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = WavOptions
+
+    def __init__(self, options: WavOptions) -> None:
         owner = "audio (wav)"
-        if not path:
+        if not options.path:
             raise OptionError(f"{owner}: option 'path' must name a WAV file")
-        self.detector_name = detector_choice(owner, detector)
-        self.vad_threshold = vad_threshold_choice(owner, vad_threshold)
-        self.path = Path(path)
+        self.detector_name = detector_choice(owner, options.detector)
+        self.vad_threshold = options.vad_threshold
+        self.path = Path(options.path)
         self.samples, rate = read_wav_mono(self.path)
         self.file_rate = rate
         if self.detector_name == "silero" and rate != VAD_RATE:
             self.samples, rate = resample(self.samples, rate, VAD_RATE), VAD_RATE
-        self.rule = TalkRule.from_options(
-            rate,
-            window_seconds=window_seconds,
-            min_voiced_seconds=min_voiced_seconds,
-            max_seconds=max_seconds,
-            threshold_factor=threshold_factor,
-            min_threshold=min_threshold,
-        )
-        self.calibration_length = int(round(positive(owner, "calibration_seconds", calibration_seconds) * rate))
+        self.rule = TalkRule.from_options(rate, options)
+        self.calibration_length = int(round(options.calibration_seconds * rate))
         if self.calibration_length >= len(self.samples):
             raise OptionError(
                 f"{owner}: {self.path} lasts {len(self.samples) / rate:.2f} s, not more than "
-                f"option 'calibration_seconds' {calibration_seconds}"
+                f"option 'calibration_seconds' {options.calibration_seconds}"
             )
-        self.chunk = max(1, int(round(positive(owner, "chunk_seconds", chunk_seconds) * rate)))
-        self.loop = bool(loop)
-        self.realtime = bool(realtime)
+        self.chunk = max(1, int(round(options.chunk_seconds * rate)))
+        self.loop = options.loop
+        self.realtime = options.realtime
         self.threshold: float | None = None  # the energy rule's, once calibrated
         self.detector: VoiceDetector | None = None
         self.position = 0

@@ -7,12 +7,15 @@ import itertools
 import threading
 import time
 from types import TracebackType
+from typing import ClassVar
+
+import msgspec
 
 from protocol.bus import BusSettings
 from protocol.catalogue import Motion
 from protocol.messages import AvatarCue
 from services.common.options import at_least
-from services.motion.choreography import REST_ANGLE, Pose, check_pose, choreography
+from services.motion.choreography import REST_ANGLE, ArmOptions, Pose, check_pose, choreography
 from services.web.feed import PageBackend
 
 #: seconds past a motion's own length that the page gets to report it done
@@ -24,20 +27,16 @@ class PageNotDone(RuntimeError):
 
 
 class BrowserArms(PageBackend):
-    """Options (``[motion.options]``): beat_seconds 0.4, lowest_angle 0, highest_angle 165 (as the servos')."""
+    """Options (``[motion.options]``, ``ArmOptions``): beat_seconds 0.4, lowest_angle 0, highest_angle 165 (as the servos')."""
 
-    def __init__(
-        self,
-        bus: BusSettings | None = None,
-        robot: str = "manami",
-        beat_seconds: float = 0.4,
-        lowest_angle: float = 0.0,
-        highest_angle: float = 165.0,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = ArmOptions
+    provided: ClassVar[tuple[str, ...]] = ("bus", "robot")
+
+    def __init__(self, options: ArmOptions, bus: BusSettings | None = None, robot: str = "manami") -> None:
         owner = "motion (browser)"
-        self.beat_seconds = at_least(owner, "beat_seconds", beat_seconds, 0.0)
-        self.lowest = at_least(owner, "lowest_angle", lowest_angle, 0.0)
-        self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
+        self.beat_seconds = options.beat_seconds
+        self.lowest = options.lowest_angle
+        self.highest = at_least(owner, "highest_angle", options.highest_angle, self.lowest)
         self.robot = robot
         super().__init__(bus, robot, ("done",), cue_service="motion")
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)  # a restart does not reuse numbers

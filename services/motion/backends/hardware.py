@@ -6,11 +6,13 @@ import logging
 import threading
 import time
 from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
+
+import msgspec
 
 from protocol.catalogue import Motion
-from services.common.options import OptionError, at_least, positive
-from services.motion.choreography import REST_ANGLE, AngleRefused, Pose, check_pose, choreography
+from services.common.options import OptionError, Pin, Positive, at_least
+from services.motion.choreography import REST_ANGLE, AngleRefused, ArmOptions, Pose, check_pose, choreography
 
 log = logging.getLogger(__name__)
 
@@ -20,10 +22,27 @@ SERVO_TRAVEL = 180.0  # degrees an SG-90 turns between its shortest and longest 
 __all__ = ["AngleRefused", "ServoArms"]
 
 
+class ServoOptions(ArmOptions, frozen=True):
+    """The servos' options (``[motion.options]``): the arms' and the servos' own."""
+
+    #: GPIO (BCM) pins of the servos' signal wires (hardware PWM)
+    left_pin: Pin = 12
+    right_pin: Pin = 13
+    #: pulse at 0 degrees of servo travel (SG-90)
+    min_pulse_ms: Positive = 0.5
+    #: pulse at 180 degrees (SG-90)
+    max_pulse_ms: Positive = 2.4
+    #: PWM period
+    frame_ms: Positive = 20.0
+    #: the left servo is mounted mirrored (angle 0 is its longest pulse)
+    left_reversed: bool = True
+    right_reversed: bool = False
+
+
 class ServoArms:
     """Both arms, driven pose by pose; every angle is checked against the limits before any move.
 
-    Options (``[motion.options]``):
+    Options (``[motion.options]``, ``ServoOptions``):
       left_pin, right_pin   GPIO (BCM) pins of the servos' signal wires: 12 and 13 (hardware PWM)
       lowest_angle          arm limit, degrees raised from hanging down: 0
       highest_angle         arm limit: 165 (the toy's shoulder seam); a pose outside is refused
@@ -33,45 +52,35 @@ class ServoArms:
       left_reversed         the left servo is mounted mirrored (angle 0 is its longest pulse): true
       right_reversed        false
       beat_seconds          tempo of the motions, seconds a beat: 0.4
-      pin_factory           a gpiozero pin factory object (tests); default: gpiozero's choice
 
+    ``pin_factory`` (not an option): a gpiozero pin factory object (tests); default: gpiozero's choice.
     A refused pose raises ``AngleRefused``; the arms stay where they were. On exit the arms go
     to rest and the pulses stop, so the servos do not buzz.
     """
 
-    def __init__(
-        self,
-        left_pin: int | str = 12,
-        right_pin: int | str = 13,
-        lowest_angle: float = 0.0,
-        highest_angle: float = 165.0,
-        min_pulse_ms: float = 0.5,
-        max_pulse_ms: float = 2.4,
-        frame_ms: float = 20.0,
-        left_reversed: bool = True,
-        right_reversed: bool = False,
-        beat_seconds: float = 0.4,
-        pin_factory: Any = None,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = ServoOptions
+
+    def __init__(self, options: ServoOptions, *, pin_factory: Any = None) -> None:
         owner = "motion (servo)"
+        left_pin, right_pin = options.left_pin, options.right_pin
         if left_pin == right_pin:
             raise OptionError(f"{owner}: options 'left_pin' and 'right_pin' are both {left_pin!r}")
         self.left_pin, self.right_pin = left_pin, right_pin
-        self.lowest = at_least(owner, "lowest_angle", lowest_angle, 0.0)
-        self.highest = at_least(owner, "highest_angle", highest_angle, self.lowest)
+        self.lowest = options.lowest_angle
+        self.highest = at_least(owner, "highest_angle", options.highest_angle, self.lowest)
         if self.highest > SERVO_TRAVEL:
             raise OptionError(
-                f"{owner}: option 'highest_angle' {highest_angle} is beyond the servo's {SERVO_TRAVEL:.0f}"
+                f"{owner}: option 'highest_angle' {options.highest_angle} is beyond the servo's {SERVO_TRAVEL:.0f}"
             )
         if not self.lowest <= REST_ANGLE <= self.highest:
             raise OptionError(f"{owner}: the rest angle {REST_ANGLE} must lie within 'lowest_angle'..'highest_angle'")
-        self.min_pulse = positive(owner, "min_pulse_ms", min_pulse_ms) / 1000.0
-        self.max_pulse = positive(owner, "max_pulse_ms", max_pulse_ms) / 1000.0
-        self.frame = positive(owner, "frame_ms", frame_ms) / 1000.0
+        self.min_pulse = options.min_pulse_ms / 1000.0
+        self.max_pulse = options.max_pulse_ms / 1000.0
+        self.frame = options.frame_ms / 1000.0
         if not self.min_pulse < self.max_pulse < self.frame:
             raise OptionError(f"{owner}: options need min_pulse_ms < max_pulse_ms < frame_ms")
-        self.left_reversed, self.right_reversed = bool(left_reversed), bool(right_reversed)
-        self.beat_seconds = at_least(owner, "beat_seconds", beat_seconds, 0.0)
+        self.left_reversed, self.right_reversed = options.left_reversed, options.right_reversed
+        self.beat_seconds = options.beat_seconds
         self.pin_factory = pin_factory
         self._servos: tuple[Any, Any] | None = None
         self._stop = threading.Event()

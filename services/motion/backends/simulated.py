@@ -5,8 +5,12 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
+from typing import ClassVar
+
+import msgspec
 
 from protocol.catalogue import Motion
+from services.common.options import BackendOptions, NotNegative
 from services.motion.choreography import REST_ANGLE, choreography
 
 log = logging.getLogger(__name__)
@@ -15,11 +19,16 @@ log = logging.getLogger(__name__)
 REMEMBERED = 1000
 
 
+class SimulatedArmsOptions(BackendOptions, frozen=True):
+    #: seconds a motion takes (0: at once)
+    seconds_per_motion: NotNegative = 0.0
+
+
 class SimulatedArms:
-    def __init__(self, seconds_per_motion: float = 0.0) -> None:
-        if seconds_per_motion < 0:
-            raise ValueError(f"seconds_per_motion must be 0 or more, not {seconds_per_motion}")
-        self.seconds_per_motion = seconds_per_motion
+    Options: ClassVar[type[msgspec.Struct]] = SimulatedArmsOptions
+
+    def __init__(self, options: SimulatedArmsOptions) -> None:
+        self.seconds_per_motion = options.seconds_per_motion
         self.performed: deque[Motion] = deque(maxlen=REMEMBERED)  # the last ones, for tests: a long run must not grow
         self.position = Motion.REST
         self._angles = (REST_ANGLE, REST_ANGLE)

@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import math
 import time
+from typing import ClassVar
+
+import msgspec
 
 from protocol.bus import BusSettings
-from services.common.options import positive
+from services.common.options import BackendOptions, Positive
 from services.vision.backends.browser import decode_jpeg
 from services.vision.faces import HaarFaceDetector
 from services.web.feed import PageBackend
@@ -29,25 +32,32 @@ def pinhole_distance_cm(face_pixels: float, frame_pixels: float, face_width_cm: 
     return focal_pixels * face_width_cm / face_pixels
 
 
+class FaceRangeOptions(BackendOptions, frozen=True):
+    """The avatar page's range's options (``[range.options]``): the pinhole estimate's assumptions."""
+
+    #: the face's width as the Haar box spans it, cm
+    face_width_cm: Positive = 14.5
+    #: the camera's horizontal field of view, degrees
+    fov_degrees: Positive = 60.0
+    #: seconds a step waits for a frame
+    frame_wait: Positive = 2.0
+    #: the smallest face the cascade finds, pixels
+    min_face_size: int = 30
+
+
 class BrowserDistanceSensor(PageBackend):
-    """Options (``[range.options]``): face_width_cm 14.5, fov_degrees 60, frame_wait (s) 2.0,
+    """Options (``[range.options]``, ``FaceRangeOptions``): face_width_cm 14.5, fov_degrees 60, frame_wait (s) 2.0,
     min_face_size (pixels) 30."""
 
-    def __init__(
-        self,
-        bus: BusSettings | None = None,
-        robot: str = "manami",
-        face_width_cm: float = 14.5,
-        fov_degrees: float = 60.0,
-        frame_wait: float = 2.0,
-        min_face_size: int = 30,
-    ) -> None:
-        owner = "range (browser)"
-        self.face_width_cm = positive(owner, "face_width_cm", face_width_cm)
-        self.fov_degrees = positive(owner, "fov_degrees", fov_degrees)
-        self.frame_wait = positive(owner, "frame_wait", frame_wait)
+    Options: ClassVar[type[msgspec.Struct]] = FaceRangeOptions
+    provided: ClassVar[tuple[str, ...]] = ("bus", "robot")
+
+    def __init__(self, options: FaceRangeOptions, bus: BusSettings | None = None, robot: str = "manami") -> None:
+        self.face_width_cm = options.face_width_cm
+        self.fov_degrees = options.fov_degrees
+        self.frame_wait = options.frame_wait
         # the Haar cascade: face_width_cm is the width its box spans
-        self.detector = HaarFaceDetector(min_face_size=min_face_size)
+        self.detector = HaarFaceDetector(min_face_size=options.min_face_size)
         super().__init__(bus, robot, ("frame",))
 
     def distance_cm(self, step: int, timeout: float) -> float | None:

@@ -15,9 +15,11 @@ import time
 import warnings
 from collections import deque
 from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
 
-from services.common.options import OptionError, positive, whole
+import msgspec
+
+from services.common.options import BackendOptions, Count, OptionError, Pin, Positive, check_pin
 
 log = logging.getLogger(__name__)
 
@@ -45,45 +47,57 @@ def _timestamped_sensor_class() -> type:
     return TimestampedDistanceSensor
 
 
+class HCSR04Options(BackendOptions, frozen=True):
+    """The HC-SR04's options (``[range.options]``)."""
+
+    #: GPIO (BCM) pin of ECHO (a number or a name), through a voltage divider to 3.3 V
+    echo_pin: Pin = 24
+    #: GPIO (BCM) pin of TRIG
+    trigger_pin: Pin = 23
+    #: echoes whose median is the answer
+    readings: Count = 5
+    #: fewest fresh echoes that still give an answer at the timeout
+    min_readings: Count = 1
+    #: farther is reported as this (the HC-SR04's range)
+    max_distance_cm: Positive = 400.0
+    #: seconds between pings (gpiozero's; echoes of one ping must die out)
+    sample_wait: Positive = 0.06
+
+
 class HCSR04Sensor:
     """Distance to the person in cm: the median of ``readings`` fresh echoes.
 
-    Options (``[range.options]``):
+    Options (``[range.options]``, ``HCSR04Options``):
       echo_pin         GPIO (BCM) pin of ECHO, through a voltage divider to 3.3 V: 24
       trigger_pin      GPIO (BCM) pin of TRIG: 23
       readings         echoes whose median is the answer, 5
       min_readings     fewest fresh echoes that still give an answer at the timeout, 1
       max_distance_cm  farther is reported as this, 400 (the HC-SR04's range)
       sample_wait      seconds between pings, 0.06 (gpiozero's; echoes of one ping must die out)
-      pin_factory      a gpiozero pin factory object (tests); default: gpiozero's choice
 
+    ``pin_factory`` (not an option): a gpiozero pin factory object (tests); default: gpiozero's choice.
     ``distance_cm`` returns ``None`` when fewer than ``min_readings`` echoes came by the timeout:
     an old value is never reported as fresh.
     """
 
-    def __init__(
-        self,
-        echo_pin: int | str = 24,
-        trigger_pin: int | str = 23,
-        readings: int = 5,
-        min_readings: int = 1,
-        max_distance_cm: float = 400.0,
-        sample_wait: float = 0.06,
-        pin_factory: Any = None,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = HCSR04Options
+
+    def __init__(self, options: HCSR04Options, *, pin_factory: Any = None) -> None:
         owner = "range (hc-sr04)"
+        echo_pin, trigger_pin = options.echo_pin, options.trigger_pin
         if echo_pin == trigger_pin:
             raise OptionError(f"{owner}: options 'echo_pin' and 'trigger_pin' are both {echo_pin!r}")
         for name, pin in (("echo_pin", echo_pin), ("trigger_pin", trigger_pin)):
-            if isinstance(pin, bool) or not isinstance(pin, int | str) or (isinstance(pin, int) and pin < 0):
-                raise OptionError(f"{owner}: option {name!r} must be a GPIO pin number or name, not {pin!r}")
+            check_pin(owner, name, pin)
         self.echo_pin, self.trigger_pin = echo_pin, trigger_pin
-        self.readings = whole(owner, "readings", readings)
-        self.min_readings = whole(owner, "min_readings", min_readings)
+        self.readings = readings = options.readings
+        self.min_readings = options.min_readings
         if self.min_readings > self.readings:
-            raise OptionError(f"{owner}: option 'min_readings' {min_readings} is more than 'readings' {readings}")
-        self.max_distance_m = positive(owner, "max_distance_cm", max_distance_cm) / 100.0
-        self.sample_wait = positive(owner, "sample_wait", sample_wait)
+            raise OptionError(
+                f"{owner}: option 'min_readings' {self.min_readings} is more than 'readings' {self.readings}"
+            )
+        self.max_distance_m = options.max_distance_cm / 100.0
+        self.sample_wait = options.sample_wait
         self.pin_factory = pin_factory
         self._sensor: Any = None
         self._changed = threading.Condition()

@@ -4,12 +4,15 @@ after the request (a frame taken after the talk ended), with the same models as 
 from __future__ import annotations
 
 import time
+from typing import ClassVar
 
+import msgspec
 import numpy as np
 
 from protocol.bus import BusSettings
 from protocol.messages import Emotion
-from services.vision.backends.models import FrameEmotionSensor
+from services.common.options import NotNegative
+from services.vision.backends.models import FrameEmotionSensor, ModelOptions
 from services.web.feed import PageFeed
 
 #: how long a step waits for a frame fresher than its request before it is given none
@@ -23,6 +26,13 @@ def decode_jpeg(jpeg: bytes) -> np.ndarray | None:
     return frame if frame is not None and frame.size else None
 
 
+class BrowserFrameOptions(ModelOptions, frozen=True):
+    """The avatar page's camera's options: the model's, and how long a step waits for a frame."""
+
+    #: seconds a step waits for a frame fresher than its request
+    frame_wait: NotNegative = FRAME_WAIT
+
+
 class BrowserEmotionSensor(FrameEmotionSensor):
     """Options (``[vision.options]``): the camera's ``model`` ("auto": DeepFace when its weights are
     there, else the light model), ``detector``, ``deepface_home``, ``light_model_path``, ``threads``,
@@ -31,25 +41,20 @@ class BrowserEmotionSensor(FrameEmotionSensor):
 
     owner = "vision (browser)"
 
+    Options: ClassVar[type[msgspec.Struct]] = BrowserFrameOptions
+    provided: ClassVar[tuple[str, ...]] = ("bus", "robot")
+
     def __init__(
         self,
+        options: BrowserFrameOptions,
         bus: BusSettings | None = None,
         robot: str = "manami",
-        model: str = "auto",
-        detector: str = "opencv",
-        deepface_home: str | None = None,
-        light_model_path: str | None = None,
-        threads: int = 1,
-        face_detector: str = "yunet",
-        frames: int = 1,
-        frame_gap: float = 0.1,
-        frame_wait: float = FRAME_WAIT,
     ) -> None:
         self.feed = PageFeed(bus or BusSettings(), robot, ("frame",))
         self.bus_counters = self.feed.counters  # what it dropped shows in `manami status`
-        self.frame_wait = float(frame_wait)
+        self.frame_wait = options.frame_wait
         self._asked = 0.0
-        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector, frames, frame_gap)
+        super().__init__(options)
 
     def _open(self) -> None:
         self.feed.__enter__()

@@ -3,20 +3,34 @@
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Annotated, Any, ClassVar
 
+import msgspec
 import numpy as np
 
-from services.common.options import OptionError, device_choice, whole
-from services.vision.backends.models import FrameEmotionSensor
+from services.common.options import Count, device_choice
+from services.vision.backends.models import FrameEmotionSensor, ModelOptions
 
 log = logging.getLogger(__name__)
+
+
+class CameraOptions(ModelOptions, frozen=True):
+    """The camera's options: the model's and the camera's own."""
+
+    #: camera index (0 is /dev/video0), or a path/URL/pipeline OpenCV opens
+    device: int | str = 0
+    #: frame size asked of the camera
+    width: Annotated[int, msgspec.Meta(ge=32)] = 640
+    height: Annotated[int, msgspec.Meta(ge=32)] = 480
+    #: frames dropped before the one analysed, so it is taken now, not waiting in the driver's queue
+    flush_frames: Annotated[int, msgspec.Meta(ge=0)] = 2
+    frames: Count = 3
 
 
 class CameraEmotionSensor(FrameEmotionSensor):
     """Facial emotion in a frame taken when asked, from ``cv2.VideoCapture``.
 
-    Options (``[vision.options]``):
+    Options (``[vision.options]``, ``CameraOptions``):
       device            camera index (0 is /dev/video0), or a path/URL/pipeline OpenCV opens
                         (e.g. "/dev/video0", or an image sequence "frames/%03d.png" for tests)
       width, height     frame size asked of the camera, 640 x 480
@@ -38,30 +52,15 @@ class CameraEmotionSensor(FrameEmotionSensor):
 
     owner = "vision (camera)"
 
-    def __init__(
-        self,
-        device: int | str = 0,
-        width: int = 640,
-        height: int = 480,
-        flush_frames: int = 2,
-        model: str = "auto",
-        detector: str = "opencv",
-        deepface_home: str | None = None,
-        light_model_path: str | None = None,
-        threads: int = 1,
-        face_detector: str = "yunet",
-        frames: int = 3,
-        frame_gap: float = 0.1,
-    ) -> None:
-        if device is None:
-            raise OptionError(f"{self.owner}: option 'device' must be a camera index or a path")
-        chosen = device_choice(self.owner, "device", device)
-        assert chosen is not None  # refused above
+    Options: ClassVar[type[msgspec.Struct]] = CameraOptions
+
+    def __init__(self, options: CameraOptions) -> None:
+        chosen = device_choice(self.owner, "device", options.device)
+        assert chosen is not None  # its type refuses None
         self.device: int | str = chosen
-        self.width = whole(self.owner, "width", width, low=32)
-        self.height = whole(self.owner, "height", height, low=32)
-        self.flush_frames = whole(self.owner, "flush_frames", flush_frames, low=0)
-        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector, frames, frame_gap)
+        self.width, self.height = options.width, options.height
+        self.flush_frames = options.flush_frames
+        super().__init__(options)
         self._capture: Any = None
 
     def _open(self) -> None:

@@ -3,13 +3,24 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import ClassVar
 
+import msgspec
 import numpy as np
 
 from services.common.options import OptionError
-from services.vision.backends.models import FrameEmotionSensor
+from services.vision.backends.models import FrameEmotionSensor, ModelOptions
 
 IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg", ".bmp", ".webp", ".tif", ".tiff"}
+
+
+class ImageOptions(ModelOptions, frozen=True):
+    """The image files' options: the model's, and which files."""
+
+    #: an image, or a folder of images read in name order; required
+    path: str = ""
+    #: start again after the last image (else no reading after it)
+    loop: bool = True
 
 
 class ImageFileEmotionSensor(FrameEmotionSensor):
@@ -23,19 +34,10 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
 
     owner = "vision (images)"
 
-    def __init__(
-        self,
-        path: str = "",
-        loop: bool = True,
-        model: str = "auto",
-        detector: str = "opencv",
-        deepface_home: str | None = None,
-        light_model_path: str | None = None,
-        threads: int = 1,
-        face_detector: str = "yunet",
-        frames: int = 1,
-        frame_gap: float = 0.1,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = ImageOptions
+
+    def __init__(self, options: ImageOptions) -> None:
+        path = options.path
         if not path:
             raise OptionError(f"{self.owner}: option 'path' must name an image or a folder of images")
         source = Path(path)
@@ -47,9 +49,9 @@ class ImageFileEmotionSensor(FrameEmotionSensor):
             raise OptionError(f"{self.owner}: option 'path': {path} does not exist")
         if not self.images:
             raise OptionError(f"{self.owner}: option 'path': {path} has no images ({sorted(IMAGE_SUFFIXES)})")
-        self.loop = bool(loop)
+        self.loop = options.loop
         self.position = 0
-        super().__init__(model, detector, deepface_home, light_model_path, threads, face_detector, frames, frame_gap)
+        super().__init__(options)
 
     def _warm_frame(self) -> np.ndarray | None:
         return self._read(self.images[0])

@@ -21,7 +21,7 @@ import numpy as np
 
 from protocol.messages import Emotion
 from services.common.model_files import ModelFile, ModelMissing
-from services.common.options import at_least, one_of, whole
+from services.common.options import BackendOptions, Count, NotNegative, one_of
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
 from services.vision.backends.light import LightEmotionModel
@@ -124,6 +124,27 @@ class _AnalysisWorker:
         return not self._thread.is_alive()
 
 
+class ModelOptions(BackendOptions, frozen=True):
+    """The emotion model's options, which every frame back-end of vision takes (``[vision.options]``)."""
+
+    #: "auto" (DeepFace when its weights are present, else light), "deepface" or "light"
+    model: str = "auto"
+    #: DeepFace's face detector
+    detector: str = "opencv"
+    #: where DeepFace's .deepface/weights/ is; None: $DEEPFACE_HOME or home
+    deepface_home: str | None = None
+    #: the light model's .tflite; None: fer's, shipped with manami
+    light_model_path: str | None = None
+    #: threads of the light model
+    threads: Count = 1
+    #: the light model's face finder: "yunet" or "haar" (services/vision/faces.py)
+    face_detector: str = "yunet"
+    #: frames read per step, their emotion combined (mean probability)
+    frames: Count = 1
+    #: seconds between them
+    frame_gap: NotNegative = 0.1
+
+
 class FrameEmotionSensor:
     """An EmotionSensor made of a frame source and an emotion model (the model loads on enter).
 
@@ -137,27 +158,17 @@ class FrameEmotionSensor:
 
     owner = "vision"
 
-    def __init__(
-        self,
-        model: str,
-        detector: str,
-        deepface_home: str | None,
-        light_model_path: str | None,
-        threads: int,
-        face_detector: str = "yunet",
-        frames: int = 1,
-        frame_gap: float = 0.1,
-    ) -> None:
-        one_of(self.owner, "face_detector", face_detector, FACE_DETECTORS)  # also when DeepFace is chosen
-        self.frames = whole(self.owner, "frames", frames)
-        self.frame_gap = at_least(self.owner, "frame_gap", frame_gap, 0.0)
+    def __init__(self, options: ModelOptions) -> None:
+        one_of(self.owner, "face_detector", options.face_detector, FACE_DETECTORS)  # also when DeepFace is chosen
+        self.frames = options.frames
+        self.frame_gap = options.frame_gap
         self.model, self.model_reason = choose_model(
-            model,
-            detector=detector,
-            deepface_home=deepface_home,
-            light_model_path=light_model_path,
-            threads=threads,
-            face_detector=face_detector,
+            options.model,
+            detector=options.detector,
+            deepface_home=options.deepface_home,
+            light_model_path=options.light_model_path,
+            threads=options.threads,
+            face_detector=options.face_detector,
         )
         self._worker: _AnalysisWorker | None = None
         self._pending: concurrent.futures.Future[Any] | None = None

@@ -8,28 +8,37 @@ from __future__ import annotations
 import itertools
 import threading
 import time
+from typing import ClassVar
+
+import msgspec
 
 from protocol.bus import BusSettings
 from protocol.catalogue import Action
 from protocol.messages import AvatarCue
-from services.common.options import positive
+from services.common.options import BackendOptions, Positive
 from services.voice.voices import voice_file
 from services.web.feed import PageBackend
 
 
+class PageVoiceOptions(BackendOptions, frozen=True):
+    """The avatar page's voice's options (``[voice.options]``)."""
+
+    #: folder of the voice files; the web service's ``web.voices_dir`` must be the same
+    voices_dir: str = "voices"
+    #: seconds the page gets to report a line said
+    done_timeout: Positive = 30.0
+
+
 class BrowserSpeaker(PageBackend):
-    """Options (``[voice.options]``): voices_dir "voices" (the web service's ``web.voices_dir`` must
+    """Options (``[voice.options]``, ``PageVoiceOptions``): voices_dir "voices" (the web service's ``web.voices_dir`` must
     be the same folder), done_timeout (s) 30."""
 
-    def __init__(
-        self,
-        bus: BusSettings | None = None,
-        robot: str = "manami",
-        voices_dir: str = "voices",
-        done_timeout: float = 30.0,
-    ) -> None:
-        self.voices_dir = voices_dir
-        self.done_timeout = positive("voice (browser)", "done_timeout", done_timeout)
+    Options: ClassVar[type[msgspec.Struct]] = PageVoiceOptions
+    provided: ClassVar[tuple[str, ...]] = ("bus", "robot")
+
+    def __init__(self, options: PageVoiceOptions, bus: BusSettings | None = None, robot: str = "manami") -> None:
+        self.voices_dir = options.voices_dir
+        self.done_timeout = options.done_timeout
         self.robot = robot
         super().__init__(bus, robot, ("done",), cue_service="voice")
         self._cues = itertools.count(int(time.time() * 1000) % 10**9)

@@ -6,11 +6,13 @@ import logging
 import wave
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, ClassVar
+
+import msgspec
 
 from protocol.catalogue import Action
 from services.common.audio_devices import find_device, open_pyaudio
-from services.common.options import OptionError, device_choice, one_of, positive
+from services.common.options import BackendOptions, OptionError, Positive, device_choice, one_of
 from services.voice.voices import voice_file
 
 log = logging.getLogger(__name__)
@@ -20,30 +22,39 @@ class VoiceFileMissing(FileNotFoundError):
     """An action's voice file is not there; the message says how to make it."""
 
 
+class SpeakerOptions(BackendOptions, frozen=True):
+    """The speaker's options (``[voice.options]``)."""
+
+    #: folder of the voice files (``manami voices`` makes them)
+    voices_dir: str = "voices"
+    #: PortAudio device index or (part of) its name; None: the system default
+    device: int | str | None = None
+    #: what a missing file does: "skip" (log and stay silent) or "error"
+    missing: str = "skip"
+    #: audio written per call, seconds
+    chunk_seconds: Positive = 0.1
+
+
 class PyAudioSpeaker:
     """Plays ``<voices_dir>/<action id>.wav`` for each action, blocking until it has been played.
 
-    Options (``[voice.options]``):
+    Options (``[voice.options]``, ``SpeakerOptions``):
       voices_dir     folder of the voice files, "voices" (``manami voices`` makes them)
       device         PortAudio device index or (part of) its name; default: system default
       missing        what a missing file does: "skip" (log and stay silent) or "error"
       chunk_seconds  audio written per call, 0.1
     """
 
-    def __init__(
-        self,
-        voices_dir: str = "voices",
-        device: int | str | None = None,
-        missing: str = "skip",
-        chunk_seconds: float = 0.1,
-    ) -> None:
+    Options: ClassVar[type[msgspec.Struct]] = SpeakerOptions
+
+    def __init__(self, options: SpeakerOptions) -> None:
         owner = "voice (pyaudio)"
-        if not isinstance(voices_dir, str) or not voices_dir:
-            raise OptionError(f"{owner}: option 'voices_dir' must name a folder, not {voices_dir!r}")
-        self.voices_dir = Path(voices_dir)
-        self.device = device_choice(owner, "device", device)
-        self.missing = one_of(owner, "missing", missing, {"skip", "error"})
-        self.chunk_seconds = positive(owner, "chunk_seconds", chunk_seconds)
+        if not options.voices_dir:
+            raise OptionError(f"{owner}: option 'voices_dir' must name a folder, not {options.voices_dir!r}")
+        self.voices_dir = Path(options.voices_dir)
+        self.device = device_choice(owner, "device", options.device)
+        self.missing = one_of(owner, "missing", options.missing, {"skip", "error"})
+        self.chunk_seconds = options.chunk_seconds
         self._pa: Any = None
         self._index: int | None = None
         self._stream: Any = None

@@ -4,18 +4,27 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from typing import ClassVar
+
+import msgspec
 
 from protocol.catalogue import Action
+from services.common.options import BackendOptions, NotNegative
 
 #: how many of the last actions ``said`` keeps
 REMEMBERED = 1000
 
 
+class SimulatedSpeakerOptions(BackendOptions, frozen=True):
+    #: seconds a word takes (0: at once)
+    seconds_per_word: NotNegative = 0.0
+
+
 class SimulatedSpeaker:
-    def __init__(self, seconds_per_word: float = 0.0) -> None:
-        if seconds_per_word < 0:
-            raise ValueError(f"seconds_per_word must be 0 or more, not {seconds_per_word}")
-        self.seconds_per_word = seconds_per_word
+    Options: ClassVar[type[msgspec.Struct]] = SimulatedSpeakerOptions
+
+    def __init__(self, options: SimulatedSpeakerOptions) -> None:
+        self.seconds_per_word = options.seconds_per_word
         self.said: deque[str] = deque(maxlen=REMEMBERED)  # the last ones, for tests: a long run must not grow
 
     @property
