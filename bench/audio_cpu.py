@@ -41,8 +41,8 @@ def _speechlike(seconds: float, seed: int) -> np.ndarray:
 
 def main(argv: list[str] | None = None) -> int:
     from bench.common import machine_line
-    from services.audio.backends.hardware import PyAudioTalkSensor
-    from services.audio.backends.wavfile import WavFileTalkSensor
+    from services.audio.backends.hardware import PyAudioTalkSensor, MicrophoneOptions
+    from services.audio.backends.wavfile import WavFileTalkSensor, WavOptions
     from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 
     print(machine_line("pyaudio", "numpy"))
@@ -58,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         for chunk_seconds in (0.1, 0.032):
             np.concatenate((calibration, talk)).astype("<i2").tofile(capture)
             with PyAudioTalkSensor(
-                device="mic", calibration_seconds=2.0, chunk_seconds=chunk_seconds, detector="energy"
+                MicrophoneOptions(device="mic", calibration_seconds=2.0, chunk_seconds=chunk_seconds, detector="energy")
             ) as sensor:
                 before = _cpu()
                 seconds = sensor.talk_seconds(step=1, timeout=120.0)
@@ -77,7 +77,9 @@ def main(argv: list[str] | None = None) -> int:
             wav.setsampwidth(2)
             wav.setframerate(RATE)
             wav.writeframes(np.concatenate((calibration, talk[: 10 * RATE])).astype("<i2").tobytes())
-        with WavFileTalkSensor(path=str(wav_path), realtime=True, max_seconds=9.0, detector="energy") as sensor:
+        with WavFileTalkSensor(
+            WavOptions(path=str(wav_path), realtime=True, max_seconds=9.0, detector="energy")
+        ) as sensor:
             before, start = _cpu(), time.monotonic()
             seconds = sensor.talk_seconds(step=1, timeout=30.0)
             used, wall = _cpu() - before, time.monotonic() - start

@@ -34,7 +34,7 @@ def _child(home: str, mode: str) -> None:
     frame = cv2.cvtColor(data.astronaut(), cv2.COLOR_RGB2BGR)
     start = time.perf_counter()
     if mode == "manami":
-        from services.vision.backends.hardware import CameraEmotionSensor
+        from services.vision.backends.hardware import CameraEmotionSensor, CameraOptions
 
         # the camera code path: OpenCV's VideoCapture over an image sequence (frame 0 warms up)
         frames = Path(home) / "frames"
@@ -42,7 +42,7 @@ def _child(home: str, mode: str) -> None:
         for i in range(2 + WARM_RUNS):
             cv2.imwrite(str(frames / f"{i:03d}.png"), frame if i % 2 else cv2.flip(frame, 1))
         camera = CameraEmotionSensor(
-            device=str(frames / "%03d.png"), flush_frames=0, model="deepface", deepface_home=home
+            CameraOptions(device=str(frames / "%03d.png"), flush_frames=0, model="deepface", deepface_home=home)
         ).__enter__()
         step = iter(range(10**6))
 

@@ -32,9 +32,9 @@ RUNS = 100
 
 def _memory_child(detector: str, image: str) -> None:
     import services.vision.__main__  # noqa: F401  (what the service process imports)
-    from services.vision.backends.imagefile import ImageFileEmotionSensor
+    from services.vision.backends.imagefile import ImageFileEmotionSensor, ImageOptions
 
-    with ImageFileEmotionSensor(path=image, model="light", face_detector=detector) as sensor:
+    with ImageFileEmotionSensor(ImageOptions(path=image, model="light", face_detector=detector)) as sensor:
         emotion = sensor.emotion(1, timeout=30.0)
         status = dict(line.split(":", 1) for line in Path("/proc/self/status").read_text().splitlines())
     print(json.dumps({"emotion": str(emotion), "hwm_kb": int(status["VmHWM"].split()[0])}))

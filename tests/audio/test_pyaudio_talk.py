@@ -11,7 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from services.audio.backends.hardware import PyAudioTalkSensor
+from services.audio.backends.hardware import PyAudioTalkSensor, MicrophoneOptions
 from services.audio.talk import threshold_from_ambient
 from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
 from services.common.audio_devices import AudioDeviceError
@@ -69,7 +69,7 @@ def test_talk_length_through_pyaudio(microphone, speech, detector, talk, seconds
     # Silero VAD needs no calibration: the microphone then hears the ambient part as the step's start
     heard = (calibration,) if detector == "energy" else ()
     microphone(np.concatenate((*heard, speech_part, ambient(4.0, seed=2))))
-    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0, detector=detector) as sensor:
+    with PyAudioTalkSensor(MicrophoneOptions(device="mic", calibration_seconds=2.0, detector=detector)) as sensor:
         if detector == "energy":
             assert sensor.threshold == pytest.approx(threshold_from_ambient(calibration, sensor.rule))
         measured = sensor.talk_seconds(step=1, timeout=10.0)
@@ -82,7 +82,7 @@ def test_two_steps_in_a_row_hear_what_follows(microphone, speech):
     # step 1 hears 4.5 s of talk, then the quiet window [6, 9) ends it; step 2 starts at 9 s
     first, second = np.resize(speech, int(4.5 * RATE)), np.resize(speech, int(10.5 * RATE))
     microphone(np.concatenate((ambient(2.0, 1), first, ambient(4.5, 2), second, ambient(4.0, 3))))
-    with PyAudioTalkSensor(device="mic", calibration_seconds=2.0, detector="energy") as sensor:
+    with PyAudioTalkSensor(MicrophoneOptions(device="mic", calibration_seconds=2.0, detector="energy")) as sensor:
         assert sensor.talk_seconds(step=1, timeout=10.0) == 6.0
         assert sensor.talk_seconds(step=2, timeout=10.0) == 12.0
 
@@ -90,9 +90,9 @@ def test_two_steps_in_a_row_hear_what_follows(microphone, speech):
 def test_unknown_device_is_named_with_the_ones_there_are(microphone):
     microphone(ambient(2.0, 1))
     with pytest.raises(AudioDeviceError, match=r"no sound input device named 'usb-mic-x'.*mic"):
-        PyAudioTalkSensor(device="usb-mic-x").__enter__()
+        PyAudioTalkSensor(MicrophoneOptions(device="usb-mic-x")).__enter__()
 
 
 def test_talk_before_entering_is_an_error():
     with pytest.raises(RuntimeError, match="not open"):
-        PyAudioTalkSensor().talk_seconds(step=1, timeout=1.0)
+        PyAudioTalkSensor(MicrophoneOptions()).talk_seconds(step=1, timeout=1.0)

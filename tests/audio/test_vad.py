@@ -25,12 +25,12 @@ import numpy as np
 import pytest
 
 from services.audio import speech_sample
-from services.audio.backends.hardware import PyAudioTalkSensor
-from services.audio.backends.wavfile import WavFileTalkSensor
+from services.audio.backends.hardware import PyAudioTalkSensor, MicrophoneOptions
+from services.audio.backends.wavfile import WavFileTalkSensor, WavOptions
 from services.audio.talk import EnergyDetector, TalkRule, measure_talk, threshold_from_ambient
 from services.audio.vad import CHUNK, SILERO_VAD, SileroDetector, resample
 from services.common.model_files import ModelMissing
-from services.common.options import OptionError
+from services.common.options import OptionError, read_options
 from services.learner import talk_score
 
 RATE = 16000
@@ -209,7 +209,7 @@ def test_the_wav_back_end_hears_the_conversation_with_silero_by_default(conversa
     # [5, 8) holds 0.88 s of turns, then talk to the end of the file at 30 s; [29, 32) holds its last
     # 1.0 s: 9 windows, 27 s; [32, 35) silence. Step 3: silence.
     assert labelled_talk(np.concatenate((labelled[5 * RATE :], np.zeros(HISS, dtype=bool)))) == 27.0
-    with WavFileTalkSensor(path=str(path)) as sensor:
+    with WavFileTalkSensor(WavOptions(path=str(path))) as sensor:
         assert "Silero VAD" in sensor.describe() and SILERO_VAD.describe() in sensor.describe()
         assert [sensor.talk_seconds(step=s, timeout=10.0) for s in (1, 2, 3)] == [0.0, 27.0, 0.0]
 
@@ -240,11 +240,11 @@ def test_an_altered_model_is_one_line_naming_it(tmp_path):
     ("options", "message"),
     [
         ({"detector": "webrtc"}, "option 'detector' must be one of silero, energy, not 'webrtc'"),
-        ({"vad_threshold": 1.5}, "option 'vad_threshold' must be between 0 and 1, not 1.5"),
+        ({"vad_threshold": 1.5}, "option 'vad_threshold' must be a number above 0 and below 1, not 1.5"),
         ({"sample_rate": 44100}, "option 'sample_rate' must be 16000 for Silero VAD, not 44100"),
     ],
 )
 def test_a_bad_detector_option_is_named_before_any_device_opens(options, message):
     with pytest.raises(OptionError, match=f"^audio \\(pyaudio\\): {message}"):
-        PyAudioTalkSensor(**options)
-    assert PyAudioTalkSensor(sample_rate=44100, detector="energy").rule.sample_rate == 44100
+        PyAudioTalkSensor(read_options("audio (pyaudio)", MicrophoneOptions, options))
+    assert PyAudioTalkSensor(MicrophoneOptions(sample_rate=44100, detector="energy")).rule.sample_rate == 44100

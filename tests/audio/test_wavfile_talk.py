@@ -8,7 +8,7 @@ import wave
 import numpy as np
 import pytest
 
-from services.audio.backends.wavfile import WavFileTalkSensor
+from services.audio.backends.wavfile import WavFileTalkSensor, WavOptions
 from services.common.options import OptionError
 
 RATE = 16000
@@ -35,7 +35,7 @@ def recording() -> np.ndarray:
 
 def test_steps_follow_the_recording(tmp_path):
     path = write_wav(tmp_path / "session.wav", recording())
-    with WavFileTalkSensor(detector="energy", path=path) as sensor:
+    with WavFileTalkSensor(WavOptions(detector="energy", path=path)) as sensor:
         assert sensor.threshold == pytest.approx(200.0)
         # step 1: [0,3) talk, [3,6) 1 s of talk, [6,9) quiet -> 6 s; talk 2 starts at 9 s
         assert sensor.talk_seconds(step=1, timeout=5.0) == 6.0
@@ -46,14 +46,16 @@ def test_steps_follow_the_recording(tmp_path):
 
 def test_loop_starts_again_after_calibration(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 2), square(1000, 4), square(50, 5))))
-    with WavFileTalkSensor(detector="energy", path=path, loop=True) as sensor:
+    with WavFileTalkSensor(WavOptions(detector="energy", path=path, loop=True)) as sensor:
         assert [sensor.talk_seconds(step=s, timeout=5.0) for s in (1, 2)] == [6.0, 6.0]
 
 
 def test_stereo_is_averaged(tmp_path):
     mono = recording()
     stereo = np.stack((mono, mono), axis=1).reshape(-1)
-    with WavFileTalkSensor(detector="energy", path=write_wav(tmp_path / "stereo.wav", stereo, channels=2)) as sensor:
+    with WavFileTalkSensor(
+        WavOptions(detector="energy", path=write_wav(tmp_path / "stereo.wav", stereo, channels=2))
+    ) as sensor:
         assert sensor.talk_seconds(step=1, timeout=5.0) == 6.0
 
 
@@ -62,14 +64,16 @@ def test_realtime_takes_as_long_as_the_recording(tmp_path):
 
     path = write_wav(tmp_path / "short.wav", np.concatenate((square(50, 0.5), square(1000, 0.2))))
     with WavFileTalkSensor(
-        detector="energy",
-        path=path,
-        calibration_seconds=0.5,
-        window_seconds=0.3,
-        min_voiced_seconds=0.1,
-        max_seconds=0.3,
-        realtime=True,
-        chunk_seconds=0.05,
+        WavOptions(
+            detector="energy",
+            path=path,
+            calibration_seconds=0.5,
+            window_seconds=0.3,
+            min_voiced_seconds=0.1,
+            max_seconds=0.3,
+            realtime=True,
+            chunk_seconds=0.05,
+        )
     ) as sensor:
         start = time.monotonic()
         assert sensor.talk_seconds(step=1, timeout=5.0) == 0.3
@@ -87,13 +91,13 @@ def test_realtime_takes_as_long_as_the_recording(tmp_path):
 )
 def test_bad_files_are_named(tmp_path, make, message):
     with pytest.raises(OptionError, match=message):
-        WavFileTalkSensor(detector="energy", path=make(tmp_path))
+        WavFileTalkSensor(WavOptions(detector="energy", path=make(tmp_path)))
 
 
 def test_timeout_before_a_whole_window_gives_no_reading(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 0.5), square(1000, 5.0))))
     with WavFileTalkSensor(
-        detector="energy", path=path, calibration_seconds=0.5, realtime=True, chunk_seconds=0.05
+        WavOptions(detector="energy", path=path, calibration_seconds=0.5, realtime=True, chunk_seconds=0.05)
     ) as sensor:
         assert sensor.talk_seconds(step=1, timeout=0.2) is None  # 0.2 s heard of a 3 s window
 
@@ -101,13 +105,15 @@ def test_timeout_before_a_whole_window_gives_no_reading(tmp_path):
 def test_timeout_while_talking_gives_the_talk_so_far(tmp_path):
     path = write_wav(tmp_path / "talk.wav", np.concatenate((square(50, 0.5), square(1000, 5.0))))
     with WavFileTalkSensor(
-        detector="energy",
-        path=path,
-        calibration_seconds=0.5,
-        window_seconds=0.3,
-        min_voiced_seconds=0.1,
-        realtime=True,
-        chunk_seconds=0.05,
+        WavOptions(
+            detector="energy",
+            path=path,
+            calibration_seconds=0.5,
+            window_seconds=0.3,
+            min_voiced_seconds=0.1,
+            realtime=True,
+            chunk_seconds=0.05,
+        )
     ) as sensor:
         talk = sensor.talk_seconds(step=1, timeout=1.0)  # still talking at the timeout
         # whole windows of 0.3 s heard by then: at most 3 in 1 s of real time, never the full 5 s

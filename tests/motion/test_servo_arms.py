@@ -12,8 +12,8 @@ import pytest
 from gpiozero.pins.mock import MockFactory, MockPWMPin
 
 from protocol.catalogue import Motion, load_catalogue
-from services.common.options import OptionError
-from services.motion.backends.hardware import AngleRefused, ServoArms
+from services.common.options import OptionError, read_options
+from services.motion.backends.hardware import ServoOptions, AngleRefused, ServoArms
 
 LEFT, RIGHT = 12, 13
 # arm angle -> (right pulse, left pulse) in ms
@@ -50,7 +50,9 @@ def pulses(pin) -> list[float]:
 
 
 def arms(factory, **options) -> ServoArms:
-    return ServoArms(**{"left_pin": LEFT, "right_pin": RIGHT, "beat_seconds": 0.0, "pin_factory": factory, **options})
+    return ServoArms(
+        ServoOptions(**{"left_pin": LEFT, "right_pin": RIGHT, "beat_seconds": 0.0, **options}), pin_factory=factory
+    )
 
 
 @pytest.mark.parametrize(
@@ -138,4 +140,4 @@ def test_stop_cuts_a_motion_short_and_exit_rests_the_arms(factory):
 )
 def test_bad_options_are_named(options, option):
     with pytest.raises(OptionError, match=option):
-        ServoArms(**options)
+        ServoArms(read_options("motion", ServoOptions, options))

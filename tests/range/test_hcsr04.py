@@ -13,9 +13,9 @@ import time
 import pytest
 from gpiozero.pins.mock import MockFactory, MockPin, MockTriggerPin
 
-from services.common.options import OptionError
+from services.common.options import OptionError, read_options
 from services.learner import distance_score
-from services.range.backends.hardware import HCSR04Sensor
+from services.range.backends.hardware import HCSR04Sensor, HCSR04Options
 
 SPEED_OF_SOUND = 343.26  # m/s, gpiozero's figure
 ECHO, TRIGGER = 24, 23
@@ -85,21 +85,25 @@ def person_at(factory: MockFactory, cm: float) -> ExactTriggerPin:
 @pytest.mark.parametrize(("cm", "score"), [(12.0, 2), (30.0, 1), (70.0, 0), (180.0, -2)])
 def test_distance_bands(factory, cm, score):
     person_at(factory, cm)
-    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+    with HCSR04Sensor(
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01), pin_factory=factory
+    ) as sensor:
         measured = sensor.distance_cm(step=1, timeout=2.0)
     assert measured == pytest.approx(cm, abs=4.0)
     assert distance_score(measured) == score
 
 
 def test_the_sensor_names_itself_for_the_session_summary() -> None:
-    sensor = HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, readings=7, min_readings=3)  # not entered: no pins
+    sensor = HCSR04Sensor(
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, readings=7, min_readings=3)
+    )  # not entered: no pins
     assert sensor.describe() == "HC-SR04 ultrasonic (echo 24, trigger 23): the median of up to 7 echoes, at least 3"
 
 
 def test_farther_than_the_maximum_reads_as_the_maximum(factory):
     person_at(factory, 150.0)
     with HCSR04Sensor(
-        echo_pin=ECHO, trigger_pin=TRIGGER, max_distance_cm=100, sample_wait=0.01, pin_factory=factory
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, max_distance_cm=100, sample_wait=0.01), pin_factory=factory
     ) as sensor:
         assert sensor.distance_cm(step=1, timeout=2.0) == 100.0
 
@@ -107,7 +111,9 @@ def test_farther_than_the_maximum_reads_as_the_maximum(factory):
 def test_no_echo_gives_none_by_the_timeout(factory):
     factory.pin(TRIGGER)  # nothing answers the ping
     factory.pin(ECHO)
-    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+    with HCSR04Sensor(
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01), pin_factory=factory
+    ) as sensor:
         start = time.monotonic()
         assert sensor.distance_cm(step=1, timeout=0.5) is None
         waited = time.monotonic() - start
@@ -117,7 +123,9 @@ def test_no_echo_gives_none_by_the_timeout(factory):
 
 def test_old_readings_are_not_reported_after_echoes_stop(factory):
     trigger = person_at(factory, 30.0)
-    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+    with HCSR04Sensor(
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01), pin_factory=factory
+    ) as sensor:
         assert sensor.distance_cm(step=1, timeout=2.0) == pytest.approx(30.0, abs=4.0)
         echo = trigger.echo_pin
         trigger.echo_pin = factory.pin(25)  # the echo now goes elsewhere: our echo pin stays low
@@ -129,7 +137,9 @@ def test_old_readings_are_not_reported_after_echoes_stop(factory):
 
 def test_a_step_sees_only_readings_made_after_it_asked(factory):
     trigger = person_at(factory, 30.0)
-    with HCSR04Sensor(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01, pin_factory=factory) as sensor:
+    with HCSR04Sensor(
+        HCSR04Options(echo_pin=ECHO, trigger_pin=TRIGGER, sample_wait=0.01), pin_factory=factory
+    ) as sensor:
         assert sensor.distance_cm(step=1, timeout=2.0) == pytest.approx(30.0, abs=4.0)
         trigger.echo_time = echo_time(70.0)  # the person stepped back
         assert sensor.distance_cm(step=2, timeout=2.0) == pytest.approx(70.0, abs=4.0)
@@ -137,7 +147,7 @@ def test_a_step_sees_only_readings_made_after_it_asked(factory):
 
 def test_reading_before_entering_is_an_error():
     with pytest.raises(RuntimeError, match="not open"):
-        HCSR04Sensor().distance_cm(step=1, timeout=0.1)
+        HCSR04Sensor(HCSR04Options()).distance_cm(step=1, timeout=0.1)
 
 
 @pytest.mark.parametrize(
@@ -153,4 +163,4 @@ def test_reading_before_entering_is_an_error():
 )
 def test_bad_options_are_named(options, option):
     with pytest.raises(OptionError, match=option):
-        HCSR04Sensor(**options)
+        HCSR04Sensor(read_options("range", HCSR04Options, options))

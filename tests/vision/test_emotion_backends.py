@@ -18,12 +18,12 @@ import pytest
 from skimage import data
 
 from protocol.messages import Emotion
-from services.common.options import OptionError
+from services.common.options import OptionError, read_options
 from services.learner import emotion_score
 from services.vision.backends import deepface_model
 from services.vision.backends.deepface_model import DeepFaceEmotionModel, weights_path
-from services.vision.backends.hardware import CameraEmotionSensor
-from services.vision.backends.imagefile import ImageFileEmotionSensor
+from services.vision.backends.hardware import CameraEmotionSensor, CameraOptions
+from services.vision.backends.imagefile import ImageFileEmotionSensor, ImageOptions
 from services.common.model_files import ModelMissing, file_sha256
 from services.vision.backends.light import LightEmotionModel
 from services.vision.backends.models import choose_model, combined_emotion
@@ -95,13 +95,13 @@ def test_no_face_gives_not_detected(light_model, photos):
 
 
 def test_image_files_one_a_step_then_again(photos):
-    with ImageFileEmotionSensor(path=str(photos), model="light") as sensor:
+    with ImageFileEmotionSensor(ImageOptions(path=str(photos), model="light")) as sensor:
         got = [sensor.emotion(step, timeout=10.0) for step in range(3)]
     assert got == [Emotion.HAPPY, Emotion.NO_FACE, Emotion.HAPPY]
 
 
 def test_image_files_without_loop_end_with_none(photos):
-    with ImageFileEmotionSensor(path=str(photos / "1_face.png"), model="light", loop=False) as sensor:
+    with ImageFileEmotionSensor(ImageOptions(path=str(photos / "1_face.png"), model="light", loop=False)) as sensor:
         assert sensor.emotion(1, timeout=10.0) is Emotion.HAPPY
         assert sensor.emotion(2, timeout=10.0) is None
 
@@ -110,7 +110,9 @@ def test_camera_through_opencv_capture(photos, tmp_path):
     # OpenCV's VideoCapture opens an image sequence the way it opens a camera; frame 0 warms up
     for i, name in enumerate(["2_no_face.png", "1_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
-    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frames=1) as camera:
+    with CameraEmotionSensor(
+        CameraOptions(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frames=1)
+    ) as camera:
         assert [camera.emotion(s, timeout=10.0) for s in range(3)] == [Emotion.HAPPY, Emotion.NO_FACE, Emotion.HAPPY]
         assert camera.emotion(4, timeout=10.0) is None  # the sequence is over: no frame
 
@@ -121,7 +123,7 @@ def test_camera_reads_three_frames_a_step_and_combines_them(photos, tmp_path):
     for i, name in enumerate(sequence):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
     with CameraEmotionSensor(
-        device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frame_gap=0.0
+        CameraOptions(device=str(tmp_path / "frame%02d.png"), flush_frames=0, model="light", frame_gap=0.0)
     ) as camera:
         assert camera.frames == 3  # the camera's default
         assert camera.emotion(1, timeout=10.0) is Emotion.HAPPY  # the frame without a face does not vote
@@ -132,18 +134,20 @@ def test_camera_reads_three_frames_a_step_and_combines_them(photos, tmp_path):
 def test_flushed_frames_are_not_analysed(photos, tmp_path):
     for i, name in enumerate(["1_face.png", "2_no_face.png", "2_no_face.png", "1_face.png"]):
         (tmp_path / f"frame{i:02d}.png").write_bytes((photos / name).read_bytes())
-    with CameraEmotionSensor(device=str(tmp_path / "frame%02d.png"), flush_frames=2, model="light", frames=1) as camera:
+    with CameraEmotionSensor(
+        CameraOptions(device=str(tmp_path / "frame%02d.png"), flush_frames=2, model="light", frames=1)
+    ) as camera:
         assert camera.emotion(1, timeout=10.0) is Emotion.HAPPY
 
 
 def test_a_camera_that_cannot_open_is_named(tmp_path):
-    sensor = CameraEmotionSensor(device=str(tmp_path / "no_such_camera%02d.png"), model="light")
+    sensor = CameraEmotionSensor(CameraOptions(device=str(tmp_path / "no_such_camera%02d.png"), model="light"))
     with pytest.raises(OSError, match="cannot open camera"):
         sensor.__enter__()
 
 
 def test_timeout_gives_none_and_the_next_step_still_works(photos):
-    with ImageFileEmotionSensor(path=str(photos / "1_face.png"), model="light") as sensor:
+    with ImageFileEmotionSensor(ImageOptions(path=str(photos / "1_face.png"), model="light")) as sensor:
         assert sensor.emotion(1, timeout=0.0) is None  # the analysis takes tens of ms
         assert sensor.emotion(2, timeout=10.0) is Emotion.HAPPY
 
@@ -204,15 +208,24 @@ def test_auto_falls_back_to_the_light_model_and_says_why(isolated_deepface_env, 
 @pytest.mark.parametrize(
     ("make", "option"),
     [
-        (lambda p: ImageFileEmotionSensor(path=""), "'path'"),
-        (lambda p: ImageFileEmotionSensor(path=str(p / "nothing")), "does not exist"),
-        (lambda p: ImageFileEmotionSensor(path=str(p)), "has no images"),
-        (lambda p: CameraEmotionSensor(model="huge"), "'model'"),
-        (lambda p: CameraEmotionSensor(model="deepface", detector="mtcnn"), "'detector'"),
-        (lambda p: CameraEmotionSensor(width=0, model="light"), "'width'"),
-        (lambda p: CameraEmotionSensor(frames=0, model="light"), "'frames'"),
-        (lambda p: CameraEmotionSensor(model="deepface", face_detector="dlib"), "'face_detector'"),
-        (lambda p: CameraEmotionSensor(frame_gap=-1.0, model="light"), "'frame_gap'"),
+        (lambda p: ImageFileEmotionSensor(ImageOptions(path="")), "'path'"),
+        (lambda p: ImageFileEmotionSensor(ImageOptions(path=str(p / "nothing"))), "does not exist"),
+        (lambda p: ImageFileEmotionSensor(ImageOptions(path=str(p))), "has no images"),
+        (lambda p: CameraEmotionSensor(CameraOptions(model="huge")), "'model'"),
+        (lambda p: CameraEmotionSensor(CameraOptions(model="deepface", detector="mtcnn")), "'detector'"),
+        (
+            lambda p: CameraEmotionSensor(read_options("vision", CameraOptions, {"width": 0, "model": "light"})),
+            "'width'",
+        ),
+        (
+            lambda p: CameraEmotionSensor(read_options("vision", CameraOptions, {"frames": 0, "model": "light"})),
+            "'frames'",
+        ),
+        (lambda p: CameraEmotionSensor(CameraOptions(model="deepface", face_detector="dlib")), "'face_detector'"),
+        (
+            lambda p: CameraEmotionSensor(read_options("vision", CameraOptions, {"frame_gap": -1.0, "model": "light"})),
+            "'frame_gap'",
+        ),
         (lambda p: LightEmotionModel(model_path=str(p / "x.tflite")), "'model_path'"),
     ],
 )
@@ -297,7 +310,7 @@ def test_a_stuck_source_costs_each_step_its_timeout_and_never_more(photos):
             self.images_read += 1
             return super()._frame()
 
-    with StuckOnce(path=str(photos / "1_face.png"), model="light") as sensor:
+    with StuckOnce(ImageOptions(path=str(photos / "1_face.png"), model="light")) as sensor:
         start = time.monotonic()
         assert sensor.emotion(1, timeout=0.3) is None
         assert sensor.emotion(2, timeout=0.3) is None  # waits for the stuck read, gives up in time

@@ -12,7 +12,7 @@ import pytest
 from protocol.catalogue import Action, Motion
 from services.cli import main
 from services.common.alsa_file_pcm import alsa_config_path, write_file_pcm_config
-from services.voice.backends.hardware import PyAudioSpeaker, VoiceFileMissing
+from services.voice.backends.hardware import PyAudioSpeaker, VoiceFileMissing, SpeakerOptions
 from services.voice.voices import build_voices
 
 needs_espeak = pytest.mark.skipif(shutil.which("espeak-ng") is None, reason="espeak-ng (deploy/apt-packages.txt)")
@@ -99,7 +99,7 @@ def test_say_plays_the_whole_voice_file(tmp_path, catalogue_file, speaker_file):
     build_voices(catalogue, tmp_path / "voices")
     action = catalogue.action("greet_hello")
     expected = frames_of(tmp_path / "voices" / "greet_hello.wav")
-    with PyAudioSpeaker(voices_dir=str(tmp_path / "voices"), device="speaker") as speaker:
+    with PyAudioSpeaker(SpeakerOptions(voices_dir=str(tmp_path / "voices"), device="speaker")) as speaker:
         speaker.say(action)
     played = np.fromfile(speaker_file, dtype="<i2")
     # what was played is the file's samples, then at most one buffer of padding silence
@@ -115,7 +115,7 @@ def test_lines_said_one_after_another_are_all_played_in_order(tmp_path, catalogu
     catalogue = load_catalogue(catalogue_file)
     build_voices(catalogue, tmp_path / "voices")
     order = ["joke_owl", "greet_hello", "joke_owl"]
-    with PyAudioSpeaker(voices_dir=str(tmp_path / "voices"), device="speaker") as speaker:
+    with PyAudioSpeaker(SpeakerOptions(voices_dir=str(tmp_path / "voices"), device="speaker")) as speaker:
         for name in order:
             speaker.say(catalogue.action(name))
     played = speaker_file.read_bytes()
@@ -128,10 +128,10 @@ def test_lines_said_one_after_another_are_all_played_in_order(tmp_path, catalogu
 
 def test_a_missing_voice_file_is_skipped_or_refused(tmp_path, speaker_file):
     action = Action(id="joke_missing", category="jokes", words="...", motion=Motion.NOD)
-    with PyAudioSpeaker(voices_dir=str(tmp_path), device="speaker") as speaker:
+    with PyAudioSpeaker(SpeakerOptions(voices_dir=str(tmp_path), device="speaker")) as speaker:
         speaker.say(action)  # logged, silent
     assert not speaker_file.exists() or os.path.getsize(speaker_file) == 0
-    with PyAudioSpeaker(voices_dir=str(tmp_path), device="speaker", missing="error") as speaker:
+    with PyAudioSpeaker(SpeakerOptions(voices_dir=str(tmp_path), device="speaker", missing="error")) as speaker:
         with pytest.raises(VoiceFileMissing, match=r"joke_missing.wav is missing; run `manami voices"):
             speaker.say(action)
 
@@ -140,4 +140,4 @@ def test_bad_option_is_named():
     from services.common.options import OptionError
 
     with pytest.raises(OptionError, match="'missing'"):
-        PyAudioSpeaker(missing="shout")
+        PyAudioSpeaker(SpeakerOptions(missing="shout"))

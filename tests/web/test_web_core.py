@@ -17,7 +17,7 @@ from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, decode_json,
 from protocol.messages import MIC_RATE, AvatarDone, CameraFrame, LearnerTables, Marker, MicAudio, ServiceStatus
 from services.audio import speech_sample
 from services.audio.backends.browser import BrowserTalkSensor
-from services.audio.talk import TalkRule, talk_from_labels
+from services.audio.talk import TalkRule, talk_from_labels, TalkOptions
 from services.audio.vad import SILERO_VAD, SileroDetector
 from services.learner.algorithms import make_learner
 from services.learner.persistence import load_learner
@@ -177,7 +177,7 @@ def square(rms: int, seconds: float) -> np.ndarray:
 
 
 def test_the_energy_rule_on_the_pages_sound_is_calibrated_on_each_stream() -> None:
-    sensor = BrowserTalkSensor(detector="energy")  # not entered: no session, the feed filled by hand
+    sensor = BrowserTalkSensor(TalkOptions(detector="energy"))  # not entered: no session, the feed filled by hand
     assert "talk by the energy rule" in sensor.describe()
     # 2 s of ambient at RMS 100: threshold 4 x 100 = 400; then 7 s of talk at RMS 2000 and silence:
     # windows 1-3 talk (the third has 1.0 s of it), the fourth none: 9 s
@@ -198,7 +198,7 @@ def test_silero_vad_hears_the_real_conversation_the_page_sends(tmp_path) -> None
     turns = speech_sample.conversation_wav(tmp_path / "conversation.wav")
     with wave.open(str(tmp_path / "conversation.wav")) as wav:
         samples = np.frombuffer(wav.readframes(wav.getnframes()), "<i2")[: int(21.5 * MIC_RATE)]  # the feed keeps 20 s
-    sensor = BrowserTalkSensor()  # Silero VAD, its model loaded on enter; the feed filled by hand
+    sensor = BrowserTalkSensor(TalkOptions())  # Silero VAD, its model loaded on enter; the feed filled by hand
     sensor.detector = SileroDetector()
     page_stream(sensor, samples)
     # listening from 2.0 s (chunk 20): the labels give 15 s (the windows from 2, 5, 8, 11 and 14 s hold
