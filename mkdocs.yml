@@ -42,6 +42,7 @@ nav:
       - Design: design.md
       - The dataflow: dataflow.md
       - Adding an algorithm: adding-an-algorithm.md
+      - Adding a back-end: adding-a-backend.md
       - Development: development.md
   - API reference:
       - Overview: api/index.md

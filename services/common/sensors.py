@@ -7,14 +7,14 @@ context managers: ``__enter__`` opens the device (and calibrates), ``__exit__`` 
 How a service constructs its back-end (services.common.service.make_backend): the class comes from
 the service's registry ``services/<service>/backends/__init__.py`` (``BACKENDS = {name:
 "module:Class"}``) through ``services.common.backends.load_backend`` (config ``[<service>] backend``,
-then ``$MANAMI_<SERVICE>_BACKEND``, then ``"simulated"``), and is called as ``cls(**options,
-**provided)``: ``options`` is the free-form ``[<service>.options]`` table of the config file;
-``provided`` are what the service can hand a back-end, passed only when ``__init__`` declares that
-keyword. Today that is ``participant``: a ``ParticipantFeed`` (services.common.participant_feed) of the
+then ``$MANAMI_<SERVICE>_BACKEND``, then ``"simulated"``), and is called as ``cls(options,
+**provided)``: ``options`` is the ``[<service>.options]`` table of the config file read as the
+class's ``Options`` struct (services.common.options); ``provided`` are what the service can hand a
+back-end, passed only when the class names that keyword in its ``provided``. Today that is ``participant``: a ``ParticipantFeed`` (services.common.participant_feed) of the
 simulated participant's responses, which the simulated sensor back-ends read; and ``bus`` (the
 service's ``BusSettings``) with ``robot``, from which the browser back-ends open their own session
-to hear the avatar page (services.web.feed). An option the class
-does not take stops the start with an error naming it.
+to hear the avatar page (services.web.feed). An option the struct
+does not name, or a wrong value, stops the start with an error naming it (docs/adding-a-backend.md).
 """
 
 from __future__ import annotations
