@@ -40,18 +40,7 @@ class MicrophoneOptions(TalkOptions, frozen=True):
 class PyAudioTalkSensor:
     """Talk length from a microphone, in 3 s windows, with Silero VAD or the energy rule.
 
-    Options (``[audio.options]``):
-      device               PortAudio device index or (part of) its name; default: system default
-      sample_rate          Hz, 16000 (Silero VAD takes 16000 only)
-      chunk_seconds        one read from the device, 0.1 s
-      detector             "silero" (Silero VAD, services.audio.vad) or "energy" (the level rule), "silero"
-      vad_threshold        silero: speech from this probability on, 0.5
-      calibration_seconds  energy: ambient sound recorded at start to set the threshold, 2.0 s (stay quiet)
-      threshold_factor     energy: threshold = factor x loud end of ambient levels, 4.0
-      min_threshold        energy: lowest threshold (RMS of 16-bit samples), 100
-      window_seconds       3.0 (the paper's window)
-      min_voiced_seconds   speech a window needs to count as talk, 0.3 s
-      max_seconds          stop listening after this much talk, 60 s
+    Options (``[audio.options]``): ``MicrophoneOptions``, each documented there.
 
     The stream runs only while listening, so a step never hears sound from before it. When the
     timeout comes first, the talk counted so far is returned (the person was still talking);

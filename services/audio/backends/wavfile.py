@@ -47,14 +47,7 @@ class WavFileTalkSensor:
     the file there is silence, or the recording starts again after the calibration part when
     ``loop`` is true. For Silero VAD a file not at 16 kHz is resampled to it once, when it is read.
 
-    Options (``[audio.options]``):
-      path                 the WAV file (16-bit PCM; stereo is averaged to mono), required
-      calibration_seconds  2.0
-      detector, vad_threshold, threshold_factor, min_threshold, window_seconds, min_voiced_seconds,
-      max_seconds          as for the microphone (PyAudioTalkSensor); detector "silero" by default
-      loop                 start again after the end, false
-      realtime             take as long as the recording lasts, as a microphone does, false
-      chunk_seconds        0.1
+    Options (``[audio.options]``): ``WavOptions``, each documented there.
     """
 
     Options: ClassVar[type[msgspec.Struct]] = WavOptions

@@ -42,16 +42,7 @@ class ServoOptions(ArmOptions, frozen=True):
 class ServoArms:
     """Both arms, driven pose by pose; every angle is checked against the limits before any move.
 
-    Options (``[motion.options]``, ``ServoOptions``):
-      left_pin, right_pin   GPIO (BCM) pins of the servos' signal wires: 12 and 13 (hardware PWM)
-      lowest_angle          arm limit, degrees raised from hanging down: 0
-      highest_angle         arm limit: 165 (the toy's shoulder seam); a pose outside is refused
-      min_pulse_ms          pulse at 0 degrees of servo travel: 0.5 (SG-90)
-      max_pulse_ms          pulse at 180 degrees: 2.4 (SG-90)
-      frame_ms              PWM period: 20
-      left_reversed         the left servo is mounted mirrored (angle 0 is its longest pulse): true
-      right_reversed        false
-      beat_seconds          tempo of the motions, seconds a beat: 0.4
+    Options (``[motion.options]``): ``ServoOptions``, each documented there.
 
     ``pin_factory`` (not an option): a gpiozero pin factory object (tests); default: gpiozero's choice.
     A refused pose raises ``AngleRefused``; the arms stay where they were. On exit the arms go

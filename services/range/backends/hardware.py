@@ -67,13 +67,7 @@ class HCSR04Options(BackendOptions, frozen=True):
 class HCSR04Sensor:
     """Distance to the person in cm: the median of ``readings`` fresh echoes.
 
-    Options (``[range.options]``, ``HCSR04Options``):
-      echo_pin         GPIO (BCM) pin of ECHO, through a voltage divider to 3.3 V: 24
-      trigger_pin      GPIO (BCM) pin of TRIG: 23
-      readings         echoes whose median is the answer, 5
-      min_readings     fewest fresh echoes that still give an answer at the timeout, 1
-      max_distance_cm  farther is reported as this, 400 (the HC-SR04's range)
-      sample_wait      seconds between pings, 0.06 (gpiozero's; echoes of one ping must die out)
+    Options (``[range.options]``): ``HCSR04Options``, each documented there.
 
     ``pin_factory`` (not an option): a gpiozero pin factory object (tests); default: gpiozero's choice.
     ``distance_cm`` returns ``None`` when fewer than ``min_readings`` echoes came by the timeout:

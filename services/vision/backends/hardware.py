@@ -17,33 +17,22 @@ log = logging.getLogger(__name__)
 class CameraOptions(ModelOptions, frozen=True):
     """The camera's options: the model's and the camera's own."""
 
-    #: camera index (0 is /dev/video0), or a path/URL/pipeline OpenCV opens
+    #: camera index (0 is /dev/video0), or a path/URL/pipeline OpenCV opens ("/dev/video0", or an
+    #: image sequence "frames/%03d.png" for tests)
     device: int | str = 0
     #: frame size asked of the camera
     width: Annotated[int, msgspec.Meta(ge=32)] = 640
     height: Annotated[int, msgspec.Meta(ge=32)] = 480
     #: frames dropped before the one analysed, so it is taken now, not waiting in the driver's queue
     flush_frames: Annotated[int, msgspec.Meta(ge=0)] = 2
+    #: frames read per step, their emotion combined (3 for a camera)
     frames: Count = 3
 
 
 class CameraEmotionSensor(FrameEmotionSensor):
     """Facial emotion in a frame taken when asked, from ``cv2.VideoCapture``.
 
-    Options (``[vision.options]``, ``CameraOptions``):
-      device            camera index (0 is /dev/video0), or a path/URL/pipeline OpenCV opens
-                        (e.g. "/dev/video0", or an image sequence "frames/%03d.png" for tests)
-      width, height     frame size asked of the camera, 640 x 480
-      flush_frames      frames dropped before the one analysed, so it is taken now and not
-                        waiting in the driver's queue from before: 2
-      model             "auto" (DeepFace when its weights are present, else light), "deepface", "light"
-      detector          DeepFace's face detector, "opencv"
-      deepface_home     where DeepFace's .deepface/weights/ is; default $DEEPFACE_HOME or home
-      light_model_path  the light model's .tflite; default: fer's, shipped with manami
-      threads           threads of the light model, 1
-      face_detector     the light model's face finder: "yunet" (default) or "haar" (services/vision/faces.py)
-      frames            frames read per step, their emotion combined (mean probability; models.py): 3
-      frame_gap         seconds between them, 0.1
+    Options (``[vision.options]``): ``CameraOptions``, each documented there.
 
     Entering loads the model and analyses one frame from the camera, so the first step is warm.
     The Pi camera on Raspberry Pi OS (libcamera) appears as a V4L2 device once the

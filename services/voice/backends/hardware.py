@@ -38,11 +38,7 @@ class SpeakerOptions(BackendOptions, frozen=True):
 class PyAudioSpeaker:
     """Plays ``<voices_dir>/<action id>.wav`` for each action, blocking until it has been played.
 
-    Options (``[voice.options]``, ``SpeakerOptions``):
-      voices_dir     folder of the voice files, "voices" (``manami voices`` makes them)
-      device         PortAudio device index or (part of) its name; default: system default
-      missing        what a missing file does: "skip" (log and stay silent) or "error"
-      chunk_seconds  audio written per call, 0.1
+    Options (``[voice.options]``): ``SpeakerOptions``, each documented there.
     """
 
     Options: ClassVar[type[msgspec.Struct]] = SpeakerOptions
