@@ -13,7 +13,7 @@ import pytest
 
 from services.audio.talk import TalkOptions
 from services.common.backends import BackendError, load_backend
-from services.common.config import load_config
+from services.config import load_config
 from services.common.options import BackendOptions, OptionError, read_options
 from services.common.participant_feed import ParticipantFeed
 from services.common.service import make_backend
