@@ -76,6 +76,15 @@ def listened(table: tuple[ServiceSpec, ...] = services_table.SERVICES) -> dict[s
 
 #: every key a service subscribes to (after ``manami/<robot>/``): its message type and its listeners
 LISTENED: dict[str, tuple[type, tuple[str, ...]]] = listened()
+
+
+def answered(table: tuple[ServiceSpec, ...] = services_table.SERVICES) -> tuple[str, ...]:
+    """Every key a service of the scenario answers gets on (its status, the pose, a past response, the
+    learner's tables), after ``manami/<robot>/``, from the service table."""
+    running = [services_table.service(name, table) for name in ("learner", *SERVICES)]
+    return tuple(dict.fromkeys(flow.key for spec in running for flow in spec.answers if not flow.browser))
+
+
 #: the keys whose valid messages only the learner hears, and it must ignore for a past or far step
 LEARNER_KEYS = tuple(key for key, (_, listeners) in LISTENED.items() if listeners == ("learner",))
 
@@ -263,7 +272,7 @@ def bad_payloads(key: str, robot: str, rng: random.Random, count: int) -> list[b
 
 def hostile_selectors(robot: str, rng: random.Random, count: int) -> list[str]:
     """Gets on every queryable with parameters that are not what it expects."""
-    queryables = [keys.response(robot), keys.pose(robot)] + [keys.status(robot, s) for s in ("learner", *SERVICES)]
+    queryables = [f"{keys.prefix(robot)}/{key}" for key in answered()]
     junk = [
         "step=" + "9" * 5000,
         "step=-1",

@@ -54,3 +54,12 @@ def test_the_log_check_uses_the_configured_rewards() -> None:
     assert problems == []
     _check_log(records, heard, problems, LearnerParams())  # the default table gives +10 for S' = 3
     assert len(problems) == 3 and "do not follow from its readings" in problems[0]
+
+
+def test_the_hostile_gets_go_to_every_queryable_of_the_service_table() -> None:
+    from services.faults.hostile import answered
+
+    assert sorted(answered()) == sorted(
+        [f"{service}/status" for service in ("learner", "audio", "range", "vision", "motion", "voice", "participant")]
+        + ["motion/pose", "participant/response", "learner/tables"]
+    )
