@@ -57,6 +57,7 @@ nav:
       - protocol.tls: api/tls.md
       - protocol.errors: api/errors.md
       - protocol.steplog: api/steplog.md
+      - protocol.choreography: api/choreography.md
 # --strict turns each of these into an error: a page outside the nav, a link to a missing page or anchor
 validation:
   omitted_files: warn

@@ -154,3 +154,8 @@ def load_catalogue(path: str | os.PathLike[str] | None = None) -> Catalogue:
     except OSError as exc:
         raise CatalogueError(f"{file}: cannot read the catalogue: {exc.strerror}") from None
     return parse_catalogue(text, source=str(file))
+
+
+def voice_file(voices_dir: str | os.PathLike[str], action: Action) -> Path:
+    """Where the voice says ``action``: ``<voices>/<action id>.wav`` (the voice service and the avatar page alike)."""
+    return Path(voices_dir) / f"{action.id}.wav"

@@ -11,7 +11,7 @@ from protocol.catalogue import Action, Motion
 from protocol.messages import ArmsPose, ControlCommand
 from services.common.actuator_service import ActuatorCore
 from services.common.sensors import Arms
-from services.motion.choreography import REST_ANGLE
+from protocol.choreography import REST_ANGLE
 
 #: degrees from the rest angle within which an arm counts as at rest (servo read-back rounding)
 REST_TOLERANCE = 0.5

@@ -13,11 +13,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.catalogue import Action, Catalogue
-
-
-def voice_file(voices_dir: str | os.PathLike[str], action: Action) -> Path:
-    return Path(voices_dir) / f"{action.id}.wav"
+from protocol.catalogue import Catalogue, voice_file
 
 
 @dataclass(frozen=True)

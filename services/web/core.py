@@ -56,8 +56,8 @@ from protocol.messages import (
     StepRecord,
 )
 from services.common.personal_data import marker_warning
-from services.motion.choreography import REST_ANGLE, choreography
-from services.voice.voices import voice_file
+from protocol.catalogue import voice_file
+from protocol.choreography import REST_ANGLE, choreography
 
 FRAME_HEADER = struct.Struct("<d")
 JPEG_START = b"\xff\xd8"

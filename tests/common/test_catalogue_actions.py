@@ -23,7 +23,7 @@ from protocol.catalogue import Action, Motion, load_catalogue
 from protocol.codec import BadPayload, decode_checked, decode_json
 from protocol.messages import ActionCommand, ActuatorDone, AvatarCue, ServiceStatus
 from services.motion.backends.simulated import SimulatedArms, SimulatedArmsOptions
-from services.motion.choreography import choreography
+from protocol.choreography import choreography
 from services.motion.core import MotionCore
 from services.testing import TestRobot, wait_until
 from services.up.processes import free_port

@@ -15,7 +15,8 @@ from protocol.bus import BusSettings
 from protocol.catalogue import Motion
 from protocol.messages import AvatarCue
 from services.common.options import at_least
-from services.motion.choreography import REST_ANGLE, ArmOptions, Pose, check_pose, choreography
+from protocol.choreography import REST_ANGLE, Pose, choreography
+from services.motion.choreography import ArmOptions, check_pose
 from services.common.page_feed import PageBackend
 
 #: seconds past a motion's own length that the page gets to report it done

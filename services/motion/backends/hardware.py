@@ -12,7 +12,8 @@ import msgspec
 
 from protocol.catalogue import Motion
 from services.common.options import OptionError, Pin, Positive, at_least
-from services.motion.choreography import REST_ANGLE, AngleRefused, ArmOptions, Pose, check_pose, choreography
+from protocol.choreography import REST_ANGLE, Pose, choreography
+from services.motion.choreography import AngleRefused, ArmOptions, check_pose
 
 log = logging.getLogger(__name__)
 

@@ -11,7 +11,7 @@ import msgspec
 
 from protocol.catalogue import Motion
 from services.common.options import BackendOptions, NotNegative
-from services.motion.choreography import REST_ANGLE, choreography
+from protocol.choreography import REST_ANGLE, choreography
 
 log = logging.getLogger(__name__)
 

@@ -16,7 +16,7 @@ from protocol.bus import BusSettings
 from protocol.catalogue import Action
 from protocol.messages import AvatarCue
 from services.common.options import BackendOptions, Positive
-from services.voice.voices import voice_file
+from protocol.catalogue import voice_file
 from services.common.page_feed import PageBackend
 
 

@@ -13,7 +13,7 @@ import msgspec
 from protocol.catalogue import Action
 from services.common.audio_devices import find_device, open_pyaudio
 from services.common.options import BackendOptions, OptionError, Positive, device_choice, one_of
-from services.voice.voices import voice_file
+from protocol.catalogue import voice_file
 
 log = logging.getLogger(__name__)
 
