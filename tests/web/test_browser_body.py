@@ -27,6 +27,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.timeout(300)]
 #: a 60-degree camera's 554 px focal length
 KNOWN_DISTANCE_CM = 554.3 * 13.0 / 83
 WINDOW = 3.0
+#: long deadlines, for a test that waits for none to pass and wants every step whole on a loaded machine
+LONG_DEADLINES = {
+    "learner.deadlines.actuators": "30.0",
+    "learner.deadlines.distance": "10.0",
+    "learner.deadlines.emotion": "15.0",
+}
 SCREENSHOTS = ROOT / "docs" / "web"
 
 
@@ -41,7 +47,9 @@ def save_screenshot(page, name: str, tmp_path: Path) -> None:
 
 
 def test_three_steps_learned_from_the_browsers_camera_and_microphone(body_factory, browser, media, tmp_path) -> None:
-    body = body_factory("--steps", "3")
+    # nothing here waits for a deadline to pass: long ones, so a loaded machine's slow page still makes
+    # whole steps (with the short ones, a voice line at load 23 once missed its 6 s)
+    body = body_factory("--steps", "3", **LONG_DEADLINES)
     body.wait_line("waiting for a browser")
     assert body.steps() == []  # no page, no session
     assert re.fullmatch(r"http://127\.0\.0\.1:\d+/console\?token=[0-9a-f]{32}", body.console)
