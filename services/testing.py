@@ -17,6 +17,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -361,6 +362,15 @@ class TestRobot:
         return log_tails(
             [*sorted(self.logs.glob("*.log")), *sorted((self.data / "logs").glob("*.log"))], self.folder, lines
         )
+
+
+def paused_before(heard: str) -> int:
+    """The step a pause heard in the learner's line ``heard`` ("control: pause ... during step N", or
+    "before step N" between steps) holds back: the step under way completes, none begins after it."""
+    match = re.search(r"(during|before) step (\d+)", heard)
+    if match is None:
+        raise AssertionError(f"no step named in {heard!r}")
+    return int(match[2]) + (match[1] == "during")
 
 
 def log_tails(paths: list[Path], folder: Path, lines: int = 40) -> str:

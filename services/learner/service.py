@@ -195,11 +195,13 @@ def main(
             with cycle_lock:
                 if stop.is_set() and cycle.phase in (Phase.ACTING, Phase.SENSING):
                     return True  # stopped mid-step: the loop drops the step (a service ending is no answer)
+                # between steps (the step interval, a wait for someone) no step is under way yet
+                under_way = cycle.phase in (Phase.ACTING, Phase.SENSING, Phase.DONE)
                 publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
                 say(
                     f"control: {event.command}{' ' + repr(event.note) if event.note else ''}"
-                    f" from {event.source or 'an operator'} during step {learner.step + 1}"
+                    f" from {event.source or 'an operator'} {'during' if under_way else 'before'} step {learner.step + 1}"
                 )
                 warning = marker_warning(event.note) if event.command == "marker" else None
                 if warning is not None:

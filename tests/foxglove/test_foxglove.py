@@ -29,7 +29,7 @@ from services.foxglove.bridge import (
     control_of_call,
     step_log_lines,
 )
-from services.testing import TestRobot, step_record, wait_until
+from services.testing import TestRobot, paused_before, step_record, wait_until
 
 SUBPROTOCOL = "foxglove.sdk.v1"
 
@@ -296,13 +296,13 @@ def test_the_pause_service_pauses_the_robot(robot: TestRobot) -> None:
     reply = msgspec.json.decode(asyncio.run(call()), type=ControlCommand)
     assert reply.command == "pause" and reply.robot == robot.id and reply.source == "foxglove" and reply.step == 2
     heard = wait_until(
-        lambda: re.search(r"control: pause from foxglove during step (\d+)", learner.log_text()),
+        lambda: re.search(r"control: pause from foxglove (during|before) step \d+", learner.log_text()),
         10,
         "the learner to hear the pause",
     )
-    during = int(heard.group(1))
     paused = wait_until(lambda: re.search(r"paused before step (\d+)", learner.log_text()), 10, "the pause")
-    assert int(paused.group(1)) == during + 1  # the step under way completed; none began after it
+    assert int(paused.group(1)) == paused_before(heard[0])  # the step under way completed; none began after it
+    during = int(paused.group(1)) - 1  # the last step logged
     assert [r.step for r in robot.steps()] == list(range(1, during + 1))
     assert learner.running() and bridge.stop() == 0
 

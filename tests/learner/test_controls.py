@@ -9,7 +9,7 @@ import pytest
 
 from protocol.messages import StepRecord
 from services.learner.persistence import load_learner
-from services.testing import TestRobot, wait_until
+from services.testing import TestRobot, paused_before, wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -32,14 +32,14 @@ def test_pause_resume_marker_and_stop_from_inject(robot: TestRobot) -> None:
 
     robot.inject(control_script("pause"))
     heard = wait_until(
-        lambda: re.search(r"control: pause from inject during step (\d+)", learner.log_text()),
+        lambda: re.search(r"control: pause from inject (during|before) step \d+", learner.log_text()),
         10,
         "the learner to hear the pause",
     )
-    during = int(heard.group(1))
     paused = wait_until(lambda: re.search(r"paused before step (\d+)", learner.log_text()), 10, "the pause")
     # the step under way when the pause came completes; none begins after it
-    assert int(paused.group(1)) == during + 1
+    assert int(paused.group(1)) == paused_before(heard[0])
+    during = int(paused.group(1)) - 1  # the last step logged
     robot.inject(control_script("marker", "she looked away"))
     wait_until(lambda: "control: marker 'she looked away'" in learner.log_text(), 10, "the marker to be heard")
     robot.inject(control_script("marker", "child's name: Aiko T., age 4"))

@@ -17,7 +17,7 @@ from protocol.messages import Emotion
 from services.audio.talk import TalkRule, talk_from_labels
 from services.learner.persistence import load_learner
 from services.range.backends.browser import RANGE_ERROR
-from services.testing import ROOT, wait_until
+from services.testing import ROOT, paused_before, wait_until
 
 #: real-time sessions in chromium that wait out the learner's deadlines: 40-120 s each on 2 loaded cores
 pytestmark = [pytest.mark.slow, pytest.mark.browser, pytest.mark.timeout(300)]
@@ -113,9 +113,10 @@ def test_console_controls_pause_resume_marker_stop_and_its_token(body_factory, b
     body.wait_steps(1)
 
     console.click("#pause")
-    heard = int(re.search(r"during step (\d+)", body.wait_line("control: pause from console")).group(1))
+    heard_line = body.wait_line("control: pause from console")
     paused = int(re.search(r"paused before step (\d+)", body.wait_line("paused before step")).group(1))
-    assert paused == heard + 1  # the step under way completed; no new one began
+    assert paused == paused_before(heard_line)  # the step under way completed; no new one began
+    heard = paused - 1  # the steps logged when it paused
     console.fill("#note", "the participant sneezed")
     console.click("#marker")
     body.wait_line("control: marker 'the participant sneezed'")
