@@ -29,7 +29,7 @@ import zenoh
 
 from services.certs.acl import access_control
 from services.certs.command import make_certificates
-from services.certs.identities import LEARNER_COMMON_NAME
+from services.common.identities import LEARNER_COMMON_NAME
 from protocol.tls import TlsFiles, insert_entries, tls_config, tls_endpoint
 from services.common.security import ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
 from bench.common import machine_line, percentile

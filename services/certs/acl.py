@@ -22,7 +22,7 @@ from typing import Any
 from protocol import keys
 from protocol.messages import is_robot_id
 from protocol.services import ACL_MESSAGES, ANY_STATUS, BUS, SERVICES, EVERYTHING, Part, ServiceSpec
-from services.certs.identities import ROUTER_COMMON_NAME, service_common_name
+from services.common.identities import ROUTER_COMMON_NAME, service_common_name
 
 #: the parts of a row that send something of the process's own (a wildcard there is a tool's "any key")
 _SENDING: frozenset[Part] = frozenset({"publishes", "tokens", "answers", "asks"})

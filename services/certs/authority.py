@@ -1,8 +1,9 @@
 """A small private certificate authority for a robot's services (or a fleet's) and its PCs (learners).
 
 Zenoh's TLS (rustls) authenticates both ends of every link against this CA, and its access control
-(ACL) tells them apart by the certificate's common name (CN), so the CNs (``services.certs.identities``)
-are the identities the router's ACL (``services.certs.acl``) grants rights to.
+(ACL) tells them apart by the certificate's common name (CN), so the CNs (``services.common.identities``)
+are the identities the router's ACL (``services.certs.acl``) grants rights to; ``services.common.certificates``
+reads a certificate's CN and role back.
 
 Everything here is pure (no files): it returns PEM bytes. ``services.certs.command`` writes them.
 """
@@ -18,7 +19,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from services.certs.identities import CA_COMMON_NAME, DEFAULT_DAYS, LEGACY_ROLES, ROLES
+from services.common.identities import CA_COMMON_NAME, DEFAULT_DAYS, ROLES
 
 
 @dataclass(frozen=True)
@@ -184,21 +185,3 @@ class Authority:
             .sign(self.key, hashes.SHA256())
         )
         return Issued(certificate.public_bytes(serialization.Encoding.PEM), _key_pem(key))
-
-
-def role_of(certificate_pem: bytes) -> str | None:
-    """The role (``ROLES``) a certificate was issued for: its OU, or the legacy CN's; ``None``: unknown."""
-    certificate = x509.load_pem_x509_certificate(certificate_pem)
-    units = certificate.subject.get_attributes_for_oid(NameOID.ORGANIZATIONAL_UNIT_NAME)
-    if units:
-        return str(units[0].value)
-    return LEGACY_ROLES.get(common_name_of(certificate_pem))
-
-
-def common_name_of(certificate_pem: bytes) -> str:
-    """The CN of a PEM certificate (what the router's ACL matches)."""
-    certificate = x509.load_pem_x509_certificate(certificate_pem)
-    names = certificate.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
-    if not names:
-        raise ValueError("the certificate has no common name")
-    return str(names[0].value)

@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 from services.config import Config
 from services.certs.acl import ROBOT_IDENTITIES, check_names, router_config_text
 from services.common.private_files import private_folder, write_private
-from services.certs.identities import (
+from services.common.identities import (
     DEFAULT_DAYS,
     LEARNER_COMMON_NAME,
     LEARNER_ROLE,

@@ -21,6 +21,7 @@ import zenoh
 
 from deploy import packaged
 from protocol.tls import CERT_FILE, SecurityConfigError, TlsSettings
+from services.common.identities import ROBOT_COMMON_NAME, service_common_name
 
 DEPLOY_ZENOH = packaged("zenoh")
 ROUTER_TLS_CONFIG = DEPLOY_ZENOH / "router-tls.json5"
@@ -68,10 +69,8 @@ def check_identity(service: str, robot: str, tls: TlsSettings) -> None:
     files = tls.files()
     if files is None:
         return
-    from services.certs.identities import ROBOT_COMMON_NAME, service_common_name
-
     try:
-        from services.certs.authority import common_name_of, role_of
+        from services.common.certificates import common_name_of, role_of
     except ImportError:  # without the security extra the ACL alone decides
         return
     try:

@@ -53,7 +53,7 @@ from protocol.messages import (
     TalkReading,
 )
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE, TlsFiles, tls_config
-from services.certs.identities import LEARNER_COMMON_NAME, LEARNER_ROLE, LOOPBACK_NAMES
+from services.common.identities import LEARNER_COMMON_NAME, LEARNER_ROLE, LOOPBACK_NAMES
 from services.faults.report import FaultReport
 from services.faults.session import PROBLEM
 from services.testing import ROOT, TwoHosts, wait_until

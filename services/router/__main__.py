@@ -18,7 +18,7 @@ import msgspec
 from protocol.bus import BusSettings, open_session
 from protocol.tls import require_tls_endpoints
 from services.router.settings import RouterConfig
-from services.certs.identities import LEARNER_COMMON_NAME
+from services.common.identities import LEARNER_COMMON_NAME
 from services.common.security import access_control_config, check_identity
 from services.common.service import end_process, wait_for_stop
 

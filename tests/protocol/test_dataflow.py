@@ -27,7 +27,7 @@ from protocol.messages import (
 )
 from protocol.services import BUS, SERVICES, Flow, ServiceSpec, launch_order, listeners, matches, publishers
 from services.certs.acl import LEARNER_HOST_ROWS, ROBOT_IDENTITIES, access_control
-from services.certs.identities import service_common_name
+from services.common.identities import service_common_name
 from services.faults.hostile import LISTENED
 from services.learner.service import subscriptions
 from services.testing import ROOT, TestRobot, wait_until

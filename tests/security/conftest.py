@@ -15,7 +15,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
 from protocol.tls import CA_FILE, CERT_FILE, KEY_FILE
 from services.certs.authority import Authority
-from services.certs.identities import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROUTER_COMMON_NAME, ROUTER_ROLE
+from services.common.identities import LEARNER_COMMON_NAME, LOOPBACK_NAMES, ROUTER_COMMON_NAME, ROUTER_ROLE
 from services.cli import main as manami
 
 

@@ -13,7 +13,7 @@ import pytest
 from protocol.bus import BusSettings, resolved_mode, zenoh_config
 from protocol.tls import SecurityConfigError, TlsSettings
 from services.certs.authority import Authority
-from services.certs.identities import ROBOT_COMMON_NAME
+from services.common.identities import ROBOT_COMMON_NAME
 from services.common.security import check_identity, own_identity
 from services.up.command import require_loopback
 from services.config import load_config

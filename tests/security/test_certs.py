@@ -16,9 +16,10 @@ from cryptography import x509
 from cryptography.hazmat.primitives import serialization
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
-from services.certs.authority import Authority, common_name_of
+from services.certs.authority import Authority
+from services.common.certificates import common_name_of
 from services.certs.acl import ROBOT_IDENTITIES, access_control
-from services.certs.identities import LEARNER_COMMON_NAME, ROUTER_COMMON_NAME
+from services.common.identities import LEARNER_COMMON_NAME, ROUTER_COMMON_NAME
 from protocol.tls import SecurityConfigError, TlsFiles, TlsSettings, insert_entries, tls_config, tls_endpoint
 from services.common.security import (
     PC_TLS_CONFIG,

@@ -26,8 +26,8 @@ from protocol.bus import BusSettings, open_session, wait_matched
 from protocol.codec import encode
 from protocol.messages import ControlCommand
 from protocol.tls import SecurityConfigError, TlsSettings
-from services.certs.authority import role_of
-from services.certs.identities import LEARNER_ROLE, ROBOT_ROLE, ROUTER_COMMON_NAME, ROUTER_ROLE
+from services.common.certificates import role_of
+from services.common.identities import LEARNER_ROLE, ROBOT_ROLE, ROUTER_COMMON_NAME, ROUTER_ROLE
 from services.certs.acl import ROBOT_IDENTITIES, access_control
 from services.common.security import access_control_config, check_identity
 from services.testing import ROOT

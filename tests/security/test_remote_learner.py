@@ -29,7 +29,7 @@ import zenoh
 
 from protocol.tls import CA_FILE, TlsFiles, insert_entries, tls_config, tls_endpoint
 from services.certs.acl import access_control
-from services.certs.identities import LEARNER_COMMON_NAME
+from services.common.identities import LEARNER_COMMON_NAME
 from services.common.security import PC_TLS_CONFIG, ROBOT_TLS_CONFIG, ROUTER_TLS_CONFIG, load_config
 from tests.security.conftest import ROBOT
 

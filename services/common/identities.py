@@ -1,5 +1,6 @@
-"""The names of the identities a manami CA issues (pure: no cryptography, so ``manami certs --help``
-works in an install without the ``security`` extra)."""
+"""The names of the identities a manami CA issues (``services.certs``), which the router's ACL grants
+rights to and each service checks its own against (``services.common.security``). Pure: no
+cryptography, so ``manami certs --help`` works in an install without the ``security`` extra."""
 
 from __future__ import annotations
 
