@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+import importlib.util
 import os
 import re
 import tomllib
@@ -18,10 +19,11 @@ try:
 except ImportError:  # another Python
     from hashlib import sha256 as sha256
 
-from deploy import packaged
 from protocol.errors import Permanent
 
 CATALOGUE_ENV = "MANAMI_CATALOGUE"
+#: the package whose data the default catalogue is (deploy/catalogue.toml, pyproject.toml's package-data)
+DATA_PACKAGE = "deploy"
 _ID_PATTERN = r"^[a-z0-9_]{1,64}(?!\n)$"  # (?!\n): Python's $ alone matches before a final newline
 
 
@@ -99,7 +101,13 @@ def default_catalogue_path() -> Path:
     env = os.environ.get(CATALOGUE_ENV)
     if env:
         return Path(env)
-    return packaged("catalogue.toml")
+    # deploy (manami's data package, installed beside protocol) is found, not imported: the contract
+    # runs none of its code (lint-imports forbids protocol -> deploy)
+    spec = importlib.util.find_spec(DATA_PACKAGE)
+    folders = spec.submodule_search_locations if spec is not None else None
+    if not folders:
+        raise CatalogueError(f"manami's data package {DATA_PACKAGE!r} is not installed: no default catalogue")
+    return Path(next(iter(folders))) / "catalogue.toml"
 
 
 def _entry_name(raw: object, where: str) -> str:

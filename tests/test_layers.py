@@ -29,7 +29,7 @@ def lint(tree: Path) -> subprocess.CompletedProcess[str]:
 
 @pytest.mark.process
 def test_the_tree_keeps_its_contracts_and_a_service_importing_another_breaks_one(tmp_path: Path) -> None:
-    for part in ("protocol", "services"):
+    for part in ("protocol", "services", "deploy"):
         shutil.copytree(ROOT / part, tmp_path / part, ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(ROOT / "pyproject.toml", tmp_path)
     kept = lint(tmp_path)
@@ -37,7 +37,11 @@ def test_the_tree_keeps_its_contracts_and_a_service_importing_another_breaks_one
     assert "Contracts: 4 kept, 0 broken." in kept.stdout
     voice = tmp_path / "services" / "voice" / "core.py"
     voice.write_text(voice.read_text() + "\nfrom services.learner import scoring  # noqa: E402\n")
+    catalogue = tmp_path / "protocol" / "catalogue.py"
+    catalogue.write_text(catalogue.read_text() + "\nfrom deploy import packaged  # noqa: E402\n")
     broken = lint(tmp_path)
     assert broken.returncode == 1
     assert "each service meets the others only on the bus BROKEN" in broken.stdout
     assert "services.voice.core -> services.learner.scoring" in broken.stdout
+    assert "protocol/ imports no service and no deploy data BROKEN" in broken.stdout
+    assert "protocol.catalogue -> deploy" in broken.stdout

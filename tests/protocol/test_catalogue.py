@@ -19,6 +19,13 @@ def test_default_catalogue_is_the_papers():
     assert all(a.words.strip() for a in catalogue.actions)
 
 
+def test_default_catalogue_is_deploys_packaged_file(monkeypatch):
+    from deploy import packaged
+
+    monkeypatch.delenv("MANAMI_CATALOGUE", raising=False)
+    assert default_catalogue_path() == packaged("catalogue.toml")
+
+
 def test_environment_variable_chooses_the_file(tmp_path, monkeypatch):
     other = tmp_path / "mine.toml"
     other.write_text(default_catalogue_path().read_text())
