@@ -20,7 +20,9 @@ the clear, until it is done (a failed one until ``--redo`` sets it aside): the l
 the clear (order, seeds, consent, times: what the robot needs to run and enforce consent).
 
 Readers find the key store once per process: ``use_keys(path)`` (a command's ``--keys``), else
-the environment's ``MANAMI_STUDY_KEYS``.
+the environment's ``MANAMI_STUDY_KEYS``. ``read_bytes`` decodes the store and study.json once, and
+again only when their files change (their ``stat``), checking the store's mode at every file; a
+store this process saves (``KeyStore.destroy``: ``manami erase``) is forgotten before it is written.
 """
 
 from __future__ import annotations
@@ -134,6 +136,12 @@ class KeyStore:
 
     @classmethod
     def load(cls, path: Path, design: StudyDesign) -> KeyStore:
+        cls.checked_stat(path)
+        return cls.read(path, design)
+
+    @staticmethod
+    def checked_stat(path: Path) -> os.stat_result:
+        """The store file's stat; EncryptionError when it is missing or others can read it."""
         try:
             info = path.stat()
         except FileNotFoundError:
@@ -142,6 +150,11 @@ class KeyStore:
             raise EncryptionError(
                 f"key store {path} can be read by others (mode {stat.S_IMODE(info.st_mode):04o}); chmod 600 it"
             )
+        return info
+
+    @classmethod
+    def read(cls, path: Path, design: StudyDesign) -> KeyStore:
+        """The store at ``path`` (its mode checked by the caller), checked to be ``design``'s."""
         try:
             content = msgspec.json.decode(path.read_bytes(), type=StoreFile)
         except msgspec.DecodeError as exc:
@@ -154,6 +167,8 @@ class KeyStore:
 
     def save(self) -> None:
         data = msgspec.json.format(msgspec.json.encode(self.content), indent=2) + b"\n"
+        # before the write: a key destroyed here is never read from the cache again, even if the write fails
+        _forget(self.path)
         write_private(self.path, data, durable=True)
 
     def new_key(self, participant: str) -> str:
@@ -278,13 +293,57 @@ def study_of(path: Path) -> Path:
     raise EncryptionError(f"{path}: sealed, and in no study folder (no {DESIGN_FILE} above it)")
 
 
+# --- reading: the design and the key store read once, while their files stay as they were ----------
+
+#: what a file's stat says of its content: a rewrite in place changes its ctime (which no one can set
+#: back), a replacement (write_private) its inode, so an equal identity means the same bytes
+_Identity = tuple[int, int, int, int, int]
+_designs: dict[Path, tuple[_Identity, StudyDesign | None]] = {}
+_stores: dict[Path, tuple[_Identity, KeyStore]] = {}
+
+
+def _identity(info: os.stat_result) -> _Identity:
+    return (info.st_dev, info.st_ino, info.st_size, info.st_mtime_ns, info.st_ctime_ns)
+
+
+def _forget(store: Path) -> None:
+    _stores.pop(store, None)
+
+
+def _reading_keys(study: Path) -> KeyStore:
+    """``study_keys(study)`` for reading, its files decoded again only when they changed; the store's
+    mode is checked at every call, as ``study_keys`` does."""
+    file = study / DESIGN_FILE
+    try:
+        design_identity = _identity(file.stat())
+    except FileNotFoundError:
+        design_identity = None
+    cached_design = _designs.get(file)
+    if design_identity is not None and cached_design is not None and cached_design[0] == design_identity:
+        design = cached_design[1]
+    else:
+        design = load_design(study)
+        if design_identity is not None:
+            _designs[file] = (design_identity, design)
+    if design is None or not design.encrypted:
+        raise EncryptionError(f"{study} is not an encrypted study (no {DESIGN_FILE} saying so)")
+    path = keys_path(_chosen, study)
+    identity = _identity(KeyStore.checked_stat(path))
+    cached = _stores.get(path)
+    if cached is not None and cached[0] == identity and cached[1].content.study_id == design.study_id:
+        return cached[1]
+    store = KeyStore.read(path, design)
+    _stores[path] = (identity, store)
+    return store
+
+
 def read_bytes(path: str | os.PathLike[str]) -> bytes:
     """A study file's content: as it is, or unsealed with its participant's key from the study's key store."""
     file = Path(path)
     data = file.read_bytes()
     if not is_sealed(data):
         return data
-    return unseal(study_keys(study_of(file)).private_key(sealed_for(data, file)), data, file)
+    return unseal(_reading_keys(study_of(file)).private_key(sealed_for(data, file)), data, file)
 
 
 def seal_file(path: Path, public_key: str, participant: str) -> bool:

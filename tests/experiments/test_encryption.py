@@ -12,9 +12,11 @@ import stat
 import zipfile
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from services.cli import main
+from services.common.private_files import write_private
 from services.experiments import encryption
 from services.experiments.encryption import (
     KEYS_ENV,
@@ -107,6 +109,54 @@ def test_the_key_store_is_0600_and_refused_when_others_can_read_it(tmp_path) -> 
     (tmp_path / "keys.json").chmod(0o644)
     with pytest.raises(EncryptionError, match=r"can be read by others \(mode 0644\); chmod 600 it$"):
         KeyStore.load(tmp_path / "keys.json", design)
+
+
+def test_reading_decodes_the_design_and_the_store_once_and_never_uses_a_destroyed_key(tmp_path, monkeypatch) -> None:
+    study, keys = tmp_path / "study", tmp_path / "keys.json"
+    with umask(0o022):
+        encryption.init_study(study, encrypt=True, keys=keys)
+        use_keys(keys)
+        store = encryption.study_keys(study)
+        for participant in ("P01", "P02"):
+            public = store.new_key(participant)
+            (study / participant).mkdir()
+            (study / participant / "steps.jsonl").write_bytes(participant.encode())
+            encryption.seal_file(study / participant / "steps.jsonl", public, participant)
+    loads = {"design": 0, "store": 0}
+    load_design, read_store = encryption.load_design, KeyStore.read.__func__
+
+    def counted_design(folder):
+        loads["design"] += 1
+        return load_design(folder)
+
+    def counted_store(cls, path, design):
+        loads["store"] += 1
+        return read_store(cls, path, design)
+
+    monkeypatch.setattr(encryption, "load_design", counted_design)
+    monkeypatch.setattr(KeyStore, "read", classmethod(counted_store))
+    p01, p02 = study / "P01" / "steps.jsonl", study / "P02" / "steps.jsonl"
+    assert [read_bytes(file) for file in (p01, p02, p01, p02)] == [b"P01", b"P02", b"P01", b"P02"]
+    assert loads == {"design": 1, "store": 1}
+    # the store's mode is checked at every read, cached or not; a chmod is a change (its ctime): read again
+    keys.chmod(0o640)
+    with pytest.raises(EncryptionError, match=r"can be read by others \(mode 0640\); chmod 600 it$"):
+        read_bytes(p01)
+    keys.chmod(0o600)
+    assert read_bytes(p01) == b"P01" and loads == {"design": 1, "store": 2}
+    # erased here (a store of its own, as manami erase has): the cached store does not open their file
+    assert encryption.study_keys(study).destroy("P02")
+    with pytest.raises(EncryptionError, match=r"has no key for P02 \(erased, or another store\)$"):
+        read_bytes(p02)
+    assert loads == {"design": 2, "store": 4}  # study_keys' own reads, then this one's store
+    # erased by another process (the store replaced on disk, nothing said to this one): the same
+    assert read_bytes(p01) == b"P01"
+    content = msgspec.json.decode(keys.read_bytes())
+    del content["keys"]["P01"]
+    write_private(keys, msgspec.json.encode(content))
+    with pytest.raises(EncryptionError, match=r"has no key for P01 \(erased, or another store\)$"):
+        read_bytes(p01)
+    assert loads == {"design": 2, "store": 5}
 
 
 def test_init_refuses_a_store_inside_the_study_or_a_folder_with_participants(tmp_path, capsys) -> None:
