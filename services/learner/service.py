@@ -195,8 +195,9 @@ def main(
             with cycle_lock:
                 if stop.is_set() and cycle.phase in (Phase.ACTING, Phase.SENSING):
                     return True  # stopped mid-step: the loop drops the step (a service ending is no answer)
-                # between steps (the step interval, a wait for someone) no step is under way yet
-                under_way = cycle.phase in (Phase.ACTING, Phase.SENSING, Phase.DONE)
+                # between steps (DONE: the last one settled and learned, paused, the robot away) no step
+                # is under way: step learner.step + 1 has not begun
+                under_way = cycle.phase in (Phase.ACTING, Phase.SENSING)
                 publish(cycle.handle(event, time.monotonic()))
             if isinstance(event, ControlCommand):
                 say(

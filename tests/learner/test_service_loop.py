@@ -11,7 +11,15 @@ from typing import Any
 import pytest
 
 from protocol import keys
-from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
+from protocol.messages import (
+    ActuatorDone,
+    ControlCommand,
+    DistanceReading,
+    Emotion,
+    EmotionReading,
+    StepRecord,
+    TalkReading,
+)
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
 from services.config import load_config
@@ -207,3 +215,56 @@ def test_nobody_there_pauses_the_learner_until_a_probe_sees_someone_and_that_ste
         finish(learner)
     assert [(r.step, r.reward) for r in read_steps(tmp_path / "steps-frac.jsonl")] == [(1, -10.0), (2, 10.0)]
     assert load_learner(tmp_path / "learner-frac.json").step == 2
+
+
+def test_a_control_says_during_the_step_under_way_and_before_the_next_one_between_steps(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A pause while step 2 is under way (its action out, its readings not in) is heard "during step 2",
+    and step 2 completes; between steps (paused after step 2; the robot away before step 4) no step is
+    under way, and what is heard then is "before" the step it holds back (``services.testing.paused_before``)."""
+    caplog.set_level(logging.INFO, logger="services.learner.service")
+    learner = run(tmp_path, ROBOT, steps=0)
+    node = learner.node
+
+    def control(command: str, note: str = "") -> None:
+        node.deliver(keys.control(R), ControlCommand(robot=R, command=command, source="test", note=note))
+
+    def logged(line: str) -> None:
+        wait_until(lambda: line in caplog.messages, 10, repr(line))
+
+    try:
+        learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
+        node.wait_published(keys.action(R), count=2)
+        control("pause")
+        logged("control: pause from test during step 2")
+        learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)
+        logged("paused before step 3; waiting for resume (or stop)")
+        control("marker", "she looked away")
+        logged("control: marker 'she looked away' from test before step 3")
+        control("resume")
+        logged("control: resume from test before step 3")
+        logged("resumed; going on with step 3")
+        third = learner.answer_step(3, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)
+        assert [m.note for m in third.markers] == ["she looked away"]
+        # step 4 began as step 3 settled (on this thread): the sensors gone, it is dropped, to be taken again
+        assert node.published(keys.action(R))[-1].step == 4
+        for sensor in ("audio", "range", "vision"):
+            node.set_alive(sensor, False)
+        logged("the robot went away during step 4; it will be taken again")
+        logged("waiting before step 4: no sensor is alive (audio, range, vision)")
+        control("pause")
+        logged("control: pause from test before step 4")
+        logged("paused before step 4; waiting for resume (or stop)")
+        assert len(node.published(keys.action(R))) == 4  # nothing presented since
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2, 3]
+    controls = [line for line in caplog.messages if line.startswith("control: ")]
+    assert controls == [
+        "control: pause from test during step 2",
+        "control: marker 'she looked away' from test before step 3",
+        "control: resume from test before step 3",
+        "control: pause from test before step 4",
+    ]
