@@ -89,3 +89,42 @@ def test_every_help_lists_the_registered_algorithms(command, flag):
     text = "".join(out.split())  # argparse wraps lines, also at hyphens
     for name, entry in REGISTRY.items():
         assert "".join(f"{name}: {entry.description}".split()) in text, name
+
+
+#: a SIGTERM handled inside a weakref callback, where Python swallows what a callback raises (as
+#: importlib's module-lock callbacks do while a service is still importing): first with a handler that
+#: raises SystemExit (swallowed: the process goes on), then with `manami run`'s start-up handler
+STOPPED_WHILE_IMPORTING = """
+import os, signal, weakref
+from services.cli import _exit_while_starting
+
+def stopped_inside_a_callback(handler):
+    signal.signal(signal.SIGTERM, handler)
+    class Lock: pass
+    lock = Lock()
+    def callback(_):
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100_000): pass  # the handler runs here, inside the callback
+    ref = weakref.ref(lock, callback)
+    del lock
+
+def raise_system_exit(signum, frame):
+    raise SystemExit(0)
+
+stopped_inside_a_callback(raise_system_exit)
+print("SystemExit was swallowed", flush=True)
+print("starting", end="")  # not flushed: the handler flushes it
+stopped_inside_a_callback(_exit_while_starting)
+print(": went on after its stop")
+"""
+
+
+@pytest.mark.process
+def test_a_service_stopped_while_importing_ends_with_0_even_where_an_exception_would_be_swallowed():
+    """services/cli.py ends a `manami run` process stopped before its own handler with os._exit(0)
+    (commit c3d4736): a SystemExit raised inside importlib's weakref callback was ignored, and the
+    service started after its stop."""
+    out = subprocess.run([sys.executable, "-c", STOPPED_WHILE_IMPORTING], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "SystemExit was swallowed\nstarting"
+    assert out.stderr.count("Exception ignored") == 1  # the first handler's only
