@@ -78,7 +78,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
             try:
                 importlib.import_module(module).add_arguments(command)
             except ModuleNotFoundError as exc:  # its extra is missing: its help says so, running it too
-                line = missing_extra(exc, f"manami {name}")
+                line = missing_extra(exc, f"manami {name}", module)
                 if line is None:
                     raise
                 command.description = f"{help_text}. {line}"
@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         return int(importlib.import_module(args._module).run(args) or 0)
     except ModuleNotFoundError as exc:
-        line = missing_extra(exc, f"manami {args.command}")
+        line = missing_extra(exc, f"manami {args.command}", args._module)
         if line is None:
             raise
         print(line, file=sys.stderr)

@@ -6,6 +6,7 @@ import sys
 import pytest
 
 from services.cli import COMMANDS
+from services.common.extras import missing_extra
 
 HEAVY = ("scipy", "matplotlib", "cv2", "onnxruntime", "cryptography", "services.experiments")
 
@@ -128,3 +129,20 @@ def test_a_service_stopped_while_importing_ends_with_0_even_where_an_exception_w
     assert out.returncode == 0, out.stderr
     assert out.stdout == "SystemExit was swallowed\nstarting"
     assert out.stderr.count("Exception ignored") == 1  # the first handler's only
+
+
+@pytest.mark.parametrize(
+    ("module", "command_module", "extra"),
+    [
+        ("cryptography", "services.certs.command", "security"),
+        ("cryptography", "services.experiments.command_participants", "experiments"),
+        ("cryptography", "services.faults.command", "security"),  # no extra of its own: the module's first
+        ("scipy", "services.certs.command", "experiments"),  # the command's extra does not install it
+    ],
+)
+def test_a_missing_module_of_several_extras_is_named_with_the_command_s_own(module, command_module, extra):
+    missing = ModuleNotFoundError(f"No module named {module!r}", name=f"{module}.sub")
+    assert missing_extra(missing, "manami x", command_module) == (
+        f"manami x needs the {extra} extra ({module} is not installed): pip install 'manami[{extra}]'"
+    )
+    assert missing_extra(ModuleNotFoundError("No module named 'numpyy'", name="numpyy"), "manami x") is None

@@ -101,7 +101,18 @@ def test_each_module_is_named_with_the_extra_that_installs_it() -> None:
     extra) is a requirement of the extra the table names."""
     distributions = importlib.metadata.packages_distributions()
     extras = PYPROJECT["project"]["optional-dependencies"]
-    for module, extra in EXTRA_OF_MODULE.items():
-        wanted = {Requirement(r).name.lower() for r in extras[extra]}
+    for module, named in EXTRA_OF_MODULE.items():
         (distribution, *_) = distributions[module]
-        assert distribution.lower().replace("_", "-") in wanted, (module, extra, distribution)
+        for extra in named:
+            wanted = {Requirement(r).name.lower() for r in extras[extra]}
+            assert distribution.lower().replace("_", "-") in wanted, (module, extra, distribution)
+    # and every extra that installs one of the table's distributions is named with it
+    for module, named in EXTRA_OF_MODULE.items():
+        (distribution, *_) = distributions[module]
+        installing = {
+            extra
+            for extra, requirements in extras.items()
+            if distribution.lower().replace("_", "-") in {Requirement(r).name.lower() for r in requirements}
+            and extra != "dev"
+        }
+        assert installing == set(named), (module, installing, named)

@@ -9,6 +9,7 @@ import io
 import json
 import shutil
 import stat
+import sys
 import zipfile
 from pathlib import Path
 
@@ -157,6 +158,22 @@ def test_reading_decodes_the_design_and_the_store_once_and_never_uses_a_destroye
     with pytest.raises(EncryptionError, match=r"has no key for P01 \(erased, or another store\)$"):
         read_bytes(p01)
     assert loads == {"design": 2, "store": 5}
+
+
+def test_without_cryptography_an_encrypted_study_names_the_experiments_extra(tmp_path, capsys, monkeypatch) -> None:
+    """A participant's key pair needs cryptography; the study commands name their own extra, which
+    installs it (manami certs names security: tests/deploy/test_extras.py)."""
+    study, keys = tmp_path / "study", tmp_path / "keys.json"
+    # as if it were not installed: an import of it, or of any of its modules, fails as a missing module
+    for name in [n for n in sys.modules if n.partition(".")[0] == "cryptography"] + ["cryptography"]:
+        monkeypatch.setitem(sys.modules, name, None)
+    assert manami(capsys, "experiment", "init", "--study", str(study), "--encrypt", "--keys", str(keys))[0] == 0
+    code, _, err = manami(capsys, "participants", "add", "--study", str(study), "--keys", str(keys), "--id", "P01")
+    assert (code, err) == (
+        2,
+        "manami participants needs the experiments extra (cryptography is not installed):"
+        " pip install 'manami[experiments]'\n",
+    )
 
 
 def test_init_refuses_a_store_inside_the_study_or_a_folder_with_participants(tmp_path, capsys) -> None:
