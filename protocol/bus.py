@@ -207,9 +207,6 @@ class TypedPublisher:
     def matched(self) -> bool:
         return matched(self._publisher)
 
-    def wait_matched(self, timeout: float, stop: threading.Event | None = None) -> bool:
-        return wait_matched(self._publisher, timeout, stop)
-
     def undeclare(self) -> None:
         self._publisher.undeclare()
 

@@ -20,7 +20,16 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.bus import MAX_MESSAGE, BusSettings, Counters, TypedPublisher, open_session, subscribe
+from protocol.bus import (
+    MAX_MESSAGE,
+    BusSettings,
+    Counters,
+    TypedPublisher,
+    matched,
+    open_session,
+    subscribe,
+    wait_matched,
+)
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.catalogue import Motion, load_catalogue
 from protocol.messages import (
@@ -258,21 +267,24 @@ def test_a_reply_cut_off_by_the_session_closing_is_no_error(caplog) -> None:
 
 def test_a_publisher_is_matched_once_its_router_knows_a_subscriber_and_not_before() -> None:
     """Zenoh's ``matching_status`` object is always true: ``matched`` reads its field (inject, replay and
-    the tests waited for nothing, and a client's first put could go no further than its router)."""
+    the tests waited for nothing, and a client's first put could go no further than its router). The
+    publisher is declared as inject and replay declare theirs; a ``TypedPublisher.matched`` is this."""
     key = f"manami/{ROBOT}/motion/action"
     with loopback_router() as endpoint, open_session(BusSettings(connect=(endpoint,))) as sender:
-        publisher = TypedPublisher(sender, key)
-        assert not publisher.matched
+        publisher = sender.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        typed = TypedPublisher(sender, key)
+        assert not matched(publisher) and not typed.matched
         started = time.monotonic()
-        assert not publisher.wait_matched(0.3)
+        assert not wait_matched(publisher, 0.3)
         assert time.monotonic() - started >= 0.3
         with open_session(BusSettings(connect=(endpoint,))) as hearer:
             heard: queue.Queue[bytes] = queue.Queue()
             hearer.declare_subscriber(key, lambda sample: heard.put(sample.payload.to_bytes()))
-            assert publisher.wait_matched(10)
-            publisher.put(TalkReading(robot=ROBOT, step=1, seconds=3.0))
+            assert wait_matched(publisher, 10)
+            wait_until(lambda: typed.matched, 10, "the typed publisher to be matched too")
+            typed.put(TalkReading(robot=ROBOT, step=1, seconds=3.0))
             assert decode_checked(heard.get(timeout=5), TalkReading).seconds == 3.0
-        wait_until(lambda: not publisher.matched, 10, "the match to end with the subscriber's session")
+        wait_until(lambda: not matched(publisher), 10, "the match to end with the subscriber's session")
 
 
 def test_a_huge_payload_on_the_bus_is_dropped_without_copying_it_out(session) -> None:
