@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from protocol import keys
 from protocol.bus import Counters
 from protocol.codec import BadPayload, decode_checked, encode
 
@@ -148,3 +149,115 @@ class FakeNode:
         with self._changed:
             self._outputs.append((key, message))
             self._changed.notify_all()
+
+
+class FakeFleetNode:
+    """``FleetNode`` in memory (services/common/fleet_node.py), for tests of the learner host: the test
+    gives the inputs (``deliver``, ``set_alive``), the node records the outputs (``published``), as
+    ``FakeNode`` does. ``alive``: the services of ``robot`` whose tokens are up from the start."""
+
+    def __init__(self, name: str, robot: str = "manami", alive: Iterable[str] = ()) -> None:
+        self.name = name
+        self.robot = robot
+        self.last_step: dict[str, int] = {}
+        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
+        self.closed = False
+        self.dropped: list[tuple[str, str]] = []
+        self._served: set[str] = set()
+        self._tokens: set[str] = {keys.alive(robot, service) for service in alive}
+        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
+        self._handlers: dict[str, list[tuple[Any, Callable[[Any], None]]]] = {}
+        self._answers: dict[str, Callable[[str], Any | None]] = {}
+        self._outputs = FakeNode(name, robot)  # what was put, and the waits on it
+
+    # --- what the learner host calls (FleetNode's) ----------------------------------------------
+    def add(self, robot: str) -> None:
+        self._served.add(robot)
+        self.last_step.setdefault(robot, 0)
+        self._token(keys.alive(robot, self.name), True)
+
+    def remove(self, robot: str) -> None:
+        if robot in self._served:
+            self._served.discard(robot)
+            self.last_step.pop(robot, None)
+            self._token(keys.alive(robot, self.name), False)
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
+        self._handlers.setdefault(key, []).append((kind, handler))
+
+    def publishes(self, key: str) -> None:
+        pass
+
+    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None:
+        self._answers[key] = answer
+
+    def put(self, key: str, message: Any) -> None:
+        self._outputs._record(key, message)
+
+    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None:
+        self._watchers.append((key, on_token))
+        for token in sorted(self._tokens):
+            if _covers(key, token):
+                on_token(token, True)
+
+    def unwatch_tokens(self) -> None:
+        self._watchers.clear()
+
+    def __enter__(self) -> FakeFleetNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.unwatch_tokens()
+        self.closed = True
+
+    # --- what a test calls --------------------------------------------------------------------
+    def deliver(self, key: str, message: Any) -> int:
+        """Hand ``message`` to each subscriber whose key covers ``key``, for a robot served (as Zenoh's
+        thread would); returns how many took it. Refused payloads count as dropped."""
+        robot, taken = keys.robot_of_key(key), 0
+        if robot not in self._served:
+            return 0  # another process's robot
+        for pattern, handlers in list(self._handlers.items()):
+            if not _covers(pattern, key):
+                continue
+            for kind, handler in handlers:
+                try:
+                    decoded = decode_checked(encode(message), kind)
+                    if getattr(decoded, "robot", robot) != robot:
+                        raise BadPayload(f"robot {decoded.robot!r} does not match the key's robot {robot!r}")
+                except BadPayload as exc:
+                    self.dropped.append((key, str(exc)))
+                    continue
+                handler(decoded)
+                taken += 1
+        return taken
+
+    def set_alive(self, service: str, up: bool, robot: str | None = None) -> None:
+        """A service's liveliness token (of ``robot``, else the node's) appears (``up``) or goes."""
+        self._token(keys.alive(robot or self.robot, service), up)
+
+    def query(self, key: str) -> Any | None:
+        """A get on ``key`` (a robot's): the answer of the queryable that covers it, for a robot served."""
+        robot = keys.robot_of_key(key)
+        for pattern, answer in self._answers.items():
+            if _covers(pattern, key) and robot in self._served:
+                return answer(robot)
+        return None
+
+    def published(self, key: str | None = None) -> list[Any]:
+        return self._outputs.published(key)
+
+    def wait_published(self, key: str, count: int = 1, timeout: float = 10.0) -> list[Any]:
+        return self._outputs.wait_published(key, count, timeout)
+
+    def _token(self, key: str, up: bool) -> None:
+        (self._tokens.add if up else self._tokens.discard)(key)
+        for pattern, on_token in list(self._watchers):
+            if _covers(pattern, key):
+                on_token(key, up)
+
+
+def _covers(pattern: str, key: str) -> bool:
+    """Whether the key expression ``pattern`` (its ``*`` one segment each) covers ``key``."""
+    wanted, given = pattern.split("/"), key.split("/")
+    return len(wanted) == len(given) and all(w in ("*", g) for w, g in zip(wanted, given, strict=True))

@@ -54,14 +54,18 @@ def for_robot(key: str, robot: str) -> str:
 class FleetNode:
     """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots."""
 
-    def __init__(self, name: str, config: RobotConfig) -> None:
+    def __init__(self, name: str, config: RobotConfig, robot_keys: str = "*") -> None:
+        """``robot_keys``: the robot segment of the node's own keys: ``*`` for a fleet, a robot id for a
+        node of that one robot (the single-robot learner), which then declares its robot's keys only."""
         self.name = name
         self.counters = Counters()
         check_identity(name, config.robot, config.bus.tls)
         # never the lowlatency transport here: it has no send queue, so an rx thread that answers a
         # burst (a thousand robots' tokens when a node joins) blocks writing while its neighbour does
         # the same; zenoh 1.10 deadlocked so in bench.scale at 1,000 robots
-        self.session = open_session(msgspec.structs.replace(config.bus, lowlatency=False))
+        self.session = open_session(
+            msgspec.structs.replace(config.bus, lowlatency=False) if robot_keys == "*" else config.bus
+        )
         self._lock = threading.Lock()
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self._publishers: dict[str, dict[str, zenoh.Publisher]] = {}  # robot -> key -> its publisher
@@ -71,9 +75,10 @@ class FleetNode:
         self._published: list[str] = []  # the wildcard keys put to (``publishes``)
         self._keyexprs: dict[str, list[zenoh.KeyExpr]] = {}  # robot -> its keys of those, declared
         self._queryables: list[zenoh.Queryable[None]] = []
+        self._token_watchers: list[zenoh.Subscriber[None]] = []
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
-        self.serve(any_robot(keys.status("x", name)), self.status)
+        self.serve(keys.status(robot_keys, name), self.status)
 
     @property
     def robots(self) -> frozenset[str]:
@@ -187,6 +192,23 @@ class FleetNode:
             for robot, declared in self._keyexprs.items():
                 declared.append(self.session.declare_keyexpr(for_robot(key, robot)))
 
+    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None:
+        """``on_token(token key, up)`` for each liveliness token on ``key`` (``*`` for the robot), those
+        up already first; until ``unwatch_tokens`` or ``close``."""
+
+        def callback(sample: zenoh.Sample) -> None:
+            on_token(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        self._token_watchers.append(
+            self.session.liveliness().declare_subscriber(
+                key, zenoh.handlers.Callback(callback, indirect=False), history=True
+            )
+        )
+
+    def unwatch_tokens(self) -> None:
+        while self._token_watchers:
+            self._token_watchers.pop().undeclare()
+
     def publishes(self, key: str) -> None:
         """Declare now, for each robot it serves or will serve, the publisher of ``key`` (``*`` for the
         robot): a first put would otherwise declare it in the middle of that robot's step."""
@@ -223,6 +245,7 @@ class FleetNode:
         return functools.partial(self.put, key)
 
     def close(self) -> None:
+        self.unwatch_tokens()
         for robot in list(self.robots):
             self.remove(robot)
         for subscriber in self._subscribers:
