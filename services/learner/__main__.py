@@ -5,7 +5,7 @@ import threading
 
 from services.common.service import end_process
 from services.learner import host, service
-from services.learner.service import LearnerConfig
+from services.learner.host import LearnerConfig
 
 
 def main(config: LearnerConfig, stop: threading.Event) -> int:

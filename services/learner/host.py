@@ -36,10 +36,9 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import msgspec
-import zenoh
 
 from protocol import keys
 from protocol.catalogue import Catalogue, load_catalogue
@@ -53,13 +52,15 @@ from protocol.messages import (
     StepRecord,
     is_robot_id,
 )
+from protocol.sensors import SENSORS, SensorTable
+from protocol.services import CONTROL
 from protocol.steplog import describe_step
-from services.common.config import with_bus
+from services.common.config import RobotConfig, with_bus
+from services.common.personal_data import marker_warning
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
-from services.learner.service import RETURN_GRACE, LearnerConfig
 from services.learner.store import SessionStore
 
 log = logging.getLogger(__name__)
@@ -68,8 +69,53 @@ log = logging.getLogger(__name__)
 WRITERS = 16
 #: sessions opened at once (their robots' keys are declared one robot at a time: ``FleetNode.add``)
 OPENERS = 2
+#: the learner's row of the service table (protocol/services.py)
+LEARNER = services_table.service("learner")
 #: the refused tokens' keys logged, one line each; more are counted only
 MAX_REFUSED_LOGGED = 100
+#: seconds to let every service's token come back once the robot is reachable again
+RETURN_GRACE = 1.0
+
+
+class LearnerConfig(RobotConfig, Protocol):
+    """What the learner reads of the configuration (services/config.py's ``Config`` is one)."""
+
+    @property
+    def learner(self) -> LearnerSettings: ...
+
+
+class HostNode(Protocol):
+    """What the host needs of its node: ``FleetNode`` on the bus, ``FakeFleetNode`` in memory
+    (services/common/fake_node.py)."""
+
+    last_step: dict[str, int]
+    details: Callable[[str], dict[str, Any]]
+
+    def add(self, robot: str) -> None: ...
+
+    def remove(self, robot: str) -> None: ...
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
+
+    def publishes(self, key: str) -> None: ...
+
+    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None: ...
+
+    def put(self, key: str, message: Any) -> None: ...
+
+    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None: ...
+
+    def unwatch_tokens(self) -> None: ...
+
+
+def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str, type]]:
+    """What the learner hears of a step, from its row of the service table (protocol/services.py): each
+    sensor's reading key and type, each actuator's done key (``robot``: ``*`` for every robot's; not
+    the operator's controls, subscribed apart)."""
+    learner = (
+        LEARNER if sensors is SENSORS else services_table.service("learner", services_table.service_table(sensors))
+    )
+    return [(keys.at(robot, f.key), f.message) for f in learner.subscribes if f.key != CONTROL and f.message]
 
 
 def session_seed(seed: int | None, robot: str) -> int | None:
@@ -106,24 +152,39 @@ class Session:
 
 
 class LearnerHost:
-    """Sessions for many robots on one session of the bus; ``add``/``remove`` any time."""
+    """Sessions for many robots on one session of the bus; ``add``/``remove`` any time.
+
+    ``one_robot``: the learner of ``config.robot`` alone (services/learner/service.py), a fleet of one
+    as the single-robot learner always was: its robot's concrete keys only, its folder
+    ``learner.data`` itself, its seed ``learner.seed``, its lines unprefixed, ``learner.step_interval``
+    counted from a step's end, and an operator's stop ends the host. ``stop`` set: no event is
+    handled any more and no step begins (a step under way is dropped at ``close``, as a stopped
+    learner drops it: the services it waits on may be ending too, and their silence is no answer)."""
 
     def __init__(
         self,
         config: LearnerConfig,
-        node: FleetNode,
+        node: HostNode,
         catalogue: Catalogue | None = None,
         on_step: Callable[[Session, float, float, StepRecord], None] | None = None,
+        *,
+        one_robot: bool = False,
+        stop: threading.Event | None = None,
     ) -> None:
         self.config = config
         self.settings: LearnerSettings = config.learner
         self.node = node
+        self.one_robot = one_robot
+        #: the robot segment of the keys it subscribes to, serves and watches
+        self.robot_keys = config.robot if one_robot else "*"
+        self.stopped = stop or threading.Event()
         self.catalogue = catalogue or load_catalogue(config.catalogue)
         self.on_step = on_step
         self.sessions: dict[str, Session] = {}
         self.failed: dict[str, str] = {}  # robot -> why its session stopped
         #: robot -> why its folder could not be opened (damaged, foreign, or another session's)
         self.unopened: dict[str, Exception] = {}
+        self.errors: dict[str, Exception] = {}  # robot -> what stopped its session (unopened or failed)
         self._opening: set[str] = set()
         self._lock = threading.Lock()
         self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
@@ -144,20 +205,14 @@ class LearnerHost:
     # --- the bus --------------------------------------------------------------------------------
     def _subscribe(self) -> None:
         node = self.node
-        # the learner's row of the service table (protocol/services.py), for every robot
-        learner = services_table.service("learner")
-        for flow in learner.subscribes:
-            node.subscribe(
-                keys.at("*", flow.key),
-                flow.message,
-                self._on_control if flow.key == services_table.CONTROL else self._on_event,
-            )
-        for flow in learner.publishes:
-            node.publishes(keys.at("*", flow.key))
-        node.serve(keys.tables("*"), self._shown)
-        self._liveliness = node.session.liveliness().declare_subscriber(
-            keys.alive_any("*"), zenoh.handlers.Callback(self._on_token, indirect=False), history=True
-        )
+        # the learner's row of the service table (protocol/services.py), for its robot or every robot
+        for key, kind in subscriptions(self.robot_keys):
+            node.subscribe(key, kind, self._on_event)
+        node.subscribe(keys.control(self.robot_keys), ControlCommand, self._on_control)
+        for flow in LEARNER.publishes:
+            node.publishes(keys.at(self.robot_keys, flow.key))
+        node.serve(keys.tables(self.robot_keys), self._shown)
+        node.watch_tokens(keys.alive_any(self.robot_keys), self._on_token)
         node.details = self._details
 
     def _publish(self, robot: str, message: Any) -> None:
@@ -184,10 +239,10 @@ class LearnerHost:
             "stale": session.cycle.stale,
         }
 
-    def _on_token(self, sample: zenoh.Sample) -> None:
-        where = str(sample.key_expr)
+    def _on_token(self, where: str, up: bool) -> None:
+        if self._stop.is_set():
+            return  # closing: no session is added any more
         robot, service = keys.robot_of_key(where), keys.service_of_key(where)
-        up = sample.kind == zenoh.SampleKind.PUT
         if not robot:  # its robot segment is no robot id (manami/../audio/alive): no session, no folder
             self._refuse_token(where)
             return
@@ -234,11 +289,25 @@ class LearnerHost:
             self._guarded(session, lambda: self._control(session, command))
 
     def _control(self, session: Session, command: ControlCommand) -> None:
+        # between steps (the step interval, a wait for someone) no step is under way yet; nor once
+        # the last one settled (DONE: learned, maybe still being committed)
+        under_way = session.cycle.phase in (Phase.ACTING, Phase.SENSING)
         self._handle(session, command)
-        log.info("robot %s: control %s", session.robot, command.command)
-        if command.command == "resume" and session.waiting == "paused":
+        self._say(
+            session,
+            f"control: {command.command}{' ' + repr(command.note) if command.note else ''}"
+            f" from {command.source or 'an operator'} {'during' if under_way else 'before'}"
+            f" step {session.cycle.learner.step + 1}",
+        )
+        warning = marker_warning(command.note) if command.command == "marker" else None
+        if warning is not None:
+            self._say(session, f"warning: {warning}")
+        if command.command == "resume" and session.waiting == "paused" and session.cycle.may_begin:
+            self._say(session, f"resumed; going on with step {session.cycle.learner.step + 1}")
             session.waiting = "timer"
             self._schedule(time.monotonic(), session.robot, "begin")
+        elif command.command == "pause" and session.waiting == "away":
+            self._begin(session)  # it waits paused now, not for its robot
         elif command.command == "stop" and session.waiting in ("paused", "timer", "away", "start"):
             session.waiting = "done"  # a step under way completes first (its commit then finds the stop)
 
@@ -269,7 +338,7 @@ class LearnerHost:
     def _open_session(self, robot: str) -> Session | None:
         settings = self.settings
         store = SessionStore(
-            Path(settings.data) / robot,
+            Path(settings.data) if self.one_robot else Path(settings.data) / robot,
             settings.algorithm,
             durable=settings.durable,
             checkpoint_seconds=settings.checkpoint_seconds,
@@ -280,12 +349,13 @@ class LearnerHost:
                     settings.algorithm,
                     catalogue=self.catalogue,
                     params=settings.params,
-                    seed=session_seed(settings.seed, robot),
-                )
+                    seed=settings.seed if self.one_robot else session_seed(settings.seed, robot),
+                ),
+                resume=settings.resume,
             )
         except Exception as exc:  # a damaged or foreign folder, or one in use, stops this session only
             self.failed[robot] = str(exc)
-            self.unopened[robot] = exc
+            self.unopened[robot] = self.errors[robot] = exc
             log.error("robot %s: cannot open its session: %s", robot, exc)
             return None
         # the robot served before its session is seen: a token event may begin its first step at once,
@@ -300,7 +370,13 @@ class LearnerHost:
                 session.returns.observe(service, True)
             self.sessions[robot] = session
         if restored:
-            log.info("robot %s: resumed its %s learner at step %d", robot, learner.algorithm, learner.step)
+            log.info(
+                "robot %s: resumed its %s learner at step %d from %s",
+                robot,
+                learner.algorithm,
+                learner.step,
+                store.checkpointer.path,
+            )
         self._schedule(time.monotonic(), robot, "begin")
         return session
 
@@ -314,19 +390,43 @@ class LearnerHost:
             session.waiting = "done"
             session.store.close()
         self.node.remove(robot)
-        log.info("robot %s: session ended at step %d", robot, session.cycle.learner.step)
+        cycle = session.cycle
+        if cycle.phase in (Phase.ACTING, Phase.SENSING):
+            log.warning(
+                "robot %s: stopped during step %d: it is not learned nor logged (its answers were not all in)",
+                robot,
+                cycle.step,
+            )
+        if cycle.stopping:
+            self._say(session, f"stopped by the operator after step {cycle.learner.step}; everything is saved")
+        if cycle.pending_markers:
+            log.warning(
+                "robot %s: markers heard after the last step, in no record: %s",
+                robot,
+                [(m.time, m.note) for m in cycle.pending_markers],
+            )
+        log.info(
+            "robot %s: session ended: learner stopped after %d steps this run (step %d); log %s, state %s",
+            robot,
+            session.steps,
+            cycle.learner.step,
+            session.store.log_path,
+            session.store.checkpointer.path,
+        )
 
-    def _guarded(self, session: Session, work: Callable[[], None]) -> None:
-        """Run ``work`` under the session's lock; a session whose handling raises is stopped alone."""
+    def _guarded(self, session: Session, work: Callable[[], None], *, stopped_too: bool = False) -> None:
+        """Run ``work`` under the session's lock; a session whose handling raises is stopped alone.
+        Once ``stopped`` is set only the work marked ``stopped_too`` is done (a commit's telling)."""
         try:
             with session.lock:
-                if session.waiting in ("done", "failed"):
+                if session.waiting in ("done", "failed") or (self.stopped.is_set() and not stopped_too):
                     return
                 work()
         except Exception as exc:
             log.exception("robot %s: its session failed and is stopped (the others go on)", session.robot)
             session.waiting = "failed"
             self.failed[session.robot] = repr(exc)
+            self.errors[session.robot] = exc
             with self._lock:
                 self.sessions.pop(session.robot, None)
             try:
@@ -381,7 +481,9 @@ class LearnerHost:
         self._emit(session, cycle.handle(Liveliness(service, up), time.monotonic()))  # AWAY: back if reachable
         self._presence_changed(session, was_running)  # a sensor gone ended the step: nobody there?
         if was_running and cycle.phase is Phase.IDLE:  # abandoned: the robot went away mid-step
-            log.warning("robot %s: went away during step %d; it will be taken again", session.robot, cycle.step)
+            log.warning(
+                "robot %s: the robot went away during step %d; it will be taken again", session.robot, cycle.step
+            )
             session.waiting = "away"
             self._begin(session)  # into the AWAY phase (or the same step again, were it back already)
         elif up and (session.waiting == "start" or (session.waiting == "away" and cycle.phase is not Phase.AWAY)):
@@ -395,7 +497,7 @@ class LearnerHost:
         self._presence_changed(session, running)
 
     def _begin(self, session: Session) -> None:
-        if session.waiting not in ("start", "away", "timer", "paused"):
+        if session.waiting not in ("start", "away", "timer", "paused") or self.stopped.is_set():
             return
         settings, cycle, now = self.settings, session.cycle, time.monotonic()
         if session.waiting == "timer" and now < session.scheduled:
@@ -412,6 +514,7 @@ class LearnerHost:
             return
         if cycle.paused:
             if session.waiting != "paused":
+                self._say(session, f"paused before step {cycle.learner.step + 1}; waiting for resume (or stop)")
                 self._schedule_end(session)
             session.waiting = "paused"  # a resume brings it back here
             return
@@ -477,7 +580,7 @@ class LearnerHost:
     def _say(self, session: Session, line: str) -> None:
         log.info("robot %s: %s", session.robot, line)
         if not self.settings.quiet:
-            print(f"{session.robot:>10} {line}", flush=True)
+            print(line if self.one_robot else f"{session.robot:>10} {line}", flush=True)
 
     def _commit(self, session: Session, record: StepRecord) -> None:
         """On a writer thread: make the record durable, publish it, go on with the next step, then
@@ -503,18 +606,22 @@ class LearnerHost:
             session.degraded += record.degraded
             self.node.last_step[session.robot] = record.step
             if not self.settings.quiet:
-                print(f"{session.robot:>10} {describe_step(record, self.catalogue.categories)}", flush=True)
+                line = describe_step(record, self.catalogue.categories)
+                print(line if self.one_robot else f"{session.robot:>10} {line}", flush=True)
             if session.on_step is not None:
                 session.on_step(session, session.step_began, committed, record)
             session.waiting = "timer"
             interval = self.settings.step_interval
-            if interval:  # a step every interval from its start (at once when it took longer)
-                session.scheduled = max(session.step_began + interval, committed)
+            if interval:  # a step every interval from its start (at once when it took longer); one robot's
+                # learner always waited the interval after a step's end
+                session.scheduled = (
+                    committed + interval if self.one_robot else max(session.step_began + interval, committed)
+                )
                 self._schedule(session.scheduled, session.robot, "begin")
             else:
                 self._begin(session)
 
-        self._guarded(session, work)
+        self._guarded(session, work, stopped_too=True)
         try:  # the state's checkpoint once the step is told and the next one under way: it is no part of the step
             with session.io_lock:
                 session.store.save_due()
@@ -573,15 +680,16 @@ class LearnerHost:
         """From now on end, now and then, the sessions of robots whose services have all gone."""
         self._schedule(time.monotonic() + self.settings.forget_after, "", "forget")
 
-    def none_opened(self, robots: Sequence[str]) -> Exception | None:
-        """When not one of ``robots`` could be opened (and none is still opening): why the first could not."""
+    def none_served(self, robots: Sequence[str]) -> Exception | None:
+        """When not one of ``robots`` is served, for good (none could be opened, or each session
+        failed; none is still opening): what stopped the first."""
         with self._lock:
-            if self._opening or not robots or any(robot not in self.unopened for robot in robots):
+            if self._opening or not robots or any(robot not in self.errors for robot in robots):
                 return None
-            return self.unopened[robots[0]]
+            return self.errors[robots[0]]
 
     def finished(self) -> bool:
-        """Every session has done its ``learner.steps`` (or ``duration``)."""
+        """Every session has done its ``learner.steps`` (or ``duration``), or an operator stopped it."""
         sessions = list(self.sessions.values())
         return bool(sessions) and not self._opening and all(s.waiting == "done" for s in sessions)
 
@@ -590,11 +698,38 @@ class LearnerHost:
         with self._timer_cond:
             self._timer_cond.notify()
         self._timer_thread.join(timeout=2)
-        self._liveliness.undeclare()
+        self.node.unwatch_tokens()
         self._openers.shutdown(wait=True)
         self._writers.shutdown(wait=True)
         for robot in list(self.sessions):
             self.remove(robot)
+
+    def serve(self, robots: Sequence[str], stop: threading.Event) -> None:
+        """Serve ``robots`` (and, with ``learner.discover``, every robot it sees) until ``stop``, or
+        until every session is done (its ``learner.steps`` or ``duration``; with ``one_robot``, an
+        operator's stop too); then close. Raises what stopped the sessions when not one is served."""
+        settings = self.settings
+        try:
+            for robot in robots:
+                self.add(robot)
+            if settings.discover:
+                self.forget_gone_robots()
+            if not self.one_robot:
+                log.info(
+                    "learner host serving %s%s",
+                    ", ".join(robots) or "no robot yet",
+                    " and every robot it sees" if settings.discover else "",
+                )
+            while not stop.wait(0.2):
+                if (settings.steps or settings.duration or self.one_robot) and self.finished():
+                    break
+                unusable = None if settings.discover else self.none_served(robots)
+                if unusable is not None:  # serving no one, for good: say why (78 when a retry cannot help)
+                    raise unusable
+        finally:
+            self.close()
+        for robot, why in self.failed.items():
+            log.error("robot %s: session stopped: %s", robot, why)
 
 
 def main(config: LearnerConfig, stop: threading.Event) -> int:
@@ -604,25 +739,5 @@ def main(config: LearnerConfig, stop: threading.Event) -> int:
         # leave the mesh (as a peer, the routes to its robots' tokens change with each of them)
         config = with_bus(config, msgspec.structs.replace(config.bus, mode="client"))
     with FleetNode("learner", config) as node:
-        host = LearnerHost(config, node)
-        try:
-            for robot in config.robots:
-                host.add(robot)
-            if config.learner.discover:
-                host.forget_gone_robots()
-            log.info(
-                "learner host serving %s%s",
-                ", ".join(config.robots) or "no robot yet",
-                " and every robot it sees" if config.learner.discover else "",
-            )
-            while not stop.wait(0.2):
-                if (config.learner.steps or config.learner.duration) and host.finished():
-                    break
-                unusable = None if config.learner.discover else host.none_opened(config.robots)
-                if unusable is not None:  # serving no one, for good: say why (78 when a retry cannot help)
-                    raise unusable
-        finally:
-            host.close()
-    for robot, why in host.failed.items():
-        log.error("robot %s: session stopped: %s", robot, why)
+        LearnerHost(config, node, stop=stop).serve(config.robots, stop)
     return 0

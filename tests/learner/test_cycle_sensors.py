@@ -13,7 +13,7 @@ from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionRea
 from protocol.sensors import SENSORS, SensorSpec
 from services.learner.algorithms import FracQLearning
 from services.learner.cycle import Deadlines, InteractionCycle, Liveliness, Phase, robot_away
-from services.learner.service import subscriptions
+from services.learner.host import subscriptions
 
 
 class TouchReading(Message, frozen=True, tag="touch"):

@@ -166,16 +166,16 @@ def test_an_operator_pauses_resumes_and_stops_one_session_of_the_host(fleet, tmp
     )
     wait_until(lambda: len(steps(data / a)) >= 3, 60, "A learning")
     control(robot, a, "pause")
-    wait_until(lambda: f"robot {a}: control pause" in host.log_text(), 20, "the pause heard")
+    wait_until(lambda: f"robot {a}: control: pause from test" in host.log_text(), 20, "the pause heard")
     # the step under way, if any, completes: at most one more (a log read mid-line is empty: read again)
     paused_at = len(wait_until(lambda: steps(data / a), 20, "A's log"))
     time.sleep(0.5)  # ten step intervals
     assert len(steps(data / a)) <= paused_at + 1
     control(robot, a, "resume")
-    wait_until(lambda: f"robot {a}: control resume" in host.log_text(), 20, "the resume heard")
+    wait_until(lambda: f"robot {a}: control: resume from test" in host.log_text(), 20, "the resume heard")
     wait_until(lambda: len(steps(data / a)) >= paused_at + 5, 30, "steps again after the resume")
     control(robot, a, "stop")
-    wait_until(lambda: f"robot {a}: control stop" in host.log_text(), 20, "the stop heard")
+    wait_until(lambda: f"robot {a}: control: stop from test" in host.log_text(), 20, "the stop heard")
     stopped_at = len(steps(data / a))
     row = status_rows(robot)[a]  # the host answers after the stop: at most the step under way completed
     assert row["step"] <= stopped_at + 1 and len(steps(data / a)) <= stopped_at + 1

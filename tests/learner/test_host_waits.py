@@ -99,7 +99,7 @@ def test_a_session_waits_for_its_robot_in_the_cycles_away_phase_and_takes_an_aba
             assert time.monotonic() - back > 1.4
             robots.down(r, *SENSOR_SERVICES)
             wait_until(lambda: f"robot {r}: waiting before step 3" in caplog.text, 10, "the wait before step 3")
-            assert f"robot {r}: went away during step 3; it will be taken again" in caplog.text
+            assert f"robot {r}: the robot went away during step 3; it will be taken again" in caplog.text
             robots.up(r, *SENSOR_SERVICES)
             wait_until(lambda: len(robots.heard(r)[0]) == 4, 10, "step 3 presented again")
             third = robots.answer_step(r, 3, (7.0, 50.0, Emotion.NEUTRAL))  # +1 0 +1 = 2: S' 2, r +5

@@ -15,7 +15,7 @@ from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionRea
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
 from services.config import load_config
-from services.common.fake_node import FakeNode
+from services.common.fake_node import FakeFleetNode
 from services.learner.persistence import load_learner
 from services.learner.service import main
 from services.testing import wait_until
@@ -25,7 +25,7 @@ ROBOT = ("audio", "range", "vision", "motion", "voice")
 
 
 class Learner:
-    def __init__(self, tmp_path: Path, node: FakeNode, steps: int, **learner: Any) -> None:
+    def __init__(self, tmp_path: Path, node: FakeFleetNode, steps: int, **learner: Any) -> None:
         self.node = node
         self.config = load_config(
             environ={},
@@ -80,7 +80,7 @@ class Learner:
 
 
 def run(tmp_path: Path, alive: tuple[str, ...], steps: int, **settings: Any) -> Learner:
-    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps, **settings)
+    learner = Learner(tmp_path, FakeFleetNode("learner", robot=R, alive=alive), steps=steps, **settings)
     learner.thread.start()
     return learner
 
@@ -97,10 +97,11 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
         assert (first.score, first.next_state, first.reward, first.degraded) == (6.0, 3, 10.0, False)
         second = learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)  # 0 -2 -2: S' 0, r -10
         assert (second.step, second.state, second.score, second.next_state, second.reward) == (2, 3, -4.0, 0, -10.0)
+        wait_until(lambda: learner.node.last_step.get(R) == 2, 10, "the status to say step 2")
+        answered = learner.node.query(keys.tables(R))  # while it serves its robot
     finally:
         learner.stop.set()
         finish(learner)
-    assert learner.node.last_step == 2
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2]
     # its tables after each step, and the latest as the answer to a get (a console opened late); by hand:
     # Q(S, c) += 0.9 (r + 0.5 max Q(S', .) - Q(S, c)), R(c, tau) = 15 (3 - tau) / 3
@@ -112,11 +113,11 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
     assert after_second.r[second.category] == 15.0
     if first.category != second.category:
         assert after_second.r[first.category] == 10.0
-    assert learner.node.query(keys.tables(R)) == after_second
+    assert answered == after_second
 
 
 def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, ("motion", "voice"), steps=1)
     try:
         wait_until(
@@ -141,7 +142,7 @@ def test_a_step_under_way_when_the_learner_is_stopped_is_neither_logged_nor_lear
 ) -> None:
     """Stopped during step 2, then what a stopping robot sends: its sensors answer "no reading" (the
     participant they hear ended first), or their tokens go. Neither reaches the learner as step 2."""
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, (*ROBOT, "participant"), steps=0)
     node = learner.node
     try:
@@ -176,7 +177,7 @@ def test_nobody_there_pauses_the_learner_until_a_probe_sees_someone_and_that_ste
 ) -> None:
     """learner.away_after = 2: two steps of an empty room (no face, 400 cm: nothing in range, no talk);
     the second is not learned, the learner asks range and vision for step 0 until one sees someone."""
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, ROBOT, steps=2, away_after=2)
     node = learner.node
     try:

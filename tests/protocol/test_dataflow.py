@@ -29,7 +29,7 @@ from protocol.services import BUS, SERVICES, Flow, ServiceSpec, launch_order, li
 from services.certs.acl import LEARNER_HOST_ROWS, ROBOT_IDENTITIES, access_control
 from services.certs.identities import service_common_name
 from services.faults.hostile import LISTENED
-from services.learner.service import subscriptions
+from services.learner.host import subscriptions
 from services.testing import ROOT, TestRobot, wait_until
 from services.tools.dataflow import REGENERATE, mermaid, page
 from services.up.launcher import ORDER
