@@ -247,6 +247,10 @@ class FakeFleetNode:
     def published(self, key: str | None = None) -> list[Any]:
         return self._outputs.published(key)
 
+    def listened(self) -> list[str]:
+        """Every key it subscribed to, answers gets on or watches tokens on, sorted."""
+        return sorted({*self._handlers, *self._answers, *(key for key, _ in self._watchers)})
+
     def wait_published(self, key: str, count: int = 1, timeout: float = 10.0) -> list[Any]:
         return self._outputs.wait_published(key, count, timeout)
 

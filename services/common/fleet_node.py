@@ -245,6 +245,9 @@ class FleetNode:
         return functools.partial(self.put, key)
 
     def close(self) -> None:
+        dropped = self.counters.snapshot()[1]
+        if dropped:
+            log.warning("%s: dropped bad payloads: %s", self.name, dropped)
         self.unwatch_tokens()
         for robot in list(self.robots):
             self.remove(robot)

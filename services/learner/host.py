@@ -16,8 +16,8 @@ whose handling raises is stopped and counted, the rest go on; a bad payload is d
 at the bus's edge (``FleetNode``); a robot whose sensors are dead gets its neutral readings at its
 own deadlines.
 
-A session waits as the single-robot learner (services/learner/service.py) does: its first step for
-every ``learner.wait_for`` service (up to ``learner.startup_timeout``), then for its robot's
+A single robot's learner (services/learner/service.py) is a host of one session (``one_robot``).
+A session waits: its first step for every ``learner.wait_for`` service (up to ``learner.startup_timeout``), then for its robot's
 ``learner.begin_with`` tokens (the avatar page, no time limit; ``learner.duration`` counts from its
 beginning); between steps, while its robot is away, in its cycle's AWAY phase (``wait_if_away``),
 which the robot's tokens coming back end (each one reaches the cycle as an event, so no polling).

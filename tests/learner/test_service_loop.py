@@ -11,7 +11,15 @@ from typing import Any
 import pytest
 
 from protocol import keys
-from protocol.messages import ActuatorDone, DistanceReading, Emotion, EmotionReading, StepRecord, TalkReading
+from protocol.messages import (
+    ActuatorDone,
+    ControlCommand,
+    DistanceReading,
+    Emotion,
+    EmotionReading,
+    StepRecord,
+    TalkReading,
+)
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
 from services.config import load_config
@@ -208,3 +216,44 @@ def test_nobody_there_pauses_the_learner_until_a_probe_sees_someone_and_that_ste
         finish(learner)
     assert [(r.step, r.reward) for r in read_steps(tmp_path / "steps-frac.jsonl")] == [(1, -10.0), (2, 10.0)]
     assert load_learner(tmp_path / "learner-frac.json").step == 2
+
+
+def test_the_learner_hears_only_its_robots_keys_obeys_its_operator_and_ends_at_a_stop(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A pause during step 2 lets it complete and holds back step 3; a marker heard while paused lands
+    in step 3's record; an operator's stop during step 4 lets it complete and ends the learner (0)."""
+    caplog.set_level(logging.INFO, logger="services.learner.host")
+    learner = run(tmp_path, ROBOT, steps=0)
+    node = learner.node
+
+    def control(command: str, note: str = "") -> None:
+        assert node.deliver(keys.control(R), ControlCommand(robot=R, command=command, note=note, source="test")) == 1
+
+    try:
+        learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
+        assert all(keys.robot_of_key(key) == R for key in node.listened())  # no other robot's key, no wildcard
+        assert len(node.listened()) == 8  # 3 readings, 2 done, the controls, its tables, the tokens
+        node.wait_published(keys.action(R), count=2)
+        control("pause")
+        learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)
+        wait_until(lambda: "paused before step 3; waiting for resume (or stop)" in caplog.text, 10, "the pause")
+        assert "control: pause from test during step 2" in caplog.text
+        control("marker", "she looked away")
+        assert "control: marker 'she looked away' from test before step 3" in caplog.text
+        assert len(node.published(keys.action(R))) == 2  # none while paused
+        control("resume")
+        assert "resumed; going on with step 3" in caplog.text
+        third = learner.answer_step(3, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)
+        assert third is not None and [m.note for m in third.markers] == ["she looked away"]
+        assert node.details(R) == {"algorithm": "frac", "degraded": 0, "restarts": 0, "stale": 0}
+        node.wait_published(keys.action(R), count=4)
+        control("stop")
+        learner.answer_step(4, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)
+        learner.thread.join(20)  # it ends by itself: nobody sets its stop event
+        assert learner.result == [0] and not learner.stop.is_set()
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert "stopped by the operator after step 4; everything is saved" in caplog.text
+    assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2, 3, 4]
