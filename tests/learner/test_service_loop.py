@@ -23,7 +23,7 @@ from protocol.messages import (
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
 from services.config import load_config
-from services.common.fake_node import FakeNode
+from services.common.fake_node import FakeFleetNode
 from services.learner.persistence import load_learner
 from services.learner.service import main
 from services.testing import wait_until
@@ -33,7 +33,7 @@ ROBOT = ("audio", "range", "vision", "motion", "voice")
 
 
 class Learner:
-    def __init__(self, tmp_path: Path, node: FakeNode, steps: int, **learner: Any) -> None:
+    def __init__(self, tmp_path: Path, node: FakeFleetNode, steps: int, **learner: Any) -> None:
         self.node = node
         self.config = load_config(
             environ={},
@@ -88,7 +88,7 @@ class Learner:
 
 
 def run(tmp_path: Path, alive: tuple[str, ...], steps: int, **settings: Any) -> Learner:
-    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps, **settings)
+    learner = Learner(tmp_path, FakeFleetNode("learner", robot=R, alive=alive), steps=steps, **settings)
     learner.thread.start()
     return learner
 
@@ -105,10 +105,11 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
         assert (first.score, first.next_state, first.reward, first.degraded) == (6.0, 3, 10.0, False)
         second = learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)  # 0 -2 -2: S' 0, r -10
         assert (second.step, second.state, second.score, second.next_state, second.reward) == (2, 3, -4.0, 0, -10.0)
+        wait_until(lambda: learner.node.last_step.get(R) == 2, 10, "the status to say step 2")
+        answered = learner.node.query(keys.tables(R))  # while it serves its robot
     finally:
         learner.stop.set()
         finish(learner)
-    assert learner.node.last_step == 2
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2]
     # its tables after each step, and the latest as the answer to a get (a console opened late); by hand:
     # Q(S, c) += 0.9 (r + 0.5 max Q(S', .) - Q(S, c)), R(c, tau) = 15 (3 - tau) / 3
@@ -120,11 +121,11 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
     assert after_second.r[second.category] == 15.0
     if first.category != second.category:
         assert after_second.r[first.category] == 10.0
-    assert learner.node.query(keys.tables(R)) == after_second
+    assert answered == after_second
 
 
 def test_the_learner_waits_while_every_sensor_is_away(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, ("motion", "voice"), steps=1)
     try:
         wait_until(
@@ -149,7 +150,7 @@ def test_a_step_under_way_when_the_learner_is_stopped_is_neither_logged_nor_lear
 ) -> None:
     """Stopped during step 2, then what a stopping robot sends: its sensors answer "no reading" (the
     participant they hear ended first), or their tokens go. Neither reaches the learner as step 2."""
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, (*ROBOT, "participant"), steps=0)
     node = learner.node
     try:
@@ -184,7 +185,7 @@ def test_nobody_there_pauses_the_learner_until_a_probe_sees_someone_and_that_ste
 ) -> None:
     """learner.away_after = 2: two steps of an empty room (no face, 400 cm: nothing in range, no talk);
     the second is not learned, the learner asks range and vision for step 0 until one sees someone."""
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, ROBOT, steps=2, away_after=2)
     node = learner.node
     try:
@@ -223,7 +224,7 @@ def test_a_control_says_during_the_step_under_way_and_before_the_next_one_betwee
     """A pause while step 2 is under way (its action out, its readings not in) is heard "during step 2",
     and step 2 completes; between steps (paused after step 2; the robot away before step 4) no step is
     under way, and what is heard then is "before" the step it holds back (``services.testing.paused_before``)."""
-    caplog.set_level(logging.INFO, logger="services.learner.service")
+    caplog.set_level(logging.INFO, logger="services.learner.host")
     learner = run(tmp_path, ROBOT, steps=0)
     node = learner.node
 
@@ -231,7 +232,7 @@ def test_a_control_says_during_the_step_under_way_and_before_the_next_one_betwee
         node.deliver(keys.control(R), ControlCommand(robot=R, command=command, source="test", note=note))
 
     def logged(line: str) -> None:
-        wait_until(lambda: line in caplog.messages, 10, repr(line))
+        wait_until(lambda: f"robot {R}: {line}" in caplog.messages, 10, repr(line))
 
     try:
         learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
@@ -261,10 +262,53 @@ def test_a_control_says_during_the_step_under_way_and_before_the_next_one_betwee
         learner.stop.set()
         finish(learner)
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2, 3]
-    controls = [line for line in caplog.messages if line.startswith("control: ")]
+    controls = [
+        line.removeprefix(f"robot {R}: ") for line in caplog.messages if line.startswith(f"robot {R}: control: ")
+    ]
     assert controls == [
         "control: pause from test during step 2",
         "control: marker 'she looked away' from test before step 3",
         "control: resume from test before step 3",
         "control: pause from test before step 4",
     ]
+
+
+def test_the_learner_hears_only_its_robots_keys_obeys_its_operator_and_ends_at_a_stop(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A pause during step 2 lets it complete and holds back step 3; a marker heard while paused lands
+    in step 3's record; an operator's stop during step 4 lets it complete and ends the learner (0)."""
+    caplog.set_level(logging.INFO, logger="services.learner.host")
+    learner = run(tmp_path, ROBOT, steps=0)
+    node = learner.node
+
+    def control(command: str, note: str = "") -> None:
+        assert node.deliver(keys.control(R), ControlCommand(robot=R, command=command, note=note, source="test")) == 1
+
+    try:
+        learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
+        assert all(keys.robot_of_key(key) == R for key in node.listened())  # no other robot's key, no wildcard
+        assert len(node.listened()) == 8  # 3 readings, 2 done, the controls, its tables, the tokens
+        node.wait_published(keys.action(R), count=2)
+        control("pause")
+        learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)
+        wait_until(lambda: "paused before step 3; waiting for resume (or stop)" in caplog.text, 10, "the pause")
+        assert "control: pause from test during step 2" in caplog.text
+        control("marker", "she looked away")
+        assert "control: marker 'she looked away' from test before step 3" in caplog.text
+        assert len(node.published(keys.action(R))) == 2  # none while paused
+        control("resume")
+        assert "resumed; going on with step 3" in caplog.text
+        third = learner.answer_step(3, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)
+        assert third is not None and [m.note for m in third.markers] == ["she looked away"]
+        assert node.details(R) == {"algorithm": "frac", "degraded": 0, "restarts": 0, "stale": 0}
+        node.wait_published(keys.action(R), count=4)
+        control("stop")
+        learner.answer_step(4, talk=7.0, cm=50.0, emotion=Emotion.NEUTRAL)
+        learner.thread.join(20)  # it ends by itself: nobody sets its stop event
+        assert learner.result == [0] and not learner.stop.is_set()
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert "stopped by the operator after step 4; everything is saved" in caplog.text
+    assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2, 3, 4]
