@@ -4,6 +4,10 @@ the test gives the inputs (``deliver``, ``set_alive``), the node records the out
 Pass it to a main loop as its ``node_factory`` (``lambda name, config: node``). A delivered message
 goes through the same codec as on the bus (protocol/codec.py), so what the loop's handler receives
 is what a real subscriber would hand it; a payload the codec refuses is counted as dropped.
+
+It is both nodes: the ``RobotsNode`` of the sensors', actuators' and participant's one loop (keys
+for any robot, ``manami/*/...``: a message is handed on for the robots ``add``-ed, as ``FleetNode``
+does) and the learner's single-robot ``Node`` (services/common/service.py).
 """
 
 from __future__ import annotations
@@ -14,8 +18,11 @@ import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from protocol import keys
 from protocol.bus import Counters
 from protocol.codec import BadPayload, decode_checked, encode
+from protocol.messages import ServiceStatus
+from services.common.fleet_node import any_robot, robot_status
 
 
 class FakeAlive:
@@ -64,7 +71,7 @@ class FakeNode:
         self.name = name
         self.robot = robot
         self.last_step = 0
-        self.core_stale: Callable[[], int] = lambda: 0
+        self.core_stale: Callable[..., int] = lambda *robot: 0  # the Node's (), the RobotsNode's (robot)
         self.core_failed: Callable[[], int] = lambda: 0
         self.core_details: Callable[[], dict[str, Any]] = dict
         self.more_counters: list[Counters] = []
@@ -77,13 +84,67 @@ class FakeNode:
         self._watchers: list[FakeAlive] = []
         self._outputs: list[tuple[str, Any]] = []
         self._changed = threading.Condition()
+        # the RobotsNode's (services/common/service.py)
+        self.counters = Counters()
+        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
+        self.served: list[str] = []  # the robots ``add``-ed, in order
+        self.steps: dict[str, int] = {}  # robot -> the last step it handled (``stepped``)
+        self.declared: list[str] = []  # the keys subscribed to, served and published (``publishes``)
+        #: what a ``fetch`` gets: ``answer(key, parameters)``, ``None`` for no reply (the default)
+        self.fetch_answer: Callable[[str, str], Any | None] = lambda key, parameters: None
+        self.fetched: list[tuple[str, str]] = []
+        self._asked: dict[str, Callable[[str, Any], Any | None]] = {}
+        self._robot_watchers: dict[str, list[FakeAlive]] = {}
 
     # --- what a main loop calls (services/common/service.py: Node) ---------------------------
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
         self._handlers.setdefault(key, []).append((kind, handler))
+        self.declared.append(key)
 
     def serve(self, key: str, answer: Callable[[Any], Any | None]) -> None:
         self._answers[key] = answer
+        self.declared.append(key)
+
+    # --- what the one loop of sensors, actuators and the participant calls besides (RobotsNode) ---
+    def serve_asked(self, key: str, answer: Callable[[str, Any], Any | None]) -> None:
+        self._asked[key] = answer
+        self.declared.append(key)
+
+    def publishes(self, key: str) -> None:
+        self.declared.append(key)
+
+    def put(self, key: str, message: Any) -> None:
+        self._record(key, message)
+
+    def fetch(self, key: str, kind: Any, parameters: str, timeout: float) -> Any | None:
+        self.fetched.append((key, parameters))
+        answer = self.fetch_answer(key, parameters)
+        return None if answer is None else decode_checked(encode(answer), kind)
+
+    def watch_services(self, robot: str, on_change: Callable[[str, bool], None]) -> FakeAlive:
+        watcher = FakeAlive(on_change)
+        for service in self._initially_alive:
+            watcher.set(service, True)
+        self._robot_watchers.setdefault(robot, []).append(watcher)
+        return watcher
+
+    def stepped(self, robot: str, step: int) -> None:
+        self.steps[robot] = step
+
+    def add(self, robot: str) -> None:
+        self.served.append(robot)
+        self.announced.set()
+
+    def status(self, robot: str) -> ServiceStatus:
+        """``robot``'s status as ``FleetNode`` composes it (the node's stale count, the core's, ``details``)."""
+        return robot_status(
+            self.name,
+            robot,
+            self.steps.get(robot, 0),
+            [self.counters, *self.more_counters],
+            self.core_stale(robot),
+            self.details(robot),
+        )
 
     def publisher(self, key: str) -> _RecordingPublisher:
         return _RecordingPublisher(self, key)
@@ -109,9 +170,14 @@ class FakeNode:
         """Hand ``message`` to every subscriber of ``key`` (from the test's thread, as Zenoh's own
         thread would); returns how many took it. Refused payloads and a full inbox count as dropped."""
         taken = 0
-        for kind, handler in self._handlers.get(key, []):
+        robot = keys.robot_of_key(key)
+        # a RobotsNode's subscription (``manami/*/...``) takes it for a robot served, as FleetNode's
+        anyone = self._handlers.get(any_robot(key), []) if robot in self.served and any_robot(key) != key else []
+        for kind, handler in self._handlers.get(key, []) + anyone:
             try:
                 decoded = decode_checked(encode(message), kind)
+                if anyone and getattr(decoded, "robot", robot) != robot:
+                    raise BadPayload(f"robot {decoded.robot!r} does not match the key's robot {robot!r}")
                 handler(decoded)
                 taken += 1
             except BadPayload as exc:
@@ -123,11 +189,23 @@ class FakeNode:
     def set_alive(self, service: str, up: bool) -> None:
         """A service's liveliness token appears (``up``) or goes."""
         self._initially_alive = tuple(s for s in self._initially_alive if s != service) + ((service,) if up else ())
-        for watcher in self._watchers:
+        for watcher in self._watchers + [w for each in self._robot_watchers.values() for w in each]:
+            watcher.set(service, up)
+
+    def set_alive_for(self, robot: str, service: str, up: bool) -> None:
+        """``robot``'s ``service``'s liveliness token appears (``up``) or goes (a RobotsNode's watchers)."""
+        for watcher in self._robot_watchers.get(robot, []):
             watcher.set(service, up)
 
     def query(self, key: str, parameters: Any = None) -> Any | None:
-        return self._answers[key](parameters)
+        """The answer to a get on ``key``: the learner's ``serve`` is handed the parameters, a RobotsNode's
+        ``serve`` the robot, its ``serve_asked`` both."""
+        if key in self._answers:
+            return self._answers[key](parameters)
+        robot = keys.robot_of_key(key)
+        if any_robot(key) in self._asked:
+            return self._asked[any_robot(key)](robot, parameters)
+        return self._answers[any_robot(key)](robot)
 
     def published(self, key: str | None = None) -> list[Any]:
         """What was put (on ``key``), in order."""

@@ -15,6 +15,11 @@ and ``add`` declares the robot's key of each wildcard subscription (delivery 5 t
 declaration costs Zenoh a walk of every robot's keys, in this process and in the router, so ``add``
 also declares the publishers of the keys named by ``publishes``: declared lazily, by a robot's first
 put, they held up the other robots' steps while a thousand robots took their first.
+
+A single robot is a fleet of one: ``FleetNode(name, config, only=robot)`` (``robots_node``, for a
+config without ``robots``) serves that robot alone and declares its concrete keys only, its
+subscriptions, queryables and publishers as ``ServiceNode`` declares them (the router's ACL gives a
+robot's service its own robot's keys, never ``manami/*/...``), on a session as the config says.
 """
 
 from __future__ import annotations
@@ -24,13 +29,13 @@ import logging
 import queue
 import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import msgspec
 import zenoh
 
 from protocol import keys
-from protocol.bus import Counters, open_session
+from protocol.bus import AliveServices, Counters, fetch, open_session, subscribe
 from protocol.codec import MAX_PAYLOAD, BadPayload, decode_checked, encode
 from protocol.messages import ServiceStatus
 from services.common.config import RobotConfig
@@ -51,17 +56,34 @@ def for_robot(key: str, robot: str) -> str:
     return f"{root}/{robot}/{rest}"
 
 
-class FleetNode:
-    """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots."""
+def served_robots(config: RobotConfig) -> tuple[str, ...]:
+    """The robots a service serves: ``config.robots``, or else the one robot ``config.robot``."""
+    return tuple(config.robots) or (config.robot,)
 
-    def __init__(self, name: str, config: RobotConfig) -> None:
+
+class Parameters(Protocol):
+    """A query's parameters (``zenoh.Parameters``; a test's ``FakeNode`` hands its own)."""
+
+    def get(self, key: str, default: str | None = None) -> str | None: ...
+
+
+class FleetNode:
+    """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots.
+
+    ``only``: the one robot it serves (its concrete keys, no wildcard; see the module's docstring)."""
+
+    def __init__(self, name: str, config: RobotConfig, only: str | None = None) -> None:
         self.name = name
+        self.only = only
         self.counters = Counters()
         check_identity(name, config.robot, config.bus.tls)
-        # never the lowlatency transport here: it has no send queue, so an rx thread that answers a
-        # burst (a thousand robots' tokens when a node joins) blocks writing while its neighbour does
-        # the same; zenoh 1.10 deadlocked so in bench.scale at 1,000 robots
-        self.session = open_session(msgspec.structs.replace(config.bus, lowlatency=False))
+        # never the lowlatency transport for a fleet: it has no send queue, so an rx thread that answers
+        # a burst (a thousand robots' tokens when a node joins) blocks writing while its neighbour does
+        # the same; zenoh 1.10 deadlocked so in bench.scale at 1,000 robots. One robot's node takes the
+        # config's transport, as ``ServiceNode`` does
+        self.session = open_session(
+            config.bus if only is not None else msgspec.structs.replace(config.bus, lowlatency=False)
+        )
         self._lock = threading.Lock()
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
         self._publishers: dict[str, dict[str, zenoh.Publisher]] = {}  # robot -> key -> its publisher
@@ -71,8 +93,12 @@ class FleetNode:
         self._published: list[str] = []  # the wildcard keys put to (``publishes``)
         self._keyexprs: dict[str, list[zenoh.KeyExpr]] = {}  # robot -> its keys of those, declared
         self._queryables: list[zenoh.Queryable[None]] = []
-        #: more ServiceStatus fields for a robot (the learner host's algorithm and counts)
+        #: more ServiceStatus fields for a robot (the learner host's algorithm and counts; a sensor's back-end)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
+        #: messages a robot's core ignored as late or repeated, added to the node's own count
+        self.core_stale: Callable[[str], int] = lambda robot: 0
+        #: counters of sessions the service's back-ends opened themselves (the browser back-ends')
+        self.more_counters: list[Counters] = []
         self.serve(any_robot(keys.status("x", name)), self.status)
 
     @property
@@ -85,6 +111,8 @@ class FleetNode:
 
     def add(self, robot: str) -> None:
         """Serve ``robot`` from now on: its token says this service is up for it."""
+        if self.only is not None and robot != self.only:
+            raise ValueError(f"{self.name}: this node serves robot {self.only!r} only, not {robot!r}")
         with self._lock:
             if robot in self._tokens:
                 return
@@ -123,37 +151,62 @@ class FleetNode:
             }
 
     def status(self, robot: str) -> ServiceStatus:
-        received, dropped, stale = self.counters.snapshot()
-        mine = f"{keys.prefix(robot)}/"
-        fields: dict[str, Any] = {"stale": stale, **self.details(robot)}
-        return ServiceStatus(
-            robot=robot,
-            step=self.last_step.get(robot, 0),
-            service=self.name,
-            received={k: v for k, v in received.items() if k.startswith(mine)},
-            dropped={k: v for k, v in dropped.items() if k.startswith(mine)},
-            **fields,
+        return robot_status(
+            self.name,
+            robot,
+            self.last_step.get(robot, 0),
+            [self.counters, *self.more_counters],
+            self.core_stale(robot),
+            self.details(robot),
+            mine_only=self.only is None,
         )
 
     def serve(self, key: str, answer: Callable[[str], Any | None]) -> None:
         """Answer gets on ``key`` (``manami/*/...``, one queryable for every robot) for each robot served
         that a get covers, with ``answer(robot)``: a message, or ``None`` for no reply."""
+        self.serve_asked(key, lambda robot, parameters: answer(robot))
+
+    def serve_asked(self, key: str, answer: Callable[[str, Parameters], Any | None]) -> None:
+        """``serve`` with the get's parameters: ``answer(robot, parameters)``. One robot's node answers
+        from the start (as ``ServiceNode``), a fleet's for the robots ``add``-ed."""
 
         def callback(query: zenoh.Query) -> None:
             try:
-                for robot in sorted(self.robots):
+                for robot in (self.only,) if self.only is not None else sorted(self.robots):
                     mine = for_robot(key, robot)
                     if query.key_expr.intersects(zenoh.KeyExpr(mine)):
-                        message = answer(robot)
+                        message = answer(robot, query.parameters)
                         if message is not None:
                             query.reply(mine, encode(message))
             except Exception:
                 log.exception("answering a query on %s failed", key)
 
-        self._queryables.append(self.session.declare_queryable(key, zenoh.handlers.Callback(callback, indirect=False)))
+        where = key if self.only is None else for_robot(key, self.only)
+        self._queryables.append(
+            self.session.declare_queryable(where, zenoh.handlers.Callback(callback, indirect=False))
+        )
+
+    def fetch(self, key: str, kind: Any, parameters: str, timeout: float) -> Any | None:
+        """The first valid ``kind`` reply to a get on ``key?parameters`` within ``timeout`` s, else ``None``."""
+        return fetch(self.session, key, kind, parameters, timeout, self.counters)
+
+    def watch_services(self, robot: str, on_change: Callable[[str, bool], None]) -> AliveServices:
+        """``robot``'s services whose liveliness tokens are up; ``on_change(service, up)`` on each change."""
+        return AliveServices(self.session, robot, on_change=on_change)
+
+    def stepped(self, robot: str, step: int) -> None:
+        """``robot``'s last step handled is ``step`` (its status's)."""
+        self.last_step[robot] = step
 
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
-        """Hand each valid ``kind`` message on ``key`` (``*`` for the robot) to ``handler``, for robots served."""
+        """Hand each valid ``kind`` message on ``key`` (``*`` for the robot) to ``handler``, for robots served.
+
+        One robot's node subscribes to that robot's key, and hands on what comes before ``add`` too."""
+        if self.only is not None:
+            self._subscribers.append(
+                subscribe(self.session, for_robot(key, self.only), kind, handler, self.counters, self.only)
+            )
+            return
 
         def callback(sample: zenoh.Sample) -> None:
             where = str(sample.key_expr)
@@ -223,6 +276,9 @@ class FleetNode:
         return functools.partial(self.put, key)
 
     def close(self) -> None:
+        dropped = self.counters.snapshot()[1]
+        if dropped:
+            log.warning("%s: dropped bad payloads: %s", self.name, dropped)
         for robot in list(self.robots):
             self.remove(robot)
         for subscriber in self._subscribers:
@@ -236,3 +292,34 @@ class FleetNode:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def robots_node(name: str, config: RobotConfig) -> FleetNode:
+    """The node of a service serving ``served_robots(config)``: a fleet's, or one robot's (``only``)."""
+    return FleetNode(name, config, only=None if config.robots else config.robot)
+
+
+def robot_status(
+    service: str,
+    robot: str,
+    step: int,
+    counters: list[Counters],
+    core_stale: int,
+    details: dict[str, Any],
+    mine_only: bool = True,
+) -> ServiceStatus:
+    """``robot``'s ServiceStatus from the node's ``counters`` (and its back-ends'), ``core_stale`` added to
+    their stale count; ``details``: more fields, which win (the learner host's own stale count).
+    ``mine_only``: the counts of ``robot``'s keys only (a fleet's node counts every robot's)."""
+    received: dict[str, int] = {}
+    dropped: dict[str, int] = {}
+    stale = core_stale
+    for each in counters:
+        more_received, more_dropped, more_stale = each.snapshot()
+        received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
+    if mine_only:
+        mine = f"{keys.prefix(robot)}/"
+        received = {k: v for k, v in received.items() if k.startswith(mine)}
+        dropped = {k: v for k, v in dropped.items() if k.startswith(mine)}
+    fields: dict[str, Any] = {"stale": stale, **details}
+    return ServiceStatus(robot=robot, step=step, service=service, received=received, dropped=dropped, **fields)

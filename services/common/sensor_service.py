@@ -6,9 +6,10 @@ main thread (a reading may take seconds; Zenoh's callback thread must not wait) 
 When the service stops, a reading in progress is cut short: the participant feed and the back-end's
 ``cancel()`` (if it has one; called from another thread) end their waits at once.
 
-With ``robots`` set, one process serves the simulated sensor of each of them (``serve_fleet``): a
-request is answered as soon as its robot's participant response is in (on Zenoh's thread), never
-waiting on another robot's; one whose response does not come by its timeout gets "no reading".
+A single robot is a fleet of one: the same loop serves ``config.robot``, or with ``robots`` set the
+simulated sensor of each of them; a request is then answered as soon as its robot's participant
+response is in (on Zenoh's thread), never waiting on another robot's; one whose response does not
+come by its timeout gets "no reading".
 """
 
 from __future__ import annotations
@@ -19,18 +20,17 @@ import math
 import queue
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, NamedTuple
 
 from protocol import keys
-from protocol.bus import fetch
 from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import PROBE_STEP, ParticipantResponse, SenseRequest
 from services.common.config import RobotConfig
 from services.common.backends import BackendError
-from services.common.fleet_node import FleetNode, any_robot
+from services.common.fleet_node import robots_node, served_robots
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
-from services.common.service import POLL_SECONDS, ServiceNode, drain, inbox, make_backend, open_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, RobotsNode, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -147,51 +147,85 @@ class ParkedRequests:
 
 
 def run_sensor_service(
-    config: RobotConfig, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
+    config: RobotConfig,
+    stop: threading.Event,
+    core_class: type[SensorCore],
+    registry: Mapping[str, str],
+    node_factory: Callable[[str, RobotConfig], RobotsNode] = robots_node,
 ) -> int:
-    if config.robots:
-        return serve_fleet(config, stop, core_class, registry)
-    name, sensor, robot = core_class.service, core_class.sensor, config.robot
-    feed = ParticipantFeed()
-    with (
-        open_backend(name, config, registry, participant=feed, bus=config.bus, robot=robot) as backend,
-        ServiceNode(name, config) as node,
-    ):
-        core = core_class(robot, backend)
-        describe = getattr(backend, "describe", None)
-        if describe is not None:  # which device, model and detector this run's readings come from
-            described = str(describe())
-            log.info("%s%s%s", name, BACKEND_SAID, described)
-            node.core_details = lambda: {"backend": described}
-        node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
+    """The sensor of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
+    from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).
+
+    Each robot has its own participant feed, back-end and core. A simulated reading whose response is
+    in takes microseconds: it is answered on Zenoh's thread, the request's or, when the request came
+    first, the response's (a hand-over to the main thread cost each step a thread switch per sensor,
+    tens of ms at the tail on a busy machine). Anything that may wait (a device, a simulated delay, a
+    presence probe, whose stance is asked for) is read on the main thread, one request after another:
+    so only one robot's sensor may have a device or a delay (``several_robots_refused``).
+
+    A request parked for its response waits ``grace`` for it. Serving one robot, the main thread then
+    reads it, its back-end asking the participant (a service just restarted may have missed the push);
+    serving several, the main thread asks no one (a wait there would hold up every other robot's
+    reading), so the request waits its whole timeout and then gets "no reading", counted as stale.
+    """
+    name, sensor = core_class.service, core_class.sensor
+    robots = served_robots(config)
+    feeds = {robot: ParticipantFeed() for robot in robots}
+    with contextlib.ExitStack() as stack:
+        backends: dict[str, Any] = {}
+        for robot in robots:
+            backends[robot] = backend = stack.enter_context(
+                open_backend(name, config, registry, participant=feeds[robot], bus=config.bus, robot=robot)
+            )
+            if len(robots) > 1 and not answers_at_once(backend):
+                raise BackendError(
+                    f"robots: {name} serves several robots only with its simulated back-end and no delay (a"
+                    f" device serves one robot); got {type(backend).__name__}"
+                )
+        node = stack.enter_context(node_factory(name, config))
+        cores = {robot: core_class(robot, backend) for robot, backend in backends.items()}
+        described: dict[str, str] = {}
+        for robot, backend in backends.items():
+            describe = getattr(backend, "describe", None)
+            if describe is not None:  # which device, model and detector this run's readings come from
+                described[robot] = str(describe())
+                if described[robot] not in list(described.values())[:-1]:
+                    log.info("%s%s%s", name, BACKEND_SAID, described[robot])
+        node.details = lambda robot: {"backend": described[robot]} if robot in described else {}
+        node.more_counters += [
+            c for c in [getattr(b, "bus_counters", None) for b in backends.values()] if c is not None
+        ]
 
         def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop
             stop.wait()
-            feed.cancel()
-            cancel = getattr(backend, "cancel", None)
-            if cancel is not None:
-                cancel()
+            for feed in feeds.values():
+                feed.cancel()
+            for backend in backends.values():
+                cancel = getattr(backend, "cancel", None)
+                if cancel is not None:
+                    cancel()
 
         threading.Thread(target=cancel_on_stop, name=f"{name}-cancel", daemon=True).start()
-        feed.fetch = lambda step, timeout: fetch(
-            node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
-        )
-        requests: queue.Queue[tuple[float, SenseRequest]] = inbox()
-        publisher = node.publisher(keys.reading(robot, sensor))
-        # a simulated reading whose response is in takes microseconds: answered on Zenoh's thread
-        # (the request's or, when the request came first, the response's), it saves the hand-over
-        # to the main thread; anything that may wait goes there
-        at_once = isinstance(backend, SimulatedSensor) and not backend.delay
-        parked = ParkedRequests({robot: feed})
+        for robot, feed in feeds.items():
+            feed.fetch = lambda step, timeout, robot=robot: node.fetch(
+                keys.response(robot), ParticipantResponse, f"step={step}", timeout
+            )
+        requests: queue.Queue[tuple[float, SenseRequest]] = inbox(max(INBOX_SIZE, 4 * len(robots)))
+        at_once = all(answers_at_once(backend) for backend in backends.values())
+        parked = ParkedRequests(feeds)
+        one_robot = len(robots) == 1
+
+        def grace(request: SenseRequest) -> float:
+            return PUSH_GRACE if one_robot else request.timeout
 
         def answer(request: SenseRequest, waited: float = 0.0) -> None:
-            publisher.put(core.handle(request, waited))
-            node.last_step = request.step
+            node.put(keys.reading(request.robot, sensor), cores[request.robot].handle(request, waited))
+            node.stepped(request.robot, request.step)
 
         def on_request(request: SenseRequest) -> None:
-            if not at_once:
+            if not at_once or request.step == PROBE_STEP:  # a probe's stance is asked for: not on Zenoh's thread
                 requests.put_nowait((time.monotonic(), request))
-            elif parked.request(request, time.monotonic() + PUSH_GRACE):
+            elif parked.request(request, time.monotonic() + grace(request)):
                 answer(request)
 
         def on_response(response: ParticipantResponse) -> None:
@@ -199,82 +233,33 @@ def run_sensor_service(
             if waited is not None:
                 answer(waited)
 
-        node.subscribe(keys.sense(robot, sensor), SenseRequest, on_request)
-        node.subscribe(keys.response(robot), ParticipantResponse, on_response)
-        node.announce()
-        # a request parked past PUSH_GRACE: its response was missed, the back-end asks for it
-        while at_once and not stop.wait(PUSH_GRACE):
-            for deadline, request in parked.expired(time.monotonic()):
-                answer(request, time.monotonic() - deadline + PUSH_GRACE)
-        for arrived, request in drain(requests, stop):
-            waited = time.monotonic() - arrived
-            if waited >= request.timeout:  # queued behind a slow reading: the learner has given up on it
-                node.counters.count_stale()
-                continue
-            answer(request, waited)
-    return 0
-
-
-def serve_fleet(
-    config: RobotConfig, stop: threading.Event, core_class: type[SensorCore], registry: Mapping[str, str]
-) -> int:
-    """The simulated sensor of every robot in ``config.robots``, from one process.
-
-    Each robot has its own participant feed, back-end and core. A request whose response is not in
-    yet waits (for at most its timeout) without holding up anyone else's; a response that arrives
-    answers the request waiting for it at once. Both are handled where they arrive, on Zenoh's
-    thread: a simulated reading whose response is in takes microseconds, and a hand-over to the
-    main thread cost each step a thread switch per sensor (tens of ms at the tail on a busy
-    machine). The main thread only gives "no reading" to what waited past its timeout.
-    """
-    name, sensor = core_class.service, core_class.sensor
-    cores: dict[str, SensorCore] = {}
-    feeds: dict[str, ParticipantFeed] = {}
-    for robot in config.robots:
-        feeds[robot] = ParticipantFeed()
-        backend = make_backend(name, config, registry, participant=feeds[robot])
-        if not isinstance(backend, SimulatedSensor) or backend.delay:
-            raise BackendError(
-                f"robots: {name} serves several robots only with its simulated back-end and no delay (a device"
-                f" serves one robot); got {type(backend).__name__}"
-            )
-        cores[robot] = core_class(robot, backend)
-    parked = ParkedRequests(feeds)
-    probes: queue.Queue[SenseRequest] = inbox()
-    with FleetNode(name, config) as node:
-        for robot, feed in feeds.items():  # a presence probe's stance is asked for, never pushed
-            feed.fetch = lambda step, timeout, robot=robot: fetch(
-                node.session, keys.response(robot), ParticipantResponse, f"step={step}", timeout, node.counters
-            )
-
-        def answer(request: SenseRequest) -> None:
-            node.put(keys.reading(request.robot, sensor), cores[request.robot].handle(request))
-            node.last_step[request.robot] = request.step
-
-        def on_request(request: SenseRequest) -> None:
-            if request.step == PROBE_STEP:  # the learner asks whether anyone is there: a query, not on Zenoh's thread
-                with contextlib.suppress(queue.Full):
-                    probes.put_nowait(request)
-                return
-            if parked.request(request, time.monotonic() + request.timeout):
-                answer(request)
-
-        def on_response(response: ParticipantResponse) -> None:
-            waited = parked.response(response)
-            if waited is not None:
-                answer(waited)
-
-        node.subscribe(any_robot(keys.sense("x", sensor)), SenseRequest, on_request)
-        node.subscribe(any_robot(keys.response("x")), ParticipantResponse, on_response)
-        node.publishes(any_robot(keys.reading("x", sensor)))
-        for robot in cores:
+        node.subscribe(keys.sense("*", sensor), SenseRequest, on_request)
+        node.subscribe(keys.response("*"), ParticipantResponse, on_response)
+        node.publishes(keys.reading("*", sensor))
+        for robot in robots:
             node.add(robot)
-        while not stop.is_set():  # what waited past its timeout gets "no reading"
+        while not stop.is_set():
             try:
-                answer(probes.get(timeout=POLL_SECONDS))
+                arrived, request = requests.get(timeout=PUSH_GRACE if at_once else POLL_SECONDS)
             except queue.Empty:
                 pass
-            for _, request in parked.expired(time.monotonic()):
+            else:
+                waited = time.monotonic() - arrived
+                if waited >= request.timeout:  # queued behind a slow reading: the learner has given up on it
+                    node.counters.count_stale()
+                else:
+                    answer(request, waited)
+            for deadline, request in parked.expired(time.monotonic()):
+                waited = time.monotonic() - deadline + grace(request)
+                if waited < request.timeout:  # its response missed: the back-end asks the participant for it
+                    answer(request, waited)
+                    continue
                 node.put(keys.reading(request.robot, sensor), cores[request.robot].reading(request.step, None))
+                node.stepped(request.robot, request.step)
                 node.counters.count_stale()
     return 0
+
+
+def answers_at_once(backend: Any) -> bool:
+    """Whether ``backend``'s reading takes no time once its response is in: the simulated one, no delay."""
+    return isinstance(backend, SimulatedSensor) and not backend.delay

@@ -268,8 +268,9 @@ class Alive(Protocol):
 
 
 class Node(Protocol):
-    """What a service's main loop needs of its node: ``ServiceNode`` on the bus, ``FakeNode``
-    (services/common/fake_node.py) in memory."""
+    """What the learner's single-robot loop needs of its node: ``ServiceNode`` on the bus, ``FakeNode``
+    (services/common/fake_node.py) in memory. The sensors, actuators and participant run on a
+    ``RobotsNode``."""
 
     last_step: int
     core_stale: Callable[[], int]
@@ -288,6 +289,41 @@ class Node(Protocol):
     def announce(self) -> None: ...
 
     def __enter__(self) -> Node: ...
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+class RobotsNode(Protocol):
+    """What the one loop of a sensor, an actuator and the participant needs of its node, serving the
+    robots it is given (one, or a fleet's): ``FleetNode`` on the bus (services/common/fleet_node.py;
+    ``robots_node`` makes one robot's or a fleet's), ``FakeNode`` (services/common/fake_node.py) in
+    memory. Keys are given for any robot (``manami/*/...``); a node serving one robot declares that
+    robot's own keys only."""
+
+    counters: Counters
+    more_counters: list[Counters]
+    details: Callable[[str], dict[str, Any]]
+    core_stale: Callable[[str], int]
+
+    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
+
+    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None: ...
+
+    def serve_asked(self, key: str, answer: Callable[[str, Any], Any | None]) -> None: ...
+
+    def publishes(self, key: str) -> None: ...
+
+    def put(self, key: str, message: Any) -> None: ...
+
+    def fetch(self, key: str, kind: Any, parameters: str, timeout: float) -> Any | None: ...
+
+    def watch_services(self, robot: str, on_change: Callable[[str, bool], None]) -> Alive: ...
+
+    def stepped(self, robot: str, step: int) -> None: ...
+
+    def add(self, robot: str) -> None: ...
+
+    def __enter__(self) -> RobotsNode: ...
 
     def __exit__(self, *exc: object) -> None: ...
 

@@ -1,6 +1,7 @@
-"""A fleet's simulated sensor (``serve_fleet``) answers the learner's presence probe (step 0: is
-anyone there?) from its participant's stance, asked with a query each time: the person there, their
-distance; the participant gone, no reading. A real Zenoh router on loopback, the sensor on a thread."""
+"""A fleet's simulated sensor (``run_sensor_service`` with ``robots``) answers the learner's presence
+probe (step 0: is anyone there?) from its participant's stance, asked with a query each time: the
+person there, their distance; the participant gone, no reading. A real Zenoh router on loopback, the
+sensor on a thread."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from protocol.codec import decode_checked, encode
 from protocol.messages import PROBE_STEP, DistanceReading, Emotion, ParticipantResponse, SenseRequest
 from services.config import load_config
 from services.common.fleet_node import any_robot
-from services.common.sensor_service import serve_fleet
+from services.common.sensor_service import run_sensor_service
 from services.range.backends import BACKENDS as RANGE
 from services.range.core import RangeCore
 from services.testing import loopback_router, wait_until
@@ -42,7 +43,7 @@ def test_a_fleet_sensor_answers_a_probe_from_the_participants_stance_and_none_on
 
         participant = other.declare_queryable(keys.response(R), zenoh.handlers.Callback(stance, indirect=False))
         stop = threading.Event()
-        sensor = threading.Thread(target=serve_fleet, args=(config, stop, RangeCore, RANGE), daemon=True)
+        sensor = threading.Thread(target=run_sensor_service, args=(config, stop, RangeCore, RANGE), daemon=True)
         sensor.start()
         try:
 
