@@ -12,15 +12,16 @@ the last command (the setting of the service, 0: never), and when an operator's 
 (``ActuatorCore.on_control``: motion rests on ``rest`` and ``stop``); an action still going is cut
 short first.
 
-With ``robots`` set, one process performs for every robot in it with the simulated back-end
-(``serve_fleet``): a simulated device has no safe state to keep; a command is performed where it
-arrives (on Zenoh's thread) when the simulated action takes no time, else one robot's after
-another's on the main thread.
+A single robot is a fleet of one: the same loop serves ``config.robot``, or with ``robots`` set
+every robot in it with the simulated back-end; a simulated fleet has no safe state to keep; a
+command is performed where it arrives (on Zenoh's thread) when the simulated action takes no time,
+else one robot's after another's on the main thread.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import math
 import queue
@@ -36,8 +37,8 @@ from protocol.catalogue import Action, Catalogue, load_catalogue
 from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlCommand
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import RobotConfig
-from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, Node, ServiceNode, drain, inbox, make_backend, open_backend
+from services.common.fleet_node import robots_node, served_robots
+from services.common.service import INBOX_SIZE, POLL_SECONDS, RobotsNode, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -227,79 +228,104 @@ def run_actuator_service(
     stop: threading.Event,
     core_class: type[ActuatorCore],
     registry: Mapping[str, str],
-    node_factory: Callable[[str, RobotConfig], Node] = ServiceNode,
+    node_factory: Callable[[str, RobotConfig], RobotsNode] = robots_node,
 ) -> int:
-    """``node_factory``: the node the service runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
-    if config.robots:
-        return serve_fleet(config, stop, core_class, registry)
-    name, robot = core_class.service, config.robot
-    idle_rest = float(getattr(config.service(name), "idle_rest", 0.0))
-    with (
-        open_backend(name, config, registry, bus=config.bus, robot=robot) as backend,
-        node_factory(name, config) as node,
-    ):
-        core = core_class(robot, backend, load_catalogue(config.catalogue))
-        node.more_counters += [c for c in [getattr(backend, "bus_counters", None)] if c is not None]
-        loop = ActuatorLoop(core, idle_rest, time.monotonic())
-        node.core_stale = lambda: core.stale
-        node.core_failed = lambda: core.failed
-        commands: queue.Queue[ActionCommand | SafetyEvent] = inbox()
-        publisher = node.publisher(keys.done(robot, name))
-        reports = None
-        if core_class.report_key is not None:
-            reports = node.publisher(core_class.report_key(robot))
-            node.serve(core_class.report_key(robot), lambda parameters: core.report("query"))
+    """The actuator of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
+    from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).
 
-        def publish(messages: list[Any]) -> None:
+    Each robot has its own back-end, core and ``ActuatorLoop``. A back-end that performs in
+    microseconds (the simulated one with no duration) is driven where its command arrives, on Zenoh's
+    thread: the hand-over to the main thread would cost more than the action; any other performs on
+    the main thread, one robot's after another's. A device serves one robot: several robots are served
+    with the simulated back-end only. The device's safe state (``keeps_safe_state``) is kept when one
+    robot is served; a fleet's simulated devices keep none (no controls, no pose; protocol/services.py).
+    """
+    name = core_class.service
+    robots = served_robots(config)
+    if len(robots) > 1 and chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":
+        raise BackendError(
+            f"robots: {name} serves several robots only with its simulated back-end (a device serves one robot)"
+        )
+    keeps_safe_state = len(robots) == 1
+    idle_rest = float(getattr(config.service(name), "idle_rest", 0.0)) if keeps_safe_state else 0.0
+    with contextlib.ExitStack() as stack:
+        backends = {
+            robot: stack.enter_context(open_backend(name, config, registry, bus=config.bus, robot=robot))
+            for robot in robots
+        }
+        node = stack.enter_context(node_factory(name, config))
+        catalogue = load_catalogue(config.catalogue)
+        cores = {robot: core_class(robot, backend, catalogue) for robot, backend in backends.items()}
+        node.more_counters += [
+            c for c in [getattr(b, "bus_counters", None) for b in backends.values()] if c is not None
+        ]
+        started = time.monotonic()
+        loops = {robot: ActuatorLoop(core, idle_rest, started) for robot, core in cores.items()}
+        locks = {robot: threading.Lock() for robot in robots}  # a robot's loop: Zenoh's thread, the main one
+        node.core_stale = lambda robot: cores[robot].stale
+        node.details = lambda robot: {"failed": cores[robot].failed}
+        commands: queue.Queue[tuple[str, ActionCommand | SafetyEvent]] = inbox(max(INBOX_SIZE, 4 * len(robots)))
+        node.publishes(keys.done("*", name))
+        report_key = core_class.report_key if keeps_safe_state else None
+        if report_key is not None:
+            node.publishes(report_key("*"))
+            node.serve(report_key("*"), lambda robot: cores[robot].report("query"))
+
+        def publish(robot: str, messages: list[Any]) -> None:
             for message in messages:
                 if isinstance(message, ActuatorDone):
-                    publisher.put(message)
-                    node.last_step = message.step
-                elif reports is not None:
-                    reports.put(message)
+                    node.put(keys.done(robot, name), message)
+                    node.stepped(robot, message.step)
+                elif report_key is not None:
+                    node.put(report_key(robot), message)
 
-        def safety(reason: str) -> None:  # from Zenoh's or the watchdog's thread
+        def take(robot: str, batch: list[ActionCommand | SafetyEvent]) -> None:
+            with locks[robot]:
+                publish(robot, loops[robot].take(batch, time.monotonic(), stopping=stop.is_set()))
+
+        def safety(robot: str, reason: str) -> None:  # from Zenoh's or the watchdog's thread
             log.info("%s: %s: making safe", name, reason)
-            core.interrupt(reason)
+            cores[robot].interrupt(reason)
             try:
-                commands.put(SafetyEvent(reason), timeout=1.0)
+                commands.put((robot, SafetyEvent(reason)), timeout=1.0)
             except queue.Full:
                 log.warning("%s: inbox full; %s handled after the queued commands", name, reason)
 
-        def on_liveliness(service: str, up: bool) -> None:
+        def on_liveliness(robot: str, service: str, up: bool) -> None:
             if service == "learner" and not up:
-                safety("learner lost")
+                safety(robot, "learner lost")
 
         def on_control(command: ControlCommand) -> None:
-            reason = core.on_control(command)
+            reason = cores[command.robot].on_control(command)
             if reason is not None:
-                safety(reason)
+                safety(command.robot, reason)
 
-        # a back-end that performs in microseconds (the simulated one with no duration) is driven on
-        # Zenoh's thread: the hand-over to the main thread would cost more than the action
-        instant = bool(getattr(backend, "instant", False))
-        loop_lock = threading.Lock()
+        instant = all(getattr(backend, "instant", False) for backend in backends.values())
 
         def on_command(command: ActionCommand) -> None:
-            if not instant:
-                commands.put_nowait(command)
-                return
-            with loop_lock:
-                publish(loop.take([command], time.monotonic(), stopping=stop.is_set()))
+            if instant:
+                take(command.robot, [command])
+            else:
+                commands.put_nowait((command.robot, command))
 
-        node.subscribe(keys.action(robot), ActionCommand, on_command)
-        node.subscribe(keys.control(robot), ControlCommand, on_control)
-        node.watch_alive(on_liveliness)
+        node.subscribe(keys.action("*"), ActionCommand, on_command)
+        if keeps_safe_state:
+            node.subscribe(keys.control("*"), ControlCommand, on_control)
+            for robot in robots:
+                node.watch_services(robot, functools.partial(on_liveliness, robot))
 
         def watchdog() -> None:
             while not stop.wait(POLL_SECONDS):
-                if loop.idle_due(time.monotonic()):
-                    safety(f"no action command for {idle_rest:g} s")
-            core.interrupt("the service is stopping")
+                for robot, loop in loops.items() if idle_rest else ():
+                    if loop.idle_due(time.monotonic()):
+                        safety(robot, f"no action command for {idle_rest:g} s")
+            for core in cores.values():
+                core.interrupt("the service is stopping")
 
         watcher = threading.Thread(target=watchdog, name=f"{name}-safety", daemon=True)
         watcher.start()
-        node.announce()
+        for robot in robots:
+            node.add(robot)
         while not stop.is_set():
             try:
                 first = commands.get(timeout=POLL_SECONDS)
@@ -311,44 +337,11 @@ def run_actuator_service(
                     batch.append(commands.get_nowait())
                 except queue.Empty:
                     break
-            with loop_lock:
-                publish(loop.take(batch, time.monotonic(), stopping=stop.is_set()))
-        with loop_lock:
-            publish(loop.settle("stopping"))
+            for robot in dict.fromkeys(robot for robot, _ in batch):  # one robot's after another's, in order
+                take(robot, [item for each, item in batch if each == robot])
+        if keeps_safe_state:
+            for robot, loop in loops.items():
+                with locks[robot]:
+                    publish(robot, loop.settle("stopping"))
         watcher.join(timeout=2 * POLL_SECONDS)
-    return 0
-
-
-def serve_fleet(
-    config: RobotConfig, stop: threading.Event, core_class: type[ActuatorCore], registry: Mapping[str, str]
-) -> int:
-    name = core_class.service
-    if chosen_backend_name(name, config.service(name).backend, "simulated") != "simulated":
-        raise BackendError(
-            f"robots: {name} serves several robots only with its simulated back-end (a device serves one robot)"
-        )
-    catalogue = load_catalogue(config.catalogue)
-    with contextlib.ExitStack() as stack:
-        cores = {
-            robot: core_class(robot, stack.enter_context(make_backend(name, config, registry)), catalogue)
-            for robot in config.robots
-        }
-        node = stack.enter_context(FleetNode(name, config))
-
-        def perform(command: ActionCommand) -> None:
-            done = cores[command.robot].handle(command)
-            node.put(keys.done(command.robot, name), done)
-            node.last_step[command.robot] = command.step
-
-        # a simulated action that takes no time is performed where its command arrives, on Zenoh's
-        # thread (a hand-over to the main thread cost the step a thread switch); one that takes time
-        # (options seconds_per_motion, seconds_per_word) is performed on the main thread
-        instant = all(getattr(core.backend, "instant", False) for core in cores.values())
-        commands: queue.Queue[ActionCommand] = inbox(max(1024, 4 * len(cores)))
-        node.subscribe(any_robot(keys.action("x")), ActionCommand, perform if instant else commands.put_nowait)
-        node.publishes(any_robot(keys.done("x", name)))
-        for robot in cores:
-            node.add(robot)
-        for command in drain(commands, stop):
-            perform(command)
     return 0

@@ -1,10 +1,14 @@
-"""The actuator's policy as a pure core (``ActuatorLoop``), and the actuator process's main loop on an
-in-memory node (``FakeNode``): the real motion core on its simulated arms, no router."""
+"""The actuator's policy as a pure core (``ActuatorLoop``), and the actuators' one loop on an
+in-memory node (``FakeNode``), serving one robot or two: the real motion core on its simulated arms,
+no router."""
 
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
 
 import msgspec
 import pytest
@@ -13,6 +17,7 @@ from protocol import keys
 from protocol.catalogue import Motion, load_catalogue
 from protocol.messages import ActionCommand, ActuatorDone, ArmsPose
 from services.common.actuator_service import ActuatorLoop, SafetyEvent, run_actuator_service
+from services.common.backends import BackendError
 from services.config import load_config
 from services.common.fake_node import FakeNode
 from services.motion.backends import BACKENDS
@@ -104,8 +109,73 @@ def test_the_actuator_process_performs_and_reports_on_a_fake_node(motion_on_fake
     node = motion_on_fake_node
     assert node.deliver(keys.action("r1"), command(1)) == 1
     (done,) = node.wait_published(keys.done("r1", "motion"))
-    assert done == ActuatorDone(robot="r1", step=1, service="motion") and node.last_step == 1
+    assert done == ActuatorDone(robot="r1", step=1, service="motion") and node.steps == {"r1": 1}
+    assert node.served == ["r1"]
+    assert node.declared == [
+        keys.done("*", "motion"),
+        keys.pose("*"),
+        keys.pose("*"),
+        keys.action("*"),
+        keys.control("*"),
+    ]  # published and served: the pose; a node serving one robot declares that robot's own keys
     assert node.query(keys.pose("r1")).reason == "query"
     node.set_alive("learner", False)  # the learner's token goes: the arms go to rest and say why
     node.wait_published(keys.pose("r1"), count=2)
     assert [p.reason for p in node.published(keys.pose("r1"))] == ["done", "learner lost"]
+
+
+@contextmanager
+def motion_for_robots(**overrides: Any) -> Iterator[FakeNode]:
+    node = FakeNode("motion", alive=["learner"])
+    config = load_config(overrides={"robots": ["r1", "r2"], **overrides}, environ={})
+    stop = threading.Event()
+    result: list[int] = []
+    thread = threading.Thread(
+        target=lambda: result.append(run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node))
+    )
+    thread.start()
+    try:
+        assert node.announced.wait(10)
+        yield node
+    finally:
+        stop.set()
+        thread.join(10)
+    assert result == [0] and node.closed
+
+
+def for_robot(robot: str, step: int, action=WAVE) -> ActionCommand:
+    return msgspec.structs.replace(command(step, action), robot=robot)
+
+
+def test_two_robots_are_performed_for_each_with_no_safe_state_kept() -> None:
+    with motion_for_robots() as node:
+        assert node.served == ["r1", "r2"]
+        assert node.declared == [keys.done("*", "motion"), keys.action("*")]  # no controls, no pose
+        node.deliver(keys.action("r2"), for_robot("r2", 1))
+        node.deliver(keys.action("r1"), for_robot("r1", 1))
+        node.deliver(keys.action("r1"), for_robot("r1", 2, msgspec.structs.replace(WAVE, id="no_such_action")))
+        assert node.wait_published(keys.done("r2", "motion")) == [ActuatorDone(robot="r2", step=1, service="motion")]
+        first, refused = node.wait_published(keys.done("r1", "motion"), count=2)
+        assert first == ActuatorDone(robot="r1", step=1, service="motion")
+        assert (refused.step, refused.ok) == (2, False)
+        assert node.steps == {"r2": 1, "r1": 2}
+        assert [node.status(r).failed for r in ("r1", "r2")] == [1, 0]
+        node.set_alive("learner", False)  # no safe state: nothing to do
+        assert node.deliver(keys.action("r3"), for_robot("r3", 1)) == 0  # another process's robot
+    assert node.published(keys.pose("r1")) == [] and node.published(keys.pose("r2")) == []
+
+
+def test_two_robots_whose_action_takes_time_are_performed_one_after_another_on_the_main_thread() -> None:
+    with motion_for_robots(**{"motion.options": {"seconds_per_motion": 0.2}}) as node:
+        began = time.monotonic()
+        node.deliver(keys.action("r1"), for_robot("r1", 1))
+        node.deliver(keys.action("r2"), for_robot("r2", 1))
+        node.wait_published(keys.done("r2", "motion"))
+        assert node.published(keys.done("r1", "motion")) == [ActuatorDone(robot="r1", step=1, service="motion")]
+        assert time.monotonic() - began >= 2 * 0.2  # one motion of 0.2 s after the other
+
+
+def test_several_robots_are_refused_a_device() -> None:
+    config = load_config(overrides={"robots": ["r1", "r2"], "motion.backend": "hardware"}, environ={})
+    with pytest.raises(BackendError, match="motion serves several robots only with its simulated back-end"):
+        run_actuator_service(config, threading.Event(), MotionCore, BACKENDS, lambda n, c: FakeNode(n))
