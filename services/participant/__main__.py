@@ -3,9 +3,9 @@
 The single source of truth for the person on a machine without one: the simulated back-ends of
 audio, range and vision read its responses from the bus. By default it answers in simulated time
 (a 9 s talk is reported at once); ``participant.paced`` (``manami up --paced``) makes it answer after
-talking that long, like a person. With ``robots`` set one process is the person of every robot
-(``serve_fleet``), each with a seed of its own; paced answers are kept in a queue by the time they
-are due, so one person's long talk never holds up another's answer.
+talking that long, like a person. A single robot is a fleet of one: the same loop is the person of
+``config.robot``, or with ``robots`` set of every robot, each with a seed of its own; paced answers
+are kept in a queue by the time they are due, so one person's long talk never holds up another's.
 """
 
 from __future__ import annotations
@@ -13,19 +13,16 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
-import queue
 import threading
 import time
-
-import zenoh
+from collections.abc import Callable
 
 from protocol import keys
 from protocol.catalogue import load_catalogue
-from protocol.codec import encode
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
 from services.participant.settings import ParticipantConfig
-from services.common.fleet_node import FleetNode, any_robot
-from services.common.service import POLL_SECONDS, ServiceNode, drain, end_process, inbox, wait_for_stop
+from services.common.fleet_node import Parameters, robots_node, served_robots
+from services.common.service import POLL_SECONDS, RobotsNode, end_process
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -45,135 +42,85 @@ def asked_step(text: str | None) -> int | None:
     return int(text)
 
 
-def main(config: ParticipantConfig, stop: threading.Event) -> int:
-    if config.robots:
-        return serve_fleet(config, stop)
-    robot, settings = config.robot, config.participant
-    core = ParticipantCore(robot, load_catalogue(config.catalogue), settings.seed, settings.person)
-    with ServiceNode("participant", config) as node:
-        commands: queue.Queue[ActionCommand] = inbox()
-        publisher = node.publisher(keys.response(robot))
-        answered: dict[int, ParticipantResponse] = {}  # recent responses, for sensors that missed the push
-
-        def recall(parameters: zenoh.Parameters) -> ParticipantResponse | None:
-            step = asked_step(parameters.get("step"))
-            if step == PROBE_STEP:  # a presence probe: the person is there, standing as they do
-                with respond_lock:
-                    return core.stance()
-            return None if step is None else answered.get(step)
-
-        respond_lock = threading.Lock()
-
-        node.serve(keys.response(robot), recall)
-
-        def send(response: ParticipantResponse) -> None:
-            answered[response.step] = response
-            answered.pop(response.step - RECALL_STEPS, None)
-            publisher.put(response)
-            node.last_step = response.step
-
-        def answer(command: ActionCommand) -> None:
-            with respond_lock:
-                if stop.is_set():  # the session is closing: a put now would fail
-                    return
-                response = core.respond(command)
-                if response is None:
-                    node.counters.count_stale()
-                    return
-                send(response)
-
-        if not settings.paced:
-            # in simulated time an answer takes microseconds: given on Zenoh's thread, it saves the hand-over
-            node.subscribe(keys.action(robot), ActionCommand, answer)
-            node.announce()
-            wait_for_stop(stop)
-            with respond_lock:  # an answer under way is sent before the session closes; none starts after
-                return 0
-        node.subscribe(keys.action(robot), ActionCommand, commands.put_nowait)
-        node.announce()
-        for command in drain(commands, stop):
-            response = core.respond(command)
-            if response is None:
-                node.counters.count_stale()
-                continue
-            if stop.wait(response.talk_seconds):
-                break
-            send(response)
-    return 0
-
-
 def person_seed(seed: int | None, index: int) -> int | None:
     """The seed of the ``index``-th robot's person: one seed in the config gives each its own person."""
     return None if seed is None else seed + index
 
 
-def serve_fleet(config: ParticipantConfig, stop: threading.Event) -> int:
-    """The person of every robot in ``config.robots``. A command is answered where it arrives, on
-    Zenoh's thread (the person hears the action then, not when a busy main thread gets to it); a
+def main(
+    config: ParticipantConfig,
+    stop: threading.Event,
+    node_factory: Callable[[str, ParticipantConfig], RobotsNode] = robots_node,
+) -> int:
+    """The person of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
+    from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).
+
+    A command is answered where it arrives, on Zenoh's thread (in simulated time an answer takes
+    microseconds, and the person hears the action then, not when a busy main thread gets to it); a
     paced answer waits in ``due`` for the main thread to send it when its talk is over."""
     settings = config.participant
     catalogue = load_catalogue(config.catalogue)
     cores = {
         robot: ParticipantCore(robot, catalogue, person_seed(settings.seed, index), settings.person)
-        for index, robot in enumerate(config.robots)
+        for index, robot in enumerate(served_robots(config))
     }
-    answered: dict[str, dict[int, ParticipantResponse]] = {robot: {} for robot in cores}
+    answered: dict[str, dict[int, ParticipantResponse]] = {
+        robot: {} for robot in cores
+    }  # for sensors that missed the push
     due: list[tuple[float, int, ParticipantResponse]] = []  # paced answers, soonest first
     order = itertools.count()
-    sooner = threading.Condition()  # guards ``due`` and the cores; notified when an answer is due sooner
-    with FleetNode("participant", config) as node:
+    # guards ``due`` and the cores, and an answer under way (the session must not close under it);
+    # notified when an answer is due sooner
+    sooner = threading.Condition()
+    with node_factory("participant", config) as node:
 
-        def recall(query: zenoh.Query) -> None:
-            robot, step = keys.robot_of_key(str(query.key_expr)), asked_step(query.parameters.get("step"))
-            response = None if step is None else answered.get(robot, {}).get(step)
-            if step == PROBE_STEP and robot in cores:  # a presence probe: the person is there
+        def recall(robot: str, parameters: Parameters) -> ParticipantResponse | None:
+            step = asked_step(parameters.get("step"))
+            if step == PROBE_STEP:  # a presence probe: the person is there, standing as they do
                 with sooner:
-                    response = cores[robot].stance()
-            if response is not None:
-                query.reply(keys.response(robot), encode(response))
+                    return cores[robot].stance()
+            return None if step is None else answered[robot].get(step)
 
         def send(response: ParticipantResponse) -> None:
             kept = answered[response.robot]
             kept[response.step] = response
             kept.pop(response.step - RECALL_STEPS, None)
             node.put(keys.response(response.robot), response)
-            node.last_step[response.robot] = response.step
+            node.stepped(response.robot, response.step)
 
         def on_command(command: ActionCommand) -> None:
             heard = time.monotonic()
             with sooner:
+                if stop.is_set():  # the session is closing: a put now would fail
+                    return
                 response = cores[command.robot].respond(command)
                 if response is None:
                     node.counters.count_stale()
                     return
-                if settings.paced:
-                    heapq.heappush(due, (heard + response.talk_seconds, next(order), response))
-                    if due[0][2] is response:
-                        sooner.notify()
+                if not settings.paced:
+                    send(response)
                     return
-            send(response)
+                heapq.heappush(due, (heard + response.talk_seconds, next(order), response))
+                if due[0][2] is response:
+                    sooner.notify()
 
-        recall_queryable = node.session.declare_queryable(
-            any_robot(keys.response("x")), zenoh.handlers.Callback(recall, indirect=False)
-        )
-        node.subscribe(any_robot(keys.action("x")), ActionCommand, on_command)
-        node.publishes(any_robot(keys.response("x")))
+        node.serve_asked(keys.response("*"), recall)
+        node.subscribe(keys.action("*"), ActionCommand, on_command)
+        node.publishes(keys.response("*"))
         for robot in cores:
             node.add(robot)
-        try:
-            while not stop.is_set():
-                with sooner:
-                    wait = min(POLL_SECONDS, due[0][0] - time.monotonic()) if due else POLL_SECONDS
-                    if wait > 0:
-                        sooner.wait(wait)
-                    ready = []
-                    while due and due[0][0] <= time.monotonic():
-                        ready.append(heapq.heappop(due)[2])
-                for response in ready:
-                    send(response)
-        finally:
-            recall_queryable.undeclare()
-    return 0
+        while not stop.is_set():
+            with sooner:
+                wait = min(POLL_SECONDS, due[0][0] - time.monotonic()) if due else POLL_SECONDS
+                if wait > 0:
+                    sooner.wait(wait)
+                ready = []
+                while due and due[0][0] <= time.monotonic() and not stop.is_set():
+                    ready.append(heapq.heappop(due)[2])
+            for response in ready:
+                send(response)
+        with sooner:  # an answer under way is sent before the session closes; none starts after
+            return 0
 
 
 if __name__ == "__main__":
