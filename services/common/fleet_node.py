@@ -93,6 +93,7 @@ class FleetNode:
         self._published: list[str] = []  # the wildcard keys put to (``publishes``)
         self._keyexprs: dict[str, list[zenoh.KeyExpr]] = {}  # robot -> its keys of those, declared
         self._queryables: list[zenoh.Queryable[None]] = []
+        self._closing = False
         #: more ServiceStatus fields for a robot (the learner host's algorithm and counts; a sensor's back-end)
         self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
         #: messages a robot's core ignored as late or repeated, added to the node's own count
@@ -260,31 +261,39 @@ class FleetNode:
         ``remove``) it is a plain put: a publisher kept for it would outlive the robot."""
         robot = keys.robot_of_key(key)
         publisher = self._publishers.get(robot, {}).get(key)
-        if publisher is None:
-            with self._lock:
-                served = self._publishers.get(robot)
-                publisher = None if served is None else served.get(key)
-                if publisher is None and served is not None:
-                    publisher = served[key] = self._declare_publisher(key)
+        try:
             if publisher is None:
-                self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
-                return
-        publisher.put(encode(message))
+                with self._lock:
+                    served = self._publishers.get(robot)
+                    publisher = None if served is None else served.get(key)
+                    if publisher is None and served is not None:
+                        publisher = served[key] = self._declare_publisher(key)
+                if publisher is None:
+                    self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
+                    return
+            publisher.put(encode(message))
+        except zenoh.ZError:
+            if not self._closing:
+                raise
+            # an answer given on Zenoh's thread while the node closes (its publisher undeclared): no fault
+            log.debug("dropped a put on %s: the node is closing", key)
 
     def publisher(self, key: str) -> Callable[[Any], None]:
         """A put for ``key`` (any robot's)."""
         return functools.partial(self.put, key)
 
     def close(self) -> None:
+        self._closing = True
         dropped = self.counters.snapshot()[1]
         if dropped:
             log.warning("%s: dropped bad payloads: %s", self.name, dropped)
-        for robot in list(self.robots):
-            self.remove(robot)
+        # what comes in first: a message handled while the robots' publishers go would be put on one gone
         for subscriber in self._subscribers:
             subscriber.undeclare()
         for queryable in self._queryables:
             queryable.undeclare()
+        for robot in list(self.robots):
+            self.remove(robot)
         self.session.close()
 
     def __enter__(self) -> FleetNode:
