@@ -19,7 +19,7 @@ from services.learner.host import HostNode, LearnerConfig, LearnerHost
 
 def robot_node(name: str, config: LearnerConfig) -> FleetNode:
     """The node of one robot's learner: its robot's concrete keys only (the router's ACL of a robot)."""
-    return FleetNode(name, config, robot_keys=config.robot)
+    return FleetNode(name, config, only=config.robot)
 
 
 def main(
