@@ -38,7 +38,7 @@ from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlComm
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import RobotConfig
 from services.common.fleet_node import robots_node, served_robots
-from services.common.service import INBOX_SIZE, POLL_SECONDS, RobotsNode, inbox, open_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -228,7 +228,7 @@ def run_actuator_service(
     stop: threading.Event,
     core_class: type[ActuatorCore],
     registry: Mapping[str, str],
-    node_factory: Callable[[str, RobotConfig], RobotsNode] = robots_node,
+    node_factory: Callable[[str, RobotConfig], Node] = robots_node,
 ) -> int:
     """The actuator of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
     from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).

@@ -1,13 +1,13 @@
-"""An in-memory node for tests of a service's main loop, without a router (as dora's ``MockNode``):
+"""An in-memory node for tests of a service's one loop, without a router (as dora's ``MockNode``):
 the test gives the inputs (``deliver``, ``set_alive``), the node records the outputs (``published``).
 
-Pass it to a main loop as its ``node_factory`` (``lambda name, config: node``). A delivered message
-goes through the same codec as on the bus (protocol/codec.py), so what the loop's handler receives
-is what a real subscriber would hand it; a payload the codec refuses is counted as dropped.
-
-It is both nodes: the ``RobotsNode`` of the sensors', actuators' and participant's one loop (keys
-for any robot, ``manami/*/...``: a message is handed on for the robots ``add``-ed, as ``FleetNode``
-does) and the learner's single-robot ``Node`` (services/common/service.py).
+It is the ``Node`` of services/common/service.py, as ``FleetNode`` is on the bus: the one node of the
+sensors', actuators', participant's and learner's loops. Pass it to a loop as its ``node_factory``
+(``lambda name, config: node``). Keys are given for one robot (``manami/r1/...``: handed on at once,
+as one robot's ``FleetNode`` does) or for any (``manami/*/...``: handed on for the robots ``add``-ed,
+as a fleet's does). A delivered message goes through the same codec as on the bus (protocol/codec.py),
+so what the loop's handler receives is what a real subscriber would hand it; a payload the codec
+refuses, or whose robot is not its key's, is counted as dropped.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from protocol import keys
 from protocol.bus import Counters
 from protocol.codec import BadPayload, decode_checked, encode
 from protocol.messages import ServiceStatus
-from services.common.fleet_node import any_robot, robot_status
+from services.common.fleet_node import robot_status
 
 
 class FakeAlive:
@@ -56,65 +56,57 @@ class FakeAlive:
                 return missing
 
 
-class _RecordingPublisher:
-    def __init__(self, node: FakeNode, key: str) -> None:
-        self.node, self.key = node, key
-
-    def put(self, message: Any) -> None:
-        self.node._record(self.key, message)
-
-
 class FakeNode:
-    """A service's node in memory. ``alive``: the services up from the start."""
+    """A service's node in memory. ``alive``: the services whose tokens are up from the start, for
+    every robot (``robot``, the node's own, and each robot it serves or watches)."""
 
     def __init__(self, name: str, robot: str = "manami", alive: Iterable[str] = ()) -> None:
         self.name = name
         self.robot = robot
-        self.last_step = 0
-        self.core_stale: Callable[..., int] = lambda *robot: 0  # the Node's (), the RobotsNode's (robot)
-        self.core_failed: Callable[[], int] = lambda: 0
-        self.core_details: Callable[[], dict[str, Any]] = dict
+        self.counters = Counters()
         self.more_counters: list[Counters] = []
-        self.announced = threading.Event()
+        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
+        self.core_stale: Callable[[str], int] = lambda robot: 0
+        self.announced = threading.Event()  # set by the first ``add``
         self.closed = False
         self.dropped: list[tuple[str, str]] = []
-        self._initially_alive = tuple(alive)
-        self._handlers: dict[str, list[tuple[Any, Callable[[Any], None]]]] = {}
-        self._answers: dict[str, Callable[[Any], Any | None]] = {}
-        self._watchers: list[FakeAlive] = []
-        self._outputs: list[tuple[str, Any]] = []
-        self._changed = threading.Condition()
-        # the RobotsNode's (services/common/service.py)
-        self.counters = Counters()
-        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
-        self.served: list[str] = []  # the robots ``add``-ed, in order
+        self.served: list[str] = []  # the robots ``add``-ed and not removed, in order
         self.steps: dict[str, int] = {}  # robot -> the last step it handled (``stepped``)
         self.declared: list[str] = []  # the keys subscribed to, served and published (``publishes``)
         #: what a ``fetch`` gets: ``answer(key, parameters)``, ``None`` for no reply (the default)
         self.fetch_answer: Callable[[str, str], Any | None] = lambda key, parameters: None
         self.fetched: list[tuple[str, str]] = []
-        self._asked: dict[str, Callable[[str, Any], Any | None]] = {}
-        self._robot_watchers: dict[str, list[FakeAlive]] = {}
+        self._handlers: dict[str, list[tuple[Any, Callable[[Any], None]]]] = {}
+        self._answers: dict[str, Callable[[str, Any], Any | None]] = {}
+        self._everywhere: set[str] = set(alive)  # the services up for every robot (``set_alive`` without one)
+        self._robots: set[str] = set()  # the robots whose tokens are kept (known)
+        self._tokens: set[str] = set()  # the liveliness tokens up
+        self._service_watchers: dict[str, list[FakeAlive]] = {}  # robot -> its ``watch_services``
+        self._token_watchers: list[tuple[str, Callable[[str, bool], None]]] = []
+        self._outputs: list[tuple[str, Any]] = []
+        self._changed = threading.Condition()
+        self._know(robot)
 
-    # --- what a main loop calls (services/common/service.py: Node) ---------------------------
+    # --- what a service's loop calls (services/common/service.py: Node) -----------------------
     def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
         self._handlers.setdefault(key, []).append((kind, handler))
         self.declared.append(key)
 
-    def serve(self, key: str, answer: Callable[[Any], Any | None]) -> None:
-        self._answers[key] = answer
+    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None:
+        self._answers[key] = lambda robot, parameters: answer(robot)
         self.declared.append(key)
 
-    # --- what the one loop of sensors, actuators and the participant calls besides (RobotsNode) ---
     def serve_asked(self, key: str, answer: Callable[[str, Any], Any | None]) -> None:
-        self._asked[key] = answer
+        self._answers[key] = answer
         self.declared.append(key)
 
     def publishes(self, key: str) -> None:
         self.declared.append(key)
 
     def put(self, key: str, message: Any) -> None:
-        self._record(key, message)
+        with self._changed:
+            self._outputs.append((key, message))
+            self._changed.notify_all()
 
     def fetch(self, key: str, kind: Any, parameters: str, timeout: float) -> Any | None:
         self.fetched.append((key, parameters))
@@ -122,18 +114,38 @@ class FakeNode:
         return None if answer is None else decode_checked(encode(answer), kind)
 
     def watch_services(self, robot: str, on_change: Callable[[str, bool], None]) -> FakeAlive:
+        self._know(robot)
         watcher = FakeAlive(on_change)
-        for service in self._initially_alive:
-            watcher.set(service, True)
-        self._robot_watchers.setdefault(robot, []).append(watcher)
+        for token in sorted(self._tokens):
+            if keys.robot_of_key(token) == robot:
+                watcher.set(keys.service_of_key(token), True)
+        self._service_watchers.setdefault(robot, []).append(watcher)
         return watcher
+
+    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None:
+        self._token_watchers.append((key, on_token))
+        for token in sorted(self._tokens):
+            if _covers(key, token):
+                on_token(token, True)
+
+    def unwatch_tokens(self) -> None:
+        self._token_watchers.clear()
 
     def stepped(self, robot: str, step: int) -> None:
         self.steps[robot] = step
 
     def add(self, robot: str) -> None:
-        self.served.append(robot)
+        if robot not in self.served:
+            self.served.append(robot)
+            self._know(robot)
+            self._token(keys.alive(robot, self.name), True)
         self.announced.set()
+
+    def remove(self, robot: str) -> None:
+        if robot in self.served:
+            self.served.remove(robot)
+            self.steps.pop(robot, None)
+            self._token(keys.alive(robot, self.name), False)
 
     def status(self, robot: str) -> ServiceStatus:
         """``robot``'s status as ``FleetNode`` composes it (the node's stale count, the core's, ``details``)."""
@@ -146,66 +158,56 @@ class FakeNode:
             self.details(robot),
         )
 
-    def publisher(self, key: str) -> _RecordingPublisher:
-        return _RecordingPublisher(self, key)
-
-    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> FakeAlive:
-        watcher = FakeAlive(on_change)
-        for service in self._initially_alive:
-            watcher.set(service, True)
-        self._watchers.append(watcher)
-        return watcher
-
-    def announce(self) -> None:
-        self.announced.set()
-
     def __enter__(self) -> FakeNode:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        self.unwatch_tokens()
         self.closed = True
 
     # --- what a test calls --------------------------------------------------------------------
     def deliver(self, key: str, message: Any) -> int:
-        """Hand ``message`` to every subscriber of ``key`` (from the test's thread, as Zenoh's own
-        thread would); returns how many took it. Refused payloads and a full inbox count as dropped."""
-        taken = 0
-        robot = keys.robot_of_key(key)
-        # a RobotsNode's subscription (``manami/*/...``) takes it for a robot served, as FleetNode's
-        anyone = self._handlers.get(any_robot(key), []) if robot in self.served and any_robot(key) != key else []
-        for kind, handler in self._handlers.get(key, []) + anyone:
-            try:
-                decoded = decode_checked(encode(message), kind)
-                if anyone and getattr(decoded, "robot", robot) != robot:
-                    raise BadPayload(f"robot {decoded.robot!r} does not match the key's robot {robot!r}")
-                handler(decoded)
-                taken += 1
-            except BadPayload as exc:
-                self.dropped.append((key, str(exc)))
-            except queue.Full:
-                self.dropped.append((key, "the service's inbox is full"))
+        """Hand ``message`` to every subscriber whose key covers ``key`` (from the test's thread, as
+        Zenoh's own thread would): one robot's key at once, any robot's for a robot served. Returns
+        how many took it; refused payloads and a full inbox count as dropped."""
+        robot, taken = keys.robot_of_key(key), 0
+        for pattern, handlers in list(self._handlers.items()):
+            if not _covers(pattern, key) or (pattern != key and robot not in self.served):
+                continue  # another robot's key, or a robot served by another process
+            for kind, handler in handlers:
+                try:
+                    decoded = decode_checked(encode(message), kind)
+                    if getattr(decoded, "robot", robot) != robot:
+                        raise BadPayload(f"robot {decoded.robot!r} does not match the key's robot {robot!r}")
+                    handler(decoded)
+                    taken += 1
+                except BadPayload as exc:
+                    self.dropped.append((key, str(exc)))
+                except queue.Full:
+                    self.dropped.append((key, "the service's inbox is full"))
         return taken
 
-    def set_alive(self, service: str, up: bool) -> None:
-        """A service's liveliness token appears (``up``) or goes."""
-        self._initially_alive = tuple(s for s in self._initially_alive if s != service) + ((service,) if up else ())
-        for watcher in self._watchers + [w for each in self._robot_watchers.values() for w in each]:
-            watcher.set(service, up)
-
-    def set_alive_for(self, robot: str, service: str, up: bool) -> None:
-        """``robot``'s ``service``'s liveliness token appears (``up``) or goes (a RobotsNode's watchers)."""
-        for watcher in self._robot_watchers.get(robot, []):
-            watcher.set(service, up)
+    def set_alive(self, service: str, up: bool, robot: str | None = None) -> None:
+        """``service``'s liveliness token of ``robot`` (``None``: of every robot) appears (``up``) or goes."""
+        if robot is None:
+            (self._everywhere.add if up else self._everywhere.discard)(service)
+        else:
+            self._know(robot)
+        for each in sorted(self._robots) if robot is None else [robot]:
+            self._token(keys.alive(each, service), up)
 
     def query(self, key: str, parameters: Any = None) -> Any | None:
-        """The answer to a get on ``key``: the learner's ``serve`` is handed the parameters, a RobotsNode's
-        ``serve`` the robot, its ``serve_asked`` both."""
-        if key in self._answers:
-            return self._answers[key](parameters)
+        """The answer to a get on ``key`` (a robot's, ``?parameters``) of the queryable that covers it:
+        one robot's at once, any robot's for a robot served; ``None`` for no reply."""
         robot = keys.robot_of_key(key)
-        if any_robot(key) in self._asked:
-            return self._asked[any_robot(key)](robot, parameters)
-        return self._answers[any_robot(key)](robot)
+        for pattern, answer in self._answers.items():
+            if _covers(pattern, key) and (pattern == key or robot in self.served):
+                return answer(robot, parameters)
+        return None
+
+    def listened(self) -> list[str]:
+        """Every key it subscribed to, answers gets on or watches tokens on, sorted."""
+        return sorted({*self._handlers, *self._answers, *(key for key, _ in self._token_watchers)})
 
     def published(self, key: str | None = None) -> list[Any]:
         """What was put (on ``key``), in order."""
@@ -222,118 +224,20 @@ class FakeNode:
     def _on(self, key: str) -> list[Any]:
         return [message for k, message in self._outputs if k == key]
 
-    def _record(self, key: str, message: Any) -> None:
-        with self._changed:
-            self._outputs.append((key, message))
-            self._changed.notify_all()
-
-
-class FakeFleetNode:
-    """``FleetNode`` in memory (services/common/fleet_node.py), for tests of the learner host: the test
-    gives the inputs (``deliver``, ``set_alive``), the node records the outputs (``published``), as
-    ``FakeNode`` does. ``alive``: the services of ``robot`` whose tokens are up from the start."""
-
-    def __init__(self, name: str, robot: str = "manami", alive: Iterable[str] = ()) -> None:
-        self.name = name
-        self.robot = robot
-        self.last_step: dict[str, int] = {}
-        self.details: Callable[[str], dict[str, Any]] = lambda robot: {}
-        self.closed = False
-        self.dropped: list[tuple[str, str]] = []
-        self._served: set[str] = set()
-        self._tokens: set[str] = {keys.alive(robot, service) for service in alive}
-        self._watchers: list[tuple[str, Callable[[str, bool], None]]] = []
-        self._handlers: dict[str, list[tuple[Any, Callable[[Any], None]]]] = {}
-        self._answers: dict[str, Callable[[str], Any | None]] = {}
-        self._outputs = FakeNode(name, robot)  # what was put, and the waits on it
-
-    # --- what the learner host calls (FleetNode's) ----------------------------------------------
-    def add(self, robot: str) -> None:
-        self._served.add(robot)
-        self.last_step.setdefault(robot, 0)
-        self._token(keys.alive(robot, self.name), True)
-
-    def remove(self, robot: str) -> None:
-        if robot in self._served:
-            self._served.discard(robot)
-            self.last_step.pop(robot, None)
-            self._token(keys.alive(robot, self.name), False)
-
-    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
-        self._handlers.setdefault(key, []).append((kind, handler))
-
-    def publishes(self, key: str) -> None:
-        pass
-
-    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None:
-        self._answers[key] = answer
-
-    def put(self, key: str, message: Any) -> None:
-        self._outputs._record(key, message)
-
-    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None:
-        self._watchers.append((key, on_token))
-        for token in sorted(self._tokens):
-            if _covers(key, token):
-                on_token(token, True)
-
-    def unwatch_tokens(self) -> None:
-        self._watchers.clear()
-
-    def __enter__(self) -> FakeFleetNode:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.unwatch_tokens()
-        self.closed = True
-
-    # --- what a test calls --------------------------------------------------------------------
-    def deliver(self, key: str, message: Any) -> int:
-        """Hand ``message`` to each subscriber whose key covers ``key``, for a robot served (as Zenoh's
-        thread would); returns how many took it. Refused payloads count as dropped."""
-        robot, taken = keys.robot_of_key(key), 0
-        if robot not in self._served:
-            return 0  # another process's robot
-        for pattern, handlers in list(self._handlers.items()):
-            if not _covers(pattern, key):
-                continue
-            for kind, handler in handlers:
-                try:
-                    decoded = decode_checked(encode(message), kind)
-                    if getattr(decoded, "robot", robot) != robot:
-                        raise BadPayload(f"robot {decoded.robot!r} does not match the key's robot {robot!r}")
-                except BadPayload as exc:
-                    self.dropped.append((key, str(exc)))
-                    continue
-                handler(decoded)
-                taken += 1
-        return taken
-
-    def set_alive(self, service: str, up: bool, robot: str | None = None) -> None:
-        """A service's liveliness token (of ``robot``, else the node's) appears (``up``) or goes."""
-        self._token(keys.alive(robot or self.robot, service), up)
-
-    def query(self, key: str) -> Any | None:
-        """A get on ``key`` (a robot's): the answer of the queryable that covers it, for a robot served."""
-        robot = keys.robot_of_key(key)
-        for pattern, answer in self._answers.items():
-            if _covers(pattern, key) and robot in self._served:
-                return answer(robot)
-        return None
-
-    def published(self, key: str | None = None) -> list[Any]:
-        return self._outputs.published(key)
-
-    def listened(self) -> list[str]:
-        """Every key it subscribed to, answers gets on or watches tokens on, sorted."""
-        return sorted({*self._handlers, *self._answers, *(key for key, _ in self._watchers)})
-
-    def wait_published(self, key: str, count: int = 1, timeout: float = 10.0) -> list[Any]:
-        return self._outputs.wait_published(key, count, timeout)
+    def _know(self, robot: str) -> None:
+        """Keep ``robot``'s tokens from now on: those up for every robot are up for it too."""
+        if robot not in self._robots:
+            self._robots.add(robot)
+            for service in sorted(self._everywhere):
+                self._token(keys.alive(robot, service), True)
 
     def _token(self, key: str, up: bool) -> None:
+        if (key in self._tokens) == up:
+            return
         (self._tokens.add if up else self._tokens.discard)(key)
-        for pattern, on_token in list(self._watchers):
+        for watcher in self._service_watchers.get(keys.robot_of_key(key), []):
+            watcher.set(keys.service_of_key(key), up)
+        for pattern, on_token in list(self._token_watchers):
             if _covers(pattern, key):
                 on_token(key, up)
 

@@ -322,9 +322,15 @@ class FleetNode:
         self.close()
 
 
+def robot_node(name: str, config: RobotConfig) -> FleetNode:
+    """The node of ``config.robot``'s service alone (``only``): its robot's concrete keys, as the router's
+    ACL of a robot gives them (the learner of one robot, the web console)."""
+    return FleetNode(name, config, only=config.robot)
+
+
 def robots_node(name: str, config: RobotConfig) -> FleetNode:
-    """The node of a service serving ``served_robots(config)``: a fleet's, or one robot's (``only``)."""
-    return FleetNode(name, config, only=None if config.robots else config.robot)
+    """The node of a service serving ``served_robots(config)``: a fleet's, or one robot's (``robot_node``)."""
+    return FleetNode(name, config) if config.robots else robot_node(name, config)
 
 
 def robot_status(

@@ -30,7 +30,7 @@ from services.common.config import RobotConfig
 from services.common.backends import BackendError
 from services.common.fleet_node import robots_node, served_robots
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
-from services.common.service import INBOX_SIZE, POLL_SECONDS, RobotsNode, inbox, open_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -151,7 +151,7 @@ def run_sensor_service(
     stop: threading.Event,
     core_class: type[SensorCore],
     registry: Mapping[str, str],
-    node_factory: Callable[[str, RobotConfig], RobotsNode] = robots_node,
+    node_factory: Callable[[str, RobotConfig], Node] = robots_node,
 ) -> int:
     """The sensor of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
     from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).

@@ -253,10 +253,6 @@ def open_backend(service: str, config: RobotConfig, registry: Mapping[str, str],
         yield backend
 
 
-class Publisher(Protocol):
-    def put(self, message: Any) -> None: ...
-
-
 class Alive(Protocol):
     def __contains__(self, service: object) -> bool: ...
 
@@ -268,37 +264,11 @@ class Alive(Protocol):
 
 
 class Node(Protocol):
-    """What the learner's single-robot loop needs of its node: ``ServiceNode`` on the bus, ``FakeNode``
-    (services/common/fake_node.py) in memory. The sensors, actuators and participant run on a
-    ``RobotsNode``."""
-
-    last_step: int
-    core_stale: Callable[[], int]
-    core_failed: Callable[[], int]
-    core_details: Callable[[], dict[str, Any]]
-    more_counters: list[Counters]
-
-    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
-
-    def serve(self, key: str, answer: Callable[[Any], Any | None]) -> None: ...
-
-    def publisher(self, key: str) -> Publisher: ...
-
-    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> Alive: ...
-
-    def announce(self) -> None: ...
-
-    def __enter__(self) -> Node: ...
-
-    def __exit__(self, *exc: object) -> None: ...
-
-
-class RobotsNode(Protocol):
-    """What the one loop of a sensor, an actuator and the participant needs of its node, serving the
-    robots it is given (one, or a fleet's): ``FleetNode`` on the bus (services/common/fleet_node.py;
-    ``robots_node`` makes one robot's or a fleet's), ``FakeNode`` (services/common/fake_node.py) in
-    memory. Keys are given for any robot (``manami/*/...``); a node serving one robot declares that
-    robot's own keys only."""
+    """What a service's one loop needs of its node, serving the robots it is given (one, or a fleet's):
+    ``FleetNode`` on the bus (services/common/fleet_node.py; ``robots_node`` makes one robot's or a
+    fleet's, ``robot_node`` one robot's), ``FakeNode`` (services/common/fake_node.py) in memory. Keys
+    are given for any robot (``manami/*/...``); a node serving one robot declares that robot's own keys
+    only. The sensors, actuators, participant and learner run on it."""
 
     counters: Counters
     more_counters: list[Counters]
@@ -319,11 +289,17 @@ class RobotsNode(Protocol):
 
     def watch_services(self, robot: str, on_change: Callable[[str, bool], None]) -> Alive: ...
 
+    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None: ...
+
+    def unwatch_tokens(self) -> None: ...
+
     def stepped(self, robot: str, step: int) -> None: ...
 
     def add(self, robot: str) -> None: ...
 
-    def __enter__(self) -> RobotsNode: ...
+    def remove(self, robot: str) -> None: ...
+
+    def __enter__(self) -> Node: ...
 
     def __exit__(self, *exc: object) -> None: ...
 

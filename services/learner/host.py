@@ -59,6 +59,7 @@ from services.common.config import RobotConfig, with_bus
 from services.common.personal_data import marker_warning
 from services.learner.settings import LearnerSettings
 from services.common.fleet_node import FleetNode
+from services.common.service import Node
 from services.learner.algorithms import make_learner
 from services.learner.cycle import InteractionCycle, Liveliness, Phase, Returns, waiting_to_begin
 from services.learner.store import SessionStore
@@ -82,30 +83,6 @@ class LearnerConfig(RobotConfig, Protocol):
 
     @property
     def learner(self) -> LearnerSettings: ...
-
-
-class HostNode(Protocol):
-    """What the host needs of its node: ``FleetNode`` on the bus, ``FakeFleetNode`` in memory
-    (services/common/fake_node.py)."""
-
-    last_step: dict[str, int]
-    details: Callable[[str], dict[str, Any]]
-
-    def add(self, robot: str) -> None: ...
-
-    def remove(self, robot: str) -> None: ...
-
-    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None: ...
-
-    def publishes(self, key: str) -> None: ...
-
-    def serve(self, key: str, answer: Callable[[str], Any | None]) -> None: ...
-
-    def put(self, key: str, message: Any) -> None: ...
-
-    def watch_tokens(self, key: str, on_token: Callable[[str, bool], None]) -> None: ...
-
-    def unwatch_tokens(self) -> None: ...
 
 
 def subscriptions(robot: str, sensors: SensorTable = SENSORS) -> list[tuple[str, type]]:
@@ -164,7 +141,7 @@ class LearnerHost:
     def __init__(
         self,
         config: LearnerConfig,
-        node: HostNode,
+        node: Node,
         catalogue: Catalogue | None = None,
         on_step: Callable[[Session, float, float, StepRecord], None] | None = None,
         *,
@@ -604,7 +581,7 @@ class LearnerHost:
             self.node.put(keys.tables(session.robot), session.shown)
             session.steps += 1
             session.degraded += record.degraded
-            self.node.last_step[session.robot] = record.step
+            self.node.stepped(session.robot, record.step)
             if not self.settings.quiet:
                 line = describe_step(record, self.catalogue.categories)
                 print(line if self.one_robot else f"{session.robot:>10} {line}", flush=True)

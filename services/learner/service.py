@@ -11,23 +11,18 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from contextlib import AbstractContextManager
 
-from services.common.fleet_node import FleetNode
-from services.learner.host import HostNode, LearnerConfig, LearnerHost
-
-
-def robot_node(name: str, config: LearnerConfig) -> FleetNode:
-    """The node of one robot's learner: its robot's concrete keys only (the router's ACL of a robot)."""
-    return FleetNode(name, config, only=config.robot)
+from services.common.fleet_node import robot_node
+from services.common.service import Node
+from services.learner.host import LearnerConfig, LearnerHost
 
 
 def main(
     config: LearnerConfig,
     stop: threading.Event,
-    node_factory: Callable[[str, LearnerConfig], AbstractContextManager[HostNode]] = robot_node,
+    node_factory: Callable[[str, LearnerConfig], Node] = robot_node,
 ) -> int:
-    """``node_factory``: the node the learner runs on (a ``FakeFleetNode`` in tests, services/common/fake_node.py)."""
+    """``node_factory``: the node the learner runs on (a ``FakeNode`` in tests, services/common/fake_node.py)."""
     with node_factory("learner", config) as node:
         LearnerHost(config, node, one_robot=True, stop=stop).serve([config.robot], stop)
     return 0

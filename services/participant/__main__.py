@@ -22,7 +22,7 @@ from protocol.catalogue import load_catalogue
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
 from services.participant.settings import ParticipantConfig
 from services.common.fleet_node import Parameters, robots_node, served_robots
-from services.common.service import POLL_SECONDS, RobotsNode, end_process
+from services.common.service import POLL_SECONDS, Node, end_process
 from services.participant.core import ParticipantCore
 
 log = logging.getLogger(__name__)
@@ -50,7 +50,7 @@ def person_seed(seed: int | None, index: int) -> int | None:
 def main(
     config: ParticipantConfig,
     stop: threading.Event,
-    node_factory: Callable[[str, ParticipantConfig], RobotsNode] = robots_node,
+    node_factory: Callable[[str, ParticipantConfig], Node] = robots_node,
 ) -> int:
     """The person of each robot served (``served_robots``: ``config.robot``, or each of ``config.robots``),
     from one node (``node_factory``: a ``FakeNode`` in tests, services/common/fake_node.py).

@@ -23,7 +23,7 @@ from protocol.messages import (
 from protocol.sensors import SENSORS
 from protocol.steplog import read_steps
 from services.config import load_config
-from services.common.fake_node import FakeFleetNode
+from services.common.fake_node import FakeNode
 from services.learner.persistence import load_learner
 from services.learner.service import main
 from services.testing import wait_until
@@ -33,7 +33,7 @@ ROBOT = ("audio", "range", "vision", "motion", "voice")
 
 
 class Learner:
-    def __init__(self, tmp_path: Path, node: FakeFleetNode, steps: int, **learner: Any) -> None:
+    def __init__(self, tmp_path: Path, node: FakeNode, steps: int, **learner: Any) -> None:
         self.node = node
         self.config = load_config(
             environ={},
@@ -88,7 +88,7 @@ class Learner:
 
 
 def run(tmp_path: Path, alive: tuple[str, ...], steps: int, **settings: Any) -> Learner:
-    learner = Learner(tmp_path, FakeFleetNode("learner", robot=R, alive=alive), steps=steps, **settings)
+    learner = Learner(tmp_path, FakeNode("learner", robot=R, alive=alive), steps=steps, **settings)
     learner.thread.start()
     return learner
 
@@ -105,7 +105,7 @@ def test_the_learner_steps_on_a_fake_node(tmp_path: Path) -> None:
         assert (first.score, first.next_state, first.reward, first.degraded) == (6.0, 3, 10.0, False)
         second = learner.answer_step(2, talk=3.0, cm=150.0, emotion=Emotion.SAD)  # 0 -2 -2: S' 0, r -10
         assert (second.step, second.state, second.score, second.next_state, second.reward) == (2, 3, -4.0, 0, -10.0)
-        wait_until(lambda: learner.node.last_step.get(R) == 2, 10, "the status to say step 2")
+        wait_until(lambda: learner.node.steps.get(R) == 2, 10, "the status to say step 2")
         answered = learner.node.query(keys.tables(R))  # while it serves its robot
     finally:
         learner.stop.set()
