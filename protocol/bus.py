@@ -306,11 +306,6 @@ def declare_alive(session: zenoh.Session, robot: str, service: str) -> zenoh.Liv
     return session.liveliness().declare_token(keys.alive(robot, service))
 
 
-def serve_status(session: zenoh.Session, robot: str, service: str, status: Callable[[], Any]) -> zenoh.Queryable[None]:
-    """Answer gets on ``<service>/status`` with ``status()`` (a ServiceStatus)."""
-    return serve(session, keys.status(robot, service), lambda parameters: status())
-
-
 def fetch(session: zenoh.Session, key: str, kind: Any, parameters: str, timeout: float, counters: Counters) -> Any:
     """The first valid ``kind`` reply to a get on ``key?parameters`` within ``timeout`` s, else ``None``."""
     for reply in session.get(f"{key}?{parameters}", timeout=max(timeout, 0.001)):
@@ -322,17 +317,3 @@ def fetch(session: zenoh.Session, key: str, kind: Any, parameters: str, timeout:
         except BadPayload as exc:
             counters.drop(str(sample.key_expr), str(exc))
     return None
-
-
-def serve(session: zenoh.Session, key: str, answer: Callable[[zenoh.Parameters], Any | None]) -> zenoh.Queryable[None]:
-    """Answer gets on ``key`` with ``answer(parameters)`` (a message, or ``None``: no reply)."""
-
-    def callback(query: zenoh.Query) -> None:
-        try:
-            message = answer(query.parameters)
-            if message is not None:
-                query.reply(key, encode(message))
-        except Exception:
-            log.exception("answering a query on %s failed", key)
-
-    return session.declare_queryable(key, zenoh.handlers.Callback(callback, indirect=False))

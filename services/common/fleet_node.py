@@ -1,7 +1,7 @@
-"""One service process serving many robots: one session, one subscriber per key for all of them.
+"""The node of every service: one session serving the robots it is given, one subscriber per key for all.
 
-``FleetNode`` is ``ServiceNode`` for a fleet (the simulated sensors, the simulated participant, the
-learner host): it subscribes once to ``manami/*/<publisher>/<topic>`` and hands each valid message
+``FleetNode`` (the ``Node`` of services/common/service.py on the bus) serves a fleet (the simulated
+sensors, the simulated participant, the learner host) or one robot (``only``): it subscribes once to ``manami/*/<publisher>/<topic>`` and hands each valid message
 with the robot it belongs to; a message for a robot it does not serve is ignored (another process
 serves it); one whose robot id differs from its key's is dropped and counted. It holds a liveliness
 token per robot served and answers ``<service>/status`` for each, from one wildcard queryable.
@@ -16,10 +16,11 @@ declaration costs Zenoh a walk of every robot's keys, in this process and in the
 also declares the publishers of the keys named by ``publishes``: declared lazily, by a robot's first
 put, they held up the other robots' steps while a thousand robots took their first.
 
-A single robot is a fleet of one: ``FleetNode(name, config, only=robot)`` (``robots_node``, for a
-config without ``robots``) serves that robot alone and declares its concrete keys only, its
-subscriptions, queryables and publishers as ``ServiceNode`` declares them (the router's ACL gives a
-robot's service its own robot's keys, never ``manami/*/...``), on a session as the config says.
+A single robot is a fleet of one: ``FleetNode(name, config, only=robot)`` (``robot_node``; and
+``robots_node``, for a config without ``robots``) serves that robot alone and declares its concrete
+keys only, its subscriptions, queryables and publishers (the router's ACL gives a robot's service its
+own robot's keys, never ``manami/*/...``), on a session as the config says; its token is declared by
+``add``, its status answered from the start.
 """
 
 from __future__ import annotations
@@ -80,7 +81,7 @@ class FleetNode:
         # never the lowlatency transport for a fleet: it has no send queue, so an rx thread that answers
         # a burst (a thousand robots' tokens when a node joins) blocks writing while its neighbour does
         # the same; zenoh 1.10 deadlocked so in bench.scale at 1,000 robots. One robot's node takes the
-        # config's transport, as ``ServiceNode`` does
+        # config's transport, as a robot's services always did
         self.session = open_session(
             config.bus if only is not None else msgspec.structs.replace(config.bus, lowlatency=False)
         )
@@ -170,7 +171,7 @@ class FleetNode:
 
     def serve_asked(self, key: str, answer: Callable[[str, Parameters], Any | None]) -> None:
         """``serve`` with the get's parameters: ``answer(robot, parameters)``. One robot's node answers
-        from the start (as ``ServiceNode``), a fleet's for the robots ``add``-ed."""
+        from the start, a fleet's for the robots ``add``-ed."""
 
         def callback(query: zenoh.Query) -> None:
             try:

@@ -23,24 +23,13 @@ from typing import Any, NoReturn, Protocol, TypeVar
 import msgspec
 import zenoh
 
-from protocol import keys
-from protocol.bus import (
-    AliveServices,
-    Counters,
-    TypedPublisher,
-    declare_alive,
-    open_session,
-    serve,
-    serve_status,
-    subscribe,
-)
+from protocol.bus import Counters
 from protocol.errors import Permanent
-from protocol.messages import ServiceStatus
 from services.common.backends import BackendError, backend_env_var, chosen_backend_name, load_backend
 from services.common.config import RobotConfig, add_config_arguments, with_bus
 from services.common.extras import missing_extra
 from services.common.options import OptionError, read_options
-from services.common.security import check_identity, own_identity
+from services.common.security import own_identity
 
 log = logging.getLogger(__name__)
 
@@ -302,84 +291,6 @@ class Node(Protocol):
     def __enter__(self) -> Node: ...
 
     def __exit__(self, *exc: object) -> None: ...
-
-
-class ServiceNode:
-    """A service's session, counters, status queryable and liveliness token.
-
-    Declare subscriptions first, then call ``announce``: the token then means "ready to listen".
-    """
-
-    def __init__(self, name: str, config: RobotConfig) -> None:
-        self.name = name
-        self.robot = config.robot
-        self.counters = Counters()
-        self.last_step = 0
-        check_identity(name, config.robot, config.bus.tls)
-        self.session = open_session(config.bus)
-        self._status = serve_status(self.session, self.robot, name, self.status)
-        self._token: zenoh.LivelinessToken | None = None
-        self._subscribers: list[zenoh.Subscriber[None]] = []
-        self._queryables: list[zenoh.Queryable[None]] = []
-        #: messages the service's core ignored as late or repeated (besides the node's own count)
-        self.core_stale: Callable[[], int] = lambda: 0
-        #: actions the service's core could not or would not perform
-        self.core_failed: Callable[[], int] = lambda: 0
-        #: more ServiceStatus fields the service's core reports (the learner's algorithm and counts)
-        self.core_details: Callable[[], dict[str, Any]] = dict
-        #: counters of sessions the service's back-end opened itself (the browser back-ends')
-        self.more_counters: list[Counters] = []
-
-    def status(self) -> ServiceStatus:
-        received, dropped, stale = self.counters.snapshot()
-        for counters in self.more_counters:
-            more_received, more_dropped, more_stale = counters.snapshot()
-            received, dropped, stale = received | more_received, dropped | more_dropped, stale + more_stale
-        return ServiceStatus(
-            robot=self.robot,
-            step=self.last_step,
-            service=self.name,
-            received=received,
-            dropped=dropped,
-            stale=stale + self.core_stale(),
-            failed=self.core_failed(),
-            **self.core_details(),
-        )
-
-    def subscribe(self, key: str, kind: Any, handler: Callable[[Any], None]) -> None:
-        """Hand each valid ``kind`` message on ``key`` to ``handler``; bad ones are counted here."""
-        self._subscribers.append(subscribe(self.session, key, kind, handler, self.counters, self.robot))
-
-    def serve(self, key: str, answer: Callable[[zenoh.Parameters], Any | None]) -> None:
-        """Answer gets on ``key`` with ``answer(parameters)``: a message, or ``None`` for no reply."""
-        self._queryables.append(serve(self.session, key, answer))
-
-    def publisher(self, key: str) -> TypedPublisher:
-        return TypedPublisher(self.session, key)
-
-    def watch_alive(self, on_change: Callable[[str, bool], None] | None = None) -> AliveServices:
-        """The robot's services whose liveliness tokens are up; ``on_change(service, up)`` on each change."""
-        return AliveServices(self.session, self.robot, on_change=on_change)
-
-    def announce(self) -> None:
-        self._token = declare_alive(self.session, self.robot, self.name)
-        log.info("%s up for robot %s (%s)", self.name, self.robot, keys.alive(self.robot, self.name))
-
-    def close(self) -> None:
-        received, dropped, stale = self.counters.snapshot()
-        if dropped:
-            log.warning("%s: dropped bad payloads: %s", self.name, dropped)
-        if self._token is not None:
-            self._token.undeclare()
-        for subscriber in self._subscribers:
-            subscriber.undeclare()
-        self.session.close()
-
-    def __enter__(self) -> ServiceNode:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
 
 def inbox(size: int = INBOX_SIZE) -> queue.Queue[Any]:

@@ -23,7 +23,7 @@ from typing import Any
 import zenoh
 
 from protocol import keys
-from protocol.bus import AliveServices, TypedPublisher, declare_alive, fetch, is_loopback
+from protocol.bus import declare_alive, is_loopback
 from protocol.catalogue import load_catalogue
 from protocol.codec import MAX_PAYLOAD, BadPayload, encode_json
 from protocol.messages import (
@@ -38,7 +38,8 @@ from protocol.messages import (
 )
 from services.common.personal_data import marker_warning
 from services.web.settings import WebConfig
-from services.common.service import ServiceNode, wait_for_stop
+from services.common.fleet_node import FleetNode, robot_node
+from services.common.service import wait_for_stop
 from services.web.app import Client, dumps, make_app
 from services.web.core import (
     ConsoleView,
@@ -63,7 +64,7 @@ START_TIMEOUT = 20.0
 class BusBridge:
     """What the app calls (server thread) and what the bus calls (Zenoh's threads), in one place."""
 
-    def __init__(self, node: ServiceNode, config: WebConfig, view: ConsoleView) -> None:
+    def __init__(self, node: FleetNode, config: WebConfig, view: ConsoleView) -> None:
         web = config.web
         self.node, self.robot, self.view = node, config.robot, view
         self.token = web.token or new_token()
@@ -82,12 +83,16 @@ class BusBridge:
         }
         self.gate = PageGate(config.robot, camera=web.camera)
         self.cues = CueGate(view.catalogue)
-        self.publishers: dict[type, TypedPublisher] = {
-            CameraFrame: node.publisher(keys.web(config.robot, "frame")),
-            MicAudio: node.publisher(keys.web(config.robot, "audio")),
-            AvatarDone: node.publisher(keys.web(config.robot, "done")),
+        #: the key each message of the avatar page goes on
+        self.avatar_keys: dict[type, str] = {
+            CameraFrame: keys.web(config.robot, "frame"),
+            MicAudio: keys.web(config.robot, "audio"),
+            AvatarDone: keys.web(config.robot, "done"),
         }
-        self.controls = node.publisher(keys.control(config.robot))
+        self.controls = keys.control(config.robot)
+        for key in (*self.avatar_keys.values(), self.controls):
+            node.publishes(key)
+        self.last_step = 0  # the last step record heard: the step of a console command that names none
         self.loop: asyncio.AbstractEventLoop | None = None
         self.lock = threading.Lock()
         self.avatars: set[Client] = set()
@@ -116,7 +121,7 @@ class BusBridge:
             self.drop("ws/avatar", str(exc))
             return
         self.node.counters.receive("ws/avatar")
-        self.publishers[type(message)].put(message)
+        self.node.put(self.avatar_keys[type(message)], message)
 
     def console_joined(self, client: Client) -> None:
         self.loop = asyncio.get_running_loop()
@@ -129,12 +134,12 @@ class BusBridge:
 
     def from_console(self, data: str) -> None:
         try:
-            command = control_from_console(data, self.robot, self.node.last_step)
+            command = control_from_console(data, self.robot, self.last_step)
         except BadPayload as exc:
             self.drop("ws/console", str(exc))
             return
         self.node.counters.receive("ws/console")
-        self.controls.put(command)
+        self.node.put(self.controls, command)
         log.info("web: the console sent %s%s", command.command, f" {command.note!r}" if command.note else "")
         warning = marker_warning(command.note) if command.command == "marker" else None
         if warning is not None:
@@ -170,7 +175,8 @@ class BusBridge:
         self._soon(self._push_console)
 
     def on_record(self, record: StepRecord) -> None:
-        self.node.last_step = record.step
+        self.last_step = record.step
+        self.node.stepped(self.robot, record.step)
         self.changed(self.view.on_record, record)
 
     def on_alive(self, service: str, up: bool) -> None:
@@ -184,9 +190,7 @@ class BusBridge:
         with self.lock:
             heard = self.view.tables_heard
         try:
-            tables = fetch(
-                self.node.session, keys.tables(self.robot), LearnerTables, "", TABLES_TIMEOUT, self.node.counters
-            )
+            tables = self.node.fetch(keys.tables(self.robot), LearnerTables, "", TABLES_TIMEOUT)
         except zenoh.ZError:  # the session closed: the service is stopping
             return
         if tables is not None and tables.robot == self.robot:
@@ -225,7 +229,7 @@ def main(config: WebConfig, stop: threading.Event) -> int:
         )
     catalogue = load_catalogue(config.catalogue)
     view = ConsoleView(catalogue)
-    with ServiceNode("web", config) as node:
+    with robot_node("web", config) as node:
         bridge = BusBridge(node, config, view)
         robot = config.robot
         node.subscribe(keys.step(robot), StepRecord, bridge.on_record)
@@ -234,7 +238,7 @@ def main(config: WebConfig, stop: threading.Event) -> int:
         node.subscribe(keys.control(robot), ControlCommand, lambda c: bridge.changed(view.on_control, c))
         for service in keys.ACTUATOR_SERVICES:
             node.subscribe(keys.cue(robot, service), AvatarCue, bridge.on_cue)
-        watched = AliveServices(node.session, robot, on_change=bridge.on_alive)
+        watched = node.watch_services(robot, bridge.on_alive)
         server = uvicorn.Server(
             uvicorn.Config(
                 make_app(bridge),
@@ -264,7 +268,7 @@ def main(config: WebConfig, stop: threading.Event) -> int:
             address_line("console", f"http://{host}:{port}/console", bridge.token, "web.token", bool(web.token)),
             flush=True,
         )
-        node.announce()
+        node.add(robot)  # its token now means it is ready: it listens and serves its pages
         wait_for_stop(stop)
         server.should_exit = True
         thread.join(timeout=5)
