@@ -1,4 +1,7 @@
-"""What every service process shares: its command line, its stop signal, its session and its token.
+"""What every service process shares: its command line, its stop signal, its back-end and its node.
+
+Its session, token and status are its node's: ``Node`` here, ``FleetNode`` on the bus
+(services/common/fleet_node.py), serving one robot or a fleet's.
 
 A service is a thin ``main(config, stop) -> int`` around a pure core. Each one has the same command
 line (``python -m services.<name>`` and ``manami run <name>``, services/run.py): ``--config FILE``,
