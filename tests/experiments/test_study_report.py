@@ -19,6 +19,7 @@ from services.audio.vad import SILERO_VAD
 from services.experiments.analysis import analyze
 from services.experiments.questionnaire import study_answers
 from services.testing import ROOT
+from tests.built_once import built_once
 
 #: the module's study runs a robot part on manami up before the report: 15-60 s on 2 loaded cores
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(240)]
@@ -49,21 +50,25 @@ def manami(*args: str) -> str:
     return result.stdout
 
 
-@pytest.fixture(scope="module")
-def study(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("study")
+def make_study(folder: Path) -> None:
+    """Four simulated participants, a session summary with restarts, and the study's report."""
     for participant in ("P01", "P02", "P03", "P04"):
         manami("experiment", "run", participant, "--simulated", "--steps", "25", "--pause", "0", "--study", str(folder))
     summary = {"restarts": {"audio": 2, "learner": 1, "range": 0}, "senses": {"audio": SENSED_AUDIO}}
     (folder / "P02" / "B-q" / "session-summary.json").write_text(json.dumps(summary))
-    return folder
+    out = folder / "report.html"
+    assert f"wrote {out}" in manami("report", str(folder))
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    # one study for the run: the module's tests read it, and those on another xdist worker do too
+    return built_once(tmp_path_factory, "report-study", make_study)
 
 
 @pytest.fixture(scope="module")
 def report(study: Path) -> Path:
-    out = study / "report.html"
-    assert f"wrote {out}" in manami("report", str(study))
-    return out
+    return study / "report.html"
 
 
 def test_the_report_holds_the_design_participants_welch_table_and_health(study: Path, report: Path) -> None:
