@@ -5,9 +5,10 @@ rule behind make check's fast tier: a test that starts a process is marked ``pro
 from __future__ import annotations
 
 import multiprocessing.process
+import os
 import signal
 import subprocess
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,18 @@ if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
 
 subprocess.Popen.__init__ = _refusing(subprocess.Popen.__init__)  # type: ignore[method-assign]
 multiprocessing.process.BaseProcess.start = _refusing(multiprocessing.process.BaseProcess.start)  # type: ignore[method-assign]
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> Generator[None, int, int]:
+    """``-n auto``: half as many workers again as cores. A process test waits in real time for much of
+    its run (a session's pace, the learner's deadlines, a page frozen on purpose) and uses a third of a
+    core meanwhile: with a worker per core the cores stood idle about a third of the suite.
+    PYTEST_XDIST_AUTO_NUM_WORKERS still sets the number."""
+    cores = yield
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+        return cores
+    return max(cores, cores * 3 // 2)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
