@@ -53,6 +53,8 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
             "pip",
             "wheel",
             "--no-deps",
+            # the locked setuptools of this venv, as the image builds it (no newer one fetched into a build env)
+            "--no-build-isolation",
             "--disable-pip-version-check",
             "-q",
             str(source),
@@ -65,7 +67,8 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
     (wheel,) = wheels.glob("manami-*.whl")
 
     fresh = tmp_path / "fresh-venv"
-    venv.EnvBuilder(with_pip=True).create(fresh)
+    # no pip of its own (ensurepip took 5 s of CPU): this venv's pip installs into it (--python)
+    venv.EnvBuilder().create(fresh)
     python = fresh / "bin" / "python"
     # the dependencies are the lock's, each checked against its hash (as the image installs them), then the wheel
     requirements = tmp_path / "requirements.txt"
@@ -82,10 +85,11 @@ def test_the_wheel_installed_elsewhere_runs_sim_and_up_from_an_empty_folder(tmp_
         str(requirements),
     ]
     _run(export, cwd=ROOT, env=env)
-    pip = [str(python), "-m", "pip", "install", "--disable-pip-version-check", "-q", "--no-deps"]
+    pip_for_fresh = [sys.executable, "-m", "pip", "--python", str(python), "--disable-pip-version-check"]
+    pip = [*pip_for_fresh, "install", "-q", "--no-deps"]
     _run([*pip, "--require-hashes", "-r", str(requirements)], cwd=tmp_path, env=env)
     _run([*pip, str(wheel)], cwd=tmp_path, env=env)
-    _run([str(python), "-m", "pip", "check", "--disable-pip-version-check"], cwd=tmp_path, env=env)
+    _run([*pip_for_fresh, "check"], cwd=tmp_path, env=env)
     manami = str(fresh / "bin" / "manami")
 
     where = _run(
