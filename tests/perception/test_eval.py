@@ -27,6 +27,7 @@ Everything runs in this process except the one command-line test.
 from __future__ import annotations
 
 import json
+import pickle
 import re
 import shutil
 import stat
@@ -56,6 +57,7 @@ from services.perception.evaluation import (
 )
 from services.vision.camera_conditions import FACELESS, camera_frames
 from tests.audio.test_vad import as_int16, pink_noise, rms, write_wav
+from tests.built_once import built_once
 from tests.vision.test_faces import HAAR_MISSES
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -122,12 +124,17 @@ def write_set(root: Path, conditions: tuple[str, ...]) -> Path:
     return root
 
 
+def write_and_evaluate(folder: Path) -> None:
+    """The labelled set in ``folder``/labelled, and what ``evaluate`` makes of it (pickled, beside it)."""
+    root = write_set(folder / "labelled", ("quiet", "noise-5db", "hiss", "silero-labels", "camera", "faceless"))
+    (folder / "results.pickle").write_bytes(pickle.dumps(evaluate(find_conditions(root))))
+
+
 @pytest.fixture(scope="module")
 def results(tmp_path_factory):
-    root = write_set(
-        tmp_path_factory.mktemp("labelled"), ("quiet", "noise-5db", "hiss", "silero-labels", "camera", "faceless")
-    )
-    return {result.name: result for result in evaluate(find_conditions(root))}
+    # evaluated once for the run (7 s of CPU): each xdist worker that runs one of these tests reads it
+    folder = built_once(tmp_path_factory, "perception-results", write_and_evaluate)
+    return {result.name: result for result in pickle.loads((folder / "results.pickle").read_bytes())}
 
 
 def test_each_condition_is_a_folder_with_its_recordings_and_photographs(results):
