@@ -47,9 +47,10 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> Generator[None, int,
     """``-n auto``: half as many workers again as cores. A process test waits in real time for much of
     its run (a session's pace, the learner's deadlines, a page frozen on purpose) and uses a third of a
     core meanwhile: with a worker per core the cores stood idle about a third of the suite.
-    PYTEST_XDIST_AUTO_NUM_WORKERS still sets the number."""
+    The tests that start no process (``-m "not process"``: make check) keep a worker per core: they
+    never wait, and a third worker only made them slower. PYTEST_XDIST_AUTO_NUM_WORKERS still sets the number."""
     cores = yield
-    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS"):
+    if os.environ.get("PYTEST_XDIST_AUTO_NUM_WORKERS") or config.option.markexpr == "not process":
         return cores
     return max(cores, cores * 3 // 2)
 
