@@ -12,10 +12,11 @@ refuses, or whose robot is not its key's, is counted as dropped.
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from protocol import keys
@@ -246,3 +247,29 @@ def _covers(pattern: str, key: str) -> bool:
     """Whether the key expression ``pattern`` (its ``*`` one segment each) covers ``key``."""
     wanted, given = pattern.split("/"), key.split("/")
     return len(wanted) == len(given) and all(w in ("*", g) for w, g in zip(wanted, given, strict=True))
+
+
+@contextlib.contextmanager
+def running(node: FakeNode, loop: Callable[[threading.Event], int], stops_within: float = 10.0) -> Iterator[FakeNode]:
+    """A service's loop, ``loop(stop)`` on ``node``, on a thread of its own until the block ends. The
+    block begins once the loop has added its robot; at its end the loop must stop within
+    ``stops_within`` s of its stop event, return 0 and close its node."""
+    stop = threading.Event()
+    result: list[int] = []
+    thread = threading.Thread(target=lambda: result.append(loop(stop)), name=f"{node.name}-loop", daemon=True)
+    thread.start()
+    try:
+        if not node.announced.wait(10):
+            raise AssertionError(f"{node.name}: its loop added no robot within 10 s")
+        yield node
+    finally:
+        stop.set()
+        began = time.monotonic()
+        thread.join(10)
+        took = time.monotonic() - began
+    if thread.is_alive() or took >= stops_within:
+        raise AssertionError(f"{node.name}: its loop took {took:.2f} s to stop (at most {stops_within} s)")
+    if result != [0] or not node.closed:
+        raise AssertionError(
+            f"{node.name}: its loop returned {result} with its node {'closed' if node.closed else 'open'}"
+        )

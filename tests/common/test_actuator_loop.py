@@ -19,7 +19,7 @@ from protocol.messages import ActionCommand, ActuatorDone, ArmsPose
 from services.common.actuator_service import ActuatorLoop, SafetyEvent, run_actuator_service
 from services.common.backends import BackendError
 from services.config import load_config
-from services.common.fake_node import FakeNode
+from services.common.fake_node import FakeNode, running
 from services.motion.backends import BACKENDS
 from services.motion.backends.simulated import SimulatedArms, SimulatedArmsOptions
 from services.motion.core import MotionCore
@@ -89,19 +89,8 @@ def test_the_idle_rest_is_due_once_per_quiet_spell() -> None:
 def motion_on_fake_node() -> Iterator[FakeNode]:
     node = FakeNode("motion", robot="r1", alive=["learner"])
     config = load_config(overrides={"robot": "r1", "motion.idle_rest": 0}, environ={})
-    stop = threading.Event()
-    result: list[int] = []
-    thread = threading.Thread(
-        target=lambda: result.append(run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node))
-    )
-    thread.start()
-    try:
-        assert node.announced.wait(10)
+    with running(node, lambda stop: run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node)):
         yield node
-    finally:
-        stop.set()
-        thread.join(10)
-    assert result == [0] and node.closed
     assert node.published(keys.pose("r1"))[-1].reason == "stopping"
 
 
@@ -128,19 +117,8 @@ def test_the_actuator_process_performs_and_reports_on_a_fake_node(motion_on_fake
 def motion_for_robots(**overrides: Any) -> Iterator[FakeNode]:
     node = FakeNode("motion", alive=["learner"])
     config = load_config(overrides={"robots": ["r1", "r2"], **overrides}, environ={})
-    stop = threading.Event()
-    result: list[int] = []
-    thread = threading.Thread(
-        target=lambda: result.append(run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node))
-    )
-    thread.start()
-    try:
-        assert node.announced.wait(10)
+    with running(node, lambda stop: run_actuator_service(config, stop, MotionCore, BACKENDS, lambda n, c: node)):
         yield node
-    finally:
-        stop.set()
-        thread.join(10)
-    assert result == [0] and node.closed
 
 
 def for_robot(robot: str, step: int, action=WAVE) -> ActionCommand:

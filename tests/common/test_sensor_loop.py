@@ -15,7 +15,7 @@ import pytest
 from protocol import keys
 from protocol.messages import PROBE_STEP, DistanceReading, Emotion, ParticipantResponse, SenseRequest
 from services.common.backends import BackendError
-from services.common.fake_node import FakeNode
+from services.common.fake_node import FakeNode, running
 from services.common.sensor_service import PUSH_GRACE, run_sensor_service
 from services.config import load_config
 from services.range.backends import BACKENDS
@@ -41,21 +41,12 @@ def range_on_fake_node(**overrides: Any) -> Iterator[FakeNode]:
     """The range service on a FakeNode until the block ends; it must stop at once and return 0."""
     node = FakeNode("range", robot=overrides.get("robot", "manami"))
     config = load_config(overrides=overrides, environ={})
-    stop = threading.Event()
-    result: list[int] = []
-    thread = threading.Thread(
-        target=lambda: result.append(run_sensor_service(config, stop, RangeCore, BACKENDS, lambda n, c: node))
-    )
-    thread.start()
-    try:
-        assert node.announced.wait(10)
+
+    def loop(stop: threading.Event) -> int:
+        return run_sensor_service(config, stop, RangeCore, BACKENDS, lambda n, c: node)
+
+    with running(node, loop, stops_within=1.0):  # a reading in progress is cut short
         yield node
-    finally:
-        stop.set()
-        began = time.monotonic()
-        thread.join(10)
-        assert time.monotonic() - began < 1.0  # a reading in progress is cut short
-    assert result == [0] and node.closed
 
 
 def test_one_robot_declares_its_own_keys_answers_either_order_and_asks_for_a_missed_response() -> None:

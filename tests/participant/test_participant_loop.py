@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -14,7 +13,7 @@ import zenoh
 from protocol import keys
 from protocol.catalogue import load_catalogue
 from protocol.messages import PROBE_STEP, ActionCommand, ParticipantResponse
-from services.common.fake_node import FakeNode
+from services.common.fake_node import FakeNode, running
 from services.config import load_config
 from services.participant.__main__ import main
 from services.participant.core import ParticipantCore
@@ -38,17 +37,8 @@ def expected(robot: str, seed: int, steps: int) -> list[ParticipantResponse]:
 def participant_on_fake_node(**overrides: Any) -> Iterator[FakeNode]:
     node = FakeNode("participant")
     config = load_config(overrides={"participant.seed": 7, **overrides}, environ={})
-    stop = threading.Event()
-    result: list[int] = []
-    thread = threading.Thread(target=lambda: result.append(main(config, stop, lambda n, c: node)))
-    thread.start()
-    try:
-        assert node.announced.wait(10)
+    with running(node, lambda stop: main(config, stop, lambda n, c: node)):
         yield node
-    finally:
-        stop.set()
-        thread.join(10)
-    assert result == [0] and node.closed
 
 
 def test_one_robot_answers_at_once_recalls_a_missed_response_and_shows_its_stance() -> None:
