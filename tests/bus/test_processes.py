@@ -270,6 +270,11 @@ def test_two_launchers_sensors_on_one_the_learner_on_the_other(bare_robot: TestR
         "10",
         "--data",
         str(bare_robot.data),
+        # Silero decodes step 2's 27 s of talk as fast as the CPU allows: at load 20 that took over the
+        # test config's 2 s, and the talk was cut in two steps (15 s, then 9 s). The deadline is a bound:
+        # a step still goes on once its readings are in
+        "--set",
+        "learner.deadlines.talk=10.0",
         timeout=60,
     )
     assert sum(line.startswith("step ") for line in result.stdout.splitlines()) == 10
