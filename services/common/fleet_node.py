@@ -136,7 +136,10 @@ class FleetNode:
             keyexprs = self._keyexprs.pop(robot, [])
             self.last_step.pop(robot, None)
         self.counters.forget(f"{keys.prefix(robot)}/")
-        for publisher in publishers.values():
+        # closing, the session's close undeclares them: an undeclare while Zenoh's thread still puts an
+        # answer through the same publisher fails in zenoh's binding ("Already borrowed"), and the
+        # service ended with 1 on its SIGTERM
+        for publisher in () if self._closing else publishers.values():
             publisher.undeclare()
         for keyexpr in keyexprs:
             self.session.undeclare(keyexpr)
