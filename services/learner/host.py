@@ -163,6 +163,8 @@ class LearnerHost:
         self.unopened: dict[str, Exception] = {}
         self.errors: dict[str, Exception] = {}  # robot -> what stopped its session (unopened or failed)
         self._opening: set[str] = set()
+        #: the tables of a session whose robot is served, until the session is seen (``sessions``)
+        self._opened: dict[str, LearnerTables] = {}
         self._lock = threading.Lock()
         self._alive: dict[str, set[str]] = {}  # robot -> services up, kept for robots not served too
         self._gone_since: dict[str, float] = {}
@@ -203,7 +205,7 @@ class LearnerHost:
 
     def _shown(self, robot: str) -> LearnerTables | None:
         session = self.sessions.get(robot)
-        return None if session is None else session.shown
+        return self._opened.get(robot) if session is None else session.shown
 
     def _details(self, robot: str) -> dict[str, Any]:
         session = self.sessions.get(robot)
@@ -336,16 +338,19 @@ class LearnerHost:
             log.error("robot %s: cannot open its session: %s", robot, exc)
             return None
         # the robot served before its session is seen: a token event may begin its first step at once,
-        # and the answers to that step are dropped as another process's until the node serves the robot
+        # and the answers to that step are dropped as another process's until the node serves the robot.
+        # Its tables are answered from its token on: a console that hears the token asks for them once
+        shown = self._opened[robot] = learner.shown(robot)
         self.node.add(robot)
         with self._lock:
             alive = set(self._alive.get(robot, ()))
             self._alive[robot] = alive  # the session's view is the host's set for it
             cycle = InteractionCycle.from_settings(learner, robot, settings, alive)
-            session = Session(robot, cycle, store, alive, on_step=self.on_step, shown=learner.shown(robot))
+            session = Session(robot, cycle, store, alive, on_step=self.on_step, shown=shown)
             for service in alive:  # up before the session began: a later return is a restart
                 session.returns.observe(service, True)
             self.sessions[robot] = session
+            self._opened.pop(robot, None)
         if restored:
             log.info(
                 "robot %s: resumed its %s learner at step %d from %s",

@@ -312,3 +312,27 @@ def test_the_learner_hears_only_its_robots_keys_obeys_its_operator_and_ends_at_a
         finish(learner)
     assert "stopped by the operator after step 4; everything is saved" in caplog.text
     assert [r.step for r in read_steps(tmp_path / "steps-frac.jsonl")] == [1, 2, 3, 4]
+
+
+class AskingAtItsToken(FakeNode):
+    """A console that asks for the learner's tables the moment its token comes (web's ``ask_tables``)."""
+
+    def add(self, robot: str) -> None:
+        super().add(robot)
+        self.asked_at_token = self.query(keys.tables(robot))
+
+
+def test_the_tables_are_answered_from_the_learners_token_on(tmp_path: Path) -> None:
+    """The token comes before the session is seen (its first step may begin at once); a console that asks
+    then, and asks once, must have the tables: with none it showed an empty table until a step."""
+    node = AskingAtItsToken("learner", robot=R, alive=ROBOT)
+    learner = Learner(tmp_path, node, steps=1)
+    learner.thread.start()
+    try:
+        assert node.announced.wait(10)
+        learner.answer_step(1, talk=9.5, cm=18.0, emotion=Emotion.HAPPY)
+    finally:
+        learner.stop.set()
+        finish(learner)
+    assert node.asked_at_token is not None
+    assert (node.asked_at_token.robot, node.asked_at_token.algorithm, node.asked_at_token.step) == (R, "frac", 0)
