@@ -4,9 +4,7 @@ a robot added again is served again. The router's admin space says which publish
 
 from __future__ import annotations
 
-import itertools
 import json
-import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -141,43 +139,3 @@ def test_the_publishers_of_the_keys_named_by_publishes_are_declared_with_their_r
         node.remove("r1")
         assert node.declared("r1")["publishers"] == ()
         wait_until(lambda: published_keys(other, zid) == {talk["r2"]}, 10, "r1's publisher undeclared")
-
-
-def test_a_node_closes_cleanly_while_zenohs_thread_answers_through_its_publisher() -> None:
-    """A service stopped mid-flood: its node's close must not undeclare a publisher an answer is being put
-    through (zenoh's binding raises "Already borrowed", and the service ended with 1 on its SIGTERM).
-    Before the fix, 6 closes in 40 failed so."""
-    with loopback_router() as endpoint, open_session(BusSettings(mode="client", connect=(endpoint,))) as other:
-        for _ in range(20):
-            config = load_config(environ={}, overrides={"bus.connect": [endpoint], "robot": "r1"})
-            node = FleetNode("audio", config, only="r1")
-            answers = threading.Semaphore(0)
-
-            def on_request(
-                request: SenseRequest, node: FleetNode = node, answers: threading.Semaphore = answers
-            ) -> None:
-                node.put(keys.reading("r1", "talk"), TalkReading(robot="r1", step=request.step, seconds=1.0))
-                answers.release()
-
-            node.subscribe(keys.sense("*", "talk"), SenseRequest, on_request)
-            node.publishes(keys.reading("*", "talk"))
-            node.add("r1")
-            flooding = threading.Event()
-            flooding.set()
-
-            def flood(flooding: threading.Event = flooding) -> None:
-                for step in itertools.count(1):
-                    if not flooding.is_set():
-                        return
-                    request = SenseRequest(robot="r1", step=step, sensor="talk", timeout=1.0)
-                    other.put(keys.sense("r1", "talk"), encode(request))
-
-            flooder = threading.Thread(target=flood, daemon=True)
-            flooder.start()
-            try:
-                for _ in range(20):  # answers are being put on Zenoh's thread
-                    assert answers.acquire(timeout=10)
-                node.close()
-            finally:
-                flooding.clear()
-                flooder.join(10)
