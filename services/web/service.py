@@ -92,7 +92,6 @@ class BusBridge:
         self.controls = keys.control(config.robot)
         for key in (*self.avatar_keys.values(), self.controls):
             node.publishes(key)
-        self.last_step = 0  # the last step record heard: the step of a console command that names none
         self.loop: asyncio.AbstractEventLoop | None = None
         self.lock = threading.Lock()
         self.avatars: set[Client] = set()
@@ -134,7 +133,7 @@ class BusBridge:
 
     def from_console(self, data: str) -> None:
         try:
-            command = control_from_console(data, self.robot, self.last_step)
+            command = control_from_console(data, self.robot, self.node.last_step.get(self.robot, 0))
         except BadPayload as exc:
             self.drop("ws/console", str(exc))
             return
@@ -175,8 +174,7 @@ class BusBridge:
         self._soon(self._push_console)
 
     def on_record(self, record: StepRecord) -> None:
-        self.last_step = record.step
-        self.node.stepped(self.robot, record.step)
+        self.node.stepped(self.robot, record.step)  # its status's step, and a console command's that names none
         self.changed(self.view.on_record, record)
 
     def on_alive(self, service: str, up: bool) -> None:
