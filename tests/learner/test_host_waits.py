@@ -182,7 +182,9 @@ def test_a_session_whose_checkpoint_cannot_be_written_is_stopped_alone_its_log_k
             robots.answer_step("r2", 1, (7.0, 50.0, Emotion.NEUTRAL))
             wait_until(lambda: "r2" in host.failed, 10, "r2's session stopped")
             assert "Is a directory" in host.failed["r2"] and "r2" not in host.sessions
-            assert host.node.robots == {"r1"}  # its token and keys gone, though its state's last save failed too
+            # its token and keys gone, though its state's last save failed too; the failure is recorded
+            # first (so discovery cannot reopen it), the keys go after that last save: waited for
+            wait_until(lambda: host.node.robots == {"r1"}, 10, "r2's keys gone")
             for step in (1, 2, 3):
                 robots.answer_step("r1", step, (7.0, 50.0, Emotion.NEUTRAL))
             wait_until(host.finished, 10, "r1's session to end after its 3 steps")
