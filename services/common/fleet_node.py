@@ -68,6 +68,18 @@ class Parameters(Protocol):
     def get(self, key: str, default: str | None = None) -> str | None: ...
 
 
+class RobotPublishers:
+    """One robot's publishers, by key. ``lock`` is held by a put through one of them and by their
+    undeclaring: zenoh's binding refuses an undeclare during a put on another thread ("Already
+    borrowed"), and a put through an undeclared publisher fails. Reentrant: a put delivers to this
+    session's own subscribers on the putting thread, and a handler may put again."""
+
+    def __init__(self, by_key: dict[str, zenoh.Publisher]) -> None:
+        self.by_key = by_key
+        self.lock = threading.RLock()
+        self.undeclared = False
+
+
 class FleetNode:
     """A session serving the robots in ``robots``; declare subscriptions, then ``add`` robots.
 
@@ -87,7 +99,7 @@ class FleetNode:
         )
         self._lock = threading.Lock()
         self._tokens: dict[str, zenoh.LivelinessToken] = {}
-        self._publishers: dict[str, dict[str, zenoh.Publisher]] = {}  # robot -> key -> its publisher
+        self._publishers: dict[str, RobotPublishers] = {}
         self.last_step: dict[str, int] = {}
         self._subscribers: list[zenoh.Subscriber[None]] = []
         self._subscribed: list[str] = []  # the wildcard keys subscribed to
@@ -121,26 +133,29 @@ class FleetNode:
                 return
             self.last_step.setdefault(robot, 0)
             self._keyexprs[robot] = [self.session.declare_keyexpr(for_robot(key, robot)) for key in self._subscribed]
-            publishers = {
-                for_robot(key, robot): self._declare_publisher(for_robot(key, robot)) for key in self._published
-            }
+            publishers = RobotPublishers(
+                {for_robot(key, robot): self._declare_publisher(for_robot(key, robot)) for key in self._published}
+            )
             self._tokens[robot] = self.session.liveliness().declare_token(keys.alive(robot, self.name))
             # seen by put only now: an answer to what it sends must find the robot served (``_tokens``)
-            self._publishers.setdefault(robot, {}).update(publishers)
+            self._publishers[robot] = publishers
         log.info("%s up for robot %s (%s)", self.name, robot, keys.alive(robot, self.name))
 
     def remove(self, robot: str) -> None:
         with self._lock:
             token = self._tokens.pop(robot, None)
-            publishers = self._publishers.pop(robot, {})
+            publishers = self._publishers.pop(robot, None)
             keyexprs = self._keyexprs.pop(robot, [])
             self.last_step.pop(robot, None)
         self.counters.forget(f"{keys.prefix(robot)}/")
         # closing, the session's close undeclares them: an undeclare while Zenoh's thread still puts an
         # answer through the same publisher fails in zenoh's binding ("Already borrowed"), and the
         # service ended with 1 on its SIGTERM
-        for publisher in () if self._closing else publishers.values():
-            publisher.undeclare()
+        if publishers is not None and not self._closing:
+            with publishers.lock:
+                publishers.undeclared = True
+                for publisher in publishers.by_key.values():
+                    publisher.undeclare()
         for keyexpr in keyexprs:
             self.session.undeclare(keyexpr)
         if token is not None:
@@ -151,8 +166,9 @@ class FleetNode:
         """What this node holds declared on Zenoh for ``robot``: the keys of its ``publishers`` and its
         keys of the wildcard ``subscriptions`` (both undeclared by ``remove``)."""
         with self._lock:
+            publishers = self._publishers.get(robot)
             return {
-                "publishers": tuple(sorted(self._publishers.get(robot, {}))),
+                "publishers": tuple(sorted(publishers.by_key if publishers is not None else ())),
                 "subscriptions": tuple(sorted(str(keyexpr) for keyexpr in self._keyexprs.get(robot, []))),
             }
 
@@ -269,9 +285,10 @@ class FleetNode:
         self._published.append(key)
         with self._lock:
             for robot in self._tokens:
-                publishers = self._publishers.setdefault(robot, {})
-                if for_robot(key, robot) not in publishers:
-                    publishers[for_robot(key, robot)] = self._declare_publisher(for_robot(key, robot))
+                publishers = self._publishers[robot]
+                with publishers.lock:
+                    if for_robot(key, robot) not in publishers.by_key:
+                        publishers.by_key[for_robot(key, robot)] = self._declare_publisher(for_robot(key, robot))
 
     def _declare_publisher(self, key: str) -> zenoh.Publisher:
         return self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -281,19 +298,17 @@ class FleetNode:
         with its robot (``publishes``) or else on its first use, and undeclared with its robot; BLOCK
         congestion control, as every manami publisher. For a robot not served (a late answer after
         ``remove``) it is a plain put: a publisher kept for it would outlive the robot."""
-        robot = keys.robot_of_key(key)
-        publisher = self._publishers.get(robot, {}).get(key)
+        publishers = self._publishers.get(keys.robot_of_key(key))
         try:
-            if publisher is None:
-                with self._lock:
-                    served = self._publishers.get(robot)
-                    publisher = None if served is None else served.get(key)
-                    if publisher is None and served is not None:
-                        publisher = served[key] = self._declare_publisher(key)
-                if publisher is None:
-                    self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
-                    return
-            publisher.put(encode(message))
+            if publishers is not None:
+                with publishers.lock:
+                    if not publishers.undeclared:  # else the robot was removed as this put began
+                        publisher = publishers.by_key.get(key)
+                        if publisher is None:
+                            publisher = publishers.by_key[key] = self._declare_publisher(key)
+                        publisher.put(encode(message))
+                        return
+            self.session.put(key, encode(message), congestion_control=zenoh.CongestionControl.BLOCK)
         except zenoh.ZError:
             if not self._closing:
                 raise

@@ -5,6 +5,7 @@ a robot added again is served again. The router's admin space says which publish
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Callable
 from typing import Any
 
@@ -139,3 +140,65 @@ def test_the_publishers_of_the_keys_named_by_publishes_are_declared_with_their_r
         node.remove("r1")
         assert node.declared("r1")["publishers"] == ()
         wait_until(lambda: published_keys(other, zid) == {talk["r2"]}, 10, "r1's publisher undeclared")
+
+
+def test_a_robot_removed_and_added_while_its_answers_are_put_on_another_thread_raises_nowhere() -> None:
+    """Zenoh's binding refuses an undeclare during a put through the same publisher on another thread
+    ("Already borrowed"): before ``remove`` took the robot's publishers' lock, 6 removes in 800 raised
+    so (at load 5). A put meeting a removed robot is a plain put, as a late answer's."""
+    with (
+        loopback_router() as endpoint,
+        FleetNode("audio", load_config(environ={}, overrides={"bus.connect": [endpoint]})) as node,
+    ):
+        node.publishes(any_robot(keys.reading("x", "talk")))
+        node.add("r1")
+        failures: list[tuple[str, Exception]] = []
+        puts = 0
+        stop = threading.Event()
+
+        def flood() -> None:
+            nonlocal puts
+            while not stop.is_set():
+                puts += 1
+                try:
+                    node.put(keys.reading("r1", "talk"), TalkReading(robot="r1", step=puts, seconds=1.0))
+                except Exception as exc:
+                    failures.append(("put", exc))
+
+        putter = threading.Thread(target=flood, daemon=True)
+        putter.start()
+        try:
+            for _ in range(400):
+                try:
+                    node.remove("r1")
+                except Exception as exc:
+                    failures.append(("remove", exc))
+                node.add("r1")
+        finally:
+            stop.set()
+            putter.join(10)
+        assert not failures and not putter.is_alive() and puts > 400
+        assert node.declared("r1")["publishers"] == (keys.reading("r1", "talk"),)
+
+
+def test_a_put_heard_by_its_own_session_can_be_answered_with_a_put_on_the_putting_thread() -> None:
+    """Zenoh hands a put to the session's own subscribers on the putting thread, inside the put: the
+    robot's publishers' lock is reentrant (with a plain lock this put never returned)."""
+    with (
+        loopback_router() as endpoint,
+        FleetNode("audio", load_config(environ={}, overrides={"bus.connect": [endpoint]})) as node,
+    ):
+        node.add("r1")
+        talk = keys.reading("r1", "talk")
+        heard: list[tuple[int, int]] = []  # (step, thread)
+
+        def answer(sample: zenoh.Sample) -> None:
+            step = decode_checked(sample.payload.to_bytes(), TalkReading).step
+            heard.append((step, threading.get_ident()))
+            if step == 1:
+                node.put(talk, TalkReading(robot="r1", step=2, seconds=1.0))
+
+        listener = node.session.declare_subscriber(talk, zenoh.handlers.Callback(answer, indirect=False))
+        node.put(talk, TalkReading(robot="r1", step=1, seconds=1.0))
+        assert heard == [(1, threading.get_ident()), (2, threading.get_ident())]
+        listener.undeclare()
