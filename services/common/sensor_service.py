@@ -185,11 +185,13 @@ def run_sensor_service(
         node = stack.enter_context(node_factory(name, config))
         cores = {robot: core_class(robot, backend) for robot, backend in backends.items()}
         described: dict[str, str] = {}
+        said: set[str] = set()  # each line once, however many robots share it
         for robot, backend in backends.items():
             describe = getattr(backend, "describe", None)
             if describe is not None:  # which device, model and detector this run's readings come from
                 described[robot] = str(describe())
-                if described[robot] not in list(described.values())[:-1]:
+                if described[robot] not in said:
+                    said.add(described[robot])
                     log.info("%s%s%s", name, BACKEND_SAID, described[robot])
         node.details = lambda robot: {"backend": described[robot]} if robot in described else {}
         node.more_counters += [
