@@ -47,6 +47,8 @@ class LearnerSettings(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_
     #: the learner state is saved at most once in this many seconds (0: every step) and when the
     #: learner stops; the step log, written every step, is the truth a restart replays onto it
     checkpoint_seconds: _Seconds = 1.0
+    #: one robot's learner waits this long after a step's end; a host of several robots begins a step
+    #: this long after the last one began (at once when it took longer): bench.scale's paced rate
     step_interval: _Seconds = 0.0
     startup_timeout: _Seconds = 10.0
     wait_for: tuple[str, ...] = STEP_SERVICES
