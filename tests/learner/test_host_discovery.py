@@ -46,11 +46,13 @@ def test_discovery_refuses_tokens_whose_robot_is_no_robot_id_and_writes_nothing_
             wait_until(lambda: len(logged_steps(data / good)) == 2, 20, "the good robot's two steps")
             assert sorted(host.sessions) == [good] and not host.failed
     refusals = [r.getMessage() for r in caplog.records if r.getMessage().startswith("refused the liveliness token")]
-    assert refusals == [
+    # each once, in no set order: tokens declared before the host's subscription reached the router
+    # come in its history, in the router's order
+    assert sorted(refusals) == sorted(
         f"refused the liveliness token {keys.alive(bad, 'audio')!r}: its robot {bad!r} is not a robot id"
         " (1 to 64 letters, digits, '_' or '-')"
         for bad in BAD_ROBOTS
-    ]
+    )
     assert sorted(p.name for p in (tmp_path / "data").iterdir()) == ["learner"]
     assert sorted(p.name for p in data.iterdir()) == [good]
 
