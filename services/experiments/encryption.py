@@ -33,7 +33,9 @@ import os
 import secrets
 import stat
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 import msgspec
 
@@ -215,10 +217,13 @@ def use_keys(path: str | os.PathLike[str] | None) -> None:
 def study_keys(study: str | os.PathLike[str]) -> KeyStore:
     """The key store of ``study`` (``use_keys`` or ``MANAMI_STUDY_KEYS``), checked; EncryptionError in one
     line when none is named, it is missing, too open, or another study's."""
-    design = load_design(study)
+    return KeyStore.load(keys_path(_chosen, study), _encrypted(study, load_design(study)))
+
+
+def _encrypted(study: str | os.PathLike[str], design: StudyDesign | None) -> StudyDesign:
     if design is None or not design.encrypted:
         raise EncryptionError(f"{study} is not an encrypted study (no {DESIGN_FILE} saying so)")
-    return KeyStore.load(keys_path(_chosen, study), design)
+    return design
 
 
 # --- sealing ------------------------------------------------------------------------------------
@@ -299,15 +304,30 @@ def study_of(path: Path) -> Path:
 #: back), a replacement (write_private) its inode, so an equal identity means the same bytes
 _Identity = tuple[int, int, int, int, int]
 _designs: dict[Path, tuple[_Identity, StudyDesign | None]] = {}
-_stores: dict[Path, tuple[_Identity, KeyStore]] = {}
+#: by the store's path and the study it was checked against (``KeyStore.read``)
+_stores: dict[tuple[Path, str], tuple[_Identity, KeyStore]] = {}
+_Key = TypeVar("_Key")
+_Value = TypeVar("_Value")
 
 
 def _identity(info: os.stat_result) -> _Identity:
     return (info.st_dev, info.st_ino, info.st_size, info.st_mtime_ns, info.st_ctime_ns)
 
 
+def _cached(
+    cache: dict[_Key, tuple[_Identity, _Value]], key: _Key, identity: _Identity, read: Callable[[], _Value]
+) -> _Value:
+    """``read()``, or what it returned last for ``key`` while its file's ``identity`` stayed the same."""
+    hit = cache.get(key)
+    if hit is not None and hit[0] == identity:
+        return hit[1]
+    value = cache[key] = (identity, read())
+    return value[1]
+
+
 def _forget(store: Path) -> None:
-    _stores.pop(store, None)
+    for key in [key for key in _stores if key[0] == store]:
+        del _stores[key]
 
 
 def _reading_keys(study: Path) -> KeyStore:
@@ -317,24 +337,13 @@ def _reading_keys(study: Path) -> KeyStore:
     try:
         design_identity = _identity(file.stat())
     except FileNotFoundError:
-        design_identity = None
-    cached_design = _designs.get(file)
-    if design_identity is not None and cached_design is not None and cached_design[0] == design_identity:
-        design = cached_design[1]
-    else:
         design = load_design(study)
-        if design_identity is not None:
-            _designs[file] = (design_identity, design)
-    if design is None or not design.encrypted:
-        raise EncryptionError(f"{study} is not an encrypted study (no {DESIGN_FILE} saying so)")
+    else:
+        design = _cached(_designs, file, design_identity, lambda: load_design(study))
+    checked = _encrypted(study, design)
     path = keys_path(_chosen, study)
     identity = _identity(KeyStore.checked_stat(path))
-    cached = _stores.get(path)
-    if cached is not None and cached[0] == identity and cached[1].content.study_id == design.study_id:
-        return cached[1]
-    store = KeyStore.read(path, design)
-    _stores[path] = (identity, store)
-    return store
+    return _cached(_stores, (path, checked.study_id), identity, lambda: KeyStore.read(path, checked))
 
 
 def read_bytes(path: str | os.PathLike[str]) -> bytes:
