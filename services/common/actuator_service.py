@@ -38,7 +38,7 @@ from protocol.messages import ActionCommand, Actuator, ActuatorDone, ControlComm
 from services.common.backends import BackendError, chosen_backend_name
 from services.common.config import RobotConfig
 from services.common.fleet_node import robots_node, served_robots
-from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, inbox, open_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, backend_counters, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -256,9 +256,7 @@ def run_actuator_service(
         node = stack.enter_context(node_factory(name, config))
         catalogue = load_catalogue(config.catalogue)
         cores = {robot: core_class(robot, backend, catalogue) for robot, backend in backends.items()}
-        node.more_counters += [
-            c for c in [getattr(b, "bus_counters", None) for b in backends.values()] if c is not None
-        ]
+        node.more_counters += backend_counters(backends.values())
         started = time.monotonic()
         loops = {robot: ActuatorLoop(core, idle_rest, started) for robot, core in cores.items()}
         locks = {robot: threading.Lock() for robot in robots}  # a robot's loop: Zenoh's thread, the main one

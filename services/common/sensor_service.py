@@ -30,7 +30,7 @@ from services.common.config import RobotConfig
 from services.common.backends import BackendError
 from services.common.fleet_node import robots_node, served_robots
 from services.common.participant_feed import ParticipantFeed, SimulatedSensor
-from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, inbox, open_backend
+from services.common.service import INBOX_SIZE, POLL_SECONDS, Node, backend_counters, inbox, open_backend
 
 log = logging.getLogger(__name__)
 
@@ -194,9 +194,7 @@ def run_sensor_service(
                     said.add(described[robot])
                     log.info("%s%s%s", name, BACKEND_SAID, described[robot])
         node.details = lambda robot: {"backend": described[robot]} if robot in described else {}
-        node.more_counters += [
-            c for c in [getattr(b, "bus_counters", None) for b in backends.values()] if c is not None
-        ]
+        node.more_counters += backend_counters(backends.values())
 
         def cancel_on_stop() -> None:  # a reading in progress (up to its deadline) must not hold up the stop
             stop.wait()

@@ -245,6 +245,12 @@ def open_backend(service: str, config: RobotConfig, registry: Mapping[str, str],
         yield backend
 
 
+def backend_counters(backends: Iterable[Any]) -> list[Counters]:
+    """The counters of the sessions ``backends`` opened themselves (a browser back-end's ``bus_counters``),
+    for the node's status (``Node.more_counters``)."""
+    return [c for c in (getattr(backend, "bus_counters", None) for backend in backends) if c is not None]
+
+
 class Alive(Protocol):
     def __contains__(self, service: object) -> bool: ...
 

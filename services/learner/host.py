@@ -159,9 +159,9 @@ class LearnerHost:
         self.on_step = on_step
         self.sessions: dict[str, Session] = {}
         self.failed: dict[str, str] = {}  # robot -> why its session stopped
-        #: robot -> why its folder could not be opened (damaged, foreign, or another session's)
-        self.unopened: dict[str, Exception] = {}
-        self.errors: dict[str, Exception] = {}  # robot -> what stopped its session (unopened or failed)
+        #: robot -> what stopped its session: its folder could not be opened (damaged, foreign, or another
+        #: session's), or its handling raised
+        self.errors: dict[str, Exception] = {}
         self._opening: set[str] = set()
         #: the tables of a session whose robot is served, until the session is seen (``sessions``)
         self._opened: dict[str, LearnerTables] = {}
@@ -334,7 +334,7 @@ class LearnerHost:
             )
         except Exception as exc:  # a damaged or foreign folder, or one in use, stops this session only
             self.failed[robot] = str(exc)
-            self.unopened[robot] = self.errors[robot] = exc
+            self.errors[robot] = exc
             log.error("robot %s: cannot open its session: %s", robot, exc)
             return None
         # the robot served before its session is seen: a token event may begin its first step at once,
